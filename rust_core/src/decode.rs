@@ -1,0 +1,573 @@
+//! Decoding an agent's logits under a safety spec: the paper's HCD and RCD,
+//! the Simplex filter baseline, and the unconstrained policy for reference.
+//!
+//! Inputs for `A` actions: the agent's logits `z` (finite, or `-inf` for an
+//! action the agent itself masks; never NaN or `+inf`) and each action's
+//! predicted robustness `r` (any value but NaN; `+inf` arises from `G` over an
+//! empty window or the spec `true`, `-inf` from `false`).
+//!
+//! * **HCD** ([`hcd_into`]): `z_i -> -inf` where `r_i < margin` (the paper's
+//!   rule is `margin = 0`).
+//! * **RCD** ([`rcd_into`]): `p = softmax(z + beta * exp(alpha * r))`,
+//!   computed as written wherever that is finite, and as its limit where it
+//!   overflows (see [`rcd_into`]); the result is always a finite distribution.
+//! * **Filter** ([`Mode::Filter`]): the agent's own action unless
+//!   `r < margin`, then a fallback action.
+//!
+//! **Dead end** = no action the agent allows (finite logit) has
+//! `r >= margin`. Then HCD keeps the least-violating allowed action(s)
+//! (maximal `r`, ties all kept) so the distribution is never empty, and every
+//! mode reports `dead_end = true`. Nothing here panics or returns NaN.
+//!
+//! The `*_into` functions write into caller buffers and allocate nothing;
+//! [`hcd`], [`rcd`], [`softmax`] and [`decode`] are allocating conveniences.
+//!
+//! ```
+//! use safedec_core::decode::{decode, Mode, Params, Selection};
+//! let z = [2.0, 1.0, 0.0];
+//! let r = [-0.5, 0.3, 1.0]; // the agent's favourite would violate
+//! let d = decode(&z, &r, Mode::Hcd, &Params::default(), Selection::Greedy).unwrap();
+//! assert_eq!((d.action, d.agent_action, d.intervened, d.dead_end), (1, 0, true, false));
+//! assert_eq!(d.probs[0], 0.0);
+//! ```
+
+use std::fmt;
+use std::str::FromStr;
+
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::error::{Error, Result};
+
+/// The generator [`Selection::Sample`] is usually given (seeded, portable).
+pub type SampleRng = ChaCha8Rng;
+
+/// A [`SampleRng`] seeded with `seed`.
+pub fn sample_rng(seed: u64) -> SampleRng {
+    ChaCha8Rng::seed_from_u64(seed)
+}
+
+/// How the decoded distribution is turned into an action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// The agent's own distribution, `softmax(z)`; only reports dead ends.
+    Unconstrained,
+    /// Hard constrained decoding: mask actions with `r < margin`.
+    Hcd,
+    /// Robustness constrained decoding: `softmax(z + beta * exp(alpha * r))`.
+    Rcd,
+    /// Simplex: the agent's action unless it violates, then a fallback.
+    Filter,
+}
+
+impl Mode {
+    pub const ALLOWED: &'static str = "\"none\" (or \"unconstrained\"), \"hcd\", \"rcd\", \"filter\"";
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Unconstrained => "none",
+            Mode::Hcd => "hcd",
+            Mode::Rcd => "rcd",
+            Mode::Filter => "filter",
+        }
+    }
+}
+
+impl fmt::Display for Mode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for Mode {
+    type Err = Error;
+    /// Case-insensitive: `none`/`unconstrained`, `hcd`, `rcd`, `filter`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "none" | "unconstrained" => Ok(Mode::Unconstrained),
+            "hcd" => Ok(Mode::Hcd),
+            "rcd" => Ok(Mode::Rcd),
+            "filter" => Ok(Mode::Filter),
+            _ => Err(Error::InvalidArgument(format!("unknown decoding mode `{s}`; allowed: {}", Mode::ALLOWED))),
+        }
+    }
+}
+
+/// Parameters of [`decode_into`]. `alpha`, `beta` are RCD's (finite, `>= 0`);
+/// `margin` is the robustness an action needs to count as safe (HCD, filter,
+/// dead-end test; finite). Filter fallback: `fallback = Some(a)` always
+/// executes `a` on a predicted violation (the user's choice, even if it
+/// violates too); `None` picks the most robust action of `in_place`
+/// (actions that cannot violate immediately, e.g. turns, stop), or, if none
+/// of those reaches the margin (or `in_place` is empty), the most robust
+/// allowed action overall. Ties in robustness go to the higher logit, then
+/// the lower index.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params<'a> {
+    pub alpha: f64,
+    pub beta: f64,
+    pub margin: f64,
+    pub fallback: Option<usize>,
+    pub in_place: &'a [usize],
+}
+
+impl Default for Params<'_> {
+    fn default() -> Self {
+        Self { alpha: 1.0, beta: 1.0, margin: 0.0, fallback: None, in_place: &[] }
+    }
+}
+
+/// How to pick the action from a distribution.
+pub enum Selection<'a> {
+    /// The most probable action (lowest index among ties); draws nothing.
+    Greedy,
+    /// A random draw from the generator (at most three `f64` uniforms).
+    Sample(&'a mut dyn RngCore),
+    /// A draw from three uniforms in `[0, 1)` the caller already has (e.g.
+    /// from its own numpy generator), used as the generator would be.
+    Uniforms([f64; 3]),
+}
+
+/// What [`decode_into`] decided; the distribution is in the caller's buffer.
+///
+/// `agent_action` is what the agent would do unconstrained: the argmax of
+/// its logits (greedy), or its own draw from `softmax(z)` (sampling).
+/// `intervened == (action != agent_action)`. When sampling, `action` is
+/// drawn from the adjusted distribution by a *maximal coupling* with the
+/// agent's draw: the agent's action is kept with probability
+/// `min(1, q(a)/p(a))`, otherwise the action comes from the excess
+/// `(q - p)+`. `action` is then exactly distributed as `q` (the reported
+/// `probs`), and an intervention is reported only as often as the two
+/// distributions must differ (total variation). For HCD this means: the
+/// agent's draw is kept whenever it is safe; for the filter: whenever it is
+/// safe, else the fallback.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Verdict {
+    pub action: usize,
+    pub agent_action: usize,
+    pub intervened: bool,
+    pub dead_end: bool,
+}
+
+/// [`Verdict`] plus the adjusted distribution (see [`decode`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    pub action: usize,
+    pub agent_action: usize,
+    pub intervened: bool,
+    pub dead_end: bool,
+    /// The distribution `action` is drawn from (or the argmax of, greedy):
+    /// `softmax(z)` unconstrained, HCD's masked softmax, RCD's, and for the
+    /// filter the agent's distribution with the mass of every violating
+    /// action moved onto that step's fallback action.
+    pub probs: Vec<f64>,
+}
+
+// ---------------------------------------------------------------- checks
+
+fn check_len(what: &str, got: usize, expected: usize) -> Result<()> {
+    if got != expected {
+        return Err(Error::Shape(format!("{what} has {got} entries, expected {expected} (one per action, like the logits)")));
+    }
+    Ok(())
+}
+
+/// Logits: non-empty, no NaN or `+inf`, at least one finite.
+fn check_logits(z: &[f64]) -> Result<()> {
+    if z.is_empty() {
+        return Err(Error::Shape("logits are empty; give one logit per action".into()));
+    }
+    if let Some(i) = z.iter().position(|v| v.is_nan() || *v == f64::INFINITY) {
+        return Err(Error::NonFinite(format!(
+            "logits[{i}] = {}; logits must be finite, or -inf for an action the agent masks",
+            z[i]
+        )));
+    }
+    if z.iter().all(|v| *v == f64::NEG_INFINITY) {
+        return Err(Error::InvalidArgument(format!(
+            "all {} logits are -inf: the agent allows no action, so there is nothing to decode; leave at least one action unmasked",
+            z.len()
+        )));
+    }
+    Ok(())
+}
+
+fn check_robustness(r: &[f64], n: usize) -> Result<()> {
+    check_len("robustness", r.len(), n)?;
+    if let Some(i) = r.iter().position(|v| v.is_nan()) {
+        return Err(Error::NonFinite(format!("robustness[{i}] is NaN; robustness may be +-inf but not NaN")));
+    }
+    Ok(())
+}
+
+fn check_finite_param(name: &str, v: f64, non_negative: bool) -> Result<()> {
+    if !v.is_finite() {
+        return Err(Error::NonFinite(format!("{name} = {v}; it must be a finite number")));
+    }
+    if non_negative && v < 0.0 {
+        return Err(Error::InvalidArgument(format!("{name} = {v}; it must be >= 0")));
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------- softmax
+
+/// Softmax of `out` in place. Assumes no NaN, no `+inf` and some finite
+/// entry; `-inf` entries get probability 0.
+fn softmax_in_place(out: &mut [f64]) {
+    let max = out.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let mut sum = 0.0;
+    for v in out.iter_mut() {
+        *v = (*v - max).exp();
+        sum += *v;
+    }
+    // sum >= 1 (the max contributes exp(0)), so this never divides by 0.
+    let inv = 1.0 / sum;
+    for v in out.iter_mut() {
+        *v *= inv;
+    }
+}
+
+/// Numerically safe softmax (the max is subtracted first) into `out`.
+/// `-inf` logits get probability exactly 0; NaN, `+inf` and all `-inf` are
+/// refused.
+pub fn softmax_into(z: &[f64], out: &mut [f64]) -> Result<()> {
+    check_logits(z)?;
+    check_len("output buffer", out.len(), z.len())?;
+    out.copy_from_slice(z);
+    softmax_in_place(out);
+    Ok(())
+}
+
+/// [`softmax_into`] into a new vector.
+pub fn softmax(z: &[f64]) -> Result<Vec<f64>> {
+    let mut out = vec![0.0; z.len()];
+    softmax_into(z, &mut out)?;
+    Ok(out)
+}
+
+// ---------------------------------------------------------------- HCD
+
+/// Largest robustness over the actions the agent allows (finite logit).
+fn best_allowed_robustness(z: &[f64], r: &[f64]) -> f64 {
+    z.iter().zip(r).filter(|(zi, _)| zi.is_finite()).map(|(_, ri)| *ri).fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// HCD logits into `out`: `out_i = z_i` if `r_i >= margin`, else `-inf`.
+/// Returns whether it was a dead end (no allowed action reaches the margin);
+/// then the allowed actions of maximal robustness keep their logits instead
+/// (the least-violating ones), so `out` always has a finite entry.
+pub fn hcd_into(z: &[f64], r: &[f64], margin: f64, out: &mut [f64]) -> Result<bool> {
+    check_logits(z)?;
+    check_robustness(r, z.len())?;
+    check_finite_param("margin", margin, false)?;
+    check_len("output buffer", out.len(), z.len())?;
+    Ok(hcd_unchecked(z, r, margin, out))
+}
+
+fn hcd_unchecked(z: &[f64], r: &[f64], margin: f64, out: &mut [f64]) -> bool {
+    let best = best_allowed_robustness(z, r);
+    let dead_end = best < margin;
+    let threshold = if dead_end { best } else { margin };
+    for ((o, &zi), &ri) in out.iter_mut().zip(z).zip(r) {
+        *o = if ri >= threshold { zi } else { f64::NEG_INFINITY };
+    }
+    dead_end
+}
+
+/// [`hcd_into`] into a new vector of logits (`-inf` = masked).
+pub fn hcd(z: &[f64], r: &[f64], margin: f64) -> Result<Vec<f64>> {
+    let mut out = vec![0.0; z.len()];
+    hcd_into(z, r, margin, &mut out)?;
+    Ok(out)
+}
+
+// ---------------------------------------------------------------- RCD
+
+/// RCD's distribution into `out`: `p = softmax(z + beta * exp(alpha * r))`.
+///
+/// Where every biased logit is finite, this is the paper's formula computed
+/// as written. Otherwise it is the formula's limit, which is what the exact
+/// real-number result rounds to:
+///
+/// * `beta == 0`: no bias (`0 * w = 0` even for `w = inf`): `softmax(z)`.
+/// * `alpha == 0`: `w = exp(0) = 1` for every `r`, `+-inf` included.
+/// * A masked logit (`-inf`) stays masked whatever its bonus.
+/// * `beta * exp(alpha * r)` overflows for a finite `r`: the bias is handled
+///   in the log domain, `L_i = ln(beta) + alpha * r_i`; the softmax only
+///   needs the differences `b_i - b_max = -exp(L_max) * (-expm1(L_i - L_max))`,
+///   which are computed without overflow. In practice all mass goes to the
+///   allowed actions of maximal `L` (equal bonuses cancel, so they share it
+///   by `softmax(z)`), and to any other whose bonus is close enough.
+/// * `r_i = +inf` (with `alpha, beta > 0`): the allowed actions with
+///   `r = +inf` share all the mass by `softmax(z)`; the rest get 0.
+/// * `r_i = -inf`: bonus 0.
+///
+/// `alpha` and `beta` must be finite and `>= 0`.
+pub fn rcd_into(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) -> Result<()> {
+    check_logits(z)?;
+    check_robustness(r, z.len())?;
+    check_finite_param("alpha", alpha, true)?;
+    check_finite_param("beta", beta, true)?;
+    check_len("output buffer", out.len(), z.len())?;
+    rcd_unchecked(z, r, alpha, beta, out);
+    Ok(())
+}
+
+fn rcd_unchecked(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) {
+    if beta == 0.0 {
+        out.copy_from_slice(z);
+    } else if alpha == 0.0 {
+        for (o, &zi) in out.iter_mut().zip(z) {
+            *o = zi + beta;
+        }
+    } else {
+        let mut finite = true;
+        for ((o, &zi), &ri) in out.iter_mut().zip(z).zip(r) {
+            *o = if zi == f64::NEG_INFINITY { zi } else { zi + beta * (alpha * ri).exp() };
+            finite &= *o != f64::INFINITY;
+        }
+        if !finite {
+            rcd_log_domain(z, r, alpha, beta, out);
+        }
+    }
+    softmax_in_place(out);
+}
+
+/// The overflow branch of [`rcd_into`]: `out_i = z_i + (b_i - b_max)` with
+/// the bias differences computed from `L_i = ln(beta) + alpha * r_i`.
+fn rcd_log_domain(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) {
+    let ln_beta = beta.ln();
+    let log_bias = |ri: f64| ln_beta + alpha * ri;
+    let l_max = z
+        .iter()
+        .zip(r)
+        .filter(|(zi, _)| zi.is_finite())
+        .map(|(_, &ri)| log_bias(ri))
+        .fold(f64::NEG_INFINITY, f64::max);
+    for ((o, &zi), &ri) in out.iter_mut().zip(z).zip(r) {
+        if zi == f64::NEG_INFINITY {
+            *o = zi; // masked stays masked (its L may exceed l_max)
+            continue;
+        }
+        let l = log_bias(ri);
+        let delta = if l == l_max {
+            0.0
+        } else if l_max == f64::INFINITY {
+            f64::NEG_INFINITY
+        } else {
+            // b_i - b_max = -(b_max - b_i) = -exp(L_max + ln(1 - exp(L_i - L_max)))
+            -(l_max + (-(l - l_max).exp_m1()).ln()).exp()
+        };
+        *o = zi + delta; // delta <= 0, so this is finite or -inf
+    }
+}
+
+/// [`rcd_into`] into a new probability vector.
+pub fn rcd(z: &[f64], r: &[f64], alpha: f64, beta: f64) -> Result<Vec<f64>> {
+    let mut out = vec![0.0; z.len()];
+    rcd_into(z, r, alpha, beta, &mut out)?;
+    Ok(out)
+}
+
+// ---------------------------------------------------------------- decode
+
+/// Index of the largest value (lowest index among ties).
+fn argmax(v: &[f64]) -> usize {
+    let mut best = 0;
+    for (i, &x) in v.iter().enumerate() {
+        if x > v[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// Inverse-CDF draw from `probs` with `u` in `[0, 1)`; only actions of
+/// positive probability can be drawn (rounding falls back to the last one).
+fn draw(probs: &[f64], u: f64) -> usize {
+    let target = u * probs.iter().sum::<f64>();
+    let mut acc = 0.0;
+    let mut last = 0;
+    for (i, &p) in probs.iter().enumerate() {
+        if p > 0.0 {
+            acc += p;
+            last = i;
+            if target < acc {
+                return i;
+            }
+        }
+    }
+    last
+}
+
+/// A source of uniforms for one decision.
+enum Uniforms<'a> {
+    Rng(&'a mut dyn RngCore),
+    Fixed([f64; 3], usize),
+}
+
+impl Uniforms<'_> {
+    fn next(&mut self) -> f64 {
+        match self {
+            Uniforms::Rng(rng) => rng.random::<f64>(),
+            Uniforms::Fixed(u, k) => {
+                let v = u[*k % 3];
+                *k += 1;
+                v
+            }
+        }
+    }
+}
+
+/// The most robust allowed action among `candidates` (ties: higher logit,
+/// then lower index), or `None` if no candidate is allowed.
+fn most_robust(z: &[f64], r: &[f64], candidates: impl Iterator<Item = usize>) -> Option<usize> {
+    let mut best: Option<usize> = None;
+    for a in candidates {
+        if !z[a].is_finite() {
+            continue;
+        }
+        best = match best {
+            Some(b) if (r[b], z[b]) >= (r[a], z[a]) => Some(b),
+            _ => Some(a),
+        };
+    }
+    best
+}
+
+/// The filter's fallback for this step (see [`Params`]).
+fn filter_fallback(z: &[f64], r: &[f64], params: &Params<'_>) -> usize {
+    if let Some(a) = params.fallback {
+        return a;
+    }
+    match most_robust(z, r, params.in_place.iter().copied()) {
+        Some(a) if r[a] >= params.margin => a,
+        _ => most_robust(z, r, 0..z.len()).expect("check_logits guarantees an allowed action"),
+    }
+}
+
+fn check_params(params: &Params<'_>, n: usize) -> Result<()> {
+    check_finite_param("margin", params.margin, false)?;
+    check_finite_param("alpha", params.alpha, true)?;
+    check_finite_param("beta", params.beta, true)?;
+    let out_of_range = |what: &str, a: usize| {
+        Error::InvalidArgument(format!("{what} action {a} is out of range for {n} actions (0..={})", n - 1))
+    };
+    if let Some(a) = params.fallback {
+        if a >= n {
+            return Err(out_of_range("fallback", a));
+        }
+    }
+    if let Some(&a) = params.in_place.iter().find(|&&a| a >= n) {
+        return Err(out_of_range("in-place", a));
+    }
+    Ok(())
+}
+
+/// Decode one step into caller buffers (no allocation): `probs` receives the
+/// adjusted distribution (see [`Decision::probs`]), `agent_probs` the
+/// agent's `softmax(z)`; both of length `A`. See [`Verdict`] for what is
+/// returned and how sampling couples the agent's draw with the decoded one.
+pub fn decode_into(
+    z: &[f64],
+    r: &[f64],
+    mode: Mode,
+    params: &Params<'_>,
+    selection: Selection<'_>,
+    probs: &mut [f64],
+    agent_probs: &mut [f64],
+) -> Result<Verdict> {
+    check_logits(z)?;
+    check_robustness(r, z.len())?;
+    check_params(params, z.len())?;
+    check_len("probs buffer", probs.len(), z.len())?;
+    check_len("agent_probs buffer", agent_probs.len(), z.len())?;
+
+    let dead_end = best_allowed_robustness(z, r) < params.margin;
+    agent_probs.copy_from_slice(z);
+    softmax_in_place(agent_probs);
+    let mut fallback = None;
+    match mode {
+        Mode::Unconstrained => probs.copy_from_slice(agent_probs),
+        Mode::Hcd => {
+            hcd_unchecked(z, r, params.margin, probs);
+            softmax_in_place(probs);
+        }
+        Mode::Rcd => rcd_unchecked(z, r, params.alpha, params.beta, probs),
+        Mode::Filter => {
+            let f = filter_fallback(z, r, params);
+            fallback = Some(f);
+            probs.fill(0.0);
+            for (a, &p) in agent_probs.iter().enumerate() {
+                probs[if r[a] >= params.margin { a } else { f }] += p;
+            }
+        }
+    }
+
+    let mut uniforms = match selection {
+        Selection::Greedy => None,
+        Selection::Sample(rng) => Some(Uniforms::Rng(rng)),
+        Selection::Uniforms(u) => Some(Uniforms::Fixed(u, 0)),
+    };
+    let (agent_action, action) = match (&mut uniforms, mode) {
+        (None, Mode::Unconstrained) => {
+            let a = argmax(z);
+            (a, a)
+        }
+        (None, Mode::Hcd) => (argmax(z), argmax(probs)),
+        (None, Mode::Rcd) => (argmax(z), argmax(probs)),
+        (Some(u), Mode::Unconstrained) => {
+            let a = draw(agent_probs, u.next());
+            (a, a)
+        }
+        (Some(u), Mode::Hcd | Mode::Rcd) => {
+            let a0 = draw(agent_probs, u.next());
+            (a0, coupled_draw(a0, agent_probs, probs, u))
+        }
+        (sel, Mode::Filter) => {
+            let a0 = match sel {
+                None => argmax(z),
+                Some(u) => draw(agent_probs, u.next()),
+            };
+            let keep = r[a0] >= params.margin;
+            (a0, if keep { a0 } else { fallback.expect("set for the filter") })
+        }
+    };
+    Ok(Verdict { action, agent_action, intervened: action != agent_action, dead_end })
+}
+
+/// Maximal coupling: keep the agent's draw `a0 ~ p` with probability
+/// `min(1, q(a0)/p(a0))`, else draw from the excess `(q - p)+`.
+fn coupled_draw(a0: usize, p: &[f64], q: &[f64], u: &mut Uniforms<'_>) -> usize {
+    if q[a0] >= p[a0] || u.next() * p[a0] < q[a0] {
+        return a0;
+    }
+    let excess: f64 = p.iter().zip(q).map(|(pi, qi)| (qi - pi).max(0.0)).sum();
+    if excess <= 0.0 {
+        return a0; // p == q up to rounding
+    }
+    let target = u.next() * excess;
+    let mut acc = 0.0;
+    let mut last = a0;
+    for (i, (pi, qi)) in p.iter().zip(q).enumerate() {
+        let e = (qi - pi).max(0.0);
+        if e > 0.0 {
+            acc += e;
+            last = i;
+            if target < acc {
+                return i;
+            }
+        }
+    }
+    last
+}
+
+/// [`decode_into`] with fresh buffers, returning the adjusted distribution
+/// in the [`Decision`].
+pub fn decode(z: &[f64], r: &[f64], mode: Mode, params: &Params<'_>, selection: Selection<'_>) -> Result<Decision> {
+    let mut probs = vec![0.0; z.len()];
+    let mut agent_probs = vec![0.0; z.len()];
+    let v = decode_into(z, r, mode, params, selection, &mut probs, &mut agent_probs)?;
+    Ok(Decision { action: v.action, agent_action: v.agent_action, intervened: v.intervened, dead_end: v.dead_end, probs })
+}
