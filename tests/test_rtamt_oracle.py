@@ -1,0 +1,802 @@
+"""Cross-check of the Rust core's STL robustness against rtamt 0.4.10.
+
+rtamt's discrete-time *offline* monitor is the correctness oracle: for seeded
+random formulas (nesting depth >= 4, every operator both languages share) and
+random traces (length 1..40, finite and +/-inf samples) we assert
+
+    sd.Spec(ours).robustness_trace(trace)[t] == rtamt(theirs)[t]   for every t
+
+to 1e-9 (infinities must agree exactly).  Every case prints the formula in
+our syntax and in rtamt's, so a failure names its seed and can be replayed:
+
+    pytest tests/test_rtamt_oracle.py -k "seed_0042"
+    SAFEDEC_ORACLE_CASES=20000 pytest tests/test_rtamt_oracle.py   # many more
+
+Where rtamt differs from DESIGN.md (or cannot express something), the
+translation below works around it and ``KNOWN_DIFFERENCES`` documents it; each
+difference has its own explicit test (``test_known_difference_*``), nothing is
+skipped silently.  The semantics were read from rtamt's installed source, see
+``notes/rtamt_semantics.md``.
+
+A small brute-force evaluator of DESIGN.md's semantics table
+(``design_reference``) is included so the oracle itself can be checked against
+the contract without the core (``test_rtamt_matches_design_reference``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import types
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+rtamt = pytest.importorskip("rtamt")
+
+VARS = ("x", "y", "z")
+MAX_LEN = 40
+# rtamt has no `inf` bound; `[a, inf)` with a > 0 is emitted as `[a, RT_INF]`.
+# Any RT_INF >= MAX_LEN - 1 is exact on traces of at most MAX_LEN samples
+# (windows are clipped at the trace ends on both sides anyway).
+RT_INF = MAX_LEN
+ATOL = 1e-9
+RTOL = 1e-12
+
+N_CASES = int(os.environ.get("SAFEDEC_ORACLE_CASES", "300"))
+TRACES_PER_CASE = int(os.environ.get("SAFEDEC_ORACLE_TRACES", "4"))
+MONITOR_EVERY = 10  # every 10th seed also checks Monitor.push/peek
+MIN_DEPTH = 4
+MAX_DEPTH = 5
+
+# Robustness our core (and the reference) gives `p <-> q` when p == q == +/-inf;
+# rtamt computes -|inf - inf| = NaN there (see KNOWN_DIFFERENCES).
+IFF_EQUAL_INF = 0.0
+
+
+# --------------------------------------------------------------------------
+# Known differences between rtamt 0.4.10 and DESIGN.md / our language
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class KnownDifference:
+    ours: str
+    rtamt: str
+    reason: str
+
+
+KNOWN_DIFFERENCES = {
+    "iff_equal_infinities": KnownDifference(
+        ours="G[1,2] (x > 0) <-> G[1,2] (y > 0)   at the last index (both sides +inf)",
+        rtamt="-abs(inf - inf) = nan",
+        reason="rtamt defines iff as -|p - q| (we do too), which is NaN when both sides "
+        "are the same infinity. NaN is not a robustness; we define it as "
+        f"{IFF_EQUAL_INF} (the value of -|p - q| for any p == q). The oracle patches "
+        "rtamt's visitIff with the same convention; the test checks rtamt really "
+        "gives NaN and ours gives the documented value.",
+    ),
+    "unless_unbounded": KnownDifference(
+        ours="p W q  (and p W[a,inf) q)",
+        rtamt="`p unless q` crashes the rtamt parser (AttributeError: visits the missing "
+        "interval)",
+        reason="rtamt's bounded unless is DESIGN's `G[0,b] p or p U[a,b] q`; the unbounded "
+        "one is emitted as `(always p) or (p until q)`, which is DESIGN's definition.",
+    ),
+    "true_false": KnownDifference(
+        ours="true / false",
+        rtamt="no boolean literals in rtamt expressions (syntax error)",
+        reason="emitted as (0 < 1e999) = +inf and (1e999 < 0) = -inf: `true` holds with "
+        "infinite robustness (identity of `and`), `false` is the identity of `or`.",
+    ),
+    "unbounded_with_offset": KnownDifference(
+        ours="G[a,inf) p, F[a,inf) p, p U[a,inf) q, H/O/S[a,inf)",
+        rtamt="untimed operators are always [0,inf); there is no `inf` bound",
+        reason=f"emitted as [a,{RT_INF}], exact for traces of at most {MAX_LEN} samples.",
+    ),
+    "length_one_trace": KnownDifference(
+        ours="any formula on a 1-sample trace",
+        rtamt="spec.evaluate raises UnboundLocalError ('duration') for len(time) == 1",
+        reason="a bug in rtamt's sampling-period bookkeeping, not in the semantics; the "
+        "oracle calls the offline interpreter directly (what evaluate does minus that "
+        "check).",
+    ),
+    "unary_minus_and_literal_subtraction": KnownDifference(
+        ours="-x, x - 1",
+        rtamt="`-x` is a syntax error; `x - 1 > 0` raises 'Attempting full context ERROR'",
+        reason="emitted as (0 - (x)) and ((x) - (1)); every rtamt operand is parenthesised.",
+    ),
+    "arithmetic_precedence": KnownDifference(
+        ours="x - y + z  ==  (x - y) + z ;  x / y * z == (x / y) * z",
+        rtamt="x - y + z == x - (y + z) ; x / y * z == x / (y * z)  (+ binds tighter than -, "
+        "* tighter than /)",
+        reason="rtamt's grammar lists the four operators at four precedence levels. The "
+        "random tests parenthesise everything; test_known_difference_arithmetic_precedence "
+        "pins both readings.",
+    ),
+    "implies_associativity": KnownDifference(
+        ours="a -> b -> c  ==  a -> (b -> c)  (conventional)",
+        rtamt="a -> b -> c  ==  (a -> b) -> c  (all rtamt binaries are left-associative)",
+        reason="the random tests parenthesise everything; "
+        "test_known_difference_implies_associativity pins rtamt's reading and checks that "
+        "ours agrees with one explicit parenthesisation (reported, not guessed).",
+    ),
+    "nan_from_infinite_inputs": KnownDifference(
+        ours="x - y > 0 with x = y = inf",
+        rtamt="nan (and Python min/max then propagate NaN order-dependently)",
+        reason="inf - inf has no robustness; random traces that make any rtamt sub-result "
+        "NaN are redrawn (counted), never compared.",
+    ),
+}
+
+
+# --------------------------------------------------------------------------
+# Formula AST (tuples), generator, and the two printers
+# --------------------------------------------------------------------------
+#
+# Expr:    ("var", i) | ("const", c) | ("neg", e) | ("abs", e) | ("bin", op, e1, e2)
+# Formula: ("true",) | ("false",) | ("cmp", op, e1, e2) | ("not", f)
+#          | (op, f, g) for op in and/or/implies/iff
+#          | ("next", f) | ("prev", f)
+#          | (op, (lo, hi|None), f) for op in G/F/H/O
+#          | (op, (lo, hi|None), f, g) for op in U/W/S
+
+UNARY_T = ("G", "F", "H", "O")
+BINARY_T = ("U", "W", "S")
+BOOL_BIN = ("and", "or", "implies", "iff")
+CMP_OPS = (">", ">=", "<", "<=")
+
+OUR_WORDS = {
+    "not": ("not", "!"),
+    "and": ("and", "&"),
+    "or": ("or", "|"),
+    "implies": ("implies", "->"),
+    "iff": ("iff", "<->"),
+    "G": ("always", "G"),
+    "F": ("eventually", "F"),
+    "H": ("historically", "H"),
+    "O": ("once", "O"),
+    "U": ("until", "U"),
+    "W": ("unless", "W"),
+    "S": ("since", "S"),
+    "next": ("next", "X"),
+    "prev": ("prev", "Y"),
+}
+RT_WORDS = {
+    "not": "not",
+    "and": "and",
+    "or": "or",
+    "implies": "->",
+    "iff": "<->",
+    "G": "always",
+    "F": "eventually",
+    "H": "historically",
+    "O": "once",
+    "U": "until",
+    "W": "unless",
+    "S": "since",
+    "next": "next",
+    "prev": "prev",
+}
+
+
+def _const(rng: random.Random) -> float:
+    return round(rng.uniform(-3.0, 3.0), rng.choice((0, 1, 2)))
+
+
+def gen_expr(rng: random.Random, depth: int):
+    if depth <= 0 or rng.random() < 0.45:
+        return ("var", rng.randrange(len(VARS))) if rng.random() < 0.8 else ("const", _const(rng))
+    k = rng.random()
+    if k < 0.15:
+        return ("neg", gen_expr(rng, depth - 1))
+    if k < 0.3:
+        return ("abs", gen_expr(rng, depth - 1))
+    op = rng.choice("+-*/")
+    if op == "/":
+        # never divide by something that can be 0 (rtamt raises ZeroDivisionError)
+        if rng.random() < 0.5:
+            c = rng.choice((0.5, 1.5, 2.0, -2.5, 4.0))
+            return ("bin", "/", gen_expr(rng, depth - 1), ("const", c))
+        den = ("bin", "+", ("abs", gen_expr(rng, depth - 1)), ("const", rng.choice((0.5, 1.0, 2.0))))
+        return ("bin", "/", gen_expr(rng, depth - 1), den)
+    return ("bin", op, gen_expr(rng, depth - 1), gen_expr(rng, depth - 1))
+
+
+def gen_atom(rng: random.Random):
+    r = rng.random()
+    if r < 0.04:
+        return ("true",)
+    if r < 0.08:
+        return ("false",)
+    op = rng.choice(CMP_OPS)
+    lhs = gen_expr(rng, 2)
+    rhs = ("const", _const(rng)) if rng.random() < 0.6 else gen_expr(rng, 1)
+    return ("cmp", op, lhs, rhs)
+
+
+def gen_interval(rng: random.Random):
+    r = rng.random()
+    if r < 0.3:
+        return (0, None)
+    if r < 0.45:
+        return (rng.randint(1, 4), None)
+    lo = rng.randint(0, 5)
+    return (lo, lo + rng.randint(0, 8))
+
+
+def gen_formula(rng: random.Random, depth: int):
+    """A formula whose first-child path has exactly `depth` operators."""
+    if depth <= 0:
+        return gen_atom(rng)
+    kind = rng.choices(
+        ("not", "bool", "nextprev", "unary_t", "binary_t"), weights=(1, 3, 1, 3, 3)
+    )[0]
+    sub = lambda: gen_formula(rng, rng.randint(0, depth - 1))  # noqa: E731
+    main = gen_formula(rng, depth - 1)
+    if kind == "not":
+        return ("not", main)
+    if kind == "nextprev":
+        return (rng.choice(("next", "prev")), main)
+    if kind == "bool":
+        op = rng.choice(BOOL_BIN)
+        return (op, main, sub()) if rng.random() < 0.5 else (op, sub(), main)
+    if kind == "unary_t":
+        return (rng.choice(UNARY_T), gen_interval(rng), main)
+    op = rng.choice(BINARY_T)
+    iv = gen_interval(rng)
+    return (op, iv, main, sub()) if rng.random() < 0.5 else (op, iv, sub(), main)
+
+
+def formula_depth(f) -> int:
+    tag = f[0]
+    if tag in ("true", "false", "cmp"):
+        return 0
+    kids = [k for k in f[1:] if isinstance(k, tuple) and k and isinstance(k[0], str)]
+    return 1 + max(formula_depth(k) for k in kids)
+
+
+def _num(c: float) -> str:
+    return repr(float(c))
+
+
+def expr_ours(e) -> str:
+    tag = e[0]
+    if tag == "var":
+        return VARS[e[1]]
+    if tag == "const":
+        return _num(e[1])
+    if tag == "neg":
+        return f"-({expr_ours(e[1])})"
+    if tag == "abs":
+        return f"abs({expr_ours(e[1])})"
+    return f"({expr_ours(e[2])} {e[1]} {expr_ours(e[3])})"
+
+
+def expr_rtamt(e) -> str:
+    tag = e[0]
+    if tag == "var":
+        return VARS[e[1]]
+    if tag == "const":
+        return f"({_num(e[1])})"
+    if tag == "neg":
+        return f"(0 - ({expr_rtamt(e[1])}))"
+    if tag == "abs":
+        return f"abs({expr_rtamt(e[1])})"
+    return f"(({expr_rtamt(e[2])}) {e[1]} ({expr_rtamt(e[3])}))"
+
+
+def interval_ours(iv, style: random.Random) -> str:
+    lo, hi = iv
+    if hi is None:
+        if lo == 0 and style.random() < 0.6:
+            return ""
+        return f"[{lo},inf)" if style.random() < 0.8 else f"[{lo}, inf)"
+    return f"[{lo},{hi}]" if style.random() < 0.8 else f"[{lo}, {hi}]"
+
+
+def formula_ours(f, style: random.Random) -> str:
+    """Our syntax (DESIGN.md), words or symbols chosen by `style`, fully parenthesised."""
+    tag = f[0]
+    word = lambda t: style.choice(OUR_WORDS[t])  # noqa: E731
+    if tag == "true":
+        return "true"
+    if tag == "false":
+        return "false"
+    if tag == "cmp":
+        return f"{expr_ours(f[2])} {f[1]} {expr_ours(f[3])}"
+    if tag in ("not", "next", "prev"):
+        return f"{word(tag)} ({formula_ours(f[1], style)})"
+    if tag in BOOL_BIN:
+        return f"({formula_ours(f[1], style)}) {word(tag)} ({formula_ours(f[2], style)})"
+    if tag in UNARY_T:
+        return f"{word(tag)}{interval_ours(f[1], style)} ({formula_ours(f[2], style)})"
+    if tag in BINARY_T:
+        return (
+            f"({formula_ours(f[2], style)}) {word(tag)}{interval_ours(f[1], style)} "
+            f"({formula_ours(f[3], style)})"
+        )
+    raise ValueError(f)
+
+
+def _rt_interval(iv) -> str:
+    lo, hi = iv
+    if hi is None:
+        return f"[{lo},{max(RT_INF, lo)}]"
+    return f"[{lo},{hi}]"
+
+
+def formula_rtamt(f) -> str:
+    """rtamt 0.4.10 syntax with the work-arounds of KNOWN_DIFFERENCES, fully parenthesised."""
+    tag = f[0]
+    if tag == "true":
+        return "(0 < 1e999)"
+    if tag == "false":
+        return "(1e999 < 0)"
+    if tag == "cmp":
+        return f"(({expr_rtamt(f[2])}) {f[1]} ({expr_rtamt(f[3])}))"
+    if tag in ("not", "next", "prev"):
+        return f"({RT_WORDS[tag]} ({formula_rtamt(f[1])}))"
+    if tag in BOOL_BIN:
+        return f"(({formula_rtamt(f[1])}) {RT_WORDS[tag]} ({formula_rtamt(f[2])}))"
+    if tag in UNARY_T:
+        iv = f[1]
+        itv = "" if iv == (0, None) else _rt_interval(iv)
+        return f"({RT_WORDS[tag]}{itv} ({formula_rtamt(f[2])}))"
+    if tag in ("U", "S"):
+        iv = f[1]
+        itv = "" if iv == (0, None) else _rt_interval(iv)
+        return f"(({formula_rtamt(f[2])}) {RT_WORDS[tag]}{itv} ({formula_rtamt(f[3])}))"
+    if tag == "W":
+        lo, hi = f[1]
+        p, q = formula_rtamt(f[2]), formula_rtamt(f[3])
+        if hi is not None:
+            return f"(({p}) unless[{lo},{hi}] ({q}))"
+        # rtamt crashes on an unbounded unless: DESIGN's G p or p U[a,inf) q
+        itv = "" if lo == 0 else _rt_interval(f[1])
+        return f"((always ({p})) or (({p}) until{itv} ({q})))"
+    raise ValueError(f)
+
+
+# --------------------------------------------------------------------------
+# rtamt evaluation
+# --------------------------------------------------------------------------
+
+
+class RtamtNaN(Exception):
+    """Some rtamt sub-result is NaN: the case has no defined robustness."""
+
+
+def _patched_iff(self, node, *args, **kwargs):
+    left = self.visit(node.children[0], *args, **kwargs)
+    right = self.visit(node.children[1], *args, **kwargs)
+    return [IFF_EQUAL_INF if l == r else -abs(l - r) for l, r in zip(left, right)]
+
+
+def rtamt_spec(text: str):
+    spec = rtamt.StlDiscreteTimeOfflineSpecification()
+    for v in VARS:
+        spec.declare_var(v, "float")
+    spec.spec = text
+    spec.parse()
+    return spec
+
+
+def rtamt_robustness(text_or_spec, trace, patch_iff: bool = True, check_nan: bool = True):
+    """rho(phi, w, t) for every t, from rtamt's discrete-time offline interpreter.
+
+    Calls the interpreter directly instead of spec.evaluate() because evaluate
+    crashes on 1-sample traces (KNOWN_DIFFERENCES["length_one_trace"]); the
+    computation is otherwise identical to evaluate's.
+    """
+    spec = rtamt_spec(text_or_spec) if isinstance(text_or_spec, str) else text_or_spec
+    trace = np.asarray(trace, dtype=float).reshape(-1, len(VARS))
+    n = trace.shape[0]
+    interp = spec.offline_interpreter
+    interp.set_ast(spec.ast)
+    if patch_iff:
+        interp.visitIff = types.MethodType(_patched_iff, interp)
+    elif "visitIff" in interp.__dict__:
+        del interp.visitIff
+    interp.ast.offline_results.clear()
+    dataset = {"time": list(range(n))}
+    for i, v in enumerate(VARS):
+        dataset[v] = [float(a) for a in trace[:, i]]
+    interp.set_variable_to_ast_from_dataset(dataset)
+    out = interp.visitAst(interp.ast, n)[-1]
+    if check_nan:
+        for key, vals in interp.ast.offline_results.items():
+            if key != "time" and any(isinstance(a, float) and math.isnan(a) for a in vals):
+                raise RtamtNaN(str(key))
+    return np.array(out, dtype=float)
+
+
+# --------------------------------------------------------------------------
+# DESIGN.md semantics, brute force (only to check the oracle itself)
+# --------------------------------------------------------------------------
+
+INF = math.inf
+
+
+def _expr_ref(e, w, t):
+    tag = e[0]
+    if tag == "var":
+        return float(w[t, e[1]])
+    if tag == "const":
+        return float(e[1])
+    if tag == "neg":
+        return -_expr_ref(e[1], w, t)
+    if tag == "abs":
+        return abs(_expr_ref(e[1], w, t))
+    a, b = _expr_ref(e[2], w, t), _expr_ref(e[3], w, t)
+    op = e[1]
+    if op == "+":
+        return a + b
+    if op == "-":
+        return a - b
+    if op == "*":
+        return a * b
+    return a / b
+
+
+def design_reference(f, w, t, _memo=None):
+    """rho(f, w, t) straight from DESIGN.md's table (plus: weak next/prev = +inf at the
+    trace ends, iff = -|p - q| with IFF_EQUAL_INF for equal infinities)."""
+    memo = {} if _memo is None else _memo
+    key = (id(f), t)
+    if key not in memo:
+        memo[key] = _design_reference(f, w, t, memo)
+    return memo[key]
+
+
+def _design_reference(f, w, t, memo):
+    n = w.shape[0]
+    tag = f[0]
+    rho = lambda g, s: design_reference(g, w, s, memo)  # noqa: E731
+    if tag == "true":
+        return INF
+    if tag == "false":
+        return -INF
+    if tag == "cmp":
+        a, b = _expr_ref(f[2], w, t), _expr_ref(f[3], w, t)
+        return a - b if f[1] in (">", ">=") else b - a
+    if tag == "not":
+        return -rho(f[1], t)
+    if tag == "and":
+        return min(rho(f[1], t), rho(f[2], t))
+    if tag == "or":
+        return max(rho(f[1], t), rho(f[2], t))
+    if tag == "implies":
+        return max(-rho(f[1], t), rho(f[2], t))
+    if tag == "iff":
+        a, b = rho(f[1], t), rho(f[2], t)
+        return IFF_EQUAL_INF if a == b else -abs(a - b)
+    if tag == "next":
+        return rho(f[1], t + 1) if t + 1 < n else INF
+    if tag == "prev":
+        return rho(f[1], t - 1) if t >= 1 else INF
+    lo, hi = f[1]
+    hi = math.inf if hi is None else hi
+    if tag in ("G", "F", "U", "W"):
+        window = [s for s in range(t + lo, n) if s <= t + hi]
+    else:
+        window = [s for s in range(max(0, t - int(min(hi, t))), t - lo + 1)]
+    if tag == "G":
+        return min((rho(f[2], s) for s in window), default=INF)
+    if tag == "F":
+        return max((rho(f[2], s) for s in window), default=-INF)
+    if tag == "H":
+        return min((rho(f[2], s) for s in window), default=INF)
+    if tag == "O":
+        return max((rho(f[2], s) for s in window), default=-INF)
+    if tag in ("U", "W"):
+        p, q = f[2], f[3]
+        until = max(
+            (min([rho(q, s)] + [rho(p, u) for u in range(t, s)]) for s in window), default=-INF
+        )
+        if tag == "U":
+            return until
+        g = min((rho(p, s) for s in range(t, n) if s <= t + hi), default=INF)
+        return max(g, until)
+    if tag == "S":
+        p, q = f[2], f[3]
+        return max(
+            (min([rho(q, s)] + [rho(p, u) for u in range(s + 1, t + 1)]) for s in window),
+            default=-INF,
+        )
+    raise ValueError(f)
+
+
+# --------------------------------------------------------------------------
+# Cases
+# --------------------------------------------------------------------------
+
+
+def gen_trace(rng: random.Random, with_inf: bool) -> np.ndarray:
+    n = rng.randint(1, MAX_LEN)
+    nr = np.random.default_rng(rng.randrange(2**32))
+    w = nr.uniform(-3.0, 3.0, size=(n, len(VARS)))
+    if rng.random() < 0.3:  # ties exercise min/max on equal values
+        w = np.round(w, 0)
+    if with_inf:
+        k = rng.randint(1, 3)
+        idx = nr.integers(0, n * len(VARS), size=k)
+        w.reshape(-1)[idx] = nr.choice([INF, -INF], size=k)
+    return w
+
+
+@dataclass
+class Case:
+    seed: int
+    formula: tuple
+    ours: str
+    theirs: str
+    traces: list
+
+    def describe(self, trace=None) -> str:
+        s = f"seed {self.seed}\n  ours : {self.ours}\n  rtamt: {self.theirs}"
+        if trace is not None:
+            s += f"\n  trace (T={len(trace)}, columns {VARS}):\n{np.array2string(np.asarray(trace), precision=17)}"
+        return s
+
+
+def make_case(seed: int) -> Case:
+    rng = random.Random(seed)
+    depth = rng.randint(MIN_DEPTH, MAX_DEPTH)
+    f = gen_formula(rng, depth)
+    style = random.Random(seed * 7919 + 1)
+    return Case(seed, f, formula_ours(f, style), formula_rtamt(f), [])
+
+
+def case_with_traces(seed: int, spec=None):
+    """The case plus TRACES_PER_CASE (trace, rtamt robustness) pairs; traces that make
+    rtamt produce NaN anywhere are redrawn (KNOWN_DIFFERENCES['nan_from_infinite_inputs'])."""
+    case = make_case(seed)
+    spec = spec or rtamt_spec(case.theirs)
+    rng = random.Random(seed ^ 0x5EED)
+    redrawn = 0
+    for k in range(TRACES_PER_CASE):
+        with_inf = k % 2 == 1
+        for attempt in range(6):
+            w = gen_trace(rng, with_inf and attempt < 5)
+            try:
+                case.traces.append((w, rtamt_robustness(spec, w)))
+                break
+            except RtamtNaN:
+                redrawn += 1
+        else:  # pragma: no cover - a finite trace cannot produce NaN with patched iff
+            raise AssertionError(f"rtamt NaN on finite traces:\n{case.describe()}")
+    return case, spec, redrawn
+
+
+def assert_same(ours, theirs, what: str):
+    ours = np.asarray(ours, dtype=float)
+    theirs = np.asarray(theirs, dtype=float)
+    assert ours.shape == theirs.shape, f"{what}: shape {ours.shape} != rtamt {theirs.shape}"
+    bad = []
+    for t, (a, b) in enumerate(zip(ours, theirs)):
+        if math.isinf(b) or math.isinf(a) or math.isnan(a):
+            ok = a == b
+        else:
+            ok = abs(a - b) <= ATOL + RTOL * abs(b)
+        if not ok:
+            bad.append(t)
+    if bad:
+        rows = "\n".join(f"    t={t}: ours {ours[t]!r}  rtamt {theirs[t]!r}" for t in bad[:10])
+        raise AssertionError(f"{what}: {len(bad)} of {len(theirs)} indices differ\n{rows}")
+
+
+SEEDS = list(range(N_CASES))
+
+
+# --------------------------------------------------------------------------
+# Tests that need only rtamt (the oracle and the generator)
+# --------------------------------------------------------------------------
+
+
+def test_generator_depth_and_coverage():
+    seen = set()
+    for seed in SEEDS[: max(200, min(N_CASES, 1000))]:
+        case = make_case(seed)
+        assert formula_depth(case.formula) >= MIN_DEPTH, case.describe()
+
+        def walk(f):
+            seen.add(f[0] if f[0] not in UNARY_T + BINARY_T else (f[0], f[1][1] is None))
+            for k in f[1:]:
+                if isinstance(k, tuple) and k and isinstance(k[0], str) and k[0] not in (
+                    "var", "const", "neg", "abs", "bin"
+                ):
+                    walk(k)
+
+        walk(case.formula)
+    expected = {"true", "false", "cmp", "not", "next", "prev", *BOOL_BIN}
+    expected |= {(op, unb) for op in UNARY_T + BINARY_T for unb in (False, True)}
+    assert expected <= seen, f"operators never generated: {expected - seen}"
+
+
+N_REFERENCE = int(os.environ.get("SAFEDEC_ORACLE_REFERENCE_CASES", "60"))
+
+
+@pytest.mark.parametrize("seed", list(range(N_REFERENCE)), ids=lambda s: f"seed_{s:04d}")
+def test_rtamt_parses_and_matches_design_reference(seed):
+    """The oracle agrees with DESIGN.md's table (brute force) on random cases, so a
+    disagreement with the core is the core's, not a translation artefact."""
+    case, _, _ = case_with_traces(seed)
+    for w, theirs in case.traces:
+        memo = {}
+        ref = [design_reference(case.formula, w, t, memo) for t in range(len(w))]
+        assert_same(ref, theirs, "DESIGN reference vs rtamt\n" + case.describe(w))
+
+
+# --------------------------------------------------------------------------
+# Core vs rtamt
+# --------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sd():
+    return pytest.importorskip("safedec_env")
+
+
+def _our_spec(sd, text):
+    return sd.Spec(text, variables=VARS)
+
+
+@pytest.mark.parametrize("seed", SEEDS, ids=lambda s: f"seed_{s:04d}")
+def test_core_matches_rtamt(sd, seed):
+    case, _, _ = case_with_traces(seed)
+    print(case.describe())
+    try:
+        spec = _our_spec(sd, case.ours)
+    except Exception as e:  # a parse error is a failure too, with the formula shown
+        raise AssertionError(f"our parser rejected the formula: {e!r}\n{case.describe()}")
+    for w, theirs in case.traces:
+        ours = np.asarray(spec.robustness_trace(w), dtype=float)
+        assert_same(ours, theirs, "robustness_trace\n" + case.describe(w))
+        assert_same([spec.robustness(w)], theirs[:1], "robustness (t=0)\n" + case.describe(w))
+
+    if seed % MONITOR_EVERY == 0:
+        # online monitor: value after t+1 pushes == offline value of w_0..w_t at 0,
+        # and peek == offline value of prefix + candidate (DESIGN.md, Semantics)
+        rt = rtamt_spec(case.theirs)
+        w = case.traces[0][0]
+        w = w[np.isfinite(w).all(axis=1)][:12]
+        if len(w) == 0:
+            return
+        rng = np.random.default_rng(seed)
+        m = spec.monitor()
+        for t in range(len(w)):
+            cands = rng.uniform(-3, 3, size=(6, len(VARS)))
+            try:
+                expect = [rtamt_robustness(rt, np.vstack([w[:t], c[None]]))[0] for c in cands]
+            except RtamtNaN:
+                expect = None
+            if expect is not None and t > 0:
+                assert_same(m.peek(cands), expect, f"Monitor.peek after {t} pushes\n" + case.describe(w[:t]))
+            m.push(w[t])
+            assert_same(
+                [m.robustness()],
+                rtamt_robustness(rt, w[: t + 1])[:1],
+                f"Monitor.robustness after {t + 1} pushes\n" + case.describe(w[: t + 1]),
+            )
+
+
+# --------------------------------------------------------------------------
+# Known differences, each tested explicitly
+# --------------------------------------------------------------------------
+
+
+def test_known_difference_iff_equal_infinities(sd):
+    w = np.ones((3, 3))
+    theirs_raw = rtamt_robustness(
+        "(always[1,2] (x > 0)) <-> (always[1,2] (y > 0))", w, patch_iff=False, check_nan=False
+    )
+    assert math.isnan(theirs_raw[2]), "rtamt now defines iff of equal infinities; update the note"
+    assert theirs_raw[0] == 0.0 and theirs_raw[1] == 0.0  # -|1 - 1|
+    ours = _our_spec(sd, "G[1,2] (x > 0) <-> G[1,2] (y > 0)").robustness_trace(w)
+    assert_same(ours, [0.0, 0.0, IFF_EQUAL_INF], KNOWN_DIFFERENCES["iff_equal_infinities"].reason)
+    # iff is -|p - q| for finite values, exactly as rtamt (not min(max(-p,q), max(-q,p)))
+    w = np.array([[1.0, 0.5, 0.0], [-2.0, 0.5, 0.0]])
+    assert_same(_our_spec(sd, "(x > 0) <-> (y > 0)").robustness_trace(w), [-0.5, -2.5], "iff finite")
+    assert_same(rtamt_robustness("(x > 0) <-> (y > 0)", w), [-0.5, -2.5], "rtamt iff finite")
+
+
+def test_known_difference_unless_unbounded(sd):
+    with pytest.raises(Exception):
+        rtamt_robustness("(x > 0) unless (y > 0)", np.zeros((3, 3)))
+    rng = np.random.default_rng(1)
+    for n in (1, 2, 5, 17):
+        w = rng.uniform(-1, 1, size=(n, 3))
+        theirs = rtamt_robustness("(always (x > 0)) or ((x > 0) until (y > 0))", w)
+        for text in ("(x > 0) W (y > 0)", "(x > 0) unless[0,inf) (y > 0)"):
+            assert_same(_our_spec(sd, text).robustness_trace(w), theirs, text)
+        # the bounded form rtamt does support is DESIGN's G[0,b] p or p U[a,b] q
+        theirs_b = rtamt_robustness("(x > 0) unless[1,3] (y > 0)", w)
+        desugared = rtamt_robustness("(always[0,3] (x > 0)) or ((x > 0) until[1,3] (y > 0))", w)
+        assert_same(theirs_b, desugared, "rtamt bounded unless desugaring")
+        assert_same(_our_spec(sd, "(x > 0) W[1,3] (y > 0)").robustness_trace(w), theirs_b, "W[1,3]")
+
+
+def test_known_difference_true_false(sd):
+    w = np.zeros((4, 3))
+    assert_same(rtamt_robustness("(0 < 1e999)", w), [INF] * 4, "rtamt +inf constant")
+    assert_same(_our_spec(sd, "true").robustness_trace(w), [INF] * 4, "true = +inf")
+    assert_same(_our_spec(sd, "false").robustness_trace(w), [-INF] * 4, "false = -inf")
+    assert_same(_our_spec(sd, "true and x > 1").robustness_trace(w), [-1.0] * 4, "true is and's unit")
+
+
+def test_known_difference_unbounded_with_offset(sd):
+    rng = np.random.default_rng(2)
+    for n in (1, 3, 8, MAX_LEN):
+        w = rng.uniform(-1, 1, size=(n, 3))
+        for ours, theirs in [
+            ("G[2,inf) (x > 0)", f"always[2,{RT_INF}] (x > 0)"),
+            ("F[2,inf) (x > 0)", "s_next s_next (eventually (x > 0))"),  # same thing, other way
+            ("F[2,inf) (x > 0)", f"eventually[2,{RT_INF}] (x > 0)"),
+            ("G[3,inf) (x > 0)", "next next next (always (x > 0))"),
+            ("(x > 0) U[2,inf) (y > 0)", f"(x > 0) until[2,{RT_INF}] (y > 0)"),
+            ("H[2,inf) (x > 0)", "prev prev (historically (x > 0))"),
+            ("O[2,inf) (x > 0)", f"once[2,{RT_INF}] (x > 0)"),
+            ("(x > 0) S[1,inf) (y > 0)", f"(x > 0) since[1,{RT_INF}] (y > 0)"),
+        ]:
+            assert_same(_our_spec(sd, ours).robustness_trace(w), rtamt_robustness(theirs, w), ours)
+
+
+def test_known_difference_length_one_trace(sd):
+    spec = rtamt_spec("always[0,2] (x > 0)")
+    with pytest.raises(UnboundLocalError):
+        spec.evaluate({"time": [0], "x": [1.0], "y": [0.0], "z": [0.0]})
+    w = np.array([[1.5, 0.0, 0.0]])
+    for ours, theirs in [
+        ("G[0,2] (x > 0)", "always[0,2] (x > 0)"),
+        ("G[1,2] (x > 0)", "always[1,2] (x > 0)"),
+        ("F[1,2] (x > 0)", "eventually[1,2] (x > 0)"),
+        ("X (x > 0)", "next (x > 0)"),
+        ("Y (x > 0)", "prev (x > 0)"),
+        ("(x > 0) S (y > 0)", "(x > 0) since (y > 0)"),
+    ]:
+        assert_same(_our_spec(sd, ours).robustness_trace(w), rtamt_robustness(theirs, w), ours)
+
+
+def test_known_difference_unary_minus_and_literal_subtraction(sd):
+    with pytest.raises(Exception):
+        rtamt_spec("-x > 0")
+    with pytest.raises(Exception):
+        rtamt_spec("x - 1 > 0")
+    w = np.array([[1.0, 2.0, 3.0], [-4.0, 0.5, 0.0]])
+    assert_same(_our_spec(sd, "-x > 0").robustness_trace(w), rtamt_robustness("(0 - (x)) > 0", w), "-x")
+    assert_same(_our_spec(sd, "x - 1 > 0").robustness_trace(w), rtamt_robustness("x - (1) > 0", w), "x - 1")
+    assert_same(_our_spec(sd, "x > -1.5").robustness_trace(w), rtamt_robustness("x > -1.5", w), "x > -1.5")
+
+
+def test_known_difference_arithmetic_precedence(sd):
+    w = np.array([[1.0, 0.5, 2.0], [-2.0, 4.0, 8.0]])
+    # rtamt: + above -, * above /
+    assert_same(rtamt_robustness("x - y + z > 0", w), rtamt_robustness("x - (y + z) > 0", w), "rtamt -+")
+    assert_same(rtamt_robustness("x / y * z > 0", w), rtamt_robustness("x / (y * z) > 0", w), "rtamt /*")
+    # ours: conventional (left-associative, * / above + -)
+    theirs = rtamt_robustness("((x - y) + z) > 0", w)
+    assert_same(_our_spec(sd, "x - y + z > 0").robustness_trace(w), theirs, "ours x - y + z")
+    theirs = rtamt_robustness("((x / y) * z) > 0", w)
+    assert_same(_our_spec(sd, "x / y * z > 0").robustness_trace(w), theirs, "ours x / y * z")
+    theirs = rtamt_robustness("(x + (y * z)) > 0", w)
+    assert_same(_our_spec(sd, "x + y * z > 0").robustness_trace(w), theirs, "ours x + y * z")
+
+
+def test_known_difference_implies_associativity(sd):
+    # a data point where the two readings differ
+    w = np.array([[-1.0, -1.0, -1.0]])
+    left = rtamt_robustness("((x > 0) -> (y > 0)) -> (z > 0)", w)
+    right = rtamt_robustness("(x > 0) -> ((y > 0) -> (z > 0))", w)
+    assert left[0] != right[0]
+    assert_same(rtamt_robustness("x > 0 -> y > 0 -> z > 0", w), left, "rtamt is left-assoc")
+    ours = _our_spec(sd, "x > 0 -> y > 0 -> z > 0").robustness_trace(w)
+    # conventional logic (and a user's expectation) is right-associative
+    assert_same(ours, right, "ours: a -> b -> c should be a -> (b -> c)")
+
+
+def test_known_difference_nan_inputs_are_not_compared():
+    with pytest.raises(RtamtNaN):
+        rtamt_robustness("x - y > 0", np.array([[INF, INF, 0.0]]))
