@@ -1,0 +1,11 @@
+//! safedec-core: Signal Temporal Logic robustness, online monitors with
+//! candidate peeks, dynamics models and constrained decoding (HCD, RCD,
+//! Simplex filtering) for safe discrete-action control. Pure Rust, no Python.
+
+pub mod error;
+pub mod geometry;
+pub mod stl;
+pub mod dynamics;
+pub mod decode;
+
+pub use error::{Error, Result};

@@ -1,0 +1,371 @@
+//! The evaluation graph: a formula as a DAG of operator nodes that compute
+//! robustness signals incrementally.
+//!
+//! Offline evaluation and the online monitor both run this one graph. Each
+//! node keeps the values that can no longer change (`hist`, indices below
+//! `n_final`) and recomputes only its provisional tail `[n_final, m)` when the
+//! trace grows to `m` samples. A node whose value at `t` looks at most `h`
+//! steps ahead (its horizon) has final values up to `m - 1 - h`, so its tail
+//! is `h + 1` long and the per-step cost does not depend on the trace length.
+//! Nodes with an unbounded horizon recompute their whole signal: exact, but
+//! linear in the trace (the monitor avoids them where it can; see `monitor`).
+
+use std::sync::Arc;
+
+use super::ast::{Formula, Interval};
+use super::kernels::{self, Agg};
+use super::state::{eval_state, iff, Context};
+use crate::error::Result;
+
+#[derive(Debug, Clone, PartialEq)]
+enum Op {
+    State(Arc<Formula>),
+    Not(usize),
+    And(Vec<usize>),
+    Or(Vec<usize>),
+    Implies(usize, usize),
+    Iff(usize, usize),
+    /// Weak next: +inf at the last index (rtamt's convention).
+    Next(usize),
+    /// `value(t) = child(t - k)`, `fill` before the trace start.
+    Delay { k: usize, fill: f64, child: usize },
+    Future { agg: Agg, lo: u64, hi: Option<u64>, child: usize },
+    /// Bounded past window.
+    PastWindow { agg: Agg, lo: u64, hi: u64, child: usize },
+    /// `agg child[0 ..= t - lo]`, by recurrence on the node's own last value.
+    PastRunning { agg: Agg, lo: usize, child: usize },
+    Until { lo: u64, hi: Option<u64>, p: usize, q: usize },
+    /// Bounded since.
+    SinceWindow { lo: u64, hi: u64, p: usize, q: usize },
+    /// `p S q` over `[0, inf)`, by recurrence on the node's own last value.
+    SinceRunning { p: usize, q: usize },
+}
+
+#[derive(Debug, Clone)]
+struct Node {
+    op: Op,
+    /// Steps ahead the value at t may look; `None` = unbounded.
+    horizon: Option<usize>,
+    /// How many final values before `n_final` readers still need.
+    retain: usize,
+    /// Final values for indices `hist_start ..= n_final - 1`.
+    hist: Vec<f64>,
+    hist_start: usize,
+    n_final: usize,
+    /// Provisional values for indices `n_final .. m` of the last evaluation.
+    tail: Vec<f64>,
+}
+
+/// Compiled graph; `Clone` copies only the retained window of each signal.
+#[derive(Debug, Clone)]
+pub struct Graph {
+    nodes: Vec<Node>,
+    /// The formula of each node, `None` for internal helper nodes.
+    formulas: Vec<Option<Formula>>,
+    buffers: [Vec<f64>; 3],
+}
+
+/// Node id inside a graph.
+pub type NodeId = usize;
+
+const RETAIN_ALL: usize = usize::MAX;
+
+impl Graph {
+    pub fn new() -> Self {
+        Graph { nodes: Vec::new(), formulas: Vec::new(), buffers: Default::default() }
+    }
+
+    /// Adds `f` (sharing structurally equal sub-formulas) and returns its node.
+    pub fn add(&mut self, f: &Formula) -> NodeId {
+        if let Some(id) = self.formulas.iter().position(|g| g.as_ref() == Some(f)) {
+            return id;
+        }
+        let op = if f.is_state_formula() {
+            Op::State(Arc::new(f.clone()))
+        } else {
+            self.lower(f)
+        };
+        self.push(op, Some(f.clone()))
+    }
+
+    fn lower(&mut self, f: &Formula) -> Op {
+        use Formula::*;
+        match f {
+            Not(p) => Op::Not(self.add(p)),
+            And(..) => {
+                let mut parts = Vec::new();
+                flatten(f, &|g| matches!(g, And(..)), &mut parts);
+                Op::And(parts.iter().map(|g| self.add(g)).collect())
+            }
+            Or(..) => {
+                let mut parts = Vec::new();
+                flatten(f, &|g| matches!(g, Or(..)), &mut parts);
+                Op::Or(parts.iter().map(|g| self.add(g)).collect())
+            }
+            Implies(p, q) => Op::Implies(self.add(p), self.add(q)),
+            Iff(p, q) => Op::Iff(self.add(p), self.add(q)),
+            Next(p) => Op::Next(self.add(p)),
+            Prev(p) => Op::Delay { k: 1, fill: f64::INFINITY, child: self.add(p) },
+            Always(i, p) => Op::Future { agg: Agg::Min, lo: i.lo, hi: i.hi, child: self.add(p) },
+            Eventually(i, p) => Op::Future { agg: Agg::Max, lo: i.lo, hi: i.hi, child: self.add(p) },
+            Until(i, p, q) => Op::Until { lo: i.lo, hi: i.hi, p: self.add(p), q: self.add(q) },
+            Unless(i, p, q) => {
+                // p W[a,b] q = G[0,b] p or p U[a,b] q
+                let always = Always(Interval { lo: 0, hi: i.hi }, p.clone());
+                let until = Until(*i, p.clone(), q.clone());
+                Op::Or(vec![self.add(&always), self.add(&until)])
+            }
+            Historically(i, p) | Once(i, p) => {
+                let agg = if matches!(f, Historically(..)) { Agg::Min } else { Agg::Max };
+                let child = self.add(p);
+                match i.hi {
+                    Some(hi) => Op::PastWindow { agg, lo: i.lo, hi, child },
+                    None => Op::PastRunning { agg, lo: clamp_steps(i.lo), child },
+                }
+            }
+            Since(i, p, q) => match (i.lo, i.hi) {
+                (lo, Some(hi)) => Op::SinceWindow { lo, hi, p: self.add(p), q: self.add(q) },
+                (0, None) => Op::SinceRunning { p: self.add(p), q: self.add(q) },
+                (lo, None) => {
+                    // p S[a,inf) q = H[0,a-1] p and (p S q) delayed by a.
+                    let recent = Historically(Interval { lo: 0, hi: Some(lo - 1) }, p.clone());
+                    let recent = self.add(&recent);
+                    let since = self.add(&Since(Interval::UNBOUNDED, p.clone(), q.clone()));
+                    let delayed = self.push(
+                        Op::Delay { k: clamp_steps(lo), fill: f64::NEG_INFINITY, child: since },
+                        None,
+                    );
+                    Op::And(vec![recent, delayed])
+                }
+            },
+            True | False | Cmp(..) | In(_) => unreachable!("state formulas are handled by add"),
+        }
+    }
+
+    fn push(&mut self, op: Op, formula: Option<Formula>) -> NodeId {
+        let horizon = self.horizon_of(&op);
+        self.nodes.push(Node {
+            op,
+            horizon,
+            retain: 0,
+            hist: Vec::new(),
+            hist_start: 0,
+            n_final: 0,
+            tail: Vec::new(),
+        });
+        self.formulas.push(formula);
+        let id = self.nodes.len() - 1;
+        self.update_retain(id);
+        id
+    }
+
+    fn horizon_of(&self, op: &Op) -> Option<usize> {
+        let h = |id: &usize| self.nodes[*id].horizon;
+        let max = |ids: &[usize]| ids.iter().try_fold(0usize, |acc, id| h(id).map(|x| acc.max(x)));
+        match op {
+            Op::State(_) => Some(0),
+            Op::Not(c) | Op::Delay { child: c, .. } | Op::PastWindow { child: c, .. } | Op::PastRunning { child: c, .. } => h(c),
+            Op::And(cs) | Op::Or(cs) => max(cs),
+            Op::Implies(a, b) | Op::Iff(a, b) | Op::SinceWindow { p: a, q: b, .. } | Op::SinceRunning { p: a, q: b } => max(&[*a, *b]),
+            Op::Next(c) => h(c).and_then(|x| x.checked_add(1)),
+            Op::Future { hi, child, .. } => h(child).zip(*hi).and_then(|(x, hi)| x.checked_add(clamp_steps(hi))),
+            Op::Until { hi, p, q, .. } => max(&[*p, *q]).zip(*hi).and_then(|(x, hi)| x.checked_add(clamp_steps(hi))),
+        }
+    }
+
+    /// Children of a new node must keep the history the node will read.
+    fn update_retain(&mut self, id: NodeId) {
+        let node = &self.nodes[id];
+        let (children, lookback): (Vec<usize>, usize) = match &node.op {
+            Op::State(_) => (vec![], 0),
+            Op::Not(c) | Op::Next(c) | Op::Future { child: c, .. } => (vec![*c], 0),
+            Op::And(cs) | Op::Or(cs) => (cs.clone(), 0),
+            Op::Implies(a, b) | Op::Iff(a, b) | Op::Until { p: a, q: b, .. } | Op::SinceRunning { p: a, q: b } => (vec![*a, *b], 0),
+            Op::Delay { k, child, .. } => (vec![*child], *k),
+            Op::PastWindow { hi, child, .. } => (vec![*child], clamp_steps(*hi)),
+            Op::PastRunning { lo, child, .. } => (vec![*child], *lo),
+            Op::SinceWindow { hi, p, q, .. } => (vec![*p, *q], clamp_steps(*hi)),
+        };
+        let own_horizon = node.horizon;
+        let recurrent = matches!(node.op, Op::PastRunning { .. } | Op::SinceRunning { .. });
+        for c in children {
+            let need = match (own_horizon, self.nodes[c].horizon) {
+                (Some(hp), Some(hc)) => (hp - hc).saturating_add(lookback).saturating_add(1),
+                _ => RETAIN_ALL,
+            };
+            self.nodes[c].retain = self.nodes[c].retain.max(need);
+        }
+        if recurrent {
+            self.nodes[id].retain = self.nodes[id].retain.max(1);
+        }
+    }
+
+    pub fn horizon(&self, id: NodeId) -> Option<usize> {
+        self.nodes[id].horizon
+    }
+
+    pub fn n_final(&self, id: NodeId) -> usize {
+        self.nodes[id].n_final
+    }
+
+    /// Value of node `id` at index `t` (final or from the last evaluation).
+    #[inline]
+    pub fn value(&self, id: NodeId, t: usize) -> f64 {
+        value_of(&self.nodes[id], t)
+    }
+
+    /// Values of `id` over the last evaluation's indices `n_final .. m`.
+    pub fn tail(&self, id: NodeId) -> &[f64] {
+        &self.nodes[id].tail
+    }
+
+    /// Evaluates every node on the committed prefix of length `committed`
+    /// extended by `extra` (row-major samples of `dim` values).
+    pub fn evaluate(&mut self, committed: usize, extra: &[f64], dim: usize, ctx: &Context) -> Result<()> {
+        let m = committed + extra.len() / dim;
+        let mut buffers = std::mem::take(&mut self.buffers);
+        let result = (0..self.nodes.len()).try_for_each(|id| self.evaluate_node(id, committed, m, extra, dim, ctx, &mut buffers));
+        self.buffers = buffers;
+        result
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate_node(
+        &mut self,
+        id: NodeId,
+        committed: usize,
+        m: usize,
+        extra: &[f64],
+        dim: usize,
+        ctx: &Context,
+        [a, b, out]: &mut [Vec<f64>; 3],
+    ) -> Result<()> {
+        let (before, rest) = self.nodes.split_at_mut(id);
+        let node = &mut rest[0];
+        let lo = node.n_final;
+        let mut tail = std::mem::take(&mut node.tail);
+        tail.clear();
+        let v = |c: usize, t: usize| value_of(&before[c], t);
+        match &node.op {
+            Op::State(f) => {
+                debug_assert!(lo >= committed, "state nodes are final up to the committed prefix");
+                for t in lo..m {
+                    let sample = &extra[(t - committed) * dim..(t - committed + 1) * dim];
+                    tail.push(eval_state(f, sample, ctx)?);
+                }
+            }
+            Op::Not(c) => tail.extend((lo..m).map(|t| -v(*c, t))),
+            Op::And(cs) => tail.extend((lo..m).map(|t| cs.iter().fold(f64::INFINITY, |acc, c| acc.min(v(*c, t))))),
+            Op::Or(cs) => tail.extend((lo..m).map(|t| cs.iter().fold(f64::NEG_INFINITY, |acc, c| acc.max(v(*c, t))))),
+            Op::Implies(p, q) => tail.extend((lo..m).map(|t| (-v(*p, t)).max(v(*q, t)))),
+            Op::Iff(p, q) => tail.extend((lo..m).map(|t| iff(v(*p, t), v(*q, t)))),
+            Op::Next(c) => tail.extend((lo..m).map(|t| if t + 1 < m { v(*c, t + 1) } else { f64::INFINITY })),
+            Op::Delay { k, fill, child } => tail.extend((lo..m).map(|t| if t >= *k { v(*child, t - k) } else { *fill })),
+            Op::Future { agg, lo: a_lo, hi, child } => {
+                gather(&before[*child], lo, m, a);
+                kernels::future_window(a, *a_lo, *hi, *agg, out);
+                tail.extend_from_slice(out);
+            }
+            Op::PastWindow { agg, lo: a_lo, hi, child } => {
+                let start = lo.saturating_sub(clamp_steps(*hi));
+                gather(&before[*child], start, m, a);
+                kernels::past_window(a, *a_lo, Some(*hi), *agg, out);
+                tail.extend_from_slice(&out[lo - start..]);
+            }
+            Op::PastRunning { agg, lo: delay, child } => {
+                let mut prev = if lo > 0 { value_of(node, lo - 1) } else { agg.identity() };
+                for t in lo..m {
+                    prev = if t >= *delay { agg.combine(prev, v(*child, t - delay)) } else { agg.identity() };
+                    tail.push(prev);
+                }
+            }
+            Op::Until { lo: u_lo, hi, p, q } => {
+                gather(&before[*p], lo, m, a);
+                gather(&before[*q], lo, m, b);
+                kernels::until(a, b, *u_lo, *hi, out);
+                tail.extend_from_slice(out);
+            }
+            Op::SinceWindow { lo: s_lo, hi, p, q } => {
+                let start = lo.saturating_sub(clamp_steps(*hi));
+                gather(&before[*p], start, m, a);
+                gather(&before[*q], start, m, b);
+                kernels::since(a, b, *s_lo, Some(*hi), out);
+                tail.extend_from_slice(&out[lo - start..]);
+            }
+            Op::SinceRunning { p, q } => {
+                let mut prev = if lo > 0 { value_of(node, lo - 1) } else { f64::NEG_INFINITY };
+                for t in lo..m {
+                    prev = v(*q, t).max(v(*p, t).min(prev));
+                    tail.push(prev);
+                }
+            }
+        }
+        node.tail = tail;
+        Ok(())
+    }
+
+    /// Makes the last evaluation (on `m` samples) the committed prefix: the
+    /// values that can no longer change move from each tail into its history.
+    pub fn commit(&mut self, m: usize) {
+        for node in &mut self.nodes {
+            let Some(h) = node.horizon else { continue };
+            let new_final = m.saturating_sub(h).max(node.n_final);
+            let moved = new_final - node.n_final;
+            node.hist.extend_from_slice(&node.tail[..moved]);
+            node.tail.drain(..moved);
+            node.n_final = new_final;
+            // Drop history nobody reads, in batches so the cost is amortised.
+            if node.retain != RETAIN_ALL && node.hist.len() > 2 * node.retain + 64 {
+                let drop = node.hist.len() - node.retain;
+                node.hist.drain(..drop);
+                node.hist_start += drop;
+            }
+        }
+    }
+
+    /// Forgets every sample (the compiled structure stays).
+    pub fn reset(&mut self) {
+        for node in &mut self.nodes {
+            node.hist.clear();
+            node.hist_start = 0;
+            node.n_final = 0;
+            node.tail.clear();
+        }
+    }
+}
+
+impl Default for Graph {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+#[inline]
+fn value_of(node: &Node, t: usize) -> f64 {
+    if t < node.n_final {
+        node.hist[t - node.hist_start]
+    } else {
+        node.tail[t - node.n_final]
+    }
+}
+
+fn gather(node: &Node, start: usize, end: usize, into: &mut Vec<f64>) {
+    into.clear();
+    into.extend((start..end).map(|t| value_of(node, t)));
+}
+
+fn flatten<'f>(f: &'f Formula, same: &dyn Fn(&Formula) -> bool, out: &mut Vec<&'f Formula>) {
+    if same(f) {
+        for c in f.children() {
+            flatten(c, same, out);
+        }
+    } else {
+        out.push(f);
+    }
+}
+
+/// Interval bounds beyond any trace a machine can hold behave as infinite;
+/// clamping keeps index arithmetic from overflowing.
+fn clamp_steps(steps: u64) -> usize {
+    steps.min(1 << 40) as usize
+}

@@ -1,0 +1,294 @@
+//! Streaming window algorithms over one robustness signal, each linear in the
+//! signal's length and independent of the window's width.
+//!
+//! Every kernel reads its input slices as a whole finite trace (index 0 is the
+//! trace's start, the last index its end) and writes one value per index.
+//! Windows are clipped at both ends; a window left empty gives the identity of
+//! its aggregate (+inf for min, -inf for max), as in rtamt.
+//! Only `min`, `max` and negation touch the values, so the results are the
+//! very floats of the inputs, whatever the order of evaluation.
+
+use std::collections::VecDeque;
+
+/// The aggregate of a window: `Min` for G/H, `Max` for F/O.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Agg {
+    Min,
+    Max,
+}
+
+impl Agg {
+    #[inline]
+    pub fn identity(self) -> f64 {
+        match self {
+            Agg::Min => f64::INFINITY,
+            Agg::Max => f64::NEG_INFINITY,
+        }
+    }
+
+    #[inline]
+    pub fn combine(self, a: f64, b: f64) -> f64 {
+        match self {
+            Agg::Min => a.min(b),
+            Agg::Max => a.max(b),
+        }
+    }
+
+    /// `a` is at least as good as `b` for this aggregate (so `b` can never
+    /// be the answer of a window that also holds `a` and outlives `b`).
+    #[inline]
+    fn dominates(self, a: f64, b: f64) -> bool {
+        match self {
+            Agg::Min => a <= b,
+            Agg::Max => a >= b,
+        }
+    }
+}
+
+/// Sliding-window aggregate (Lemire's monotone deque) over windows that move
+/// by one index per output.
+struct Window {
+    agg: Agg,
+    deque: VecDeque<(usize, f64)>,
+}
+
+impl Window {
+    fn new(agg: Agg) -> Self {
+        Window { agg, deque: VecDeque::new() }
+    }
+
+    fn push(&mut self, index: usize, value: f64) {
+        while let Some(&(_, back)) = self.deque.back() {
+            if self.agg.dominates(value, back) {
+                self.deque.pop_back();
+            } else {
+                break;
+            }
+        }
+        self.deque.push_back((index, value));
+    }
+
+    /// Drops the entries for which `expired(index)` holds, oldest first.
+    fn expire(&mut self, expired: impl Fn(usize) -> bool) {
+        while let Some(&(i, _)) = self.deque.front() {
+            if expired(i) {
+                self.deque.pop_front();
+            } else {
+                break;
+            }
+        }
+    }
+
+    fn value(&self) -> f64 {
+        self.deque.front().map_or(self.agg.identity(), |&(_, v)| v)
+    }
+}
+
+/// `out[t] = agg c[t+lo ..= min(t+hi, n-1)]` (future operators G, F).
+pub fn future_window(c: &[f64], lo: u64, hi: Option<u64>, agg: Agg, out: &mut Vec<f64>) {
+    let n = c.len();
+    out.clear();
+    out.resize(n, agg.identity());
+    if n == 0 {
+        return;
+    }
+    let lo = lo.min(n as u64) as usize;
+    match hi {
+        None => {
+            // Suffix aggregate shifted by lo.
+            let mut acc = agg.identity();
+            for s in (0..n).rev() {
+                acc = agg.combine(acc, c[s]);
+                if s >= lo {
+                    out[s - lo] = acc;
+                }
+            }
+        }
+        Some(hi) => {
+            let width = (hi as usize).saturating_sub(lo).min(n) + 1;
+            let mut window = Window::new(agg);
+            // Window starts s = t + lo slide from n-1 down to 0.
+            for s in (0..n).rev() {
+                window.push(s, c[s]);
+                window.expire(|i| i >= s + width);
+                if s >= lo {
+                    out[s - lo] = window.value();
+                }
+            }
+        }
+    }
+}
+
+/// `out[t] = agg c[max(t-hi, 0) ..= t-lo]` (past operators H, O).
+pub fn past_window(c: &[f64], lo: u64, hi: Option<u64>, agg: Agg, out: &mut Vec<f64>) {
+    let n = c.len();
+    out.clear();
+    out.resize(n, agg.identity());
+    let lo = lo.min(n as u64) as usize;
+    match hi {
+        None => {
+            let mut acc = agg.identity();
+            for e in 0..n {
+                acc = agg.combine(acc, c[e]);
+                if e + lo < n {
+                    out[e + lo] = acc;
+                }
+            }
+        }
+        Some(hi) => {
+            let width = (hi as usize).saturating_sub(lo).min(n) + 1;
+            let mut window = Window::new(agg);
+            // Window ends e = t - lo slide from 0 up to n-1.
+            for e in 0..n {
+                window.push(e, c[e]);
+                window.expire(|i| i + width <= e);
+                if e + lo < n {
+                    out[e + lo] = window.value();
+                }
+            }
+        }
+    }
+}
+
+/// A max-deque whose entries can all be capped by a value (`v = min(v, cap)`),
+/// in amortised O(1): the entries at or above the cap collapse into the
+/// longest-lived of them. Bounded until and since are built on it.
+struct CappedMax {
+    /// Oldest (first to expire) at the front; values strictly decreasing.
+    deque: VecDeque<(usize, f64)>,
+}
+
+impl CappedMax {
+    fn new() -> Self {
+        CappedMax { deque: VecDeque::new() }
+    }
+
+    fn cap(&mut self, cap: f64) {
+        let mut survivor = None;
+        while let Some(&(i, v)) = self.deque.front() {
+            if v >= cap {
+                survivor = Some(i);
+                self.deque.pop_front();
+            } else {
+                break;
+            }
+        }
+        if let Some(i) = survivor {
+            self.deque.push_front((i, cap));
+        }
+    }
+
+    fn push(&mut self, index: usize, value: f64) {
+        while let Some(&(_, back)) = self.deque.back() {
+            if back <= value {
+                self.deque.pop_back();
+            } else {
+                break;
+            }
+        }
+        self.deque.push_back((index, value));
+    }
+
+    fn expire(&mut self, expired: impl Fn(usize) -> bool) {
+        while let Some(&(i, _)) = self.deque.front() {
+            if expired(i) {
+                self.deque.pop_front();
+            } else {
+                break;
+            }
+        }
+    }
+
+    fn value(&self) -> f64 {
+        self.deque.front().map_or(f64::NEG_INFINITY, |&(_, v)| v)
+    }
+}
+
+/// `p U[lo,hi] q`: `out[t] = max over t' in [t+lo, min(t+hi, n-1)] of
+/// min(q[t'], min p[t .. t'))`, -inf when the window is empty.
+///
+/// With `lo > 0` the value is `min(G[0,lo-1] p, (p U[0,hi-lo] q) shifted by
+/// lo)`, since every t' of the window sees p on `[t, t+lo)`.
+pub fn until(p: &[f64], q: &[f64], lo: u64, hi: Option<u64>, out: &mut Vec<f64>) {
+    let n = p.len();
+    debug_assert_eq!(n, q.len());
+    out.clear();
+    out.resize(n, f64::NEG_INFINITY);
+    if n == 0 {
+        return;
+    }
+    // u[s] = p U[0, hi-lo] q at s.
+    let mut u = vec![f64::NEG_INFINITY; n];
+    match hi.map(|h| h - lo) {
+        None => {
+            let mut next = f64::NEG_INFINITY;
+            for s in (0..n).rev() {
+                next = q[s].max(p[s].min(next));
+                u[s] = next;
+            }
+        }
+        Some(width) => {
+            let width = width.min(n as u64) as usize;
+            let mut window = CappedMax::new();
+            for s in (0..n).rev() {
+                window.cap(p[s]);
+                window.push(s, q[s]);
+                window.expire(|i| i > s + width);
+                u[s] = window.value();
+            }
+        }
+    }
+    if lo == 0 {
+        out.copy_from_slice(&u);
+        return;
+    }
+    let lo = lo.min(n as u64) as usize;
+    let mut prefix_p = Vec::new();
+    future_window(p, 0, Some(lo as u64 - 1), Agg::Min, &mut prefix_p);
+    for t in 0..n.saturating_sub(lo) {
+        out[t] = prefix_p[t].min(u[t + lo]);
+    }
+}
+
+/// `p S[lo,hi] q`: `out[t] = max over t' in [max(t-hi, 0), t-lo] of
+/// min(q[t'], min p(t', t])`, -inf when the window is empty (the mirror of
+/// `until`).
+pub fn since(p: &[f64], q: &[f64], lo: u64, hi: Option<u64>, out: &mut Vec<f64>) {
+    let n = p.len();
+    debug_assert_eq!(n, q.len());
+    out.clear();
+    out.resize(n, f64::NEG_INFINITY);
+    if n == 0 {
+        return;
+    }
+    let mut s0 = vec![f64::NEG_INFINITY; n];
+    match hi.map(|h| h - lo) {
+        None => {
+            let mut prev = f64::NEG_INFINITY;
+            for s in 0..n {
+                prev = q[s].max(p[s].min(prev));
+                s0[s] = prev;
+            }
+        }
+        Some(width) => {
+            let width = width.min(n as u64) as usize;
+            let mut window = CappedMax::new();
+            for s in 0..n {
+                window.cap(p[s]);
+                window.push(s, q[s]);
+                window.expire(|i| i + width < s);
+                s0[s] = window.value();
+            }
+        }
+    }
+    if lo == 0 {
+        out.copy_from_slice(&s0);
+        return;
+    }
+    let lo = lo.min(n as u64) as usize;
+    let mut recent_p = Vec::new();
+    past_window(p, 0, Some(lo as u64 - 1), Agg::Min, &mut recent_p);
+    for t in lo..n {
+        out[t] = recent_p[t].min(s0[t - lo]);
+    }
+}

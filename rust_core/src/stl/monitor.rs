@@ -1,0 +1,376 @@
+//! The online monitor: the robustness at time 0 of the trace so far, updated
+//! one sample at a time, and `peek` at the robustness of the trace extended by
+//! candidate next states without changing anything.
+//!
+//! A spec is robustness *at time 0*, so the monitor only needs the signals of
+//! the sub-formulas under the top-level temporal operators. It compiles the
+//! formula into an [`Anchor`] tree over the evaluation graph:
+//!
+//! * boolean operators at the top stay booleans of anchors;
+//! * `G`, `F`, `U`, `W` at the top over sub-formulas of bounded horizon
+//!   (state formulas, past-time formulas, bounded windows) keep a running
+//!   aggregate of their children's final values plus the provisional tail:
+//!   O(1) per step plus the horizon;
+//! * `G` over a disjunction of a past-time part `L` and an unbounded `G B`
+//!   is rewritten with `G (L or G B) = G (B or H L)` (and its dual for `F`),
+//!   until only past-time formulas remain. This is exact: it only regroups
+//!   `min` and `max`, which never round. It covers nested safety specs such
+//!   as no_return, `G (R0 -> G (not R0 -> G not R0))`;
+//! * anything else is evaluated at index 0 of its full signal: exact, with a
+//!   per-step cost linear in the trace length.
+//!
+//! [`Monitor::is_incremental`] says which case a spec is in.
+
+use std::sync::Arc;
+
+use super::ast::{Formula, Interval};
+use super::graph::{Graph, NodeId};
+use super::kernels::Agg;
+use super::spec::Spec;
+use super::state::iff;
+use crate::error::{Error, Result};
+
+#[derive(Debug, Clone)]
+enum Anchor {
+    Not(Box<Anchor>),
+    And(Vec<Anchor>),
+    Or(Vec<Anchor>),
+    Implies(Box<Anchor>, Box<Anchor>),
+    Iff(Box<Anchor>, Box<Anchor>),
+    /// A node's value at index 0, cached once final.
+    AtStart { node: NodeId, first: Option<f64> },
+    /// `G[lo,hi]` / `F[lo,hi]` at 0: `acc` folds the final child values of
+    /// indices below `consumed`.
+    Window { agg: Agg, lo: usize, hi: usize, node: NodeId, acc: f64, consumed: usize },
+    /// `p U[lo,hi] q` at 0: `p_min` is min p over `[0, consumed)`, `best` the
+    /// max over final t' of min(q(t'), min p[0, t')).
+    Until { lo: usize, hi: usize, p: NodeId, q: NodeId, p_min: f64, best: f64, consumed: usize },
+}
+
+fn clamp(steps: Option<u64>) -> usize {
+    steps.map_or(usize::MAX, |s| s.min(1 << 40) as usize)
+}
+
+fn compile(f: &Formula, graph: &mut Graph) -> Anchor {
+    use Formula::*;
+    match f {
+        Not(p) => Anchor::Not(Box::new(compile(p, graph))),
+        And(p, q) => Anchor::And(vec![compile(p, graph), compile(q, graph)]),
+        Or(p, q) => Anchor::Or(vec![compile(p, graph), compile(q, graph)]),
+        Implies(p, q) => Anchor::Implies(Box::new(compile(p, graph)), Box::new(compile(q, graph))),
+        Iff(p, q) => Anchor::Iff(Box::new(compile(p, graph)), Box::new(compile(q, graph))),
+        Always(i, p) | Eventually(i, p) => {
+            let agg = if matches!(f, Always(..)) { Agg::Min } else { Agg::Max };
+            if p.future_horizon().is_some() {
+                return window(agg, i, graph.add(p));
+            }
+            if i.is_unbounded() && i.lo == 0 {
+                if let Some(anchor) = pastify(agg, p, graph) {
+                    return anchor;
+                }
+            }
+            at_start(f, graph)
+        }
+        Until(i, p, q) if p.future_horizon().is_some() && q.future_horizon().is_some() => Anchor::Until {
+            lo: i.lo.min(1 << 40) as usize,
+            hi: clamp(i.hi),
+            p: graph.add(p),
+            q: graph.add(q),
+            p_min: f64::INFINITY,
+            best: f64::NEG_INFINITY,
+            consumed: 0,
+        },
+        Unless(i, p, q) => {
+            let always = Always(Interval { lo: 0, hi: i.hi }, p.clone());
+            let until = Until(*i, p.clone(), q.clone());
+            Anchor::Or(vec![compile(&always, graph), compile(&until, graph)])
+        }
+        _ => at_start(f, graph),
+    }
+}
+
+fn at_start(f: &Formula, graph: &mut Graph) -> Anchor {
+    Anchor::AtStart { node: graph.add(f), first: None }
+}
+
+fn window(agg: Agg, i: &Interval, node: NodeId) -> Anchor {
+    Anchor::Window {
+        agg,
+        lo: i.lo.min(1 << 40) as usize,
+        hi: clamp(i.hi),
+        node,
+        acc: agg.identity(),
+        consumed: 0,
+    }
+}
+
+/// Rewrites `G body` (`agg = Min`) or `F body` (`Max`) over `[0, inf)` whose
+/// body has an unbounded horizon into anchors over past-time formulas.
+fn pastify(agg: Agg, body: &Formula, graph: &mut Graph) -> Option<Anchor> {
+    use Formula::*;
+    let wrap = |g: Formula| match agg {
+        Agg::Min => Always(Interval::UNBOUNDED, Arc::new(g)),
+        Agg::Max => Eventually(Interval::UNBOUNDED, Arc::new(g)),
+    };
+    // G distributes over and, F over or.
+    match (agg, body) {
+        (Agg::Min, And(p, q)) | (Agg::Max, Or(p, q)) => {
+            let parts = vec![compile(&wrap((**p).clone()), graph), compile(&wrap((**q).clone()), graph)];
+            return Some(match agg {
+                Agg::Min => Anchor::And(parts),
+                Agg::Max => Anchor::Or(parts),
+            });
+        }
+        _ => {}
+    }
+    // Split the body into the operands of or (for G) / and (for F).
+    let mut parts = Vec::new();
+    split(agg, body, &mut parts);
+    let (past, rest): (Vec<Formula>, Vec<Formula>) = parts.into_iter().partition(|g| g.is_past_time());
+    let [inner] = rest.as_slice() else { return None };
+    let inner_body = match (agg, inner) {
+        (Agg::Min, Always(i, b)) | (Agg::Max, Eventually(i, b)) if *i == Interval::UNBOUNDED => (**b).clone(),
+        _ => return None,
+    };
+    if past.is_empty() {
+        // G G b = G b and F F b = F b at time 0.
+        return Some(compile(&wrap(inner_body), graph));
+    }
+    let join = |items: Vec<Formula>| {
+        items
+            .into_iter()
+            .reduce(|a, b| match agg {
+                Agg::Min => Or(Arc::new(a), Arc::new(b)),
+                Agg::Max => And(Arc::new(a), Arc::new(b)),
+            })
+            .expect("non-empty")
+    };
+    // G (L or G B) = G (B or H L);  F (P and F B) = F (B and O P).
+    let memory = match agg {
+        Agg::Min => Historically(Interval::UNBOUNDED, Arc::new(join(past))),
+        Agg::Max => Once(Interval::UNBOUNDED, Arc::new(join(past))),
+    };
+    let new_body = match agg {
+        Agg::Min => Or(Arc::new(inner_body), Arc::new(memory)),
+        Agg::Max => And(Arc::new(inner_body), Arc::new(memory)),
+    };
+    Some(compile(&wrap(new_body), graph))
+}
+
+/// Operands of the top-level `or` (`Min`, with `p -> q` read as `not p or q`)
+/// or `and` (`Max`).
+fn split(agg: Agg, f: &Formula, out: &mut Vec<Formula>) {
+    use Formula::*;
+    match (agg, f) {
+        (Agg::Min, Or(p, q)) | (Agg::Max, And(p, q)) => {
+            split(agg, p, out);
+            split(agg, q, out);
+        }
+        (Agg::Min, Implies(p, q)) => {
+            out.push(Not(p.clone()));
+            split(agg, q, out);
+        }
+        _ => out.push(f.clone()),
+    }
+}
+
+impl Anchor {
+    /// Robustness at 0 of the last evaluation, on `m` samples.
+    fn value(&self, graph: &Graph, m: usize) -> f64 {
+        match self {
+            Anchor::Not(a) => -a.value(graph, m),
+            Anchor::And(parts) => parts.iter().fold(f64::INFINITY, |acc, a| acc.min(a.value(graph, m))),
+            Anchor::Or(parts) => parts.iter().fold(f64::NEG_INFINITY, |acc, a| acc.max(a.value(graph, m))),
+            Anchor::Implies(p, q) => (-p.value(graph, m)).max(q.value(graph, m)),
+            Anchor::Iff(p, q) => iff(p.value(graph, m), q.value(graph, m)),
+            Anchor::AtStart { node, first } => first.unwrap_or_else(|| graph.value(*node, 0)),
+            Anchor::Window { agg, lo, hi, node, acc, consumed } => {
+                let end = m.min(hi.saturating_add(1));
+                ((*consumed).max(*lo)..end).fold(*acc, |acc, t| agg.combine(acc, graph.value(*node, t)))
+            }
+            Anchor::Until { lo, hi, p, q, p_min, best, consumed } => {
+                let (mut p_min, mut best) = (*p_min, *best);
+                let end = m.min(hi.saturating_add(1));
+                for t in *consumed..end {
+                    if t >= *lo {
+                        best = best.max(graph.value(*q, t).min(p_min));
+                    }
+                    p_min = p_min.min(graph.value(*p, t));
+                }
+                best
+            }
+        }
+    }
+
+    /// Folds the children's newly final values into the running state
+    /// (after `graph.commit`).
+    fn commit(&mut self, graph: &Graph) {
+        match self {
+            Anchor::Not(a) => a.commit(graph),
+            Anchor::And(parts) | Anchor::Or(parts) => parts.iter_mut().for_each(|a| a.commit(graph)),
+            Anchor::Implies(p, q) | Anchor::Iff(p, q) => {
+                p.commit(graph);
+                q.commit(graph);
+            }
+            Anchor::AtStart { node, first } => {
+                if first.is_none() && graph.n_final(*node) > 0 {
+                    *first = Some(graph.value(*node, 0));
+                }
+            }
+            Anchor::Window { agg, lo, hi, node, acc, consumed } => {
+                let final_end = graph.n_final(*node);
+                let end = final_end.min(hi.saturating_add(1));
+                for t in (*consumed).max(*lo)..end {
+                    *acc = agg.combine(*acc, graph.value(*node, t));
+                }
+                *consumed = (*consumed).max(final_end);
+            }
+            Anchor::Until { lo, hi, p, q, p_min, best, consumed } => {
+                let final_end = graph.n_final(*p).min(graph.n_final(*q));
+                let end = final_end.min(hi.saturating_add(1));
+                for t in *consumed..end {
+                    if t >= *lo {
+                        *best = best.max(graph.value(*q, t).min(*p_min));
+                    }
+                    *p_min = p_min.min(graph.value(*p, t));
+                }
+                *consumed = (*consumed).max(end);
+            }
+        }
+    }
+
+    fn reset(&mut self) {
+        match self {
+            Anchor::Not(a) => a.reset(),
+            Anchor::And(parts) | Anchor::Or(parts) => parts.iter_mut().for_each(Anchor::reset),
+            Anchor::Implies(p, q) | Anchor::Iff(p, q) => {
+                p.reset();
+                q.reset();
+            }
+            Anchor::AtStart { first, .. } => *first = None,
+            Anchor::Window { agg, acc, consumed, .. } => {
+                *acc = agg.identity();
+                *consumed = 0;
+            }
+            Anchor::Until { p_min, best, consumed, .. } => {
+                *p_min = f64::INFINITY;
+                *best = f64::NEG_INFINITY;
+                *consumed = 0;
+            }
+        }
+    }
+
+    fn nodes(&self, out: &mut Vec<NodeId>) {
+        match self {
+            Anchor::Not(a) => a.nodes(out),
+            Anchor::And(parts) | Anchor::Or(parts) => parts.iter().for_each(|a| a.nodes(out)),
+            Anchor::Implies(p, q) | Anchor::Iff(p, q) => {
+                p.nodes(out);
+                q.nodes(out);
+            }
+            Anchor::AtStart { node, .. } | Anchor::Window { node, .. } => out.push(*node),
+            Anchor::Until { p, q, .. } => out.extend([*p, *q]),
+        }
+    }
+}
+
+/// Online robustness of a spec over a growing trace.
+///
+/// `robustness()` after `k` pushes equals the offline robustness of those `k`
+/// samples; `peek` equals the offline robustness of the prefix extended by
+/// each candidate.
+#[derive(Debug, Clone)]
+pub struct Monitor {
+    spec: Arc<Spec>,
+    graph: Graph,
+    anchor: Anchor,
+    len: usize,
+    current: Option<f64>,
+}
+
+impl Monitor {
+    pub fn new(spec: Arc<Spec>) -> Monitor {
+        let mut graph = Graph::new();
+        let anchor = compile(spec.formula(), &mut graph);
+        Monitor { spec, graph, anchor, len: 0, current: None }
+    }
+
+    pub fn spec(&self) -> &Arc<Spec> {
+        &self.spec
+    }
+
+    /// Number of samples pushed.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Length of one state vector.
+    pub fn dim(&self) -> usize {
+        self.spec.dim()
+    }
+
+    /// Whether push and peek cost O(1) in the trace length (plus the spec's
+    /// windows), rather than a re-evaluation of the whole trace.
+    pub fn is_incremental(&self) -> bool {
+        let mut nodes = Vec::new();
+        self.anchor.nodes(&mut nodes);
+        nodes.iter().all(|&n| self.graph.horizon(n).is_some())
+    }
+
+    /// Appends one state and returns the robustness of the new prefix.
+    pub fn push(&mut self, state: &[f64]) -> Result<f64> {
+        self.spec.check_states(state, 1, "state")?;
+        self.graph.evaluate(self.len, state, self.dim(), self.spec.context())?;
+        let m = self.len + 1;
+        let value = self.anchor.value(&self.graph, m);
+        self.graph.commit(m);
+        self.anchor.commit(&self.graph);
+        self.len = m;
+        self.current = Some(value);
+        Ok(value)
+    }
+
+    /// Robustness of the prefix pushed so far.
+    pub fn robustness(&self) -> Result<f64> {
+        self.current.ok_or_else(|| {
+            Error::EmptyTrace("the monitor has no samples yet; push a state first (or use peek)".into())
+        })
+    }
+
+    /// Robustness of the prefix extended by each candidate state, into `out`
+    /// (one value per row of `candidates`, `dim` values a row). The monitor
+    /// is unchanged.
+    pub fn peek(&mut self, candidates: &[f64], out: &mut [f64]) -> Result<()> {
+        self.peek_sequences(candidates, 1, out)
+    }
+
+    /// Robustness of the prefix extended by each of `out.len()` candidate
+    /// sequences of `horizon` states (row-major `(A, horizon, dim)`).
+    pub fn peek_sequences(&mut self, candidates: &[f64], horizon: usize, out: &mut [f64]) -> Result<()> {
+        let dim = self.dim();
+        if horizon == 0 {
+            return Err(Error::InvalidArgument("a candidate sequence needs at least one state (horizon >= 1)".into()));
+        }
+        let count = out.len();
+        self.spec.check_states(candidates, count * horizon, "candidates")?;
+        let stride = horizon * dim;
+        for (a, slot) in out.iter_mut().enumerate() {
+            let seq = &candidates[a * stride..(a + 1) * stride];
+            self.graph.evaluate(self.len, seq, dim, self.spec.context())?;
+            *slot = self.anchor.value(&self.graph, self.len + horizon);
+        }
+        Ok(())
+    }
+
+    /// Forgets the trace; the compiled spec stays.
+    pub fn reset(&mut self) {
+        self.graph.reset();
+        self.anchor.reset();
+        self.len = 0;
+        self.current = None;
+    }
+}

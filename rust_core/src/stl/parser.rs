@@ -1,0 +1,459 @@
+//! Tokens to a well-scoped `Formula`.
+//!
+//! Precedence follows rtamt's STL grammar so its users read specs the same
+//! way, from tightest to loosest:
+//!
+//! 1. arithmetic: unary `-`, then `*` `/`, then `+` `-` (left-associative; the
+//!    usual convention, where rtamt reads `a - b + c` as `a - (b + c)`)
+//! 2. comparisons `<` `<=` `>` `>=` (not chained)
+//! 3. prefix operators `not` `!` `G` `F` `H` `O` `X` `Y` and their word forms:
+//!    they apply to the smallest formula that follows, so `G p and q` is
+//!    `(G p) and q`; write `G (p and q)` for the other reading
+//! 4. `U` / `until`, then `W` / `unless`, then `S` / `since`
+//! 5. `and` `&` `&&`, then `or` `|` `||`, then `->` `implies`, then `<->` `iff`
+//!
+//! Every binary operator is left-associative (`a -> b -> c` is
+//! `(a -> b) -> c`, as in rtamt).
+
+use std::sync::Arc;
+
+use super::ast::{BinOp, CmpOp, Expr, Formula, Interval};
+use super::lexer::{locate, syntax_error, tokenize, Tok, Token};
+use crate::error::{Error, Result};
+use crate::geometry::Regions;
+
+/// The names a spec may use.
+#[derive(Debug, Clone, Copy)]
+pub struct Scope<'a> {
+    pub variables: &'a [String],
+    pub regions: &'a Regions,
+}
+
+/// Parses `text` into a formula whose names are resolved in `scope`.
+pub fn parse(text: &str, scope: Scope<'_>) -> Result<Formula> {
+    let tokens = tokenize(text)?;
+    let mut parser = Parser { text, tokens, pos: 0, scope, depth: 0 };
+    if parser.peek() == &Tok::Eof {
+        return Err(syntax_error(text, 0, "the spec is empty; write a formula such as `G (x > 0)`"));
+    }
+    let formula = parser.formula(0)?;
+    if parser.peek() != &Tok::Eof {
+        let tok = parser.peek().clone();
+        return Err(parser.error_here(format!(
+            "unexpected {} after a complete formula; a binary operator (and, or, ->, U, ...) or the end was expected",
+            tok.describe()
+        )));
+    }
+    Ok(formula)
+}
+
+/// Deep nesting is refused rather than overflowing the stack.
+const MAX_DEPTH: usize = 200;
+
+struct Parser<'a> {
+    text: &'a str,
+    tokens: Vec<Token>,
+    pos: usize,
+    scope: Scope<'a>,
+    depth: usize,
+}
+
+fn binary_power(tok: &Tok) -> Option<u8> {
+    Some(match tok {
+        Tok::Until => 12,
+        Tok::Unless => 11,
+        Tok::Since => 10,
+        Tok::And => 9,
+        Tok::Or => 8,
+        Tok::Implies => 7,
+        Tok::Iff => 6,
+        _ => return None,
+    })
+}
+
+impl<'a> Parser<'a> {
+    fn peek(&self) -> &Tok {
+        &self.tokens[self.pos].tok
+    }
+
+    fn peek_at(&self, offset: usize) -> &Tok {
+        let i = (self.pos + offset).min(self.tokens.len() - 1);
+        &self.tokens[i].tok
+    }
+
+    fn bump(&mut self) -> Token {
+        let token = self.tokens[self.pos].clone();
+        if self.pos < self.tokens.len() - 1 {
+            self.pos += 1;
+        }
+        token
+    }
+
+    fn error_here(&self, message: String) -> Error {
+        syntax_error(self.text, self.tokens[self.pos].start, message)
+    }
+
+    fn expect(&mut self, want: Tok, context: &str) -> Result<Token> {
+        if *self.peek() == want {
+            Ok(self.bump())
+        } else {
+            let found = self.peek().describe();
+            Err(self.error_here(format!("expected {} {context}, found {found}", Tok::describe(&want))))
+        }
+    }
+
+    fn enter(&mut self) -> Result<()> {
+        self.depth += 1;
+        if self.depth > MAX_DEPTH {
+            return Err(self.error_here(format!("the spec nests deeper than {MAX_DEPTH} levels")));
+        }
+        Ok(())
+    }
+
+    fn formula(&mut self, min_power: u8) -> Result<Formula> {
+        self.enter()?;
+        let mut left = self.unary()?;
+        while let Some(power) = binary_power(self.peek()) {
+            if power < min_power {
+                break;
+            }
+            let op = self.bump().tok;
+            let interval = match op {
+                Tok::Until | Tok::Unless | Tok::Since => self.optional_interval()?,
+                _ => Interval::UNBOUNDED,
+            };
+            let right = Arc::new(self.formula(power + 1)?);
+            let l = Arc::new(left);
+            left = match op {
+                Tok::Until => Formula::Until(interval, l, right),
+                Tok::Unless => Formula::Unless(interval, l, right),
+                Tok::Since => Formula::Since(interval, l, right),
+                Tok::And => Formula::And(l, right),
+                Tok::Or => Formula::Or(l, right),
+                Tok::Implies => Formula::Implies(l, right),
+                Tok::Iff => Formula::Iff(l, right),
+                _ => unreachable!("binary_power admits only binary operators"),
+            };
+        }
+        self.depth -= 1;
+        Ok(left)
+    }
+
+    fn unary(&mut self) -> Result<Formula> {
+        self.enter()?;
+        let result = match self.peek().clone() {
+            Tok::Not | Tok::Next | Tok::Prev => {
+                let op = self.bump().tok;
+                let operand = Arc::new(self.unary()?);
+                match op {
+                    Tok::Not => Formula::Not(operand),
+                    Tok::Next => Formula::Next(operand),
+                    _ => Formula::Prev(operand),
+                }
+            }
+            Tok::Always | Tok::Eventually | Tok::Historically | Tok::Once => {
+                let op = self.bump().tok;
+                let interval = self.optional_interval()?;
+                let operand = Arc::new(self.unary()?);
+                match op {
+                    Tok::Always => Formula::Always(interval, operand),
+                    Tok::Eventually => Formula::Eventually(interval, operand),
+                    Tok::Historically => Formula::Historically(interval, operand),
+                    _ => Formula::Once(interval, operand),
+                }
+            }
+            _ => self.primary()?,
+        };
+        self.depth -= 1;
+        Ok(result)
+    }
+
+    fn primary(&mut self) -> Result<Formula> {
+        match self.peek().clone() {
+            Tok::True => {
+                self.bump();
+                Ok(Formula::True)
+            }
+            Tok::False => {
+                self.bump();
+                Ok(Formula::False)
+            }
+            Tok::Ident(name) if name == "in" && *self.peek_at(1) == Tok::LParen => {
+                self.bump();
+                self.bump();
+                let region = self.region_name()?;
+                self.expect(Tok::RParen, "to close `in(`")?;
+                Ok(Formula::In(region))
+            }
+            Tok::LParen if !self.paren_opens_expression() => {
+                self.bump();
+                let inner = self.formula(0)?;
+                self.expect(Tok::RParen, "to close the parenthesis")?;
+                Ok(inner)
+            }
+            Tok::LParen | Tok::Ident(_) | Tok::Number(_) | Tok::Minus => self.comparison(),
+            other => Err(self.error_here(format!(
+                "expected a formula (a comparison such as `x > 1`, `in(R)`, `true`, `not ...`, `G ...`, or a parenthesis), found {}",
+                other.describe()
+            ))),
+        }
+    }
+
+    /// `(` starts an arithmetic term, not a sub-formula, when the token after
+    /// its matching `)` continues a term or a comparison.
+    fn paren_opens_expression(&self) -> bool {
+        let mut depth = 0usize;
+        let mut i = self.pos;
+        while i < self.tokens.len() {
+            match self.tokens[i].tok {
+                Tok::LParen => depth += 1,
+                Tok::RParen => {
+                    depth -= 1;
+                    if depth == 0 {
+                        let next = &self.tokens[(i + 1).min(self.tokens.len() - 1)].tok;
+                        return matches!(
+                            next,
+                            Tok::Plus | Tok::Minus | Tok::Star | Tok::Slash | Tok::Lt | Tok::Le | Tok::Gt | Tok::Ge
+                        );
+                    }
+                }
+                Tok::Eof => return false,
+                _ => {}
+            }
+            i += 1;
+        }
+        false
+    }
+
+    fn comparison(&mut self) -> Result<Formula> {
+        let left = self.expr(0)?;
+        let op = match self.peek() {
+            Tok::Lt => CmpOp::Lt,
+            Tok::Le => CmpOp::Le,
+            Tok::Gt => CmpOp::Gt,
+            Tok::Ge => CmpOp::Ge,
+            other => {
+                let found = other.describe();
+                return Err(self.error_here(format!(
+                    "expected a comparison (<, <=, > or >=) after the term, found {found}; a term alone is not a formula"
+                )));
+            }
+        };
+        self.bump();
+        let right = self.expr(0)?;
+        if matches!(self.peek(), Tok::Lt | Tok::Le | Tok::Gt | Tok::Ge) {
+            return Err(self.error_here(
+                "comparisons do not chain; write `1 < x and x < 2` instead of `1 < x < 2`".to_string(),
+            ));
+        }
+        Ok(Formula::Cmp(op, left, right))
+    }
+
+    fn expr(&mut self, min_power: u8) -> Result<Expr> {
+        self.enter()?;
+        let mut left = self.expr_unary()?;
+        loop {
+            let (op, power) = match self.peek() {
+                Tok::Plus => (BinOp::Add, 1),
+                Tok::Minus => (BinOp::Sub, 1),
+                Tok::Star => (BinOp::Mul, 2),
+                Tok::Slash => (BinOp::Div, 2),
+                _ => break,
+            };
+            if power < min_power {
+                break;
+            }
+            self.bump();
+            let right = self.expr(power + 1)?;
+            left = Expr::Bin(op, Box::new(left), Box::new(right));
+        }
+        self.depth -= 1;
+        Ok(left)
+    }
+
+    fn expr_unary(&mut self) -> Result<Expr> {
+        if *self.peek() == Tok::Minus {
+            self.bump();
+            self.enter()?;
+            let operand = self.expr_unary()?;
+            self.depth -= 1;
+            // Literal folding keeps `-1.5` one constant, so printing and
+            // re-parsing give the same tree.
+            return Ok(match operand {
+                Expr::Const(c) => Expr::Const(-c),
+                other => Expr::Neg(Box::new(other)),
+            });
+        }
+        self.expr_primary()
+    }
+
+    fn expr_primary(&mut self) -> Result<Expr> {
+        let token = self.tokens[self.pos].clone();
+        match token.tok {
+            Tok::Number(v) => {
+                self.bump();
+                Ok(Expr::Const(v))
+            }
+            Tok::LParen => {
+                self.bump();
+                let inner = self.expr(0)?;
+                self.expect(Tok::RParen, "to close the parenthesis")?;
+                Ok(inner)
+            }
+            Tok::Ident(ref name) if name == "abs" && *self.peek_at(1) == Tok::LParen => {
+                self.bump();
+                self.bump();
+                let inner = self.expr(0)?;
+                self.expect(Tok::RParen, "to close `abs(`")?;
+                Ok(Expr::Abs(Box::new(inner)))
+            }
+            Tok::Ident(ref name) if name == "dist" && *self.peek_at(1) == Tok::LParen => {
+                self.bump();
+                self.bump();
+                let region = self.region_name()?;
+                self.expect(Tok::RParen, "to close `dist(`")?;
+                Ok(Expr::Dist(region))
+            }
+            Tok::Ident(ref name) if name == "in" && *self.peek_at(1) == Tok::LParen => Err(self.error_here(
+                "`in(R)` is a formula, not a number; compare its distance with `dist(R)` instead".to_string(),
+            )),
+            Tok::Ident(ref name) => match self.scope.variables.iter().position(|v| v == name) {
+                Some(index) => {
+                    self.bump();
+                    Ok(Expr::Var(index))
+                }
+                None => {
+                    let (at, excerpt) = locate(self.text, token.start);
+                    Err(Error::UnknownVariable {
+                        name: name.clone(),
+                        known: list_names(self.scope.variables, "variables=(...)"),
+                        at,
+                        excerpt,
+                    })
+                }
+            },
+            other => Err(self.error_here(format!(
+                "expected a term (a number, a variable, abs(...), dist(R) or a parenthesis), found {}",
+                other.describe()
+            ))),
+        }
+    }
+
+    fn region_name(&mut self) -> Result<usize> {
+        let token = self.tokens[self.pos].clone();
+        let Tok::Ident(name) = token.tok else {
+            let found = token.tok.describe();
+            return Err(self.error_here(format!("expected a region name, found {found}")));
+        };
+        match self.scope.regions.index_of(&name) {
+            Some(index) => {
+                self.bump();
+                Ok(index)
+            }
+            None => {
+                let (at, excerpt) = locate(self.text, token.start);
+                Err(Error::UnknownRegion {
+                    name,
+                    known: list_names(self.scope.regions.names(), "regions={...}"),
+                    at,
+                    excerpt,
+                })
+            }
+        }
+    }
+
+    fn optional_interval(&mut self) -> Result<Interval> {
+        if *self.peek() != Tok::LBracket {
+            return Ok(Interval::UNBOUNDED);
+        }
+        let open = self.bump();
+        let lo = self.step_count("the interval's lower bound")?;
+        match self.peek() {
+            Tok::Comma | Tok::Colon => {
+                self.bump();
+            }
+            other => {
+                let found = other.describe();
+                return Err(self.error_here(format!("expected `,` between the interval's bounds, found {found}")));
+            }
+        }
+        let hi = if *self.peek() == Tok::Inf {
+            self.bump();
+            match self.peek() {
+                Tok::RParen | Tok::RBracket => {
+                    self.bump();
+                }
+                other => {
+                    let found = other.describe();
+                    return Err(self.error_here(format!("expected `)` after `inf`, found {found}")));
+                }
+            }
+            None
+        } else {
+            let hi = self.step_count("the interval's upper bound")?;
+            match self.peek() {
+                Tok::RBracket => {
+                    self.bump();
+                }
+                Tok::RParen => {
+                    let (at, excerpt) = locate(self.text, self.tokens[self.pos].start);
+                    return Err(Error::Interval {
+                        message: format!(
+                            "a half-open interval `[{lo},{hi})` is ambiguous in steps; write the closed `[{lo},{}]`",
+                            hi.saturating_sub(1)
+                        ),
+                        at,
+                        excerpt,
+                    });
+                }
+                other => {
+                    let found = other.describe();
+                    return Err(self.error_here(format!("expected `]` to close the interval, found {found}")));
+                }
+            }
+            Some(hi)
+        };
+        if let Some(hi) = hi {
+            if lo > hi {
+                let (at, excerpt) = locate(self.text, open.start);
+                return Err(Error::Interval {
+                    message: format!("interval [{lo},{hi}] is inverted (lower bound above upper bound); write [{hi},{lo}]"),
+                    at,
+                    excerpt,
+                });
+            }
+        }
+        Ok(Interval { lo, hi })
+    }
+
+    fn step_count(&mut self, what: &str) -> Result<u64> {
+        let token = self.tokens[self.pos].clone();
+        match token.tok {
+            Tok::Number(v) if v >= 0.0 && v.fract() == 0.0 && v <= 1e15 => {
+                self.bump();
+                Ok(v as u64)
+            }
+            Tok::Number(v) => {
+                let (at, excerpt) = locate(self.text, token.start);
+                Err(Error::Interval {
+                    message: format!("{what} `{v}` is not a whole, non-negative number of steps (time is discrete)"),
+                    at,
+                    excerpt,
+                })
+            }
+            Tok::Minus => {
+                let (at, excerpt) = locate(self.text, token.start);
+                Err(Error::Interval { message: format!("{what} cannot be negative"), at, excerpt })
+            }
+            other => Err(self.error_here(format!("expected {what} (a whole number of steps), found {}", other.describe()))),
+        }
+    }
+}
+
+fn list_names(names: &[String], how_to_add: &str) -> String {
+    if names.is_empty() {
+        format!("none (give them with {how_to_add})")
+    } else {
+        names.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", ")
+    }
+}

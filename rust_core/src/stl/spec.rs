@@ -1,0 +1,140 @@
+//! `Spec`: parsed formula plus the names and regions it is over.
+
+use super::ast::Formula;
+use super::parser::{parse, Scope};
+use super::printer::print;
+use super::semantics;
+use super::state::Context;
+use crate::error::{Error, Result};
+use crate::geometry::Regions;
+
+/// The state variables of a spec when none are given: a planar pose.
+pub const DEFAULT_VARIABLES: [&str; 3] = ["x", "y", "theta"];
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spec {
+    formula: Formula,
+    variables: Vec<String>,
+    context: Context,
+}
+
+impl Spec {
+    /// Parses `text` over state `variables` (in state-vector order) and `regions`.
+    pub fn parse(text: &str, variables: &[String], regions: Regions) -> Result<Spec> {
+        check_variables(variables)?;
+        let formula = parse(text, Scope { variables, regions: &regions })?;
+        let position = variables
+            .iter()
+            .position(|v| v == "x")
+            .zip(variables.iter().position(|v| v == "y"));
+        if position.is_none() && uses_regions(&formula) {
+            let name = first_region(&formula).map(|i| regions.names()[i].clone()).unwrap_or_default();
+            return Err(Error::Region {
+                name,
+                message: format!(
+                    "`in(...)` and `dist(...)` need state variables named `x` and `y`; the spec's variables are {variables:?}"
+                ),
+            });
+        }
+        Ok(Spec { formula, variables: variables.to_vec(), context: Context { regions, position } })
+    }
+
+    pub fn formula(&self) -> &Formula {
+        &self.formula
+    }
+
+    pub fn variables(&self) -> &[String] {
+        &self.variables
+    }
+
+    pub fn regions(&self) -> &Regions {
+        &self.context.regions
+    }
+
+    pub fn context(&self) -> &Context {
+        &self.context
+    }
+
+    /// Length of one state vector.
+    pub fn dim(&self) -> usize {
+        self.variables.len()
+    }
+
+    /// Normalised spec text; parses back to the same formula.
+    pub fn to_text(&self) -> String {
+        print(&self.formula, &self.variables, self.context.regions.names())
+    }
+
+    /// `rho(spec, trace, t)` for every t; `trace` is row-major `(T, dim)`.
+    pub fn robustness_trace(&self, trace: &[f64]) -> Result<Vec<f64>> {
+        let rows = trace.len() / self.dim().max(1);
+        self.check_states(trace, rows, "trace")?;
+        semantics::robustness_trace(&self.formula, trace, self.dim(), &self.context)
+    }
+
+    /// `rho(spec, trace, 0)`.
+    pub fn robustness(&self, trace: &[f64]) -> Result<f64> {
+        Ok(self.robustness_trace(trace)?[0])
+    }
+
+    /// Checks that `data` holds `count` finite states of this spec's length.
+    pub fn check_states(&self, data: &[f64], count: usize, what: &str) -> Result<()> {
+        let dim = self.dim();
+        if data.len() != count * dim || data.len() % dim != 0 {
+            return Err(Error::Shape(format!(
+                "{what} has {} numbers, expected {count} state(s) of {dim} ({})",
+                data.len(),
+                self.variables.join(", ")
+            )));
+        }
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(Error::NonFinite(format!(
+                "{what}: state {} has {} in `{}`; states must be finite (a NaN state cannot decide an action)",
+                i / dim,
+                data[i],
+                self.variables[i % dim]
+            )));
+        }
+        Ok(())
+    }
+}
+
+fn check_variables(variables: &[String]) -> Result<()> {
+    if variables.is_empty() {
+        return Err(Error::InvalidArgument("a spec needs at least one state variable".into()));
+    }
+    for (i, v) in variables.iter().enumerate() {
+        let identifier = v.chars().next().is_some_and(|c| c.is_alphabetic() || c == '_')
+            && v.chars().all(|c| c.is_alphanumeric() || c == '_');
+        if !identifier || super::lexer::is_keyword(v) || ["in", "abs", "dist"].contains(&v.as_str()) {
+            return Err(Error::InvalidArgument(format!(
+                "variable name `{v}` is not usable: names are identifiers and not keywords of the spec language (G, F, U, not, ...)"
+            )));
+        }
+        if variables[..i].contains(v) {
+            return Err(Error::InvalidArgument(format!("variable `{v}` is given twice")));
+        }
+    }
+    Ok(())
+}
+
+fn uses_regions(f: &Formula) -> bool {
+    first_region(f).is_some()
+}
+
+fn first_region(f: &Formula) -> Option<usize> {
+    use super::ast::Expr;
+    fn in_expr(e: &Expr) -> Option<usize> {
+        match e {
+            Expr::Dist(r) => Some(*r),
+            Expr::Neg(a) | Expr::Abs(a) => in_expr(a),
+            Expr::Bin(_, a, b) => in_expr(a).or_else(|| in_expr(b)),
+            Expr::Const(_) | Expr::Var(_) => None,
+        }
+    }
+    match f {
+        Formula::In(r) => Some(*r),
+        Formula::Cmp(_, a, b) => in_expr(a).or_else(|| in_expr(b)),
+        _ => f.children().into_iter().find_map(|c| first_region(c)),
+    }
+}

@@ -1,0 +1,63 @@
+//! One Python exception class per `safedec_core::Error` variant, under two
+//! bases: `SafeDecError(ValueError)` for everything and `SpecError` for what is
+//! wrong with spec text, so `except sd.SpecError` catches every spec mistake.
+
+use pyo3::create_exception;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use safedec_core::Error;
+
+create_exception!(_core, SafeDecError, PyValueError, "Base class of every error raised by safedec_env's core.");
+create_exception!(_core, SpecError, SafeDecError, "The spec text is wrong: syntax, unknown names, bad intervals.");
+create_exception!(_core, SpecSyntaxError, SpecError, "Spec text that is not in the spec language (line, column and a caret in the message).");
+create_exception!(_core, UnknownVariableError, SpecError, "The spec names a state variable it was not given (the message lists the known ones).");
+create_exception!(_core, UnknownRegionError, SpecError, "The spec names a region it was not given (the message lists the known ones).");
+create_exception!(_core, IntervalError, SpecError, "An empty or inverted temporal interval.");
+create_exception!(_core, RegionError, SafeDecError, "A region whose geometry is unusable (non-convex polygon, negative radius, ...).");
+create_exception!(_core, ShapeError, SafeDecError, "An array of the wrong shape (the message gives expected and received).");
+create_exception!(_core, NonFiniteError, SafeDecError, "A NaN or infinite number where a finite one is required.");
+create_exception!(_core, EmptyTraceError, SafeDecError, "Robustness asked of an empty trace or monitor.");
+create_exception!(_core, InvalidArgumentError, SafeDecError, "An argument out of its domain (the message says the allowed values).");
+
+/// The core's error as the matching Python exception.
+pub fn to_py(err: Error) -> PyErr {
+    let msg = err.to_string();
+    match err {
+        Error::Syntax { .. } => SpecSyntaxError::new_err(msg),
+        Error::UnknownVariable { .. } => UnknownVariableError::new_err(msg),
+        Error::UnknownRegion { .. } => UnknownRegionError::new_err(msg),
+        Error::Interval { .. } => IntervalError::new_err(msg),
+        Error::Region { .. } => RegionError::new_err(msg),
+        Error::Shape(_) => ShapeError::new_err(msg),
+        Error::NonFinite(_) => NonFiniteError::new_err(msg),
+        Error::EmptyTrace(_) => EmptyTraceError::new_err(msg),
+        Error::InvalidArgument(_) => InvalidArgumentError::new_err(msg),
+    }
+}
+
+/// `?`-friendly conversion for binding functions.
+pub trait IntoPyResult<T> {
+    fn py(self) -> PyResult<T>;
+}
+
+impl<T> IntoPyResult<T> for safedec_core::Result<T> {
+    fn py(self) -> PyResult<T> {
+        self.map_err(to_py)
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add("SafeDecError", py.get_type::<SafeDecError>())?;
+    m.add("SpecError", py.get_type::<SpecError>())?;
+    m.add("SpecSyntaxError", py.get_type::<SpecSyntaxError>())?;
+    m.add("UnknownVariableError", py.get_type::<UnknownVariableError>())?;
+    m.add("UnknownRegionError", py.get_type::<UnknownRegionError>())?;
+    m.add("IntervalError", py.get_type::<IntervalError>())?;
+    m.add("RegionError", py.get_type::<RegionError>())?;
+    m.add("ShapeError", py.get_type::<ShapeError>())?;
+    m.add("NonFiniteError", py.get_type::<NonFiniteError>())?;
+    m.add("EmptyTraceError", py.get_type::<EmptyTraceError>())?;
+    m.add("InvalidArgumentError", py.get_type::<InvalidArgumentError>())?;
+    Ok(())
+}

@@ -1,0 +1,19 @@
+//! The PyO3 layer of safedec-env: conversions, error mapping and GIL release
+//! around `safedec_core`. No semantics live here.
+
+use pyo3::prelude::*;
+
+mod errors;
+mod spec;
+mod dynamics;
+mod decode;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    errors::register(m)?;
+    spec::register(m)?;
+    dynamics::register(m)?;
+    decode::register(m)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
