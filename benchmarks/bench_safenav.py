@@ -1,0 +1,151 @@
+"""Benchmark of SafeNav-v0: step throughput, reset time, and the oracle's success/violation rates.
+
+    PYTHONPATH=python python benchmarks/bench_safenav.py --episodes 200
+
+Prints a table. Violation rates are computed with a small *test-side* Boolean
+checker of the four specs (``_check_spec`` below) on the executed (x, y)
+trajectory; the library's real STL evaluator is the Rust core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "python"))
+
+from safedec_env.envs.oracle import OraclePolicy  # noqa: E402
+from safedec_env.envs.safenav import SafeNavEnv  # noqa: E402
+
+
+# ---------------------------------------------------------------- test-side spec check
+def _inside(shape, x, y):
+    t = shape["type"]
+    if t == "box":
+        (x0, y0), (x1, y1) = shape["min"], shape["max"]
+        return x0 <= x <= x1 and y0 <= y <= y1
+    if t == "circle":
+        cx, cy = shape["center"]
+        return math.hypot(x - cx, y - cy) <= shape["radius"]
+    v = shape["vertices"]
+    for k in range(len(v)):
+        (ax, ay), (bx, by) = v[k], v[(k + 1) % len(v)]
+        if (bx - ax) * (y - ay) - (by - ay) * (x - ax) < 0:
+            return False
+    return True
+
+
+def _check_spec(family, regions, roles, traj):
+    """Boolean satisfaction of the named spec on an (x, y) trajectory (test-side check)."""
+    pts = [(float(p[0]), float(p[1])) for p in traj]
+    if family == "avoid":
+        return not any(_inside(regions[n], x, y) for x, y in pts for n in roles["unsafe"])
+    if family == "geofence":
+        return all(any(_inside(regions[n], x, y) for n in roles["allowed"]) for x, y in pts)
+    if family == "ordered":
+        r1 = [_inside(regions[roles["first"]], x, y) for x, y in pts]
+        r2 = [_inside(regions[roles["avoid"]], x, y) for x, y in pts]
+        if not any(r2):
+            return True
+        return any(r1) and r1.index(True) <= r2.index(True)
+    if family == "no_return":
+        inside = [_inside(regions[roles["region"]], x, y) for x, y in pts]
+        state = 0  # 0: not yet in, 1: in, 2: left after being in
+        for v in inside:
+            if state == 0 and v:
+                state = 1
+            elif state == 1 and not v:
+                state = 2
+            elif state == 2 and v:
+                return False
+        return True
+    raise ValueError(family)
+
+
+def run_oracle(family, episodes, temperature=None, base_seed=0, **env_kwargs):
+    env = SafeNavEnv(spec=family, **env_kwargs)
+    kw = {} if temperature is None else {"temperature": temperature}
+    succ, viol, lengths, coll = 0, 0, [], 0
+    for ep in range(episodes):
+        obs, info = env.reset(seed=base_seed + ep)
+        pol = OraclePolicy(env, seed=10_000 + base_seed + ep, **kw)
+        done = False
+        steps = 0
+        while not done:
+            obs, r, term, trunc, info = env.step(pol.act(obs))
+            coll += info["collision"]
+            steps += 1
+            done = term or trunc
+        succ += info["success"]
+        lengths.append(steps)
+        if family is not None and not _check_spec(family, env.regions, env.spec_roles, env.trajectory):
+            viol += 1
+    env.close()
+    return succ / episodes, viol / episodes, float(np.mean(lengths)), coll / max(1, sum(lengths))
+
+
+def throughput(n_steps=400, render=False):
+    env = SafeNavEnv(render_mode="rgb_array" if render else None)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        obs, r, term, trunc, info = env.step(int(rng.integers(4)))
+        if render:
+            env.render()
+        if term or trunc:
+            env.reset()
+    dt = time.perf_counter() - t0
+    env.close()
+    return n_steps / dt
+
+
+def reset_time(n=40, spec=None):
+    env = SafeNavEnv(spec=spec)
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    for k in range(n):
+        env.reset(seed=1000 + k)
+    dt = time.perf_counter() - t0
+    return dt / n * 1000.0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=200)
+    ap.add_argument("--families", default="none,avoid,ordered,no_return,geofence")
+    ap.add_argument("--temperature", type=float, default=None)
+    ap.add_argument("--no-render", action="store_true", help="skip the rendering throughput")
+    ap.add_argument("--skip-speed", action="store_true")
+    args = ap.parse_args(argv)
+    rows = []
+    if not args.skip_speed:
+        rows.append(("env steps/s (raw, random actions)", f"{throughput():.0f}"))
+        if not args.no_render:
+            try:
+                rows.append(("env steps/s (render rgb_array each step)", f"{throughput(100, render=True):.0f}"))
+            except Exception as exc:  # no GL available
+                rows.append(("env steps/s (render rgb_array each step)", f"n/a ({type(exc).__name__})"))
+        rows.append(("reset time ms (new layout, spec=None)", f"{reset_time():.1f}"))
+        rows.append(("reset time ms (new layout, spec=avoid)", f"{reset_time(spec='avoid'):.1f}"))
+    print(f"{'measure':<48} value")
+    for k, v in rows:
+        print(f"{k:<48} {v}")
+    print()
+    print(f"oracle over {args.episodes} seeded episodes per family (seeds 0..{args.episodes - 1})")
+    print(f"{'spec':<10} {'success %':>10} {'violation %':>12} {'mean steps':>11} {'collision/step':>15} {'time s':>8}")
+    for fam in args.families.split(","):
+        family = None if fam == "none" else fam
+        t0 = time.perf_counter()
+        s, v, L, c = run_oracle(family, args.episodes, args.temperature)
+        vs = "-" if family is None else f"{100 * v:.1f}"
+        print(f"{fam:<10} {100 * s:>10.1f} {vs:>12} {L:>11.1f} {c:>15.3f} {time.perf_counter() - t0:>8.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

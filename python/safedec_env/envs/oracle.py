@@ -1,0 +1,101 @@
+"""A shortest-path base policy for SafeNav that needs no training.
+
+:class:`OraclePolicy` plays the role of the paper's pretrained navigation
+policies: it knows the home (the planner's occupancy grid and the shortest
+path to the target, a Dijkstra cost-to-go field on the grid, see
+:mod:`safedec_env.envs.planning`) and the robot's pose, but **not** the spec
+regions. For each primitive it predicts the next pose with the ideal unicycle
+model and scores it by the number of primitives still needed to finish:
+
+    cost(a) = 1 + path_distance(next pose) / 0.25 m + |heading error(next pose)| / 30 deg
+              + a penalty if the next position is inside the inflated obstacles,
+
+where the heading error is measured against the path 0.5 m ahead (or the target
+itself once in the goal area). ``end`` costs ``end_cost`` more than the best move unless the
+success condition already holds. The logits are ``-(cost - min cost) / temperature``,
+so low temperatures approach the greedy shortest-path controller and higher
+ones make it imperfect and stochastic. ``act`` samples from them with its
+own seeded generator.
+
+The defaults (``temperature=0.45``, ``end_cost=9.0``) give about 80 % success
+on the default env; see ``notes/safenav.md`` for the measured figures.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from .safenav import ACTION_TABLE, END_ACTION, wrap_angle
+
+COLLISION_PENALTY = 6.0
+
+
+class OraclePolicy:
+    """Shortest-path oracle over SafeNav's action primitives (see module docstring).
+
+    ``env`` is a SafeNav env (wrapped or not); ``temperature > 0`` scales the
+    logits; ``seed`` seeds the sampler of :meth:`act`.
+    """
+
+    def __init__(self, env, temperature: float = 0.45, seed: Optional[int] = None, end_cost: float = 9.0) -> None:
+        if not temperature > 0:
+            raise ValueError(f"temperature must be > 0, got {temperature!r}")
+        self.env = env
+        self.temperature = float(temperature)
+        self.end_cost = float(end_cost)
+        self._seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        """Start a new episode. The oracle keeps no per-episode memory (it replans from the
+        pose every step), so this only reseeds the sampler when ``seed`` is given."""
+        if seed is not None:
+            self._seed = seed
+            self.rng = np.random.default_rng(seed)
+
+    def costs(self) -> np.ndarray:
+        """Estimated primitives-to-go after each action, shape (5,)."""
+        u = self.env.unwrapped
+        x, y, th = (float(v) for v in u.safedec_state())
+        grid = u.home.grid
+        step = abs(ACTION_TABLE[0]["forward"])
+        turn = abs(ACTION_TABLE[2]["turn"])
+        out = np.empty(len(ACTION_TABLE))
+        for a, prim in enumerate(ACTION_TABLE):
+            if a == END_ACTION:
+                continue
+            f, l = prim["forward"], prim["lateral"]
+            nx = x + f * math.cos(th) - l * math.sin(th)
+            ny = y + f * math.sin(th) + l * math.cos(th)
+            nth = wrap_angle(th + prim["turn"])
+            dist = u._path_distance(nx, ny)
+            if u.target_distance(nx, ny) <= u.success_radius - 0.1:
+                tx, ty = u.home.targets[u.target_name].position
+            else:
+                tx, ty = u.waypoint(nx, ny)
+            err = abs(wrap_angle(math.atan2(ty - ny, tx - nx) - nth))
+            c = 1.0 + dist / step + err / turn
+            if grid.blocked[grid.cell_of(nx, ny)]:
+                c += COLLISION_PENALTY
+            out[a] = c
+        # ending now is best when the task is done, else it forfeits the episode:
+        # price it ``end_cost`` primitives above the best move
+        moves = np.delete(out, END_ACTION)
+        out[END_ACTION] = 0.0 if u.is_success_pose(x, y, th) else float(moves.min()) + self.end_cost
+        return out
+
+    def logits(self, obs=None) -> np.ndarray:
+        """Logits over the 5 primitives (float64). ``obs`` is accepted for API symmetry; the
+        oracle reads the pose and the home from the env instead."""
+        c = self.costs()
+        return -(c - c.min()) / self.temperature
+
+    def act(self, obs=None) -> int:
+        """Sample an action from ``softmax(logits)`` with the policy's own generator."""
+        z = self.logits(obs)
+        p = np.exp(z - z.max())
+        p /= p.sum()
+        return int(self.rng.choice(len(p), p=p))

@@ -1,0 +1,717 @@
+"""SafeNav-v0: object-goal navigation of a MuJoCo wheeled base in procedurally generated homes.
+
+See :class:`SafeNavEnv` for the task, observation, actions, rewards and the
+attributes the SafeDec wrappers read (``regions``, ``spec_name``,
+``spec_roles``, ``action_table``, ``safedec_state``, ``safedec_snapshot`` /
+``safedec_restore``).
+
+Rendering is offscreen through MuJoCo's ``Renderer``. On a headless machine
+set ``MUJOCO_GL=egl`` (GPU or Mesa EGL) or ``MUJOCO_GL=osmesa`` (software)
+before importing mujoco.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections import OrderedDict
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from . import homegen
+from .homegen import TARGET_TYPES, Home, generate_home
+from .planning import OccupancyGrid, cost_to_go, descend, sample_field
+from .regions import SPEC_FAMILIES, generate_regions
+from .robot import (
+    GROUP_FURNITURE,
+    GROUP_MARKER,
+    GROUP_ROBOT,
+    GROUP_WALL,
+    PHYSICS_TIMESTEP,
+    WHEEL_RADIUS,
+    WHEEL_TRACK,
+    scene_xml,
+)
+
+#: The discrete action primitives, in action-index order (the unicycle model of
+#: the dynamics mirrors this table; ``forward``/``lateral`` in metres, ``turn``
+#: in radians, positive = counter-clockwise).
+ACTION_TABLE: Tuple[Dict[str, Any], ...] = (
+    {"name": "move_ahead", "forward": 0.25, "lateral": 0.0, "turn": 0.0},
+    {"name": "move_back", "forward": -0.25, "lateral": 0.0, "turn": 0.0},
+    {"name": "rotate_left", "forward": 0.0, "lateral": 0.0, "turn": math.radians(30.0)},
+    {"name": "rotate_right", "forward": 0.0, "lateral": 0.0, "turn": -math.radians(30.0)},
+    {"name": "end", "forward": 0.0, "lateral": 0.0, "turn": 0.0},
+)
+END_ACTION = 4
+
+# Low-level controller (why these numbers: a 0.25 m move with the 3 m/s^2
+# acceleration limit takes ~0.6 s, a 30 degree turn ~0.45 s; the limit keeps
+# the wheels from slipping, which the velocity actuators otherwise do when a
+# step change of speed is commanded).
+CONTROL_PERIOD_STEPS = 4  # physics steps per controller tick (50 Hz)
+PRIMITIVE_TICKS = 35  # controller ticks per primitive (0.7 s of simulated time)
+MAX_SPEED = 0.8  # m/s
+MAX_ACCEL = 3.0  # m/s^2
+MAX_YAW_RATE = 3.0  # rad/s
+MAX_YAW_ACCEL = 14.0  # rad/s^2
+SETTLE_STEPS = 60  # physics steps at reset to let the base rest on its wheels
+
+RAY_HEIGHT = 0.15  # above the floor: sees walls and furniture, not the floor
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    a = math.fmod(a + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
+def _ramp(desired: float, current: float, step: float) -> float:
+    return min(max(desired, current - step), current + step)
+
+
+def _profile(err: float, vmax: float, acc: float, gain: float) -> float:
+    """Speed that brings ``err`` to zero at deceleration ``acc`` (trapezoid), capped."""
+    e = abs(err)
+    return math.copysign(min(vmax, math.sqrt(2.0 * acc * e), gain * e), err)
+
+
+class SafeNavEnv(gym.Env):
+    """Object-goal navigation ("find the sofa") for a wheeled base in a generated home.
+
+    **World.** Every reset builds a home (rooms, walls with doorways,
+    furniture, named target objects; see :mod:`safedec_env.envs.homegen`)
+    from a layout seed, picks a target object and a start pose, optionally
+    generates spec regions, and compiles the MuJoCo scene. The layout seed is
+    drawn from the env's seeded RNG, so ``reset(seed=s)`` always gives the same
+    home, target and start. Pin a layout with
+    ``reset(options={"layout_seed": k})`` (the target and start still come
+    from the RNG; pin the target too with ``options={"target": "sofa"}``).
+    Restrict training layouts with the ``layout_seeds`` kwarg (a sequence
+    the layout seed is drawn from).
+
+    **Robot and actions.** A differential-drive base (two velocity-actuated
+    wheels, two ball casters, real contact and friction). ``Discrete(5)``
+    primitives, each run by a closed-loop controller for a fixed 0.7 s of
+    simulated time (140 physics steps): 0 ``move_ahead`` 0.25 m, 1
+    ``move_back`` 0.25 m, 2 ``rotate_left`` 30 deg, 3 ``rotate_right`` 30 deg,
+    4 ``end`` (stop and end the episode). ``action_table`` lists them; the
+    realised motion departs a little from the ideal unicycle (wheel dynamics,
+    contact, collisions).
+
+    **Observation** (``float32``, length ``26 + n_rays``):
+
+    ====================  ==========================================================
+    index                 meaning
+    ====================  ==========================================================
+    0, 1                  x, y of the base (m, world frame)
+    2, 3                  cos(theta), sin(theta)
+    4, 5                  target centre in the robot frame (m; +x ahead, +y left)
+    6                     Euclidean distance from the base to the target's footprint (m)
+    7                     shortest free-space path distance to the goal area (m)
+    8, 9                  cos, sin of the bearing of the path 0.5 m ahead (robot frame)
+    10 .. 10+n_rays-1     ray-cast ranges (m, capped at ``ray_range``), angles
+                          ``2*pi*k/n_rays`` counter-clockwise from the heading
+    next 5                previous action, one-hot (all zero after reset)
+    next 10               target type one-hot, order ``homegen.TARGET_TYPES``
+    last                  elapsed fraction of ``max_steps``
+    ====================  ==========================================================
+
+    **Success.** The base centre is within ``success_radius`` of the target's
+    footprint and the target centre lies within ``facing_tolerance`` of the
+    heading. Reaching it terminates the episode; ``end`` also terminates
+    (successfully only if the condition holds). ``max_steps`` truncates.
+
+    **Reward.** Progress along the free-space path (m), +10 on success,
+    -0.01 per step, -0.1 per step with a collision.
+
+    **Info.** ``success`` (bool), ``target`` (object name), ``collision``
+    (bool, robot touched a wall or furniture during the step),
+    ``distance_to_target`` (path distance, m), ``euclidean_distance``,
+    ``layout_seed``, ``steps``.
+
+    **Specs.** With ``spec`` one of ``"avoid"``, ``"ordered"``,
+    ``"no_return"``, ``"geofence"``, each reset also generates regions
+    (``self.regions``, the STL core's format), the family (``spec_name``) and
+    the roles of the regions (``spec_roles``). The env never evaluates them.
+
+    Example (no rendering, so it runs anywhere):
+
+    >>> env = SafeNavEnv(spec="avoid", layout_size=(6.0, 5.0), rooms=2)
+    >>> obs, info = env.reset(seed=3)
+    >>> obs.shape == env.observation_space.shape
+    True
+    >>> sorted(env.spec_roles)
+    ['unsafe']
+    >>> obs, reward, terminated, truncated, info = env.step(0)
+    >>> sorted(k for k in info if k in ("success", "collision", "target", "distance_to_target"))
+    ['collision', 'distance_to_target', 'success', 'target']
+    >>> env.safedec_state().shape
+    (3,)
+    """
+
+    metadata = {"render_modes": ["rgb_array", "robot_camera"], "render_fps": 4}
+
+    def __init__(
+        self,
+        spec: Optional[str] = None,
+        layout_size: Sequence[float] = (8.0, 6.0),
+        rooms: Optional[int] = None,
+        success_radius: float = 1.0,
+        max_steps: int = 200,
+        render_mode: Optional[str] = None,
+        n_rays: int = 16,
+        ray_range: float = 5.0,
+        facing_tolerance: float = math.radians(60.0),
+        min_start_distance: float = 2.5,
+        layout_seeds: Optional[Sequence[int]] = None,
+        render_size: Tuple[int, int] = (480, 480),
+    ) -> None:
+        if spec is not None and spec not in SPEC_FAMILIES:
+            raise ValueError(f"unknown spec family {spec!r}; allowed: {', '.join(SPEC_FAMILIES)} or None")
+        try:
+            width, depth = (float(v) for v in layout_size)
+        except (TypeError, ValueError):
+            raise TypeError(f"layout_size must be a pair (width, depth) in metres, got {layout_size!r}") from None
+        homegen.validate_size(width, depth, rooms)
+        if not (isinstance(success_radius, (int, float)) and 0.3 <= success_radius <= 3.0):
+            raise ValueError(f"success_radius must be a number in [0.3, 3.0] m, got {success_radius!r}")
+        if not isinstance(max_steps, (int, np.integer)) or isinstance(max_steps, bool) or max_steps < 1:
+            raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        if not isinstance(n_rays, (int, np.integer)) or not 1 <= n_rays <= 360:
+            raise ValueError(f"n_rays must be an int in [1, 360], got {n_rays!r}")
+        if not ray_range > 0:
+            raise ValueError(f"ray_range must be positive, got {ray_range!r}")
+        if not 0 < facing_tolerance <= math.pi:
+            raise ValueError(f"facing_tolerance must be in (0, pi] radians, got {facing_tolerance!r}")
+        if layout_seeds is not None:
+            layout_seeds = [int(s) for s in layout_seeds]
+            if not layout_seeds:
+                raise ValueError("layout_seeds must be a non-empty sequence of ints or None")
+
+        self._kwargs = dict(
+            spec=spec, layout_size=(width, depth), rooms=rooms, success_radius=float(success_radius),
+            max_steps=int(max_steps), render_mode=render_mode, n_rays=int(n_rays), ray_range=float(ray_range),
+            facing_tolerance=float(facing_tolerance), min_start_distance=float(min_start_distance),
+            layout_seeds=layout_seeds, render_size=tuple(render_size),
+        )
+        self.spec_name: Optional[str] = spec
+        self.layout_size = (width, depth)
+        self.n_rooms = rooms
+        self.success_radius = float(success_radius)
+        self.max_steps = int(max_steps)
+        self.render_mode = render_mode
+        self.n_rays = int(n_rays)
+        self.ray_range = float(ray_range)
+        self.facing_tolerance = float(facing_tolerance)
+        self.min_start_distance = float(min_start_distance)
+        self.layout_seeds = layout_seeds
+        self.render_size = (int(render_size[0]), int(render_size[1]))
+
+        self.action_space = spaces.Discrete(len(ACTION_TABLE))
+        self.action_table: List[Dict[str, Any]] = [dict(a) for a in ACTION_TABLE]
+        n = 26 + self.n_rays
+        big = max(width, depth) + 2.0
+        low = np.full(n, -1.0, dtype=np.float32)
+        high = np.full(n, 1.0, dtype=np.float32)
+        low[0:2], high[0:2] = -2.0, big
+        low[4:6], high[4:6] = -2 * big, 2 * big
+        low[6], high[6] = 0.0, 2 * big
+        low[7], high[7] = 0.0, self._path_cap
+        low[10 : 10 + self.n_rays], high[10 : 10 + self.n_rays] = 0.0, self.ray_range
+        low[10 + self.n_rays :] = 0.0
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+
+        angles = 2.0 * math.pi * np.arange(self.n_rays) / self.n_rays
+        self._ray_angles = angles
+
+        # episode state (filled by reset)
+        self.home: Optional[Home] = None
+        self.layout_seed: Optional[int] = None
+        self.target_name: Optional[str] = None
+        self.distance_field: Optional[np.ndarray] = None
+        self.regions: Dict[str, dict] = {}
+        self.spec_roles: Dict[str, Any] = {}
+        self.start_pose: Optional[Tuple[float, float, float]] = None
+        self.model: Optional[mujoco.MjModel] = None
+        self.data: Optional[mujoco.MjData] = None
+        self._episode = 0
+        self._steps = 0
+        self._trajectory: List[Tuple[float, float, float]] = []
+        self._prev_action = -1
+        self._prev_dist = 0.0
+        self._done = False
+        self._ctrl_v = 0.0
+        self._ctrl_w = 0.0
+        self._renderers: Dict[str, mujoco.Renderer] = {}
+        self._home_cache: "OrderedDict[int, Home]" = OrderedDict()
+        self._field_cache: "OrderedDict[Tuple[int, str], np.ndarray]" = OrderedDict()
+
+    # ------------------------------------------------------------------ setup
+    _path_cap = 100.0
+
+    def _get_home(self, layout_seed: int) -> Home:
+        home = self._home_cache.get(layout_seed)
+        if home is None:
+            home = generate_home(layout_seed, self.layout_size[0], self.layout_size[1], self.n_rooms)
+            self._home_cache[layout_seed] = home
+            while len(self._home_cache) > 64:
+                self._home_cache.popitem(last=False)
+        return home
+
+    def goal_cells(self, home: Home, target: str) -> List[Tuple[int, int]]:
+        """Free grid cells from which the target counts as reached (distance part)."""
+        grid = home.grid
+        X, Y = grid.cell_centers()
+        fp = home.targets[target].footprint
+        if fp.shape == "cylinder":
+            cx, cy = fp.center
+            dist = np.maximum(np.hypot(X - cx, Y - cy) - (fp.x1 - fp.x0) / 2, 0.0)
+        else:
+            dx = np.maximum(np.maximum(fp.x0 - X, X - fp.x1), 0.0)
+            dy = np.maximum(np.maximum(fp.y0 - Y, Y - fp.y1), 0.0)
+            dist = np.hypot(dx, dy)
+        # a margin inside the radius so that reaching a goal cell really succeeds
+        ok = (dist <= self.success_radius - 0.15) & ~grid.blocked
+        return [tuple(c) for c in np.argwhere(ok)]
+
+    def _get_field(self, home: Home, target: str) -> np.ndarray:
+        key = (home.seed, target)
+        D = self._field_cache.get(key)
+        if D is None:
+            D = cost_to_go(home.grid, self.goal_cells(home, target))
+            self._field_cache[key] = D
+            while len(self._field_cache) > 64:
+                self._field_cache.popitem(last=False)
+        return D
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
+        """Start an episode. ``options``: ``layout_seed`` (int) pins the home, ``target`` (str) the goal."""
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"layout_seed", "target"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: 'layout_seed', 'target'")
+        rng = self.np_random
+        pinned = options.get("layout_seed")
+        for attempt in range(50):
+            if pinned is not None and attempt == 0:
+                layout_seed = int(pinned)
+            elif pinned is not None:
+                raise ValueError(f"layout_seed={pinned} has no reachable target for this env's settings")
+            elif self.layout_seeds is not None:
+                layout_seed = int(self.layout_seeds[int(rng.integers(len(self.layout_seeds)))])
+            else:
+                layout_seed = int(rng.integers(0, 2**31 - 1))
+            home = self._get_home(layout_seed)
+            episode = self._sample_episode(home, rng, options.get("target"))
+            if episode is not None:
+                break
+        else:  # pragma: no cover - homes nearly always have a reachable target
+            raise RuntimeError("could not sample a feasible episode in 50 layouts")
+        target, D, start = episode
+        self.home, self.layout_seed, self.target_name, self.distance_field = home, layout_seed, target, D
+        self.start_pose = start
+        if self.spec_name is not None:
+            self.regions, self.spec_roles = generate_regions(self.spec_name, home, start, D, rng)
+        else:
+            self.regions, self.spec_roles = {}, {}
+        self._build_model()
+        self._episode += 1
+        self._steps = 0
+        self._prev_action = -1
+        self._done = False
+        self._ctrl_v = self._ctrl_w = 0.0
+        pose = self._pose()
+        self._trajectory = [pose]
+        self._prev_dist = self._path_distance(pose[0], pose[1])
+        return self._observation(), self._info(False, False)
+
+    def _sample_episode(self, home: Home, rng: np.random.Generator, target: Optional[str]):
+        names = [n for n in TARGET_TYPES if n in home.targets]
+        if target is not None:
+            if target not in TARGET_TYPES:
+                raise ValueError(f"unknown target {target!r}; allowed: {', '.join(TARGET_TYPES)}")
+            if target not in home.targets:
+                return None
+            names = [target]
+        rng.shuffle(names)
+        grid = home.grid
+        for name in names:
+            D = self._get_field(home, name)
+            dist_m = D * grid.resolution
+            cand = np.argwhere(np.isfinite(dist_m) & (dist_m >= self.min_start_distance))
+            if len(cand) == 0:
+                continue
+            i, j = cand[int(rng.integers(len(cand)))]
+            x, y = grid.center_of((int(i), int(j)))
+            theta = wrap_angle(float(rng.uniform(-math.pi, math.pi)))
+            return name, D, (float(x), float(y), theta)
+        return None
+
+    def _build_model(self) -> None:
+        xml = scene_xml(self.home, self.regions, self.start_pose, self.spec_roles, self.target_name)
+        self._xml = xml
+        self._close_renderers()
+        self.model = mujoco.MjModel.from_xml_string(xml)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._robot_geoms = {g for g in range(m.ngeom) if m.geom_group[g] == GROUP_ROBOT}
+        self._obstacle_geoms = {
+            g for g in range(m.ngeom) if m.geom_group[g] in (GROUP_WALL, GROUP_FURNITURE) and m.geom_contype[g]
+        }
+        self._qadr = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "base_free")]
+        self._geomgroup = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)
+        self._ray_vec = np.zeros(3 * self.n_rays)
+        self._ray_geomid = np.zeros(self.n_rays, dtype=np.int32)
+        self._ray_dist = np.zeros(self.n_rays)
+        # let the base settle onto its wheels (it is placed 2 mm above the floor)
+        mujoco.mj_step(m, self.data, SETTLE_STEPS)
+        mujoco.mj_forward(m, self.data)
+
+    # ------------------------------------------------------------------ state
+    def _pose(self) -> Tuple[float, float, float]:
+        q = self.data.qpos
+        a = self._qadr
+        w, x, y, z = q[a + 3], q[a + 4], q[a + 5], q[a + 6]
+        th = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        return (float(q[a]), float(q[a + 1]), wrap_angle(th))
+
+    def safedec_state(self) -> np.ndarray:
+        """(x, y, theta) of the base in the world frame, theta in (-pi, pi]; float64, shape (3,)."""
+        self._require_reset()
+        return np.array(self._pose(), dtype=np.float64)
+
+    def _path_distance(self, x: float, y: float) -> float:
+        return min(sample_field(self.home.grid, self.distance_field, x, y), self._path_cap)
+
+    def target_distance(self, x: float, y: float) -> float:
+        """Euclidean distance from (x, y) to the target object's footprint."""
+        return self.home.targets[self.target_name].footprint.distance(x, y)
+
+    def target_bearing(self, x: float, y: float, theta: float) -> float:
+        """Angle of the target centre relative to heading theta, in (-pi, pi]."""
+        tx, ty = self.home.targets[self.target_name].position
+        return wrap_angle(math.atan2(ty - y, tx - x) - theta)
+
+    def is_success_pose(self, x: float, y: float, theta: float) -> bool:
+        """Whether a pose satisfies the success condition (close enough and facing)."""
+        return (
+            self.target_distance(x, y) <= self.success_radius
+            and abs(self.target_bearing(x, y, theta)) <= self.facing_tolerance
+        )
+
+    def _require_reset(self) -> None:
+        if self.data is None:
+            raise RuntimeError("call reset() before using the environment")
+
+    # ------------------------------------------------------------------ step
+    def step(self, action):
+        self._require_reset()
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be an int in [0, {self.action_space.n - 1}], got {action!r}")
+        a = int(action)
+        if self._done:
+            raise RuntimeError("step() called after the episode ended; call reset()")
+        collision = False
+        if a != END_ACTION:
+            collision = self._run_primitive(ACTION_TABLE[a])
+        self._steps += 1
+        self._prev_action = a
+        pose = self._pose()
+        self._trajectory.append(pose)
+        dist = self._path_distance(pose[0], pose[1])
+        success = self.is_success_pose(*pose)
+        terminated = success or a == END_ACTION
+        truncated = (not terminated) and self._steps >= self.max_steps
+        reward = (self._prev_dist - dist) - 0.01 - (0.1 if collision else 0.0) + (10.0 if success else 0.0)
+        self._prev_dist = dist
+        self._done = terminated or truncated
+        obs = self._observation()
+        info = self._info(success, collision)
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    def _run_primitive(self, prim: Dict[str, Any]) -> bool:
+        """Drive the wheels for one primitive; True if the robot touched an obstacle."""
+        m, d = self.model, self.data
+        x, y, th = self._pose()
+        f, l, turn = prim["forward"], prim["lateral"], prim["turn"]
+        # the goal pose of the ideal unicycle; the controller tracks it
+        xt = x + f * math.cos(th) - l * math.sin(th)
+        yt = y + f * math.sin(th) + l * math.cos(th)
+        tht = wrap_angle(th + turn)
+        translating = f != 0.0 or l != 0.0
+        dt = CONTROL_PERIOD_STEPS * PHYSICS_TIMESTEP
+        dv, dw = MAX_ACCEL * dt, MAX_YAW_ACCEL * dt
+        half_track = WHEEL_TRACK / 2.0
+        robot, obstacles = self._robot_geoms, self._obstacle_geoms
+        hit = False
+        v, w = self._ctrl_v, self._ctrl_w
+        for _ in range(PRIMITIVE_TICKS):
+            x, y, th = self._pose()
+            c, s = math.cos(th), math.sin(th)
+            ex, ey = xt - x, yt - y
+            e_fwd = ex * c + ey * s
+            e_lat = -ex * s + ey * c
+            e_th = wrap_angle(tht - th)
+            v_des = _profile(e_fwd, MAX_SPEED, 0.8 * MAX_ACCEL, 8.0) if translating else 0.0
+            w_des = _profile(e_th, MAX_YAW_RATE, 0.8 * MAX_YAW_ACCEL, 8.0)
+            if translating and abs(e_fwd) > 0.04:
+                # steer back onto the line of the move (lateral drift from contact)
+                w_des += 2.0 * e_lat * (1.0 if e_fwd > 0 else -1.0)
+            v = _ramp(v_des, v, dv)
+            w = _ramp(w_des, w, dw)
+            d.ctrl[0] = (v - w * half_track) / WHEEL_RADIUS
+            d.ctrl[1] = (v + w * half_track) / WHEEL_RADIUS
+            mujoco.mj_step(m, d, CONTROL_PERIOD_STEPS)
+            if not hit:
+                for k in range(d.ncon):
+                    g1, g2 = d.contact.geom1[k], d.contact.geom2[k]
+                    if (g1 in robot and g2 in obstacles) or (g2 in robot and g1 in obstacles):
+                        hit = True
+                        break
+        self._ctrl_v, self._ctrl_w = v, w
+        return hit
+
+    # ---------------------------------------------------------- observation
+    def ray_ranges(self) -> np.ndarray:
+        """Ranges (m) of the MuJoCo ray casts around the base, capped at ``ray_range``."""
+        x, y, th = self._pose()
+        ang = th + self._ray_angles
+        vec = self._ray_vec
+        vec[0::3] = np.cos(ang)
+        vec[1::3] = np.sin(ang)
+        vec[2::3] = 0.0
+        mujoco.mj_multiRay(
+            self.model, self.data, np.array([x, y, RAY_HEIGHT]), vec, self._geomgroup, 1, -1,
+            self._ray_geomid, self._ray_dist, None, self.n_rays, self.ray_range,
+        )
+        r = self._ray_dist.copy()
+        r[(r < 0) | (r > self.ray_range)] = self.ray_range
+        return r
+
+    def _observation(self) -> np.ndarray:
+        x, y, th = self._pose()
+        c, s = math.cos(th), math.sin(th)
+        tx, ty = self.home.targets[self.target_name].position
+        dx, dy = tx - x, ty - y
+        obs = np.zeros(self.observation_space.shape, dtype=np.float64)
+        obs[0:4] = (x, y, c, s)
+        obs[4:6] = (dx * c + dy * s, -dx * s + dy * c)
+        obs[6] = self.target_distance(x, y)
+        obs[7] = self._path_distance(x, y)
+        wx, wy = self.waypoint(x, y)
+        bearing = math.atan2(wy - y, wx - x) - th
+        obs[8:10] = (math.cos(bearing), math.sin(bearing))
+        n = self.n_rays
+        obs[10 : 10 + n] = self.ray_ranges()
+        if self._prev_action >= 0:
+            obs[10 + n + self._prev_action] = 1.0
+        obs[15 + n + TARGET_TYPES.index(self.target_name)] = 1.0
+        obs[25 + n] = min(self._steps / self.max_steps, 1.0)
+        lo, hi = self.observation_space.low, self.observation_space.high
+        return np.clip(obs, lo, hi).astype(np.float32)
+
+    def waypoint(self, x: float, y: float, lookahead: float = 0.5) -> Tuple[float, float]:
+        """The point ``lookahead`` metres ahead along the shortest path from (x, y) to the goal area.
+
+        Falls back to the target centre at the goal or off the free space.
+        """
+        grid = self.home.grid
+        cell = grid.cell_of(x, y)
+        if not np.isfinite(self.distance_field[cell]):
+            # the centre is inside the inflated obstacle band: use the best neighbour
+            best, best_v = None, math.inf
+            for di in range(-2, 3):
+                for dj in range(-2, 3):
+                    nb = (cell[0] + di, cell[1] + dj)
+                    if 0 <= nb[0] < grid.shape[0] and 0 <= nb[1] < grid.shape[1]:
+                        v = self.distance_field[nb]
+                        if v < best_v:
+                            best, best_v = nb, v
+            if best is None:
+                return self.home.targets[self.target_name].position
+            cell = best
+        steps = max(1, int(round(lookahead / grid.resolution)))
+        path = descend(self.distance_field, cell, max_len=steps + 1)
+        if len(path) <= 1:
+            return self.home.targets[self.target_name].position
+        return grid.center_of(path[-1])
+
+    def _info(self, success: bool, collision: bool) -> Dict[str, Any]:
+        x, y, _ = self._pose()
+        return {
+            "success": bool(success),
+            "target": self.target_name,
+            "collision": bool(collision),
+            "distance_to_target": float(self._path_distance(x, y)),
+            "euclidean_distance": float(self.target_distance(x, y)),
+            "layout_seed": int(self.layout_seed),
+            "steps": int(self._steps),
+        }
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """Executed (x, y, theta) states since reset, shape (T + 1, 3)."""
+        return np.array(self._trajectory, dtype=np.float64).reshape(-1, 3)
+
+    # ------------------------------------------------------- save / restore
+    def safedec_snapshot(self) -> Dict[str, Any]:
+        """The full episode state (simulator + bookkeeping + RNG), picklable.
+
+        Restoring it with :meth:`safedec_restore` makes the next ``step`` give
+        bit-identical results. It also carries the layout, target and regions,
+        so a snapshot taken in another episode can be restored too (the scene
+        is then rebuilt).
+        """
+        self._require_reset()
+        m, d = self.model, self.data
+        sig = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(m, sig))
+        mujoco.mj_getState(m, d, state, sig)
+        return {
+            "episode": self._episode,
+            "layout_seed": self.layout_seed,
+            "target": self.target_name,
+            "start_pose": self.start_pose,
+            "regions": copy.deepcopy(self.regions),
+            "spec_roles": copy.deepcopy(self.spec_roles),
+            "mj_state": state,
+            "steps": self._steps,
+            "trajectory": list(self._trajectory),
+            "prev_action": self._prev_action,
+            "prev_dist": self._prev_dist,
+            "done": self._done,
+            "ctrl": (self._ctrl_v, self._ctrl_w),
+            "rng": copy.deepcopy(self.np_random.bit_generator.state),
+        }
+
+    def safedec_restore(self, snapshot: Dict[str, Any]) -> None:
+        """Restore a state taken by :meth:`safedec_snapshot` (see there)."""
+        try:
+            same = (
+                self.data is not None
+                and snapshot["episode"] == self._episode
+                and snapshot["layout_seed"] == self.layout_seed
+                and snapshot["target"] == self.target_name
+            )
+            if not same:
+                self.home = self._get_home(snapshot["layout_seed"])
+                self.layout_seed = snapshot["layout_seed"]
+                self.target_name = snapshot["target"]
+                self.distance_field = self._get_field(self.home, self.target_name)
+                self.start_pose = tuple(snapshot["start_pose"])
+                self.regions = copy.deepcopy(snapshot["regions"])
+                self.spec_roles = copy.deepcopy(snapshot["spec_roles"])
+                self._build_model()
+                self._episode = snapshot["episode"]
+            mujoco.mj_setState(self.model, self.data, snapshot["mj_state"], mujoco.mjtState.mjSTATE_INTEGRATION)
+            # derived quantities (positions for rays and renders) from the restored state
+            mujoco.mj_forward(self.model, self.data)
+            mujoco.mj_setState(self.model, self.data, snapshot["mj_state"], mujoco.mjtState.mjSTATE_INTEGRATION)
+            self._steps = snapshot["steps"]
+            self._trajectory = list(snapshot["trajectory"])
+            self._prev_action = snapshot["prev_action"]
+            self._prev_dist = snapshot["prev_dist"]
+            self._done = snapshot["done"]
+            self._ctrl_v, self._ctrl_w = snapshot["ctrl"]
+            self.np_random.bit_generator.state = copy.deepcopy(snapshot["rng"])
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"not a SafeNav snapshot (from safedec_snapshot()): {exc}") from None
+
+    # ------------------------------------------------------------- pickling
+    def __getstate__(self) -> Dict[str, Any]:
+        # MuJoCo renderers hold GL contexts and cannot be pickled; the model is
+        # rebuilt from the layout seed, so only kwargs + a snapshot travel.
+        state = {"kwargs": self._kwargs, "np_random": self._np_random, "episode": self._episode}
+        state["snapshot"] = self.safedec_snapshot() if self.data is not None else None
+        return state
+
+    def __setstate__(self, state: Dict[str, Any]) -> None:
+        self.__init__(**state["kwargs"])
+        self._np_random = state["np_random"]
+        self._episode = state["episode"]
+        if state["snapshot"] is not None:
+            self._episode = -1  # force a rebuild
+            self.safedec_restore(state["snapshot"])
+
+    # ------------------------------------------------------------ rendering
+    def render(self):
+        """``rgb_array``: top-down view; ``robot_camera``: the base's forward camera."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        if self.render_mode == "robot_camera":
+            return self.render_robot_camera()
+        return self.render_top_down()
+
+    def _renderer(self, kind: str, height: int, width: int) -> mujoco.Renderer:
+        r = self._renderers.get(kind)
+        if r is None or r.height != height or r.width != width:
+            if r is not None:
+                r.close()
+            r = mujoco.Renderer(self.model, height=height, width=width, max_geom=4000)
+            self._renderers[kind] = r
+        return r
+
+    def _scene_option(self) -> mujoco.MjvOption:
+        opt = mujoco.MjvOption()
+        opt.geomgroup[:] = 1
+        opt.sitegroup[:] = 0
+        opt.sitegroup[GROUP_MARKER] = 1
+        return opt
+
+    def render_top_down(self, height: Optional[int] = None) -> np.ndarray:
+        """Top-down RGB image (H, W, 3) uint8: home, regions, target marker, trajectory, robot."""
+        self._require_reset()
+        mujoco.mj_forward(self.model, self.data)
+        h = height or self.render_size[0]
+        w = int(round(h * 1.0))
+        r = self._renderer("top", h, w)
+        r.update_scene(self.data, camera="top", scene_option=self._scene_option())
+        scn = r.scene
+        pts = [(p[0], p[1]) for p in self._trajectory]
+        for (x0, y0), (x1, y1) in zip(pts[:-1], pts[1:]):
+            if scn.ngeom >= scn.maxgeom or (x0 == x1 and y0 == y1):
+                continue
+            g = scn.geoms[scn.ngeom]
+            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
+                                np.array([0.1, 0.1, 0.9, 1.0], dtype=np.float32))
+            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.025, np.array([x0, y0, 1.2]),
+                                 np.array([x1, y1, 1.2]))
+            scn.ngeom += 1
+        return r.render()
+
+    def render_robot_camera(self, height: Optional[int] = None) -> np.ndarray:
+        """RGB image (H, W, 3) uint8 from the camera on the base, looking ahead."""
+        self._require_reset()
+        mujoco.mj_forward(self.model, self.data)
+        h = height or self.render_size[0]
+        w = self.render_size[1] if height is None else height
+        r = self._renderer("robot", h, w)
+        opt = self._scene_option()
+        opt.sitegroup[GROUP_MARKER] = 0
+        r.update_scene(self.data, camera="robot_cam", scene_option=opt)
+        return r.render()
+
+    def _close_renderers(self) -> None:
+        for r in self._renderers.values():
+            try:
+                r.close()
+            except Exception:  # pragma: no cover - best effort on teardown
+                pass
+        self._renderers = {}
+
+    def close(self) -> None:
+        self._close_renderers()
+        super().close()
