@@ -584,7 +584,7 @@ def assert_same(ours, theirs, what: str):
         if not ok:
             bad.append(t)
     if bad:
-        rows = "\n".join(f"    t={t}: ours {ours[t]!r}  rtamt {theirs[t]!r}" for t in bad[:10])
+        rows = "\n".join(f"    t={t}: ours {float(ours[t])!r}  rtamt {float(theirs[t])!r}" for t in bad[:10])
         raise AssertionError(f"{what}: {len(bad)} of {len(theirs)} indices differ\n{rows}")
 
 
@@ -644,6 +644,98 @@ def _our_spec(sd, text):
     return sd.Spec(text, variables=VARS)
 
 
+def _subformulas(f):
+    """Immediate formula children of f (not expressions, not intervals)."""
+    if f[0] in ("true", "false", "cmp"):
+        return []
+    return [k for k in f[1:] if isinstance(k, tuple) and k and isinstance(k[0], str)]
+
+
+def _replacements(f):
+    """Formulas one shrinking step smaller than f: a node replaced by one of its children,
+    an interval shortened/made bounded, an atom simplified."""
+    out = list(_subformulas(f))
+    tag = f[0]
+    if tag == "cmp":
+        for side in (2, 3):
+            e = f[side]
+            if e[0] in ("neg", "abs"):
+                out.append(f[:side] + (e[1],) + f[side + 1 :])
+            elif e[0] == "bin":
+                out.extend(f[:side] + (k,) + f[side + 1 :] for k in (e[2], e[3]))
+            elif e[0] == "var" and side == 3:
+                out.append(f[:3] + (("const", 0.0),))
+        return out
+    if tag in UNARY_T + BINARY_T:
+        lo, hi = f[1]
+        for iv in {(0, None), (0, hi), (lo, lo), (0, 0 if hi is None else hi - lo)} - {(lo, hi)}:
+            if iv[1] is None or iv[1] >= iv[0]:
+                out.append((tag, iv) + f[2:])
+    for i, k in enumerate(f):
+        if i and isinstance(k, tuple) and k and isinstance(k[0], str) and k[0] not in (
+            "var", "const", "neg", "abs", "bin"
+        ):
+            out.extend(f[:i] + (r,) + f[i + 1 :] for r in _replacements(k))
+    return out
+
+
+def _failure_kind(sd, f, w):
+    """None if ours agrees with rtamt on (f, w); "value" if the numbers differ; the
+    exception's type name if ours raises."""
+    try:
+        theirs = rtamt_robustness(formula_rtamt(f), w)
+    except Exception:
+        return None
+    try:
+        ours = _our_spec(sd, formula_ours(f, random.Random(0))).robustness_trace(w)
+    except Exception as e:
+        return type(e).__name__
+    try:
+        assert_same(ours, theirs, "")
+    except AssertionError:
+        return "value"
+    return None
+
+
+def shrink_report(sd, f, w, budget_s: float = 20.0) -> str:
+    """Greedy shrink of a failing (formula, trace) to a small reproducer, for the report."""
+    import time
+
+    deadline = time.monotonic() + budget_s
+    w = np.asarray(w, dtype=float)
+    kind = _failure_kind(sd, f, w)
+    if kind is None:
+        return "(shrinking: the canonical spelling of the formula does not fail; the words/symbols chosen do)"
+    _mismatch = lambda f2, w2: _failure_kind(sd, f2, w2) == kind  # noqa: E731
+    progress = True
+    while progress and time.monotonic() < deadline:
+        progress = False
+        for w2 in [w[:-1], w[1:], w[: len(w) // 2], w[len(w) // 2 :], np.round(w, 1), np.round(w, 0)]:
+            if 0 < len(w2) < len(w) or (len(w2) == len(w) and not np.array_equal(w2, w, equal_nan=True)):
+                if _mismatch(f, w2):
+                    w, progress = w2, True
+                    break
+        for f2 in sorted(_replacements(f), key=lambda g: len(repr(g))):
+            if time.monotonic() > deadline:
+                break
+            if _mismatch(f2, w):
+                f, progress = f2, True
+                break
+    ours_text = formula_ours(f, random.Random(0))
+    theirs = rtamt_robustness(formula_rtamt(f), w)
+    try:
+        ours = np.asarray(_our_spec(sd, ours_text).robustness_trace(w), dtype=float)
+    except Exception as e:  # pragma: no cover - report only
+        ours = repr(e)
+    return (
+        "minimal reproducer (shrunk):\n"
+        f"  ours : {ours_text}\n  rtamt: {formula_rtamt(f)}\n"
+        f"  trace = np.array({np.asarray(w).tolist()!r})\n"
+        f"  ours  -> {ours if isinstance(ours, str) else ours.tolist()}\n"
+        f"  rtamt -> {theirs.tolist()}"
+    )
+
+
 @pytest.mark.parametrize("seed", SEEDS, ids=lambda s: f"seed_{s:04d}")
 def test_core_matches_rtamt(sd, seed):
     case, _, _ = case_with_traces(seed)
@@ -654,7 +746,10 @@ def test_core_matches_rtamt(sd, seed):
         raise AssertionError(f"our parser rejected the formula: {e!r}\n{case.describe()}")
     for w, theirs in case.traces:
         ours = np.asarray(spec.robustness_trace(w), dtype=float)
-        assert_same(ours, theirs, "robustness_trace\n" + case.describe(w))
+        try:
+            assert_same(ours, theirs, "robustness_trace\n" + case.describe(w))
+        except AssertionError as e:
+            raise AssertionError(f"{e}\n{shrink_report(sd, case.formula, w)}") from None
         assert_same([spec.robustness(w)], theirs[:1], "robustness (t=0)\n" + case.describe(w))
 
     if seed % MONITOR_EVERY == 0:
