@@ -298,7 +298,8 @@ pub fn hcd(z: &[f64], r: &[f64], margin: f64) -> Result<Vec<f64>> {
 ///   needs the differences `b_i - b_max = -exp(L_max) * (-expm1(L_i - L_max))`,
 ///   which are computed without overflow. In practice all mass goes to the
 ///   allowed actions of maximal `L` (equal bonuses cancel, so they share it
-///   by `softmax(z)`), and to any other whose bonus is close enough.
+///   by `softmax(z)`): any other bonus is smaller by at least about
+///   `e^709 * 2^-52 ~ 1e292`, so its probability underflows to 0.
 /// * `r_i = +inf` (with `alpha, beta > 0`): the allowed actions with
 ///   `r = +inf` share all the mass by `softmax(z)`; the rest get 0.
 /// * `r_i = -inf`: bonus 0.

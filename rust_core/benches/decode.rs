@@ -1,0 +1,44 @@
+//! Per-step cost of decoding 6 actions (hcd, rcd, decode in each mode) and of
+//! predicting 6 successors with the unicycle. Run:
+//! `cargo bench -p safedec-core --bench decode`.
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use safedec_core::decode::{decode_into, hcd_into, rcd_into, sample_rng, Mode, Params, Selection};
+use safedec_core::dynamics::{Primitive, Unicycle};
+
+const Z: [f64; 6] = [1.2, -0.3, 0.4, 0.1, -1.0, 0.7];
+const R: [f64; 6] = [-0.2, 0.5, 0.3, 0.3, 0.3, -0.05];
+
+fn decoding(c: &mut Criterion) {
+    let mut out = [0.0; 6];
+    c.bench_function("hcd_into/6", |b| b.iter(|| hcd_into(black_box(&Z), black_box(&R), 0.0, &mut out).unwrap()));
+    c.bench_function("rcd_into/6", |b| b.iter(|| rcd_into(black_box(&Z), black_box(&R), 1.0, 1.0, &mut out).unwrap()));
+    let in_place = [2, 3, 4];
+    let params = Params { in_place: &in_place, ..Params::default() };
+    let (mut probs, mut agent) = ([0.0; 6], [0.0; 6]);
+    for mode in [Mode::Unconstrained, Mode::Hcd, Mode::Rcd, Mode::Filter] {
+        c.bench_function(&format!("decode_into/{mode}/greedy/6"), |b| {
+            b.iter(|| decode_into(black_box(&Z), black_box(&R), mode, &params, Selection::Greedy, &mut probs, &mut agent).unwrap())
+        });
+        let mut rng = sample_rng(0);
+        c.bench_function(&format!("decode_into/{mode}/sample/6"), |b| {
+            b.iter(|| {
+                decode_into(black_box(&Z), black_box(&R), mode, &params, Selection::Sample(&mut rng), &mut probs, &mut agent)
+                    .unwrap()
+            })
+        });
+    }
+}
+
+fn dynamics(c: &mut Criterion) {
+    let mut actions = Unicycle::default_actions();
+    actions.push(Primitive::new("strafe_left", 0.0, 0.25, 0.0));
+    let model = Unicycle::new(actions).unwrap();
+    let mut out = [0.0; 18];
+    c.bench_function("unicycle_predict/6", |b| b.iter(|| model.predict(black_box(&[0.4, -1.2, 0.7]), &mut out).unwrap()));
+}
+
+criterion_group!(benches, decoding, dynamics);
+criterion_main!(benches);
