@@ -117,11 +117,10 @@ KNOWN_DIFFERENCES = {
         "pins both readings.",
     ),
     "implies_associativity": KnownDifference(
-        ours="a -> b -> c  ==  a -> (b -> c)  (conventional)",
+        ours="a -> b -> c  ==  (a -> b) -> c  (our parser follows rtamt)",
         rtamt="a -> b -> c  ==  (a -> b) -> c  (all rtamt binaries are left-associative)",
-        reason="the random tests parenthesise everything; "
-        "test_known_difference_implies_associativity pins rtamt's reading and checks that "
-        "ours agrees with one explicit parenthesisation (reported, not guessed).",
+        reason="not a difference with rtamt but with conventional logic (a -> (b -> c)); "
+        "test_known_difference_implies_associativity pins the reading.",
     ),
     "nan_from_infinite_inputs": KnownDifference(
         ours="x - y > 0 with x = y = inf",
@@ -358,6 +357,63 @@ def formula_rtamt(f) -> str:
         itv = "" if lo == 0 else _rt_interval(f[1])
         return f"((always ({p})) or (({p}) until{itv} ({q})))"
     raise ValueError(f)
+
+
+# Minimal-parenthesis printers: parentheses only where rtamt's grammar needs them
+# (our parser follows rtamt's precedence for the logical/temporal operators:
+# rust_core/src/stl/parser.rs). Arithmetic stays fully parenthesised, since the
+# two grammars differ there on purpose (KNOWN_DIFFERENCES["arithmetic_precedence"]).
+BIN_LEVEL = {"U": 12, "W": 11, "S": 10, "and": 9, "or": 8, "implies": 7, "iff": 6}
+PREFIX_LEVEL = 30
+ATOM_LEVEL = 40
+
+
+def _min_print(f, style, rt: bool):
+    """(text, level) of f with minimal parentheses; rt selects rtamt's spelling."""
+    tag = f[0]
+    word = (lambda t: RT_WORDS[t]) if rt else (lambda t: style.choice(OUR_WORDS[t]))  # noqa: E731
+    ex = expr_rtamt if rt else expr_ours
+    if tag in ("true", "false"):
+        return (formula_rtamt(f) if rt else tag), ATOM_LEVEL
+    if tag == "cmp":
+        return f"{ex(f[2])} {f[1]} {ex(f[3])}", ATOM_LEVEL - 1
+
+    def operand(g, need):
+        text, level = _min_print(g, style, rt)
+        return f"({text})" if level < need else text
+
+    if tag in ("not", "next", "prev"):
+        return f"{word(tag)} {operand(f[1], PREFIX_LEVEL)}", PREFIX_LEVEL
+    if tag in UNARY_T:
+        if rt:
+            itv = "" if f[1] == (0, None) else _rt_interval(f[1])
+        else:
+            itv = interval_ours(f[1], style)
+        return f"{word(tag)}{itv} {operand(f[2], PREFIX_LEVEL)}", PREFIX_LEVEL
+    if tag in BOOL_BIN or tag in BINARY_T:
+        level = BIN_LEVEL[tag]
+        p, q = (f[1], f[2]) if tag in BOOL_BIN else (f[2], f[3])
+        if tag in BINARY_T:
+            if rt:
+                if tag == "W" and f[1][1] is None:  # no unbounded unless in rtamt: atomic
+                    itv = "" if f[1][0] == 0 else _rt_interval(f[1])
+                    pt, qt = _min_print(p, style, rt)[0], _min_print(q, style, rt)[0]
+                    return f"((always ({pt})) or (({pt}) until{itv} ({qt})))", ATOM_LEVEL
+                itv = "" if f[1] == (0, None) else _rt_interval(f[1])
+            else:
+                itv = interval_ours(f[1], style)
+        else:
+            itv = ""
+        return f"{operand(p, level)} {word(tag)}{itv} {operand(q, level + 1)}", level
+    raise ValueError(f)
+
+
+def formula_ours_min(f, style: random.Random) -> str:
+    return _min_print(f, style, rt=False)[0]
+
+
+def formula_rtamt_min(f) -> str:
+    return _min_print(f, random.Random(0), rt=True)[0]
 
 
 # --------------------------------------------------------------------------
@@ -630,6 +686,19 @@ def test_rtamt_parses_and_matches_design_reference(seed):
         assert_same(ref, theirs, "DESIGN reference vs rtamt\n" + case.describe(w))
 
 
+N_PRECEDENCE = int(os.environ.get("SAFEDEC_ORACLE_PRECEDENCE_CASES", "100"))
+
+
+@pytest.mark.parametrize("seed", list(range(N_PRECEDENCE)), ids=lambda s: f"seed_{s:04d}")
+def test_rtamt_minimal_parentheses_mean_the_same(seed):
+    """The precedence table above is rtamt's: the minimal-parenthesis rtamt text
+    evaluates like the fully parenthesised one."""
+    case, _, _ = case_with_traces(seed)
+    text = formula_rtamt_min(case.formula)
+    for w, theirs in case.traces:
+        assert_same(rtamt_robustness(text, w), theirs, f"rtamt minimal parens: {text}\n" + case.describe(w))
+
+
 # --------------------------------------------------------------------------
 # Core vs rtamt
 # --------------------------------------------------------------------------
@@ -751,6 +820,25 @@ def test_core_matches_rtamt(sd, seed):
         except AssertionError as e:
             raise AssertionError(f"{e}\n{shrink_report(sd, case.formula, w)}") from None
         assert_same([spec.robustness(w)], theirs[:1], "robustness (t=0)\n" + case.describe(w))
+
+    # precedence: the same formula with only the parentheses rtamt's grammar needs
+    text_min = formula_ours_min(case.formula, random.Random(seed + 17))
+    try:
+        spec_min = _our_spec(sd, text_min)
+    except Exception as e:
+        raise AssertionError(f"our parser rejected the minimal-parenthesis text {text_min!r}: {e!r}")
+    for w, theirs in case.traces:
+        assert_same(spec_min.robustness_trace(w), theirs,
+                    f"minimal parentheses (precedence)\n  ours(min): {text_min}\n" + case.describe(w))
+
+    # str(spec) prints a spec that parses back to the same robustness
+    printed = str(spec)
+    try:
+        spec_back = _our_spec(sd, printed)
+    except Exception as e:
+        raise AssertionError(f"str(spec) does not parse back: {printed!r}: {e!r}\n{case.describe()}")
+    w, theirs = case.traces[0]
+    assert_same(spec_back.robustness_trace(w), theirs, f"str(spec) round trip: {printed}\n" + case.describe(w))
 
     if seed % MONITOR_EVERY == 0:
         # online monitor: value after t+1 pushes == offline value of w_0..w_t at 0,
@@ -888,8 +976,9 @@ def test_known_difference_implies_associativity(sd):
     assert left[0] != right[0]
     assert_same(rtamt_robustness("x > 0 -> y > 0 -> z > 0", w), left, "rtamt is left-assoc")
     ours = _our_spec(sd, "x > 0 -> y > 0 -> z > 0").robustness_trace(w)
-    # conventional logic (and a user's expectation) is right-associative
-    assert_same(ours, right, "ours: a -> b -> c should be a -> (b -> c)")
+    # our parser follows rtamt here (rust_core/src/stl/parser.rs: "every binary operator
+    # is left-associative"), although conventional logic reads a -> (b -> c)
+    assert_same(ours, left, "ours: a -> b -> c is (a -> b) -> c, as in rtamt")
 
 
 def test_known_difference_nan_inputs_are_not_compared():
