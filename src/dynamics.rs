@@ -1,0 +1,362 @@
+//! Python class `Unicycle` over `safedec_core::dynamics`, and the small array
+//! conversions the decoding bindings share with it.
+
+use numpy::ndarray::{ArrayD, IxDyn};
+use numpy::{AllowTypeChange, PyArrayDyn, PyArrayLikeDyn};
+use pyo3::exceptions::PyTypeError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList, PyString, PyTuple};
+
+use safedec_core::dynamics::{Noise, Primitive, Unicycle};
+use safedec_core::Error;
+
+use crate::errors::{to_py, IntoPyResult};
+
+/// Array conversions: any float array-like in, a contiguous copy and its
+/// shape out; a shape error (not a TypeError) when the rank is wrong.
+pub(crate) mod arrays {
+    use super::*;
+
+    /// `(data, shape)` of a float array-like whose rank is in `ranks`.
+    pub(crate) fn read(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>, ranks: &[usize]) -> PyResult<(Vec<f64>, Vec<usize>)> {
+        let view = array.as_array();
+        if !ranks.contains(&view.ndim()) {
+            let want: Vec<String> = ranks.iter().map(|r| format!("{r}-D")).collect();
+            return Err(to_py(Error::Shape(format!(
+                "{name} must be a {} array, got shape {:?}",
+                want.join(" or "),
+                view.shape()
+            ))));
+        }
+        let data = match view.as_slice() {
+            Some(s) => s.to_vec(),
+            None => view.iter().copied().collect(),
+        };
+        Ok((data, view.shape().to_vec()))
+    }
+
+    /// A new numpy array of `shape` holding `data` (row-major).
+    pub(crate) fn write<'py>(py: Python<'py>, data: Vec<f64>, shape: &[usize]) -> Bound<'py, PyArrayDyn<f64>> {
+        let array = ArrayD::from_shape_vec(IxDyn(shape), data).expect("the core filled shape's element count");
+        PyArrayDyn::from_owned_array(py, array)
+    }
+}
+
+use arrays::{read, write};
+
+/// A kinematic unicycle over a discrete table of motion primitives: the
+/// assumed dynamics `f(x, a) -> x'` SafeDec scores candidate actions with.
+///
+/// Each primitive moves `forward` metres along the heading and `lateral`
+/// metres to its left, then turns by `turn` radians (counter-clockwise):
+/// `x' = x + f cos th - l sin th`, `y' = y + f sin th + l cos th`,
+/// `th' = wrap(th + turn)` into (-pi, pi]. The pose may sit inside a longer
+/// state (`pose_indices` into a state of `state_dim` components); the other
+/// components are copied unchanged.
+///
+/// `actions`: `None` or `"default"` (0 move_ahead 0.25 m, 1 move_back,
+/// 2 rotate_left 30 deg, 3 rotate_right, 4 end), `"strafe"` (the default
+/// table plus 5 strafe_left, 6 strafe_right, 0.25 m), or a list of dicts
+/// `{"name": str, "forward": m, "lateral": m, "turn": rad}` (missing numbers
+/// are 0).
+///
+/// `predict`, `rollout`, `rollout_all`, `predict_batch` and calling the
+/// object are the noise-free model. Only `step` draws the optional Gaussian
+/// `noise=(translation_std m, rotation_std rad)` (per step on x, y, theta)
+/// from a generator seeded with `seed` (None: a random seed, kept for
+/// pickling): it is the "true" system of the noisy-dynamics ablation.
+///
+/// >>> import safedec_env as sd
+/// >>> model = sd.Unicycle()
+/// >>> model.predict([0.0, 0.0, 0.0])[0].tolist()   # move_ahead
+/// [0.25, 0.0, 0.0]
+/// >>> model.in_place_actions
+/// [2, 3, 4]
+/// >>> model([0.0, 0.0, 0.0], 2)[2].round(4)          # rotate_left: 30 deg
+/// np.float64(0.5236)
+#[pyclass(module = "safedec_env._core", name = "Unicycle")]
+pub struct PyUnicycle {
+    inner: Unicycle,
+}
+
+fn primitive_from(i: usize, item: &Bound<'_, PyAny>) -> PyResult<Primitive> {
+    let hint = "each action is a dict {\"name\": str, \"forward\": float, \"lateral\": float, \"turn\": float}";
+    let dict = item
+        .cast::<PyDict>()
+        .map_err(|_| PyTypeError::new_err(format!("action {i} is not a dict; {hint}")))?;
+    for key in dict.keys() {
+        let key: String = key.extract().map_err(|_| PyTypeError::new_err(format!("action {i}: keys must be strings; {hint}")))?;
+        if !["name", "forward", "lateral", "turn"].contains(&key.as_str()) {
+            return Err(to_py(Error::InvalidArgument(format!(
+                "action {i}: unknown key `{key}`; {hint} (turn in radians)"
+            ))));
+        }
+    }
+    let name: String = dict
+        .get_item("name")?
+        .ok_or_else(|| to_py(Error::InvalidArgument(format!("action {i} has no \"name\"; {hint}"))))?
+        .extract()
+        .map_err(|_| PyTypeError::new_err(format!("action {i}: \"name\" must be a string")))?;
+    let number = |key: &str| -> PyResult<f64> {
+        match dict.get_item(key)? {
+            None => Ok(0.0),
+            Some(v) => v.extract().map_err(|_| PyTypeError::new_err(format!("action {i} (`{name}`): \"{key}\" must be a number"))),
+        }
+    };
+    Ok(Primitive::new(name.clone(), number("forward")?, number("lateral")?, number("turn")?))
+}
+
+fn actions_from(actions: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Primitive>> {
+    let Some(actions) = actions.filter(|a| !a.is_none()) else {
+        return Ok(Unicycle::default_actions());
+    };
+    if let Ok(name) = actions.cast::<PyString>() {
+        return Unicycle::preset_actions(&name.to_cow()?).py();
+    }
+    if actions.cast::<PyDict>().is_ok() {
+        return Err(PyTypeError::new_err("actions must be a list of dicts, not a single dict"));
+    }
+    let items: Vec<Bound<'_, PyAny>> = actions
+        .try_iter()
+        .map_err(|_| PyTypeError::new_err("actions must be None, \"default\", \"strafe\" or a list of dicts"))?
+        .collect::<PyResult<_>>()?;
+    items.iter().enumerate().map(|(i, item)| primitive_from(i, item)).collect()
+}
+
+fn primitive_dict<'py>(py: Python<'py>, p: &Primitive) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("name", &p.name)?;
+    d.set_item("forward", p.forward)?;
+    d.set_item("lateral", p.lateral)?;
+    d.set_item("turn", p.turn)?;
+    Ok(d)
+}
+
+/// A fresh 64-bit seed from the OS, through Python's `secrets`.
+fn random_seed(py: Python<'_>) -> PyResult<u64> {
+    py.import("secrets")?.call_method1("randbits", (64,))?.extract()
+}
+
+impl PyUnicycle {
+    /// A state as a checked vector.
+    fn state(&self, state: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<f64>> {
+        let (data, _) = read("state", state, &[1])?;
+        self.inner.check_state(&data).py()?;
+        Ok(data)
+    }
+
+    /// The name of the preset this table equals, if any.
+    fn preset_name(&self) -> Option<&'static str> {
+        ["default", "strafe"].into_iter().find(|name| Unicycle::preset_actions(name).is_ok_and(|t| t == self.inner.actions()))
+    }
+}
+
+#[pymethods]
+impl PyUnicycle {
+    #[new]
+    #[pyo3(signature = (actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None))]
+    fn new(
+        py: Python<'_>,
+        actions: Option<&Bound<'_, PyAny>>,
+        pose_indices: (usize, usize, usize),
+        state_dim: usize,
+        noise: Option<(f64, f64)>,
+        seed: Option<u64>,
+    ) -> PyResult<Self> {
+        let (ix, iy, it) = pose_indices;
+        let mut inner = Unicycle::new(actions_from(actions)?).py()?.with_pose([ix, iy, it], state_dim).py()?;
+        let seed = match seed {
+            Some(s) => s,
+            None => random_seed(py)?,
+        };
+        inner.reseed(seed);
+        if let Some((translation_std, rotation_std)) = noise {
+            inner = inner.with_noise(Noise { translation_std, rotation_std }, seed).py()?;
+        }
+        Ok(Self { inner })
+    }
+
+    /// Number of actions A.
+    #[getter]
+    fn n_actions(&self) -> usize {
+        self.inner.n_actions()
+    }
+
+    /// Length n of the state vector.
+    #[getter]
+    fn state_dim(&self) -> usize {
+        self.inner.state_dim()
+    }
+
+    /// Indices of (x, y, theta) in the state.
+    #[getter]
+    fn pose_indices(&self) -> (usize, usize, usize) {
+        let [x, y, t] = self.inner.pose_indices();
+        (x, y, t)
+    }
+
+    /// `(translation_std, rotation_std)` of `step`'s noise, or None.
+    #[getter]
+    fn noise(&self) -> Option<(f64, f64)> {
+        self.inner.noise().map(|n| (n.translation_std, n.rotation_std))
+    }
+
+    /// The seed of `step`'s noise generator.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.inner.rng_state().0
+    }
+
+    /// The action table as a list of dicts (a copy).
+    #[getter]
+    fn actions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        let dicts = self.inner.actions().iter().map(|p| primitive_dict(py, p)).collect::<PyResult<Vec<_>>>()?;
+        PyList::new(py, dicts)
+    }
+
+    /// The action names, in index order.
+    #[getter]
+    fn action_names(&self) -> Vec<String> {
+        self.inner.actions().iter().map(|p| p.name.clone()).collect()
+    }
+
+    /// Indices of the actions that do not translate (turns, stop): the
+    /// filter's default fallback set (`decode(..., in_place=...)`).
+    #[getter]
+    fn in_place_actions(&self) -> Vec<usize> {
+        self.inner.in_place_actions()
+    }
+
+    /// The index of the action called `name` (InvalidArgumentError lists the names).
+    fn action_index(&self, name: &str) -> PyResult<usize> {
+        self.inner.action_index(name).py()
+    }
+
+    /// Noise-free successors of `state` (n,) under every action: (A, n).
+    fn predict<'py>(&self, py: Python<'py>, state: PyArrayLikeDyn<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let state = self.state(&state)?;
+        let out = self.inner.predict_vec(&state).py()?;
+        Ok(write(py, out, &[self.inner.n_actions(), self.inner.state_dim()]))
+    }
+
+    /// Noise-free successors of M states (M, n) under every action:
+    /// (M, A, n). Releases the GIL.
+    fn predict_batch<'py>(&self, py: Python<'py>, states: PyArrayLikeDyn<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let (data, shape) = read("states", &states, &[2])?;
+        let (a, n) = (self.inner.n_actions(), self.inner.state_dim());
+        if shape[1] != n {
+            return Err(to_py(Error::Shape(format!("states has shape {shape:?}, expected (M, {n})"))));
+        }
+        let model = &self.inner;
+        let out = py.detach(|| {
+            let mut out = vec![0.0; shape[0] * a * n];
+            model.predict_batch(&data, &mut out).map(|_| out)
+        });
+        Ok(write(py, out.py()?, &[shape[0], a, n]))
+    }
+
+    /// Noise-free states visited by the action sequence `actions` (H,):
+    /// (H, n), row k = the state after actions[0..=k].
+    fn rollout<'py>(
+        &self,
+        py: Python<'py>,
+        state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        actions: Vec<usize>,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let state = self.state(&state)?;
+        let n = self.inner.state_dim();
+        let mut out = vec![0.0; actions.len() * n];
+        self.inner.rollout(&state, &actions, &mut out).py()?;
+        Ok(write(py, out, &[actions.len(), n]))
+    }
+
+    /// Every action sequence of length `horizon`, rolled out without noise:
+    /// (A**H, H, n); sequence s = (a_0, .., a_{H-1}) with
+    /// s = sum_k a_k * A**(H-1-k), so `out[a * A**(H-1):(a+1) * A**(H-1)]`
+    /// are the sequences that start with action a. Releases the GIL.
+    fn rollout_all<'py>(
+        &self,
+        py: Python<'py>,
+        state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        horizon: usize,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let state = self.state(&state)?;
+        let n = self.inner.state_dim();
+        let count = self.inner.n_sequences(horizon).py()?;
+        let model = &self.inner;
+        let out = py.detach(|| {
+            let mut out = vec![0.0; count * horizon * n];
+            model.rollout_all(&state, horizon, &mut out).map(|_| out)
+        });
+        Ok(write(py, out.py()?, &[count, horizon, n]))
+    }
+
+    /// One step of the true system: `f(state, action)` plus the configured
+    /// noise (none if `noise=None`), advancing the seeded generator.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        action: usize,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let state = self.state(&state)?;
+        let mut out = vec![0.0; state.len()];
+        self.inner.step(&state, action, &mut out).py()?;
+        Ok(write(py, out, &[state.len()]))
+    }
+
+    /// Restart `step`'s noise generator from `seed` (e.g. at env reset).
+    fn reseed(&mut self, seed: u64) {
+        self.inner.reseed(seed);
+    }
+
+    /// The noise-free `f(state, action) -> next_state` (n,): the callable
+    /// dynamics protocol, so a Unicycle goes wherever a function does.
+    fn __call__<'py>(
+        &self,
+        py: Python<'py>,
+        state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        action: usize,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let state = self.state(&state)?;
+        let mut out = vec![0.0; state.len()];
+        self.inner.rollout(&state, &[action], &mut out).py()?;
+        Ok(write(py, out, &[state.len()]))
+    }
+
+    fn __repr__(&self) -> String {
+        let actions = match self.preset_name() {
+            Some(name) => format!("{name:?}"),
+            None => format!("{:?}", self.action_names()),
+        };
+        let noise = match self.inner.noise() {
+            Some(n) => format!("({}, {})", n.translation_std, n.rotation_std),
+            None => "None".into(),
+        };
+        format!(
+            "Unicycle(actions={actions}, pose_indices={:?}, state_dim={}, noise={noise})",
+            self.pose_indices(),
+            self.inner.state_dim()
+        )
+    }
+
+    /// Pickles as the constructor call plus the noise generator's position,
+    /// so an unpickled copy continues the same noise stream.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let (seed, word_pos) = this.inner.rng_state();
+        let args = (this.actions(py)?, this.pose_indices(), this.inner.state_dim(), this.noise(), seed);
+        let state = (seed, word_pos);
+        (slf.get_type(), args, state).into_pyobject(py)
+    }
+
+    fn __setstate__(&mut self, state: (u64, u128)) {
+        self.inner.set_rng_state(state.0, state.1);
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyUnicycle>()?;
+    Ok(())
+}
