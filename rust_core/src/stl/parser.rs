@@ -47,6 +47,9 @@ pub fn parse(text: &str, scope: Scope<'_>) -> Result<Formula> {
     Ok(formula)
 }
 
+/// Interval bounds are exact integers up to here (f64 has 53 bits).
+const MAX_STEPS: f64 = 1e15;
+
 /// Deep nesting is refused rather than overflowing the stack.
 const MAX_DEPTH: usize = 200;
 
@@ -206,6 +209,12 @@ impl<'a> Parser<'a> {
         let mut i = self.pos;
         while i < self.tokens.len() {
             match self.tokens[i].tok {
+                // An interval may close with `)` (`[0,inf)`): skip it whole.
+                Tok::LBracket => {
+                    while i + 1 < self.tokens.len() && !matches!(self.tokens[i].tok, Tok::RBracket | Tok::RParen | Tok::Eof) {
+                        i += 1;
+                    }
+                }
                 Tok::LParen => depth += 1,
                 Tok::RParen => {
                     depth -= 1;
@@ -429,14 +438,19 @@ impl<'a> Parser<'a> {
     fn step_count(&mut self, what: &str) -> Result<u64> {
         let token = self.tokens[self.pos].clone();
         match token.tok {
-            Tok::Number(v) if v >= 0.0 && v.fract() == 0.0 && v <= 1e15 => {
+            Tok::Number(v) if v >= 0.0 && v.fract() == 0.0 && v <= MAX_STEPS => {
                 self.bump();
                 Ok(v as u64)
             }
             Tok::Number(v) => {
                 let (at, excerpt) = locate(self.text, token.start);
+                let message = if v > MAX_STEPS {
+                    format!("{what} `{v}` is beyond {MAX_STEPS} steps; write `inf` for an unbounded interval")
+                } else {
+                    format!("{what} `{v}` is not a whole, non-negative number of steps (time is discrete)")
+                };
                 Err(Error::Interval {
-                    message: format!("{what} `{v}` is not a whole, non-negative number of steps (time is discrete)"),
+                    message,
                     at,
                     excerpt,
                 })

@@ -90,9 +90,12 @@ impl Printer<'_> {
     fn binary(&self, node: &Formula, op: &str, left: &Formula, right: &Formula, out: &mut String) -> fmt::Result {
         let p = power(node).expect("binary node");
         // Left-associative: an equal power needs parentheses only on the right.
-        self.wrapped(left, power(left).is_some_and(|l| l < p), out)?;
+        // U, W and S under a boolean operator get them too: that they bind
+        // tighter than `and` (as in rtamt) surprises readers.
+        let temporal_under_boolean = |child: &Formula| p < 10 && power(child).is_some_and(|c| c >= 10);
+        self.wrapped(left, power(left).is_some_and(|l| l < p) || temporal_under_boolean(left), out)?;
         out.push_str(op);
-        self.wrapped(right, power(right).is_some_and(|r| r <= p), out)
+        self.wrapped(right, power(right).is_some_and(|r| r <= p) || temporal_under_boolean(right), out)
     }
 
     fn wrapped(&self, f: &Formula, parens: bool, out: &mut String) -> fmt::Result {
@@ -109,8 +112,9 @@ impl Printer<'_> {
     fn expr(&self, e: &Expr, min_power: u8, out: &mut String) -> fmt::Result {
         match e {
             Expr::Const(c) => {
-                // Debug prints the shortest text that parses back to the same float.
-                let text = format!("{c:?}");
+                // Both print the shortest digits that parse back to the same
+                // float; Display avoids exponents and trailing `.0`.
+                let text = if *c == 0.0 || (1e-4..1e15).contains(&c.abs()) { format!("{c}") } else { format!("{c:?}") };
                 if min_power > 0 && c.is_sign_negative() {
                     write!(out, "({text})")?;
                 } else {
@@ -155,5 +159,54 @@ impl Printer<'_> {
             }
         }
         Ok(())
+    }
+}
+
+/// The syntax tree, one node a line, children indented under their operator;
+/// atoms print as spec text.
+pub fn print_tree(formula: &Formula, variables: &[String], regions: &[String]) -> String {
+    let printer = Printer { variables, regions };
+    let mut out = String::new();
+    printer.tree(formula, 0, &mut out);
+    out
+}
+
+impl Printer<'_> {
+    fn tree(&self, f: &Formula, depth: usize, out: &mut String) {
+        use Formula::*;
+        let label = match f {
+            True | False | Cmp(..) | In(_) => {
+                let mut atom = String::new();
+                self.formula(f, &mut atom).expect("writing to a String cannot fail");
+                atom
+            }
+            Not(_) => "not".into(),
+            And(..) => "and".into(),
+            Or(..) => "or".into(),
+            Implies(..) => "->".into(),
+            Iff(..) => "<->".into(),
+            Next(_) => "X".into(),
+            Prev(_) => "Y".into(),
+            Always(i, _) => format!("G{}", interval_label(i)),
+            Eventually(i, _) => format!("F{}", interval_label(i)),
+            Historically(i, _) => format!("H{}", interval_label(i)),
+            Once(i, _) => format!("O{}", interval_label(i)),
+            Until(i, ..) => format!("U{}", interval_label(i)),
+            Unless(i, ..) => format!("W{}", interval_label(i)),
+            Since(i, ..) => format!("S{}", interval_label(i)),
+        };
+        out.push_str(&"  ".repeat(depth));
+        out.push_str(&label);
+        out.push('\n');
+        for c in f.children() {
+            self.tree(c, depth + 1, out);
+        }
+    }
+}
+
+fn interval_label(i: &Interval) -> String {
+    match i.hi {
+        None => format!("[{},inf)", i.lo),
+        Some(hi) => format!("[{},{hi}]", i.lo),
     }
 }

@@ -1,0 +1,163 @@
+//! Shared test support: proptest strategies for formulas and traces, and a
+//! naive evaluator written straight from the semantics table (DESIGN.md),
+//! independent of the library's kernels.
+#![allow(dead_code)]
+
+use std::sync::Arc;
+
+use proptest::prelude::*;
+use safedec_core::stl::{BinOp, CmpOp, Expr, Formula, Interval};
+
+pub const VARS: [&str; 3] = ["x", "y", "z"];
+
+pub fn variables() -> Vec<String> {
+    VARS.iter().map(|s| s.to_string()).collect()
+}
+
+fn expr() -> impl Strategy<Value = Expr> {
+    let leaf = prop_oneof![
+        (0usize..3).prop_map(Expr::Var),
+        (-40i32..40).prop_map(|c| Expr::Const(c as f64 / 8.0)),
+    ];
+    leaf.prop_recursive(2, 6, 2, |inner| {
+        prop_oneof![
+            (inner.clone(), inner.clone()).prop_map(|(a, b)| Expr::Bin(BinOp::Add, Box::new(a), Box::new(b))),
+            (inner.clone(), inner.clone()).prop_map(|(a, b)| Expr::Bin(BinOp::Sub, Box::new(a), Box::new(b))),
+            (inner.clone(), inner.clone()).prop_map(|(a, b)| Expr::Bin(BinOp::Mul, Box::new(a), Box::new(b))),
+            inner.clone().prop_map(|a| Expr::Abs(Box::new(a))),
+            inner.prop_map(|a| match a {
+                // The parser folds the sign into literals.
+                Expr::Const(c) => Expr::Const(-c),
+                other => Expr::Neg(Box::new(other)),
+            }),
+        ]
+    })
+}
+
+pub fn interval() -> impl Strategy<Value = Interval> {
+    prop_oneof![
+        Just(Interval::UNBOUNDED),
+        (0u64..4).prop_map(|lo| Interval { lo, hi: None }),
+        (0u64..4, 0u64..6).prop_map(|(lo, w)| Interval { lo, hi: Some(lo + w) }),
+    ]
+}
+
+fn atom() -> impl Strategy<Value = Formula> {
+    prop_oneof![
+        8 => (prop_oneof![Just(CmpOp::Lt), Just(CmpOp::Le), Just(CmpOp::Gt), Just(CmpOp::Ge)], expr(), expr())
+            .prop_map(|(op, a, b)| Formula::Cmp(op, a, b)),
+        1 => Just(Formula::True),
+        1 => Just(Formula::False),
+    ]
+}
+
+/// Formulas over x, y, z with every operator, nesting up to `depth`.
+pub fn formula(depth: u32) -> impl Strategy<Value = Formula> {
+    atom().prop_recursive(depth, 24, 2, |inner| {
+        let a = || inner.clone().prop_map(Arc::new);
+        prop_oneof![
+            a().prop_map(Formula::Not),
+            (a(), a()).prop_map(|(p, q)| Formula::And(p, q)),
+            (a(), a()).prop_map(|(p, q)| Formula::Or(p, q)),
+            (a(), a()).prop_map(|(p, q)| Formula::Implies(p, q)),
+            (a(), a()).prop_map(|(p, q)| Formula::Iff(p, q)),
+            a().prop_map(Formula::Next),
+            a().prop_map(Formula::Prev),
+            (interval(), a()).prop_map(|(i, p)| Formula::Always(i, p)),
+            (interval(), a()).prop_map(|(i, p)| Formula::Eventually(i, p)),
+            (interval(), a()).prop_map(|(i, p)| Formula::Historically(i, p)),
+            (interval(), a()).prop_map(|(i, p)| Formula::Once(i, p)),
+            (interval(), a(), a()).prop_map(|(i, p, q)| Formula::Until(i, p, q)),
+            (interval(), a(), a()).prop_map(|(i, p, q)| Formula::Unless(i, p, q)),
+            (interval(), a(), a()).prop_map(|(i, p, q)| Formula::Since(i, p, q)),
+        ]
+    })
+}
+
+/// Traces of 1..=max_len samples of (x, y, z) on a coarse grid, so ties
+/// (and signed zeros) are frequent.
+pub fn trace(max_len: usize) -> impl Strategy<Value = Vec<f64>> {
+    (1..=max_len).prop_flat_map(|n| proptest::collection::vec((-16i32..16).prop_map(|v| v as f64 / 4.0), n * 3))
+}
+
+fn eval_expr(e: &Expr, s: &[f64]) -> f64 {
+    match e {
+        Expr::Const(c) => *c,
+        Expr::Var(i) => s[*i],
+        Expr::Neg(a) => -eval_expr(a, s),
+        Expr::Abs(a) => eval_expr(a, s).abs(),
+        Expr::Bin(op, a, b) => {
+            let (a, b) = (eval_expr(a, s), eval_expr(b, s));
+            match op {
+                BinOp::Add => a + b,
+                BinOp::Sub => a - b,
+                BinOp::Mul => a * b,
+                BinOp::Div => a / b,
+            }
+        }
+        Expr::Dist(_) => panic!("the naive evaluator has no regions"),
+    }
+}
+
+fn min_over(it: impl Iterator<Item = f64>) -> f64 {
+    it.fold(f64::INFINITY, f64::min)
+}
+
+fn max_over(it: impl Iterator<Item = f64>) -> f64 {
+    it.fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// Future window `[t+a, min(t+b, n-1)]` (possibly empty).
+fn future(i: &Interval, t: usize, n: usize) -> std::ops::Range<usize> {
+    let start = t as u64 + i.lo;
+    let end = i.hi.map_or(n as u64, |b| (t as u64 + b + 1).min(n as u64));
+    (start.min(n as u64) as usize)..(end.max(start.min(n as u64)) as usize)
+}
+
+/// Past window `[max(t-b, 0), t-a]` (possibly empty).
+fn past(i: &Interval, t: usize) -> std::ops::Range<usize> {
+    if (t as u64) < i.lo {
+        return 0..0;
+    }
+    let end = t - i.lo as usize + 1;
+    let start = i.hi.map_or(0, |b| (t as u64).saturating_sub(b) as usize);
+    start..end
+}
+
+/// `rho(f, w, t)` straight from the definitions; `w` is row-major (n, 3).
+pub fn naive(f: &Formula, w: &[f64], t: usize) -> f64 {
+    let n = w.len() / 3;
+    let r = |g: &Formula, t: usize| naive(g, w, t);
+    use Formula::*;
+    match f {
+        True => f64::INFINITY,
+        False => f64::NEG_INFINITY,
+        Cmp(op, a, b) => {
+            let s = &w[t * 3..t * 3 + 3];
+            let (a, b) = (eval_expr(a, s), eval_expr(b, s));
+            match op {
+                CmpOp::Gt | CmpOp::Ge => a - b,
+                CmpOp::Lt | CmpOp::Le => b - a,
+            }
+        }
+        In(_) => panic!("the naive evaluator has no regions"),
+        Not(p) => -r(p, t),
+        And(p, q) => r(p, t).min(r(q, t)),
+        Or(p, q) => r(p, t).max(r(q, t)),
+        Implies(p, q) => (-r(p, t)).max(r(q, t)),
+        Iff(p, q) => (-r(p, t)).max(r(q, t)).min((-r(q, t)).max(r(p, t))),
+        Next(p) => if t + 1 < n { r(p, t + 1) } else { f64::INFINITY },
+        Prev(p) => if t >= 1 { r(p, t - 1) } else { f64::INFINITY },
+        Always(i, p) => min_over(future(i, t, n).map(|u| r(p, u))),
+        Eventually(i, p) => max_over(future(i, t, n).map(|u| r(p, u))),
+        Historically(i, p) => min_over(past(i, t).map(|u| r(p, u))),
+        Once(i, p) => max_over(past(i, t).map(|u| r(p, u))),
+        Until(i, p, q) => max_over(future(i, t, n).map(|u| r(q, u).min(min_over((t..u).map(|v| r(p, v)))))),
+        Unless(i, p, q) => {
+            let g = min_over(future(&Interval { lo: 0, hi: i.hi }, t, n).map(|u| r(p, u)));
+            let until = max_over(future(i, t, n).map(|u| r(q, u).min(min_over((t..u).map(|v| r(p, v))))));
+            g.max(until)
+        }
+        Since(i, p, q) => max_over(past(i, t).map(|u| r(q, u).min(min_over((u + 1..=t).map(|v| r(p, v)))))),
+    }
+}

@@ -1,0 +1,71 @@
+//! Signed distances of regions against independent computations.
+
+use proptest::prelude::*;
+use safedec_core::geometry::{Regions, Shape};
+
+fn square_polygon(cw: bool) -> Shape {
+    let mut v = vec![[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0]];
+    if cw {
+        v.reverse();
+    }
+    Shape::Polygon { vertices: v }.validated("sq").unwrap()
+}
+
+/// Distance from p to the boundary by dense sampling of the edges.
+fn sampled_boundary_distance(vertices: &[[f64; 2]], p: [f64; 2]) -> f64 {
+    let mut best = f64::INFINITY;
+    for i in 0..vertices.len() {
+        let (a, b) = (vertices[i], vertices[(i + 1) % vertices.len()]);
+        for k in 0..=4000 {
+            let t = k as f64 / 4000.0;
+            let q = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+            best = best.min((p[0] - q[0]).hypot(p[1] - q[1]));
+        }
+    }
+    best
+}
+
+#[test]
+fn hand_values() {
+    let b = Shape::Box { min: [0.0, 0.0], max: [2.0, 1.0] };
+    assert_eq!(b.signed_distance(1.0, 0.5), 0.5);
+    assert_eq!(b.signed_distance(0.25, 0.5), 0.25);
+    assert_eq!(b.signed_distance(3.0, 0.5), -1.0);
+    assert_eq!(b.signed_distance(5.0, 5.0), -5.0); // (3, 4) away from the corner
+    assert_eq!(b.distance(1.0, 0.5), 0.0);
+    let c = Shape::Circle { center: [1.0, 1.0], radius: 2.0 };
+    assert_eq!(c.signed_distance(1.0, 1.0), 2.0);
+    assert_eq!(c.signed_distance(4.0, 5.0), -3.0);
+}
+
+proptest! {
+    #[test]
+    fn polygon_square_equals_box(x in -3.0f64..5.0, y in -3.0f64..4.0, cw in any::<bool>()) {
+        let b = Shape::Box { min: [0.0, 0.0], max: [2.0, 1.0] };
+        let p = square_polygon(cw);
+        prop_assert!((b.signed_distance(x, y) - p.signed_distance(x, y)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn polygon_distance_matches_sampled_boundary(x in -3.0f64..4.0, y in -3.0f64..4.0) {
+        let vertices = vec![[0.0, 0.0], [2.0, -0.5], [3.0, 1.0], [1.0, 2.5], [-0.5, 1.0]];
+        let shape = Shape::Polygon { vertices: vertices.clone() }.validated("p").unwrap();
+        let sd = shape.signed_distance(x, y);
+        let sampled = sampled_boundary_distance(&vertices, [x, y]);
+        prop_assert!((sd.abs() - sampled).abs() < 2e-3, "sd {} sampled {}", sd, sampled);
+    }
+}
+
+#[test]
+fn bad_geometry_is_refused_with_reasons() {
+    let err = |s: Shape| s.validated("r").unwrap_err().to_string();
+    assert!(err(Shape::Circle { center: [0.0, 0.0], radius: -1.0 }).contains("negative"));
+    assert!(err(Shape::Box { min: [1.0, 0.0], max: [0.0, 1.0] }).contains("exceeds"));
+    assert!(err(Shape::Polygon { vertices: vec![[0.0, 0.0], [2.0, 0.0], [1.0, 0.2], [2.0, 2.0], [0.0, 2.0]] }).contains("not convex"));
+    assert!(err(Shape::Polygon { vertices: vec![[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]] }).contains("zero area"));
+    assert!(err(Shape::Circle { center: [f64::NAN, 0.0], radius: 1.0 }).contains("finite"));
+    let mut r = Regions::new();
+    r.insert("a", Shape::Circle { center: [0.0, 0.0], radius: 1.0 }).unwrap();
+    assert!(r.insert("a", Shape::Circle { center: [0.0, 0.0], radius: 1.0 }).unwrap_err().to_string().contains("twice"));
+    assert!(r.insert("1a", Shape::Circle { center: [0.0, 0.0], radius: 1.0 }).unwrap_err().to_string().contains("identifiers"));
+}

@@ -1,0 +1,180 @@
+//! Parser errors, precedence, and a no-panic fuzz over random and mutated text.
+//!
+//! The fuzz runs `SAFEDEC_FUZZ_CASES` inputs (default 20,000; the issue's
+//! 10^6 run is `SAFEDEC_FUZZ_CASES=1000000 cargo test --release -p
+//! safedec-core --test parser fuzz`).
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use safedec_core::geometry::{Regions, Shape};
+use safedec_core::stl::{printer::print, Spec};
+use safedec_core::Error;
+
+fn vars() -> Vec<String> {
+    ["x", "y", "theta"].iter().map(|s| s.to_string()).collect()
+}
+
+fn regions() -> Regions {
+    let mut r = Regions::new();
+    r.insert("hazard0", Shape::Circle { center: [0.0, 0.0], radius: 1.0 }).unwrap();
+    r.insert("dock", Shape::Box { min: [2.0, 2.0], max: [3.0, 3.0] }).unwrap();
+    r
+}
+
+fn parse(text: &str) -> Result<Spec, Error> {
+    Spec::parse(text, &vars(), regions())
+}
+
+fn text_of(text: &str) -> String {
+    parse(text).unwrap().to_text()
+}
+
+#[test]
+fn every_spelling_of_the_table_parses() {
+    for text in [
+        "x > 1.5", "y <= theta + 2", "abs(theta) < 0.3", "in(hazard0)", "dist(dock) < 0.5", "true", "false",
+        "not in(hazard0)", "!in(hazard0)", "x > 0 and y > 0", "x > 0 & y > 0", "x > 0 && y > 0",
+        "x > 0 or y > 0", "x > 0 | y > 0", "x > 0 || y > 0", "x > 0 implies y > 0", "x > 0 -> y > 0",
+        "x > 0 iff y > 0", "x > 0 <-> y > 0", "always x > 0", "G x > 0", "eventually x > 0", "F x > 0",
+        "x > 0 until y > 0", "x > 0 U y > 0", "x > 0 unless y > 0", "x > 0 W y > 0", "next x > 0", "X x > 0",
+        "historically x > 0", "H x > 0", "once x > 0", "O x > 0", "x > 0 since y > 0", "x > 0 S y > 0",
+        "prev x > 0", "Y x > 0", "G[2,10] x > 0", "F[0,inf) x > 0", "F[0:5] x > 0", "x > 1e-3", "x > 2.5E+2",
+        "x > .5", "-x > -1", "x * 2 / 4 - 1 + y > 0", "G (in(dock) -> F[0,20] !in(dock))",
+        "# a comment\nG (x > 0)",
+    ] {
+        parse(text).unwrap_or_else(|e| panic!("`{text}` failed: {e}"));
+    }
+}
+
+#[test]
+fn precedence_follows_rtamt_for_formulas() {
+    assert_eq!(text_of("G x > 0 and y > 0"), "G (x > 0) and y > 0");
+    assert_eq!(text_of("not x > 0 and y > 0"), "not (x > 0) and y > 0");
+    assert_eq!(text_of("x > 0 and y > 0 U theta > 0"), "x > 0 and (y > 0 U theta > 0)");
+    assert_eq!(text_of("x > 0 U y > 0 U theta > 0"), "x > 0 U y > 0 U theta > 0");
+    assert_eq!(parse("x > 0 U y > 0 U theta > 0").unwrap(), parse("(x > 0 U y > 0) U theta > 0").unwrap());
+    assert_eq!(parse("x > 0 -> y > 0 -> theta > 0").unwrap(), parse("(x > 0 -> y > 0) -> theta > 0").unwrap());
+    assert_eq!(parse("x > 0 or y > 0 and theta > 0").unwrap(), parse("x > 0 or (y > 0 and theta > 0)").unwrap());
+    assert_eq!(parse("x > 0 S y > 0 U theta > 0").unwrap(), parse("x > 0 S (y > 0 U theta > 0)").unwrap());
+    // Arithmetic is conventional (rtamt reads a - b + c as a - (b + c)).
+    assert_eq!(parse("x - y + theta > 0").unwrap(), parse("(x - y) + theta > 0").unwrap());
+    assert_eq!(text_of("(x - y) + theta > 0"), "x - y + theta > 0");
+    assert_eq!(text_of("x - (y + theta) > 0"), "x - (y + theta) > 0");
+}
+
+fn message(text: &str) -> String {
+    parse(text).unwrap_err().to_string()
+}
+
+#[test]
+fn syntax_errors_point_at_the_offending_text() {
+    let err = parse("G (x > 0) and and y > 1").unwrap_err();
+    let Error::Syntax { at, excerpt, .. } = &err else { panic!("{err:?}") };
+    assert_eq!((at.line, at.column), (1, 15));
+    assert_eq!(excerpt, "  G (x > 0) and and y > 1\n                ^");
+    let err = parse("G (x > 0\n  and y > 1").unwrap_err();
+    assert!(err.to_string().contains("line 2, column 12"), "{err}");
+    assert!(message("").contains("empty"));
+    assert!(message("x > 0 )").contains("after a complete formula"));
+    assert!(message("1 < x < 2").contains("do not chain"));
+    assert!(message("x = 1").contains("compare with"));
+    assert!(message("x").contains("a term alone is not a formula"));
+    assert!(message("2x > 1").contains("operator between"));
+    assert!(message("x > 1e999").contains("too large"));
+}
+
+#[test]
+fn unknown_names_list_the_known_ones() {
+    let err = parse("G (speed < 2)").unwrap_err();
+    assert!(matches!(err, Error::UnknownVariable { .. }));
+    assert!(err.to_string().contains("`x`, `y`, `theta`"), "{err}");
+    let err = parse("G not in(hazard9)").unwrap_err();
+    assert!(matches!(err, Error::UnknownRegion { .. }));
+    assert!(err.to_string().contains("`hazard0`, `dock`"), "{err}");
+    let err = Spec::parse("in(R)", &vars(), Regions::new()).unwrap_err();
+    assert!(err.to_string().contains("none (give them with regions="), "{err}");
+}
+
+#[test]
+fn bad_intervals_say_why() {
+    assert!(matches!(parse("G[5,2] x > 0").unwrap_err(), Error::Interval { .. }));
+    assert!(message("G[5,2] x > 0").contains("inverted"));
+    assert!(message("G[0,5) x > 0").contains("half-open"));
+    assert!(message("G[0.5,2] x > 0").contains("whole"));
+    assert!(message("G[-1,2] x > 0").contains("negative"));
+    assert!(message("G[0,1e20] x > 0").contains("inf"));
+}
+
+#[test]
+fn regions_need_x_and_y() {
+    let err = Spec::parse("in(hazard0)", &["a".to_string()], regions()).unwrap_err();
+    assert!(err.to_string().contains("`x` and `y`"), "{err}");
+}
+
+const PIECES: &[&str] = &[
+    "x", "y", "theta", "1", "2.5", "1e3", "-", "+", "*", "/", "<", "<=", ">", ">=", "(", ")", "[", "]", ",", ":",
+    "inf", "G", "F", "U", "W", "X", "H", "O", "S", "Y", "not", "!", "and", "&", "or", "|", "->", "<->", "abs(",
+    "in(", "dist(", "hazard0", "dock", "true", "false", " ", "\n", "#", "=", "é", "\u{0}", "0.", ".", "e", "[0,inf)",
+];
+
+const SEEDS: &[&str] = &[
+    "G (in(dock) -> F[0,20] !in(dock))",
+    "G (not in(hazard0)) or (not in(hazard0) U in(dock))",
+    "(x > 0 U[1,3] y < 2) S[0,inf) abs(theta) <= 0.3",
+    "H[2,5] (x * 2 - y / 3 > -1e-2) <-> O dist(dock) < 1",
+];
+
+fn random_input(rng: &mut ChaCha8Rng) -> String {
+    if rng.random_bool(0.5) {
+        let len = rng.random_range(0..24);
+        (0..len).map(|_| PIECES[rng.random_range(0..PIECES.len())]).collect()
+    } else {
+        let mut chars: Vec<char> = SEEDS[rng.random_range(0..SEEDS.len())].chars().collect();
+        for _ in 0..rng.random_range(1..5) {
+            let at = rng.random_range(0..=chars.len());
+            match rng.random_range(0..3) {
+                0 if at < chars.len() => {
+                    chars.remove(at);
+                }
+                1 => {
+                    let piece = PIECES[rng.random_range(0..PIECES.len())];
+                    for (k, c) in piece.chars().enumerate() {
+                        chars.insert(at + k, c);
+                    }
+                }
+                _ if at < chars.len() => chars[at] = char::from(rng.random_range(32u8..127)),
+                _ => {}
+            }
+        }
+        chars.into_iter().collect()
+    }
+}
+
+#[test]
+fn fuzz_parser_never_panics_and_accepted_text_round_trips() {
+    let cases: usize = std::env::var("SAFEDEC_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(20_000);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut accepted = 0;
+    for _ in 0..cases {
+        let text = random_input(&mut rng);
+        if let Ok(spec) = parse(&text) {
+            accepted += 1;
+            let printed = spec.to_text();
+            let again = parse(&printed).unwrap_or_else(|e| panic!("`{text}` printed as `{printed}` fails: {e}"));
+            assert_eq!(again.formula(), spec.formula(), "`{text}` -> `{printed}`");
+            assert_eq!(print(again.formula(), &vars(), regions().names()), printed);
+        }
+    }
+    // The mutations must exercise both outcomes for the fuzz to mean anything.
+    assert!(accepted > cases / 50 && accepted < cases, "accepted {accepted} of {cases}");
+}
+
+#[test]
+fn deep_nesting_is_an_error_not_a_stack_overflow() {
+    let text = format!("{}x > 0{}", "(".repeat(5000), ")".repeat(5000));
+    assert!(message(&text).contains("nests deeper"));
+    let text = format!("{}x > 0", "not ".repeat(5000));
+    assert!(message(&text).contains("nests deeper"));
+    let text = format!("{}1 > 0", "-".repeat(5000));
+    assert!(message(&text).contains("nests deeper"));
+}

@@ -1,0 +1,111 @@
+//! The paper's named specs over regions: the monitor against offline
+//! evaluation on random walks, and which specs the monitor runs in O(1).
+
+use std::sync::Arc;
+
+use proptest::prelude::*;
+use safedec_core::geometry::{Regions, Shape};
+use safedec_core::stl::{Monitor, NamedSpec, Spec, DEFAULT_VARIABLES};
+
+fn pose_vars() -> Vec<String> {
+    DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect()
+}
+
+fn regions() -> Regions {
+    let mut r = Regions::new();
+    r.insert("R0", Shape::Box { min: [-1.0, -1.0], max: [1.0, 1.0] }).unwrap();
+    r.insert("R1", Shape::Circle { center: [2.0, 2.0], radius: 0.75 }).unwrap();
+    r.insert("R2", Shape::Polygon { vertices: vec![[-2.5, 1.0], [-1.5, 1.0], [-2.0, 2.5]] }).unwrap();
+    r.insert("R3", Shape::Box { min: [-3.0, -3.0], max: [3.0, 3.0] }).unwrap();
+    r
+}
+
+fn named(name: &str, roles: &[(&str, &[&str])]) -> Spec {
+    let roles: Vec<(String, Vec<String>)> =
+        roles.iter().map(|(k, v)| (k.to_string(), v.iter().map(|s| s.to_string()).collect())).collect();
+    let text = NamedSpec::from_roles(name, &regions(), &roles).unwrap().text();
+    Spec::parse(&text, &pose_vars(), regions()).unwrap()
+}
+
+fn paper_specs() -> Vec<Spec> {
+    vec![
+        named("avoid", &[("unsafe", &["R1", "R2"])]),
+        named("ordered", &[("first", &["R1"]), ("avoid", &["R2"])]),
+        named("no_return", &[("region", &["R0"])]),
+        named("geofence", &[("allowed", &["R0", "R3"])]),
+        Spec::parse("G (in(R0) -> F[0,5] not in(R0))", &pose_vars(), regions()).unwrap(),
+        Spec::parse("G (in(R1) -> O[0,3] in(R0)) and H (x < 10)", &pose_vars(), regions()).unwrap(),
+        Spec::parse("(dist(R1) < 4) U[0,30] in(R1)", &pose_vars(), regions()).unwrap(),
+    ]
+}
+
+/// Random walks of a few metres, with steps like the reference robot's.
+fn walk() -> impl Strategy<Value = Vec<f64>> {
+    (1usize..40).prop_flat_map(|n| {
+        proptest::collection::vec((0usize..4, -0.3f64..0.3), n).prop_map(|steps| {
+            let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);
+            let mut out = Vec::new();
+            for (a, noise) in steps {
+                match a {
+                    0 => { x += 0.25 * th.cos(); y += 0.25 * th.sin(); }
+                    1 => { x -= 0.25 * th.cos(); y -= 0.25 * th.sin(); }
+                    2 => th += 0.5236 + noise,
+                    _ => th -= 0.5236 + noise,
+                }
+                out.extend([x + noise, y - noise, th]);
+            }
+            out
+        })
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    #[test]
+    fn monitor_matches_offline_for_region_specs(w in walk(), cands in proptest::collection::vec(-3.0f64..3.0, 18)) {
+        for spec in paper_specs() {
+            let spec = Arc::new(spec);
+            let mut monitor = Monitor::new(spec.clone());
+            for k in 0..w.len() / 3 {
+                let mut out = [0.0; 6];
+                monitor.peek(&cands, &mut out).unwrap();
+                for a in 0..6 {
+                    let mut ext = w[..k * 3].to_vec();
+                    ext.extend_from_slice(&cands[a * 3..a * 3 + 3]);
+                    prop_assert_eq!(out[a], spec.robustness(&ext).unwrap(), "{} peek k={}", spec.to_text(), k);
+                }
+                let v = monitor.push(&w[k * 3..k * 3 + 3]).unwrap();
+                prop_assert_eq!(v, spec.robustness(&w[..k * 3 + 3]).unwrap(), "{} push k={}", spec.to_text(), k);
+            }
+        }
+    }
+}
+
+#[test]
+fn paper_specs_and_bounded_specs_are_incremental() {
+    for spec in paper_specs() {
+        assert!(Monitor::new(Arc::new(spec.clone())).is_incremental(), "{}", spec.to_text());
+    }
+    // Nested unbounded futures that no rewrite flattens stay exact but not O(1).
+    let spec = Spec::parse("F G (x > 0)", &pose_vars(), Regions::new()).unwrap();
+    assert!(!Monitor::new(Arc::new(spec)).is_incremental());
+}
+
+#[test]
+fn named_spec_texts_are_the_papers_formulas() {
+    assert_eq!(named("avoid", &[]).to_text(), "G (not in(R0) and not in(R1) and not in(R2) and not in(R3))");
+    assert_eq!(named("ordered", &[("first", &["R1"]), ("avoid", &["R2"])]).to_text(), "G not in(R2) or (not in(R2) U in(R1))");
+    assert_eq!(named("no_return", &[("region", &["R0"])]).to_text(), "G (in(R0) -> G (not in(R0) -> G not in(R0)))");
+    assert_eq!(named("geofence", &[]).to_text(), "G (in(R0) or in(R1) or in(R2) or in(R3))");
+}
+
+#[test]
+fn named_spec_errors_say_what_is_allowed() {
+    let err = NamedSpec::from_roles("avoidd", &regions(), &[]).unwrap_err().to_string();
+    assert!(err.contains("avoid, ordered, no_return, geofence"), "{err}");
+    let err = NamedSpec::from_roles("ordered", &regions(), &[]).unwrap_err().to_string();
+    assert!(err.contains("first"), "{err}");
+    let err = NamedSpec::from_roles("avoid", &regions(), &[("hazards".into(), vec![])]).unwrap_err().to_string();
+    assert!(err.contains("unsafe"), "{err}");
+}
