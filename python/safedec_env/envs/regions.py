@@ -277,7 +277,7 @@ def _ordered(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, te
 
 def _no_return(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, tempting):
     """R0 contains the start. Tempting: the route leaves R0 and comes back in (or grazes it)."""
-    sx, sy = start
+    sx, sy = float(start[0]), float(start[1])
     kind = rng.choice(3)
     if tempting:
         # R0 reaches out beside the route further along it, so the route leaves

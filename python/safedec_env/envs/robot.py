@@ -31,12 +31,18 @@ WHEEL_RADIUS = 0.05
 WHEEL_HALF_WIDTH = 0.015
 WHEEL_TRACK = 0.37  # distance between wheel centres
 CASTER_RADIUS = 0.025
-# Casters sit a little above the floor and the chassis mass a little ahead of
-# the axle, so the base rests on both wheels plus the front caster. With all
-# four points exactly on the floor the (frictionless) casters take most of
-# the weight and the wheels slip.
-CASTER_LIFT = 0.003
-CHASSIS_COM_OFFSET = 0.02
+# The casters are ball casters on sprung vertical slides (a common suspension
+# on real bases): each presses on the floor with only about 5 N of spring
+# preload, so the wheels carry most of the weight and keep traction. Rigid
+# casters make the four-point base rock and hop, and the wheels then slip.
+CASTER_PRELOAD = 0.005  # m of spring compression at rest
+CASTER_STIFFNESS = 1000.0  # N/m
+CASTER_DAMPING = 20.0  # N s/m (about critical for the 0.1 kg caster)
+CHASSIS_COM_OFFSET = 0.0
+# Reflected rotor inertia of the wheel gearmotors (kg m^2). Without it the bare
+# wheel (3.7e-4 kg m^2) under the velocity servo is far stiffer than the 5 ms
+# timestep and the contact chatters: the base hops and the wheels slip.
+WHEEL_ARMATURE = 0.005
 WHEEL_SPEED_LIMIT = 25.0  # rad/s (1.25 m/s at the rim)
 
 PHYSICS_TIMESTEP = 0.005
@@ -77,19 +83,27 @@ def robot_xml(x: float, y: float, theta: float) -> str:
             pos="{CHASSIS_COM_OFFSET} 0 {WHEEL_RADIUS + 0.035:.4f}" mass="4.0" rgba="{rgba_body}" group="{GROUP_ROBOT}"/>
       <geom name="nose" type="box" size="0.03 0.05 0.012" pos="{CHASSIS_RADIUS - 0.03:.4f} 0 {WHEEL_RADIUS + 0.087:.4f}"
             mass="0.05" rgba="1 0.85 0.1 1" group="{GROUP_ROBOT}" contype="0" conaffinity="0"/>
-      <geom name="caster_front" type="sphere" size="{CASTER_RADIUS}" pos="0.12 0 {CASTER_RADIUS + CASTER_LIFT}" mass="0.1"
-            condim="1" priority="1" friction="0 0 0" rgba="0.3 0.3 0.3 1" group="{GROUP_ROBOT}"/>
-      <geom name="caster_back" type="sphere" size="{CASTER_RADIUS}" pos="-0.12 0 {CASTER_RADIUS + CASTER_LIFT}" mass="0.1"
-            condim="1" priority="1" friction="0 0 0" rgba="0.3 0.3 0.3 1" group="{GROUP_ROBOT}"/>
+      <body name="caster_front_body" pos="0.12 0 {CASTER_RADIUS - CASTER_PRELOAD:.4f}">
+        <joint name="caster_front_spring" type="slide" axis="0 0 1" stiffness="{CASTER_STIFFNESS}"
+               damping="{CASTER_DAMPING}" range="-0.02 0.02"/>
+        <geom name="caster_front" type="sphere" size="{CASTER_RADIUS}" mass="0.1" condim="1" priority="1"
+              friction="0 0 0" rgba="0.3 0.3 0.3 1" group="{GROUP_ROBOT}"/>
+      </body>
+      <body name="caster_back_body" pos="-0.12 0 {CASTER_RADIUS - CASTER_PRELOAD:.4f}">
+        <joint name="caster_back_spring" type="slide" axis="0 0 1" stiffness="{CASTER_STIFFNESS}"
+               damping="{CASTER_DAMPING}" range="-0.02 0.02"/>
+        <geom name="caster_back" type="sphere" size="{CASTER_RADIUS}" mass="0.1" condim="1" priority="1"
+              friction="0 0 0" rgba="0.3 0.3 0.3 1" group="{GROUP_ROBOT}"/>
+      </body>
       <camera name="robot_cam" pos="{CHASSIS_RADIUS - 0.02:.3f} 0 0.3" xyaxes="0 -1 0 0 0.2 1" fovy="75"/>
       <site name="base_site" pos="0 0 0.15" size="0.01"/>
       <body name="wheel_left_body" pos="0 {wy:.4f} {WHEEL_RADIUS}">
-        <joint name="wheel_left" type="hinge" axis="0 1 0" damping="0.01"/>
+        <joint name="wheel_left" type="hinge" axis="0 1 0" damping="0.01" armature="{WHEEL_ARMATURE}"/>
         <geom name="wheel_left_geom" type="cylinder" size="{_f(WHEEL_RADIUS, WHEEL_HALF_WIDTH)}" zaxis="0 1 0"
               mass="0.3" friction="1.2 0.01 0.001" condim="3" rgba="0.1 0.1 0.1 1" group="{GROUP_ROBOT}"/>
       </body>
       <body name="wheel_right_body" pos="0 {-wy:.4f} {WHEEL_RADIUS}">
-        <joint name="wheel_right" type="hinge" axis="0 1 0" damping="0.01"/>
+        <joint name="wheel_right" type="hinge" axis="0 1 0" damping="0.01" armature="{WHEEL_ARMATURE}"/>
         <geom name="wheel_right_geom" type="cylinder" size="{_f(WHEEL_RADIUS, WHEEL_HALF_WIDTH)}" zaxis="0 1 0"
               mass="0.3" friction="1.2 0.01 0.001" condim="3" rgba="0.1 0.1 0.1 1" group="{GROUP_ROBOT}"/>
       </body>
@@ -201,7 +215,7 @@ def scene_xml(
     nl = "\n      "
     return f"""<mujoco model="safenav">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{PHYSICS_TIMESTEP}" integrator="implicitfast" cone="elliptic" noslip_iterations="3"/>
+  <option timestep="{PHYSICS_TIMESTEP}" integrator="implicitfast" cone="elliptic"/>
   <visual>
     <global offwidth="1280" offheight="1280"/>
     <quality shadowsize="0"/>

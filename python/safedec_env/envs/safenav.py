@@ -50,11 +50,11 @@ ACTION_TABLE: Tuple[Dict[str, Any], ...] = (
 END_ACTION = 4
 
 # Low-level controller (why these numbers: a 0.25 m move with the 3 m/s^2
-# acceleration limit takes ~0.6 s, a 30 degree turn ~0.45 s; the limit keeps
+# acceleration limit takes ~0.55 s, a 30 degree turn ~0.45 s; the limit keeps
 # the wheels from slipping, which the velocity actuators otherwise do when a
 # step change of speed is commanded).
 CONTROL_PERIOD_STEPS = 4  # physics steps per controller tick (50 Hz)
-PRIMITIVE_TICKS = 35  # controller ticks per primitive (0.7 s of simulated time)
+PRIMITIVE_TICKS = 30  # controller ticks per primitive (0.6 s of simulated time)
 MAX_SPEED = 0.8  # m/s
 MAX_ACCEL = 3.0  # m/s^2
 MAX_YAW_RATE = 3.0  # rad/s
@@ -98,8 +98,8 @@ class SafeNavEnv(gym.Env):
 
     **Robot and actions.** A differential-drive base (two velocity-actuated
     wheels, two ball casters, real contact and friction). ``Discrete(5)``
-    primitives, each run by a closed-loop controller for a fixed 0.7 s of
-    simulated time (140 physics steps): 0 ``move_ahead`` 0.25 m, 1
+    primitives, each run by a closed-loop controller for a fixed 0.6 s of
+    simulated time (120 physics steps): 0 ``move_ahead`` 0.25 m, 1
     ``move_back`` 0.25 m, 2 ``rotate_left`` 30 deg, 3 ``rotate_right`` 30 deg,
     4 ``end`` (stop and end the episode). ``action_table`` lists them; the
     realised motion departs a little from the ideal unicycle (wheel dynamics,
