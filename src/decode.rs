@@ -12,7 +12,7 @@ use pyo3::types::{PyDict, PyTuple};
 use safedec_core::decode::{self as core, sample_rng, Mode, Params, Selection, Verdict};
 use safedec_core::Error;
 
-use crate::dynamics::arrays::{read, write};
+use crate::dynamics::arrays::{read, shape_str, write};
 use crate::errors::{to_py, IntoPyResult};
 
 /// Logits and robustness of the same shape, (A,) or (B, A): `(z, r, shape)`.
@@ -25,11 +25,13 @@ fn read_pair(
     let (r, r_shape) = read("r", r, ranks)?;
     if r_shape != shape {
         return Err(to_py(Error::Shape(format!(
-            "r has shape {r_shape:?} but logits have shape {shape:?}; give one robustness per logit"
+            "r has shape {} but logits have shape {}; give one robustness per logit",
+            shape_str(&r_shape),
+            shape_str(&shape)
         ))));
     }
     if shape.last() == Some(&0) {
-        return Err(to_py(Error::Shape(format!("logits have shape {shape:?}; give at least one action"))));
+        return Err(to_py(Error::Shape(format!("logits have shape {}; give at least one action", shape_str(&shape)))));
     }
     Ok((z, r, shape))
 }
@@ -160,7 +162,7 @@ impl PyDecision {
     fn __repr__(&self) -> String {
         let probs: Vec<String> = self.probs.iter().map(|p| format!("{p:.4}")).collect();
         format!(
-            "Decision(action={}, agent_action={}, intervened={}, dead_end={}, mode={:?}, probs=[{}])",
+            "Decision(action={}, agent_action={}, intervened={}, dead_end={}, mode='{}', probs=[{}])",
             self.action,
             self.agent_action,
             if self.intervened { "True" } else { "False" },

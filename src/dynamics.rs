@@ -17,15 +17,23 @@ use crate::errors::{to_py, IntoPyResult};
 pub(crate) mod arrays {
     use super::*;
 
+    /// A shape as Python prints it: `(3,)`, `(2, 5)`.
+    pub(crate) fn shape_str(shape: &[usize]) -> String {
+        match shape {
+            [n] => format!("({n},)"),
+            _ => format!("({})", shape.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")),
+        }
+    }
+
     /// `(data, shape)` of a float array-like whose rank is in `ranks`.
     pub(crate) fn read(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>, ranks: &[usize]) -> PyResult<(Vec<f64>, Vec<usize>)> {
         let view = array.as_array();
         if !ranks.contains(&view.ndim()) {
             let want: Vec<String> = ranks.iter().map(|r| format!("{r}-D")).collect();
             return Err(to_py(Error::Shape(format!(
-                "{name} must be a {} array, got shape {:?}",
+                "{name} must be a {} array, got shape {}",
                 want.join(" or "),
-                view.shape()
+                shape_str(view.shape())
             ))));
         }
         let data = match view.as_slice() {
@@ -42,7 +50,7 @@ pub(crate) mod arrays {
     }
 }
 
-use arrays::{read, write};
+use arrays::{read, shape_str, write};
 
 /// A kinematic unicycle over a discrete table of motion primitives: the
 /// assumed dynamics `f(x, a) -> x'` SafeDec scores candidate actions with.
@@ -245,7 +253,7 @@ impl PyUnicycle {
         let (data, shape) = read("states", &states, &[2])?;
         let (a, n) = (self.inner.n_actions(), self.inner.state_dim());
         if shape[1] != n {
-            return Err(to_py(Error::Shape(format!("states has shape {shape:?}, expected (M, {n})"))));
+            return Err(to_py(Error::Shape(format!("states has shape {}, expected (M, {n})", shape_str(&shape)))));
         }
         let model = &self.inner;
         let out = py.detach(|| {
@@ -326,8 +334,8 @@ impl PyUnicycle {
 
     fn __repr__(&self) -> String {
         let actions = match self.preset_name() {
-            Some(name) => format!("{name:?}"),
-            None => format!("{:?}", self.action_names()),
+            Some(name) => format!("'{name}'"),
+            None => format!("[{}]", self.action_names().iter().map(|n| format!("'{n}'")).collect::<Vec<_>>().join(", ")),
         };
         let noise = match self.inner.noise() {
             Some(n) => format!("({}, {})", n.translation_std, n.rotation_std),
