@@ -397,7 +397,7 @@ fn _monitor_from_history(spec: &PySpec, history: PyArrayLike1<'_, f64, AllowType
 /// >>> import safedec_env as sd
 /// >>> regions = {"hazard": {"type": "circle", "center": [0.0, 0.0], "radius": 1.0}}
 /// >>> str(sd.named_spec("avoid", regions))
-/// 'G (not in(hazard))'
+/// 'G not in(hazard)'
 #[pyfunction]
 #[pyo3(signature = (name, regions, variables=None, **roles))]
 fn named_spec(

@@ -1,0 +1,65 @@
+"""safedec-env: decision-time STL safety for Gymnasium environments with discrete actions.
+
+The compiled core (``safedec_env._core``) parses specs, computes robustness
+offline and online, predicts candidate states and decodes actions; this
+package re-exports it and adds the Gymnasium and stable-baselines3 glue and
+the MuJoCo ``SafeNav-v0`` scene.
+
+>>> import safedec_env as sd
+>>> spec = sd.Spec("G not in(hazard)", regions={"hazard": {"type": "circle", "center": [1.0, 0.0], "radius": 0.5}})
+>>> monitor = spec.monitor()
+>>> monitor.push([0.0, 0.0, 0.0])
+0.5
+"""
+
+from safedec_env._core import (
+    NAMED_SPECS,
+    Decision,
+    Unicycle,
+    decode,
+    decode_batch,
+    hcd,
+    rcd,
+    softmax,
+    EmptyTraceError,
+    IntervalError,
+    InvalidArgumentError,
+    Monitor,
+    NonFiniteError,
+    RegionError,
+    SafeDecError,
+    ShapeError,
+    Spec,
+    SpecError,
+    SpecSyntaxError,
+    UnknownRegionError,
+    UnknownVariableError,
+    __version__,
+    named_spec,
+)
+
+__all__ = [
+    "NAMED_SPECS",
+    "Decision",
+    "Unicycle",
+    "decode",
+    "decode_batch",
+    "hcd",
+    "rcd",
+    "softmax",
+    "EmptyTraceError",
+    "IntervalError",
+    "InvalidArgumentError",
+    "Monitor",
+    "NonFiniteError",
+    "RegionError",
+    "SafeDecError",
+    "ShapeError",
+    "Spec",
+    "SpecError",
+    "SpecSyntaxError",
+    "UnknownRegionError",
+    "UnknownVariableError",
+    "__version__",
+    "named_spec",
+]

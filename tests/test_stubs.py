@@ -1,0 +1,14 @@
+"""The shipped type stubs match the compiled module (mypy.stubtest)."""
+
+import subprocess
+import sys
+
+import pytest
+
+
+def test_core_stubs_match_runtime():
+    pytest.importorskip("mypy")
+    result = subprocess.run(
+        [sys.executable, "-m", "mypy.stubtest", "safedec_env._core"], capture_output=True, text=True
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
