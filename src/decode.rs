@@ -4,7 +4,7 @@
 //! `hcd`, `rcd` and `softmax` take one step's (A,) arrays or a batch (B, A)
 //! (vector envs); batches release the GIL.
 
-use numpy::{AllowTypeChange, PyArrayDyn, PyArrayLikeDyn};
+use numpy::{AllowTypeChange, PyArray1, PyArrayDyn, PyArrayLikeDyn, PyReadonlyArray1};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
@@ -205,9 +205,9 @@ fn source(py: Python<'_>, seed: Option<&Bound<'_, PyAny>>, rows: usize) -> PyRes
             s.clone()
         }
     };
-    let drawn = generator.call_method1("random", ((rows, 3),))?;
-    let drawn: PyArrayLikeDyn<'_, f64, AllowTypeChange> = drawn.extract()?;
-    Ok(Source::Drawn(read("uniforms", &drawn, &[2])?.0))
+    let drawn = generator.call_method1("random", (rows * 3,))?;
+    let drawn: PyReadonlyArray1<'_, f64> = drawn.extract()?;
+    Ok(Source::Drawn(drawn.as_array().to_vec()))
 }
 
 /// Everything `decode` takes besides the arrays, checked once.
@@ -339,14 +339,13 @@ fn decode_batch<'py>(
             decode_rows(&config, &z, &r, a, &source, &mut probs).map(|v| (v, probs))
         })
         .py()?;
-    let np = py.import("numpy")?;
-    let column = |f: fn(&Verdict) -> usize| verdicts.iter().map(f).collect::<Vec<_>>();
-    let flag = |f: fn(&Verdict) -> bool| verdicts.iter().map(f).collect::<Vec<_>>();
+    let column = |f: fn(&Verdict) -> i64| PyArray1::from_vec(py, verdicts.iter().map(f).collect());
+    let flag = |f: fn(&Verdict) -> bool| PyArray1::from_vec(py, verdicts.iter().map(f).collect());
     let out = PyDict::new(py);
-    out.set_item("action", np.call_method1("asarray", (column(|v| v.action), "int64"))?)?;
-    out.set_item("agent_action", np.call_method1("asarray", (column(|v| v.agent_action), "int64"))?)?;
-    out.set_item("intervened", np.call_method1("asarray", (flag(|v| v.intervened), "bool"))?)?;
-    out.set_item("dead_end", np.call_method1("asarray", (flag(|v| v.dead_end), "bool"))?)?;
+    out.set_item("action", column(|v| v.action as i64))?;
+    out.set_item("agent_action", column(|v| v.agent_action as i64))?;
+    out.set_item("intervened", flag(|v| v.intervened))?;
+    out.set_item("dead_end", flag(|v| v.dead_end))?;
     out.set_item("probs", write(py, probs, &[b, a]))?;
     out.set_item("mode", config.mode.to_string())?;
     Ok(out)
