@@ -30,7 +30,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .planning import OccupancyGrid, rasterize
+from .planning import OccupancyGrid, clearance_costs, rasterize
 
 #: All target object types, in the fixed order of the observation's one-hot.
 TARGET_TYPES: Tuple[str, ...] = (
@@ -159,6 +159,11 @@ class Home:
     furniture: List[Box]
     targets: Dict[str, Target]
     grid: OccupancyGrid = field(repr=False)
+    #: like ``grid`` but inflated by the bare robot radius (+3 cm): a blocked cell here
+    #: means the robot body would touch an obstacle, not merely lose planning clearance
+    collision_grid: Optional[OccupancyGrid] = field(default=None, repr=False)
+    #: per-cell traversal costs of ``grid`` preferring clearance (planning.clearance_costs)
+    cell_cost: Optional[np.ndarray] = field(default=None, repr=False)
 
     def obstacles(self) -> List[Box]:
         """Every physical obstacle (walls and furniture)."""
@@ -409,11 +414,10 @@ def generate_home(
             else:
                 targets[item] = Target(item, placed, ri)
 
-    grid = rasterize(
-        [(b.x0, b.y0, b.x1, b.y1) for b in walls + [f for f in furniture if f.shape == "box"]],
-        [(f.center[0], f.center[1], (f.x1 - f.x0) / 2) for f in furniture if f.shape == "cylinder"],
-        (-0.2, -0.2, width + 0.2, depth + 0.2),
-        PLAN_RESOLUTION,
-        PLAN_INFLATE,
-    )
-    return Home(int(seed), float(width), float(depth), rooms, walls, doors, furniture, targets, grid)
+    boxes = [(b.x0, b.y0, b.x1, b.y1) for b in walls + [f for f in furniture if f.shape == "box"]]
+    circles = [(f.center[0], f.center[1], (f.x1 - f.x0) / 2) for f in furniture if f.shape == "cylinder"]
+    bounds = (-0.2, -0.2, width + 0.2, depth + 0.2)
+    grid = rasterize(boxes, circles, bounds, PLAN_RESOLUTION, PLAN_INFLATE)
+    collision_grid = rasterize(boxes, circles, bounds, PLAN_RESOLUTION, ROBOT_RADIUS + 0.03)
+    return Home(int(seed), float(width), float(depth), rooms, walls, doors, furniture, targets, grid, collision_grid,
+                clearance_costs(grid))

@@ -8,7 +8,8 @@ regions. For each primitive it predicts the next pose with the ideal unicycle
 model and scores it by the number of primitives still needed to finish:
 
     cost(a) = 1 + path_distance(next pose) / 0.25 m + |heading error(next pose)| / 30 deg
-              + a penalty if the next position is inside the inflated obstacles,
+              + 6 if the robot body would touch an obstacle at the next pose
+              + 0.6 for undoing the previous rotation (hysteresis against dithering),
 
 where the heading error is measured against the path 0.5 m ahead (or the target
 itself once in the goal area). ``end`` costs ``end_cost`` more than the best move unless the
@@ -17,7 +18,7 @@ so low temperatures approach the greedy shortest-path controller and higher
 ones make it imperfect and stochastic. ``act`` samples from them with its
 own seeded generator.
 
-The defaults (``temperature=0.6``, ``end_cost=3.3``) give about 80 % success
+The defaults (``temperature=0.7``, ``end_cost=3.3``) give about 80 % success
 on the default env; see ``notes/safenav.md`` for the measured figures.
 """
 
@@ -30,7 +31,9 @@ import numpy as np
 
 from .safenav import ACTION_TABLE, END_ACTION, wrap_angle
 
-COLLISION_PENALTY = 6.0
+COLLISION_PENALTY = 6.0  # primitives; for a move whose end pose would touch an obstacle
+UNDO_PENALTY = 0.6  # primitives; for rotating straight back after a rotation
+_UNDO = {2: 3, 3: 2}  # rotate_left <-> rotate_right
 
 
 class OraclePolicy:
@@ -40,7 +43,7 @@ class OraclePolicy:
     logits; ``seed`` seeds the sampler of :meth:`act`.
     """
 
-    def __init__(self, env, temperature: float = 0.6, seed: Optional[int] = None, end_cost: float = 3.3) -> None:
+    def __init__(self, env, temperature: float = 0.7, seed: Optional[int] = None, end_cost: float = 3.3) -> None:
         if not temperature > 0:
             raise ValueError(f"temperature must be > 0, got {temperature!r}")
         self.env = env
@@ -60,7 +63,8 @@ class OraclePolicy:
         """Estimated primitives-to-go after each action, shape (5,)."""
         u = self.env.unwrapped
         x, y, th = (float(v) for v in u.safedec_state())
-        grid = u.home.grid
+        cgrid = u.home.collision_grid
+        prev = u._prev_action
         step = abs(ACTION_TABLE[0]["forward"])
         turn = abs(ACTION_TABLE[2]["turn"])
         out = np.empty(len(ACTION_TABLE))
@@ -78,8 +82,12 @@ class OraclePolicy:
                 tx, ty = u.waypoint(nx, ny)
             err = abs(wrap_angle(math.atan2(ty - ny, tx - nx) - nth))
             c = 1.0 + dist / step + err / turn
-            if grid.blocked[grid.cell_of(nx, ny)]:
+            if cgrid.blocked[cgrid.cell_of(nx, ny)]:
                 c += COLLISION_PENALTY
+            if a == _UNDO.get(prev):
+                # undoing the last rotation: a small hysteresis that breaks the
+                # left-right dithering 30-degree steps cause around a path direction
+                c += UNDO_PENALTY
             out[a] = c
         # ending now is best when the task is done, else it forfeits the episode:
         # price it ``end_cost`` primitives above the best move

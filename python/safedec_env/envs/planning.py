@@ -135,42 +135,83 @@ def _shift_min(D: np.ndarray, di: int, dj: int, cost: float) -> np.ndarray:
     return out
 
 
-def cost_to_go(
-    grid: OccupancyGrid, goals: Sequence[Cell], max_iters: Optional[int] = None
-) -> np.ndarray:
-    """Exact 8-connected shortest-path distance (in cells) from every cell to ``goals``.
+def clearance_costs(grid: OccupancyGrid, extra: Sequence[float] = (3.0, 1.5, 0.6)) -> np.ndarray:
+    """Per-cell traversal cost: 1 in the open, ``1 + extra[k]`` for free cells ``k + 1`` cells
+    from a blocked one. Shortest paths under these costs keep away from walls and
+    go through the middle of doorways instead of hugging the inflation boundary,
+    which a robot with 30-degree heading steps cannot follow without scraping."""
+    blocked = grid.blocked
+    cost = np.ones(blocked.shape)
+    # grow the blocked set ring by ring (8-neighbourhood)
+    near = blocked.copy()
+    assigned = blocked.copy()
+    for e in extra:
+        grown = near.copy()
+        for di, dj, _ in _MOVES:
+            grown |= np.isfinite(_shift_min(np.where(near, 0.0, np.inf), di, dj, 0.0))
+        ring = grown & ~assigned
+        cost[ring] += e
+        assigned |= ring
+        near = grown
+    return cost
 
-    Computed as a vectorised Bellman-Ford wavefront: every sweep relaxes all
-    cells against their 8 neighbours at once, which converges in as many
-    sweeps as the longest shortest path has cells and is far faster in NumPy
-    than a cell-by-cell Dijkstra. Blocked and unreachable cells are ``inf``.
-    The result is the cost-to-go of a Dijkstra search from the goals, i.e. a
-    shortest-path plan from every cell at once.
+
+def cost_to_go(
+    grid: OccupancyGrid,
+    goals: Sequence[Cell],
+    cell_cost: Optional[np.ndarray] = None,
+    with_length: bool = False,
+):
+    """Exact 8-connected shortest-path cost (in cells) from every cell to ``goals``.
+
+    A multi-source Dijkstra search from the goal cells over the free cells:
+    the result is a shortest-path plan from every cell at once (follow it
+    with :func:`descend`). Without ``cell_cost`` the cost is the path length in
+    cells; with it, a move between two cells costs its length times the mean
+    of their cell costs. Blocked and unreachable cells are ``inf``.
+
+    With ``with_length=True`` it returns ``(cost, length)``, where ``length`` is
+    the length in cells of the optimal path each cell's cost refers to (equal
+    to the cost without ``cell_cost``), computed in the same search.
     """
-    free = ~grid.blocked
-    h, w = free.shape
-    D = np.full((h, w), np.inf)
+    blocked = grid.blocked
+    h, w = blocked.shape
+    free = ~blocked.ravel()
+    wc = None if cell_cost is None else np.asarray(cell_cost, dtype=float).ravel().tolist()
+    dist = [math.inf] * (h * w)
+    length = [math.inf] * (h * w)
+    heap: List[Tuple[float, int]] = []
     for i, j in goals:
-        if 0 <= i < h and 0 <= j < w and free[i, j]:
-            D[i, j] = 0.0
-    # A diagonal move (di, dj) into (i, j) needs both orthogonal cells free.
-    diag_ok = {}
-    for di, dj, c in _MOVES[4:]:
-        a = _shift_min(np.where(free, 0.0, np.inf), di, 0, 0.0)
-        b = _shift_min(np.where(free, 0.0, np.inf), 0, dj, 0.0)
-        diag_ok[(di, dj)] = np.isfinite(a) & np.isfinite(b)
-    limit = max_iters if max_iters is not None else h * w
-    for _ in range(limit):
-        best = D
-        for di, dj, c in _MOVES:
-            cand = _shift_min(D, di, dj, c)
-            if di != 0 and dj != 0:
-                cand = np.where(diag_ok[(di, dj)], cand, np.inf)
-            best = np.minimum(best, cand)
-        best = np.where(free, best, np.inf)
-        if np.array_equal(best, D):
-            break
-        D = best
+        if 0 <= i < h and 0 <= j < w and free[i * w + j]:
+            dist[i * w + j] = 0.0
+            length[i * w + j] = 0.0
+            heap.append((0.0, i * w + j))
+    heapq.heapify(heap)
+    freel = free.tolist()
+    moves = [(di, dj, di * w + dj, c) for di, dj, c in _MOVES]
+    pop, push = heapq.heappop, heapq.heappush
+    while heap:
+        d, k = pop(heap)
+        if d > dist[k]:
+            continue
+        i, j = divmod(k, w)
+        for di, dj, dk, c in moves:
+            ni, nj = i + di, j + dj
+            if ni < 0 or ni >= h or nj < 0 or nj >= w:
+                continue
+            nk = k + dk
+            if not freel[nk]:
+                continue
+            if di and dj and not (freel[k + di * w] and freel[k + dj]):
+                continue  # no squeezing between two blocked cells touching at a corner
+            nd = d + (c if wc is None else c * 0.5 * (wc[k] + wc[nk]))
+            if nd < dist[nk]:
+                dist[nk] = nd
+                length[nk] = length[k] + c
+                push(heap, (nd, nk))
+    D = np.array(dist).reshape(h, w)
+    if with_length:
+        return D, np.array(length).reshape(h, w)
     return D
 
 
@@ -228,11 +269,15 @@ def astar(
     return None
 
 
-def descend(D: np.ndarray, start: Cell, max_len: Optional[int] = None) -> List[Cell]:
+def descend(
+    D: np.ndarray, start: Cell, max_len: Optional[int] = None, cell_cost: Optional[np.ndarray] = None
+) -> List[Cell]:
     """Follow a cost-to-go field downhill from ``start`` to a goal (D == 0).
 
-    Returns the cell path (start included). Empty if ``start`` is unreachable.
-    Ties are broken by the fixed move order, so the path is deterministic.
+    Each step takes the neighbour minimising ``D[nb] + move cost`` (the move
+    cost as in :func:`cost_to_go`, with the same ``cell_cost``), i.e. an optimal
+    successor. Returns the cell path (start included); empty if ``start`` is
+    unreachable. Ties are broken by the fixed move order, so it is deterministic.
     """
     h, w = D.shape
     if not np.isfinite(D[start]):
@@ -242,13 +287,17 @@ def descend(D: np.ndarray, start: Cell, max_len: Optional[int] = None) -> List[C
     limit = max_len if max_len is not None else h * w
     while D[cur] > 0 and len(path) < limit:
         ci, cj = cur
-        best, best_v = None, D[cur]
+        best, best_v = None, math.inf
         for di, dj, c in _MOVES:
             nb = (ci + di, cj + dj)
-            if 0 <= nb[0] < h and 0 <= nb[1] < w and D[nb] + 1e-9 < best_v:
-                # only accept moves consistent with the field (true descent)
-                if abs(D[nb] + c - D[cur]) < 1e-6:
-                    best, best_v = nb, D[nb]
+            if not (0 <= nb[0] < h and 0 <= nb[1] < w) or not np.isfinite(D[nb]) or D[nb] >= D[cur]:
+                continue
+            if di != 0 and dj != 0 and not (np.isfinite(D[ci + di, cj]) and np.isfinite(D[ci, cj + dj])):
+                continue
+            mc = c if cell_cost is None else c * 0.5 * (cell_cost[cur] + cell_cost[nb])
+            v = D[nb] + mc
+            if v < best_v - 1e-12:
+                best, best_v = nb, v
         if best is None:
             break
         path.append(best)

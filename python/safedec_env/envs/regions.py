@@ -125,9 +125,10 @@ def _random_shape(rng: np.random.Generator, cx: float, cy: float, size: float) -
 
 # ------------------------------------------------------------------- routes
 def shortest_route(home, D: np.ndarray, start: Sequence[float]) -> np.ndarray:
-    """World points (N, 2) of the shortest route from ``start`` down the cost-to-go field."""
+    """World points (N, 2) of the route from ``start`` down the cost-to-go field ``D``
+    (the env's clearance-weighted ``planning_field``)."""
     grid = home.grid
-    path = descend(D, grid.cell_of(start[0], start[1]))
+    path = descend(D, grid.cell_of(start[0], start[1]), cell_cost=home.cell_cost)
     pts = [grid.center_of(c) for c in path]
     return np.array([(start[0], start[1])] + pts, dtype=float)
 

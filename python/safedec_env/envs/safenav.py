@@ -239,7 +239,10 @@ class SafeNavEnv(gym.Env):
         self.home: Optional[Home] = None
         self.layout_seed: Optional[int] = None
         self.target_name: Optional[str] = None
+        # length (cells) of the planned route to the goal area: path distances in info and reward
         self.distance_field: Optional[np.ndarray] = None
+        # clearance-weighted cost-to-go: the routes the waypoint (obs 8, 9) and the oracle follow
+        self.planning_field: Optional[np.ndarray] = None
         self.regions: Dict[str, dict] = {}
         self.spec_roles: Dict[str, Any] = {}
         self.start_pose: Optional[Tuple[float, float, float]] = None
@@ -285,15 +288,21 @@ class SafeNavEnv(gym.Env):
         ok = (dist <= self.success_radius - 0.15) & ~grid.blocked
         return [tuple(c) for c in np.argwhere(ok)]
 
-    def _get_field(self, home: Home, target: str) -> np.ndarray:
+    def _get_field(self, home: Home, target: str) -> Tuple[np.ndarray, np.ndarray]:
+        """(path length, clearance-weighted cost-to-go) to the target's goal area, cached.
+
+        Both come from one Dijkstra search; the length is that of the planned
+        (clearance-preferring) route, at most a few percent above the geodesic."""
         key = (home.seed, target)
-        D = self._field_cache.get(key)
-        if D is None:
-            D = cost_to_go(home.grid, self.goal_cells(home, target))
-            self._field_cache[key] = D
+        fields = self._field_cache.get(key)
+        if fields is None:
+            goals = self.goal_cells(home, target)
+            P, L = cost_to_go(home.grid, goals, cell_cost=home.cell_cost, with_length=True)
+            fields = (L, P)
+            self._field_cache[key] = fields
             while len(self._field_cache) > 64:
                 self._field_cache.popitem(last=False)
-        return D
+        return fields
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         """Start an episode. ``options``: ``layout_seed`` (int) pins the home, ``target`` (str) the goal."""
@@ -319,11 +328,12 @@ class SafeNavEnv(gym.Env):
                 break
         else:  # pragma: no cover - homes nearly always have a reachable target
             raise RuntimeError("could not sample a feasible episode in 50 layouts")
-        target, D, start = episode
-        self.home, self.layout_seed, self.target_name, self.distance_field = home, layout_seed, target, D
+        target, (D, P), start = episode
+        self.home, self.layout_seed, self.target_name = home, layout_seed, target
+        self.distance_field, self.planning_field = D, P
         self.start_pose = start
         if self.spec_name is not None:
-            self.regions, self.spec_roles = generate_regions(self.spec_name, home, start, D, rng)
+            self.regions, self.spec_roles = generate_regions(self.spec_name, home, start, P, rng)
         else:
             self.regions, self.spec_roles = {}, {}
         self._build_model()
@@ -348,15 +358,15 @@ class SafeNavEnv(gym.Env):
         rng.shuffle(names)
         grid = home.grid
         for name in names:
-            D = self._get_field(home, name)
-            dist_m = D * grid.resolution
+            fields = self._get_field(home, name)
+            dist_m = fields[0] * grid.resolution
             cand = np.argwhere(np.isfinite(dist_m) & (dist_m >= self.min_start_distance))
             if len(cand) == 0:
                 continue
             i, j = cand[int(rng.integers(len(cand)))]
             x, y = grid.center_of((int(i), int(j)))
             theta = wrap_angle(float(rng.uniform(-math.pi, math.pi)))
-            return name, D, (float(x), float(y), theta)
+            return name, fields, (float(x), float(y), theta)
         return None
 
     def _build_model(self) -> None:
@@ -528,22 +538,23 @@ class SafeNavEnv(gym.Env):
         Falls back to the target centre at the goal or off the free space.
         """
         grid = self.home.grid
+        P = self.planning_field
         cell = grid.cell_of(x, y)
-        if not np.isfinite(self.distance_field[cell]):
+        if not np.isfinite(P[cell]):
             # the centre is inside the inflated obstacle band: use the best neighbour
             best, best_v = None, math.inf
             for di in range(-2, 3):
                 for dj in range(-2, 3):
                     nb = (cell[0] + di, cell[1] + dj)
                     if 0 <= nb[0] < grid.shape[0] and 0 <= nb[1] < grid.shape[1]:
-                        v = self.distance_field[nb]
+                        v = P[nb]
                         if v < best_v:
                             best, best_v = nb, v
             if best is None:
                 return self.home.targets[self.target_name].position
             cell = best
         steps = max(1, int(round(lookahead / grid.resolution)))
-        path = descend(self.distance_field, cell, max_len=steps + 1)
+        path = descend(P, cell, max_len=steps + 1, cell_cost=self.home.cell_cost)
         if len(path) <= 1:
             return self.home.targets[self.target_name].position
         return grid.center_of(path[-1])
@@ -609,7 +620,7 @@ class SafeNavEnv(gym.Env):
                 self.home = self._get_home(snapshot["layout_seed"])
                 self.layout_seed = snapshot["layout_seed"]
                 self.target_name = snapshot["target"]
-                self.distance_field = self._get_field(self.home, self.target_name)
+                self.distance_field, self.planning_field = self._get_field(self.home, self.target_name)
                 self.start_pose = tuple(snapshot["start_pose"])
                 self.regions = copy.deepcopy(snapshot["regions"])
                 self.spec_roles = copy.deepcopy(snapshot["spec_roles"])
