@@ -13,6 +13,7 @@ use safedec_core::decode::{self as core, sample_rng, Mode, Params, Selection, Ve
 use safedec_core::Error;
 
 use crate::dynamics::arrays::{read, shape_str, write};
+use crate::dynamics::PyUnicycle;
 use crate::errors::{to_py, IntoPyResult};
 
 /// Logits and robustness of the same shape, (A,) or (B, A): `(z, r, shape)`.
@@ -351,7 +352,73 @@ fn decode_batch<'py>(
     Ok(out)
 }
 
+/// Lookahead robustness (A,) of each first action over its best
+/// continuation of `horizon` steps under `model` (a `Unicycle`): `out[a]` is
+/// the max over continuations of the min robustness along the path, so
+/// `out[a] >= margin` exactly when some `horizon`-step continuation stays
+/// satisfying at every step. Feed it to `hcd`/`decode` as `r` to avoid
+/// walking into dead ends; `horizon=1` is the paper's one-step robustness.
+///
+/// `score(sequences)` gets candidate sequences (M, k, n) appended to the
+/// executed prefix and returns their robustness (M,): pass a monitor's
+/// `peek_sequences`. Paths are pruned as soon as they drop below `margin`.
+///
+/// >>> import safedec_env as sd
+/// >>> spec = sd.Spec("G (x <= 1)")
+/// >>> monitor = spec.monitor(); _ = monitor.push([0.6, 0.0, 0.0])
+/// >>> model = sd.Unicycle([{"name": "ahead", "forward": 0.25}, {"name": "stop"}])
+/// >>> (sd.lookahead(model, [0.6, 0.0, 0.0], 2, monitor.peek_sequences) >= 0).tolist()
+/// [True, True]
+/// >>> (sd.lookahead(model, [0.6, 0.0, 0.0], 2, monitor.peek_sequences, margin=0.2) >= 0.2).tolist()
+/// [False, True]
+#[pyfunction]
+#[pyo3(signature = (model, state, horizon, score, margin=0.0))]
+fn lookahead<'py>(
+    py: Python<'py>,
+    model: PyRef<'py, PyUnicycle>,
+    state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    horizon: usize,
+    score: &Bound<'py, PyAny>,
+    margin: f64,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let (state, _) = read("state", &state, &[1])?;
+    let model = model.model();
+    model.check_state(&state).py()?;
+    let n = model.state_dim();
+    let mut python_error: Option<PyErr> = None;
+    let mut call = |seqs: &[f64], k: usize, r: &mut [f64]| -> safedec_core::Result<()> {
+        let result = (|| -> PyResult<()> {
+            let candidates = write(py, seqs.to_vec(), &[r.len(), k, n]);
+            let returned = score.call1((candidates,))?;
+            let returned: PyArrayLikeDyn<'_, f64, AllowTypeChange> = returned.extract()?;
+            let (values, shape) = read("the score's result", &returned, &[1])?;
+            if shape[0] != r.len() {
+                return Err(to_py(Error::Shape(format!(
+                    "score returned shape {}, expected ({},) for {} candidate sequences",
+                    shape_str(&shape),
+                    r.len(),
+                    r.len()
+                ))));
+            }
+            r.copy_from_slice(&values);
+            Ok(())
+        })();
+        result.map_err(|e| {
+            python_error = Some(e);
+            Error::InvalidArgument("the score callable failed".into())
+        })
+    };
+    let mut out = vec![0.0; model.n_actions()];
+    let outcome = core::lookahead_into(model, &state, horizon, margin, &mut call, &mut out);
+    if let Some(err) = python_error {
+        return Err(err);
+    }
+    outcome.py()?;
+    Ok(write(py, out, &[model.n_actions()]))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(lookahead, m)?)?;
     m.add_function(wrap_pyfunction!(hcd, m)?)?;
     m.add_function(wrap_pyfunction!(rcd, m)?)?;
     m.add_function(wrap_pyfunction!(softmax, m)?)?;

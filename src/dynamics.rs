@@ -146,6 +146,11 @@ fn random_seed(py: Python<'_>) -> PyResult<u64> {
 }
 
 impl PyUnicycle {
+    /// The core model (for the lookahead binding).
+    pub(crate) fn model(&self) -> &Unicycle {
+        &self.inner
+    }
+
     /// A state as a checked vector.
     fn state(&self, state: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<f64>> {
         let (data, _) = read("state", state, &[1])?;

@@ -145,3 +145,27 @@ def test_errors():
         sd.decode([0.0, 1.0], [0.0, 0.0], mode="filter", fallback=5)
     with pytest.raises(TypeError):
         sd.decode([0.0], [0.0], greedy=False, seed="abc")
+
+
+def test_lookahead_with_a_monitor():
+    from safedec_env._core import lookahead  # re-exported as sd.lookahead once __init__ lists it
+
+    spec = sd.Spec("G (x <= 1 and y <= 0.3)")
+    monitor = spec.monitor()
+    x0 = [0.6, 0.0, 0.0]
+    monitor.push(x0)
+    # no stop, no way back: the corner is a dead end three steps ahead
+    model = sd.Unicycle([{"name": "ahead", "forward": 0.25}, {"name": "left", "lateral": 0.25}])
+    one = lookahead(model, x0, 1, monitor.peek_sequences)
+    np.testing.assert_allclose(one, monitor.peek(model.predict(x0)))
+    assert (lookahead(model, x0, 2, monitor.peek_sequences) >= 0).all()
+    three = lookahead(model, x0, 3, monitor.peek_sequences)
+    assert (three < 0).all()
+    assert sd.decode([0.0, 0.0], three, mode="hcd").dead_end
+    assert len(monitor) == 1  # peeking never changes the monitor
+    with pytest.raises(ZeroDivisionError):
+        lookahead(model, x0, 2, lambda seqs: 1 / 0)
+    with pytest.raises(sd.ShapeError, match="expected"):
+        lookahead(model, x0, 2, lambda seqs: [0.0])
+    with pytest.raises(sd.InvalidArgumentError, match="horizon"):
+        lookahead(model, x0, 0, monitor.peek_sequences)

@@ -435,6 +435,27 @@ impl Unicycle {
     }
 }
 
+/// A deterministic model that predicts every action's successor at once:
+/// what lookahead search ([`crate::decode::lookahead_into`]) needs.
+pub trait Dynamics {
+    fn n_actions(&self) -> usize;
+    fn state_dim(&self) -> usize;
+    /// The successor of `state` under every action into `out` `(A, n)`.
+    fn predict(&self, state: &[f64], out: &mut [f64]) -> Result<()>;
+}
+
+impl Dynamics for Unicycle {
+    fn n_actions(&self) -> usize {
+        Unicycle::n_actions(self)
+    }
+    fn state_dim(&self) -> usize {
+        Unicycle::state_dim(self)
+    }
+    fn predict(&self, state: &[f64], out: &mut [f64]) -> Result<()> {
+        Unicycle::predict(self, state, out)
+    }
+}
+
 impl Default for Unicycle {
     fn default() -> Self {
         Self::reference()

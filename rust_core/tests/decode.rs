@@ -349,3 +349,92 @@ proptest! {
         }
     }
 }
+
+// ------------------------------------------------------------- lookahead
+
+use safedec_core::decode::lookahead_into;
+use safedec_core::dynamics::{Primitive, Unicycle};
+
+/// A score of the last state only (not monotone along a path), so the
+/// path-minimum in the lookahead matters.
+fn last_state_score(seqs: &[f64], k: usize, r: &mut [f64]) -> safedec_core::Result<()> {
+    for (m, out) in r.iter_mut().enumerate() {
+        let last = &seqs[(m * k + k - 1) * 3..(m * k + k) * 3];
+        *out = (3.0 * last[0]).cos() + (2.0 * last[1]).sin() - 0.2;
+    }
+    Ok(())
+}
+
+/// Exhaustive reference: max over all sequences of the min over prefixes.
+fn brute_force(model: &Unicycle, x: &[f64], h: usize) -> Vec<f64> {
+    let count = model.n_sequences(h).unwrap();
+    let mut all = vec![0.0; count * h * 3];
+    model.rollout_all(x, h, &mut all).unwrap();
+    let per_root = count / model.n_actions();
+    let mut best = vec![NEG_INF; model.n_actions()];
+    for s in 0..count {
+        let seq = &all[s * h * 3..(s + 1) * h * 3];
+        let mut path_min = INF;
+        for k in 1..=h {
+            let mut r = [0.0];
+            last_state_score(&seq[..k * 3], k, &mut r).unwrap();
+            path_min = path_min.min(r[0]);
+        }
+        best[s / per_root] = best[s / per_root].max(path_min);
+    }
+    best
+}
+
+#[test]
+fn lookahead_sees_a_dead_end_coming() {
+    // a corner: unsafe if x > 1 or y > 0.3; no way to stop or go back
+    let model = Unicycle::new(vec![Primitive::new("ahead", 0.25, 0.0, 0.0), Primitive::new("left", 0.0, 0.25, 0.0)]).unwrap();
+    let corner = |seqs: &[f64], k: usize, r: &mut [f64]| -> safedec_core::Result<()> {
+        for (m, out) in r.iter_mut().enumerate() {
+            let seq = &seqs[m * k * 3..(m + 1) * k * 3];
+            *out = seq.chunks(3).map(|s| (1.0 - s[0]).min(0.3 - s[1])).fold(INF, f64::min);
+        }
+        Ok(())
+    };
+    let x = [0.6, 0.0, 0.0];
+    let mut r = [0.0; 2];
+    for (h, safe) in [(1, true), (2, true), (3, false)] {
+        let scored = lookahead_into(&model, &x, h, 0.0, corner, &mut r).unwrap();
+        assert_eq!(r.iter().all(|v| *v >= 0.0), safe, "h={h}: {r:?}");
+        assert!(scored <= 2 + 4 + 8);
+    }
+    // the H=1 values are the one-step robustness
+    lookahead_into(&model, &x, 1, 0.0, corner, &mut r).unwrap();
+    assert!((r[0] - 0.15).abs() < 1e-12 && (r[1] - 0.05).abs() < 1e-12, "{r:?}");
+    // HCD on three-step values reports the dead end before it happens
+    lookahead_into(&model, &x, 3, 0.0, corner, &mut r).unwrap();
+    assert!(greedy(&[0.0, 0.0], &r, Mode::Hcd, &Params::default()).dead_end);
+    // validation
+    assert!(matches!(lookahead_into(&model, &x, 0, 0.0, corner, &mut r), Err(Error::InvalidArgument(_))));
+    assert!(matches!(lookahead_into(&model, &x, 40, 0.0, corner, &mut r), Err(Error::InvalidArgument(_))));
+    let nan = |_: &[f64], _: usize, r: &mut [f64]| -> safedec_core::Result<()> {
+        r.fill(f64::NAN);
+        Ok(())
+    };
+    assert!(matches!(lookahead_into(&model, &x, 2, 0.0, nan, &mut r), Err(Error::NonFinite(_))));
+}
+
+proptest! {
+    #[test]
+    fn lookahead_matches_exhaustive_search(
+        x in -2.0..2.0f64, y in -2.0..2.0f64, th in -3.0..3.0f64, h in 1usize..4, margin in -0.5..0.5f64,
+    ) {
+        let model = Unicycle::new(Unicycle::strafe_actions()).unwrap();
+        let state = [x, y, th];
+        let mut r = [0.0; 7];
+        let scored = lookahead_into(&model, &state, h, margin, last_state_score, &mut r).unwrap();
+        prop_assert!(scored <= (1..=h).map(|k| 7usize.pow(k as u32)).sum::<usize>());
+        let want = brute_force(&model, &state, h);
+        for a in 0..7 {
+            prop_assert_eq!(r[a] >= margin, want[a] >= margin, "action {}: {} vs {}", a, r[a], want[a]);
+            if want[a] >= margin {
+                prop_assert!((r[a] - want[a]).abs() < 1e-12, "action {}: {} vs {}", a, r[a], want[a]);
+            }
+        }
+    }
+}
