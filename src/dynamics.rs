@@ -167,7 +167,10 @@ impl PyUnicycle {
 #[pymethods]
 impl PyUnicycle {
     #[new]
-    #[pyo3(signature = (actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None))]
+    #[pyo3(
+        signature = (actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None),
+        text_signature = "(actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None)"
+    )]
     fn new(
         py: Python<'_>,
         actions: Option<&Bound<'_, PyAny>>,

@@ -5,7 +5,7 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use safedec_core::decode::{decode_into, hcd_into, rcd_into, sample_rng, Mode, Params, Selection};
+use safedec_core::decode::{decode_into, hcd_into, lookahead_into, rcd_into, sample_rng, Mode, Params, Selection};
 use safedec_core::dynamics::{Primitive, Unicycle};
 
 const Z: [f64; 6] = [1.2, -0.3, 0.4, 0.1, -1.0, 0.7];
@@ -38,6 +38,19 @@ fn dynamics(c: &mut Criterion) {
     let model = Unicycle::new(actions).unwrap();
     let mut out = [0.0; 18];
     c.bench_function("unicycle_predict/6", |b| b.iter(|| model.predict(black_box(&[0.4, -1.2, 0.7]), &mut out).unwrap()));
+
+    // search overhead of a 3-step lookahead over 6 actions (a trivial score,
+    // so this excludes the monitor's cost); a wall at x = 1 prunes some paths
+    let wall = |seqs: &[f64], k: usize, r: &mut [f64]| -> safedec_core::Result<()> {
+        for (m, out) in r.iter_mut().enumerate() {
+            *out = 1.0 - seqs[(m * k + k - 1) * 3];
+        }
+        Ok(())
+    };
+    let mut r = [0.0; 6];
+    c.bench_function("lookahead_into/6/H=3", |b| {
+        b.iter(|| lookahead_into(&model, black_box(&[0.4, -1.2, 0.0]), 3, 0.0, wall, &mut r).unwrap())
+    });
 }
 
 criterion_group!(benches, decoding, dynamics);
