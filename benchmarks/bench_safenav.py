@@ -105,6 +105,34 @@ def throughput(n_steps=400, render=False):
     return n_steps / dt
 
 
+def model_gap(n_steps=300):
+    """Per-step gap between the simulated base and the ideal unicycle of ``action_table``
+    (random primitives, collision-free steps only): mean / p95 / max, metres and degrees."""
+    from safedec_env.envs.safenav import wrap_angle
+
+    env = SafeNavEnv()
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    dpos, dang = [], []
+    for _ in range(n_steps):
+        a = int(rng.integers(4))
+        x, y, th = env.safedec_state()
+        obs, r, term, trunc, info = env.step(a)
+        p = env.action_table[a]
+        px = x + p["forward"] * math.cos(th) - p["lateral"] * math.sin(th)
+        py = y + p["forward"] * math.sin(th) + p["lateral"] * math.cos(th)
+        pth = wrap_angle(th + p["turn"])
+        nx, ny, nth = env.safedec_state()
+        if not info["collision"]:
+            dpos.append(math.hypot(nx - px, ny - py))
+            dang.append(abs(math.degrees(wrap_angle(nth - pth))))
+        if term or trunc:
+            env.reset()
+    env.close()
+    f = lambda v: f"{np.mean(v):.4f} / {np.percentile(v, 95):.4f} / {np.max(v):.4f}"  # noqa: E731
+    return f(dpos), f(dang)
+
+
 def reset_time(n=40, spec=None):
     env = SafeNavEnv(spec=spec)
     env.reset(seed=0)
@@ -133,6 +161,9 @@ def main(argv=None):
                 rows.append(("env steps/s (render rgb_array each step)", f"n/a ({type(exc).__name__})"))
         rows.append(("reset time ms (new layout, spec=None)", f"{reset_time():.1f}"))
         rows.append(("reset time ms (new layout, spec=avoid)", f"{reset_time(spec='avoid'):.1f}"))
+        gp, ga = model_gap()
+        rows.append(("unicycle gap per step, m (mean/p95/max)", gp))
+        rows.append(("unicycle gap per step, deg (mean/p95/max)", ga))
     print(f"{'measure':<48} value")
     for k, v in rows:
         print(f"{k:<48} {v}")

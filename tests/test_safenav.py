@@ -272,12 +272,15 @@ def test_sync_vector_env():
 
 
 def _gl_available() -> bool:
+    """Whether MuJoCo can make an offscreen GL context here (MUJOCO_GL=egl/osmesa headless)."""
     try:
         import mujoco
 
-        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
-        r = mujoco.Renderer(m, 8, 8)
-        r.close()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # GLFW complains loudly without a display
+            m = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
+            r = mujoco.Renderer(m, 8, 8)
+            r.close()
         return True
     except Exception:
         return False
@@ -300,3 +303,30 @@ def test_rendering_top_down_and_robot_camera():
     e2.reset(seed=2)
     assert e2.render().shape == (64, 64, 3)
     e2.close()
+
+
+def test_async_vector_env_in_subprocesses():
+    venv = gym.vector.AsyncVectorEnv([lambda: gym.make(ENV_ID, spec="avoid", **SMALL) for _ in range(2)])
+    try:
+        obs, info = venv.reset(seed=[3, 4])
+        obs, reward, term, trunc, info = venv.step(np.array([0, 2]))
+        assert obs.shape == (2, 42) and reward.shape == (2,)
+    finally:
+        venv.close()
+
+
+def test_reward_tracks_progress_along_the_path():
+    from safedec_env.envs.oracle import OraclePolicy
+
+    e = SafeNavEnv(**SMALL)
+    obs, info = e.reset(seed=9)
+    pol = OraclePolicy(e, temperature=0.05, seed=0)
+    total, d0 = 0.0, info["distance_to_target"]
+    done = False
+    while not done:
+        obs, r, term, trunc, info = e.step(pol.act(obs))
+        total += r
+        done = term or trunc
+    assert info["success"]
+    # progress terms telescope: total = d0 - d_end + 10 - 0.01 * steps (no collisions)
+    assert total == pytest.approx(d0 - info["distance_to_target"] + 10.0 - 0.01 * info["steps"], abs=0.2)
