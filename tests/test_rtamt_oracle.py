@@ -122,6 +122,16 @@ KNOWN_DIFFERENCES = {
         reason="not a difference with rtamt but with conventional logic (a -> (b -> c)); "
         "test_known_difference_implies_associativity pins the reading.",
     ),
+    "infinite_states_refused": KnownDifference(
+        ours="any formula on a trace with a +/-inf sample",
+        rtamt="computes with the infinities (inf - c = inf, ...)",
+        reason="by design our core refuses non-finite states (sd.NonFiniteError, a "
+        "ValueError): a state with an infinite coordinate cannot decide an action. "
+        "Infinite *robustness* values (empty windows, true/false, weak next/prev) are "
+        "compared like any other value. The random tests assert the refusal on the traces "
+        "with infinite samples; test_known_difference_infinite_states_refused checks the "
+        "monitor too.",
+    ),
     "nan_from_infinite_inputs": KnownDifference(
         ours="x - y > 0 with x = y = inf",
         rtamt="nan (and Python min/max then propagate NaN order-dependently)",
@@ -614,7 +624,7 @@ def case_with_traces(seed: int, spec=None):
     rng = random.Random(seed ^ 0x5EED)
     redrawn = 0
     for k in range(TRACES_PER_CASE):
-        with_inf = k % 2 == 1
+        with_inf = k % 4 == 3
         for attempt in range(6):
             w = gen_trace(rng, with_inf and attempt < 5)
             try:
@@ -813,7 +823,14 @@ def test_core_matches_rtamt(sd, seed):
         spec = _our_spec(sd, case.ours)
     except Exception as e:  # a parse error is a failure too, with the formula shown
         raise AssertionError(f"our parser rejected the formula: {e!r}\n{case.describe()}")
+    non_finite = getattr(sd, "NonFiniteError", ValueError)
+    finite_traces = []
     for w, theirs in case.traces:
+        if not np.isfinite(w).all():  # KNOWN_DIFFERENCES["infinite_states_refused"]
+            with pytest.raises(non_finite):
+                spec.robustness_trace(w)
+            continue
+        finite_traces.append((w, theirs))
         ours = np.asarray(spec.robustness_trace(w), dtype=float)
         try:
             assert_same(ours, theirs, "robustness_trace\n" + case.describe(w))
@@ -827,7 +844,7 @@ def test_core_matches_rtamt(sd, seed):
         spec_min = _our_spec(sd, text_min)
     except Exception as e:
         raise AssertionError(f"our parser rejected the minimal-parenthesis text {text_min!r}: {e!r}")
-    for w, theirs in case.traces:
+    for w, theirs in finite_traces:
         assert_same(spec_min.robustness_trace(w), theirs,
                     f"minimal parentheses (precedence)\n  ours(min): {text_min}\n" + case.describe(w))
 
@@ -837,17 +854,14 @@ def test_core_matches_rtamt(sd, seed):
         spec_back = _our_spec(sd, printed)
     except Exception as e:
         raise AssertionError(f"str(spec) does not parse back: {printed!r}: {e!r}\n{case.describe()}")
-    w, theirs = case.traces[0]
+    w, theirs = finite_traces[0]
     assert_same(spec_back.robustness_trace(w), theirs, f"str(spec) round trip: {printed}\n" + case.describe(w))
 
     if seed % MONITOR_EVERY == 0:
         # online monitor: value after t+1 pushes == offline value of w_0..w_t at 0,
         # and peek == offline value of prefix + candidate (DESIGN.md, Semantics)
         rt = rtamt_spec(case.theirs)
-        w = case.traces[0][0]
-        w = w[np.isfinite(w).all(axis=1)][:12]
-        if len(w) == 0:
-            return
+        w = finite_traces[0][0][:12]
         rng = np.random.default_rng(seed)
         m = spec.monitor()
         for t in range(len(w)):
@@ -979,6 +993,26 @@ def test_known_difference_implies_associativity(sd):
     # our parser follows rtamt here (rust_core/src/stl/parser.rs: "every binary operator
     # is left-associative"), although conventional logic reads a -> (b -> c)
     assert_same(ours, left, "ours: a -> b -> c is (a -> b) -> c, as in rtamt")
+
+
+def test_known_difference_infinite_states_refused(sd):
+    w = np.array([[1.0, 0.0, 0.0], [INF, 0.0, 0.0], [2.0, -INF, 0.0]])
+    theirs = rtamt_robustness("(x > 0) and (y < 1)", w)
+    assert_same(theirs, [1.0, 1.0, 2.0], "rtamt computes with infinite samples")
+    spec = _our_spec(sd, "(x > 0) and (y < 1)")
+    non_finite = getattr(sd, "NonFiniteError", ValueError)
+    with pytest.raises(non_finite):
+        spec.robustness_trace(w)
+    with pytest.raises(non_finite):
+        spec.robustness(w)
+    m = spec.monitor()
+    m.push(w[0])
+    with pytest.raises(non_finite):
+        m.push(w[1])
+    with pytest.raises(non_finite):
+        m.peek(w[1:2])
+    assert len(m) == 1, "a refused state must not be pushed"
+    assert_same([m.robustness()], [1.0], "monitor unchanged after a refused push")
 
 
 def test_known_difference_nan_inputs_are_not_compared():
