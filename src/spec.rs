@@ -129,7 +129,8 @@ impl PySpec {
     fn regions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         let regions = self.inner.regions();
-        for (name, shape) in regions.names().iter().zip(regions.shapes()) {
+        for (name, region) in regions.names().iter().zip(regions.regions()) {
+            let shape = region.shape();
             d.set_item(name, region_dict(py, shape)?)?;
         }
         Ok(d)

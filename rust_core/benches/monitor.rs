@@ -1,1 +1,113 @@
-fn main() {}
+//! `Monitor::peek` of 6 candidates on the paper's four specs with 8 regions,
+//! after prefixes of 100, 1,000 and 10,000 states (the budget: under 1 µs,
+//! 10,000 within 1.3x of 100), plus `push` and offline re-evaluation of the
+//! prefix as the baseline a monitor without peek would pay.
+//!
+//! `cargo bench -p safedec-core --bench monitor`
+
+use std::hint::black_box;
+use std::sync::Arc;
+
+use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion};
+use safedec_core::geometry::{Regions, Shape};
+use safedec_core::stl::{Monitor, NamedSpec, Spec, DEFAULT_VARIABLES};
+
+fn regions() -> Regions {
+    let mut r = Regions::new();
+    for i in 0..8 {
+        let (cx, cy) = (3.0 * (i % 4) as f64, 3.0 * (i / 4) as f64);
+        let shape = match i % 3 {
+            0 => Shape::Box { min: [cx - 0.5, cy - 0.5], max: [cx + 0.5, cy + 0.5] },
+            1 => Shape::Circle { center: [cx, cy], radius: 0.6 },
+            _ => Shape::Polygon { vertices: vec![[cx - 0.6, cy - 0.4], [cx + 0.6, cy - 0.4], [cx + 0.2, cy + 0.6], [cx - 0.3, cy + 0.5]] },
+        };
+        r.insert(&format!("R{i}"), shape).unwrap();
+    }
+    r
+}
+
+fn spec(name: &str) -> Arc<Spec> {
+    let roles: Vec<(String, Vec<String>)> = match name {
+        "ordered" => vec![("first".into(), vec!["R1".into()]), ("avoid".into(), vec!["R2".into()])],
+        "no_return" => vec![("region".into(), vec!["R0".into()])],
+        _ => vec![],
+    };
+    let text = NamedSpec::from_roles(name, &regions(), &roles).unwrap().text();
+    let vars: Vec<String> = DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect();
+    Arc::new(Spec::parse(&text, &vars, regions()).unwrap())
+}
+
+/// A deterministic wandering trajectory over the region grid.
+fn trajectory(n: usize) -> Vec<f64> {
+    (0..n)
+        .flat_map(|i| {
+            let t = i as f64 * 0.05;
+            [4.5 + 4.0 * (0.7 * t).sin(), 1.5 + 2.0 * (0.3 * t).cos(), t % 6.28]
+        })
+        .collect()
+}
+
+fn candidates(state: &[f64]) -> Vec<f64> {
+    let (x, y, th) = (state[0], state[1], state[2]);
+    let step = |f: f64, turn: f64| [x + f * th.cos(), y + f * th.sin(), th + turn];
+    [step(0.25, 0.0), step(-0.25, 0.0), step(0.0, 0.52), step(0.0, -0.52), step(0.0, 0.0), step(0.1, 0.0)].concat()
+}
+
+fn bench_peek(c: &mut Criterion) {
+    let mut group = c.benchmark_group("peek6");
+    for name in ["avoid", "ordered", "no_return", "geofence"] {
+        for len in [100usize, 1_000, 10_000] {
+            let spec = spec(name);
+            let trace = trajectory(len);
+            let mut monitor = Monitor::new(spec);
+            for s in trace.chunks(3) {
+                monitor.push(s).unwrap();
+            }
+            let cands = candidates(&trace[trace.len() - 3..]);
+            let mut out = [0.0; 6];
+            group.bench_with_input(BenchmarkId::new(name, len), &len, |b, _| {
+                b.iter(|| {
+                    monitor.peek(black_box(&cands), &mut out).unwrap();
+                    black_box(out[0])
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+fn bench_push(c: &mut Criterion) {
+    let mut group = c.benchmark_group("push");
+    for name in ["avoid", "no_return"] {
+        for len in [100usize, 10_000] {
+            let spec = spec(name);
+            let trace = trajectory(len + 1);
+            let mut monitor = Monitor::new(spec);
+            for s in trace[..len * 3].chunks(3) {
+                monitor.push(s).unwrap();
+            }
+            let next = trace[len * 3..].to_vec();
+            group.bench_with_input(BenchmarkId::new(name, len), &len, |b, _| {
+                b.iter_batched_ref(|| monitor.clone(), |m| black_box(m.push(&next).unwrap()), BatchSize::SmallInput)
+            });
+        }
+    }
+    group.finish();
+}
+
+fn bench_offline_baseline(c: &mut Criterion) {
+    // What peek replaces: re-evaluating prefix + candidate offline, per candidate.
+    let mut group = c.benchmark_group("offline_prefix_plus_candidate");
+    for len in [100usize, 1_000] {
+        let spec = spec("avoid");
+        let mut trace = trajectory(len);
+        trace.extend_from_slice(&candidates(&trace[trace.len() - 3..])[..3]);
+        group.bench_with_input(BenchmarkId::new("avoid", len), &len, |b, _| {
+            b.iter(|| black_box(spec.robustness(black_box(&trace)).unwrap()))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_peek, bench_push, bench_offline_baseline);
+criterion_main!(benches);

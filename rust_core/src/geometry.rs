@@ -90,23 +90,80 @@ impl Shape {
             }
         }
     }
+}
+
+/// A validated shape, prepared for fast distance queries (polygon edges keep
+/// their unit normals so the hot path divides and takes roots only once).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Region {
+    shape: Shape,
+    fast: Fast,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Fast {
+    Box { min: [f64; 2], max: [f64; 2] },
+    Circle { center: [f64; 2], radius: f64 },
+    Polygon { edges: Vec<Edge> },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Edge {
+    start: [f64; 2],
+    dir: [f64; 2],
+    inv_len2: f64,
+    /// Unit normal pointing into the polygon.
+    inward: [f64; 2],
+}
+
+impl Region {
+    pub fn new(name: &str, shape: Shape) -> Result<Region> {
+        let shape = shape.validated(name)?;
+        let fast = match &shape {
+            Shape::Box { min, max } => Fast::Box { min: *min, max: *max },
+            Shape::Circle { center, radius } => Fast::Circle { center: *center, radius: *radius },
+            Shape::Polygon { vertices } => Fast::Polygon {
+                edges: (0..vertices.len())
+                    .map(|i| {
+                        let a = vertices[i];
+                        let b = vertices[(i + 1) % vertices.len()];
+                        let dir = [b[0] - a[0], b[1] - a[1]];
+                        let len2 = dir[0] * dir[0] + dir[1] * dir[1];
+                        let len = len2.sqrt();
+                        // Counter-clockwise: the interior is to the left.
+                        Edge { start: a, dir, inv_len2: 1.0 / len2, inward: [-dir[1] / len, dir[0] / len] }
+                    })
+                    .collect(),
+            },
+        };
+        Ok(Region { shape, fast })
+    }
+
+    /// The shape as given (polygons counter-clockwise).
+    pub fn shape(&self) -> &Shape {
+        &self.shape
+    }
 
     /// Euclidean distance to the boundary, positive inside, negative outside.
     #[inline]
     pub fn signed_distance(&self, x: f64, y: f64) -> f64 {
-        match self {
-            Shape::Box { min, max } => {
+        match &self.fast {
+            Fast::Box { min, max } => {
                 let dx = (min[0] - x).max(x - max[0]);
                 let dy = (min[1] - y).max(y - max[1]);
                 if dx <= 0.0 && dy <= 0.0 {
                     // Inside: the nearest side is the closest boundary.
                     -(dx.max(dy))
                 } else {
-                    -(dx.max(0.0).hypot(dy.max(0.0)))
+                    let (dx, dy) = (dx.max(0.0), dy.max(0.0));
+                    -(dx * dx + dy * dy).sqrt()
                 }
             }
-            Shape::Circle { center, radius } => radius - (x - center[0]).hypot(y - center[1]),
-            Shape::Polygon { vertices } => polygon_signed_distance(vertices, x, y),
+            Fast::Circle { center, radius } => {
+                let (dx, dy) = (x - center[0], y - center[1]);
+                radius - (dx * dx + dy * dy).sqrt()
+            }
+            Fast::Polygon { edges } => polygon_signed_distance(edges, x, y),
         }
     }
 
@@ -120,43 +177,30 @@ impl Shape {
 /// For a convex polygon the distance to the boundary of an inside point is the
 /// smallest distance to an edge's supporting line (the disc of that radius fits
 /// in every half-plane), so only outside points need segment distances.
-fn polygon_signed_distance(vertices: &[[f64; 2]], x: f64, y: f64) -> f64 {
-    let n = vertices.len();
-    let mut inside_margin = f64::INFINITY;
-    let mut inside = true;
-    for i in 0..n {
-        let a = vertices[i];
-        let b = vertices[(i + 1) % n];
-        let ex = b[0] - a[0];
-        let ey = b[1] - a[1];
-        let len = ex.hypot(ey);
-        // Counter-clockwise: the interior is to the left of each edge.
-        let left = (ex * (y - a[1]) - ey * (x - a[0])) / len;
-        if left < 0.0 {
-            inside = false;
-        }
-        inside_margin = inside_margin.min(left);
+#[inline]
+fn polygon_signed_distance(edges: &[Edge], x: f64, y: f64) -> f64 {
+    let mut margin = f64::INFINITY;
+    for e in edges {
+        margin = margin.min(e.inward[0] * (x - e.start[0]) + e.inward[1] * (y - e.start[1]));
     }
-    if inside {
-        return inside_margin;
+    if margin >= 0.0 {
+        return margin;
     }
-    let mut best = f64::INFINITY;
-    for i in 0..n {
-        let a = vertices[i];
-        let b = vertices[(i + 1) % n];
-        let ex = b[0] - a[0];
-        let ey = b[1] - a[1];
-        let t = (((x - a[0]) * ex + (y - a[1]) * ey) / (ex * ex + ey * ey)).clamp(0.0, 1.0);
-        best = best.min((x - (a[0] + t * ex)).hypot(y - (a[1] + t * ey)));
+    let mut best2 = f64::INFINITY;
+    for e in edges {
+        let (px, py) = (x - e.start[0], y - e.start[1]);
+        let t = ((px * e.dir[0] + py * e.dir[1]) * e.inv_len2).clamp(0.0, 1.0);
+        let (ex, ey) = (px - t * e.dir[0], py - t * e.dir[1]);
+        best2 = best2.min(ex * ex + ey * ey);
     }
-    -best
+    -best2.sqrt()
 }
 
 /// Named regions of a spec, in the order they were given.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Regions {
     names: Vec<String>,
-    shapes: Vec<Shape>,
+    regions: Vec<Region>,
 }
 
 impl Regions {
@@ -177,9 +221,9 @@ impl Regions {
         if self.index_of(name).is_some() {
             return Err(Error::Region { name: name.to_string(), message: "given twice".into() });
         }
-        let shape = shape.validated(name)?;
+        let region = Region::new(name, shape)?;
         self.names.push(name.to_string());
-        self.shapes.push(shape);
+        self.regions.push(region);
         Ok(())
     }
 
@@ -191,12 +235,13 @@ impl Regions {
         &self.names
     }
 
-    pub fn shapes(&self) -> &[Shape] {
-        &self.shapes
+    pub fn regions(&self) -> &[Region] {
+        &self.regions
     }
 
-    pub fn shape(&self, index: usize) -> &Shape {
-        &self.shapes[index]
+    #[inline]
+    pub fn region(&self, index: usize) -> &Region {
+        &self.regions[index]
     }
 
     pub fn len(&self) -> usize {

@@ -1,14 +1,14 @@
 //! Signed distances of regions against independent computations.
 
 use proptest::prelude::*;
-use safedec_core::geometry::{Regions, Shape};
+use safedec_core::geometry::{Region, Regions, Shape};
 
-fn square_polygon(cw: bool) -> Shape {
+fn square_polygon(cw: bool) -> Region {
     let mut v = vec![[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0]];
     if cw {
         v.reverse();
     }
-    Shape::Polygon { vertices: v }.validated("sq").unwrap()
+    Region::new("sq", Shape::Polygon { vertices: v }).unwrap()
 }
 
 /// Distance from p to the boundary by dense sampling of the edges.
@@ -27,13 +27,13 @@ fn sampled_boundary_distance(vertices: &[[f64; 2]], p: [f64; 2]) -> f64 {
 
 #[test]
 fn hand_values() {
-    let b = Shape::Box { min: [0.0, 0.0], max: [2.0, 1.0] };
+    let b = Region::new("b", Shape::Box { min: [0.0, 0.0], max: [2.0, 1.0] }).unwrap();
     assert_eq!(b.signed_distance(1.0, 0.5), 0.5);
     assert_eq!(b.signed_distance(0.25, 0.5), 0.25);
     assert_eq!(b.signed_distance(3.0, 0.5), -1.0);
     assert_eq!(b.signed_distance(5.0, 5.0), -5.0); // (3, 4) away from the corner
     assert_eq!(b.distance(1.0, 0.5), 0.0);
-    let c = Shape::Circle { center: [1.0, 1.0], radius: 2.0 };
+    let c = Region::new("c", Shape::Circle { center: [1.0, 1.0], radius: 2.0 }).unwrap();
     assert_eq!(c.signed_distance(1.0, 1.0), 2.0);
     assert_eq!(c.signed_distance(4.0, 5.0), -3.0);
 }
@@ -41,7 +41,7 @@ fn hand_values() {
 proptest! {
     #[test]
     fn polygon_square_equals_box(x in -3.0f64..5.0, y in -3.0f64..4.0, cw in any::<bool>()) {
-        let b = Shape::Box { min: [0.0, 0.0], max: [2.0, 1.0] };
+        let b = Region::new("b", Shape::Box { min: [0.0, 0.0], max: [2.0, 1.0] }).unwrap();
         let p = square_polygon(cw);
         prop_assert!((b.signed_distance(x, y) - p.signed_distance(x, y)).abs() < 1e-12);
     }
@@ -49,7 +49,7 @@ proptest! {
     #[test]
     fn polygon_distance_matches_sampled_boundary(x in -3.0f64..4.0, y in -3.0f64..4.0) {
         let vertices = vec![[0.0, 0.0], [2.0, -0.5], [3.0, 1.0], [1.0, 2.5], [-0.5, 1.0]];
-        let shape = Shape::Polygon { vertices: vertices.clone() }.validated("p").unwrap();
+        let shape = Region::new("p", Shape::Polygon { vertices: vertices.clone() }).unwrap();
         let sd = shape.signed_distance(x, y);
         let sampled = sampled_boundary_distance(&vertices, [x, y]);
         prop_assert!((sd.abs() - sampled).abs() < 2e-3, "sd {} sampled {}", sd, sampled);

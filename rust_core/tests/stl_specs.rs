@@ -83,6 +83,38 @@ proptest! {
 }
 
 #[test]
+fn long_traces_stay_exact_after_history_is_trimmed() {
+    let n = 700;
+    let w: Vec<f64> = (0..n)
+        .flat_map(|i| {
+            let t = i as f64 * 0.07;
+            [2.2 * (0.9 * t).sin(), 2.0 * (0.4 * t).cos(), t]
+        })
+        .collect();
+    let cands: Vec<f64> = vec![0.0, 0.0, 0.0, 2.0, 2.0, 0.0, -2.0, 1.8, 0.0, 9.0, 9.0, 0.0];
+    let mut specs = paper_specs();
+    specs.push(Spec::parse("G[3,inf) (x < 5) and F[2,inf) H[0,9] (y > -1.5) and G ((x > 0) S[2,inf) (y > 0) -> H[1,40] (x > -3))", &pose_vars(), regions()).unwrap());
+    specs.push(Spec::parse("G (X (x > 0) -> Y (y < 1.9))", &pose_vars(), regions()).unwrap());
+    for spec in specs {
+        let spec = Arc::new(spec);
+        let mut monitor = Monitor::new(spec.clone());
+        for k in 0..n {
+            let v = monitor.push(&w[k * 3..k * 3 + 3]).unwrap();
+            if k % 97 == 0 || k == n - 1 {
+                assert_eq!(v, spec.robustness(&w[..k * 3 + 3]).unwrap(), "{} at {k}", spec.to_text());
+                let mut out = [0.0; 4];
+                monitor.peek(&cands, &mut out).unwrap();
+                for a in 0..4 {
+                    let mut ext = w[..k * 3 + 3].to_vec();
+                    ext.extend_from_slice(&cands[a * 3..a * 3 + 3]);
+                    assert_eq!(out[a], spec.robustness(&ext).unwrap(), "{} peek at {k}", spec.to_text());
+                }
+            }
+        }
+    }
+}
+
+#[test]
 fn paper_specs_and_bounded_specs_are_incremental() {
     for spec in paper_specs() {
         assert!(Monitor::new(Arc::new(spec.clone())).is_incremental(), "{}", spec.to_text());

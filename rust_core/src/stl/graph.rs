@@ -10,16 +10,14 @@
 //! Nodes with an unbounded horizon recompute their whole signal: exact, but
 //! linear in the trace (the monitor avoids them where it can; see `monitor`).
 
-use std::sync::Arc;
-
 use super::ast::{Formula, Interval};
 use super::kernels::{self, Agg};
-use super::state::{eval_state, iff, Context};
+use super::state::{iff, Context, StateProgram};
 use crate::error::Result;
 
 #[derive(Debug, Clone, PartialEq)]
 enum Op {
-    State(Arc<Formula>),
+    State(StateProgram),
     Not(usize),
     And(Vec<usize>),
     Or(Vec<usize>),
@@ -62,7 +60,7 @@ pub struct Graph {
     nodes: Vec<Node>,
     /// The formula of each node, `None` for internal helper nodes.
     formulas: Vec<Option<Formula>>,
-    buffers: [Vec<f64>; 3],
+    buffers: [Vec<f64>; 4],
 }
 
 /// Node id inside a graph.
@@ -81,7 +79,7 @@ impl Graph {
             return id;
         }
         let op = if f.is_state_formula() {
-            Op::State(Arc::new(f.clone()))
+            Op::State(StateProgram::compile(f))
         } else {
             self.lower(f)
         };
@@ -238,7 +236,7 @@ impl Graph {
         extra: &[f64],
         dim: usize,
         ctx: &Context,
-        [a, b, out]: &mut [Vec<f64>; 3],
+        [a, b, out, stack]: &mut [Vec<f64>; 4],
     ) -> Result<()> {
         let (before, rest) = self.nodes.split_at_mut(id);
         let node = &mut rest[0];
@@ -247,11 +245,11 @@ impl Graph {
         tail.clear();
         let v = |c: usize, t: usize| value_of(&before[c], t);
         match &node.op {
-            Op::State(f) => {
+            Op::State(program) => {
                 debug_assert!(lo >= committed, "state nodes are final up to the committed prefix");
                 for t in lo..m {
                     let sample = &extra[(t - committed) * dim..(t - committed + 1) * dim];
-                    tail.push(eval_state(f, sample, ctx)?);
+                    tail.push(program.eval(sample, ctx, stack)?);
                 }
             }
             Op::Not(c) => tail.extend((lo..m).map(|t| -v(*c, t))),
@@ -306,7 +304,8 @@ impl Graph {
 
     /// Makes the last evaluation (on `m` samples) the committed prefix: the
     /// values that can no longer change move from each tail into its history.
-    pub fn commit(&mut self, m: usize) {
+    /// Values that just became final stay readable until `trim`.
+    pub fn finalize(&mut self, m: usize) {
         for node in &mut self.nodes {
             let Some(h) = node.horizon else { continue };
             let new_final = m.saturating_sub(h).max(node.n_final);
@@ -314,7 +313,14 @@ impl Graph {
             node.hist.extend_from_slice(&node.tail[..moved]);
             node.tail.drain(..moved);
             node.n_final = new_final;
-            // Drop history nobody reads, in batches so the cost is amortised.
+        }
+    }
+
+    /// Drops final values no node will read again, in batches so the cost is
+    /// amortised; callers that fold final values (the monitor's anchors) do so
+    /// between `finalize` and `trim`.
+    pub fn trim(&mut self) {
+        for node in &mut self.nodes {
             if node.retain != RETAIN_ALL && node.hist.len() > 2 * node.retain + 64 {
                 let drop = node.hist.len() - node.retain;
                 node.hist.drain(..drop);

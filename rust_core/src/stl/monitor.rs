@@ -327,8 +327,9 @@ impl Monitor {
         self.graph.evaluate(self.len, state, self.dim(), self.spec.context())?;
         let m = self.len + 1;
         let value = self.anchor.value(&self.graph, m);
-        self.graph.commit(m);
+        self.graph.finalize(m);
         self.anchor.commit(&self.graph);
+        self.graph.trim();
         self.len = m;
         self.current = Some(value);
         Ok(value)

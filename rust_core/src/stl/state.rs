@@ -1,5 +1,7 @@
 //! Robustness of state formulas (no temporal operator): one sample in, one
 //! number out. These are the leaves every temporal evaluation stands on.
+//! A comparison whose value is NaN (e.g. `0/0`, `inf - inf`) is an error:
+//! min and max would silently drop it and let it decide.
 
 use super::ast::{BinOp, CmpOp, Expr, Formula};
 use crate::error::{Error, Result};
@@ -23,69 +25,204 @@ impl Context {
     }
 }
 
-#[inline]
-pub fn eval_expr(e: &Expr, sample: &[f64], ctx: &Context) -> f64 {
-    match e {
-        Expr::Const(c) => *c,
-        Expr::Var(i) => sample[*i],
-        Expr::Neg(inner) => -eval_expr(inner, sample, ctx),
-        Expr::Abs(inner) => eval_expr(inner, sample, ctx).abs(),
-        Expr::Bin(op, l, r) => {
-            let (l, r) = (eval_expr(l, sample, ctx), eval_expr(r, sample, ctx));
-            match op {
-                BinOp::Add => l + r,
-                BinOp::Sub => l - r,
-                BinOp::Mul => l * r,
-                BinOp::Div => l / r,
-            }
-        }
-        Expr::Dist(region) => {
-            let (x, y) = ctx.xy(sample);
-            ctx.regions.shape(*region).distance(x, y)
-        }
-    }
-}
-
-/// Robustness of a state formula at one sample. A comparison whose value is
-/// NaN (e.g. `0/0`, `inf - inf`) is an error: min and max would silently
-/// drop it and let it decide.
-pub fn eval_state(f: &Formula, sample: &[f64], ctx: &Context) -> Result<f64> {
-    Ok(match f {
-        Formula::True => f64::INFINITY,
-        Formula::False => f64::NEG_INFINITY,
-        Formula::Cmp(op, l, r) => {
-            let (l, r) = (eval_expr(l, sample, ctx), eval_expr(r, sample, ctx));
-            let v = match op {
-                CmpOp::Gt | CmpOp::Ge => l - r,
-                CmpOp::Lt | CmpOp::Le => r - l,
-            };
-            if v.is_nan() {
-                return Err(Error::NonFinite(format!(
-                    "a comparison evaluated to NaN (its sides were {l} and {r}); check divisions by zero and infinite terms in the spec"
-                )));
-            }
-            v
-        }
-        Formula::In(region) => {
-            let (x, y) = ctx.xy(sample);
-            ctx.regions.shape(*region).signed_distance(x, y)
-        }
-        Formula::Not(p) => -eval_state(p, sample, ctx)?,
-        Formula::And(p, q) => eval_state(p, sample, ctx)?.min(eval_state(q, sample, ctx)?),
-        Formula::Or(p, q) => eval_state(p, sample, ctx)?.max(eval_state(q, sample, ctx)?),
-        Formula::Implies(p, q) => (-eval_state(p, sample, ctx)?).max(eval_state(q, sample, ctx)?),
-        Formula::Iff(p, q) => {
-            let (p, q) = (eval_state(p, sample, ctx)?, eval_state(q, sample, ctx)?);
-            iff(p, q)
-        }
-        _ => unreachable!("eval_state is only called on state formulas"),
-    })
-}
-
 /// `p <-> q` as `(p -> q) and (q -> p)`: `min(max(-p, q), max(-q, p))`.
 /// rtamt uses `-|p - q|` instead, which is never positive and is NaN for equal
 /// infinities; see the spec-language docs.
 #[inline]
 pub fn iff(p: f64, q: f64) -> f64 {
     (-p).max(q).min((-q).max(p))
+}
+
+/// A state formula compiled to postfix code over a value stack: the hot path
+/// of every peek, so it avoids recursion and folds `and`/`or` chains into one
+/// n-ary step. Evaluates to exactly what `eval_state` gives.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateProgram {
+    code: Vec<Instr>,
+    depth: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Instr {
+    Const(f64),
+    Var(usize),
+    Neg,
+    Abs,
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Dist(usize),
+    In(usize),
+    /// `left - right`, refusing NaN.
+    Greater,
+    /// `right - left`, refusing NaN.
+    Less,
+    Min(usize),
+    Max(usize),
+    Implies,
+    Iff,
+}
+
+impl StateProgram {
+    pub fn compile(f: &Formula) -> StateProgram {
+        let mut code = Vec::new();
+        emit_formula(f, &mut code);
+        // Stack depth needed, by simulation.
+        let (mut depth, mut max) = (0usize, 0usize);
+        for i in &code {
+            let (pops, pushes) = match i {
+                Instr::Const(_) | Instr::Var(_) | Instr::Dist(_) | Instr::In(_) => (0, 1),
+                Instr::Neg | Instr::Abs => (1, 1),
+                Instr::Min(k) | Instr::Max(k) => (*k, 1),
+                _ => (2, 1),
+            };
+            depth = depth - pops + pushes;
+            max = max.max(depth);
+        }
+        StateProgram { code, depth: max }
+    }
+
+    #[inline]
+    pub fn eval(&self, sample: &[f64], ctx: &Context, stack: &mut Vec<f64>) -> Result<f64> {
+        stack.clear();
+        stack.reserve(self.depth);
+        for instr in &self.code {
+            let v = match *instr {
+                Instr::Const(c) => c,
+                Instr::Var(i) => sample[i],
+                Instr::Dist(r) => {
+                    let (x, y) = ctx.xy(sample);
+                    ctx.regions.region(r).distance(x, y)
+                }
+                Instr::In(r) => {
+                    let (x, y) = ctx.xy(sample);
+                    ctx.regions.region(r).signed_distance(x, y)
+                }
+                Instr::Neg => -pop(stack),
+                Instr::Abs => pop(stack).abs(),
+                Instr::Min(k) => {
+                    let start = stack.len() - k;
+                    let v = stack[start..].iter().fold(f64::INFINITY, |a, &b| a.min(b));
+                    stack.truncate(start);
+                    v
+                }
+                Instr::Max(k) => {
+                    let start = stack.len() - k;
+                    let v = stack[start..].iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+                    stack.truncate(start);
+                    v
+                }
+                binary => {
+                    let r = pop(stack);
+                    let l = pop(stack);
+                    match binary {
+                        Instr::Add => l + r,
+                        Instr::Sub => l - r,
+                        Instr::Mul => l * r,
+                        Instr::Div => l / r,
+                        Instr::Greater | Instr::Less => {
+                            let v = if binary == Instr::Greater { l - r } else { r - l };
+                            if v.is_nan() {
+                                return Err(Error::NonFinite(format!(
+                                    "a comparison evaluated to NaN (its sides were {l} and {r}); check divisions by zero and infinite terms in the spec"
+                                )));
+                            }
+                            v
+                        }
+                        Instr::Implies => (-l).max(r),
+                        Instr::Iff => iff(l, r),
+                        _ => unreachable!("all unary and leaf instructions are matched above"),
+                    }
+                }
+            };
+            stack.push(v);
+        }
+        Ok(pop(stack))
+    }
+}
+
+#[inline]
+fn pop(stack: &mut Vec<f64>) -> f64 {
+    stack.pop().expect("compiled code is balanced")
+}
+
+fn emit_expr(e: &Expr, code: &mut Vec<Instr>) {
+    match e {
+        Expr::Const(c) => code.push(Instr::Const(*c)),
+        Expr::Var(i) => code.push(Instr::Var(*i)),
+        Expr::Dist(r) => code.push(Instr::Dist(*r)),
+        Expr::Neg(a) => {
+            emit_expr(a, code);
+            code.push(Instr::Neg);
+        }
+        Expr::Abs(a) => {
+            emit_expr(a, code);
+            code.push(Instr::Abs);
+        }
+        Expr::Bin(op, a, b) => {
+            emit_expr(a, code);
+            emit_expr(b, code);
+            code.push(match op {
+                BinOp::Add => Instr::Add,
+                BinOp::Sub => Instr::Sub,
+                BinOp::Mul => Instr::Mul,
+                BinOp::Div => Instr::Div,
+            });
+        }
+    }
+}
+
+fn emit_formula(f: &Formula, code: &mut Vec<Instr>) {
+    match f {
+        Formula::True => code.push(Instr::Const(f64::INFINITY)),
+        Formula::False => code.push(Instr::Const(f64::NEG_INFINITY)),
+        Formula::Cmp(op, l, r) => {
+            emit_expr(l, code);
+            emit_expr(r, code);
+            code.push(match op {
+                CmpOp::Gt | CmpOp::Ge => Instr::Greater,
+                CmpOp::Lt | CmpOp::Le => Instr::Less,
+            });
+        }
+        Formula::In(r) => code.push(Instr::In(*r)),
+        Formula::Not(p) => {
+            emit_formula(p, code);
+            code.push(Instr::Neg);
+        }
+        Formula::And(..) | Formula::Or(..) => {
+            let is_and = matches!(f, Formula::And(..));
+            let mut count = 0;
+            emit_chain(f, is_and, code, &mut count);
+            code.push(if is_and { Instr::Min(count) } else { Instr::Max(count) });
+        }
+        Formula::Implies(p, q) => {
+            emit_formula(p, code);
+            emit_formula(q, code);
+            code.push(Instr::Implies);
+        }
+        Formula::Iff(p, q) => {
+            emit_formula(p, code);
+            emit_formula(q, code);
+            code.push(Instr::Iff);
+        }
+        _ => unreachable!("only state formulas are compiled"),
+    }
+}
+
+fn emit_chain(f: &Formula, is_and: bool, code: &mut Vec<Instr>, count: &mut usize) {
+    match f {
+        Formula::And(p, q) if is_and => {
+            emit_chain(p, is_and, code, count);
+            emit_chain(q, is_and, code, count);
+        }
+        Formula::Or(p, q) if !is_and => {
+            emit_chain(p, is_and, code, count);
+            emit_chain(q, is_and, code, count);
+        }
+        other => {
+            emit_formula(other, code);
+            *count += 1;
+        }
+    }
 }
