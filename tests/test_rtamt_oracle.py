@@ -94,7 +94,10 @@ KNOWN_DIFFERENCES = {
     "unbounded_with_offset": KnownDifference(
         ours="G[a,inf) p, F[a,inf) p, p U[a,inf) q, H/O/S[a,inf)",
         rtamt="untimed operators are always [0,inf); there is no `inf` bound",
-        reason=f"emitted as [a,{RT_INF}], exact for traces of at most {MAX_LEN} samples.",
+        reason=f"emitted as [a,{RT_INF}] (exact for traces of at most {MAX_LEN} samples) or, "
+        "for odd seeds and long traces, with next/prev shifts: G[a,inf) p = X^a G p, "
+        "F[a,inf) p = sX^a F p, p U[a,inf) q = G[0,a-1] p and sX^a (p U q), and the past "
+        "mirrors (formula_rtamt(shift=True), exact on any length).",
     ),
     "length_one_trace": KnownDifference(
         ours="any formula on a 1-sample trace",
@@ -337,9 +340,38 @@ def _rt_interval(iv) -> str:
     return f"[{lo},{hi}]"
 
 
-def formula_rtamt(f) -> str:
-    """rtamt 0.4.10 syntax with the work-arounds of KNOWN_DIFFERENCES, fully parenthesised."""
+def _shifted_unbounded(tag, lo, p, q=None) -> str:
+    """`[lo, inf)` (lo > 0) without a finite stand-in bound, exact on any length:
+    G[a,inf) p = X^a G p, F[a,inf) p = sX^a F p, H[a,inf) p = Y^a H p, O[a,inf) p = sY^a O p,
+    p U[a,inf) q = G[0,a-1] p and sX^a (p U q), p S[a,inf) q = H[0,a-1] p and sY^a (p S q)
+    (weak next/prev give +inf past the ends, strong ones -inf: the empty-window values)."""
+    def _nest(op, body):
+        out = body
+        for _ in range(lo):
+            out = f"({op} {out})"
+        return out
+
+    if tag == "G":
+        return _nest("next", f"(always ({p}))")
+    if tag == "F":
+        return _nest("s_next", f"(eventually ({p}))")
+    if tag == "H":
+        return _nest("prev", f"(historically ({p}))")
+    if tag == "O":
+        return _nest("s_prev", f"(once ({p}))")
+    if tag == "U":
+        return f"((always[0,{lo - 1}] ({p})) and {_nest('s_next', f'(({p}) until ({q}))')})"
+    if tag == "S":
+        return f"((historically[0,{lo - 1}] ({p})) and {_nest('s_prev', f'(({p}) since ({q}))')})"
+    raise ValueError(tag)
+
+
+def formula_rtamt(f, shift: bool = False) -> str:
+    """rtamt 0.4.10 syntax with the work-arounds of KNOWN_DIFFERENCES, fully parenthesised.
+    shift=True writes `[a,inf)` (a > 0) with next/prev shifts instead of `[a,RT_INF]`, which
+    is exact on traces of any length."""
     tag = f[0]
+    r = lambda g: formula_rtamt(g, shift)  # noqa: E731
     if tag == "true":
         return "(0 < 1e999)"
     if tag == "false":
@@ -347,23 +379,29 @@ def formula_rtamt(f) -> str:
     if tag == "cmp":
         return f"(({expr_rtamt(f[2])}) {f[1]} ({expr_rtamt(f[3])}))"
     if tag in ("not", "next", "prev"):
-        return f"({RT_WORDS[tag]} ({formula_rtamt(f[1])}))"
+        return f"({RT_WORDS[tag]} ({r(f[1])}))"
     if tag in BOOL_BIN:
-        return f"(({formula_rtamt(f[1])}) {RT_WORDS[tag]} ({formula_rtamt(f[2])}))"
+        return f"(({r(f[1])}) {RT_WORDS[tag]} ({r(f[2])}))"
     if tag in UNARY_T:
         iv = f[1]
+        if shift and iv[1] is None and iv[0] > 0:
+            return _shifted_unbounded(tag, iv[0], r(f[2]))
         itv = "" if iv == (0, None) else _rt_interval(iv)
-        return f"({RT_WORDS[tag]}{itv} ({formula_rtamt(f[2])}))"
+        return f"({RT_WORDS[tag]}{itv} ({r(f[2])}))"
     if tag in ("U", "S"):
         iv = f[1]
+        if shift and iv[1] is None and iv[0] > 0:
+            return _shifted_unbounded(tag, iv[0], r(f[2]), r(f[3]))
         itv = "" if iv == (0, None) else _rt_interval(iv)
-        return f"(({formula_rtamt(f[2])}) {RT_WORDS[tag]}{itv} ({formula_rtamt(f[3])}))"
+        return f"(({r(f[2])}) {RT_WORDS[tag]}{itv} ({r(f[3])}))"
     if tag == "W":
         lo, hi = f[1]
-        p, q = formula_rtamt(f[2]), formula_rtamt(f[3])
+        p, q = r(f[2]), r(f[3])
         if hi is not None:
             return f"(({p}) unless[{lo},{hi}] ({q}))"
         # rtamt crashes on an unbounded unless: DESIGN's G p or p U[a,inf) q
+        if shift and lo > 0:
+            return f"((always ({p})) or {_shifted_unbounded('U', lo, p, q)})"
         itv = "" if lo == 0 else _rt_interval(f[1])
         return f"((always ({p})) or (({p}) until{itv} ({q})))"
     raise ValueError(f)
@@ -613,7 +651,8 @@ def make_case(seed: int) -> Case:
     depth = rng.randint(MIN_DEPTH, MAX_DEPTH)
     f = gen_formula(rng, depth)
     style = random.Random(seed * 7919 + 1)
-    return Case(seed, f, formula_ours(f, style), formula_rtamt(f), [])
+    # odd seeds write `[a,inf)` with next/prev shifts, even ones with a finite bound
+    return Case(seed, f, formula_ours(f, style), formula_rtamt(f, shift=seed % 2 == 1), [])
 
 
 def case_with_traces(seed: int, spec=None):
@@ -878,6 +917,78 @@ def test_core_matches_rtamt(sd, seed):
                 rtamt_robustness(rt, w[: t + 1])[:1],
                 f"Monitor.robustness after {t + 1} pushes\n" + case.describe(w[: t + 1]),
             )
+
+
+# Long prefixes: the online monitor must keep agreeing with the offline semantics after
+# its internal buffers wrap/compact (powers of two are the usual places it goes wrong).
+LONG_T = int(os.environ.get("SAFEDEC_ORACLE_LONG_T", "300"))
+N_LONG_RANDOM = int(os.environ.get("SAFEDEC_ORACLE_LONG_CASES", "6"))
+CHECKPOINTS = sorted(
+    {t for k in range(1, 12) for t in (2**k - 2, 2**k - 1, 2**k, 2**k + 1)} | {0, LONG_T - 1}
+)
+LONG_SPECS = [  # (ours, rtamt): the paper's shapes over comparisons, and friends
+    ("G (not ((x > 1) and (y > 1)))", "always (not (((x) > (1)) and ((y) > (1))))"),
+    ("G (not (x > 2)) or ((not (x > 2)) U (y > 2))",
+     "(always (not ((x) > (2)))) or ((not ((x) > (2))) until ((y) > (2)))"),
+    ("G ((x > 0) -> G ((not (x > 0)) -> G (not (x > 0))))",
+     "always (((x) > (0)) -> (always ((not ((x) > (0))) -> (always (not ((x) > (0)))))))"),
+    ("G ((x > -2) or (y > -2))", "always (((x) > (-2)) or ((y) > (-2)))"),
+    ("F (x > 2.5)", "eventually ((x) > (2.5))"),
+    ("(x > -1) U (y > 2.5)", "((x) > (-1)) until ((y) > (2.5))"),
+    ("(x > -2) W (y > 2)", "(always ((x) > (-2))) or (((x) > (-2)) until ((y) > (2)))"),
+    ("G ((x > 1) -> F[0,5] (y > 0))", "always (((x) > (1)) -> (eventually[0,5] ((y) > (0))))"),
+    ("F[3,inf) (x > 2)", "s_next (s_next (s_next (eventually ((x) > (2)))))"),
+    ("G[0,7] (x > -2.5)", "always[0,7] ((x) > (-2.5))"),
+    ("H (x > -2.9) and O[2,5] (y > 0)", "(historically ((x) > (-2.9))) and (once[2,5] ((y) > (0)))"),
+    ("(x > -2) S (y > 2)", "((x) > (-2)) since ((y) > (2))"),
+    ("G (Y (x > 0) or (z > 0))", "always ((prev ((x) > (0))) or ((z) > (0)))"),
+    ("X (x > 0)", "next ((x) > (0))"),
+]
+
+
+def _long_trace(seed: int, n: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.clip(np.cumsum(rng.normal(0, 0.4, size=(n, len(VARS))), axis=0), -3, 3)
+
+
+def _check_monitor_long(sd, ours: str, theirs: str, w: np.ndarray, seed: int):
+    spec = _our_spec(sd, ours)
+    rt = rtamt_spec(theirs)
+    rng = np.random.default_rng(seed + 99)
+    m = spec.monitor()
+    where = f"\n  ours : {ours}\n  rtamt: {theirs}\n  trace: _long_trace({seed}, {len(w)})"
+    for t in range(len(w)):
+        if t in CHECKPOINTS and t > 0:
+            cands = rng.uniform(-3, 3, size=(6, len(VARS)))
+            expect = [rtamt_robustness(rt, np.vstack([w[:t], c[None]]))[0] for c in cands]
+            try:
+                got = m.peek(cands)
+            except BaseException as e:  # a Rust panic arrives as BaseException
+                raise AssertionError(f"Monitor.peek raised after {t} pushes: {e!r}{where}") from None
+            assert_same(got, expect, f"Monitor.peek after {t} pushes{where}")
+        try:
+            m.push(w[t])
+        except BaseException as e:
+            raise AssertionError(f"Monitor.push #{t + 1} raised {type(e).__name__}: {e}{where}") from None
+        if t in CHECKPOINTS:
+            assert_same([m.robustness()], rtamt_robustness(rt, w[: t + 1])[:1],
+                        f"Monitor.robustness after {t + 1} pushes{where}")
+    assert len(m) == len(w)
+    # and the offline answer on the whole trace
+    assert_same(spec.robustness_trace(w), rtamt_robustness(rt, w), f"robustness_trace T={len(w)}{where}")
+
+
+@pytest.mark.parametrize("k", range(len(LONG_SPECS)), ids=lambda k: LONG_SPECS[k][0])
+def test_monitor_long_prefix_matches_rtamt(sd, k):
+    ours, theirs = LONG_SPECS[k]
+    _check_monitor_long(sd, ours, theirs, _long_trace(k, LONG_T), k)
+
+
+@pytest.mark.parametrize("seed", range(N_LONG_RANDOM), ids=lambda s: f"seed_{s:04d}")
+def test_monitor_long_prefix_random_formulas(sd, seed):
+    case = make_case(seed)
+    theirs = formula_rtamt(case.formula, shift=True)  # exact on any length
+    _check_monitor_long(sd, case.ours, theirs, _long_trace(1000 + seed, min(LONG_T, 150)), 1000 + seed)
 
 
 # --------------------------------------------------------------------------
