@@ -76,17 +76,18 @@ NAMES = list(REGIONS)
 # The paper's four specs as text in our language (used if named_spec is missing
 # or takes other role names).
 PAPER_TEXT = {
-    "avoid": "G(" + " and ".join(f"not in({r})" for r in NAMES[2:]) + ")",
+    "avoid": "G(" + " and ".join(f"not in({r})" for r in NAMES) + ")",
     "ordered": "G(not in(R2)) or ((not in(R2)) U in(R1))",
     "no_return": "G(in(R0) -> G((not in(R0)) -> G(not in(R0))))",
     "geofence": "G(" + " or ".join(f"in({r})" for r in NAMES) + ")",
 }
-# Role keyword guesses for sd.named_spec(name, regions, **roles).
-ROLE_GUESSES = {
-    "avoid": [{"unsafe": NAMES[2:]}, {"hazards": NAMES[2:]}, {"regions": NAMES[2:]}],
-    "ordered": [{"first": "R1", "second": "R2"}, {"goal": "R1", "avoid": "R2"}, {"r1": "R1", "r2": "R2"}],
-    "no_return": [{"start": "R0"}, {"home": "R0"}, {"region": "R0"}, {"r0": "R0"}],
-    "geofence": [{"allowed": NAMES}, {"safe": NAMES}, {"regions": NAMES}],
+# Roles for sd.named_spec(name, regions, **roles) (its docstring: avoid(unsafe=[...]),
+# ordered(first=..., avoid=...), no_return(region=...), geofence(allowed=[...])).
+ROLES = {
+    "avoid": [{"unsafe": NAMES}],
+    "ordered": [{"first": "R1", "avoid": "R2"}],
+    "no_return": [{"region": "R0"}],
+    "geofence": [{"allowed": NAMES}],
 }
 
 # Avoid over 8 boxes written with comparisons (for the like-for-like rows).
@@ -186,7 +187,7 @@ def fmt_time(s):
 def our_paper_spec(name: str):
     """(Spec, how it was built)."""
     if hasattr(sd, "named_spec"):
-        for roles in ROLE_GUESSES[name]:
+        for roles in ROLES[name]:
             try:
                 return sd.named_spec(name, REGIONS, **roles), f"named_spec({', '.join(roles)})"
             except Exception:
@@ -334,7 +335,9 @@ def main(argv=None) -> int:
                 for n in lengths:
                     row["peek_s"][n] = bench_ours_peek(spec, traj, n, target_fast, rng)
                 row["push_s_at_max"] = bench_ours_push_all(spec, traj, max(lengths))
-            except Exception as e:
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except BaseException as e:  # a Rust panic arrives as pyo3 PanicException (BaseException)
                 row = {"spec": name, "error": repr(e)}
                 print(f"{name:<10} ERROR {e!r}")
                 results["paper_specs"].append(row)
@@ -363,11 +366,17 @@ def main(argv=None) -> int:
         ours = upd = peek_on = off = None
         check = None
         if our_cmp is not None:
-            ours = bench_ours_peek(our_cmp, traj, n, target_fast, rng)
+            try:
+                ours = bench_ours_peek(our_cmp, traj, n, target_fast, rng)
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except BaseException as e:
+                row["ours_error"] = repr(e)
+                print(f"{n:>6} ours ERROR {e!r}")
         if rtamt is not None:
             upd, peek_on, _ = bench_rtamt_online(traj, n, target_fast, rng)
             off, off_fn = bench_rtamt_offline(traj, n, target_slow if n >= 10000 else target_fast, rng)
-            if our_cmp is not None:  # the two sides must compute the same numbers
+            if ours is not None:  # the two sides must compute the same numbers
                 c = candidates(traj[n - 1], np.random.default_rng(7))
                 m = our_cmp.monitor()
                 for s in traj[:n]:
