@@ -136,11 +136,12 @@ def decode_batch(
     "dead_end": bool (B,), "probs": (B, A), "mode": str}. Releases the GIL."""
 
 def lookahead(
-    model: Unicycle,
+    model: Unicycle | Any,
     state: _ArrayLike,
     horizon: int,
     score: Callable[[npt.NDArray[np.float64]], _ArrayLike],
     margin: float = 0.0,
 ) -> npt.NDArray[np.float64]:
     """Per first action, the best path-minimum robustness over `horizon`-step
-    continuations; `score` is e.g. `Monitor.peek_sequences`."""
+    continuations; `model` is a Unicycle or any object with
+    `predict(state) -> (A, n)`; `score` is e.g. `Monitor.peek_sequences`."""

@@ -5,11 +5,14 @@
 //! (vector envs); batches release the GIL.
 
 use numpy::{AllowTypeChange, PyArray1, PyArrayDyn, PyArrayLikeDyn, PyReadonlyArray1};
+use std::cell::RefCell;
+
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use safedec_core::decode::{self as core, sample_rng, Mode, Params, Selection, Verdict};
+use safedec_core::dynamics::Dynamics;
 use safedec_core::Error;
 
 use crate::dynamics::arrays::{read, shape_str, write};
@@ -352,16 +355,79 @@ fn decode_batch<'py>(
     Ok(out)
 }
 
+/// A Python object with `predict(state) -> (A, n)` as core dynamics; the
+/// first Python error is kept for re-raising after the search.
+struct PythonDynamics<'a, 'py> {
+    model: &'a Bound<'py, PyAny>,
+    n_actions: usize,
+    state_dim: usize,
+    error: RefCell<Option<PyErr>>,
+}
+
+impl<'a, 'py> PythonDynamics<'a, 'py> {
+    /// Calls `predict(state)` and checks it returns (A, n) with n = len(state).
+    fn call(&self, state: &[f64]) -> PyResult<Vec<f64>> {
+        let py = self.model.py();
+        let returned = self.model.call_method1("predict", (write(py, state.to_vec(), &[state.len()]),))?;
+        let returned: PyArrayLikeDyn<'_, f64, AllowTypeChange> = returned.extract()?;
+        let (data, shape) = read("model.predict(state)", &returned, &[2])?;
+        if shape[1] != state.len() || (self.n_actions > 0 && shape[0] != self.n_actions) {
+            return Err(to_py(Error::Shape(format!(
+                "model.predict(state) returned shape {}, expected (n_actions, {}) with the same n_actions every call",
+                shape_str(&shape),
+                state.len()
+            ))));
+        }
+        Ok(data)
+    }
+
+    fn new(model: &'a Bound<'py, PyAny>, state: &[f64]) -> PyResult<Self> {
+        if !model.hasattr("predict")? {
+            return Err(PyTypeError::new_err("model must be a Unicycle or an object with predict(state) -> (A, n)"));
+        }
+        if let Some(i) = state.iter().position(|v| !v.is_finite()) {
+            return Err(to_py(Error::NonFinite(format!("state[{i}] = {}; states must be finite", state[i]))));
+        }
+        let mut this = Self { model, n_actions: 0, state_dim: state.len(), error: RefCell::new(None) };
+        this.n_actions = this.call(state)?.len() / state.len().max(1);
+        Ok(this)
+    }
+}
+
+impl Dynamics for PythonDynamics<'_, '_> {
+    fn n_actions(&self) -> usize {
+        self.n_actions
+    }
+    fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+    fn predict(&self, state: &[f64], out: &mut [f64]) -> safedec_core::Result<()> {
+        match self.call(state) {
+            Ok(data) => {
+                out.copy_from_slice(&data);
+                Ok(())
+            }
+            Err(e) => {
+                self.error.borrow_mut().get_or_insert(e);
+                Err(Error::InvalidArgument("model.predict failed".into()))
+            }
+        }
+    }
+}
+
 /// Lookahead robustness (A,) of each first action over its best
-/// continuation of `horizon` steps under `model` (a `Unicycle`): `out[a]` is
-/// the max over continuations of the min robustness along the path, so
+/// continuation of `horizon` steps under `model`: `out[a]` is the max over
+/// continuations of the min robustness along the path, so
 /// `out[a] >= margin` exactly when some `horizon`-step continuation stays
 /// satisfying at every step. Feed it to `hcd`/`decode` as `r` to avoid
 /// walking into dead ends; `horizon=1` is the paper's one-step robustness.
 ///
-/// `score(sequences)` gets candidate sequences (M, k, n) appended to the
-/// executed prefix and returns their robustness (M,): pass a monitor's
-/// `peek_sequences`. Paths are pruned as soon as they drop below `margin`.
+/// `model`: a `Unicycle` (native speed) or any object with
+/// `predict(state) -> (A, n)` (e.g. exact simulation of an env that can save
+/// and restore its state). `score(sequences)` gets candidate sequences
+/// (M, k, n) appended to the executed prefix and returns their robustness
+/// (M,): pass a monitor's `peek_sequences`. Paths are pruned as soon as they
+/// drop below `margin`; exceptions from `model` or `score` propagate.
 ///
 /// >>> import safedec_env as sd
 /// >>> spec = sd.Spec("G (x <= 1)")
@@ -375,20 +441,17 @@ fn decode_batch<'py>(
 #[pyo3(signature = (model, state, horizon, score, margin=0.0))]
 fn lookahead<'py>(
     py: Python<'py>,
-    model: PyRef<'py, PyUnicycle>,
+    model: &Bound<'py, PyAny>,
     state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
     horizon: usize,
     score: &Bound<'py, PyAny>,
     margin: f64,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     let (state, _) = read("state", &state, &[1])?;
-    let model = model.model();
-    model.check_state(&state).py()?;
-    let n = model.state_dim();
-    let mut python_error: Option<PyErr> = None;
-    let mut call = |seqs: &[f64], k: usize, r: &mut [f64]| -> safedec_core::Result<()> {
+    let mut score_error: Option<PyErr> = None;
+    let mut call_score = |seqs: &[f64], k: usize, r: &mut [f64]| -> safedec_core::Result<()> {
         let result = (|| -> PyResult<()> {
-            let candidates = write(py, seqs.to_vec(), &[r.len(), k, n]);
+            let candidates = write(py, seqs.to_vec(), &[r.len(), k, state.len()]);
             let returned = score.call1((candidates,))?;
             let returned: PyArrayLikeDyn<'_, f64, AllowTypeChange> = returned.extract()?;
             let (values, shape) = read("the score's result", &returned, &[1])?;
@@ -404,17 +467,29 @@ fn lookahead<'py>(
             Ok(())
         })();
         result.map_err(|e| {
-            python_error = Some(e);
+            score_error = Some(e);
             Error::InvalidArgument("the score callable failed".into())
         })
     };
-    let mut out = vec![0.0; model.n_actions()];
-    let outcome = core::lookahead_into(model, &state, horizon, margin, &mut call, &mut out);
-    if let Some(err) = python_error {
+    let (outcome, out, model_error) = if let Ok(unicycle) = model.cast::<PyUnicycle>() {
+        let unicycle = unicycle.borrow();
+        let native = unicycle.model();
+        native.check_state(&state).py()?;
+        let mut out = vec![0.0; native.n_actions()];
+        let outcome = core::lookahead_into(native, &state, horizon, margin, &mut call_score, &mut out);
+        (outcome, out, None)
+    } else {
+        let dynamics = PythonDynamics::new(model, &state)?;
+        let mut out = vec![0.0; dynamics.n_actions];
+        let outcome = core::lookahead_into(&dynamics, &state, horizon, margin, &mut call_score, &mut out);
+        (outcome, out, dynamics.error.into_inner())
+    };
+    if let Some(err) = score_error.or(model_error) {
         return Err(err);
     }
     outcome.py()?;
-    Ok(write(py, out, &[model.n_actions()]))
+    let n = out.len();
+    Ok(write(py, out, &[n]))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -169,3 +169,43 @@ def test_lookahead_with_a_monitor():
         lookahead(model, x0, 2, lambda seqs: [0.0])
     with pytest.raises(sd.InvalidArgumentError, match="horizon"):
         lookahead(model, x0, 0, monitor.peek_sequences)
+
+
+def test_lookahead_with_python_dynamics():
+    from safedec_env._core import lookahead
+
+    monitor = sd.Spec("G (x <= 1 and y <= 0.3)").monitor()
+    x0 = [0.6, 0.0, 0.0]
+    monitor.push(x0)
+    native = sd.Unicycle("strafe")
+
+    class Simulated:
+        calls = 0
+
+        def predict(self, state):
+            Simulated.calls += 1
+            return native.predict(state).tolist()
+
+    for h in (1, 2, 3):
+        np.testing.assert_array_equal(
+            lookahead(Simulated(), x0, h, monitor.peek_sequences), lookahead(native, x0, h, monitor.peek_sequences)
+        )
+    assert Simulated.calls > 3
+
+    class Broken:
+        def predict(self, state):
+            raise RuntimeError("simulator crashed")
+
+    with pytest.raises(RuntimeError, match="simulator crashed"):
+        lookahead(Broken(), x0, 2, monitor.peek_sequences)
+
+    class Ragged:
+        def predict(self, state):
+            return np.zeros((2, 4))
+
+    with pytest.raises(sd.ShapeError, match="expected"):
+        lookahead(Ragged(), x0, 2, monitor.peek_sequences)
+    with pytest.raises(TypeError):
+        lookahead(object(), x0, 2, monitor.peek_sequences)
+    with pytest.raises(sd.NonFiniteError):
+        lookahead(Simulated(), [0.0, float("nan"), 0.0], 2, monitor.peek_sequences)
