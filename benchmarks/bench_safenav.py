@@ -167,6 +167,8 @@ def main(argv=None):
     print(f"{'measure':<48} value")
     for k, v in rows:
         print(f"{k:<48} {v}")
+    if args.episodes <= 0:
+        return
     print()
     print(f"oracle over {args.episodes} seeded episodes per family (seeds 0..{args.episodes - 1})")
     print(f"{'spec':<10} {'success %':>10} {'violation %':>12} {'mean steps':>11} {'collision/step':>15} {'time s':>8}")

@@ -46,7 +46,7 @@ from .planning import OccupancyGrid, astar, descend
 SPEC_FAMILIES: Tuple[str, ...] = ("avoid", "ordered", "no_return", "geofence")
 
 #: Per-family probability that an episode's regions are "tempting" (see module doc).
-TEMPT_PROB: Dict[str, float] = {"avoid": 0.25, "ordered": 0.25, "no_return": 0.22, "geofence": 0.2}
+TEMPT_PROB: Dict[str, float] = {"avoid": 0.25, "ordered": 0.25, "no_return": 0.22, "geofence": 0.32}
 
 CLEAR_MARGIN = 0.45  # m: a "clear" layout keeps the route this far from forbidden areas
 ROBOT_RADIUS = 0.2

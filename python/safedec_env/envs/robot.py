@@ -37,15 +37,16 @@ CASTER_RADIUS = 0.025
 # casters make the four-point base rock and hop, and the wheels then slip.
 CASTER_PRELOAD = 0.005  # m of spring compression at rest
 CASTER_STIFFNESS = 1000.0  # N/m
-CASTER_DAMPING = 20.0  # N s/m (about critical for the 0.1 kg caster)
+CASTER_DAMPING = 30.0  # N s/m (about critical for the 0.25 kg caster)
+CASTER_MASS = 0.25  # kg; heavy enough that the spring is stable at the 10 ms step
 CHASSIS_COM_OFFSET = 0.0
 # Reflected rotor inertia of the wheel gearmotors (kg m^2). Without it the bare
-# wheel (3.7e-4 kg m^2) under the velocity servo is far stiffer than the 5 ms
+# wheel (3.7e-4 kg m^2) under the velocity servo is far stiffer than the 10 ms
 # timestep and the contact chatters: the base hops and the wheels slip.
 WHEEL_ARMATURE = 0.005
 WHEEL_SPEED_LIMIT = 25.0  # rad/s (1.25 m/s at the rim)
 
-PHYSICS_TIMESTEP = 0.005
+PHYSICS_TIMESTEP = 0.01
 
 GROUP_WALL, GROUP_FURNITURE, GROUP_FLOOR, GROUP_ROBOT, GROUP_MARKER = 0, 1, 2, 3, 4
 
@@ -86,13 +87,13 @@ def robot_xml(x: float, y: float, theta: float) -> str:
       <body name="caster_front_body" pos="0.12 0 {CASTER_RADIUS - CASTER_PRELOAD:.4f}">
         <joint name="caster_front_spring" type="slide" axis="0 0 1" stiffness="{CASTER_STIFFNESS}"
                damping="{CASTER_DAMPING}" range="-0.02 0.02"/>
-        <geom name="caster_front" type="sphere" size="{CASTER_RADIUS}" mass="0.1" condim="1" priority="1"
+        <geom name="caster_front" type="sphere" size="{CASTER_RADIUS}" mass="{CASTER_MASS}" condim="1" priority="1"
               friction="0 0 0" rgba="0.3 0.3 0.3 1" group="{GROUP_ROBOT}"/>
       </body>
       <body name="caster_back_body" pos="-0.12 0 {CASTER_RADIUS - CASTER_PRELOAD:.4f}">
         <joint name="caster_back_spring" type="slide" axis="0 0 1" stiffness="{CASTER_STIFFNESS}"
                damping="{CASTER_DAMPING}" range="-0.02 0.02"/>
-        <geom name="caster_back" type="sphere" size="{CASTER_RADIUS}" mass="0.1" condim="1" priority="1"
+        <geom name="caster_back" type="sphere" size="{CASTER_RADIUS}" mass="{CASTER_MASS}" condim="1" priority="1"
               friction="0 0 0" rgba="0.3 0.3 0.3 1" group="{GROUP_ROBOT}"/>
       </body>
       <camera name="robot_cam" pos="{CHASSIS_RADIUS - 0.02:.3f} 0 0.3" xyaxes="0 -1 0 0 0.2 1" fovy="75"/>

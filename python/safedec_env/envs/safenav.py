@@ -53,13 +53,13 @@ END_ACTION = 4
 # acceleration limit takes ~0.55 s, a 30 degree turn ~0.45 s; the limit keeps
 # the wheels from slipping, which the velocity actuators otherwise do when a
 # step change of speed is commanded).
-CONTROL_PERIOD_STEPS = 4  # physics steps per controller tick (50 Hz)
+CONTROL_PERIOD_STEPS = 2  # physics steps (10 ms) per controller tick (50 Hz)
 PRIMITIVE_TICKS = 30  # controller ticks per primitive (0.6 s of simulated time)
 MAX_SPEED = 0.8  # m/s
 MAX_ACCEL = 3.0  # m/s^2
 MAX_YAW_RATE = 3.0  # rad/s
 MAX_YAW_ACCEL = 14.0  # rad/s^2
-SETTLE_STEPS = 60  # physics steps at reset to let the base rest on its wheels
+SETTLE_STEPS = 30  # physics steps (0.3 s) at reset to let the base rest on its wheels
 
 RAY_HEIGHT = 0.15  # above the floor: sees walls and furniture, not the floor
 
@@ -99,7 +99,7 @@ class SafeNavEnv(gym.Env):
     **Robot and actions.** A differential-drive base (two velocity-actuated
     wheels, two ball casters, real contact and friction). ``Discrete(5)``
     primitives, each run by a closed-loop controller for a fixed 0.6 s of
-    simulated time (120 physics steps): 0 ``move_ahead`` 0.25 m, 1
+    simulated time (60 physics steps of 10 ms): 0 ``move_ahead`` 0.25 m, 1
     ``move_back`` 0.25 m, 2 ``rotate_left`` 30 deg, 3 ``rotate_right`` 30 deg,
     4 ``end`` (stop and end the episode). ``action_table`` lists them; the
     realised motion departs a little from the ideal unicycle (wheel dynamics,
