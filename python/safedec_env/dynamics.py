@@ -1,0 +1,469 @@
+"""Dynamics models for SafeDec: the protocol, adapters and exact lookahead by simulation.
+
+A *dynamics model* is anything with ``n_actions`` and ``predict(state) ->
+(A, n)``: the predicted next state of ``state`` under each of the ``A``
+discrete actions. :func:`as_dynamics` turns every supported object into one:
+
+- an :class:`safedec_env.Unicycle` (returned unchanged: the core uses it at
+  native speed, also for multi-step lookahead);
+- any object that already has ``predict`` (and ``n_actions``, or pass it);
+- a Python callable ``f(state, action) -> next_state``, or its vectorised
+  form ``f(states (A, n), actions (A,)) -> (A, n)`` (:class:`CallableDynamics`;
+  detected on the first call, or say so with ``vectorized=``);
+- an environment that can save and restore its state (exact lookahead by
+  simulation, :class:`SimulationLookahead`): either it implements the small
+  protocol below, or it is one of Gymnasium's classic-control envs
+  (CartPole, Acrobot, MountainCar; :func:`classic_control`), or you give the
+  get/set functions yourself.
+
+The simulation protocol (implemented by ``safedec_env/SafeNav-v0``), on the
+unwrapped env:
+
+- ``safedec_state() -> ndarray (n,)``: the state the spec is written over;
+- ``safedec_snapshot() -> object``: everything needed to continue exactly
+  from here (simulator state, counters, RNG state);
+- ``safedec_restore(snapshot)``: go back to a snapshot, after which
+  ``step`` gives bit-identical results.
+
+Lookahead steps the *unwrapped* env (so outer wrappers such as ``TimeLimit``
+never see the simulated steps) and restores it before returning.
+
+>>> import numpy as np
+>>> import safedec_env as sd
+>>> from safedec_env.dynamics import as_dynamics
+>>> model = as_dynamics(lambda s, a: s + [0.1 * (a - 1), 0.0], n_actions=3)
+>>> model.predict([0.0, 0.0]).round(2).tolist()
+[[-0.1, 0.0], [0.0, 0.0], [0.1, 0.0]]
+>>> model.vectorized
+False
+>>> unicycle = sd.Unicycle()
+>>> as_dynamics(unicycle) is unicycle
+True
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Optional, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from safedec_env._core import InvalidArgumentError, ShapeError, Unicycle
+
+__all__ = [
+    "Dynamics",
+    "CallableDynamics",
+    "PredictDynamics",
+    "SimulationLookahead",
+    "classic_control",
+    "as_dynamics",
+    "SIMULATION_PROTOCOL",
+]
+
+#: The methods an env's ``unwrapped`` must have for exact lookahead by simulation.
+SIMULATION_PROTOCOL = ("safedec_snapshot", "safedec_restore", "safedec_state")
+
+
+@runtime_checkable
+class Dynamics(Protocol):
+    """What the wrapper needs from a dynamics model.
+
+    Optional extras the wrapper uses when present: ``in_place_actions`` (the
+    filter's default fallback set) and ``sync()`` (called once per env step
+    before predicting, so a simulator can take its root snapshot).
+    """
+
+    @property
+    def n_actions(self) -> int: ...
+
+    def predict(self, state: Any) -> np.ndarray: ...
+
+
+def _as_state(state: Any) -> np.ndarray:
+    arr = np.asarray(state, dtype=np.float64)
+    if arr.ndim != 1:
+        raise ShapeError(f"state must have shape (n,), got {arr.shape}")
+    return arr
+
+
+class PredictDynamics:
+    """An object with ``predict(state) -> (A, n)`` but no ``n_actions``, given one."""
+
+    def __init__(self, model: Any, n_actions: int, in_place_actions: Optional[Sequence[int]] = None):
+        self.model = model
+        self.n_actions = int(n_actions)
+        self.in_place_actions = list(in_place_actions) if in_place_actions is not None else getattr(model, "in_place_actions", None)
+
+    def predict(self, state: Any) -> np.ndarray:
+        out = np.asarray(self.model.predict(state), dtype=np.float64)
+        if out.ndim != 2 or out.shape[0] != self.n_actions:
+            raise ShapeError(f"model.predict returned shape {out.shape}, expected ({self.n_actions}, n)")
+        return out
+
+    def __repr__(self) -> str:
+        return f"PredictDynamics({self.model!r}, n_actions={self.n_actions})"
+
+
+class CallableDynamics:
+    """A Python function as dynamics: ``f(state, action) -> next_state``.
+
+    With ``vectorized=True`` the function is called once per prediction as
+    ``f(states (A, n), actions (A,)) -> (A, n)`` (the state repeated A times,
+    ``actions`` the action values). With ``vectorized=None`` (default) the
+    first call tries the vectorised form and keeps it only if it agrees with
+    the per-action calls; otherwise ``f`` is called once per action.
+
+    ``actions``: the action values passed to ``f`` (default ``0..A-1``; the
+    wrapper passes ``start + i`` for a ``Discrete(n, start=start)`` space).
+
+    >>> import numpy as np
+    >>> f = lambda s, a: s + np.stack([0.1 * np.asarray(a), np.zeros_like(np.asarray(a, float))], -1)
+    >>> model = CallableDynamics(f, n_actions=2)
+    >>> model.predict([1.0, 0.0]).tolist(), model.vectorized
+    ([[1.0, 0.0], [1.1, 0.0]], True)
+    """
+
+    def __init__(
+        self,
+        fn: Callable[..., Any],
+        n_actions: int,
+        vectorized: Optional[bool] = None,
+        actions: Optional[Sequence[int]] = None,
+        in_place_actions: Optional[Sequence[int]] = None,
+    ):
+        if not callable(fn):
+            raise TypeError(f"dynamics function must be callable, got {type(fn).__name__}")
+        n_actions = int(n_actions)
+        if n_actions < 1:
+            raise InvalidArgumentError(f"n_actions must be >= 1, got {n_actions}")
+        self.fn = fn
+        self.n_actions = n_actions
+        self.vectorized = vectorized
+        values = list(range(n_actions)) if actions is None else [int(a) for a in actions]
+        if len(values) != n_actions:
+            raise InvalidArgumentError(f"actions has {len(values)} values, expected n_actions = {n_actions}")
+        self.actions = values
+        self._action_array = np.asarray(values, dtype=np.int64)
+        self.in_place_actions = list(in_place_actions) if in_place_actions is not None else None
+
+    def _scalar(self, state: np.ndarray) -> np.ndarray:
+        rows = [np.asarray(self.fn(state.copy(), a), dtype=np.float64) for a in self.actions]
+        for a, row in zip(self.actions, rows):
+            if row.shape != state.shape:
+                raise ShapeError(f"f(state, {a}) returned shape {row.shape}, expected {state.shape}")
+        return np.stack(rows)
+
+    def _vector(self, state: np.ndarray) -> np.ndarray:
+        states = np.repeat(state[None, :], self.n_actions, axis=0)
+        out = np.asarray(self.fn(states, self._action_array.copy()), dtype=np.float64)
+        if out.shape != (self.n_actions, state.shape[0]):
+            raise ShapeError(
+                f"vectorised f(states, actions) returned shape {out.shape}, expected {(self.n_actions, state.shape[0])}"
+            )
+        return out
+
+    def predict(self, state: Any) -> np.ndarray:
+        """Successors (A, n) of ``state`` under every action."""
+        state = _as_state(state)
+        if self.vectorized is None:
+            scalar = self._scalar(state)
+            try:
+                vector = self._vector(state)
+                agrees = bool(np.array_equal(vector, scalar, equal_nan=True))
+            except Exception:  # noqa: BLE001 - any failure means "not vectorised"
+                agrees = False
+            self.vectorized = agrees
+            return scalar
+        return self._vector(state) if self.vectorized else self._scalar(state)
+
+    def __call__(self, state: Any, action: int) -> np.ndarray:
+        return np.asarray(self.fn(_as_state(state).copy(), action), dtype=np.float64)
+
+    def __repr__(self) -> str:
+        return f"CallableDynamics({getattr(self.fn, '__name__', self.fn)!r}, n_actions={self.n_actions}, vectorized={self.vectorized})"
+
+
+class SimulationLookahead:
+    """Exact lookahead: predict by stepping a copy-able simulator and restoring it.
+
+    ``env``: the env to simulate (its ``unwrapped`` is stepped). By default it
+    must implement :data:`SIMULATION_PROTOCOL`; otherwise give ``snapshot(u)``,
+    ``restore(u, snap)`` and ``state(u)`` (functions of the unwrapped env),
+    as :func:`classic_control` does. ``set_state(u, state)`` (optional) lets
+    ``predict`` start from any state, not only the env's current one and the
+    states it predicted itself.
+
+    ``predict(state)`` accepts the env's current state (taken as the new root
+    of the search; the wrapper calls :meth:`sync` each step to make that
+    explicit) and any state an earlier ``predict`` returned since the last
+    root, so the core's multi-step ``lookahead`` searches the true dynamics.
+    Predicted nodes are re-simulated from their parent's snapshot when
+    expanded (snapshots are taken lazily), and the env is always restored to
+    the root before ``predict`` returns.
+
+    >>> import gymnasium as gym
+    >>> env = gym.make("CartPole-v1")
+    >>> _ = env.reset(seed=0)
+    >>> model = classic_control(env)
+    >>> before = env.unwrapped.state.copy()
+    >>> nxt = model.predict(before)
+    >>> nxt.shape, bool((env.unwrapped.state == before).all())
+    ((2, 4), True)
+    >>> bool(nxt[1, 1] > nxt[0, 1])  # action 1 pushes the cart right
+    True
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        *,
+        snapshot: Optional[Callable[[Any], Any]] = None,
+        restore: Optional[Callable[[Any, Any], None]] = None,
+        state: Optional[Callable[[Any], Any]] = None,
+        set_state: Optional[Callable[[Any, Any], None]] = None,
+        n_actions: Optional[int] = None,
+        in_place_actions: Optional[Sequence[int]] = None,
+        quiet_render: bool = True,
+    ):
+        u = getattr(env, "unwrapped", env)
+        missing = [name for name, given in zip(SIMULATION_PROTOCOL, (snapshot, restore, state)) if given is None and not callable(getattr(u, name, None))]
+        if missing:
+            raise TypeError(
+                f"{type(u).__name__} cannot be simulated: it lacks {', '.join(missing)}(); implement the protocol "
+                f"{SIMULATION_PROTOCOL} on the env, use classic_control(env) for CartPole/Acrobot/MountainCar, "
+                "or pass snapshot=, restore= and state= functions"
+            )
+        self.env = u
+        self._snapshot = snapshot if snapshot is not None else (lambda e: e.safedec_snapshot())
+        self._restore = restore if restore is not None else (lambda e, s: e.safedec_restore(s))
+        self._state = state if state is not None else (lambda e: e.safedec_state())
+        self._set_state = set_state
+        space = getattr(u, "action_space", None)
+        if n_actions is None:
+            if space is None or not hasattr(space, "n"):
+                raise TypeError("SimulationLookahead needs a Discrete action space or n_actions=")
+            n_actions = int(space.n)
+        self.n_actions = int(n_actions)
+        start = int(getattr(space, "start", 0)) if space is not None else 0
+        self._actions = [start + i for i in range(self.n_actions)]
+        if in_place_actions is None:
+            table = getattr(u, "action_table", None)
+            if table is not None:
+                in_place_actions = Unicycle(actions=list(table)).in_place_actions
+        self.in_place_actions = list(in_place_actions) if in_place_actions is not None else None
+        self.quiet_render = quiet_render
+        self._root_key: Optional[bytes] = None
+        self._root_snap: Any = None
+        # key -> snapshot, or (parent_key, action) for a node not expanded yet
+        self._nodes: dict = {}
+        self.sim_steps = 0
+
+    def current_state(self) -> np.ndarray:
+        """The env's state now (what ``state`` / ``safedec_state`` returns)."""
+        return np.array(self._state(self.env), dtype=np.float64)
+
+    def sync(self) -> None:
+        """Take the env's current state as the root of the next search."""
+        self._root_snap = self._snapshot(self.env)
+        self._root_key = self.current_state().tobytes()
+        self._nodes = {self._root_key: self._root_snap}
+
+    def _node_snapshot(self, state: np.ndarray) -> Any:
+        key = state.tobytes()
+        node = self._nodes.get(key)
+        if node is None:
+            current = self.current_state()
+            if current.shape == state.shape and np.array_equal(current, state):
+                self.sync()
+                return self._root_snap
+            if self._set_state is not None:
+                if self._root_snap is None:
+                    self.sync()
+                self._set_state(self.env, state)
+                snap = self._snapshot(self.env)
+                self._restore(self.env, self._root_snap)
+                self._nodes[key] = snap
+                return snap
+            raise InvalidArgumentError(
+                "SimulationLookahead.predict: the state is neither the env's current state nor one it predicted "
+                "since the last sync(); pass set_state= to simulate from arbitrary states"
+            )
+        if isinstance(node, _Pending):
+            self._restore(self.env, self._nodes[node.parent])
+            self._step(node.action)
+            snap = self._snapshot(self.env)
+            self._nodes[key] = snap
+            return snap
+        return node
+
+    def _step(self, action: int) -> None:
+        u = self.env
+        self.sim_steps += 1
+        if self.quiet_render and getattr(u, "render_mode", None) == "human":
+            u.render_mode = None
+            try:
+                u.step(action)
+            finally:
+                u.render_mode = "human"
+        else:
+            u.step(action)
+
+    def predict(self, state: Any) -> np.ndarray:
+        """True successors (A, n) of ``state``, simulated; the env is left as it was."""
+        state = _as_state(state)
+        try:
+            snap = self._node_snapshot(state)
+            key = state.tobytes()
+            out = np.empty((self.n_actions, state.shape[0]))
+            for i, a in enumerate(self._actions):
+                self._restore(self.env, snap)
+                self._step(a)
+                nxt = np.asarray(self._state(self.env), dtype=np.float64)
+                if nxt.shape != state.shape:
+                    raise ShapeError(f"the simulated state has shape {nxt.shape}, expected {state.shape}")
+                out[i] = nxt
+                child = out[i].tobytes()
+                if child not in self._nodes:
+                    self._nodes[child] = _Pending(key, a)
+        finally:
+            if self._root_snap is not None:
+                self._restore(self.env, self._root_snap)
+        return out
+
+    def __getstate__(self) -> dict:
+        d = dict(self.__dict__)
+        d["_nodes"], d["_root_snap"], d["_root_key"] = {}, None, None
+        return d
+
+    def __repr__(self) -> str:
+        return f"SimulationLookahead({type(self.env).__name__}, n_actions={self.n_actions})"
+
+
+class _Pending:
+    __slots__ = ("parent", "action")
+
+    def __init__(self, parent: bytes, action: int):
+        self.parent = parent
+        self.action = action
+
+
+_CLASSIC = ("CartPoleEnv", "AcrobotEnv", "MountainCarEnv")
+
+
+def _classic_snapshot(u: Any) -> tuple:
+    return (
+        np.array(u.state, dtype=np.float64).copy(),
+        getattr(u, "steps_beyond_terminated", None),
+        getattr(u, "_np_random", None) is not None and u.np_random.bit_generator.state,
+    )
+
+
+def _classic_restore(u: Any, snap: tuple) -> None:
+    state, beyond, rng = snap
+    u.state = state.copy()
+    if hasattr(u, "steps_beyond_terminated"):
+        u.steps_beyond_terminated = beyond
+    if rng:
+        u.np_random.bit_generator.state = rng
+
+
+def _classic_state(u: Any) -> np.ndarray:
+    return np.asarray(u.state, dtype=np.float64)
+
+
+def _classic_set_state(u: Any, state: Any) -> None:
+    u.state = np.array(state, dtype=np.float64)
+    if hasattr(u, "steps_beyond_terminated"):
+        u.steps_beyond_terminated = None
+
+
+def classic_control(env: Any, **kwargs: Any) -> SimulationLookahead:
+    """Exact lookahead for Gymnasium's CartPole-v1, Acrobot-v1 and MountainCar-v0.
+
+    Their whole dynamic state is ``env.unwrapped.state`` (plus CartPole's
+    ``steps_beyond_terminated`` and the env RNG, both saved too), so the
+    snapshot is a copy of those and the spec's state is ``unwrapped.state``
+    (CartPole: x, x_dot, theta, theta_dot; Acrobot: theta1, theta2, dtheta1,
+    dtheta2; MountainCar: position, velocity). Any state can be simulated
+    (``set_state`` writes ``unwrapped.state``). Render calls in ``"human"``
+    mode are suppressed while simulating.
+
+    >>> import gymnasium as gym
+    >>> env = gym.make("MountainCar-v0"); _ = env.reset(seed=1)
+    >>> classic_control(env).predict(env.unwrapped.state).shape
+    (3, 2)
+    """
+    u = getattr(env, "unwrapped", env)
+    if type(u).__name__ not in _CLASSIC or not hasattr(u, "state"):
+        raise TypeError(
+            f"classic_control supports {', '.join(_CLASSIC)}, got {type(u).__name__}; "
+            "use SimulationLookahead(env, snapshot=, restore=, state=) for other envs"
+        )
+    return SimulationLookahead(
+        u, snapshot=_classic_snapshot, restore=_classic_restore, state=_classic_state, set_state=_classic_set_state, **kwargs
+    )
+
+
+def _is_env(obj: Any) -> bool:
+    try:
+        import gymnasium as gym
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(obj, gym.Env)
+
+
+def as_dynamics(
+    obj: Any,
+    n_actions: Optional[int] = None,
+    *,
+    vectorized: Optional[bool] = None,
+    actions: Optional[Sequence[int]] = None,
+) -> Any:
+    """Normalise ``obj`` into a dynamics model (``.predict(state) -> (A, n)``, ``.n_actions``).
+
+    Accepts a :class:`~safedec_env.Unicycle` (returned as is), an object with
+    ``predict`` (and ``n_actions``, or pass ``n_actions``), a callable
+    ``f(state, action) -> next_state`` (``n_actions`` required; see
+    :class:`CallableDynamics` for ``vectorized`` and ``actions``), or a
+    Gymnasium env for exact lookahead by simulation (one implementing
+    :data:`SIMULATION_PROTOCOL`, or a classic-control env). If ``n_actions``
+    is given it is checked against the model's.
+
+    >>> as_dynamics(42)
+    Traceback (most recent call last):
+    ...
+    TypeError: cannot use int as dynamics: pass a safedec_env.Unicycle, an object with predict(state) -> (A, n) and n_actions, a callable f(state, action) -> next_state (with n_actions=), or an env that can be simulated (safedec_snapshot/safedec_restore/safedec_state, or a classic-control env)
+    """
+    model: Any
+    if isinstance(obj, (Unicycle, CallableDynamics, SimulationLookahead, PredictDynamics)):
+        model = obj
+    elif _is_env(obj):
+        u = obj.unwrapped
+        if all(callable(getattr(u, name, None)) for name in SIMULATION_PROTOCOL):
+            model = SimulationLookahead(u)
+        elif type(u).__name__ in _CLASSIC:
+            model = classic_control(u)
+        else:
+            model = SimulationLookahead(u)  # raises the TypeError that names what is missing
+    elif callable(getattr(obj, "predict", None)):
+        if hasattr(obj, "n_actions"):
+            model = obj
+        elif n_actions is not None:
+            model = PredictDynamics(obj, n_actions)
+        else:
+            raise TypeError(f"{type(obj).__name__} has predict() but no n_actions; pass n_actions=")
+    elif callable(obj):
+        if n_actions is None:
+            raise TypeError("a dynamics function f(state, action) needs n_actions= (the wrapper passes the action space's n)")
+        return CallableDynamics(obj, n_actions, vectorized=vectorized, actions=actions)
+    else:
+        raise TypeError(
+            f"cannot use {type(obj).__name__} as dynamics: pass a safedec_env.Unicycle, an object with "
+            "predict(state) -> (A, n) and n_actions, a callable f(state, action) -> next_state (with n_actions=), "
+            "or an env that can be simulated (safedec_snapshot/safedec_restore/safedec_state, or a classic-control env)"
+        )
+    if n_actions is not None and int(model.n_actions) != int(n_actions):
+        raise InvalidArgumentError(
+            f"the dynamics model has {model.n_actions} actions but {n_actions} are expected (the env's action space); "
+            "pass a table with one entry per action"
+        )
+    return model
