@@ -109,8 +109,9 @@ class CallableDynamics:
     With ``vectorized=True`` the function is called once per prediction as
     ``f(states (A, n), actions (A,)) -> (A, n)`` (the state repeated A times,
     ``actions`` the action values). With ``vectorized=None`` (default) the
-    first call tries the vectorised form and keeps it only if it agrees with
-    the per-action calls; otherwise ``f`` is called once per action.
+    first call tries both forms: it keeps the vectorised one if it agrees
+    with the per-action calls (or is the only one that works); otherwise
+    ``f`` is called once per action.
 
     ``actions``: the action values passed to ``f`` (default ``0..A-1``; the
     wrapper passes ``start + i`` for a ``Discrete(n, start=start)`` space).
@@ -165,13 +166,18 @@ class CallableDynamics:
         """Successors (A, n) of ``state`` under every action."""
         state = _as_state(state)
         if self.vectorized is None:
-            scalar = self._scalar(state)
             try:
-                vector = self._vector(state)
-                agrees = bool(np.array_equal(vector, scalar, equal_nan=True))
+                vector: Optional[np.ndarray] = self._vector(state)
             except Exception:  # noqa: BLE001 - any failure means "not vectorised"
-                agrees = False
-            self.vectorized = agrees
+                vector = None
+            try:
+                scalar = self._scalar(state)
+            except Exception:
+                if vector is None:
+                    raise
+                self.vectorized = True  # only the vectorised form works
+                return vector
+            self.vectorized = vector is not None and bool(np.array_equal(vector, scalar, equal_nan=True))
             return scalar
         return self._vector(state) if self.vectorized else self._scalar(state)
 
