@@ -27,13 +27,17 @@ fn regions() -> Regions {
 }
 
 fn spec(name: &str) -> Arc<Spec> {
+    let vars: Vec<String> = DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect();
+    if name == "bounded_response" {
+        // A bounded-window spec: after entering R0, leave it within 20 steps.
+        return Arc::new(Spec::parse("G (in(R0) -> F[0,20] not in(R0))", &vars, regions()).unwrap());
+    }
     let roles: Vec<(String, Vec<String>)> = match name {
         "ordered" => vec![("first".into(), vec!["R1".into()]), ("avoid".into(), vec!["R2".into()])],
         "no_return" => vec![("region".into(), vec!["R0".into()])],
         _ => vec![],
     };
     let text = NamedSpec::from_roles(name, &regions(), &roles).unwrap().text();
-    let vars: Vec<String> = DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect();
     Arc::new(Spec::parse(&text, &vars, regions()).unwrap())
 }
 
@@ -55,7 +59,7 @@ fn candidates(state: &[f64]) -> Vec<f64> {
 
 fn bench_peek(c: &mut Criterion) {
     let mut group = c.benchmark_group("peek6");
-    for name in ["avoid", "ordered", "no_return", "geofence"] {
+    for name in ["avoid", "ordered", "no_return", "geofence", "bounded_response"] {
         for len in [100usize, 1_000, 10_000] {
             let spec = spec(name);
             let trace = trajectory(len);
@@ -109,5 +113,20 @@ fn bench_offline_baseline(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_peek, bench_push, bench_offline_baseline);
+fn bench_offline_window_width(c: &mut Criterion) {
+    // Streaming windows: offline cost does not grow with the window width.
+    let mut group = c.benchmark_group("offline_window_width");
+    let vars: Vec<String> = DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect();
+    let trace = trajectory(20_000);
+    for width in [10u64, 100, 1_000, 10_000] {
+        let text = format!("G ((x > 2) U[0,{width}] (y > 2)) and F[0,{width}] (x < 0) and H[0,{width}] (y > -2)");
+        let spec = Spec::parse(&text, &vars, Regions::new()).unwrap();
+        group.bench_with_input(BenchmarkId::new("T=20000", width), &width, |b, _| {
+            b.iter(|| black_box(spec.robustness_trace(black_box(&trace)).unwrap()))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_peek, bench_push, bench_offline_baseline, bench_offline_window_width);
 criterion_main!(benches);
