@@ -18,7 +18,7 @@ so low temperatures approach the greedy shortest-path controller and higher
 ones make it imperfect and stochastic. ``act`` samples from them with its
 own seeded generator.
 
-The defaults (``temperature=0.7``, ``end_cost=3.3``) give about 80 % success
+The defaults (``temperature=0.7``, ``end_cost=3.5``) give about 80 % success
 on the default env; see ``notes/safenav.md`` for the measured figures.
 """
 
@@ -43,7 +43,7 @@ class OraclePolicy:
     logits; ``seed`` seeds the sampler of :meth:`act`.
     """
 
-    def __init__(self, env, temperature: float = 0.7, seed: Optional[int] = None, end_cost: float = 3.3) -> None:
+    def __init__(self, env, temperature: float = 0.7, seed: Optional[int] = None, end_cost: float = 3.5) -> None:
         if not temperature > 0:
             raise ValueError(f"temperature must be > 0, got {temperature!r}")
         self.env = env

@@ -373,7 +373,15 @@ class SafeNavEnv(gym.Env):
         xml = scene_xml(self.home, self.regions, self.start_pose, self.spec_roles, self.target_name)
         self._xml = xml
         self._close_renderers()
-        self.model = mujoco.MjModel.from_xml_string(xml)
+        try:
+            self.model = mujoco.MjModel.from_xml_string(xml)
+        except ValueError as exc:
+            if "projection" not in str(exc):
+                raise
+            # MuJoCo releases before the camera `projection` attribute spell it `orthographic`
+            xml = xml.replace('projection="orthographic"', 'orthographic="true"')
+            self._xml = xml
+            self.model = mujoco.MjModel.from_xml_string(xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._robot_geoms = {g for g in range(m.ngeom) if m.geom_group[g] == GROUP_ROBOT}
