@@ -148,7 +148,6 @@ def test_errors():
 
 
 def test_lookahead_with_a_monitor():
-    from safedec_env._core import lookahead  # re-exported as sd.lookahead once __init__ lists it
 
     spec = sd.Spec("G (x <= 1 and y <= 0.3)")
     monitor = spec.monitor()
@@ -156,23 +155,22 @@ def test_lookahead_with_a_monitor():
     monitor.push(x0)
     # no stop, no way back: the corner is a dead end three steps ahead
     model = sd.Unicycle([{"name": "ahead", "forward": 0.25}, {"name": "left", "lateral": 0.25}])
-    one = lookahead(model, x0, 1, monitor.peek_sequences)
+    one = sd.lookahead(model, x0, 1, monitor.peek_sequences)
     np.testing.assert_allclose(one, monitor.peek(model.predict(x0)))
-    assert (lookahead(model, x0, 2, monitor.peek_sequences) >= 0).all()
-    three = lookahead(model, x0, 3, monitor.peek_sequences)
+    assert (sd.lookahead(model, x0, 2, monitor.peek_sequences) >= 0).all()
+    three = sd.lookahead(model, x0, 3, monitor.peek_sequences)
     assert (three < 0).all()
     assert sd.decode([0.0, 0.0], three, mode="hcd").dead_end
     assert len(monitor) == 1  # peeking never changes the monitor
     with pytest.raises(ZeroDivisionError):
-        lookahead(model, x0, 2, lambda seqs: 1 / 0)
+        sd.lookahead(model, x0, 2, lambda seqs: 1 / 0)
     with pytest.raises(sd.ShapeError, match="expected"):
-        lookahead(model, x0, 2, lambda seqs: [0.0])
+        sd.lookahead(model, x0, 2, lambda seqs: [0.0])
     with pytest.raises(sd.InvalidArgumentError, match="horizon"):
-        lookahead(model, x0, 0, monitor.peek_sequences)
+        sd.lookahead(model, x0, 0, monitor.peek_sequences)
 
 
 def test_lookahead_with_python_dynamics():
-    from safedec_env._core import lookahead
 
     monitor = sd.Spec("G (x <= 1 and y <= 0.3)").monitor()
     x0 = [0.6, 0.0, 0.0]
@@ -188,7 +186,7 @@ def test_lookahead_with_python_dynamics():
 
     for h in (1, 2, 3):
         np.testing.assert_array_equal(
-            lookahead(Simulated(), x0, h, monitor.peek_sequences), lookahead(native, x0, h, monitor.peek_sequences)
+            sd.lookahead(Simulated(), x0, h, monitor.peek_sequences), sd.lookahead(native, x0, h, monitor.peek_sequences)
         )
     assert Simulated.calls > 3
 
@@ -197,15 +195,15 @@ def test_lookahead_with_python_dynamics():
             raise RuntimeError("simulator crashed")
 
     with pytest.raises(RuntimeError, match="simulator crashed"):
-        lookahead(Broken(), x0, 2, monitor.peek_sequences)
+        sd.lookahead(Broken(), x0, 2, monitor.peek_sequences)
 
     class Ragged:
         def predict(self, state):
             return np.zeros((2, 4))
 
     with pytest.raises(sd.ShapeError, match="expected"):
-        lookahead(Ragged(), x0, 2, monitor.peek_sequences)
+        sd.lookahead(Ragged(), x0, 2, monitor.peek_sequences)
     with pytest.raises(TypeError):
-        lookahead(object(), x0, 2, monitor.peek_sequences)
+        sd.lookahead(object(), x0, 2, monitor.peek_sequences)
     with pytest.raises(sd.NonFiniteError):
-        lookahead(Simulated(), [0.0, float("nan"), 0.0], 2, monitor.peek_sequences)
+        sd.lookahead(Simulated(), [0.0, float("nan"), 0.0], 2, monitor.peek_sequences)
