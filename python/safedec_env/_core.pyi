@@ -1,15 +1,45 @@
 """Type stubs of the compiled core (checked against it by mypy.stubtest in the tests)."""
 
-from typing import Any, Mapping, Sequence, final
+from typing import Any, Callable, Literal, Mapping, Sequence, final
 
 import numpy as np
 import numpy.typing as npt
+
+__all__ = [
+    "SafeDecError",
+    "SpecError",
+    "SpecSyntaxError",
+    "UnknownVariableError",
+    "UnknownRegionError",
+    "IntervalError",
+    "RegionError",
+    "ShapeError",
+    "NonFiniteError",
+    "EmptyTraceError",
+    "InvalidArgumentError",
+    "Spec",
+    "Monitor",
+    "named_spec",
+    "_monitor_from_history",
+    "NAMED_SPECS",
+    "Unicycle",
+    "lookahead",
+    "hcd",
+    "rcd",
+    "softmax",
+    "decode",
+    "decode_batch",
+    "Decision",
+    "__version__",
+]
 
 __version__: str
 NAMED_SPECS: tuple[str, ...]
 
 _Region = Mapping[str, Any]
 _ArrayLike = npt.ArrayLike
+_Mode = Literal["none", "unconstrained", "hcd", "rcd", "filter"]
+_Seed = int | np.random.Generator | None
 
 class SafeDecError(ValueError): ...
 class SpecError(SafeDecError): ...
@@ -75,3 +105,138 @@ def named_spec(
     **roles: str | Sequence[str],
 ) -> Spec: ...
 def _monitor_from_history(spec: Spec, history: _ArrayLike) -> Monitor: ...
+
+@final
+class Unicycle:
+    """A kinematic unicycle over a discrete table of motion primitives.
+
+    Each primitive moves `forward` metres along the heading and `lateral`
+    metres to its left, then turns by `turn` radians; theta wraps into
+    (-pi, pi]. `predict`, `rollout`, `rollout_all`, `predict_batch` and
+    calling the object are noise-free; only `step` draws the optional
+    Gaussian noise (translation_std m on x and y, rotation_std rad on theta)
+    from a generator seeded with `seed`.
+    """
+
+    def __new__(
+        cls,
+        actions: None | Literal["default", "strafe"] | Sequence[Mapping[str, Any]] = None,
+        pose_indices: tuple[int, int, int] = (0, 1, 2),
+        state_dim: int = 3,
+        noise: tuple[float, float] | None = None,
+        seed: int | None = None,
+    ) -> Unicycle: ...
+    @property
+    def n_actions(self) -> int: ...
+    @property
+    def state_dim(self) -> int: ...
+    @property
+    def pose_indices(self) -> tuple[int, int, int]: ...
+    @property
+    def noise(self) -> tuple[float, float] | None: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def actions(self) -> list[dict[str, Any]]:
+        """The table as dicts {"name", "forward", "lateral", "turn"} (a copy)."""
+    @property
+    def action_names(self) -> list[str]: ...
+    @property
+    def in_place_actions(self) -> list[int]:
+        """Actions that do not translate: the filter's default fallback set."""
+    def action_index(self, name: str) -> int: ...
+    def predict(self, state: _ArrayLike) -> npt.NDArray[np.float64]:
+        """Noise-free successors of state (n,) under every action: (A, n)."""
+    def predict_batch(self, states: _ArrayLike) -> npt.NDArray[np.float64]:
+        """Noise-free successors of (M, n) states: (M, A, n). Releases the GIL."""
+    def rollout(self, state: _ArrayLike, actions: Sequence[int]) -> npt.NDArray[np.float64]:
+        """States visited by an action sequence (H,): (H, n)."""
+    def rollout_all(self, state: _ArrayLike, horizon: int) -> npt.NDArray[np.float64]:
+        """Every sequence of `horizon` actions, rolled out: (A**H, H, n), first action slowest."""
+    def step(self, state: _ArrayLike, action: int) -> npt.NDArray[np.float64]:
+        """One step of the true system: f(state, action) plus the configured noise."""
+    def reseed(self, seed: int) -> None: ...
+    def __call__(self, state: _ArrayLike, action: int) -> npt.NDArray[np.float64]:
+        """The noise-free f(state, action) -> next state (n,)."""
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...], tuple[int, int]]: ...
+    def __setstate__(self, state: tuple[int, int]) -> None: ...
+
+@final
+class Decision:
+    """One decoding step: the executed action, the agent's own choice, whether
+    the mode changed it, whether it was a dead end, and the adjusted
+    distribution."""
+
+    def __new__(
+        cls,
+        action: int,
+        agent_action: int,
+        intervened: bool,
+        dead_end: bool,
+        probs: Sequence[float],
+        mode: str,
+    ) -> Decision: ...
+    @property
+    def action(self) -> int: ...
+    @property
+    def agent_action(self) -> int: ...
+    @property
+    def intervened(self) -> bool: ...
+    @property
+    def dead_end(self) -> bool: ...
+    @property
+    def mode(self) -> str: ...
+    @property
+    def probs(self) -> npt.NDArray[np.float64]: ...
+    def to_dict(self) -> dict[str, Any]: ...
+    def __eq__(self, value: object, /) -> bool: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
+
+def hcd(logits: _ArrayLike, r: _ArrayLike, margin: float = 0.0) -> npt.NDArray[np.float64]:
+    """Logits with every action of r < margin set to -inf; (A,) or (B, A)."""
+
+def rcd(logits: _ArrayLike, r: _ArrayLike, alpha: float = 1.0, beta: float = 1.0) -> npt.NDArray[np.float64]:
+    """softmax(logits + beta * exp(alpha * r)), finite limits where it overflows; (A,) or (B, A)."""
+
+def softmax(z: _ArrayLike) -> npt.NDArray[np.float64]:
+    """Numerically safe softmax over the last axis; -inf gets 0."""
+
+def decode(
+    logits: _ArrayLike,
+    r: _ArrayLike,
+    mode: _Mode = "hcd",
+    alpha: float = 1.0,
+    beta: float = 1.0,
+    margin: float = 0.0,
+    greedy: bool = True,
+    seed: _Seed = None,
+    fallback: int | None = None,
+    in_place: Sequence[int] | None = None,
+) -> Decision:
+    """One step's action under `mode` (see the docstring of the compiled function)."""
+
+def decode_batch(
+    logits: _ArrayLike,
+    r: _ArrayLike,
+    mode: _Mode = "hcd",
+    alpha: float = 1.0,
+    beta: float = 1.0,
+    margin: float = 0.0,
+    greedy: bool = True,
+    seed: _Seed = None,
+    fallback: int | None = None,
+    in_place: Sequence[int] | None = None,
+) -> dict[str, Any]:
+    """`decode` over (B, A): {"action", "agent_action": int64 (B,), "intervened",
+    "dead_end": bool (B,), "probs": (B, A), "mode": str}. Releases the GIL."""
+
+def lookahead(
+    model: Unicycle | Any,
+    state: _ArrayLike,
+    horizon: int,
+    score: Callable[[npt.NDArray[np.float64]], _ArrayLike],
+    margin: float = 0.0,
+) -> npt.NDArray[np.float64]:
+    """Per first action, the best path-minimum robustness over `horizon`-step
+    continuations; `model` is a Unicycle or any object with
+    `predict(state) -> (A, n)`; `score` is e.g. `Monitor.peek_sequences`."""
