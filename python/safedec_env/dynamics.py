@@ -194,7 +194,8 @@ class SimulationLookahead:
     ``env``: the env to simulate (its ``unwrapped`` is stepped). By default it
     must implement :data:`SIMULATION_PROTOCOL`; otherwise give ``snapshot(u)``,
     ``restore(u, snap)`` and ``state(u)`` (functions of the unwrapped env),
-    as :func:`classic_control` does. ``set_state(u, state)`` (optional) lets
+    as :func:`classic_control` does; ``step(u, action)`` replaces
+    ``u.step(action)`` for the simulated steps. ``set_state(u, state)`` (optional) lets
     ``predict`` start from any state, not only the env's current one and the
     states it predicted itself.
 
@@ -226,6 +227,7 @@ class SimulationLookahead:
         restore: Optional[Callable[[Any, Any], None]] = None,
         state: Optional[Callable[[Any], Any]] = None,
         set_state: Optional[Callable[[Any, Any], None]] = None,
+        step: Optional[Callable[[Any, Any], Any]] = None,
         n_actions: Optional[int] = None,
         in_place_actions: Optional[Sequence[int]] = None,
         quiet_render: bool = True,
@@ -243,6 +245,7 @@ class SimulationLookahead:
         self._restore = restore if restore is not None else (lambda e, s: e.safedec_restore(s))
         self._state = state if state is not None else (lambda e: e.safedec_state())
         self._set_state = set_state
+        self._step_fn = step if step is not None else (lambda e, a: e.step(a))
         space = getattr(u, "action_space", None)
         if n_actions is None:
             if space is None or not hasattr(space, "n"):
@@ -307,11 +310,11 @@ class SimulationLookahead:
         if self.quiet_render and getattr(u, "render_mode", None) == "human":
             u.render_mode = None
             try:
-                u.step(action)
+                self._step_fn(u, action)
             finally:
                 u.render_mode = "human"
         else:
-            u.step(action)
+            self._step_fn(u, action)
 
     def predict(self, state: Any) -> np.ndarray:
         """True successors (A, n) of ``state``, simulated; the env is left as it was."""
@@ -382,6 +385,13 @@ def _classic_set_state(u: Any, state: Any) -> None:
         u.steps_beyond_terminated = None
 
 
+def _classic_step(u: Any, action: Any) -> None:
+    # simulated nodes may be past termination; the physics continues, so do not warn
+    if getattr(u, "steps_beyond_terminated", None) is not None:
+        u.steps_beyond_terminated = None
+    u.step(action)
+
+
 def classic_control(env: Any, **kwargs: Any) -> SimulationLookahead:
     """Exact lookahead for Gymnasium's CartPole-v1, Acrobot-v1 and MountainCar-v0.
 
@@ -405,7 +415,8 @@ def classic_control(env: Any, **kwargs: Any) -> SimulationLookahead:
             "use SimulationLookahead(env, snapshot=, restore=, state=) for other envs"
         )
     return SimulationLookahead(
-        u, snapshot=_classic_snapshot, restore=_classic_restore, state=_classic_state, set_state=_classic_set_state, **kwargs
+        u, snapshot=_classic_snapshot, restore=_classic_restore, state=_classic_state, set_state=_classic_set_state,
+        step=_classic_step, **kwargs
     )
 
 
