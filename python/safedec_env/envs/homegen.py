@@ -317,7 +317,10 @@ def generate_home(
     leaves, splits = _partition(rng, width, depth, n_rooms)
     kinds = list(_ROOM_TYPES)
     order = rng.permutation(len(leaves))
-    rooms = [Room(*leaves[k], kind=kinds[n % len(kinds)]) for n, k in enumerate(order)]
+    rooms = [
+        Room(leaves[k][0], leaves[k][1], leaves[k][2], leaves[k][3], kind=kinds[n % len(kinds)])
+        for n, k in enumerate(order)
+    ]
 
     walls: List[Box] = []
     doors: List[Door] = []
@@ -368,6 +371,8 @@ def generate_home(
             wdt, dep, hgt, shape, place, rgba = _CATALOG[item]
             placed = None
             for _ in range(25):
+                x0: Optional[float]
+                y0: Optional[float]
                 if place == "wall":
                     side = int(rng.integers(4))
                     if side in (0, 1):  # south / north wall: along x
@@ -386,7 +391,8 @@ def generate_home(
                     lo_y, hi_y = room.y0 + t + 0.5, room.y1 - t - 0.5 - fy
                     if hi_x <= lo_x or hi_y <= lo_y:
                         continue
-                    x0, y0 = rng.uniform(lo_x, hi_x), rng.uniform(lo_y, hi_y)
+                    x0, y0 = float(rng.uniform(lo_x, hi_x)), float(rng.uniform(lo_y, hi_y))
+                assert x0 is not None and y0 is not None
                 cand = Box(item, round(float(x0), 3), round(float(y0), 3), round(float(x0 + fx), 3), round(float(y0 + fy), 3), hgt, rgba, shape)
                 if any(_overlaps(cand, o, FURNITURE_GAP) for o in furniture):
                     continue

@@ -71,7 +71,7 @@ def signed_distance(shape: dict, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return -(outside + inside)
     if t == "polygon":
         v = np.asarray(shape["vertices"], dtype=float)
-        best = None
+        best = np.full(np.broadcast(X, Y).shape, -np.inf)
         for k in range(len(v)):
             ax, ay = v[k]
             bx, by = v[(k + 1) % len(v)]
@@ -79,7 +79,7 @@ def signed_distance(shape: dict, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
             n = math.hypot(ex, ey)
             # CCW polygon: interior is on the left of each edge
             d = ((X - ax) * ey - (Y - ay) * ex) / n  # >0 on the right (outside)
-            best = d if best is None else np.maximum(best, d)
+            best = np.maximum(best, d)
         return -best
     raise ValueError(f"unknown region type {t!r}; allowed: box, circle, polygon")
 

@@ -21,7 +21,7 @@ True
 from __future__ import annotations
 
 import math
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 # Geometry of the base (metres). The footprint radius matches
 # homegen.ROBOT_RADIUS, which the planner inflates obstacles by.
@@ -164,7 +164,9 @@ def scene_xml(
     depth = home.depth if home is not None else 6.0
     cx, cy = width / 2, depth / 2
     extent = max(width, depth) + 0.4
-    walls, tiles, furniture = [], [], []
+    walls: List[str] = []
+    tiles: List[str] = []
+    furniture: List[str] = []
     if home is not None:
         for r in home.rooms:
             rgba = _f(*ROOM_FLOOR_COLORS.get(r.kind, (0.8, 0.8, 0.8, 1)))

@@ -24,7 +24,7 @@ from gymnasium import spaces
 
 from . import homegen
 from .homegen import TARGET_TYPES, Home, generate_home
-from .planning import OccupancyGrid, cost_to_go, descend, sample_field
+from .planning import cost_to_go, descend, sample_field
 from .regions import SPEC_FAMILIES, generate_regions
 from .robot import (
     GROUP_FURNITURE,
@@ -231,23 +231,25 @@ class SafeNavEnv(gym.Env):
         low[10 : 10 + self.n_rays], high[10 : 10 + self.n_rays] = 0.0, self.ray_range
         low[10 + self.n_rays :] = 0.0
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._obs_low, self._obs_high = low, high
 
         angles = 2.0 * math.pi * np.arange(self.n_rays) / self.n_rays
         self._ray_angles = angles
 
         # episode state (filled by reset)
-        self.home: Optional[Home] = None
-        self.layout_seed: Optional[int] = None
-        self.target_name: Optional[str] = None
+        # episode state, set by reset() (None before the first reset)
+        self.home: Home = None  # type: ignore[assignment]
+        self.layout_seed: int = None  # type: ignore[assignment]
+        self.target_name: str = None  # type: ignore[assignment]
         # length (cells) of the planned route to the goal area: path distances in info and reward
-        self.distance_field: Optional[np.ndarray] = None
+        self.distance_field: np.ndarray = None  # type: ignore[assignment]
         # clearance-weighted cost-to-go: the routes the waypoint (obs 8, 9) and the oracle follow
-        self.planning_field: Optional[np.ndarray] = None
+        self.planning_field: np.ndarray = None  # type: ignore[assignment]
         self.regions: Dict[str, dict] = {}
         self.spec_roles: Dict[str, Any] = {}
-        self.start_pose: Optional[Tuple[float, float, float]] = None
-        self.model: Optional[mujoco.MjModel] = None
-        self.data: Optional[mujoco.MjData] = None
+        self.start_pose: Tuple[float, float, float] = None  # type: ignore[assignment]
+        self.model: mujoco.MjModel = None  # type: ignore[assignment]
+        self.data: mujoco.MjData = None  # type: ignore[assignment]
         self._episode = 0
         self._steps = 0
         self._trajectory: List[Tuple[float, float, float]] = []
@@ -258,7 +260,7 @@ class SafeNavEnv(gym.Env):
         self._ctrl_w = 0.0
         self._renderers: Dict[str, mujoco.Renderer] = {}
         self._home_cache: "OrderedDict[int, Home]" = OrderedDict()
-        self._field_cache: "OrderedDict[Tuple[int, str], np.ndarray]" = OrderedDict()
+        self._field_cache: "OrderedDict[Tuple[int, str], Tuple[np.ndarray, np.ndarray]]" = OrderedDict()
 
     # ------------------------------------------------------------------ setup
     _path_cap = 100.0
@@ -523,7 +525,7 @@ class SafeNavEnv(gym.Env):
         c, s = math.cos(th), math.sin(th)
         tx, ty = self.home.targets[self.target_name].position
         dx, dy = tx - x, ty - y
-        obs = np.zeros(self.observation_space.shape, dtype=np.float64)
+        obs = np.zeros(len(self._obs_low), dtype=np.float64)
         obs[0:4] = (x, y, c, s)
         obs[4:6] = (dx * c + dy * s, -dx * s + dy * c)
         obs[6] = self.target_distance(x, y)
@@ -537,8 +539,7 @@ class SafeNavEnv(gym.Env):
             obs[10 + n + self._prev_action] = 1.0
         obs[15 + n + TARGET_TYPES.index(self.target_name)] = 1.0
         obs[25 + n] = min(self._steps / self.max_steps, 1.0)
-        lo, hi = self.observation_space.low, self.observation_space.high
-        return np.clip(obs, lo, hi).astype(np.float32)
+        return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
 
     def waypoint(self, x: float, y: float, lookahead: float = 0.5) -> Tuple[float, float]:
         """The point ``lookahead`` metres ahead along the shortest path from (x, y) to the goal area.
@@ -657,7 +658,7 @@ class SafeNavEnv(gym.Env):
         return state
 
     def __setstate__(self, state: Dict[str, Any]) -> None:
-        self.__init__(**state["kwargs"])
+        SafeNavEnv.__init__(self, **state["kwargs"])
         self._np_random = state["np_random"]
         self._episode = state["episode"]
         if state["snapshot"] is not None:
