@@ -1,0 +1,335 @@
+"""stable-baselines3 glue for SafeDec (optional extra: needs torch, stable-baselines3; sb3-contrib for MaskablePPO).
+
+Importing :mod:`safedec_env` never imports this module or torch.
+
+Three ways to use a :class:`~safedec_env.wrapper.SafeDecWrapper` with SB3:
+
+1. **HCD while training** with sb3-contrib's ``MaskablePPO``: nothing to do,
+   the wrapper's ``action_masks()`` is what MaskablePPO queries (through
+   ``DummyVecEnv``/``SubprocVecEnv`` too). :func:`masked_action_count` reads
+   how many executed actions were masked (0 under MaskablePPO).
+2. **Decoding a trained model without retraining** (the paper's setting):
+   :class:`SafeDecAgent` takes the logits of a PPO/A2C/MaskablePPO policy (or
+   a DQN's Q-values as logits) and decodes them with the core's
+   ``decode_batch`` (HCD or RCD) using the wrapper's candidate robustness; its
+   ``predict`` has SB3's signature, so ``evaluate_policy(agent, venv)`` works.
+3. **Training with RCD**: :class:`RCDPolicy` (an ``ActorCriticPolicy`` for
+   PPO/A2C) adds the RCD bias to its logits in the forward pass. The bias is a
+   function of the observation only: the wrapper, created with
+   ``rcd_obs_key="robustness"``, puts the candidates' robustness (A,) into a
+   ``Dict`` observation, the rollout buffer stores it, and the policy
+   recomputes the identical bias when PPO re-evaluates the stored actions, so
+   the stored log-probabilities and the re-evaluated ones agree and the PPO
+   ratio is exact. The bias is ``log sd.rcd(0, r, alpha, beta)``, computed by
+   the core: it equals ``beta * exp(alpha * r)`` up to a per-row constant
+   (softmax is shift-invariant), with the core's overflow handling; entries of
+   probability 0 are clamped to -1e8 (as sb3-contrib does for masks), so no
+   NaN reaches the gradients. The robustness key is excluded from the
+   features extractor (robustness may be +-inf).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Optional
+
+import numpy as np
+
+import safedec_env._core as _core
+
+__all__ = ["SafeDecAgent", "RCDPolicy", "ExcludeKeyExtractor", "rcd_log_bias", "find_wrapper", "masked_action_count"]
+
+_NEG = -1e8
+
+
+def find_wrapper(env: Any) -> Any:
+    """The SafeDecWrapper inside ``env`` (a gymnasium env chain), or None."""
+    from safedec_env.wrapper import SafeDecWrapper
+
+    e = env
+    while e is not None:
+        if isinstance(e, SafeDecWrapper):
+            return e
+        e = getattr(e, "env", None)
+    return None
+
+
+def rcd_log_bias(r: np.ndarray, alpha: float, beta: float) -> np.ndarray:
+    """``log sd.rcd(0, r, alpha, beta)``: the RCD bias up to a per-row constant, (B, A) or (A,), -inf clamped to -1e8.
+
+    >>> import numpy as np
+    >>> b = rcd_log_bias(np.array([[0.0, 1.0]]), 1.0, 1.0)
+    >>> bool(np.isclose(b[0, 1] - b[0, 0], np.e - 1.0))
+    True
+    """
+    r = np.asarray(r, dtype=np.float64)
+    probs = _core.rcd(np.zeros_like(r), r, alpha, beta)
+    with np.errstate(divide="ignore"):
+        out = np.log(probs)
+    return np.maximum(out, _NEG)
+
+
+
+def _require() -> None:
+    try:
+        import stable_baselines3  # noqa: F401
+        import torch  # noqa: F401
+    except ImportError as exc:  # pragma: no cover - the extra is missing
+        raise ImportError(
+            "safedec_env.sb3 needs torch and stable-baselines3: pip install torch stable-baselines3 sb3-contrib"
+        ) from exc
+
+
+@functools.lru_cache(maxsize=None)
+def _torch_classes() -> dict:
+    """Build the torch-dependent classes on first use (so this module imports without torch)."""
+    _require()
+    import torch as th
+    from gymnasium import spaces
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor
+
+    class ExcludeKeyExtractor(BaseFeaturesExtractor):
+        """A features extractor over a ``Dict`` observation without one key (the robustness).
+
+        One remaining key: ``FlattenExtractor`` of it; several: ``CombinedExtractor``.
+        """
+
+        def __init__(self, observation_space: spaces.Dict, exclude: str = "robustness"):
+            if not isinstance(observation_space, spaces.Dict) or exclude not in observation_space.spaces:
+                raise ValueError(f"ExcludeKeyExtractor needs a Dict observation with the key {exclude!r}, got {observation_space}")
+            rest = {k: v for k, v in observation_space.spaces.items() if k != exclude}
+            if len(rest) == 1:
+                (key, space), = rest.items()
+                inner: BaseFeaturesExtractor = FlattenExtractor(space)
+                self_key: Optional[str] = key
+            else:
+                inner = CombinedExtractor(spaces.Dict(rest))
+                self_key = None
+            super().__init__(observation_space, inner.features_dim)
+            self.inner = inner
+            self.key = self_key
+            self.exclude = exclude
+
+        def forward(self, observations: Any) -> th.Tensor:
+            if self.key is not None:
+                return self.inner(observations[self.key])
+            return self.inner({k: v for k, v in observations.items() if k != self.exclude})
+
+
+    class RCDPolicy(ActorCriticPolicy):
+        """An ``ActorCriticPolicy`` whose categorical logits are ``z + RCD bias(obs[rcd_key])``.
+
+        Use with PPO/A2C on a ``SafeDecWrapper(..., rcd_obs_key=rcd_key)`` env:
+        ``PPO(RCDPolicy, env, policy_kwargs=dict(alpha=1.0, beta=1.0))``. The
+        sampled actions are distributed as ``sd.rcd(z, r, alpha, beta)`` and the
+        log-probs PPO stores are the ones it re-evaluates.
+        """
+
+        def __init__(
+            self,
+            observation_space: spaces.Space,
+            action_space: spaces.Space,
+            lr_schedule: Any,
+            *args: Any,
+            rcd_key: str = "robustness",
+            alpha: float = 1.0,
+            beta: float = 1.0,
+            **kwargs: Any,
+        ):
+            if not isinstance(action_space, spaces.Discrete):
+                raise TypeError(f"RCDPolicy needs a Discrete action space, got {action_space}")
+            if not isinstance(observation_space, spaces.Dict) or rcd_key not in observation_space.spaces:
+                raise TypeError(
+                    f"RCDPolicy needs a Dict observation with the key {rcd_key!r}: wrap the env with "
+                    f"SafeDecWrapper(..., rcd_obs_key={rcd_key!r})"
+                )
+            kwargs.setdefault("features_extractor_class", ExcludeKeyExtractor)
+            fe_kwargs = dict(kwargs.pop("features_extractor_kwargs", None) or {})
+            if kwargs["features_extractor_class"] is ExcludeKeyExtractor:
+                fe_kwargs.setdefault("exclude", rcd_key)
+            kwargs["features_extractor_kwargs"] = fe_kwargs
+            self.rcd_key, self.alpha, self.beta = rcd_key, float(alpha), float(beta)
+            self._rcd_bias: Optional[th.Tensor] = None
+            super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+
+        def _get_constructor_parameters(self) -> dict:
+            data = super()._get_constructor_parameters()
+            data.update(rcd_key=self.rcd_key, alpha=self.alpha, beta=self.beta)
+            return data
+
+        def rcd_bias(self, obs: Any) -> th.Tensor:
+            """The bias (B, A) for a batch of Dict observations (a tensor on the policy's device)."""
+            r = obs[self.rcd_key]
+            r_np = r.detach().cpu().numpy().astype(np.float64) if isinstance(r, th.Tensor) else np.asarray(r, np.float64)
+            if r_np.ndim == 1:
+                r_np = r_np[None, :]
+            bias = rcd_log_bias(r_np, self.alpha, self.beta)
+            return th.as_tensor(bias, dtype=th.float32, device=self.device)
+
+        def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Any:
+            logits = self.action_net(latent_pi)
+            if self._rcd_bias is not None:
+                logits = logits + self._rcd_bias
+            return self.action_dist.proba_distribution(action_logits=logits)
+
+        def forward(self, obs: Any, deterministic: bool = False) -> Any:
+            self._rcd_bias = self.rcd_bias(obs)
+            try:
+                return super().forward(obs, deterministic)
+            finally:
+                self._rcd_bias = None
+
+        def evaluate_actions(self, obs: Any, actions: th.Tensor) -> Any:
+            self._rcd_bias = self.rcd_bias(obs)
+            try:
+                return super().evaluate_actions(obs, actions)
+            finally:
+                self._rcd_bias = None
+
+        def get_distribution(self, obs: Any) -> Any:
+            self._rcd_bias = self.rcd_bias(obs)
+            try:
+                return super().get_distribution(obs)
+            finally:
+                self._rcd_bias = None
+
+    for cls in (ExcludeKeyExtractor, RCDPolicy):
+        cls.__module__ = __name__
+        cls.__qualname__ = cls.__name__
+    return {"ExcludeKeyExtractor": ExcludeKeyExtractor, "RCDPolicy": RCDPolicy}
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("ExcludeKeyExtractor", "RCDPolicy"):
+        cls = _torch_classes()[name]
+        globals()[name] = cls
+        return cls
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _is_sb3_vecenv(env: Any) -> bool:
+    from stable_baselines3.common.vec_env import VecEnv
+
+    return isinstance(env, VecEnv)
+
+
+def _is_gym_vector(env: Any) -> bool:
+    import gymnasium as gym
+
+    return isinstance(env, gym.vector.VectorEnv)
+
+
+def masked_action_count(env: Any) -> int:
+    """Masked actions executed in the current episodes of ``env`` (a wrapper chain or a vector env)."""
+    if _is_sb3_vecenv(env):
+        return int(sum(env.get_attr("episode_masked")))
+    if _is_gym_vector(env):
+        return int(sum(env.get_attr("episode_masked")))
+    return int(find_wrapper(env).episode_masked)
+
+
+class SafeDecAgent:
+    """Decode a trained SB3 model's action distribution with HCD or RCD, without retraining.
+
+    ``model``: PPO, A2C, MaskablePPO (logits of ``policy.get_distribution``)
+    or DQN (Q-values as logits). ``env``: the ``SafeDecWrapper`` (or a chain
+    containing it) the observations come from, or a vector env of them (SB3
+    ``VecEnv`` or gymnasium ``VectorEnv``): each ``predict`` reads the
+    candidates' robustness of the current states from it (so call ``predict``
+    on the observation the env returned last, as every SB3 loop does). With a
+    Dict observation holding ``rcd_obs_key``, that is used instead. ``alpha``,
+    ``beta``, ``margin`` default to the wrapper's.
+
+    ``predict(obs, state=None, episode_start=None, deterministic=True)``
+    returns ``(actions, None)`` like SB3 models: greedy decoding when
+    deterministic, else sampled with ``seed`` (the core's coupling keeps the
+    agent's own draw whenever the mode allows it). ``last`` holds the last
+    batch decision (``decode_batch``'s dict: intervened, dead_end, probs...).
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        env: Any,
+        mode: str = "hcd",
+        alpha: Optional[float] = None,
+        beta: Optional[float] = None,
+        margin: Optional[float] = None,
+        seed: Optional[int] = None,
+        rcd_obs_key: Optional[str] = None,
+    ):
+        if mode not in ("hcd", "rcd", "filter", "none"):
+            raise _core.InvalidArgumentError(f"mode must be 'hcd', 'rcd', 'filter' or 'none', got {mode!r}")
+        _require()
+        self.model, self.env, self.mode = model, env, mode
+        self._is_dqn = hasattr(model.policy, "q_net")
+        if _is_sb3_vecenv(env) or _is_gym_vector(env):
+            get = lambda name: env.get_attr(name)[0]  # noqa: E731
+        else:
+            wrapper = find_wrapper(env)
+            if wrapper is None:
+                raise TypeError("SafeDecAgent needs a SafeDecWrapper (or a vector env of them) as env")
+            get = lambda name: getattr(wrapper, name)  # noqa: E731
+            self._wrapper = wrapper
+        self.alpha = float(get("alpha") if alpha is None else alpha)
+        self.beta = float(get("beta") if beta is None else beta)
+        self.margin = float(get("margin") if margin is None else margin)
+        self.rcd_obs_key = rcd_obs_key if rcd_obs_key is not None else get("rcd_obs_key")
+        self.rng = np.random.default_rng(seed)
+        self.last: Optional[dict] = None
+
+    def robustness(self, obs: Any) -> np.ndarray:
+        """The candidates' robustness (B, A) for the current observation(s)."""
+        if self.rcd_obs_key is not None and isinstance(obs, dict) and self.rcd_obs_key in obs:
+            return np.atleast_2d(np.asarray(obs[self.rcd_obs_key], dtype=np.float64))
+        if _is_sb3_vecenv(self.env) or _is_gym_vector(self.env):
+            name = "safedec_robustness"
+            rows = self.env.env_method(name) if _is_sb3_vecenv(self.env) else self.env.call(name)
+            return np.stack(rows).astype(np.float64)
+        return self._wrapper.safedec_robustness()[None, :].astype(np.float64)
+
+    def logits(self, obs: Any) -> tuple:
+        """The model's logits (B, A) (DQN: Q-values) and whether ``obs`` was a batch."""
+        policy = self.model.policy
+        import torch as th
+
+        obs_t, vectorized = policy.obs_to_tensor(obs)
+        with th.no_grad():
+            if self._is_dqn:
+                z = policy.q_net(obs_t)
+            else:
+                z = policy.get_distribution(obs_t).distribution.logits
+        return z.detach().cpu().numpy().astype(np.float64), vectorized
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple:
+        z, vectorized = self.logits(observation)
+        r = self.robustness(observation)
+        if r.shape != z.shape:
+            raise _core.ShapeError(f"robustness has shape {r.shape} but the logits {z.shape}: is env the one the observations come from?")
+        in_place = None
+        w = getattr(self, "_wrapper", None)
+        if w is not None:
+            in_place = w._in_place
+        out = _core.decode_batch(
+            z,
+            r,
+            mode=self.mode,
+            alpha=self.alpha,
+            beta=self.beta,
+            margin=self.margin,
+            greedy=bool(deterministic),
+            seed=None if deterministic else self.rng,
+            in_place=in_place,
+        )
+        self.last = out
+        actions = out["action"]
+        if not vectorized:
+            actions = actions[0]
+        return actions, state
