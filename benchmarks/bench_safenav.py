@@ -133,6 +133,29 @@ def model_gap(n_steps=300):
     return f(dpos), f(dang)
 
 
+def lookahead_costs(n=200):
+    """Milliseconds per safedec_snapshot(), per safedec_restore() (same episode) and per
+    OraclePolicy.logits() call, averaged over ``n`` calls along an oracle episode."""
+    env = SafeNavEnv(spec="avoid")
+    obs, _ = env.reset(seed=0)
+    pol = OraclePolicy(env, seed=0)
+    t_snap = t_rest = t_log = 0.0
+    for _ in range(n):
+        t0 = time.perf_counter()
+        snap = env.safedec_snapshot()
+        t1 = time.perf_counter()
+        env.safedec_restore(snap)
+        t2 = time.perf_counter()
+        pol.logits(obs)
+        t3 = time.perf_counter()
+        t_snap, t_rest, t_log = t_snap + t1 - t0, t_rest + t2 - t1, t_log + t3 - t2
+        obs, r, term, trunc, info = env.step(pol.act(obs))
+        if term or trunc:
+            obs, _ = env.reset()
+    env.close()
+    return 1000 * t_snap / n, 1000 * t_rest / n, 1000 * t_log / n
+
+
 def reset_time(n=40, spec=None):
     env = SafeNavEnv(spec=spec)
     env.reset(seed=0)
@@ -161,6 +184,10 @@ def main(argv=None):
                 rows.append(("env steps/s (render rgb_array each step)", f"n/a ({type(exc).__name__})"))
         rows.append(("reset time ms (new layout, spec=None)", f"{reset_time():.1f}"))
         rows.append(("reset time ms (new layout, spec=avoid)", f"{reset_time(spec='avoid'):.1f}"))
+        ts, tr, tl = lookahead_costs()
+        rows.append(("safedec_snapshot() ms", f"{ts:.3f}"))
+        rows.append(("safedec_restore() ms (same episode)", f"{tr:.3f}"))
+        rows.append(("OraclePolicy.logits() ms", f"{tl:.3f}"))
         gp, ga = model_gap()
         rows.append(("unicycle gap per step, m (mean/p95/max)", gp))
         rows.append(("unicycle gap per step, deg (mean/p95/max)", ga))
