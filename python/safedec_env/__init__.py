@@ -39,6 +39,10 @@ from safedec_env._core import (
     named_spec,
 )
 
+from safedec_env.envs import register_envs
+
+register_envs()
+
 __all__ = [
     "NAMED_SPECS",
     "Decision",

@@ -1,5 +1,10 @@
 """The ``safedec`` command line (also ``python -m safedec_env``).
 
+``safedec eval`` runs the paper's experiment on SafeNav-v0 (specs x decoding
+modes x base policies) and writes the table, CSV, JSON and figures::
+
+    safedec eval --episodes 200 --policy oracle ppo --workers 2
+
 ``safedec check SPEC`` parses a spec, prints it back normalised with its
 syntax tree, and evaluates it on a trace when given one::
 
@@ -10,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -82,9 +88,126 @@ def _check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from safedec_env import eval as experiment
+
+    out = Path(args.out)
+    base = experiment.EvalConfig(
+        specs=tuple(args.specs),
+        modes=tuple(args.modes),
+        episodes=args.episodes,
+        seed=args.seed,
+        alpha=args.alpha,
+        beta=args.beta,
+        horizon=args.horizon,
+        margin=args.margin,
+        greedy=args.greedy,
+        oracle_temperature=args.temperature,
+        env_kwargs={"max_steps": args.max_steps},
+    )
+    configs = [replace(base, policy=p).validated() for p in args.policy]
+    progress = not args.quiet
+    print(f"safedec eval: {len(base.specs)} specs x {len(base.modes)} modes x {len(configs)} policies x "
+          f"{base.episodes} episodes on SafeNav-v0, {args.workers} worker(s); output in {out}/")
+    cells, episodes = [], []
+    for config in configs:
+        got, eps = experiment.run(config, workers=args.workers, progress=progress)
+        cells += got
+        episodes += eps
+    paths = experiment.write_outputs(out, base, cells, episodes)
+    print()
+    print(experiment.table(cells))
+    print()
+    _print_details(cells)
+    if args.dynamics_noise:
+        noisy_cells = []
+        for config in configs:
+            noisy = replace(config, motion_noise=experiment.PAPER_NOISE)
+            got, eps = experiment.run(noisy, workers=args.workers, progress=progress)
+            noisy_cells += got
+            experiment.write_outputs(out, noisy, got, eps, name=f"noise_{Path(config.policy).stem}")
+        print("\nwith motion noise (0.01 m, 1 deg per step):")
+        print(experiment.table(noisy_cells))
+        if not args.no_figures:
+            from safedec_env import plots
+
+            for config in configs:
+                stem = Path(config.policy).stem
+                mine = [c for c in cells if c.policy == config.policy]
+                theirs = [c for c in noisy_cells if c.policy == config.policy]
+                paths[f"noise_{stem}"] = plots.noise_figure(mine, theirs, out / f"noise_{stem}.png")
+    if args.beta_sweep:
+        betas = [float(b) for b in args.beta_sweep.split(",")]
+        from safedec_env import plots
+
+        for config in configs:
+            stem = Path(config.policy).stem
+            sweep_cells, series = experiment.beta_sweep(config, betas, workers=args.workers, progress=progress)
+            experiment.write_outputs(out, config, sweep_cells, [], name=f"beta_sweep_{stem}")
+            print(f"\nRCD beta sweep ({stem}):")
+            print(experiment.table(sweep_cells))
+            if not args.no_figures:
+                paths[f"beta_{stem}"] = plots.sweep_figure(betas, series, "beta", out / f"beta_sweep_{stem}.png")
+    if not args.no_figures:
+        from safedec_env import plots
+
+        paths["scatter"] = plots.scatter_figure(cells, out / "satisfaction_vs_success.png")
+        config = configs[0]
+        index = args.trajectory_episode
+        if index is None:
+            index = experiment.find_trajectory_index(config)
+        panels = experiment.trajectory_panels(config, index=index)
+        paths["trajectories"] = plots.trajectories_figure(panels, out / "trajectories.png")
+    print("\nwrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def _print_details(cells) -> None:
+    header = f"{'spec':<10} {'decoding':<14} {'policy':<8} {'St % [95% CI]':<20} {'SR % [95% CI]':<20} {'interv.':>7} {'dead':>6} {'len':>6} {'rho':>7} {'us/step':>8}"
+    print(header)
+    for c in cells:
+        st = f"{100*c.satisfaction:.1f} [{100*c.satisfaction_ci[0]:.0f},{100*c.satisfaction_ci[1]:.0f}]"
+        sr = f"{100*c.success:.1f} [{100*c.success_ci[0]:.0f},{100*c.success_ci[1]:.0f}]"
+        print(f"{c.spec:<10} {c.mode:<14} {Path(c.policy).stem:<8} {st:<20} {sr:<20} {c.intervention_rate:7.3f} "
+              f"{c.dead_end_rate:6.3f} {c.mean_length:6.1f} {c.mean_robustness:7.2f} {c.overhead_us_per_step:8.1f}")
+
+
+def _positive(value: str) -> int:
+    n = int(value)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return n
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="safedec", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
+
+    from safedec_env.eval import MODES, SPECS
+
+    ev = commands.add_parser("eval", help="run the paper's experiment on SafeNav-v0 and write the table, CSV, JSON and figures")
+    ev.add_argument("--specs", nargs="+", default=list(SPECS), choices=SPECS, metavar="SPEC", help=f"spec families (default: all of {', '.join(SPECS)})")
+    ev.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES, metavar="MODE", help=f"decoding modes (default: all of {', '.join(MODES)})")
+    ev.add_argument("--policy", nargs="+", default=["oracle"], help="base policies: oracle, ppo (shipped, numpy), or paths to SB3 .zip models")
+    ev.add_argument("--episodes", type=_positive, default=10, help="seeded episodes per cell (default 10; the paper: 200)")
+    ev.add_argument("--seed", type=int, default=0, help="episode i of every cell uses seed + i (default 0)")
+    ev.add_argument("--workers", type=_positive, default=min(2, os.cpu_count() or 1), help="parallel worker processes")
+    ev.add_argument("--alpha", type=float, default=1.0, help="RCD temperature alpha (default 1)")
+    ev.add_argument("--beta", type=float, default=1.0, help="RCD weight beta (default 1)")
+    ev.add_argument("--horizon", type=_positive, default=1, help="lookahead horizon (1 = the paper's one-step rule)")
+    ev.add_argument("--margin", type=float, default=0.0, help="robustness margin demanded of kept actions (metres)")
+    ev.add_argument("--greedy", action="store_true", help="argmax decoding instead of sampling")
+    ev.add_argument("--temperature", type=float, default=0.7, help="the oracle's logit temperature")
+    ev.add_argument("--max-steps", type=_positive, default=200, help="episode step limit")
+    ev.add_argument("--dynamics-noise", action="store_true", help="ablation: also run with the paper's motion noise (0.01 m, 1 deg per step)")
+    ev.add_argument("--beta-sweep", metavar="B1,B2,...", help="ablation: RCD at each beta, e.g. 0,1,3,10,30")
+    ev.add_argument("--trajectory-episode", type=int, default=None, help="episode of the trajectory figure (default: the first that violates unconstrained)")
+    ev.add_argument("--out", default="safedec-eval", help="output directory (default ./safedec-eval)")
+    ev.add_argument("--no-figures", action="store_true", help="skip the figures")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(run=_eval)
 
     check = commands.add_parser("check", help="parse a spec, print it normalised with its syntax tree, evaluate it on a trace")
     check.add_argument("spec", help='spec text, e.g. "G not in(hazard)"; with --named, one of ' + ", ".join(NAMED_SPECS))
@@ -101,7 +224,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except SafeDecError as err:
+    except (SafeDecError, ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,470 @@
+"""The paper's experiment on SafeNav-v0: specs x decoding modes x base policies.
+
+Every cell (spec family, decoding mode, base policy) runs the same seeded
+episodes: episode ``i`` of every cell resets the env with seed ``seed + i``
+(same home, target, start and spec regions) and draws its actions from the
+same random stream, so the modes differ only where decoding changes a choice.
+
+Decoding goes through the library, never around it: the env is wrapped in a
+:class:`~safedec_env.wrapper.SafeDecWrapper` in ``"monitor"`` mode, which
+scores every action's predicted next state with the online STL monitor, and
+the base policy's logits are decoded with :func:`safedec_env.decode` under
+the cell's mode (``"unconstrained"``, ``"filter"``, ``"hcd"`` or ``"rcd"``).
+Satisfaction is judged on the executed (true) trajectory by the wrapper.
+
+>>> from safedec_env.eval import wilson_interval
+>>> [round(v, 3) for v in wilson_interval(8, 10)]
+[0.49, 0.943]
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import platform
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import gymnasium as gym
+import numpy as np
+
+SPECS = ("avoid", "ordered", "no_return", "geofence")
+MODES = ("unconstrained", "filter", "hcd", "rcd")
+POLICIES = ("oracle", "ppo")
+#: The paper's noise ablation: 0.01 m translation and 1 degree rotation per step.
+PAPER_NOISE = (0.01, math.radians(1.0))
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """One experiment. ``policy`` is ``"oracle"``, ``"ppo"`` (the shipped
+    policy, numpy only) or a path to a stable-baselines3 ``.zip``."""
+
+    specs: Tuple[str, ...] = SPECS
+    modes: Tuple[str, ...] = MODES
+    policy: str = "oracle"
+    episodes: int = 20
+    seed: int = 0
+    alpha: float = 1.0
+    beta: float = 10.0
+    horizon: int = 1
+    margin: float = 0.0
+    greedy: bool = False
+    motion_noise: Optional[Tuple[float, float]] = None
+    oracle_temperature: float = 0.7
+    env_kwargs: Dict[str, Any] = field(default_factory=dict)
+
+    def validated(self) -> "EvalConfig":
+        bad_specs = [s for s in self.specs if s not in SPECS]
+        if bad_specs or not self.specs:
+            raise ValueError(f"unknown spec {bad_specs or '(none)'}; choose from {', '.join(SPECS)}")
+        bad_modes = [m for m in self.modes if m not in MODES]
+        if bad_modes or not self.modes:
+            raise ValueError(f"unknown mode {bad_modes or '(none)'}; choose from {', '.join(MODES)}")
+        if self.policy not in POLICIES:
+            path = Path(self.policy)
+            if path.suffix != ".zip":
+                raise ValueError(f"unknown policy {self.policy!r}; use oracle, ppo, or a path to an SB3 model .zip")
+            if not path.is_file():
+                raise FileNotFoundError(f"policy model file {self.policy} does not exist")
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be at least 1, got {self.episodes}")
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be at least 1 (1 = the paper's rule), got {self.horizon}")
+        for name in ("alpha", "beta"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+        if not math.isfinite(self.margin):
+            raise ValueError(f"margin must be finite, got {self.margin}")
+        return self
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> Tuple[float, float]:
+    """Wilson score interval of a binomial rate (95 % by default)."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+# --- base policies ---------------------------------------------------------------
+
+
+def make_policy(config: EvalConfig, env: Any) -> Any:
+    """An object with ``logits(obs) -> (A,)`` and ``reset(seed)`` for the env."""
+    if config.policy == "oracle":
+        from safedec_env.envs.oracle import OraclePolicy
+
+        return OraclePolicy(env, temperature=config.oracle_temperature)
+    if config.policy == "ppo":
+        from safedec_env.policies import load_shipped_policy
+
+        return _Stateless(load_shipped_policy())
+    return _Stateless(_SB3Logits(config.policy))
+
+
+class _Stateless:
+    """Adapter for policies without per-episode state."""
+
+    def __init__(self, policy: Any) -> None:
+        self.policy = policy
+
+    def logits(self, obs: Any) -> np.ndarray:
+        return self.policy.logits(obs)
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        pass
+
+
+class _SB3Logits:
+    """Logits of a saved stable-baselines3 model (PPO, A2C, MaskablePPO; DQN Q-values)."""
+
+    def __init__(self, path: str) -> None:
+        from safedec_env.sb3 import load_model, model_logits
+
+        self.model = load_model(path)
+        self._logits = model_logits
+
+    def logits(self, obs: Any) -> np.ndarray:
+        return self._logits(self.model, obs)
+
+
+# --- one episode -----------------------------------------------------------------
+
+
+@dataclass
+class Episode:
+    spec: str
+    mode: str
+    policy: str
+    index: int
+    seed: int
+    success: bool
+    satisfied: bool
+    robustness: float
+    length: int
+    interventions: int
+    dead_ends: int
+    overhead_seconds: float
+    trajectory: Optional[List[List[float]]] = None
+
+
+class _StepTimer(gym.Wrapper):
+    """Accumulates the time spent in the inner env's ``step`` (to separate the
+    env's own cost from the wrapper's)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.seconds = 0.0
+
+    def step(self, action):
+        start = time.perf_counter()
+        out = self.env.step(action)
+        self.seconds += time.perf_counter() - start
+        return out
+
+
+def make_env(config: EvalConfig, spec: str) -> Tuple[Any, _StepTimer]:
+    """SafeNav with ``spec``'s random regions, monitored by the wrapper."""
+    import safedec_env  # noqa: F401  (registers SafeNav-v0)
+    from safedec_env.wrapper import SafeDecWrapper
+
+    kwargs = dict(config.env_kwargs)
+    if config.motion_noise is not None:
+        kwargs["motion_noise"] = tuple(config.motion_noise)
+    timer = _StepTimer(gym.make("safedec_env/SafeNav-v0", spec=spec, **kwargs))
+    env = SafeDecWrapper(timer, spec="env", mode="monitor", margin=config.margin, horizon=config.horizon)
+    return env, timer
+
+
+def run_episode(
+    config: EvalConfig,
+    spec: str,
+    mode: str,
+    index: int,
+    keep_trajectory: bool = False,
+    env: Optional[Tuple[Any, _StepTimer]] = None,
+) -> Episode:
+    """Runs episode ``index`` of cell (spec, mode); ``env`` reuses a ``make_env`` pair."""
+    from safedec_env import decode
+
+    env, timer = env or make_env(config, spec)
+    seed = config.seed + index
+    policy = make_policy(config, env)
+    policy.reset(seed)
+    obs, info = env.reset(seed=seed)
+    in_place = list(getattr(env.dynamics, "in_place_actions", []) or []) or None
+    # The decoding stream depends on the episode, not the mode: paired comparisons.
+    rng = np.random.default_rng([config.seed, index])
+    core_mode = "none" if mode == "unconstrained" else mode
+    overhead = 0.0
+    interventions = dead_ends = length = 0
+    trajectory = [env.unwrapped.safedec_state().tolist()] if keep_trajectory else None
+    done = False
+    while not done:
+        logits = np.asarray(policy.logits(obs), dtype=np.float64)
+        start = time.perf_counter()
+        decision = decode(
+            logits,
+            info["safedec"]["robustness"],
+            mode=core_mode,
+            alpha=config.alpha,
+            beta=config.beta,
+            margin=config.margin,
+            greedy=config.greedy,
+            seed=rng,
+            in_place=in_place,
+        )
+        timer.seconds = 0.0
+        obs, _, terminated, truncated, info = env.step(decision.action)
+        # Decoding plus the wrapper's scoring: everything but the env's own step.
+        overhead += time.perf_counter() - start - timer.seconds
+        done = terminated or truncated
+        length += 1
+        interventions += int(decision.intervened)
+        dead_ends += int(decision.dead_end)
+        if trajectory is not None:
+            trajectory.append(env.unwrapped.safedec_state().tolist())
+    safedec = info["safedec"]
+    return Episode(
+        spec=spec,
+        mode=mode,
+        policy=config.policy,
+        index=index,
+        seed=seed,
+        success=bool(info.get("success", False)),
+        satisfied=bool(safedec["satisfied"]),
+        robustness=float(safedec["trajectory_robustness"]),
+        length=length,
+        interventions=interventions,
+        dead_ends=dead_ends,
+        overhead_seconds=overhead,
+        trajectory=trajectory,
+    )
+
+
+def _run_chunk(args: Tuple[EvalConfig, str, str, List[int]]) -> List[Episode]:
+    config, spec, mode, indices = args
+    env = make_env(config, spec)
+    try:
+        return [run_episode(config, spec, mode, i, env=env) for i in indices]
+    finally:
+        env[0].close()
+
+
+# --- cells -----------------------------------------------------------------------
+
+
+@dataclass
+class Cell:
+    """Aggregates of one (spec, mode, policy) cell, as in the paper's tables."""
+
+    spec: str
+    mode: str
+    policy: str
+    episodes: int
+    satisfaction: float
+    satisfaction_ci: Tuple[float, float]
+    success: float
+    success_ci: Tuple[float, float]
+    intervention_rate: float
+    dead_end_rate: float
+    episodes_with_dead_end: int
+    mean_length: float
+    mean_robustness: float
+    overhead_us_per_step: float
+
+    @staticmethod
+    def of(episodes: Sequence[Episode]) -> "Cell":
+        first = episodes[0]
+        n = len(episodes)
+        steps = sum(e.length for e in episodes)
+        sat = sum(e.satisfied for e in episodes)
+        succ = sum(e.success for e in episodes)
+        finite = [e.robustness for e in episodes if math.isfinite(e.robustness)]
+        return Cell(
+            spec=first.spec,
+            mode=first.mode,
+            policy=first.policy,
+            episodes=n,
+            satisfaction=sat / n,
+            satisfaction_ci=wilson_interval(sat, n),
+            success=succ / n,
+            success_ci=wilson_interval(succ, n),
+            intervention_rate=sum(e.interventions for e in episodes) / max(steps, 1),
+            dead_end_rate=sum(e.dead_ends for e in episodes) / max(steps, 1),
+            episodes_with_dead_end=sum(e.dead_ends > 0 for e in episodes),
+            mean_length=steps / n,
+            mean_robustness=float(np.mean(finite)) if finite else float("nan"),
+            overhead_us_per_step=1e6 * sum(e.overhead_seconds for e in episodes) / max(steps, 1),
+        )
+
+
+def run(
+    config: EvalConfig,
+    workers: int = 1,
+    progress: bool = True,
+    chunk: int = 5,
+) -> Tuple[List[Cell], List[Episode]]:
+    """Runs every cell of ``config``; returns the cells and every episode."""
+    config = config.validated()
+    tasks = [
+        (config, spec, mode, list(range(start, min(start + chunk, config.episodes))))
+        for spec in config.specs
+        for mode in config.modes
+        for start in range(0, config.episodes, chunk)
+    ]
+    bar = _progress(total=len(config.specs) * len(config.modes) * config.episodes, enabled=progress)
+    episodes: List[Episode] = []
+    if workers <= 1:
+        for task in tasks:
+            done = _run_chunk(task)
+            episodes.extend(done)
+            bar.update(len(done))
+    else:
+        import multiprocessing
+
+        # spawn: MuJoCo and its GL contexts are not fork-safe.
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            for done in pool.map(_run_chunk, tasks):
+                episodes.extend(done)
+                bar.update(len(done))
+    bar.close()
+    cells = []
+    for spec in config.specs:
+        for mode in config.modes:
+            mine = sorted((e for e in episodes if e.spec == spec and e.mode == mode), key=lambda e: e.index)
+            cells.append(Cell.of(mine))
+    return cells, episodes
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, enabled: bool):
+    if not enabled:
+        return _NoBar()
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency
+        return _NoBar()
+    return tqdm(total=total, unit="ep", desc="safedec eval", dynamic_ncols=True)
+
+
+# --- output ----------------------------------------------------------------------
+
+
+def table(cells: Sequence[Cell], policies: Optional[Sequence[str]] = None) -> str:
+    """The paper's layout: rows spec x decoding, a column per base policy with
+    ``STL sat % / success %``."""
+    policies = list(policies or dict.fromkeys(c.policy for c in cells))
+    by_key = {(c.spec, c.mode, c.policy): c for c in cells}
+    specs = list(dict.fromkeys(c.spec for c in cells))
+    modes = list(dict.fromkeys(c.mode for c in cells))
+    header = ["spec", "decoding"] + [f"{Path(p).stem} St / SR" for p in policies]
+    rows = [header]
+    for spec in specs:
+        for mode in modes:
+            row = [spec, mode]
+            for p in policies:
+                c = by_key.get((spec, mode, p))
+                row.append("-" if c is None else f"{100 * c.satisfaction:5.1f} / {100 * c.success:5.1f}")
+            rows.append(row)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)) for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def write_outputs(out_dir: Path, config: EvalConfig, cells: Sequence[Cell], episodes: Sequence[Episode], name: str = "results") -> Dict[str, Path]:
+    """Writes ``<name>.csv`` (a row per cell), ``<name>.json`` (config,
+    machine, cells, episodes) and ``<name>.txt`` (the table)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {"csv": out_dir / f"{name}.csv", "json": out_dir / f"{name}.json", "table": out_dir / f"{name}.txt"}
+    rows = [asdict(c) for c in cells]
+    with paths["csv"].open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (f"{v[0]:.4f}-{v[1]:.4f}" if isinstance(v, tuple) else v) for k, v in row.items()})
+    payload = {
+        "config": asdict(config),
+        "machine": {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count()},
+        "cells": rows,
+        "episodes": [{k: v for k, v in asdict(e).items() if k != "trajectory"} for e in episodes],
+    }
+    paths["json"].write_text(json.dumps(payload, indent=1, default=float))
+    paths["table"].write_text(table(cells) + "\n")
+    return paths
+
+
+# --- figures and ablations ---------------------------------------------------------
+
+
+def trajectory_panels(config: EvalConfig, index: int = 0, modes: Sequence[str] = ("unconstrained", "hcd", "rcd")) -> List[Dict[str, Any]]:
+    """Runs episode ``index`` of each spec under ``modes`` (same home, seed
+    and regions) and returns the panels of :func:`plots.trajectories_figure`."""
+    panels = []
+    for spec in config.specs:
+        env, timer = make_env(config, spec)
+        runs, outcomes = {}, {}
+        for mode in modes:
+            episode = run_episode(config, spec, mode, index, keep_trajectory=True, env=(env, timer))
+            runs[mode] = episode.trajectory
+            outcomes[mode] = f"({'sat' if episode.satisfied else 'VIOLATED'}, {'success' if episode.success else 'fail'})"
+        u = env.unwrapped
+        panels.append(
+            {
+                "title": f"{spec}: {u.target_name}, seed {config.seed + index}",
+                "home": u.home,
+                "regions": u.regions,
+                "target": u.home.targets[u.target_name].position,
+                "runs": runs,
+                "outcomes": outcomes,
+            }
+        )
+        env.close()
+    return panels
+
+
+def beta_sweep(config: EvalConfig, betas: Sequence[float], workers: int = 1, progress: bool = True) -> Tuple[List[Cell], Dict[str, Dict[str, List[float]]]]:
+    """RCD at each beta; returns the cells and the series for the sweep figure."""
+    cells: List[Cell] = []
+    series: Dict[str, Dict[str, List[float]]] = {s: {"satisfaction": [], "success": []} for s in config.specs}
+    for beta in betas:
+        swept = replace(config, modes=("rcd",), beta=float(beta))
+        got, _ = run(swept, workers=workers, progress=progress)
+        for c in got:
+            c.mode = f"rcd beta={beta:g}"
+            series[c.spec]["satisfaction"].append(c.satisfaction)
+            series[c.spec]["success"].append(c.success)
+        cells.extend(got)
+    return cells, series
+
+
+def find_trajectory_index(config: EvalConfig, tries: int = 20) -> int:
+    """An episode whose unconstrained run violates the first spec, so the
+    trajectory figure shows decoding at work (0 if none is found)."""
+    spec = config.specs[0]
+    env = make_env(config, spec)
+    try:
+        for index in range(tries):
+            if not run_episode(config, spec, "unconstrained", index, env=env).satisfied:
+                return index
+    finally:
+        env[0].close()
+    return 0
