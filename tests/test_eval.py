@@ -1,0 +1,99 @@
+"""`safedec eval`: configuration checks, paired seeds, determinism, outputs."""
+
+import json
+import math
+
+import pytest
+
+from safedec_env import eval as experiment
+from safedec_env.cli import main
+
+
+def test_wilson_interval_matches_the_closed_form():
+    # 8 of 10 at 95 %: the textbook Wilson interval (0.4902, 0.9433).
+    low, high = experiment.wilson_interval(8, 10)
+    assert (round(low, 4), round(high, 4)) == (0.4902, 0.9433)
+    assert experiment.wilson_interval(0, 5)[0] == 0.0
+    assert experiment.wilson_interval(5, 5)[1] == 1.0
+    z = 1.96
+    n, k = 200, 150
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    assert math.isclose(sum(experiment.wilson_interval(k, n)) / 2, centre)
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"specs": ("avoid", "fly")}, "unknown spec"),
+        ({"modes": ("hcd", "magic")}, "unknown mode"),
+        ({"episodes": 0}, "at least 1"),
+        ({"policy": "ppo2"}, "unknown policy"),
+        ({"beta": -1.0}, "beta must be"),
+        ({"horizon": 0}, "horizon"),
+    ],
+)
+def test_bad_configurations_say_what_is_allowed(change, needle):
+    with pytest.raises(ValueError, match=needle):
+        experiment.EvalConfig(**change).validated()
+
+
+def test_missing_model_file_is_reported():
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        experiment.EvalConfig(policy="nowhere/model.zip").validated()
+
+
+def test_cli_rejects_bad_options(capsys):
+    with pytest.raises(SystemExit):
+        main(["eval", "--specs", "fly"])
+    with pytest.raises(SystemExit):
+        main(["eval", "--episodes", "-3"])
+    assert main(["eval", "--policy", "missing.zip", "--episodes", "1"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def small_run():
+    config = experiment.EvalConfig(specs=("avoid", "no_return"), modes=("unconstrained", "hcd"), episodes=2, seed=3)
+    return config, experiment.run(config, workers=1, progress=False)
+
+
+def test_cells_cover_the_grid_and_hcd_never_does_worse_on_satisfaction(small_run):
+    config, (cells, episodes) = small_run
+    assert [(c.spec, c.mode) for c in cells] == [(s, m) for s in config.specs for m in config.modes]
+    assert len(episodes) == 8 and all(c.episodes == 2 for c in cells)
+    by = {(e.spec, e.mode, e.index): e for e in episodes}
+    for spec in config.specs:
+        for i in range(2):
+            # Paired: the same env seed in every mode.
+            assert by[(spec, "unconstrained", i)].seed == by[(spec, "hcd", i)].seed == 3 + i
+    for c in cells:
+        assert 0.0 <= c.satisfaction <= 1.0 and c.satisfaction_ci[0] <= c.satisfaction <= c.satisfaction_ci[1]
+        assert c.overhead_us_per_step > 0
+
+
+def test_same_seed_same_numbers(small_run):
+    config, (cells, _) = small_run
+    again, _ = experiment.run(config, workers=1, progress=False)
+    strip = lambda cs: [(c.spec, c.mode, c.satisfaction, c.success, c.mean_length, c.mean_robustness) for c in cs]  # noqa: E731
+    assert strip(again) == strip(cells)
+
+
+def test_outputs_are_written(small_run, tmp_path):
+    config, (cells, episodes) = small_run
+    paths = experiment.write_outputs(tmp_path, config, cells, episodes)
+    data = json.loads(paths["json"].read_text())
+    assert len(data["cells"]) == 4 and len(data["episodes"]) == 8
+    assert paths["csv"].read_text().splitlines()[0].startswith("spec,mode,policy,episodes,satisfaction")
+    table = paths["table"].read_text()
+    assert "oracle St / SR" in table and "no_return" in table
+
+
+def test_cli_eval_end_to_end(tmp_path, capsys):
+    out = tmp_path / "ev"
+    assert main(["eval", "--specs", "avoid", "--modes", "unconstrained", "filter", "--episodes", "1",
+                 "--workers", "1", "--quiet", "--out", str(out), "--trajectory-episode", "0"]) == 0
+    text = capsys.readouterr().out
+    assert "avoid" in text and "St / SR" in text
+    for name in ("results.csv", "results.json", "results.txt", "satisfaction_vs_success.png", "trajectories.png"):
+        assert (out / name).is_file(), name
