@@ -217,12 +217,20 @@ def gen_expr(rng: random.Random, depth: int):
     return ("bin", op, gen_expr(rng, depth - 1), gen_expr(rng, depth - 1))
 
 
+# Circle regions: `in(c)` = r - |(x, y) - center| (signed distance, positive inside) is
+# expressible in rtamt as `r > sqrt(...)`; boxes and polygons are not (no min/max terms).
+CIRCLES = {"c0": ((0.5, -0.5), 1.2), "c1": ((-1.0, 1.5), 0.7)}
+REGIONS = {k: {"type": "circle", "center": list(c), "radius": r} for k, (c, r) in CIRCLES.items()}
+
+
 def gen_atom(rng: random.Random):
     r = rng.random()
     if r < 0.04:
         return ("true",)
     if r < 0.08:
         return ("false",)
+    if r < 0.16:
+        return ("in", rng.choice(sorted(CIRCLES)))
     op = rng.choice(CMP_OPS)
     lhs = gen_expr(rng, 2)
     rhs = ("const", _const(rng)) if rng.random() < 0.6 else gen_expr(rng, 1)
@@ -264,7 +272,7 @@ def gen_formula(rng: random.Random, depth: int):
 
 def formula_depth(f) -> int:
     tag = f[0]
-    if tag in ("true", "false", "cmp"):
+    if tag in ("true", "false", "cmp", "in"):
         return 0
     kids = [k for k in f[1:] if isinstance(k, tuple) and k and isinstance(k[0], str)]
     return 1 + max(formula_depth(k) for k in kids)
@@ -319,6 +327,8 @@ def formula_ours(f, style: random.Random) -> str:
         return "false"
     if tag == "cmp":
         return f"{expr_ours(f[2])} {f[1]} {expr_ours(f[3])}"
+    if tag == "in":
+        return f"in({f[1]})"
     if tag in ("not", "next", "prev"):
         return f"{word(tag)} ({formula_ours(f[1], style)})"
     if tag in BOOL_BIN:
@@ -366,6 +376,12 @@ def _shifted_unbounded(tag, lo, p, q=None) -> str:
     raise ValueError(tag)
 
 
+def _rt_in(name: str) -> str:
+    (cx, cy), rad = CIRCLES[name]
+    dx, dy = f"((x) - ({_num(cx)}))", f"((y) - ({_num(cy)}))"
+    return f"(({_num(rad)}) > (sqrt((({dx}) * ({dx})) + (({dy}) * ({dy})))))"
+
+
 def formula_rtamt(f, shift: bool = False) -> str:
     """rtamt 0.4.10 syntax with the work-arounds of KNOWN_DIFFERENCES, fully parenthesised.
     shift=True writes `[a,inf)` (a > 0) with next/prev shifts instead of `[a,RT_INF]`, which
@@ -378,6 +394,8 @@ def formula_rtamt(f, shift: bool = False) -> str:
         return "(1e999 < 0)"
     if tag == "cmp":
         return f"(({expr_rtamt(f[2])}) {f[1]} ({expr_rtamt(f[3])}))"
+    if tag == "in":
+        return _rt_in(f[1])
     if tag in ("not", "next", "prev"):
         return f"({RT_WORDS[tag]} ({r(f[1])}))"
     if tag in BOOL_BIN:
@@ -425,6 +443,8 @@ def _min_print(f, style, rt: bool):
         return (formula_rtamt(f) if rt else tag), ATOM_LEVEL
     if tag == "cmp":
         return f"{ex(f[2])} {f[1]} {ex(f[3])}", ATOM_LEVEL - 1
+    if tag == "in":
+        return (_rt_in(f[1]) if rt else f"in({f[1]})"), ATOM_LEVEL
 
     def operand(g, need):
         text, level = _min_print(g, style, rt)
@@ -566,6 +586,9 @@ def _design_reference(f, w, t, memo):
     if tag == "cmp":
         a, b = _expr_ref(f[2], w, t), _expr_ref(f[3], w, t)
         return a - b if f[1] in (">", ">=") else b - a
+    if tag == "in":
+        (cx, cy), rad = CIRCLES[f[1]]
+        return rad - math.sqrt((w[t, 0] - cx) ** 2 + (w[t, 1] - cy) ** 2)
     if tag == "not":
         return -rho(f[1], t)
     if tag == "and":
@@ -716,7 +739,7 @@ def test_generator_depth_and_coverage():
                     walk(k)
 
         walk(case.formula)
-    expected = {"true", "false", "cmp", "not", "next", "prev", *BOOL_BIN}
+    expected = {"true", "false", "cmp", "in", "not", "next", "prev", *BOOL_BIN}
     expected |= {(op, unb) for op in UNARY_T + BINARY_T for unb in (False, True)}
     assert expected <= seen, f"operators never generated: {expected - seen}"
 
@@ -759,12 +782,12 @@ def sd():
 
 
 def _our_spec(sd, text):
-    return sd.Spec(text, variables=VARS)
+    return sd.Spec(text, regions=REGIONS, variables=VARS)
 
 
 def _subformulas(f):
     """Immediate formula children of f (not expressions, not intervals)."""
-    if f[0] in ("true", "false", "cmp"):
+    if f[0] in ("true", "false", "cmp", "in"):
         return []
     return [k for k in f[1:] if isinstance(k, tuple) and k and isinstance(k[0], str)]
 
