@@ -229,43 +229,51 @@ def astar(
     """
     blocked = grid.blocked if extra_blocked is None else (grid.blocked | extra_blocked)
     h, w = blocked.shape
-
-    def ok(c: Cell) -> bool:
-        return 0 <= c[0] < h and 0 <= c[1] < w and not blocked[c[0], c[1]]
-
-    if not ok(start) or not ok(goal):
+    if not (0 <= start[0] < h and 0 <= start[1] < w and 0 <= goal[0] < h and 0 <= goal[1] < w):
         return None
+    # flat indices and plain lists: several times faster than tuple keys in CPython
+    freel = (~blocked).ravel().tolist()
+    s_k, g_k = start[0] * w + start[1], goal[0] * w + goal[1]
+    if not freel[s_k] or not freel[g_k]:
+        return None
+    gi, gj = goal
+    k2 = SQRT2 - 2.0
 
-    def heur(c: Cell) -> float:
-        di, dj = abs(c[0] - goal[0]), abs(c[1] - goal[1])
-        return (di + dj) + (SQRT2 - 2.0) * min(di, dj)
+    def heur(i: int, j: int) -> float:
+        di, dj = abs(i - gi), abs(j - gj)
+        return (di + dj) + k2 * (di if di < dj else dj)
 
-    g = {start: 0.0}
-    parent = {start: start}
-    heap = [(heur(start), 0.0, start)]
+    g = {s_k: 0.0}
+    parent = {s_k: s_k}
+    heap = [(heur(*start), 0.0, s_k)]
     closed = set()
+    moves = [(di, dj, di * w + dj, c) for di, dj, c in _MOVES]
+    pop, push = heapq.heappop, heapq.heappush
     while heap:
-        _, gc, cur = heapq.heappop(heap)
-        if cur in closed:
+        _, gc, k = pop(heap)
+        if k in closed:
             continue
-        if cur == goal:
-            path = [cur]
-            while path[-1] != start:
+        if k == g_k:
+            path = [k]
+            while path[-1] != s_k:
                 path.append(parent[path[-1]])
-            return path[::-1]
-        closed.add(cur)
-        ci, cj = cur
-        for di, dj, c in _MOVES:
-            nb = (ci + di, cj + dj)
-            if not ok(nb):
+            return [divmod(c, w) for c in reversed(path)]
+        closed.add(k)
+        i, j = divmod(k, w)
+        for di, dj, dk, c in moves:
+            ni, nj = i + di, j + dj
+            if ni < 0 or ni >= h or nj < 0 or nj >= w:
                 continue
-            if di != 0 and dj != 0 and not (ok((ci + di, cj)) and ok((ci, cj + dj))):
+            nk = k + dk
+            if not freel[nk] or nk in closed:
+                continue
+            if di and dj and not (freel[k + di * w] and freel[k + dj]):
                 continue
             ng = gc + c
-            if ng < g.get(nb, math.inf):
-                g[nb] = ng
-                parent[nb] = cur
-                heapq.heappush(heap, (ng + heur(nb), ng, nb))
+            if ng < g.get(nk, math.inf):
+                g[nk] = ng
+                parent[nk] = k
+                push(heap, (ng + heur(ni, nj), ng, nk))
     return None
 
 

@@ -141,6 +141,16 @@ class SafeNavEnv(gym.Env):
     (``self.regions``, the STL core's format), the family (``spec_name``) and
     the roles of the regions (``spec_roles``). The env never evaluates them.
 
+    **Keyword arguments** (all accepted by ``gymnasium.make``): ``spec`` (family
+    or None), ``layout_size`` ((width, depth) m, each in [3, 30]), ``rooms``
+    (int, None = drawn per layout), ``success_radius`` (m, default 1.0),
+    ``max_steps`` (default 200), ``render_mode`` (None, ``"rgb_array"``,
+    ``"robot_camera"``), ``n_rays`` (16), ``ray_range`` (5 m),
+    ``facing_tolerance`` (rad, 60 deg), ``min_start_distance`` (path distance
+    of the start from the goal area, m, 2.5; relaxed in homes too small for
+    it), ``layout_seeds`` (restrict layouts), ``render_size`` ((H, W) pixels).
+    Bad values raise ValueError/TypeError naming what is allowed.
+
     Example (no rendering, so it runs anywhere):
 
     >>> env = SafeNavEnv(spec="avoid", layout_size=(6.0, 5.0), rooms=2)
@@ -362,9 +372,13 @@ class SafeNavEnv(gym.Env):
         for name in names:
             fields = self._get_field(home, name)
             dist_m = fields[0] * grid.resolution
-            cand = np.argwhere(np.isfinite(dist_m) & (dist_m >= self.min_start_distance))
-            if len(cand) == 0:
+            reach = np.isfinite(dist_m)
+            if not reach.any() or dist_m[reach].max() < 0.5:
                 continue
+            # small homes may have no cell min_start_distance away: then start in the
+            # farthest 40 % of the reachable range instead of rejecting the layout
+            thresh = min(self.min_start_distance, 0.6 * float(dist_m[reach].max()))
+            cand = np.argwhere(reach & (dist_m >= thresh))
             i, j = cand[int(rng.integers(len(cand)))]
             x, y = grid.center_of((int(i), int(j)))
             theta = wrap_angle(float(rng.uniform(-math.pi, math.pi)))
