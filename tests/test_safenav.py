@@ -330,3 +330,17 @@ def test_reward_tracks_progress_along_the_path():
     assert info["success"]
     # progress terms telescope: total = d0 - d_end + 10 - 0.01 * steps (no collisions)
     assert total == pytest.approx(d0 - info["distance_to_target"] + 10.0 - 0.01 * info["steps"], abs=0.2)
+
+
+def test_snapshot_restores_into_another_env_instance():
+    a = SafeNavEnv(spec="no_return", **SMALL)
+    a.reset(seed=31)
+    a.step(0)
+    snap = pickle.loads(pickle.dumps(a.safedec_snapshot()))
+    b = SafeNavEnv(spec="no_return", **SMALL)
+    b.reset(seed=32)  # a different episode: restore must rebuild the scene
+    b.safedec_restore(snap)
+    assert b.regions == a.regions and b.layout_seed == a.layout_seed
+    for act in (0, 2, 0):
+        ra, rb = a.step(act), b.step(act)
+        assert np.array_equal(ra[0], rb[0]) and ra[1:] == rb[1:]

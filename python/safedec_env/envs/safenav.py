@@ -638,6 +638,8 @@ class SafeNavEnv(gym.Env):
                 and snapshot["episode"] == self._episode
                 and snapshot["layout_seed"] == self.layout_seed
                 and snapshot["target"] == self.target_name
+                and tuple(snapshot["start_pose"]) == tuple(self.start_pose)
+                and snapshot["regions"] == self.regions
             )
             if not same:
                 self.home = self._get_home(snapshot["layout_seed"])
