@@ -316,7 +316,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             r = _core.lookahead(self.dynamics, state, self.horizon, monitor.peek_sequences, self.margin)
         mask = r >= self.margin
-        dead_end = not mask.any()
+        dead_end = np.count_nonzero(mask) == 0
         if dead_end:
             # the core's HCD dead-end rule: keep the most robust actions
             mask = np.isfinite(_core.hcd(self._zeros, r, self.margin))
