@@ -277,6 +277,12 @@ def test_deterministic_under_seeds_and_pickles():
     b = env.step(0)[4]["safedec"]
     np.testing.assert_array_equal(a["robustness"], b["robustness"])
     assert a["prefix_robustness"] == b["prefix_robustness"]
+    # exact lookahead by simulation pickles too (the simulator is the pickled env)
+    env = SafeDecWrapper(PointNavEnv(), mode="filter", dynamics="simulate", horizon=2)
+    env.reset(seed=0)
+    clone = pickle.loads(pickle.dumps(env))
+    assert clone.dynamics.env is clone.unwrapped
+    np.testing.assert_array_equal(clone.step(0)[4]["safedec"]["robustness"], env.step(0)[4]["safedec"]["robustness"])
 
 
 @pytest.mark.parametrize("vector_cls", [gym.vector.SyncVectorEnv, gym.vector.AsyncVectorEnv])

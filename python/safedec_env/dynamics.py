@@ -241,11 +241,12 @@ class SimulationLookahead:
                 "or pass snapshot=, restore= and state= functions"
             )
         self.env = u
-        self._snapshot = snapshot if snapshot is not None else (lambda e: e.safedec_snapshot())
-        self._restore = restore if restore is not None else (lambda e, s: e.safedec_restore(s))
-        self._state = state if state is not None else (lambda e: e.safedec_state())
+        # module-level defaults (not lambdas) so the object pickles
+        self._snapshot = snapshot if snapshot is not None else _protocol_snapshot
+        self._restore = restore if restore is not None else _protocol_restore
+        self._state = state if state is not None else _protocol_state
         self._set_state = set_state
-        self._step_fn = step if step is not None else (lambda e, a: e.step(a))
+        self._step_fn = step if step is not None else _plain_step
         space = getattr(u, "action_space", None)
         if n_actions is None:
             if space is None or not hasattr(space, "n"):
@@ -345,6 +346,22 @@ class SimulationLookahead:
 
     def __repr__(self) -> str:
         return f"SimulationLookahead({type(self.env).__name__}, n_actions={self.n_actions})"
+
+
+def _protocol_snapshot(env: Any) -> Any:
+    return env.safedec_snapshot()
+
+
+def _protocol_restore(env: Any, snap: Any) -> None:
+    env.safedec_restore(snap)
+
+
+def _protocol_state(env: Any) -> Any:
+    return env.safedec_state()
+
+
+def _plain_step(env: Any, action: Any) -> Any:
+    return env.step(action)
 
 
 class _Pending:
