@@ -320,7 +320,7 @@ class SafeDecAgent:
         out = _core.decode_batch(
             z,
             r,
-            mode=self.mode,
+            mode=self.mode,  # type: ignore[arg-type]
             alpha=self.alpha,
             beta=self.beta,
             margin=self.margin,

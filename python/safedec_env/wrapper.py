@@ -62,7 +62,7 @@ __all__ = ["SafeDecWrapper", "MODES"]
 MODES = ("monitor", "filter", "hcd", "rcd")
 
 
-def _safedec_state(env: gym.Env) -> np.ndarray:
+def _safedec_state(env: Any) -> np.ndarray:
     return env.unwrapped.safedec_state()
 
 
@@ -233,7 +233,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._variables = tuple(variables) if variables is not None else None
         self._spec_key: Any = None
         self.stl_spec: Optional[Spec] = None
-        self.monitor: Optional[_core.Monitor] = None
+        self.monitor: Any = None  # the sd.Monitor of the current episode
         if self._spec_source in ("fixed", "text"):
             self._set_spec(self._build_spec(), key=None)
 
@@ -264,7 +264,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     # ------------------------------------------------------------------ spec
     def _build_spec(self) -> Spec:
-        u = self.env.unwrapped
+        u: Any = self.env.unwrapped
         if self._spec_source == "fixed":
             return self._spec_arg  # type: ignore[return-value]
         if self._spec_source == "env":
@@ -275,7 +275,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return Spec(self._spec_arg, regions, self._variables)  # type: ignore[arg-type]
 
     def _spec_cache_key(self) -> Any:
-        u = self.env.unwrapped
+        u: Any = self.env.unwrapped
         if self._spec_source == "env":
             return (u.spec_name, u.regions, u.spec_roles)
         if self._spec_source == "text-env":
