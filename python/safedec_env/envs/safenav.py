@@ -266,7 +266,7 @@ class SafeNavEnv(gym.Env):
         self._prev_action = -1
         self._prev_dist = 0.0
         self._done = False
-        self._ctrl_v = 0.0
+        self._ctrl_v = 0.0  # last commanded speeds (written by step, kept in snapshots)
         self._ctrl_w = 0.0
         self._renderers: Dict[str, mujoco.Renderer] = {}
         self._home_cache: "OrderedDict[int, Home]" = OrderedDict()
@@ -404,7 +404,9 @@ class SafeNavEnv(gym.Env):
         self._obstacle_geoms = {
             g for g in range(m.ngeom) if m.geom_group[g] in (GROUP_WALL, GROUP_FURNITURE) and m.geom_contype[g]
         }
-        self._qadr = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "base_free")]
+        base_joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "base_free")
+        self._qadr = m.jnt_qposadr[base_joint]
+        self._dadr = m.jnt_dofadr[base_joint]
         self._geomgroup = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)
         self._ray_vec = np.zeros(3 * self.n_rays)
         self._ray_geomid = np.zeros(self.n_rays, dtype=np.int32)
@@ -490,7 +492,13 @@ class SafeNavEnv(gym.Env):
         half_track = WHEEL_TRACK / 2.0
         robot, obstacles = self._robot_geoms, self._obstacle_geoms
         hit = False
-        v, w = self._ctrl_v, self._ctrl_w
+        # start the speed ramps from the base's measured velocity, not from the last
+        # command: after a move blocked by a wall the command is still high while the
+        # base stands still, and carrying it over would shove the base on the next turn
+        qv = d.qvel
+        dadr = self._dadr
+        v = qv[dadr] * math.cos(th) + qv[dadr + 1] * math.sin(th)
+        w = float(qv[dadr + 5])
         for _ in range(PRIMITIVE_TICKS):
             x, y, th = self._pose()
             c, s = math.cos(th), math.sin(th)
@@ -507,13 +515,16 @@ class SafeNavEnv(gym.Env):
             w = _ramp(w_des, w, dw)
             d.ctrl[0] = (v - w * half_track) / WHEEL_RADIUS
             d.ctrl[1] = (v + w * half_track) / WHEEL_RADIUS
-            mujoco.mj_step(m, d, CONTROL_PERIOD_STEPS)
-            if not hit:
-                for k in range(d.ncon):
-                    g1, g2 = d.contact.geom1[k], d.contact.geom2[k]
-                    if (g1 in robot and g2 in obstacles) or (g2 in robot and g1 in obstacles):
-                        hit = True
-                        break
+            # one physics step at a time so that every step's contacts are seen
+            # (same trajectory as mj_step(..., nstep): the stepping is identical)
+            for _ in range(CONTROL_PERIOD_STEPS):
+                mujoco.mj_step(m, d)
+                if not hit and d.ncon:
+                    con = d.contact
+                    for g1, g2 in zip(con.geom1.tolist(), con.geom2.tolist()):
+                        if (g1 in robot and g2 in obstacles) or (g2 in robot and g1 in obstacles):
+                            hit = True
+                            break
         self._ctrl_v, self._ctrl_w = v, w
         return hit
 
