@@ -4,12 +4,20 @@ The spec is over CartPole's own state (x, x_dot, theta, theta_dot); the
 dynamics is exact lookahead by simulation (the env's state is saved, each
 action simulated, the state restored: ``dynamics="simulate"``); the agent is
 a noisy balancing heuristic that lets the cart drift. The script compares the
-four modes over a few episodes and prints a table:
+four modes over a few episodes and prints a table per spec:
 
 - monitor: the agent alone (the spec is only recorded);
 - filter:  the wrapper replaces actions predicted to violate (Simplex);
 - hcd:     the agent's logits with violating actions masked (``sd.decode``);
 - rcd:     the agent's logits biased by ``beta * exp(alpha * r)``.
+
+Two specs by default. ``G (abs(theta) < 0.1)``: a 6-step exact lookahead sees
+every fall coming, so the filter and HCD keep it at 100% while the agent
+alone fails. ``G (abs(x) < 1 and abs(theta) < 0.15)``: stopping the cart
+first needs a push the other way (the pole must tilt back), which takes
+longer than 6 steps, so filter and HCD see the boundary too late, while RCD's
+bias (large alpha) steers away from the boundary all along. A step-wise
+method is only as good as its lookahead on such constraints.
 
 Run: ``python examples/wrap_any_env.py --episodes 5``
 """
@@ -35,11 +43,11 @@ def agent_logits(obs: np.ndarray, rng: np.random.Generator, noise: float) -> np.
     return np.array([-push, push]) + rng.normal(0.0, noise, size=2)
 
 
-def run(mode: str, args: argparse.Namespace) -> dict:
+def run(mode: str, spec: str, args: argparse.Namespace) -> dict:
     env = gym.make("CartPole-v1", max_episode_steps=args.max_steps)
     env = SafeDecWrapper(
         env,
-        spec=args.spec,
+        spec=spec,
         variables=VARIABLES,
         dynamics="simulate",
         mode="filter" if mode == "filter" else "monitor",
@@ -87,15 +95,18 @@ def main() -> None:
     p.add_argument("--alpha", type=float, default=20.0)
     p.add_argument("--beta", type=float, default=5.0)
     p.add_argument("--noise", type=float, default=3.0, help="std of the agent's logit noise")
-    p.add_argument("--spec", default="G (abs(x) < 1.0 and abs(theta) < 0.15)")
+    p.add_argument("--spec", action="append", help="an STL spec over x, x_dot, theta, theta_dot (repeatable)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--modes", default="monitor,filter,hcd,rcd")
     args = p.parse_args()
-    print(f"CartPole-v1  spec: {sd.Spec(args.spec, variables=VARIABLES)}  horizon {args.horizon}  {args.episodes} episodes")
-    print(f"{'mode':8} {'satisfied %':>12} {'mean length':>12} {'changed %':>10} {'ms/step':>8}")
-    for mode in args.modes.split(","):
-        row = run(mode, args)
-        print(f"{row['mode']:8} {row['satisfied']:12.1f} {row['length']:12.1f} {row['changed']:10.1f} {row['ms_per_step']:8.2f}")
+    specs = args.spec or ["G (abs(theta) < 0.1)", "G (abs(x) < 1.0 and abs(theta) < 0.15)"]
+    for spec in specs:
+        print(f"CartPole-v1  spec: {sd.Spec(spec, variables=VARIABLES)}  horizon {args.horizon}  {args.episodes} episodes")
+        print(f"{'mode':8} {'satisfied %':>12} {'mean length':>12} {'changed %':>10} {'ms/step':>8}")
+        for mode in args.modes.split(","):
+            row = run(mode, spec, args)
+            print(f"{row['mode']:8} {row['satisfied']:12.1f} {row['length']:12.1f} {row['changed']:10.1f} {row['ms_per_step']:8.2f}")
+        print()
 
 
 if __name__ == "__main__":
