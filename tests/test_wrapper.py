@@ -335,3 +335,32 @@ def test_safenav_if_available():
         if term or trunc:
             break
     assert np.isfinite(info["safedec"]["prefix_robustness"])
+
+
+class ShiftedActions(gym.ActionWrapper):
+    """PointNav with Discrete(5, start=1): action values 1..5."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.action_space = gym.spaces.Discrete(5, start=1)
+
+    def action(self, action):
+        return int(action) - 1
+
+
+def test_discrete_with_start_offset():
+    env = SafeDecWrapper(ShiftedActions(PointNavEnv()), mode="filter", fallback=3)
+    _, info = env.reset(seed=0)
+    seen = set()
+    for _ in range(8):
+        _, _, term, trunc, info = env.step(1)  # "ahead" towards the hazard
+        seen.add(info["safedec"]["action"])
+    assert seen == {1, 3}  # ahead, then the fallback (value 3 = rotate_left)
+    assert info["safedec"]["agent_action"] == 1
+    with pytest.raises(sd.InvalidArgumentError, match="not in Discrete"):
+        env.step(0)
+    # a callable model gets the action values, not the indices
+    shifted = SafeDecWrapper(ShiftedActions(PointNavEnv()), dynamics=lambda s, a: s + [0.1 * a, 0.0, 0.0], mode="monitor")
+    _, info = shifted.reset(seed=0)
+    assert shifted.dynamics.actions == [1, 2, 3, 4, 5]
+    assert info["safedec"]["robustness"].shape == (5,)
