@@ -39,12 +39,19 @@ from safedec_env._core import (
     named_spec,
 )
 
+from safedec_env.dynamics import CallableDynamics, SimulationLookahead, as_dynamics, classic_control
 from safedec_env.envs import register_envs
+from safedec_env.wrapper import SafeDecWrapper
 
 register_envs()
 
 __all__ = [
     "NAMED_SPECS",
+    "CallableDynamics",
+    "SafeDecWrapper",
+    "SimulationLookahead",
+    "as_dynamics",
+    "classic_control",
     "Decision",
     "Unicycle",
     "decode",
