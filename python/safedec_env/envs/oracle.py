@@ -1,8 +1,8 @@
 """A shortest-path base policy for SafeNav that needs no training.
 
 :class:`OraclePolicy` plays the role of the paper's pretrained navigation
-policies: it knows the home (the planner's occupancy grid and the shortest
-path to the target, a Dijkstra cost-to-go field on the grid, see
+policies: it knows the home (the planner's occupancy grids and the env's
+Dijkstra cost-to-go fields to the target's goal area, see
 :mod:`safedec_env.envs.planning`) and the robot's pose, but **not** the spec
 regions. For each primitive it predicts the next pose with the ideal unicycle
 model and scores it by the number of primitives still needed to finish:
@@ -11,8 +11,8 @@ model and scores it by the number of primitives still needed to finish:
               + 6 if the robot body would touch an obstacle at the next pose
               + 0.6 for undoing the previous rotation (hysteresis against dithering),
 
-where the heading error is measured against the path 0.5 m ahead (or the target
-itself once in the goal area). ``end`` costs ``end_cost`` more than the best move unless the
+where the heading error is measured against the planned (clearance-weighted)
+route 0.5 m ahead, or the target itself once in the goal area. ``end`` costs ``end_cost`` more than the best move unless the
 success condition already holds. The logits are ``-(cost - min cost) / temperature``,
 so low temperatures approach the greedy shortest-path controller and higher
 ones make it imperfect and stochastic. ``act`` samples from them with its
