@@ -344,3 +344,30 @@ def test_snapshot_restores_into_another_env_instance():
     for act in (0, 2, 0):
         ra, rb = a.step(act), b.step(act)
         assert np.array_equal(ra[0], rb[0]) and ra[1:] == rb[1:]
+
+
+def test_lookahead_by_simulation_pattern_is_exact():
+    """What a lookahead wrapper does: for every candidate restore -> step(a); then restore
+    and step the chosen action. Every branch must match a straight replay."""
+    e = SafeNavEnv(spec="avoid", **SMALL)
+    e.reset(seed=17)
+    ref = SafeNavEnv(spec="avoid", **SMALL)
+    ref.reset(seed=17)
+    rng = np.random.default_rng(0)
+    for t in range(6):
+        snap = e.safedec_snapshot()
+        branches = {}
+        for a in range(5):  # including "end", which terminates the branch
+            e.safedec_restore(snap)
+            branches[a] = e.step(a)
+        e.safedec_restore(snap)
+        again = {a: (e.safedec_restore(snap), e.step(a))[1] for a in (4, 0)}
+        for a in again:
+            assert np.array_equal(again[a][0], branches[a][0]) and again[a][1:] == branches[a][1:]
+        choice = int(rng.integers(4))
+        e.safedec_restore(snap)
+        got = e.step(choice)
+        want = ref.step(choice)
+        assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
+        assert np.array_equal(got[0], branches[choice][0])
+        assert np.array_equal(e.trajectory, ref.trajectory)
