@@ -97,3 +97,19 @@ def test_cli_eval_end_to_end(tmp_path, capsys):
     assert "avoid" in text and "St / SR" in text
     for name in ("results.csv", "results.json", "results.txt", "satisfaction_vs_success.png", "trajectories.png"):
         assert (out / name).is_file(), name
+
+
+@pytest.mark.sb3
+def test_eval_decodes_a_saved_sb3_model(tmp_path):
+    pytest.importorskip("sb3_contrib")
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    model = PPO("MlpPolicy", gym.make("safedec_env/SafeNav-v0"), n_steps=32, batch_size=32, seed=0, device="cpu")
+    model.learn(32)
+    path = tmp_path / "ppo.zip"
+    model.save(path)
+    config = experiment.EvalConfig(specs=("avoid",), modes=("unconstrained", "hcd"), episodes=1, policy=str(path))
+    cells, episodes = experiment.run(config, workers=1, progress=False)
+    assert [c.policy for c in cells] == [str(path)] * 2
+    assert episodes[1].satisfied  # HCD on the true SafeNav dynamics

@@ -129,13 +129,15 @@ class _SB3Logits:
     """Logits of a saved stable-baselines3 model (PPO, A2C, MaskablePPO; DQN Q-values)."""
 
     def __init__(self, path: str) -> None:
-        from safedec_env.sb3 import load_model, model_logits
+        from safedec_env.sb3 import load_model
 
         self.model = load_model(path)
-        self._logits = model_logits
 
     def logits(self, obs: Any) -> np.ndarray:
-        return self._logits(self.model, obs)
+        from safedec_env.sb3 import model_logits
+
+        z, _ = model_logits(self.model, obs)
+        return z[0]
 
 
 # --- one episode -----------------------------------------------------------------

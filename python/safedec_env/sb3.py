@@ -229,6 +229,45 @@ def masked_action_count(env: Any) -> int:
     return int(find_wrapper(env).episode_masked)
 
 
+def model_logits(model: Any, obs: Any) -> tuple:
+    """A trained model's logits (B, A) for ``obs`` (DQN: its Q-values) and
+    whether ``obs`` was a batch."""
+    import torch as th
+
+    policy = model.policy
+    obs_t, vectorized = policy.obs_to_tensor(obs)
+    with th.no_grad():
+        if hasattr(policy, "q_net"):
+            z = policy.q_net(obs_t)
+        else:
+            z = policy.get_distribution(obs_t).distribution.logits
+    return z.detach().cpu().numpy().astype(np.float64), vectorized
+
+
+def load_model(path: str) -> Any:
+    """Loads an SB3 model zip of any algorithm this module decodes (PPO, A2C,
+    MaskablePPO, DQN), reading the algorithm from the file."""
+    _require()
+    import zipfile
+
+    from sb3_contrib import MaskablePPO
+    from stable_baselines3 import A2C, DQN, PPO
+
+    with zipfile.ZipFile(path) as archive:
+        data = archive.read("data").decode()
+    # The saved policy class names its algorithm family.
+    for name, algo in (("Maskable", MaskablePPO), ("QNetwork", DQN), ("DQNPolicy", DQN)):
+        if name in data:
+            return algo.load(path, device="cpu")
+    errors = []
+    for algo in (PPO, A2C):
+        try:
+            return algo.load(path, device="cpu")
+        except Exception as err:  # noqa: BLE001 - try the next algorithm
+            errors.append(f"{algo.__name__}: {err}")
+    raise ValueError(f"{path} is not a PPO, A2C, MaskablePPO or DQN model ({'; '.join(errors)})")
+
+
 class SafeDecAgent:
     """Decode a trained SB3 model's action distribution with HCD or RCD, without retraining.
 
@@ -263,7 +302,6 @@ class SafeDecAgent:
             raise _core.InvalidArgumentError(f"mode must be 'hcd', 'rcd', 'filter' or 'none', got {mode!r}")
         _require()
         self.model, self.env, self.mode = model, env, mode
-        self._is_dqn = hasattr(model.policy, "q_net")
         if _is_sb3_vecenv(env) or _is_gym_vector(env):
             get = lambda name: env.get_attr(name)[0]  # noqa: E731
         else:
@@ -291,16 +329,7 @@ class SafeDecAgent:
 
     def logits(self, obs: Any) -> tuple:
         """The model's logits (B, A) (DQN: Q-values) and whether ``obs`` was a batch."""
-        policy = self.model.policy
-        import torch as th
-
-        obs_t, vectorized = policy.obs_to_tensor(obs)
-        with th.no_grad():
-            if self._is_dqn:
-                z = policy.q_net(obs_t)
-            else:
-                z = policy.get_distribution(obs_t).distribution.logits
-        return z.detach().cpu().numpy().astype(np.float64), vectorized
+        return model_logits(self.model, obs)
 
     def predict(
         self,
