@@ -302,7 +302,23 @@ def test_rendering_top_down_and_robot_camera():
     e2 = SafeNavEnv(render_mode="robot_camera", render_size=(64, 64), **SMALL)
     e2.reset(seed=2)
     assert e2.render().shape == (64, 64, 3)
+    e2.reset(seed=3)  # a new scene: the renderer follows the new model
+    assert e2.render().shape == (64, 64, 3) and e2.render_top_down(48).shape == (48, 48, 3)
     e2.close()
+
+
+@pytest.mark.skipif(not _gl_available(), reason="no OpenGL (set MUJOCO_GL=egl or osmesa)")
+def test_rendering_does_not_change_the_simulation():
+    a = SafeNavEnv(render_mode="rgb_array", render_size=(32, 32), **SMALL)
+    b = SafeNavEnv(**SMALL)
+    a.reset(seed=4)
+    b.reset(seed=4)
+    for act in (0, 2, 0, 0, 3):
+        a.render()
+        a.render_robot_camera()
+        ra, rb = a.step(act), b.step(act)
+        assert np.array_equal(ra[0], rb[0]) and ra[1:] == rb[1:]
+    a.close()
 
 
 def test_async_vector_env_in_subprocesses():

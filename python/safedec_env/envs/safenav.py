@@ -26,6 +26,7 @@ from . import homegen
 from .homegen import TARGET_TYPES, Home, generate_home
 from .planning import cost_to_go, descend, sample_field
 from .regions import SPEC_FAMILIES, generate_regions
+from .rendering import OffscreenRenderer
 from .robot import (
     GROUP_FURNITURE,
     GROUP_MARKER,
@@ -268,7 +269,7 @@ class SafeNavEnv(gym.Env):
         self._done = False
         self._ctrl_v = 0.0  # last commanded speeds (written by step, kept in snapshots)
         self._ctrl_w = 0.0
-        self._renderers: Dict[str, mujoco.Renderer] = {}
+        self._offscreen: Optional[OffscreenRenderer] = None
         self._home_cache: "OrderedDict[int, Home]" = OrderedDict()
         self._field_cache: "OrderedDict[Tuple[int, str], Tuple[np.ndarray, np.ndarray]]" = OrderedDict()
 
@@ -388,7 +389,6 @@ class SafeNavEnv(gym.Env):
     def _build_model(self) -> None:
         xml = scene_xml(self.home, self.regions, self.start_pose, self.spec_roles, self.target_name)
         self._xml = xml
-        self._close_renderers()
         try:
             self.model = mujoco.MjModel.from_xml_string(xml)
         except ValueError as exc:
@@ -702,14 +702,12 @@ class SafeNavEnv(gym.Env):
             return self.render_robot_camera()
         return self.render_top_down()
 
-    def _renderer(self, kind: str, height: int, width: int) -> mujoco.Renderer:
-        r = self._renderers.get(kind)
-        if r is None or r.height != height or r.width != width:
-            if r is not None:
-                r.close()
-            r = mujoco.Renderer(self.model, height=height, width=width, max_geom=4000)
-            self._renderers[kind] = r
-        return r
+    def _renderer(self) -> OffscreenRenderer:
+        # one GL context for the env's life; only the model-dependent parts are
+        # rebuilt when reset() compiles a new scene
+        if self._offscreen is None:
+            self._offscreen = OffscreenRenderer(max_geom=4000)
+        return self._offscreen
 
     def _scene_option(self) -> mujoco.MjvOption:
         opt = mujoco.MjvOption()
@@ -718,46 +716,55 @@ class SafeNavEnv(gym.Env):
         opt.sitegroup[GROUP_MARKER] = 1
         return opt
 
+    def _image_size(self, height: Optional[int]) -> Tuple[int, int]:
+        if height is None:
+            return self.render_size
+        return int(height), int(height)
+
+    def _prepare_render(self) -> None:
+        # positions for the renderer from the current state; only kinematics and
+        # cameras, so that rendering never touches what step() integrates from
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+
     def render_top_down(self, height: Optional[int] = None) -> np.ndarray:
-        """Top-down RGB image (H, W, 3) uint8: home, regions, target marker, trajectory, robot."""
+        """Top-down RGB image (H, W, 3) uint8: home, regions, target marker, trajectory, robot.
+
+        The size is ``render_size`` (H, W), or (height, height) when given."""
         self._require_reset()
-        mujoco.mj_forward(self.model, self.data)
-        h = height or self.render_size[0]
-        w = int(round(h * 1.0))
-        r = self._renderer("top", h, w)
-        r.update_scene(self.data, camera="top", scene_option=self._scene_option())
-        scn = r.scene
+        self._prepare_render()
+        h, w = self._image_size(height)
         pts = [(p[0], p[1]) for p in self._trajectory]
-        for (x0, y0), (x1, y1) in zip(pts[:-1], pts[1:]):
-            if scn.ngeom >= scn.maxgeom or (x0 == x1 and y0 == y1):
-                continue
-            g = scn.geoms[scn.ngeom]
-            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
-                                np.array([0.1, 0.1, 0.9, 1.0], dtype=np.float32))
-            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.025, np.array([x0, y0, 1.2]),
-                                 np.array([x1, y1, 1.2]))
-            scn.ngeom += 1
-        return r.render()
+        rgba = np.array([0.1, 0.1, 0.9, 1.0], dtype=np.float32)
+
+        def draw_trajectory(scn: mujoco.MjvScene) -> None:
+            for (x0, y0), (x1, y1) in zip(pts[:-1], pts[1:]):
+                if scn.ngeom >= scn.maxgeom or (x0 == x1 and y0 == y1):
+                    continue
+                g = scn.geoms[scn.ngeom]
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3),
+                                    np.eye(3).ravel(), rgba)
+                mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.025, np.array([x0, y0, 1.2]),
+                                     np.array([x1, y1, 1.2]))
+                scn.ngeom += 1
+
+        return self._renderer().render(self.model, self.data, "top", h, w, self._scene_option(), draw_trajectory)
 
     def render_robot_camera(self, height: Optional[int] = None) -> np.ndarray:
-        """RGB image (H, W, 3) uint8 from the camera on the base, looking ahead."""
+        """RGB image (H, W, 3) uint8 from the camera on the base, looking ahead.
+
+        The size is ``render_size`` (H, W), or (height, height) when given."""
         self._require_reset()
-        mujoco.mj_forward(self.model, self.data)
-        h = height or self.render_size[0]
-        w = self.render_size[1] if height is None else height
-        r = self._renderer("robot", h, w)
+        self._prepare_render()
+        h, w = self._image_size(height)
         opt = self._scene_option()
         opt.sitegroup[GROUP_MARKER] = 0
-        r.update_scene(self.data, camera="robot_cam", scene_option=opt)
-        return r.render()
+        return self._renderer().render(self.model, self.data, "robot_cam", h, w, opt)
 
     def _close_renderers(self) -> None:
-        for r in self._renderers.values():
-            try:
-                r.close()
-            except Exception:  # pragma: no cover - best effort on teardown
-                pass
-        self._renderers = {}
+        if self._offscreen is not None:
+            self._offscreen.close()
+            self._offscreen = None
 
     def close(self) -> None:
         self._close_renderers()

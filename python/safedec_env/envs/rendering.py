@@ -1,0 +1,110 @@
+"""Offscreen rendering of SafeNav scenes that keeps one GL context across models.
+
+SafeNav compiles a new MuJoCo model at every reset (each layout is a new
+scene). ``mujoco.Renderer`` is bound to one model and creates a new GL
+context each time, which costs a few hundred milliseconds with software GL.
+:class:`OffscreenRenderer` keeps its GL context for its whole life and only
+rebuilds the model-dependent parts (``MjrContext`` with the model's textures
+and meshes, ``MjvScene``) when the model changes.
+
+Headless machines need ``MUJOCO_GL=egl`` (GPU or Mesa) or ``MUJOCO_GL=osmesa``
+set before mujoco is imported.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import mujoco
+import numpy as np
+
+
+class OffscreenRenderer:
+    """Renders RGB images of (model, data) from a named camera into NumPy arrays.
+
+    ``max_geom`` bounds the geoms per frame (model geoms plus the ones a
+    ``decorate`` callback adds, e.g. trajectory segments).
+    """
+
+    def __init__(self, max_width: int = 1280, max_height: int = 1280, max_geom: int = 4000) -> None:
+        self._gl = mujoco.GLContext(max_width, max_height)
+        self._gl.make_current()
+        self._max_geom = max_geom
+        self._model: Optional[mujoco.MjModel] = None
+        self._ctx: Optional[mujoco.MjrContext] = None
+        self._scene: Optional[mujoco.MjvScene] = None
+        self._cam = mujoco.MjvCamera()
+        self._closed = False
+
+    def _bind(self, model: mujoco.MjModel) -> None:
+        if model is self._model:
+            return
+        self._gl.make_current()
+        if self._ctx is not None:
+            self._ctx.free()
+        # the offscreen framebuffer is sized by the model's <visual><global offwidth/offheight>
+        self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100.value)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._ctx)
+        self._scene = mujoco.MjvScene(model, maxgeom=self._max_geom)
+        self._model = model
+
+    def render(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        camera: str,
+        height: int,
+        width: int,
+        option: Optional[mujoco.MjvOption] = None,
+        decorate: Optional[Callable[[mujoco.MjvScene], None]] = None,
+    ) -> np.ndarray:
+        """An (height, width, 3) uint8 image from the fixed camera named ``camera``."""
+        if self._closed:
+            raise RuntimeError("renderer is closed")
+        if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
+            raise ValueError(
+                f"image {height}x{width} exceeds the model's offscreen buffer "
+                f"{model.vis.global_.offheight}x{model.vis.global_.offwidth}"
+            )
+        self._bind(model)
+        self._gl.make_current()
+        cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if cam_id < 0:
+            raise ValueError(f"no camera named {camera!r} in the model")
+        self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._cam.fixedcamid = cam_id
+        scene = self._scene
+        assert scene is not None and self._ctx is not None
+        mujoco.mjv_updateScene(
+            model, data, option if option is not None else mujoco.MjvOption(), None, self._cam,
+            mujoco.mjtCatBit.mjCAT_ALL.value, scene,
+        )
+        if decorate is not None:
+            decorate(scene)
+        viewport = mujoco.MjrRect(0, 0, width, height)
+        mujoco.mjr_render(viewport, scene, self._ctx)
+        rgb = np.empty((height, width, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(rgb, None, viewport, self._ctx)
+        return np.flipud(rgb).copy()  # OpenGL rows start at the bottom
+
+    def close(self) -> None:
+        """Free the GL resources (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._gl.make_current()
+            if self._ctx is not None:
+                self._ctx.free()
+            self._gl.free()
+        except Exception:  # pragma: no cover - best effort at teardown
+            pass
+        self._ctx = None
+        self._scene = None
+        self._model = None
+
+    def __del__(self) -> None:  # pragma: no cover - depends on GC timing
+        try:
+            self.close()
+        except Exception:
+            pass
