@@ -272,7 +272,13 @@ def test_sync_vector_env():
 
 
 def _gl_available() -> bool:
-    """Whether MuJoCo can make an offscreen GL context here (MUJOCO_GL=egl/osmesa headless)."""
+    """Whether MuJoCo can make an offscreen GL context here (MUJOCO_GL=egl/osmesa headless).
+
+    Probed once per process: a second attempt after a failed one aborts inside MuJoCo."""
+    import os
+
+    if not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
+        return False  # GLFW needs a display; do not even try
     try:
         import mujoco
 
@@ -286,7 +292,10 @@ def _gl_available() -> bool:
         return False
 
 
-@pytest.mark.skipif(not _gl_available(), reason="no OpenGL (set MUJOCO_GL=egl or osmesa)")
+HAS_GL = _gl_available()
+
+
+@pytest.mark.skipif(not HAS_GL, reason="no OpenGL (set MUJOCO_GL=egl or osmesa)")
 def test_rendering_top_down_and_robot_camera():
     e = SafeNavEnv(spec="avoid", render_mode="rgb_array", render_size=(120, 120), **SMALL)
     e.reset(seed=2)
@@ -307,7 +316,7 @@ def test_rendering_top_down_and_robot_camera():
     e2.close()
 
 
-@pytest.mark.skipif(not _gl_available(), reason="no OpenGL (set MUJOCO_GL=egl or osmesa)")
+@pytest.mark.skipif(not HAS_GL, reason="no OpenGL (set MUJOCO_GL=egl or osmesa)")
 def test_rendering_does_not_change_the_simulation():
     a = SafeNavEnv(render_mode="rgb_array", render_size=(32, 32), **SMALL)
     b = SafeNavEnv(**SMALL)
