@@ -248,6 +248,7 @@ def train(cfg: Config, out: Path, progress: bool, ship: bool, deterministic: boo
 
     from safedec_env.policies import export_sb3_policy
 
+    commit = git_commit()  # the code the run trained on (HEAD may move while it runs)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1))
     set_random_seed(cfg.seed)
@@ -322,7 +323,7 @@ def train(cfg: Config, out: Path, progress: bool, ship: bool, deterministic: boo
         "env_id": "safedec_env/SafeNav-v0",
         "env_kwargs": cfg.env_kwargs,
         "training_layout_seeds": f"0..{cfg.layout_pool - 1}" if cfg.layout_pool else "any",
-        "commit": git_commit(),
+        "commit": commit,
         "timesteps": int(model.num_timesteps),
         "seed": cfg.seed,
         "eval_success_rate": final["success_rate"],
