@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import math
+import os
 import pickle
+import subprocess
+import sys
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -271,63 +275,30 @@ def test_sync_vector_env():
     venv.close()
 
 
+# Rendering runs in a child process: an EGL context in the test process makes
+# torch (CUDA wheels) segfault in later SB3 tests of the same run.
+RENDER_CHECKS = Path(__file__).with_name("render_checks.py")
+
+
+def _run_render_check(name: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(RENDER_CHECKS), name], capture_output=True, text=True, timeout=600)
+
+
 def _gl_available() -> bool:
-    """Whether MuJoCo can make an offscreen GL context here (MUJOCO_GL=egl/osmesa headless).
-
-    Probed once per process: a second attempt after a failed one aborts inside MuJoCo."""
-    import os
-
+    """Whether MuJoCo can make an offscreen GL context here (MUJOCO_GL=egl/osmesa headless)."""
     if not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
         return False  # GLFW needs a display; do not even try
-    try:
-        import mujoco
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # GLFW complains loudly without a display
-            m = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
-            r = mujoco.Renderer(m, 8, 8)
-            r.close()
-        return True
-    except Exception:
-        return False
+    return _run_render_check("probe").returncode == 0
 
 
 HAS_GL = _gl_available()
 
 
 @pytest.mark.skipif(not HAS_GL, reason="no OpenGL (set MUJOCO_GL=egl or osmesa)")
-def test_rendering_top_down_and_robot_camera():
-    e = SafeNavEnv(spec="avoid", render_mode="rgb_array", render_size=(120, 120), **SMALL)
-    e.reset(seed=2)
-    img0 = e.render()
-    for a in (0, 0, 2, 0):
-        e.step(a)
-    img1 = e.render()
-    assert img1.shape == (120, 120, 3) and img1.dtype == np.uint8
-    assert img1.std() > 10 and not np.array_equal(img0, img1)  # robot moved, trajectory drawn
-    cam = e.render_robot_camera()
-    assert cam.shape == (120, 120, 3) and cam.std() > 5
-    e.close()
-    e2 = SafeNavEnv(render_mode="robot_camera", render_size=(64, 64), **SMALL)
-    e2.reset(seed=2)
-    assert e2.render().shape == (64, 64, 3)
-    e2.reset(seed=3)  # a new scene: the renderer follows the new model
-    assert e2.render().shape == (64, 64, 3) and e2.render_top_down(48).shape == (48, 48, 3)
-    e2.close()
-
-
-@pytest.mark.skipif(not HAS_GL, reason="no OpenGL (set MUJOCO_GL=egl or osmesa)")
-def test_rendering_does_not_change_the_simulation():
-    a = SafeNavEnv(render_mode="rgb_array", render_size=(32, 32), **SMALL)
-    b = SafeNavEnv(**SMALL)
-    a.reset(seed=4)
-    b.reset(seed=4)
-    for act in (0, 2, 0, 0, 3):
-        a.render()
-        a.render_robot_camera()
-        ra, rb = a.step(act), b.step(act)
-        assert np.array_equal(ra[0], rb[0]) and ra[1:] == rb[1:]
-    a.close()
+@pytest.mark.parametrize("check", ["rendering_top_down_and_robot_camera", "rendering_does_not_change_the_simulation"])
+def test_rendering(check):
+    result = _run_render_check(check)
+    assert result.returncode == 0, result.stdout + result.stderr
 
 
 def test_async_vector_env_in_subprocesses():
