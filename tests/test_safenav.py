@@ -367,3 +367,24 @@ def test_lookahead_by_simulation_pattern_is_exact():
         assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
         assert np.array_equal(got[0], branches[choice][0])
         assert np.array_equal(e.trajectory, ref.trajectory)
+
+
+def test_motion_noise_perturbs_the_true_motion_deterministically():
+    import math
+
+    def run(noise, seed=5):
+        env = SafeNavEnv(spec="avoid", motion_noise=noise, **SMALL)
+        env.reset(seed=seed)
+        for a in (0, 0, 2, 0, 3, 0):
+            env.step(a)
+        return env.safedec_state()
+
+    noisy = run((0.01, math.radians(1.0)))
+    assert np.array_equal(noisy, run((0.01, math.radians(1.0))))
+    nominal = run(None)
+    gap = np.abs(noisy - nominal)
+    assert 1e-4 < gap[:2].max() < 0.2 and gap[2] < 0.3
+    with pytest.raises(ValueError, match="motion_noise"):
+        SafeNavEnv(motion_noise=(-1.0, 0.0))
+    with pytest.raises(TypeError, match="motion_noise"):
+        SafeNavEnv(motion_noise="loud")

@@ -149,7 +149,10 @@ class SafeNavEnv(gym.Env):
     ``"robot_camera"``), ``n_rays`` (16), ``ray_range`` (5 m),
     ``facing_tolerance`` (rad, 60 deg), ``min_start_distance`` (path distance
     of the start from the goal area, m, 2.5; relaxed in homes too small for
-    it), ``layout_seeds`` (restrict layouts), ``render_size`` ((H, W) pixels).
+    it), ``layout_seeds`` (restrict layouts), ``render_size`` ((H, W) pixels),
+    ``motion_noise`` (None, or (translation std m, rotation std rad) of Gaussian
+    noise on the goal pose of every move and turn, drawn from the env's seeded
+    generator: the paper's noisy-dynamics ablation uses (0.01, 1 deg)).
     Bad values raise ValueError/TypeError naming what is allowed.
 
     Example (no rendering, so it runs anywhere):
@@ -183,6 +186,7 @@ class SafeNavEnv(gym.Env):
         min_start_distance: float = 2.5,
         layout_seeds: Optional[Sequence[int]] = None,
         render_size: Tuple[int, int] = (480, 480),
+        motion_noise: Optional[Tuple[float, float]] = None,
     ) -> None:
         if spec is not None and spec not in SPEC_FAMILIES:
             raise ValueError(f"unknown spec family {spec!r}; allowed: {', '.join(SPEC_FAMILIES)} or None")
@@ -209,13 +213,21 @@ class SafeNavEnv(gym.Env):
             layout_seeds = [int(s) for s in layout_seeds]
             if not layout_seeds:
                 raise ValueError("layout_seeds must be a non-empty sequence of ints or None")
+        if motion_noise is not None:
+            try:
+                motion_noise = (float(motion_noise[0]), float(motion_noise[1]))
+            except (TypeError, ValueError, IndexError):
+                raise TypeError(f"motion_noise must be None or (translation_std m, rotation_std rad), got {motion_noise!r}") from None
+            if not all(math.isfinite(v) and v >= 0 for v in motion_noise):
+                raise ValueError(f"motion_noise stds must be finite and >= 0, got {motion_noise!r}")
 
         self._kwargs = dict(
             spec=spec, layout_size=(width, depth), rooms=rooms, success_radius=float(success_radius),
             max_steps=int(max_steps), render_mode=render_mode, n_rays=int(n_rays), ray_range=float(ray_range),
             facing_tolerance=float(facing_tolerance), min_start_distance=float(min_start_distance),
-            layout_seeds=layout_seeds, render_size=tuple(render_size),
+            layout_seeds=layout_seeds, render_size=tuple(render_size), motion_noise=motion_noise,
         )
+        self.motion_noise = motion_noise
         self.spec_name: Optional[str] = spec
         self.layout_size = (width, depth)
         self.n_rooms = rooms
@@ -487,6 +499,14 @@ class SafeNavEnv(gym.Env):
         yt = y + f * math.sin(th) + l * math.cos(th)
         tht = wrap_angle(th + turn)
         translating = f != 0.0 or l != 0.0
+        if self.motion_noise is not None:
+            # The true motion departs from the primitive: the controller tracks a
+            # goal pose perturbed per step (the paper's noisy-dynamics ablation).
+            sigma_t, sigma_r = self.motion_noise
+            nx, ny, nth = self.np_random.normal(size=3)
+            xt, yt = xt + sigma_t * nx, yt + sigma_t * ny
+            tht = wrap_angle(tht + sigma_r * nth)
+            translating = translating or sigma_t > 0
         dt = CONTROL_PERIOD_STEPS * PHYSICS_TIMESTEP
         dv, dw = MAX_ACCEL * dt, MAX_YAW_ACCEL * dt
         half_track = WHEEL_TRACK / 2.0
