@@ -10,8 +10,8 @@ tensorboard the script writes the same scalars to ``progress.csv`` and says so.
     python examples/train_ppo.py --evaluate python/safedec_env/data/ppo_safenav.npz --episodes 200
 
 Outputs in ``--out`` (default ``runs/ppo_safenav``, gitignored): ``model.zip``
-(final), ``best_model.zip`` (best periodic evaluation), ``vecnormalize.pkl``
-(observation statistics, saved beside each zip), ``policy.npz`` (numpy
+(final), ``best_model.zip`` (best periodic evaluation), ``vecnormalize.pkl`` and
+``best_model_vecnormalize.pkl`` (observation statistics of each zip), ``policy.npz`` (numpy
 export of the final model, see ``safedec_env.policies``), ``progress.csv``
 and TensorBoard event files (``tensorboard --logdir runs``), ``curve.json``
 (held-out success vs steps), ``config.json``. ``--ship`` also copies the
@@ -219,7 +219,7 @@ def build_callbacks(cfg: Config, out: Path, vecnorm, curve: List[Dict[str, Any]]
             if res["success_rate"] > self.best:
                 self.best = res["success_rate"]
                 self.model.save(out / "best_model.zip")
-                vecnorm.save(str(out / "best_vecnormalize.pkl"))
+                vecnorm.save(str(out / "best_model_vecnormalize.pkl"))
             (out / "curve.json").write_text(json.dumps(curve, indent=1))
             return res
 

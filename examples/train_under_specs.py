@@ -170,7 +170,7 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--spec", choices=FAMILIES, default="avoid", help="spec family (default %(default)s)")
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of " + ",".join(METHODS))
-    p.add_argument("--timesteps", type=int, default=30_000, help="training steps per method (default %(default)s)")
+    p.add_argument("--timesteps", type=int, default=20_000, help="training steps per method (default %(default)s)")
     p.add_argument("--episodes", type=int, default=50, help="held-out evaluation episodes per method")
     p.add_argument("--init", choices=["shipped", "scratch"], default="shipped", help="actor initialisation")
     p.add_argument("--n-steps", type=int, default=1024, help="PPO rollout length (one env)")

@@ -39,7 +39,7 @@ def test_train_ppo_tiny_run_is_reproducible(tmp_path):
         assert "held-out success" in r.stdout
         outs.append(tmp_path / name)
     a, b = outs
-    for f in ("model.zip", "best_model.zip", "vecnormalize.pkl", "policy.npz", "progress.csv", "curve.json", "config.json"):
+    for f in ("model.zip", "best_model.zip", "vecnormalize.pkl", "best_model_vecnormalize.pkl", "policy.npz", "progress.csv", "curve.json", "config.json"):
         assert (a / f).is_file(), f
     curve = json.loads((a / "curve.json").read_text())
     assert [c["timesteps"] for c in curve] == [256, 512]

@@ -51,6 +51,7 @@ __all__ = [
     "load_policy",
     "export_sb3_policy",
     "sb3_policy_arrays",
+    "find_vecnormalize",
     "rollout",
     "SHIPPED_POLICY_PATH",
     "FORMAT_VERSION",
@@ -272,21 +273,31 @@ def load_policy(path: PathLike, vecnormalize: Optional[PathLike] = None, seed: O
     """A policy from a ``.npz`` (numpy only) or an SB3 model ``.zip`` (needs torch).
 
     For a zip, observation statistics come from ``vecnormalize`` (a pickled
-    SB3 ``VecNormalize``) or, when not given, from a ``vecnormalize.pkl``
-    next to the zip if there is one."""
+    SB3 ``VecNormalize``) or, when not given, from ``<stem>_vecnormalize.pkl``
+    or ``vecnormalize.pkl`` next to the zip if there is one (what
+    ``examples/train_ppo.py`` writes)."""
     p = Path(path)
     if not p.is_file():
         raise PolicyFileError(f"policy file not found: {str(p)!r}")
     if p.suffix == ".npz":
         return NumpyPolicy.load(p, seed=seed)
     if p.suffix == ".zip":
-        if vecnormalize is None and (p.parent / "vecnormalize.pkl").is_file():
-            vecnormalize = p.parent / "vecnormalize.pkl"
+        if vecnormalize is None:
+            vecnormalize = find_vecnormalize(p)
         return NumpyPolicy.from_arrays(sb3_policy_arrays(p, vecnormalize), seed=seed, source=str(p))
     raise PolicyFileError(f"unknown policy file type {p.suffix!r} for {str(p)!r}: expected .npz or an SB3 .zip")
 
 
 # ---------------------------------------------------------------- export
+def find_vecnormalize(model_zip: PathLike) -> Optional[Path]:
+    """The VecNormalize pickle saved beside an SB3 zip: ``<stem>_vecnormalize.pkl``, else ``vecnormalize.pkl``."""
+    zp = Path(model_zip)
+    for cand in (zp.parent / f"{zp.stem}_vecnormalize.pkl", zp.parent / "vecnormalize.pkl"):
+        if cand.is_file():
+            return cand
+    return None
+
+
 def _vecnormalize_stats(vecnormalize: Any) -> Optional[Dict[str, Any]]:
     """mean/var/epsilon/clip of an SB3 VecNormalize (object or pickle path), None if norm_obs is off."""
     if isinstance(vecnormalize, (str, os.PathLike)):
@@ -417,11 +428,12 @@ def export_sb3_policy(
 
     ``vecnormalize``: the pickle of the training ``VecNormalize`` (its
     observation statistics go into the file); default: ``vecnormalize.pkl``
-    next to the zip if it exists. ``metadata``: extra JSON-able entries (e.g.
+    (``<stem>_vecnormalize.pkl`` or ``vecnormalize.pkl``) next to the zip if
+    it exists. ``metadata``: extra JSON-able entries (e.g.
     training env kwargs, commit, steps, success rate). Returns the output path."""
     zp = Path(model_zip_path)
-    if vecnormalize is None and (zp.parent / "vecnormalize.pkl").is_file():
-        vecnormalize = zp.parent / "vecnormalize.pkl"
+    if vecnormalize is None:
+        vecnormalize = find_vecnormalize(zp)
     arrays = sb3_policy_arrays(zp, vecnormalize, metadata)
     out = Path(out_npz)
     out.parent.mkdir(parents=True, exist_ok=True)
