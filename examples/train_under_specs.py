@@ -25,7 +25,7 @@ critic starts fresh), so a short budget fine-tunes a working navigator under
 the spec. ``--init scratch`` starts from random weights (then tens of
 thousands of steps teach little; the base run took 300k).
 
-    python examples/train_under_specs.py                          # ~20 min on 2 shared cores
+    python examples/train_under_specs.py                          # ~10 min on 2 shared cores
     python examples/train_under_specs.py --timesteps 2000 --episodes 3   # the CI smoke run
 
 Needs torch, stable-baselines3 and sb3-contrib (``pip install -e .[sb3]``).
