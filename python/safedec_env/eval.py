@@ -458,15 +458,21 @@ def beta_sweep(config: EvalConfig, betas: Sequence[float], workers: int = 1, pro
     return cells, series
 
 
-def find_trajectory_index(config: EvalConfig, tries: int = 20) -> int:
-    """An episode whose unconstrained run violates the first spec, so the
-    trajectory figure shows decoding at work (0 if none is found)."""
+def find_trajectory_index(config: EvalConfig, tries: int = 30) -> int:
+    """An episode that shows decoding at work: the unconstrained run violates
+    the first spec while HCD satisfies it and succeeds (failing that, the first
+    violating episode; failing that, 0)."""
     spec = config.specs[0]
     env = make_env(config, spec)
+    fallback = None
     try:
         for index in range(tries):
-            if not run_episode(config, spec, "unconstrained", index, env=env).satisfied:
+            if run_episode(config, spec, "unconstrained", index, env=env).satisfied:
+                continue
+            fallback = index if fallback is None else fallback
+            hcd = run_episode(config, spec, "hcd", index, env=env)
+            if hcd.satisfied and hcd.success:
                 return index
     finally:
         env[0].close()
-    return 0
+    return 0 if fallback is None else fallback
