@@ -40,7 +40,7 @@ import json
 import os
 import pickle
 from pathlib import Path
-from typing import Any, Dict, Optional, Sequence, Union
+from typing import Any, Callable, Dict, Optional, Sequence, Union
 
 import numpy as np
 
@@ -65,7 +65,7 @@ FORMAT_VERSION = 1
 
 PathLike = Union[str, "os.PathLike[str]"]
 
-_ACTIVATIONS = {
+_ACTIVATIONS: Dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "tanh": np.tanh,
     "relu": lambda x: np.maximum(x, 0.0),
     "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))),
@@ -74,7 +74,7 @@ _ACTIVATIONS = {
     "identity": lambda x: x,
 }
 # torch.nn class name -> our activation name
-_TORCH_ACTIVATIONS = {
+_TORCH_ACTIVATIONS: Dict[str, str] = {
     "Tanh": "tanh",
     "ReLU": "relu",
     "ELU": "elu",
@@ -346,7 +346,8 @@ def sb3_policy_arrays(
             raise PolicyFileError(f"{str(zp)!r} is not a readable SB3 model zip ({exc})") from exc
         if data is None or "policy" not in params:
             raise PolicyFileError(f"{str(zp)!r} has no policy parameters")
-        state = {k: v.detach().cpu().numpy() for k, v in params["policy"].items()}
+        policy_state: Any = params["policy"]
+        state = {k: v.detach().cpu().numpy() for k, v in policy_state.items()}
         kwargs = data.get("policy_kwargs") or {}
         act_cls = kwargs.get("activation_fn")
         act_name = act_cls.__name__ if act_cls is not None else "Tanh"  # ActorCriticPolicy's default
@@ -438,7 +439,7 @@ def export_sb3_policy(
     out = Path(out_npz)
     out.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]
     out.write_bytes(buf.getvalue())
     NumpyPolicy.load(out)  # round-trip check
     return out
