@@ -105,11 +105,12 @@ def make_policy(config: EvalConfig, env: Any) -> Any:
         from safedec_env.envs.oracle import OraclePolicy
 
         return OraclePolicy(env, temperature=config.oracle_temperature)
-    if config.policy == "ppo":
-        from safedec_env.policies import load_shipped_policy
+    from safedec_env.policies import load_policy, load_shipped_policy
 
+    if config.policy == "ppo":
         return _Stateless(load_shipped_policy())
-    return _Stateless(_SB3Logits(config.policy))
+    # An SB3 zip (PPO, A2C, MaskablePPO), with the VecNormalize stats saved beside it.
+    return _Stateless(load_policy(config.policy))
 
 
 class _Stateless:
@@ -123,21 +124,6 @@ class _Stateless:
 
     def reset(self, seed: Optional[int] = None) -> None:
         pass
-
-
-class _SB3Logits:
-    """Logits of a saved stable-baselines3 model (PPO, A2C, MaskablePPO; DQN Q-values)."""
-
-    def __init__(self, path: str) -> None:
-        from safedec_env.sb3 import load_model
-
-        self.model = load_model(path)
-
-    def logits(self, obs: Any) -> np.ndarray:
-        from safedec_env.sb3 import model_logits
-
-        z, _ = model_logits(self.model, obs)
-        return z[0]
 
 
 # --- one episode -----------------------------------------------------------------

@@ -244,30 +244,6 @@ def model_logits(model: Any, obs: Any) -> tuple:
     return z.detach().cpu().numpy().astype(np.float64), vectorized
 
 
-def load_model(path: str) -> Any:
-    """Loads an SB3 model zip of any algorithm this module decodes (PPO, A2C,
-    MaskablePPO, DQN), reading the algorithm from the file."""
-    _require()
-    import zipfile
-
-    from sb3_contrib import MaskablePPO
-    from stable_baselines3 import A2C, DQN, PPO
-
-    with zipfile.ZipFile(path) as archive:
-        data = archive.read("data").decode()
-    # The saved policy class names its algorithm family.
-    for name, algo in (("Maskable", MaskablePPO), ("QNetwork", DQN), ("DQNPolicy", DQN)):
-        if name in data:
-            return algo.load(path, device="cpu")
-    errors = []
-    for algo in (PPO, A2C):
-        try:
-            return algo.load(path, device="cpu")
-        except Exception as err:  # noqa: BLE001 - try the next algorithm
-            errors.append(f"{algo.__name__}: {err}")
-    raise ValueError(f"{path} is not a PPO, A2C, MaskablePPO or DQN model ({'; '.join(errors)})")
-
-
 class SafeDecAgent:
     """Decode a trained SB3 model's action distribution with HCD or RCD, without retraining.
 
