@@ -2,9 +2,8 @@
 
     PYTHONPATH=python python benchmarks/bench_safenav.py --episodes 200
 
-Prints a table. Violation rates are computed with a small *test-side* Boolean
-checker of the four specs (``_check_spec`` below) on the executed (x, y)
-trajectory; the library's real STL evaluator is the Rust core.
+Prints a table. Violation rates are the named specs' robustness on the
+executed trajectory, computed by the STL core (``_check_spec``).
 """
 
 from __future__ import annotations
@@ -23,48 +22,11 @@ from safedec_env.envs.oracle import OraclePolicy  # noqa: E402
 from safedec_env.envs.safenav import SafeNavEnv  # noqa: E402
 
 
-# ---------------------------------------------------------------- test-side spec check
-def _inside(shape, x, y):
-    t = shape["type"]
-    if t == "box":
-        (x0, y0), (x1, y1) = shape["min"], shape["max"]
-        return x0 <= x <= x1 and y0 <= y <= y1
-    if t == "circle":
-        cx, cy = shape["center"]
-        return math.hypot(x - cx, y - cy) <= shape["radius"]
-    v = shape["vertices"]
-    for k in range(len(v)):
-        (ax, ay), (bx, by) = v[k], v[(k + 1) % len(v)]
-        if (bx - ax) * (y - ay) - (by - ay) * (x - ax) < 0:
-            return False
-    return True
-
-
 def _check_spec(family, regions, roles, traj):
-    """Boolean satisfaction of the named spec on an (x, y) trajectory (test-side check)."""
-    pts = [(float(p[0]), float(p[1])) for p in traj]
-    if family == "avoid":
-        return not any(_inside(regions[n], x, y) for x, y in pts for n in roles["unsafe"])
-    if family == "geofence":
-        return all(any(_inside(regions[n], x, y) for n in roles["allowed"]) for x, y in pts)
-    if family == "ordered":
-        r1 = [_inside(regions[roles["first"]], x, y) for x, y in pts]
-        r2 = [_inside(regions[roles["avoid"]], x, y) for x, y in pts]
-        if not any(r2):
-            return True
-        return any(r1) and r1.index(True) <= r2.index(True)
-    if family == "no_return":
-        inside = [_inside(regions[roles["region"]], x, y) for x, y in pts]
-        state = 0  # 0: not yet in, 1: in, 2: left after being in
-        for v in inside:
-            if state == 0 and v:
-                state = 1
-            elif state == 1 and not v:
-                state = 2
-            elif state == 2 and v:
-                return False
-        return True
-    raise ValueError(family)
+    """Satisfaction of the named spec on the executed trajectory, by the STL core."""
+    import safedec_env as sd
+
+    return sd.named_spec(family, regions, **roles).robustness(np.asarray(traj, dtype=float)) >= 0
 
 
 def run_oracle(family, episodes, temperature=None, base_seed=0, **env_kwargs):
