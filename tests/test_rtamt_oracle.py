@@ -51,9 +51,11 @@ MONITOR_EVERY = 10  # every 10th seed also checks Monitor.push/peek
 MIN_DEPTH = 4
 MAX_DEPTH = 5
 
-# Robustness our core (and the reference) gives `p <-> q` when p == q == +/-inf;
-# rtamt computes -|inf - inf| = NaN there (see KNOWN_DIFFERENCES).
-IFF_EQUAL_INF = 0.0
+
+
+def iff(p: float, q: float) -> float:
+    """Our `p <-> q`: (p -> q) and (q -> p); rtamt's differs (KNOWN_DIFFERENCES["iff"])."""
+    return min(max(-p, q), max(-q, p))
 
 
 # --------------------------------------------------------------------------
@@ -69,14 +71,14 @@ class KnownDifference:
 
 
 KNOWN_DIFFERENCES = {
-    "iff_equal_infinities": KnownDifference(
-        ours="G[1,2] (x > 0) <-> G[1,2] (y > 0)   at the last index (both sides +inf)",
-        rtamt="-abs(inf - inf) = nan",
-        reason="rtamt defines iff as -|p - q| (we do too), which is NaN when both sides "
-        "are the same infinity. NaN is not a robustness; we define it as "
-        f"{IFF_EQUAL_INF} (the value of -|p - q| for any p == q). The oracle patches "
-        "rtamt's visitIff with the same convention; the test checks rtamt really "
-        "gives NaN and ours gives the documented value.",
+    "iff": KnownDifference(
+        ours="p <-> q = min(max(-p, q), max(-q, p)), i.e. (p -> q) and (q -> p)",
+        rtamt="p <-> q = -|p - q|",
+        reason="rtamt's iff is never positive, so it is unsound: (x > 0) <-> (y > 0) with "
+        "x = 1, y = 2 holds but gets -1, and it is NaN when both sides are the same "
+        "infinity. Ours keeps the sign of the Boolean verdict and is defined everywhere. "
+        "The random cross-check patches rtamt's visitIff with our definition so the rest "
+        "of the semantics is compared; test_known_difference_iff pins both readings.",
     ),
     "unless_unbounded": KnownDifference(
         ours="p W q  (and p W[a,inf) q)",
@@ -496,7 +498,7 @@ class RtamtNaN(Exception):
 def _patched_iff(self, node, *args, **kwargs):
     left = self.visit(node.children[0], *args, **kwargs)
     right = self.visit(node.children[1], *args, **kwargs)
-    return [IFF_EQUAL_INF if l == r else -abs(l - r) for l, r in zip(left, right)]
+    return [iff(l, r) for l, r in zip(left, right)]
 
 
 def rtamt_spec(text: str):
@@ -567,7 +569,7 @@ def _expr_ref(e, w, t):
 
 def design_reference(f, w, t, _memo=None):
     """rho(f, w, t) straight from DESIGN.md's table (plus: weak next/prev = +inf at the
-    trace ends, iff = -|p - q| with IFF_EQUAL_INF for equal infinities)."""
+    trace ends, iff = min(max(-p, q), max(-q, p)))."""
     memo = {} if _memo is None else _memo
     key = (id(f), t)
     if key not in memo:
@@ -598,8 +600,7 @@ def _design_reference(f, w, t, memo):
     if tag == "implies":
         return max(-rho(f[1], t), rho(f[2], t))
     if tag == "iff":
-        a, b = rho(f[1], t), rho(f[2], t)
-        return IFF_EQUAL_INF if a == b else -abs(a - b)
+        return iff(rho(f[1], t), rho(f[2], t))
     if tag == "next":
         return rho(f[1], t + 1) if t + 1 < n else INF
     if tag == "prev":
@@ -1019,19 +1020,22 @@ def test_monitor_long_prefix_random_formulas(sd, seed):
 # --------------------------------------------------------------------------
 
 
-def test_known_difference_iff_equal_infinities(sd):
+def test_known_difference_iff(sd):
+    reason = KNOWN_DIFFERENCES["iff"].reason
+    # Both sides true: ours is positive, rtamt's -|p - q| is not.
+    w = np.array([[1.0, 0.5, 0.0], [-2.0, 0.5, 0.0]])
+    ours = _our_spec(sd, "(x > 0) <-> (y > 0)").robustness_trace(w)
+    assert_same(ours, [0.5, -0.5], reason)  # t0: min(max(-1, .5), max(-.5, 1)); t1: min(max(2, .5), max(-.5, -2))
+    theirs = rtamt_robustness("(x > 0) <-> (y > 0)", w, patch_iff=False)
+    assert_same(theirs, [-0.5, -2.5], "rtamt's iff is -|p - q|")
+    # Equal infinities: rtamt gives NaN, ours +inf (both sides hold vacuously).
     w = np.ones((3, 3))
     theirs_raw = rtamt_robustness(
         "(always[1,2] (x > 0)) <-> (always[1,2] (y > 0))", w, patch_iff=False, check_nan=False
     )
     assert math.isnan(theirs_raw[2]), "rtamt now defines iff of equal infinities; update the note"
-    assert theirs_raw[0] == 0.0 and theirs_raw[1] == 0.0  # -|1 - 1|
     ours = _our_spec(sd, "G[1,2] (x > 0) <-> G[1,2] (y > 0)").robustness_trace(w)
-    assert_same(ours, [0.0, 0.0, IFF_EQUAL_INF], KNOWN_DIFFERENCES["iff_equal_infinities"].reason)
-    # iff is -|p - q| for finite values, exactly as rtamt (not min(max(-p,q), max(-q,p)))
-    w = np.array([[1.0, 0.5, 0.0], [-2.0, 0.5, 0.0]])
-    assert_same(_our_spec(sd, "(x > 0) <-> (y > 0)").robustness_trace(w), [-0.5, -2.5], "iff finite")
-    assert_same(rtamt_robustness("(x > 0) <-> (y > 0)", w), [-0.5, -2.5], "rtamt iff finite")
+    assert_same(ours, [1.0, 1.0, INF], reason)
 
 
 def test_known_difference_unless_unbounded(sd):
