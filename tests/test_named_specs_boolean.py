@@ -2,7 +2,8 @@
 paper's specs, on SafeNav's generated regions and random walks: robustness
 >= 0 exactly when the Boolean semantics says satisfied (away from boundaries)."""
 
-import math
+import os
+import sys
 
 import numpy as np
 import pytest
@@ -10,20 +11,8 @@ import pytest
 import safedec_env as sd
 from safedec_env.envs.safenav import SafeNavEnv
 
-
-def inside(shape, x, y):
-    t = shape["type"]
-    if t == "box":
-        (x0, y0), (x1, y1) = shape["min"], shape["max"]
-        return x0 <= x <= x1 and y0 <= y <= y1
-    if t == "circle":
-        cx, cy = shape["center"]
-        return math.hypot(x - cx, y - cy) <= shape["radius"]
-    v = shape["vertices"]
-    return all(
-        (v[(k + 1) % len(v)][0] - v[k][0]) * (y - v[k][1]) - (v[(k + 1) % len(v)][1] - v[k][1]) * (x - v[k][0]) >= 0
-        for k in range(len(v))
-    )
+sys.path.insert(0, os.path.dirname(__file__))
+from region_membership import inside  # noqa: E402
 
 
 def boolean(family, regions, roles, pts):

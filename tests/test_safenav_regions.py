@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import sys
 
 import numpy as np
 import pytest
@@ -12,23 +14,10 @@ from safedec_env.envs.planning import astar
 from safedec_env.envs.regions import SPEC_FAMILIES, contains, generate_regions, signed_distance
 from safedec_env.envs.safenav import SafeNavEnv
 
+sys.path.insert(0, os.path.dirname(__file__))
+from region_membership import inside as _inside  # noqa: E402
+
 N_SEEDS = 12
-
-
-def _inside(shape, x, y):
-    """Test-side membership check (independent of regions.py)."""
-    t = shape["type"]
-    if t == "box":
-        (x0, y0), (x1, y1) = shape["min"], shape["max"]
-        return x0 <= x <= x1 and y0 <= y <= y1
-    if t == "circle":
-        cx, cy = shape["center"]
-        return math.hypot(x - cx, y - cy) <= shape["radius"]
-    v = shape["vertices"]
-    return all(
-        (v[(k + 1) % len(v)][0] - v[k][0]) * (y - v[k][1]) - (v[(k + 1) % len(v)][1] - v[k][1]) * (x - v[k][0]) >= 0
-        for k in range(len(v))
-    )
 
 
 def _check_format(shape):
