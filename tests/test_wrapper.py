@@ -320,12 +320,9 @@ def test_sb3_vec_envs():
             venv.close()
 
 
-def test_safenav_if_available():
-    pytest.importorskip("mujoco")
-    try:
-        from safedec_env.envs.safenav import SafeNavEnv
-    except ImportError:
-        pytest.skip("SafeNav not importable")
+def test_safenav_under_the_wrapper():
+    from safedec_env.envs.safenav import SafeNavEnv
+
     env = SafeDecWrapper(SafeNavEnv(spec="avoid"), mode="filter")
     _, info = env.reset(seed=0)
     assert info["safedec"]["robustness"].shape == (5,)
