@@ -41,11 +41,13 @@ fn spec(name: &str) -> Arc<Spec> {
     Arc::new(Spec::parse(&text, &vars, regions()).unwrap())
 }
 
-/// A deterministic wandering trajectory over the region grid.
+/// A deterministic wandering trajectory over the region grid. Time runs
+/// backwards from the last state, so every length ends in the same states
+/// and the peeks at different prefix lengths score the same candidates.
 fn trajectory(n: usize) -> Vec<f64> {
     (0..n)
         .flat_map(|i| {
-            let t = i as f64 * 0.05;
+            let t = (n - 1 - i) as f64 * 0.05;
             [4.5 + 4.0 * (0.7 * t).sin(), 1.5 + 2.0 * (0.3 * t).cos(), t % 6.28]
         })
         .collect()

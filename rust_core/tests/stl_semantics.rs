@@ -125,3 +125,15 @@ fn wide_windows_match_the_definition() {
         }
     }
 }
+
+#[test]
+fn deep_state_programs_spill_past_the_inline_stack() {
+    // A right-nested sum needs a value stack deeper than the evaluator's inline buffer.
+    let depth = 40;
+    let text = format!("{}x{} > 0", "x + (".repeat(depth), ")".repeat(depth));
+    let spec = parse(&text);
+    let w = [0.25, 1.0, 2.0, -0.5, 0.0, 1.0];
+    let got = spec.robustness_trace(&w).unwrap();
+    assert_eq!(got, vec![0.25 * (depth as f64 + 1.0), -0.5 * (depth as f64 + 1.0)]);
+    assert_eq!(got[0], naive(spec.formula(), &w, 0));
+}

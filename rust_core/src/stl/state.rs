@@ -54,6 +54,8 @@ enum Instr {
     Div,
     Dist(usize),
     In(usize),
+    /// `not in(R)`, fused: the paper's avoid spec is a conjunction of these.
+    NotIn(usize),
     /// `left - right`, refusing NaN.
     Greater,
     /// `right - left`, refusing NaN.
@@ -72,7 +74,7 @@ impl StateProgram {
         let (mut depth, mut max) = (0usize, 0usize);
         for i in &code {
             let (pops, pushes) = match i {
-                Instr::Const(_) | Instr::Var(_) | Instr::Dist(_) | Instr::In(_) => (0, 1),
+                Instr::Const(_) | Instr::Var(_) | Instr::Dist(_) | Instr::In(_) | Instr::NotIn(_) => (0, 1),
                 Instr::Neg | Instr::Abs => (1, 1),
                 Instr::Min(k) | Instr::Max(k) => (*k, 1),
                 _ => (2, 1),
@@ -83,10 +85,19 @@ impl StateProgram {
         StateProgram { code, depth: max }
     }
 
+    /// Robustness at one sample. `spill` is scratch for programs deeper than
+    /// the on-stack buffer (never touched for ordinary specs).
     #[inline]
-    pub fn eval(&self, sample: &[f64], ctx: &Context, stack: &mut Vec<f64>) -> Result<f64> {
-        stack.clear();
-        stack.reserve(self.depth);
+    pub fn eval(&self, sample: &[f64], ctx: &Context, spill: &mut Vec<f64>) -> Result<f64> {
+        let mut local = [0.0f64; 24];
+        let stack: &mut [f64] = if self.depth <= local.len() {
+            &mut local
+        } else {
+            spill.clear();
+            spill.resize(self.depth, 0.0);
+            spill
+        };
+        let mut sp = 0usize;
         for instr in &self.code {
             let v = match *instr {
                 Instr::Const(c) => c,
@@ -99,23 +110,29 @@ impl StateProgram {
                     let (x, y) = ctx.xy(sample);
                     ctx.regions.region(r).signed_distance(x, y)
                 }
-                Instr::Neg => -pop(stack),
-                Instr::Abs => pop(stack).abs(),
+                Instr::NotIn(r) => {
+                    let (x, y) = ctx.xy(sample);
+                    -ctx.regions.region(r).signed_distance(x, y)
+                }
+                Instr::Neg => {
+                    sp -= 1;
+                    -stack[sp]
+                }
+                Instr::Abs => {
+                    sp -= 1;
+                    stack[sp].abs()
+                }
                 Instr::Min(k) => {
-                    let start = stack.len() - k;
-                    let v = stack[start..].iter().fold(f64::INFINITY, |a, &b| a.min(b));
-                    stack.truncate(start);
-                    v
+                    sp -= k;
+                    stack[sp..sp + k].iter().fold(f64::INFINITY, |a, &b| a.min(b))
                 }
                 Instr::Max(k) => {
-                    let start = stack.len() - k;
-                    let v = stack[start..].iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
-                    stack.truncate(start);
-                    v
+                    sp -= k;
+                    stack[sp..sp + k].iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b))
                 }
                 binary => {
-                    let r = pop(stack);
-                    let l = pop(stack);
+                    sp -= 2;
+                    let (l, r) = (stack[sp], stack[sp + 1]);
                     match binary {
                         Instr::Add => l + r,
                         Instr::Sub => l - r,
@@ -136,15 +153,11 @@ impl StateProgram {
                     }
                 }
             };
-            stack.push(v);
+            stack[sp] = v;
+            sp += 1;
         }
-        Ok(pop(stack))
+        Ok(stack[0])
     }
-}
-
-#[inline]
-fn pop(stack: &mut Vec<f64>) -> f64 {
-    stack.pop().expect("compiled code is balanced")
 }
 
 fn emit_expr(e: &Expr, code: &mut Vec<Instr>) {
@@ -186,10 +199,13 @@ fn emit_formula(f: &Formula, code: &mut Vec<Instr>) {
             });
         }
         Formula::In(r) => code.push(Instr::In(*r)),
-        Formula::Not(p) => {
-            emit_formula(p, code);
-            code.push(Instr::Neg);
-        }
+        Formula::Not(p) => match **p {
+            Formula::In(r) => code.push(Instr::NotIn(r)),
+            _ => {
+                emit_formula(p, code);
+                code.push(Instr::Neg);
+            }
+        },
         Formula::And(..) | Formula::Or(..) => {
             let is_and = matches!(f, Formula::And(..));
             let mut count = 0;
