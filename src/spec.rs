@@ -291,7 +291,7 @@ impl PyMonitor {
         candidates: PyArrayLike2<'py, f64, AllowTypeChange>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let count = candidates.shape()[0];
-        let data = self.checked(&candidates.as_array().iter().copied().collect::<Vec<_>>(), candidates.shape()[1], "candidates (A, n)")?;
+        let data = self.candidate_rows(candidates.as_array(), candidates.shape()[1], "candidates (A, n)")?;
         let mut out = vec![0.0; count];
         let inner = &mut self.inner;
         py.detach(|| inner.peek(&data, &mut out)).py()?;
@@ -305,7 +305,7 @@ impl PyMonitor {
         candidates: PyArrayLike3<'py, f64, AllowTypeChange>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let shape = candidates.shape().to_vec();
-        let data = self.checked(&candidates.as_array().iter().copied().collect::<Vec<_>>(), shape[2], "candidates (A, H, n)")?;
+        let data = self.candidate_rows(candidates.as_array(), shape[2], "candidates (A, H, n)")?;
         let mut out = vec![0.0; shape[0]];
         let inner = &mut self.inner;
         py.detach(|| inner.peek_sequences(&data, shape[1], &mut out)).py()?;
@@ -364,7 +364,13 @@ impl PyMonitor {
 }
 
 impl PyMonitor {
-    fn checked(&self, data: &[f64], width: usize, what: &str) -> PyResult<Vec<f64>> {
+    /// The candidates' values, row-major, after checking their last axis.
+    fn candidate_rows<D: numpy::ndarray::Dimension>(
+        &self,
+        view: numpy::ndarray::ArrayView<'_, f64, D>,
+        width: usize,
+        what: &str,
+    ) -> PyResult<Vec<f64>> {
         let dim = self.inner.dim();
         if width != dim {
             return Err(crate::errors::to_py(Error::Shape(format!(
@@ -372,7 +378,11 @@ impl PyMonitor {
                 self.inner.spec().variables().join(", ")
             ))));
         }
-        Ok(data.to_vec())
+        // One copy, straight from the (possibly non-contiguous) array.
+        Ok(match view.as_slice() {
+            Some(s) => s.to_vec(),
+            None => view.iter().copied().collect(),
+        })
     }
 }
 

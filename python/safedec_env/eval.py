@@ -108,22 +108,9 @@ def make_policy(config: EvalConfig, env: Any) -> Any:
     from safedec_env.policies import load_policy, load_shipped_policy
 
     if config.policy == "ppo":
-        return _Stateless(load_shipped_policy())
+        return load_shipped_policy()
     # An SB3 zip (PPO, A2C, MaskablePPO), with the VecNormalize stats saved beside it.
-    return _Stateless(load_policy(config.policy))
-
-
-class _Stateless:
-    """Adapter for policies without per-episode state."""
-
-    def __init__(self, policy: Any) -> None:
-        self.policy = policy
-
-    def logits(self, obs: Any) -> np.ndarray:
-        return self.policy.logits(obs)
-
-    def reset(self, seed: Optional[int] = None) -> None:
-        pass
+    return load_policy(config.policy)
 
 
 # --- one episode -----------------------------------------------------------------
