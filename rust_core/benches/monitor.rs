@@ -48,7 +48,7 @@ fn trajectory(n: usize) -> Vec<f64> {
     (0..n)
         .flat_map(|i| {
             let t = (n - 1 - i) as f64 * 0.05;
-            [4.5 + 4.0 * (0.7 * t).sin(), 1.5 + 2.0 * (0.3 * t).cos(), t % 6.28]
+            [4.5 + 4.0 * (0.7 * t).sin(), 1.5 + 2.0 * (0.3 * t).cos(), t % std::f64::consts::TAU]
         })
         .collect()
 }

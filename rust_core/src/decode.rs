@@ -611,7 +611,7 @@ pub fn lookahead_into<D: Dynamics + ?Sized>(
     if horizon == 0 {
         return Err(Error::InvalidArgument("lookahead horizon must be at least 1 (1 = the paper's rule)".into()));
     }
-    let too_many = u32::try_from(horizon).ok().and_then(|h| na.checked_pow(h)).map_or(true, |c| c > MAX_ROLLOUT_SEQUENCES);
+    let too_many = u32::try_from(horizon).ok().and_then(|h| na.checked_pow(h)).is_none_or(|c| c > MAX_ROLLOUT_SEQUENCES);
     if too_many {
         return Err(Error::InvalidArgument(format!(
             "{na} actions ^ horizon {horizon} exceeds {MAX_ROLLOUT_SEQUENCES} sequences; use a smaller horizon"

@@ -332,7 +332,7 @@ impl Unicycle {
     /// `(M, A, n)`. One level of a lookahead tree.
     pub fn predict_batch(&self, states: &[f64], out: &mut [f64]) -> Result<()> {
         let n = self.state_dim;
-        if states.len() % n != 0 {
+        if !states.len().is_multiple_of(n) {
             return Err(Error::Shape(format!(
                 "states has {} elements, not a multiple of state_dim = {n}; expected (M, {n})",
                 states.len()

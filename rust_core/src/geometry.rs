@@ -148,22 +148,23 @@ impl Region {
     #[inline]
     pub fn signed_distance(&self, x: f64, y: f64) -> f64 {
         match &self.fast {
-            Fast::Box { min, max } => {
-                let dx = (min[0] - x).max(x - max[0]);
-                let dy = (min[1] - y).max(y - max[1]);
-                if dx <= 0.0 && dy <= 0.0 {
-                    // Inside: the nearest side is the closest boundary.
-                    -(dx.max(dy))
-                } else {
-                    let (dx, dy) = (dx.max(0.0), dy.max(0.0));
-                    -(dx * dx + dy * dy).sqrt()
-                }
-            }
-            Fast::Circle { center, radius } => {
-                let (dx, dy) = (x - center[0], y - center[1]);
-                radius - (dx * dx + dy * dy).sqrt()
-            }
+            Fast::Box { min, max } => box_signed_distance(min, max, x, y),
+            Fast::Circle { center, radius } => circle_signed_distance(center, *radius, x, y),
             Fast::Polygon { edges } => polygon_signed_distance(edges, x, y),
+        }
+    }
+
+    /// `signed_distance` of every point `(xs[k], ys[k])` into `out[k]`: one
+    /// dispatch on the shape for a batch of candidate positions.
+    #[inline]
+    pub fn signed_distances(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) {
+        let points = xs.iter().zip(ys).zip(out.iter_mut());
+        match &self.fast {
+            Fast::Box { min, max } => points.for_each(|((&x, &y), o)| *o = box_signed_distance(min, max, x, y)),
+            Fast::Circle { center, radius } => {
+                points.for_each(|((&x, &y), o)| *o = circle_signed_distance(center, *radius, x, y))
+            }
+            Fast::Polygon { edges } => points.for_each(|((&x, &y), o)| *o = polygon_signed_distance(edges, x, y)),
         }
     }
 
@@ -174,26 +175,48 @@ impl Region {
     }
 }
 
+#[inline]
+fn box_signed_distance(min: &[f64; 2], max: &[f64; 2], x: f64, y: f64) -> f64 {
+    let dx = (min[0] - x).max(x - max[0]);
+    let dy = (min[1] - y).max(y - max[1]);
+    if dx <= 0.0 && dy <= 0.0 {
+        // Inside: the nearest side is the closest boundary.
+        -(dx.max(dy))
+    } else {
+        let (dx, dy) = (dx.max(0.0), dy.max(0.0));
+        -(dx * dx + dy * dy).sqrt()
+    }
+}
+
+#[inline]
+fn circle_signed_distance(center: &[f64; 2], radius: f64, x: f64, y: f64) -> f64 {
+    let (dx, dy) = (x - center[0], y - center[1]);
+    radius - (dx * dx + dy * dy).sqrt()
+}
+
 /// For a convex polygon the distance to the boundary of an inside point is the
 /// smallest distance to an edge's supporting line (the disc of that radius fits
-/// in every half-plane), so only outside points need segment distances.
+/// in every half-plane). An outside point's nearest boundary point lies on an
+/// edge that faces it (negative margin; at a vertex, one of its two edges
+/// does), so only those edges need segment distances.
 #[inline]
 fn polygon_signed_distance(edges: &[Edge], x: f64, y: f64) -> f64 {
-    let mut margin = f64::INFINITY;
-    for e in edges {
-        margin = margin.min(e.inward[0] * (x - e.start[0]) + e.inward[1] * (y - e.start[1]));
-    }
-    if margin >= 0.0 {
-        return margin;
-    }
-    let mut best2 = f64::INFINITY;
+    let (mut margin, mut best2) = (f64::INFINITY, f64::INFINITY);
     for e in edges {
         let (px, py) = (x - e.start[0], y - e.start[1]);
-        let t = ((px * e.dir[0] + py * e.dir[1]) * e.inv_len2).clamp(0.0, 1.0);
-        let (ex, ey) = (px - t * e.dir[0], py - t * e.dir[1]);
-        best2 = best2.min(ex * ex + ey * ey);
+        let m = e.inward[0] * px + e.inward[1] * py;
+        margin = margin.min(m);
+        if m < 0.0 {
+            let t = ((px * e.dir[0] + py * e.dir[1]) * e.inv_len2).clamp(0.0, 1.0);
+            let (ex, ey) = (px - t * e.dir[0], py - t * e.dir[1]);
+            best2 = best2.min(ex * ex + ey * ey);
+        }
     }
-    -best2.sqrt()
+    if margin >= 0.0 {
+        margin
+    } else {
+        -best2.sqrt()
+    }
 }
 
 /// Named regions of a spec, in the order they were given.

@@ -56,6 +56,32 @@ proptest! {
     }
 }
 
+/// Exact distance from p to the polygon's boundary: the nearest point of
+/// every edge, by projection.
+fn boundary_distance(vertices: &[[f64; 2]], p: [f64; 2]) -> f64 {
+    (0..vertices.len())
+        .map(|i| {
+            let (a, b) = (vertices[i], vertices[(i + 1) % vertices.len()]);
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+            (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+proptest! {
+    /// Sharp vertices are where an outside point's nearest edge may not face
+    /// it; the distance must still be the exact one over every edge.
+    #[test]
+    fn sliver_triangle_distance_is_exact(x in -2.0f64..7.0, y in -2.0f64..2.5) {
+        let vertices = vec![[0.0, 0.0], [5.0, 0.2], [4.6, 0.5]];
+        let shape = Region::new("sliver", Shape::Polygon { vertices: vertices.clone() }).unwrap();
+        let sd = shape.signed_distance(x, y);
+        let want = boundary_distance(&vertices, [x, y]);
+        prop_assert!((sd.abs() - want).abs() < 1e-12, "sd {} want {}", sd, want);
+    }
+}
+
 #[test]
 fn bad_geometry_is_refused_with_reasons() {
     let err = |s: Shape| s.validated("r").unwrap_err().to_string();

@@ -49,8 +49,8 @@ fn walk() -> impl Strategy<Value = Vec<f64>> {
                 match a {
                     0 => { x += 0.25 * th.cos(); y += 0.25 * th.sin(); }
                     1 => { x -= 0.25 * th.cos(); y -= 0.25 * th.sin(); }
-                    2 => th += 0.5236 + noise,
-                    _ => th -= 0.5236 + noise,
+                    2 => th += std::f64::consts::FRAC_PI_6 + noise,
+                    _ => th -= std::f64::consts::FRAC_PI_6 + noise,
                 }
                 out.extend([x + noise, y - noise, th]);
             }
@@ -77,6 +77,57 @@ proptest! {
                 }
                 let v = monitor.push(&w[k * 3..k * 3 + 3]).unwrap();
                 prop_assert_eq!(v, spec.robustness(&w[..k * 3 + 3]).unwrap(), "{} push k={}", spec.to_text(), k);
+            }
+        }
+    }
+}
+
+/// Points scattered over and around the regions.
+fn points(max: usize) -> impl Strategy<Value = Vec<f64>> {
+    proptest::collection::vec((-4.0f64..4.0, -4.0f64..4.0, -3.0f64..3.0), 1..max)
+        .prop_map(|ps| ps.into_iter().flat_map(|(x, y, th)| [x, y, th]).collect())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// State formulas are evaluated a batch of samples at a time; every
+    /// sample must get exactly the scalar formula of its own point.
+    #[test]
+    fn batched_state_formulas_equal_the_pointwise_geometry(w in points(30)) {
+        let spec = Spec::parse(
+            "(not in(R1) and in(R3)) or (dist(R2) < 0.5 and not in(R0)) or x * y > 1",
+            &pose_vars(),
+            regions(),
+        )
+        .unwrap();
+        let r = regions();
+        let sd = |i: usize, x: f64, y: f64| r.region(i).signed_distance(x, y);
+        let got = spec.robustness_trace(&w).unwrap();
+        for (k, p) in w.chunks(3).enumerate() {
+            let (x, y) = (p[0], p[1]);
+            let dist2 = (-sd(2, x, y)).max(0.0);
+            let want = (-sd(1, x, y)).min(sd(3, x, y)).max((0.5 - dist2).min(-sd(0, x, y))).max(x * y - 1.0);
+            prop_assert_eq!(got[k], want, "sample {}", k);
+        }
+    }
+
+    /// More candidates than one batch holds: each lands in another lane than
+    /// in its own offline evaluation, and the values still agree bit for bit.
+    #[test]
+    fn peeks_of_many_candidates_equal_offline(w in walk(), cands in points(21)) {
+        for spec in paper_specs() {
+            let spec = Arc::new(spec);
+            let mut monitor = Monitor::new(spec.clone());
+            for s in w.chunks(3) {
+                monitor.push(s).unwrap();
+            }
+            let mut out = vec![0.0; cands.len() / 3];
+            monitor.peek(&cands, &mut out).unwrap();
+            for (a, &got) in out.iter().enumerate() {
+                let mut ext = w.clone();
+                ext.extend_from_slice(&cands[a * 3..a * 3 + 3]);
+                prop_assert_eq!(got, spec.robustness(&ext).unwrap(), "{} candidate {}", spec.to_text(), a);
             }
         }
     }

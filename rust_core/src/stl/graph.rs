@@ -12,7 +12,7 @@
 
 use super::ast::{Formula, Interval};
 use super::kernels::{self, Agg};
-use super::state::{iff, Context, StateProgram};
+use super::state::{iff, Context, Lanes, StateProgram};
 use crate::error::Result;
 
 #[derive(Debug, Clone, PartialEq)]
@@ -60,7 +60,17 @@ pub struct Graph {
     nodes: Vec<Node>,
     /// The formula of each node, `None` for internal helper nodes.
     formulas: Vec<Option<Formula>>,
-    buffers: [Vec<f64>; 4],
+    scratch: Scratch,
+}
+
+/// Reused buffers of `evaluate_each`, so the hot path never allocates.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    /// Window kernels' inputs and output.
+    windows: [Vec<f64>; 3],
+    /// Every state node's values on every candidate sample.
+    states: Vec<f64>,
+    lanes: Vec<Lanes>,
 }
 
 /// Node id inside a graph.
@@ -70,7 +80,7 @@ const RETAIN_ALL: usize = usize::MAX;
 
 impl Graph {
     pub fn new() -> Self {
-        Graph { nodes: Vec::new(), formulas: Vec::new(), buffers: Default::default() }
+        Graph { nodes: Vec::new(), formulas: Vec::new(), scratch: Scratch::default() }
     }
 
     /// Adds `f` (sharing structurally equal sub-formulas) and returns its node.
@@ -220,24 +230,59 @@ impl Graph {
     /// Evaluates every node on the committed prefix of length `committed`
     /// extended by `extra` (row-major samples of `dim` values).
     pub fn evaluate(&mut self, committed: usize, extra: &[f64], dim: usize, ctx: &Context) -> Result<()> {
-        let m = committed + extra.len() / dim;
-        let mut buffers = std::mem::take(&mut self.buffers);
-        let result = (0..self.nodes.len()).try_for_each(|id| self.evaluate_node(id, committed, m, extra, dim, ctx, &mut buffers));
-        self.buffers = buffers;
+        self.evaluate_each(committed, extra, extra.len() / dim, dim, ctx, |_, _| ())
+    }
+
+    /// Evaluates every node on the committed prefix extended by each
+    /// candidate sequence of `horizon` samples in turn (row-major
+    /// `(count, horizon, dim)`), calling `each(a, graph)` after candidate `a`.
+    /// The state nodes first score every candidate sample in one batched
+    /// pass; the temporal nodes then run once per candidate on their tails.
+    pub fn evaluate_each(
+        &mut self,
+        committed: usize,
+        candidates: &[f64],
+        horizon: usize,
+        dim: usize,
+        ctx: &Context,
+        mut each: impl FnMut(usize, &Graph),
+    ) -> Result<()> {
+        let stride = horizon * dim;
+        let count = candidates.len().checked_div(stride).unwrap_or(1);
+        let m = committed + horizon;
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let result = (|| {
+            let Scratch { windows, states, lanes } = &mut scratch;
+            states.clear();
+            for node in &self.nodes {
+                if let Op::State(program) = &node.op {
+                    debug_assert_eq!(node.n_final, committed, "state nodes are final up to the committed prefix");
+                    program.eval_batch(candidates, dim, ctx, states, lanes)?;
+                }
+            }
+            for a in 0..count {
+                let mut state_index = 0;
+                for id in 0..self.nodes.len() {
+                    let own = if matches!(self.nodes[id].op, Op::State(_)) {
+                        let start = (state_index * count + a) * horizon;
+                        state_index += 1;
+                        &states[start..start + horizon]
+                    } else {
+                        &[]
+                    };
+                    self.evaluate_node(id, m, own, windows);
+                }
+                each(a, self);
+            }
+            Ok(())
+        })();
+        self.scratch = scratch;
         result
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn evaluate_node(
-        &mut self,
-        id: NodeId,
-        committed: usize,
-        m: usize,
-        extra: &[f64],
-        dim: usize,
-        ctx: &Context,
-        [a, b, out, stack]: &mut [Vec<f64>; 4],
-    ) -> Result<()> {
+    /// Recomputes the tail of node `id` for a trace of `m` samples; a state
+    /// node takes its tail from `state` (its batched values).
+    fn evaluate_node(&mut self, id: NodeId, m: usize, state: &[f64], [a, b, out]: &mut [Vec<f64>; 3]) {
         let (before, rest) = self.nodes.split_at_mut(id);
         let node = &mut rest[0];
         let lo = node.n_final;
@@ -245,13 +290,7 @@ impl Graph {
         tail.clear();
         let v = |c: usize, t: usize| value_of(&before[c], t);
         match &node.op {
-            Op::State(program) => {
-                debug_assert!(lo >= committed, "state nodes are final up to the committed prefix");
-                for t in lo..m {
-                    let sample = &extra[(t - committed) * dim..(t - committed + 1) * dim];
-                    tail.push(program.eval(sample, ctx, stack)?);
-                }
-            }
+            Op::State(_) => tail.extend_from_slice(state),
             Op::Not(c) => tail.extend((lo..m).map(|t| -v(*c, t))),
             Op::And(cs) => tail.extend((lo..m).map(|t| cs.iter().fold(f64::INFINITY, |acc, c| acc.min(v(*c, t))))),
             Op::Or(cs) => tail.extend((lo..m).map(|t| cs.iter().fold(f64::NEG_INFINITY, |acc, c| acc.max(v(*c, t))))),
@@ -299,7 +338,6 @@ impl Graph {
             }
         }
         node.tail = tail;
-        Ok(())
     }
 
     /// Makes the last evaluation (on `m` samples) the committed prefix: the

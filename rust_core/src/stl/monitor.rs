@@ -358,13 +358,10 @@ impl Monitor {
         }
         let count = out.len();
         self.spec.check_states(candidates, count * horizon, "candidates")?;
-        let stride = horizon * dim;
-        for (a, slot) in out.iter_mut().enumerate() {
-            let seq = &candidates[a * stride..(a + 1) * stride];
-            self.graph.evaluate(self.len, seq, dim, self.spec.context())?;
-            *slot = self.anchor.value(&self.graph, self.len + horizon);
-        }
-        Ok(())
+        let (anchor, m) = (&self.anchor, self.len + horizon);
+        self.graph.evaluate_each(self.len, candidates, horizon, dim, self.spec.context(), |a, graph| {
+            out[a] = anchor.value(graph, m);
+        })
     }
 
     /// Forgets the trace; the compiled spec stays.

@@ -80,7 +80,7 @@ impl Spec {
     /// Checks that `data` holds `count` finite states of this spec's length.
     pub fn check_states(&self, data: &[f64], count: usize, what: &str) -> Result<()> {
         let dim = self.dim();
-        if data.len() != count * dim || data.len() % dim != 0 {
+        if data.len() != count * dim || !data.len().is_multiple_of(dim) {
             return Err(Error::Shape(format!(
                 "{what} has {} numbers, expected {count} state(s) of {dim} ({})",
                 data.len(),

@@ -16,15 +16,6 @@ pub struct Context {
     pub position: Option<(usize, usize)>,
 }
 
-impl Context {
-    #[inline]
-    fn xy(&self, sample: &[f64]) -> (f64, f64) {
-        // Checked when the spec was built: specs with regions have a position.
-        let (ix, iy) = self.position.expect("spec with regions has x and y");
-        (sample[ix], sample[iy])
-    }
-}
-
 /// `p <-> q` as `(p -> q) and (q -> p)`: `min(max(-p, q), max(-q, p))`.
 /// rtamt uses `-|p - q|` instead, which is never positive and is NaN for equal
 /// infinities; see the spec-language docs.
@@ -33,13 +24,24 @@ pub fn iff(p: f64, q: f64) -> f64 {
     (-p).max(q).min((-q).max(p))
 }
 
-/// A state formula compiled to postfix code over a value stack: the hot path
-/// of every peek, so it avoids recursion and folds `and`/`or` chains into one
-/// n-ary step. Evaluates to exactly what `eval_state` gives.
+/// Samples one pass of a [`StateProgram`] evaluates together: each
+/// instruction is dispatched once for all of them, so scoring the candidate
+/// next states of a peek costs one interpretation, not one per candidate.
+pub const LANES: usize = 8;
+
+/// One value per lane.
+pub type Lanes = [f64; LANES];
+
+/// A state formula compiled to postfix code over a stack of [`Lanes`]: the
+/// hot path of every peek, so it avoids recursion, folds `and`/`or` chains
+/// into one n-ary step and runs up to [`LANES`] samples per dispatch. Every
+/// lane computes exactly the scalar operations of the formula, in the same
+/// order, so batching never changes a bit of the result.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StateProgram {
     code: Vec<Instr>,
     depth: usize,
+    uses_position: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -82,81 +84,116 @@ impl StateProgram {
             depth = depth - pops + pushes;
             max = max.max(depth);
         }
-        StateProgram { code, depth: max }
+        let uses_position = code.iter().any(|i| matches!(i, Instr::Dist(_) | Instr::In(_) | Instr::NotIn(_)));
+        StateProgram { code, depth: max, uses_position }
     }
 
-    /// Robustness at one sample. `spill` is scratch for programs deeper than
-    /// the on-stack buffer (never touched for ordinary specs).
+    /// Robustness at each sample of `samples` (row-major, `dim` values a
+    /// sample), appended to `out`. `stack` is scratch, grown as needed.
+    pub fn eval_batch(
+        &self,
+        samples: &[f64],
+        dim: usize,
+        ctx: &Context,
+        out: &mut Vec<f64>,
+        stack: &mut Vec<Lanes>,
+    ) -> Result<()> {
+        if stack.len() < self.depth {
+            stack.resize(self.depth, [0.0; LANES]);
+        }
+        for chunk in samples.chunks(LANES * dim) {
+            let n = chunk.len() / dim;
+            let (mut xs, mut ys) = ([0.0; LANES], [0.0; LANES]);
+            if self.uses_position {
+                // Checked when the spec was built: specs with regions have a position.
+                let (ix, iy) = ctx.position.expect("spec with regions has x and y");
+                for (k, sample) in chunk.chunks_exact(dim).enumerate() {
+                    (xs[k], ys[k]) = (sample[ix], sample[iy]);
+                }
+            }
+            self.run(chunk, n, dim, (&xs[..n], &ys[..n]), ctx, stack)?;
+            out.extend_from_slice(&stack[0][..n]);
+        }
+        Ok(())
+    }
+
+    /// One pass over `n <= LANES` samples; the result is in `stack[0][..n]`.
     #[inline]
-    pub fn eval(&self, sample: &[f64], ctx: &Context, spill: &mut Vec<f64>) -> Result<f64> {
-        let mut local = [0.0f64; 24];
-        let stack: &mut [f64] = if self.depth <= local.len() {
-            &mut local
-        } else {
-            spill.clear();
-            spill.resize(self.depth, 0.0);
-            spill
-        };
+    fn run(
+        &self,
+        chunk: &[f64],
+        n: usize,
+        dim: usize,
+        (xs, ys): (&[f64], &[f64]),
+        ctx: &Context,
+        stack: &mut [Lanes],
+    ) -> Result<()> {
+        // `sp` is the number of occupied stack slots; leaves write slot `sp`.
         let mut sp = 0usize;
         for instr in &self.code {
-            let v = match *instr {
-                Instr::Const(c) => c,
-                Instr::Var(i) => sample[i],
-                Instr::Dist(r) => {
-                    let (x, y) = ctx.xy(sample);
-                    ctx.regions.region(r).distance(x, y)
+            match *instr {
+                Instr::Const(_) | Instr::Var(_) | Instr::In(_) | Instr::NotIn(_) | Instr::Dist(_) => {
+                    let top = &mut stack[sp][..n];
+                    match *instr {
+                        Instr::Const(c) => top.fill(c),
+                        Instr::Var(i) => top.iter_mut().zip(chunk.chunks_exact(dim)).for_each(|(v, s)| *v = s[i]),
+                        Instr::In(r) => ctx.regions.region(r).signed_distances(xs, ys, top),
+                        Instr::NotIn(r) => {
+                            ctx.regions.region(r).signed_distances(xs, ys, top);
+                            top.iter_mut().for_each(|v| *v = -*v);
+                        }
+                        Instr::Dist(r) => {
+                            ctx.regions.region(r).signed_distances(xs, ys, top);
+                            top.iter_mut().for_each(|v| *v = (-*v).max(0.0));
+                        }
+                        _ => unreachable!("leaves only"),
+                    }
+                    sp += 1;
                 }
-                Instr::In(r) => {
-                    let (x, y) = ctx.xy(sample);
-                    ctx.regions.region(r).signed_distance(x, y)
-                }
-                Instr::NotIn(r) => {
-                    let (x, y) = ctx.xy(sample);
-                    -ctx.regions.region(r).signed_distance(x, y)
-                }
-                Instr::Neg => {
-                    sp -= 1;
-                    -stack[sp]
-                }
-                Instr::Abs => {
-                    sp -= 1;
-                    stack[sp].abs()
-                }
-                Instr::Min(k) => {
+                Instr::Neg => stack[sp - 1][..n].iter_mut().for_each(|v| *v = -*v),
+                Instr::Abs => stack[sp - 1][..n].iter_mut().for_each(|v| *v = v.abs()),
+                Instr::Min(k) | Instr::Max(k) => {
+                    let is_min = matches!(instr, Instr::Min(_));
+                    let mut acc = [if is_min { f64::INFINITY } else { f64::NEG_INFINITY }; LANES];
+                    for part in &stack[sp - k..sp] {
+                        for (a, &v) in acc[..n].iter_mut().zip(&part[..n]) {
+                            *a = if is_min { a.min(v) } else { a.max(v) };
+                        }
+                    }
                     sp -= k;
-                    stack[sp..sp + k].iter().fold(f64::INFINITY, |a, &b| a.min(b))
-                }
-                Instr::Max(k) => {
-                    sp -= k;
-                    stack[sp..sp + k].iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b))
+                    stack[sp] = acc;
+                    sp += 1;
                 }
                 binary => {
-                    sp -= 2;
-                    let (l, r) = (stack[sp], stack[sp + 1]);
+                    sp -= 1;
+                    let right = stack[sp];
+                    let left = &mut stack[sp - 1][..n];
+                    let pairs = left.iter_mut().zip(&right[..n]);
                     match binary {
-                        Instr::Add => l + r,
-                        Instr::Sub => l - r,
-                        Instr::Mul => l * r,
-                        Instr::Div => l / r,
+                        Instr::Add => pairs.for_each(|(l, r)| *l += r),
+                        Instr::Sub => pairs.for_each(|(l, r)| *l -= r),
+                        Instr::Mul => pairs.for_each(|(l, r)| *l *= r),
+                        Instr::Div => pairs.for_each(|(l, r)| *l /= r),
                         Instr::Greater | Instr::Less => {
-                            let v = if binary == Instr::Greater { l - r } else { r - l };
-                            if v.is_nan() {
-                                return Err(Error::NonFinite(format!(
-                                    "a comparison evaluated to NaN (its sides were {l} and {r}); check divisions by zero and infinite terms in the spec"
-                                )));
+                            let greater = binary == Instr::Greater;
+                            for (l, &r) in pairs {
+                                let v = if greater { *l - r } else { r - *l };
+                                if v.is_nan() {
+                                    return Err(Error::NonFinite(format!(
+                                        "a comparison evaluated to NaN (its sides were {l} and {r}); check divisions by zero and infinite terms in the spec"
+                                    )));
+                                }
+                                *l = v;
                             }
-                            v
                         }
-                        Instr::Implies => (-l).max(r),
-                        Instr::Iff => iff(l, r),
+                        Instr::Implies => pairs.for_each(|(l, &r)| *l = (-*l).max(r)),
+                        Instr::Iff => pairs.for_each(|(l, &r)| *l = iff(*l, r)),
                         _ => unreachable!("all unary and leaf instructions are matched above"),
                     }
                 }
-            };
-            stack[sp] = v;
-            sp += 1;
+            }
         }
-        Ok(stack[0])
+        Ok(())
     }
 }
 
