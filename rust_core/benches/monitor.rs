@@ -87,14 +87,22 @@ fn bench_push(c: &mut Criterion) {
     for name in ["avoid", "no_return"] {
         for len in [100usize, 10_000] {
             let spec = spec(name);
-            let trace = trajectory(len + 1);
+            let trace = trajectory(len + 2);
             let mut monitor = Monitor::new(spec);
             for s in trace[..len * 3].chunks(3) {
                 monitor.push(s).unwrap();
             }
-            let next = trace[len * 3..].to_vec();
+            let (warm, next) = (trace[len * 3..len * 3 + 3].to_vec(), trace[len * 3 + 3..].to_vec());
+            // A clone starts with empty scratch buffers; one push outside the
+            // timing makes the measured push the steady-state one a stepping
+            // environment pays.
+            let warmed = || {
+                let mut m = monitor.clone();
+                m.push(&warm).unwrap();
+                m
+            };
             group.bench_with_input(BenchmarkId::new(name, len), &len, |b, _| {
-                b.iter_batched_ref(|| monitor.clone(), |m| black_box(m.push(&next).unwrap()), BatchSize::SmallInput)
+                b.iter_batched_ref(warmed, |m| black_box(m.push(&next).unwrap()), BatchSize::SmallInput)
             });
         }
     }

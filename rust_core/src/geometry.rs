@@ -154,17 +154,20 @@ impl Region {
         }
     }
 
-    /// `signed_distance` of every point `(xs[k], ys[k])` into `out[k]`: one
-    /// dispatch on the shape for a batch of candidate positions.
+    /// `then(signed_distance)` of every point `(xs[k], ys[k])` into `out[k]`:
+    /// one dispatch on the shape for a batch of candidate positions, with the
+    /// caller's transform fused into the same store.
     #[inline]
-    pub fn signed_distances(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) {
+    pub fn signed_distances_with(&self, xs: &[f64], ys: &[f64], out: &mut [f64], then: impl Fn(f64) -> f64) {
         let points = xs.iter().zip(ys).zip(out.iter_mut());
         match &self.fast {
-            Fast::Box { min, max } => points.for_each(|((&x, &y), o)| *o = box_signed_distance(min, max, x, y)),
+            Fast::Box { min, max } => points.for_each(|((&x, &y), o)| *o = then(box_signed_distance(min, max, x, y))),
             Fast::Circle { center, radius } => {
-                points.for_each(|((&x, &y), o)| *o = circle_signed_distance(center, *radius, x, y))
+                points.for_each(|((&x, &y), o)| *o = then(circle_signed_distance(center, *radius, x, y)))
             }
-            Fast::Polygon { edges } => points.for_each(|((&x, &y), o)| *o = polygon_signed_distance(edges, x, y)),
+            Fast::Polygon { edges } => {
+                points.for_each(|((&x, &y), o)| *o = then(polygon_signed_distance(edges, x, y)))
+            }
         }
     }
 

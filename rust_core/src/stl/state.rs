@@ -137,15 +137,9 @@ impl StateProgram {
                     match *instr {
                         Instr::Const(c) => top.fill(c),
                         Instr::Var(i) => top.iter_mut().zip(chunk.chunks_exact(dim)).for_each(|(v, s)| *v = s[i]),
-                        Instr::In(r) => ctx.regions.region(r).signed_distances(xs, ys, top),
-                        Instr::NotIn(r) => {
-                            ctx.regions.region(r).signed_distances(xs, ys, top);
-                            top.iter_mut().for_each(|v| *v = -*v);
-                        }
-                        Instr::Dist(r) => {
-                            ctx.regions.region(r).signed_distances(xs, ys, top);
-                            top.iter_mut().for_each(|v| *v = (-*v).max(0.0));
-                        }
+                        Instr::In(r) => ctx.regions.region(r).signed_distances_with(xs, ys, top, |d| d),
+                        Instr::NotIn(r) => ctx.regions.region(r).signed_distances_with(xs, ys, top, |d| -d),
+                        Instr::Dist(r) => ctx.regions.region(r).signed_distances_with(xs, ys, top, |d| (-d).max(0.0)),
                         _ => unreachable!("leaves only"),
                     }
                     sp += 1;
