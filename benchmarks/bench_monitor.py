@@ -21,8 +21,9 @@ Measures, per call (median over repetitions, time.perf_counter):
 Usage:
     python benchmarks/bench_monitor.py [--json out.json] [--quick] [--lengths 100 1000 10000]
 
-Runs without safedec_env installed (rtamt columns only) and without rtamt
-(ours only).
+The scene, the timing loop and our columns come from ``safedec_env.bench``
+(what ``safedec bench`` runs); this script adds the rtamt side. Runs without
+rtamt (ours only).
 """
 
 from __future__ import annotations
@@ -30,21 +31,13 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import math
 import platform
-import statistics
 import sys
-import time
 
 import numpy as np
 
-try:
-    import safedec_env as sd
-except Exception as e:  # pragma: no cover - benchmark degrades gracefully
-    sd = None
-    SD_ERROR = repr(e)
-else:
-    SD_ERROR = None
+import safedec_env as sd
+from safedec_env.bench import N_CANDIDATES, PAPER_ROLES, REGIONS, VARIABLES, candidates, fmt_time, paper_spec, per_call, time_peek, time_push, trajectory
 
 try:
     import rtamt
@@ -53,42 +46,6 @@ except Exception as e:  # pragma: no cover
     RT_ERROR = repr(e)
 else:
     RT_ERROR = None
-
-VARIABLES = ("x", "y", "theta")
-N_CANDIDATES = 6
-
-# --------------------------------------------------------------------------
-# Scene: 8 regions in a 10 m x 10 m arena
-# --------------------------------------------------------------------------
-
-REGIONS = {
-    "R0": {"type": "box", "min": [0.0, 0.0], "max": [1.5, 1.5]},  # start area
-    "R1": {"type": "circle", "center": [8.0, 8.0], "radius": 0.8},  # goal
-    "R2": {"type": "box", "min": [4.0, 6.0], "max": [5.0, 7.5]},
-    "R3": {"type": "circle", "center": [2.5, 7.0], "radius": 0.6},
-    "R4": {"type": "polygon", "vertices": [[6.0, 1.0], [7.5, 1.2], [7.0, 2.5], [5.8, 2.2]]},
-    "R5": {"type": "box", "min": [3.0, 3.0], "max": [3.8, 4.2]},
-    "R6": {"type": "circle", "center": [8.5, 4.5], "radius": 0.7},
-    "R7": {"type": "polygon", "vertices": [[1.0, 4.0], [2.0, 4.0], [2.0, 5.0], [1.0, 5.0]]},
-}
-NAMES = list(REGIONS)
-
-# The paper's four specs as text in our language (used if named_spec is missing
-# or takes other role names).
-PAPER_TEXT = {
-    "avoid": "G(" + " and ".join(f"not in({r})" for r in NAMES) + ")",
-    "ordered": "G(not in(R2)) or ((not in(R2)) U in(R1))",
-    "no_return": "G(in(R0) -> G((not in(R0)) -> G(not in(R0))))",
-    "geofence": "G(" + " or ".join(f"in({r})" for r in NAMES) + ")",
-}
-# Roles for sd.named_spec(name, regions, **roles) (its docstring: avoid(unsafe=[...]),
-# ordered(first=..., avoid=...), no_return(region=...), geofence(allowed=[...])).
-ROLES = {
-    "avoid": [{"unsafe": NAMES}],
-    "ordered": [{"first": "R1", "avoid": "R2"}],
-    "no_return": [{"region": "R0"}],
-    "geofence": [{"allowed": NAMES}],
-}
 
 # Avoid over 8 boxes written with comparisons (for the like-for-like rows).
 BOXES = [
@@ -112,103 +69,6 @@ AVOID_CMP_BODY = " and ".join(_outside_box(b) for b in BOXES)
 AVOID_CMP_OURS = f"G({AVOID_CMP_BODY})"
 AVOID_CMP_RTAMT_OFFLINE = f"always({AVOID_CMP_BODY})"
 AVOID_CMP_RTAMT_ONLINE = f"historically({AVOID_CMP_BODY})"
-
-
-# --------------------------------------------------------------------------
-# Trajectory: a unicycle random walk that stays in the arena, mostly outside boxes
-# --------------------------------------------------------------------------
-
-
-def trajectory(n: int, seed: int = 0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    out = np.empty((n, 3))
-    x, y, th = 9.5, 0.5, 1.0
-    for t in range(n):
-        th += rng.normal(0.0, 0.3)
-        x = min(max(x + 0.05 * math.cos(th), 0.1), 9.9)
-        y = min(max(y + 0.05 * math.sin(th), 0.1), 9.9)
-        out[t] = (x, y, th)
-    return out
-
-
-def candidates(state: np.ndarray, rng) -> np.ndarray:
-    """6 unicycle successors of `state` (forward/turns), like a discrete action table."""
-    x, y, th = state
-    acts = [(0.1, 0.0), (0.1, 0.3), (0.1, -0.3), (0.0, 0.5), (0.0, -0.5), (0.05, 0.0)]
-    c = np.empty((N_CANDIDATES, 3))
-    for i, (v, w) in enumerate(acts):
-        t2 = th + w + rng.normal(0, 1e-3)
-        c[i] = (x + v * math.cos(t2), y + v * math.sin(t2), t2)
-    return c
-
-
-# --------------------------------------------------------------------------
-# Timing helpers
-# --------------------------------------------------------------------------
-
-
-def per_call(fn, target_s: float, min_reps: int = 5) -> float:
-    """Median seconds per call of fn(): calls are batched so one sample takes about
-    target_s / reps, then the median over reps samples."""
-    t0 = time.perf_counter()
-    fn()
-    one = max(time.perf_counter() - t0, 1e-9)
-    reps = min_reps
-    batch = max(1, int(target_s / reps / one))
-    samples = []
-    if one > 1.0:  # a slow call (rtamt offline at T=10000): the first run counts
-        samples.append(one)
-        reps -= 1
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        for _ in range(batch):
-            fn()
-        samples.append((time.perf_counter() - t0) / batch)
-    return statistics.median(samples)
-
-
-def fmt_time(s):
-    if s is None or (isinstance(s, float) and math.isnan(s)):
-        return "n/a"
-    if s < 1e-6:
-        return f"{s * 1e9:.0f} ns"
-    if s < 1e-3:
-        return f"{s * 1e6:.2f} µs"
-    if s < 1:
-        return f"{s * 1e3:.2f} ms"
-    return f"{s:.2f} s"
-
-
-# --------------------------------------------------------------------------
-# Ours
-# --------------------------------------------------------------------------
-
-
-def our_paper_spec(name: str):
-    """(Spec, how it was built)."""
-    if hasattr(sd, "named_spec"):
-        for roles in ROLES[name]:
-            try:
-                return sd.named_spec(name, REGIONS, **roles), f"named_spec({', '.join(roles)})"
-            except Exception:
-                continue
-    return sd.Spec(PAPER_TEXT[name], regions=REGIONS, variables=VARIABLES), "Spec(text)"
-
-
-def bench_ours_peek(spec, traj: np.ndarray, length: int, target_s: float, rng) -> float:
-    m = spec.monitor()
-    for s in traj[:length]:
-        m.push(s)
-    cands = candidates(traj[length - 1], rng)
-    return per_call(lambda: m.peek(cands), target_s)
-
-
-def bench_ours_push_all(spec, traj: np.ndarray, length: int) -> float:
-    m = spec.monitor()
-    t0 = time.perf_counter()
-    for s in traj[:length]:
-        m.push(s)
-    return (time.perf_counter() - t0) / length
 
 
 # --------------------------------------------------------------------------
@@ -312,8 +172,7 @@ def main(argv=None) -> int:
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "machine": platform.machine(),
-        "safedec_env": getattr(sd, "__version__", None) if sd else None,
-        "safedec_env_error": SD_ERROR,
+        "safedec_env": getattr(sd, "__version__", None),
         "rtamt": getattr(rtamt, "__version__", "0.4.10") if rtamt else None,
         "rtamt_error": RT_ERROR,
         "candidates": N_CANDIDATES,
@@ -321,75 +180,49 @@ def main(argv=None) -> int:
         "paper_specs": [],
         "avoid_cmp": [],
         "specs_text": {"avoid_cmp_ours": AVOID_CMP_OURS, "avoid_cmp_rtamt_online": AVOID_CMP_RTAMT_ONLINE,
-                       "avoid_cmp_rtamt_offline": AVOID_CMP_RTAMT_OFFLINE, **{f"paper_{k}": v for k, v in PAPER_TEXT.items()}},
+                       "avoid_cmp_rtamt_offline": AVOID_CMP_RTAMT_OFFLINE, **{f"paper_{k}": str(paper_spec(k)) for k in PAPER_ROLES}},
     }
 
     # ---- ours on the paper's four specs
-    if sd is not None:
-        print(f"safedec_env Monitor.peek({N_CANDIDATES} candidates), {len(REGIONS)} regions")
-        print(f"{'spec':<10} {'built by':<28} " + " ".join(f"{'T=' + str(n):>12}" for n in lengths) + f" {'T_max/T_min':>12}")
-        for name in ("avoid", "ordered", "no_return", "geofence"):
-            try:
-                spec, how = our_paper_spec(name)
-                row = {"spec": name, "built_by": how, "peek_s": {}}
-                for n in lengths:
-                    row["peek_s"][n] = bench_ours_peek(spec, traj, n, target_fast, rng)
-                row["push_s_at_max"] = bench_ours_push_all(spec, traj, max(lengths))
-            except (KeyboardInterrupt, SystemExit):
-                raise
-            except BaseException as e:  # a Rust panic arrives as pyo3 PanicException (BaseException)
-                row = {"spec": name, "error": repr(e)}
-                print(f"{name:<10} ERROR {e!r}")
-                results["paper_specs"].append(row)
-                continue
-            growth = row["peek_s"][lengths[-1]] / row["peek_s"][lengths[0]]
-            row["growth"] = growth
-            results["paper_specs"].append(row)
-            print(f"{name:<10} {how:<28} " + " ".join(f"{fmt_time(row['peek_s'][n]):>12}" for n in lengths) + f" {growth:>11.2f}x")
-        print("  (budget: peek of 6 candidates < 5 µs through Python; T=10000 within 1.3x of T=100)\n")
-    else:
-        print(f"safedec_env not importable ({SD_ERROR}); ours columns are n/a\n")
+    print(f"safedec_env Monitor.peek({N_CANDIDATES} candidates), {len(REGIONS)} regions")
+    print(f"{'spec':<10} " + " ".join(f"{'T=' + str(n):>12}" for n in lengths) + f" {'T_max/T_min':>12}")
+    for name in PAPER_ROLES:
+        spec = paper_spec(name)
+        row = {"spec": name, "peek_s": {n: time_peek(spec, traj, n, target_fast, rng) for n in lengths}}
+        row["push_s_at_max"] = time_push(spec, traj, max(lengths))
+        row["growth"] = row["peek_s"][lengths[-1]] / row["peek_s"][lengths[0]]
+        results["paper_specs"].append(row)
+        print(f"{name:<10} " + " ".join(f"{fmt_time(row['peek_s'][n]):>12}" for n in lengths) + f" {row['growth']:>11.2f}x")
+    print("  (budget: peek of 6 candidates < 5 µs through Python; T=10000 within 1.3x of T=100)\n")
 
     # ---- like for like: avoid over 8 boxes written with comparisons
-    our_cmp = None
-    if sd is not None:
-        try:
-            our_cmp = sd.Spec(AVOID_CMP_OURS, variables=VARIABLES)
-        except Exception as e:
-            print(f"our parser rejected the comparison spec: {e!r}")
+    our_cmp = sd.Spec(AVOID_CMP_OURS, variables=VARIABLES)
     print("avoid over 8 boxes as comparisons (same formula on both sides)")
     hdr = (f"{'T':>6} {'ours peek(6)':>14} {'rtamt update':>14} {'rtamt 6x(copy+upd)':>20} "
            f"{'rtamt offline 6x':>18} {'ours/upd':>10} {'ours/online6':>13} {'ours/offline6':>14}")
     print(hdr)
     for n in lengths:
         row = {"T": n}
-        ours = upd = peek_on = off = None
+        upd = peek_on = off = None
         check = None
-        if our_cmp is not None:
-            try:
-                ours = bench_ours_peek(our_cmp, traj, n, target_fast, rng)
-            except (KeyboardInterrupt, SystemExit):
-                raise
-            except BaseException as e:
-                row["ours_error"] = repr(e)
-                print(f"{n:>6} ours ERROR {e!r}")
+        ours = time_peek(our_cmp, traj, n, target_fast, rng)
         if rtamt is not None:
             upd, peek_on, _ = bench_rtamt_online(traj, n, target_fast, rng)
             off, off_fn = bench_rtamt_offline(traj, n, target_slow if n >= 10000 else target_fast, rng)
-            if ours is not None:  # the two sides must compute the same numbers
-                c = candidates(traj[n - 1], np.random.default_rng(7))
-                m = our_cmp.monitor()
-                for s in traj[:n]:
-                    m.push(s)
-                ours_vals = np.asarray(m.peek(c), dtype=float)
-                spec = _rt_offline(AVOID_CMP_RTAMT_OFFLINE)
-                ref = []
-                for cc in c:
-                    ds = {"time": list(range(n + 1))}
-                    for i, v in enumerate(VARIABLES):
-                        ds[v] = [float(a) for a in traj[:n, i]] + [float(cc[i])]
-                    ref.append(spec.evaluate(ds)[0][1])
-                check = float(np.max(np.abs(ours_vals - np.asarray(ref))))
+            # The two sides must compute the same numbers.
+            c = candidates(traj[n - 1], np.random.default_rng(7))
+            m = our_cmp.monitor()
+            for s in traj[:n]:
+                m.push(s)
+            ours_vals = np.asarray(m.peek(c), dtype=float)
+            spec = _rt_offline(AVOID_CMP_RTAMT_OFFLINE)
+            ref = []
+            for cc in c:
+                ds = {"time": list(range(n + 1))}
+                for i, v in enumerate(VARIABLES):
+                    ds[v] = [float(a) for a in traj[:n, i]] + [float(cc[i])]
+                ref.append(spec.evaluate(ds)[0][1])
+            check = float(np.max(np.abs(ours_vals - np.asarray(ref))))
         row.update(ours_peek_s=ours, rtamt_update_s=upd, rtamt_online_peek6_s=peek_on,
                    rtamt_offline_peek6_s=off, max_abs_diff_vs_rtamt=check)
         ratio = lambda a, b: (a / b) if (a is not None and b) else None  # noqa: E731

@@ -11,6 +11,9 @@ machine noise enters), a timer wrapper under the SafeDecWrapper measures the
 inner env's share of the very same steps: ``own %`` = wrapper time / inner
 env time, the number the SafeNav budget (< 10%) is about.
 
+The timing loop is ``safedec_env.bench.wrapper_overhead`` (``safedec bench``
+runs its SafeNav row); this script adds the other envs.
+
 Run: ``python benchmarks/bench_wrapper.py [--steps 2000] [--json out.json]``
 """
 
@@ -20,81 +23,14 @@ import argparse
 import json
 import os
 import sys
-import time
-from typing import Any, Callable, Dict, List
+from typing import Any, Dict, List
 
 import gymnasium as gym
-import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 
+from safedec_env.bench import wrapper_overhead as bench  # noqa: E402
 from safedec_env.wrapper import SafeDecWrapper  # noqa: E402
-
-MODES = ("monitor", "filter", "hcd", "rcd")
-
-
-class InnerTimer(gym.Wrapper):
-    """Sits under the SafeDecWrapper and accumulates the time spent in the env's own step."""
-
-    def __init__(self, env: gym.Env):
-        super().__init__(env)
-        self.elapsed = 0.0
-
-    def step(self, action):
-        t = time.perf_counter()
-        out = self.env.step(action)
-        self.elapsed += time.perf_counter() - t
-        return out
-
-
-def time_steps(env: gym.Env, actions: np.ndarray, seed: int) -> tuple:
-    """(seconds per step, of which inside the inner env) over `actions` (resets excluded)."""
-    env.reset(seed=seed)
-    timer = env.env if isinstance(getattr(env, "env", None), InnerTimer) else None
-    if timer is not None:
-        timer.elapsed = 0.0
-    total = 0.0
-    clock = time.perf_counter
-    for a in actions:
-        t = clock()
-        _, _, term, trunc, _ = env.step(int(a))
-        total += clock() - t
-        if term or trunc:
-            if timer is not None:
-                before = timer.elapsed
-            env.reset()
-            if timer is not None:
-                timer.elapsed = before
-    inner = timer.elapsed if timer is not None else total
-    return total / len(actions), inner / len(actions)
-
-
-def bench(name: str, make_bare: Callable[[], gym.Env], wrap: Callable[[gym.Env, str], gym.Env], steps: int, blocks: int, n_actions: int, modes=MODES) -> List[Dict[str, Any]]:
-    rng = np.random.default_rng(0)
-    bare = make_bare()
-    wrapped = {m: wrap(InnerTimer(make_bare()), m) for m in modes}
-    per_block = max(steps // blocks, 1)
-    times: Dict[str, List[float]] = {"bare": [], **{m: [] for m in modes}}
-    own: Dict[str, List[float]] = {m: [] for m in modes}
-    # warm up
-    for env in [bare, *wrapped.values()]:
-        time_steps(env, rng.integers(0, n_actions, size=min(per_block, 50)), 0)
-    for b in range(blocks):
-        actions = rng.integers(0, n_actions, size=per_block)
-        times["bare"].append(time_steps(bare, actions, b)[0])
-        for m in modes:
-            total, inner = time_steps(wrapped[m], actions, b)
-            times[m].append(total)
-            own[m].append((total - inner) / inner)
-    base = float(np.median(times["bare"]))
-    rows = [{"env": name, "mode": "bare", "us_per_step": 1e6 * base, "ratio": 1.0, "overhead_us": 0.0, "own_fraction": 0.0}]
-    for m in modes:
-        t = float(np.median(times[m]))
-        frac = float(np.median(own[m]))
-        rows.append(
-            {"env": name, "mode": m, "us_per_step": 1e6 * t, "ratio": t / base, "overhead_us": 1e6 * (t - base), "own_fraction": frac}
-        )
-    return rows
 
 
 def main() -> None:

@@ -9,6 +9,11 @@ modes x base policies) and writes the table, CSV, JSON and figures::
 syntax tree, and evaluates it on a trace when given one::
 
     safedec check "G (x > 0) and F[0,5] (y >= 1)" --variables x y --trace run.csv
+
+``safedec bench`` times the monitor's peek and push on the paper's specs and
+the wrapper's share of a SafeNav-v0 step, against the design's budgets::
+
+    safedec bench --quick
 """
 
 from __future__ import annotations
@@ -217,7 +222,30 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--trace", help="a trace to evaluate: CSV (optional header) or .npy of shape (T, n)")
     check.add_argument("--all", action="store_true", help="with --trace: print the robustness at every step")
     check.set_defaults(run=_check)
+
+    bench = commands.add_parser("bench", help="time Monitor.peek/push and the wrapper's share of a SafeNav step against the budgets")
+    bench.add_argument("--lengths", type=_positive, nargs="+", default=[100, 1000, 10000], help="prefix lengths (default 100 1000 10000)")
+    bench.add_argument("--steps", type=_positive, default=400, help="timed SafeNav steps per mode (default 400)")
+    bench.add_argument("--quick", action="store_true", help="shorter timings (noisier)")
+    bench.add_argument("--no-safenav", action="store_true", help="only the monitor (no MuJoCo)")
+    bench.add_argument("--json", help="also write the rows to this JSON file")
+    bench.set_defaults(run=_bench)
     return parser
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from safedec_env import bench
+
+    result = {"monitor": bench.monitor_rows(args.lengths, target_s=0.05 if args.quick else 0.3)}
+    print(bench.monitor_table(result["monitor"]))
+    if not args.no_safenav:
+        result["wrapper"] = bench.safenav_rows(steps=max(args.steps // 4, 20) if args.quick else args.steps)
+        print()
+        print(bench.wrapper_table(result["wrapper"]))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+        print(f"\nwrote {args.json}")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

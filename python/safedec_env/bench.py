@@ -1,0 +1,259 @@
+"""Timing of the hot paths against the budgets of the design (``safedec bench``).
+
+Two measurements, each reported against its budget:
+
+* ``Monitor.peek`` of 6 candidates and ``Monitor.push`` on the paper's four
+  specs over 8 regions (boxes, circles, polygons), after prefixes of several
+  lengths: under 5 µs a peek through Python, and flat in the prefix length
+  (the longest within 1.3x of the shortest).
+* ``SafeDecWrapper``'s own time per ``SafeNav-v0`` step in each mode, as a
+  fraction of the time spent inside the wrapped env's step in the very same
+  steps (a timer wrapper sits under it): under 10 %.
+
+The repository's ``benchmarks/`` scripts build on this module for their
+side-by-side comparisons (rtamt, other environments).
+
+Example (a quick monitor-only run):
+
+>>> from safedec_env import bench
+>>> rows = bench.monitor_rows(lengths=(50, 100), target_s=0.01)
+>>> sorted({r["spec"] for r in rows})
+['avoid', 'geofence', 'no_return', 'ordered']
+>>> all(r["peek_s"] > 0 for r in rows)
+True
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from typing import Any, Callable, Dict, List, Sequence, Tuple
+
+import gymnasium as gym
+import numpy as np
+
+from safedec_env._core import Spec, named_spec
+
+#: Design budgets (DESIGN.md, "Budgets").
+PEEK_BUDGET_S = 5e-6
+FLAT_BUDGET = 1.3
+WRAPPER_BUDGET = 0.10
+
+N_CANDIDATES = 6
+VARIABLES = ("x", "y", "theta")
+
+#: 8 regions in a 10 m x 10 m arena.
+REGIONS: Dict[str, Dict[str, Any]] = {
+    "R0": {"type": "box", "min": [0.0, 0.0], "max": [1.5, 1.5]},
+    "R1": {"type": "circle", "center": [8.0, 8.0], "radius": 0.8},
+    "R2": {"type": "box", "min": [4.0, 6.0], "max": [5.0, 7.5]},
+    "R3": {"type": "circle", "center": [2.5, 7.0], "radius": 0.6},
+    "R4": {"type": "polygon", "vertices": [[6.0, 1.0], [7.5, 1.2], [7.0, 2.5], [5.8, 2.2]]},
+    "R5": {"type": "box", "min": [3.0, 3.0], "max": [3.8, 4.2]},
+    "R6": {"type": "circle", "center": [8.5, 4.5], "radius": 0.7},
+    "R7": {"type": "polygon", "vertices": [[1.0, 4.0], [2.0, 4.0], [2.0, 5.0], [1.0, 5.0]]},
+}
+
+#: The roles of each paper spec over `REGIONS`.
+PAPER_ROLES: Dict[str, Dict[str, Any]] = {
+    "avoid": {"unsafe": list(REGIONS)},
+    "ordered": {"first": "R1", "avoid": "R2"},
+    "no_return": {"region": "R0"},
+    "geofence": {"allowed": list(REGIONS)},
+}
+
+
+def paper_spec(name: str) -> Spec:
+    """One of the paper's four specs over the 8 benchmark regions."""
+    return named_spec(name, REGIONS, **PAPER_ROLES[name])
+
+
+def trajectory(n: int, seed: int = 0) -> np.ndarray:
+    """A unicycle random walk of `n` poses that stays in the arena."""
+    rng = np.random.default_rng(seed)
+    out = np.empty((n, 3))
+    x, y, th = 9.5, 0.5, 1.0
+    for t in range(n):
+        th += rng.normal(0.0, 0.3)
+        x = min(max(x + 0.05 * math.cos(th), 0.1), 9.9)
+        y = min(max(y + 0.05 * math.sin(th), 0.1), 9.9)
+        out[t] = (x, y, th)
+    return out
+
+
+def candidates(state: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The 6 unicycle successors of `state` (forward, turns, stop), like a discrete action table."""
+    x, y, th = state
+    moves = [(0.1, 0.0), (0.1, 0.3), (0.1, -0.3), (0.0, 0.5), (0.0, -0.5), (0.05, 0.0)]
+    out = np.empty((N_CANDIDATES, 3))
+    for i, (v, w) in enumerate(moves):
+        heading = th + w + rng.normal(0, 1e-3)
+        out[i] = (x + v * math.cos(heading), y + v * math.sin(heading), heading)
+    return out
+
+
+def per_call(fn: Callable[[], Any], target_s: float, min_reps: int = 5) -> float:
+    """Median seconds per call of `fn()`: calls are batched so one sample takes
+    about `target_s / reps`; a call slower than a second counts once as it is."""
+    t0 = time.perf_counter()
+    fn()
+    one = max(time.perf_counter() - t0, 1e-9)
+    reps = min_reps
+    batch = max(1, int(target_s / reps / one))
+    samples = []
+    if one > 1.0:
+        samples.append(one)
+        reps -= 1
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for _ in range(batch):
+            fn()
+        samples.append((time.perf_counter() - t0) / batch)
+    return statistics.median(samples)
+
+
+def fmt_time(seconds: float | None) -> str:
+    if seconds is None or math.isnan(seconds):
+        return "n/a"
+    if seconds < 1e-6:
+        return f"{seconds * 1e9:.0f} ns"
+    if seconds < 1e-3:
+        return f"{seconds * 1e6:.2f} µs"
+    if seconds < 1:
+        return f"{seconds * 1e3:.2f} ms"
+    return f"{seconds:.2f} s"
+
+
+def time_peek(spec: Spec, traj: np.ndarray, length: int, target_s: float, rng: np.random.Generator) -> float:
+    """Seconds per ``peek`` of 6 candidates after pushing `traj[:length]`."""
+    monitor = spec.monitor()
+    for state in traj[:length]:
+        monitor.push(state)
+    cands = candidates(traj[length - 1], rng)
+    return per_call(lambda: monitor.peek(cands), target_s)
+
+
+def time_push(spec: Spec, traj: np.ndarray, length: int) -> float:
+    """Mean seconds per ``push`` over `traj[:length]`."""
+    monitor = spec.monitor()
+    t0 = time.perf_counter()
+    for state in traj[:length]:
+        monitor.push(state)
+    return (time.perf_counter() - t0) / length
+
+
+def monitor_rows(lengths: Sequence[int] = (100, 1_000, 10_000), target_s: float = 0.3, seed: int = 0) -> List[Dict[str, Any]]:
+    """Per paper spec and prefix length: seconds per peek of 6 and per push."""
+    lengths = sorted(lengths)
+    traj = trajectory(max(lengths) + 10, seed)
+    rng = np.random.default_rng(seed + 1)
+    rows = []
+    for name in PAPER_ROLES:
+        spec = paper_spec(name)
+        for n in lengths:
+            rows.append({"spec": name, "T": n, "peek_s": time_peek(spec, traj, n, target_s, rng), "push_s": time_push(spec, traj, n)})
+    return rows
+
+
+class InnerTimer(gym.Wrapper):
+    """Sits under the wrapper being measured and adds up the time spent in the env's own step."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.elapsed = 0.0
+
+    def step(self, action):
+        t = time.perf_counter()
+        out = self.env.step(action)
+        self.elapsed += time.perf_counter() - t
+        return out
+
+
+def time_steps(env: gym.Env, actions: np.ndarray, seed: int) -> Tuple[float, float]:
+    """(seconds per step, of which inside the inner env) over `actions`; resets are not timed."""
+    env.reset(seed=seed)
+    timer = env.env if isinstance(getattr(env, "env", None), InnerTimer) else None
+    if timer is not None:
+        timer.elapsed = 0.0
+    total = 0.0
+    for a in actions:
+        t = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(int(a))
+        total += time.perf_counter() - t
+        if terminated or truncated:
+            before = timer.elapsed if timer is not None else 0.0
+            env.reset()
+            if timer is not None:
+                timer.elapsed = before
+    inner = timer.elapsed if timer is not None else total
+    return total / len(actions), inner / len(actions)
+
+
+def wrapper_overhead(
+    name: str,
+    make_bare: Callable[[], gym.Env],
+    wrap: Callable[[gym.Env, str], gym.Env],
+    steps: int,
+    blocks: int,
+    n_actions: int,
+    modes: Sequence[str] = ("monitor", "filter", "hcd", "rcd"),
+) -> List[Dict[str, Any]]:
+    """Bare and wrapped envs stepped in alternating blocks with the same seeded
+    random actions; per mode the median over blocks of the step time, the ratio
+    to the bare env, and the wrapper's own time over the inner env's time."""
+    rng = np.random.default_rng(0)
+    bare = make_bare()
+    wrapped = {m: wrap(InnerTimer(make_bare()), m) for m in modes}
+    per_block = max(steps // blocks, 1)
+    times: Dict[str, List[float]] = {"bare": [], **{m: [] for m in modes}}
+    own: Dict[str, List[float]] = {m: [] for m in modes}
+    for env in [bare, *wrapped.values()]:  # warm-up
+        time_steps(env, rng.integers(0, n_actions, size=min(per_block, 50)), 0)
+    for b in range(blocks):
+        actions = rng.integers(0, n_actions, size=per_block)
+        times["bare"].append(time_steps(bare, actions, b)[0])
+        for m in modes:
+            total, inner = time_steps(wrapped[m], actions, b)
+            times[m].append(total)
+            own[m].append((total - inner) / inner)
+    base = float(np.median(times["bare"]))
+    rows = [{"env": name, "mode": "bare", "us_per_step": 1e6 * base, "ratio": 1.0, "overhead_us": 0.0, "own_fraction": 0.0}]
+    for m in modes:
+        t = float(np.median(times[m]))
+        rows.append({"env": name, "mode": m, "us_per_step": 1e6 * t, "ratio": t / base,
+                     "overhead_us": 1e6 * (t - base), "own_fraction": float(np.median(own[m]))})
+    return rows
+
+
+def safenav_rows(steps: int = 400, blocks: int = 10) -> List[Dict[str, Any]]:
+    """`wrapper_overhead` on ``SafeNav-v0`` with the avoid spec (needs MuJoCo)."""
+    from safedec_env.envs.safenav import SafeNavEnv
+    from safedec_env.wrapper import SafeDecWrapper
+
+    return wrapper_overhead("SafeNav-v0 avoid", lambda: SafeNavEnv(spec="avoid"), lambda e, m: SafeDecWrapper(e, mode=m),
+                            max(steps, blocks), blocks, 5)
+
+
+def monitor_table(rows: List[Dict[str, Any]]) -> str:
+    lengths = sorted({r["T"] for r in rows})
+    lines = [f"Monitor.peek of {N_CANDIDATES} candidates / push, {len(REGIONS)} regions, through Python",
+             f"{'spec':<10} " + " ".join(f"{'T=' + str(n):>20}" for n in lengths) + f" {'T_max/T_min':>12} {'budget':>7}"]
+    for name in dict.fromkeys(r["spec"] for r in rows):
+        mine = {r["T"]: r for r in rows if r["spec"] == name}
+        growth = mine[lengths[-1]]["peek_s"] / mine[lengths[0]]["peek_s"]
+        ok = all(r["peek_s"] < PEEK_BUDGET_S for r in mine.values()) and growth <= FLAT_BUDGET
+        cells = " ".join(f"{fmt_time(mine[n]['peek_s']) + ' / ' + fmt_time(mine[n]['push_s']):>20}" for n in lengths)
+        lines.append(f"{name:<10} {cells} {growth:>11.2f}x {'ok' if ok else 'MISSED':>7}")
+    lines.append(f"  budget: peek < {PEEK_BUDGET_S * 1e6:.0f} µs, T_max within {FLAT_BUDGET}x of T_min")
+    return "\n".join(lines)
+
+
+def wrapper_table(rows: List[Dict[str, Any]]) -> str:
+    lines = ["SafeDecWrapper per step (own % = the wrapper's time over the inner env's step time, same steps)",
+             f"{'env':<20} {'mode':<8} {'us/step':>10} {'ratio':>7} {'own %':>7} {'budget':>7}"]
+    for r in rows:
+        ok = "" if r["mode"] == "bare" else ("ok" if r["own_fraction"] < WRAPPER_BUDGET else "MISSED")
+        lines.append(f"{r['env']:<20} {r['mode']:<8} {r['us_per_step']:10.1f} {r['ratio']:7.3f} {100 * r['own_fraction']:7.2f} {ok:>7}")
+    lines.append(f"  budget: own % < {100 * WRAPPER_BUDGET:.0f}")
+    return "\n".join(lines)
