@@ -1,5 +1,6 @@
-//! Robustness of state formulas (no temporal operator): one sample in, one
-//! number out. These are the leaves every temporal evaluation stands on.
+//! Robustness of state formulas (no temporal operator): one number per
+//! sample, for a batch of samples at a time. These are the leaves every
+//! temporal evaluation stands on.
 //! A comparison whose value is NaN (e.g. `0/0`, `inf - inf`) is an error:
 //! min and max would silently drop it and let it decide.
 
