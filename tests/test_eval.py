@@ -43,6 +43,15 @@ def test_missing_model_file_is_reported():
         experiment.EvalConfig(policy="nowhere/model.zip").validated()
 
 
+def test_cli_and_api_share_the_rcd_defaults():
+    from safedec_env.cli import build_parser
+
+    args = build_parser().parse_args(["eval"])
+    config = experiment.EvalConfig()
+    # beta = 1: the README's results and the "RCD beta" ablation are measured at it
+    assert (args.alpha, args.beta) == (config.alpha, config.beta) == (1.0, 1.0)
+
+
 def test_cli_rejects_bad_options(capsys):
     with pytest.raises(SystemExit):
         main(["eval", "--specs", "fly"])

@@ -190,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="safedec", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
 
-    from safedec_env.eval import MODES, SPECS
+    from safedec_env.eval import MODES, SPECS, EvalConfig
 
     ev = commands.add_parser("eval", help="run the paper's experiment on SafeNav-v0 and write the table, CSV, JSON and figures")
     ev.add_argument("--specs", nargs="+", default=list(SPECS), choices=SPECS, metavar="SPEC", help=f"spec families (default: all of {', '.join(SPECS)})")
@@ -199,8 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=_positive, default=10, help="seeded episodes per cell (default 10; the paper: 200)")
     ev.add_argument("--seed", type=int, default=0, help="episode i of every cell uses seed + i (default 0)")
     ev.add_argument("--workers", type=_positive, default=min(2, os.cpu_count() or 1), help="parallel worker processes")
-    ev.add_argument("--alpha", type=float, default=1.0, help="RCD temperature alpha (default 1)")
-    ev.add_argument("--beta", type=float, default=1.0, help="RCD weight beta (default 1)")
+    ev.add_argument("--alpha", type=float, default=EvalConfig.alpha, help=f"RCD temperature alpha (default {EvalConfig.alpha:g})")
+    ev.add_argument("--beta", type=float, default=EvalConfig.beta,
+                    help=f"RCD weight beta (default {EvalConfig.beta:g}; why: README, 'RCD beta' ablation)")
     ev.add_argument("--horizon", type=_positive, default=1, help="lookahead horizon (1 = the paper's one-step rule)")
     ev.add_argument("--margin", type=float, default=0.0, help="robustness margin demanded of kept actions (metres)")
     ev.add_argument("--greedy", action="store_true", help="argmax decoding instead of sampling")

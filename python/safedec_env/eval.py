@@ -51,7 +51,9 @@ class EvalConfig:
     episodes: int = 20
     seed: int = 0
     alpha: float = 1.0
-    beta: float = 10.0
+    #: RCD's weight. 1 (as ``safedec eval --beta``): the 200-episode sweep in the
+    #: README ("RCD beta") shows no value that keeps success and raises satisfaction.
+    beta: float = 1.0
     horizon: int = 1
     margin: float = 0.0
     greedy: bool = False
