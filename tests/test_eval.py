@@ -96,6 +96,9 @@ def test_outputs_are_written(small_run, tmp_path):
     assert paths["csv"].read_text().splitlines()[0].startswith("spec,mode,policy,episodes,satisfaction")
     table = paths["table"].read_text()
     assert "oracle St / SR" in table and "no_return" in table
+    # Then every metric of each cell, one row per cell under its header.
+    detail = table.split("\n\n", 1)[1].splitlines()
+    assert detail[0].split()[:5] == ["spec", "decoding", "policy", "St", "%"] and len(detail) == 1 + 4
 
 
 def test_cli_eval_end_to_end(tmp_path, capsys):

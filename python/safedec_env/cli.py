@@ -125,7 +125,7 @@ def _eval(args: argparse.Namespace) -> int:
     print()
     print(experiment.table(cells))
     print()
-    _print_details(cells)
+    print(experiment.details(cells))
     if args.dynamics_noise:
         noisy_cells = []
         for config in configs:
@@ -167,16 +167,6 @@ def _eval(args: argparse.Namespace) -> int:
         paths["trajectories"] = plots.trajectories_figure(panels, out / "trajectories.png")
     print("\nwrote " + ", ".join(str(p) for p in paths.values()))
     return 0
-
-
-def _print_details(cells) -> None:
-    header = f"{'spec':<10} {'decoding':<14} {'policy':<8} {'St % [95% CI]':<20} {'SR % [95% CI]':<20} {'interv.':>7} {'dead':>6} {'len':>6} {'rho':>7} {'us/step':>8}"
-    print(header)
-    for c in cells:
-        st = f"{100*c.satisfaction:.1f} [{100*c.satisfaction_ci[0]:.0f},{100*c.satisfaction_ci[1]:.0f}]"
-        sr = f"{100*c.success:.1f} [{100*c.success_ci[0]:.0f},{100*c.success_ci[1]:.0f}]"
-        print(f"{c.spec:<10} {c.mode:<14} {Path(c.policy).stem:<8} {st:<20} {sr:<20} {c.intervention_rate:7.3f} "
-              f"{c.dead_end_rate:6.3f} {c.mean_length:6.1f} {c.mean_robustness:7.2f} {c.overhead_us_per_step:8.1f}")
 
 
 def _positive(value: str) -> int:

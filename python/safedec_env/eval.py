@@ -367,9 +367,23 @@ def table(cells: Sequence[Cell], policies: Optional[Sequence[str]] = None) -> st
     return "\n".join(lines)
 
 
+def details(cells: Sequence[Cell]) -> str:
+    """Every metric of each cell: the rates with their Wilson 95 % intervals,
+    interventions and dead ends per step, mean length and robustness, and the
+    decoding overhead per step."""
+    lines = [f"{'spec':<10} {'decoding':<14} {'policy':<8} {'St % [95% CI]':<20} {'SR % [95% CI]':<20} {'interv.':>7} {'dead':>6} {'len':>6} {'rho':>7} {'us/step':>8}"]
+    for c in cells:
+        st = f"{100 * c.satisfaction:.1f} [{100 * c.satisfaction_ci[0]:.0f},{100 * c.satisfaction_ci[1]:.0f}]"
+        sr = f"{100 * c.success:.1f} [{100 * c.success_ci[0]:.0f},{100 * c.success_ci[1]:.0f}]"
+        lines.append(f"{c.spec:<10} {c.mode:<14} {Path(c.policy).stem:<8} {st:<20} {sr:<20} {c.intervention_rate:7.3f} "
+                     f"{c.dead_end_rate:6.3f} {c.mean_length:6.1f} {c.mean_robustness:7.2f} {c.overhead_us_per_step:8.1f}")
+    return "\n".join(lines)
+
+
 def write_outputs(out_dir: Path, config: EvalConfig, cells: Sequence[Cell], episodes: Sequence[Episode], name: str = "results") -> Dict[str, Path]:
     """Writes ``<name>.csv`` (a row per cell), ``<name>.json`` (config,
-    machine, cells, episodes) and ``<name>.txt`` (the table)."""
+    machine, cells, episodes) and ``<name>.txt`` (the table, then every
+    metric of each cell)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"csv": out_dir / f"{name}.csv", "json": out_dir / f"{name}.json", "table": out_dir / f"{name}.txt"}
     rows = [asdict(c) for c in cells]
@@ -385,7 +399,7 @@ def write_outputs(out_dir: Path, config: EvalConfig, cells: Sequence[Cell], epis
         "episodes": [{k: v for k, v in asdict(e).items() if k != "trajectory"} for e in episodes],
     }
     paths["json"].write_text(json.dumps(payload, indent=1, default=float))
-    paths["table"].write_text(table(cells) + "\n")
+    paths["table"].write_text(table(cells) + "\n\n" + details(cells) + "\n")
     return paths
 
 
