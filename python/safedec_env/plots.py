@@ -164,7 +164,7 @@ def noise_figure(baseline: Sequence[Any], noisy: Sequence[Any], path: Path, mode
     for i, spec in enumerate(specs):
         for j, mode in enumerate(modes):
             colour, label = MODE_STYLE.get(mode, ("black", mode))
-            x = i + (2 * j - len(modes)) * width
+            x = i + (2 * j - (2 * len(modes) - 1) / 2) * width
             ax.bar(x, 100 * key[(spec, mode)].satisfaction, width, color=colour, label=label if i == 0 else None)
             ax.bar(x + width, 100 * key_noisy[(spec, mode)].satisfaction, width, color=colour, alpha=0.45,
                    hatch="//", label=f"{label} + noise" if i == 0 else None)
@@ -172,8 +172,9 @@ def noise_figure(baseline: Sequence[Any], noisy: Sequence[Any], path: Path, mode
     ax.set_xticklabels(specs)
     ax.set_ylabel("STL satisfaction %")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize=7, ncol=2)
+    # Below the axes: the bars reach 100 %, a legend inside would hide them.
+    ax.legend(fontsize=7, ncol=2 * len(modes), loc="upper center", bbox_to_anchor=(0.5, -0.1), frameon=False)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
