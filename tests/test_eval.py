@@ -125,3 +125,15 @@ def test_eval_decodes_a_saved_sb3_model(tmp_path):
     cells, episodes = experiment.run(config, workers=1, progress=False)
     assert [c.policy for c in cells] == [str(path)] * 2
     assert episodes[1].satisfied  # HCD on the true SafeNav dynamics
+
+
+def test_ablation_figures_are_written(tmp_path):
+    from types import SimpleNamespace
+
+    from safedec_env import plots
+
+    def cells(sat):
+        return [SimpleNamespace(spec=s, mode=m, satisfaction=sat) for s in ("avoid", "geofence") for m in ("hcd", "rcd")]
+
+    path = plots.noise_figure(cells(0.99), cells(0.95), tmp_path / "noise.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
