@@ -76,17 +76,9 @@ AVOID_CMP_RTAMT_ONLINE = f"historically({AVOID_CMP_BODY})"
 # --------------------------------------------------------------------------
 
 
-def _rt_online(text: str):
-    spec = rtamt.StlDiscreteTimeSpecification()
-    for v in VARIABLES:
-        spec.declare_var(v, "float")
-    spec.spec = text
-    spec.parse()
-    return spec
-
-
-def _rt_offline(text: str):
-    spec = rtamt.StlDiscreteTimeOfflineSpecification()
+def _rtamt_spec(text: str, online: bool):
+    """A parsed rtamt discrete-time spec over `VARIABLES`: the online or the offline monitor."""
+    spec = rtamt.StlDiscreteTimeSpecification() if online else rtamt.StlDiscreteTimeOfflineSpecification()
     for v in VARIABLES:
         spec.declare_var(v, "float")
     spec.spec = text
@@ -99,7 +91,7 @@ def _row(s):
 
 
 def bench_rtamt_online(traj, length, target_s, rng):
-    spec = _rt_online(AVOID_CMP_RTAMT_ONLINE)
+    spec = _rtamt_spec(AVOID_CMP_RTAMT_ONLINE, online=True)
     for t in range(length):
         spec.update(t, _row(traj[t]))
     state = {"t": length}
@@ -132,7 +124,7 @@ def bench_rtamt_online(traj, length, target_s, rng):
 
 
 def bench_rtamt_offline(traj, length, target_s, rng):
-    spec = _rt_offline(AVOID_CMP_RTAMT_OFFLINE)
+    spec = _rtamt_spec(AVOID_CMP_RTAMT_OFFLINE, online=False)
     cols = {v: [float(a) for a in traj[:length, i]] for i, v in enumerate(VARIABLES)}
     cands = candidates(traj[length - 1], rng)
     times = list(range(length + 1))
@@ -215,7 +207,7 @@ def main(argv=None) -> int:
             for s in traj[:n]:
                 m.push(s)
             ours_vals = np.asarray(m.peek(c), dtype=float)
-            spec = _rt_offline(AVOID_CMP_RTAMT_OFFLINE)
+            spec = _rtamt_spec(AVOID_CMP_RTAMT_OFFLINE, online=False)
             ref = []
             for cc in c:
                 ds = {"time": list(range(n + 1))}
