@@ -8,11 +8,15 @@
 //!
 //! * **HCD** ([`hcd_into`]): `z_i -> -inf` where `r_i < margin` (the paper's
 //!   rule is `margin = 0`).
-//! * **RCD** ([`rcd_into`]): `p = softmax(z + beta * exp(alpha * r))`,
-//!   computed as written wherever that is finite, and as its limit where it
-//!   overflows (see [`rcd_into`]); the result is always a finite distribution.
+//! * **RCD** ([`rcd_into`]): the logits `z + beta * exp(alpha * r)`, written
+//!   relative to the largest bias (`z_i + (b_i - b_max)`, the same
+//!   distribution under softmax) so that huge biases never swallow the
+//!   agent's logits (see [`rcd_into`]).
 //! * **Filter** ([`Mode::Filter`]): the agent's own action unless
-//!   `r < margin`, then a fallback action.
+//!   `r < margin`, then the fallback action ([`fallback_action`]).
+//!
+//! [`hcd`] and [`rcd`] both return adjusted *logits* (`-inf` = probability
+//! 0); [`softmax`] turns either into a distribution.
 //!
 //! * **Lookahead** ([`lookahead_into`]): the robustness of each first action
 //!   over its best continuation of `H` steps, for HCD that avoids walking
@@ -52,28 +56,33 @@ pub fn sample_rng(seed: u64) -> SampleRng {
     ChaCha8Rng::seed_from_u64(seed)
 }
 
-/// How the decoded distribution is turned into an action.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The decoding rule: the project's one vocabulary of modes (Rust, Python,
+/// CLI, CSV all spell them as [`Mode::as_str`]). Every mode monitors; the
+/// mode says what is enforced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Mode {
-    /// The agent's own distribution, `softmax(z)`; only reports dead ends.
+    /// The agent's own distribution, `softmax(z)`; nothing is enforced (the
+    /// robustness and dead ends are still reported).
     Unconstrained,
+    /// Simplex: the agent's action unless it violates, then a fallback.
+    Filter,
     /// Hard constrained decoding: mask actions with `r < margin`.
     Hcd,
     /// Robustness constrained decoding: `softmax(z + beta * exp(alpha * r))`.
     Rcd,
-    /// Simplex: the agent's action unless it violates, then a fallback.
-    Filter,
 }
 
 impl Mode {
-    pub const ALLOWED: &'static str = "\"none\" (or \"unconstrained\"), \"hcd\", \"rcd\", \"filter\"";
+    /// Every mode, in the order tables list them.
+    pub const ALL: [Mode; 4] = [Mode::Unconstrained, Mode::Filter, Mode::Hcd, Mode::Rcd];
+    pub const ALLOWED: &'static str = "\"unconstrained\", \"filter\", \"hcd\", \"rcd\"";
 
     pub fn as_str(self) -> &'static str {
         match self {
-            Mode::Unconstrained => "none",
+            Mode::Unconstrained => "unconstrained",
+            Mode::Filter => "filter",
             Mode::Hcd => "hcd",
             Mode::Rcd => "rcd",
-            Mode::Filter => "filter",
         }
     }
 }
@@ -86,27 +95,30 @@ impl fmt::Display for Mode {
 
 impl FromStr for Mode {
     type Err = Error;
-    /// Case-insensitive: `none`/`unconstrained`, `hcd`, `rcd`, `filter`.
+    /// Exactly the names of [`Mode::as_str`] (lower case). Former spellings
+    /// are refused with the name to use instead, so old scripts fail loudly
+    /// rather than run another experiment.
     fn from_str(s: &str) -> Result<Self> {
-        match s.to_ascii_lowercase().as_str() {
-            "none" | "unconstrained" => Ok(Mode::Unconstrained),
-            "hcd" => Ok(Mode::Hcd),
-            "rcd" => Ok(Mode::Rcd),
-            "filter" => Ok(Mode::Filter),
-            _ => Err(Error::InvalidArgument(format!("unknown decoding mode `{s}`; allowed: {}", Mode::ALLOWED))),
+        if let Some(m) = Mode::ALL.into_iter().find(|m| m.as_str() == s) {
+            return Ok(m);
         }
+        let hint = match s.to_ascii_lowercase().as_str() {
+            "none" | "monitor" | "off" => {
+                " (every mode monitors the spec; \"unconstrained\" is the one that enforces nothing)".to_string()
+            }
+            lower => match Mode::ALL.into_iter().find(|m| m.as_str() == lower) {
+                Some(m) => format!(" (did you mean \"{m}\"? modes are lower case)"),
+                None => String::new(),
+            },
+        };
+        Err(Error::InvalidArgument(format!("unknown decoding mode `{s}`{hint}; allowed: {}", Mode::ALLOWED)))
     }
 }
 
 /// Parameters of [`decode_into`]. `alpha`, `beta` are RCD's (finite, `>= 0`);
 /// `margin` is the robustness an action needs to count as safe (HCD, filter,
-/// dead-end test; finite). Filter fallback: `fallback = Some(a)` always
-/// executes `a` on a predicted violation (the user's choice, even if it
-/// violates too); `None` picks the most robust action of `in_place`
-/// (actions that cannot violate immediately, e.g. turns, stop), or, if none
-/// of those reaches the margin (or `in_place` is empty), the most robust
-/// allowed action overall. Ties in robustness go to the higher logit, then
-/// the lower index.
+/// dead-end test; finite). `fallback` and `in_place` feed the one fallback
+/// rule, [`fallback_action`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Params<'a> {
     pub alpha: f64,
@@ -289,25 +301,27 @@ pub fn hcd(z: &[f64], r: &[f64], margin: f64) -> Result<Vec<f64>> {
 
 // ---------------------------------------------------------------- RCD
 
-/// RCD's distribution into `out`: `p = softmax(z + beta * exp(alpha * r))`.
+/// RCD's adjusted logits into `out`: `z + beta * exp(alpha * r)` shifted by
+/// the largest bias, `out_i = z_i + (b_i - b_max)` over the actions the
+/// agent allows. `softmax(out)` is the paper's distribution
+/// `softmax(z + beta * exp(alpha * r))` (softmax ignores a common shift).
 ///
-/// Where every biased logit is finite, this is the paper's formula computed
-/// as written. Otherwise it is the formula's limit, which is what the exact
-/// real-number result rounds to:
+/// Why the shift: added as written, a bias of ~1e16 absorbs the logits
+/// (`1e16 + 0.3 == 1e16`), so equal robustness far from every hazard would
+/// flatten the agent's distribution, and `exp` overflows to `inf` beyond
+/// `alpha * r ~ 709`. The differences `b_i - b_max` are computed in the log
+/// domain without ever forming `b`:
+/// `b_i - b_max = -exp(L_max + ln(-expm1(alpha * (r_i - r_max))))` with
+/// `L_max = ln(beta) + alpha * r_max`, which is exact to rounding for every
+/// finite input and gives the formula's limits elsewhere:
 ///
-/// * `beta == 0`: no bias (`0 * w = 0` even for `w = inf`): `softmax(z)`.
-/// * `alpha == 0`: `w = exp(0) = 1` for every `r`, `+-inf` included.
-/// * A masked logit (`-inf`) stays masked whatever its bonus.
-/// * `beta * exp(alpha * r)` overflows for a finite `r`: the bias is handled
-///   in the log domain, `L_i = ln(beta) + alpha * r_i`; the softmax only
-///   needs the differences `b_i - b_max = -exp(L_max) * (-expm1(L_i - L_max))`,
-///   which are computed without overflow. In practice all mass goes to the
-///   allowed actions of maximal `L` (equal bonuses cancel, so they share it
-///   by `softmax(z)`): any other bonus is smaller by at least about
-///   `e^709 * 2^-52 ~ 1e292`, so its probability underflows to 0.
-/// * `r_i = +inf` (with `alpha, beta > 0`): the allowed actions with
-///   `r = +inf` share all the mass by `softmax(z)`; the rest get 0.
-/// * `r_i = -inf`: bonus 0.
+/// * equal robustness (also both `+inf`): equal bias, difference 0, so the
+///   agent's logits decide among them;
+/// * `beta == 0` or `alpha == 0`: every bias is equal: `out = z`;
+/// * `r_max = +inf`: the other actions' bias is infinitely smaller: `-inf`;
+/// * `r_i = -inf`: its bias is 0, so `b_i - b_max = -b_max`;
+/// * a masked logit (`-inf`) stays masked whatever its bonus, and does not
+///   take part in `r_max`.
 ///
 /// `alpha` and `beta` must be finite and `>= 0`.
 pub fn rcd_into(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) -> Result<()> {
@@ -321,55 +335,23 @@ pub fn rcd_into(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) ->
 }
 
 fn rcd_unchecked(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) {
-    if beta == 0.0 {
-        out.copy_from_slice(z);
-    } else if alpha == 0.0 {
-        for (o, &zi) in out.iter_mut().zip(z) {
-            *o = zi + beta;
-        }
-    } else {
-        let mut finite = true;
-        for ((o, &zi), &ri) in out.iter_mut().zip(z).zip(r) {
-            *o = if zi == f64::NEG_INFINITY { zi } else { zi + beta * (alpha * ri).exp() };
-            finite &= *o != f64::INFINITY;
-        }
-        if !finite {
-            rcd_log_domain(z, r, alpha, beta, out);
-        }
+    out.copy_from_slice(z);
+    if beta == 0.0 || alpha == 0.0 {
+        return;
     }
-    softmax_in_place(out);
-}
-
-/// The overflow branch of [`rcd_into`]: `out_i = z_i + (b_i - b_max)` with
-/// the bias differences computed from `L_i = ln(beta) + alpha * r_i`.
-fn rcd_log_domain(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) {
-    let ln_beta = beta.ln();
-    let log_bias = |ri: f64| ln_beta + alpha * ri;
-    let l_max = z
-        .iter()
-        .zip(r)
-        .filter(|(zi, _)| zi.is_finite())
-        .map(|(_, &ri)| log_bias(ri))
-        .fold(f64::NEG_INFINITY, f64::max);
-    for ((o, &zi), &ri) in out.iter_mut().zip(z).zip(r) {
-        if zi == f64::NEG_INFINITY {
-            *o = zi; // masked stays masked (its L may exceed l_max)
+    let r_max = best_allowed_robustness(z, r);
+    let l_max = beta.ln() + alpha * r_max;
+    for (o, &ri) in out.iter_mut().zip(r) {
+        if *o == f64::NEG_INFINITY || ri == r_max {
             continue;
         }
-        let l = log_bias(ri);
-        let delta = if l == l_max {
-            0.0
-        } else if l_max == f64::INFINITY {
-            f64::NEG_INFINITY
-        } else {
-            // b_i - b_max = -(b_max - b_i) = -exp(L_max + ln(1 - exp(L_i - L_max)))
-            -(l_max + (-(l - l_max).exp_m1()).ln()).exp()
-        };
-        *o = zi + delta; // delta <= 0, so this is finite or -inf
+        // r_i < r_max here, so the difference is negative (or -inf)
+        let gap = alpha * (ri - r_max);
+        *o -= (l_max + (-gap.exp_m1()).ln()).exp();
     }
 }
 
-/// [`rcd_into`] into a new probability vector.
+/// [`rcd_into`] into a new vector of adjusted logits.
 pub fn rcd(z: &[f64], r: &[f64], alpha: f64, beta: f64) -> Result<Vec<f64>> {
     let mut out = vec![0.0; z.len()];
     rcd_into(z, r, alpha, beta, &mut out)?;
@@ -442,33 +424,50 @@ fn most_robust(z: &[f64], r: &[f64], candidates: impl Iterator<Item = usize>) ->
     best
 }
 
-/// The filter's fallback for this step (see [`Params`]).
-fn filter_fallback(z: &[f64], r: &[f64], params: &Params<'_>) -> usize {
-    if let Some(a) = params.fallback {
+/// The one fallback rule: the action executed instead of one the mode does
+/// not allow (the filter on a predicted violation; HCD when an agent ignores
+/// the mask). In order: the configured `fallback` if it reaches the margin;
+/// else the most robust of `in_place` (actions that cannot violate
+/// immediately, e.g. turns, stop) if it reaches the margin; else the most
+/// robust allowed action overall (in a dead end: a least-violating one, which
+/// HCD's dead-end rule keeps). Ties go to the higher logit, then the lower
+/// index. `z` marks the actions the agent allows (finite); pass zeros when
+/// only the agent's action is known. Needs an allowed action and a valid
+/// `params` ([`Params::validate`]).
+pub fn fallback_action(z: &[f64], r: &[f64], params: &Params<'_>) -> usize {
+    if let Some(a) = params.fallback.filter(|&a| z[a].is_finite() && r[a] >= params.margin) {
         return a;
     }
     match most_robust(z, r, params.in_place.iter().copied()) {
         Some(a) if r[a] >= params.margin => a,
-        _ => most_robust(z, r, 0..z.len()).expect("check_logits guarantees an allowed action"),
+        _ => most_robust(z, r, 0..z.len()).expect("the caller guarantees an allowed action"),
     }
 }
 
-fn check_params(params: &Params<'_>, n: usize) -> Result<()> {
-    check_finite_param("margin", params.margin, false)?;
-    check_finite_param("alpha", params.alpha, true)?;
-    check_finite_param("beta", params.beta, true)?;
-    let out_of_range = |what: &str, a: usize| {
-        Error::InvalidArgument(format!("{what} action {a} is out of range for {n} actions (0..={})", n - 1))
-    };
-    if let Some(a) = params.fallback {
-        if a >= n {
-            return Err(out_of_range("fallback", a));
+impl Params<'_> {
+    /// The one set of argument checks for `n` actions: finite margin,
+    /// finite non-negative alpha and beta, fallback and in-place actions in
+    /// range.
+    pub fn validate(&self, n: usize) -> Result<()> {
+        check_finite_param("margin", self.margin, false)?;
+        check_finite_param("alpha", self.alpha, true)?;
+        check_finite_param("beta", self.beta, true)?;
+        let out_of_range = |what: &str, a: usize| {
+            Error::InvalidArgument(format!(
+                "{what} action {a} is out of range for {n} actions (0..={})",
+                n.saturating_sub(1)
+            ))
+        };
+        if let Some(a) = self.fallback {
+            if a >= n {
+                return Err(out_of_range("fallback", a));
+            }
         }
+        if let Some(&a) = self.in_place.iter().find(|&&a| a >= n) {
+            return Err(out_of_range("in-place", a));
+        }
+        Ok(())
     }
-    if let Some(&a) = params.in_place.iter().find(|&&a| a >= n) {
-        return Err(out_of_range("in-place", a));
-    }
-    Ok(())
 }
 
 /// Decode one step into caller buffers (no allocation): `probs` receives the
@@ -486,7 +485,7 @@ pub fn decode_into(
 ) -> Result<Verdict> {
     check_logits(z)?;
     check_robustness(r, z.len())?;
-    check_params(params, z.len())?;
+    params.validate(z.len())?;
     check_len("probs buffer", probs.len(), z.len())?;
     check_len("agent_probs buffer", agent_probs.len(), z.len())?;
 
@@ -500,9 +499,12 @@ pub fn decode_into(
             hcd_unchecked(z, r, params.margin, probs);
             softmax_in_place(probs);
         }
-        Mode::Rcd => rcd_unchecked(z, r, params.alpha, params.beta, probs),
+        Mode::Rcd => {
+            rcd_unchecked(z, r, params.alpha, params.beta, probs);
+            softmax_in_place(probs);
+        }
         Mode::Filter => {
-            let f = filter_fallback(z, r, params);
+            let f = fallback_action(z, r, params);
             fallback = Some(f);
             probs.fill(0.0);
             for (a, &p) in agent_probs.iter().enumerate() {

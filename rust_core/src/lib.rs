@@ -7,5 +7,6 @@ pub mod geometry;
 pub mod stl;
 pub mod dynamics;
 pub mod decode;
+pub mod shield;
 
 pub use error::{Error, Result};

@@ -22,6 +22,11 @@ fn naive_rcd(z: &[f64], r: &[f64], alpha: f64, beta: f64) -> Vec<f64> {
     e.iter().map(|v| v / s).collect()
 }
 
+/// RCD's distribution: softmax of its adjusted logits.
+fn rcd_p(z: &[f64], r: &[f64], alpha: f64, beta: f64) -> safedec_core::Result<Vec<f64>> {
+    softmax(&rcd(z, r, alpha, beta)?)
+}
+
 fn assert_distribution(p: &[f64]) {
     assert!(p.iter().all(|v| v.is_finite() && *v >= 0.0), "{p:?}");
     assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-12, "{p:?}");
@@ -33,12 +38,19 @@ fn greedy(z: &[f64], r: &[f64], mode: Mode, params: &Params) -> safedec_core::de
 
 #[test]
 fn mode_parsing() {
-    for (s, m) in [("none", Mode::Unconstrained), ("unconstrained", Mode::Unconstrained), ("HCD", Mode::Hcd), ("rcd", Mode::Rcd), ("filter", Mode::Filter)] {
-        assert_eq!(s.parse::<Mode>().unwrap(), m);
+    for m in Mode::ALL {
+        assert_eq!(m.as_str().parse::<Mode>().unwrap(), m);
+        assert_eq!(m.to_string(), m.as_str());
     }
-    assert_eq!("hcd".parse::<Mode>().unwrap().to_string(), "hcd");
-    let e = "monitor".parse::<Mode>().unwrap_err();
-    assert!(matches!(&e, Error::InvalidArgument(m) if m.contains("\"hcd\", \"rcd\", \"filter\"")), "{e}");
+    // one vocabulary: former spellings are refused with the name to use
+    for old in ["none", "monitor"] {
+        let e = old.parse::<Mode>().unwrap_err();
+        assert!(matches!(&e, Error::InvalidArgument(m) if m.contains("\"unconstrained\" is the one")), "{e}");
+    }
+    let e = "HCD".parse::<Mode>().unwrap_err();
+    assert!(matches!(&e, Error::InvalidArgument(m) if m.contains("did you mean \"hcd\"")), "{e}");
+    let e = "greedy".parse::<Mode>().unwrap_err();
+    assert!(matches!(&e, Error::InvalidArgument(m) if m.ends_with("allowed: \"unconstrained\", \"filter\", \"hcd\", \"rcd\"")), "{e}");
 }
 
 #[test]
@@ -90,46 +102,80 @@ fn rcd_matches_the_paper_where_finite() {
     let z = [0.2, -1.0, 1.5, 0.0];
     let r = [0.3, -0.7, -2.0, 1.1];
     for (alpha, beta) in [(1.0, 1.0), (2.0, 0.5), (0.0, 3.0), (5.0, 10.0)] {
-        let got = rcd(&z, &r, alpha, beta).unwrap();
+        let got = rcd_p(&z, &r, alpha, beta).unwrap();
         let want = naive_rcd(&z, &r, alpha, beta);
         for (g, w) in got.iter().zip(&want) {
             assert!((g - w).abs() < 1e-12, "alpha={alpha} beta={beta}: {got:?} vs {want:?}");
         }
     }
     // beta = 0 is the agent's own distribution
-    assert_eq!(rcd(&z, &r, 3.0, 0.0).unwrap(), softmax(&z).unwrap());
+    assert_eq!(rcd_p(&z, &r, 3.0, 0.0).unwrap(), softmax(&z).unwrap());
 }
 
 #[test]
 fn rcd_limits_where_the_formula_overflows() {
     // r = +inf (G over an empty window, the spec `true`): the +inf actions
     // share the mass by the agent's logits
-    let p = rcd(&[0.0, (3f64).ln(), 5.0], &[INF, INF, 1.0], 1.0, 1.0).unwrap();
+    let p = rcd_p(&[0.0, (3f64).ln(), 5.0], &[INF, INF, 1.0], 1.0, 1.0).unwrap();
     assert!((p[0] - 0.25).abs() < 1e-15 && (p[1] - 0.75).abs() < 1e-15 && p[2] == 0.0, "{p:?}");
     // exp(alpha * r) overflows with finite r: the larger bonus takes it all
-    let p = rcd(&[3.0, 0.0], &[800.0, 799.0], 1.0, 1.0).unwrap();
+    let p = rcd_p(&[3.0, 0.0], &[800.0, 799.0], 1.0, 1.0).unwrap();
     assert_eq!(p, vec![1.0, 0.0]);
     // equal overflowing bonuses cancel: softmax of the logits
-    let p = rcd(&[(2f64).ln(), 0.0, 0.0], &[1e4, 1e4, 0.0], 1.0, 1.0).unwrap();
+    let p = rcd_p(&[(2f64).ln(), 0.0, 0.0], &[1e4, 1e4, 0.0], 1.0, 1.0).unwrap();
     assert!((p[0] - 2.0 / 3.0).abs() < 1e-15 && p[2] == 0.0, "{p:?}");
     // a huge alpha: any robustness gap is decisive
     let alpha = 1e300;
-    let p = rcd(&[0.0, 0.0], &[1.0, 0.0], alpha, 1.0).unwrap();
+    let p = rcd_p(&[0.0, 0.0], &[1.0, 0.0], alpha, 1.0).unwrap();
     assert_eq!(p, vec![1.0, 0.0]);
     // alpha = 0: w = 1 for every r, even +-inf
-    let p = rcd(&[0.0, 0.0], &[INF, NEG_INF], 0.0, 2.0).unwrap();
+    let p = rcd_p(&[0.0, 0.0], &[INF, NEG_INF], 0.0, 2.0).unwrap();
     assert_eq!(p, vec![0.5, 0.5]);
     // r = -inf gets no bonus
-    let p = rcd(&[0.0, 0.0], &[NEG_INF, 0.0], 1.0, 1.0).unwrap();
+    let p = rcd_p(&[0.0, 0.0], &[NEG_INF, 0.0], 1.0, 1.0).unwrap();
     assert!((p[1] - naive_rcd(&[0.0, 0.0], &[NEG_INF, 0.0], 1.0, 1.0)[1]).abs() < 1e-15);
     // a masked logit stays masked even with an infinite bonus
-    let p = rcd(&[NEG_INF, 0.0], &[INF, -1.0], 1.0, 1.0).unwrap();
+    let p = rcd_p(&[NEG_INF, 0.0], &[INF, -1.0], 1.0, 1.0).unwrap();
     assert_eq!(p, vec![0.0, 1.0]);
-    let p = rcd(&[NEG_INF, 0.0, 1.0], &[1e6, 2.0, 1.0], 1.0, 1e300).unwrap();
+    let p = rcd_p(&[NEG_INF, 0.0, 1.0], &[1e6, 2.0, 1.0], 1.0, 1e300).unwrap();
     assert_eq!(p, vec![0.0, 1.0, 0.0]);
     // huge logits plus a huge bonus overflow the sum, not the bonus
-    let p = rcd(&[1e308, 1.7e308], &[700.0, 700.0], 1.0, 1e5).unwrap();
+    let p = rcd_p(&[1e308, 1.7e308], &[700.0, 700.0], 1.0, 1e5).unwrap();
     assert_eq!(p, vec![0.0, 1.0]);
+}
+
+#[test]
+fn rcd_returns_logits_relative_to_the_largest_bias() {
+    let z = [0.2, -1.0, 1.5, 0.0];
+    // equal robustness: equal bias, the logits come back exactly, however large the bias
+    for r in [0.3, 37.0, 800.0, 1e300, INF] {
+        assert_eq!(rcd(&z, &[r; 4], 1.0, 1.0).unwrap(), z.to_vec(), "r = {r}");
+    }
+    // every adjustment is <= 0 and the most robust allowed action keeps its logit
+    let out = rcd(&z, &[0.3, -0.7, -2.0, 1.1], 2.0, 0.5).unwrap();
+    assert_eq!(out[3], z[3]);
+    assert!(out.iter().zip(&z).all(|(o, zi)| o <= zi));
+}
+
+#[test]
+fn rcd_keeps_the_agents_choice_far_from_hazards() {
+    // issue 14: at r >= 37 the bias (~1e16) used to absorb the logits, the
+    // distribution went uniform and greedy decoding picked action 0
+    let z = [0.0, 2.0, 1.0];
+    for r in [37.0, 40.0, 700.0, 1e5] {
+        let d = greedy(&z, &[r, r, r], Mode::Rcd, &Params::default());
+        assert_eq!(d.action, 1, "r = {r}");
+        let want = softmax(&z).unwrap();
+        assert_eq!(d.probs, want, "r = {r}");
+    }
+    // alpha * r overflowing to inf: the larger robustness still wins outright
+    // (exact answer [0, 1]; the old formula treated both as tied)
+    assert_eq!(rcd_p(&[5.0, 0.0], &[2.0, 2.5], 1e308, 1.0).unwrap(), vec![0.0, 1.0]);
+    // close robustness under a huge bias: the difference, not the sum, decides
+    let r1 = 40.0 - 1e-14;
+    let p = rcd_p(&[0.0, 0.0], &[40.0, r1], 1.0, 1.0).unwrap();
+    let gap = 40f64.exp() * -(r1 - 40.0f64).exp_m1(); // b_0 - b_1 = e^40 (1 - e^(r1 - 40)), by hand
+    assert!((p[0] - 1.0 / (1.0 + (-gap).exp())).abs() < 1e-9, "{p:?} vs gap {gap}");
 }
 
 #[test]
@@ -152,10 +198,14 @@ fn filter_keeps_safe_actions_and_falls_back() {
     assert_eq!(greedy(&z, &r, Mode::Filter, &params).action, 1);
     // no in-place set given: most robust overall
     assert_eq!(greedy(&z, &[-0.5, 0.4, 0.2, 0.2, 0.9], Mode::Filter, &Params::default()).action, 4);
-    // configured fallback: executed on a violation, whatever its robustness
+    // configured fallback: preferred when it reaches the margin ...
+    let fixed = Params { fallback: Some(1), ..params };
+    let d = greedy(&z, &[-0.5, 0.1, 0.2, 0.3, 0.2], Mode::Filter, &fixed);
+    assert_eq!((d.action, d.intervened), (1, true));
+    // ... else the rule goes on (a fallback that violates is never executed while a safe one exists)
     let fixed = Params { fallback: Some(4), ..params };
     let d = greedy(&z, &[-0.5, 0.4, 0.2, 0.2, -9.0], Mode::Filter, &fixed);
-    assert_eq!((d.action, d.intervened), (4, true));
+    assert_eq!((d.action, d.intervened), (3, true));
     // dead end: least-violating in-place action... or overall
     let d = greedy(&z, &[-0.5, -0.1, -0.3, -0.2, -0.3], Mode::Filter, &params);
     assert_eq!((d.action, d.dead_end), (1, true));
@@ -242,12 +292,12 @@ fn validation() {
     assert!(matches!(hcd(&[f64::NAN], &[0.0], 0.0), Err(Error::NonFinite(_))));
     assert!(matches!(hcd(&[INF], &[0.0], 0.0), Err(Error::NonFinite(_))));
     assert!(matches!(hcd(&[0.0], &[f64::NAN], 0.0), Err(Error::NonFinite(_))));
-    let e = rcd(&[NEG_INF, NEG_INF], &[0.0, 0.0], 1.0, 1.0).unwrap_err();
+    let e = rcd_p(&[NEG_INF, NEG_INF], &[0.0, 0.0], 1.0, 1.0).unwrap_err();
     assert!(matches!(&e, Error::InvalidArgument(m) if m.contains("all 2 logits are -inf")), "{e}");
     assert!(matches!(softmax(&[]), Err(Error::Shape(_))));
-    assert!(matches!(rcd(&[0.0], &[0.0], -1.0, 1.0), Err(Error::InvalidArgument(_))));
-    assert!(matches!(rcd(&[0.0], &[0.0], 1.0, -1.0), Err(Error::InvalidArgument(_))));
-    assert!(matches!(rcd(&[0.0], &[0.0], INF, 1.0), Err(Error::NonFinite(_))));
+    assert!(matches!(rcd_p(&[0.0], &[0.0], -1.0, 1.0), Err(Error::InvalidArgument(_))));
+    assert!(matches!(rcd_p(&[0.0], &[0.0], 1.0, -1.0), Err(Error::InvalidArgument(_))));
+    assert!(matches!(rcd_p(&[0.0], &[0.0], INF, 1.0), Err(Error::NonFinite(_))));
     assert!(matches!(hcd(&[0.0], &[0.0], f64::NAN), Err(Error::NonFinite(_))));
     let bad = Params { fallback: Some(5), ..p };
     assert!(matches!(decode(&[0.0], &[0.0], Mode::Filter, &bad, Selection::Greedy), Err(Error::InvalidArgument(_))));
@@ -331,7 +381,7 @@ proptest! {
         let r: Vec<f64> = z.iter().enumerate().map(|(i, v)| ((i as f64) * 0.37 - v * 0.1) * scale / 10.0).collect();
         let want = naive_rcd(&z, &r, alpha, beta);
         prop_assume!(want.iter().all(|v| v.is_finite()));
-        let got = rcd(&z, &r, alpha, beta).unwrap();
+        let got = rcd_p(&z, &r, alpha, beta).unwrap();
         for (g, w) in got.iter().zip(&want) {
             prop_assert!((g - w).abs() <= 1e-9 * w.max(1e-300).max(1.0), "{:?} vs {:?}", got, want);
         }
@@ -341,7 +391,7 @@ proptest! {
     fn rcd_is_finite_for_huge_inputs(
         (z, r) in case(), alpha in 0.0..f64::MAX, beta in 0.0..f64::MAX,
     ) {
-        let p = rcd(&z, &r, alpha, beta).unwrap();
+        let p = rcd_p(&z, &r, alpha, beta).unwrap();
         prop_assert!(p.iter().all(|v| v.is_finite() && *v >= 0.0));
         prop_assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
         for i in 0..z.len() {

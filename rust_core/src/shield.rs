@@ -1,0 +1,610 @@
+//! The decision pipeline of one environment: spec -> monitor -> predict ->
+//! score -> decide, owned by one [`Shield`] so that every caller (the
+//! Gymnasium wrapper, the SB3 agent, `safedec eval`, the benchmarks) turns
+//! robustness into an action the same way.
+//!
+//! One step of an episode, in order:
+//!
+//! 1. [`Shield::observe`] (or [`commit`](Shield::commit) then
+//!    [`score`](Shield::score)): push the executed state into the monitor and
+//!    score every action's predicted next state, giving [`Scores`]: the
+//!    robustness per action, the mask of actions the mode allows, the RCD
+//!    bias and whether it is a dead end.
+//! 2. Either [`decide`](Shield::decide) on the agent's logits (the mode's
+//!    adjusted distribution, sampled or argmaxed, coupled with the agent's own
+//!    draw), or [`act`](Shield::act) on a bare action an agent chose by
+//!    itself. Both end in a [`Step`]: the action to execute, the agent's
+//!    action, whether the shield intervened and whether the agent's action
+//!    was outside the mask. An action the mode does not allow is replaced by
+//!    the one fallback rule ([`fallback_action`]) unless enforcement is off.
+//!
+//! **The mask** is the set of actions a mode lets through:
+//! `unconstrained` all of them; `filter` the actions with `r >= margin` plus
+//! this step's fallback; `hcd` the actions with `r >= margin`, or in a dead
+//! end the least-violating ones (never empty); `rcd` the support of RCD's
+//! distribution (every action, except where the bias overflows to the limit
+//! that gives some actions probability 0). An action chosen by
+//! [`decide`](Shield::decide) is executed as decided: it is a draw from the
+//! mode's distribution under the agent's own logits.
+//!
+//! ```
+//! use std::sync::Arc;
+//! use safedec_core::decode::{Mode, Selection};
+//! use safedec_core::dynamics::Unicycle;
+//! use safedec_core::geometry::{Regions, Shape};
+//! use safedec_core::shield::{Shield, ShieldConfig};
+//! use safedec_core::stl::Spec;
+//!
+//! let mut regions = Regions::new();
+//! regions.insert("hazard", Shape::Circle { center: [0.6, 0.0], radius: 0.3 }).unwrap();
+//! let variables: Vec<String> = ["x", "y", "theta"].map(String::from).to_vec();
+//! let spec = Arc::new(Spec::parse("G not in(hazard)", &variables, regions).unwrap());
+//! let config = ShieldConfig { mode: Mode::Hcd, ..ShieldConfig::default() };
+//! let mut shield = Shield::new(spec, Some(Unicycle::reference()), None, config).unwrap();
+//! let scores = shield.observe(&[0.0, 0.0, 0.0]).unwrap();
+//! assert!(!scores.mask[0]); // move_ahead (0.25 m) would enter the hazard
+//! let step = shield.act(0).unwrap(); // an agent that ignores the mask
+//! assert!(step.intervened && step.masked && step.action != 0);
+//! let logits = [3.0, 0.0, 0.0, 0.0, -1.0];
+//! let step = shield.decide(&logits, Selection::Greedy).unwrap();
+//! assert_eq!((step.agent_action, step.intervened), (0, true));
+//! ```
+
+use std::sync::Arc;
+
+use crate::decode::{self, fallback_action, Mode, Params, Selection};
+use crate::dynamics::{Dynamics, Unicycle};
+use crate::error::{Error, Result};
+use crate::stl::{Monitor, Spec};
+
+/// How a [`Shield`] decodes; checked once by [`ShieldConfig::validate`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShieldConfig {
+    pub mode: Mode,
+    /// Robustness an action needs to count as safe (finite).
+    pub margin: f64,
+    /// RCD's `alpha` and `beta` (finite, `>= 0`).
+    pub alpha: f64,
+    pub beta: f64,
+    /// Steps of lookahead: 1 is the paper's rule; `H > 1` scores each action
+    /// by its best `H`-step continuation ([`decode::lookahead_into`]).
+    pub horizon: usize,
+    /// The preferred fallback action (see [`fallback_action`]).
+    pub fallback: Option<usize>,
+    /// Actions that cannot violate immediately (turns, stop), the fallback's
+    /// candidates; by default the unicycle's in-place actions.
+    pub in_place: Option<Vec<usize>>,
+    /// `false` executes actions outside the mask anyway (to measure an
+    /// unshielded agent under the same monitor); every [`Step`] says so.
+    pub enforce: bool,
+}
+
+impl Default for ShieldConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Hcd,
+            margin: 0.0,
+            alpha: 1.0,
+            beta: 1.0,
+            horizon: 1,
+            fallback: None,
+            in_place: None,
+            enforce: true,
+        }
+    }
+}
+
+impl ShieldConfig {
+    /// The one place the decoding arguments are checked, for `n` actions.
+    pub fn validate(&self, n: usize) -> Result<()> {
+        if n == 0 {
+            return Err(Error::InvalidArgument("a shield needs at least one action".into()));
+        }
+        if self.horizon == 0 {
+            return Err(Error::InvalidArgument("horizon must be at least 1 (1 = the paper's one-step rule)".into()));
+        }
+        self.params(&[]).validate(n)?;
+        if let Some(in_place) = &self.in_place {
+            self.params(in_place).validate(n)?;
+        }
+        Ok(())
+    }
+
+    fn params<'a>(&self, in_place: &'a [usize]) -> Params<'a> {
+        Params { alpha: self.alpha, beta: self.beta, margin: self.margin, fallback: self.fallback, in_place }
+    }
+}
+
+/// The scores of the state just observed, one entry per action.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scores {
+    /// Robustness of the prefix extended by the action's predicted next
+    /// state (with `horizon > 1`: by its best continuation).
+    pub robustness: Vec<f64>,
+    /// The actions the mode lets through (see the module docs).
+    pub mask: Vec<bool>,
+    /// RCD's bias relative to the largest, `b_i - b_max <= 0` (`-inf` for
+    /// probability 0): add it to the agent's logits for RCD's distribution.
+    /// Zero in the other modes.
+    pub bias: Vec<f64>,
+    /// No action reaches the margin.
+    pub dead_end: bool,
+    /// Robustness of the executed prefix.
+    pub prefix_robustness: f64,
+}
+
+impl Scores {
+    fn unconstrained(n: usize, prefix: f64) -> Self {
+        Scores {
+            robustness: vec![f64::INFINITY; n],
+            mask: vec![true; n],
+            bias: vec![0.0; n],
+            dead_end: false,
+            prefix_robustness: prefix,
+        }
+    }
+}
+
+/// What the shield decided for one step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// The action to execute.
+    pub action: usize,
+    /// What the agent chose: its argmax or its own draw from `softmax(z)`
+    /// ([`Shield::decide`]), or the bare action given to [`Shield::act`].
+    pub agent_action: usize,
+    /// `action != agent_action`.
+    pub intervened: bool,
+    /// The agent's action was outside the mask.
+    pub masked: bool,
+    /// The state had no action reaching the margin.
+    pub dead_end: bool,
+    /// Whether masked actions are replaced ([`ShieldConfig::enforce`]).
+    pub enforced: bool,
+    /// The distribution `action` was drawn from ([`Shield::decide`]: the
+    /// mode's adjusted distribution; [`Shield::act`]: one-hot on `action`).
+    pub probs: Vec<f64>,
+}
+
+/// Where a shield's candidate states come from.
+#[derive(Debug, Clone)]
+enum Model {
+    /// The core's unicycle, predicted natively.
+    Unicycle(Unicycle),
+    /// The caller hands in predictions or a [`Dynamics`] at each step.
+    External { n_actions: usize },
+}
+
+/// The decision pipeline of one environment (see the module docs).
+#[derive(Debug, Clone)]
+pub struct Shield {
+    monitor: Monitor,
+    model: Model,
+    config: ShieldConfig,
+    /// `config.in_place`, or the unicycle's in-place actions.
+    in_place: Vec<usize>,
+    scores: Scores,
+    /// Whether `scores` belong to the last committed state.
+    scored: bool,
+    /// The last [`Shield::decide`] of this step, executed as decided by
+    /// [`Shield::act`].
+    decided: Option<Step>,
+    candidates: Vec<f64>,
+    zeros: Vec<f64>,
+    agent_probs: Vec<f64>,
+}
+
+impl Shield {
+    /// A shield over `spec`. `model`: the unicycle to predict with, or `None`
+    /// with `n_actions` when predictions are handed in
+    /// ([`observe_candidates`](Self::observe_candidates),
+    /// [`observe_with`](Self::observe_with)).
+    pub fn new(spec: Arc<Spec>, model: Option<Unicycle>, n_actions: Option<usize>, config: ShieldConfig) -> Result<Shield> {
+        let model = match (model, n_actions) {
+            (Some(u), Some(n)) if n != u.n_actions() => {
+                return Err(Error::InvalidArgument(format!(
+                    "the unicycle has {} actions but n_actions = {n}; give a table with one primitive per action",
+                    u.n_actions()
+                )))
+            }
+            (Some(u), _) => {
+                if u.state_dim() != spec.dim() {
+                    return Err(Error::Shape(format!(
+                        "the unicycle's state has {} components but the spec's has {} ({}); set the unicycle's \
+                         state_dim and pose_indices to the spec's variables",
+                        u.state_dim(),
+                        spec.dim(),
+                        spec.variables().join(", ")
+                    )));
+                }
+                Model::Unicycle(u)
+            }
+            (None, Some(n)) => Model::External { n_actions: n },
+            (None, None) => {
+                return Err(Error::InvalidArgument(
+                    "a shield without a unicycle needs n_actions (its predictions are handed in)".into(),
+                ))
+            }
+        };
+        let n = match &model {
+            Model::Unicycle(u) => u.n_actions(),
+            Model::External { n_actions } => *n_actions,
+        };
+        config.validate(n)?;
+        let in_place = match (&config.in_place, &model) {
+            (Some(given), _) => given.clone(),
+            (None, Model::Unicycle(u)) => u.in_place_actions(),
+            (None, Model::External { .. }) => Vec::new(),
+        };
+        Ok(Shield {
+            monitor: Monitor::new(spec),
+            model,
+            config,
+            in_place,
+            scores: Scores::unconstrained(n, f64::INFINITY),
+            scored: false,
+            decided: None,
+            candidates: vec![0.0; 0],
+            zeros: vec![0.0; n],
+            agent_probs: vec![0.0; n],
+        })
+    }
+
+    pub fn n_actions(&self) -> usize {
+        self.zeros.len()
+    }
+    pub fn config(&self) -> &ShieldConfig {
+        &self.config
+    }
+    pub fn monitor(&self) -> &Monitor {
+        &self.monitor
+    }
+    pub fn spec(&self) -> &Arc<Spec> {
+        self.monitor.spec()
+    }
+    pub fn unicycle(&self) -> Option<&Unicycle> {
+        match &self.model {
+            Model::Unicycle(u) => Some(u),
+            Model::External { .. } => None,
+        }
+    }
+    /// The fallback's candidate actions in use.
+    pub fn in_place(&self) -> &[usize] {
+        &self.in_place
+    }
+    /// The scores of the last observed state.
+    pub fn scores(&self) -> &Scores {
+        &self.scores
+    }
+
+    /// Start a new episode (same spec); a new spec with [`set_spec`](Self::set_spec).
+    pub fn reset(&mut self) {
+        self.monitor.reset();
+        self.scores = Scores::unconstrained(self.n_actions(), f64::INFINITY);
+        self.scored = false;
+        self.decided = None;
+    }
+
+    /// Start a new episode under another spec (e.g. regions drawn per episode).
+    pub fn set_spec(&mut self, spec: Arc<Spec>) -> Result<()> {
+        if let Model::Unicycle(u) = &self.model {
+            if u.state_dim() != spec.dim() {
+                return Err(Error::Shape(format!(
+                    "the new spec's state has {} components but the unicycle's has {}",
+                    spec.dim(),
+                    u.state_dim()
+                )));
+            }
+        }
+        self.monitor = Monitor::new(spec);
+        self.reset();
+        Ok(())
+    }
+
+    /// Push the executed state; returns the prefix robustness. The scores are
+    /// stale until [`score`](Self::score) (or use [`observe`](Self::observe)).
+    pub fn commit(&mut self, state: &[f64]) -> Result<f64> {
+        let prefix = self.monitor.push(state)?;
+        self.scores.prefix_robustness = prefix;
+        self.scored = false;
+        self.decided = None;
+        Ok(prefix)
+    }
+
+    /// The episode ended at the last committed state: nothing is constrained
+    /// any more (robustness `+inf`, every action allowed).
+    pub fn finish(&mut self) {
+        self.scores = Scores::unconstrained(self.n_actions(), self.scores.prefix_robustness);
+        self.scored = true;
+        self.decided = None;
+    }
+
+    /// Score the actions of `state` (normally the state just committed) with
+    /// the shield's unicycle.
+    pub fn score(&mut self, state: &[f64]) -> Result<&Scores> {
+        let n_actions = self.n_actions();
+        // Moved out (not cloned) while the monitor is borrowed mutably.
+        let Model::Unicycle(model) = std::mem::replace(&mut self.model, Model::External { n_actions }) else {
+            return Err(Error::InvalidArgument(
+                "this shield has no unicycle: hand in the predictions (observe_candidates / observe_with)".into(),
+            ));
+        };
+        let outcome = self.score_with(&model, state).map(|_| ());
+        self.model = Model::Unicycle(model);
+        outcome.map(|_| &self.scores)
+    }
+
+    /// Score with a [`Dynamics`] handed in (e.g. the env simulated exactly).
+    pub fn score_with(&mut self, model: &dyn Dynamics, state: &[f64]) -> Result<&Scores> {
+        let n = self.n_actions();
+        if model.n_actions() != n {
+            return Err(Error::Shape(format!("the dynamics has {} actions, the shield {n}", model.n_actions())));
+        }
+        let mut robustness = std::mem::take(&mut self.scores.robustness);
+        robustness.resize(n, 0.0);
+        let outcome = if self.config.horizon == 1 {
+            self.candidates.resize(n * state.len(), 0.0);
+            model.predict(state, &mut self.candidates).and_then(|_| self.monitor.peek(&self.candidates, &mut robustness))
+        } else {
+            let monitor = &mut self.monitor;
+            decode::lookahead_into(
+                model,
+                state,
+                self.config.horizon,
+                self.config.margin,
+                |seqs, k, r| monitor.peek_sequences(seqs, k, r),
+                &mut robustness,
+            )
+            .map(|_| ())
+        };
+        self.scores.robustness = robustness;
+        outcome?;
+        self.finish_scores()
+    }
+
+    /// Score candidate next states handed in, `(A, n)` row-major (horizon 1).
+    pub fn score_candidates(&mut self, candidates: &[f64]) -> Result<&Scores> {
+        if self.config.horizon != 1 {
+            return Err(Error::InvalidArgument(format!(
+                "horizon = {} needs a dynamics model to search with, not one candidate per action",
+                self.config.horizon
+            )));
+        }
+        let n = self.n_actions();
+        let mut robustness = std::mem::take(&mut self.scores.robustness);
+        robustness.resize(n, 0.0);
+        let outcome = self.monitor.peek(candidates, &mut robustness);
+        self.scores.robustness = robustness;
+        outcome?;
+        self.finish_scores()
+    }
+
+    /// [`commit`](Self::commit) then [`score`](Self::score): one call per step.
+    pub fn observe(&mut self, state: &[f64]) -> Result<&Scores> {
+        self.commit(state)?;
+        self.score(state)
+    }
+
+    /// [`commit`](Self::commit) then [`score_with`](Self::score_with).
+    pub fn observe_with(&mut self, model: &dyn Dynamics, state: &[f64]) -> Result<&Scores> {
+        self.commit(state)?;
+        self.score_with(model, state)
+    }
+
+    /// [`commit`](Self::commit) then [`score_candidates`](Self::score_candidates).
+    pub fn observe_candidates(&mut self, state: &[f64], candidates: &[f64]) -> Result<&Scores> {
+        self.commit(state)?;
+        self.score_candidates(candidates)
+    }
+
+    /// Mask, bias and dead end from the robustness just computed.
+    fn finish_scores(&mut self) -> Result<&Scores> {
+        let ShieldConfig { mode, margin, alpha, beta, .. } = self.config;
+        let s = &mut self.scores;
+        if let Some(i) = s.robustness.iter().position(|v| v.is_nan()) {
+            return Err(Error::NonFinite(format!(
+                "the robustness of action {i} is NaN (a candidate state made the spec undefined); no decision is taken on it"
+            )));
+        }
+        let best = s.robustness.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        s.dead_end = best < margin;
+        s.bias.iter_mut().for_each(|b| *b = 0.0);
+        match mode {
+            Mode::Unconstrained => s.mask.iter_mut().for_each(|m| *m = true),
+            Mode::Hcd => {
+                let threshold = if s.dead_end { best } else { margin };
+                for (m, &r) in s.mask.iter_mut().zip(&s.robustness) {
+                    *m = r >= threshold;
+                }
+            }
+            Mode::Filter => {
+                let f = fallback_action(&self.zeros, &s.robustness, &self.config.params(&self.in_place));
+                for (a, (m, &r)) in s.mask.iter_mut().zip(&s.robustness).enumerate() {
+                    *m = r >= margin || a == f;
+                }
+            }
+            Mode::Rcd => {
+                decode::rcd_into(&self.zeros, &s.robustness, alpha, beta, &mut s.bias)?;
+                for (m, &b) in s.mask.iter_mut().zip(&s.bias) {
+                    *m = b > f64::NEG_INFINITY;
+                }
+            }
+        }
+        self.scored = true;
+        Ok(&self.scores)
+    }
+
+    fn check_scored(&self) -> Result<()> {
+        if !self.scored {
+            return Err(Error::InvalidArgument(
+                "the shield has no scores for the current state: call observe (or commit and score) after each env step"
+                    .into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Decode the agent's logits (A,) with the current scores under the
+    /// mode (see [`decode::decode_into`] for the coupling of the agent's own
+    /// draw). The decision is remembered, so [`act`](Self::act) on its action
+    /// executes it as decided.
+    pub fn decide(&mut self, logits: &[f64], selection: Selection<'_>) -> Result<Step> {
+        self.check_scored()?;
+        let n = self.n_actions();
+        if logits.len() != n {
+            return Err(Error::Shape(format!("logits have {} entries, the shield has {n} actions", logits.len())));
+        }
+        let mut probs = vec![0.0; n];
+        let params = self.config.params(&self.in_place);
+        let v = decode::decode_into(
+            logits,
+            &self.scores.robustness,
+            self.config.mode,
+            &params,
+            selection,
+            &mut probs,
+            &mut self.agent_probs,
+        )?;
+        let step = Step {
+            action: v.action,
+            agent_action: v.agent_action,
+            intervened: v.intervened,
+            masked: !self.scores.mask[v.agent_action],
+            dead_end: v.dead_end,
+            enforced: self.config.enforce,
+            probs,
+        };
+        let step = if self.config.enforce { step } else { self.unenforced(step) };
+        self.decided = Some(step.clone());
+        Ok(step)
+    }
+
+    /// With enforcement off the agent's own choice is executed.
+    fn unenforced(&self, mut step: Step) -> Step {
+        step.action = step.agent_action;
+        step.intervened = false;
+        step.probs.iter_mut().enumerate().for_each(|(a, p)| *p = if a == step.action { 1.0 } else { 0.0 });
+        step
+    }
+
+    /// The action to execute for a bare `action` the agent chose itself: the
+    /// action of this step's [`decide`](Self::decide) if it is that one,
+    /// else `action` if the mask allows it, else the fallback (unless
+    /// enforcement is off).
+    pub fn act(&mut self, action: usize) -> Result<Step> {
+        self.check_scored()?;
+        let n = self.n_actions();
+        if action >= n {
+            return Err(Error::InvalidArgument(format!("action {action} is out of range for {n} actions (0..={})", n - 1)));
+        }
+        if let Some(decided) = self.decided.take() {
+            if decided.action == action {
+                return Ok(decided);
+            }
+        }
+        let s = &self.scores;
+        let masked = !s.mask[action];
+        let executed = if masked && self.config.enforce {
+            fallback_action(&self.zeros, &s.robustness, &self.config.params(&self.in_place))
+        } else {
+            action
+        };
+        let mut probs = vec![0.0; n];
+        probs[executed] = 1.0;
+        Ok(Step {
+            action: executed,
+            agent_action: action,
+            intervened: executed != action,
+            masked,
+            dead_end: s.dead_end,
+            enforced: self.config.enforce,
+            probs,
+        })
+    }
+}
+
+/// `B` shields stepped together (a vector env): one call scores or decides
+/// for every env.
+#[derive(Debug, Clone)]
+pub struct ShieldBatch {
+    shields: Vec<Shield>,
+}
+
+impl ShieldBatch {
+    /// `n_envs` copies of `shield`.
+    pub fn new(shield: Shield, n_envs: usize) -> Result<ShieldBatch> {
+        if n_envs == 0 {
+            return Err(Error::InvalidArgument("a shield batch needs at least one env".into()));
+        }
+        Ok(ShieldBatch { shields: vec![shield; n_envs] })
+    }
+
+    pub fn len(&self) -> usize {
+        self.shields.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.shields.is_empty()
+    }
+    pub fn shields(&self) -> &[Shield] {
+        &self.shields
+    }
+    pub fn shield_mut(&mut self, i: usize) -> Result<&mut Shield> {
+        let n = self.shields.len();
+        self.shields
+            .get_mut(i)
+            .ok_or_else(|| Error::InvalidArgument(format!("env index {i} is out of range for {n} envs")))
+    }
+
+    fn check_rows(&self, what: &str, len: usize, width: usize) -> Result<()> {
+        if len != self.shields.len() * width {
+            return Err(Error::Shape(format!(
+                "{what} has {len} values, expected {} envs x {width}",
+                self.shields.len()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Observe one state per env, `(B, n)` row-major; `finished[b]` marks an
+    /// env whose episode ended at that state ([`Shield::finish`]).
+    pub fn observe(&mut self, states: &[f64], finished: &[bool]) -> Result<()> {
+        let dim = self.shields[0].spec().dim();
+        self.check_rows("states", states.len(), dim)?;
+        self.check_rows("finished", finished.len(), 1)?;
+        for ((shield, state), &done) in self.shields.iter_mut().zip(states.chunks_exact(dim)).zip(finished) {
+            shield.observe(state)?;
+            if done {
+                shield.finish();
+            }
+        }
+        Ok(())
+    }
+
+    /// Decide for every env from logits `(B, A)`; `uniforms` (3 per env) for
+    /// sampling, or `None` for greedy decoding.
+    pub fn decide(&mut self, logits: &[f64], uniforms: Option<&[f64]>) -> Result<Vec<Step>> {
+        let n = self.shields[0].n_actions();
+        self.check_rows("logits", logits.len(), n)?;
+        if let Some(u) = uniforms {
+            self.check_rows("uniforms", u.len(), 3)?;
+        }
+        self.shields
+            .iter_mut()
+            .zip(logits.chunks_exact(n))
+            .enumerate()
+            .map(|(b, (shield, z))| {
+                let selection = match uniforms {
+                    None => Selection::Greedy,
+                    Some(u) => Selection::Uniforms([u[3 * b], u[3 * b + 1], u[3 * b + 2]]),
+                };
+                shield.decide(z, selection)
+            })
+            .collect()
+    }
+
+    /// [`Shield::act`] for one action per env.
+    pub fn act(&mut self, actions: &[usize]) -> Result<Vec<Step>> {
+        self.check_rows("actions", actions.len(), 1)?;
+        self.shields.iter_mut().zip(actions).map(|(s, &a)| s.act(a)).collect()
+    }
+}
