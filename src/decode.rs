@@ -1,22 +1,21 @@
-//! Python functions `hcd`, `rcd`, `softmax`, `decode`, `decode_batch` and the
-//! class `Decision` over `safedec_core::decode`.
+//! Python functions `hcd`, `rcd`, `softmax`, `decode`, `decode_batch`,
+//! `lookahead` and the class `Decision` over `safedec_core::decode`.
 //!
 //! `hcd`, `rcd` and `softmax` take one step's (A,) arrays or a batch (B, A)
 //! (vector envs); batches release the GIL.
 
 use numpy::{AllowTypeChange, PyArray1, PyArrayDyn, PyArrayLikeDyn, PyReadonlyArray1};
-use std::cell::RefCell;
 
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
-use safedec_core::decode::{self as core, sample_rng, Mode, Params, Selection, Verdict};
-use safedec_core::dynamics::Dynamics;
+use safedec_core::decode::{self as core, Draws, Mode, Params, Verdict};
+use safedec_core::shield::Step;
 use safedec_core::Error;
 
-use crate::dynamics::arrays::{read, shape_str, write};
-use crate::dynamics::PyUnicycle;
+use crate::arrays::{read, shape_str, write};
+use crate::dynamics::{PyDynamics, PyUnicycle};
 use crate::errors::{to_py, IntoPyResult};
 
 /// Logits and robustness of the same shape, (A,) or (B, A): `(z, r, shape)`.
@@ -81,15 +80,21 @@ fn hcd<'py>(
     map_rows(py, z, r, shape, move |z, r, out| core::hcd_into(z, r, margin, out).map(|_| ()))
 }
 
-/// Robustness constrained decoding: `softmax(logits + beta * exp(alpha * r))`,
-/// the paper's formula wherever it is finite; where `exp` overflows or
-/// `r = +inf` it returns the formula's limit (all mass on the allowed
-/// actions of largest bonus, shared by their logits), never NaN or inf.
-/// `-inf` logits stay at probability 0. `alpha, beta >= 0`. Shapes (A,) or (B, A).
+/// Robustness constrained decoding: the logits `logits + beta * exp(alpha * r)`,
+/// shifted by the largest bias so they stay exact however large it gets
+/// (`logits + (b - b.max())`; `softmax` of the result is the paper's
+/// `softmax(logits + beta * exp(alpha * r))`). Where `exp` overflows or
+/// `r = +inf` the result is the formula's limit (`-inf` for actions of
+/// probability 0), never NaN. `-inf` logits stay `-inf`. `alpha, beta >= 0`.
+/// Like `hcd`, it returns logits: `sd.softmax(sd.rcd(...))` is the
+/// distribution. Shapes (A,) or (B, A).
 ///
 /// >>> import safedec_env as sd
-/// >>> sd.rcd([0.0, 0.0], [1.0, -1.0], alpha=1.0, beta=1.0).round(3).tolist()
-/// [0.913, 0.087]
+/// >>> z = sd.rcd([0.0, 0.0], [1.0, -1.0], alpha=1.0, beta=1.0)
+/// >>> z.round(3).tolist(), sd.softmax(z).round(3).tolist()
+/// ([0.0, -2.35], [0.913, 0.087])
+/// >>> sd.rcd([0.0, 2.0], [40.0, 40.0]).tolist()   # equal robustness: the agent's logits, exactly
+/// [0.0, 2.0]
 #[pyfunction]
 #[pyo3(signature = (logits, r, alpha=1.0, beta=1.0))]
 fn rcd<'py>(
@@ -118,10 +123,12 @@ fn softmax<'py>(py: Python<'py>, z: PyArrayLikeDyn<'py, f64, AllowTypeChange>) -
 
 /// One decoding step: the executed `action`, the agent's own choice
 /// `agent_action` (its argmax, or its own draw from `softmax(logits)` when
-/// sampling), `intervened == (action != agent_action)`, `dead_end` (no
-/// action the agent allows reaches the margin), `probs` (the distribution
-/// `action` comes from; for the filter, the agent's with every violating
-/// action's mass moved onto the fallback) and `mode`.
+/// sampling; for `Shield.act`, the action given), `intervened == (action !=
+/// agent_action)`, `masked` (the mode does not allow the agent's action: its
+/// adjusted probability is 0), `dead_end` (no action reaches the margin),
+/// `enforced` (False when the shield executes masked actions on purpose),
+/// `probs` (the distribution `action` comes from; for the filter, the agent's
+/// with every violating action's mass moved onto the fallback) and `mode`.
 #[pyclass(module = "safedec_env._core", name = "Decision", frozen)]
 pub struct PyDecision {
     #[pyo3(get)]
@@ -131,18 +138,45 @@ pub struct PyDecision {
     #[pyo3(get)]
     intervened: bool,
     #[pyo3(get)]
+    masked: bool,
+    #[pyo3(get)]
     dead_end: bool,
+    #[pyo3(get)]
+    enforced: bool,
     #[pyo3(get)]
     mode: String,
     probs: Vec<f64>,
 }
 
+impl PyDecision {
+    pub(crate) fn from_step(step: Step, mode: Mode) -> Self {
+        Self {
+            action: step.action,
+            agent_action: step.agent_action,
+            intervened: step.intervened,
+            masked: step.masked,
+            dead_end: step.dead_end,
+            enforced: step.enforced,
+            mode: mode.to_string(),
+            probs: step.probs,
+        }
+    }
+
+    fn from_verdict(v: Verdict, probs: Vec<f64>, mode: Mode) -> Self {
+        let masked = probs[v.agent_action] == 0.0;
+        let step = Step { action: v.action, agent_action: v.agent_action, intervened: v.intervened, masked, dead_end: v.dead_end, enforced: true, probs };
+        Self::from_step(step, mode)
+    }
+}
+
 #[pymethods]
 impl PyDecision {
     #[new]
-    #[pyo3(signature = (action, agent_action, intervened, dead_end, probs, mode))]
-    fn new(action: usize, agent_action: usize, intervened: bool, dead_end: bool, probs: Vec<f64>, mode: String) -> Self {
-        Self { action, agent_action, intervened, dead_end, mode, probs }
+    #[pyo3(signature = (action, agent_action, intervened, dead_end, probs, mode, masked=false, enforced=true))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(action: usize, agent_action: usize, intervened: bool, dead_end: bool, probs: Vec<f64>, mode: String, masked: bool, enforced: bool) -> PyResult<Self> {
+        let mode: Mode = mode.parse().py()?;
+        Ok(Self { action, agent_action, intervened, masked, dead_end, enforced, mode: mode.to_string(), probs })
     }
 
     /// The adjusted distribution (A,) (a new array each access).
@@ -157,7 +191,9 @@ impl PyDecision {
         d.set_item("action", self.action)?;
         d.set_item("agent_action", self.agent_action)?;
         d.set_item("intervened", self.intervened)?;
+        d.set_item("masked", self.masked)?;
         d.set_item("dead_end", self.dead_end)?;
+        d.set_item("enforced", self.enforced)?;
         d.set_item("probs", self.probs(py))?;
         d.set_item("mode", &self.mode)?;
         Ok(d)
@@ -166,42 +202,43 @@ impl PyDecision {
     fn __repr__(&self) -> String {
         let probs: Vec<String> = self.probs.iter().map(|p| format!("{p:.4}")).collect();
         format!(
-            "Decision(action={}, agent_action={}, intervened={}, dead_end={}, mode='{}', probs=[{}])",
+            "Decision(action={}, agent_action={}, intervened={}, masked={}, dead_end={}, mode='{}', probs=[{}])",
             self.action,
             self.agent_action,
-            if self.intervened { "True" } else { "False" },
-            if self.dead_end { "True" } else { "False" },
+            py_bool(self.intervened),
+            py_bool(self.masked),
+            py_bool(self.dead_end),
             self.mode,
             probs.join(", ")
         )
     }
 
     fn __eq__(&self, other: &Self) -> bool {
-        (self.action, self.agent_action, self.intervened, self.dead_end, &self.mode, &self.probs)
-            == (other.action, other.agent_action, other.intervened, other.dead_end, &other.mode, &other.probs)
+        let key = |d: &Self| (d.action, d.agent_action, d.intervened, d.masked, d.dead_end, d.enforced, d.mode.clone(), d.probs.clone());
+        key(self) == key(other)
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let d = slf.get();
-        let args = (d.action, d.agent_action, d.intervened, d.dead_end, d.probs.clone(), d.mode.clone());
+        let args = (d.action, d.agent_action, d.intervened, d.dead_end, d.probs.clone(), d.mode.clone(), d.masked, d.enforced);
         (slf.get_type(), args).into_pyobject(py)
     }
 }
 
-/// Where sampling uniforms come from: a seeded Rust generator (an int
-/// seed) or `rows` triples drawn up front from a numpy Generator.
-enum Source {
-    Seed(u64),
-    Drawn(Vec<f64>),
+fn py_bool(b: bool) -> &'static str {
+    if b { "True" } else { "False" }
 }
 
-fn source(py: Python<'_>, seed: Option<&Bound<'_, PyAny>>, rows: usize) -> PyResult<Source> {
+/// The randomness of `rows` decisions: a Rust generator for an int seed, or
+/// `3 * rows` uniforms drawn up front from a numpy Generator (`None`: a fresh
+/// one), so a caller's own numpy stream drives the draws.
+pub(crate) fn uniforms(py: Python<'_>, seed: Option<&Bound<'_, PyAny>>, rows: usize) -> PyResult<(Option<u64>, Vec<f64>)> {
     let generator = match seed.filter(|s| !s.is_none()) {
         None => py.import("numpy.random")?.call_method0("default_rng")?,
         Some(s) => {
             if let Ok(seed) = s.extract::<u64>() {
-                return Ok(Source::Seed(seed));
+                return Ok((Some(seed), Vec::new()));
             }
             if !s.hasattr("random")? {
                 return Err(PyTypeError::new_err("seed must be None, a non-negative int or a numpy.random.Generator"));
@@ -211,10 +248,10 @@ fn source(py: Python<'_>, seed: Option<&Bound<'_, PyAny>>, rows: usize) -> PyRes
     };
     let drawn = generator.call_method1("random", (rows * 3,))?;
     let drawn: PyReadonlyArray1<'_, f64> = drawn.extract()?;
-    Ok(Source::Drawn(drawn.as_array().to_vec()))
+    Ok((None, drawn.as_array().to_vec()))
 }
 
-/// Everything `decode` takes besides the arrays, checked once.
+/// Everything `decode` takes besides the arrays.
 struct Config {
     mode: Mode,
     alpha: f64,
@@ -222,7 +259,6 @@ struct Config {
     margin: f64,
     fallback: Option<usize>,
     in_place: Vec<usize>,
-    greedy: bool,
 }
 
 impl Config {
@@ -231,41 +267,28 @@ impl Config {
     }
 }
 
-/// Decode every row of (B, A) `z`/`r` into `probs` (B, A), returning the
-/// verdicts; rows share one generator (int seed) or use their drawn triple.
-fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, source: &Source, probs: &mut [f64]) -> safedec_core::Result<Vec<Verdict>> {
-    let params = config.params();
-    let mut agent = vec![0.0; a];
-    let mut rng = match source {
-        Source::Seed(seed) => Some(sample_rng(*seed)),
-        Source::Drawn(_) => None,
-    };
-    let mut verdicts = Vec::with_capacity(z.len() / a);
-    for (b, ((zr, rr), pr)) in z.chunks_exact(a).zip(r.chunks_exact(a)).zip(probs.chunks_exact_mut(a)).enumerate() {
-        let selection = match (config.greedy, &mut rng, source) {
-            (true, _, _) => Selection::Greedy,
-            (false, Some(rng), _) => Selection::Sample(rng),
-            (false, None, Source::Drawn(u)) => Selection::Uniforms([u[3 * b], u[3 * b + 1], u[3 * b + 2]]),
-            (false, None, Source::Seed(_)) => unreachable!("a seed always makes a generator"),
-        };
-        verdicts.push(core::decode_into(zr, rr, config.mode, &params, selection, pr, &mut agent)?);
-    }
-    Ok(verdicts)
+fn config(mode: &str, alpha: f64, beta: f64, margin: f64, fallback: Option<usize>, in_place: Option<Vec<usize>>) -> PyResult<Config> {
+    Ok(Config { mode: mode.parse().py()?, alpha, beta, margin, fallback, in_place: in_place.unwrap_or_default() })
 }
 
-#[allow(clippy::too_many_arguments)]
-fn config(mode: &str, alpha: f64, beta: f64, margin: f64, greedy: bool, fallback: Option<usize>, in_place: Option<Vec<usize>>) -> PyResult<Config> {
-    Ok(Config { mode: mode.parse().py()?, alpha, beta, margin, fallback, in_place: in_place.unwrap_or_default(), greedy })
+/// Decode rows of (B, A) into probs (B, A) with the core's batch decoder.
+fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, drawn: &(Option<u64>, Vec<f64>), probs: &mut [f64]) -> safedec_core::Result<Vec<Verdict>> {
+    let draws = match (greedy, drawn) {
+        (true, _) => Draws::Greedy,
+        (false, (Some(seed), _)) => Draws::Seed(*seed),
+        (false, (None, u)) => Draws::Uniforms(u),
+    };
+    core::decode_rows(z, r, a, config.mode, &config.params(), draws, probs)
 }
 
 /// Decode one step's logits (A,) with the robustness (A,) of each action's
 /// predicted next state; returns a `Decision`.
 ///
 /// `mode`: "hcd" (mask `r < margin`), "rcd" (`softmax(z + beta*exp(alpha*r))`),
-/// "filter" (the agent's action unless `r < margin`, then `fallback`, or by
-/// default the most robust of `in_place` (e.g. `Unicycle.in_place_actions`)
-/// if it reaches the margin, else the most robust action overall), or
-/// "none"/"unconstrained". `greedy=True` takes the argmax; `greedy=False`
+/// "filter" (the agent's action unless `r < margin`, then the fallback:
+/// `fallback` if it reaches the margin, else the most robust of `in_place`
+/// (e.g. `Unicycle.in_place_actions`) if it does, else the most robust action
+/// overall), or "unconstrained". `greedy=True` takes the argmax; `greedy=False`
 /// samples with `seed`: an int (a fresh seeded generator for this call), a
 /// `numpy.random.Generator` (three uniforms drawn from it, e.g. an env's
 /// `np_random`), or None (fresh entropy). When sampling, the agent's own draw
@@ -292,19 +315,12 @@ fn decode<'py>(
     fallback: Option<usize>,
     in_place: Option<Vec<usize>>,
 ) -> PyResult<PyDecision> {
-    let config = config(mode, alpha, beta, margin, greedy, fallback, in_place)?;
+    let config = config(mode, alpha, beta, margin, fallback, in_place)?;
     let (z, r, _) = read_pair(&logits, &r, &[1])?;
-    let source = if greedy { Source::Seed(0) } else { source(py, seed, 1)? };
+    let drawn = if greedy { (Some(0), Vec::new()) } else { uniforms(py, seed, 1)? };
     let mut probs = vec![0.0; z.len()];
-    let v = decode_rows(&config, &z, &r, z.len(), &source, &mut probs).py()?[0];
-    Ok(PyDecision {
-        action: v.action,
-        agent_action: v.agent_action,
-        intervened: v.intervened,
-        dead_end: v.dead_end,
-        mode: config.mode.to_string(),
-        probs,
-    })
+    let v = decode_rows(&config, &z, &r, z.len(), greedy, &drawn, &mut probs).py()?[0];
+    Ok(PyDecision::from_verdict(v, probs, config.mode))
 }
 
 /// `decode` over a batch (B, A) of logits and robustness (vector envs),
@@ -333,14 +349,14 @@ fn decode_batch<'py>(
     fallback: Option<usize>,
     in_place: Option<Vec<usize>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let config = config(mode, alpha, beta, margin, greedy, fallback, in_place)?;
+    let config = config(mode, alpha, beta, margin, fallback, in_place)?;
     let (z, r, shape) = read_pair(&logits, &r, &[2])?;
     let (b, a) = (shape[0], shape[1]);
-    let source = if greedy { Source::Seed(0) } else { source(py, seed, b)? };
+    let drawn = if greedy { (Some(0), Vec::new()) } else { uniforms(py, seed, b)? };
     let (verdicts, probs) = py
         .detach(|| {
             let mut probs = vec![0.0; z.len()];
-            decode_rows(&config, &z, &r, a, &source, &mut probs).map(|v| (v, probs))
+            decode_rows(&config, &z, &r, a, greedy, &drawn, &mut probs).map(|v| (v, probs))
         })
         .py()?;
     let column = |f: fn(&Verdict) -> i64| PyArray1::from_vec(py, verdicts.iter().map(f).collect());
@@ -355,66 +371,6 @@ fn decode_batch<'py>(
     Ok(out)
 }
 
-/// A Python object with `predict(state) -> (A, n)` as core dynamics; the
-/// first Python error is kept for re-raising after the search.
-struct PythonDynamics<'a, 'py> {
-    model: &'a Bound<'py, PyAny>,
-    n_actions: usize,
-    state_dim: usize,
-    error: RefCell<Option<PyErr>>,
-}
-
-impl<'a, 'py> PythonDynamics<'a, 'py> {
-    /// Calls `predict(state)` and checks it returns (A, n) with n = len(state).
-    fn call(&self, state: &[f64]) -> PyResult<Vec<f64>> {
-        let py = self.model.py();
-        let returned = self.model.call_method1("predict", (write(py, state.to_vec(), &[state.len()]),))?;
-        let returned: PyArrayLikeDyn<'_, f64, AllowTypeChange> = returned.extract()?;
-        let (data, shape) = read("model.predict(state)", &returned, &[2])?;
-        if shape[1] != state.len() || (self.n_actions > 0 && shape[0] != self.n_actions) {
-            return Err(to_py(Error::Shape(format!(
-                "model.predict(state) returned shape {}, expected (n_actions, {}) with the same n_actions every call",
-                shape_str(&shape),
-                state.len()
-            ))));
-        }
-        Ok(data)
-    }
-
-    fn new(model: &'a Bound<'py, PyAny>, state: &[f64]) -> PyResult<Self> {
-        if !model.hasattr("predict")? {
-            return Err(PyTypeError::new_err("model must be a Unicycle or an object with predict(state) -> (A, n)"));
-        }
-        if let Some(i) = state.iter().position(|v| !v.is_finite()) {
-            return Err(to_py(Error::NonFinite(format!("state[{i}] = {}; states must be finite", state[i]))));
-        }
-        let mut this = Self { model, n_actions: 0, state_dim: state.len(), error: RefCell::new(None) };
-        this.n_actions = this.call(state)?.len() / state.len().max(1);
-        Ok(this)
-    }
-}
-
-impl Dynamics for PythonDynamics<'_, '_> {
-    fn n_actions(&self) -> usize {
-        self.n_actions
-    }
-    fn state_dim(&self) -> usize {
-        self.state_dim
-    }
-    fn predict(&self, state: &[f64], out: &mut [f64]) -> safedec_core::Result<()> {
-        match self.call(state) {
-            Ok(data) => {
-                out.copy_from_slice(&data);
-                Ok(())
-            }
-            Err(e) => {
-                self.error.borrow_mut().get_or_insert(e);
-                Err(Error::InvalidArgument("model.predict failed".into()))
-            }
-        }
-    }
-}
-
 /// Lookahead robustness (A,) of each first action over its best
 /// continuation of `horizon` steps under `model`: `out[a]` is the max over
 /// continuations of the min robustness along the path, so
@@ -422,7 +378,7 @@ impl Dynamics for PythonDynamics<'_, '_> {
 /// satisfying at every step. Feed it to `hcd`/`decode` as `r` to avoid
 /// walking into dead ends; `horizon=1` is the paper's one-step robustness.
 ///
-/// `model`: a `Unicycle` (native speed) or any object with
+/// `model`: a `Unicycle` (native speed) or any object with `n_actions` and
 /// `predict(state) -> (A, n)` (e.g. exact simulation of an env that can save
 /// and restore its state). `score(sequences)` gets candidate sequences
 /// (M, k, n) appended to the executed prefix and returns their robustness
@@ -471,6 +427,9 @@ fn lookahead<'py>(
             Error::InvalidArgument("the score callable failed".into())
         })
     };
+    if let Some(i) = state.iter().position(|v| !v.is_finite()) {
+        return Err(to_py(Error::NonFinite(format!("state[{i}] = {}; states must be finite", state[i]))));
+    }
     let (outcome, out, model_error) = if let Ok(unicycle) = model.cast::<PyUnicycle>() {
         let unicycle = unicycle.borrow();
         let native = unicycle.model();
@@ -479,8 +438,12 @@ fn lookahead<'py>(
         let outcome = core::lookahead_into(native, &state, horizon, margin, &mut call_score, &mut out);
         (outcome, out, None)
     } else {
-        let dynamics = PythonDynamics::new(model, &state)?;
-        let mut out = vec![0.0; dynamics.n_actions];
+        let n_actions: usize = model
+            .getattr("n_actions")
+            .and_then(|n| n.extract())
+            .map_err(|_| PyTypeError::new_err("model must be a Unicycle or an object with predict(state) -> (A, n) and n_actions"))?;
+        let dynamics = PyDynamics::new(model, n_actions, state.len())?;
+        let mut out = vec![0.0; n_actions];
         let outcome = core::lookahead_into(&dynamics, &state, horizon, margin, &mut call_score, &mut out);
         (outcome, out, dynamics.error.into_inner())
     };
@@ -500,5 +463,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(decode, m)?)?;
     m.add_function(wrap_pyfunction!(decode_batch, m)?)?;
     m.add_class::<PyDecision>()?;
+    let modes: Vec<&str> = Mode::ALL.iter().map(|m| m.as_str()).collect();
+    m.add("MODES", PyTuple::new(m.py(), modes)?)?;
     Ok(())
 }

@@ -1,56 +1,19 @@
-//! Python class `Unicycle` over `safedec_core::dynamics`, and the small array
-//! conversions the decoding bindings share with it.
+//! Python class `Unicycle` over `safedec_core::dynamics`, and the adapter that
+//! lets the core call a Python dynamics model (`predict(state) -> (A, n)`).
 
-use numpy::ndarray::{ArrayD, IxDyn};
 use numpy::{AllowTypeChange, PyArrayDyn, PyArrayLikeDyn};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString, PyTuple};
 
-use safedec_core::dynamics::{Noise, Primitive, Unicycle};
+use std::cell::RefCell;
+
+use safedec_core::dynamics::{Dynamics, Noise, Primitive, Unicycle};
 use safedec_core::Error;
 
 use crate::errors::{to_py, IntoPyResult};
 
-/// Array conversions: any float array-like in, a contiguous copy and its
-/// shape out; a shape error (not a TypeError) when the rank is wrong.
-pub(crate) mod arrays {
-    use super::*;
-
-    /// A shape as Python prints it: `(3,)`, `(2, 5)`.
-    pub(crate) fn shape_str(shape: &[usize]) -> String {
-        match shape {
-            [n] => format!("({n},)"),
-            _ => format!("({})", shape.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")),
-        }
-    }
-
-    /// `(data, shape)` of a float array-like whose rank is in `ranks`.
-    pub(crate) fn read(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>, ranks: &[usize]) -> PyResult<(Vec<f64>, Vec<usize>)> {
-        let view = array.as_array();
-        if !ranks.contains(&view.ndim()) {
-            let want: Vec<String> = ranks.iter().map(|r| format!("{r}-D")).collect();
-            return Err(to_py(Error::Shape(format!(
-                "{name} must be a {} array, got shape {}",
-                want.join(" or "),
-                shape_str(view.shape())
-            ))));
-        }
-        let data = match view.as_slice() {
-            Some(s) => s.to_vec(),
-            None => view.iter().copied().collect(),
-        };
-        Ok((data, view.shape().to_vec()))
-    }
-
-    /// A new numpy array of `shape` holding `data` (row-major).
-    pub(crate) fn write<'py>(py: Python<'py>, data: Vec<f64>, shape: &[usize]) -> Bound<'py, PyArrayDyn<f64>> {
-        let array = ArrayD::from_shape_vec(IxDyn(shape), data).expect("the core filled shape's element count");
-        PyArrayDyn::from_owned_array(py, array)
-    }
-}
-
-use arrays::{read, shape_str, write};
+use crate::arrays::{read, shape_str, write};
 
 /// A kinematic unicycle over a discrete table of motion primitives: the
 /// assumed dynamics `f(x, a) -> x'` SafeDec scores candidate actions with.
@@ -146,9 +109,13 @@ fn random_seed(py: Python<'_>) -> PyResult<u64> {
 }
 
 impl PyUnicycle {
-    /// The core model (for the lookahead binding).
+    /// The core model (for the lookahead and shield bindings).
     pub(crate) fn model(&self) -> &Unicycle {
         &self.inner
+    }
+
+    pub(crate) fn from_core(inner: Unicycle) -> Self {
+        Self { inner }
     }
 
     /// A state as a checked vector.
@@ -375,4 +342,67 @@ impl PyUnicycle {
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyUnicycle>()?;
     Ok(())
+}
+
+/// A Python dynamics model (`predict(state) -> (A, n)`, e.g. a
+/// `CallableDynamics` or an exact `SimulationLookahead`) as core
+/// [`Dynamics`], so the core's lookahead can expand it. The first Python
+/// error is kept and re-raised by the caller in place of the core's generic
+/// one.
+pub(crate) struct PyDynamics<'py> {
+    model: Bound<'py, PyAny>,
+    n_actions: usize,
+    state_dim: usize,
+    pub(crate) error: RefCell<Option<PyErr>>,
+}
+
+impl<'py> PyDynamics<'py> {
+    pub(crate) fn new(model: &Bound<'py, PyAny>, n_actions: usize, state_dim: usize) -> PyResult<Self> {
+        if !model.hasattr("predict")? {
+            return Err(PyTypeError::new_err(format!(
+                "the dynamics model {} has no predict(state) -> (A, n); pass a Unicycle or use safedec_env.as_dynamics",
+                model.get_type().name()?
+            )));
+        }
+        Ok(Self { model: model.clone(), n_actions, state_dim, error: RefCell::new(None) })
+    }
+
+    /// Re-raise the Python error behind a failed core call, if there was one.
+    pub(crate) fn result<T>(self, outcome: safedec_core::Result<T>) -> PyResult<T> {
+        match (outcome, self.error.into_inner()) {
+            (_, Some(err)) => Err(err),
+            (outcome, None) => outcome.py(),
+        }
+    }
+
+    fn call(&self, state: &[f64], out: &mut [f64]) -> PyResult<()> {
+        let py = self.model.py();
+        let returned = self.model.call_method1("predict", (write(py, state.to_vec(), &[state.len()]),))?;
+        let (data, shape) = crate::arrays::read_obj("model.predict(state)", &returned, &[2])?;
+        if shape != [self.n_actions, state.len()] {
+            return Err(to_py(Error::Shape(format!(
+                "model.predict(state) returned shape {}, expected ({}, {}): one next state per action",
+                shape_str(&shape),
+                self.n_actions,
+                state.len()
+            ))));
+        }
+        out.copy_from_slice(&data);
+        Ok(())
+    }
+}
+
+impl Dynamics for PyDynamics<'_> {
+    fn n_actions(&self) -> usize {
+        self.n_actions
+    }
+    fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+    fn predict(&self, state: &[f64], out: &mut [f64]) -> safedec_core::Result<()> {
+        self.call(state, out).map_err(|e| {
+            self.error.borrow_mut().get_or_insert(e);
+            Error::InvalidArgument("the Python dynamics model failed".into())
+        })
+    }
 }

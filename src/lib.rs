@@ -1,12 +1,15 @@
 //! The PyO3 layer of safedec-env: conversions, error mapping and GIL release
-//! around `safedec_core`. No semantics live here.
+//! around `safedec_core` (its `Shield` owns the decision pipeline). No
+//! semantics live here.
 
 use pyo3::prelude::*;
 
+mod arrays;
 mod errors;
 mod spec;
 mod dynamics;
 mod decode;
+mod shield;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -14,6 +17,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     spec::register(m)?;
     dynamics::register(m)?;
     decode::register(m)?;
+    shield::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

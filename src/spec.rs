@@ -250,10 +250,9 @@ impl PyMonitor {
         PyMonitor { inner: CoreMonitor::new(spec), history: Vec::new() }
     }
 
-    /// Core access for the other binding modules (the wrapper's hot path).
-    #[allow(dead_code)]
-    pub fn core_mut(&mut self) -> &mut CoreMonitor {
-        &mut self.inner
+    /// A monitor over a core monitor and the states it was pushed (a shield's copy).
+    pub(crate) fn from_core(inner: CoreMonitor, history: Vec<f64>) -> Self {
+        PyMonitor { inner, history }
     }
 }
 

@@ -1,9 +1,9 @@
 """safedec-env: decision-time STL safety for Gymnasium environments with discrete actions.
 
 The compiled core (``safedec_env._core``) parses specs, computes robustness
-offline and online, predicts candidate states and decodes actions; this
-package re-exports it and adds the Gymnasium and stable-baselines3 glue and
-the MuJoCo ``SafeNav-v0`` scene.
+offline and online, predicts candidate states and decodes actions, all owned
+per env by one ``Shield``; this package re-exports it and adds the Gymnasium
+and stable-baselines3 glue and the MuJoCo ``SafeNav-v0`` scene.
 
 >>> import safedec_env as sd
 >>> spec = sd.Spec("G not in(hazard)", regions={"hazard": {"type": "circle", "center": [1.0, 0.0], "radius": 0.5}})
@@ -15,6 +15,9 @@ the MuJoCo ``SafeNav-v0`` scene.
 from safedec_env._core import (
     NAMED_SPECS,
     Decision,
+    Scores,
+    Shield,
+    VectorShield,
     Unicycle,
     decode,
     decode_batch,
@@ -53,6 +56,9 @@ __all__ = [
     "as_dynamics",
     "classic_control",
     "Decision",
+    "Scores",
+    "Shield",
+    "VectorShield",
     "Unicycle",
     "decode",
     "decode_batch",

@@ -6,11 +6,12 @@ episodes: episode ``i`` of every cell resets the env with seed ``seed + i``
 same random stream, so the modes differ only where decoding changes a choice.
 
 Decoding goes through the library, never around it: the env is wrapped in a
-:class:`~safedec_env.wrapper.SafeDecWrapper` in ``"monitor"`` mode, which
+:class:`~safedec_env.wrapper.SafeDecWrapper` in the cell's mode
+(``"unconstrained"``, ``"filter"``, ``"hcd"`` or ``"rcd"``), whose shield
 scores every action's predicted next state with the online STL monitor, and
-the base policy's logits are decoded with :func:`safedec_env.decode` under
-the cell's mode (``"unconstrained"``, ``"filter"``, ``"hcd"`` or ``"rcd"``).
-Satisfaction is judged on the executed (true) trajectory by the wrapper.
+the base policy's logits are decoded by that shield
+(:meth:`~safedec_env.wrapper.SafeDecWrapper.decide`). Satisfaction is judged
+on the executed (true) trajectory by the wrapper.
 
 >>> from safedec_env.eval import wilson_interval
 >>> [round(v, 3) for v in wilson_interval(8, 10)]
@@ -33,8 +34,9 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import gymnasium as gym
 import numpy as np
 
+from safedec_env.wrapper import MODES
+
 SPECS = ("avoid", "ordered", "no_return", "geofence")
-MODES = ("unconstrained", "filter", "hcd", "rcd")
 POLICIES = ("oracle", "ppo")
 #: The paper's noise ablation: 0.01 m translation and 1 degree rotation per step.
 PAPER_NOISE = (0.01, math.radians(1.0))
@@ -150,8 +152,8 @@ class _StepTimer(gym.Wrapper):
         return out
 
 
-def make_env(config: EvalConfig, spec: str) -> Tuple[Any, _StepTimer]:
-    """SafeNav with ``spec``'s random regions, monitored by the wrapper."""
+def make_env(config: EvalConfig, spec: str, mode: str) -> Tuple[Any, _StepTimer]:
+    """SafeNav with ``spec``'s random regions, shielded in ``mode`` by the wrapper."""
     import safedec_env  # noqa: F401  (registers SafeNav-v0)
     from safedec_env.wrapper import SafeDecWrapper
 
@@ -159,7 +161,8 @@ def make_env(config: EvalConfig, spec: str) -> Tuple[Any, _StepTimer]:
     if config.motion_noise is not None:
         kwargs["motion_noise"] = tuple(config.motion_noise)
     timer = _StepTimer(gym.make("safedec_env/SafeNav-v0", spec=spec, **kwargs))
-    env = SafeDecWrapper(timer, spec="env", mode="monitor", margin=config.margin, horizon=config.horizon)
+    env = SafeDecWrapper(timer, spec="env", mode=mode, margin=config.margin, horizon=config.horizon,
+                         alpha=config.alpha, beta=config.beta)
     return env, timer
 
 
@@ -171,18 +174,16 @@ def run_episode(
     keep_trajectory: bool = False,
     env: Optional[Tuple[Any, _StepTimer]] = None,
 ) -> Episode:
-    """Runs episode ``index`` of cell (spec, mode); ``env`` reuses a ``make_env`` pair."""
-    from safedec_env import decode
-
-    env, timer = env or make_env(config, spec)
+    """Runs episode ``index`` of cell (spec, mode); ``env`` reuses a ``make_env(config, spec, mode)`` pair."""
+    env, timer = env or make_env(config, spec, mode)
+    if env.mode != mode:
+        raise ValueError(f"run_episode(mode={mode!r}) got an env shielded in mode {env.mode!r}")
     seed = config.seed + index
     policy = make_policy(config, env)
     policy.reset(seed)
     obs, info = env.reset(seed=seed)
-    in_place = list(getattr(env.dynamics, "in_place_actions", []) or []) or None
     # The decoding stream depends on the episode, not the mode: paired comparisons.
     rng = np.random.default_rng([config.seed, index])
-    core_mode = "none" if mode == "unconstrained" else mode
     overhead = 0.0
     interventions = dead_ends = length = 0
     trajectory = [env.unwrapped.safedec_state().tolist()] if keep_trajectory else None
@@ -190,17 +191,7 @@ def run_episode(
     while not done:
         logits = np.asarray(policy.logits(obs), dtype=np.float64)
         start = time.perf_counter()
-        decision = decode(
-            logits,
-            info["safedec"]["robustness"],
-            mode=core_mode,
-            alpha=config.alpha,
-            beta=config.beta,
-            margin=config.margin,
-            greedy=config.greedy,
-            seed=rng,
-            in_place=in_place,
-        )
+        decision = env.decide(logits, greedy=config.greedy, seed=rng)
         timer.seconds = 0.0
         obs, _, terminated, truncated, info = env.step(decision.action)
         # Decoding plus the wrapper's scoring: everything but the env's own step.
@@ -231,7 +222,7 @@ def run_episode(
 
 def _run_chunk(args: Tuple[EvalConfig, str, str, List[int]]) -> List[Episode]:
     config, spec, mode, indices = args
-    env = make_env(config, spec)
+    env = make_env(config, spec, mode)
     try:
         return [run_episode(config, spec, mode, i, env=env) for i in indices]
     finally:
@@ -411,12 +402,14 @@ def trajectory_panels(config: EvalConfig, index: int = 0, modes: Sequence[str] =
     and regions) and returns the panels of :func:`plots.trajectories_figure`."""
     panels = []
     for spec in config.specs:
-        env, timer = make_env(config, spec)
         runs, outcomes = {}, {}
         for mode in modes:
+            env, timer = make_env(config, spec, mode)
             episode = run_episode(config, spec, mode, index, keep_trajectory=True, env=(env, timer))
             runs[mode] = episode.trajectory
             outcomes[mode] = f"({'sat' if episode.satisfied else 'VIOLATED'}, {'success' if episode.success else 'fail'})"
+            if mode != modes[-1]:
+                env.close()
         u = env.unwrapped
         panels.append(
             {
@@ -452,16 +445,17 @@ def find_trajectory_index(config: EvalConfig, tries: int = 30) -> int:
     the first spec while HCD satisfies it and succeeds (failing that, the first
     violating episode; failing that, 0)."""
     spec = config.specs[0]
-    env = make_env(config, spec)
+    envs = {mode: make_env(config, spec, mode) for mode in ("unconstrained", "hcd")}
     fallback = None
     try:
         for index in range(tries):
-            if run_episode(config, spec, "unconstrained", index, env=env).satisfied:
+            if run_episode(config, spec, "unconstrained", index, env=envs["unconstrained"]).satisfied:
                 continue
             fallback = index if fallback is None else fallback
-            hcd = run_episode(config, spec, "hcd", index, env=env)
+            hcd = run_episode(config, spec, "hcd", index, env=envs["hcd"])
             if hcd.satisfied and hcd.success:
                 return index
     finally:
-        env[0].close()
+        for env, _ in envs.values():
+            env.close()
     return 0 if fallback is None else fallback

@@ -10,8 +10,8 @@ Three ways to use a :class:`~safedec_env.wrapper.SafeDecWrapper` with SB3:
    how many executed actions were masked (0 under MaskablePPO).
 2. **Decoding a trained model without retraining** (the paper's setting):
    :class:`SafeDecAgent` takes the logits of a PPO/A2C/MaskablePPO policy (or
-   a DQN's Q-values as logits) and decodes them with the core's
-   ``decode_batch`` (HCD or RCD) using the wrapper's candidate robustness; its
+   a DQN's Q-values as logits) and hands them to each env's shield
+   (``SafeDecWrapper.decide``: the wrapper's mode, margin, fallback); its
    ``predict`` has SB3's signature, so ``evaluate_policy(agent, venv)`` works.
 3. **Training with RCD**: :class:`RCDPolicy` (an ``ActorCriticPolicy`` for
    PPO/A2C) adds the RCD bias to its logits in the forward pass. The bias is a
@@ -20,11 +20,11 @@ Three ways to use a :class:`~safedec_env.wrapper.SafeDecWrapper` with SB3:
    ``Dict`` observation, the rollout buffer stores it, and the policy
    recomputes the identical bias when PPO re-evaluates the stored actions, so
    the stored log-probabilities and the re-evaluated ones agree and the PPO
-   ratio is exact. The bias is ``log sd.rcd(0, r, alpha, beta)``, computed by
-   the core: it equals ``beta * exp(alpha * r)`` up to a per-row constant
-   (softmax is shift-invariant), with the core's overflow handling; entries of
-   probability 0 are clamped to -1e8 (as sb3-contrib does for masks), so no
-   NaN reaches the gradients. The robustness key is excluded from the
+   ratio is exact. The bias is ``sd.rcd(0, r, alpha, beta)``, computed by the
+   core: ``beta * exp(alpha * r)`` relative to its largest entry (softmax is
+   shift-invariant), exact at any robustness; entries of probability 0
+   (``-inf``) are clamped to -1e8 (as sb3-contrib does for masks), so no NaN
+   reaches the gradients. The robustness key is excluded from the
    features extractor (robustness may be +-inf).
 """
 
@@ -55,7 +55,7 @@ def find_wrapper(env: Any) -> Any:
 
 
 def rcd_log_bias(r: np.ndarray, alpha: float, beta: float) -> np.ndarray:
-    """``log sd.rcd(0, r, alpha, beta)``: the RCD bias up to a per-row constant, (B, A) or (A,), -inf clamped to -1e8.
+    """``sd.rcd(0, r, alpha, beta)``: the RCD bias relative to its largest entry, (B, A) or (A,), -inf clamped to -1e8.
 
     >>> import numpy as np
     >>> b = rcd_log_bias(np.array([[0.0, 1.0]]), 1.0, 1.0)
@@ -63,10 +63,7 @@ def rcd_log_bias(r: np.ndarray, alpha: float, beta: float) -> np.ndarray:
     True
     """
     r = np.asarray(r, dtype=np.float64)
-    probs = _core.rcd(np.zeros_like(r), r, alpha, beta)
-    with np.errstate(divide="ignore"):
-        out = np.log(probs)
-    return np.maximum(out, _NEG)
+    return np.maximum(_core.rcd(np.zeros_like(r), r, alpha, beta), _NEG)
 
 
 
@@ -245,67 +242,74 @@ def model_logits(model: Any, obs: Any) -> tuple:
 
 
 class SafeDecAgent:
-    """Decode a trained SB3 model's action distribution with HCD or RCD, without retraining.
+    """Decode a trained SB3 model's action distribution under each env's shield, without retraining.
 
     ``model``: PPO, A2C, MaskablePPO (logits of ``policy.get_distribution``)
     or DQN (Q-values as logits). ``env``: the ``SafeDecWrapper`` (or a chain
-    containing it) the observations come from, or a vector env of them (SB3
-    ``VecEnv`` or gymnasium ``VectorEnv``): each ``predict`` reads the
-    candidates' robustness of the current states from it (so call ``predict``
-    on the observation the env returned last, as every SB3 loop does). With a
-    Dict observation holding ``rcd_obs_key``, that is used instead. ``alpha``,
-    ``beta``, ``margin`` default to the wrapper's.
+    containing it) the observations come from, or a vector env of them (an
+    SB3 ``VecEnv``, or gymnasium's ``SyncVectorEnv``). Each ``predict`` hands
+    the logits to the env's shield (``SafeDecWrapper.decide``), which decodes
+    them under the wrapper's mode, margin and fallback with the candidates'
+    robustness of the current state (so call ``predict`` on the observation
+    the env returned last, as every SB3 loop does); the next ``step`` executes
+    the decision as decided. ``mode``: the wrapper's (checked if given).
 
     ``predict(obs, state=None, episode_start=None, deterministic=True)``
     returns ``(actions, None)`` like SB3 models: greedy decoding when
-    deterministic, else sampled with ``seed`` (the core's coupling keeps the
-    agent's own draw whenever the mode allows it). ``last`` holds the last
-    batch decision (``decode_batch``'s dict: intervened, dead_end, probs...).
+    deterministic, else sampled (seeded by ``seed``; the core couples the
+    draw with the agent's own draw, so an intervention is reported only when
+    the mode changed the action). ``last`` holds the last batch's decisions
+    (a dict of arrays: action, agent_action, intervened, masked, dead_end, probs).
     """
 
-    def __init__(
-        self,
-        model: Any,
-        env: Any,
-        mode: str = "hcd",
-        alpha: Optional[float] = None,
-        beta: Optional[float] = None,
-        margin: Optional[float] = None,
-        seed: Optional[int] = None,
-        rcd_obs_key: Optional[str] = None,
-    ):
-        if mode not in ("hcd", "rcd", "filter", "none"):
-            raise _core.InvalidArgumentError(f"mode must be 'hcd', 'rcd', 'filter' or 'none', got {mode!r}")
+    def __init__(self, model: Any, env: Any, mode: Optional[str] = None, seed: Optional[int] = None):
         _require()
-        self.model, self.env, self.mode = model, env, mode
-        if _is_sb3_vecenv(env) or _is_gym_vector(env):
-            get = lambda name: env.get_attr(name)[0]  # noqa: E731
+        self.model, self.env = model, env
+        if _is_sb3_vecenv(env):
+            modes = env.get_attr("mode")
+            self._decide = self._decide_sb3_vec
+        elif _is_gym_vector(env):
+            subenvs = getattr(env, "envs", None)
+            if subenvs is None:
+                raise TypeError(
+                    f"SafeDecAgent cannot reach the shields inside {type(env).__name__} (gymnasium's vector call() gives "
+                    "every env the same arguments): use gymnasium.vector.SyncVectorEnv, or an SB3 SubprocVecEnv"
+                )
+            self._wrappers = [find_wrapper(e) for e in subenvs]
+            if any(w is None for w in self._wrappers):
+                raise TypeError("SafeDecAgent needs every env of the vector env to contain a SafeDecWrapper")
+            modes = [w.mode for w in self._wrappers]
+            self._decide = self._decide_wrappers
         else:
             wrapper = find_wrapper(env)
             if wrapper is None:
                 raise TypeError("SafeDecAgent needs a SafeDecWrapper (or a vector env of them) as env")
-            get = lambda name: getattr(wrapper, name)  # noqa: E731
-            self._wrapper = wrapper
-        self.alpha = float(get("alpha") if alpha is None else alpha)
-        self.beta = float(get("beta") if beta is None else beta)
-        self.margin = float(get("margin") if margin is None else margin)
-        self.rcd_obs_key = rcd_obs_key if rcd_obs_key is not None else get("rcd_obs_key")
+            self._wrappers = [wrapper]
+            modes = [wrapper.mode]
+            self._decide = self._decide_wrappers
+        if mode is not None and any(m != mode for m in modes):
+            raise _core.InvalidArgumentError(
+                f"SafeDecAgent(mode={mode!r}) but the wrapper decodes with mode {modes[0]!r}: the shield owns the mode, "
+                f"so create the SafeDecWrapper with mode={mode!r} (or leave mode unset here)"
+            )
+        self.mode = modes[0]
         self.rng = np.random.default_rng(seed)
         self.last: Optional[dict] = None
-
-    def robustness(self, obs: Any) -> np.ndarray:
-        """The candidates' robustness (B, A) for the current observation(s)."""
-        if self.rcd_obs_key is not None and isinstance(obs, dict) and self.rcd_obs_key in obs:
-            return np.atleast_2d(np.asarray(obs[self.rcd_obs_key], dtype=np.float64))
-        if _is_sb3_vecenv(self.env) or _is_gym_vector(self.env):
-            name = "safedec_robustness"
-            rows = self.env.env_method(name) if _is_sb3_vecenv(self.env) else self.env.call(name)
-            return np.stack(rows).astype(np.float64)
-        return self._wrapper.safedec_robustness()[None, :].astype(np.float64)
 
     def logits(self, obs: Any) -> tuple:
         """The model's logits (B, A) (DQN: Q-values) and whether ``obs`` was a batch."""
         return model_logits(self.model, obs)
+
+    def _seeds(self, n: int, deterministic: bool) -> list:
+        return [None] * n if deterministic else [int(s) for s in self.rng.integers(0, 2**63, size=n)]
+
+    def _decide_wrappers(self, z: np.ndarray, deterministic: bool) -> list:
+        seeds = self._seeds(len(z), deterministic)
+        return [w.decide(row, greedy=deterministic, seed=s) for w, row, s in zip(self._wrappers, z, seeds)]
+
+    def _decide_sb3_vec(self, z: np.ndarray, deterministic: bool) -> list:
+        seeds = self._seeds(len(z), deterministic)
+        return [self.env.env_method("safedec_decide", row, deterministic, s, indices=[i])[0] for i, (row, s) in enumerate(zip(z, seeds))]
 
     def predict(
         self,
@@ -315,26 +319,19 @@ class SafeDecAgent:
         deterministic: bool = True,
     ) -> tuple:
         z, vectorized = self.logits(observation)
-        r = self.robustness(observation)
-        if r.shape != z.shape:
-            raise _core.ShapeError(f"robustness has shape {r.shape} but the logits {z.shape}: is env the one the observations come from?")
-        in_place = None
-        w = getattr(self, "_wrapper", None)
-        if w is not None:
-            in_place = w._in_place
-        out = _core.decode_batch(
-            z,
-            r,
-            mode=self.mode,  # type: ignore[arg-type]
-            alpha=self.alpha,
-            beta=self.beta,
-            margin=self.margin,
-            greedy=bool(deterministic),
-            seed=None if deterministic else self.rng,
-            in_place=in_place,
-        )
-        self.last = out
-        actions = out["action"]
+        decisions = self._decide(z, bool(deterministic))
+        if len(decisions) != len(z):
+            raise _core.ShapeError(f"{len(z)} observations but {len(decisions)} envs: is env the one the observations come from?")
+        self.last = {
+            "action": np.array([d.action for d in decisions], dtype=np.int64),
+            "agent_action": np.array([d.agent_action for d in decisions], dtype=np.int64),
+            "intervened": np.array([d.intervened for d in decisions]),
+            "masked": np.array([d.masked for d in decisions]),
+            "dead_end": np.array([d.dead_end for d in decisions]),
+            "probs": np.stack([d.probs for d in decisions]),
+            "mode": self.mode,
+        }
+        actions = self.last["action"]
         if not vectorized:
             actions = actions[0]
         return actions, state

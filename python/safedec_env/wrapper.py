@@ -1,52 +1,58 @@
 """``SafeDecWrapper``: decision-time STL safety for any Gymnasium env with discrete actions.
 
-Each step the wrapper pushes the executed state into an online STL monitor
-(the compiled core), predicts the next state of every action with a
-dynamics model, scores the candidates (``Monitor.peek``, or the core's pruned
-H-step ``lookahead``) and publishes the result:
+The wrapper owns one :class:`safedec_env.Shield` (the core's decision
+pipeline) and drives it from the env: at every reset and step it hands the
+executed state to ``Shield.observe`` (push into the STL monitor, predict
+every action's next state, score them) and before every step it asks
+``Shield.act`` what to execute. It never executes an action its mode does
+not allow: such an action is replaced by the shield's fallback rule and
+reported as an intervention (``enforce=False`` executes it anyway, for
+measuring an unshielded agent, and says so).
 
-- ``info["safedec"]`` (each step and at reset): ``robustness`` (A,) of the
-  candidates of the state just reached, ``mask`` (A,) bool (``robustness >=
-  margin``; in a dead end, the core's HCD dead-end rule: the most robust
-  actions), ``prefix_robustness`` (the executed trajectory so far),
-  ``dead_end``, and about the step just taken ``action`` (executed),
-  ``agent_action`` (what the agent asked for), ``intervened`` (filter mode
-  changed it), ``masked`` (the agent's action was masked when it was chosen);
-  at the end of an episode also ``satisfied`` (``trajectory_robustness >=
-  0``) and ``trajectory_robustness`` (the robustness of the whole executed
-  trajectory, the true states, not predictions);
+Modes (one vocabulary everywhere, :data:`MODES`): ``"unconstrained"``
+(monitor only), ``"filter"`` (Simplex: an action predicted to violate is
+replaced by the fallback), ``"hcd"`` (actions predicted to violate are
+masked), ``"rcd"`` (nothing is masked; the agent applies the RCD bias). An
+agent that has logits calls :meth:`SafeDecWrapper.decide` (or uses
+``safedec_env.sb3.SafeDecAgent``) to decode them under the mode; one that
+reads ``action_masks()`` (MaskablePPO) never picks a masked action.
+
+Published each step and at reset:
+
+- ``info["safedec"]``: ``robustness`` (A,) of the candidates of the state
+  just reached, ``mask`` (A,) bool (what the mode lets through),
+  ``prefix_robustness``, ``dead_end``, and about the step just taken
+  ``action`` (executed), ``agent_action`` (asked for), ``intervened``,
+  ``masked`` (the agent's action was outside the mask), ``enforced``; at the
+  end of an episode also ``satisfied`` and ``trajectory_robustness`` (of the
+  executed, true trajectory);
 - ``info["action_mask"]``: the mask as ``int8`` (as Gymnasium's Taxi does);
 - ``action_masks()``: the mask as a bool array (sb3-contrib's MaskablePPO).
 
-Modes: ``"monitor"`` records only; ``"filter"`` (Simplex) replaces an action
-predicted to violate by a fallback (``sd.decode(mode="filter")``: the given
-``fallback``, or the most robust in-place action of the dynamics model, e.g.
-turning on the spot); ``"hcd"`` and ``"rcd"`` leave the action to the agent,
-which applies the mask or the RCD bias itself (``safedec_env.sb3``), and
-report whether the executed action was masked.
-
-After the last step of an episode (terminated or truncated) nothing is
-constrained: ``robustness`` is ``+inf`` and the mask all True (the next call
-is ``reset``).
+After the last step of an episode nothing is constrained: ``robustness`` is
+``+inf`` and the mask all True (the next call is ``reset``).
 
 >>> import gymnasium as gym
 >>> import safedec_env as sd
->>> from safedec_env.wrapper import SafeDecWrapper
->>> env = gym.make("CartPole-v1")
->>> env = SafeDecWrapper(env, spec="G (abs(x) < 1.0 and abs(theta) < 0.15)",
-...                      variables=("x", "x_dot", "theta", "theta_dot"),
-...                      dynamics="simulate", mode="filter")
+>>> env = sd.SafeDecWrapper(gym.make("CartPole-v1"), spec="G (abs(x_dot) < 0.3)",
+...                         variables=("x", "x_dot", "theta", "theta_dot"),
+...                         dynamics="simulate", mode="hcd")
 >>> obs, info = env.reset(seed=0)
 >>> sorted(info["safedec"])  # doctest: +NORMALIZE_WHITESPACE
-['action', 'agent_action', 'dead_end', 'intervened', 'mask', 'masked',
+['action', 'agent_action', 'dead_end', 'enforced', 'intervened', 'mask', 'masked',
  'prefix_robustness', 'robustness']
->>> obs, reward, terminated, truncated, info = env.step(0)
->>> info["safedec"]["robustness"].shape, info["action_mask"].dtype
-((2,), dtype('int8'))
+>>> masked = 0
+>>> for _ in range(8):   # a naive agent that always pushes right
+...     obs, reward, terminated, truncated, info = env.step(1)
+...     masked += info["safedec"]["masked"]
+...     assert info["safedec"]["action"] == 1 or info["safedec"]["intervened"]
+>>> masked > 0, env.episode_masked == env.episode_interventions == masked
+(True, True)
 """
 
 from __future__ import annotations
 
+import copy
 from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
 import gymnasium as gym
@@ -54,16 +60,155 @@ import numpy as np
 from gymnasium import spaces
 
 from safedec_env import _core
-from safedec_env._core import InvalidArgumentError, Spec, Unicycle
+from safedec_env._core import Decision, InvalidArgumentError, Shield, Spec, Unicycle
 from safedec_env.dynamics import SimulationLookahead, as_dynamics
 
 __all__ = ["SafeDecWrapper", "MODES"]
 
-MODES = ("monitor", "filter", "hcd", "rcd")
+#: The decoding modes, as the core spells them (``Shield``, ``decode``, ``safedec eval --modes``, CSV).
+MODES = _core.MODES
 
 
-def _safedec_state(env: Any) -> np.ndarray:
-    return env.unwrapped.safedec_state()
+# ------------------------------------------------------------------ spec sources
+class _FixedSpec:
+    """A spec given once (an ``sd.Spec``, or text with explicit regions)."""
+
+    def __init__(self, spec: Spec):
+        self.spec = spec
+
+    def key(self, unwrapped: Any) -> Any:
+        return None
+
+    def build(self, unwrapped: Any) -> Spec:
+        return self.spec
+
+
+class _EnvNamedSpec:
+    """The env's own named spec, ``sd.named_spec(u.spec_name, u.regions, **u.spec_roles)``, rebuilt when they change."""
+
+    def __init__(self, variables: Optional[Sequence[str]]):
+        self.variables = variables
+
+    def key(self, u: Any) -> Any:
+        return (u.spec_name, u.regions, u.spec_roles)
+
+    def build(self, u: Any) -> Spec:
+        if u.spec_name is None:
+            raise InvalidArgumentError(f"{type(u).__name__}.spec_name is None: create the env with a spec or pass spec=")
+        return _core.named_spec(u.spec_name, u.regions, self.variables, **u.spec_roles)
+
+
+class _TextSpecOverEnvRegions:
+    """Spec text over the env's ``regions``, re-read at each reset (regions may change per episode)."""
+
+    def __init__(self, text: str, variables: Optional[Sequence[str]]):
+        self.text, self.variables = text, variables
+
+    def key(self, u: Any) -> Any:
+        return u.regions
+
+    def build(self, u: Any) -> Spec:
+        return Spec(self.text, u.regions, self.variables)
+
+
+def _spec_source(env: gym.Env, spec: Any, regions: Any, variables: Optional[Sequence[str]]) -> Any:
+    u = env.unwrapped
+    if isinstance(spec, Spec):
+        if regions is not None:
+            raise InvalidArgumentError("regions= goes with a text spec; an sd.Spec already has its regions")
+        return _FixedSpec(spec)
+    if spec is None or (isinstance(spec, str) and spec == "env"):
+        if not hasattr(u, "spec_name"):
+            raise TypeError(
+                f"{type(u).__name__} has no spec_name/regions: pass spec= (text or sd.Spec), "
+                "e.g. spec='G (abs(x) < 1)' with variables=(...)"
+            )
+        return _EnvNamedSpec(variables)
+    if isinstance(spec, str):
+        if isinstance(regions, str) and regions != "env":
+            raise InvalidArgumentError(f"regions must be a dict or 'env', got {regions!r}")
+        if (regions is None or regions == "env") and hasattr(u, "regions"):
+            return _TextSpecOverEnvRegions(spec, variables)
+        return _FixedSpec(Spec(spec, None if isinstance(regions, str) else regions, variables))
+    raise TypeError(f"spec must be None, 'env', a text spec or an sd.Spec, got {type(spec).__name__}")
+
+
+# ------------------------------------------------------------------ dynamics and state
+def _dynamics(env: gym.Env, dynamics: Any, n_actions: int, start: int) -> Any:
+    """A core ``Unicycle`` (predicted natively by the shield) or a Python model with ``predict``."""
+    u = env.unwrapped
+    if dynamics is None:
+        table = getattr(u, "action_table", None)
+        if table is None:
+            raise TypeError(
+                f"{type(u).__name__} has no action_table, so SafeDecWrapper cannot build a default Unicycle: "
+                "pass dynamics= (a safedec_env.Unicycle, a function f(state, action) -> next_state, "
+                "or 'simulate' for exact lookahead if the env can save and restore its state)"
+            )
+        return Unicycle(actions=list(table))
+    if isinstance(dynamics, str):
+        if dynamics != "simulate":
+            raise InvalidArgumentError(f"dynamics must be a model or 'simulate', got {dynamics!r}")
+        dynamics = u
+    return as_dynamics(dynamics, n_actions, actions=[start + i for i in range(n_actions)])
+
+
+class _EnvState:
+    """The env's own ``safedec_state()``."""
+
+    def __init__(self, unwrapped: Any):
+        self.unwrapped = unwrapped
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        return self.unwrapped.safedec_state()
+
+
+class _SimulatorState:
+    """The simulated env's state (exact lookahead's own state function)."""
+
+    def __init__(self, dynamics: SimulationLookahead):
+        self.dynamics = dynamics
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        return self.dynamics.current_state()
+
+
+class _ObservationState:
+    """The flattened observation is the state."""
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        return np.asarray(obs, dtype=np.float64).ravel()
+
+
+class _UserState:
+    """The user's ``state_fn(env)``."""
+
+    def __init__(self, fn: Callable[[gym.Env], Any], env: gym.Env):
+        self.fn, self.env = fn, env
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        return np.asarray(self.fn(self.env), dtype=np.float64)
+
+
+def _state_function(env: gym.Env, state_fn: Any, dynamics: Any) -> Callable[[Any], np.ndarray]:
+    """``f(obs) -> state`` from the ``state_fn`` argument."""
+    u = env.unwrapped
+    if state_fn is None:
+        if callable(getattr(u, "safedec_state", None)):
+            return _EnvState(u)
+        if isinstance(dynamics, SimulationLookahead):
+            return _SimulatorState(dynamics)
+        raise TypeError(
+            f"{type(u).__name__} has no safedec_state(): pass state_fn=(lambda env: ...) returning the "
+            "spec's variables, or state_fn='obs' if the observation is the state"
+        )
+    if isinstance(state_fn, str):
+        if state_fn != "obs":
+            raise InvalidArgumentError(f"state_fn must be callable or 'obs', got {state_fn!r}")
+        return _ObservationState()
+    if not callable(state_fn):
+        raise TypeError(f"state_fn must be callable or 'obs', got {type(state_fn).__name__}")
+    return _UserState(state_fn, env)
 
 
 class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -80,24 +225,30 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             simulation of the env itself (``safedec_env.dynamics``); anything
             :func:`~safedec_env.dynamics.as_dynamics` accepts (a Unicycle, a
             callable ``f(state, action)``, an object with ``predict``).
-        mode: ``"monitor"``, ``"filter"``, ``"hcd"`` or ``"rcd"``.
+        mode: one of :data:`MODES`.
         state_fn: ``f(env) -> state`` (the spec's variables, shape (n,)),
             ``"obs"`` (the flattened observation is the state); default: the
             env's ``safedec_state()``, else the simulator's state.
         regions: for a text spec: a dict of regions, or ``None`` / ``"env"``
             for the env's ``regions`` (re-read at each reset) if it has any.
         variables: the state's variable names for a text spec (default x, y, theta).
-        alpha, beta: RCD parameters (used by ``safedec_env.sb3``; kept here
-            so the agent and the policy share them).
+        alpha, beta: RCD's parameters.
         margin: demand ``r >= margin`` (the mask, the filter and dead ends).
         horizon: 1 (the paper's one-step rule) or H > 1: an action is kept if
-            some H-step continuation stays satisfying (core ``lookahead``).
-        fallback: filter mode's fallback action (default: the most robust
-            in-place action of the dynamics model, else the most robust one).
+            some H-step continuation stays satisfying.
+        fallback: the preferred fallback action (used when it reaches the
+            margin; otherwise the most robust in-place action of the dynamics
+            model, else the most robust action).
+        enforce: ``False`` executes masked actions anyway (``info`` says
+            ``enforced: False``), to measure an unshielded agent.
         rcd_obs_key: if set, the observation becomes a ``Dict`` with the
             original under ``obs_key`` and the candidates' robustness (A,),
             float32, under ``rcd_obs_key`` (for training with RCD: the policy
             computes the bias from it, so PPO's stored log-probs stay exact).
+        mask_obs_key: if set, the mask (A,) float32 (1 = allowed) goes into a
+            ``Dict`` observation under this key, with the original under
+            ``obs_key`` (RLlib's action masking reads ``"action_mask"`` and
+            ``"observations"``).
         obs_key: the key of the original observation in that ``Dict``.
 
     >>> import gymnasium as gym
@@ -106,6 +257,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Traceback (most recent call last):
     ...
     TypeError: SafeDecWrapper needs a Discrete action space (one candidate state per action), got Box(-2.0, 2.0, (1,), float32); discretise the actions first, e.g. with gymnasium.wrappers.DiscretizeAction
+    >>> SafeDecWrapper(gym.make("CartPole-v1"), spec="G true", dynamics="simulate", mode="monitor")
+    Traceback (most recent call last):
+    ...
+    safedec_env._core.InvalidArgumentError: unknown decoding mode `monitor` (every mode monitors the spec; "unconstrained" is the one that enforces nothing); allowed: "unconstrained", "filter", "hcd", "rcd"
     """
 
     def __init__(
@@ -122,24 +277,15 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         margin: float = 0.0,
         horizon: int = 1,
         fallback: Optional[int] = None,
+        enforce: bool = True,
         rcd_obs_key: Optional[str] = None,
+        mask_obs_key: Optional[str] = None,
         obs_key: str = "observation",
     ):
         gym.utils.RecordConstructorArgs.__init__(
-            self,
-            spec=spec,
-            dynamics=dynamics,
-            mode=mode,
-            state_fn=state_fn,
-            regions=regions,
-            variables=variables,
-            alpha=alpha,
-            beta=beta,
-            margin=margin,
-            horizon=horizon,
-            fallback=fallback,
-            rcd_obs_key=rcd_obs_key,
-            obs_key=obs_key,
+            self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
+            alpha=alpha, beta=beta, margin=margin, horizon=horizon, fallback=fallback, enforce=enforce,
+            rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key,
         )
         gym.Wrapper.__init__(self, env)
         space = env.action_space
@@ -148,267 +294,190 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "SafeDecWrapper needs a Discrete action space (one candidate state per action), "
                 f"got {space}; discretise the actions first, e.g. with gymnasium.wrappers.DiscretizeAction"
             )
-        if mode not in MODES:
-            raise InvalidArgumentError(f"mode must be one of {MODES}, got {mode!r}")
-        horizon = int(horizon)
-        if horizon < 1:
-            raise InvalidArgumentError(f"horizon must be >= 1, got {horizon}")
-        for name, value in (("alpha", alpha), ("beta", beta)):
-            if not (np.isfinite(value) and value >= 0):
-                raise InvalidArgumentError(f"{name} must be finite and >= 0, got {value}")
-        if not np.isfinite(margin):
-            raise InvalidArgumentError(f"margin must be finite, got {margin}")
-        self.mode = mode
-        self.alpha, self.beta, self.margin = float(alpha), float(beta), float(margin)
-        self.horizon = horizon
         self.n_actions = int(space.n)
         self._start = int(space.start)
-        u = env.unwrapped
-
-        # dynamics
-        if dynamics is None:
-            table = getattr(u, "action_table", None)
-            if table is None:
-                raise TypeError(
-                    f"{type(u).__name__} has no action_table, so SafeDecWrapper cannot build a default Unicycle: "
-                    "pass dynamics= (a safedec_env.Unicycle, a function f(state, action) -> next_state, "
-                    "or 'simulate' for exact lookahead if the env can save and restore its state)"
-                )
-            dynamics = Unicycle(actions=list(table))
-        elif isinstance(dynamics, str):
-            if dynamics != "simulate":
-                raise InvalidArgumentError(f"dynamics must be a model or 'simulate', got {dynamics!r}")
-            dynamics = u
-        self.dynamics = as_dynamics(dynamics, self.n_actions, actions=[self._start + i for i in range(self.n_actions)])
+        self.dynamics = _dynamics(env, dynamics, self.n_actions, self._start)
+        native = isinstance(self.dynamics, Unicycle)
+        # A Python model is handed to the shield each step; the core's unicycle lives inside it.
+        self._model = None if native else self.dynamics
         self._sync = getattr(self.dynamics, "sync", None)
+        self._state_of = _state_function(env, state_fn, self.dynamics)
+        self._spec_source = _spec_source(env, spec, regions, variables)
         in_place = getattr(self.dynamics, "in_place_actions", None)
-        self._in_place = list(in_place) if in_place is not None else None
         if fallback is not None:
-            idx = int(fallback) - self._start
-            if not 0 <= idx < self.n_actions:
-                raise InvalidArgumentError(f"fallback {fallback} is not an action of {space}")
-            self._fallback: Optional[int] = idx
-        else:
-            self._fallback = None
-
-        # state
-        if state_fn is None:
-            if callable(getattr(u, "safedec_state", None)):
-                state_fn = _safedec_state
-            elif isinstance(self.dynamics, SimulationLookahead):
-                state_fn = "sim"
-            else:
-                raise TypeError(
-                    f"{type(u).__name__} has no safedec_state(): pass state_fn=(lambda env: ...) returning the "
-                    "spec's variables, or state_fn='obs' if the observation is the state"
-                )
-        elif isinstance(state_fn, str):
-            if state_fn != "obs":
-                raise InvalidArgumentError(f"state_fn must be callable or 'obs', got {state_fn!r}")
-        elif not callable(state_fn):
-            raise TypeError(f"state_fn must be callable or 'obs', got {type(state_fn).__name__}")
-        self._state_fn = state_fn
-
-        # spec (fixed ones are built now so errors show at construction)
-        if isinstance(spec, Spec):
-            if regions is not None:
-                raise InvalidArgumentError("regions= goes with a text spec; an sd.Spec already has its regions")
-            self._spec_source = "fixed"
-        elif spec is None or spec == "env":
-            if not hasattr(u, "spec_name"):
-                raise TypeError(
-                    f"{type(u).__name__} has no spec_name/regions: pass spec= (text or sd.Spec), "
-                    "e.g. spec='G (abs(x) < 1)' with variables=(...)"
-                )
-            self._spec_source = "env"
-        elif isinstance(spec, str):
-            env_regions = regions is None or (isinstance(regions, str) and regions == "env")
-            if isinstance(regions, str) and regions != "env":
-                raise InvalidArgumentError(f"regions must be a dict or 'env', got {regions!r}")
-            self._spec_source = "text-env" if env_regions and hasattr(u, "regions") else "text"
-        else:
-            raise TypeError(f"spec must be None, 'env', a text spec or an sd.Spec, got {type(spec).__name__}")
-        self._spec_arg = spec
-        self._regions_arg = None if isinstance(regions, str) else regions
-        self._variables = tuple(variables) if variables is not None else None
+            fallback = int(fallback) - self._start
+            if not 0 <= fallback < self.n_actions:
+                raise InvalidArgumentError(f"fallback {fallback + self._start} is not an action of {space}")
+        self._shield_kwargs = dict(
+            dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions, mode=mode,
+            margin=float(margin), alpha=float(alpha), beta=float(beta), horizon=int(horizon), fallback=fallback,
+            in_place=None if native or in_place is None else list(in_place), enforce=bool(enforce),
+        )
+        # The core checks every argument now, on a placeholder spec, so mistakes show at construction.
+        Shield(Spec("true", variables=variables), **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})
+        self.shield: Optional[Shield] = None
         self._spec_key: Any = None
-        self.stl_spec: Optional[Spec] = None
-        self.monitor: Any = None  # the sd.Monitor of the current episode
-        if self._spec_source in ("fixed", "text"):
-            self._set_spec(self._build_spec(), key=None)
-
-        # observation
-        self.rcd_obs_key = rcd_obs_key
-        self.obs_key = obs_key
-        if rcd_obs_key is not None:
-            box = spaces.Box(-np.inf, np.inf, shape=(self.n_actions,), dtype=np.float32)
-            inner = env.observation_space
-            if isinstance(inner, spaces.Dict):
-                if rcd_obs_key in inner.spaces:
-                    raise InvalidArgumentError(f"the observation already has a key {rcd_obs_key!r}")
-                self.observation_space = spaces.Dict({**inner.spaces, rcd_obs_key: box})
-            else:
-                if obs_key == rcd_obs_key:
-                    raise InvalidArgumentError("obs_key and rcd_obs_key must differ")
-                self.observation_space = spaces.Dict({obs_key: inner, rcd_obs_key: box})
-
-        # per-step state
-        self._logits = np.zeros(self.n_actions)
-        self._zeros = np.zeros(self.n_actions)
-        self._r = np.full(self.n_actions, np.inf)
-        self._mask = np.ones(self.n_actions, dtype=bool)
-        self._dead_end = False
-        self._prefix = np.inf
+        if isinstance(self._spec_source, _FixedSpec):
+            self.shield = Shield(self._spec_source.spec, **self._shield_kwargs)
+        self.observation_space = self._dict_space(env.observation_space, rcd_obs_key, mask_obs_key, obs_key)
+        self.rcd_obs_key, self.mask_obs_key, self.obs_key = rcd_obs_key, mask_obs_key, obs_key
+        self._scores: Any = None
         self.episode_interventions = 0
         self.episode_masked = 0
 
-    # ------------------------------------------------------------------ spec
-    def _build_spec(self) -> Spec:
-        u: Any = self.env.unwrapped
-        if self._spec_source == "fixed":
-            return self._spec_arg  # type: ignore[return-value]
-        if self._spec_source == "env":
-            if u.spec_name is None:
-                raise InvalidArgumentError(f"{type(u).__name__}.spec_name is None: create the env with a spec or pass spec=")
-            return _core.named_spec(u.spec_name, u.regions, self._variables, **u.spec_roles)
-        regions = u.regions if self._spec_source == "text-env" else self._regions_arg
-        return Spec(self._spec_arg, regions, self._variables)  # type: ignore[arg-type]
+    def _dict_space(self, inner: spaces.Space, rcd_key: Optional[str], mask_key: Optional[str], obs_key: str) -> spaces.Space:
+        extra = {}
+        if rcd_key is not None:
+            extra[rcd_key] = spaces.Box(-np.inf, np.inf, shape=(self.n_actions,), dtype=np.float32)
+        if mask_key is not None:
+            extra[mask_key] = spaces.Box(0.0, 1.0, shape=(self.n_actions,), dtype=np.float32)
+        if not extra:
+            return inner
+        if rcd_key is not None and rcd_key == mask_key:
+            raise InvalidArgumentError("rcd_obs_key and mask_obs_key must differ")
+        base = dict(inner.spaces) if isinstance(inner, spaces.Dict) else {obs_key: inner}
+        clash = [k for k in extra if k in base]
+        if clash:
+            raise InvalidArgumentError(f"the observation already has a key {clash[0]!r}; choose another key")
+        return spaces.Dict({**base, **extra})
 
-    def _spec_cache_key(self) -> Any:
-        u: Any = self.env.unwrapped
-        if self._spec_source == "env":
-            return (u.spec_name, u.regions, u.spec_roles)
-        if self._spec_source == "text-env":
-            return u.regions
-        return None
+    # ------------------------------------------------------------------ properties
+    @property
+    def mode(self) -> str:
+        return self._shield_kwargs["mode"]
 
-    def _set_spec(self, spec: Spec, key: Any) -> None:
-        self.stl_spec = spec
-        self.monitor = spec.monitor()
-        self._spec_key = key
+    @property
+    def margin(self) -> float:
+        return self._shield_kwargs["margin"]
 
-    def _refresh_spec(self) -> None:
-        if self._spec_source in ("env", "text-env"):
-            key = self._spec_cache_key()
-            if self.monitor is None or key != self._spec_key:
-                import copy
+    @property
+    def alpha(self) -> float:
+        return self._shield_kwargs["alpha"]
 
-                self._set_spec(self._build_spec(), copy.deepcopy(key))
-                return
-        assert self.monitor is not None
-        self.monitor.reset()
+    @property
+    def beta(self) -> float:
+        return self._shield_kwargs["beta"]
 
-    # ------------------------------------------------------------- one step
-    def _state(self, obs: Any) -> np.ndarray:
-        if isinstance(self._state_fn, str):
-            if self._state_fn == "obs":
-                return np.asarray(obs, dtype=np.float64).ravel()
-            return self.dynamics.current_state()
-        return np.asarray(self._state_fn(self.env), dtype=np.float64)  # type: ignore[operator]
+    @property
+    def horizon(self) -> int:
+        return self._shield_kwargs["horizon"]
 
-    def _score(self, state: np.ndarray) -> None:
-        """Candidate robustness, mask and dead end of the state just reached."""
-        monitor = self.monitor
-        if self._sync is not None:
+    @property
+    def stl_spec(self) -> Optional[Spec]:
+        """The spec of the current episode."""
+        return None if self.shield is None else self.shield.spec
+
+    @property
+    def monitor(self) -> Any:
+        """A copy of the current episode's monitor (the executed prefix)."""
+        return None if self.shield is None else self.shield.monitor
+
+    # ------------------------------------------------------------------ episode
+    def _observe(self, obs: Any, finished: bool = False) -> None:
+        if self._sync is not None and not finished:
             self._sync()
-        if self.horizon == 1:
-            r = monitor.peek(self.dynamics.predict(state))
-        else:
-            r = _core.lookahead(self.dynamics, state, self.horizon, monitor.peek_sequences, self.margin)
-        mask = r >= self.margin
-        dead_end = np.count_nonzero(mask) == 0
-        if dead_end:
-            # the core's HCD dead-end rule: keep the most robust actions
-            mask = np.isfinite(_core.hcd(self._zeros, r, self.margin))
-        self._r, self._mask, self._dead_end = r, mask, dead_end
+        self._scores = self.shield.observe(self._state_of(obs), model=self._model, finished=finished)  # type: ignore[union-attr]
 
-    def _observe(self, obs: Any) -> Any:
-        if self.rcd_obs_key is None:
+    def _obs(self, obs: Any) -> Any:
+        if self.rcd_obs_key is None and self.mask_obs_key is None:
             return obs
-        r = self._r.astype(np.float32)
-        if isinstance(obs, dict):
-            return {**obs, self.rcd_obs_key: r}
-        return {self.obs_key: obs, self.rcd_obs_key: r}
+        out = dict(obs) if isinstance(obs, dict) else {self.obs_key: obs}
+        if self.rcd_obs_key is not None:
+            out[self.rcd_obs_key] = self._scores.robustness.astype(np.float32)
+        if self.mask_obs_key is not None:
+            out[self.mask_obs_key] = self._scores.mask.astype(np.float32)
+        return out
 
-    def _info(self, action: int, agent_action: int, intervened: bool, masked: bool) -> dict:
-        return {
-            "robustness": self._r,
-            "mask": self._mask,
-            "prefix_robustness": float(self._prefix),
-            "dead_end": bool(self._dead_end),
-            "action": int(action),
-            "agent_action": int(agent_action),
-            "intervened": bool(intervened),
-            "masked": bool(masked),
+    def _info(self, info: dict, d: Optional[Decision]) -> dict:
+        s = self._scores
+        info = dict(info)
+        mask = s.mask
+        info["safedec"] = {
+            "robustness": s.robustness,
+            "mask": mask,
+            "prefix_robustness": s.prefix_robustness,
+            "dead_end": s.dead_end,
+            "action": -1 if d is None else d.action + self._start,
+            "agent_action": -1 if d is None else d.agent_action + self._start,
+            "intervened": False if d is None else d.intervened,
+            "masked": False if d is None else d.masked,
+            "enforced": self._shield_kwargs["enforce"],
         }
+        info["action_mask"] = mask.astype(np.int8)
+        return info
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        self._refresh_spec()
-        state = self._state(obs)
-        self._prefix = self.monitor.push(state)
-        self._score(state)
+        source, u = self._spec_source, self.env.unwrapped
+        key = source.key(u)
+        if self.shield is None:
+            self.shield = Shield(source.build(u), **self._shield_kwargs)
+            self._spec_key = copy.deepcopy(key)
+        elif key is not None and key != self._spec_key:
+            self.shield.reset(source.build(u))
+            self._spec_key = copy.deepcopy(key)
+        else:
+            self.shield.reset()
+        self._observe(obs)
         self.episode_interventions = 0
         self.episode_masked = 0
-        info = dict(info)
-        info["safedec"] = self._info(-1, -1, False, False)
-        info["action_mask"] = self._mask.astype(np.int8)
-        return self._observe(obs), info
+        return self._obs(obs), self._info(info, None)
+
+    def decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> Decision:
+        """Decode the agent's logits (A,) under the wrapper's mode (``Shield.decide``).
+
+        ``step(decision.action + action_space.start)`` then executes the decision as decided.
+        ``seed``: an int, a numpy Generator (three uniforms are drawn from it) or None.
+        """
+        if self.shield is None or self._scores is None:
+            raise gym.error.ResetNeeded("call reset() before decide()")
+        return self.shield.decide(logits, greedy=greedy, seed=seed)
 
     def step(self, action: Any):
-        if self.monitor is None:
+        if self.shield is None or self._scores is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        agent_action = int(action)
-        idx = agent_action - self._start
-        if not 0 <= idx < self.n_actions:
+        index = int(action) - self._start
+        if not 0 <= index < self.n_actions:
             raise InvalidArgumentError(f"action {action!r} is not in {self.env.action_space}")
-        masked = not bool(self._mask[idx])
-        executed, intervened = agent_action, False
-        if self.mode == "filter":
-            logits = self._logits
-            logits.fill(0.0)
-            logits[idx] = 1.0
-            d = _core.decode(logits, self._r, mode="filter", margin=self.margin, fallback=self._fallback, in_place=self._in_place)
-            executed, intervened = d.action + self._start, d.intervened
-        self.episode_interventions += intervened
-        self.episode_masked += masked
-        obs, reward, terminated, truncated, info = self.env.step(executed if executed != agent_action else action)
-        state = self._state(obs)
-        self._prefix = self.monitor.push(state)
+        d = self.shield.act(index)
+        self.episode_interventions += d.intervened
+        self.episode_masked += d.masked
+        obs, reward, terminated, truncated, info = self.env.step(action if d.action == index else d.action + self._start)
         done = terminated or truncated
+        self._observe(obs, finished=done)
+        info = self._info(info, d)
         if done:
-            self._r = np.full(self.n_actions, np.inf)
-            self._mask = np.ones(self.n_actions, dtype=bool)
-            self._dead_end = False
-        else:
-            self._score(state)
-        info = dict(info)
-        sd_info = self._info(executed, agent_action, intervened, masked)
-        if done:
-            sd_info["satisfied"] = bool(self._prefix >= 0.0)
-            sd_info["trajectory_robustness"] = float(self._prefix)
-        info["safedec"] = sd_info
-        info["action_mask"] = self._mask.astype(np.int8)
-        return self._observe(obs), reward, terminated, truncated, info
+            prefix = self._scores.prefix_robustness
+            info["safedec"]["satisfied"] = bool(prefix >= 0.0)
+            info["safedec"]["trajectory_robustness"] = float(prefix)
+        return self._obs(obs), reward, terminated, truncated, info
 
-    # ------------------------------------------------------------ accessors
+    # ------------------------------------------------------------------ accessors
     def action_masks(self) -> np.ndarray:
         """The actions allowed now, bool (A,) (sb3-contrib's ``MaskablePPO`` calls this)."""
-        return self._mask
+        if self._scores is None:
+            return np.ones(self.n_actions, dtype=bool)
+        return self._scores.mask
 
     def safedec_robustness(self) -> np.ndarray:
         """The candidates' robustness (A,) for the current state (what the agent decodes with)."""
-        return self._r
+        return self.robustness
+
+    def safedec_decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> Decision:
+        """:meth:`decide` under a name vector envs can call (``env_method("safedec_decide", ...)``)."""
+        return self.decide(logits, greedy=greedy, seed=seed)
 
     @property
     def robustness(self) -> np.ndarray:
         """The candidates' robustness (A,) for the current state."""
-        return self._r
+        if self._scores is None:
+            return np.full(self.n_actions, np.inf)
+        return self._scores.robustness
 
     @property
     def prefix_robustness(self) -> float:
         """Robustness of the executed trajectory so far."""
-        return float(self._prefix)
+        return float("inf") if self._scores is None else float(self._scores.prefix_robustness)
 
     def __repr__(self) -> str:
         return f"<SafeDecWrapper mode={self.mode!r} horizon={self.horizon}{self.env}>"

@@ -580,6 +580,56 @@ pub fn decode(z: &[f64], r: &[f64], mode: Mode, params: &Params<'_>, selection: 
     Ok(Decision { action: v.action, agent_action: v.agent_action, intervened: v.intervened, dead_end: v.dead_end, probs })
 }
 
+/// Where the randomness of a batch of decisions comes from.
+pub enum Draws<'a> {
+    /// Argmax decoding; nothing is drawn.
+    Greedy,
+    /// One [`SampleRng`] seeded with this seed, shared by the rows in order.
+    Seed(u64),
+    /// Three uniforms in `[0, 1)` per row, drawn by the caller (e.g. from a
+    /// numpy generator), used as [`Selection::Uniforms`].
+    Uniforms(&'a [f64]),
+}
+
+/// [`decode_into`] for every row of `(B, A)` logits `z` and robustness `r`
+/// into `probs` `(B, A)`: a vector env's decisions in one call.
+pub fn decode_rows(
+    z: &[f64],
+    r: &[f64],
+    n_actions: usize,
+    mode: Mode,
+    params: &Params<'_>,
+    draws: Draws<'_>,
+    probs: &mut [f64],
+) -> Result<Vec<Verdict>> {
+    if n_actions == 0 || z.len() % n_actions != 0 {
+        return Err(Error::Shape(format!("{} logits do not form rows of {n_actions} actions", z.len())));
+    }
+    let rows = z.len() / n_actions;
+    check_len("robustness", r.len(), z.len())?;
+    check_len("probs buffer", probs.len(), z.len())?;
+    if let Draws::Uniforms(u) = &draws {
+        check_len("uniforms", u.len(), 3 * rows)?;
+    }
+    let mut agent = vec![0.0; n_actions];
+    let mut rng = match draws {
+        Draws::Seed(seed) => Some(sample_rng(seed)),
+        _ => None,
+    };
+    let rows = z.chunks_exact(n_actions).zip(r.chunks_exact(n_actions)).zip(probs.chunks_exact_mut(n_actions));
+    rows.enumerate()
+        .map(|(b, ((zr, rr), pr))| {
+            let selection = match (&draws, &mut rng) {
+                (Draws::Greedy, _) => Selection::Greedy,
+                (_, Some(rng)) => Selection::Sample(rng),
+                (Draws::Uniforms(u), None) => Selection::Uniforms([u[3 * b], u[3 * b + 1], u[3 * b + 2]]),
+                (Draws::Seed(_), None) => unreachable!("a seed always makes a generator"),
+            };
+            decode_into(zr, rr, mode, params, selection, pr, &mut agent)
+        })
+        .collect()
+}
+
 // ---------------------------------------------------------------- lookahead
 
 /// Lookahead robustness for horizon `H >= 1`: into `out` (A,), for each

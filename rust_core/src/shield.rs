@@ -36,7 +36,7 @@
 //! use safedec_core::stl::Spec;
 //!
 //! let mut regions = Regions::new();
-//! regions.insert("hazard", Shape::Circle { center: [0.6, 0.0], radius: 0.3 }).unwrap();
+//! regions.insert("hazard", Shape::Circle { center: [0.5, 0.0], radius: 0.3 }).unwrap();
 //! let variables: Vec<String> = ["x", "y", "theta"].map(String::from).to_vec();
 //! let spec = Arc::new(Spec::parse("G not in(hazard)", &variables, regions).unwrap());
 //! let config = ShieldConfig { mode: Mode::Hcd, ..ShieldConfig::default() };
@@ -52,7 +52,7 @@
 
 use std::sync::Arc;
 
-use crate::decode::{self, fallback_action, Mode, Params, Selection};
+use crate::decode::{self, fallback_action, sample_rng, Draws, Mode, Params, Selection};
 use crate::dynamics::{Dynamics, Unicycle};
 use crate::error::{Error, Result};
 use crate::stl::{Monitor, Spec};
@@ -155,7 +155,8 @@ pub struct Step {
     pub agent_action: usize,
     /// `action != agent_action`.
     pub intervened: bool,
-    /// The agent's action was outside the mask.
+    /// The agent's action was outside the mask (for [`Shield::decide`]: the
+    /// mode's distribution gives it probability 0).
     pub masked: bool,
     /// The state had no action reaching the margin.
     pub dead_end: bool,
@@ -469,7 +470,7 @@ impl Shield {
             action: v.action,
             agent_action: v.agent_action,
             intervened: v.intervened,
-            masked: !self.scores.mask[v.agent_action],
+            masked: probs[v.agent_action] == 0.0,
             dead_end: v.dead_end,
             enforced: self.config.enforce,
             probs,
@@ -580,22 +581,28 @@ impl ShieldBatch {
         Ok(())
     }
 
-    /// Decide for every env from logits `(B, A)`; `uniforms` (3 per env) for
-    /// sampling, or `None` for greedy decoding.
-    pub fn decide(&mut self, logits: &[f64], uniforms: Option<&[f64]>) -> Result<Vec<Step>> {
+    /// Decide for every env from logits `(B, A)`, drawing as [`Draws`] says
+    /// (a seed gives one generator shared by the envs in order).
+    pub fn decide(&mut self, logits: &[f64], draws: Draws<'_>) -> Result<Vec<Step>> {
         let n = self.shields[0].n_actions();
         self.check_rows("logits", logits.len(), n)?;
-        if let Some(u) = uniforms {
+        if let Draws::Uniforms(u) = &draws {
             self.check_rows("uniforms", u.len(), 3)?;
         }
+        let mut rng = match draws {
+            Draws::Seed(seed) => Some(sample_rng(seed)),
+            _ => None,
+        };
         self.shields
             .iter_mut()
             .zip(logits.chunks_exact(n))
             .enumerate()
             .map(|(b, (shield, z))| {
-                let selection = match uniforms {
-                    None => Selection::Greedy,
-                    Some(u) => Selection::Uniforms([u[3 * b], u[3 * b + 1], u[3 * b + 2]]),
+                let selection = match (&draws, &mut rng) {
+                    (Draws::Greedy, _) => Selection::Greedy,
+                    (_, Some(rng)) => Selection::Sample(rng),
+                    (Draws::Uniforms(u), None) => Selection::Uniforms([u[3 * b], u[3 * b + 1], u[3 * b + 2]]),
+                    (Draws::Seed(_), None) => unreachable!("a seed always makes a generator"),
                 };
                 shield.decide(z, selection)
             })

@@ -1,0 +1,607 @@
+//! Python classes `Shield`, `Scores` and `VectorShield` over
+//! `safedec_core::shield`: conversions only; the pipeline is the core's.
+
+use std::sync::Arc;
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use pyo3::exceptions::PyTypeError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+
+use safedec_core::decode::{Draws, Mode, Selection};
+use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldConfig, Step};
+use safedec_core::dynamics::Unicycle;
+use safedec_core::stl::Spec as CoreSpec;
+
+use crate::arrays::read_obj;
+use crate::decode::{uniforms, PyDecision};
+use crate::dynamics::{PyDynamics, PyUnicycle};
+use crate::errors::IntoPyResult;
+use crate::spec::{PyMonitor, PySpec};
+
+/// The scores of the state just observed: `robustness` (A,) of every
+/// action's predicted next state, `mask` (A,) bool (what the mode lets
+/// through), `bias` (A,) (RCD's bias relative to the largest, 0 in other
+/// modes), `dead_end` and `prefix_robustness`.
+#[pyclass(module = "safedec_env._core", name = "Scores", frozen)]
+pub struct PyScores {
+    robustness: Py<PyArray1<f64>>,
+    mask: Py<PyArray1<bool>>,
+    bias: Py<PyArray1<f64>>,
+    #[pyo3(get)]
+    dead_end: bool,
+    #[pyo3(get)]
+    prefix_robustness: f64,
+}
+
+impl PyScores {
+    fn new(py: Python<'_>, s: &Scores) -> Self {
+        PyScores {
+            robustness: PyArray1::from_slice(py, &s.robustness).unbind(),
+            mask: PyArray1::from_slice(py, &s.mask).unbind(),
+            bias: PyArray1::from_slice(py, &s.bias).unbind(),
+            dead_end: s.dead_end,
+            prefix_robustness: s.prefix_robustness,
+        }
+    }
+}
+
+#[pymethods]
+impl PyScores {
+    #[getter]
+    fn robustness(&self, py: Python<'_>) -> Py<PyArray1<f64>> {
+        self.robustness.clone_ref(py)
+    }
+    #[getter]
+    fn mask(&self, py: Python<'_>) -> Py<PyArray1<bool>> {
+        self.mask.clone_ref(py)
+    }
+    #[getter]
+    fn bias(&self, py: Python<'_>) -> Py<PyArray1<f64>> {
+        self.bias.clone_ref(py)
+    }
+
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        Ok(format!(
+            "Scores(robustness={}, mask={}, dead_end={}, prefix_robustness={})",
+            self.robustness.bind(py).repr()?,
+            self.mask.bind(py).repr()?,
+            if self.dead_end { "True" } else { "False" },
+            self.prefix_robustness
+        ))
+    }
+}
+
+/// The arguments every shield is built from, read from Python once.
+#[derive(Clone)]
+struct Settings {
+    spec: Arc<CoreSpec>,
+    unicycle: Option<Unicycle>,
+    n_actions: Option<usize>,
+    config: ShieldConfig,
+}
+
+impl Settings {
+    #[allow(clippy::too_many_arguments)]
+    fn read(
+        spec: &PySpec,
+        dynamics: Option<&Bound<'_, PyAny>>,
+        n_actions: Option<usize>,
+        mode: &str,
+        margin: f64,
+        alpha: f64,
+        beta: f64,
+        horizon: usize,
+        fallback: Option<usize>,
+        in_place: Option<Vec<usize>>,
+        enforce: bool,
+    ) -> PyResult<Self> {
+        let unicycle = match dynamics.filter(|d| !d.is_none()) {
+            None => None,
+            Some(d) => Some(d.cast::<PyUnicycle>().map(|u| u.borrow().model().clone()).map_err(|_| {
+                PyTypeError::new_err(
+                    "Shield(dynamics=...) takes a safedec_env.Unicycle (predicted natively); for any other model \
+                     pass n_actions= and hand its predictions to observe(state, candidates=...) or observe(state, model=...)",
+                )
+            })?),
+        };
+        let mode: Mode = mode.parse().py()?;
+        let config = ShieldConfig { mode, margin, alpha, beta, horizon, fallback, in_place, enforce };
+        Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config })
+    }
+
+    fn build(&self) -> PyResult<Shield> {
+        Shield::new(self.spec.clone(), self.unicycle.clone(), self.n_actions, self.config.clone()).py()
+    }
+
+    /// The constructor's keyword arguments (pickling, repr).
+    fn kwargs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = &self.config;
+        let d = PyDict::new(py);
+        d.set_item("dynamics", self.unicycle.clone().map(PyUnicycle::from_core))?;
+        d.set_item("n_actions", self.n_actions)?;
+        d.set_item("mode", c.mode.as_str())?;
+        d.set_item("margin", c.margin)?;
+        d.set_item("alpha", c.alpha)?;
+        d.set_item("beta", c.beta)?;
+        d.set_item("horizon", c.horizon)?;
+        d.set_item("fallback", c.fallback)?;
+        d.set_item("in_place", c.in_place.clone())?;
+        d.set_item("enforce", c.enforce)?;
+        Ok(d)
+    }
+}
+
+fn decision(step: Step, mode: Mode) -> PyDecision {
+    PyDecision::from_step(step, mode)
+}
+
+/// The decision pipeline of one environment: the compiled spec and its
+/// online monitor, the dynamics, the decoding mode and its parameters.
+///
+/// Each env step: `observe(state)` pushes the executed state and scores every
+/// action's predicted next state (`Scores`: robustness, the mask of actions
+/// the mode allows, the RCD bias, dead end); then either `decide(logits)`
+/// decodes the agent's logits under the mode, or `act(action)` takes a bare
+/// action the agent chose itself and replaces it by the fallback if the mode
+/// does not allow it. Both return a `Decision` (`action` to execute,
+/// `agent_action`, `intervened`, `masked`, ...).
+///
+/// `mode`: "unconstrained" (nothing enforced), "filter", "hcd" or "rcd".
+/// `dynamics`: a `Unicycle` (predicted natively), or None with `n_actions`
+/// and the predictions handed to `observe(state, candidates=(A, n))` or a
+/// model with `predict(state) -> (A, n)` to `observe(state, model=...)`
+/// (needed for `horizon > 1`). `fallback`/`in_place`: the fallback rule's
+/// preferred action and candidates (default: the unicycle's in-place
+/// actions). `enforce=False` executes masked actions anyway (to measure an
+/// unshielded agent) and says so in every decision.
+///
+/// >>> import safedec_env as sd
+/// >>> regions = {"hazard": {"type": "circle", "center": [0.5, 0.0], "radius": 0.3}}
+/// >>> shield = sd.Shield(sd.Spec("G not in(hazard)", regions), sd.Unicycle(), mode="hcd")
+/// >>> scores = shield.observe([0.0, 0.0, 0.0])
+/// >>> scores.mask.tolist()          # move_ahead would enter the hazard
+/// [False, True, True, True, True]
+/// >>> d = shield.act(0)             # an agent that ignores the mask
+/// >>> (d.action, d.agent_action, d.intervened, d.masked)
+/// (2, 0, True, True)
+/// >>> shield.decide([3.0, 0.0, 1.0, 0.0, -1.0]).action
+/// 2
+#[pyclass(module = "safedec_env._core", name = "Shield")]
+pub struct PyShield {
+    inner: Shield,
+    settings: Settings,
+    /// The committed states of this episode (pickling replays them).
+    history: Vec<f64>,
+}
+
+impl PyShield {
+    fn observe_inner(
+        &mut self,
+        py: Python<'_>,
+        state: &Bound<'_, PyAny>,
+        candidates: Option<&Bound<'_, PyAny>>,
+        model: Option<&Bound<'_, PyAny>>,
+        commit: bool,
+    ) -> PyResult<PyScores> {
+        let (state, _) = read_obj("state", state, &[1])?;
+        if commit {
+            self.inner.commit(&state).py()?;
+            self.history.extend_from_slice(&state);
+        }
+        let scores = match (candidates.filter(|c| !c.is_none()), model.filter(|m| !m.is_none())) {
+            (Some(_), Some(_)) => return Err(PyTypeError::new_err("give candidates= or model=, not both")),
+            (Some(c), None) => {
+                let (data, shape) = read_obj("candidates", c, &[2])?;
+                if shape[0] != self.inner.n_actions() {
+                    return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
+                        "candidates has {} rows, the shield has {} actions (one predicted state per action)",
+                        shape[0],
+                        self.inner.n_actions()
+                    ))));
+                }
+                self.inner.score_candidates(&data).py()?
+            }
+            (None, Some(m)) => {
+                let dynamics = PyDynamics::new(m, self.inner.n_actions(), state.len())?;
+                let outcome = self.inner.score_with(&dynamics, &state).map(|_| ());
+                dynamics.result(outcome)?;
+                self.inner.scores()
+            }
+            (None, None) => {
+                let inner = &mut self.inner;
+                py.detach(|| inner.score(&state).map(|_| ())).py()?;
+                self.inner.scores()
+            }
+        };
+        Ok(PyScores::new(py, scores))
+    }
+}
+
+#[pymethods]
+impl PyShield {
+    #[new]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        spec: &PySpec,
+        dynamics: Option<&Bound<'_, PyAny>>,
+        n_actions: Option<usize>,
+        mode: &str,
+        margin: f64,
+        alpha: f64,
+        beta: f64,
+        horizon: usize,
+        fallback: Option<usize>,
+        in_place: Option<Vec<usize>>,
+        enforce: bool,
+    ) -> PyResult<Self> {
+        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce)?;
+        Ok(PyShield { inner: settings.build()?, settings, history: Vec::new() })
+    }
+
+    /// Start a new episode; with `spec`, under that spec (e.g. this episode's regions).
+    #[pyo3(signature = (spec=None))]
+    fn reset(&mut self, spec: Option<&PySpec>) -> PyResult<()> {
+        match spec {
+            Some(s) => {
+                self.inner.set_spec(s.inner.clone()).py()?;
+                self.settings.spec = s.inner.clone();
+            }
+            None => self.inner.reset(),
+        }
+        self.history.clear();
+        Ok(())
+    }
+
+    /// Push the executed state (n,); returns the prefix robustness.
+    fn commit(&mut self, state: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let (state, _) = read_obj("state", state, &[1])?;
+        let prefix = self.inner.commit(&state).py()?;
+        self.history.extend_from_slice(&state);
+        Ok(prefix)
+    }
+
+    /// Score the actions of `state` (the state just committed): with the
+    /// shield's unicycle, the `candidates` (A, n) handed in, or `model`
+    /// (`predict(state) -> (A, n)`, searched to the horizon).
+    #[pyo3(signature = (state, candidates=None, model=None))]
+    fn score(
+        &mut self,
+        py: Python<'_>,
+        state: &Bound<'_, PyAny>,
+        candidates: Option<&Bound<'_, PyAny>>,
+        model: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyScores> {
+        self.observe_inner(py, state, candidates, model, false)
+    }
+
+    /// `commit(state)` then `score(state, ...)`, in one call; `finished=True`
+    /// ends the episode at this state instead of scoring it (`finish`).
+    #[pyo3(signature = (state, candidates=None, model=None, finished=false))]
+    fn observe(
+        &mut self,
+        py: Python<'_>,
+        state: &Bound<'_, PyAny>,
+        candidates: Option<&Bound<'_, PyAny>>,
+        model: Option<&Bound<'_, PyAny>>,
+        finished: bool,
+    ) -> PyResult<PyScores> {
+        if finished {
+            self.commit(state)?;
+            self.inner.finish();
+            return Ok(PyScores::new(py, self.inner.scores()));
+        }
+        self.observe_inner(py, state, candidates, model, true)
+    }
+
+    /// The episode ended at the last committed state: robustness +inf and
+    /// every action allowed from now on.
+    fn finish(&mut self) {
+        self.inner.finish();
+    }
+
+    /// Decode the agent's `logits` (A,) under the mode with the current
+    /// scores. `greedy=True` takes the argmax; else a draw with `seed` (an
+    /// int, a numpy Generator, or None), coupled with the agent's own draw so
+    /// `intervened` means the mode really changed the action. The decision is
+    /// remembered: `act(decision.action)` executes it as decided.
+    #[pyo3(signature = (logits, greedy=true, seed=None))]
+    fn decide(&mut self, py: Python<'_>, logits: &Bound<'_, PyAny>, greedy: bool, seed: Option<&Bound<'_, PyAny>>) -> PyResult<PyDecision> {
+        let (z, _) = read_obj("logits", logits, &[1])?;
+        let step = if greedy {
+            self.inner.decide(&z, Selection::Greedy)
+        } else {
+            match uniforms(py, seed, 1)? {
+                (Some(seed), _) => self.inner.decide(&z, Selection::Sample(&mut safedec_core::decode::sample_rng(seed))),
+                (None, u) => self.inner.decide(&z, Selection::Uniforms([u[0], u[1], u[2]])),
+            }
+        }
+        .py()?;
+        Ok(decision(step, self.inner.config().mode))
+    }
+
+    /// The action to execute for the agent's bare `action` (an index
+    /// 0..A-1): this step's `decide` if it chose it, else `action` if the
+    /// mask allows it, else the fallback (unless `enforce=False`).
+    fn act(&mut self, action: usize) -> PyResult<PyDecision> {
+        let step = self.inner.act(action).py()?;
+        Ok(decision(step, self.inner.config().mode))
+    }
+
+    /// The scores of the last observed state.
+    #[getter]
+    fn scores(&self, py: Python<'_>) -> PyScores {
+        PyScores::new(py, self.inner.scores())
+    }
+
+    #[getter]
+    fn spec(&self) -> PySpec {
+        PySpec { inner: self.inner.spec().clone() }
+    }
+
+    /// A copy of the monitor (the executed prefix of this episode).
+    #[getter]
+    fn monitor(&self) -> PyMonitor {
+        PyMonitor::from_core(self.inner.monitor().clone(), self.history.clone())
+    }
+
+    #[getter]
+    fn mode(&self) -> &'static str {
+        self.inner.config().mode.as_str()
+    }
+    #[getter]
+    fn margin(&self) -> f64 {
+        self.inner.config().margin
+    }
+    #[getter]
+    fn alpha(&self) -> f64 {
+        self.inner.config().alpha
+    }
+    #[getter]
+    fn beta(&self) -> f64 {
+        self.inner.config().beta
+    }
+    #[getter]
+    fn horizon(&self) -> usize {
+        self.inner.config().horizon
+    }
+    #[getter]
+    fn fallback(&self) -> Option<usize> {
+        self.inner.config().fallback
+    }
+    /// The fallback rule's candidate actions in use.
+    #[getter]
+    fn in_place(&self) -> Vec<usize> {
+        self.inner.in_place().to_vec()
+    }
+    #[getter]
+    fn enforce(&self) -> bool {
+        self.inner.config().enforce
+    }
+    #[getter]
+    fn n_actions(&self) -> usize {
+        self.inner.n_actions()
+    }
+    /// The shield's unicycle, or None when predictions are handed in.
+    #[getter]
+    fn dynamics(&self) -> Option<PyUnicycle> {
+        self.settings.unicycle.clone().map(PyUnicycle::from_core)
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.monitor().len()
+    }
+
+    fn __repr__(&self) -> String {
+        let c = self.inner.config();
+        format!(
+            "Shield({:?}, mode='{}', margin={}, horizon={}, n_actions={}, len={})",
+            self.inner.spec().to_text(),
+            c.mode,
+            c.margin,
+            c.horizon,
+            self.inner.n_actions(),
+            self.inner.monitor().len()
+        )
+    }
+
+    fn __copy__(&self) -> Self {
+        PyShield { inner: self.inner.clone(), settings: self.settings.clone(), history: self.history.clone() }
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.__copy__()
+    }
+
+    /// Pickles as the constructor call plus the episode's committed states,
+    /// replayed on load (the scores are recomputed by the next observe).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let restore = py.import("safedec_env._core")?.getattr("_shield_from_state")?;
+        let spec = Bound::new(py, PySpec { inner: this.inner.spec().clone() })?;
+        let args = (spec, this.settings.kwargs(py)?, PyArray1::from_slice(py, &this.history));
+        (restore, args).into_pyobject(py)
+    }
+}
+
+/// Rebuilds a pickled shield by replaying its committed states.
+#[pyfunction]
+fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound<'_, PyAny>) -> PyResult<PyShield> {
+    let get = |k: &str| kwargs.get_item(k).ok().flatten();
+    let settings = Settings::read(
+        spec,
+        get("dynamics").as_ref(),
+        get("n_actions").map(|v| v.extract()).transpose()?.flatten(),
+        &get("mode").map(|v| v.extract::<String>()).transpose()?.unwrap_or_else(|| "hcd".into()),
+        get("margin").map(|v| v.extract()).transpose()?.unwrap_or(0.0),
+        get("alpha").map(|v| v.extract()).transpose()?.unwrap_or(1.0),
+        get("beta").map(|v| v.extract()).transpose()?.unwrap_or(1.0),
+        get("horizon").map(|v| v.extract()).transpose()?.unwrap_or(1),
+        get("fallback").map(|v| v.extract()).transpose()?.flatten(),
+        get("in_place").map(|v| v.extract()).transpose()?.flatten(),
+        get("enforce").map(|v| v.extract()).transpose()?.unwrap_or(true),
+    )?;
+    let mut shield = PyShield { inner: settings.build()?, settings, history: Vec::new() };
+    let (data, _) = read_obj("history", history, &[1])?;
+    let dim = spec.inner.dim();
+    for state in data.chunks(dim.max(1)) {
+        shield.inner.commit(state).py()?;
+    }
+    shield.history = data;
+    Ok(shield)
+}
+
+/// `n_envs` shields stepped together (a vector env): one call observes,
+/// decides or acts for every env, with the GIL released. The arguments after
+/// `n_envs` are `Shield`'s; the dynamics must be a `Unicycle`.
+///
+/// `observe(states (B, n), finished=None)` returns a dict of arrays
+/// ("robustness" (B, A), "mask" (B, A), "bias" (B, A), "dead_end" (B,),
+/// "prefix_robustness" (B,)); `decide(logits (B, A), greedy, seed)` and
+/// `act(actions (B,))` return a dict ("action", "agent_action" int64 (B,),
+/// "intervened", "masked", "dead_end" bool (B,), "probs" (B, A)).
+///
+/// >>> import numpy as np, safedec_env as sd
+/// >>> spec = sd.Spec("G (x <= 1)")
+/// >>> shields = sd.VectorShield(spec, 2, sd.Unicycle(), mode="hcd")
+/// >>> scores = shields.observe(np.array([[0.0, 0.0, 0.0], [0.9, 0.0, 0.0]]))
+/// >>> scores["mask"][:, 0].tolist()      # move_ahead is unsafe only at x = 0.9
+/// [True, False]
+/// >>> shields.act([0, 0])["action"].tolist()
+/// [0, 2]
+#[pyclass(module = "safedec_env._core", name = "VectorShield")]
+pub struct PyVectorShield {
+    inner: ShieldBatch,
+    settings: Settings,
+}
+
+fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<'py, PyDict>> {
+    let out = PyDict::new(py);
+    let ints = |f: fn(&Step) -> usize| PyArray1::from_vec(py, steps.iter().map(|s| f(s) as i64).collect());
+    let flags = |f: fn(&Step) -> bool| PyArray1::from_vec(py, steps.iter().map(f).collect());
+    out.set_item("action", ints(|s| s.action))?;
+    out.set_item("agent_action", ints(|s| s.agent_action))?;
+    out.set_item("intervened", flags(|s| s.intervened))?;
+    out.set_item("masked", flags(|s| s.masked))?;
+    out.set_item("dead_end", flags(|s| s.dead_end))?;
+    let probs: Vec<f64> = steps.iter().flat_map(|s| s.probs.iter().copied()).collect();
+    out.set_item("probs", PyArray1::from_vec(py, probs).reshape([steps.len(), n])?)?;
+    Ok(out)
+}
+
+#[pymethods]
+impl PyVectorShield {
+    #[new]
+    #[pyo3(signature = (spec, n_envs, dynamics, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        spec: &PySpec,
+        n_envs: usize,
+        dynamics: &Bound<'_, PyAny>,
+        mode: &str,
+        margin: f64,
+        alpha: f64,
+        beta: f64,
+        horizon: usize,
+        fallback: Option<usize>,
+        in_place: Option<Vec<usize>>,
+        enforce: bool,
+    ) -> PyResult<Self> {
+        let settings = Settings::read(spec, Some(dynamics), None, mode, margin, alpha, beta, horizon, fallback, in_place, enforce)?;
+        if settings.unicycle.is_none() {
+            return Err(PyTypeError::new_err("VectorShield needs a safedec_env.Unicycle as dynamics"));
+        }
+        let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;
+        Ok(PyVectorShield { inner, settings })
+    }
+
+    #[getter]
+    fn n_envs(&self) -> usize {
+        self.inner.len()
+    }
+
+    #[getter]
+    fn mode(&self) -> &'static str {
+        self.settings.config.mode.as_str()
+    }
+
+    /// Start a new episode in env `index` (every env if None), optionally under `spec`.
+    #[pyo3(signature = (index=None, spec=None))]
+    fn reset(&mut self, index: Option<usize>, spec: Option<&PySpec>) -> PyResult<()> {
+        let indices: Vec<usize> = match index {
+            Some(i) => vec![i],
+            None => (0..self.inner.len()).collect(),
+        };
+        for i in indices {
+            let shield = self.inner.shield_mut(i).py()?;
+            match spec {
+                Some(s) => shield.set_spec(s.inner.clone()).py()?,
+                None => shield.reset(),
+            }
+        }
+        Ok(())
+    }
+
+    /// Observe one state per env (B, n); `finished` (B,) bool marks envs
+    /// whose episode ended at that state.
+    #[pyo3(signature = (states, finished=None))]
+    fn observe<'py>(&mut self, py: Python<'py>, states: &Bound<'py, PyAny>, finished: Option<Vec<bool>>) -> PyResult<Bound<'py, PyDict>> {
+        let (data, _) = read_obj("states", states, &[2])?;
+        let finished = finished.unwrap_or_else(|| vec![false; self.inner.len()]);
+        let inner = &mut self.inner;
+        py.detach(|| inner.observe(&data, &finished)).py()?;
+        let (b, a) = (self.inner.len(), self.inner.shields()[0].n_actions());
+        let gather = |f: fn(&Scores) -> &Vec<f64>| -> Vec<f64> {
+            self.inner.shields().iter().flat_map(|s| f(s.scores()).iter().copied()).collect()
+        };
+        let out = PyDict::new(py);
+        out.set_item("robustness", PyArray1::from_vec(py, gather(|s| &s.robustness)).reshape([b, a])?)?;
+        out.set_item("bias", PyArray1::from_vec(py, gather(|s| &s.bias)).reshape([b, a])?)?;
+        let mask: Vec<bool> = self.inner.shields().iter().flat_map(|s| s.scores().mask.iter().copied()).collect();
+        let mask: Bound<'py, PyArray2<bool>> = PyArray1::from_vec(py, mask).reshape([b, a])?;
+        out.set_item("mask", mask)?;
+        out.set_item("dead_end", PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.scores().dead_end).collect()))?;
+        out.set_item(
+            "prefix_robustness",
+            PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.scores().prefix_robustness).collect()),
+        )?;
+        Ok(out)
+    }
+
+    /// Decode every env's logits (B, A); see `Shield.decide`.
+    #[pyo3(signature = (logits, greedy=true, seed=None))]
+    fn decide<'py>(&mut self, py: Python<'py>, logits: &Bound<'py, PyAny>, greedy: bool, seed: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyDict>> {
+        let (z, _) = read_obj("logits", logits, &[2])?;
+        let b = self.inner.len();
+        let drawn = if greedy { (None, Vec::new()) } else { uniforms(py, seed, b)? };
+        let draws = match (greedy, &drawn) {
+            (true, _) => Draws::Greedy,
+            (false, (Some(seed), _)) => Draws::Seed(*seed),
+            (false, (None, u)) => Draws::Uniforms(u),
+        };
+        let inner = &mut self.inner;
+        let steps = py.detach(|| inner.decide(&z, draws)).py()?;
+        steps_dict(py, &steps, self.inner.shields()[0].n_actions())
+    }
+
+    /// `Shield.act` for one bare action per env (B,).
+    fn act<'py>(&mut self, py: Python<'py>, actions: Vec<usize>) -> PyResult<Bound<'py, PyDict>> {
+        let inner = &mut self.inner;
+        let steps = py.detach(|| inner.act(&actions)).py()?;
+        steps_dict(py, &steps, self.inner.shields()[0].n_actions())
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyShield>()?;
+    m.add_class::<PyScores>()?;
+    m.add_class::<PyVectorShield>()?;
+    m.add_function(wrap_pyfunction!(_shield_from_state, m)?)?;
+    Ok(())
+}
