@@ -378,7 +378,7 @@ fn decode_batch<'py>(
 /// satisfying at every step. Feed it to `hcd`/`decode` as `r` to avoid
 /// walking into dead ends; `horizon=1` is the paper's one-step robustness.
 ///
-/// `model`: a `Unicycle` (native speed) or any object with `n_actions` and
+/// `model`: a `Unicycle` (native speed) or any object with
 /// `predict(state) -> (A, n)` (e.g. exact simulation of an env that can save
 /// and restore its state). `score(sequences)` gets candidate sequences
 /// (M, k, n) appended to the executed prefix and returns their robustness
@@ -438,10 +438,11 @@ fn lookahead<'py>(
         let outcome = core::lookahead_into(native, &state, horizon, margin, &mut call_score, &mut out);
         (outcome, out, None)
     } else {
-        let n_actions: usize = model
-            .getattr("n_actions")
-            .and_then(|n| n.extract())
-            .map_err(|_| PyTypeError::new_err("model must be a Unicycle or an object with predict(state) -> (A, n) and n_actions"))?;
+        let n_actions = match model.getattr("n_actions").and_then(|n| n.extract::<usize>()) {
+            Ok(n) => n,
+            // no n_actions: one prediction tells (the shape is checked on every call after it)
+            Err(_) => PyDynamics::probe_n_actions(model, &state)?,
+        };
         let dynamics = PyDynamics::new(model, n_actions, state.len())?;
         let mut out = vec![0.0; n_actions];
         let outcome = core::lookahead_into(&dynamics, &state, horizon, margin, &mut call_score, &mut out);

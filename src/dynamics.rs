@@ -367,6 +367,23 @@ impl<'py> PyDynamics<'py> {
         Ok(Self { model: model.clone(), n_actions, state_dim, error: RefCell::new(None) })
     }
 
+    /// The number of actions of a model without `n_actions`: the rows of one prediction.
+    pub(crate) fn probe_n_actions(model: &Bound<'py, PyAny>, state: &[f64]) -> PyResult<usize> {
+        if !model.hasattr("predict")? {
+            return Err(PyTypeError::new_err("model must be a Unicycle or an object with predict(state) -> (A, n)"));
+        }
+        let returned = model.call_method1("predict", (write(model.py(), state.to_vec(), &[state.len()]),))?;
+        let (_, shape) = crate::arrays::read_obj("model.predict(state)", &returned, &[2])?;
+        if shape[1] != state.len() {
+            return Err(to_py(Error::Shape(format!(
+                "model.predict(state) returned shape {}, expected (n_actions, {}) with the same n_actions every call",
+                shape_str(&shape),
+                state.len()
+            ))));
+        }
+        Ok(shape[0])
+    }
+
     /// Re-raise the Python error behind a failed core call, if there was one.
     pub(crate) fn result<T>(self, outcome: safedec_core::Result<T>) -> PyResult<T> {
         match (outcome, self.error.into_inner()) {
@@ -381,7 +398,7 @@ impl<'py> PyDynamics<'py> {
         let (data, shape) = crate::arrays::read_obj("model.predict(state)", &returned, &[2])?;
         if shape != [self.n_actions, state.len()] {
             return Err(to_py(Error::Shape(format!(
-                "model.predict(state) returned shape {}, expected ({}, {}): one next state per action",
+                "model.predict(state) returned shape {}, expected ({}, {}): one next state per action, with the same n_actions every call",
                 shape_str(&shape),
                 self.n_actions,
                 state.len()

@@ -61,6 +61,25 @@ impl PyScores {
         self.bias.clone_ref(py)
     }
 
+    /// The fields as a plain dict.
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("robustness", self.robustness.clone_ref(py))?;
+        d.set_item("mask", self.mask.clone_ref(py))?;
+        d.set_item("bias", self.bias.clone_ref(py))?;
+        d.set_item("dead_end", self.dead_end)?;
+        d.set_item("prefix_robustness", self.prefix_robustness)?;
+        Ok(d)
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let this = slf.get();
+        let restore = py.import("safedec_env._core")?.getattr("_scores_from_fields")?;
+        let args = (this.robustness.clone_ref(py), this.mask.clone_ref(py), this.bias.clone_ref(py), this.dead_end, this.prefix_robustness);
+        (restore, args).into_pyobject(py)
+    }
+
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
         Ok(format!(
             "Scores(robustness={}, mask={}, dead_end={}, prefix_robustness={})",
@@ -70,6 +89,12 @@ impl PyScores {
             self.prefix_robustness
         ))
     }
+}
+
+/// Rebuilds pickled `Scores`.
+#[pyfunction]
+fn _scores_from_fields(py: Python<'_>, robustness: Vec<f64>, mask: Vec<bool>, bias: Vec<f64>, dead_end: bool, prefix_robustness: f64) -> PyScores {
+    PyScores::new(py, &Scores { robustness, mask, bias, dead_end, prefix_robustness })
 }
 
 /// The arguments every shield is built from, read from Python once.
@@ -421,14 +446,19 @@ impl PyShield {
         let this = slf.borrow();
         let restore = py.import("safedec_env._core")?.getattr("_shield_from_state")?;
         let spec = Bound::new(py, PySpec { inner: this.inner.spec().clone() })?;
-        let args = (spec, this.settings.kwargs(py)?, PyArray1::from_slice(py, &this.history));
+        let s = this.inner.scores();
+        let scores = this.inner.is_scored().then(|| (s.robustness.clone(), s.mask.clone(), s.bias.clone(), s.dead_end, s.prefix_robustness));
+        let args = (spec, this.settings.kwargs(py)?, PyArray1::from_slice(py, &this.history), scores);
         (restore, args).into_pyobject(py)
     }
 }
 
+type SavedScores = (Vec<f64>, Vec<bool>, Vec<f64>, bool, f64);
+
 /// Rebuilds a pickled shield by replaying its committed states.
 #[pyfunction]
-fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound<'_, PyAny>) -> PyResult<PyShield> {
+#[pyo3(signature = (spec, kwargs, history, scores=None))]
+fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound<'_, PyAny>, scores: Option<SavedScores>) -> PyResult<PyShield> {
     let get = |k: &str| kwargs.get_item(k).ok().flatten();
     let settings = Settings::read(
         spec,
@@ -450,6 +480,9 @@ fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound
         shield.inner.commit(state).py()?;
     }
     shield.history = data;
+    if let Some((robustness, mask, bias, dead_end, prefix_robustness)) = scores {
+        shield.inner.restore_scores(Scores { robustness, mask, bias, dead_end, prefix_robustness }).py()?;
+    }
     Ok(shield)
 }
 
@@ -603,5 +636,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScores>()?;
     m.add_class::<PyVectorShield>()?;
     m.add_function(wrap_pyfunction!(_shield_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(_scores_from_fields, m)?)?;
     Ok(())
 }

@@ -25,24 +25,49 @@ def test_hcd_masks_and_keeps_least_violating_in_dead_end():
     np.testing.assert_array_equal(sd.hcd([1.0, 2.0, 3.0], [-2.0, -1.0, -1.5]), [-INF, 2.0, -INF])
 
 
+def rcd_probs(z, r, alpha=1.0, beta=1.0):
+    return sd.softmax(sd.rcd(z, r, alpha, beta))
+
+
 def test_rcd_is_the_paper_formula():
     rng = np.random.default_rng(0)
     for _ in range(50):
         z, r = rng.normal(size=6) * 3, rng.normal(size=6)
         alpha, beta = rng.uniform(0, 3), rng.uniform(0, 5)
-        np.testing.assert_allclose(sd.rcd(z, r, alpha, beta), paper_rcd(z, r, alpha, beta), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(rcd_probs(z, r, alpha, beta), paper_rcd(z, r, alpha, beta), rtol=1e-12, atol=1e-15)
+        # logits: the paper's biased logits shifted by the largest bias
+        bias = beta * np.exp(alpha * r)
+        np.testing.assert_allclose(sd.rcd(z, r, alpha, beta), z + bias - bias.max(), rtol=1e-12, atol=1e-12)
+
+
+def test_hcd_and_rcd_both_return_logits():
+    z, r = [2.0, 1.0, 0.0], [-0.5, 0.3, 1.0]
+    for adjusted in (sd.hcd(z, r), sd.rcd(z, r)):
+        assert adjusted.shape == (3,) and not np.isnan(adjusted).any()
+        assert sd.softmax(adjusted).sum() == pytest.approx(1.0)
+
+
+def test_rcd_keeps_the_agents_logits_far_from_hazards():
+    # issue 14: equal robustness >= 37 used to flatten the distribution and decode picked action 0
+    z = [0.0, 2.0, 1.0]
+    for r in (37.0, 100.0, 700.0, 1e6):
+        np.testing.assert_array_equal(sd.rcd(z, [r, r, r]), z)
+        assert sd.decode(z, [r, r, r], mode="rcd").action == 1
+    # alpha * r overflows: the larger robustness still wins outright (exact answer [0, 1])
+    np.testing.assert_array_equal(rcd_probs([5.0, 0.0], [2.0, 2.5], alpha=1e308), [0.0, 1.0])
 
 
 def test_rcd_limits_stay_finite():
-    p = sd.rcd([0.0, math.log(3.0), 5.0], [INF, INF, 1.0])
+    rcd = rcd_probs
+    p = rcd([0.0, math.log(3.0), 5.0], [INF, INF, 1.0])
     np.testing.assert_allclose(p, [0.25, 0.75, 0.0])
-    p = sd.rcd([3.0, 0.0], [800.0, 799.0], alpha=1.0, beta=1.0)
+    p = rcd([3.0, 0.0], [800.0, 799.0], alpha=1.0, beta=1.0)
     np.testing.assert_array_equal(p, [1.0, 0.0])
-    p = sd.rcd([0.0, 0.0], [INF, -INF], alpha=0.0, beta=2.0)
+    p = rcd([0.0, 0.0], [INF, -INF], alpha=0.0, beta=2.0)
     np.testing.assert_array_equal(p, [0.5, 0.5])
-    p = sd.rcd([-INF, 0.0], [INF, -1.0])
+    p = rcd([-INF, 0.0], [INF, -1.0])
     np.testing.assert_array_equal(p, [0.0, 1.0])
-    p = sd.rcd([0.1, 0.2, 0.3], [1e300, -1e300, 5.0], alpha=1e300, beta=1e300)
+    p = rcd([0.1, 0.2, 0.3], [1e300, -1e300, 5.0], alpha=1e300, beta=1e300)
     assert np.isfinite(p).all() and p.sum() == pytest.approx(1.0)
 
 
@@ -66,17 +91,19 @@ def test_decode_modes_greedy():
     z = [3.0, 0.0, 1.0, 2.0, -1.0]
     r = [-0.5, 0.4, 0.2, 0.2, 0.2]
     in_place = sd.Unicycle().in_place_actions
-    d = sd.decode(z, r, mode="none")
-    assert (d.action, d.intervened, d.dead_end, d.mode) == (0, False, False, "none")
+    d = sd.decode(z, r, mode="unconstrained")
+    assert (d.action, d.intervened, d.masked, d.dead_end, d.mode) == (0, False, False, False, "unconstrained")
     d = sd.decode(z, r, mode="hcd")
-    assert (d.action, d.agent_action, d.intervened) == (3, 0, True)
+    assert (d.action, d.agent_action, d.intervened, d.masked) == (3, 0, True, True)
     assert d.probs[0] == 0.0 and d.probs.sum() == pytest.approx(1.0)
     d = sd.decode(z, r, mode="rcd", beta=0.0)
     assert d.action == 0 and not d.intervened
     d = sd.decode(z, r, mode="filter", in_place=in_place)
     assert (d.action, d.intervened) == (3, True)  # tie in r among turns: the agent's favourite
     d = sd.decode(z, r, mode="filter", fallback=4)
-    assert d.action == 4
+    assert d.action == 4  # the preferred fallback, since it reaches the margin
+    d = sd.decode(z, [-0.5, 0.4, 0.2, 0.3, -0.1], mode="filter", fallback=4, in_place=in_place)
+    assert d.action == 3  # a violating fallback is passed over for the most robust in-place action
     d = sd.decode(z, [-1.0, -0.2, -0.3, -0.3, -0.3], mode="hcd")
     assert d.dead_end and d.action == 1
     d = sd.decode(z, [0.3, 0.0, 1.0, 0.6, 0.0], mode="filter", margin=0.5, in_place=in_place)
@@ -88,7 +115,7 @@ def test_decision_object():
     assert isinstance(d, sd.Decision)
     assert pickle.loads(pickle.dumps(d)) == d
     info = d.to_dict()
-    assert set(info) == {"action", "agent_action", "intervened", "dead_end", "probs", "mode"}
+    assert set(info) == {"action", "agent_action", "intervened", "masked", "dead_end", "enforced", "probs", "mode"}
     assert "Decision(action=0" in repr(d)
 
 
@@ -137,8 +164,11 @@ def test_errors():
         sd.decode([float("nan"), 1.0], [0.0, 0.0])
     with pytest.raises(sd.InvalidArgumentError, match="all 2 logits are -inf"):
         sd.decode([-INF, -INF], [0.0, 0.0])
-    with pytest.raises(sd.InvalidArgumentError, match='"hcd", "rcd", "filter"'):
-        sd.decode([0.0], [0.0], mode="monitor")
+    for old in ("monitor", "none"):
+        with pytest.raises(sd.InvalidArgumentError, match='"unconstrained" is the one that enforces nothing'):
+            sd.decode([0.0], [0.0], mode=old)
+    with pytest.raises(sd.InvalidArgumentError, match='did you mean "hcd"'):
+        sd.decode([0.0], [0.0], mode="HCD")
     with pytest.raises(sd.InvalidArgumentError, match=">= 0"):
         sd.rcd([0.0], [0.0], alpha=-1.0)
     with pytest.raises(sd.InvalidArgumentError, match="fallback"):

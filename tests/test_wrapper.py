@@ -38,12 +38,6 @@ def greedy(obs, info):
     return greedy_to_goal(obs)
 
 
-def greedy_hcd(obs, info):
-    """The heuristic agent with HCD applied by the core on one-hot preferences."""
-    logits = np.full(5, -1.0)
-    logits[greedy_to_goal(obs)] = 1.0
-    logits[1] = 0.0  # second choice: back off
-    return sd.decode(logits, info["safedec"]["robustness"], mode="hcd").action
 
 
 def test_refuses_non_discrete_and_missing_pieces():
@@ -65,7 +59,8 @@ def test_refuses_non_discrete_and_missing_pieces():
 
 
 def test_info_contract_and_robustness_is_the_offline_value():
-    env = SafeDecWrapper(make_pointnav(), mode="monitor")
+    # enforce=False: the HCD mask is published but the agent's action is executed
+    env = SafeDecWrapper(make_pointnav(), mode="hcd", enforce=False)
     obs, info = env.reset(seed=0)
     spec = env.stl_spec
     model = sd.Unicycle()
@@ -84,15 +79,27 @@ def test_info_contract_and_robustness_is_the_offline_value():
             np.testing.assert_array_equal(s["mask"], s["robustness"] == s["robustness"].max())
         else:
             np.testing.assert_array_equal(s["mask"], s["robustness"] >= 0)
+        masked = not s["mask"][0]
         obs, _, term, trunc, info = env.step(0)
         states.append(env.unwrapped.safedec_state())
         assert info["safedec"]["action"] == 0 and not info["safedec"]["intervened"]
+        assert info["safedec"]["masked"] == masked and info["safedec"]["enforced"] is False
+
+
+def test_unconstrained_mask_allows_everything():
+    env = SafeDecWrapper(make_pointnav(), mode="unconstrained")
+    _, info = env.reset(seed=0)
+    for _ in range(6):
+        assert info["safedec"]["mask"].all() and env.action_masks().all()
+        _, _, _, _, info = env.step(0)
+        assert not info["safedec"]["masked"] and not info["safedec"]["intervened"]
 
 
 def test_monitor_mode_records_the_violation_filter_and_hcd_prevent_it():
     results = {}
-    for mode, policy in (("monitor", greedy), ("filter", greedy), ("hcd", greedy_hcd)):
-        env = SafeDecWrapper(make_pointnav(), mode=mode)
+    for mode, enforce in (("unconstrained", True), ("filter", True), ("hcd", True), ("hcd-off", False)):
+        env = SafeDecWrapper(make_pointnav(), mode=mode.split("-")[0], enforce=enforce)
+        policy = greedy  # ignores every mask
         sat = []
         for seed in range(3):
             infos, states = run_episode(env, policy, seed)
@@ -102,12 +109,18 @@ def test_monitor_mode_records_the_violation_filter_and_hcd_prevent_it():
             sat.append(last["satisfied"])
             if mode == "filter":
                 assert any(i["safedec"]["intervened"] for i in infos[1:])
-            if mode == "hcd":
-                assert not any(i["safedec"]["masked"] for i in infos[1:])
+            if mode == "hcd":  # the agent asks for masked actions; every one is replaced
+                masked = [i["safedec"]["masked"] for i in infos[1:]]
+                assert any(masked)
+                assert masked == [i["safedec"]["intervened"] for i in infos[1:]]
+            if mode == "hcd-off":
+                assert any(i["safedec"]["masked"] for i in infos[1:])
+                assert not any(i["safedec"]["intervened"] for i in infos[1:])
         results[mode] = sat
-    assert results["monitor"] == [False, False, False]
+    assert results["unconstrained"] == [False, False, False]
     assert results["filter"] == [True, True, True]
     assert results["hcd"] == [True, True, True]
+    assert results["hcd-off"] == [False, False, False]
 
 
 def test_filter_fallback_is_configurable_and_defaults_to_in_place():
@@ -122,30 +135,30 @@ def test_filter_fallback_is_configurable_and_defaults_to_in_place():
 
 
 def test_env_spec_is_rebuilt_when_regions_change():
-    env = SafeDecWrapper(PointNavEnv(random_regions=True), mode="monitor")
+    env = SafeDecWrapper(PointNavEnv(random_regions=True), mode="unconstrained")
     env.reset(seed=0)
     first = env.stl_spec
     env.reset(seed=1)
     assert env.stl_spec != first
     assert env.stl_spec.regions["hazard"]["center"] == env.unwrapped.regions["hazard"]["center"]
     # unchanged regions: the same spec, the monitor reset
-    env = SafeDecWrapper(PointNavEnv(), mode="monitor")
+    env = SafeDecWrapper(PointNavEnv(), mode="unconstrained")
     env.reset(seed=0)
-    spec, monitor = env.stl_spec, env.monitor
+    spec, shield = env.stl_spec, env.shield
     env.step(0)
     env.reset(seed=1)
-    assert env.stl_spec is spec and env.monitor is monitor and len(monitor) == 1
+    assert env.stl_spec == spec and env.shield is shield and len(env.monitor) == 1
 
 
 def test_text_spec_with_env_regions_and_fixed_spec():
-    env = SafeDecWrapper(PointNavEnv(), spec="G (not in(hazard) and abs(y) < 1)", mode="monitor")
+    env = SafeDecWrapper(PointNavEnv(), spec="G (not in(hazard) and abs(y) < 1)", mode="unconstrained")
     _, info = env.reset(seed=0)
     assert "hazard" in env.stl_spec.regions
     regions = {"wall": {"type": "box", "min": [1.5, -5.0], "max": [3.0, 5.0]}}
     fixed = sd.Spec("G not in(wall)", regions)
     env = SafeDecWrapper(PointNavEnv(), spec=fixed, mode="hcd")
     _, info = env.reset(seed=0)
-    assert env.stl_spec is fixed
+    assert env.stl_spec == fixed
     with pytest.raises(sd.InvalidArgumentError, match="regions="):
         SafeDecWrapper(PointNavEnv(), spec=fixed, regions=regions)
 
@@ -154,7 +167,7 @@ def test_lookahead_masks_are_a_subset_of_one_step_masks():
     # a model that always moves forward (no stop): going straight at the wall is
     # one-step safe but leads into a dead end that only the lookahead sees
     table = [{"name": f"t{k}", "forward": 0.25, "turn": k * 0.6} for k in (0, 1, -1, 2, -2)]
-    kw = dict(spec="G (x <= 1)", dynamics=sd.Unicycle(table), mode="monitor")
+    kw = dict(spec="G (x <= 1)", dynamics=sd.Unicycle(table), mode="hcd", enforce=False)
     one = SafeDecWrapper(make_pointnav(), **kw)
     three = SafeDecWrapper(make_pointnav(), horizon=3, **kw)
     _, i1 = one.reset(seed=0)
@@ -171,7 +184,7 @@ def test_lookahead_masks_are_a_subset_of_one_step_masks():
 
 
 def test_margin_tightens_the_mask():
-    env = SafeDecWrapper(make_pointnav(), mode="monitor", margin=0.3)
+    env = SafeDecWrapper(make_pointnav(), mode="hcd", enforce=False, margin=0.3)
     _, info = env.reset(seed=0)
     _, _, _, _, info = env.step(0)
     s = info["safedec"]
@@ -191,7 +204,7 @@ def test_dead_end_uses_the_core_rule():
 
 
 def test_rcd_obs_key_and_check_env():
-    for mode in ("monitor", "filter", "hcd", "rcd"):
+    for mode in sd.wrapper.MODES:
         check_env(SafeDecWrapper(make_pointnav(), mode=mode), skip_render_check=True)
     env = SafeDecWrapper(make_pointnav(), mode="rcd", rcd_obs_key="robustness")
     check_env(env, skip_render_check=True)
@@ -212,7 +225,7 @@ def test_cartpole_simulation_does_not_perturb_the_episode():
     """Exact lookahead steps the real env and restores it: the episode is the bare one."""
     actions = np.random.default_rng(0).integers(0, 2, size=40)
     bare = gym.make("CartPole-v1")
-    wrapped = SafeDecWrapper(gym.make("CartPole-v1"), spec=CARTPOLE_SPEC, variables=CARTPOLE_VARS, dynamics="simulate", mode="monitor", horizon=2)
+    wrapped = SafeDecWrapper(gym.make("CartPole-v1"), spec=CARTPOLE_SPEC, variables=CARTPOLE_VARS, dynamics="simulate", mode="unconstrained", horizon=2)
     ob, _ = bare.reset(seed=5)
     ow, info = wrapped.reset(seed=5)
     for a in actions:
@@ -229,7 +242,7 @@ def test_cartpole_filter_keeps_the_pole_up_better_than_monitor():
     # exact lookahead and a 0.01 margin keeps |theta| < 0.15 (one step is too
     # short-sighted for a pole; without the margin an episode in six fails)
     sat = {}
-    for mode in ("monitor", "filter"):
+    for mode in ("unconstrained", "filter"):
         rng = np.random.default_rng(1)
         env = SafeDecWrapper(gym.make("CartPole-v1", max_episode_steps=60), spec="G (abs(theta) < 0.15)", variables=CARTPOLE_VARS, dynamics="simulate", mode=mode, horizon=6, margin=0.01)
         ok = 0
@@ -241,7 +254,7 @@ def test_cartpole_filter_keeps_the_pole_up_better_than_monitor():
                 done = term or trunc
             ok += info["safedec"]["satisfied"]
         sat[mode] = ok
-    assert sat == {"monitor": 0, "filter": 2}
+    assert sat == {"unconstrained": 0, "filter": 2}
 
 
 def test_state_fn_obs_and_callable_dynamics():
@@ -357,7 +370,7 @@ def test_discrete_with_start_offset():
     with pytest.raises(sd.InvalidArgumentError, match="not in Discrete"):
         env.step(0)
     # a callable model gets the action values, not the indices
-    shifted = SafeDecWrapper(ShiftedActions(PointNavEnv()), dynamics=lambda s, a: s + [0.1 * a, 0.0, 0.0], mode="monitor")
+    shifted = SafeDecWrapper(ShiftedActions(PointNavEnv()), dynamics=lambda s, a: s + [0.1 * a, 0.0, 0.0], mode="unconstrained")
     _, info = shifted.reset(seed=0)
     assert shifted.dynamics.actions == [1, 2, 3, 4, 5]
     assert info["safedec"]["robustness"].shape == (5,)

@@ -278,6 +278,24 @@ impl Shield {
         &self.scores
     }
 
+    /// Whether [`scores`](Self::scores) belong to the last committed state.
+    pub fn is_scored(&self) -> bool {
+        self.scored
+    }
+
+    /// Put back scores saved from this shield's [`scores`](Self::scores)
+    /// after replaying its committed states (unpickling): the dynamics that
+    /// produced them may not be at hand (a Python model).
+    pub fn restore_scores(&mut self, scores: Scores) -> Result<()> {
+        let n = self.n_actions();
+        if scores.robustness.len() != n || scores.mask.len() != n || scores.bias.len() != n {
+            return Err(Error::Shape(format!("saved scores do not have {n} entries per field")));
+        }
+        self.scores = scores;
+        self.scored = true;
+        Ok(())
+    }
+
     /// Start a new episode (same spec); a new spec with [`set_spec`](Self::set_spec).
     pub fn reset(&mut self) {
         self.monitor.reset();
