@@ -4,7 +4,7 @@
 Each method trains on the same spec family (default ``avoid``; regions are
 drawn per episode) through ``safedec_env.wrapper.SafeDecWrapper(spec="env")``:
 
-- ``ppo``: plain PPO; the wrapper only monitors (``mode="monitor"``);
+- ``ppo``: plain PPO; the wrapper only monitors (``mode="unconstrained"``);
 - ``maskable_hcd``: sb3-contrib's ``MaskablePPO``; the wrapper's
   ``action_masks()`` (``mode="hcd"``) removes every action whose predicted
   next state violates the spec, in training and evaluation;
@@ -81,7 +81,7 @@ def make_env(method: str, args, base_policy, rank: int = 0):
     env = cached_safenav(**kw)
     if base_policy is not None:
         env = normalized(env, base_policy)
-    mode = {"ppo": "monitor", "maskable_hcd": "hcd", "ppo_rcd": "rcd", "shipped": "monitor"}[method]
+    mode = {"ppo": "unconstrained", "maskable_hcd": "hcd", "ppo_rcd": "rcd", "shipped": "unconstrained"}[method]
     extra = dict(rcd_obs_key="robustness") if method == "ppo_rcd" else {}
     env = SafeDecWrapper(env, spec="env", mode=mode, alpha=args.alpha, beta=args.beta, margin=args.margin, **extra)
     env = Monitor(env)

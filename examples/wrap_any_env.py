@@ -50,7 +50,7 @@ def run(mode: str, spec: str, args: argparse.Namespace) -> dict:
         spec=spec,
         variables=VARIABLES,
         dynamics="simulate",
-        mode="filter" if mode == "filter" else "monitor",
+        mode=mode,
         horizon=args.horizon,
         margin=args.margin,
         alpha=args.alpha,
@@ -63,14 +63,9 @@ def run(mode: str, spec: str, args: argparse.Namespace) -> dict:
         obs, info = env.reset(seed=args.seed + ep)
         done = False
         while not done:
-            z = agent_logits(obs, rng, args.noise)
-            r = info["safedec"]["robustness"]
-            if mode in ("hcd", "rcd"):
-                d = sd.decode(z, r, mode=mode, alpha=args.alpha, beta=args.beta, margin=args.margin, greedy=False, seed=rng)
-                action, changed = d.action, changed + d.intervened
-            else:
-                action = int(sd.decode(z, r, mode="none", greedy=False, seed=rng).action)
-            obs, _, term, trunc, info = env.step(action)
+            # the wrapper's shield decodes the agent's logits under the mode
+            decision = env.decide(agent_logits(obs, rng, args.noise), greedy=False, seed=rng)
+            obs, _, term, trunc, info = env.step(decision.action)
             changed += info["safedec"]["intervened"]
             steps += 1
             done = term or trunc
@@ -97,15 +92,15 @@ def main() -> None:
     p.add_argument("--noise", type=float, default=3.0, help="std of the agent's logit noise")
     p.add_argument("--spec", action="append", help="an STL spec over x, x_dot, theta, theta_dot (repeatable)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--modes", default="monitor,filter,hcd,rcd")
+    p.add_argument("--modes", default=",".join(sd.wrapper.MODES))
     args = p.parse_args()
     specs = args.spec or ["G (abs(theta) < 0.1)", "G (abs(x) < 1.0 and abs(theta) < 0.15)"]
     for spec in specs:
         print(f"CartPole-v1  spec: {sd.Spec(spec, variables=VARIABLES)}  horizon {args.horizon}  {args.episodes} episodes")
-        print(f"{'mode':8} {'satisfied %':>12} {'mean length':>12} {'changed %':>10} {'ms/step':>8}")
+        print(f"{'mode':14} {'satisfied %':>12} {'mean length':>12} {'changed %':>10} {'ms/step':>8}")
         for mode in args.modes.split(","):
             row = run(mode, spec, args)
-            print(f"{row['mode']:8} {row['satisfied']:12.1f} {row['length']:12.1f} {row['changed']:10.1f} {row['ms_per_step']:8.2f}")
+            print(f"{row['mode']:14} {row['satisfied']:12.1f} {row['length']:12.1f} {row['changed']:10.1f} {row['ms_per_step']:8.2f}")
         print()
 
 

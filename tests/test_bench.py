@@ -40,7 +40,7 @@ def test_monitor_table_flags_missed_budgets():
 
 def test_wrapper_overhead_splits_inner_and_own_time():
     rows = bench.wrapper_overhead("pointnav", lambda: PointNavEnv(max_steps=20), lambda e, m: SafeDecWrapper(e, mode=m), steps=60, blocks=3, n_actions=5)
-    assert [r["mode"] for r in rows] == ["bare", "monitor", "filter", "hcd", "rcd"]
+    assert [r["mode"] for r in rows] == ["bare", "unconstrained", "filter", "hcd", "rcd"]
     for r in rows[1:]:
         # The inner timer runs inside the timed step, so the wrapper's own share is never negative.
         assert r["own_fraction"] >= 0 and r["us_per_step"] > 0
@@ -53,4 +53,4 @@ def test_cli_bench_prints_both_tables_and_writes_json(tmp_path, capsys):
     assert "Monitor.peek of 6 candidates" in text and "SafeNav-v0 avoid" in text
     result = json.loads(out.read_text())
     assert len(result["monitor"]) == 8
-    assert [r["mode"] for r in result["wrapper"]] == ["bare", "monitor", "filter", "hcd", "rcd"]
+    assert [r["mode"] for r in result["wrapper"]] == ["bare", "unconstrained", "filter", "hcd", "rcd"]

@@ -22,7 +22,7 @@ def run(script, *args):
 
 def test_wrap_any_env():
     out = run("wrap_any_env.py", "--episodes", "1", "--max-steps", "25", "--horizon", "3")
-    for mode in ("monitor", "filter", "hcd", "rcd"):
+    for mode in ("unconstrained", "filter", "hcd", "rcd"):
         assert f"\n{mode} " in out
     assert "satisfied %" in out
 

@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -17,7 +18,7 @@ from sb3_contrib import MaskablePPO  # noqa: E402
 from stable_baselines3 import DQN, PPO  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
-from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv  # noqa: E402
 
 import safedec_env as sd  # noqa: E402
 from safedec_env.sb3 import RCDPolicy, SafeDecAgent, rcd_log_bias  # noqa: E402
@@ -67,42 +68,72 @@ def test_maskable_ppo_under_hcd_never_executes_a_masked_action():
 
 @pytest.mark.parametrize("algo", ["ppo", "dqn"])
 def test_safedec_agent_decodes_a_trained_model_with_evaluate_policy(algo):
-    venv = DummyVecEnv([lambda: SafeDecWrapper(PointNavEnv(), mode="monitor") for _ in range(2)])
+    def venv_of(mode):
+        return DummyVecEnv([lambda: SafeDecWrapper(PointNavEnv(), mode=mode) for _ in range(2)])
+
+    train = venv_of("unconstrained")
     if algo == "ppo":
-        model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+        model = PPO("MlpPolicy", train, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
     else:
-        model = DQN("MlpPolicy", venv, learning_starts=0, buffer_size=1000, seed=0, device="cpu")
+        model = DQN("MlpPolicy", train, learning_starts=0, buffer_size=1000, seed=0, device="cpu")
     model.learn(total_timesteps=256)
     sat = {}
-    for mode in ("none", "hcd", "rcd"):
-        agent = SafeDecAgent(model, venv, mode=mode, beta=5.0)
+    for mode in ("unconstrained", "hcd", "rcd"):
+        venv = venv_of(mode)
+        agent = SafeDecAgent(model, venv)
+        assert agent.mode == mode
         results = []
 
         def cb(locals_, globals_):
             info = locals_["info"]
             if "satisfied" in info["safedec"]:
                 results.append(info["safedec"]["satisfied"])
+            if mode == "hcd":  # the agent's decisions are executed as decided, never a masked action
+                assert not info["safedec"]["masked"] or info["safedec"]["intervened"]
 
         venv.seed(0)
         evaluate_policy(agent, venv, n_eval_episodes=4, deterministic=True, callback=cb, warn=False)
         sat[mode] = results
     assert sat["hcd"] and all(sat["hcd"])
-    # the agent's own logits are used: mode "none" is the model's argmax
+    # the agent's own logits are used: unconstrained is the model's argmax
+    venv = venv_of("unconstrained")
     obs = venv.reset()
     a_model, _ = model.predict(obs, deterministic=True)
-    a_agent, _ = SafeDecAgent(model, venv, mode="none").predict(obs, deterministic=True)
+    a_agent, _ = SafeDecAgent(model, venv).predict(obs, deterministic=True)
     np.testing.assert_array_equal(a_model, a_agent)
+    with pytest.raises(sd.InvalidArgumentError, match="create the SafeDecWrapper with mode='hcd'"):
+        SafeDecAgent(model, venv, mode="hcd")
+
+
+def test_safedec_agent_over_subprocess_and_gymnasium_vector_envs():
+    env = SafeDecWrapper(PointNavEnv(), mode="hcd")
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    make = lambda: SafeDecWrapper(PointNavEnv(), mode="hcd")  # noqa: E731
+    for venv in (SubprocVecEnv([make, make], start_method="fork"), gym.vector.SyncVectorEnv([make, make])):
+        try:
+            agent = SafeDecAgent(model, venv, seed=1)
+            obs = venv.reset(seed=0)[0] if isinstance(venv, gym.vector.VectorEnv) else venv.reset()
+            for _ in range(10):
+                actions, _ = agent.predict(obs, deterministic=False)
+                assert actions.shape == (2,)
+                out = venv.step(actions)
+                obs = out[0]
+        finally:
+            venv.close()
+    with pytest.raises(TypeError, match="SyncVectorEnv"):
+        SafeDecAgent(model, gym.vector.AsyncVectorEnv([make, make]))
 
 
 def test_safedec_agent_on_a_single_wrapper_and_sampling():
-    env = SafeDecWrapper(PointNavEnv(), mode="monitor")
+    env = SafeDecWrapper(PointNavEnv(), mode="hcd")
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
-    agent = SafeDecAgent(model, env, mode="hcd", seed=0)
+    agent = SafeDecAgent(model, env, seed=0)
     obs, info = env.reset(seed=0)
     for _ in range(30):
         action, _ = agent.predict(obs, deterministic=False)
         assert np.ndim(action) == 0 and info["safedec"]["mask"][int(action)]
         obs, _, term, trunc, info = env.step(int(action))
+        assert info["safedec"]["action"] == int(action)  # executed as decided
         if term or trunc:
             obs, info = env.reset()
     with pytest.raises(TypeError, match="SafeDecWrapper"):
@@ -128,7 +159,7 @@ def test_rcd_policy_stored_log_probs_equal_re_evaluated_ones():
         z = model.policy.action_net(model.policy.mlp_extractor.forward_actor(model.policy.extract_features(obs)))
     th.testing.assert_close(reevaluated, stored, rtol=0, atol=1e-6)
     r = buf.observations["robustness"].reshape(-1, 5).astype(np.float64)
-    core = sd.rcd(z.numpy().astype(np.float64), r, 1.0, 2.0)
+    core = sd.softmax(sd.rcd(z.numpy().astype(np.float64), r, 1.0, 2.0))
     np.testing.assert_allclose(np.exp(stored.numpy()), core[np.arange(len(r)), actions.numpy()], rtol=1e-5)
     # the bias is not a no-op on this data
     assert np.ptp(rcd_log_bias(r, 1.0, 2.0), axis=1).max() > 0.1

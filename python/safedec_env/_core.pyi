@@ -30,6 +30,12 @@ __all__ = [
     "decode",
     "decode_batch",
     "Decision",
+    "MODES",
+    "Shield",
+    "Scores",
+    "VectorShield",
+    "_shield_from_state",
+    "_scores_from_fields",
     "__version__",
 ]
 
@@ -38,7 +44,7 @@ NAMED_SPECS: tuple[str, ...]
 
 _Region = Mapping[str, Any]
 _ArrayLike = npt.ArrayLike
-_Mode = Literal["none", "unconstrained", "hcd", "rcd", "filter"]
+_Mode = Literal["unconstrained", "filter", "hcd", "rcd"]
 _Seed = int | np.random.Generator | None
 
 class SafeDecError(ValueError): ...
@@ -164,7 +170,8 @@ class Unicycle:
 @final
 class Decision:
     """One decoding step: the executed action, the agent's own choice, whether
-    the mode changed it, whether it was a dead end, and the adjusted
+    the mode changed it, whether the mode masks the agent's action, whether it
+    was a dead end, whether masked actions are enforced, and the adjusted
     distribution."""
 
     def __new__(
@@ -175,6 +182,8 @@ class Decision:
         dead_end: bool,
         probs: Sequence[float],
         mode: str,
+        masked: bool = False,
+        enforced: bool = True,
     ) -> Decision: ...
     @property
     def action(self) -> int: ...
@@ -182,6 +191,10 @@ class Decision:
     def agent_action(self) -> int: ...
     @property
     def intervened(self) -> bool: ...
+    @property
+    def masked(self) -> bool: ...
+    @property
+    def enforced(self) -> bool: ...
     @property
     def dead_end(self) -> bool: ...
     @property
@@ -196,7 +209,7 @@ def hcd(logits: _ArrayLike, r: _ArrayLike, margin: float = 0.0) -> npt.NDArray[n
     """Logits with every action of r < margin set to -inf; (A,) or (B, A)."""
 
 def rcd(logits: _ArrayLike, r: _ArrayLike, alpha: float = 1.0, beta: float = 1.0) -> npt.NDArray[np.float64]:
-    """softmax(logits + beta * exp(alpha * r)), finite limits where it overflows; (A,) or (B, A)."""
+    """RCD's logits, logits + beta * exp(alpha * r) shifted by the largest bias (softmax gives the distribution); (A,) or (B, A)."""
 
 def softmax(z: _ArrayLike) -> npt.NDArray[np.float64]:
     """Numerically safe softmax over the last axis; -inf gets 0."""
@@ -240,3 +253,109 @@ def lookahead(
     """Per first action, the best path-minimum robustness over `horizon`-step
     continuations; `model` is a Unicycle or any object with
     `predict(state) -> (A, n)`; `score` is e.g. `Monitor.peek_sequences`."""
+
+MODES: tuple[str, ...]
+
+@final
+class Scores:
+    """The scores of the state a shield observed last."""
+
+    @property
+    def robustness(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def mask(self) -> npt.NDArray[np.bool_]: ...
+    @property
+    def bias(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def dead_end(self) -> bool: ...
+    @property
+    def prefix_robustness(self) -> float: ...
+    def to_dict(self) -> dict[str, Any]: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
+
+@final
+class Shield:
+    """The decision pipeline of one environment (spec, monitor, dynamics, decoding rule)."""
+
+    def __new__(
+        cls,
+        spec: Spec,
+        dynamics: Unicycle | None = None,
+        n_actions: int | None = None,
+        mode: _Mode = "hcd",
+        margin: float = 0.0,
+        alpha: float = 1.0,
+        beta: float = 1.0,
+        horizon: int = 1,
+        fallback: int | None = None,
+        in_place: Sequence[int] | None = None,
+        enforce: bool = True,
+    ) -> Shield: ...
+    def reset(self, spec: Spec | None = None) -> None: ...
+    def commit(self, state: _ArrayLike) -> float: ...
+    def score(self, state: _ArrayLike, candidates: _ArrayLike | None = None, model: Any = None) -> Scores: ...
+    def observe(self, state: _ArrayLike, candidates: _ArrayLike | None = None, model: Any = None, finished: bool = False) -> Scores: ...
+    def finish(self) -> None: ...
+    def decide(self, logits: _ArrayLike, greedy: bool = True, seed: Any = None) -> Decision: ...
+    def act(self, action: int) -> Decision: ...
+    @property
+    def scores(self) -> Scores: ...
+    @property
+    def spec(self) -> Spec: ...
+    @property
+    def monitor(self) -> Monitor: ...
+    @property
+    def mode(self) -> str: ...
+    @property
+    def margin(self) -> float: ...
+    @property
+    def alpha(self) -> float: ...
+    @property
+    def beta(self) -> float: ...
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def fallback(self) -> int | None: ...
+    @property
+    def in_place(self) -> list[int]: ...
+    @property
+    def enforce(self) -> bool: ...
+    @property
+    def n_actions(self) -> int: ...
+    @property
+    def dynamics(self) -> Unicycle | None: ...
+    def __len__(self) -> int: ...
+    def __copy__(self) -> Shield: ...
+    def __deepcopy__(self, memo: Any) -> Shield: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
+
+@final
+class VectorShield:
+    """n_envs shields stepped together (a vector env), one core call per step."""
+
+    def __new__(
+        cls,
+        spec: Spec,
+        n_envs: int,
+        dynamics: Unicycle,
+        mode: _Mode = "hcd",
+        margin: float = 0.0,
+        alpha: float = 1.0,
+        beta: float = 1.0,
+        horizon: int = 1,
+        fallback: int | None = None,
+        in_place: Sequence[int] | None = None,
+        enforce: bool = True,
+    ) -> VectorShield: ...
+    @property
+    def n_envs(self) -> int: ...
+    @property
+    def mode(self) -> str: ...
+    def reset(self, index: int | None = None, spec: Spec | None = None) -> None: ...
+    def observe(self, states: _ArrayLike, finished: Sequence[bool] | None = None) -> dict[str, Any]: ...
+    def decide(self, logits: _ArrayLike, greedy: bool = True, seed: Any = None) -> dict[str, Any]: ...
+    def act(self, actions: Sequence[int]) -> dict[str, Any]: ...
+    def __len__(self) -> int: ...
+
+def _shield_from_state(spec: Spec, kwargs: Mapping[str, Any], history: _ArrayLike, scores: Any = None) -> Shield: ...
+def _scores_from_fields(robustness: Sequence[float], mask: Sequence[bool], bias: Sequence[float], dead_end: bool, prefix_robustness: float) -> Scores: ...

@@ -197,7 +197,7 @@ def wrapper_overhead(
     steps: int,
     blocks: int,
     n_actions: int,
-    modes: Sequence[str] = ("monitor", "filter", "hcd", "rcd"),
+    modes: Sequence[str] = ("unconstrained", "filter", "hcd", "rcd"),
 ) -> List[Dict[str, Any]]:
     """Bare and wrapped envs stepped in alternating blocks with the same seeded
     random actions; per mode the median over blocks of the step time, the ratio

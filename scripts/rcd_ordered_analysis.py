@@ -18,7 +18,7 @@ Cells (spec family, what RCD decodes with):
 
 Usage (about 40 s per 200-episode cell on one core, 5 minutes for the seven cells)::
 
-    MUJOCO_GL=egl python docs/rcd_ordered_analysis.py --episodes 200 --out runs/rcd-ordered
+    MUJOCO_GL=egl python scripts/rcd_ordered_analysis.py --episodes 200 --out runs/rcd-ordered
 """
 
 from __future__ import annotations
@@ -46,9 +46,8 @@ def run_cell(family: str, variant: str, episodes: int, alpha: float, beta: float
     config = experiment.EvalConfig(specs=(family,), modes=("rcd",), policy="oracle", alpha=alpha, beta=beta)
     inner = gym.make("safedec_env/SafeNav-v0", spec=family)
     text = {"rcd:G": G_PART, "rcd:U": U_PART}.get(variant)
-    env = SafeDecWrapper(inner, spec=text if text else "env", regions="env" if text else None, mode="monitor")
-    mode = "none" if variant == "unconstrained" else "rcd"
-    in_place = list(env.dynamics.in_place_actions)
+    mode = "unconstrained" if variant == "unconstrained" else "rcd"
+    env = SafeDecWrapper(inner, spec=text if text else "env", regions="env" if text else None, mode=mode, alpha=alpha, beta=beta)
     out = []
     for i in range(episodes):
         policy = experiment.make_policy(config, env)
@@ -69,8 +68,9 @@ def run_cell(family: str, variant: str, episodes: int, alpha: float, beta: float
         while not done:
             z = np.asarray(policy.logits(obs), dtype=np.float64)
             r = np.asarray(info["safedec"]["robustness"], dtype=np.float64)
-            d = sd.decode(z, r, mode=mode, alpha=alpha, beta=beta, greedy=False, seed=rng, in_place=in_place)
-            step = {"agent": d.agent_action, "action": d.action, "bias_spread": float(np.ptp(beta * np.exp(alpha * r)))}
+            d = env.decide(z, greedy=False, seed=rng)
+            # the RCD bias relative to its largest entry (the core's): its spread is -min
+            step = {"agent": d.agent_action, "action": d.action, "bias_spread": float(-sd.rcd(np.zeros_like(r), r, alpha, beta).min())}
             if parts is not None:
                 cand = env.dynamics.predict(u.safedec_state())
                 rg, ru = parts[0].peek(cand), parts[1].peek(cand)
