@@ -117,7 +117,7 @@ def test_core_lookahead_by_simulation_equals_lookahead_on_the_model():
     env.reset(seed=0)
     spec = sd.named_spec("avoid", env.regions, **env.spec_roles)
     monitor = spec.monitor()
-    for a in (0, 0, 0):
+    for a in (0, 0):  # two steps towards the hazard: one action violates, the others search 3 deep
         monitor.push(env.safedec_state())
         env.step(a)
     s = env.safedec_state()
@@ -127,8 +127,9 @@ def test_core_lookahead_by_simulation_equals_lookahead_on_the_model():
     exact = _core.lookahead(sim, s, 3, monitor.peek_sequences)
     model = _core.lookahead(sd.Unicycle(), s, 3, monitor.peek_sequences)
     np.testing.assert_array_equal(exact, model)
+    assert (exact < 0).any() and (exact >= 0).any()
     np.testing.assert_array_equal(env.safedec_state(), s)
-    assert sim.sim_steps > 5
+    assert sim.sim_steps > 5 * 5  # the surviving paths were expanded by simulation
 
 
 def test_cartpole_simulation_matches_a_copy_of_the_env():
