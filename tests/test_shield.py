@@ -1,0 +1,204 @@
+"""sd.Shield and sd.VectorShield: scores equal the offline semantics, the mask of
+each mode, decide equals the stateless decoder, act replaces what the mode does
+not allow, handed-in predictions, lookahead with a Python model, batches equal
+single shields, pickling, and the argument checks (one place, clear errors)."""
+
+import copy
+import pickle
+
+import numpy as np
+import pytest
+
+import safedec_env as sd
+
+REGIONS = {"hazard": {"type": "circle", "center": [0.5, 0.0], "radius": 0.3}}
+
+
+def shield(mode="hcd", **kw):
+    return sd.Shield(sd.Spec("G not in(hazard)", REGIONS), sd.Unicycle(), mode=mode, **kw)
+
+
+def test_scores_are_the_offline_robustness_of_prefix_plus_candidate():
+    sh = shield()
+    spec, model = sh.spec, sd.Unicycle()
+    states = [np.array([-0.6, 0.1, 0.2]), np.array([-0.4, 0.1, 0.2]), np.array([-0.2, 0.05, 0.0])]
+    for t, s in enumerate(states):
+        scores = sh.observe(s)
+        trace = np.array(states[: t + 1])
+        assert scores.prefix_robustness == spec.robustness(trace)
+        offline = [spec.robustness(np.vstack([trace, c[None]])) for c in model.predict(s)]
+        np.testing.assert_array_equal(scores.robustness, offline)
+    assert len(sh) == 3 and len(sh.monitor) == 3
+
+
+@pytest.mark.parametrize("mode", sd.wrapper.MODES)
+def test_the_mask_of_each_mode(mode):
+    sh = shield(mode, margin=0.02)
+    r = sh.observe([0.0, 0.0, 0.0]).robustness  # move_ahead enters the hazard
+    mask = sh.scores.mask
+    if mode == "unconstrained":
+        assert mask.all()
+    elif mode == "hcd":
+        np.testing.assert_array_equal(mask, r >= 0.02)
+    elif mode == "filter":
+        # the safe actions plus this step's fallback (here a safe in-place action)
+        np.testing.assert_array_equal(mask, r >= 0.02)
+    else:  # rcd forbids nothing
+        assert mask.all()
+        np.testing.assert_allclose(sh.scores.bias, sd.rcd(np.zeros(5), r))
+    assert not mask[0] or mode in ("unconstrained", "rcd")
+
+
+def test_decide_is_the_stateless_decoder_on_the_shields_scores():
+    rng = np.random.default_rng(0)
+    for mode in sd.wrapper.MODES:
+        sh = shield(mode, margin=0.01)
+        r = sh.observe([0.0, 0.0, 0.0]).robustness
+        for _ in range(20):
+            z = rng.normal(size=5)
+            got = sh.decide(z)
+            want = sd.decode(z, r, mode=mode, margin=0.01, in_place=sd.Unicycle().in_place_actions)
+            assert (got.action, got.agent_action, got.intervened, got.dead_end) == (want.action, want.agent_action, want.intervened, want.dead_end)
+            np.testing.assert_array_equal(got.probs, want.probs)
+            # sampling with the same numpy stream gives the same draw
+            a = sh.decide(z, greedy=False, seed=np.random.default_rng(5))
+            b = sd.decode(z, r, mode=mode, margin=0.01, greedy=False, seed=np.random.default_rng(5), in_place=sd.Unicycle().in_place_actions)
+            assert a.action == b.action
+
+
+def test_act_executes_a_decision_as_decided_and_replaces_what_the_mode_forbids():
+    sh = shield("hcd")
+    sh.observe([0.0, 0.0, 0.0])
+    d = sh.decide([0.0, 0.0, 5.0, 0.0, 0.0])
+    assert sh.act(d.action) == d
+    bare = sh.act(0)  # masked: the fallback rule (the most robust in-place action, ties to the lowest)
+    assert (bare.action, bare.agent_action, bare.intervened, bare.masked) == (2, 0, True, True)
+    assert sh.act(1).action == 1  # allowed: executed
+    pref = shield("hcd", fallback=4)
+    pref.observe([0.0, 0.0, 0.0])
+    assert pref.act(0).action == 4  # the preferred fallback, since it reaches the margin
+    off = shield("hcd", enforce=False)
+    off.observe([0.0, 0.0, 0.0])
+    d = off.act(0)
+    assert (d.action, d.masked, d.intervened, d.enforced) == (0, True, False, False)
+
+
+def test_handed_in_candidates_and_a_python_model_equal_the_native_unicycle():
+    native, native1, model = shield(horizon=3), shield(), sd.Unicycle()
+
+    class PyModel:
+        n_actions = 5
+
+        def predict(self, state):
+            return model.predict(state)
+
+    spec = native.spec
+    given = sd.Shield(spec, n_actions=5, mode="hcd")
+    py = sd.Shield(spec, n_actions=5, mode="hcd", horizon=3)
+    for s in ([0.0, -0.2, 0.0], [0.1, -0.2, 0.3]):
+        a = native.observe(s).robustness
+        np.testing.assert_array_equal(py.observe(s, model=PyModel()).robustness, a)
+        one = given.observe(s, candidates=model.predict(s)).robustness
+        np.testing.assert_array_equal(one, native1.observe(s).robustness)
+    with pytest.raises(sd.InvalidArgumentError, match="needs a dynamics model"):
+        py.observe([0.0, 0.0, 0.0], candidates=model.predict([0.0, 0.0, 0.0]))
+    with pytest.raises(sd.InvalidArgumentError, match="no unicycle"):
+        given.observe([0.0, 0.0, 0.0])
+    with pytest.raises(sd.ShapeError, match="one predicted state per action"):
+        given.observe([0.0, 0.0, 0.0], candidates=np.zeros((3, 3)))
+
+    class Broken:
+        n_actions = 5
+
+        def predict(self, state):
+            raise RuntimeError("simulator crashed")
+
+    with pytest.raises(RuntimeError, match="simulator crashed"):
+        py.observe([0.0, 0.0, 0.0], model=Broken())
+
+
+def test_finish_reset_and_new_spec():
+    sh = shield()
+    sh.observe([0.0, 0.0, 0.0])
+    s = sh.observe([0.1, 0.0, 0.0], finished=True)
+    assert np.isinf(s.robustness).all() and s.mask.all() and len(sh) == 2
+    sh.reset()
+    assert len(sh) == 0
+    with pytest.raises(sd.InvalidArgumentError, match="call observe"):
+        sh.decide(np.zeros(5))
+    other = sd.Spec("G not in(hazard)", {"hazard": {"type": "circle", "center": [5.0, 0.0], "radius": 0.3}})
+    sh.reset(other)
+    assert sh.spec == other and sh.observe([0.0, 0.0, 0.0]).mask.all()
+
+
+def test_vector_shield_equals_single_shields():
+    rng = np.random.default_rng(1)
+    spec = sd.Spec("G not in(hazard)", REGIONS)
+    for mode in sd.wrapper.MODES:
+        vec = sd.VectorShield(spec, 3, sd.Unicycle(), mode=mode)
+        singles = [sd.Shield(spec, sd.Unicycle(), mode=mode) for _ in range(3)]
+        for _ in range(4):
+            states = np.column_stack([rng.uniform(-0.5, 0.5, 3), rng.uniform(-0.3, 0.3, 3), rng.uniform(-3, 3, 3)])
+            out = vec.observe(states)
+            for i, sh in enumerate(singles):
+                s = sh.observe(states[i])
+                np.testing.assert_array_equal(out["robustness"][i], s.robustness)
+                np.testing.assert_array_equal(out["mask"][i], s.mask)
+                assert out["prefix_robustness"][i] == s.prefix_robustness
+            z = rng.normal(size=(3, 5))
+            got = vec.decide(z)
+            for i, sh in enumerate(singles):
+                assert got["action"][i] == sh.decide(z[i]).action
+            acts = vec.act([0, 1, 2])
+            for i, sh in enumerate(singles):
+                assert acts["action"][i] == sh.act([0, 1, 2][i]).action
+        sampled = [vec.decide(z, greedy=False, seed=np.random.default_rng(3))["action"].tolist() for _ in range(2)]
+        assert sampled[0] == sampled[1]
+
+
+def test_pickle_and_copy_continue_the_episode():
+    sh = shield("filter", margin=0.01, fallback=3)
+    for s in ([0.0, 0.0, 0.0], [0.05, 0.0, 0.1]):
+        sh.observe(s)
+    for clone in (pickle.loads(pickle.dumps(sh)), copy.deepcopy(sh)):
+        assert (clone.mode, clone.margin, clone.fallback, len(clone)) == ("filter", 0.01, 3, 2)
+        np.testing.assert_array_equal(clone.scores.robustness, sh.scores.robustness)
+        assert clone.act(0) == sh.act(0)
+        nxt = [0.1, 0.0, 0.1]
+        np.testing.assert_array_equal(clone.observe(nxt).robustness, copy.deepcopy(sh).observe(nxt).robustness)
+    scores = pickle.loads(pickle.dumps(sh.scores))
+    np.testing.assert_array_equal(scores.mask, sh.scores.mask)
+
+
+def test_argument_checks_are_the_cores():
+    spec = sd.Spec("G not in(hazard)", REGIONS)
+    bad = [
+        (dict(mode="monitor"), sd.InvalidArgumentError, "unconstrained"),
+        (dict(margin=float("nan")), sd.NonFiniteError, "margin"),
+        (dict(alpha=-1.0), sd.InvalidArgumentError, "alpha"),
+        (dict(beta=float("inf")), sd.NonFiniteError, "beta"),
+        (dict(horizon=0), sd.InvalidArgumentError, "horizon"),
+        (dict(fallback=7), sd.InvalidArgumentError, "fallback action 7 is out of range for 5 actions"),
+        (dict(in_place=[9]), sd.InvalidArgumentError, "in-place action 9"),
+    ]
+    for kwargs, error, match in bad:
+        with pytest.raises(error, match=match):
+            sd.Shield(spec, sd.Unicycle(), **kwargs)
+    with pytest.raises(sd.InvalidArgumentError, match="needs n_actions"):
+        sd.Shield(spec)
+    with pytest.raises(sd.InvalidArgumentError, match="has 5 actions but n_actions = 3"):
+        sd.Shield(spec, sd.Unicycle(), n_actions=3)
+    with pytest.raises(sd.ShapeError, match="state_dim"):
+        sd.Shield(sd.Spec("G (x < 1)", variables=("x",)), sd.Unicycle())
+    with pytest.raises(TypeError, match="takes a safedec_env.Unicycle"):
+        sd.Shield(spec, lambda s, a: s)
+    sh = shield()
+    with pytest.raises(sd.NonFiniteError):
+        sh.observe([float("nan"), 0.0, 0.0])
+    sh.observe([0.0, 0.0, 0.0])
+    with pytest.raises(sd.ShapeError, match="logits have 2 entries"):
+        sh.decide([0.0, 1.0])
+    with pytest.raises(sd.InvalidArgumentError, match="out of range"):
+        sh.act(5)
+    with pytest.raises(TypeError, match="complex"):
+        sh.observe(np.array([0.0, 0.0, 0.0], dtype=complex))
