@@ -21,12 +21,13 @@ use crate::spec::{PyMonitor, PySpec};
 
 /// The scores of the state just observed: `robustness` (A,) of every
 /// action's predicted next state, `mask` (A,) bool (what the mode lets
-/// through), `bias` (A,) (RCD's bias relative to the largest, 0 in other
+/// through; `action_mask` the same as int8), `bias` (A,) (RCD's bias relative to the largest, 0 in other
 /// modes), `dead_end` and `prefix_robustness`.
 #[pyclass(module = "safedec_env._core", name = "Scores", frozen)]
 pub struct PyScores {
     robustness: Py<PyArray1<f64>>,
     mask: Py<PyArray1<bool>>,
+    action_mask: Py<PyArray1<i8>>,
     bias: Py<PyArray1<f64>>,
     #[pyo3(get)]
     dead_end: bool,
@@ -39,6 +40,7 @@ impl PyScores {
         PyScores {
             robustness: PyArray1::from_slice(py, &s.robustness).unbind(),
             mask: PyArray1::from_slice(py, &s.mask).unbind(),
+            action_mask: PyArray1::from_vec(py, s.mask.iter().map(|&m| m as i8).collect()).unbind(),
             bias: PyArray1::from_slice(py, &s.bias).unbind(),
             dead_end: s.dead_end,
             prefix_robustness: s.prefix_robustness,
@@ -55,6 +57,11 @@ impl PyScores {
     #[getter]
     fn mask(&self, py: Python<'_>) -> Py<PyArray1<bool>> {
         self.mask.clone_ref(py)
+    }
+    /// The mask as int8 (1 = allowed), as Gymnasium's Taxi publishes `info["action_mask"]`.
+    #[getter]
+    fn action_mask(&self, py: Python<'_>) -> Py<PyArray1<i8>> {
+        self.action_mask.clone_ref(py)
     }
     #[getter]
     fn bias(&self, py: Python<'_>) -> Py<PyArray1<f64>> {

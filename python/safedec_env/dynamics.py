@@ -147,11 +147,15 @@ class CallableDynamics:
         self.in_place_actions = list(in_place_actions) if in_place_actions is not None else None
 
     def _scalar(self, state: np.ndarray) -> np.ndarray:
-        rows = [np.asarray(self.fn(state.copy(), a), dtype=np.float64) for a in self.actions]
-        for a, row in zip(self.actions, rows):
-            if row.shape != state.shape:
-                raise ShapeError(f"f(state, {a}) returned shape {row.shape}, expected {state.shape}")
-        return np.stack(rows)
+        out = np.empty((self.n_actions, state.shape[0]))
+        shape, fn = state.shape, self.fn
+        for i, a in enumerate(self.actions):
+            row = fn(state.copy(), a)  # a copy each: f may change its argument in place
+            got = row.shape if isinstance(row, np.ndarray) else np.shape(row)
+            if got != shape:
+                raise ShapeError(f"f(state, {a}) returned shape {got}, expected {shape}")
+            out[i] = row
+        return out
 
     def _vector(self, state: np.ndarray) -> np.ndarray:
         states = np.repeat(state[None, :], self.n_actions, axis=0)
@@ -207,6 +211,15 @@ class SimulationLookahead:
     expanded (snapshots are taken lazily), and the env is always restored to
     the root before ``predict`` returns.
 
+    **Randomness.** Simulated steps never read or advance the env's own
+    generator (``np_random``): while simulating, the env draws from the
+    lookahead's generator (seeded with ``seed``) instead, and its own is put
+    back after. So the lookahead cannot see the env's next random draw (a
+    clairvoyant lookahead no real agent has), and looking ahead does not
+    change the episode. For a stochastic env the prediction is therefore one
+    sampled outcome per action; do not put the env's RNG state in a
+    ``snapshot`` (that would replay the env's own next draw).
+
     >>> import gymnasium as gym
     >>> env = gym.make("CartPole-v1")
     >>> _ = env.reset(seed=0)
@@ -231,6 +244,7 @@ class SimulationLookahead:
         n_actions: Optional[int] = None,
         in_place_actions: Optional[Sequence[int]] = None,
         quiet_render: bool = True,
+        seed: Optional[int] = 0,
     ):
         u = getattr(env, "unwrapped", env)
         missing = [name for name, given in zip(SIMULATION_PROTOCOL, (snapshot, restore, state)) if given is None and not callable(getattr(u, name, None))]
@@ -261,10 +275,13 @@ class SimulationLookahead:
                 in_place_actions = Unicycle(actions=list(table)).in_place_actions
         self.in_place_actions = list(in_place_actions) if in_place_actions is not None else None
         self.quiet_render = quiet_render
+        self.rng = np.random.default_rng(seed)
         self._root_key: Optional[bytes] = None
         self._root_snap: Any = None
-        # key -> snapshot, or (parent_key, action) for a node not expanded yet
+        # key -> snapshot of the nodes simulated since the last sync
         self._nodes: dict = {}
+        # key -> (parent key, action) of predicted nodes not simulated from yet
+        self._pending: dict = {}
         self.sim_steps = 0
 
     def current_state(self) -> np.ndarray:
@@ -276,10 +293,16 @@ class SimulationLookahead:
         self._root_snap = self._snapshot(self.env)
         self._root_key = self.current_state().tobytes()
         self._nodes = {self._root_key: self._root_snap}
+        self._pending = {}
 
-    def _node_snapshot(self, state: np.ndarray) -> Any:
-        key = state.tobytes()
+    def _node_snapshot(self, key: bytes, state: np.ndarray) -> Any:
         node = self._nodes.get(key)
+        if node is None and key in self._pending:
+            parent, action = self._pending.pop(key)
+            self._restore(self.env, self._nodes[parent])
+            self._step_fn(self.env, action)
+            self.sim_steps += 1
+            node = self._nodes[key] = self._snapshot(self.env)
         if node is None:
             current = self.current_state()
             if current.shape == state.shape and np.array_equal(current, state):
@@ -297,51 +320,47 @@ class SimulationLookahead:
                 "SimulationLookahead.predict: the state is neither the env's current state nor one it predicted "
                 "since the last sync(); pass set_state= to simulate from arbitrary states"
             )
-        if isinstance(node, _Pending):
-            self._restore(self.env, self._nodes[node.parent])
-            self._step(node.action)
-            snap = self._snapshot(self.env)
-            self._nodes[key] = snap
-            return snap
         return node
-
-    def _step(self, action: int) -> None:
-        u = self.env
-        self.sim_steps += 1
-        if self.quiet_render and getattr(u, "render_mode", None) == "human":
-            u.render_mode = None
-            try:
-                self._step_fn(u, action)
-            finally:
-                u.render_mode = "human"
-        else:
-            self._step_fn(u, action)
 
     def predict(self, state: Any) -> np.ndarray:
         """True successors (A, n) of ``state``, simulated; the env is left as it was."""
         state = _as_state(state)
+        u = self.env
+        key = state.tobytes()
+        # the env's own generator is swapped out while simulating (see the class docs)
+        own_rng = getattr(u, "_np_random", None)
+        human = self.quiet_render and getattr(u, "render_mode", None) == "human"
+        if human:
+            u.render_mode = None
+        if own_rng is not None:
+            u._np_random = self.rng
         try:
-            snap = self._node_snapshot(state)
-            key = state.tobytes()
+            snap = self._node_snapshot(key, state)
             out = np.empty((self.n_actions, state.shape[0]))
+            nodes, pending, restore, step, read = self._nodes, self._pending, self._restore, self._step_fn, self._state
             for i, a in enumerate(self._actions):
-                self._restore(self.env, snap)
-                self._step(a)
-                nxt = np.asarray(self._state(self.env), dtype=np.float64)
-                if nxt.shape != state.shape:
-                    raise ShapeError(f"the simulated state has shape {nxt.shape}, expected {state.shape}")
+                restore(u, snap)
+                step(u, a)
+                nxt = read(u)
+                if np.shape(nxt) != state.shape:
+                    raise ShapeError(f"the simulated state has shape {np.shape(nxt)}, expected {state.shape}")
                 out[i] = nxt
                 child = out[i].tobytes()
-                if child not in self._nodes:
-                    self._nodes[child] = _Pending(key, a)
+                if child not in nodes:
+                    pending[child] = (key, a)
+            self.sim_steps += len(self._actions)
         finally:
             if self._root_snap is not None:
-                self._restore(self.env, self._root_snap)
+                self._restore(u, self._root_snap)
+            if own_rng is not None:
+                u._np_random = own_rng
+            if human:
+                u.render_mode = "human"
         return out
 
     def __getstate__(self) -> dict:
         d = dict(self.__dict__)
-        d["_nodes"], d["_root_snap"], d["_root_key"] = {}, None, None
+        d["_nodes"], d["_pending"], d["_root_snap"], d["_root_key"] = {}, {}, None, None
         return d
 
     def __repr__(self) -> str:
@@ -364,32 +383,19 @@ def _plain_step(env: Any, action: Any) -> Any:
     return env.step(action)
 
 
-class _Pending:
-    __slots__ = ("parent", "action")
-
-    def __init__(self, parent: bytes, action: int):
-        self.parent = parent
-        self.action = action
-
-
 _CLASSIC = ("CartPoleEnv", "AcrobotEnv", "MountainCarEnv")
 
 
 def _classic_snapshot(u: Any) -> tuple:
-    return (
-        np.array(u.state, dtype=np.float64).copy(),
-        getattr(u, "steps_beyond_terminated", None),
-        getattr(u, "_np_random", None) is not None and u.np_random.bit_generator.state,
-    )
+    # no RNG state: simulated steps draw from the lookahead's own generator
+    return (np.array(u.state, dtype=np.float64), getattr(u, "steps_beyond_terminated", None))
 
 
 def _classic_restore(u: Any, snap: tuple) -> None:
-    state, beyond, rng = snap
+    state, beyond = snap
     u.state = state.copy()
-    if hasattr(u, "steps_beyond_terminated"):
+    if beyond is not None or hasattr(u, "steps_beyond_terminated"):
         u.steps_beyond_terminated = beyond
-    if rng:
-        u.np_random.bit_generator.state = rng
 
 
 def _classic_state(u: Any) -> np.ndarray:
@@ -413,8 +419,8 @@ def classic_control(env: Any, **kwargs: Any) -> SimulationLookahead:
     """Exact lookahead for Gymnasium's CartPole-v1, Acrobot-v1 and MountainCar-v0.
 
     Their whole dynamic state is ``env.unwrapped.state`` (plus CartPole's
-    ``steps_beyond_terminated`` and the env RNG, both saved too), so the
-    snapshot is a copy of those and the spec's state is ``unwrapped.state``
+    ``steps_beyond_terminated``), so the snapshot is a copy of those (the env
+    RNG is not saved: simulated steps use the lookahead's own generator) and the spec's state is ``unwrapped.state``
     (CartPole: x, x_dot, theta, theta_dot; Acrobot: theta1, theta2, dtheta1,
     dtheta2; MountainCar: position, velocity). Any state can be simulated
     (``set_state`` writes ``unwrapped.state``). Render calls in ``"human"``

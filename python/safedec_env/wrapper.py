@@ -315,6 +315,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         # The core checks every argument now, on a placeholder spec, so mistakes show at construction.
         Shield(Spec("true", variables=variables), **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})
+        self._one_step = int(horizon) == 1
         self.shield: Optional[Shield] = None
         self._spec_key: Any = None
         if isinstance(self._spec_source, _FixedSpec):
@@ -374,9 +375,17 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     # ------------------------------------------------------------------ episode
     def _observe(self, obs: Any, finished: bool = False) -> None:
-        if self._sync is not None and not finished:
+        state = self._state_of(obs)
+        shield: Any = self.shield
+        if finished or self._model is None:
+            self._scores = shield.observe(state, finished=finished)
+            return
+        if self._sync is not None:
             self._sync()
-        self._scores = self.shield.observe(self._state_of(obs), model=self._model, finished=finished)  # type: ignore[union-attr]
+        if self._one_step:  # one prediction per step: hand it in (cheaper than the core calling back)
+            self._scores = shield.observe(state, candidates=self._model.predict(state))
+        else:
+            self._scores = shield.observe(state, model=self._model)
 
     def _obs(self, obs: Any) -> Any:
         if self.rcd_obs_key is None and self.mask_obs_key is None:
@@ -389,12 +398,11 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return out
 
     def _info(self, info: dict, d: Optional[Decision]) -> dict:
+        # written into the env's info dict, as Gymnasium's own wrappers do (no copy per step)
         s = self._scores
-        info = dict(info)
-        mask = s.mask
         info["safedec"] = {
             "robustness": s.robustness,
-            "mask": mask,
+            "mask": s.mask,
             "prefix_robustness": s.prefix_robustness,
             "dead_end": s.dead_end,
             "action": -1 if d is None else d.action + self._start,
@@ -403,7 +411,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "masked": False if d is None else d.masked,
             "enforced": self._shield_kwargs["enforce"],
         }
-        info["action_mask"] = mask.astype(np.int8)
+        info["action_mask"] = s.action_mask
         return info
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
