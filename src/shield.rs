@@ -205,15 +205,48 @@ pub struct PyShield {
     settings: Settings,
     /// The committed states of this episode (pickling replays them).
     history: Vec<f64>,
+    /// The scores object of the last observe and the last step taken, for `step_info`.
+    last_scores: Option<Py<PyScores>>,
+    last_step: Option<Step>,
 }
 
 impl PyShield {
+    /// One prediction per action from a Python `step_fn(state, action)`,
+    /// each call on a fresh copy of the state (the function may change it).
+    fn call_step_fn(&self, py: Python<'_>, step_fn: &Bound<'_, PyAny>, actions: Option<&Bound<'_, PyAny>>, state: &[f64]) -> PyResult<Vec<f64>> {
+        let (n, a) = (state.len(), self.inner.n_actions());
+        let values: Option<Vec<Bound<'_, PyAny>>> = actions.map(|v| v.try_iter()?.collect::<PyResult<_>>()).transpose()?;
+        if values.as_ref().is_some_and(|v| v.len() != a) {
+            return Err(PyTypeError::new_err(format!("actions= must hold {a} action values, one per action")));
+        }
+        let mut out = vec![0.0; a * n];
+        for (i, row) in out.chunks_exact_mut(n).enumerate() {
+            let action = match &values {
+                Some(v) => v[i].clone(),
+                None => i.into_pyobject(py)?.into_any(),
+            };
+            let next = step_fn.call1((PyArray1::from_slice(py, state), &action))?;
+            let (data, shape) = read_obj("step_fn(state, action)", &next, &[1])?;
+            if shape[0] != n {
+                return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
+                    "step_fn(state, {action}) returned shape {}, expected ({n},): the next state",
+                    crate::arrays::shape_str(&shape)
+                ))));
+            }
+            row.copy_from_slice(&data);
+        }
+        Ok(out)
+    }
+
+    #[allow(clippy::too_many_arguments)]
     fn observe_inner(
         &mut self,
         py: Python<'_>,
         state: &Bound<'_, PyAny>,
         candidates: Option<&Bound<'_, PyAny>>,
         model: Option<&Bound<'_, PyAny>>,
+        step_fn: Option<&Bound<'_, PyAny>>,
+        actions: Option<&Bound<'_, PyAny>>,
         commit: bool,
     ) -> PyResult<PyScores> {
         let (state, _) = read_obj("state", state, &[1])?;
@@ -221,8 +254,17 @@ impl PyShield {
             self.inner.commit(&state).py()?;
             self.history.extend_from_slice(&state);
         }
+        let given = [candidates.is_some_and(|c| !c.is_none()), model.is_some_and(|m| !m.is_none()), step_fn.is_some_and(|f| !f.is_none())];
+        if given.iter().filter(|&&g| g).count() > 1 {
+            return Err(PyTypeError::new_err("give at most one of candidates=, model= and step_fn="));
+        }
+        if given[2] {
+            let data = self.call_step_fn(py, step_fn.expect("given"), actions, &state)?;
+            let scores = self.inner.score_candidates(&data).py()?;
+            return Ok(PyScores::new(py, scores));
+        }
         let scores = match (candidates.filter(|c| !c.is_none()), model.filter(|m| !m.is_none())) {
-            (Some(_), Some(_)) => return Err(PyTypeError::new_err("give candidates= or model=, not both")),
+            (Some(_), Some(_)) => unreachable!("checked above"),
             (Some(c), None) => {
                 let (data, shape) = read_obj("candidates", c, &[2])?;
                 if shape[0] != self.inner.n_actions() {
@@ -269,7 +311,7 @@ impl PyShield {
         enforce: bool,
     ) -> PyResult<Self> {
         let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce)?;
-        Ok(PyShield { inner: settings.build()?, settings, history: Vec::new() })
+        Ok(PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None })
     }
 
     /// Start a new episode; with `spec`, under that spec (e.g. this episode's regions).
@@ -283,6 +325,8 @@ impl PyShield {
             None => self.inner.reset(),
         }
         self.history.clear();
+        self.last_scores = None;
+        self.last_step = None;
         Ok(())
     }
 
@@ -295,36 +339,47 @@ impl PyShield {
     }
 
     /// Score the actions of `state` (the state just committed): with the
-    /// shield's unicycle, the `candidates` (A, n) handed in, or `model`
-    /// (`predict(state) -> (A, n)`, searched to the horizon).
-    #[pyo3(signature = (state, candidates=None, model=None))]
+    /// shield's unicycle, the `candidates` (A, n) handed in, `model`
+    /// (`predict(state) -> (A, n)`, searched to the horizon), or `step_fn`
+    /// (`f(state, action) -> next state`, called once per action with the
+    /// values `actions`, default 0..A-1; horizon 1).
+    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None))]
     fn score(
         &mut self,
         py: Python<'_>,
         state: &Bound<'_, PyAny>,
         candidates: Option<&Bound<'_, PyAny>>,
         model: Option<&Bound<'_, PyAny>>,
+        step_fn: Option<&Bound<'_, PyAny>>,
+        actions: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PyScores> {
-        self.observe_inner(py, state, candidates, model, false)
+        self.observe_inner(py, state, candidates, model, step_fn, actions, false)
     }
 
     /// `commit(state)` then `score(state, ...)`, in one call; `finished=True`
     /// ends the episode at this state instead of scoring it (`finish`).
-    #[pyo3(signature = (state, candidates=None, model=None, finished=false))]
+    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, finished=false))]
+    #[allow(clippy::too_many_arguments)]
     fn observe(
         &mut self,
         py: Python<'_>,
         state: &Bound<'_, PyAny>,
         candidates: Option<&Bound<'_, PyAny>>,
         model: Option<&Bound<'_, PyAny>>,
+        step_fn: Option<&Bound<'_, PyAny>>,
+        actions: Option<&Bound<'_, PyAny>>,
         finished: bool,
-    ) -> PyResult<PyScores> {
-        if finished {
+    ) -> PyResult<Py<PyScores>> {
+        let scores = if finished {
             self.commit(state)?;
             self.inner.finish();
-            return Ok(PyScores::new(py, self.inner.scores()));
-        }
-        self.observe_inner(py, state, candidates, model, true)
+            PyScores::new(py, self.inner.scores())
+        } else {
+            self.observe_inner(py, state, candidates, model, step_fn, actions, true)?
+        };
+        let scores = Py::new(py, scores)?;
+        self.last_scores = Some(scores.clone_ref(py));
+        Ok(scores)
     }
 
     /// The episode ended at the last committed state: robustness +inf and
@@ -358,7 +413,58 @@ impl PyShield {
     /// mask allows it, else the fallback (unless `enforce=False`).
     fn act(&mut self, action: usize) -> PyResult<PyDecision> {
         let step = self.inner.act(action).py()?;
+        self.last_step = Some(step.clone());
         Ok(decision(step, self.inner.config().mode))
+    }
+
+    /// What the shield did in this episode: a dict of `steps`, `interventions`
+    /// (executed action not the agent's), `masked` (agent's action outside the
+    /// mask) and `dead_ends`, counted by `act`.
+    #[getter]
+    fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let e = self.inner.episode();
+        let d = PyDict::new(py);
+        d.set_item("steps", e.steps)?;
+        d.set_item("interventions", e.interventions)?;
+        d.set_item("masked", e.masked)?;
+        d.set_item("dead_ends", e.dead_ends)?;
+        Ok(d)
+    }
+
+    /// The per-step record a wrapper publishes (`info["safedec"]`), in one
+    /// call: the last observed scores (`robustness`, `mask`,
+    /// `prefix_robustness`, `dead_end`) and the last `act` (`action`,
+    /// `agent_action` shifted by `start`, `intervened`, `masked`, `enforced`;
+    /// -1 and False before the first step of an episode).
+    #[pyo3(signature = (start=0))]
+    fn step_info<'py>(&self, py: Python<'py>, start: i64) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        match &self.last_scores {
+            Some(scores) => {
+                let s = scores.get();
+                d.set_item("robustness", s.robustness.clone_ref(py))?;
+                d.set_item("mask", s.mask.clone_ref(py))?;
+                d.set_item("prefix_robustness", s.prefix_robustness)?;
+                d.set_item("dead_end", s.dead_end)?;
+            }
+            None => {
+                let s = PyScores::new(py, self.inner.scores());
+                d.set_item("robustness", s.robustness)?;
+                d.set_item("mask", s.mask)?;
+                d.set_item("prefix_robustness", s.prefix_robustness)?;
+                d.set_item("dead_end", s.dead_end)?;
+            }
+        }
+        let (action, agent_action, intervened, masked) = match &self.last_step {
+            Some(step) => (step.action as i64 + start, step.agent_action as i64 + start, step.intervened, step.masked),
+            None => (-1, -1, false, false),
+        };
+        d.set_item("action", action)?;
+        d.set_item("agent_action", agent_action)?;
+        d.set_item("intervened", intervened)?;
+        d.set_item("masked", masked)?;
+        d.set_item("enforced", self.inner.config().enforce)?;
+        Ok(d)
     }
 
     /// The scores of the last observed state.
@@ -439,7 +545,7 @@ impl PyShield {
     }
 
     fn __copy__(&self) -> Self {
-        PyShield { inner: self.inner.clone(), settings: self.settings.clone(), history: self.history.clone() }
+        PyShield { inner: self.inner.clone(), settings: self.settings.clone(), history: self.history.clone(), last_scores: None, last_step: self.last_step.clone() }
     }
 
     fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
@@ -480,7 +586,7 @@ fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound
         get("in_place").map(|v| v.extract()).transpose()?.flatten(),
         get("enforce").map(|v| v.extract()).transpose()?.unwrap_or(true),
     )?;
-    let mut shield = PyShield { inner: settings.build()?, settings, history: Vec::new() };
+    let mut shield = PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None };
     let (data, _) = read_obj("history", history, &[1])?;
     let dim = spec.inner.dim();
     for state in data.chunks(dim.max(1)) {

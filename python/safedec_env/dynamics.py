@@ -322,6 +322,38 @@ class SimulationLookahead:
             )
         return node
 
+    def successors(self) -> np.ndarray:
+        """True successors (A, n) of the env's current state: ``predict(current_state())``
+        for one step of lookahead, without the search tree's bookkeeping (what the
+        wrapper calls each step at horizon 1)."""
+        u = self.env
+        own_rng = getattr(u, "_np_random", None)
+        human = self.quiet_render and getattr(u, "render_mode", None) == "human"
+        root = self._snapshot(u)
+        if human:
+            u.render_mode = None
+        if own_rng is not None:
+            u._np_random = self.rng
+        try:
+            restore, step, read = self._restore, self._step_fn, self._state
+            rows = []
+            for i, a in enumerate(self._actions):
+                if i:
+                    restore(u, root)
+                step(u, a)
+                rows.append(read(u))
+            self.sim_steps += len(rows)
+            out = np.array(rows, dtype=np.float64)
+        finally:
+            restore(u, root)
+            if own_rng is not None:
+                u._np_random = own_rng
+            if human:
+                u.render_mode = "human"
+        if out.ndim != 2:
+            raise ShapeError(f"the simulated states do not share one shape (n,): {[np.shape(r) for r in rows]}")
+        return out
+
     def predict(self, state: Any) -> np.ndarray:
         """True successors (A, n) of ``state``, simulated; the env is left as it was."""
         state = _as_state(state)

@@ -61,7 +61,7 @@ from gymnasium import spaces
 
 from safedec_env import _core
 from safedec_env._core import Decision, InvalidArgumentError, Shield, Spec, Unicycle
-from safedec_env.dynamics import SimulationLookahead, as_dynamics
+from safedec_env.dynamics import CallableDynamics, SimulationLookahead, as_dynamics
 
 __all__ = ["SafeDecWrapper", "MODES"]
 
@@ -176,7 +176,10 @@ class _SimulatorState:
 class _ObservationState:
     """The flattened observation is the state."""
 
-    def __call__(self, obs: Any) -> np.ndarray:
+    def __call__(self, obs: Any) -> Any:
+        # a 1-D array goes to the core as it is (it reads any real dtype)
+        if isinstance(obs, np.ndarray) and obs.ndim == 1:
+            return obs
         return np.asarray(obs, dtype=np.float64).ravel()
 
 
@@ -322,9 +325,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.shield = Shield(self._spec_source.spec, **self._shield_kwargs)
         self.observation_space = self._dict_space(env.observation_space, rcd_obs_key, mask_obs_key, obs_key)
         self.rcd_obs_key, self.mask_obs_key, self.obs_key = rcd_obs_key, mask_obs_key, obs_key
+        self._plain_obs = rcd_obs_key is None and mask_obs_key is None
         self._scores: Any = None
-        self.episode_interventions = 0
-        self.episode_masked = 0
 
     def _dict_space(self, inner: spaces.Space, rcd_key: Optional[str], mask_key: Optional[str], obs_key: str) -> spaces.Space:
         extra = {}
@@ -380,15 +382,22 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if finished or self._model is None:
             self._scores = shield.observe(state, finished=finished)
             return
+        model = self._model
+        if self._one_step and isinstance(model, SimulationLookahead):
+            self._scores = shield.observe(state, candidates=model.successors())
+            return
         if self._sync is not None:
             self._sync()
-        if self._one_step:  # one prediction per step: hand it in (cheaper than the core calling back)
-            self._scores = shield.observe(state, candidates=self._model.predict(state))
-        else:
-            self._scores = shield.observe(state, model=self._model)
+        if not self._one_step:
+            self._scores = shield.observe(state, model=model)  # the core searches, calling back
+        elif isinstance(model, CallableDynamics) and model.vectorized is False:
+            # f(state, action) per action, called by the core (no Python loop per step)
+            self._scores = shield.observe(state, step_fn=model.fn, actions=model.actions)
+        else:  # one prediction per step, handed in
+            self._scores = shield.observe(state, candidates=model.predict(state))
 
     def _obs(self, obs: Any) -> Any:
-        if self.rcd_obs_key is None and self.mask_obs_key is None:
+        if self._plain_obs:
             return obs
         out = dict(obs) if isinstance(obs, dict) else {self.obs_key: obs}
         if self.rcd_obs_key is not None:
@@ -397,21 +406,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             out[self.mask_obs_key] = self._scores.mask.astype(np.float32)
         return out
 
-    def _info(self, info: dict, d: Optional[Decision]) -> dict:
+    def _info(self, info: dict) -> dict:
         # written into the env's info dict, as Gymnasium's own wrappers do (no copy per step)
-        s = self._scores
-        info["safedec"] = {
-            "robustness": s.robustness,
-            "mask": s.mask,
-            "prefix_robustness": s.prefix_robustness,
-            "dead_end": s.dead_end,
-            "action": -1 if d is None else d.action + self._start,
-            "agent_action": -1 if d is None else d.agent_action + self._start,
-            "intervened": False if d is None else d.intervened,
-            "masked": False if d is None else d.masked,
-            "enforced": self._shield_kwargs["enforce"],
-        }
-        info["action_mask"] = s.action_mask
+        info["safedec"] = self.shield.step_info(self._start)  # type: ignore[union-attr]
+        info["action_mask"] = self._scores.action_mask
         return info
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
@@ -427,9 +425,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             self.shield.reset()
         self._observe(obs)
-        self.episode_interventions = 0
-        self.episode_masked = 0
-        return self._obs(obs), self._info(info, None)
+        return self._obs(obs), self._info(info)
 
     def decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> Decision:
         """Decode the agent's logits (A,) under the wrapper's mode (``Shield.decide``).
@@ -448,17 +444,25 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not 0 <= index < self.n_actions:
             raise InvalidArgumentError(f"action {action!r} is not in {self.env.action_space}")
         d = self.shield.act(index)
-        self.episode_interventions += d.intervened
-        self.episode_masked += d.masked
         obs, reward, terminated, truncated, info = self.env.step(action if d.action == index else d.action + self._start)
         done = terminated or truncated
         self._observe(obs, finished=done)
-        info = self._info(info, d)
+        info = self._info(info)
         if done:
             prefix = self._scores.prefix_robustness
             info["safedec"]["satisfied"] = bool(prefix >= 0.0)
             info["safedec"]["trajectory_robustness"] = float(prefix)
         return self._obs(obs), reward, terminated, truncated, info
+
+    @property
+    def episode_interventions(self) -> int:
+        """Steps of the current episode whose executed action was not the agent's."""
+        return 0 if self.shield is None else self.shield.episode["interventions"]
+
+    @property
+    def episode_masked(self) -> int:
+        """Steps of the current episode whose agent action was outside the mask."""
+        return 0 if self.shield is None else self.shield.episode["masked"]
 
     # ------------------------------------------------------------------ accessors
     def action_masks(self) -> np.ndarray:

@@ -167,6 +167,20 @@ pub struct Step {
     pub probs: Vec<f64>,
 }
 
+/// What the shield did over the current episode, counted by [`Shield::act`]
+/// (every executed step goes through it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EpisodeStats {
+    /// Executed steps.
+    pub steps: u64,
+    /// Steps whose executed action was not the agent's.
+    pub interventions: u64,
+    /// Steps whose agent action was outside the mask.
+    pub masked: u64,
+    /// Steps taken from a dead end.
+    pub dead_ends: u64,
+}
+
 /// Where a shield's candidate states come from.
 #[derive(Debug, Clone)]
 enum Model {
@@ -190,6 +204,7 @@ pub struct Shield {
     /// The last [`Shield::decide`] of this step, executed as decided by
     /// [`Shield::act`].
     decided: Option<Step>,
+    episode: EpisodeStats,
     candidates: Vec<f64>,
     zeros: Vec<f64>,
     agent_probs: Vec<f64>,
@@ -245,6 +260,7 @@ impl Shield {
             scores: Scores::unconstrained(n, f64::INFINITY),
             scored: false,
             decided: None,
+            episode: EpisodeStats::default(),
             candidates: vec![0.0; 0],
             zeros: vec![0.0; n],
             agent_probs: vec![0.0; n],
@@ -302,6 +318,12 @@ impl Shield {
         self.scores = Scores::unconstrained(self.n_actions(), f64::INFINITY);
         self.scored = false;
         self.decided = None;
+        self.episode = EpisodeStats::default();
+    }
+
+    /// What the shield did in this episode so far.
+    pub fn episode(&self) -> EpisodeStats {
+        self.episode
     }
 
     /// Start a new episode under another spec (e.g. regions drawn per episode).
@@ -516,11 +538,20 @@ impl Shield {
         if action >= n {
             return Err(Error::InvalidArgument(format!("action {action} is out of range for {n} actions (0..={})", n - 1)));
         }
-        if let Some(decided) = self.decided.take() {
-            if decided.action == action {
-                return Ok(decided);
-            }
-        }
+        let step = match self.decided.take() {
+            Some(decided) if decided.action == action => decided,
+            _ => self.act_bare(action),
+        };
+        let e = &mut self.episode;
+        e.steps += 1;
+        e.interventions += step.intervened as u64;
+        e.masked += step.masked as u64;
+        e.dead_ends += step.dead_end as u64;
+        Ok(step)
+    }
+
+    fn act_bare(&self, action: usize) -> Step {
+        let n = self.n_actions();
         let s = &self.scores;
         let masked = !s.mask[action];
         let executed = if masked && self.config.enforce {
@@ -530,7 +561,7 @@ impl Shield {
         };
         let mut probs = vec![0.0; n];
         probs[executed] = 1.0;
-        Ok(Step {
+        Step {
             action: executed,
             agent_action: action,
             intervened: executed != action,
@@ -538,7 +569,7 @@ impl Shield {
             dead_end: s.dead_end,
             enforced: self.config.enforce,
             probs,
-        })
+        }
     }
 }
 
