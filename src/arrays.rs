@@ -4,7 +4,7 @@
 //! cast for complex, datetime and object arrays.
 
 use numpy::ndarray::{ArrayD, IxDyn};
-use numpy::{AllowTypeChange, PyArrayDescrMethods, PyArrayDyn, PyArrayLikeDyn, PyUntypedArray, PyUntypedArrayMethods};
+use numpy::{AllowTypeChange, PyArrayDescrMethods, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 
@@ -39,6 +39,17 @@ pub(crate) fn check_real(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<()> {
 
 /// `(data, shape)` of a real array-like whose rank is in `ranks`.
 pub(crate) fn read_obj(name: &str, obj: &Bound<'_, PyAny>, ranks: &[usize]) -> PyResult<(Vec<f64>, Vec<usize>)> {
+    // The common case, a contiguous float64 ndarray, is copied directly: the
+    // per-step path reads a state, candidates and logits this way.
+    if let Ok(array) = obj.cast::<PyArrayDyn<f64>>() {
+        if ranks.contains(&array.ndim()) && array.is_c_contiguous() {
+            // SAFETY: the GIL is held and the data are copied at once; no Rust
+            // code of this crate keeps a borrow of a Python array across calls.
+            if let Ok(data) = unsafe { array.as_slice() } {
+                return Ok((data.to_vec(), array.shape().to_vec()));
+            }
+        }
+    }
     check_real(name, obj)?;
     let array: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj
         .extract()

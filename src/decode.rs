@@ -4,11 +4,11 @@
 //! `hcd`, `rcd` and `softmax` take one step's (A,) arrays or a batch (B, A)
 //! (vector envs); batches release the GIL.
 
-use numpy::{AllowTypeChange, PyArray1, PyArrayDyn, PyArrayLikeDyn, PyReadonlyArray1};
+use numpy::{AllowTypeChange, PyArray1, PyArrayDyn, PyArrayLikeDyn};
 
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple};
+use pyo3::types::{PyDict, PyInt, PyTuple};
 
 use safedec_core::decode::{self as core, Draws, Mode, Params, Verdict};
 use safedec_core::shield::Step;
@@ -236,10 +236,11 @@ fn py_bool(b: bool) -> &'static str {
 pub(crate) fn uniforms(py: Python<'_>, seed: Option<&Bound<'_, PyAny>>, rows: usize) -> PyResult<(Option<u64>, Vec<f64>)> {
     let generator = match seed.filter(|s| !s.is_none()) {
         None => py.import("numpy.random")?.call_method0("default_rng")?,
+        Some(s) if s.is_instance_of::<PyInt>() => {
+            let seed = s.extract::<u64>().map_err(|_| PyTypeError::new_err("an int seed must be >= 0 and below 2**64"))?;
+            return Ok((Some(seed), Vec::new()));
+        }
         Some(s) => {
-            if let Ok(seed) = s.extract::<u64>() {
-                return Ok((Some(seed), Vec::new()));
-            }
             if !s.hasattr("random")? {
                 return Err(PyTypeError::new_err("seed must be None, a non-negative int or a numpy.random.Generator"));
             }
@@ -247,8 +248,8 @@ pub(crate) fn uniforms(py: Python<'_>, seed: Option<&Bound<'_, PyAny>>, rows: us
         }
     };
     let drawn = generator.call_method1("random", (rows * 3,))?;
-    let drawn: PyReadonlyArray1<'_, f64> = drawn.extract()?;
-    Ok((None, drawn.as_array().to_vec()))
+    let (u, _) = crate::arrays::read_obj("the generator's uniforms", &drawn, &[1])?;
+    Ok((None, u))
 }
 
 /// Everything `decode` takes besides the arrays.

@@ -137,8 +137,13 @@ class Episode:
     trajectory: Optional[List[List[float]]] = None
 
 
+#: CPU time of the calling thread: the decoding overhead is what decoding costs, not
+#: what a busy machine's other processes add to the wall clock meanwhile.
+_clock = time.thread_time
+
+
 class _StepTimer(gym.Wrapper):
-    """Accumulates the time spent in the inner env's ``step`` (to separate the
+    """Accumulates the CPU time spent in the inner env's ``step`` (to separate the
     env's own cost from the wrapper's)."""
 
     def __init__(self, env: gym.Env) -> None:
@@ -146,9 +151,9 @@ class _StepTimer(gym.Wrapper):
         self.seconds = 0.0
 
     def step(self, action):
-        start = time.perf_counter()
+        start = _clock()
         out = self.env.step(action)
-        self.seconds += time.perf_counter() - start
+        self.seconds += _clock() - start
         return out
 
 
@@ -190,12 +195,12 @@ def run_episode(
     done = False
     while not done:
         logits = np.asarray(policy.logits(obs), dtype=np.float64)
-        start = time.perf_counter()
+        start = _clock()
         decision = env.decide(logits, greedy=config.greedy, seed=rng)
         timer.seconds = 0.0
         obs, _, terminated, truncated, info = env.step(decision.action)
         # Decoding plus the wrapper's scoring: everything but the env's own step.
-        overhead += time.perf_counter() - start - timer.seconds
+        overhead += _clock() - start - timer.seconds
         done = terminated or truncated
         length += 1
         interventions += int(decision.intervened)
