@@ -353,6 +353,8 @@ pub(crate) struct PyDynamics<'py> {
     model: Bound<'py, PyAny>,
     n_actions: usize,
     state_dim: usize,
+    /// `model.n_outcomes` when the model has `predict_outcomes` (set-valued or stochastic), else 1.
+    n_outcomes: usize,
     pub(crate) error: RefCell<Option<PyErr>>,
 }
 
@@ -364,7 +366,18 @@ impl<'py> PyDynamics<'py> {
                 model.get_type().name()?
             )));
         }
-        Ok(Self { model: model.clone(), n_actions, state_dim, error: RefCell::new(None) })
+        let n_outcomes = if model.hasattr("predict_outcomes")? {
+            let k: usize = model.getattr("n_outcomes").and_then(|k| k.extract()).map_err(|_| {
+                PyTypeError::new_err("a model with predict_outcomes(state) needs n_outcomes (an int >= 1): the K of its (A, K, n) outcomes")
+            })?;
+            if k == 0 {
+                return Err(to_py(Error::InvalidArgument("model.n_outcomes must be at least 1".into())));
+            }
+            k
+        } else {
+            1
+        };
+        Ok(Self { model: model.clone(), n_actions, state_dim, n_outcomes, error: RefCell::new(None) })
     }
 
     /// The number of actions of a model without `n_actions`: the rows of one prediction.
@@ -407,6 +420,41 @@ impl<'py> PyDynamics<'py> {
         out.copy_from_slice(&data);
         Ok(())
     }
+
+    /// `model.predict_outcomes(state)`: an array (A, K, n) (every outcome
+    /// weight 1) or a pair (outcomes (A, K, n), weights (A, K)).
+    fn call_outcomes(&self, state: &[f64], out: &mut [f64], weights: &mut [f64]) -> PyResult<()> {
+        let py = self.model.py();
+        let returned = self.model.call_method1("predict_outcomes", (write(py, state.to_vec(), &[state.len()]),))?;
+        let (states, w) = match returned.cast::<PyTuple>() {
+            Ok(pair) if pair.len() == 2 => (pair.get_item(0)?, Some(pair.get_item(1)?)),
+            _ => (returned, None),
+        };
+        let (data, shape) = crate::arrays::read_obj("model.predict_outcomes(state)", &states, &[3])?;
+        let (a, k, n) = (self.n_actions, self.n_outcomes, state.len());
+        if shape != [a, k, n] {
+            return Err(to_py(Error::Shape(format!(
+                "model.predict_outcomes(state) returned outcomes of shape {}, expected ({a}, {k}, {n}): n_outcomes possible \
+                 next states per action (pad a smaller support with weight 0)",
+                shape_str(&shape)
+            ))));
+        }
+        out.copy_from_slice(&data);
+        match w {
+            None => weights.iter_mut().for_each(|v| *v = 1.0),
+            Some(w) => {
+                let (wd, wshape) = crate::arrays::read_obj("the weights of model.predict_outcomes(state)", &w, &[2])?;
+                if wshape != [a, k] {
+                    return Err(to_py(Error::Shape(format!(
+                        "model.predict_outcomes(state) returned weights of shape {}, expected ({a}, {k})",
+                        shape_str(&wshape)
+                    ))));
+                }
+                weights.copy_from_slice(&wd);
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Dynamics for PyDynamics<'_> {
@@ -418,6 +466,20 @@ impl Dynamics for PyDynamics<'_> {
     }
     fn predict(&self, state: &[f64], out: &mut [f64]) -> safedec_core::Result<()> {
         self.call(state, out).map_err(|e| {
+            self.error.borrow_mut().get_or_insert(e);
+            Error::InvalidArgument("the Python dynamics model failed".into())
+        })
+    }
+    fn n_outcomes(&self) -> usize {
+        self.n_outcomes
+    }
+    fn predict_outcomes(&self, state: &[f64], out: &mut [f64], weights: &mut [f64]) -> safedec_core::Result<()> {
+        if self.n_outcomes == 1 && !self.model.hasattr("predict_outcomes").unwrap_or(false) {
+            self.predict(state, out)?;
+            weights.iter_mut().for_each(|w| *w = 1.0);
+            return Ok(());
+        }
+        self.call_outcomes(state, out, weights).map_err(|e| {
             self.error.borrow_mut().get_or_insert(e);
             Error::InvalidArgument("the Python dynamics model failed".into())
         })

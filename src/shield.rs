@@ -4,13 +4,15 @@
 use std::sync::Arc;
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
-use pyo3::exceptions::PyTypeError;
+use pyo3::create_exception;
+use pyo3::exceptions::{PyTypeError, PyUserWarning};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use safedec_core::decode::{Draws, Mode, Selection};
 use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldConfig, Step};
 use safedec_core::dynamics::Unicycle;
+use safedec_core::outcomes::{Aggregate, LookaheadCost};
 use safedec_core::stl::Spec as CoreSpec;
 
 use crate::arrays::read_obj;
@@ -104,6 +106,14 @@ fn _scores_from_fields(py: Python<'_>, robustness: Vec<f64>, mask: Vec<bool>, bi
     PyScores::new(py, &Scores { robustness, mask, bias, dead_end, prefix_robustness })
 }
 
+create_exception!(
+    _core,
+    LookaheadBudgetWarning,
+    PyUserWarning,
+    "A step's scoring (the lookahead over actions, outcomes and horizon) took longer than the shield's budget_ms; \
+     issued once per shield. Lower the horizon or the outcomes, or set max_sequences to prune the search."
+);
+
 /// The arguments every shield is built from, read from Python once.
 #[derive(Clone)]
 struct Settings {
@@ -111,6 +121,27 @@ struct Settings {
     unicycle: Option<Unicycle>,
     n_actions: Option<usize>,
     config: ShieldConfig,
+    /// Milliseconds a step's scoring may take before `LookaheadBudgetWarning` (once).
+    budget_ms: Option<f64>,
+}
+
+/// Optional settings of set-valued dynamics and the lookahead budget.
+#[derive(Clone, Default)]
+struct Chance {
+    aggregate: Option<String>,
+    max_sequences: Option<usize>,
+    budget_ms: Option<f64>,
+}
+
+impl Chance {
+    fn read(kwargs: &Bound<'_, PyDict>) -> PyResult<Chance> {
+        let get = |k: &str| kwargs.get_item(k).ok().flatten().filter(|v| !v.is_none());
+        Ok(Chance {
+            aggregate: get("aggregate").map(|v| v.extract()).transpose()?,
+            max_sequences: get("max_sequences").map(|v| v.extract()).transpose()?,
+            budget_ms: get("budget_ms").map(|v| v.extract()).transpose()?,
+        })
+    }
 }
 
 impl Settings {
@@ -127,6 +158,7 @@ impl Settings {
         fallback: Option<usize>,
         in_place: Option<Vec<usize>>,
         enforce: bool,
+        chance: Chance,
     ) -> PyResult<Self> {
         let unicycle = match dynamics.filter(|d| !d.is_none()) {
             None => None,
@@ -138,8 +170,28 @@ impl Settings {
             })?),
         };
         let mode: Mode = mode.parse().py()?;
-        let config = ShieldConfig { mode, margin, alpha, beta, horizon, fallback, in_place, enforce };
-        Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config })
+        let aggregate: Aggregate = chance.aggregate.as_deref().unwrap_or("worst").parse().py()?;
+        if let Some(b) = chance.budget_ms {
+            if !(b.is_finite() && b > 0.0) {
+                return Err(crate::errors::to_py(safedec_core::Error::InvalidArgument(format!(
+                    "budget_ms must be a positive number of milliseconds, got {b}"
+                ))));
+            }
+        }
+        let config = ShieldConfig {
+            mode,
+            margin,
+            alpha,
+            beta,
+            horizon,
+            fallback,
+            in_place,
+            enforce,
+            aggregate,
+            max_sequences: chance.max_sequences,
+            ..ShieldConfig::default()
+        };
+        Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config, budget_ms: chance.budget_ms })
     }
 
     fn build(&self) -> PyResult<Shield> {
@@ -160,8 +212,22 @@ impl Settings {
         d.set_item("fallback", c.fallback)?;
         d.set_item("in_place", c.in_place.clone())?;
         d.set_item("enforce", c.enforce)?;
+        d.set_item("aggregate", c.aggregate.as_string())?;
+        d.set_item("max_sequences", c.max_sequences)?;
+        d.set_item("budget_ms", self.budget_ms)?;
         Ok(d)
     }
+}
+
+/// The cost of a step's scoring as a dict (`info["safedec"]["lookahead"]`).
+fn cost_dict<'py>(py: Python<'py>, c: &LookaheadCost) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("sequences", c.sequences)?;
+    d.set_item("predictions", c.predictions)?;
+    d.set_item("depth", c.depth)?;
+    d.set_item("truncated", c.truncated)?;
+    d.set_item("seconds", c.seconds)?;
+    Ok(d)
 }
 
 fn decision(step: Step, mode: Mode) -> PyDecision {
@@ -208,9 +274,33 @@ pub struct PyShield {
     /// The scores object of the last observe and the last step taken, for `step_info`.
     last_scores: Option<Py<PyScores>>,
     last_step: Option<Step>,
+    /// Whether this shield already warned that a step exceeded `budget_ms`.
+    warned: bool,
 }
 
 impl PyShield {
+    /// Warn once when the last scoring took longer than `budget_ms`.
+    fn check_budget(&mut self, py: Python<'_>) -> PyResult<()> {
+        let (Some(budget), false) = (self.settings.budget_ms, self.warned) else { return Ok(()) };
+        let c = self.inner.cost();
+        if c.seconds * 1e3 > budget {
+            self.warned = true;
+            let message = std::ffi::CString::new(format!(
+                "a step's lookahead took {:.3} ms, over the budget of {budget} ms ({} sequences scored, {} model calls, \
+                 depth {}{}); lower the horizon or the outcomes per action, or set max_sequences= to prune the search \
+                 (this warning is shown once per shield)",
+                c.seconds * 1e3,
+                c.sequences,
+                c.predictions,
+                c.depth,
+                if c.truncated { ", truncated by max_sequences" } else { "" }
+            ))
+            .unwrap_or_default();
+            PyErr::warn(py, &py.get_type::<LookaheadBudgetWarning>(), &message, 1)?;
+        }
+        Ok(())
+    }
+
     /// One prediction per action from a Python `step_fn(state, action)`,
     /// each call on a fresh copy of the state (the function may change it).
     fn call_step_fn(&self, py: Python<'_>, step_fn: &Bound<'_, PyAny>, actions: Option<&Bound<'_, PyAny>>, state: &[f64]) -> PyResult<Vec<f64>> {
@@ -247,6 +337,8 @@ impl PyShield {
         model: Option<&Bound<'_, PyAny>>,
         step_fn: Option<&Bound<'_, PyAny>>,
         actions: Option<&Bound<'_, PyAny>>,
+        outcomes: Option<&Bound<'_, PyAny>>,
+        weights: Option<&Bound<'_, PyAny>>,
         commit: bool,
     ) -> PyResult<PyScores> {
         let (state, _) = read_obj("state", state, &[1])?;
@@ -254,14 +346,53 @@ impl PyShield {
             self.inner.commit(&state).py()?;
             self.history.extend_from_slice(&state);
         }
-        let given = [candidates.is_some_and(|c| !c.is_none()), model.is_some_and(|m| !m.is_none()), step_fn.is_some_and(|f| !f.is_none())];
+        let outcomes = outcomes.filter(|o| !o.is_none());
+        let weights = weights.filter(|w| !w.is_none());
+        let given = [
+            candidates.is_some_and(|c| !c.is_none()),
+            model.is_some_and(|m| !m.is_none()),
+            step_fn.is_some_and(|f| !f.is_none()),
+            outcomes.is_some(),
+        ];
         if given.iter().filter(|&&g| g).count() > 1 {
-            return Err(PyTypeError::new_err("give at most one of candidates=, model= and step_fn="));
+            return Err(PyTypeError::new_err("give at most one of candidates=, model=, step_fn= and outcomes="));
+        }
+        if weights.is_some() && outcomes.is_none() {
+            return Err(PyTypeError::new_err("weights= go with outcomes= (A, K, n): one weight per outcome, (A, K)"));
+        }
+        if let Some(o) = outcomes {
+            let (data, shape) = read_obj("outcomes", o, &[3])?;
+            let a = self.inner.n_actions();
+            if shape[0] != a {
+                return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
+                    "outcomes has shape {}, expected ({a}, K, n): K possible next states for each of the {a} actions",
+                    crate::arrays::shape_str(&shape)
+                ))));
+            }
+            let w = match weights {
+                None => None,
+                Some(w) => {
+                    let (wd, wshape) = read_obj("weights", w, &[2])?;
+                    if wshape != [a, shape[1]] {
+                        return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
+                            "weights has shape {}, expected ({a}, {}) (one per outcome)",
+                            crate::arrays::shape_str(&wshape),
+                            shape[1]
+                        ))));
+                    }
+                    Some(wd)
+                }
+            };
+            let scores = self.inner.score_outcomes(&data, shape[1], w.as_deref()).py()?;
+            let scores = PyScores::new(py, scores);
+            self.check_budget(py)?;
+            return Ok(scores);
         }
         if given[2] {
             let data = self.call_step_fn(py, step_fn.expect("given"), actions, &state)?;
-            let scores = self.inner.score_candidates(&data).py()?;
-            return Ok(PyScores::new(py, scores));
+            let scores = PyScores::new(py, self.inner.score_candidates(&data).py()?);
+            self.check_budget(py)?;
+            return Ok(scores);
         }
         let scores = match (candidates.filter(|c| !c.is_none()), model.filter(|m| !m.is_none())) {
             (Some(_), Some(_)) => unreachable!("checked above"),
@@ -288,14 +419,16 @@ impl PyShield {
                 self.inner.scores()
             }
         };
-        Ok(PyScores::new(py, scores))
+        let scores = PyScores::new(py, scores);
+        self.check_budget(py)?;
+        Ok(scores)
     }
 }
 
 #[pymethods]
 impl PyShield {
     #[new]
-    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true))]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -309,9 +442,13 @@ impl PyShield {
         fallback: Option<usize>,
         in_place: Option<Vec<usize>>,
         enforce: bool,
+        aggregate: &str,
+        max_sequences: Option<usize>,
+        budget_ms: Option<f64>,
     ) -> PyResult<Self> {
-        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce)?;
-        Ok(PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None })
+        let chance = Chance { aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
+        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance)?;
+        Ok(PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None, warned: false })
     }
 
     /// Start a new episode; with `spec`, under that spec (e.g. this episode's regions).
@@ -343,7 +480,8 @@ impl PyShield {
     /// (`predict(state) -> (A, n)`, searched to the horizon), or `step_fn`
     /// (`f(state, action) -> next state`, called once per action with the
     /// values `actions`, default 0..A-1; horizon 1).
-    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None))]
+    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, outcomes=None, weights=None))]
+    #[allow(clippy::too_many_arguments)]
     fn score(
         &mut self,
         py: Python<'_>,
@@ -352,13 +490,15 @@ impl PyShield {
         model: Option<&Bound<'_, PyAny>>,
         step_fn: Option<&Bound<'_, PyAny>>,
         actions: Option<&Bound<'_, PyAny>>,
+        outcomes: Option<&Bound<'_, PyAny>>,
+        weights: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PyScores> {
-        self.observe_inner(py, state, candidates, model, step_fn, actions, false)
+        self.observe_inner(py, state, candidates, model, step_fn, actions, outcomes, weights, false)
     }
 
     /// `commit(state)` then `score(state, ...)`, in one call; `finished=True`
     /// ends the episode at this state instead of scoring it (`finish`).
-    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, finished=false))]
+    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, finished=false, outcomes=None, weights=None))]
     #[allow(clippy::too_many_arguments)]
     fn observe(
         &mut self,
@@ -369,13 +509,15 @@ impl PyShield {
         step_fn: Option<&Bound<'_, PyAny>>,
         actions: Option<&Bound<'_, PyAny>>,
         finished: bool,
+        outcomes: Option<&Bound<'_, PyAny>>,
+        weights: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Py<PyScores>> {
         let scores = if finished {
             self.commit(state)?;
             self.inner.finish();
             PyScores::new(py, self.inner.scores())
         } else {
-            self.observe_inner(py, state, candidates, model, step_fn, actions, true)?
+            self.observe_inner(py, state, candidates, model, step_fn, actions, outcomes, weights, true)?
         };
         let scores = Py::new(py, scores)?;
         self.last_scores = Some(scores.clone_ref(py));
@@ -464,7 +606,23 @@ impl PyShield {
         d.set_item("intervened", intervened)?;
         d.set_item("masked", masked)?;
         d.set_item("enforced", self.inner.config().enforce)?;
+        d.set_item("lookahead", cost_dict(py, &self.inner.cost())?)?;
         Ok(d)
+    }
+
+    /// What the last scoring cost: a dict of `sequences` (candidate
+    /// sequences the monitor scored, one per outcome and path), `predictions`
+    /// (calls to the dynamics model), `depth` (levels searched), `truncated`
+    /// (max_sequences cut the search short) and `seconds`.
+    #[getter]
+    fn cost<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        cost_dict(py, &self.inner.cost())
+    }
+
+    /// How outcomes of a set-valued model are combined: "worst", "mean" or "quantile:Q".
+    #[getter]
+    fn aggregate(&self) -> String {
+        self.inner.config().aggregate.as_string()
     }
 
     /// The scores of the last observed state.
@@ -545,7 +703,14 @@ impl PyShield {
     }
 
     fn __copy__(&self) -> Self {
-        PyShield { inner: self.inner.clone(), settings: self.settings.clone(), history: self.history.clone(), last_scores: None, last_step: self.last_step.clone() }
+        PyShield {
+            inner: self.inner.clone(),
+            settings: self.settings.clone(),
+            history: self.history.clone(),
+            last_scores: None,
+            last_step: self.last_step.clone(),
+            warned: self.warned,
+        }
     }
 
     fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
@@ -585,8 +750,9 @@ fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound
         get("fallback").map(|v| v.extract()).transpose()?.flatten(),
         get("in_place").map(|v| v.extract()).transpose()?.flatten(),
         get("enforce").map(|v| v.extract()).transpose()?.unwrap_or(true),
+        Chance::read(kwargs)?,
     )?;
-    let mut shield = PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None };
+    let mut shield = PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None, warned: false };
     let (data, _) = read_obj("history", history, &[1])?;
     let dim = spec.inner.dim();
     for state in data.chunks(dim.max(1)) {
@@ -655,7 +821,8 @@ impl PyVectorShield {
         in_place: Option<Vec<usize>>,
         enforce: bool,
     ) -> PyResult<Self> {
-        let settings = Settings::read(spec, Some(dynamics), None, mode, margin, alpha, beta, horizon, fallback, in_place, enforce)?;
+        let settings =
+            Settings::read(spec, Some(dynamics), None, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, Chance::default())?;
         if settings.unicycle.is_none() {
             return Err(PyTypeError::new_err("VectorShield needs a safedec_env.Unicycle as dynamics"));
         }
@@ -748,6 +915,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyShield>()?;
     m.add_class::<PyScores>()?;
     m.add_class::<PyVectorShield>()?;
+    m.add("LookaheadBudgetWarning", m.py().get_type::<LookaheadBudgetWarning>())?;
     m.add_function(wrap_pyfunction!(_shield_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(_scores_from_fields, m)?)?;
     Ok(())

@@ -28,6 +28,7 @@ from safedec_env._core import (
     EmptyTraceError,
     IntervalError,
     InvalidArgumentError,
+    LookaheadBudgetWarning,
     Monitor,
     NonFiniteError,
     RegionError,
@@ -42,7 +43,15 @@ from safedec_env._core import (
     named_spec,
 )
 
-from safedec_env.dynamics import CallableDynamics, SimulationLookahead, as_dynamics, classic_control
+from safedec_env.dynamics import (
+    CallableDynamics,
+    NoisyDynamics,
+    OutcomeCallable,
+    SimulationLookahead,
+    TabularDynamics,
+    as_dynamics,
+    classic_control,
+)
 from safedec_env.envs import register_envs
 from safedec_env.wrapper import SafeDecWrapper
 
@@ -69,7 +78,11 @@ __all__ = [
     "EmptyTraceError",
     "IntervalError",
     "InvalidArgumentError",
+    "LookaheadBudgetWarning",
     "Monitor",
+    "NoisyDynamics",
+    "OutcomeCallable",
+    "TabularDynamics",
     "NonFiniteError",
     "RegionError",
     "SafeDecError",

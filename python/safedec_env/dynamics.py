@@ -10,6 +10,15 @@ discrete actions. :func:`as_dynamics` turns every supported object into one:
 - a Python callable ``f(state, action) -> next_state``, or its vectorised
   form ``f(states (A, n), actions (A,)) -> (A, n)`` (:class:`CallableDynamics`;
   detected on the first call, or say so with ``vectorized=``);
+- a model with several possible next states per action (set-valued or
+  stochastic dynamics): ``n_outcomes`` and ``predict_outcomes(state) ->
+  (A, K, n)`` or ``((A, K, n), weights (A, K))``; the shield scores each
+  action by the worst case over its outcomes (or ``aggregate="mean"`` /
+  ``"quantile:Q"``). Adapters: :class:`TabularDynamics` (a tabular env's
+  ``P``: FrozenLake, Taxi, CliffWalking), :class:`NoisyDynamics` (any model
+  plus a set of perturbations, e.g. the unicycle plus a noise set),
+  :class:`OutcomeCallable` (``f(state, action) -> (K, n)``) and
+  ``SimulationLookahead(env, outcomes=K)`` (K fresh random outcomes);
 - an environment that can save and restore its state (exact lookahead by
   simulation, :class:`SimulationLookahead`): either it implements the small
   protocol below, or it is one of Gymnasium's classic-control envs
@@ -54,7 +63,11 @@ __all__ = [
     "CallableDynamics",
     "PredictDynamics",
     "SimulationLookahead",
+    "TabularDynamics",
+    "NoisyDynamics",
+    "OutcomeCallable",
     "classic_control",
+    "toy_text",
     "as_dynamics",
     "SIMULATION_PROTOCOL",
 ]
@@ -218,7 +231,13 @@ class SimulationLookahead:
     clairvoyant lookahead no real agent has), and looking ahead does not
     change the episode. For a stochastic env the prediction is therefore one
     sampled outcome per action; do not put the env's RNG state in a
-    ``snapshot`` (that would replay the env's own next draw).
+    ``snapshot`` (that would replay the env's own next draw). With
+    ``outcomes=K`` the lookahead is set-valued: :meth:`predict_outcomes`
+    simulates every action ``K`` times, each with fresh draws from the
+    lookahead's generator, and the shield scores the worst case over them
+    (``tests/test_chance.py`` checks that the predictions depend on the
+    lookahead's seed only, never on the env's generator, and that looking
+    ahead leaves the episode unchanged).
 
     >>> import gymnasium as gym
     >>> env = gym.make("CartPole-v1")
@@ -245,8 +264,13 @@ class SimulationLookahead:
         in_place_actions: Optional[Sequence[int]] = None,
         quiet_render: bool = True,
         seed: Optional[int] = 0,
+        outcomes: int = 1,
     ):
         u = getattr(env, "unwrapped", env)
+        if int(outcomes) < 1:
+            raise InvalidArgumentError(f"outcomes must be >= 1 (simulated next states per action), got {outcomes}")
+        #: simulated outcomes per action of predict_outcomes (K)
+        self.n_outcomes = int(outcomes)
         missing = [name for name, given in zip(SIMULATION_PROTOCOL, (snapshot, restore, state)) if given is None and not callable(getattr(u, name, None))]
         if missing:
             raise TypeError(
@@ -390,13 +414,319 @@ class SimulationLookahead:
                 u.render_mode = "human"
         return out
 
+    def predict_outcomes(self, state: Any) -> np.ndarray:
+        """``n_outcomes`` simulated successors of ``state`` per action, (A, K, n).
+
+        Every simulated step draws fresh randomness from the lookahead's own
+        generator (never the env's), so the K outcomes are samples of the
+        transition, not a replay of what the env will do. Each outcome is
+        snapshotted when simulated (re-simulating it would draw another
+        outcome), so the core's multi-step search continues from it exactly.
+        """
+        state = _as_state(state)
+        u = self.env
+        key = state.tobytes()
+        own_rng = getattr(u, "_np_random", None)
+        human = self.quiet_render and getattr(u, "render_mode", None) == "human"
+        if human:
+            u.render_mode = None
+        if own_rng is not None:
+            u._np_random = self.rng
+        k = self.n_outcomes
+        try:
+            snap = self._node_snapshot(key, state)
+            out = np.empty((self.n_actions, k, state.shape[0]))
+            nodes, restore, step, read = self._nodes, self._restore, self._step_fn, self._state
+            for i, a in enumerate(self._actions):
+                for j in range(k):
+                    restore(u, snap)
+                    step(u, a)
+                    nxt = read(u)
+                    if np.shape(nxt) != state.shape:
+                        raise ShapeError(f"the simulated state has shape {np.shape(nxt)}, expected {state.shape}")
+                    out[i, j] = nxt
+                    child = out[i, j].tobytes()
+                    if child not in nodes:
+                        nodes[child] = self._snapshot(u)
+            self.sim_steps += self.n_actions * k
+        finally:
+            if self._root_snap is not None:
+                self._restore(u, self._root_snap)
+            if own_rng is not None:
+                u._np_random = own_rng
+            if human:
+                u.render_mode = "human"
+        return out
+
     def __getstate__(self) -> dict:
         d = dict(self.__dict__)
         d["_nodes"], d["_pending"], d["_root_snap"], d["_root_key"] = {}, {}, None, None
         return d
 
     def __repr__(self) -> str:
-        return f"SimulationLookahead({type(self.env).__name__}, n_actions={self.n_actions})"
+        extra = f", outcomes={self.n_outcomes}" if self.n_outcomes > 1 else ""
+        return f"SimulationLookahead({type(self.env).__name__}, n_actions={self.n_actions}{extra})"
+
+
+class TabularDynamics:
+    """A tabular env's transition model ``P`` as set-valued dynamics.
+
+    ``P[s][a]`` is Gymnasium's toy-text table (FrozenLake, Taxi,
+    CliffWalking): a list of ``(probability, next_state, reward, done)``.
+    Each action's outcomes are the support of its transition (next states
+    with positive probability, duplicates merged), weighted by their
+    probabilities; ``K = n_outcomes`` is the largest support, smaller ones
+    are padded with weight 0.
+
+    ``features``: what the spec sees of a discrete state: ``None`` (the state
+    index as ``[s]``), a function ``f(s) -> (n,)`` or an array ``(S, n)``. It
+    must tell states apart (the state is looked up from its features).
+    ``state_of(env)`` gives the features of the env's current state (pass it
+    as the wrapper's ``state_fn``).
+
+    >>> import gymnasium as gym
+    >>> env = gym.make("FrozenLake-v1", is_slippery=True)
+    >>> model = TabularDynamics(env.unwrapped.P)
+    >>> outcomes, weights = model.predict_outcomes([0.0])
+    >>> outcomes.shape, model.n_outcomes
+    ((4, 3, 1), 3)
+    >>> sorted(outcomes[2, :, 0].tolist())   # right from 0 may slip up (stay) or down
+    [0.0, 1.0, 4.0]
+    >>> weights[2].round(3).tolist()
+    [0.333, 0.333, 0.333]
+    """
+
+    def __init__(self, P: Any, features: Any = None, n_actions: Optional[int] = None):
+        if not hasattr(P, "keys") and not isinstance(P, (list, tuple)):
+            raise TypeError(f"P must be a dict (or list) s -> a -> [(prob, next_state, reward, done)], got {type(P).__name__}")
+        states = sorted(P.keys()) if hasattr(P, "keys") else list(range(len(P)))
+        if states != list(range(len(states))):
+            raise InvalidArgumentError("P's states must be 0..S-1")
+        S = len(states)
+        A = int(n_actions) if n_actions is not None else len(P[0])
+        if A < 1:
+            raise InvalidArgumentError("P has no actions")
+        if callable(features):
+            table = np.array([np.asarray(features(s), dtype=np.float64).ravel() for s in range(S)])
+        elif features is None:
+            table = np.arange(S, dtype=np.float64)[:, None]
+        else:
+            table = np.asarray(features, dtype=np.float64)
+            if table.ndim != 2 or table.shape[0] != S:
+                raise ShapeError(f"features must have shape ({S}, n), one row per state, got {table.shape}")
+        if table.ndim != 2 or not np.all(np.isfinite(table)):
+            raise InvalidArgumentError("features must give every state a finite vector of the same length")
+        self.features = table
+        self._index = {row.tobytes(): s for s, row in enumerate(table)}
+        if len(self._index) != S:
+            raise InvalidArgumentError("features must tell the states apart (two states have the same features)")
+        supports = []
+        for s in range(S):
+            row = []
+            for a in range(A):
+                merged: dict = {}
+                for t in P[s][a]:
+                    p, nxt = float(t[0]), int(t[1])
+                    if not (np.isfinite(p) and p >= 0.0):
+                        raise InvalidArgumentError(f"P[{s}][{a}] has probability {p}")
+                    if not 0 <= nxt < S:
+                        raise InvalidArgumentError(f"P[{s}][{a}] leads to state {nxt}, not in 0..{S - 1}")
+                    if p > 0.0:
+                        merged[nxt] = merged.get(nxt, 0.0) + p
+                if not merged:
+                    raise InvalidArgumentError(f"P[{s}][{a}] has no next state with positive probability")
+                row.append(sorted(merged.items(), key=lambda kv: (-kv[1], kv[0])))
+            supports.append(row)
+        K = max(len(sup) for row in supports for sup in row)
+        n = table.shape[1]
+        self._outcomes = np.zeros((S, A, K, n))
+        self._weights = np.zeros((S, A, K))
+        for s, row in enumerate(supports):
+            for a, sup in enumerate(row):
+                for j, (nxt, p) in enumerate(sup):
+                    self._outcomes[s, a, j] = table[nxt]
+                    self._weights[s, a, j] = p
+                for j in range(len(sup), K):
+                    self._outcomes[s, a, j] = table[sup[0][0]]  # padding (weight 0), a valid state
+        self.n_actions = A
+        self.n_outcomes = K
+        self.n_states = S
+        self.in_place_actions = None
+
+    def index(self, state: Any) -> int:
+        """The discrete state with these features."""
+        key = np.asarray(state, dtype=np.float64).ravel().tobytes()
+        s = self._index.get(key)
+        if s is None:
+            raise InvalidArgumentError(
+                f"{np.asarray(state).tolist()} are not the features of any state of this table; pass the features "
+                "of a state (TabularDynamics.state_of(env) gives the env's)"
+            )
+        return s
+
+    def state_of(self, env: Any) -> np.ndarray:
+        """The features of ``env``'s current discrete state (``env.unwrapped.s``)."""
+        return self.features[int(getattr(env, "unwrapped", env).s)]
+
+    def predict_outcomes(self, state: Any) -> tuple:
+        """Every action's possible next states (A, K, n) and their probabilities (A, K)."""
+        s = self.index(state)
+        return self._outcomes[s], self._weights[s]
+
+    def predict(self, state: Any) -> np.ndarray:
+        """The most probable next state of every action (A, n)."""
+        return self._outcomes[self.index(state), :, 0]
+
+    def __repr__(self) -> str:
+        return f"TabularDynamics(states={self.n_states}, n_actions={self.n_actions}, n_outcomes={self.n_outcomes})"
+
+
+class NoisyDynamics:
+    """A model's prediction plus each of a set of perturbations: ``K`` outcomes per action.
+
+    ``model``: anything :func:`as_dynamics` accepts (e.g. ``sd.Unicycle()``);
+    ``offsets``: ``(K, n)`` additive perturbations of the predicted state
+    (include a zero row to keep the nominal outcome); ``weights``: their
+    probabilities ``(K,)`` (default: a set, every outcome weight 1). The
+    shield scores an action by its worst outcome, so it is safe under every
+    perturbation of the set (a bounded-noise model, e.g. the unicycle's
+    slip). Angles are not re-wrapped.
+
+    >>> import safedec_env as sd
+    >>> noisy = NoisyDynamics(sd.Unicycle(), [[0, 0, 0], [0.05, 0, 0], [0, 0.05, 0]])
+    >>> noisy.predict_outcomes([0.0, 0.0, 0.0])[0].shape, noisy.n_outcomes
+    ((5, 3, 3), 3)
+    """
+
+    def __init__(self, model: Any, offsets: Any, weights: Any = None, n_actions: Optional[int] = None):
+        self.model = as_dynamics(model, n_actions)
+        self.offsets = np.asarray(offsets, dtype=np.float64)
+        if self.offsets.ndim != 2 or self.offsets.shape[0] < 1:
+            raise ShapeError(f"offsets must have shape (K, n) with K >= 1, got {self.offsets.shape}")
+        if not np.all(np.isfinite(self.offsets)):
+            raise InvalidArgumentError("offsets must be finite")
+        K = self.offsets.shape[0]
+        w = np.ones(K) if weights is None else np.asarray(weights, dtype=np.float64)
+        if w.shape != (K,) or not np.all(np.isfinite(w)) or np.any(w < 0) or not np.any(w > 0):
+            raise InvalidArgumentError(f"weights must be {K} finite numbers >= 0, not all 0")
+        self._weights = w
+        self.n_actions = int(self.model.n_actions)
+        self.n_outcomes = K
+        self.in_place_actions = getattr(self.model, "in_place_actions", None)
+
+    def predict(self, state: Any) -> np.ndarray:
+        """The nominal prediction (A, n)."""
+        return np.asarray(self.model.predict(state), dtype=np.float64)
+
+    def predict_outcomes(self, state: Any) -> tuple:
+        """(A, K, n) outcomes (prediction + each offset) and their weights (A, K)."""
+        base = self.predict(state)
+        if base.shape[1] != self.offsets.shape[1]:
+            raise ShapeError(f"offsets have {self.offsets.shape[1]} components, the state {base.shape[1]}")
+        return base[:, None, :] + self.offsets[None, :, :], np.broadcast_to(self._weights, (self.n_actions, self.n_outcomes))
+
+    def __repr__(self) -> str:
+        return f"NoisyDynamics({self.model!r}, n_outcomes={self.n_outcomes})"
+
+
+class OutcomeCallable:
+    """A function ``f(state, action) -> (K, n)`` (its K possible next states) as set-valued dynamics.
+
+    ``f`` may also return ``(outcomes (K, n), weights (K,))``. It is called
+    once per action, with the action values ``actions`` (default 0..A-1). A
+    stochastic ``f`` should draw from its own generator.
+
+    >>> import numpy as np
+    >>> f = lambda s, a: np.array([s + a, s + a + 0.5])
+    >>> OutcomeCallable(f, n_actions=2, n_outcomes=2).predict_outcomes([0.0])[0][:, :, 0].tolist()
+    [[0.0, 0.5], [1.0, 1.5]]
+    """
+
+    def __init__(self, fn: Callable[..., Any], n_actions: int, n_outcomes: int, actions: Optional[Sequence[int]] = None,
+                 in_place_actions: Optional[Sequence[int]] = None):
+        if not callable(fn):
+            raise TypeError(f"the outcome function must be callable, got {type(fn).__name__}")
+        if int(n_actions) < 1 or int(n_outcomes) < 1:
+            raise InvalidArgumentError("n_actions and n_outcomes must be >= 1")
+        self.fn = fn
+        self.n_actions = int(n_actions)
+        self.n_outcomes = int(n_outcomes)
+        self.actions = list(range(self.n_actions)) if actions is None else [int(a) for a in actions]
+        if len(self.actions) != self.n_actions:
+            raise InvalidArgumentError(f"actions has {len(self.actions)} values, expected {self.n_actions}")
+        self.in_place_actions = list(in_place_actions) if in_place_actions is not None else None
+
+    def predict_outcomes(self, state: Any) -> tuple:
+        state = _as_state(state)
+        K, n = self.n_outcomes, state.shape[0]
+        out = np.empty((self.n_actions, K, n))
+        w = np.ones((self.n_actions, K))
+        for i, a in enumerate(self.actions):
+            got = self.fn(state.copy(), a)
+            if isinstance(got, tuple) and len(got) == 2:
+                rows, wa = np.asarray(got[0], dtype=np.float64), np.asarray(got[1], dtype=np.float64)
+                if wa.shape != (K,):
+                    raise ShapeError(f"f(state, {a}) returned weights of shape {wa.shape}, expected ({K},)")
+                w[i] = wa
+            else:
+                rows = np.asarray(got, dtype=np.float64)
+            if rows.shape != (K, n):
+                raise ShapeError(f"f(state, {a}) returned outcomes of shape {rows.shape}, expected ({K}, {n})")
+            out[i] = rows
+        return out, w
+
+    def predict(self, state: Any) -> np.ndarray:
+        """The first outcome of every action (A, n)."""
+        return self.predict_outcomes(state)[0][:, 0]
+
+    def __repr__(self) -> str:
+        return f"OutcomeCallable({getattr(self.fn, '__name__', self.fn)!r}, n_actions={self.n_actions}, n_outcomes={self.n_outcomes})"
+
+
+_TOY_TEXT = ("FrozenLakeEnv", "CliffWalkingEnv", "TaxiEnv")
+
+
+def _toy_snapshot(u: Any) -> tuple:
+    # no RNG state: simulated steps use the lookahead's own generator
+    return (int(u.s), getattr(u, "lastaction", None), getattr(u, "fickle_step", None), getattr(u, "taxi_orientation", None))
+
+
+def _toy_restore(u: Any, snap: tuple) -> None:
+    u.s, u.lastaction = snap[0], snap[1]
+    if snap[2] is not None:
+        u.fickle_step = snap[2]
+    if snap[3] is not None:
+        u.taxi_orientation = snap[3]
+
+
+class _ToyState:
+    """The features of a toy-text env's discrete state (picklable)."""
+
+    def __init__(self, table: np.ndarray):
+        self.table = table
+
+    def __call__(self, u: Any) -> np.ndarray:
+        return self.table[int(u.s)]
+
+
+def toy_text(env: Any, features: Any = None, **kwargs: Any) -> SimulationLookahead:
+    """Lookahead by simulation for Gymnasium's FrozenLake, CliffWalking and Taxi.
+
+    The state the spec sees is ``features`` of ``unwrapped.s`` (as in
+    :class:`TabularDynamics`: None = ``[s]``, a function of ``s`` or an
+    array ``(S, n)``). Pass ``outcomes=K`` to sample K next states per action
+    (with the lookahead's own generator) instead of one.
+
+    >>> import gymnasium as gym
+    >>> env = gym.make("FrozenLake-v1", is_slippery=True); _ = env.reset(seed=0)
+    >>> toy_text(env, outcomes=4).predict_outcomes([0.0]).shape
+    (4, 4, 1)
+    """
+    u = getattr(env, "unwrapped", env)
+    if type(u).__name__ not in _TOY_TEXT:
+        raise TypeError(f"toy_text supports {', '.join(_TOY_TEXT)}, got {type(u).__name__}")
+    table = TabularDynamics(u.P, features).features
+    return SimulationLookahead(u, snapshot=_toy_snapshot, restore=_toy_restore, state=_ToyState(table), **kwargs)
 
 
 def _protocol_snapshot(env: Any) -> Any:
@@ -506,7 +836,7 @@ def as_dynamics(
     TypeError: cannot use int as dynamics: pass a safedec_env.Unicycle, an object with predict(state) -> (A, n) and n_actions, a callable f(state, action) -> next_state (with n_actions=), or an env that can be simulated (safedec_snapshot/safedec_restore/safedec_state, or a classic-control env)
     """
     model: Any
-    if isinstance(obj, (Unicycle, CallableDynamics, SimulationLookahead, PredictDynamics)):
+    if isinstance(obj, (Unicycle, CallableDynamics, SimulationLookahead, PredictDynamics, TabularDynamics, NoisyDynamics, OutcomeCallable)):
         model = obj
     elif _is_env(obj):
         u = obj.unwrapped

@@ -244,6 +244,14 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             model, else the most robust action).
         enforce: ``False`` executes masked actions anyway (``info`` says
             ``enforced: False``), to measure an unshielded agent.
+        aggregate: for a model with K possible next states per action
+            (``n_outcomes``, ``predict_outcomes``): ``"worst"`` (every outcome
+            must be safe), ``"mean"`` or ``"quantile:Q"`` (``safedec_env.dynamics``).
+        max_sequences: prune the lookahead to at most this many scored
+            sequences per step (``info["safedec"]["lookahead"]`` reports the
+            cost and whether the search was truncated).
+        budget_ms: warn once (``sd.LookaheadBudgetWarning``) when a step's
+            scoring takes longer than this.
         rcd_obs_key: if set, the observation becomes a ``Dict`` with the
             original under ``obs_key`` and the candidates' robustness (A,),
             float32, under ``rcd_obs_key`` (for training with RCD: the policy
@@ -284,11 +292,15 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         rcd_obs_key: Optional[str] = None,
         mask_obs_key: Optional[str] = None,
         obs_key: str = "observation",
+        aggregate: str = "worst",
+        max_sequences: Optional[int] = None,
+        budget_ms: Optional[float] = None,
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
             alpha=alpha, beta=beta, margin=margin, horizon=horizon, fallback=fallback, enforce=enforce,
             rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key,
+            aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms,
         )
         gym.Wrapper.__init__(self, env)
         space = env.action_space
@@ -315,6 +327,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions, mode=mode,
             margin=float(margin), alpha=float(alpha), beta=float(beta), horizon=int(horizon), fallback=fallback,
             in_place=None if native or in_place is None else list(in_place), enforce=bool(enforce),
+            aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms,
         )
         # The core checks every argument now, on a placeholder spec, so mistakes show at construction.
         Shield(Spec("true", variables=variables), **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})
@@ -383,6 +396,13 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._scores = shield.observe(state, finished=finished)
             return
         model = self._model
+        if self._one_step and getattr(model, "n_outcomes", 1) > 1:  # K possible next states per action
+            if self._sync is not None:
+                self._sync()
+            got = model.predict_outcomes(state)
+            outcomes, weights = got if isinstance(got, tuple) else (got, None)
+            self._scores = shield.observe(state, outcomes=outcomes, weights=weights)
+            return
         if self._one_step and isinstance(model, SimulationLookahead):
             self._scores = shield.observe(state, candidates=model.successors())
             return

@@ -442,6 +442,21 @@ pub trait Dynamics {
     fn state_dim(&self) -> usize;
     /// The successor of `state` under every action into `out` `(A, n)`.
     fn predict(&self, state: &[f64], out: &mut [f64]) -> Result<()>;
+    /// How many possible next states [`predict_outcomes`](Self::predict_outcomes)
+    /// gives per action (1: a deterministic model).
+    fn n_outcomes(&self) -> usize {
+        1
+    }
+    /// The `K = n_outcomes()` possible next states of every action into `out`
+    /// `(A, K, n)` and their weights into `weights` `(A, K)` (probabilities,
+    /// or 1 for a set without probabilities). Weight 0 marks a padding row
+    /// of an action whose support is smaller than `K`: it is never scored as
+    /// an outcome. The default is [`predict`](Self::predict) with weight 1.
+    fn predict_outcomes(&self, state: &[f64], out: &mut [f64], weights: &mut [f64]) -> Result<()> {
+        self.predict(state, out)?;
+        weights.iter_mut().for_each(|w| *w = 1.0);
+        Ok(())
+    }
 }
 
 impl Dynamics for Unicycle {

@@ -55,6 +55,7 @@ use std::sync::Arc;
 use crate::decode::{self, fallback_action, sample_rng, Draws, Mode, Params, Selection};
 use crate::dynamics::{Dynamics, Unicycle};
 use crate::error::{Error, Result};
+use crate::outcomes::{self, Aggregate, LookaheadCost};
 use crate::stl::{Monitor, Spec};
 
 /// How a [`Shield`] decodes; checked once by [`ShieldConfig::validate`].
@@ -77,6 +78,13 @@ pub struct ShieldConfig {
     /// `false` executes actions outside the mask anyway (to measure an
     /// unshielded agent under the same monitor); every [`Step`] says so.
     pub enforce: bool,
+    /// How the outcomes of a set-valued or stochastic model are combined
+    /// into an action's robustness (default: the worst case).
+    pub aggregate: Aggregate,
+    /// The most candidate sequences one step's lookahead may score (over
+    /// all outcomes and depths); a level that does not fit is not searched
+    /// and [`Shield::cost`] says `truncated`. `None`: the core's limit.
+    pub max_sequences: Option<usize>,
 }
 
 impl Default for ShieldConfig {
@@ -90,6 +98,8 @@ impl Default for ShieldConfig {
             fallback: None,
             in_place: None,
             enforce: true,
+            aggregate: Aggregate::Worst,
+            max_sequences: None,
         }
     }
 }
@@ -104,6 +114,10 @@ impl ShieldConfig {
             return Err(Error::InvalidArgument("horizon must be at least 1 (1 = the paper's one-step rule)".into()));
         }
         self.params(&[]).validate(n)?;
+        self.aggregate.validate()?;
+        if self.max_sequences == Some(0) {
+            return Err(Error::InvalidArgument("max_sequences must be at least 1 (or None for the core's limit)".into()));
+        }
         if let Some(in_place) = &self.in_place {
             self.params(in_place).validate(n)?;
         }
@@ -205,6 +219,8 @@ pub struct Shield {
     /// [`Shield::act`].
     decided: Option<Step>,
     episode: EpisodeStats,
+    /// What the last scoring cost.
+    cost: LookaheadCost,
     candidates: Vec<f64>,
     zeros: Vec<f64>,
     agent_probs: Vec<f64>,
@@ -261,6 +277,7 @@ impl Shield {
             scored: false,
             decided: None,
             episode: EpisodeStats::default(),
+            cost: LookaheadCost::default(),
             candidates: vec![0.0; 0],
             zeros: vec![0.0; n],
             agent_probs: vec![0.0; n],
@@ -319,6 +336,12 @@ impl Shield {
         self.scored = false;
         self.decided = None;
         self.episode = EpisodeStats::default();
+    }
+
+    /// What the last scoring of a step cost (sequences scored, model calls,
+    /// depth reached, whether the budget cut the search, seconds).
+    pub fn cost(&self) -> LookaheadCost {
+        self.cost
     }
 
     /// What the shield did in this episode so far.
@@ -381,9 +404,26 @@ impl Shield {
         if model.n_actions() != n {
             return Err(Error::Shape(format!("the dynamics has {} actions, the shield {n}", model.n_actions())));
         }
+        let started = std::time::Instant::now();
         let mut robustness = std::mem::take(&mut self.scores.robustness);
         robustness.resize(n, 0.0);
-        let outcome = if self.config.horizon == 1 {
+        let searched = model.n_outcomes() > 1 || self.config.max_sequences.is_some();
+        let outcome = if searched {
+            let monitor = &mut self.monitor;
+            let c = &self.config;
+            outcomes::lookahead_outcomes_into(
+                model,
+                state,
+                c.horizon,
+                c.margin,
+                c.aggregate,
+                c.max_sequences,
+                |seqs, k, r| monitor.peek_sequences(seqs, k, r),
+                &mut robustness,
+            )
+            .map(|cost| self.cost = cost)
+        } else if self.config.horizon == 1 {
+            self.cost = LookaheadCost { sequences: n as u64, predictions: 1, depth: 1, ..LookaheadCost::default() };
             self.candidates.resize(n * state.len(), 0.0);
             model.predict(state, &mut self.candidates).and_then(|_| self.monitor.peek(&self.candidates, &mut robustness))
         } else {
@@ -396,11 +436,57 @@ impl Shield {
                 |seqs, k, r| monitor.peek_sequences(seqs, k, r),
                 &mut robustness,
             )
-            .map(|_| ())
+            .map(|scored| {
+                let depth = self.config.horizon;
+                self.cost = LookaheadCost { sequences: scored as u64, depth, ..LookaheadCost::default() };
+            })
         };
+        self.cost.seconds = started.elapsed().as_secs_f64();
         self.scores.robustness = robustness;
         outcome?;
         self.finish_scores()
+    }
+
+    /// Score `K` possible next states per action handed in, `(A, K, n)`
+    /// row-major, with their weights `(A, K)` (default 1; 0 marks padding of
+    /// a smaller support): each action's robustness is the configured
+    /// [`Aggregate`] over its outcomes (horizon 1).
+    pub fn score_outcomes(&mut self, outcomes: &[f64], k: usize, weights: Option<&[f64]>) -> Result<&Scores> {
+        if self.config.horizon != 1 {
+            return Err(Error::InvalidArgument(format!(
+                "horizon = {} needs a dynamics model to search with, not the outcomes of one step",
+                self.config.horizon
+            )));
+        }
+        let (n, dim) = (self.n_actions(), self.spec().dim());
+        if k == 0 || outcomes.len() != n * k * dim {
+            return Err(Error::Shape(format!(
+                "outcomes have {} values, expected {n} actions x {k} outcomes x {dim} state components",
+                outcomes.len()
+            )));
+        }
+        let started = std::time::Instant::now();
+        let mut r = vec![0.0; n * k];
+        self.monitor.peek(outcomes, &mut r)?;
+        let mut robustness = std::mem::take(&mut self.scores.robustness);
+        robustness.resize(n, 0.0);
+        let outcome = outcomes::aggregate_rows(&r, weights, k, self.config.aggregate, &mut robustness);
+        self.scores.robustness = robustness;
+        self.cost = LookaheadCost {
+            sequences: (n * k) as u64,
+            predictions: 0,
+            depth: 1,
+            truncated: false,
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        outcome?;
+        self.finish_scores()
+    }
+
+    /// [`commit`](Self::commit) then [`score_outcomes`](Self::score_outcomes).
+    pub fn observe_outcomes(&mut self, state: &[f64], outcomes: &[f64], k: usize, weights: Option<&[f64]>) -> Result<&Scores> {
+        self.commit(state)?;
+        self.score_outcomes(outcomes, k, weights)
     }
 
     /// Score candidate next states handed in, `(A, n)` row-major (horizon 1).
@@ -415,6 +501,7 @@ impl Shield {
         let mut robustness = std::mem::take(&mut self.scores.robustness);
         robustness.resize(n, 0.0);
         let outcome = self.monitor.peek(candidates, &mut robustness);
+        self.cost = LookaheadCost { sequences: n as u64, depth: 1, ..LookaheadCost::default() };
         self.scores.robustness = robustness;
         outcome?;
         self.finish_scores()
