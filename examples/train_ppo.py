@@ -5,7 +5,7 @@ Needs: ``pip install -e .[sb3]`` (torch, stable-baselines3) plus ``tqdm rich``
 for the progress bar and ``tensorboard`` for TensorBoard event files. Without
 tensorboard the script writes the same scalars to ``progress.csv`` and says so.
 
-    python examples/train_ppo.py                       # the shipped run (see notes/ppo.md)
+    python examples/train_ppo.py                       # the shipped run (see docs/design/ppo.md)
     python examples/train_ppo.py --timesteps 5000 --eval-freq 2500 --eval-episodes 2 --out runs/smoke
     python examples/train_ppo.py --evaluate python/safedec_env/data/ppo_safenav.npz --episodes 200
 
@@ -46,7 +46,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 @dataclass
 class Config:
-    """Hyper-parameters of the shipped run (every field is a ``--flag``; see notes/ppo.md)."""
+    """Hyper-parameters of the shipped run (every field is a ``--flag``; see docs/design/ppo.md)."""
 
     total_timesteps: int = 400_000  # env steps (primitives) over all envs
     seed: int = 0  # seeds PPO (torch, sampling) and the envs (env i gets seed + i)

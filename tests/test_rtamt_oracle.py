@@ -12,13 +12,13 @@ our syntax and in rtamt's, so a failure names its seed and can be replayed:
     pytest tests/test_rtamt_oracle.py -k "seed_0042"
     SAFEDEC_ORACLE_CASES=20000 pytest tests/test_rtamt_oracle.py   # many more
 
-Where rtamt differs from DESIGN.md (or cannot express something), the
+Where rtamt differs from docs/design/semantics.md (or cannot express something), the
 translation below works around it and ``KNOWN_DIFFERENCES`` documents it; each
 difference has its own explicit test (``test_known_difference_*``), nothing is
 skipped silently.  The semantics were read from rtamt's installed source, see
-``notes/rtamt_semantics.md``.
+``docs/design/rtamt_semantics.md``.
 
-A small brute-force evaluator of DESIGN.md's semantics table
+A small brute-force evaluator of the contract's (docs/design/semantics.md) semantics table
 (``design_reference``) is included so the oracle itself can be checked against
 the contract without the core (``test_rtamt_matches_design_reference``).
 """
@@ -59,7 +59,7 @@ def iff(p: float, q: float) -> float:
 
 
 # --------------------------------------------------------------------------
-# Known differences between rtamt 0.4.10 and DESIGN.md / our language
+# Known differences between rtamt 0.4.10 and docs/design/semantics.md / our language
 # --------------------------------------------------------------------------
 
 
@@ -84,8 +84,8 @@ KNOWN_DIFFERENCES = {
         ours="p W q  (and p W[a,inf) q)",
         rtamt="`p unless q` crashes the rtamt parser (AttributeError: visits the missing "
         "interval)",
-        reason="rtamt's bounded unless is DESIGN's `G[0,b] p or p U[a,b] q`; the unbounded "
-        "one is emitted as `(always p) or (p until q)`, which is DESIGN's definition.",
+        reason="rtamt's bounded unless is the contract's `G[0,b] p or p U[a,b] q`; the unbounded "
+        "one is emitted as `(always p) or (p until q)`, which is the contract's definition.",
     ),
     "true_false": KnownDifference(
         ours="true / false",
@@ -320,7 +320,7 @@ def interval_ours(iv, style: random.Random) -> str:
 
 
 def formula_ours(f, style: random.Random) -> str:
-    """Our syntax (DESIGN.md), words or symbols chosen by `style`, fully parenthesised."""
+    """Our syntax (docs/design/semantics.md), words or symbols chosen by `style`, fully parenthesised."""
     tag = f[0]
     word = lambda t: style.choice(OUR_WORDS[t])  # noqa: E731
     if tag == "true":
@@ -419,7 +419,7 @@ def formula_rtamt(f, shift: bool = False) -> str:
         p, q = r(f[2]), r(f[3])
         if hi is not None:
             return f"(({p}) unless[{lo},{hi}] ({q}))"
-        # rtamt crashes on an unbounded unless: DESIGN's G p or p U[a,inf) q
+        # rtamt crashes on an unbounded unless: the contract's G p or p U[a,inf) q
         if shift and lo > 0:
             return f"((always ({p})) or {_shifted_unbounded('U', lo, p, q)})"
         itv = "" if lo == 0 else _rt_interval(f[1])
@@ -540,7 +540,7 @@ def rtamt_robustness(text_or_spec, trace, patch_iff: bool = True, check_nan: boo
 
 
 # --------------------------------------------------------------------------
-# DESIGN.md semantics, brute force (only to check the oracle itself)
+# docs/design/semantics.md semantics, brute force (only to check the oracle itself)
 # --------------------------------------------------------------------------
 
 INF = math.inf
@@ -568,7 +568,7 @@ def _expr_ref(e, w, t):
 
 
 def design_reference(f, w, t, _memo=None):
-    """rho(f, w, t) straight from DESIGN.md's table (plus: weak next/prev = +inf at the
+    """rho(f, w, t) straight from the contract's (docs/design/semantics.md) table (plus: weak next/prev = +inf at the
     trace ends, iff = min(max(-p, q), max(-q, p)))."""
     memo = {} if _memo is None else _memo
     key = (id(f), t)
@@ -750,13 +750,13 @@ N_REFERENCE = int(os.environ.get("SAFEDEC_ORACLE_REFERENCE_CASES", "60"))
 
 @pytest.mark.parametrize("seed", list(range(N_REFERENCE)), ids=lambda s: f"seed_{s:04d}")
 def test_rtamt_parses_and_matches_design_reference(seed):
-    """The oracle agrees with DESIGN.md's table (brute force) on random cases, so a
+    """The oracle agrees with the contract's (docs/design/semantics.md) table (brute force) on random cases, so a
     disagreement with the core is the core's, not a translation artefact."""
     case, _, _ = case_with_traces(seed)
     for w, theirs in case.traces:
         memo = {}
         ref = [design_reference(case.formula, w, t, memo) for t in range(len(w))]
-        assert_same(ref, theirs, "DESIGN reference vs rtamt\n" + case.describe(w))
+        assert_same(ref, theirs, "contract reference vs rtamt\n" + case.describe(w))
 
 
 N_PRECEDENCE = int(os.environ.get("SAFEDEC_ORACLE_PRECEDENCE_CASES", "100"))
@@ -922,7 +922,7 @@ def test_core_matches_rtamt(sd, seed):
 
     if seed % MONITOR_EVERY == 0:
         # online monitor: value after t+1 pushes == offline value of w_0..w_t at 0,
-        # and peek == offline value of prefix + candidate (DESIGN.md, Semantics)
+        # and peek == offline value of prefix + candidate (docs/design/semantics.md, Semantics)
         rt = rtamt_spec(case.theirs)
         w = finite_traces[0][0][:12]
         rng = np.random.default_rng(seed)
@@ -1047,7 +1047,7 @@ def test_known_difference_unless_unbounded(sd):
         theirs = rtamt_robustness("(always (x > 0)) or ((x > 0) until (y > 0))", w)
         for text in ("(x > 0) W (y > 0)", "(x > 0) unless[0,inf) (y > 0)"):
             assert_same(_our_spec(sd, text).robustness_trace(w), theirs, text)
-        # the bounded form rtamt does support is DESIGN's G[0,b] p or p U[a,b] q
+        # the bounded form rtamt does support is the contract's G[0,b] p or p U[a,b] q
         theirs_b = rtamt_robustness("(x > 0) unless[1,3] (y > 0)", w)
         desugared = rtamt_robustness("(always[0,3] (x > 0)) or ((x > 0) until[1,3] (y > 0))", w)
         assert_same(theirs_b, desugared, "rtamt bounded unless desugaring")

@@ -35,7 +35,7 @@ import numpy as np
 
 from safedec_env._core import Spec, named_spec
 
-#: Design budgets (DESIGN.md, "Budgets").
+#: Design budgets (docs/design/semantics.md, "Budgets").
 PEEK_BUDGET_S = 5e-6
 FLAT_BUDGET = 1.3
 WRAPPER_BUDGET = 0.10

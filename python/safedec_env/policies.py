@@ -1,7 +1,7 @@
 """Learned base policies for SafeNav that run in numpy (no torch needed).
 
 The package ships a PPO policy trained on ``SafeNav-v0`` without specs
-(``examples/train_ppo.py``, notes/ppo.md) as a small ``.npz`` file:
+(``examples/train_ppo.py``, docs/design/ppo.md) as a small ``.npz`` file:
 ``python/safedec_env/data/ppo_safenav.npz``. :class:`NumpyPolicy` runs its
 forward pass (observation normalisation, the policy MLP and the action head)
 in numpy and gives the same logits as the stable-baselines3 policy.

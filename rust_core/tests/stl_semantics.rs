@@ -94,7 +94,7 @@ fn parse(text: &str) -> Spec {
 fn hand_computed_values() {
     let w = [1.0, 0.5, 2.0, -2.0, 0.5, 1.0, 3.0, -1.0, 0.0, -4.0, 2.0, -1.0, 5.0, 0.0, -2.0];
     // Values worked out by hand from the definitions (and matching rtamt's
-    // outputs recorded in notes/rtamt_semantics.md for the same trace).
+    // outputs recorded in docs/design/rtamt_semantics.md for the same trace).
     assert_eq!(parse("x > 0").robustness_trace(&w).unwrap(), vec![1.0, -2.0, 3.0, -4.0, 5.0]);
     assert_eq!(parse("G (x > 0)").robustness_trace(&w).unwrap(), vec![-4.0, -4.0, -4.0, -4.0, 5.0]);
     assert_eq!(

@@ -19,7 +19,7 @@ ones make it imperfect and stochastic. ``act`` samples from them with its
 own seeded generator.
 
 The defaults (``temperature=0.7``, ``end_cost=3.5``) give about 80 % success
-on the default env; see ``notes/safenav.md`` for the measured figures.
+on the default env; see ``docs/design/safenav.md`` for the measured figures.
 """
 
 from __future__ import annotations

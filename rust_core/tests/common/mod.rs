@@ -1,5 +1,5 @@
 //! Shared test support: proptest strategies for formulas and traces, and a
-//! naive evaluator written straight from the semantics table (DESIGN.md),
+//! naive evaluator written straight from the semantics table (docs/design/semantics.md),
 //! independent of the library's kernels.
 #![allow(dead_code)]
 
