@@ -4,10 +4,12 @@ mod common;
 
 use std::sync::Arc;
 
-use common::{formula, naive, trace, variables};
+use common::{formula, naive, naive_trace, trace, variables};
 use proptest::prelude::*;
 use safedec_core::geometry::Regions;
-use safedec_core::stl::{printer::print, Monitor, Spec};
+use safedec_core::stl::{printer::print, Formula, Interval, Monitor, Spec};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 fn spec_of(f: &safedec_core::stl::Formula) -> Spec {
     let text = print(f, &variables(), &[]);
@@ -25,7 +27,7 @@ proptest! {
     #[test]
     fn printed_formulas_parse_back_to_themselves(f in formula(5)) {
         let spec = spec_of(&f);
-        prop_assert_eq!(spec.formula(), &f);
+        prop_assert_eq!(spec.formula(), &f.canonical());
     }
 
     #[test]
@@ -136,4 +138,133 @@ fn deep_state_programs_spill_past_the_inline_stack() {
     let got = spec.robustness_trace(&w).unwrap();
     assert_eq!(got, vec![0.25 * (depth as f64 + 1.0), -0.5 * (depth as f64 + 1.0)]);
     assert_eq!(got[0], naive(spec.formula(), &w, 0));
+}
+
+/// A seeded trace of `n` samples of (x, y, z) on a coarse grid (ties are frequent).
+fn long_trace(n: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
+    (0..n * 3).map(|_| rng.random_range(-16i32..16) as f64 / 4.0).collect()
+}
+
+/// Runs the monitor over `w`, checking each push against the offline value of
+/// the prefix at checkpoints (and every push against `robustness()`), peeks at
+/// the checkpoints, and the whole offline signal against the naive one.
+fn check_long(spec: &Arc<Spec>, w: &[f64], checkpoints: usize) -> Result<(), String> {
+    let n = w.len() / 3;
+    let text = spec.to_text();
+    let offline = spec.robustness_trace(w).map_err(|e| e.to_string())?;
+    let want = naive_trace(spec.formula(), w);
+    for t in 0..n {
+        if !same(offline[t], want[t]) {
+            return Err(format!("offline t={t}: got {} want {} for `{text}` (n={n})", offline[t], want[t]));
+        }
+    }
+    let mut monitor = Monitor::new(spec.clone());
+    let stride = (n / checkpoints.max(1)).max(1);
+    let candidates = [0.5, -1.0, 2.0, -3.25, 0.0, 1.5];
+    for k in 0..n {
+        let at_checkpoint = k % stride == 0 || k + 3 >= n;
+        if at_checkpoint {
+            let mut out = [0.0; 2];
+            monitor.peek(&candidates, &mut out).map_err(|e| e.to_string())?;
+            for (a, &got) in out.iter().enumerate() {
+                let mut extended = w[..k * 3].to_vec();
+                extended.extend_from_slice(&candidates[a * 3..a * 3 + 3]);
+                let want = spec.robustness(&extended).unwrap();
+                if !same(got, want) {
+                    return Err(format!("peek k={k} cand {a}: got {got} want {want} for `{text}`"));
+                }
+            }
+        }
+        let value = monitor.push(&w[k * 3..k * 3 + 3]).map_err(|e| e.to_string())?;
+        if monitor.robustness().unwrap() != value {
+            return Err("robustness() differs from push".into());
+        }
+        if at_checkpoint {
+            let want = spec.robustness(&w[..(k + 1) * 3]).unwrap();
+            if !same(value, want) {
+                return Err(format!("push k={k}: got {value} want {want} for `{text}`"));
+            }
+        }
+    }
+    if !same(monitor.robustness().unwrap(), want[0]) {
+        return Err(format!("final: monitor {} naive {} for `{text}`", monitor.robustness().unwrap(), want[0]));
+    }
+    Ok(())
+}
+
+#[test]
+fn top_level_until_over_future_operands_on_long_traces() {
+    // Issue 14: these panicked (index out of bounds in graph.rs) near the
+    // 66th sample, once the window reached past the trimming batch.
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    for text in [
+        "(X x > 0) U (y > 0)",
+        "(x > 0) U (X y > 0)",
+        "(x > 0) W (X y > 0)",
+        "(x > 0) U[60,70] (X y > 0)",
+        "(x > 0) U[20,30] (X y > 0)",
+        "(F[0,5] x > 0) U (X X y > 0)",
+        "(x > -3) U (G[0,80] y > -4)",
+        "(X x > -3) W[10,200] (y > 3)",
+    ] {
+        let spec = Arc::new(parse(text));
+        assert!(Monitor::new(spec.clone()).is_incremental(), "{text}");
+        let w = long_trace(300, &mut rng);
+        check_long(&spec, &w, 30).unwrap();
+    }
+}
+
+/// Every operator, unary ones with a bounded interval wider than the trimming
+/// batch, an unbounded one, and a delayed one.
+fn operators(p: &Formula, q: &Formula) -> Vec<Formula> {
+    use Formula::*;
+    let (p, q) = (Arc::new(p.clone()), Arc::new(q.clone()));
+    let mut out = vec![Not(p.clone()), And(p.clone(), q.clone()), Or(p.clone(), q.clone()), Implies(p.clone(), q.clone()), Iff(p.clone(), q.clone()), Next(p.clone()), Prev(p.clone())];
+    for i in [Interval { lo: 0, hi: Some(70) }, Interval::UNBOUNDED, Interval { lo: 3, hi: None }, Interval { lo: 60, hi: Some(75) }] {
+        out.extend([
+            Always(i, p.clone()),
+            Eventually(i, p.clone()),
+            Historically(i, p.clone()),
+            Once(i, p.clone()),
+            Until(i, p.clone(), q.clone()),
+            Unless(i, p.clone(), q.clone()),
+            Since(i, p.clone(), q.clone()),
+        ]);
+    }
+    out
+}
+
+#[test]
+fn every_operator_pair_on_long_traces() {
+    // Each operator over each operator (on either side of binary ones), on
+    // traces of 200 to 2,000 samples: monitor == offline == naive.
+    let atom = |text: &str| parse(text).formula().clone();
+    let (a, b, c) = (atom("x > 0"), atom("y > -1"), atom("z < 1"));
+    let mut rng = ChaCha8Rng::seed_from_u64(140);
+    let inner = operators(&a, &b);
+    let mut count = 0;
+    for (k, f) in inner.iter().enumerate() {
+        for outer in operators(f, &c).into_iter().chain(operators(&c, f).into_iter().filter(|g| g.children().len() == 2)) {
+            // Mostly 200-600 samples; every 25th pair gets 2,000.
+            let n = if (count + k) % 25 == 0 { 2_000 } else { rng.random_range(200..600) };
+            let spec = Arc::new(spec_of(&outer));
+            let w = long_trace(n, &mut rng);
+            check_long(&spec, &w, 6).unwrap();
+            count += 1;
+        }
+    }
+    assert!(count > 1_000, "{count} pairs");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn random_formulas_on_long_traces(f in formula(3), n in 200usize..2_000, seed in 0u64..1_000_000) {
+        let spec = Arc::new(spec_of(&f));
+        let w = long_trace(n, &mut ChaCha8Rng::seed_from_u64(seed));
+        if let Err(e) = check_long(&spec, &w, 8) {
+            prop_assert!(false, "{}", e);
+        }
+    }
 }

@@ -2,6 +2,7 @@
 //! regions are indices into the spec's variable list and region table, so an
 //! AST that exists is well-scoped.
 
+use std::hash::{Hash, Hasher};
 use std::sync::Arc;
 
 /// A discrete-time interval `[lo, hi]` in steps; `hi == None` is `inf`.
@@ -136,5 +137,134 @@ impl Formula {
     /// Number of nodes, for sizing and for shrinking in property tests.
     pub fn size(&self) -> usize {
         1 + self.children().iter().map(|c| c.size()).sum::<usize>()
+    }
+
+    /// Levels of the tree, the terms of comparisons included: what every
+    /// recursive walk over the formula needs in stack frames.
+    pub fn depth(&self) -> usize {
+        match self {
+            Formula::Cmp(_, l, r) => 1 + l.depth().max(r.depth()),
+            _ => 1 + self.children().iter().map(|c| c.depth()).max().unwrap_or(0),
+        }
+    }
+
+    /// `parts` joined by `and` (`conjunction`) or `or`, as a balanced tree
+    /// whose leaves are the parts' own operands of that operator, left to
+    /// right. `min` and `max` are associative without rounding, so the value
+    /// is that of any grouping; balancing keeps the depth of a chain of n
+    /// terms at log2(n), which is what lets chains of 10^5 terms through the
+    /// recursive walks. The parser builds every chain this way.
+    pub fn balanced(conjunction: bool, parts: Vec<Formula>) -> Formula {
+        let same = |f: &Formula| if conjunction { matches!(f, Formula::And(..)) } else { matches!(f, Formula::Or(..)) };
+        let mut leaves: Vec<Arc<Formula>> = Vec::with_capacity(parts.len());
+        let mut pending: Vec<Arc<Formula>> = parts.into_iter().rev().map(Arc::new).collect();
+        while let Some(f) = pending.pop() {
+            if same(&f) {
+                let kids = f.children();
+                pending.push(kids[1].clone());
+                pending.push(kids[0].clone());
+            } else {
+                leaves.push(f);
+            }
+        }
+        fn build(conjunction: bool, leaves: &[Arc<Formula>]) -> Arc<Formula> {
+            if leaves.len() == 1 {
+                return leaves[0].clone();
+            }
+            let (l, r) = leaves.split_at(leaves.len() / 2);
+            let (l, r) = (build(conjunction, l), build(conjunction, r));
+            Arc::new(if conjunction { Formula::And(l, r) } else { Formula::Or(l, r) })
+        }
+        assert!(!leaves.is_empty(), "balanced: no parts");
+        Arc::unwrap_or_clone(build(conjunction, &leaves))
+    }
+
+    /// The tree the parser gives for this formula's printed text: every
+    /// `and` / `or` chain balanced (see [`Formula::balanced`]).
+    pub fn canonical(&self) -> Formula {
+        use Formula::*;
+        let c = |p: &Arc<Formula>| Arc::new(p.canonical());
+        match self {
+            True | False | Cmp(..) | In(_) => self.clone(),
+            And(..) | Or(..) => {
+                let conjunction = matches!(self, And(..));
+                let same = |f: &Formula| if conjunction { matches!(f, And(..)) } else { matches!(f, Or(..)) };
+                let mut leaves = Vec::new();
+                let mut pending = vec![self];
+                while let Some(f) = pending.pop() {
+                    if same(f) {
+                        let kids = f.children();
+                        pending.push(kids[1]);
+                        pending.push(kids[0]);
+                    } else {
+                        leaves.push(f.canonical());
+                    }
+                }
+                Formula::balanced(conjunction, leaves)
+            }
+            Not(p) => Not(c(p)),
+            Implies(p, q) => Implies(c(p), c(q)),
+            Iff(p, q) => Iff(c(p), c(q)),
+            Next(p) => Next(c(p)),
+            Prev(p) => Prev(c(p)),
+            Always(i, p) => Always(*i, c(p)),
+            Eventually(i, p) => Eventually(*i, c(p)),
+            Historically(i, p) => Historically(*i, c(p)),
+            Once(i, p) => Once(*i, c(p)),
+            Until(i, p, q) => Until(*i, c(p), c(q)),
+            Unless(i, p, q) => Unless(*i, c(p), c(q)),
+            Since(i, p, q) => Since(*i, c(p), c(q)),
+        }
+    }
+}
+
+impl Expr {
+    /// Levels of the term tree.
+    pub fn depth(&self) -> usize {
+        match self {
+            Expr::Const(_) | Expr::Var(_) | Expr::Dist(_) => 1,
+            Expr::Neg(a) | Expr::Abs(a) => 1 + a.depth(),
+            Expr::Bin(_, a, b) => 1 + a.depth().max(b.depth()),
+        }
+    }
+}
+
+/// Hashing agrees with `==` (equal formulas hash alike: constants hash by
+/// value with both zeros alike), so formulas can key hash maps, e.g. the
+/// evaluation graph's sharing of equal sub-formulas.
+impl Hash for Expr {
+    fn hash<H: Hasher>(&self, state: &mut H) {
+        std::mem::discriminant(self).hash(state);
+        match self {
+            Expr::Const(c) => (if *c == 0.0 { 0 } else { c.to_bits() }).hash(state),
+            Expr::Var(i) | Expr::Dist(i) => i.hash(state),
+            Expr::Neg(a) | Expr::Abs(a) => a.hash(state),
+            Expr::Bin(op, a, b) => {
+                op.hash(state);
+                a.hash(state);
+                b.hash(state);
+            }
+        }
+    }
+}
+
+impl Hash for Formula {
+    fn hash<H: Hasher>(&self, state: &mut H) {
+        use Formula::*;
+        std::mem::discriminant(self).hash(state);
+        match self {
+            Cmp(op, l, r) => {
+                op.hash(state);
+                l.hash(state);
+                r.hash(state);
+            }
+            In(r) => r.hash(state),
+            Always(i, _) | Eventually(i, _) | Historically(i, _) | Once(i, _) | Until(i, ..) | Unless(i, ..)
+            | Since(i, ..) => i.hash(state),
+            _ => {}
+        }
+        for c in self.children() {
+            c.hash(state);
+        }
     }
 }

@@ -10,6 +10,9 @@
 //! Nodes with an unbounded horizon recompute their whole signal: exact, but
 //! linear in the trace (the monitor avoids them where it can; see `monitor`).
 
+use std::collections::HashMap;
+use std::hash::{Hash, Hasher};
+
 use super::ast::{Formula, Interval};
 use super::kernels::{self, Agg};
 use super::state::{iff, Context, Lanes, StateProgram};
@@ -60,6 +63,9 @@ pub struct Graph {
     nodes: Vec<Node>,
     /// The formula of each node, `None` for internal helper nodes.
     formulas: Vec<Option<Formula>>,
+    /// Nodes by the hash of their formula, to share equal sub-formulas
+    /// without comparing against every node (chains of 10^5 terms).
+    by_hash: HashMap<u64, Vec<NodeId>>,
     scratch: Scratch,
 }
 
@@ -80,20 +86,29 @@ const RETAIN_ALL: usize = usize::MAX;
 
 impl Graph {
     pub fn new() -> Self {
-        Graph { nodes: Vec::new(), formulas: Vec::new(), scratch: Scratch::default() }
+        Graph { nodes: Vec::new(), formulas: Vec::new(), by_hash: HashMap::new(), scratch: Scratch::default() }
     }
 
     /// Adds `f` (sharing structurally equal sub-formulas) and returns its node.
     pub fn add(&mut self, f: &Formula) -> NodeId {
-        if let Some(id) = self.formulas.iter().position(|g| g.as_ref() == Some(f)) {
-            return id;
+        let hash = {
+            let mut h = std::collections::hash_map::DefaultHasher::new();
+            f.hash(&mut h);
+            h.finish()
+        };
+        if let Some(ids) = self.by_hash.get(&hash) {
+            if let Some(&id) = ids.iter().find(|&&id| self.formulas[id].as_ref() == Some(f)) {
+                return id;
+            }
         }
         let op = if f.is_state_formula() {
             Op::State(StateProgram::compile(f))
         } else {
             self.lower(f)
         };
-        self.push(op, Some(f.clone()))
+        let id = self.push(op, Some(f.clone()));
+        self.by_hash.entry(hash).or_default().push(id);
+        id
     }
 
     fn lower(&mut self, f: &Formula) -> Op {
@@ -206,6 +221,13 @@ impl Graph {
         if recurrent {
             self.nodes[id].retain = self.nodes[id].retain.max(1);
         }
+    }
+
+    /// A reader outside the graph (a monitor anchor) reads `id` from
+    /// `back` indices before its `n_final` on, so trimming must keep them.
+    pub fn retain_at_least(&mut self, id: NodeId, back: usize) {
+        let node = &mut self.nodes[id];
+        node.retain = node.retain.max(back);
     }
 
     pub fn horizon(&self, id: NodeId) -> Option<usize> {

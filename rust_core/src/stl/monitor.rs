@@ -71,15 +71,26 @@ fn compile(f: &Formula, graph: &mut Graph) -> Anchor {
             }
             at_start(f, graph)
         }
-        Until(i, p, q) if p.future_horizon().is_some() && q.future_horizon().is_some() => Anchor::Until {
-            lo: i.lo.min(1 << 40) as usize,
-            hi: clamp(i.hi),
-            p: graph.add(p),
-            q: graph.add(q),
-            p_min: f64::INFINITY,
-            best: f64::NEG_INFINITY,
-            consumed: 0,
-        },
+        Until(i, p, q) if p.future_horizon().is_some() && q.future_horizon().is_some() => {
+            let (p, q) = (graph.add(p), graph.add(q));
+            // The anchor folds indices that are final in both operands, so the
+            // one with the shorter horizon must keep its values back to where
+            // the other's become final.
+            if let (Some(hp), Some(hq)) = (graph.horizon(p), graph.horizon(q)) {
+                let h = hp.max(hq);
+                graph.retain_at_least(p, h - hp + 1);
+                graph.retain_at_least(q, h - hq + 1);
+            }
+            Anchor::Until {
+                lo: i.lo.min(1 << 40) as usize,
+                hi: clamp(i.hi),
+                p,
+                q,
+                p_min: f64::INFINITY,
+                best: f64::NEG_INFINITY,
+                consumed: 0,
+            }
+        }
         Unless(i, p, q) => {
             let always = Always(Interval { lo: 0, hi: i.hi }, p.clone());
             let until = Until(*i, p.clone(), q.clone());
@@ -136,15 +147,7 @@ fn pastify(agg: Agg, body: &Formula, graph: &mut Graph) -> Option<Anchor> {
         // G G b = G b and F F b = F b at time 0.
         return Some(compile(&wrap(inner_body), graph));
     }
-    let join = |items: Vec<Formula>| {
-        items
-            .into_iter()
-            .reduce(|a, b| match agg {
-                Agg::Min => Or(Arc::new(a), Arc::new(b)),
-                Agg::Max => And(Arc::new(a), Arc::new(b)),
-            })
-            .expect("non-empty")
-    };
+    let join = |items: Vec<Formula>| Formula::balanced(agg == Agg::Max, items);
     // G (L or G B) = G (B or H L);  F (P and F B) = F (B and O P).
     let memory = match agg {
         Agg::Min => Historically(Interval::UNBOUNDED, Arc::new(join(past))),

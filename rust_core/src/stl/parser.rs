@@ -36,7 +36,7 @@ pub fn parse(text: &str, scope: Scope<'_>) -> Result<Formula> {
     if parser.peek() == &Tok::Eof {
         return Err(syntax_error(text, 0, "the spec is empty; write a formula such as `G (x > 0)`"));
     }
-    let formula = parser.formula(0)?;
+    let (formula, _) = parser.formula(0)?;
     if parser.peek() != &Tok::Eof {
         let tok = parser.peek().clone();
         return Err(parser.error_here(format!(
@@ -50,8 +50,13 @@ pub fn parse(text: &str, scope: Scope<'_>) -> Result<Formula> {
 /// Interval bounds are exact integers up to here (f64 has 53 bits).
 const MAX_STEPS: f64 = 1e15;
 
-/// Deep nesting is refused rather than overflowing the stack.
-const MAX_DEPTH: usize = 200;
+/// Deep nesting is refused rather than overflowing the stack: both the
+/// parser's own recursion and the depth of the tree it builds (every walk
+/// over a formula recurses once per level) stay below this, which fits a
+/// 512 KiB thread stack. A chain of a non-associative operator (`U`, `->`,
+/// `+`, ...) adds one level per operator; `and` / `or` chains are balanced
+/// (`Formula::balanced`) and add log2 of their length.
+pub const MAX_DEPTH: usize = 200;
 
 struct Parser<'a> {
     text: &'a str,
@@ -113,57 +118,87 @@ impl<'a> Parser<'a> {
         Ok(())
     }
 
-    fn formula(&mut self, min_power: u8) -> Result<Formula> {
+    /// The tree depth `levels`, refused beyond [`MAX_DEPTH`] before the tree
+    /// grows any deeper.
+    fn levels(&self, levels: usize) -> Result<usize> {
+        if levels > MAX_DEPTH {
+            return Err(self.error_here(format!(
+                "the spec nests deeper than {MAX_DEPTH} levels (each operator of a chain of `U`, `W`, `S`, `->`, `<->`, `+`, `-`, `*` or `/` adds one; `and` and `or` chains of any length are fine); split it into smaller specs or regroup it"
+            )));
+        }
+        Ok(levels)
+    }
+
+    /// A formula and its tree depth.
+    fn formula(&mut self, min_power: u8) -> Result<(Formula, usize)> {
         self.enter()?;
-        let mut left = self.unary()?;
+        let (mut left, mut depth) = self.unary()?;
         while let Some(power) = binary_power(self.peek()) {
             if power < min_power {
                 break;
             }
             let op = self.bump().tok;
+            if matches!(op, Tok::And | Tok::Or) {
+                // The whole chain at this level at once, balanced.
+                let mut parts = vec![left];
+                loop {
+                    let (right, _) = self.formula(power + 1)?;
+                    parts.push(right);
+                    if *self.peek() != op {
+                        break;
+                    }
+                    self.bump();
+                }
+                left = Formula::balanced(op == Tok::And, parts);
+                depth = self.levels(left.depth())?;
+                continue;
+            }
             let interval = match op {
                 Tok::Until | Tok::Unless | Tok::Since => self.optional_interval()?,
                 _ => Interval::UNBOUNDED,
             };
-            let right = Arc::new(self.formula(power + 1)?);
-            let l = Arc::new(left);
+            let (right, right_depth) = self.formula(power + 1)?;
+            depth = self.levels(1 + depth.max(right_depth))?;
+            let (l, right) = (Arc::new(left), Arc::new(right));
             left = match op {
                 Tok::Until => Formula::Until(interval, l, right),
                 Tok::Unless => Formula::Unless(interval, l, right),
                 Tok::Since => Formula::Since(interval, l, right),
-                Tok::And => Formula::And(l, right),
-                Tok::Or => Formula::Or(l, right),
                 Tok::Implies => Formula::Implies(l, right),
                 Tok::Iff => Formula::Iff(l, right),
                 _ => unreachable!("binary_power admits only binary operators"),
             };
         }
         self.depth -= 1;
-        Ok(left)
+        Ok((left, depth))
     }
 
-    fn unary(&mut self) -> Result<Formula> {
+    fn unary(&mut self) -> Result<(Formula, usize)> {
         self.enter()?;
         let result = match self.peek().clone() {
             Tok::Not | Tok::Next | Tok::Prev => {
                 let op = self.bump().tok;
-                let operand = Arc::new(self.unary()?);
-                match op {
+                let (operand, depth) = self.unary()?;
+                let operand = Arc::new(operand);
+                let f = match op {
                     Tok::Not => Formula::Not(operand),
                     Tok::Next => Formula::Next(operand),
                     _ => Formula::Prev(operand),
-                }
+                };
+                (f, self.levels(depth + 1)?)
             }
             Tok::Always | Tok::Eventually | Tok::Historically | Tok::Once => {
                 let op = self.bump().tok;
                 let interval = self.optional_interval()?;
-                let operand = Arc::new(self.unary()?);
-                match op {
+                let (operand, depth) = self.unary()?;
+                let operand = Arc::new(operand);
+                let f = match op {
                     Tok::Always => Formula::Always(interval, operand),
                     Tok::Eventually => Formula::Eventually(interval, operand),
                     Tok::Historically => Formula::Historically(interval, operand),
                     _ => Formula::Once(interval, operand),
-                }
+                };
+                (f, self.levels(depth + 1)?)
             }
             _ => self.primary()?,
         };
@@ -171,22 +206,22 @@ impl<'a> Parser<'a> {
         Ok(result)
     }
 
-    fn primary(&mut self) -> Result<Formula> {
+    fn primary(&mut self) -> Result<(Formula, usize)> {
         match self.peek().clone() {
             Tok::True => {
                 self.bump();
-                Ok(Formula::True)
+                Ok((Formula::True, 1))
             }
             Tok::False => {
                 self.bump();
-                Ok(Formula::False)
+                Ok((Formula::False, 1))
             }
             Tok::Ident(name) if name == "in" && *self.peek_at(1) == Tok::LParen => {
                 self.bump();
                 self.bump();
                 let region = self.region_name()?;
                 self.expect(Tok::RParen, "to close `in(`")?;
-                Ok(Formula::In(region))
+                Ok((Formula::In(region), 1))
             }
             Tok::LParen if !self.paren_opens_expression() => {
                 self.bump();
@@ -234,8 +269,8 @@ impl<'a> Parser<'a> {
         false
     }
 
-    fn comparison(&mut self) -> Result<Formula> {
-        let left = self.expr(0)?;
+    fn comparison(&mut self) -> Result<(Formula, usize)> {
+        let (left, left_depth) = self.expr(0)?;
         let op = match self.peek() {
             Tok::Lt => CmpOp::Lt,
             Tok::Le => CmpOp::Le,
@@ -249,18 +284,19 @@ impl<'a> Parser<'a> {
             }
         };
         self.bump();
-        let right = self.expr(0)?;
+        let (right, right_depth) = self.expr(0)?;
         if matches!(self.peek(), Tok::Lt | Tok::Le | Tok::Gt | Tok::Ge) {
             return Err(self.error_here(
                 "comparisons do not chain; write `1 < x and x < 2` instead of `1 < x < 2`".to_string(),
             ));
         }
-        Ok(Formula::Cmp(op, left, right))
+        Ok((Formula::Cmp(op, left, right), self.levels(1 + left_depth.max(right_depth))?))
     }
 
-    fn expr(&mut self, min_power: u8) -> Result<Expr> {
+    /// A term and its tree depth.
+    fn expr(&mut self, min_power: u8) -> Result<(Expr, usize)> {
         self.enter()?;
-        let mut left = self.expr_unary()?;
+        let (mut left, mut depth) = self.expr_unary()?;
         loop {
             let (op, power) = match self.peek() {
                 Tok::Plus => (BinOp::Add, 1),
@@ -273,35 +309,36 @@ impl<'a> Parser<'a> {
                 break;
             }
             self.bump();
-            let right = self.expr(power + 1)?;
+            let (right, right_depth) = self.expr(power + 1)?;
+            depth = self.levels(1 + depth.max(right_depth))?;
             left = Expr::Bin(op, Box::new(left), Box::new(right));
         }
         self.depth -= 1;
-        Ok(left)
+        Ok((left, depth))
     }
 
-    fn expr_unary(&mut self) -> Result<Expr> {
+    fn expr_unary(&mut self) -> Result<(Expr, usize)> {
         if *self.peek() == Tok::Minus {
             self.bump();
             self.enter()?;
-            let operand = self.expr_unary()?;
+            let (operand, depth) = self.expr_unary()?;
             self.depth -= 1;
             // Literal folding keeps `-1.5` one constant, so printing and
             // re-parsing give the same tree.
             return Ok(match operand {
-                Expr::Const(c) => Expr::Const(-c),
-                other => Expr::Neg(Box::new(other)),
+                Expr::Const(c) => (Expr::Const(-c), depth),
+                other => (Expr::Neg(Box::new(other)), self.levels(depth + 1)?),
             });
         }
         self.expr_primary()
     }
 
-    fn expr_primary(&mut self) -> Result<Expr> {
+    fn expr_primary(&mut self) -> Result<(Expr, usize)> {
         let token = self.tokens[self.pos].clone();
         match token.tok {
             Tok::Number(v) => {
                 self.bump();
-                Ok(Expr::Const(v))
+                Ok((Expr::Const(v), 1))
             }
             Tok::LParen => {
                 self.bump();
@@ -312,16 +349,16 @@ impl<'a> Parser<'a> {
             Tok::Ident(ref name) if name == "abs" && *self.peek_at(1) == Tok::LParen => {
                 self.bump();
                 self.bump();
-                let inner = self.expr(0)?;
+                let (inner, depth) = self.expr(0)?;
                 self.expect(Tok::RParen, "to close `abs(`")?;
-                Ok(Expr::Abs(Box::new(inner)))
+                Ok((Expr::Abs(Box::new(inner)), self.levels(depth + 1)?))
             }
             Tok::Ident(ref name) if name == "dist" && *self.peek_at(1) == Tok::LParen => {
                 self.bump();
                 self.bump();
                 let region = self.region_name()?;
                 self.expect(Tok::RParen, "to close `dist(`")?;
-                Ok(Expr::Dist(region))
+                Ok((Expr::Dist(region), 1))
             }
             Tok::Ident(ref name) if name == "in" && *self.peek_at(1) == Tok::LParen => Err(self.error_here(
                 "`in(R)` is a formula, not a number; compare its distance with `dist(R)` instead".to_string(),
@@ -329,7 +366,7 @@ impl<'a> Parser<'a> {
             Tok::Ident(ref name) => match self.scope.variables.iter().position(|v| v == name) {
                 Some(index) => {
                     self.bump();
-                    Ok(Expr::Var(index))
+                    Ok((Expr::Var(index), 1))
                 }
                 None => {
                     let (at, excerpt) = locate(self.text, token.start);

@@ -67,8 +67,8 @@ impl Printer<'_> {
             Eventually(i, p) => self.prefix(&format!("F{} ", interval(i)), p, out)?,
             Historically(i, p) => self.prefix(&format!("H{} ", interval(i)), p, out)?,
             Once(i, p) => self.prefix(&format!("O{} ", interval(i)), p, out)?,
-            And(p, q) => self.binary(f, " and ", p, q, out)?,
-            Or(p, q) => self.binary(f, " or ", p, q, out)?,
+            And(..) => self.chain(f, " and ", out)?,
+            Or(..) => self.chain(f, " or ", out)?,
             Implies(p, q) => self.binary(f, " -> ", p, q, out)?,
             Iff(p, q) => self.binary(f, " <-> ", p, q, out)?,
             Until(i, p, q) => self.binary(f, &format!(" U{} ", interval(i)), p, q, out)?,
@@ -96,6 +96,30 @@ impl Printer<'_> {
         self.wrapped(left, power(left).is_some_and(|l| l < p) || temporal_under_boolean(left), out)?;
         out.push_str(op);
         self.wrapped(right, power(right).is_some_and(|r| r <= p) || temporal_under_boolean(right), out)
+    }
+
+    /// An `and` / `or` chain, however it is grouped, as its operands joined
+    /// by `op` (the parser regroups it; see `Formula::balanced`).
+    fn chain(&self, node: &Formula, op: &str, out: &mut String) -> fmt::Result {
+        let p = power(node).expect("binary node");
+        let same = |f: &Formula| std::mem::discriminant(f) == std::mem::discriminant(node);
+        let mut pending = vec![node];
+        let mut first = true;
+        while let Some(f) = pending.pop() {
+            if same(f) {
+                let kids = f.children();
+                pending.push(kids[1]);
+                pending.push(kids[0]);
+                continue;
+            }
+            if !first {
+                out.push_str(op);
+            }
+            first = false;
+            // As in `binary`: looser operands and U, W, S get parentheses.
+            self.wrapped(f, power(f).is_some_and(|c| c < p || c >= 10), out)?;
+        }
+        Ok(())
     }
 
     fn wrapped(&self, f: &Formula, parens: bool, out: &mut String) -> fmt::Result {
@@ -198,8 +222,14 @@ impl Printer<'_> {
         out.push_str(&"  ".repeat(depth));
         out.push_str(&label);
         out.push('\n');
-        for c in f.children() {
-            self.tree(c, depth + 1, out);
+        // A chain of `and` (`or`) shows as one node over all its operands.
+        let mut pending: Vec<&Formula> = f.children().into_iter().rev().map(|c| &**c).collect();
+        while let Some(c) = pending.pop() {
+            if matches!((f, c), (And(..), And(..)) | (Or(..), Or(..))) {
+                pending.extend(c.children().into_iter().rev().map(|g| &**g));
+            } else {
+                self.tree(c, depth + 1, out);
+            }
         }
     }
 }

@@ -161,3 +161,85 @@ pub fn naive(f: &Formula, w: &[f64], t: usize) -> f64 {
         Since(i, p, q) => max_over(past(i, t).map(|u| r(q, u).min(min_over((u + 1..=t).map(|v| r(p, v)))))),
     }
 }
+
+/// `rho(f, w, t)` for every t, from the same definitions as [`naive`] but
+/// bottom-up over whole signals (with a running minimum for `U`, `W`, `S`),
+/// so traces of thousands of samples stay affordable: O(n^2) per operator.
+pub fn naive_trace(f: &Formula, w: &[f64]) -> Vec<f64> {
+    let n = w.len() / 3;
+    use Formula::*;
+    let kid = |g: &Formula| naive_trace(g, w);
+    let until = |i: &Interval, p: &[f64], q: &[f64], t: usize| {
+        let mut best = f64::NEG_INFINITY;
+        let mut p_min = f64::INFINITY; // min p[t..u)
+        let window = future(i, t, n);
+        for u in t..window.end {
+            if u >= window.start {
+                best = best.max(q[u].min(p_min));
+            }
+            p_min = p_min.min(p[u]);
+        }
+        best
+    };
+    match f {
+        True | False | Cmp(..) => (0..n).map(|t| naive(f, w, t)).collect(),
+        In(_) => panic!("the naive evaluator has no regions"),
+        Not(p) => kid(p).iter().map(|v| -v).collect(),
+        And(p, q) | Or(p, q) | Implies(p, q) | Iff(p, q) => {
+            let (a, b) = (kid(p), kid(q));
+            (0..n)
+                .map(|t| match f {
+                    And(..) => a[t].min(b[t]),
+                    Or(..) => a[t].max(b[t]),
+                    Implies(..) => (-a[t]).max(b[t]),
+                    _ => (-a[t]).max(b[t]).min((-b[t]).max(a[t])),
+                })
+                .collect()
+        }
+        Next(p) => {
+            let a = kid(p);
+            (0..n).map(|t| if t + 1 < n { a[t + 1] } else { f64::INFINITY }).collect()
+        }
+        Prev(p) => {
+            let a = kid(p);
+            (0..n).map(|t| if t >= 1 { a[t - 1] } else { f64::INFINITY }).collect()
+        }
+        Always(i, p) | Eventually(i, p) | Historically(i, p) | Once(i, p) => {
+            let a = kid(p);
+            (0..n)
+                .map(|t| match f {
+                    Always(..) => min_over(future(i, t, n).map(|u| a[u])),
+                    Eventually(..) => max_over(future(i, t, n).map(|u| a[u])),
+                    Historically(..) => min_over(past(i, t).map(|u| a[u])),
+                    _ => max_over(past(i, t).map(|u| a[u])),
+                })
+                .collect()
+        }
+        Until(i, p, q) => {
+            let (a, b) = (kid(p), kid(q));
+            (0..n).map(|t| until(i, &a, &b, t)).collect()
+        }
+        Unless(i, p, q) => {
+            let (a, b) = (kid(p), kid(q));
+            let always = Interval { lo: 0, hi: i.hi };
+            (0..n).map(|t| min_over(future(&always, t, n).map(|u| a[u])).max(until(i, &a, &b, t))).collect()
+        }
+        Since(i, p, q) => {
+            let (a, b) = (kid(p), kid(q));
+            (0..n)
+                .map(|t| {
+                    let window = past(i, t);
+                    let mut best = f64::NEG_INFINITY;
+                    let mut p_min = f64::INFINITY; // min p(u, t]
+                    for u in (window.start..=t).rev() {
+                        if u < window.end {
+                            best = best.max(b[u].min(p_min));
+                        }
+                        p_min = p_min.min(a[u]);
+                    }
+                    best
+                })
+                .collect()
+        }
+    }
+}
