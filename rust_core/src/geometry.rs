@@ -17,8 +17,30 @@ pub enum Shape {
     Polygon { vertices: Vec<[f64; 2]> },
 }
 
+/// Region coordinates stay within this, so the difference of a coordinate
+/// and any finite state still rounds to a finite number (f64::MAX + 1e290
+/// rounds back to f64::MAX) and distances never overflow to infinity.
+pub const MAX_COORDINATE: f64 = 1e290;
+
 fn all_finite(values: &[f64]) -> bool {
-    values.iter().all(|v| v.is_finite())
+    values.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORDINATE)
+}
+
+/// The power of two that brings the largest of `values` into [1, 2): the
+/// polygon checks multiply coordinates, which would overflow (or lose
+/// everything to underflow) at extreme scales; scaling by a power of two
+/// is exact, so the checks see the very shape.
+fn unit_scale(values: impl Iterator<Item = f64>) -> f64 {
+    let largest = values.fold(0.0f64, |m, v| m.max(v.abs()));
+    if largest == 0.0 {
+        return 1.0;
+    }
+    2f64.powi(-(largest.log2().floor() as i32))
+}
+
+/// Twice the signed area of the triangle (a, b, c): positive for a left turn.
+fn cross(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
+    (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
 }
 
 impl Shape {
@@ -28,7 +50,7 @@ impl Shape {
         match self {
             Shape::Box { min, max } => {
                 if !all_finite(&[min[0], min[1], max[0], max[1]]) {
-                    return Err(bad("box corners must be finite numbers".into()));
+                    return Err(bad(format!("box corners must be finite numbers within ±{MAX_COORDINATE:e}")));
                 }
                 if min[0] > max[0] || min[1] > max[1] {
                     return Err(bad(format!(
@@ -39,7 +61,7 @@ impl Shape {
             }
             Shape::Circle { center, radius } => {
                 if !all_finite(&[center[0], center[1], radius]) {
-                    return Err(bad("circle center and radius must be finite numbers".into()));
+                    return Err(bad(format!("circle center and radius must be finite numbers within ±{MAX_COORDINATE:e}")));
                 }
                 if radius < 0.0 {
                     return Err(bad(format!("circle radius {radius} is negative; give radius >= 0")));
@@ -54,37 +76,58 @@ impl Shape {
                     )));
                 }
                 if !vertices.iter().all(|v| all_finite(v)) {
-                    return Err(bad("polygon vertices must be finite numbers".into()));
+                    return Err(bad(format!("polygon vertices must be finite numbers within ±{MAX_COORDINATE:e}")));
                 }
-                let area2: f64 = (0..vertices.len())
-                    .map(|i| {
-                        let a = vertices[i];
-                        let b = vertices[(i + 1) % vertices.len()];
-                        a[0] * b[1] - b[0] * a[1]
-                    })
-                    .sum();
+                let n = vertices.len();
+                for i in 0..n {
+                    if vertices[i] == vertices[(i + 1) % n] {
+                        return Err(bad(format!("polygon repeats vertex {:?} (at {i})", vertices[i])));
+                    }
+                }
+                let scale = unit_scale(vertices.iter().flatten().copied());
+                let scaled: Vec<[f64; 2]> = vertices.iter().map(|v| [v[0] * scale, v[1] * scale]).collect();
+                // Shoelace over edges relative to the first vertex (no cancellation far from the origin).
+                let o = scaled[0];
+                let area2: f64 = (1..n - 1).map(|i| cross(o, scaled[i], scaled[i + 1])).sum();
                 if area2 == 0.0 {
-                    return Err(bad("polygon has zero area (collinear vertices)".into()));
+                    return Err(bad("polygon has zero area (collinear vertices, or a crossed outline whose parts cancel)".into()));
                 }
                 if area2 < 0.0 {
                     vertices.reverse();
                 }
-                let n = vertices.len();
+                let scaled: Vec<[f64; 2]> = vertices.iter().map(|v| [v[0] * scale, v[1] * scale]).collect();
+                // Rounding may make a turn between (nearly) collinear edges
+                // slightly negative; such a turn is a straight one.
+                let tolerance = 1e-12;
+                let mut turning = 0.0;
                 for i in 0..n {
-                    let a = vertices[i];
-                    let b = vertices[(i + 1) % n];
-                    let c = vertices[(i + 2) % n];
-                    let cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
-                    if cross < 0.0 {
+                    let (a, b, c) = (scaled[i], scaled[(i + 1) % n], scaled[(i + 2) % n]);
+                    let (u, v) = ([b[0] - a[0], b[1] - a[1]], [c[0] - b[0], c[1] - b[1]]);
+                    let (turn, along) = (u[0] * v[1] - u[1] * v[0], u[0] * v[0] + u[1] * v[1]);
+                    let scale_uv = u[0].hypot(u[1]) * v[0].hypot(v[1]);
+                    if turn < -tolerance * scale_uv {
                         return Err(bad(format!(
                             "polygon is not convex at vertex {} {:?}; split it into convex parts and use `in(A) or in(B)`",
                             (i + 1) % n,
-                            b
+                            vertices[(i + 1) % n]
                         )));
                     }
-                    if a == b {
-                        return Err(bad(format!("polygon repeats vertex {a:?}")));
+                    if turn.abs() <= tolerance * scale_uv && along < 0.0 {
+                        return Err(bad(format!(
+                            "polygon folds back on itself at vertex {} {:?} (its edges there overlap)",
+                            (i + 1) % n,
+                            vertices[(i + 1) % n]
+                        )));
                     }
+                    turning += turn.max(0.0).atan2(along);
+                }
+                // Local left turns alone admit stars (a pentagram turns twice
+                // around); a simple convex polygon turns exactly once.
+                if turning > 3.0 * std::f64::consts::PI {
+                    return Err(bad(format!(
+                        "polygon is self-intersecting (its edges wind {} times around; a star or a crossed outline); give the vertices of a convex polygon in order around it",
+                        (turning / std::f64::consts::TAU).round()
+                    )));
                 }
                 Ok(Shape::Polygon { vertices })
             }
@@ -104,7 +147,7 @@ pub struct Region {
 enum Fast {
     Box { min: [f64; 2], max: [f64; 2] },
     Circle { center: [f64; 2], radius: f64 },
-    Polygon { edges: Vec<Edge> },
+    Polygon { edges: Vec<Edge>, far: bool },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -122,19 +165,24 @@ impl Region {
         let fast = match &shape {
             Shape::Box { min, max } => Fast::Box { min: *min, max: *max },
             Shape::Circle { center, radius } => Fast::Circle { center: *center, radius: *radius },
-            Shape::Polygon { vertices } => Fast::Polygon {
-                edges: (0..vertices.len())
+            Shape::Polygon { vertices } => {
+                let edges: Vec<Edge> = (0..vertices.len())
                     .map(|i| {
                         let a = vertices[i];
                         let b = vertices[(i + 1) % vertices.len()];
                         let dir = [b[0] - a[0], b[1] - a[1]];
                         let len2 = dir[0] * dir[0] + dir[1] * dir[1];
-                        let len = len2.sqrt();
+                        let len = norm(dir[0], dir[1]);
                         // Counter-clockwise: the interior is to the left.
                         Edge { start: a, dir, inv_len2: 1.0 / len2, inward: [-dir[1] / len, dir[0] / len] }
                     })
-                    .collect(),
-            },
+                    .collect();
+                // Edges whose squared length is not a normal number would
+                // make the fast projection wrong; such polygons (coordinates
+                // beyond ~1e154 or edges below ~1e-154) take the slow path.
+                let far = edges.iter().any(|e| !(e.inv_len2.is_normal() && (1.0 / e.inv_len2).is_normal()));
+                Fast::Polygon { edges, far }
+            }
         };
         Ok(Region { shape, fast })
     }
@@ -150,7 +198,8 @@ impl Region {
         match &self.fast {
             Fast::Box { min, max } => box_signed_distance(min, max, x, y),
             Fast::Circle { center, radius } => circle_signed_distance(center, *radius, x, y),
-            Fast::Polygon { edges } => polygon_signed_distance(edges, x, y),
+            Fast::Polygon { edges, far: false } => polygon_signed_distance(edges, x, y),
+            Fast::Polygon { edges, far: true } => polygon_signed_distance_far(edges, x, y),
         }
     }
 
@@ -165,8 +214,11 @@ impl Region {
             Fast::Circle { center, radius } => {
                 points.for_each(|((&x, &y), o)| *o = then(circle_signed_distance(center, *radius, x, y)))
             }
-            Fast::Polygon { edges } => {
+            Fast::Polygon { edges, far: false } => {
                 points.for_each(|((&x, &y), o)| *o = then(polygon_signed_distance(edges, x, y)))
+            }
+            Fast::Polygon { edges, far: true } => {
+                points.for_each(|((&x, &y), o)| *o = then(polygon_signed_distance_far(edges, x, y)))
             }
         }
     }
@@ -186,15 +238,26 @@ fn box_signed_distance(min: &[f64; 2], max: &[f64; 2], x: f64, y: f64) -> f64 {
         // Inside: the nearest side is the closest boundary.
         -(dx.max(dy))
     } else {
-        let (dx, dy) = (dx.max(0.0), dy.max(0.0));
-        -(dx * dx + dy * dy).sqrt()
+        -norm(dx.max(0.0), dy.max(0.0))
+    }
+}
+
+/// `sqrt(dx^2 + dy^2)`, falling back to `hypot` (which scales) when the
+/// squares overflow or underflow, so far-away points keep a finite
+/// distance; the fast path gives the very bits it always gave.
+#[inline]
+fn norm(dx: f64, dy: f64) -> f64 {
+    let d2 = dx * dx + dy * dy;
+    if d2.is_finite() && d2 >= f64::MIN_POSITIVE {
+        d2.sqrt()
+    } else {
+        dx.hypot(dy)
     }
 }
 
 #[inline]
 fn circle_signed_distance(center: &[f64; 2], radius: f64, x: f64, y: f64) -> f64 {
-    let (dx, dy) = (x - center[0], y - center[1]);
-    radius - (dx * dx + dy * dy).sqrt()
+    radius - norm(x - center[0], y - center[1])
 }
 
 /// For a convex polygon the distance to the boundary of an inside point is the
@@ -215,11 +278,35 @@ fn polygon_signed_distance(edges: &[Edge], x: f64, y: f64) -> f64 {
             best2 = best2.min(ex * ex + ey * ey);
         }
     }
-    if margin >= 0.0 {
+    if margin >= 0.0 && margin.is_finite() {
         margin
-    } else {
+    } else if margin < 0.0 && best2.is_finite() && best2 >= f64::MIN_POSITIVE {
         -best2.sqrt()
+    } else {
+        polygon_signed_distance_far(edges, x, y)
     }
+}
+
+/// The same as `polygon_signed_distance` with the unit normals and
+/// projections written so that nothing is squared: for points so far away
+/// that squares overflow (or so close to an edge that they underflow).
+#[cold]
+fn polygon_signed_distance_far(edges: &[Edge], x: f64, y: f64) -> f64 {
+    let (mut margin, mut best) = (f64::INFINITY, f64::INFINITY);
+    for e in edges {
+        let (px, py) = (x - e.start[0], y - e.start[1]);
+        // Halved: a sum of two terms each up to f64::MAX must not overflow.
+        let m = 0.5 * e.inward[0] * px + 0.5 * e.inward[1] * py;
+        margin = margin.min(m);
+        if m < 0.0 {
+            let len = e.dir[0].hypot(e.dir[1]);
+            let (ux, uy) = (e.dir[0] / len, e.dir[1] / len);
+            let along = (0.5 * px * ux + 0.5 * py * uy).clamp(0.0, 0.5 * len);
+            let (ex, ey) = (0.5 * px - along * ux, 0.5 * py - along * uy);
+            best = best.min(ex.hypot(ey));
+        }
+    }
+    2.0 * if margin >= 0.0 { margin } else { -best }
 }
 
 /// Named regions of a spec, in the order they were given.

@@ -178,3 +178,101 @@ fn deep_nesting_is_an_error_not_a_stack_overflow() {
     let text = format!("{}1 > 0", "-".repeat(5000));
     assert!(message(&text).contains("nests deeper"));
 }
+
+/// Runs `f` in a thread with a 512 KiB stack (the default for secondary
+/// threads on macOS), so a recursion that user input can drive deep shows
+/// up as a crash here. Unoptimised builds have frames several times larger,
+/// so they get 4 MiB; the Python tests check 512 KiB on the release build.
+fn on_small_stack<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
+    let size = if cfg!(debug_assertions) { 4 << 20 } else { 512 << 10 };
+    std::thread::Builder::new().stack_size(size).spawn(f).unwrap().join().unwrap()
+}
+
+/// The largest `n` for which `shape(n)` parses (`shape` grows with `n`).
+fn deepest(shape: impl Fn(usize) -> String) -> String {
+    let mut n = 1;
+    while parse(&shape(n + 1)).is_ok() {
+        n += 1;
+    }
+    assert!(n > 50, "only {n} levels accepted");
+    shape(n)
+}
+
+fn chain(op: &str, n: usize) -> String {
+    let terms: Vec<String> = (0..n).map(|i| format!("x > {i}")).collect();
+    terms.join(op)
+}
+
+#[test]
+fn long_and_or_chains_work_on_a_small_stack() {
+    on_small_stack(|| {
+        for op in [" and ", " or ", " & ", " || "] {
+            let text = format!("G ({})", chain(op, 100_000));
+            let spec = parse(&text).unwrap();
+            assert!(spec.formula().depth() < 30, "{op}: depth {}", spec.formula().depth());
+            // Printing gives the chain back, and it parses to the same tree.
+            let printed = spec.to_text();
+            assert_eq!(parse(&printed).unwrap().formula(), spec.formula());
+            let mut monitor = safedec_core::stl::Monitor::new(std::sync::Arc::new(spec.clone()));
+            let value = monitor.push(&[0.5, 0.0, 0.0]).unwrap();
+            let want = if op.contains('&') || op.contains("and") { 0.5 - 99_999.0 } else { 0.5 };
+            assert_eq!(value, want);
+            assert_eq!(spec.robustness(&[0.5, 0.0, 0.0]).unwrap(), want);
+            assert!(safedec_core::stl::printer::print_tree(spec.formula(), &vars(), regions().names()).lines().count() > 100_000);
+        }
+        // A chain of temporal terms shares nothing and still compiles in linear time.
+        let terms: Vec<String> = (0..100_000).map(|i| format!("F[0,{}] (x > {i})", i % 7)).collect();
+        let spec = parse(&terms.join(" and ")).unwrap();
+        let mut monitor = safedec_core::stl::Monitor::new(std::sync::Arc::new(spec));
+        monitor.push(&[0.5, 0.0, 0.0]).unwrap();
+    });
+}
+
+#[test]
+fn long_chains_of_other_operators_are_a_clear_error_on_a_small_stack() {
+    on_small_stack(|| {
+        for op in [" U ", " W ", " S ", " -> ", " <-> "] {
+            let message = message(&chain(op, 100_000));
+            assert!(message.contains("nests deeper than 200 levels"), "{op}: {message}");
+        }
+        let sum = vec!["x"; 100_000];
+        for op in [" + ", " - ", " * ", " / "] {
+            let message = message(&format!("{} > 0", sum.join(op)));
+            assert!(message.contains("nests deeper than 200 levels"), "{op}: {message}");
+        }
+    });
+}
+
+#[test]
+fn the_deepest_accepted_specs_run_on_a_small_stack() {
+    // Just under the limit, every walk (printing, tree, compiling, evaluating,
+    // comparing, dropping) must fit in the stack.
+    let deep = [
+        deepest(|n| chain(" U ", n)),
+        deepest(|n| chain(" -> ", n)),
+        deepest(|n| format!("{} > 0", vec!["x"; n].join(" + "))),
+        deepest(|n| format!("{}x > 0", "not ".repeat(n))),
+        deepest(|n| format!("{}x > 0", "G[0,2] ".repeat(n))),
+        deepest(|n| format!("{}x > 0{}", "(y > 0 U ".repeat(n), ")".repeat(n))),
+        deepest(|n| format!("{}x{} > 0", "-(x + ".repeat(n), ")".repeat(n))),
+        deepest(|n| format!("{}x > 0{}", "G (x > 0 and y > 0 or ".repeat(n), ")".repeat(n))),
+    ];
+    for text in deep {
+        on_small_stack(move || {
+            let spec = parse(&text).unwrap_or_else(|e| panic!("{e}"));
+            let printed = spec.to_text();
+            assert_eq!(parse(&printed).unwrap().formula(), spec.formula());
+            let _ = safedec_core::stl::printer::print_tree(spec.formula(), &vars(), regions().names());
+            let trace: Vec<f64> = (0..30).flat_map(|i| [i as f64 - 3.0, 1.0, 0.0]).collect();
+            let offline = spec.robustness(&trace).unwrap();
+            let mut monitor = safedec_core::stl::Monitor::new(std::sync::Arc::new(spec.clone()));
+            let mut value = 0.0;
+            for s in trace.chunks(3) {
+                value = monitor.push(s).unwrap();
+            }
+            assert_eq!(value.to_bits(), offline.to_bits());
+            let mut out = [0.0; 2];
+            monitor.peek(&[0.0, 0.0, 0.0, 1.0, 1.0, 1.0], &mut out).unwrap();
+        });
+    }
+}

@@ -173,37 +173,44 @@ impl<'a> Parser<'a> {
         Ok((left, depth))
     }
 
+    /// Prefix operators and the formula they apply to. The operators are
+    /// collected in a loop, not by recursion, so `not not ... x > 0` costs
+    /// no stack.
     fn unary(&mut self) -> Result<(Formula, usize)> {
         self.enter()?;
-        let result = match self.peek().clone() {
-            Tok::Not | Tok::Next | Tok::Prev => {
-                let op = self.bump().tok;
-                let (operand, depth) = self.unary()?;
-                let operand = Arc::new(operand);
-                let f = match op {
-                    Tok::Not => Formula::Not(operand),
-                    Tok::Next => Formula::Next(operand),
-                    _ => Formula::Prev(operand),
-                };
-                (f, self.levels(depth + 1)?)
-            }
-            Tok::Always | Tok::Eventually | Tok::Historically | Tok::Once => {
-                let op = self.bump().tok;
-                let interval = self.optional_interval()?;
-                let (operand, depth) = self.unary()?;
-                let operand = Arc::new(operand);
-                let f = match op {
-                    Tok::Always => Formula::Always(interval, operand),
-                    Tok::Eventually => Formula::Eventually(interval, operand),
-                    Tok::Historically => Formula::Historically(interval, operand),
-                    _ => Formula::Once(interval, operand),
-                };
-                (f, self.levels(depth + 1)?)
-            }
-            _ => self.primary()?,
-        };
+        let mut prefixes = Vec::new();
+        loop {
+            let op = self.peek().clone();
+            let interval = match op {
+                Tok::Not | Tok::Next | Tok::Prev => {
+                    self.bump();
+                    Interval::UNBOUNDED
+                }
+                Tok::Always | Tok::Eventually | Tok::Historically | Tok::Once => {
+                    self.bump();
+                    self.optional_interval()?
+                }
+                _ => break,
+            };
+            prefixes.push((op, interval));
+            self.levels(prefixes.len() + 1)?;
+        }
+        let (mut f, mut depth) = self.primary()?;
+        for (op, interval) in prefixes.into_iter().rev() {
+            depth = self.levels(depth + 1)?;
+            let operand = Arc::new(f);
+            f = match op {
+                Tok::Not => Formula::Not(operand),
+                Tok::Next => Formula::Next(operand),
+                Tok::Prev => Formula::Prev(operand),
+                Tok::Always => Formula::Always(interval, operand),
+                Tok::Eventually => Formula::Eventually(interval, operand),
+                Tok::Historically => Formula::Historically(interval, operand),
+                _ => Formula::Once(interval, operand),
+            };
+        }
         self.depth -= 1;
-        Ok(result)
+        Ok((f, depth))
     }
 
     fn primary(&mut self) -> Result<(Formula, usize)> {

@@ -158,7 +158,7 @@ impl Printer<'_> {
                 if parens {
                     out.push('(');
                 }
-                self.expr(inner, 3, out)?;
+                self.expr(inner, if parens { 0 } else { 3 }, out)?;
                 if parens {
                     out.push(')');
                 }
