@@ -3,7 +3,7 @@
 //! wrong with spec text, so `except sd.SpecError` catches every spec mistake.
 
 use pyo3::create_exception;
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyMemoryError, PyValueError};
 use pyo3::prelude::*;
 use safedec_core::Error;
 
@@ -18,6 +18,7 @@ create_exception!(_core, ShapeError, SafeDecError, "An array of the wrong shape 
 create_exception!(_core, NonFiniteError, SafeDecError, "A NaN or infinite number where a finite one is required.");
 create_exception!(_core, EmptyTraceError, SafeDecError, "Robustness asked of an empty trace or monitor.");
 create_exception!(_core, InvalidArgumentError, SafeDecError, "An argument out of its domain (the message says the allowed values).");
+create_exception!(_core, InternalError, SafeDecError, "A bug in safedec_env's core (a Rust panic caught at the boundary); please report it with the input.");
 
 /// The core's error as the matching Python exception.
 pub fn to_py(err: Error) -> PyErr {
@@ -32,6 +33,27 @@ pub fn to_py(err: Error) -> PyErr {
         Error::NonFinite(_) => NonFiniteError::new_err(msg),
         Error::EmptyTrace(_) => EmptyTraceError::new_err(msg),
         Error::InvalidArgument(_) => InvalidArgumentError::new_err(msg),
+        Error::OutOfMemory(_) => PyMemoryError::new_err(msg),
+    }
+}
+
+/// Runs `f`, turning a panic into `InternalError`: the last line of defence
+/// so that no panic crosses into Python as `PanicException` (a
+/// `BaseException`, which `except Exception` misses). Panics are bugs; the
+/// causes are fixed in the core, this only keeps the interpreter sane.
+pub fn guarded<T>(f: impl FnOnce() -> safedec_core::Result<T>) -> PyResult<T> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+        Ok(result) => result.map_err(to_py),
+        Err(payload) => {
+            let what = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(InternalError::new_err(format!(
+                "internal error in safedec_env's core: {what}; please report it with the spec and the input"
+            )))
+        }
     }
 }
 
@@ -59,5 +81,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("NonFiniteError", py.get_type::<NonFiniteError>())?;
     m.add("EmptyTraceError", py.get_type::<EmptyTraceError>())?;
     m.add("InvalidArgumentError", py.get_type::<InvalidArgumentError>())?;
+    m.add("InternalError", py.get_type::<InternalError>())?;
     Ok(())
 }

@@ -2,7 +2,10 @@
 
 use std::sync::Arc;
 
-use numpy::{AllowTypeChange, PyArray1, PyArrayLike1, PyArrayLike2, PyArrayLike3, PyArrayMethods, PyUntypedArrayMethods};
+use std::sync::{Mutex, MutexGuard};
+
+use numpy::ndarray::{Ix1, Ix2, Ix3};
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
@@ -11,16 +14,8 @@ use safedec_core::geometry::{Regions, Shape};
 use safedec_core::stl::{printer, Monitor as CoreMonitor, NamedSpec, Spec as CoreSpec, DEFAULT_VARIABLES};
 use safedec_core::Error;
 
-use crate::errors::IntoPyResult;
-
-/// Contiguous row-major copy (or view) of a 2-D float array.
-fn rows<'py>(array: &PyArrayLike2<'py, f64, AllowTypeChange>) -> Vec<f64> {
-    let view = array.as_array();
-    match view.as_slice() {
-        Some(s) => s.to_vec(),
-        None => view.iter().copied().collect(),
-    }
-}
+use crate::arrays::{copy, real_array, zeros};
+use crate::errors::{guarded, IntoPyResult};
 
 fn shape_region(name: &str, shape: &Bound<'_, PyAny>) -> PyResult<Shape> {
     let bad = |message: String| crate::errors::to_py(Error::Region { name: name.to_string(), message });
@@ -115,7 +110,7 @@ impl PySpec {
     fn new(text: &str, regions: Option<&Bound<'_, PyAny>>, variables: Option<Vec<String>>) -> PyResult<Self> {
         let variables = variables.unwrap_or_else(|| DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect());
         let regions = regions_from(regions)?;
-        Ok(PySpec { inner: Arc::new(CoreSpec::parse(text, &variables, regions).py()?) })
+        Ok(PySpec { inner: Arc::new(guarded(|| CoreSpec::parse(text, &variables, regions))?) })
     }
 
     /// The state variables, in state-vector order.
@@ -143,36 +138,38 @@ impl PySpec {
     }
 
     /// Robustness at time 0 of a trace of shape (T, n).
-    fn robustness(&self, py: Python<'_>, trace: PyArrayLike2<'_, f64, AllowTypeChange>) -> PyResult<f64> {
-        let data = self.trace_data(&trace)?;
+    fn robustness(&self, py: Python<'_>, trace: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let data = self.trace_data(trace)?;
         let spec = self.inner.clone();
-        py.detach(move || spec.robustness(&data)).py()
+        py.detach(move || guarded(|| spec.robustness(&data)))
     }
 
     /// Robustness at every time step of a trace of shape (T, n): an array (T,).
-    fn robustness_trace<'py>(
-        &self,
-        py: Python<'py>,
-        trace: PyArrayLike2<'py, f64, AllowTypeChange>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let data = self.trace_data(&trace)?;
+    fn robustness_trace<'py>(&self, py: Python<'py>, trace: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let data = self.trace_data(trace)?;
         let spec = self.inner.clone();
-        let values = py.detach(move || spec.robustness_trace(&data)).py()?;
+        let values = py.detach(move || guarded(|| spec.robustness_trace(&data)))?;
         Ok(PyArray1::from_vec(py, values))
     }
 
-    /// A new online monitor of this spec, with an empty trace.
-    fn monitor(&self) -> PyMonitor {
-        PyMonitor::new(self.inner.clone())
+    /// A new online monitor of this spec, with an empty trace. With
+    /// `keep_history=True` it also keeps the pushed states for `history()`
+    /// (memory growing with the trace); otherwise its memory is bounded by
+    /// the spec when `is_incremental`.
+    #[pyo3(signature = (keep_history=false))]
+    fn monitor(&self, keep_history: bool) -> PyMonitor {
+        PyMonitor::new(self.inner.clone(), keep_history)
     }
 
     /// The syntax tree, one node a line.
-    fn tree(&self) -> String {
-        printer::print_tree(self.inner.formula(), self.inner.variables(), self.inner.regions().names())
+    fn tree(&self) -> PyResult<String> {
+        let spec = self.inner.clone();
+        guarded(|| Ok(printer::print_tree(spec.formula(), spec.variables(), spec.regions().names())))
     }
 
-    fn __str__(&self) -> String {
-        self.inner.to_text()
+    fn __str__(&self) -> PyResult<String> {
+        let spec = self.inner.clone();
+        guarded(|| Ok(spec.to_text()))
     }
 
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
@@ -213,7 +210,8 @@ impl PySpec {
 }
 
 impl PySpec {
-    fn trace_data(&self, trace: &PyArrayLike2<'_, f64, AllowTypeChange>) -> PyResult<Vec<f64>> {
+    fn trace_data(&self, trace: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        let trace = real_array::<Ix2>(trace, "trace")?;
         let shape = trace.shape();
         let dim = self.inner.dim();
         if shape[1] != dim {
@@ -224,11 +222,19 @@ impl PySpec {
                 self.inner.variables().join(", ")
             ))));
         }
-        Ok(rows(trace))
+        copy(trace.as_array(), "trace")
     }
 }
 
 /// The online monitor of a spec: push executed states, peek at candidates.
+///
+/// Thread safety: every method may be called from any thread. Calls on one
+/// monitor are serialised by an internal lock (taken with the GIL released),
+/// so concurrent `peek`s and `push`es all succeed, in some order; a `peek`
+/// sees the trace before or after a concurrent `push`, never in between.
+/// Memory: an incremental monitor (`is_incremental`) stores a number of
+/// values bounded by the spec's windows, whatever the trace length; others
+/// keep signals as long as the trace. `reset()` frees them.
 ///
 /// >>> import numpy as np, safedec_env as sd
 /// >>> m = sd.Spec("G (x < 3)", variables=("x",)).monitor()
@@ -238,127 +244,167 @@ impl PySpec {
 /// [2.0, -1.0]
 /// >>> len(m)
 /// 1
-#[pyclass(module = "safedec_env._core", name = "Monitor")]
+#[pyclass(module = "safedec_env._core", name = "Monitor", frozen)]
 pub struct PyMonitor {
-    inner: CoreMonitor,
-    /// The pushed states, so a monitor pickles (replayed on load).
-    history: Vec<f64>,
+    state: Mutex<MonitorState>,
+}
+
+#[derive(Clone)]
+struct MonitorState {
+    core: CoreMonitor,
+    /// The pushed states, only when asked for (`keep_history=True`).
+    history: Option<Vec<f64>>,
 }
 
 impl PyMonitor {
-    pub fn new(spec: Arc<CoreSpec>) -> Self {
-        PyMonitor { inner: CoreMonitor::new(spec), history: Vec::new() }
+    pub fn new(spec: Arc<CoreSpec>, keep_history: bool) -> Self {
+        let history = keep_history.then(Vec::new);
+        PyMonitor { state: Mutex::new(MonitorState { core: CoreMonitor::new(spec), history }) }
     }
 
-    /// Core access for the other binding modules (the wrapper's hot path).
-    #[allow(dead_code)]
-    pub fn core_mut(&mut self) -> &mut CoreMonitor {
-        &mut self.inner
+    /// The state, unless an internal error left it broken (then only
+    /// `reset()` makes the monitor usable again).
+    fn lock(&self) -> PyResult<MutexGuard<'_, MonitorState>> {
+        self.state.lock().map_err(|_| {
+            crate::errors::to_py(Error::InvalidArgument(
+                "this monitor was left unusable by an internal error (reported when it happened); call reset() to start over".into(),
+            ))
+        })
+    }
+
+    /// Runs `f` on the state with the GIL released and panics caught.
+    fn with<T: Send>(&self, py: Python<'_>, f: impl FnOnce(&mut MonitorState) -> safedec_core::Result<T> + Send) -> PyResult<T> {
+        py.detach(|| {
+            let mut state = self.lock()?;
+            guarded(|| f(&mut state))
+        })
+    }
+
+    fn spec_arc(&self) -> PyResult<Arc<CoreSpec>> {
+        Ok(self.lock()?.core.spec().clone())
     }
 }
 
 #[pymethods]
 impl PyMonitor {
     #[new]
-    fn py_new(spec: &PySpec) -> Self {
-        PyMonitor::new(spec.inner.clone())
+    #[pyo3(signature = (spec, keep_history=false))]
+    fn py_new(spec: &PySpec, keep_history: bool) -> Self {
+        PyMonitor::new(spec.inner.clone(), keep_history)
     }
 
     /// The monitored spec.
     #[getter]
-    fn spec(&self) -> PySpec {
-        PySpec { inner: self.inner.spec().clone() }
+    fn spec(&self) -> PyResult<PySpec> {
+        Ok(PySpec { inner: self.spec_arc()? })
     }
 
     /// Appends the executed state (n,) and returns the new prefix's robustness.
-    fn push(&mut self, state: PyArrayLike1<'_, f64, AllowTypeChange>) -> PyResult<f64> {
-        let view = state.as_array();
-        let state: Vec<f64> = view.iter().copied().collect();
-        let value = self.inner.push(&state).py()?;
-        self.history.extend_from_slice(&state);
-        Ok(value)
+    fn push(&self, py: Python<'_>, state: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let state = copy(real_array::<Ix1>(state, "state")?.as_array(), "state")?;
+        self.with(py, |m| {
+            let value = m.core.push(&state)?;
+            if let Some(history) = &mut m.history {
+                safedec_core::error::try_reserve(history, state.len(), "the monitor's history")?;
+                history.extend_from_slice(&state);
+            }
+            Ok(value)
+        })
     }
 
     /// Robustness of the prefix pushed so far.
     fn robustness(&self) -> PyResult<f64> {
-        self.inner.robustness().py()
+        self.lock()?.core.robustness().py()
     }
 
     /// Robustness of the prefix extended by each candidate state: (A, n) -> (A,).
-    fn peek<'py>(
-        &mut self,
-        py: Python<'py>,
-        candidates: PyArrayLike2<'py, f64, AllowTypeChange>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn peek<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let candidates = real_array::<Ix2>(candidates, "candidates")?;
         let count = candidates.shape()[0];
         let data = self.candidate_rows(candidates.as_array(), candidates.shape()[1], "candidates (A, n)")?;
-        let mut out = vec![0.0; count];
-        let inner = &mut self.inner;
-        py.detach(|| inner.peek(&data, &mut out)).py()?;
+        let mut out = zeros(count, "peek's results")?;
+        self.with(py, |m| m.core.peek(&data, &mut out))?;
         Ok(PyArray1::from_vec(py, out))
     }
 
     /// Robustness of the prefix extended by each candidate sequence: (A, H, n) -> (A,).
-    fn peek_sequences<'py>(
-        &mut self,
-        py: Python<'py>,
-        candidates: PyArrayLike3<'py, f64, AllowTypeChange>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn peek_sequences<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let candidates = real_array::<Ix3>(candidates, "candidates")?;
         let shape = candidates.shape().to_vec();
         let data = self.candidate_rows(candidates.as_array(), shape[2], "candidates (A, H, n)")?;
-        let mut out = vec![0.0; shape[0]];
-        let inner = &mut self.inner;
-        py.detach(|| inner.peek_sequences(&data, shape[1], &mut out)).py()?;
+        let mut out = zeros(shape[0], "peek's results")?;
+        self.with(py, |m| m.core.peek_sequences(&data, shape[1], &mut out))?;
         Ok(PyArray1::from_vec(py, out))
     }
 
-    /// Forgets the trace.
-    fn reset(&mut self) {
-        self.inner.reset();
-        self.history.clear();
+    /// Forgets the trace and frees its memory (also after an internal error).
+    fn reset(&self) {
+        let mut state = self.state.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        state.core.reset();
+        if let Some(history) = &mut state.history {
+            *history = Vec::new();
+        }
+        self.state.clear_poison();
     }
 
     /// Whether push/peek cost O(1) in the trace length (see the docs).
     #[getter]
-    fn is_incremental(&self) -> bool {
-        self.inner.is_incremental()
+    fn is_incremental(&self) -> PyResult<bool> {
+        Ok(self.lock()?.core.is_incremental())
     }
 
-    /// The pushed states as an array (len, n).
+    /// Numbers the monitor stores for its trace (bounded when incremental).
+    #[getter]
+    fn stored_values(&self) -> PyResult<usize> {
+        let state = self.lock()?;
+        Ok(state.core.stored_values() + state.history.as_ref().map_or(0, Vec::len))
+    }
+
+    /// The pushed states as an array (len, n); needs `keep_history=True`.
     fn history<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let flat = PyArray1::from_vec(py, self.history.clone());
-        flat.reshape([self.inner.len(), self.inner.dim()]).map(|a| a.into_any())
+        let state = self.lock()?;
+        let Some(history) = &state.history else {
+            return Err(crate::errors::to_py(Error::InvalidArgument(
+                "this monitor does not keep its history; create it with spec.monitor(keep_history=True)".into(),
+            )));
+        };
+        let flat = PyArray1::from_vec(py, history.clone());
+        flat.reshape([state.core.len(), state.core.dim()]).map(|a| a.into_any())
     }
 
-    fn copy(&self) -> Self {
-        PyMonitor { inner: self.inner.clone(), history: self.history.clone() }
+    fn copy(&self) -> PyResult<Self> {
+        Ok(PyMonitor { state: Mutex::new(self.lock()?.clone()) })
     }
 
-    fn __copy__(&self) -> Self {
+    fn __copy__(&self) -> PyResult<Self> {
         self.copy()
     }
 
-    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> PyResult<Self> {
         self.copy()
     }
 
-    fn __len__(&self) -> usize {
-        self.inner.len()
+    fn __len__(&self) -> PyResult<usize> {
+        Ok(self.lock()?.core.len())
     }
 
-    fn __repr__(&self) -> String {
-        format!("Monitor({:?}, len={})", self.inner.spec().to_text(), self.inner.len())
+    fn __repr__(&self) -> PyResult<String> {
+        let state = self.lock()?;
+        Ok(format!("Monitor({:?}, len={})", state.core.spec().to_text(), state.core.len()))
     }
 
+    /// Pickles the monitor's state (not its trace, which it need not keep).
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
         let py = slf.py();
-        let this = slf.borrow();
-        let restore = py.import("safedec_env._core")?.getattr("_monitor_from_history")?;
-        let spec = Bound::new(py, PySpec { inner: this.inner.spec().clone() })?;
-        let args = PyTuple::new(
-            py,
-            [spec.into_any(), PyArray1::from_vec(py, this.history.clone()).into_any()],
-        )?;
+        let this = slf.get();
+        let state = this.lock()?;
+        let restore = py.import("safedec_env._core")?.getattr("_monitor_from_snapshot")?;
+        let spec = Bound::new(py, PySpec { inner: state.core.spec().clone() })?;
+        let history = match &state.history {
+            Some(h) => PyArray1::from_vec(py, h.clone()).into_any(),
+            None => py.None().into_bound(py),
+        };
+        let args = PyTuple::new(py, [spec.into_any(), PyArray1::from_vec(py, state.core.snapshot()).into_any(), history])?;
         Ok((restore, args))
     }
 }
@@ -371,32 +417,43 @@ impl PyMonitor {
         width: usize,
         what: &str,
     ) -> PyResult<Vec<f64>> {
-        let dim = self.inner.dim();
+        let spec = self.spec_arc()?;
+        let dim = spec.dim();
         if width != dim {
             return Err(crate::errors::to_py(Error::Shape(format!(
                 "{what}: the last axis has {width} values, expected {dim} ({})",
-                self.inner.spec().variables().join(", ")
+                spec.variables().join(", ")
             ))));
         }
-        // One copy, straight from the (possibly non-contiguous) array.
-        Ok(match view.as_slice() {
-            Some(s) => s.to_vec(),
-            None => view.iter().copied().collect(),
-        })
+        copy(view, what)
     }
 }
 
-/// Rebuilds a pickled monitor by replaying its states.
+/// Rebuilds a pickled monitor from its state.
 #[pyfunction]
-fn _monitor_from_history(spec: &PySpec, history: PyArrayLike1<'_, f64, AllowTypeChange>) -> PyResult<PyMonitor> {
-    let mut monitor = PyMonitor::new(spec.inner.clone());
-    let data: Vec<f64> = history.as_array().iter().copied().collect();
-    let dim = spec.inner.dim();
-    for state in data.chunks(dim) {
-        monitor.inner.push(state).py()?;
-    }
-    monitor.history = data;
-    Ok(monitor)
+#[pyo3(signature = (spec, snapshot, history=None))]
+fn _monitor_from_snapshot(spec: &PySpec, snapshot: &Bound<'_, PyAny>, history: Option<&Bound<'_, PyAny>>) -> PyResult<PyMonitor> {
+    let snapshot = copy(real_array::<Ix1>(snapshot, "snapshot")?.as_array(), "snapshot")?;
+    let core = guarded(|| CoreMonitor::restore(spec.inner.clone(), &snapshot))?;
+    let history = match history {
+        Some(h) if !h.is_none() => Some(copy(real_array::<Ix1>(h, "history")?.as_array(), "history")?),
+        _ => None,
+    };
+    Ok(PyMonitor { state: Mutex::new(MonitorState { core, history }) })
+}
+
+/// Rebuilds a monitor pickled by earlier versions, by replaying its states.
+#[pyfunction]
+fn _monitor_from_history(spec: &PySpec, history: &Bound<'_, PyAny>) -> PyResult<PyMonitor> {
+    let data = copy(real_array::<Ix1>(history, "history")?.as_array(), "history")?;
+    let mut core = CoreMonitor::new(spec.inner.clone());
+    guarded(|| {
+        for state in data.chunks(spec.inner.dim()) {
+            core.push(state)?;
+        }
+        Ok(())
+    })?;
+    Ok(PyMonitor { state: Mutex::new(MonitorState { core, history: Some(data) }) })
 }
 
 /// One of the paper's specs over `regions`, with regions in roles.
@@ -430,7 +487,7 @@ fn named_spec(
     }
     let named = NamedSpec::from_roles(name, &regions, &role_list).py()?;
     let variables = variables.unwrap_or_else(|| DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect());
-    Ok(PySpec { inner: Arc::new(CoreSpec::parse(&named.text(), &variables, regions).py()?) })
+    Ok(PySpec { inner: Arc::new(guarded(|| CoreSpec::parse(&named.text(), &variables, regions))?) })
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -438,6 +495,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyMonitor>()?;
     m.add_function(wrap_pyfunction!(named_spec, m)?)?;
     m.add_function(wrap_pyfunction!(_monitor_from_history, m)?)?;
+    m.add_function(wrap_pyfunction!(_monitor_from_snapshot, m)?)?;
     let names: Vec<&str> = safedec_core::stl::NAMED_SPECS.iter().map(|(n, _)| *n).collect();
     m.add("NAMED_SPECS", PyTuple::new(m.py(), names)?)?;
     Ok(())

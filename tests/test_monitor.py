@@ -52,20 +52,51 @@ def test_paper_specs_are_incremental_and_nested_futures_are_not():
     assert not SPECS[5].monitor().is_incremental
 
 
-def test_copy_pickle_and_reset():
-    spec = SPECS[2]
-    monitor = spec.monitor()
-    for state in random_walk(np.random.default_rng(1), 12):
+@pytest.mark.parametrize("keep_history", [False, True])
+@pytest.mark.parametrize("which", [2, 5])
+def test_copy_pickle_and_reset(which, keep_history):
+    # Spec 5 is not incremental; both pickle their state, not their trace.
+    spec = SPECS[which]
+    monitor = spec.monitor(keep_history=keep_history)
+    walk = random_walk(np.random.default_rng(1), 14)
+    for state in walk[:12]:
         monitor.push(state)
     for other in (copy.copy(monitor), copy.deepcopy(monitor), pickle.loads(pickle.dumps(monitor))):
         assert len(other) == len(monitor) and other.robustness() == monitor.robustness()
-        other.push([5.0, 5.0, 0.0])
+        # The copy continues exactly as the original would, and independently.
+        for state in walk[12:]:
+            assert other.push(state) == spec.robustness(walk[: len(other)])
+        assert other.peek(walk[:3]).tolist() == monitor.copy().peek(walk[:3]).tolist()
         assert len(monitor) == 12
-    np.testing.assert_array_equal(monitor.history().shape, (12, 3))
+    if keep_history:
+        np.testing.assert_array_equal(monitor.history(), walk[:12])
+    else:
+        with pytest.raises(sd.InvalidArgumentError, match="keep_history=True"):
+            monitor.history()
     monitor.reset()
-    assert len(monitor) == 0
+    assert len(monitor) == 0 and monitor.stored_values == 0
     with pytest.raises(sd.EmptyTraceError, match="push a state first"):
         monitor.robustness()
+
+
+def test_pickles_of_earlier_versions_still_load():
+    spec = SPECS[2]
+    walk = random_walk(np.random.default_rng(3), 9)
+    old = sd._core._monitor_from_history(spec, walk.ravel())
+    assert len(old) == 9 and old.robustness() == spec.robustness(walk)
+
+
+def test_a_damaged_snapshot_is_refused():
+    spec = SPECS[2]
+    monitor = spec.monitor()
+    for state in random_walk(np.random.default_rng(1), 5):
+        monitor.push(state)
+    restore, (s, snapshot, history) = monitor.__reduce__()
+    for bad in (snapshot[:-1], np.append(snapshot, 0.0), np.where(np.arange(len(snapshot)) == 1, 1e20, snapshot)):
+        with pytest.raises(sd.InvalidArgumentError, match="snapshot"):
+            restore(s, bad, history)
+    with pytest.raises(sd.InvalidArgumentError, match="snapshot"):
+        restore(SPECS[0], snapshot, history)
 
 
 def test_bad_states_are_refused_and_change_nothing():

@@ -76,6 +76,11 @@ pub enum Error {
     #[error("{0}")]
     EmptyTrace(String),
 
+    /// An input so large that the memory to evaluate it cannot be had; a
+    /// separate variant because Python users catch it as `MemoryError`.
+    #[error("{0}")]
+    OutOfMemory(String),
+
     /// An argument out of its domain (an unknown mode, a negative horizon, an
     /// action table with no actions, ...); the message says the allowed values.
     #[error("{0}")]
@@ -83,3 +88,15 @@ pub enum Error {
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// Reserves room for `additional` more items in `v`, or says how much memory
+/// `what` needed: huge inputs raise instead of aborting the process.
+pub fn try_reserve<T>(v: &mut Vec<T>, additional: usize, what: &str) -> Result<()> {
+    v.try_reserve(additional).map_err(|_| {
+        Error::OutOfMemory(format!(
+            "{what}: cannot allocate {} numbers ({:.1} GB)",
+            additional,
+            additional as f64 * std::mem::size_of::<T>() as f64 / 1e9
+        ))
+    })
+}

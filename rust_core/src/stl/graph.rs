@@ -272,6 +272,13 @@ impl Graph {
         let stride = horizon * dim;
         let count = candidates.len().checked_div(stride).unwrap_or(1);
         let m = committed + horizon;
+        // Each node's tail grows to its provisional values (the whole trace
+        // for unbounded horizons); reserving first turns an impossible size
+        // into an error instead of an abort.
+        for node in &mut self.nodes {
+            let more = m.saturating_sub(node.n_final).saturating_sub(node.tail.len());
+            crate::error::try_reserve(&mut node.tail, more, "evaluating the trace")?;
+        }
         let mut scratch = std::mem::take(&mut self.scratch);
         let result = (|| {
             let Scratch { windows, states, lanes } = &mut scratch;
@@ -389,14 +396,52 @@ impl Graph {
         }
     }
 
-    /// Forgets every sample (the compiled structure stays).
+    /// Forgets every sample (the compiled structure stays) and frees the
+    /// signals' memory.
     pub fn reset(&mut self) {
         for node in &mut self.nodes {
-            node.hist.clear();
+            node.hist = Vec::new();
             node.hist_start = 0;
             node.n_final = 0;
-            node.tail.clear();
+            node.tail = Vec::new();
         }
+        self.scratch = Scratch::default();
+    }
+
+    /// Numbers stored for the trace: the retained final values and the tails.
+    pub fn stored_values(&self) -> usize {
+        self.nodes.iter().map(|n| n.hist.len() + n.tail.len()).sum()
+    }
+
+    /// The trace-dependent state, appended to `out` (see `Monitor::snapshot`).
+    pub fn snapshot(&self, out: &mut Vec<f64>) {
+        for node in &self.nodes {
+            out.extend([node.hist_start as f64, node.n_final as f64, node.hist.len() as f64, node.tail.len() as f64]);
+            out.extend_from_slice(&node.hist);
+            out.extend_from_slice(&node.tail);
+        }
+    }
+
+    /// Loads what `snapshot` wrote for a graph of the same formula after `len`
+    /// samples, from `data[*at..]`; `None` if the data do not fit.
+    pub fn restore(&mut self, data: &[f64], at: &mut usize, len: usize) -> Option<()> {
+        let mut take = |k: usize| -> Option<&[f64]> {
+            let slice = data.get(*at..at.checked_add(k)?)?;
+            *at += k;
+            Some(slice)
+        };
+        let count = |v: f64| (v >= 0.0 && v.fract() == 0.0 && v < 9e15).then_some(v as usize);
+        for node in &mut self.nodes {
+            let head = take(4)?;
+            let (start, n_final, h, t) = (count(head[0])?, count(head[1])?, count(head[2])?, count(head[3])?);
+            if start.checked_add(h)? != n_final || n_final.checked_add(t)? != len {
+                return None;
+            }
+            node.hist = take(h)?.to_vec();
+            node.tail = take(t)?.to_vec();
+            (node.hist_start, node.n_final) = (start, n_final);
+        }
+        Some(())
     }
 }
 

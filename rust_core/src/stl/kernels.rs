@@ -82,6 +82,25 @@ impl Window {
     fn value(&self) -> f64 {
         self.deque.front().map_or(self.agg.identity(), |&(_, v)| v)
     }
+
+    /// Caps every entry of a `Max` window by `cap` (`v = min(v, cap)`) in
+    /// amortised O(1): the entries at or above the cap collapse into the
+    /// longest-lived of them. Bounded until and since are built on it.
+    fn cap(&mut self, cap: f64) {
+        debug_assert_eq!(self.agg, Agg::Max);
+        let mut survivor = None;
+        while let Some(&(i, v)) = self.deque.front() {
+            if v >= cap {
+                survivor = Some(i);
+                self.deque.pop_front();
+            } else {
+                break;
+            }
+        }
+        if let Some(i) = survivor {
+            self.deque.push_front((i, cap));
+        }
+    }
 }
 
 /// `out[t] = agg c[t+lo ..= min(t+hi, n-1)]` (future operators G, F).
@@ -150,60 +169,6 @@ pub fn past_window(c: &[f64], lo: u64, hi: Option<u64>, agg: Agg, out: &mut Vec<
     }
 }
 
-/// A max-deque whose entries can all be capped by a value (`v = min(v, cap)`),
-/// in amortised O(1): the entries at or above the cap collapse into the
-/// longest-lived of them. Bounded until and since are built on it.
-struct CappedMax {
-    /// Oldest (first to expire) at the front; values strictly decreasing.
-    deque: VecDeque<(usize, f64)>,
-}
-
-impl CappedMax {
-    fn new() -> Self {
-        CappedMax { deque: VecDeque::new() }
-    }
-
-    fn cap(&mut self, cap: f64) {
-        let mut survivor = None;
-        while let Some(&(i, v)) = self.deque.front() {
-            if v >= cap {
-                survivor = Some(i);
-                self.deque.pop_front();
-            } else {
-                break;
-            }
-        }
-        if let Some(i) = survivor {
-            self.deque.push_front((i, cap));
-        }
-    }
-
-    fn push(&mut self, index: usize, value: f64) {
-        while let Some(&(_, back)) = self.deque.back() {
-            if back <= value {
-                self.deque.pop_back();
-            } else {
-                break;
-            }
-        }
-        self.deque.push_back((index, value));
-    }
-
-    fn expire(&mut self, expired: impl Fn(usize) -> bool) {
-        while let Some(&(i, _)) = self.deque.front() {
-            if expired(i) {
-                self.deque.pop_front();
-            } else {
-                break;
-            }
-        }
-    }
-
-    fn value(&self) -> f64 {
-        self.deque.front().map_or(f64::NEG_INFINITY, |&(_, v)| v)
-    }
-}
-
 /// `p U[lo,hi] q`: `out[t] = max over t' in [t+lo, min(t+hi, n-1)] of
 /// min(q[t'], min p[t .. t'))`, -inf when the window is empty.
 ///
@@ -229,7 +194,7 @@ pub fn until(p: &[f64], q: &[f64], lo: u64, hi: Option<u64>, out: &mut Vec<f64>)
         }
         Some(width) => {
             let width = width.min(n as u64) as usize;
-            let mut window = CappedMax::new();
+            let mut window = Window::new(Agg::Max);
             for s in (0..n).rev() {
                 window.cap(p[s]);
                 window.push(s, q[s]);
@@ -272,7 +237,7 @@ pub fn since(p: &[f64], q: &[f64], lo: u64, hi: Option<u64>, out: &mut Vec<f64>)
         }
         Some(width) => {
             let width = width.min(n as u64) as usize;
-            let mut window = CappedMax::new();
+            let mut window = Window::new(Agg::Max);
             for s in 0..n {
                 window.cap(p[s]);
                 window.push(s, q[s]);

@@ -47,6 +47,9 @@ enum Anchor {
     Until { lo: usize, hi: usize, p: NodeId, q: NodeId, p_min: f64, best: f64, consumed: usize },
 }
 
+/// Format tag of [`Monitor::snapshot`].
+const SNAPSHOT_VERSION: f64 = 1.0;
+
 fn clamp(steps: Option<u64>) -> usize {
     steps.map_or(usize::MAX, |s| s.min(1 << 40) as usize)
 }
@@ -263,6 +266,54 @@ impl Anchor {
         }
     }
 
+    fn snapshot(&self, out: &mut Vec<f64>) {
+        match self {
+            Anchor::Not(a) => a.snapshot(out),
+            Anchor::And(parts) | Anchor::Or(parts) => parts.iter().for_each(|a| a.snapshot(out)),
+            Anchor::Implies(p, q) | Anchor::Iff(p, q) => {
+                p.snapshot(out);
+                q.snapshot(out);
+            }
+            Anchor::AtStart { first, .. } => out.extend([first.is_some() as u8 as f64, first.unwrap_or(0.0)]),
+            Anchor::Window { acc, consumed, .. } => out.extend([*acc, *consumed as f64]),
+            Anchor::Until { p_min, best, consumed, .. } => out.extend([*p_min, *best, *consumed as f64]),
+        }
+    }
+
+    fn restore(&mut self, data: &[f64], at: &mut usize) -> Option<()> {
+        let mut take = |k: usize| -> Option<&[f64]> {
+            let slice = data.get(*at..at.checked_add(k)?)?;
+            *at += k;
+            Some(slice)
+        };
+        let count = |v: f64| (v >= 0.0 && v.fract() == 0.0 && v < 9e15).then_some(v as usize);
+        match self {
+            Anchor::Not(a) => a.restore(data, at)?,
+            Anchor::And(parts) | Anchor::Or(parts) => {
+                for a in parts {
+                    a.restore(data, at)?;
+                }
+            }
+            Anchor::Implies(p, q) | Anchor::Iff(p, q) => {
+                p.restore(data, at)?;
+                q.restore(data, at)?;
+            }
+            Anchor::AtStart { first, .. } => {
+                let v = take(2)?;
+                *first = (v[0] == 1.0).then_some(v[1]);
+            }
+            Anchor::Window { acc, consumed, .. } => {
+                let v = take(2)?;
+                (*acc, *consumed) = (v[0], count(v[1])?);
+            }
+            Anchor::Until { p_min, best, consumed, .. } => {
+                let v = take(3)?;
+                (*p_min, *best, *consumed) = (v[0], v[1], count(v[2])?);
+            }
+        }
+        Some(())
+    }
+
     fn nodes(&self, out: &mut Vec<NodeId>) {
         match self {
             Anchor::Not(a) => a.nodes(out),
@@ -367,7 +418,42 @@ impl Monitor {
         })
     }
 
-    /// Forgets the trace; the compiled spec stays.
+    /// Numbers the monitor stores for its trace: bounded by the spec's
+    /// windows when [`Monitor::is_incremental`], else growing with the trace.
+    pub fn stored_values(&self) -> usize {
+        self.graph.stored_values()
+    }
+
+    /// The trace-dependent state as numbers: with the spec, all
+    /// [`Monitor::restore`] needs to continue exactly where this one is,
+    /// without replaying the trace (which the monitor does not keep).
+    pub fn snapshot(&self) -> Vec<f64> {
+        let mut out = vec![SNAPSHOT_VERSION, self.len as f64, self.current.is_some() as u8 as f64, self.current.unwrap_or(0.0)];
+        self.graph.snapshot(&mut out);
+        self.anchor.snapshot(&mut out);
+        out
+    }
+
+    /// A monitor of `spec` in the state `snapshot` describes.
+    pub fn restore(spec: Arc<Spec>, snapshot: &[f64]) -> Result<Monitor> {
+        let mut monitor = Monitor::new(spec);
+        let bad = || Error::InvalidArgument("the monitor snapshot does not belong to this spec (or is damaged)".into());
+        let [version, len, has_current, current] = snapshot.get(..4).ok_or_else(bad)? else { unreachable!() };
+        if *version != SNAPSHOT_VERSION || !(*len >= 0.0 && len.fract() == 0.0 && *len < 9e15) {
+            return Err(bad());
+        }
+        monitor.len = *len as usize;
+        monitor.current = (*has_current == 1.0).then_some(*current);
+        let mut at = 4;
+        monitor.graph.restore(snapshot, &mut at, monitor.len).ok_or_else(bad)?;
+        monitor.anchor.restore(snapshot, &mut at).ok_or_else(bad)?;
+        if at != snapshot.len() || monitor.current.is_some() != (monitor.len > 0) {
+            return Err(bad());
+        }
+        Ok(monitor)
+    }
+
+    /// Forgets the trace and frees its memory; the compiled spec stays.
     pub fn reset(&mut self) {
         self.graph.reset();
         self.anchor.reset();

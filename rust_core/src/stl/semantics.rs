@@ -16,8 +16,3 @@ pub fn robustness_trace(f: &Formula, trace: &[f64], dim: usize, ctx: &Context) -
     graph.evaluate(0, trace, dim, ctx)?;
     Ok(graph.tail(root).to_vec())
 }
-
-/// `rho(f, w, 0)`.
-pub fn robustness(f: &Formula, trace: &[f64], dim: usize, ctx: &Context) -> Result<f64> {
-    Ok(robustness_trace(f, trace, dim, ctx)?[0])
-}
