@@ -413,12 +413,13 @@ impl Graph {
         self.nodes.iter().map(|n| n.hist.len() + n.tail.len()).sum()
     }
 
-    /// The trace-dependent state, appended to `out` (see `Monitor::snapshot`).
+    /// The trace-dependent state, appended to `out` (see `Monitor::snapshot`):
+    /// the final values; tails are recomputed by every evaluation before
+    /// anything reads them, so they are left out.
     pub fn snapshot(&self, out: &mut Vec<f64>) {
         for node in &self.nodes {
-            out.extend([node.hist_start as f64, node.n_final as f64, node.hist.len() as f64, node.tail.len() as f64]);
+            out.extend([node.hist_start as f64, node.n_final as f64, node.hist.len() as f64]);
             out.extend_from_slice(&node.hist);
-            out.extend_from_slice(&node.tail);
         }
     }
 
@@ -432,13 +433,13 @@ impl Graph {
         };
         let count = |v: f64| (v >= 0.0 && v.fract() == 0.0 && v < 9e15).then_some(v as usize);
         for node in &mut self.nodes {
-            let head = take(4)?;
-            let (start, n_final, h, t) = (count(head[0])?, count(head[1])?, count(head[2])?, count(head[3])?);
-            if start.checked_add(h)? != n_final || n_final.checked_add(t)? != len {
+            let head = take(3)?;
+            let (start, n_final, h) = (count(head[0])?, count(head[1])?, count(head[2])?);
+            if start.checked_add(h)? != n_final || n_final > len {
                 return None;
             }
             node.hist = take(h)?.to_vec();
-            node.tail = take(t)?.to_vec();
+            node.tail = Vec::new();
             (node.hist_start, node.n_final) = (start, n_final);
         }
         Some(())
