@@ -221,6 +221,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--no-safenav", action="store_true", help="only the monitor (no MuJoCo)")
     bench.add_argument("--json", help="also write the rows to this JSON file")
     bench.set_defaults(run=_bench)
+
+    stress = commands.add_parser("stress", help="issue 14's stress run: rtamt differential, bad inputs, soak, fuzz (needs the repository and rtamt)")
+    stress.add_argument("--pairs", type=_positive, default=100_000, help="formula/trace pairs against rtamt (default 100000)")
+    stress.add_argument("--max-len", type=_positive, default=2_000, help="longest trace (default 2000)")
+    stress.add_argument("--soak-steps", type=_positive, default=1_000_000, help="soak pushes (default 1000000)")
+    stress.add_argument("--fuzz-seconds", type=float, default=600.0, help="fuzz time in seconds (default 600)")
+    stress.add_argument("--seed", type=int, default=0)
+    stress.set_defaults(run=lambda a: __import__("safedec_env.stress").stress.main(a.pairs, a.max_len, a.soak_steps, a.fuzz_seconds, a.seed))
     return parser
 
 
