@@ -79,6 +79,20 @@ proptest! {
         let mut copy = monitor.clone();
         let last = &w[w.len() - 3..];
         prop_assert!(same(copy.push(last).unwrap(), monitor.clone().push(last).unwrap()));
+        // A snapshot (taken after a peek, which leaves candidate tails
+        // behind) restores a monitor that continues bit for bit.
+        monitor.peek(last, &mut [0.0]).unwrap();
+        let mut restored = Monitor::restore(spec.clone(), &monitor.snapshot()).unwrap();
+        prop_assert_eq!(restored.len(), monitor.len());
+        let mut original = monitor.clone();
+        for s in w.chunks(3) {
+            let mut a = [0.0; 1];
+            let mut b = [0.0; 1];
+            restored.peek(s, &mut a).unwrap();
+            original.peek(s, &mut b).unwrap();
+            prop_assert_eq!(a[0].to_bits(), b[0].to_bits());
+            prop_assert_eq!(restored.push(s).unwrap().to_bits(), original.push(s).unwrap().to_bits());
+        }
         monitor.reset();
         prop_assert!(monitor.robustness().is_err());
         let mut fresh = Monitor::new(spec);
@@ -266,5 +280,25 @@ proptest! {
         if let Err(e) = check_long(&spec, &w, 8) {
             prop_assert!(false, "{}", e);
         }
+    }
+}
+
+#[test]
+fn incremental_monitors_store_a_bounded_number_of_values() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for text in ["G (x > 0)", "(X x > 0) U (y > 0)", "(x > 0) U[60,70] (X y > 0)", "G (x > 0 -> F[0,20] y > 0)", "G (y > 0 or H x > 0)"] {
+        let mut monitor = Monitor::new(Arc::new(parse(text)));
+        assert!(monitor.is_incremental(), "{text}");
+        let w = long_trace(20_000, &mut rng);
+        let mut stored = Vec::new();
+        for (k, s) in w.chunks(3).enumerate() {
+            monitor.push(s).unwrap();
+            if k == 1_000 || k == 19_999 {
+                stored.push(monitor.stored_values());
+            }
+        }
+        assert!(stored[1] <= stored[0] + 200, "{text}: {stored:?}");
+        monitor.reset();
+        assert_eq!(monitor.stored_values(), 0);
     }
 }
