@@ -10,6 +10,9 @@
 //! Nodes with an unbounded horizon recompute their whole signal: exact, but
 //! linear in the trace (the monitor avoids them where it can; see `monitor`).
 
+use std::collections::HashMap;
+use std::hash::{Hash, Hasher};
+
 use super::ast::{Formula, Interval};
 use super::kernels::{self, Agg};
 use super::state::{iff, Context, Lanes, StateProgram};
@@ -60,6 +63,9 @@ pub struct Graph {
     nodes: Vec<Node>,
     /// The formula of each node, `None` for internal helper nodes.
     formulas: Vec<Option<Formula>>,
+    /// Nodes by the hash of their formula, to share equal sub-formulas
+    /// without comparing against every node (chains of 10^5 terms).
+    by_hash: HashMap<u64, Vec<NodeId>>,
     scratch: Scratch,
 }
 
@@ -80,20 +86,29 @@ const RETAIN_ALL: usize = usize::MAX;
 
 impl Graph {
     pub fn new() -> Self {
-        Graph { nodes: Vec::new(), formulas: Vec::new(), scratch: Scratch::default() }
+        Graph { nodes: Vec::new(), formulas: Vec::new(), by_hash: HashMap::new(), scratch: Scratch::default() }
     }
 
     /// Adds `f` (sharing structurally equal sub-formulas) and returns its node.
     pub fn add(&mut self, f: &Formula) -> NodeId {
-        if let Some(id) = self.formulas.iter().position(|g| g.as_ref() == Some(f)) {
-            return id;
+        let hash = {
+            let mut h = std::collections::hash_map::DefaultHasher::new();
+            f.hash(&mut h);
+            h.finish()
+        };
+        if let Some(ids) = self.by_hash.get(&hash) {
+            if let Some(&id) = ids.iter().find(|&&id| self.formulas[id].as_ref() == Some(f)) {
+                return id;
+            }
         }
         let op = if f.is_state_formula() {
             Op::State(StateProgram::compile(f))
         } else {
             self.lower(f)
         };
-        self.push(op, Some(f.clone()))
+        let id = self.push(op, Some(f.clone()));
+        self.by_hash.entry(hash).or_default().push(id);
+        id
     }
 
     fn lower(&mut self, f: &Formula) -> Op {
@@ -208,6 +223,13 @@ impl Graph {
         }
     }
 
+    /// A reader outside the graph (a monitor anchor) reads `id` from
+    /// `back` indices before its `n_final` on, so trimming must keep them.
+    pub fn retain_at_least(&mut self, id: NodeId, back: usize) {
+        let node = &mut self.nodes[id];
+        node.retain = node.retain.max(back);
+    }
+
     pub fn horizon(&self, id: NodeId) -> Option<usize> {
         self.nodes[id].horizon
     }
@@ -250,6 +272,13 @@ impl Graph {
         let stride = horizon * dim;
         let count = candidates.len().checked_div(stride).unwrap_or(1);
         let m = committed + horizon;
+        // Each node's tail grows to its provisional values (the whole trace
+        // for unbounded horizons); reserving first turns an impossible size
+        // into an error instead of an abort.
+        for node in &mut self.nodes {
+            let more = m.saturating_sub(node.n_final).saturating_sub(node.tail.len());
+            crate::error::try_reserve(&mut node.tail, more, "evaluating the trace")?;
+        }
         let mut scratch = std::mem::take(&mut self.scratch);
         let result = (|| {
             let Scratch { windows, states, lanes } = &mut scratch;
@@ -367,14 +396,53 @@ impl Graph {
         }
     }
 
-    /// Forgets every sample (the compiled structure stays).
+    /// Forgets every sample (the compiled structure stays) and frees the
+    /// signals' memory.
     pub fn reset(&mut self) {
         for node in &mut self.nodes {
-            node.hist.clear();
+            node.hist = Vec::new();
             node.hist_start = 0;
             node.n_final = 0;
-            node.tail.clear();
+            node.tail = Vec::new();
         }
+        self.scratch = Scratch::default();
+    }
+
+    /// Numbers stored for the trace: the retained final values and the tails.
+    pub fn stored_values(&self) -> usize {
+        self.nodes.iter().map(|n| n.hist.len() + n.tail.len()).sum()
+    }
+
+    /// The trace-dependent state, appended to `out` (see `Monitor::snapshot`):
+    /// the final values; tails are recomputed by every evaluation before
+    /// anything reads them, so they are left out.
+    pub fn snapshot(&self, out: &mut Vec<f64>) {
+        for node in &self.nodes {
+            out.extend([node.hist_start as f64, node.n_final as f64, node.hist.len() as f64]);
+            out.extend_from_slice(&node.hist);
+        }
+    }
+
+    /// Loads what `snapshot` wrote for a graph of the same formula after `len`
+    /// samples, from `data[*at..]`; `None` if the data do not fit.
+    pub fn restore(&mut self, data: &[f64], at: &mut usize, len: usize) -> Option<()> {
+        let mut take = |k: usize| -> Option<&[f64]> {
+            let slice = data.get(*at..at.checked_add(k)?)?;
+            *at += k;
+            Some(slice)
+        };
+        let count = |v: f64| (v >= 0.0 && v.fract() == 0.0 && v < 9e15).then_some(v as usize);
+        for node in &mut self.nodes {
+            let head = take(3)?;
+            let (start, n_final, h) = (count(head[0])?, count(head[1])?, count(head[2])?);
+            if start.checked_add(h)? != n_final || n_final > len {
+                return None;
+            }
+            node.hist = take(h)?.to_vec();
+            node.tail = Vec::new();
+            (node.hist_start, node.n_final) = (start, n_final);
+        }
+        Some(())
     }
 }
 
