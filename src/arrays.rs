@@ -1,13 +1,15 @@
-//! Array conversions shared by the binding modules: any real array-like in,
-//! a contiguous `Vec<f64>` and its shape out; a `ShapeError` (not a
-//! `TypeError`) when the rank is wrong, and a clear error instead of a silent
-//! cast for complex, datetime and object arrays.
+//! Numeric arrays from Python, shared by the binding modules: refuse what
+//! would convert to floats silently wrong (complex, datetime, strings), copy
+//! with a checked allocation so a huge (e.g. broadcast) array raises
+//! `MemoryError` instead of aborting, and a `ShapeError` (not a `TypeError`)
+//! when the rank is wrong.
 
-use numpy::ndarray::{ArrayD, IxDyn};
-use numpy::{AllowTypeChange, PyArrayDescrMethods, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
-use pyo3::exceptions::PyTypeError;
+use numpy::ndarray::{ArrayD, ArrayView, Dimension, IxDyn};
+use numpy::{
+    AllowTypeChange, PyArrayDescrMethods, PyArrayDyn, PyArrayLike, PyArrayLikeDyn, PyArrayMethods, PyUntypedArray,
+    PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
-
 use safedec_core::Error;
 
 use crate::errors::to_py;
@@ -20,21 +22,49 @@ pub(crate) fn shape_str(shape: &[usize]) -> String {
     }
 }
 
-/// Refuse numpy arrays whose values are not real numbers: numpy would cast
-/// complex to float by dropping the imaginary part and datetimes to their
-/// raw integers, a silently wrong number.
-pub(crate) fn check_real(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<()> {
-    if let Ok(array) = obj.cast::<PyUntypedArray>() {
-        let kind = array.dtype().kind() as char;
-        if !matches!(kind, 'f' | 'i' | 'u' | 'b') {
-            let dtype = array.dtype().str()?.to_string();
-            return Err(PyTypeError::new_err(format!(
-                "{name} has dtype {dtype}; give real numbers (a float or int array), e.g. np.asarray(x, dtype=float) \
-                 after taking x.real or converting times to seconds yourself"
-            )));
-        }
+/// Why values of numpy dtype kind `kind` cannot be read as real numbers, if they cannot.
+fn dtype_problem(kind: char) -> Option<String> {
+    match kind {
+        'b' | 'i' | 'u' | 'f' | 'O' => None,
+        'c' => Some("complex numbers are not states; pass the real part (`a.real`) if that is what you mean".into()),
+        'M' | 'm' => Some("datetime/timedelta values are not numbers; convert them (e.g. to seconds as floats) first".into()),
+        'U' | 'S' => Some("text is not a number; convert it with float() first".into()),
+        other => Some(format!("arrays of dtype kind `{other}` cannot be read as numbers")),
     }
-    Ok(())
+}
+
+/// `obj` as a float64 array of dimension `D`, after checking that its values
+/// are real numbers (bool, integer or float dtypes, or lists of them).
+pub fn real_array<'py, D: Dimension + 'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<PyArrayLike<'py, f64, D, AllowTypeChange>> {
+    let array = match obj.cast::<PyUntypedArray>() {
+        Ok(a) => a.clone(),
+        // Lists and scalars: let numpy infer their dtype first, so complex
+        // numbers inside a list are caught too.
+        Err(_) => obj.py().import("numpy")?.getattr("asarray")?.call1((obj,))?.cast_into::<PyUntypedArray>()?,
+    };
+    if let Some(why) = dtype_problem(array.dtype().kind() as char) {
+        return Err(to_py(Error::InvalidArgument(format!("{what}: {why}"))));
+    }
+    array.into_any().extract()
+}
+
+/// A row-major copy of `view`, allocated with a check.
+pub fn copy<D: Dimension>(view: ArrayView<'_, f64, D>, what: &str) -> PyResult<Vec<f64>> {
+    let mut out = Vec::new();
+    safedec_core::error::try_reserve(&mut out, view.len(), what).map_err(to_py)?;
+    match view.as_slice() {
+        Some(s) => out.extend_from_slice(s),
+        None => out.extend(view.iter().copied()),
+    }
+    Ok(out)
+}
+
+/// `count` zeros, allocated with a check.
+pub fn zeros(count: usize, what: &str) -> PyResult<Vec<f64>> {
+    let mut out = Vec::new();
+    safedec_core::error::try_reserve(&mut out, count, what).map_err(to_py)?;
+    out.resize(count, 0.0);
+    Ok(out)
 }
 
 /// `(data, shape)` of a real array-like whose rank is in `ranks`.
@@ -46,14 +76,14 @@ pub(crate) fn read_obj(name: &str, obj: &Bound<'_, PyAny>, ranks: &[usize]) -> P
             // SAFETY: the GIL is held and the data are copied at once; no Rust
             // code of this crate keeps a borrow of a Python array across calls.
             if let Ok(data) = unsafe { array.as_slice() } {
-                return Ok((data.to_vec(), array.shape().to_vec()));
+                let mut out = Vec::new();
+                safedec_core::error::try_reserve(&mut out, data.len(), name).map_err(to_py)?;
+                out.extend_from_slice(data);
+                return Ok((out, array.shape().to_vec()));
             }
         }
     }
-    check_real(name, obj)?;
-    let array: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj
-        .extract()
-        .map_err(|e| PyTypeError::new_err(format!("{name} must be an array of numbers: {e}")))?;
+    let array: PyArrayLikeDyn<'_, f64, AllowTypeChange> = real_array(obj, name)?;
     read(name, &array, ranks)
 }
 
@@ -69,11 +99,8 @@ pub(crate) fn read(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>,
             shape_str(view.shape())
         ))));
     }
-    let data = match view.as_slice() {
-        Some(s) => s.to_vec(),
-        None => view.iter().copied().collect(),
-    };
-    Ok((data, view.shape().to_vec()))
+    let shape = view.shape().to_vec();
+    Ok((copy(view, name)?, shape))
 }
 
 /// A new numpy array of `shape` holding `data` (row-major).

@@ -1,7 +1,7 @@
 //! Python class `Unicycle` over `safedec_core::dynamics`, and the adapter that
 //! lets the core call a Python dynamics model (`predict(state) -> (A, n)`).
 
-use numpy::{AllowTypeChange, PyArrayDyn, PyArrayLikeDyn};
+use numpy::PyArrayDyn;
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString, PyTuple};
@@ -13,7 +13,7 @@ use safedec_core::Error;
 
 use crate::errors::{to_py, IntoPyResult};
 
-use crate::arrays::{read, shape_str, write};
+use crate::arrays::{read_obj, shape_str, write};
 
 /// A kinematic unicycle over a discrete table of motion primitives: the
 /// assumed dynamics `f(x, a) -> x'` SafeDec scores candidate actions with.
@@ -119,8 +119,8 @@ impl PyUnicycle {
     }
 
     /// A state as a checked vector.
-    fn state(&self, state: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<f64>> {
-        let (data, _) = read("state", state, &[1])?;
+    fn state(&self, state: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        let (data, _) = read_obj("state", state, &[1])?;
         self.inner.check_state(&data).py()?;
         Ok(data)
     }
@@ -216,7 +216,7 @@ impl PyUnicycle {
     }
 
     /// Noise-free successors of `state` (n,) under every action: (A, n).
-    fn predict<'py>(&self, py: Python<'py>, state: PyArrayLikeDyn<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    fn predict<'py>(&self, py: Python<'py>, state: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let state = self.state(&state)?;
         let out = self.inner.predict_vec(&state).py()?;
         Ok(write(py, out, &[self.inner.n_actions(), self.inner.state_dim()]))
@@ -224,8 +224,8 @@ impl PyUnicycle {
 
     /// Noise-free successors of M states (M, n) under every action:
     /// (M, A, n). Releases the GIL.
-    fn predict_batch<'py>(&self, py: Python<'py>, states: PyArrayLikeDyn<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let (data, shape) = read("states", &states, &[2])?;
+    fn predict_batch<'py>(&self, py: Python<'py>, states: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let (data, shape) = read_obj("states", states, &[2])?;
         let (a, n) = (self.inner.n_actions(), self.inner.state_dim());
         if shape[1] != n {
             return Err(to_py(Error::Shape(format!("states has shape {}, expected (M, {n})", shape_str(&shape)))));
@@ -243,7 +243,7 @@ impl PyUnicycle {
     fn rollout<'py>(
         &self,
         py: Python<'py>,
-        state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        state: &Bound<'py, PyAny>,
         actions: Vec<usize>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let state = self.state(&state)?;
@@ -260,7 +260,7 @@ impl PyUnicycle {
     fn rollout_all<'py>(
         &self,
         py: Python<'py>,
-        state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        state: &Bound<'py, PyAny>,
         horizon: usize,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let state = self.state(&state)?;
@@ -279,7 +279,7 @@ impl PyUnicycle {
     fn step<'py>(
         &mut self,
         py: Python<'py>,
-        state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        state: &Bound<'py, PyAny>,
         action: usize,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let state = self.state(&state)?;
@@ -298,7 +298,7 @@ impl PyUnicycle {
     fn __call__<'py>(
         &self,
         py: Python<'py>,
-        state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        state: &Bound<'py, PyAny>,
         action: usize,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let state = self.state(&state)?;

@@ -18,7 +18,7 @@ use safedec_core::stl::Spec as CoreSpec;
 use crate::arrays::read_obj;
 use crate::decode::{uniforms, PyDecision};
 use crate::dynamics::{PyDynamics, PyUnicycle};
-use crate::errors::IntoPyResult;
+use crate::errors::{guarded, IntoPyResult};
 use crate::spec::{PyMonitor, PySpec};
 
 /// The scores of the state just observed: `robustness` (A,) of every
@@ -269,8 +269,6 @@ fn decision(step: Step, mode: Mode) -> PyDecision {
 pub struct PyShield {
     inner: Shield,
     settings: Settings,
-    /// The committed states of this episode (pickling replays them).
-    history: Vec<f64>,
     /// The scores object of the last observe and the last step taken, for `step_info`.
     last_scores: Option<Py<PyScores>>,
     last_step: Option<Step>,
@@ -343,8 +341,7 @@ impl PyShield {
     ) -> PyResult<PyScores> {
         let (state, _) = read_obj("state", state, &[1])?;
         if commit {
-            self.inner.commit(&state).py()?;
-            self.history.extend_from_slice(&state);
+            guarded(|| self.inner.commit(&state))?;
         }
         let outcomes = outcomes.filter(|o| !o.is_none());
         let weights = weights.filter(|w| !w.is_none());
@@ -383,14 +380,15 @@ impl PyShield {
                     Some(wd)
                 }
             };
-            let scores = self.inner.score_outcomes(&data, shape[1], w.as_deref()).py()?;
-            let scores = PyScores::new(py, scores);
+            guarded(|| self.inner.score_outcomes(&data, shape[1], w.as_deref()).map(|_| ()))?;
+            let scores = PyScores::new(py, self.inner.scores());
             self.check_budget(py)?;
             return Ok(scores);
         }
         if given[2] {
             let data = self.call_step_fn(py, step_fn.expect("given"), actions, &state)?;
-            let scores = PyScores::new(py, self.inner.score_candidates(&data).py()?);
+            guarded(|| self.inner.score_candidates(&data).map(|_| ()))?;
+            let scores = PyScores::new(py, self.inner.scores());
             self.check_budget(py)?;
             return Ok(scores);
         }
@@ -405,17 +403,20 @@ impl PyShield {
                         self.inner.n_actions()
                     ))));
                 }
-                self.inner.score_candidates(&data).py()?
+                guarded(|| self.inner.score_candidates(&data).map(|_| ()))?;
+                self.inner.scores()
             }
             (None, Some(m)) => {
                 let dynamics = PyDynamics::new(m, self.inner.n_actions(), state.len())?;
-                let outcome = self.inner.score_with(&dynamics, &state).map(|_| ());
+                let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.inner.score_with(&dynamics, &state).map(|_| ())))
+                    .unwrap_or_else(|_| Err(safedec_core::Error::InvalidArgument("internal error in safedec_env's core while scoring; please report it".into())));
                 dynamics.result(outcome)?;
                 self.inner.scores()
             }
+            // One env's step is microseconds of work: releasing the GIL would cost more than
+            // it frees (the batch forms, VectorShield, release it).
             (None, None) => {
-                let inner = &mut self.inner;
-                py.detach(|| inner.score(&state).map(|_| ())).py()?;
+                guarded(|| self.inner.score(&state).map(|_| ()))?;
                 self.inner.scores()
             }
         };
@@ -448,7 +449,7 @@ impl PyShield {
     ) -> PyResult<Self> {
         let chance = Chance { aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
         let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance)?;
-        Ok(PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None, warned: false })
+        Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false })
     }
 
     /// Start a new episode; with `spec`, under that spec (e.g. this episode's regions).
@@ -461,7 +462,6 @@ impl PyShield {
             }
             None => self.inner.reset(),
         }
-        self.history.clear();
         self.last_scores = None;
         self.last_step = None;
         Ok(())
@@ -470,9 +470,7 @@ impl PyShield {
     /// Push the executed state (n,); returns the prefix robustness.
     fn commit(&mut self, state: &Bound<'_, PyAny>) -> PyResult<f64> {
         let (state, _) = read_obj("state", state, &[1])?;
-        let prefix = self.inner.commit(&state).py()?;
-        self.history.extend_from_slice(&state);
-        Ok(prefix)
+        guarded(|| self.inner.commit(&state))
     }
 
     /// Score the actions of `state` (the state just committed): with the
@@ -538,15 +536,12 @@ impl PyShield {
     #[pyo3(signature = (logits, greedy=true, seed=None))]
     fn decide(&mut self, py: Python<'_>, logits: &Bound<'_, PyAny>, greedy: bool, seed: Option<&Bound<'_, PyAny>>) -> PyResult<PyDecision> {
         let (z, _) = read_obj("logits", logits, &[1])?;
-        let step = if greedy {
-            self.inner.decide(&z, Selection::Greedy)
-        } else {
-            match uniforms(py, seed, 1)? {
-                (Some(seed), _) => self.inner.decide(&z, Selection::Sample(&mut safedec_core::decode::sample_rng(seed))),
-                (None, u) => self.inner.decide(&z, Selection::Uniforms([u[0], u[1], u[2]])),
-            }
-        }
-        .py()?;
+        let drawn = if greedy { None } else { Some(uniforms(py, seed, 1)?) };
+        let step = guarded(|| match drawn {
+            None => self.inner.decide(&z, Selection::Greedy),
+            Some((Some(seed), _)) => self.inner.decide(&z, Selection::Sample(&mut safedec_core::decode::sample_rng(seed))),
+            Some((None, u)) => self.inner.decide(&z, Selection::Uniforms([u[0], u[1], u[2]])),
+        })?;
         Ok(decision(step, self.inner.config().mode))
     }
 
@@ -554,7 +549,7 @@ impl PyShield {
     /// 0..A-1): this step's `decide` if it chose it, else `action` if the
     /// mask allows it, else the fallback (unless `enforce=False`).
     fn act(&mut self, action: usize) -> PyResult<PyDecision> {
-        let step = self.inner.act(action).py()?;
+        let step = guarded(|| self.inner.act(action))?;
         self.last_step = Some(step.clone());
         Ok(decision(step, self.inner.config().mode))
     }
@@ -639,7 +634,7 @@ impl PyShield {
     /// A copy of the monitor (the executed prefix of this episode).
     #[getter]
     fn monitor(&self) -> PyMonitor {
-        PyMonitor::from_core(self.inner.monitor().clone(), self.history.clone())
+        PyMonitor::from_core(self.inner.monitor().clone())
     }
 
     #[getter]
@@ -706,7 +701,6 @@ impl PyShield {
         PyShield {
             inner: self.inner.clone(),
             settings: self.settings.clone(),
-            history: self.history.clone(),
             last_scores: None,
             last_step: self.last_step.clone(),
             warned: self.warned,
@@ -717,8 +711,8 @@ impl PyShield {
         self.__copy__()
     }
 
-    /// Pickles as the constructor call plus the episode's committed states,
-    /// replayed on load (the scores are recomputed by the next observe).
+    /// Pickles as the constructor call plus a snapshot of the monitor (bounded
+    /// by the spec for incremental specs, not by the episode) and the scores.
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let this = slf.borrow();
@@ -726,17 +720,18 @@ impl PyShield {
         let spec = Bound::new(py, PySpec { inner: this.inner.spec().clone() })?;
         let s = this.inner.scores();
         let scores = this.inner.is_scored().then(|| (s.robustness.clone(), s.mask.clone(), s.bias.clone(), s.dead_end, s.prefix_robustness));
-        let args = (spec, this.settings.kwargs(py)?, PyArray1::from_slice(py, &this.history), scores);
+        let snapshot = PyArray1::from_vec(py, this.inner.monitor().snapshot());
+        let args = (spec, this.settings.kwargs(py)?, snapshot, scores);
         (restore, args).into_pyobject(py)
     }
 }
 
 type SavedScores = (Vec<f64>, Vec<bool>, Vec<f64>, bool, f64);
 
-/// Rebuilds a pickled shield by replaying its committed states.
+/// Rebuilds a pickled shield from its settings and its monitor's snapshot.
 #[pyfunction]
-#[pyo3(signature = (spec, kwargs, history, scores=None))]
-fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound<'_, PyAny>, scores: Option<SavedScores>) -> PyResult<PyShield> {
+#[pyo3(signature = (spec, kwargs, snapshot, scores=None))]
+fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, snapshot: &Bound<'_, PyAny>, scores: Option<SavedScores>) -> PyResult<PyShield> {
     let get = |k: &str| kwargs.get_item(k).ok().flatten();
     let settings = Settings::read(
         spec,
@@ -752,13 +747,10 @@ fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound
         get("enforce").map(|v| v.extract()).transpose()?.unwrap_or(true),
         Chance::read(kwargs)?,
     )?;
-    let mut shield = PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None, warned: false };
-    let (data, _) = read_obj("history", history, &[1])?;
-    let dim = spec.inner.dim();
-    for state in data.chunks(dim.max(1)) {
-        shield.inner.commit(state).py()?;
-    }
-    shield.history = data;
+    let mut shield = PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false };
+    let (snapshot, _) = read_obj("snapshot", snapshot, &[1])?;
+    let monitor = guarded(|| safedec_core::stl::Monitor::restore(spec.inner.clone(), &snapshot))?;
+    shield.inner.set_monitor(monitor).py()?;
     if let Some((robustness, mask, bias, dead_end, prefix_robustness)) = scores {
         shield.inner.restore_scores(Scores { robustness, mask, bias, dead_end, prefix_robustness }).py()?;
     }

@@ -311,6 +311,21 @@ impl Shield {
         &self.scores
     }
 
+    /// Continue from `monitor` (e.g. restored from a snapshot of this
+    /// shield's monitor when unpickling); it must monitor a spec over the
+    /// same state.
+    pub fn set_monitor(&mut self, monitor: Monitor) -> Result<()> {
+        if monitor.dim() != self.monitor.dim() {
+            return Err(Error::Shape(format!(
+                "the monitor's state has {} components, the shield's spec {}",
+                monitor.dim(),
+                self.monitor.dim()
+            )));
+        }
+        self.monitor = monitor;
+        Ok(())
+    }
+
     /// Whether [`scores`](Self::scores) belong to the last committed state.
     pub fn is_scored(&self) -> bool {
         self.scored
