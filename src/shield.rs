@@ -128,6 +128,7 @@ struct Settings {
 /// Optional settings of set-valued dynamics and the lookahead budget.
 #[derive(Clone, Default)]
 struct Chance {
+    rule: Option<String>,
     aggregate: Option<String>,
     max_sequences: Option<usize>,
     budget_ms: Option<f64>,
@@ -137,6 +138,7 @@ impl Chance {
     fn read(kwargs: &Bound<'_, PyDict>) -> PyResult<Chance> {
         let get = |k: &str| kwargs.get_item(k).ok().flatten().filter(|v| !v.is_none());
         Ok(Chance {
+            rule: get("rule").map(|v| v.extract()).transpose()?,
             aggregate: get("aggregate").map(|v| v.extract()).transpose()?,
             max_sequences: get("max_sequences").map(|v| v.extract()).transpose()?,
             budget_ms: get("budget_ms").map(|v| v.extract()).transpose()?,
@@ -189,6 +191,7 @@ impl Settings {
             enforce,
             aggregate,
             max_sequences: chance.max_sequences,
+            rule: chance.rule.as_deref().unwrap_or("possible").parse().py()?,
             ..ShieldConfig::default()
         };
         Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config, budget_ms: chance.budget_ms })
@@ -213,6 +216,7 @@ impl Settings {
         d.set_item("in_place", c.in_place.clone())?;
         d.set_item("enforce", c.enforce)?;
         d.set_item("aggregate", c.aggregate.as_string())?;
+        d.set_item("rule", c.rule.as_str())?;
         d.set_item("max_sequences", c.max_sequences)?;
         d.set_item("budget_ms", self.budget_ms)?;
         Ok(d)
@@ -253,6 +257,18 @@ fn decision(step: Step, mode: Mode) -> PyDecision {
 /// preferred action and candidates (default: the unicycle's in-place
 /// actions). `enforce=False` executes masked actions anyway (to measure an
 /// unshielded agent) and says so in every decision.
+///
+/// `rule`: which robustness of a candidate prefix meets the margin:
+/// "possible" (default: the upper bound over every continuation, so an
+/// obligation whose deadline has not passed is not a violation), "certain"
+/// (the lower bound: every continuation must satisfy) or "prefix" (the
+/// prefix as if the episode ended, the paper's rule); for a pure safety spec
+/// "possible" and "prefix" agree. `observe(state, outcomes=(A, K, n),
+/// weights=(A, K))` or a `model` with `n_outcomes` and `predict_outcomes`
+/// scores K possible next states per action by `aggregate` ("worst",
+/// "mean", "quantile:Q"); `max_sequences` prunes the lookahead, `cost` says
+/// what the last step's scoring cost, and `budget_ms` warns once
+/// (`LookaheadBudgetWarning`) when a step's scoring takes longer.
 ///
 /// >>> import safedec_env as sd
 /// >>> regions = {"hazard": {"type": "circle", "center": [0.5, 0.0], "radius": 0.3}}
@@ -429,7 +445,7 @@ impl PyShield {
 #[pymethods]
 impl PyShield {
     #[new]
-    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None))]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -446,8 +462,9 @@ impl PyShield {
         aggregate: &str,
         max_sequences: Option<usize>,
         budget_ms: Option<f64>,
+        rule: &str,
     ) -> PyResult<Self> {
-        let chance = Chance { aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
+        let chance = Chance { rule: Some(rule.to_string()), aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
         let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance)?;
         Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false })
     }
@@ -612,6 +629,14 @@ impl PyShield {
     #[getter]
     fn cost<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         cost_dict(py, &self.inner.cost())
+    }
+
+    /// Which robustness of a candidate prefix meets the margin: "possible"
+    /// (the upper bound over continuations), "certain" (the lower bound) or
+    /// "prefix" (the clipped prefix value).
+    #[getter]
+    fn rule(&self) -> &'static str {
+        self.inner.config().rule.as_str()
     }
 
     /// How outcomes of a set-valued model are combined: "worst", "mean" or "quantile:Q".

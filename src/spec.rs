@@ -342,6 +342,50 @@ impl PyMonitor {
         Ok(PyArray1::from_vec(py, out))
     }
 
+    /// The robust satisfaction interval of the prefix extended by each
+    /// candidate: a pair of arrays `(lower, upper)`, (A,) each, bounding the
+    /// robustness of every continuation (the samples after the candidate
+    /// unknown). `upper < 0`: violated whatever happens next; `lower > 0`:
+    /// satisfied whatever happens next. For a pure safety spec `upper` is
+    /// `peek`'s value.
+    ///
+    /// >>> import safedec_env as sd
+    /// >>> m = sd.Spec("G (p > 0.5 -> F[0,3] q > 0.5)", variables=("p", "q")).monitor()
+    /// >>> _ = m.push([0.0, 0.0])
+    /// >>> m.peek([[1.0, 0.0]]).tolist()        # picked up: the clipped prefix says violated
+    /// [-0.5]
+    /// >>> [b.tolist() for b in m.peek_bounds([[1.0, 0.0]])]   # but every delivery in time satisfies it
+    /// [[-inf], [inf]]
+    fn peek_bounds<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let candidates = real_array::<Ix2>(candidates, "candidates")?;
+        let count = candidates.shape()[0];
+        let data = self.candidate_rows(candidates.as_array(), candidates.shape()[1], "candidates (A, n)")?;
+        let mut lower = zeros(count, "peek_bounds' results")?;
+        let mut upper = zeros(count, "peek_bounds' results")?;
+        self.with(py, |m| m.core.peek_bounds(&data, &mut lower, &mut upper))?;
+        Ok((PyArray1::from_vec(py, lower), PyArray1::from_vec(py, upper)))
+    }
+
+    /// `peek_bounds` for candidate sequences (A, H, n): `(lower, upper)`, (A,) each.
+    fn peek_sequences_bounds<'py>(
+        &self,
+        py: Python<'py>,
+        candidates: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let candidates = real_array::<Ix3>(candidates, "candidates")?;
+        let shape = candidates.shape().to_vec();
+        let data = self.candidate_rows(candidates.as_array(), shape[2], "candidates (A, H, n)")?;
+        let mut lower = zeros(shape[0], "peek_bounds' results")?;
+        let mut upper = zeros(shape[0], "peek_bounds' results")?;
+        self.with(py, |m| m.core.peek_sequences_bounds(&data, shape[1], &mut lower, &mut upper))?;
+        Ok((PyArray1::from_vec(py, lower), PyArray1::from_vec(py, upper)))
+    }
+
+    /// The robust satisfaction interval `(lower, upper)` of the prefix pushed so far.
+    fn bounds(&self, py: Python<'_>) -> PyResult<(f64, f64)> {
+        self.with(py, |m| m.core.bounds())
+    }
+
     /// Forgets the trace and frees its memory (also after an internal error).
     fn reset(&self) {
         let mut state = self.state.lock().unwrap_or_else(|poisoned| poisoned.into_inner());

@@ -252,6 +252,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             cost and whether the search was truncated).
         budget_ms: warn once (``sd.LookaheadBudgetWarning``) when a step's
             scoring takes longer than this.
+        rule: ``"possible"`` (default: an action is kept while some
+            continuation can still satisfy the spec, so a deadline that has
+            not passed is no violation), ``"certain"`` (every continuation
+            must) or ``"prefix"`` (the prefix as if the episode ended there).
         rcd_obs_key: if set, the observation becomes a ``Dict`` with the
             original under ``obs_key`` and the candidates' robustness (A,),
             float32, under ``rcd_obs_key`` (for training with RCD: the policy
@@ -295,12 +299,13 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         aggregate: str = "worst",
         max_sequences: Optional[int] = None,
         budget_ms: Optional[float] = None,
+        rule: str = "possible",
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
             alpha=alpha, beta=beta, margin=margin, horizon=horizon, fallback=fallback, enforce=enforce,
             rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key,
-            aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms,
+            aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
         )
         gym.Wrapper.__init__(self, env)
         space = env.action_space
@@ -327,7 +332,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions, mode=mode,
             margin=float(margin), alpha=float(alpha), beta=float(beta), horizon=int(horizon), fallback=fallback,
             in_place=None if native or in_place is None else list(in_place), enforce=bool(enforce),
-            aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms,
+            aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
         )
         # The core checks every argument now, on a placeholder spec, so mistakes show at construction.
         Shield(Spec("true", variables=variables), **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})

@@ -58,6 +58,64 @@ use crate::error::{Error, Result};
 use crate::outcomes::{self, Aggregate, LookaheadCost};
 use crate::stl::{Monitor, Spec};
 
+/// Which robustness of a candidate prefix decoding compares with the margin.
+///
+/// A prefix leaves the future open: a deadline `F[0,20] q` is not violated
+/// yet at the step it starts, although its clipped prefix value is negative.
+/// [`Monitor::peek_bounds`] gives the interval of the robustness over every
+/// continuation; the rule picks a side of it, or the clipped value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Rule {
+    /// The upper bound: an action is kept while some continuation can still
+    /// satisfy the spec (the default). For a pure safety spec (`G` of a
+    /// state or past formula) it is the clipped value.
+    #[default]
+    Possible,
+    /// The lower bound: an action is kept only if every continuation
+    /// satisfies the spec (cautious: open obligations count as violated).
+    Certain,
+    /// The robustness of the prefix as if the trace ended there (windows
+    /// clipped at its end), the paper's rule.
+    Prefix,
+}
+
+impl Rule {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Rule::Possible => "possible",
+            Rule::Certain => "certain",
+            Rule::Prefix => "prefix",
+        }
+    }
+}
+
+impl std::str::FromStr for Rule {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Rule> {
+        [Rule::Possible, Rule::Certain, Rule::Prefix].into_iter().find(|r| r.as_str() == s).ok_or_else(|| {
+            Error::InvalidArgument(format!(
+                "unknown prefix rule `{s}`; allowed: \"possible\" (upper bound over continuations, the default), \
+                 \"certain\" (lower bound), \"prefix\" (the clipped prefix value)"
+            ))
+        })
+    }
+}
+
+/// Scores of candidate sequences `(count, k, n)` under `rule`.
+fn peek_rule(monitor: &mut Monitor, rule: Rule, seqs: &[f64], k: usize, out: &mut [f64]) -> Result<()> {
+    match rule {
+        Rule::Prefix => monitor.peek_sequences(seqs, k, out),
+        Rule::Possible => {
+            let mut lower = vec![0.0; out.len()];
+            monitor.peek_sequences_bounds(seqs, k, &mut lower, out)
+        }
+        Rule::Certain => {
+            let mut upper = vec![0.0; out.len()];
+            monitor.peek_sequences_bounds(seqs, k, out, &mut upper)
+        }
+    }
+}
+
 /// How a [`Shield`] decodes; checked once by [`ShieldConfig::validate`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ShieldConfig {
@@ -85,6 +143,8 @@ pub struct ShieldConfig {
     /// all outcomes and depths); a level that does not fit is not searched
     /// and [`Shield::cost`] says `truncated`. `None`: the core's limit.
     pub max_sequences: Option<usize>,
+    /// Which robustness of a candidate prefix is compared with the margin.
+    pub rule: Rule,
 }
 
 impl Default for ShieldConfig {
@@ -100,6 +160,7 @@ impl Default for ShieldConfig {
             enforce: true,
             aggregate: Aggregate::Worst,
             max_sequences: None,
+            rule: Rule::Possible,
         }
     }
 }
@@ -433,22 +494,24 @@ impl Shield {
                 c.margin,
                 c.aggregate,
                 c.max_sequences,
-                |seqs, k, r| monitor.peek_sequences(seqs, k, r),
+                |seqs, k, r| peek_rule(monitor, c.rule, seqs, k, r),
                 &mut robustness,
             )
             .map(|cost| self.cost = cost)
         } else if self.config.horizon == 1 {
             self.cost = LookaheadCost { sequences: n as u64, predictions: 1, depth: 1, ..LookaheadCost::default() };
             self.candidates.resize(n * state.len(), 0.0);
-            model.predict(state, &mut self.candidates).and_then(|_| self.monitor.peek(&self.candidates, &mut robustness))
+            let rule = self.config.rule;
+            model.predict(state, &mut self.candidates).and_then(|_| peek_rule(&mut self.monitor, rule, &self.candidates, 1, &mut robustness))
         } else {
             let monitor = &mut self.monitor;
+            let rule = self.config.rule;
             decode::lookahead_into(
                 model,
                 state,
                 self.config.horizon,
                 self.config.margin,
-                |seqs, k, r| monitor.peek_sequences(seqs, k, r),
+                |seqs, k, r| peek_rule(monitor, rule, seqs, k, r),
                 &mut robustness,
             )
             .map(|scored| {
@@ -482,7 +545,7 @@ impl Shield {
         }
         let started = std::time::Instant::now();
         let mut r = vec![0.0; n * k];
-        self.monitor.peek(outcomes, &mut r)?;
+        peek_rule(&mut self.monitor, self.config.rule, outcomes, 1, &mut r)?;
         let mut robustness = std::mem::take(&mut self.scores.robustness);
         robustness.resize(n, 0.0);
         let outcome = outcomes::aggregate_rows(&r, weights, k, self.config.aggregate, &mut robustness);
@@ -515,7 +578,7 @@ impl Shield {
         let n = self.n_actions();
         let mut robustness = std::mem::take(&mut self.scores.robustness);
         robustness.resize(n, 0.0);
-        let outcome = self.monitor.peek(candidates, &mut robustness);
+        let outcome = peek_rule(&mut self.monitor, self.config.rule, candidates, 1, &mut robustness);
         self.cost = LookaheadCost { sequences: n as u64, depth: 1, ..LookaheadCost::default() };
         self.scores.robustness = robustness;
         outcome?;

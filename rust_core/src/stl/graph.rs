@@ -55,6 +55,13 @@ struct Node {
     n_final: usize,
     /// Provisional values for indices `n_final .. m` of the last evaluation.
     tail: Vec<f64>,
+    /// Interval evaluation (`evaluate_bounds_each`): how many indices past
+    /// the trace end the node's bounds are kept, the last one standing for
+    /// every later index (the bounds are constant from there on).
+    ext: usize,
+    /// Lower and upper bounds over every continuation, for indices
+    /// `n_final .. m + ext` of the last interval evaluation.
+    bounds: [Vec<f64>; 2],
 }
 
 /// Compiled graph; `Clone` copies only the retained window of each signal.
@@ -167,6 +174,7 @@ impl Graph {
 
     fn push(&mut self, op: Op, formula: Option<Formula>) -> NodeId {
         let horizon = self.horizon_of(&op);
+        let ext = self.ext_of(&op);
         self.nodes.push(Node {
             op,
             horizon,
@@ -175,6 +183,8 @@ impl Graph {
             hist_start: 0,
             n_final: 0,
             tail: Vec::new(),
+            ext,
+            bounds: [Vec::new(), Vec::new()],
         });
         self.formulas.push(formula);
         let id = self.nodes.len() - 1;
@@ -480,4 +490,211 @@ fn flatten<'f>(f: &'f Formula, same: &dyn Fn(&Formula) -> bool, out: &mut Vec<&'
 /// clamping keeps index arithmetic from overflowing.
 fn clamp_steps(steps: u64) -> usize {
     steps.min(1 << 40) as usize
+}
+
+// ---------------------------------------------------------------- intervals
+//
+// Robust satisfaction intervals (docs/design/intervals.md): the bounds of
+// each node's value over every continuation of the trace, where every
+// sample after the trace end is unknown and each state formula's value at an
+// unknown sample ranges independently over its range (unbounded unless it is
+// a constant). Bounds propagate through the operators, which are monotone in
+// each argument (negation and implication flip the bounds; `iff` is bounded
+// by interval arithmetic on its min/max form). Values before `n_final` are
+// final, so they are their own bounds: only the provisional tail is
+// recomputed, plus `ext` indices past the end, after which every bound is
+// constant (all its inputs are unknown), so the last kept index stands for
+// all later ones.
+
+/// Lower or upper bound.
+const LO: usize = 0;
+const HI: usize = 1;
+
+impl Graph {
+    /// Indices past the trace end a node keeps so that its last one is
+    /// constant from there on (see the section comment).
+    fn ext_of(&self, op: &Op) -> usize {
+        let e = |c: &usize| self.nodes[*c].ext;
+        let max = |cs: &[usize]| cs.iter().map(e).max().unwrap_or(1);
+        match op {
+            Op::State(_) => 1,
+            Op::Not(c) => e(c),
+            Op::And(cs) | Op::Or(cs) => max(cs),
+            Op::Implies(a, b) | Op::Iff(a, b) | Op::Until { p: a, q: b, .. } => max(&[*a, *b]),
+            Op::Next(c) => e(c).saturating_sub(1).max(1),
+            Op::Delay { k, child, .. } => e(child).saturating_add(*k),
+            Op::Future { lo, child, .. } => e(child).saturating_sub(clamp_steps(*lo)).max(1),
+            Op::PastWindow { hi, child, .. } => e(child).saturating_add(clamp_steps(*hi)),
+            Op::PastRunning { lo, child, .. } => e(child).saturating_add(*lo).saturating_add(1),
+            Op::SinceWindow { hi, p, q, .. } => max(&[*p, *q]).saturating_add(clamp_steps(*hi)),
+            Op::SinceRunning { p, q } => max(&[*p, *q]).saturating_add(1),
+        }
+    }
+
+    /// Indices past the end of a trace of `m` samples through which node
+    /// `id`'s bounds vary; from `m + ext(id) - 1` on they are constant.
+    pub fn ext(&self, id: NodeId) -> usize {
+        self.nodes[id].ext
+    }
+
+    /// `(lower, upper)` of node `id` at index `t` after the last interval
+    /// evaluation: final values are exact; an index past the kept bounds has
+    /// the last kept (constant) bounds.
+    #[inline]
+    pub fn bounds(&self, id: NodeId, t: usize) -> (f64, f64) {
+        let node = &self.nodes[id];
+        (bound_of(node, LO, t), bound_of(node, HI, t))
+    }
+
+    /// Interval evaluation of every node on the committed prefix extended by
+    /// each candidate sequence (as [`evaluate_each`](Self::evaluate_each)),
+    /// followed by an unknown continuation; calls `each(a, graph)` after
+    /// candidate `a`, when [`bounds`](Self::bounds) holds its intervals.
+    pub fn evaluate_bounds_each(
+        &mut self,
+        committed: usize,
+        candidates: &[f64],
+        horizon: usize,
+        dim: usize,
+        ctx: &Context,
+        mut each: impl FnMut(usize, &Graph),
+    ) -> Result<()> {
+        let stride = horizon * dim;
+        let count = candidates.len().checked_div(stride).unwrap_or(1);
+        let m = committed + horizon;
+        for node in &mut self.nodes {
+            let more = (m + node.ext).saturating_sub(node.n_final);
+            for b in &mut node.bounds {
+                let more = more.saturating_sub(b.len());
+                crate::error::try_reserve(b, more, "evaluating the trace's bounds")?;
+            }
+        }
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let result = (|| {
+            let Scratch { windows, states, lanes } = &mut scratch;
+            states.clear();
+            for node in &self.nodes {
+                if let Op::State(program) = &node.op {
+                    program.eval_batch(candidates, dim, ctx, states, lanes)?;
+                }
+            }
+            for a in 0..count {
+                let mut state_index = 0;
+                for id in 0..self.nodes.len() {
+                    let own = if matches!(self.nodes[id].op, Op::State(_)) {
+                        let start = (state_index * count + a) * horizon;
+                        state_index += 1;
+                        &states[start..start + horizon]
+                    } else {
+                        &[]
+                    };
+                    self.bound_node(id, m, own, windows);
+                }
+                each(a, self);
+            }
+            Ok(())
+        })();
+        self.scratch = scratch;
+        result
+    }
+
+    /// The range of a state node's value at an unknown sample.
+    fn unknown_range(&self, id: NodeId) -> (f64, f64) {
+        match &self.formulas[id] {
+            Some(Formula::True) => (f64::INFINITY, f64::INFINITY),
+            Some(Formula::False) => (f64::NEG_INFINITY, f64::NEG_INFINITY),
+            _ => (f64::NEG_INFINITY, f64::INFINITY),
+        }
+    }
+
+    /// Recomputes node `id`'s bounds over `n_final .. m + ext` for a trace
+    /// of `m` known samples (`state`: a state node's values on the candidate).
+    fn bound_node(&mut self, id: NodeId, m: usize, state: &[f64], [a, b, out]: &mut [Vec<f64>; 3]) {
+        let unknown = if matches!(self.nodes[id].op, Op::State(_)) { self.unknown_range(id) } else { (0.0, 0.0) };
+        let (before, rest) = self.nodes.split_at_mut(id);
+        let node = &mut rest[0];
+        let lo = node.n_final;
+        let end = m + node.ext;
+        let mut bounds = std::mem::take(&mut node.bounds);
+        for (side, bound) in bounds.iter_mut().enumerate() {
+            bound.clear();
+            let v = |c: usize, s: usize, t: usize| bound_of(&before[c], s, t);
+            // the other side of a child (negation flips the bounds)
+            let o = 1 - side;
+            match &node.op {
+                Op::State(_) => {
+                    bound.extend_from_slice(state);
+                    bound.push(if side == LO { unknown.0 } else { unknown.1 });
+                }
+                Op::Not(c) => bound.extend((lo..end).map(|t| -v(*c, o, t))),
+                Op::And(cs) => bound.extend((lo..end).map(|t| cs.iter().fold(f64::INFINITY, |acc, c| acc.min(v(*c, side, t))))),
+                Op::Or(cs) => bound.extend((lo..end).map(|t| cs.iter().fold(f64::NEG_INFINITY, |acc, c| acc.max(v(*c, side, t))))),
+                Op::Implies(p, q) => bound.extend((lo..end).map(|t| (-v(*p, o, t)).max(v(*q, side, t)))),
+                Op::Iff(p, q) => bound.extend((lo..end).map(|t| {
+                    // iff(p, q) = min(max(-p, q), max(-q, p)), bounded term by term
+                    (-v(*p, o, t)).max(v(*q, side, t)).min((-v(*q, o, t)).max(v(*p, side, t)))
+                })),
+                Op::Next(c) => bound.extend((lo..end).map(|t| v(*c, side, t + 1))),
+                Op::Delay { k, fill, child } => bound.extend((lo..end).map(|t| if t >= *k { v(*child, side, t - k) } else { *fill })),
+                Op::Future { agg, lo: a_lo, hi, child } => {
+                    // far enough that every output window reaches the child's constant part
+                    let reach = end.saturating_add(clamp_steps(*a_lo)).max(m + before[*child].ext);
+                    gather_bounds(&before[*child], side, lo, reach, a);
+                    kernels::future_window(a, *a_lo, *hi, *agg, out);
+                    bound.extend_from_slice(&out[..end - lo]);
+                }
+                Op::PastWindow { agg, lo: a_lo, hi, child } => {
+                    let start = lo.saturating_sub(clamp_steps(*hi));
+                    gather_bounds(&before[*child], side, start, end, a);
+                    kernels::past_window(a, *a_lo, Some(*hi), *agg, out);
+                    bound.extend_from_slice(&out[lo - start..]);
+                }
+                Op::PastRunning { agg, lo: delay, child } => {
+                    let mut prev = if lo > 0 { value_of(node, lo - 1) } else { agg.identity() };
+                    for t in lo..end {
+                        prev = if t >= *delay { agg.combine(prev, v(*child, side, t - delay)) } else { agg.identity() };
+                        bound.push(prev);
+                    }
+                }
+                Op::Until { lo: u_lo, hi, p, q } => {
+                    let reach = end.saturating_add(clamp_steps(*u_lo)).max(m + before[*p].ext).max(m + before[*q].ext);
+                    gather_bounds(&before[*p], side, lo, reach, a);
+                    gather_bounds(&before[*q], side, lo, reach, b);
+                    kernels::until(a, b, *u_lo, *hi, out);
+                    bound.extend_from_slice(&out[..end - lo]);
+                }
+                Op::SinceWindow { lo: s_lo, hi, p, q } => {
+                    let start = lo.saturating_sub(clamp_steps(*hi));
+                    gather_bounds(&before[*p], side, start, end, a);
+                    gather_bounds(&before[*q], side, start, end, b);
+                    kernels::since(a, b, *s_lo, Some(*hi), out);
+                    bound.extend_from_slice(&out[lo - start..]);
+                }
+                Op::SinceRunning { p, q } => {
+                    let mut prev = if lo > 0 { value_of(node, lo - 1) } else { f64::NEG_INFINITY };
+                    for t in lo..end {
+                        prev = v(*q, side, t).max(v(*p, side, t).min(prev));
+                        bound.push(prev);
+                    }
+                }
+            }
+        }
+        node.bounds = bounds;
+    }
+}
+
+/// One bound of `node` at `t`: final values are exact, past the kept bounds
+/// the last one (constant from there on).
+#[inline]
+fn bound_of(node: &Node, side: usize, t: usize) -> f64 {
+    if t < node.n_final {
+        return node.hist[t - node.hist_start];
+    }
+    let b = &node.bounds[side];
+    b[(t - node.n_final).min(b.len() - 1)]
+}
+
+fn gather_bounds(node: &Node, side: usize, start: usize, end: usize, into: &mut Vec<f64>) {
+    into.clear();
+    into.extend((start..end).map(|t| bound_of(node, side, t)));
 }

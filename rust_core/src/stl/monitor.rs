@@ -181,6 +181,58 @@ fn split(agg: Agg, f: &Formula, out: &mut Vec<Formula>) {
 }
 
 impl Anchor {
+    /// `(lower, upper)` robustness at 0 over every continuation of the last
+    /// interval evaluation, on `m` known samples (see
+    /// [`Monitor::peek_bounds`]).
+    fn bounds(&self, graph: &Graph, m: usize) -> (f64, f64) {
+        let pair = |a: &Anchor| a.bounds(graph, m);
+        match self {
+            Anchor::Not(a) => {
+                let (l, u) = pair(a);
+                (-u, -l)
+            }
+            Anchor::And(parts) => parts.iter().map(pair).fold((f64::INFINITY, f64::INFINITY), |(l, u), (pl, pu)| (l.min(pl), u.min(pu))),
+            Anchor::Or(parts) => {
+                parts.iter().map(pair).fold((f64::NEG_INFINITY, f64::NEG_INFINITY), |(l, u), (pl, pu)| (l.max(pl), u.max(pu)))
+            }
+            Anchor::Implies(p, q) => {
+                let ((pl, pu), (ql, qu)) = (pair(p), pair(q));
+                ((-pu).max(ql), (-pl).max(qu))
+            }
+            Anchor::Iff(p, q) => {
+                // iff(p, q) = min(max(-p, q), max(-q, p)), bounded term by term
+                let ((pl, pu), (ql, qu)) = (pair(p), pair(q));
+                ((-pu).max(ql).min((-qu).max(pl)), (-pl).max(qu).min((-ql).max(pu)))
+            }
+            Anchor::AtStart { node, first } => match first {
+                Some(v) => (*v, *v),
+                None => graph.bounds(*node, 0),
+            },
+            Anchor::Window { agg, lo, hi, node, acc, consumed } => {
+                // one index past the node's varying bounds stands for all later ones
+                let end = (m + graph.ext(*node) + 1).min(hi.saturating_add(1));
+                ((*consumed).max(*lo)..end).fold((*acc, *acc), |(l, u), t| {
+                    let (bl, bu) = graph.bounds(*node, t);
+                    (agg.combine(l, bl), agg.combine(u, bu))
+                })
+            }
+            Anchor::Until { lo, hi, p, q, p_min, best, consumed } => {
+                let (mut p_min, mut best) = ([*p_min; 2], [*best; 2]);
+                let end = (m + graph.ext(*p).max(graph.ext(*q)) + 1).min(hi.saturating_add(1));
+                for t in *consumed..end {
+                    let (pb, qb) = (graph.bounds(*p, t), graph.bounds(*q, t));
+                    for (side, (pv, qv)) in [(pb.0, qb.0), (pb.1, qb.1)].into_iter().enumerate() {
+                        if t >= *lo {
+                            best[side] = best[side].max(qv.min(p_min[side]));
+                        }
+                        p_min[side] = p_min[side].min(pv);
+                    }
+                }
+                (best[0], best[1])
+            }
+        }
+    }
+
     /// Robustness at 0 of the last evaluation, on `m` samples.
     fn value(&self, graph: &Graph, m: usize) -> f64 {
         match self {
@@ -405,6 +457,46 @@ impl Monitor {
 
     /// Robustness of the prefix extended by each of `out.len()` candidate
     /// sequences of `horizon` states (row-major `(A, horizon, dim)`).
+    /// The robust satisfaction interval of the prefix extended by each
+    /// candidate state: `lower[a]` and `upper[a]` bound the robustness of
+    /// every continuation of it (the samples after it unknown, each state
+    /// formula ranging over its values independently: unbounded unless
+    /// constant). `upper < 0`: violated whatever happens next; `lower > 0`:
+    /// satisfied whatever happens next. The monitor is unchanged. See
+    /// `docs/design/intervals.md` for the definition and when it is tight.
+    pub fn peek_bounds(&mut self, candidates: &[f64], lower: &mut [f64], upper: &mut [f64]) -> Result<()> {
+        self.peek_sequences_bounds(candidates, 1, lower, upper)
+    }
+
+    /// [`peek_bounds`](Self::peek_bounds) for candidate sequences of
+    /// `horizon` states (row-major `(A, horizon, dim)`).
+    pub fn peek_sequences_bounds(&mut self, candidates: &[f64], horizon: usize, lower: &mut [f64], upper: &mut [f64]) -> Result<()> {
+        let dim = self.dim();
+        if horizon == 0 {
+            return Err(Error::InvalidArgument("a candidate sequence needs at least one state (horizon >= 1)".into()));
+        }
+        if lower.len() != upper.len() {
+            return Err(Error::Shape(format!("{} lower bounds but {} upper bounds", lower.len(), upper.len())));
+        }
+        let count = lower.len();
+        self.spec.check_states(candidates, count * horizon, "candidates")?;
+        let (anchor, m) = (&self.anchor, self.len + horizon);
+        self.graph.evaluate_bounds_each(self.len, candidates, horizon, dim, self.spec.context(), |a, graph| {
+            (lower[a], upper[a]) = anchor.bounds(graph, m);
+        })
+    }
+
+    /// The robust satisfaction interval of the prefix pushed so far (before
+    /// any push: of the empty prefix, every trace possible).
+    pub fn bounds(&mut self) -> Result<(f64, f64)> {
+        let (anchor, m) = (&self.anchor, self.len);
+        let mut out = (f64::NEG_INFINITY, f64::INFINITY);
+        self.graph.evaluate_bounds_each(self.len, &[], 0, self.dim(), self.spec.context(), |_, graph| {
+            out = anchor.bounds(graph, m);
+        })?;
+        Ok(out)
+    }
+
     pub fn peek_sequences(&mut self, candidates: &[f64], horizon: usize, out: &mut [f64]) -> Result<()> {
         let dim = self.dim();
         if horizon == 0 {
