@@ -82,6 +82,38 @@ fn bench_peek(c: &mut Criterion) {
     group.finish();
 }
 
+/// The robust satisfaction interval over the same candidates (the shield's
+/// default rule reads its upper side): compare with `peek6` in the same run.
+fn bench_peek_bounds(c: &mut Criterion) {
+    let mut group = c.benchmark_group("peek6_bounds");
+    for name in ["avoid", "ordered", "no_return", "geofence", "bounded_response"] {
+        for len in [100usize, 1_000, 10_000] {
+            let spec = spec(name);
+            let trace = trajectory(len);
+            let mut monitor = Monitor::new(spec);
+            for s in trace.chunks(3) {
+                monitor.push(s).unwrap();
+            }
+            let cands = candidates(&trace[trace.len() - 3..]);
+            let (mut lower, mut upper) = ([0.0; 6], [0.0; 6]);
+            group.bench_with_input(BenchmarkId::new(format!("{name}/both"), len), &len, |b, _| {
+                b.iter(|| {
+                    monitor.peek_bounds(black_box(&cands), &mut lower, &mut upper).unwrap();
+                    black_box(upper[0])
+                })
+            });
+            // the side the shield's default rule reads
+            group.bench_with_input(BenchmarkId::new(format!("{name}/upper"), len), &len, |b, _| {
+                b.iter(|| {
+                    monitor.peek_sequences_bound(black_box(&cands), 1, true, &mut upper).unwrap();
+                    black_box(upper[0])
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
 fn bench_push(c: &mut Criterion) {
     let mut group = c.benchmark_group("push");
     for name in ["avoid", "no_return"] {
@@ -138,5 +170,5 @@ fn bench_offline_window_width(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_peek, bench_push, bench_offline_baseline, bench_offline_window_width);
+criterion_group!(benches, bench_peek, bench_peek_bounds, bench_push, bench_offline_baseline, bench_offline_window_width);
 criterion_main!(benches);

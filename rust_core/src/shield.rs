@@ -105,14 +105,8 @@ impl std::str::FromStr for Rule {
 fn peek_rule(monitor: &mut Monitor, rule: Rule, seqs: &[f64], k: usize, out: &mut [f64]) -> Result<()> {
     match rule {
         Rule::Prefix => monitor.peek_sequences(seqs, k, out),
-        Rule::Possible => {
-            let mut lower = vec![0.0; out.len()];
-            monitor.peek_sequences_bounds(seqs, k, &mut lower, out)
-        }
-        Rule::Certain => {
-            let mut upper = vec![0.0; out.len()];
-            monitor.peek_sequences_bounds(seqs, k, out, &mut upper)
-        }
+        Rule::Possible => monitor.peek_sequences_bound(seqs, k, true, out),
+        Rule::Certain => monitor.peek_sequences_bound(seqs, k, false, out),
     }
 }
 

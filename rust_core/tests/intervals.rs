@@ -185,3 +185,58 @@ fn spec_safety() -> Arc<Spec> {
     spec("G x < 0.5", &["x"])
 }
 
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(128))]
+
+    /// One side computed alone (what the shield asks) is that side of the pair.
+    #[test]
+    fn one_side_alone_is_that_side_of_the_interval(
+        template in formula(3), atoms in prop::collection::vec(0usize..4, 12),
+        prefix in prop::collection::vec(prop::sample::select(vec![-1.0, 0.0, 1.0]), 2..8),
+        cands in prop::collection::vec(prop::sample::select(vec![-1.0, 0.0, 1.0]), 6),
+    ) {
+        const CMP: [&str; 4] = ["x > 0.5", "x < -0.5", "y > 0", "y <= 0.5"];
+        let text = fill(&template, |i| CMP[atoms[i % atoms.len()]].to_string());
+        let spec = spec(&text, &["x", "y"]);
+        let mut monitor = Monitor::new(spec);
+        for s in prefix[..prefix.len() / 2 * 2].chunks(2) {
+            monitor.push(s).unwrap();
+        }
+        let (mut l, mut u) = ([0.0; 3], [0.0; 3]);
+        monitor.peek_bounds(&cands, &mut l, &mut u).unwrap();
+        let (mut lo, mut hi) = ([0.0; 3], [0.0; 3]);
+        monitor.peek_sequences_bound(&cands, 1, false, &mut lo).unwrap();
+        monitor.peek_sequences_bound(&cands, 1, true, &mut hi).unwrap();
+        prop_assert_eq!((l, u), (lo, hi), "{}", text);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Safety specs take the point peek for their upper bound: it must be the full interval's upper side.
+    #[test]
+    fn safety_specs_upper_bound_is_the_prefix_value(
+        which in 0usize..4,
+        trace in prop::collection::vec(prop::sample::select(vec![-1.0, 0.0, 1.0]), 2..16),
+        cands in prop::collection::vec(prop::sample::select(vec![-1.0, 0.0, 1.0]), 6),
+    ) {
+        let text = ["G (x < 0.5 and y > -0.5)", "G (x > 0.5 -> G (x < 0.5 -> G x < 0.5))",
+                    "G (x > 0 or y > 0)", "G (H[0,2] x > -0.5 or y < 0)"][which];
+        let spec = spec(text, &["x", "y"]);
+        let mut monitor = Monitor::new(spec);
+        for s in trace[..trace.len() / 2 * 2].chunks(2) {
+            monitor.push(s).unwrap();
+        }
+        let (mut l, mut u) = ([0.0; 3], [0.0; 3]);
+        monitor.peek_bounds(&cands, &mut l, &mut u).unwrap();
+        let (mut hi, mut point) = ([0.0; 3], [0.0; 3]);
+        monitor.peek_sequences_bound(&cands, 1, true, &mut hi).unwrap();
+        monitor.peek(&cands, &mut point).unwrap();
+        prop_assert_eq!(hi, u, "{}", text);
+        if which < 3 {
+            prop_assert_eq!(point, u, "{}: a pure safety spec's upper bound is its prefix value", text);
+        }
+    }
+}

@@ -525,9 +525,10 @@ impl Graph {
             Op::Delay { k, child, .. } => e(child).saturating_add(*k),
             Op::Future { lo, child, .. } => e(child).saturating_sub(clamp_steps(*lo)).max(1),
             Op::PastWindow { hi, child, .. } => e(child).saturating_add(clamp_steps(*hi)),
-            Op::PastRunning { lo, child, .. } => e(child).saturating_add(*lo).saturating_add(1),
+            Op::PastRunning { lo, child, .. } => e(child).saturating_add(*lo),
             Op::SinceWindow { hi, p, q, .. } => max(&[*p, *q]).saturating_add(clamp_steps(*hi)),
-            Op::SinceRunning { p, q } => max(&[*p, *q]).saturating_add(1),
+            // v(t) = max(q, min(p, v(t-1))) is a fixed point once p and q are constant
+            Op::SinceRunning { p, q } => max(&[*p, *q]),
         }
     }
 
@@ -541,6 +542,12 @@ impl Graph {
     /// evaluation: final values are exact; an index past the kept bounds has
     /// the last kept (constant) bounds.
     #[inline]
+    pub fn bound(&self, id: NodeId, side: usize, t: usize) -> f64 {
+        bound_of(&self.nodes[id], side, t)
+    }
+
+    /// Both bounds of node `id` at `t` (see [`bound`](Self::bound)).
+    #[inline]
     pub fn bounds(&self, id: NodeId, t: usize) -> (f64, f64) {
         let node = &self.nodes[id];
         (bound_of(node, LO, t), bound_of(node, HI, t))
@@ -550,6 +557,11 @@ impl Graph {
     /// each candidate sequence (as [`evaluate_each`](Self::evaluate_each)),
     /// followed by an unknown continuation; calls `each(a, graph)` after
     /// candidate `a`, when [`bounds`](Self::bounds) holds its intervals.
+    ///
+    /// `needs[id]` says which bounds of node `id` to compute (see
+    /// [`bound_needs`](Self::bound_needs)); the others are left stale and
+    /// must not be read.
+    #[allow(clippy::too_many_arguments)]
     pub fn evaluate_bounds_each(
         &mut self,
         committed: usize,
@@ -557,6 +569,7 @@ impl Graph {
         horizon: usize,
         dim: usize,
         ctx: &Context,
+        needs: &[[bool; 2]],
         mut each: impl FnMut(usize, &Graph),
     ) -> Result<()> {
         let stride = horizon * dim;
@@ -588,7 +601,9 @@ impl Graph {
                     } else {
                         &[]
                     };
-                    self.bound_node(id, m, own, windows);
+                    if needs[id] != [false, false] {
+                        self.bound_node(id, m, own, windows, needs[id]);
+                    }
                 }
                 each(a, self);
             }
@@ -596,6 +611,68 @@ impl Graph {
         })();
         self.scratch = scratch;
         result
+    }
+
+    /// Which bounds of every node the bounds `roots` (node, [lower, upper])
+    /// read: a child needs the bounds its parent needs, flipped under
+    /// negation (and both under `iff`), so a one-sided question (the
+    /// shield's upper bound) computes about one side of every node.
+    pub fn bound_needs(&self, roots: &[(NodeId, [bool; 2])]) -> Vec<[bool; 2]> {
+        let mut need = vec![[false; 2]; self.nodes.len()];
+        for &(id, sides) in roots {
+            need[id][0] |= sides[0];
+            need[id][1] |= sides[1];
+        }
+        for id in (0..self.nodes.len()).rev() {
+            let [l, u] = need[id];
+            if !(l || u) {
+                continue;
+            }
+            let both = [l || u, l || u];
+            let mut give = |c: usize, s: [bool; 2]| {
+                need[c][0] |= s[0];
+                need[c][1] |= s[1];
+            };
+            match &self.nodes[id].op {
+                Op::State(_) => {}
+                Op::Not(c) => give(*c, [u, l]),
+                Op::Implies(p, q) => {
+                    give(*p, [u, l]);
+                    give(*q, [l, u]);
+                }
+                Op::Iff(p, q) => {
+                    give(*p, both);
+                    give(*q, both);
+                }
+                Op::And(cs) | Op::Or(cs) => cs.iter().for_each(|c| give(*c, [l, u])),
+                Op::Next(c) | Op::Delay { child: c, .. } | Op::Future { child: c, .. } | Op::PastWindow { child: c, .. } | Op::PastRunning { child: c, .. } => {
+                    give(*c, [l, u])
+                }
+                Op::Until { p, q, .. } | Op::SinceWindow { p, q, .. } | Op::SinceRunning { p, q } => {
+                    give(*p, [l, u]);
+                    give(*q, [l, u]);
+                }
+            }
+        }
+        need
+    }
+
+    /// Whether node `id`'s value at a sample after the trace end can be
+    /// `+inf` whatever came before (every bound of it is unbounded above
+    /// there): true of a non-constant state formula, and of a past-time
+    /// formula whose value at an unknown sample can be its current state
+    /// part's `+inf`, checked structurally.
+    pub fn unknown_upper_unbounded(&self, id: NodeId) -> bool {
+        match &self.nodes[id].op {
+            Op::State(_) => self.unknown_range(id).1 == f64::INFINITY,
+            Op::Or(cs) => cs.iter().any(|c| self.unknown_upper_unbounded(*c)),
+            Op::And(cs) => cs.iter().all(|c| self.unknown_upper_unbounded(*c)),
+            Op::Not(c) => matches!(self.nodes[*c].op, Op::State(_)) && self.unknown_range(*c).0 == f64::NEG_INFINITY,
+            Op::Implies(p, q) => {
+                self.unknown_upper_unbounded(*q) || (matches!(self.nodes[*p].op, Op::State(_)) && self.unknown_range(*p).0 == f64::NEG_INFINITY)
+            }
+            _ => false,
+        }
     }
 
     /// The range of a state node's value at an unknown sample.
@@ -609,7 +686,7 @@ impl Graph {
 
     /// Recomputes node `id`'s bounds over `n_final .. m + ext` for a trace
     /// of `m` known samples (`state`: a state node's values on the candidate).
-    fn bound_node(&mut self, id: NodeId, m: usize, state: &[f64], [a, b, out]: &mut [Vec<f64>; 3]) {
+    fn bound_node(&mut self, id: NodeId, m: usize, state: &[f64], [a, b, out]: &mut [Vec<f64>; 3], sides: [bool; 2]) {
         let unknown = if matches!(self.nodes[id].op, Op::State(_)) { self.unknown_range(id) } else { (0.0, 0.0) };
         let (before, rest) = self.nodes.split_at_mut(id);
         let node = &mut rest[0];
@@ -617,6 +694,9 @@ impl Graph {
         let end = m + node.ext;
         let mut bounds = std::mem::take(&mut node.bounds);
         for (side, bound) in bounds.iter_mut().enumerate() {
+            if !sides[side] {
+                continue;
+            }
             bound.clear();
             let v = |c: usize, s: usize, t: usize| bound_of(&before[c], s, t);
             // the other side of a child (negation flips the bounds)

@@ -181,55 +181,74 @@ fn split(agg: Agg, f: &Formula, out: &mut Vec<Formula>) {
 }
 
 impl Anchor {
-    /// `(lower, upper)` robustness at 0 over every continuation of the last
-    /// interval evaluation, on `m` known samples (see
-    /// [`Monitor::peek_bounds`]).
-    fn bounds(&self, graph: &Graph, m: usize) -> (f64, f64) {
-        let pair = |a: &Anchor| a.bounds(graph, m);
+    /// One bound (`side` 0: lower, 1: upper) of the robustness at 0 over
+    /// every continuation, after an interval evaluation on `m` known samples
+    /// that computed the bounds [`needs`](Anchor::needs) asked for.
+    fn bound(&self, graph: &Graph, m: usize, side: usize) -> f64 {
+        let pick = |(l, u): (f64, f64)| if side == 0 { l } else { u };
         match self {
-            Anchor::Not(a) => {
-                let (l, u) = pair(a);
-                (-u, -l)
-            }
-            Anchor::And(parts) => parts.iter().map(pair).fold((f64::INFINITY, f64::INFINITY), |(l, u), (pl, pu)| (l.min(pl), u.min(pu))),
-            Anchor::Or(parts) => {
-                parts.iter().map(pair).fold((f64::NEG_INFINITY, f64::NEG_INFINITY), |(l, u), (pl, pu)| (l.max(pl), u.max(pu)))
-            }
-            Anchor::Implies(p, q) => {
-                let ((pl, pu), (ql, qu)) = (pair(p), pair(q));
-                ((-pu).max(ql), (-pl).max(qu))
-            }
+            Anchor::Not(a) => -a.bound(graph, m, 1 - side),
+            Anchor::And(parts) => parts.iter().fold(f64::INFINITY, |acc, a| acc.min(a.bound(graph, m, side))),
+            Anchor::Or(parts) => parts.iter().fold(f64::NEG_INFINITY, |acc, a| acc.max(a.bound(graph, m, side))),
+            Anchor::Implies(p, q) => (-p.bound(graph, m, 1 - side)).max(q.bound(graph, m, side)),
             Anchor::Iff(p, q) => {
                 // iff(p, q) = min(max(-p, q), max(-q, p)), bounded term by term
-                let ((pl, pu), (ql, qu)) = (pair(p), pair(q));
-                ((-pu).max(ql).min((-qu).max(pl)), (-pl).max(qu).min((-ql).max(pu)))
+                let o = 1 - side;
+                (-p.bound(graph, m, o)).max(q.bound(graph, m, side)).min((-q.bound(graph, m, o)).max(p.bound(graph, m, side)))
             }
             Anchor::AtStart { node, first } => match first {
-                Some(v) => (*v, *v),
-                None => graph.bounds(*node, 0),
+                Some(v) => *v,
+                None => pick(graph.bounds(*node, 0)),
             },
             Anchor::Window { agg, lo, hi, node, acc, consumed } => {
-                // one index past the node's varying bounds stands for all later ones
-                let end = (m + graph.ext(*node) + 1).min(hi.saturating_add(1));
-                ((*consumed).max(*lo)..end).fold((*acc, *acc), |(l, u), t| {
-                    let (bl, bu) = graph.bounds(*node, t);
-                    (agg.combine(l, bl), agg.combine(u, bu))
-                })
+                // the last kept index stands for all later ones
+                let end = (m + graph.ext(*node)).min(hi.saturating_add(1));
+                ((*consumed).max(*lo)..end).fold(*acc, |acc, t| agg.combine(acc, graph.bound(*node, side, t)))
             }
             Anchor::Until { lo, hi, p, q, p_min, best, consumed } => {
-                let (mut p_min, mut best) = ([*p_min; 2], [*best; 2]);
-                let end = (m + graph.ext(*p).max(graph.ext(*q)) + 1).min(hi.saturating_add(1));
+                let (mut p_min, mut best) = (*p_min, *best);
+                // past the last kept index p and q are constant: later t only lower the minimum over p
+                let end = (m + graph.ext(*p).max(graph.ext(*q))).min(hi.saturating_add(1));
                 for t in *consumed..end {
-                    let (pb, qb) = (graph.bounds(*p, t), graph.bounds(*q, t));
-                    for (side, (pv, qv)) in [(pb.0, qb.0), (pb.1, qb.1)].into_iter().enumerate() {
-                        if t >= *lo {
-                            best[side] = best[side].max(qv.min(p_min[side]));
-                        }
-                        p_min[side] = p_min[side].min(pv);
+                    if t >= *lo {
+                        best = best.max(graph.bound(*q, side, t).min(p_min));
                     }
+                    p_min = p_min.min(graph.bound(*p, side, t));
                 }
-                (best[0], best[1])
+                best
             }
+        }
+    }
+
+    /// Whether the upper bound over continuations is the clipped prefix
+    /// value itself: `G` (from any time on) over a state or past-time body,
+    /// and `and`/`or` of such. An unknown sample's body value can be `+inf`,
+    /// so the minimum over the future is the minimum over what is known.
+    fn upper_is_value(&self, graph: &Graph) -> bool {
+        match self {
+            Anchor::And(parts) | Anchor::Or(parts) => parts.iter().all(|a| a.upper_is_value(graph)),
+            Anchor::Window { agg: Agg::Min, node, .. } => graph.horizon(*node) == Some(0) && graph.unknown_upper_unbounded(*node),
+            _ => false,
+        }
+    }
+
+    /// The graph nodes and bounds that [`bound`](Self::bound) on `sides` reads.
+    fn needs(&self, sides: [bool; 2], out: &mut Vec<(NodeId, [bool; 2])>) {
+        let flip = [sides[1], sides[0]];
+        match self {
+            Anchor::Not(a) => a.needs(flip, out),
+            Anchor::And(parts) | Anchor::Or(parts) => parts.iter().for_each(|a| a.needs(sides, out)),
+            Anchor::Implies(p, q) => {
+                p.needs(flip, out);
+                q.needs(sides, out);
+            }
+            Anchor::Iff(p, q) => {
+                let both = [sides[0] || sides[1]; 2];
+                p.needs(both, out);
+                q.needs(both, out);
+            }
+            Anchor::AtStart { node, .. } | Anchor::Window { node, .. } => out.push((*node, sides)),
+            Anchor::Until { p, q, .. } => out.extend([(*p, sides), (*q, sides)]),
         }
     }
 
@@ -392,13 +411,25 @@ pub struct Monitor {
     anchor: Anchor,
     len: usize,
     current: Option<f64>,
+    /// The bounds each graph node must compute for the lower bound, the
+    /// upper bound and both (`Graph::bound_needs`), fixed by the spec.
+    needs: Arc<[Vec<[bool; 2]>; 3]>,
+    /// The upper bound is the prefix value (`Anchor::upper_is_value`), so
+    /// the one-sided upper peek is the point peek.
+    upper_is_value: bool,
 }
 
 impl Monitor {
     pub fn new(spec: Arc<Spec>) -> Monitor {
         let mut graph = Graph::new();
         let anchor = compile(spec.formula(), &mut graph);
-        Monitor { spec, graph, anchor, len: 0, current: None }
+        let needs = [[true, false], [false, true], [true, true]].map(|sides| {
+            let mut roots = Vec::new();
+            anchor.needs(sides, &mut roots);
+            graph.bound_needs(&roots)
+        });
+        let upper_is_value = anchor.upper_is_value(&graph);
+        Monitor { spec, graph, anchor, len: 0, current: None, needs: Arc::new(needs), upper_is_value }
     }
 
     pub fn spec(&self) -> &Arc<Spec> {
@@ -480,19 +511,38 @@ impl Monitor {
         }
         let count = lower.len();
         self.spec.check_states(candidates, count * horizon, "candidates")?;
-        let (anchor, m) = (&self.anchor, self.len + horizon);
-        self.graph.evaluate_bounds_each(self.len, candidates, horizon, dim, self.spec.context(), |a, graph| {
-            (lower[a], upper[a]) = anchor.bounds(graph, m);
+        let (anchor, m, needs) = (&self.anchor, self.len + horizon, &self.needs[2]);
+        self.graph.evaluate_bounds_each(self.len, candidates, horizon, dim, self.spec.context(), needs, |a, graph| {
+            (lower[a], upper[a]) = (anchor.bound(graph, m, 0), anchor.bound(graph, m, 1));
+        })
+    }
+
+    /// One side of [`peek_sequences_bounds`](Self::peek_sequences_bounds)
+    /// (`upper`: the upper bound, else the lower), computing only what it
+    /// reads (about half the work for most specs).
+    pub fn peek_sequences_bound(&mut self, candidates: &[f64], horizon: usize, upper: bool, out: &mut [f64]) -> Result<()> {
+        let dim = self.dim();
+        if horizon == 0 {
+            return Err(Error::InvalidArgument("a candidate sequence needs at least one state (horizon >= 1)".into()));
+        }
+        self.spec.check_states(candidates, out.len() * horizon, "candidates")?;
+        if upper && self.upper_is_value {
+            return self.peek_sequences(candidates, horizon, out);
+        }
+        let side = upper as usize;
+        let (anchor, m, needs) = (&self.anchor, self.len + horizon, &self.needs[side]);
+        self.graph.evaluate_bounds_each(self.len, candidates, horizon, dim, self.spec.context(), needs, |a, graph| {
+            out[a] = anchor.bound(graph, m, side);
         })
     }
 
     /// The robust satisfaction interval of the prefix pushed so far (before
     /// any push: of the empty prefix, every trace possible).
     pub fn bounds(&mut self) -> Result<(f64, f64)> {
-        let (anchor, m) = (&self.anchor, self.len);
+        let (anchor, m, needs) = (&self.anchor, self.len, &self.needs[2]);
         let mut out = (f64::NEG_INFINITY, f64::INFINITY);
-        self.graph.evaluate_bounds_each(self.len, &[], 0, self.dim(), self.spec.context(), |_, graph| {
-            out = anchor.bounds(graph, m);
+        self.graph.evaluate_bounds_each(self.len, &[], 0, self.dim(), self.spec.context(), needs, |_, graph| {
+            out = (anchor.bound(graph, m, 0), anchor.bound(graph, m, 1));
         })?;
         Ok(out)
     }
