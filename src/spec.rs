@@ -161,6 +161,19 @@ impl PySpec {
         PyMonitor::new(self.inner.clone(), keep_history)
     }
 
+    /// The sub-formulas decided only by later samples: a list of
+    /// `(text, kind, steps)`, kind "deadline" (F, U: must happen within
+    /// `steps`), "window" (G, W: must hold throughout) or "next" (X);
+    /// `steps` None when unbounded.
+    ///
+    /// >>> import safedec_env as sd
+    /// >>> sd.Spec("G (p > 0.5 -> F[0,20] p < 0.5)", variables=("p",)).open_obligations()
+    /// [('G (p > 0.5 -> F[0,20] (p < 0.5))', 'window', None), ('F[0,20] (p < 0.5)', 'deadline', 20)]
+    fn open_obligations(&self) -> PyResult<Vec<(String, &'static str, Option<u64>)>> {
+        let spec = self.inner.clone();
+        guarded(|| Ok(spec.open_obligations()))
+    }
+
     /// The syntax tree, one node a line.
     fn tree(&self) -> PyResult<String> {
         let spec = self.inner.clone();

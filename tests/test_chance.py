@@ -168,3 +168,40 @@ def test_outcome_callable_and_core_search_over_outcomes():
     assert scores.mask.tolist() == [True, False]
     # one prediction at the root, one per surviving outcome (x = 0, 0 of action 0 and x = 1 of action 1)
     assert shield.cost["depth"] == 2 and shield.cost["predictions"] == 1 + 3
+
+
+def test_check_names_the_deadlines():
+    import subprocess
+    import sys
+
+    def check(text, *extra):
+        out = subprocess.run([sys.executable, "-m", "safedec_env", "check", text, *extra], capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        return out.stdout
+
+    out = check("G (p > 0.5 -> F[0,20] q > 0.5)", "--variables", "p", "q")
+    assert "deadlines decided only later" in out and "F[0,20] (q > 0.5)  (within 20 steps)" in out
+    assert "deadlines" not in check("G (x < 1)")
+
+
+def test_the_rules_on_a_deadline():
+    spec = sd.Spec("G (p > 0.5 -> F[0,3] q > 0.5)", variables=("p", "q"))
+    candidates = np.array([[1.0, 0.0], [0.0, 0.0]])  # pick up / wait
+    scores = {}
+    for rule in ("possible", "certain", "prefix"):
+        shield = sd.Shield(spec, n_actions=2, mode="hcd", rule=rule)
+        scores[rule] = shield.observe([0.0, 0.0], candidates=candidates)
+    assert scores["possible"].mask.tolist() == [True, True]
+    assert scores["prefix"].mask.tolist() == [False, True]  # the clipped prefix blocks the pick-up
+    # nothing is certain while any later pick-up may go undelivered: a dead end for the cautious rule
+    assert scores["certain"].dead_end and scores["certain"].robustness.tolist() == [-np.inf, -np.inf]
+    monitor = spec.monitor()
+    monitor.push([0.0, 0.0])
+    lower, upper = monitor.peek_bounds(candidates)
+    assert lower.tolist() == [-np.inf, -np.inf] and upper.tolist() == [np.inf, np.inf]
+    assert monitor.bounds() == (-np.inf, np.inf)
+    for _ in range(5):
+        monitor.push([1.0, 0.0])  # picked up, never delivered: decided
+    assert monitor.bounds()[1] == -0.5
+    with pytest.raises(sd.InvalidArgumentError, match="prefix rule"):
+        sd.Shield(spec, n_actions=2, rule="maybe")

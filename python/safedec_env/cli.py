@@ -82,6 +82,12 @@ def _check(args: argparse.Namespace) -> int:
     if spec.regions:
         print(f"regions: {', '.join(spec.regions)}")
     print(f"horizon: {horizon}; online monitor: {cost}")
+    deadlines = [(text, steps) for text, kind, steps in spec.open_obligations() if kind == "deadline"]
+    if deadlines:
+        print("deadlines decided only later (a prefix counts them violated until they are met; decoding keeps")
+        print('them open until their window has passed, rule="possible"; rule="prefix" would block them):')
+        for text, steps in deadlines:
+            print(f"  {text}  (within {'any number of' if steps is None else steps} steps)")
     if args.trace:
         trace = _load_trace(args.trace, len(spec.variables))
         rho = spec.robustness_trace(trace)

@@ -65,6 +65,39 @@ impl Spec {
         print(&self.formula, &self.variables, self.context.regions.names())
     }
 
+    /// The sub-formulas whose value at a time is decided only by later
+    /// samples (a top future operator), in the order they appear, each once:
+    /// `(text, kind, steps)` with kind `"deadline"` for `F`/`U` (something
+    /// must happen by the window's end: a prefix counts it violated until it
+    /// happens, the interval keeps it open until the window has passed),
+    /// `"window"` for `G`/`W` (must hold throughout: a prefix counts the
+    /// part not yet seen as satisfied) and `"next"` for `X`; `steps` is the
+    /// window's end (`None`: unbounded).
+    pub fn open_obligations(&self) -> Vec<(String, &'static str, Option<u64>)> {
+        fn walk(f: &Formula, out: &mut Vec<Formula>) {
+            use Formula::*;
+            if matches!(f, Eventually(..) | Until(..) | Always(..) | Unless(..) | Next(_)) && !out.contains(f) {
+                out.push(f.clone());
+            }
+            for c in f.children() {
+                walk(c, out);
+            }
+        }
+        let mut found = Vec::new();
+        walk(&self.formula, &mut found);
+        found
+            .into_iter()
+            .map(|f| {
+                let (kind, steps) = match &f {
+                    Formula::Eventually(i, _) | Formula::Until(i, ..) => ("deadline", i.hi),
+                    Formula::Always(i, _) | Formula::Unless(i, ..) => ("window", i.hi),
+                    _ => ("next", Some(1)),
+                };
+                (print(&f, &self.variables, self.context.regions.names()), kind, steps)
+            })
+            .collect()
+    }
+
     /// `rho(spec, trace, t)` for every t; `trace` is row-major `(T, dim)`.
     pub fn robustness_trace(&self, trace: &[f64]) -> Result<Vec<f64>> {
         let rows = trace.len() / self.dim().max(1);
