@@ -205,3 +205,17 @@ def test_the_rules_on_a_deadline():
     assert monitor.bounds()[1] == -0.5
     with pytest.raises(sd.InvalidArgumentError, match="prefix rule"):
         sd.Shield(spec, n_actions=2, rule="maybe")
+
+
+@pytest.mark.parametrize("name,roles", [("ordered", {"first": "r1", "avoid": "r2"}), ("avoid", {}), ("no_return", {"region": "r1"}), ("geofence", {})])
+def test_the_papers_specs_upper_bound_is_their_prefix_value(name, roles):
+    """So the default rule decodes the paper's four specs exactly as the paper's rule does."""
+    regions = {"r1": {"type": "circle", "center": [1.0, 0.0], "radius": 0.3}, "r2": {"type": "circle", "center": [0.0, 1.0], "radius": 0.3}}
+    spec = sd.named_spec(name, regions, **roles)
+    rng = np.random.default_rng(1)
+    for _ in range(100):
+        monitor = spec.monitor()
+        for _ in range(int(rng.integers(1, 15))):
+            monitor.push(rng.uniform(-0.5, 1.5, 3))
+        candidates = rng.uniform(-0.5, 1.5, (6, 3))
+        np.testing.assert_array_equal(monitor.peek_bounds(candidates)[1], monitor.peek(candidates))
