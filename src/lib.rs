@@ -7,6 +7,7 @@ mod errors;
 mod spec;
 mod dynamics;
 mod decode;
+mod geometry;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -14,6 +15,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     spec::register(m)?;
     dynamics::register(m)?;
     decode::register(m)?;
+    geometry::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -22,7 +22,7 @@ fn rows<'py>(array: &PyArrayLike2<'py, f64, AllowTypeChange>) -> Vec<f64> {
     }
 }
 
-fn shape_region(name: &str, shape: &Bound<'_, PyAny>) -> PyResult<Shape> {
+pub(crate) fn shape_region(name: &str, shape: &Bound<'_, PyAny>) -> PyResult<Shape> {
     let bad = |message: String| crate::errors::to_py(Error::Region { name: name.to_string(), message });
     let dict = shape.cast::<PyDict>().map_err(|_| {
         bad("a region is a dict such as {\"type\": \"box\", \"min\": [x0, y0], \"max\": [x1, y1]}".into())
@@ -56,7 +56,7 @@ fn shape_region(name: &str, shape: &Bound<'_, PyAny>) -> PyResult<Shape> {
     }
 }
 
-fn regions_from(regions: Option<&Bound<'_, PyAny>>) -> PyResult<Regions> {
+pub(crate) fn regions_from(regions: Option<&Bound<'_, PyAny>>) -> PyResult<Regions> {
     let mut out = Regions::new();
     let Some(regions) = regions else { return Ok(out) };
     if regions.is_none() {
@@ -73,7 +73,7 @@ fn regions_from(regions: Option<&Bound<'_, PyAny>>) -> PyResult<Regions> {
     Ok(out)
 }
 
-fn region_dict<'py>(py: Python<'py>, shape: &Shape) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn region_dict<'py>(py: Python<'py>, shape: &Shape) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     match shape {
         Shape::Box { min, max } => {

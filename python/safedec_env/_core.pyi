@@ -30,6 +30,9 @@ __all__ = [
     "decode",
     "decode_batch",
     "Decision",
+    "Region",
+    "region_distances",
+    "wrap_angle",
     "__version__",
 ]
 
@@ -240,3 +243,30 @@ def lookahead(
     """Per first action, the best path-minimum robustness over `horizon`-step
     continuations; `model` is a Unicycle or any object with
     `predict(state) -> (A, n)`; `score` is e.g. `Monitor.peek_sequences`."""
+
+@final
+class Region:
+    """One validated region of the floor plane (the spec's format) with the core's distances."""
+
+    def __new__(cls, shape: _Region) -> Region: ...
+    def signed_distance(self, x: float, y: float) -> float:
+        """Euclidean distance to the boundary, positive inside, negative outside."""
+    def distance(self, x: float, y: float) -> float:
+        """Distance from the point to the region (0 inside)."""
+    def signed_distances(self, points: _ArrayLike) -> npt.NDArray[np.float64]:
+        """`signed_distance` of every row of an (M, 2) array: (M,)."""
+    def distances(self, points: _ArrayLike) -> npt.NDArray[np.float64]:
+        """`distance` of every row of an (M, 2) array: (M,)."""
+    @property
+    def shape(self) -> dict[str, Any]:
+        """The shape as a dict in the spec's format (polygons counter-clockwise)."""
+    def __eq__(self, value: object, /) -> bool: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
+
+def region_distances(
+    regions: Mapping[str, _Region], points: _ArrayLike, signed: bool = True
+) -> npt.NDArray[np.float64]:
+    """Distances of (M, 2) points to every region, positive inside when signed: (K, M)."""
+
+def wrap_angle(theta: float) -> float:
+    """Wrap an angle (radians) into (-pi, pi]; angles in range come back bit for bit."""
