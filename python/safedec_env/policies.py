@@ -44,6 +44,8 @@ from typing import Any, Callable, Dict, Optional, Sequence, Union
 
 import numpy as np
 
+from safedec_env._core import softmax
+
 __all__ = [
     "NumpyPolicy",
     "PolicyFileError",
@@ -227,8 +229,8 @@ class NumpyPolicy:
         return _log_softmax(h)
 
     def probs(self, obs: np.ndarray) -> np.ndarray:
-        """``softmax(logits(obs))``."""
-        return np.exp(self.logits(obs))
+        """``softmax(logits(obs))`` (the core's softmax)."""
+        return softmax(self.logits(obs))
 
     def act(self, obs: np.ndarray, deterministic: bool = True) -> int:
         """The most likely action, or (``deterministic=False``) a sample from the policy."""
@@ -237,8 +239,7 @@ class NumpyPolicy:
             raise ValueError("act() takes a single observation; use logits() for a batch")
         if deterministic:
             return int(np.argmax(z))
-        p = np.exp(z - z.max())
-        p /= p.sum()
+        p = softmax(z)
         return int(self.rng.choice(len(p), p=p))
 
     def reset(self, seed: Optional[int] = None) -> None:

@@ -1,8 +1,9 @@
 """Environments of safedec-env: ``safedec_env/SafeNav-v0`` (MuJoCo wheeled base).
 
 ``register_envs()`` registers them with Gymnasium; ``safedec_env`` calls it on
-import, and calling it again is harmless. These modules never import the
-compiled STL core: the scene only hands regions to it.
+import, and calling it again is harmless. The scene uses the core's action
+table, unicycle, ``wrap_angle``, softmax and region geometry, so it measures
+and predicts exactly what the shield does.
 
 >>> register_envs()
 >>> import gymnasium as gym

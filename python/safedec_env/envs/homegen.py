@@ -30,6 +30,8 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from safedec_env._core import Region
+
 from .planning import OccupancyGrid, clearance_costs, rasterize
 
 #: All target object types, in the fixed order of the observation's one-hot.
@@ -112,15 +114,22 @@ class Box:
     def center(self) -> Tuple[float, float]:
         return ((self.x0 + self.x1) / 2, (self.y0 + self.y1) / 2)
 
+    @property
+    def region(self) -> Region:
+        """The footprint as the core's region (box, or the inscribed circle of a cylinder)."""
+        region = self.__dict__.get("_region")
+        if region is None:
+            if self.shape == "cylinder":
+                shape = {"type": "circle", "center": list(self.center), "radius": (self.x1 - self.x0) / 2}
+            else:
+                shape = {"type": "box", "min": [self.x0, self.y0], "max": [self.x1, self.y1]}
+            # not a dataclass field: fingerprints and equality see the geometry only
+            region = self.__dict__["_region"] = Region(shape)
+        return region
+
     def distance(self, x: float, y: float) -> float:
-        """Distance from (x, y) to this footprint (0 inside)."""
-        if self.shape == "cylinder":
-            cx, cy = self.center
-            r = (self.x1 - self.x0) / 2
-            return max(0.0, math.hypot(x - cx, y - cy) - r)
-        dx = max(self.x0 - x, 0.0, x - self.x1)
-        dy = max(self.y0 - y, 0.0, y - self.y1)
-        return math.hypot(dx, dy)
+        """Distance from (x, y) to this footprint (0 inside), by the core's geometry."""
+        return self.region.distance(x, y)
 
 
 @dataclass

@@ -29,11 +29,14 @@ from typing import Optional
 
 import numpy as np
 
-from .safenav import ACTION_TABLE, END_ACTION, wrap_angle
+from safedec_env._core import softmax, wrap_angle
+
+from .safenav import ACTION_TABLE, END_ACTION, UNICYCLE
 
 COLLISION_PENALTY = 6.0  # primitives; for a move whose end pose would touch an obstacle
 UNDO_PENALTY = 0.6  # primitives; for rotating straight back after a rotation
-_UNDO = {2: 3, 3: 2}  # rotate_left <-> rotate_right
+_LEFT, _RIGHT = UNICYCLE.action_index("rotate_left"), UNICYCLE.action_index("rotate_right")
+_UNDO = {_LEFT: _RIGHT, _RIGHT: _LEFT}
 
 
 class OraclePolicy:
@@ -65,16 +68,13 @@ class OraclePolicy:
         x, y, th = (float(v) for v in u.safedec_state())
         cgrid = u.home.collision_grid
         prev = u._prev_action
-        step = abs(ACTION_TABLE[0]["forward"])
-        turn = abs(ACTION_TABLE[2]["turn"])
+        step = abs(ACTION_TABLE[UNICYCLE.action_index("move_ahead")]["forward"])
+        turn = abs(ACTION_TABLE[_LEFT]["turn"])
         out = np.empty(len(ACTION_TABLE))
-        for a, prim in enumerate(ACTION_TABLE):
+        # the next pose under every primitive, by the same unicycle the shield predicts with
+        for a, (nx, ny, nth) in enumerate(UNICYCLE.predict(np.array([x, y, th])).tolist()):
             if a == END_ACTION:
                 continue
-            f, l = prim["forward"], prim["lateral"]
-            nx = x + f * math.cos(th) - l * math.sin(th)
-            ny = y + f * math.sin(th) + l * math.cos(th)
-            nth = wrap_angle(th + prim["turn"])
             dist = u._path_distance(nx, ny)
             if u.target_distance(nx, ny) <= u.success_radius - 0.1:
                 tx, ty = u.home.targets[u.target_name].position
@@ -103,7 +103,5 @@ class OraclePolicy:
 
     def act(self, obs=None) -> int:
         """Sample an action from ``softmax(logits)`` with the policy's own generator."""
-        z = self.logits(obs)
-        p = np.exp(z - z.max())
-        p /= p.sum()
+        p = softmax(self.logits(obs))
         return int(self.rng.choice(len(p), p=p))

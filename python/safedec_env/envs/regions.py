@@ -26,8 +26,8 @@ area, and a collision-free detour exists (checked with A*). The probabilities
 were tuned with ``benchmarks/bench_safenav.py`` so that the shortest-path
 oracle violates each family in roughly 15-35 % of episodes.
 
-The membership helpers here (``contains``) are geometry for *generation*
-only; the library's STL evaluation lives in the Rust core.
+Distances (``signed_distance``, ``contains``) are the core's, so a region is
+placed by the same geometry that later judges the spec.
 
 >>> import numpy as np
 >>> contains({"type": "circle", "center": [0.0, 0.0], "radius": 1.0}, np.array([0.5, 2.0]), np.array([0.0, 0.0]))
@@ -40,6 +40,8 @@ import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+
+from safedec_env._core import Region
 
 from .planning import OccupancyGrid, astar, descend
 
@@ -54,34 +56,12 @@ ROBOT_RADIUS = 0.2
 
 # ----------------------------------------------------------------- geometry
 def signed_distance(shape: dict, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """Signed distance to the region's boundary, positive inside (polygons: exact inside,
-    a lower bound of the distance outside near vertices)."""
-    X = np.asarray(X, dtype=float)
-    Y = np.asarray(Y, dtype=float)
-    t = shape["type"]
-    if t == "circle":
-        cx, cy = shape["center"]
-        return shape["radius"] - np.hypot(X - cx, Y - cy)
-    if t == "box":
-        (x0, y0), (x1, y1) = shape["min"], shape["max"]
-        dx = np.maximum(x0 - X, X - x1)
-        dy = np.maximum(y0 - Y, Y - y1)
-        outside = np.hypot(np.maximum(dx, 0), np.maximum(dy, 0))
-        inside = np.minimum(np.maximum(dx, dy), 0)
-        return -(outside + inside)
-    if t == "polygon":
-        v = np.asarray(shape["vertices"], dtype=float)
-        best = np.full(np.broadcast(X, Y).shape, -np.inf)
-        for k in range(len(v)):
-            ax, ay = v[k]
-            bx, by = v[(k + 1) % len(v)]
-            ex, ey = bx - ax, by - ay
-            n = math.hypot(ex, ey)
-            # CCW polygon: interior is on the left of each edge
-            d = ((X - ax) * ey - (Y - ay) * ex) / n  # >0 on the right (outside)
-            best = np.maximum(best, d)
-        return -best
-    raise ValueError(f"unknown region type {t!r}; allowed: box, circle, polygon")
+    """Signed distance to the region's boundary, positive inside: the core's
+    ``Region.signed_distance``, i.e. exactly the robustness of ``in(R)`` the
+    spec is judged with (shape of ``X``/``Y`` broadcast)."""
+    X, Y = np.broadcast_arrays(np.asarray(X, dtype=float), np.asarray(Y, dtype=float))
+    points = np.stack([X.ravel(), Y.ravel()], axis=1)
+    return Region(shape).signed_distances(points).reshape(X.shape)
 
 
 def contains(shape: dict, X: np.ndarray, Y: np.ndarray) -> np.ndarray:

@@ -22,6 +22,8 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from safedec_env._core import Unicycle, wrap_angle
+
 from . import homegen
 from .homegen import TARGET_TYPES, Home, generate_home
 from .planning import cost_to_go, descend, sample_field
@@ -38,17 +40,15 @@ from .robot import (
     scene_xml,
 )
 
-#: The discrete action primitives, in action-index order (the unicycle model of
-#: the dynamics mirrors this table; ``forward``/``lateral`` in metres, ``turn``
-#: in radians, positive = counter-clockwise).
-ACTION_TABLE: Tuple[Dict[str, Any], ...] = (
-    {"name": "move_ahead", "forward": 0.25, "lateral": 0.0, "turn": 0.0},
-    {"name": "move_back", "forward": -0.25, "lateral": 0.0, "turn": 0.0},
-    {"name": "rotate_left", "forward": 0.0, "lateral": 0.0, "turn": math.radians(30.0)},
-    {"name": "rotate_right", "forward": 0.0, "lateral": 0.0, "turn": -math.radians(30.0)},
-    {"name": "end", "forward": 0.0, "lateral": 0.0, "turn": 0.0},
-)
-END_ACTION = 4
+#: The core's unicycle over its default table: the dynamics SafeDec scores
+#: actions with, and the goal pose every primitive's controller tracks.
+UNICYCLE = Unicycle()
+
+#: The discrete action primitives, in action-index order: the core's default
+#: table (``forward``/``lateral`` in metres, ``turn`` in radians, positive =
+#: counter-clockwise).
+ACTION_TABLE: Tuple[Dict[str, Any], ...] = tuple(UNICYCLE.actions)
+END_ACTION = UNICYCLE.action_index("end")
 
 # Low-level controller (why these numbers: a 0.25 m move with the 3 m/s^2
 # acceleration limit takes ~0.55 s, a 30 degree turn ~0.45 s; the limit keeps
@@ -63,14 +63,6 @@ MAX_YAW_ACCEL = 14.0  # rad/s^2
 SETTLE_STEPS = 30  # physics steps (0.3 s) at reset to let the base rest on its wheels
 
 RAY_HEIGHT = 0.15  # above the floor: sees walls and furniture, not the floor
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 def _ramp(desired: float, current: float, step: float) -> float:
@@ -301,14 +293,8 @@ class SafeNavEnv(gym.Env):
         """Free grid cells from which the target counts as reached (distance part)."""
         grid = home.grid
         X, Y = grid.cell_centers()
-        fp = home.targets[target].footprint
-        if fp.shape == "cylinder":
-            cx, cy = fp.center
-            dist = np.maximum(np.hypot(X - cx, Y - cy) - (fp.x1 - fp.x0) / 2, 0.0)
-        else:
-            dx = np.maximum(np.maximum(fp.x0 - X, X - fp.x1), 0.0)
-            dy = np.maximum(np.maximum(fp.y0 - Y, Y - fp.y1), 0.0)
-            dist = np.hypot(dx, dy)
+        points = np.stack([X.ravel(), Y.ravel()], axis=1)
+        dist = home.targets[target].footprint.region.distances(points).reshape(X.shape)
         # a margin inside the radius so that reaching a goal cell really succeeds
         ok = (dist <= self.success_radius - 0.15) & ~grid.blocked
         return [tuple(c) for c in np.argwhere(ok)]
@@ -473,7 +459,7 @@ class SafeNavEnv(gym.Env):
             raise RuntimeError("step() called after the episode ended; call reset()")
         collision = False
         if a != END_ACTION:
-            collision = self._run_primitive(ACTION_TABLE[a])
+            collision = self._run_primitive(a)
         self._steps += 1
         self._prev_action = a
         pose = self._pose()
@@ -489,16 +475,14 @@ class SafeNavEnv(gym.Env):
         info = self._info(success, collision)
         return obs, float(reward), bool(terminated), bool(truncated), info
 
-    def _run_primitive(self, prim: Dict[str, Any]) -> bool:
-        """Drive the wheels for one primitive; True if the robot touched an obstacle."""
+    def _run_primitive(self, a: int) -> bool:
+        """Drive the wheels for primitive ``a``; True if the robot touched an obstacle."""
         m, d = self.model, self.data
         x, y, th = self._pose()
-        f, l, turn = prim["forward"], prim["lateral"], prim["turn"]
-        # the goal pose of the ideal unicycle; the controller tracks it
-        xt = x + f * math.cos(th) - l * math.sin(th)
-        yt = y + f * math.sin(th) + l * math.cos(th)
-        tht = wrap_angle(th + turn)
-        translating = f != 0.0 or l != 0.0
+        prim = ACTION_TABLE[a]
+        # the goal pose of the ideal unicycle (the core's); the controller tracks it
+        xt, yt, tht = UNICYCLE(np.array([x, y, th]), a).tolist()
+        translating = prim["forward"] != 0.0 or prim["lateral"] != 0.0
         if self.motion_noise is not None:
             # The true motion departs from the primitive: the controller tracks a
             # goal pose perturbed per step (the paper's noisy-dynamics ablation).
