@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import copy
 import math
-from collections import OrderedDict
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import gymnasium as gym
@@ -29,6 +28,7 @@ from .homegen import TARGET_TYPES, Home, generate_home
 from .planning import cost_to_go, descend, sample_field
 from .regions import SPEC_FAMILIES, generate_regions
 from .rendering import OffscreenRenderer
+from .scene_cache import CACHES, FAST_SPEED, compile_scene, frozen, read_only
 from .robot import (
     GROUP_FURNITURE,
     GROUP_MARKER,
@@ -274,20 +274,18 @@ class SafeNavEnv(gym.Env):
         self._ctrl_v = 0.0  # last commanded speeds (written by step, kept in snapshots)
         self._ctrl_w = 0.0
         self._offscreen: Optional[OffscreenRenderer] = None
-        self._home_cache: "OrderedDict[int, Home]" = OrderedDict()
-        self._field_cache: "OrderedDict[Tuple[int, str], Tuple[np.ndarray, np.ndarray]]" = OrderedDict()
+        self._geomgroup = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)
+        self._ray_vec = np.zeros(3 * self.n_rays)
+        self._ray_geomid = np.zeros(self.n_rays, dtype=np.int32)
+        self._ray_dist = np.zeros(self.n_rays)
 
     # ------------------------------------------------------------------ setup
     _path_cap = 100.0
 
     def _get_home(self, layout_seed: int) -> Home:
-        home = self._home_cache.get(layout_seed)
-        if home is None:
-            home = generate_home(layout_seed, self.layout_size[0], self.layout_size[1], self.n_rooms)
-            self._home_cache[layout_seed] = home
-            while len(self._home_cache) > 64:
-                self._home_cache.popitem(last=False)
-        return home
+        width, depth = self.layout_size
+        key = (layout_seed, width, depth, self.n_rooms)
+        return CACHES["homes"].get_or_make(key, lambda: generate_home(layout_seed, width, depth, self.n_rooms))
 
     def goal_cells(self, home: Home, target: str) -> List[Tuple[int, int]]:
         """Free grid cells from which the target counts as reached (distance part)."""
@@ -304,16 +302,16 @@ class SafeNavEnv(gym.Env):
 
         Both come from one Dijkstra search; the length is that of the planned
         (clearance-preferring) route, at most a few percent above the geodesic."""
-        key = (home.seed, target)
-        fields = self._field_cache.get(key)
-        if fields is None:
+        # the home is this env's home of that seed (``_get_home``): its settings name it
+        key = (home.seed, self.layout_size, self.n_rooms, target, self.success_radius)
+
+        def make():
             goals = self.goal_cells(home, target)
             P, L = cost_to_go(home.grid, goals, cell_cost=home.cell_cost, with_length=True)
-            fields = (L, P)
-            self._field_cache[key] = fields
-            while len(self._field_cache) > 64:
-                self._field_cache.popitem(last=False)
-        return fields
+            read_only(L, P)
+            return (L, P)
+
+        return CACHES["fields"].get_or_make(key, make)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         """Start an episode. ``options``: ``layout_seed`` (int) pins the home, ``target`` (str) the goal."""
@@ -324,29 +322,22 @@ class SafeNavEnv(gym.Env):
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: 'layout_seed', 'target'")
         rng = self.np_random
         pinned = options.get("layout_seed")
-        for attempt in range(50):
-            if pinned is not None and attempt == 0:
-                layout_seed = int(pinned)
-            elif pinned is not None:
-                raise ValueError(f"layout_seed={pinned} has no reachable target for this env's settings")
-            elif self.layout_seeds is not None:
-                layout_seed = int(self.layout_seeds[int(rng.integers(len(self.layout_seeds)))])
-            else:
-                layout_seed = int(rng.integers(0, 2**31 - 1))
-            home = self._get_home(layout_seed)
-            episode = self._sample_episode(home, rng, options.get("target"))
-            if episode is not None:
-                break
-        else:  # pragma: no cover - homes nearly always have a reachable target
-            raise RuntimeError("could not sample a feasible episode in 50 layouts")
-        target, (D, P), start = episode
+        target_option = options.get("target")
+        # everything below is a function of the generator state and these settings
+        key = (
+            frozen(rng.bit_generator.state), pinned, target_option, self.spec_name, self.layout_size,
+            self.n_rooms, self.success_radius, self.min_start_distance,
+            None if self.layout_seeds is None else tuple(self.layout_seeds),
+        )
+        layout_seed, target, start, regions, roles, rng_after = CACHES["episodes"].get_or_make(
+            key, lambda: self._sample_new_episode(rng, pinned, target_option)
+        )
+        rng.bit_generator.state = copy.deepcopy(rng_after)
+        home = self._get_home(layout_seed)
         self.home, self.layout_seed, self.target_name = home, layout_seed, target
-        self.distance_field, self.planning_field = D, P
+        self.distance_field, self.planning_field = self._get_field(home, target)
         self.start_pose = start
-        if self.spec_name is not None:
-            self.regions, self.spec_roles = generate_regions(self.spec_name, home, start, P, rng)
-        else:
-            self.regions, self.spec_roles = {}, {}
+        self.regions, self.spec_roles = copy.deepcopy(regions), copy.deepcopy(roles)
         self._build_model()
         self._episode += 1
         self._steps = 0
@@ -357,6 +348,30 @@ class SafeNavEnv(gym.Env):
         self._trajectory = [pose]
         self._prev_dist = self._path_distance(pose[0], pose[1])
         return self._observation(), self._info(False, False)
+
+    def _sample_new_episode(self, rng: np.random.Generator, pinned: Optional[int], target_option: Optional[str]):
+        """(layout seed, target, start, regions, roles, generator state after) drawn from ``rng``."""
+        for attempt in range(50):
+            if pinned is not None and attempt == 0:
+                layout_seed = int(pinned)
+            elif pinned is not None:
+                raise ValueError(f"layout_seed={pinned} has no reachable target for this env's settings")
+            elif self.layout_seeds is not None:
+                layout_seed = int(self.layout_seeds[int(rng.integers(len(self.layout_seeds)))])
+            else:
+                layout_seed = int(rng.integers(0, 2**31 - 1))
+            home = self._get_home(layout_seed)
+            episode = self._sample_episode(home, rng, target_option)
+            if episode is not None:
+                break
+        else:  # pragma: no cover - homes nearly always have a reachable target
+            raise RuntimeError("could not sample a feasible episode in 50 layouts")
+        target, (D, P), start = episode
+        if self.spec_name is not None:
+            regions, roles = generate_regions(self.spec_name, home, start, P, rng)
+        else:
+            regions, roles = {}, {}
+        return layout_seed, target, start, regions, roles, copy.deepcopy(rng.bit_generator.state)
 
     def _sample_episode(self, home: Home, rng: np.random.Generator, target: Optional[str]):
         names = [n for n in TARGET_TYPES if n in home.targets]
@@ -386,32 +401,31 @@ class SafeNavEnv(gym.Env):
 
     def _build_model(self) -> None:
         xml = scene_xml(self.home, self.regions, self.start_pose, self.spec_roles, self.target_name)
-        self._xml = xml
-        try:
-            self.model = mujoco.MjModel.from_xml_string(xml)
-        except ValueError as exc:
-            if "projection" not in str(exc):
-                raise
-            # MuJoCo releases before the camera `projection` attribute spell it `orthographic`
-            xml = xml.replace('projection="orthographic"', 'orthographic="true"')
-            self._xml = xml
-            self.model = mujoco.MjModel.from_xml_string(xml)
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        self._robot_geoms = {g for g in range(m.ngeom) if m.geom_group[g] == GROUP_ROBOT}
-        self._obstacle_geoms = {
-            g for g in range(m.ngeom) if m.geom_group[g] in (GROUP_WALL, GROUP_FURNITURE) and m.geom_contype[g]
-        }
-        base_joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "base_free")
-        self._qadr = m.jnt_qposadr[base_joint]
-        self._dadr = m.jnt_dofadr[base_joint]
-        self._geomgroup = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)
-        self._ray_vec = np.zeros(3 * self.n_rays)
-        self._ray_geomid = np.zeros(self.n_rays, dtype=np.int32)
-        self._ray_dist = np.zeros(self.n_rays)
-        # let the base settle onto its wheels (it is placed 2 mm above the floor)
-        mujoco.mj_step(m, self.data, SETTLE_STEPS)
-        mujoco.mj_forward(m, self.data)
+        scenes = CACHES["scenes"]
+        scene = scenes.items.get(xml)
+        if scene is None:
+            scenes.misses += 1
+            scene, data = compile_scene(
+                xml, SETTLE_STEPS, self.home.grid if self.home is not None else None,
+                GROUP_ROBOT, (GROUP_WALL, GROUP_FURNITURE),
+            )
+            scenes.items[xml] = scene
+            while len(scenes.items) > scenes.size:
+                scenes.items.popitem(last=False)
+        else:
+            scenes.hits += 1
+            scenes.items.move_to_end(xml)
+            # the settled state instead of settling again: the same state, so the same episode
+            data = self.data if (self.model is scene.model and self.data is not None) else mujoco.MjData(scene.model)
+            sig = mujoco.mjtState.mjSTATE_INTEGRATION
+            mujoco.mj_setState(scene.model, data, scene.settled, sig)
+            mujoco.mj_forward(scene.model, data)
+            mujoco.mj_setState(scene.model, data, scene.settled, sig)
+        self._scene = scene
+        self._xml = scene.xml
+        self.model, self.data = scene.model, data
+        self._robot_geoms, self._obstacle_geoms = scene.robot_geoms, scene.obstacle_geoms
+        self._qadr, self._dadr = scene.qadr, scene.dadr
 
     # ------------------------------------------------------------------ state
     def _pose(self) -> Tuple[float, float, float]:
@@ -494,7 +508,6 @@ class SafeNavEnv(gym.Env):
         dt = CONTROL_PERIOD_STEPS * PHYSICS_TIMESTEP
         dv, dw = MAX_ACCEL * dt, MAX_YAW_ACCEL * dt
         half_track = WHEEL_TRACK / 2.0
-        robot, obstacles = self._robot_geoms, self._obstacle_geoms
         hit = False
         # start the speed ramps from the base's measured velocity, not from the last
         # command: after a move blocked by a wall the command is still high while the
@@ -503,8 +516,19 @@ class SafeNavEnv(gym.Env):
         dadr = self._dadr
         v = qv[dadr] * math.cos(th) + qv[dadr + 1] * math.sin(th)
         w = float(qv[dadr + 5])
+        qpos, ctrl, qa = d.qpos, d.ctrl, self._qadr
+        scene = self._scene
+        pair = scene.pair_mask
+        clear = scene.clear_grid
+        if clear is not None:
+            ox, oy, inv_res, rows = clear[0], clear[1], clear[2], scene.clear_rows
+            n_i, n_j = len(rows), len(rows[0])
+        fast2 = FAST_SPEED * FAST_SPEED
+        step = mujoco.mj_step
         for _ in range(PRIMITIVE_TICKS):
-            x, y, th = self._pose()
+            # the pose as _pose() reads it (same operations, so the same floats)
+            x, y, _, qw, qx, qy, qz = qpos[qa : qa + 7].tolist()
+            th = wrap_angle(math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
             c, s = math.cos(th), math.sin(th)
             ex, ey = xt - x, yt - y
             e_fwd = ex * c + ey * s
@@ -517,18 +541,26 @@ class SafeNavEnv(gym.Env):
                 w_des += 2.0 * e_lat * (1.0 if e_fwd > 0 else -1.0)
             v = _ramp(v_des, v, dv)
             w = _ramp(w_des, w, dw)
-            d.ctrl[0] = (v - w * half_track) / WHEEL_RADIUS
-            d.ctrl[1] = (v + w * half_track) / WHEEL_RADIUS
+            ctrl[0] = (v - w * half_track) / WHEEL_RADIUS
+            ctrl[1] = (v + w * half_track) / WHEEL_RADIUS
+            if not hit and clear is not None:
+                # far from every obstacle and not fast: no contact can start in this
+                # tick, so its steps need no check (mj_step with nstep runs the same steps)
+                i, j = math.floor((y - oy) * inv_res), math.floor((x - ox) * inv_res)
+                if 0 <= i < n_i and 0 <= j < n_j and rows[i][j]:
+                    vx, vy = qv[dadr : dadr + 2].tolist()
+                    if vx * vx + vy * vy < fast2:
+                        step(m, d, CONTROL_PERIOD_STEPS)
+                        continue
+            if hit:
+                step(m, d, CONTROL_PERIOD_STEPS)
+                continue
             # one physics step at a time so that every step's contacts are seen
-            # (same trajectory as mj_step(..., nstep): the stepping is identical)
             for _ in range(CONTROL_PERIOD_STEPS):
-                mujoco.mj_step(m, d)
+                step(m, d)
                 if not hit and d.ncon:
-                    con = d.contact
-                    for g1, g2 in zip(con.geom1.tolist(), con.geom2.tolist()):
-                        if (g1 in robot and g2 in obstacles) or (g2 in robot and g1 in obstacles):
-                            hit = True
-                            break
+                    g = d.contact.geom
+                    hit = bool(pair[g[:, 0], g[:, 1]].any())
         self._ctrl_v, self._ctrl_w = v, w
         return hit
 

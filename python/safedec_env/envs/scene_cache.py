@@ -1,0 +1,205 @@
+"""Process-wide caches that make a SafeNav ``reset()`` cheap without changing it.
+
+Everything a reset builds is a deterministic function of a small key, so it
+is computed once per process and reused by every env instance:
+
+- homes, per (layout seed, size, rooms);
+- the Dijkstra fields to a target's goal area, per (home, target, success radius);
+- the sampled episode (layout, target, start, regions, and the generator state
+  after sampling), per (generator state at reset, options, generation settings):
+  a seeded reset replays what the first one drew, generator included;
+- the compiled scene, per MJCF text: the model, its state after the settling
+  steps, and what the primitive controller needs to skip contact checks where
+  no contact is possible.
+
+Why per process and not per env: ``safedec eval`` runs every episode seed in
+16 cells (4 specs x 4 modes, each its own env), so a worker meets the same
+home, fields and (per spec) scene again and again. The caches are LRU-bounded
+(``CACHE_SIZES``); cached arrays are read-only so that one env cannot change
+what another reads. ``clear_caches()`` empties them (tests compare a cached
+reset with an uncached one).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, Hashable, Optional, Tuple
+
+import mujoco
+import numpy as np
+
+from safedec_env._core import region_distances
+
+#: Entries kept per cache (a home with its grids is ~0.1 MB, a field pair
+#: ~0.1 MB, a compiled scene ~0.3 MB).
+CACHE_SIZES: Dict[str, int] = {"homes": 256, "fields": 512, "episodes": 8192, "scenes": 256}
+
+#: Bound on how far any part of the base may move in one controller tick
+#: (2 physics steps = 20 ms) when it touches nothing but the floor: 0.1 m is
+#: 5 m/s, four times the wheels' top rim speed; ticks that start faster than
+#: ``FAST_SPEED`` are checked step by step regardless.
+TICK_TRAVEL = 0.1
+FAST_SPEED = 2.0
+
+
+class _LRU:
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.items: "OrderedDict[Hashable, Any]" = OrderedDict()
+        self.hits = self.misses = 0
+
+    def get_or_make(self, key: Hashable, make: Callable[[], Any]) -> Any:
+        value = self.items.get(key)
+        if value is None:
+            self.misses += 1
+            value = make()
+            self.items[key] = value
+            while len(self.items) > self.size:
+                self.items.popitem(last=False)
+        else:
+            self.hits += 1
+            self.items.move_to_end(key)
+        return value
+
+    def clear(self) -> None:
+        self.items.clear()
+        self.hits = self.misses = 0
+
+
+CACHES: Dict[str, _LRU] = {name: _LRU(size) for name, size in CACHE_SIZES.items()}
+
+
+def clear_caches() -> None:
+    """Empty every cache (the next reset computes everything again)."""
+    for cache in CACHES.values():
+        cache.clear()
+
+
+def cache_stats() -> Dict[str, Tuple[int, int, int]]:
+    """(entries, hits, misses) per cache."""
+    return {name: (len(c.items), c.hits, c.misses) for name, c in CACHES.items()}
+
+
+def frozen(value: Any) -> Hashable:
+    """A hashable copy of nested dicts/lists (a generator state, options)."""
+    if isinstance(value, dict):
+        return tuple(sorted((k, frozen(v)) for k, v in value.items()))
+    if isinstance(value, (list, tuple)):
+        return tuple(frozen(v) for v in value)
+    return value
+
+
+def read_only(*arrays: np.ndarray) -> None:
+    for a in arrays:
+        a.setflags(write=False)
+
+
+@dataclass
+class Scene:
+    """A compiled scene: the model, its settled state, and the contact-check data."""
+
+    xml: str
+    model: mujoco.MjModel
+    settled: np.ndarray  # mjSTATE_INTEGRATION after the settling steps and mj_forward
+    qadr: int
+    dadr: int
+    robot_geoms: frozenset
+    obstacle_geoms: frozenset
+    # pair_mask[g1, g2]: a contact between g1 and g2 is a collision of the base
+    pair_mask: np.ndarray
+    # where ticks need no contact check: cells whose centre is farther than the
+    # base's reach (plus a tick's travel and the cell's half diagonal) from
+    # every obstacle; (origin x, origin y, 1 / resolution, bool grid)
+    clear_grid: Optional[Tuple[float, float, float, np.ndarray]]
+
+    def __post_init__(self) -> None:
+        # nested lists: the controller reads one cell per tick, faster than numpy indexing
+        self.clear_rows = None if self.clear_grid is None else self.clear_grid[3].tolist()
+
+
+def compile_scene(xml: str, settle_steps: int, grid, robot_group: int, obstacle_groups: Tuple[int, ...]):
+    """(Scene, data) for ``xml``: compiled, settled for ``settle_steps``; ``data`` is
+    the settled MjData itself (the uncached path hands it to the env as is)."""
+    try:
+        model = mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:
+        if "projection" not in str(exc):
+            raise
+        # MuJoCo releases before the camera `projection` attribute spell it `orthographic`
+        xml = xml.replace('projection="orthographic"', 'orthographic="true"')
+        model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    m = model
+    robot = frozenset(g for g in range(m.ngeom) if m.geom_group[g] == robot_group)
+    obstacles = frozenset(
+        g for g in range(m.ngeom) if m.geom_group[g] in obstacle_groups and m.geom_contype[g]
+    )
+    base_joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "base_free")
+    pair = np.zeros((m.ngeom, m.ngeom), dtype=bool)
+    for g in robot:
+        for o in obstacles:
+            pair[g, o] = pair[o, g] = True
+    # let the base settle onto its wheels (it is placed 2 mm above the floor)
+    mujoco.mj_step(m, data, settle_steps)
+    mujoco.mj_forward(m, data)
+    sig = mujoco.mjtState.mjSTATE_INTEGRATION
+    settled = np.empty(mujoco.mj_stateSize(m, sig))
+    mujoco.mj_getState(m, data, settled, sig)
+    read_only(settled, pair)
+    scene = Scene(
+        xml=xml, model=model, settled=settled, qadr=int(m.jnt_qposadr[base_joint]),
+        dadr=int(m.jnt_dofadr[base_joint]), robot_geoms=robot, obstacle_geoms=obstacles,
+        pair_mask=pair, clear_grid=_clear_grid(m, robot, obstacles, grid, int(m.jnt_bodyid[base_joint])),
+    )
+    return scene, data
+
+
+def _clear_grid(m: mujoco.MjModel, robot, obstacles, grid, base_body: int):
+    """The cells from which no robot geom can reach an obstacle within one tick (None:
+    the scene has obstacles the bound cannot describe, so every tick is checked)."""
+    if grid is None:
+        return None
+    # reach of the base: a sphere about its frame origin (the free joint's
+    # position) that holds every colliding robot geom in any orientation
+    reach = 0.0
+    for g in robot:
+        if not (m.geom_contype[g] or m.geom_conaffinity[g]):
+            continue
+        r = float(np.linalg.norm(m.geom_pos[g])) + float(m.geom_rbound[g]) + float(m.geom_margin[g])
+        b = int(m.geom_bodyid[g])
+        while b != base_body and b > 0:
+            r += float(np.linalg.norm(m.body_pos[b]))
+            # slide joints (the caster springs) may move the body along their range;
+            # a hinge may swing the body about an anchor off its origin
+            for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+                r += float(np.abs(m.jnt_range[j]).max()) + 2.0 * float(np.linalg.norm(m.jnt_pos[j]))
+            b = int(m.body_parentid[b])
+        if b != base_body:
+            return None
+        reach = max(reach, r)
+    regions = {}
+    for o in obstacles:
+        q = m.geom_quat[o]
+        if m.geom_bodyid[o] != 0 or abs(abs(q[0]) - 1.0) > 1e-12:
+            return None  # moving or rotated obstacle: no footprint bound here
+        (x, y, _), size = m.geom_pos[o], m.geom_size[o]
+        pad = float(m.geom_margin[o])
+        if m.geom_type[o] == mujoco.mjtGeom.mjGEOM_BOX:
+            shape = {"type": "box", "min": [x - size[0] - pad, y - size[1] - pad], "max": [x + size[0] + pad, y + size[1] + pad]}
+        elif m.geom_type[o] == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            shape = {"type": "circle", "center": [x, y], "radius": size[0] + pad}
+        else:
+            return None
+        regions[f"g{o}"] = shape
+    X, Y = grid.cell_centers()
+    points = np.stack([X.ravel(), Y.ravel()], axis=1)
+    if regions:
+        clearance = region_distances(regions, points, signed=False).min(axis=0).reshape(X.shape)
+    else:
+        clearance = np.full(X.shape, np.inf)
+    need = reach + TICK_TRAVEL + grid.resolution * math.sqrt(0.5)
+    clear = clearance > need
+    read_only(clear)
+    return (float(grid.origin[0]), float(grid.origin[1]), 1.0 / grid.resolution, clear)
