@@ -1,9 +1,18 @@
-"""Benchmark of SafeNav-v0: step throughput, reset time, and the oracle's success/violation rates.
+"""Benchmark of SafeNav-v0: step throughput, reset time, primitive cost, episodes per
+second, and the oracle's success/violation rates.
 
     PYTHONPATH=python python benchmarks/bench_safenav.py --episodes 200
+    PYTHONPATH=python python benchmarks/bench_safenav.py --episode-speed 10   # speed rows only
 
 Prints a table. Violation rates are the named specs' robustness on the
 executed trajectory, computed by the STL core (``_check_spec``).
+
+The speed rows (``--episode-speed``) also run against an older checkout of the
+package (``--python-path OLD/python``), so one call of the script per tree, in
+turn on the same machine, gives before/after figures: a primitive is timed
+against the bare MuJoCo steps it runs from the same state (a ratio, so it
+holds under load), and a reset both on a layout never seen and as ``safedec
+eval`` meets it (every seed in 4 specs x 4 modes, a new env per 5 episodes).
 """
 
 from __future__ import annotations
@@ -16,7 +25,10 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "python"))
+if "--python-path" in sys.argv:
+    sys.path.insert(0, sys.argv[sys.argv.index("--python-path") + 1])
+else:
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "python"))
 
 from safedec_env.envs.oracle import OraclePolicy  # noqa: E402
 from safedec_env.envs.safenav import SafeNavEnv  # noqa: E402
@@ -70,7 +82,7 @@ def throughput(n_steps=400, render=False):
 def model_gap(n_steps=300):
     """Per-step gap between the simulated base and the ideal unicycle of ``action_table``
     (random primitives, collision-free steps only): mean / p95 / max, metres and degrees."""
-    from safedec_env.envs.safenav import wrap_angle
+    from safedec_env._core import wrap_angle
 
     env = SafeNavEnv()
     env.reset(seed=0)
@@ -128,6 +140,124 @@ def reset_time(n=40, spec=None):
     return dt / n * 1000.0
 
 
+def _clear_caches():
+    try:
+        from safedec_env.envs.scene_cache import clear_caches
+    except ImportError:  # an older checkout: its caches live in each env
+        return
+    clear_caches()
+
+
+def _run_primitive(env, a):
+    # older checkouts take the table row, newer ones the action index
+    if hasattr(env, "_scene"):
+        return env._run_primitive(a)
+    return env._run_primitive(env.action_table[a])
+
+
+def primitive_cost(episodes=4, spec="avoid"):
+    """(primitive us, bare physics us, ratio) over every primitive of ``episodes`` oracle
+    episodes. The bare run replays, from the same state, the controls the primitive
+    applied, one ``mj_step`` call per control tick: the same physics without the
+    controller and the contact checks. Interleaved, so that load hits both alike."""
+    import mujoco
+
+    real_step = mujoco.mj_step
+    env = SafeNavEnv(spec=spec)
+    t_prim = t_bare = 0.0
+    count = 0
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=ep)
+        pol = OraclePolicy(env, seed=ep)
+        done = False
+        while not done:
+            a = pol.act(obs)
+            if a != 4:
+                snap = env.safedec_snapshot()
+                ticks = []
+
+                def recording(m, d, nstep=1):
+                    ticks.append((d.ctrl.copy(), nstep))
+                    real_step(m, d, nstep)
+
+                mujoco.mj_step = recording
+                try:
+                    _run_primitive(env, a)
+                finally:
+                    mujoco.mj_step = real_step
+                # one call per tick with that tick's controls (a tick's steps share them)
+                plan, k = [], 0
+                while k < len(ticks):
+                    ctrl, n = ticks[k][0], 0
+                    while k < len(ticks) and np.array_equal(ticks[k][0], ctrl):
+                        n += ticks[k][1]
+                        k += 1
+                    plan.append((ctrl, n))
+                m, d = env.model, env.data
+                # best of 3 each: the machine may be shared, and preemption only adds time
+                bare, prim = math.inf, math.inf
+                for _ in range(3):
+                    env.safedec_restore(snap)
+                    t0 = time.perf_counter()
+                    for ctrl, n in plan:
+                        d.ctrl[:] = ctrl
+                        real_step(m, d, n)
+                    t1 = time.perf_counter()
+                    env.safedec_restore(snap)
+                    t2 = time.perf_counter()
+                    _run_primitive(env, a)
+                    t3 = time.perf_counter()
+                    bare, prim = min(bare, t1 - t0), min(prim, t3 - t2)
+                t_bare, t_prim = t_bare + bare, t_prim + prim
+                count += 1
+                env.safedec_restore(snap)
+            obs, r, term, trunc, info = env.step(a)
+            done = term or trunc
+    env.close()
+    return 1e6 * t_prim / count, 1e6 * t_bare / count, t_prim / t_bare
+
+
+def reset_costs(seeds=10):
+    """(ms per reset on new layouts with cold caches, ms per reset in safedec eval's order):
+    eval runs seed i in all 16 cells (4 specs x 4 modes), a new env per chunk of 5 seeds."""
+    specs = ("avoid", "ordered", "no_return", "geofence")
+    _clear_caches()
+    env = SafeNavEnv(spec="avoid")
+    t_fresh = 0.0
+    for k in range(seeds):
+        _clear_caches()
+        t0 = time.perf_counter()
+        env.reset(seed=5000 + k)
+        t_fresh += time.perf_counter() - t0
+    env.close()
+    _clear_caches()
+    t_eval, n = 0.0, 0
+    for spec in specs:
+        for _mode in range(4):
+            for start in range(0, seeds, 5):
+                env = SafeNavEnv(spec=spec)
+                for seed in range(start, min(start + 5, seeds)):
+                    t0 = time.perf_counter()
+                    env.reset(seed=seed)
+                    t_eval += time.perf_counter() - t0
+                    n += 1
+                env.close()
+    return 1000 * t_fresh / seeds, 1000 * t_eval / n
+
+
+def episodes_per_second(episodes=5):
+    """Episodes per second in one process (one core): ``safedec eval``'s own loop
+    (oracle, 4 specs x 4 modes, ``episodes`` per cell), caches cold at the start."""
+    from safedec_env.eval import EvalConfig, run
+
+    _clear_caches()
+    config = EvalConfig(episodes=episodes, policy="oracle")
+    t0 = time.perf_counter()
+    cells, eps = run(config, workers=1, progress=False)
+    dt = time.perf_counter() - t0
+    return len(eps) / dt, len(eps), sum(e.length for e in eps) / len(eps)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=200)
@@ -135,8 +265,26 @@ def main(argv=None):
     ap.add_argument("--temperature", type=float, default=None)
     ap.add_argument("--no-render", action="store_true", help="skip the rendering throughput")
     ap.add_argument("--skip-speed", action="store_true")
+    ap.add_argument("--episode-speed", type=int, default=0, metavar="N",
+                    help="only the speed rows: primitive cost, reset costs, episodes/s over N episodes per cell")
+    ap.add_argument("--python-path", default=None, help="the package tree to measure (default: this checkout's)")
     args = ap.parse_args(argv)
     rows = []
+    if args.episode_speed:
+        import safedec_env
+
+        print(f"package: {os.path.dirname(safedec_env.__file__)}")
+        prim, bare, ratio = primitive_cost()
+        rows.append(("primitive us / bare physics us (ratio)", f"{prim:.0f} / {bare:.0f} ({ratio:.2f}x)"))
+        fresh, in_eval = reset_costs()
+        rows.append(("reset ms, new layout, cold caches", f"{fresh:.1f}"))
+        rows.append(("reset ms, in safedec eval's order", f"{in_eval:.2f}"))
+        eps, n, length = episodes_per_second(args.episode_speed)
+        rows.append((f"episodes/s on one core (eval loop, {n} episodes)", f"{eps:.2f} (mean length {length:.1f})"))
+        print(f"{'measure':<48} value")
+        for k, v in rows:
+            print(f"{k:<48} {v}", flush=True)
+        return
     if not args.skip_speed:
         rows.append(("env steps/s (raw, random actions)", f"{throughput():.0f}"))
         if not args.no_render:

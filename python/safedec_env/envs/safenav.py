@@ -518,49 +518,61 @@ class SafeNavEnv(gym.Env):
         w = float(qv[dadr + 5])
         qpos, ctrl, qa = d.qpos, d.ctrl, self._qadr
         scene = self._scene
-        pair = scene.pair_mask
+        pair, obstacles = scene.pair_mask, scene.obstacle_geoms
         clear = scene.clear_grid
         if clear is not None:
             ox, oy, inv_res, rows = clear[0], clear[1], clear[2], scene.clear_rows
             n_i, n_j = len(rows), len(rows[0])
         fast2 = FAST_SPEED * FAST_SPEED
+        acc_v, acc_w = 0.8 * MAX_ACCEL, 0.8 * MAX_YAW_ACCEL
+        sqrt, copysign, atan2, cos, sin, floor = math.sqrt, math.copysign, math.atan2, math.cos, math.sin, math.floor
         step = mujoco.mj_step
         for _ in range(PRIMITIVE_TICKS):
             # the pose as _pose() reads it (same operations, so the same floats)
             x, y, _, qw, qx, qy, qz = qpos[qa : qa + 7].tolist()
-            th = wrap_angle(math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
-            c, s = math.cos(th), math.sin(th)
+            th = wrap_angle(atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+            c, s = cos(th), sin(th)
             ex, ey = xt - x, yt - y
             e_fwd = ex * c + ey * s
-            e_lat = -ex * s + ey * c
             e_th = wrap_angle(tht - th)
-            v_des = _profile(e_fwd, MAX_SPEED, 0.8 * MAX_ACCEL, 8.0) if translating else 0.0
-            w_des = _profile(e_th, MAX_YAW_RATE, 0.8 * MAX_YAW_ACCEL, 8.0)
+            # the trapezoid speed profiles (see _profile), inlined: this loop is the hot path
+            if translating:
+                e = abs(e_fwd)
+                v_des = copysign(min(MAX_SPEED, sqrt(2.0 * acc_v * e), 8.0 * e), e_fwd)
+            else:
+                v_des = 0.0
+            e = abs(e_th)
+            w_des = copysign(min(MAX_YAW_RATE, sqrt(2.0 * acc_w * e), 8.0 * e), e_th)
             if translating and abs(e_fwd) > 0.04:
                 # steer back onto the line of the move (lateral drift from contact)
+                e_lat = -ex * s + ey * c
                 w_des += 2.0 * e_lat * (1.0 if e_fwd > 0 else -1.0)
-            v = _ramp(v_des, v, dv)
-            w = _ramp(w_des, w, dw)
+            # the acceleration limits (see _ramp)
+            v = min(max(v_des, v - dv), v + dv)
+            w = min(max(w_des, w - dw), w + dw)
             ctrl[0] = (v - w * half_track) / WHEEL_RADIUS
             ctrl[1] = (v + w * half_track) / WHEEL_RADIUS
-            if not hit and clear is not None:
+            if hit:
+                step(m, d, CONTROL_PERIOD_STEPS)
+                continue
+            if clear is not None:
                 # far from every obstacle and not fast: no contact can start in this
                 # tick, so its steps need no check (mj_step with nstep runs the same steps)
-                i, j = math.floor((y - oy) * inv_res), math.floor((x - ox) * inv_res)
+                i, j = floor((y - oy) * inv_res), floor((x - ox) * inv_res)
                 if 0 <= i < n_i and 0 <= j < n_j and rows[i][j]:
                     vx, vy = qv[dadr : dadr + 2].tolist()
                     if vx * vx + vy * vy < fast2:
                         step(m, d, CONTROL_PERIOD_STEPS)
                         continue
-            if hit:
-                step(m, d, CONTROL_PERIOD_STEPS)
-                continue
             # one physics step at a time so that every step's contacts are seen
             for _ in range(CONTROL_PERIOD_STEPS):
                 step(m, d)
                 if not hit and d.ncon:
                     g = d.contact.geom
-                    hit = bool(pair[g[:, 0], g[:, 1]].any())
+                    # only the base can touch an obstacle (static geoms never collide
+                    # with each other), so the exact pair test runs only then
+                    if not obstacles.isdisjoint(g.ravel().tolist()):
+                        hit = bool(pair[g[:, 0], g[:, 1]].any())
         self._ctrl_v, self._ctrl_w = v, w
         return hit
 

@@ -37,11 +37,15 @@ from safedec_env._core import region_distances
 CACHE_SIZES: Dict[str, int] = {"homes": 256, "fields": 512, "episodes": 8192, "scenes": 256}
 
 #: Bound on how far any part of the base may move in one controller tick
-#: (2 physics steps = 20 ms) when it touches nothing but the floor: 0.1 m is
-#: 5 m/s, four times the wheels' top rim speed; ticks that start faster than
-#: ``FAST_SPEED`` are checked step by step regardless.
-TICK_TRAVEL = 0.1
-FAST_SPEED = 2.0
+#: (2 physics steps = 20 ms) when it touches nothing but the floor and starts
+#: the tick slower than ``FAST_SPEED`` m/s (faster ticks are checked step by
+#: step regardless). Why it holds: the two drives give at most 2 x 3 N m /
+#: 0.05 m = 120 N on the 5 kg base, 24 m/s^2, so 1.5 m/s x 20 ms + 24/2 x
+#: (20 ms)^2 = 0.035 m; 0.06 m leaves a margin of 70 %.
+TICK_TRAVEL = 0.06
+FAST_SPEED = 1.5
+#: Cell size (m) of the grid that says where ticks need no contact check.
+CLEAR_RESOLUTION = 0.05
 
 
 class _LRU:
@@ -193,13 +197,18 @@ def _clear_grid(m: mujoco.MjModel, robot, obstacles, grid, base_body: int):
         else:
             return None
         regions[f"g{o}"] = shape
-    X, Y = grid.cell_centers()
+    # a finer grid than the planner's over the same bounds: its half diagonal
+    # is slack the bound has to give away
+    res = CLEAR_RESOLUTION
+    ox, oy = float(grid.origin[0]), float(grid.origin[1])
+    h, w = grid.shape
+    n_i, n_j = int(math.ceil(h * grid.resolution / res)), int(math.ceil(w * grid.resolution / res))
+    X, Y = np.meshgrid(ox + (np.arange(n_j) + 0.5) * res, oy + (np.arange(n_i) + 0.5) * res)
     points = np.stack([X.ravel(), Y.ravel()], axis=1)
     if regions:
         clearance = region_distances(regions, points, signed=False).min(axis=0).reshape(X.shape)
     else:
         clearance = np.full(X.shape, np.inf)
-    need = reach + TICK_TRAVEL + grid.resolution * math.sqrt(0.5)
-    clear = clearance > need
+    clear = clearance > reach + TICK_TRAVEL + res * math.sqrt(0.5)
     read_only(clear)
-    return (float(grid.origin[0]), float(grid.origin[1]), 1.0 / grid.resolution, clear)
+    return (ox, oy, 1.0 / res, clear)
