@@ -265,6 +265,7 @@ class SafeNavEnv(gym.Env):
         self.start_pose: Tuple[float, float, float] = None  # type: ignore[assignment]
         self.model: mujoco.MjModel = None  # type: ignore[assignment]
         self.data: mujoco.MjData = None  # type: ignore[assignment]
+        self._scene = None
         self._episode = 0
         self._steps = 0
         self._trajectory: List[Tuple[float, float, float]] = []
@@ -416,11 +417,17 @@ class SafeNavEnv(gym.Env):
             scenes.hits += 1
             scenes.items.move_to_end(xml)
             # the settled state instead of settling again: the same state, so the same episode
-            data = self.data if (self.model is scene.model and self.data is not None) else mujoco.MjData(scene.model)
+            # (every input of the next step is in the state; the rest is recomputed)
+            if self.data is not None and self._scene is scene:
+                data = self.data
+            else:
+                data = scene.take_data()
             sig = mujoco.mjtState.mjSTATE_INTEGRATION
             mujoco.mj_setState(scene.model, data, scene.settled, sig)
             mujoco.mj_forward(scene.model, data)
             mujoco.mj_setState(scene.model, data, scene.settled, sig)
+        if self.data is not None and self._scene is not None and self._scene is not scene:
+            self._scene.give_back(self.data)
         self._scene = scene
         self._xml = scene.xml
         self.model, self.data = scene.model, data
@@ -816,4 +823,8 @@ class SafeNavEnv(gym.Env):
 
     def close(self) -> None:
         self._close_renderers()
+        if self.data is not None and self._scene is not None:
+            # the next env on this scene reuses the MjData; this env needs a reset() again
+            self._scene.give_back(self.data)
+            self.data = None  # type: ignore[assignment]
         super().close()

@@ -121,6 +121,17 @@ class Scene:
     def __post_init__(self) -> None:
         # nested lists: the controller reads one cell per tick, faster than numpy indexing
         self.clear_rows = None if self.clear_grid is None else self.clear_grid[3].tolist()
+        # an MjData an env gave back when it left this scene (allocating one costs as
+        # much as a cached reset otherwise); the next env on the scene takes it
+        self.spare: Optional[mujoco.MjData] = None
+
+    def take_data(self) -> mujoco.MjData:
+        data, self.spare = self.spare, None
+        return data if data is not None else mujoco.MjData(self.model)
+
+    def give_back(self, data: mujoco.MjData) -> None:
+        if self.spare is None:
+            self.spare = data
 
 
 def compile_scene(xml: str, settle_steps: int, grid, robot_group: int, obstacle_groups: Tuple[int, ...]):
