@@ -173,3 +173,17 @@ def test_cells_marked_clear_are_out_of_the_bases_reach():
                 assert dist > scene_cache.TICK_TRAVEL, (x, y, g, o, dist)
                 checked += 1
     assert checked > 100
+
+
+def test_memoised_waypoints_equal_computed_ones():
+    env = SafeNavEnv(spec=None)
+    env.reset(seed=2)
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(0, 1, size=(300, 2)) * env.layout_size
+    looks = rng.choice([0.3, 0.5, 1.0], size=len(pts))
+    memo = [env.waypoint(x, y, la) for (x, y), la in zip(pts, looks)]
+    again = [env.waypoint(x, y, la) for (x, y), la in zip(pts, looks)]
+    assert len(env._waypoints[1]) > 50
+    env._waypoints = (None, {})  # no memo: computed every time
+    fresh = [env.waypoint(x, y, la) for (x, y), la in zip(pts, looks)]
+    assert memo == again == fresh

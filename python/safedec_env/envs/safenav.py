@@ -266,6 +266,7 @@ class SafeNavEnv(gym.Env):
         self.model: mujoco.MjModel = None  # type: ignore[assignment]
         self.data: mujoco.MjData = None  # type: ignore[assignment]
         self._scene = None
+        self._waypoints: Tuple[Any, dict] = (None, {})
         self._episode = 0
         self._steps = 0
         self._trajectory: List[Tuple[float, float, float]] = []
@@ -298,8 +299,8 @@ class SafeNavEnv(gym.Env):
         ok = (dist <= self.success_radius - 0.15) & ~grid.blocked
         return [tuple(c) for c in np.argwhere(ok)]
 
-    def _get_field(self, home: Home, target: str) -> Tuple[np.ndarray, np.ndarray]:
-        """(path length, clearance-weighted cost-to-go) to the target's goal area, cached.
+    def _get_field(self, home: Home, target: str) -> Tuple[np.ndarray, np.ndarray, dict]:
+        """(path length, clearance-weighted cost-to-go, waypoint memo) to the target's goal area, cached.
 
         Both come from one Dijkstra search; the length is that of the planned
         (clearance-preferring) route, at most a few percent above the geodesic."""
@@ -310,9 +311,15 @@ class SafeNavEnv(gym.Env):
             goals = self.goal_cells(home, target)
             P, L = cost_to_go(home.grid, goals, cell_cost=home.cell_cost, with_length=True)
             read_only(L, P)
-            return (L, P)
+            # waypoint() memo: a function of the cell alone for these fields
+            return (L, P, {})
 
         return CACHES["fields"].get_or_make(key, make)
+
+    def _set_fields(self, home: Home, target: str) -> None:
+        L, P, memo = self._get_field(home, target)
+        self.distance_field, self.planning_field = L, P
+        self._waypoints = (P, memo)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         """Start an episode. ``options``: ``layout_seed`` (int) pins the home, ``target`` (str) the goal."""
@@ -336,7 +343,7 @@ class SafeNavEnv(gym.Env):
         rng.bit_generator.state = copy.deepcopy(rng_after)
         home = self._get_home(layout_seed)
         self.home, self.layout_seed, self.target_name = home, layout_seed, target
-        self.distance_field, self.planning_field = self._get_field(home, target)
+        self._set_fields(home, target)
         self.start_pose = start
         self.regions, self.spec_roles = copy.deepcopy(regions), copy.deepcopy(roles)
         self._build_model()
@@ -367,7 +374,7 @@ class SafeNavEnv(gym.Env):
                 break
         else:  # pragma: no cover - homes nearly always have a reachable target
             raise RuntimeError("could not sample a feasible episode in 50 layouts")
-        target, (D, P), start = episode
+        target, (D, P, _), start = episode
         if self.spec_name is not None:
             regions, roles = generate_regions(self.spec_name, home, start, P, rng)
         else:
@@ -629,6 +636,20 @@ class SafeNavEnv(gym.Env):
         grid = self.home.grid
         P = self.planning_field
         cell = grid.cell_of(x, y)
+        # a function of the cell for given fields: memoised with them (the oracle asks
+        # for the cells around the base at every step, in every cell of an eval)
+        fields, memo = self._waypoints
+        if fields is not P:
+            return self._waypoint(cell, lookahead)
+        key = (cell, lookahead)
+        point = memo.get(key)
+        if point is None:
+            point = memo[key] = self._waypoint(cell, lookahead)
+        return point
+
+    def _waypoint(self, cell: Tuple[int, int], lookahead: float) -> Tuple[float, float]:
+        grid = self.home.grid
+        P = self.planning_field
         if not np.isfinite(P[cell]):
             # the centre is inside the inflated obstacle band: use the best neighbour
             best, best_v = None, math.inf
@@ -711,7 +732,7 @@ class SafeNavEnv(gym.Env):
                 self.home = self._get_home(snapshot["layout_seed"])
                 self.layout_seed = snapshot["layout_seed"]
                 self.target_name = snapshot["target"]
-                self.distance_field, self.planning_field = self._get_field(self.home, self.target_name)
+                self._set_fields(self.home, self.target_name)
                 self.start_pose = tuple(snapshot["start_pose"])
                 self.regions = copy.deepcopy(snapshot["regions"])
                 self.spec_roles = copy.deepcopy(snapshot["spec_roles"])
