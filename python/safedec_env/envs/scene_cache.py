@@ -34,7 +34,7 @@ from safedec_env._core import region_distances
 
 #: Entries kept per cache (a home with its grids is ~0.1 MB, a field pair
 #: ~0.1 MB, a compiled scene ~0.3 MB).
-CACHE_SIZES: Dict[str, int] = {"homes": 256, "fields": 512, "episodes": 8192, "scenes": 256}
+CACHE_SIZES: Dict[str, int] = {"homes": 256, "fields": 512, "episodes": 8192, "scenes": 256, "clearance": 256}
 
 #: Bound on how far any part of the base may move in one controller tick
 #: (2 physics steps = 20 ms) when it touches nothing but the floor and starts
@@ -214,12 +214,20 @@ def _clear_grid(m: mujoco.MjModel, robot, obstacles, grid, base_body: int):
     ox, oy = float(grid.origin[0]), float(grid.origin[1])
     h, w = grid.shape
     n_i, n_j = int(math.ceil(h * grid.resolution / res)), int(math.ceil(w * grid.resolution / res))
-    X, Y = np.meshgrid(ox + (np.arange(n_j) + 0.5) * res, oy + (np.arange(n_i) + 0.5) * res)
-    points = np.stack([X.ravel(), Y.ravel()], axis=1)
-    if regions:
-        clearance = region_distances(regions, points, signed=False).min(axis=0).reshape(X.shape)
-    else:
-        clearance = np.full(X.shape, np.inf)
-    clear = clearance > reach + TICK_TRAVEL + res * math.sqrt(0.5)
-    read_only(clear)
+    need = reach + TICK_TRAVEL + res * math.sqrt(0.5)
+
+    def make():
+        X, Y = np.meshgrid(ox + (np.arange(n_j) + 0.5) * res, oy + (np.arange(n_i) + 0.5) * res)
+        points = np.stack([X.ravel(), Y.ravel()], axis=1)
+        if regions:
+            clearance = region_distances(regions, points, signed=False).min(axis=0).reshape(X.shape)
+        else:
+            clearance = np.full(X.shape, np.inf)
+        clear = clearance > need
+        read_only(clear)
+        return clear
+
+    # the scenes of one home (specs, targets, starts) share their obstacles
+    key = (frozen(list(regions.values())), need, ox, oy, n_i, n_j)
+    clear = CACHES["clearance"].get_or_make(key, make)
     return (ox, oy, 1.0 / res, clear)
