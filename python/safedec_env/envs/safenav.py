@@ -87,7 +87,12 @@ class SafeNavEnv(gym.Env):
     ``reset(options={"layout_seed": k})`` (the target and start still come
     from the RNG; pin the target too with ``options={"target": "sofa"}``).
     Restrict training layouts with the ``layout_seeds`` kwarg (a sequence
-    the layout seed is drawn from).
+    the layout seed is drawn from). Homes, planning fields, sampled episodes
+    and compiled scenes are cached per process
+    (:mod:`safedec_env.envs.scene_cache`): a reset that meets them again
+    takes about a millisecond and gives exactly what computing them would.
+    ``env.model`` is therefore shared by the envs on the same scene: treat
+    it as read-only.
 
     **Robot and actions.** A differential-drive base (two velocity-actuated
     wheels, two ball casters, real contact and friction). ``Discrete(5)``
