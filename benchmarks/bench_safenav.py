@@ -9,10 +9,12 @@ executed trajectory, computed by the STL core (``_check_spec``).
 
 The speed rows (``--episode-speed``) also run against an older checkout of the
 package (``--python-path OLD/python``), so one call of the script per tree, in
-turn on the same machine, gives before/after figures: a primitive is timed
-against the bare MuJoCo steps it runs from the same state (a ratio, so it
-holds under load), and a reset both on a layout never seen and as ``safedec
-eval`` meets it (every seed in 4 specs x 4 modes, a new env per 5 episodes).
+turn on the same machine, gives before/after figures. They are CPU time of the
+process (one core), so that a shared machine's waiting does not count: a
+primitive against the bare MuJoCo steps it runs from the same state (best of
+3 each), a reset both on a layout never seen and as ``safedec eval`` meets it
+(every seed in 4 specs x 4 modes, a new env per 5 episodes), and episodes per
+CPU second of eval's own loop.
 """
 
 from __future__ import annotations
@@ -140,6 +142,12 @@ def reset_time(n=40, spec=None):
     return dt / n * 1000.0
 
 
+def _cpu() -> float:
+    # CPU seconds of this process: on a shared machine, time spent waiting for a
+    # core is not the code's cost (one process = one core)
+    return time.process_time()
+
+
 def _clear_caches():
     try:
         from safedec_env.envs.scene_cache import clear_caches
@@ -198,15 +206,15 @@ def primitive_cost(episodes=4, spec="avoid"):
                 bare, prim = math.inf, math.inf
                 for _ in range(3):
                     env.safedec_restore(snap)
-                    t0 = time.perf_counter()
+                    t0 = _cpu()
                     for ctrl, n in plan:
                         d.ctrl[:] = ctrl
                         real_step(m, d, n)
-                    t1 = time.perf_counter()
+                    t1 = _cpu()
                     env.safedec_restore(snap)
-                    t2 = time.perf_counter()
+                    t2 = _cpu()
                     _run_primitive(env, a)
-                    t3 = time.perf_counter()
+                    t3 = _cpu()
                     bare, prim = min(bare, t1 - t0), min(prim, t3 - t2)
                 t_bare, t_prim = t_bare + bare, t_prim + prim
                 count += 1
@@ -226,9 +234,9 @@ def reset_costs(seeds=10):
     t_fresh = 0.0
     for k in range(seeds):
         _clear_caches()
-        t0 = time.perf_counter()
+        t0 = _cpu()
         env.reset(seed=5000 + k)
-        t_fresh += time.perf_counter() - t0
+        t_fresh += _cpu() - t0
     env.close()
     _clear_caches()
     t_eval, n = 0.0, 0
@@ -237,24 +245,24 @@ def reset_costs(seeds=10):
             for start in range(0, seeds, 5):
                 env = SafeNavEnv(spec=spec)
                 for seed in range(start, min(start + 5, seeds)):
-                    t0 = time.perf_counter()
+                    t0 = _cpu()
                     env.reset(seed=seed)
-                    t_eval += time.perf_counter() - t0
+                    t_eval += _cpu() - t0
                     n += 1
                 env.close()
     return 1000 * t_fresh / seeds, 1000 * t_eval / n
 
 
 def episodes_per_second(episodes=5):
-    """Episodes per second in one process (one core): ``safedec eval``'s own loop
+    """Episodes per CPU second in one process (one core): ``safedec eval``'s own loop
     (oracle, 4 specs x 4 modes, ``episodes`` per cell), caches cold at the start."""
     from safedec_env.eval import EvalConfig, run
 
     _clear_caches()
     config = EvalConfig(episodes=episodes, policy="oracle")
-    t0 = time.perf_counter()
+    t0 = _cpu()
     cells, eps = run(config, workers=1, progress=False)
-    dt = time.perf_counter() - t0
+    dt = _cpu() - t0
     return len(eps) / dt, len(eps), sum(e.length for e in eps) / len(eps)
 
 
@@ -277,10 +285,10 @@ def main(argv=None):
         prim, bare, ratio = primitive_cost()
         rows.append(("primitive us / bare physics us (ratio)", f"{prim:.0f} / {bare:.0f} ({ratio:.2f}x)"))
         fresh, in_eval = reset_costs()
-        rows.append(("reset ms, new layout, cold caches", f"{fresh:.1f}"))
-        rows.append(("reset ms, in safedec eval's order", f"{in_eval:.2f}"))
+        rows.append(("reset CPU ms, new layout, cold caches", f"{fresh:.1f}"))
+        rows.append(("reset CPU ms, in safedec eval's order", f"{in_eval:.2f}"))
         eps, n, length = episodes_per_second(args.episode_speed)
-        rows.append((f"episodes/s on one core (eval loop, {n} episodes)", f"{eps:.2f} (mean length {length:.1f})"))
+        rows.append((f"episodes per CPU second (eval loop, {n} episodes)", f"{eps:.2f} (mean length {length:.1f})"))
         print(f"{'measure':<48} value")
         for k, v in rows:
             print(f"{k:<48} {v}", flush=True)
