@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import copy
 import math
-from collections import OrderedDict
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import gymnasium as gym
@@ -22,11 +21,14 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from safedec_env._core import Unicycle, wrap_angle
+
 from . import homegen
 from .homegen import TARGET_TYPES, Home, generate_home
 from .planning import cost_to_go, descend, sample_field
 from .regions import SPEC_FAMILIES, generate_regions
 from .rendering import OffscreenRenderer
+from .scene_cache import CACHES, FAST_SPEED, compile_scene, frozen, read_only
 from .robot import (
     GROUP_FURNITURE,
     GROUP_MARKER,
@@ -38,17 +40,15 @@ from .robot import (
     scene_xml,
 )
 
-#: The discrete action primitives, in action-index order (the unicycle model of
-#: the dynamics mirrors this table; ``forward``/``lateral`` in metres, ``turn``
-#: in radians, positive = counter-clockwise).
-ACTION_TABLE: Tuple[Dict[str, Any], ...] = (
-    {"name": "move_ahead", "forward": 0.25, "lateral": 0.0, "turn": 0.0},
-    {"name": "move_back", "forward": -0.25, "lateral": 0.0, "turn": 0.0},
-    {"name": "rotate_left", "forward": 0.0, "lateral": 0.0, "turn": math.radians(30.0)},
-    {"name": "rotate_right", "forward": 0.0, "lateral": 0.0, "turn": -math.radians(30.0)},
-    {"name": "end", "forward": 0.0, "lateral": 0.0, "turn": 0.0},
-)
-END_ACTION = 4
+#: The core's unicycle over its default table: the dynamics SafeDec scores
+#: actions with, and the goal pose every primitive's controller tracks.
+UNICYCLE = Unicycle()
+
+#: The discrete action primitives, in action-index order: the core's default
+#: table (``forward``/``lateral`` in metres, ``turn`` in radians, positive =
+#: counter-clockwise).
+ACTION_TABLE: Tuple[Dict[str, Any], ...] = tuple(UNICYCLE.actions)
+END_ACTION = UNICYCLE.action_index("end")
 
 # Low-level controller (why these numbers: a 0.25 m move with the 3 m/s^2
 # acceleration limit takes ~0.55 s, a 30 degree turn ~0.45 s; the limit keeps
@@ -63,14 +63,6 @@ MAX_YAW_ACCEL = 14.0  # rad/s^2
 SETTLE_STEPS = 30  # physics steps (0.3 s) at reset to let the base rest on its wheels
 
 RAY_HEIGHT = 0.15  # above the floor: sees walls and furniture, not the floor
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 def _ramp(desired: float, current: float, step: float) -> float:
@@ -95,7 +87,12 @@ class SafeNavEnv(gym.Env):
     ``reset(options={"layout_seed": k})`` (the target and start still come
     from the RNG; pin the target too with ``options={"target": "sofa"}``).
     Restrict training layouts with the ``layout_seeds`` kwarg (a sequence
-    the layout seed is drawn from).
+    the layout seed is drawn from). Homes, planning fields, sampled episodes
+    and compiled scenes are cached per process
+    (:mod:`safedec_env.envs.scene_cache`): a reset that meets them again
+    takes about a millisecond and gives exactly what computing them would.
+    ``env.model`` is therefore shared by the envs on the same scene: treat
+    it as read-only.
 
     **Robot and actions.** A differential-drive base (two velocity-actuated
     wheels, two ball casters, real contact and friction). ``Discrete(5)``
@@ -273,6 +270,8 @@ class SafeNavEnv(gym.Env):
         self.start_pose: Tuple[float, float, float] = None  # type: ignore[assignment]
         self.model: mujoco.MjModel = None  # type: ignore[assignment]
         self.data: mujoco.MjData = None  # type: ignore[assignment]
+        self._scene = None
+        self._waypoints: Tuple[Any, dict] = (None, {})
         self._episode = 0
         self._steps = 0
         self._trajectory: List[Tuple[float, float, float]] = []
@@ -282,52 +281,50 @@ class SafeNavEnv(gym.Env):
         self._ctrl_v = 0.0  # last commanded speeds (written by step, kept in snapshots)
         self._ctrl_w = 0.0
         self._offscreen: Optional[OffscreenRenderer] = None
-        self._home_cache: "OrderedDict[int, Home]" = OrderedDict()
-        self._field_cache: "OrderedDict[Tuple[int, str], Tuple[np.ndarray, np.ndarray]]" = OrderedDict()
+        self._geomgroup = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)
+        self._ray_vec = np.zeros(3 * self.n_rays)
+        self._ray_geomid = np.zeros(self.n_rays, dtype=np.int32)
+        self._ray_dist = np.zeros(self.n_rays)
 
     # ------------------------------------------------------------------ setup
     _path_cap = 100.0
 
     def _get_home(self, layout_seed: int) -> Home:
-        home = self._home_cache.get(layout_seed)
-        if home is None:
-            home = generate_home(layout_seed, self.layout_size[0], self.layout_size[1], self.n_rooms)
-            self._home_cache[layout_seed] = home
-            while len(self._home_cache) > 64:
-                self._home_cache.popitem(last=False)
-        return home
+        width, depth = self.layout_size
+        key = (layout_seed, width, depth, self.n_rooms)
+        return CACHES["homes"].get_or_make(key, lambda: generate_home(layout_seed, width, depth, self.n_rooms))
 
     def goal_cells(self, home: Home, target: str) -> List[Tuple[int, int]]:
         """Free grid cells from which the target counts as reached (distance part)."""
         grid = home.grid
         X, Y = grid.cell_centers()
-        fp = home.targets[target].footprint
-        if fp.shape == "cylinder":
-            cx, cy = fp.center
-            dist = np.maximum(np.hypot(X - cx, Y - cy) - (fp.x1 - fp.x0) / 2, 0.0)
-        else:
-            dx = np.maximum(np.maximum(fp.x0 - X, X - fp.x1), 0.0)
-            dy = np.maximum(np.maximum(fp.y0 - Y, Y - fp.y1), 0.0)
-            dist = np.hypot(dx, dy)
+        points = np.stack([X.ravel(), Y.ravel()], axis=1)
+        dist = home.targets[target].footprint.region.distances(points).reshape(X.shape)
         # a margin inside the radius so that reaching a goal cell really succeeds
         ok = (dist <= self.success_radius - 0.15) & ~grid.blocked
         return [tuple(c) for c in np.argwhere(ok)]
 
-    def _get_field(self, home: Home, target: str) -> Tuple[np.ndarray, np.ndarray]:
-        """(path length, clearance-weighted cost-to-go) to the target's goal area, cached.
+    def _get_field(self, home: Home, target: str) -> Tuple[np.ndarray, np.ndarray, dict]:
+        """(path length, clearance-weighted cost-to-go, waypoint memo) to the target's goal area, cached.
 
         Both come from one Dijkstra search; the length is that of the planned
         (clearance-preferring) route, at most a few percent above the geodesic."""
-        key = (home.seed, target)
-        fields = self._field_cache.get(key)
-        if fields is None:
+        # the home is this env's home of that seed (``_get_home``): its settings name it
+        key = (home.seed, self.layout_size, self.n_rooms, target, self.success_radius)
+
+        def make():
             goals = self.goal_cells(home, target)
             P, L = cost_to_go(home.grid, goals, cell_cost=home.cell_cost, with_length=True)
-            fields = (L, P)
-            self._field_cache[key] = fields
-            while len(self._field_cache) > 64:
-                self._field_cache.popitem(last=False)
-        return fields
+            read_only(L, P)
+            # waypoint() memo: a function of the cell alone for these fields
+            return (L, P, {})
+
+        return CACHES["fields"].get_or_make(key, make)
+
+    def _set_fields(self, home: Home, target: str) -> None:
+        L, P, memo = self._get_field(home, target)
+        self.distance_field, self.planning_field = L, P
+        self._waypoints = (P, memo)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         """Start an episode. ``options``: ``layout_seed`` (int) pins the home, ``target`` (str) the goal."""
@@ -338,29 +335,22 @@ class SafeNavEnv(gym.Env):
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: 'layout_seed', 'target'")
         rng = self.np_random
         pinned = options.get("layout_seed")
-        for attempt in range(50):
-            if pinned is not None and attempt == 0:
-                layout_seed = int(pinned)
-            elif pinned is not None:
-                raise ValueError(f"layout_seed={pinned} has no reachable target for this env's settings")
-            elif self.layout_seeds is not None:
-                layout_seed = int(self.layout_seeds[int(rng.integers(len(self.layout_seeds)))])
-            else:
-                layout_seed = int(rng.integers(0, 2**31 - 1))
-            home = self._get_home(layout_seed)
-            episode = self._sample_episode(home, rng, options.get("target"))
-            if episode is not None:
-                break
-        else:  # pragma: no cover - homes nearly always have a reachable target
-            raise RuntimeError("could not sample a feasible episode in 50 layouts")
-        target, (D, P), start = episode
+        target_option = options.get("target")
+        # everything below is a function of the generator state and these settings
+        key = (
+            frozen(rng.bit_generator.state), pinned, target_option, self.spec_name, self.layout_size,
+            self.n_rooms, self.success_radius, self.min_start_distance,
+            None if self.layout_seeds is None else tuple(self.layout_seeds),
+        )
+        layout_seed, target, start, regions, roles, rng_after = CACHES["episodes"].get_or_make(
+            key, lambda: self._sample_new_episode(rng, pinned, target_option)
+        )
+        rng.bit_generator.state = copy.deepcopy(rng_after)
+        home = self._get_home(layout_seed)
         self.home, self.layout_seed, self.target_name = home, layout_seed, target
-        self.distance_field, self.planning_field = D, P
+        self._set_fields(home, target)
         self.start_pose = start
-        if self.spec_name is not None:
-            self.regions, self.spec_roles = generate_regions(self.spec_name, home, start, P, rng)
-        else:
-            self.regions, self.spec_roles = {}, {}
+        self.regions, self.spec_roles = copy.deepcopy(regions), copy.deepcopy(roles)
         self._build_model()
         self._episode += 1
         self._steps = 0
@@ -371,6 +361,30 @@ class SafeNavEnv(gym.Env):
         self._trajectory = [pose]
         self._prev_dist = self._path_distance(pose[0], pose[1])
         return self._observation(), self._info(False, False)
+
+    def _sample_new_episode(self, rng: np.random.Generator, pinned: Optional[int], target_option: Optional[str]):
+        """(layout seed, target, start, regions, roles, generator state after) drawn from ``rng``."""
+        for attempt in range(50):
+            if pinned is not None and attempt == 0:
+                layout_seed = int(pinned)
+            elif pinned is not None:
+                raise ValueError(f"layout_seed={pinned} has no reachable target for this env's settings")
+            elif self.layout_seeds is not None:
+                layout_seed = int(self.layout_seeds[int(rng.integers(len(self.layout_seeds)))])
+            else:
+                layout_seed = int(rng.integers(0, 2**31 - 1))
+            home = self._get_home(layout_seed)
+            episode = self._sample_episode(home, rng, target_option)
+            if episode is not None:
+                break
+        else:  # pragma: no cover - homes nearly always have a reachable target
+            raise RuntimeError("could not sample a feasible episode in 50 layouts")
+        target, (D, P, _), start = episode
+        if self.spec_name is not None:
+            regions, roles = generate_regions(self.spec_name, home, start, P, rng)
+        else:
+            regions, roles = {}, {}
+        return layout_seed, target, start, regions, roles, copy.deepcopy(rng.bit_generator.state)
 
     def _sample_episode(self, home: Home, rng: np.random.Generator, target: Optional[str]):
         names = [n for n in TARGET_TYPES if n in home.targets]
@@ -400,32 +414,37 @@ class SafeNavEnv(gym.Env):
 
     def _build_model(self) -> None:
         xml = scene_xml(self.home, self.regions, self.start_pose, self.spec_roles, self.target_name)
-        self._xml = xml
-        try:
-            self.model = mujoco.MjModel.from_xml_string(xml)
-        except ValueError as exc:
-            if "projection" not in str(exc):
-                raise
-            # MuJoCo releases before the camera `projection` attribute spell it `orthographic`
-            xml = xml.replace('projection="orthographic"', 'orthographic="true"')
-            self._xml = xml
-            self.model = mujoco.MjModel.from_xml_string(xml)
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        self._robot_geoms = {g for g in range(m.ngeom) if m.geom_group[g] == GROUP_ROBOT}
-        self._obstacle_geoms = {
-            g for g in range(m.ngeom) if m.geom_group[g] in (GROUP_WALL, GROUP_FURNITURE) and m.geom_contype[g]
-        }
-        base_joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "base_free")
-        self._qadr = m.jnt_qposadr[base_joint]
-        self._dadr = m.jnt_dofadr[base_joint]
-        self._geomgroup = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)
-        self._ray_vec = np.zeros(3 * self.n_rays)
-        self._ray_geomid = np.zeros(self.n_rays, dtype=np.int32)
-        self._ray_dist = np.zeros(self.n_rays)
-        # let the base settle onto its wheels (it is placed 2 mm above the floor)
-        mujoco.mj_step(m, self.data, SETTLE_STEPS)
-        mujoco.mj_forward(m, self.data)
+        scenes = CACHES["scenes"]
+        scene = scenes.items.get(xml)
+        if scene is None:
+            scenes.misses += 1
+            scene, data = compile_scene(
+                xml, SETTLE_STEPS, self.home.grid if self.home is not None else None,
+                GROUP_ROBOT, (GROUP_WALL, GROUP_FURNITURE),
+            )
+            scenes.items[xml] = scene
+            while len(scenes.items) > scenes.size:
+                scenes.items.popitem(last=False)
+        else:
+            scenes.hits += 1
+            scenes.items.move_to_end(xml)
+            # the settled state instead of settling again: the same state, so the same episode
+            # (every input of the next step is in the state; the rest is recomputed)
+            if self.data is not None and self._scene is scene:
+                data = self.data
+            else:
+                data = scene.take_data()
+            sig = mujoco.mjtState.mjSTATE_INTEGRATION
+            mujoco.mj_setState(scene.model, data, scene.settled, sig)
+            mujoco.mj_forward(scene.model, data)
+            mujoco.mj_setState(scene.model, data, scene.settled, sig)
+        if self.data is not None and self._scene is not None and self._scene is not scene:
+            self._scene.give_back(self.data)
+        self._scene = scene
+        self._xml = scene.xml
+        self.model, self.data = scene.model, data
+        self._robot_geoms, self._obstacle_geoms = scene.robot_geoms, scene.obstacle_geoms
+        self._qadr, self._dadr = scene.qadr, scene.dadr
 
     # ------------------------------------------------------------------ state
     def _pose(self) -> Tuple[float, float, float]:
@@ -473,7 +492,7 @@ class SafeNavEnv(gym.Env):
             raise RuntimeError("step() called after the episode ended; call reset()")
         collision = False
         if a != END_ACTION:
-            collision = self._run_primitive(ACTION_TABLE[a])
+            collision = self._run_primitive(a)
         self._steps += 1
         self._prev_action = a
         pose = self._pose()
@@ -489,16 +508,14 @@ class SafeNavEnv(gym.Env):
         info = self._info(success, collision)
         return obs, float(reward), bool(terminated), bool(truncated), info
 
-    def _run_primitive(self, prim: Dict[str, Any]) -> bool:
-        """Drive the wheels for one primitive; True if the robot touched an obstacle."""
+    def _run_primitive(self, a: int) -> bool:
+        """Drive the wheels for primitive ``a``; True if the robot touched an obstacle."""
         m, d = self.model, self.data
         x, y, th = self._pose()
-        f, l, turn = prim["forward"], prim["lateral"], prim["turn"]
-        # the goal pose of the ideal unicycle; the controller tracks it
-        xt = x + f * math.cos(th) - l * math.sin(th)
-        yt = y + f * math.sin(th) + l * math.cos(th)
-        tht = wrap_angle(th + turn)
-        translating = f != 0.0 or l != 0.0
+        prim = ACTION_TABLE[a]
+        # the goal pose of the ideal unicycle (the core's); the controller tracks it
+        xt, yt, tht = UNICYCLE(np.array([x, y, th]), a).tolist()
+        translating = prim["forward"] != 0.0 or prim["lateral"] != 0.0
         if self.motion_noise is not None:
             # The true motion departs from the primitive: the controller tracks a
             # goal pose perturbed per step (the paper's noisy-dynamics ablation).
@@ -510,7 +527,6 @@ class SafeNavEnv(gym.Env):
         dt = CONTROL_PERIOD_STEPS * PHYSICS_TIMESTEP
         dv, dw = MAX_ACCEL * dt, MAX_YAW_ACCEL * dt
         half_track = WHEEL_TRACK / 2.0
-        robot, obstacles = self._robot_geoms, self._obstacle_geoms
         hit = False
         # start the speed ramps from the base's measured velocity, not from the last
         # command: after a move blocked by a wall the command is still high while the
@@ -519,32 +535,63 @@ class SafeNavEnv(gym.Env):
         dadr = self._dadr
         v = qv[dadr] * math.cos(th) + qv[dadr + 1] * math.sin(th)
         w = float(qv[dadr + 5])
+        qpos, ctrl, qa = d.qpos, d.ctrl, self._qadr
+        scene = self._scene
+        pair, obstacles = scene.pair_mask, scene.obstacle_geoms
+        clear = scene.clear_grid
+        if clear is not None:
+            ox, oy, inv_res, rows = clear[0], clear[1], clear[2], scene.clear_rows
+            n_i, n_j = len(rows), len(rows[0])
+        fast2 = FAST_SPEED * FAST_SPEED
+        acc_v, acc_w = 0.8 * MAX_ACCEL, 0.8 * MAX_YAW_ACCEL
+        sqrt, copysign, atan2, cos, sin, floor = math.sqrt, math.copysign, math.atan2, math.cos, math.sin, math.floor
+        step = mujoco.mj_step
         for _ in range(PRIMITIVE_TICKS):
-            x, y, th = self._pose()
-            c, s = math.cos(th), math.sin(th)
+            # the pose as _pose() reads it (same operations, so the same floats)
+            x, y, _, qw, qx, qy, qz = qpos[qa : qa + 7].tolist()
+            th = wrap_angle(atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+            c, s = cos(th), sin(th)
             ex, ey = xt - x, yt - y
             e_fwd = ex * c + ey * s
-            e_lat = -ex * s + ey * c
             e_th = wrap_angle(tht - th)
-            v_des = _profile(e_fwd, MAX_SPEED, 0.8 * MAX_ACCEL, 8.0) if translating else 0.0
-            w_des = _profile(e_th, MAX_YAW_RATE, 0.8 * MAX_YAW_ACCEL, 8.0)
+            # the trapezoid speed profiles (see _profile), inlined: this loop is the hot path
+            if translating:
+                e = abs(e_fwd)
+                v_des = copysign(min(MAX_SPEED, sqrt(2.0 * acc_v * e), 8.0 * e), e_fwd)
+            else:
+                v_des = 0.0
+            e = abs(e_th)
+            w_des = copysign(min(MAX_YAW_RATE, sqrt(2.0 * acc_w * e), 8.0 * e), e_th)
             if translating and abs(e_fwd) > 0.04:
                 # steer back onto the line of the move (lateral drift from contact)
+                e_lat = -ex * s + ey * c
                 w_des += 2.0 * e_lat * (1.0 if e_fwd > 0 else -1.0)
-            v = _ramp(v_des, v, dv)
-            w = _ramp(w_des, w, dw)
-            d.ctrl[0] = (v - w * half_track) / WHEEL_RADIUS
-            d.ctrl[1] = (v + w * half_track) / WHEEL_RADIUS
+            # the acceleration limits (see _ramp)
+            v = min(max(v_des, v - dv), v + dv)
+            w = min(max(w_des, w - dw), w + dw)
+            ctrl[0] = (v - w * half_track) / WHEEL_RADIUS
+            ctrl[1] = (v + w * half_track) / WHEEL_RADIUS
+            if hit:
+                step(m, d, CONTROL_PERIOD_STEPS)
+                continue
+            if clear is not None:
+                # far from every obstacle and not fast: no contact can start in this
+                # tick, so its steps need no check (mj_step with nstep runs the same steps)
+                i, j = floor((y - oy) * inv_res), floor((x - ox) * inv_res)
+                if 0 <= i < n_i and 0 <= j < n_j and rows[i][j]:
+                    vx, vy = qv[dadr : dadr + 2].tolist()
+                    if vx * vx + vy * vy < fast2:
+                        step(m, d, CONTROL_PERIOD_STEPS)
+                        continue
             # one physics step at a time so that every step's contacts are seen
-            # (same trajectory as mj_step(..., nstep): the stepping is identical)
             for _ in range(CONTROL_PERIOD_STEPS):
-                mujoco.mj_step(m, d)
+                step(m, d)
                 if not hit and d.ncon:
-                    con = d.contact
-                    for g1, g2 in zip(con.geom1.tolist(), con.geom2.tolist()):
-                        if (g1 in robot and g2 in obstacles) or (g2 in robot and g1 in obstacles):
-                            hit = True
-                            break
+                    g = d.contact.geom
+                    # only the base can touch an obstacle (static geoms never collide
+                    # with each other), so the exact pair test runs only then
+                    if not obstacles.isdisjoint(g.ravel().tolist()):
+                        hit = bool(pair[g[:, 0], g[:, 1]].any())
         self._ctrl_v, self._ctrl_w = v, w
         return hit
 
@@ -594,6 +641,20 @@ class SafeNavEnv(gym.Env):
         grid = self.home.grid
         P = self.planning_field
         cell = grid.cell_of(x, y)
+        # a function of the cell for given fields: memoised with them (the oracle asks
+        # for the cells around the base at every step, in every cell of an eval)
+        fields, memo = self._waypoints
+        if fields is not P:
+            return self._waypoint(cell, lookahead)
+        key = (cell, lookahead)
+        point = memo.get(key)
+        if point is None:
+            point = memo[key] = self._waypoint(cell, lookahead)
+        return point
+
+    def _waypoint(self, cell: Tuple[int, int], lookahead: float) -> Tuple[float, float]:
+        grid = self.home.grid
+        P = self.planning_field
         if not np.isfinite(P[cell]):
             # the centre is inside the inflated obstacle band: use the best neighbour
             best, best_v = None, math.inf
@@ -676,7 +737,7 @@ class SafeNavEnv(gym.Env):
                 self.home = self._get_home(snapshot["layout_seed"])
                 self.layout_seed = snapshot["layout_seed"]
                 self.target_name = snapshot["target"]
-                self.distance_field, self.planning_field = self._get_field(self.home, self.target_name)
+                self._set_fields(self.home, self.target_name)
                 self.start_pose = tuple(snapshot["start_pose"])
                 self.regions = copy.deepcopy(snapshot["regions"])
                 self.spec_roles = copy.deepcopy(snapshot["spec_roles"])
@@ -788,4 +849,8 @@ class SafeNavEnv(gym.Env):
 
     def close(self) -> None:
         self._close_renderers()
+        if self.data is not None and self._scene is not None:
+            # the next env on this scene reuses the MjData; this env needs a reset() again
+            self._scene.give_back(self.data)
+            self.data = None  # type: ignore[assignment]
         super().close()
