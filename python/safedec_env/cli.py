@@ -94,9 +94,35 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
+    from safedec_env import runner
+
+    try:
+        backend = runner.make_backend(args.backend, args.workers, args.address)
+    except runner.MissingExtra as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    with backend:
+        try:
+            return _eval_on(args, backend)
+        except KeyboardInterrupt:
+            log = Path(args.out) / runner.LOG_NAME
+            print(f"\ninterrupted: every finished episode is in {log}; continue with the same command and --resume",
+                  file=sys.stderr)
+            return 130
+
+
+def _eval_settings(args: argparse.Namespace) -> dict:
+    """What decides the results of a `safedec eval` run (checked by --resume)."""
+    names = ("specs", "modes", "policy", "episodes", "seed", "alpha", "beta", "horizon", "margin", "greedy",
+             "temperature", "max_steps", "dynamics_noise", "beta_sweep")
+    return {name: getattr(args, name) for name in names}
+
+
+def _eval_on(args: argparse.Namespace, backend) -> int:
     from dataclasses import replace
 
     from safedec_env import eval as experiment
+    from safedec_env import runner
 
     out = Path(args.out)
     base = experiment.EvalConfig(
@@ -114,11 +140,14 @@ def _eval(args: argparse.Namespace) -> int:
     )
     configs = [replace(base, policy=p).validated() for p in args.policy]
     progress = not args.quiet
+    log, held = runner.open_run(out, _eval_settings(args), resume=args.resume)
+    resumed = f"; resuming with {held} episodes on disk" if args.resume else ""
     print(f"safedec eval: {len(base.specs)} specs x {len(base.modes)} modes x {len(configs)} policies x "
-          f"{base.episodes} episodes on SafeNav-v0, {args.workers} worker(s); output in {out}/")
+          f"{base.episodes} episodes on SafeNav-v0, {backend.describe()}; output in {out}/{resumed}")
+    run = lambda config: experiment.run(config, progress=progress, backend=backend, log=log)  # noqa: E731
     cells, episodes = [], []
     for config in configs:
-        got, eps = experiment.run(config, workers=args.workers, progress=progress)
+        got, eps = run(config)
         cells += got
         episodes += eps
     paths = experiment.write_outputs(out, base, cells, episodes)
@@ -130,7 +159,7 @@ def _eval(args: argparse.Namespace) -> int:
         noisy_cells = []
         for config in configs:
             noisy = replace(config, motion_noise=experiment.PAPER_NOISE)
-            got, eps = experiment.run(noisy, workers=args.workers, progress=progress)
+            got, eps = run(noisy)
             noisy_cells += got
             experiment.write_outputs(out, noisy, got, eps, name=f"noise_{Path(config.policy).stem}")
         print("\nwith motion noise (0.01 m, 1 deg per step):")
@@ -149,7 +178,7 @@ def _eval(args: argparse.Namespace) -> int:
 
         for config in configs:
             stem = Path(config.policy).stem
-            sweep_cells, series = experiment.beta_sweep(config, betas, workers=args.workers, progress=progress)
+            sweep_cells, series = experiment.beta_sweep(config, betas, progress=progress, backend=backend, log=log)
             experiment.write_outputs(out, config, sweep_cells, [], name=f"beta_sweep_{stem}")
             print(f"\nRCD beta sweep ({stem}):")
             print(experiment.table(sweep_cells))
@@ -188,7 +217,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", nargs="+", default=["oracle"], help="base policies: oracle, ppo (shipped, numpy), or paths to SB3 .zip models")
     ev.add_argument("--episodes", type=_positive, default=10, help="seeded episodes per cell (default 10; the paper: 200)")
     ev.add_argument("--seed", type=int, default=0, help="episode i of every cell uses seed + i (default 0)")
-    ev.add_argument("--workers", type=_positive, default=min(2, os.cpu_count() or 1), help="parallel worker processes")
+    ev.add_argument("--workers", type=_positive, default=min(2, os.cpu_count() or 1),
+                    help="parallel worker processes (local backend; with --backend ray, the CPUs of the Ray started for the run)")
+    ev.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="local: a process pool on this machine (default); ray: Ray tasks (pip install 'safedec-env[ray]')")
+    ev.add_argument("--address", default=None,
+                    help="with --backend ray: the cluster to join (default: $RAY_ADDRESS, else a local Ray of --workers CPUs)")
+    ev.add_argument("--resume", action="store_true",
+                    help="continue the run in --out from its episode log (the settings must match; --episodes may grow)")
     ev.add_argument("--alpha", type=float, default=EvalConfig.alpha, help=f"RCD temperature alpha (default {EvalConfig.alpha:g})")
     ev.add_argument("--beta", type=float, default=EvalConfig.beta,
                     help=f"RCD weight beta (default {EvalConfig.beta:g}; why: README, 'RCD beta' ablation)")

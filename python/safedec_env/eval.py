@@ -25,7 +25,6 @@ import math
 import os
 import platform
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
@@ -229,15 +228,6 @@ def run_episode(
     )
 
 
-def _run_chunk(args: Tuple[EvalConfig, str, str, List[int]]) -> List[Episode]:
-    config, spec, mode, indices = args
-    env = make_env(config, spec)
-    try:
-        return [run_episode(config, spec, mode, i, env=env) for i in indices]
-    finally:
-        env[0].close()
-
-
 # --- cells -----------------------------------------------------------------------
 
 
@@ -290,37 +280,61 @@ def run(
     config: EvalConfig,
     workers: int = 1,
     progress: bool = True,
-    chunk: int = 5,
+    *,
+    backend: Any = "local",
+    address: Optional[str] = None,
+    log: Any = None,
 ) -> Tuple[List[Cell], List[Episode]]:
-    """Runs every cell of ``config``; returns the cells and every episode."""
-    config = config.validated()
-    tasks = [
-        (config, spec, mode, list(range(start, min(start + chunk, config.episodes))))
-        for spec in config.specs
-        for mode in config.modes
-        for start in range(0, config.episodes, chunk)
-    ]
-    bar = _progress(total=len(config.specs) * len(config.modes) * config.episodes, enabled=progress)
-    episodes: List[Episode] = []
-    if workers <= 1:
-        for task in tasks:
-            done = _run_chunk(task)
-            episodes.extend(done)
-            bar.update(len(done))
-    else:
-        import multiprocessing
+    """Runs every cell of ``config``; returns the cells and every episode.
 
-        # spawn: MuJoCo and its GL contexts are not fork-safe.
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            for done in pool.map(_run_chunk, tasks):
-                episodes.extend(done)
-                bar.update(len(done))
-    bar.close()
-    cells = []
-    for spec in config.specs:
-        for mode in config.modes:
-            mine = sorted((e for e in episodes if e.spec == spec and e.mode == mode), key=lambda e: e.index)
-            cells.append(Cell.of(mine))
+    ``backend``: ``"local"`` (``workers`` processes; 1 = this process),
+    ``"ray"`` (a Ray cluster at ``address`` / ``RAY_ADDRESS``, else a local
+    Ray of ``workers`` CPUs), or a backend of :mod:`safedec_env.runner`, kept
+    open by the caller across runs. Every episode is a task; the results do
+    not depend on the backend, the workers or the order episodes finish in.
+
+    ``log``: an :class:`~safedec_env.runner.EpisodeLog` (or its path). Each
+    finished episode is appended to it at once; episodes it already holds for
+    this configuration are not run again; the cells are then computed from
+    the log as read back from disk.
+    """
+    from safedec_env import runner
+
+    config = config.validated()
+    keys = [(spec, mode, i) for spec in config.specs for mode in config.modes for i in range(config.episodes)]
+    book = runner.EpisodeLog(log) if isinstance(log, (str, Path)) else log
+    digest = runner.config_hash(config)
+    done: Dict[Tuple[str, str, int], Episode] = book.episodes(digest) if book is not None else {}
+    todo = [(config, *key) for key in keys if key not in done]
+    bar = _progress(total=len(keys), enabled=progress)
+    bar.update(len(keys) - len(todo))
+
+    def finished(key: Tuple[str, str, int], episode: Episode) -> None:
+        done[key] = episode
+        if book is not None:
+            book.append(digest, episode)
+        bar.update(1)
+
+    owned = isinstance(backend, str)
+    pool = runner.make_backend(backend, workers, address) if owned else backend
+    try:
+        if todo:
+            runner.run_tasks(pool, todo, finished)
+    finally:
+        bar.close()
+        if book is not None:
+            book.close()
+        if owned:
+            pool.close()
+    if book is not None:
+        # The tables are what is on disk: a resumed run and an uninterrupted
+        # one are built from the same records.
+        done = book.episodes(digest)
+        missing = [key for key in keys if key not in done]
+        if missing:
+            raise RuntimeError(f"{len(missing)} episodes are missing from {book.path} after the run, e.g. {missing[0]}")
+    episodes = [done[key] for key in keys]
+    cells = [Cell.of([e for e in episodes if e.spec == spec and e.mode == mode]) for spec in config.specs for mode in config.modes]
     return cells, episodes
 
 
@@ -432,13 +446,14 @@ def trajectory_panels(config: EvalConfig, index: int = 0, modes: Sequence[str] =
     return panels
 
 
-def beta_sweep(config: EvalConfig, betas: Sequence[float], workers: int = 1, progress: bool = True) -> Tuple[List[Cell], Dict[str, Dict[str, List[float]]]]:
-    """RCD at each beta; returns the cells and the series for the sweep figure."""
+def beta_sweep(config: EvalConfig, betas: Sequence[float], workers: int = 1, progress: bool = True, **run_options: Any) -> Tuple[List[Cell], Dict[str, Dict[str, List[float]]]]:
+    """RCD at each beta; returns the cells and the series for the sweep figure.
+    ``run_options`` (``backend``, ``address``, ``log``) go to :func:`run`."""
     cells: List[Cell] = []
     series: Dict[str, Dict[str, List[float]]] = {s: {"satisfaction": [], "success": []} for s in config.specs}
     for beta in betas:
         swept = replace(config, modes=("rcd",), beta=float(beta))
-        got, _ = run(swept, workers=workers, progress=progress)
+        got, _ = run(swept, workers=workers, progress=progress, **run_options)
         for c in got:
             c.mode = f"rcd beta={beta:g}"
             series[c.spec]["satisfaction"].append(c.satisfaction)

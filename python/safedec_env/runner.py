@@ -1,0 +1,384 @@
+"""Where ``safedec eval``'s episodes run, and the log that makes a run resumable.
+
+Every episode of a cell is one task ``(config, spec, mode, index)``: its outcome
+depends on nothing else (episode ``i`` resets with seed ``seed + i`` and draws
+from the stream ``[seed, i]``), so tasks may run in any order, on any worker,
+and a lost one may simply run again. Envs are built once per worker process
+and reused (:func:`episode_task` keeps a small cache), so a task costs an
+episode, not an env construction.
+
+Backends run tasks and yield them as they finish:
+
+- :class:`LocalBackend`: in this process (``workers=1``) or a pool of spawned
+  processes (the default; needs nothing installed or running);
+- :class:`RayBackend`: Ray tasks on a running cluster (``address`` or
+  ``RAY_ADDRESS``) or on a local Ray started for the run. A task whose worker
+  dies is retried by Ray (``max_retries``); an exception inside an episode is
+  not retried (it is a bug, and would fail again).
+
+:class:`EpisodeLog` appends each finished episode to ``episodes.jsonl`` as one
+JSON line carrying its configuration's hash (:func:`config_hash`), so a run
+killed at any point keeps every finished episode; :func:`open_run` checks on
+``--resume`` that the run on disk was made with the same settings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+from collections import OrderedDict
+from dataclasses import asdict, fields
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
+
+Key = Tuple[str, str, int]
+Task = Tuple[Any, str, str, int]
+
+LOG_NAME = "episodes.jsonl"
+MANIFEST_NAME = "run.json"
+
+
+class MissingExtra(ImportError):
+    """An optional dependency (an extra of the package) is not installed."""
+
+
+# --- what identifies an episode ------------------------------------------------------
+
+
+def config_hash(config: Any) -> str:
+    """The hash of everything that decides an episode's outcome besides its
+    (spec, mode, index): every field of the config except ``specs``, ``modes``
+    and ``episodes`` (episode ``i`` of a cell does not depend on which other
+    cells run, nor on how many episodes), plus the bytes of a policy file.
+    So a resumed run may change ``--episodes`` (it is extended or cut), and
+    an ablation's cell that repeats a main cell shares its episodes."""
+    from safedec_env.eval import POLICIES
+
+    settings = asdict(config)
+    for name in ("specs", "modes", "episodes"):
+        settings.pop(name)
+    if config.policy not in POLICIES and Path(config.policy).is_file():
+        settings["policy_sha256"] = hashlib.sha256(Path(config.policy).read_bytes()).hexdigest()
+    text = json.dumps(settings, sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# --- one task ----------------------------------------------------------------------
+
+#: Envs by (config, spec), least recently used first; per worker process.
+_ENVS: "OrderedDict[Tuple[str, str], Any]" = OrderedDict()
+#: A run uses one env per spec (4); an ablation adds a config or two.
+_MAX_ENVS = 8
+
+
+def episode_task(config: Any, spec: str, mode: str, index: int) -> Any:
+    """Runs one episode with this worker's env for (config, spec)."""
+    from safedec_env.eval import make_env, run_episode
+
+    key = (json.dumps(asdict(config), sort_keys=True, default=repr), spec)
+    env = _ENVS.pop(key, None)
+    if env is None:
+        env = make_env(config, spec)
+    _ENVS[key] = env
+    while len(_ENVS) > _MAX_ENVS:
+        _, old = _ENVS.popitem(last=False)
+        old[0].close()
+    return run_episode(config, spec, mode, index, env=env)
+
+
+def close_envs() -> None:
+    """Closes this process's cached envs."""
+    while _ENVS:
+        _, env = _ENVS.popitem()
+        env[0].close()
+
+
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: the driver stops the run and
+    # keeps what is logged; a worker just finishes its episode.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# --- backends ------------------------------------------------------------------------
+
+
+class LocalBackend:
+    """Tasks in this process (``workers=1``) or in a pool of ``workers``
+    spawned processes (spawn: MuJoCo and its GL contexts are not fork-safe).
+    The pool lives until :meth:`close`, so its workers' envs serve every run
+    given this backend."""
+
+    name = "local"
+
+    def __init__(self, workers: int = 1) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be at least 1, got {workers}")
+        self.workers = workers
+        self._pool: Any = None
+
+    def imap_unordered(self, fn: Callable[..., Any], tasks: Sequence[Tuple[Any, ...]]) -> Iterator[Tuple[Tuple[Any, ...], Any]]:
+        """Yields ``(task, fn(*task))`` for every task, as each finishes."""
+        if self.workers == 1:
+            for task in tasks:
+                yield task, fn(*task)
+            return
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        pool = self._executor()
+        pending = {pool.submit(fn, *task): task for task in tasks}
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    task = pending.pop(future)
+                    yield task, future.result()
+        finally:
+            for future in pending:
+                future.cancel()
+
+    def _executor(self) -> Any:
+        if self._pool is None:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_sigint
+            )
+        return self._pool
+
+    def close(self) -> None:
+        close_envs()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> "LocalBackend":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def describe(self) -> str:
+        return f"{self.workers} local worker(s)" if self.workers > 1 else "1 worker (this process)"
+
+
+def _apply(fn: Callable[..., Any], *args: Any) -> Any:
+    return fn(*args)
+
+
+def import_ray() -> Any:
+    try:
+        import ray
+    except ImportError:
+        raise MissingExtra(
+            "--backend ray needs Ray, which is not installed: pip install 'safedec-env[ray]' (or pip install 'ray>=2.10')"
+        ) from None
+    return ray
+
+
+class RayBackend:
+    """Ray tasks, one per episode. Joins the cluster at ``address`` (or
+    ``RAY_ADDRESS``); with neither, starts a local Ray of ``workers`` CPUs for
+    as long as this backend is open. If Ray is already initialised in this
+    process, uses it as it is."""
+
+    name = "ray"
+
+    def __init__(self, workers: Optional[int] = None, address: Optional[str] = None, max_retries: int = 3) -> None:
+        ray = import_ray()
+        self.max_retries = max_retries
+        self._started = False
+        self._apply: Any = None
+        address = address or os.environ.get("RAY_ADDRESS") or None
+        if not ray.is_initialized():
+            if address is None:
+                # "local": a new Ray of exactly `workers` CPUs, never a cluster
+                # that happens to run on this machine (that one needs --address).
+                ray.init(
+                    address="local",
+                    num_cpus=workers or os.cpu_count() or 1,
+                    include_dashboard=False,
+                    # The tasks pass configs and episodes of a few hundred bytes.
+                    object_store_memory=100 * 1024 * 1024,
+                    logging_level="warning",
+                )
+            else:
+                ray.init(address=address, logging_level="warning")
+            self._started = True
+        self.address = address or "local"
+        self.cpus = int(ray.cluster_resources().get("CPU", 1))
+
+    def imap_unordered(self, fn: Callable[..., Any], tasks: Sequence[Tuple[Any, ...]]) -> Iterator[Tuple[Tuple[Any, ...], Any]]:
+        """Yields ``(task, fn(*task))`` for every task, as each finishes. At
+        most a few tasks per cluster CPU are in flight, so the driver's
+        bookkeeping stays small for long sweeps and workers never wait."""
+        ray = import_ray()
+        if self._apply is None:
+            # Worker death (a crash, a lost node) is retried; exceptions raised
+            # by the episode are not (they would fail again).
+            self._apply = ray.remote(num_cpus=1, max_retries=self.max_retries)(_apply)
+        todo = list(tasks)[::-1]
+        in_flight = max(4, 4 * self.cpus)
+        pending: Dict[Any, Tuple[Any, ...]] = {}
+        try:
+            while todo or pending:
+                while todo and len(pending) < in_flight:
+                    task = todo.pop()
+                    pending[self._apply.remote(fn, *task)] = task
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    task = pending.pop(ref)
+                    yield task, ray.get(ref)
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=False)
+
+    def close(self) -> None:
+        if self._started:
+            import_ray().shutdown()
+            self._started = False
+
+    def __enter__(self) -> "RayBackend":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def describe(self) -> str:
+        return f"Ray at {self.address}, {self.cpus} CPU(s)"
+
+
+def make_backend(backend: str = "local", workers: int = 1, address: Optional[str] = None) -> Any:
+    """``"local"`` (a process pool, or this process for ``workers=1``) or
+    ``"ray"`` (``address``, ``RAY_ADDRESS``, else a local Ray of ``workers`` CPUs)."""
+    if backend == "local":
+        if address:
+            raise ValueError("--address is for --backend ray")
+        return LocalBackend(workers)
+    if backend == "ray":
+        return RayBackend(workers=workers, address=address)
+    raise ValueError(f"unknown backend {backend!r}; choose local or ray")
+
+
+# --- the episode log -----------------------------------------------------------------
+
+
+class EpisodeLog:
+    """Finished episodes, one JSON line each: ``{"config": <hash>, <Episode
+    fields but the trajectory>}``. Appended and flushed as each episode
+    finishes, so a killed run loses at most the line being written; that
+    torn last line is dropped when the log is next opened."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._file: Any = None
+
+    def records(self) -> List[dict]:
+        if not self.path.is_file():
+            return []
+        lines = self.path.read_text().split("\n")
+        # A complete record ends with "\n": the last piece is "" or a torn line.
+        out = []
+        for number, line in enumerate(lines[:-1], start=1):
+            if not line.strip():
+                continue
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError as err:
+                raise ValueError(
+                    f"{self.path}, line {number}, is not an episode record ({err}); "
+                    "delete the file (or the line) to start over, or choose another --out"
+                ) from None
+        return out
+
+    def episodes(self, config_hash: str) -> Dict[Key, Any]:
+        """The logged episodes of a configuration, by (spec, mode, index);
+        the first record of a key wins (a repeat is the same episode)."""
+        from safedec_env.eval import Episode
+
+        names = {f.name for f in fields(Episode)}
+        found: Dict[Key, Any] = {}
+        for record in self.records():
+            if record.get("config") != config_hash:
+                continue
+            episode = Episode(**{k: v for k, v in record.items() if k in names})
+            found.setdefault((episode.spec, episode.mode, episode.index), episode)
+        return found
+
+    def append(self, config_hash: str, episode: Any) -> None:
+        if self._file is None:
+            self._open()
+        record = {"config": config_hash}
+        record.update((k, v) for k, v in asdict(episode).items() if k != "trajectory")
+        # JSON floats are Python's shortest repr: values round-trip exactly.
+        self._file.write(json.dumps(record) + "\n")
+        self._file.flush()
+
+    def _open(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.is_file():
+            data = self.path.read_bytes()
+            keep = data.rfind(b"\n") + 1
+            if keep != len(data):  # a torn last line from a killed run
+                with self.path.open("r+b") as f:
+                    f.truncate(keep)
+        self._file = self.path.open("a")
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def __len__(self) -> int:
+        return len(self.records())
+
+
+def open_run(out_dir: Path, settings: Dict[str, Any], resume: bool) -> Tuple[EpisodeLog, int]:
+    """The episode log of the run in ``out_dir`` and how many episodes it
+    already holds. ``settings`` (JSON-able; what decides the results) is
+    written to ``run.json``. With ``resume``, the run on disk must have the
+    same settings except ``episodes``; without it, a previous log is kept
+    aside as ``episodes.previous.jsonl`` and the run starts over."""
+    out_dir = Path(out_dir)
+    manifest = out_dir / MANIFEST_NAME
+    log = EpisodeLog(out_dir / LOG_NAME)
+    settings = json.loads(json.dumps(settings))  # tuples -> lists, as read back
+    if resume and manifest.is_file():
+        old = json.loads(manifest.read_text())
+        differ = [
+            f"{name}: {old.get(name)!r} on disk, {settings.get(name)!r} now"
+            for name in sorted(set(old) | set(settings))
+            if name != "episodes" and old.get(name) != settings.get(name)
+        ]
+        if differ:
+            raise ValueError(
+                f"--resume: the run in {out_dir} was made with other settings ({'; '.join(differ)}). "
+                f"Resume it with its settings, or start a new run with another --out (or without --resume)."
+            )
+        held = len(log)
+    else:
+        if log.path.is_file() and not resume:
+            log.path.replace(out_dir / "episodes.previous.jsonl")
+        held = len(log)
+        out_dir.mkdir(parents=True, exist_ok=True)
+    manifest.write_text(json.dumps(settings, indent=1) + "\n")
+    return log, held
+
+
+def run_tasks(
+    backend: Any,
+    tasks: Iterable[Task],
+    on_episode: Callable[[Key, Any], None],
+    fn: Callable[..., Any] = episode_task,
+) -> None:
+    """Runs ``fn(*task)`` for every task on ``backend``; ``on_episode(key,
+    episode)`` once per key, however often the backend ran its task."""
+    seen = set()
+    for task, episode in backend.imap_unordered(fn, list(tasks)):
+        key = (task[1], task[2], task[3])
+        if key in seen:
+            continue
+        seen.add(key)
+        on_episode(key, episode)
