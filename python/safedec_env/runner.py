@@ -194,16 +194,27 @@ class RayBackend:
         address = address or os.environ.get("RAY_ADDRESS") or None
         if not ray.is_initialized():
             if address is None:
-                # "local": a new Ray of exactly `workers` CPUs, never a cluster
-                # that happens to run on this machine (that one needs --address).
-                ray.init(
-                    address="local",
-                    num_cpus=workers or os.cpu_count() or 1,
-                    include_dashboard=False,
-                    # The tasks pass configs and episodes of a few hundred bytes.
-                    object_store_memory=100 * 1024 * 1024,
-                    logging_level="warning",
-                )
+                # The workers import this very package (as spawned pool workers
+                # do), not whichever one their PYTHONPATH would find first.
+                here = str(Path(__file__).resolve().parents[1])
+                saved = os.environ.get("PYTHONPATH")
+                os.environ["PYTHONPATH"] = here + (os.pathsep + saved if saved else "")
+                try:
+                    # "local": a new Ray of exactly `workers` CPUs, never a cluster
+                    # that happens to run on this machine (that one needs --address).
+                    ray.init(
+                        address="local",
+                        num_cpus=workers or os.cpu_count() or 1,
+                        include_dashboard=False,
+                        # The tasks pass configs and episodes of a few hundred bytes.
+                        object_store_memory=100 * 1024 * 1024,
+                        logging_level="warning",
+                    )
+                finally:
+                    if saved is None:
+                        del os.environ["PYTHONPATH"]
+                    else:
+                        os.environ["PYTHONPATH"] = saved
             else:
                 ray.init(address=address, logging_level="warning")
             self._started = True
