@@ -143,7 +143,8 @@ def _wait_for_episodes(proc, log, n):
         time.sleep(0.02)
 
 
-def _check_resumed(out, reference):
+def _check_results(out, reference):
+    """The run in `out` has the uninterrupted results, each episode logged once."""
     data = json.loads((out / "results.json").read_text())
     fresh_cells, fresh = reference
     assert [{k: v for k, v in e.items() if k != "overhead_seconds"} for e in data["episodes"]] == outcomes(fresh)
@@ -170,7 +171,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_results(tmp_path, eval_refere
         f.write('{"config": "torn mid-wri')  # what a kill during a write leaves
     assert main([*EVAL, "--out", str(out), "--workers", "1", "--resume"]) == 0
     assert f"resuming with {held} episodes on disk" in capsys.readouterr().out
-    _check_resumed(out, eval_reference)
+    _check_results(out, eval_reference)
 
 
 def test_ctrl_c_keeps_the_finished_episodes_and_resume_completes_them(tmp_path, eval_reference):
@@ -185,7 +186,7 @@ def test_ctrl_c_keeps_the_finished_episodes_and_resume_completes_them(tmp_path, 
     assert (out / "episodes.jsonl").read_text().count("\n") < 12
     # Resumed with another worker count: the results do not depend on it.
     assert main([*EVAL, "--out", str(out), "--workers", "1", "--resume"]) == 0
-    _check_resumed(out, eval_reference)
+    _check_results(out, eval_reference)
 
 
 def test_resume_refuses_a_run_made_with_other_settings(tmp_path, capsys):
@@ -220,3 +221,35 @@ def test_importing_the_package_does_not_import_ray():
     code = "import sys, safedec_env, safedec_env.eval, safedec_env.cli, safedec_env.runner, safedec_env.wrapper; print('ray' in sys.modules)"
     env = dict(os.environ, PYTHONPATH=PYTHONPATH)
     assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.strip() == "False"
+
+
+@pytest.mark.ray
+def test_joins_a_running_cluster_at_ray_address(tmp_path, eval_reference):
+    pytest.importorskip("ray")
+    import shutil
+    import socket
+
+    ray_cli = shutil.which("ray") or pytest.skip("no `ray` command")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, PYTHONPATH=PYTHONPATH + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # --block: the head lives as long as this process, which the test ends itself.
+    head = subprocess.Popen([ray_cli, "start", "--head", "--block", "--port", str(port), "--num-cpus", "2",
+                             "--include-dashboard", "false", "--disable-usage-stats"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in head.stdout:
+            if "Ray runtime started" in line:
+                break
+        else:
+            pytest.fail(f"the Ray head did not start (exit {head.wait()})")
+        out = tmp_path / "run"
+        proc = subprocess.run([sys.executable, "-m", "safedec_env", *EVAL, "--out", str(out), "--backend", "ray"],
+                              env=dict(env, RAY_ADDRESS=f"127.0.0.1:{port}"), capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        assert f"Ray at 127.0.0.1:{port}, 2 CPU(s)" in proc.stdout
+        _check_results(out, eval_reference)
+    finally:
+        head.terminate()
+        head.wait()
