@@ -213,7 +213,7 @@ def main() -> None:
         ray.init(address=args.address)
     else:
         # The env runners take a CPU each; the learner runs in this process.
-        ray.init(num_cpus=max(os.cpu_count() or 1, args.env_runners), include_dashboard=False)
+        ray.init(address="local", num_cpus=max(os.cpu_count() or 1, args.env_runners), include_dashboard=False)
     for name in ("cartpole", "safenav") if args.env == "both" else (args.env,):
         env_config = {"env": name, "spec": args.spec if args.env != "both" else None,
                       "max_steps": args.max_steps, "margin": args.margin, "horizon": args.horizon}

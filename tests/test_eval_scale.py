@@ -56,10 +56,10 @@ def test_ray_gives_the_same_results(reference, ray_backend):
     assert cell_values(cells) == cell_values(reference[0])
 
 
-def _dies_once(marker, config, spec, mode, index):
-    """Kills its worker process the first time it runs episode 1 of a cell."""
+def _dies_once(marker, config, spec, mode, index, cells=None):
+    """Kills its worker process the first time it runs episode 1 of a cell (of ``cells``)."""
     flag = Path(marker) / f"{spec}-{mode}-{index}"
-    if index == 1 and not flag.exists():
+    if index == 1 and not flag.exists() and (cells is None or (spec, mode) in cells):
         flag.write_text("died")
         os._exit(1)
     return runner.episode_task(config, spec, mode, index)
@@ -82,6 +82,23 @@ def test_ray_retries_a_task_whose_worker_died_and_counts_it_once(reference, ray_
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         f"{s}-{m}-1" for s in SMALL.specs for m in SMALL.modes
     )
+    assert outcomes(got[(e.spec, e.mode, e.index)] for e in reference[1]) == outcomes(reference[1])
+
+
+def test_the_local_pool_restarts_when_a_worker_dies_and_counts_each_episode_once(reference, tmp_path):
+    import functools
+
+    flaky = functools.partial(_dies_once, str(tmp_path), cells={("ordered", "hcd")})
+    got = {}
+
+    def finished(key, episode):
+        assert key not in got, f"{key} counted twice"
+        got[key] = episode
+
+    tasks = [(SMALL, e.spec, e.mode, e.index) for e in reference[1]]
+    with runner.LocalBackend(2) as backend:
+        runner.run_tasks(backend, tasks, finished, fn=flaky)
+    assert [p.name for p in tmp_path.iterdir()] == ["ordered-hcd-1"]
     assert outcomes(got[(e.spec, e.mode, e.index)] for e in reference[1]) == outcomes(reference[1])
 
 
@@ -228,15 +245,19 @@ def test_joins_a_running_cluster_at_ray_address(tmp_path, eval_reference):
     pytest.importorskip("ray")
     import shutil
     import socket
+    import tempfile
 
     ray_cli = shutil.which("ray") or pytest.skip("no `ray` command")
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     env = dict(os.environ, PYTHONPATH=PYTHONPATH + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # Its own (short: socket paths are limited) temp dir, so the head's address
+    # file does not outlive the test where other `ray.init()` calls look.
+    temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")
     # --block: the head lives as long as this process, which the test ends itself.
     head = subprocess.Popen([ray_cli, "start", "--head", "--block", "--port", str(port), "--num-cpus", "2",
-                             "--include-dashboard", "false", "--disable-usage-stats"],
+                             "--include-dashboard", "false", "--disable-usage-stats", "--temp-dir", temp],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         for line in head.stdout:
@@ -253,3 +274,4 @@ def test_joins_a_running_cluster_at_ray_address(tmp_path, eval_reference):
     finally:
         head.terminate()
         head.wait()
+        shutil.rmtree(temp, ignore_errors=True)

@@ -38,7 +38,7 @@ def local_ray():
 
     # The env runners are other processes: they get the example's code by value.
     cloudpickle.register_pickle_by_value(example)
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="warning")
+    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="warning")
     yield
     ray.shutdown()
 

@@ -108,14 +108,16 @@ class LocalBackend:
     """Tasks in this process (``workers=1``) or in a pool of ``workers``
     spawned processes (spawn: MuJoCo and its GL contexts are not fork-safe).
     The pool lives until :meth:`close`, so its workers' envs serve every run
-    given this backend."""
+    given this backend. If a worker process dies, the pool is restarted and
+    the unfinished tasks run again, up to ``max_restarts`` times per call."""
 
     name = "local"
 
-    def __init__(self, workers: int = 1) -> None:
+    def __init__(self, workers: int = 1, max_restarts: int = 3) -> None:
         if workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
         self.workers = workers
+        self.max_restarts = max_restarts
         self._pool: Any = None
 
     def imap_unordered(self, fn: Callable[..., Any], tasks: Sequence[Tuple[Any, ...]]) -> Iterator[Tuple[Tuple[Any, ...], Any]]:
@@ -125,18 +127,35 @@ class LocalBackend:
                 yield task, fn(*task)
             return
         from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
 
-        pool = self._executor()
-        pending = {pool.submit(fn, *task): task for task in tasks}
-        try:
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    task = pending.pop(future)
-                    yield task, future.result()
-        finally:
-            for future in pending:
-                future.cancel()
+        todo = list(tasks)
+        restarts = 0
+        while todo:
+            pool = self._executor()
+            pending = {pool.submit(fn, *task): task for task in todo}
+            todo = []
+            try:
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        task = pending.pop(future)
+                        if isinstance(future.exception(), BrokenProcessPool):
+                            todo.append(task)  # its worker, or another, died
+                        else:
+                            yield task, future.result()
+            finally:
+                for future in pending:
+                    future.cancel()
+            if todo:
+                self._pool.shutdown(wait=True, cancel_futures=True)
+                self._pool = None
+                restarts += 1
+                if restarts > self.max_restarts:
+                    raise RuntimeError(
+                        f"worker processes died {restarts} times; {len(todo)} tasks did not finish "
+                        "(every finished episode is in the run's log: rerun with --resume)"
+                    )
 
     def _executor(self) -> Any:
         if self._pool is None:
