@@ -98,7 +98,7 @@ def _eval(args: argparse.Namespace) -> int:
 
     try:
         backend = runner.make_backend(args.backend, args.workers, args.address)
-    except runner.MissingExtra as err:
+    except (runner.MissingExtra, ConnectionError) as err:  # no Ray; no cluster at --address
         print(f"error: {err}", file=sys.stderr)
         return 2
     with backend:
