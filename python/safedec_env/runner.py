@@ -257,7 +257,10 @@ class RayBackend:
                 while todo and len(pending) < in_flight:
                     task = todo.pop()
                     pending[self._apply.remote(fn, *task)] = task
-                done, _ = ray.wait(list(pending), num_returns=1)
+                refs = list(pending)
+                done, rest = ray.wait(refs, num_returns=1)
+                if rest:  # and whatever else is ready: one sweep, not one wait per episode
+                    done += ray.wait(rest, num_returns=len(rest), timeout=0)[0]
                 for ref in done:
                     task = pending.pop(ref)
                     yield task, ray.get(ref)
