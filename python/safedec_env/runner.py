@@ -53,12 +53,16 @@ def config_hash(config: Any) -> str:
     and ``episodes`` (episode ``i`` of a cell does not depend on which other
     cells run, nor on how many episodes), plus the bytes of a policy file.
     So a resumed run may change ``--episodes`` (it is extended or cut), and
-    an ablation's cell that repeats a main cell shares its episodes."""
+    an ablation's cell that repeats a main cell shares its episodes. The
+    package's version is in the hash; code changes within a version are not."""
+    from safedec_env import __version__
     from safedec_env.eval import POLICIES
 
     settings = asdict(config)
     for name in ("specs", "modes", "episodes"):
         settings.pop(name)
+    # Another release may decide an episode differently: never mix them.
+    settings["safedec_env"] = __version__
     if config.policy not in POLICIES and Path(config.policy).is_file():
         settings["policy_sha256"] = hashlib.sha256(Path(config.policy).read_bytes()).hexdigest()
     text = json.dumps(settings, sort_keys=True, default=repr)
