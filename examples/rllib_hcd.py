@@ -1,8 +1,9 @@
 """PPO with RLlib under HCD masks, on SafeNav-v0 and on CartPole-v1.
 
 The SafeDec wrapper scores every action's predicted next state against the
-spec; its HCD mask (the actions that keep ``r >= margin``; at a dead end the
-most robust ones) goes into a ``Dict`` observation::
+spec; with ``mask_obs_key="action_mask", obs_key="observations"`` its HCD
+mask (the actions that keep ``r >= margin``; at a dead end the most robust
+ones) goes into a ``Dict`` observation::
 
     {"observations": <the env's observation>, "action_mask": Box(0, 1, (A,), float32)}
 
@@ -22,7 +23,8 @@ each with its own wrapped env.
 
 Every printed iteration reports the mean return, the share of episodes that
 satisfied the spec, the steps whose mask forbade something, and the masked
-actions taken (0: the module never samples one).
+actions the agent chose (0: the module never samples one; the wrapper would
+replace one by its fallback).
 
 RLlib pins an older Gymnasium (1.2.2 with Ray 2.61) than the rest of the
 package, so it has its own extra, best in its own virtualenv::
@@ -37,7 +39,6 @@ package, so it has its own extra, best in its own virtualenv::
 from __future__ import annotations
 
 import argparse
-import inspect
 import os
 from typing import Any, Dict, List
 
@@ -54,27 +55,10 @@ DEFAULT_SPECS = {"safenav": "avoid", "cartpole": "G (abs(theta) < 0.1)"}
 DEFAULT_HORIZONS = {"safenav": 1, "cartpole": 6}
 
 
-class _MaskInObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
-    """Stand-in for ``SafeDecWrapper(..., mask_obs_key=, obs_key=)`` until the
-    wrapper has it: the observation becomes ``{obs_key: obs, mask_key: the
-    wrapper's current mask as float32}``. Delete once the wrapper has the option."""
-
-    def __init__(self, env: SafeDecWrapper, obs_key: str = OBS_KEY, mask_key: str = MASK_KEY) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, obs_key=obs_key, mask_key=mask_key)
-        gym.ObservationWrapper.__init__(self, env)
-        self.obs_key, self.mask_key = obs_key, mask_key
-        n = env.action_space.n
-        self.observation_space = gym.spaces.Dict(
-            {obs_key: env.observation_space, mask_key: gym.spaces.Box(0.0, 1.0, shape=(n,), dtype=np.float32)}
-        )
-
-    def observation(self, observation: Any) -> Dict[str, Any]:
-        return {self.obs_key: observation, self.mask_key: self.env.action_masks().astype(np.float32)}
-
-
 class RefuseMaskedActions(gym.Wrapper):
-    """Raises if the agent takes an action its last observation's mask forbade
-    (as RLlib's own ActionMaskEnv does): proof that the module masks."""
+    """Raises if the agent chooses an action its last observation's mask
+    forbade (as RLlib's own ActionMaskEnv does; the SafeDec wrapper would
+    replace it by its fallback): proof that the module masks."""
 
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)
@@ -105,10 +89,7 @@ def make_env(env_config: Dict[str, Any]) -> gym.Env:
         raise ValueError(f"unknown env {name!r}; choose safenav or cartpole")
     options["margin"] = env_config.get("margin", 0.0)
     options["horizon"] = env_config.get("horizon") or DEFAULT_HORIZONS[name]
-    if "mask_obs_key" in inspect.signature(SafeDecWrapper).parameters:
-        env: gym.Env = SafeDecWrapper(base, mode="hcd", mask_obs_key=MASK_KEY, obs_key=OBS_KEY, **options)
-    else:
-        env = _MaskInObservation(SafeDecWrapper(base, mode="hcd", **options))
+    env: gym.Env = SafeDecWrapper(base, mode="hcd", mask_obs_key=MASK_KEY, obs_key=OBS_KEY, **options)
     return RefuseMaskedActions(env) if env_config.get("strict") else env
 
 
@@ -117,7 +98,7 @@ def _callbacks() -> type:
 
     class SafeDecMetrics(RLlibCallback):
         """Per episode: spec satisfied (on the executed trajectory); per step:
-        whether the mask forbade something, whether the action taken was masked."""
+        whether the mask forbade something, whether the agent chose a masked action."""
 
         def on_episode_step(self, *, episode, metrics_logger=None, **kwargs) -> None:
             info = episode.get_infos(-1).get("safedec")
@@ -187,7 +168,7 @@ def train(env_config: Dict[str, Any], iterations: int, env_runners: int = 2, bat
             if verbose:
                 print(f"{env_config['env']} iter {i + 1}: {row['steps']:.0f} steps, return {row['return']:.1f}, "
                       f"spec satisfied {100 * row['satisfied']:.0f} %, steps with a forbidden action "
-                      f"{row['forbidding_steps']:.0f}, masked actions taken {row['masked_taken']:.0f}")
+                      f"{row['forbidding_steps']:.0f}, masked actions chosen {row['masked_taken']:.0f}")
         return history
     finally:
         algo.stop()

@@ -22,7 +22,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def _example():
     spec = importlib.util.spec_from_file_location("rllib_hcd", os.path.join(ROOT, "examples", "rllib_hcd.py"))
     module = importlib.util.module_from_spec(spec)
-    # Importable by name: Gymnasium's checker rebuilds the env from its wrappers' specs.
+    # In sys.modules, so that cloudpickle can ship it by value to the env runners.
     sys.modules["rllib_hcd"] = module
     spec.loader.exec_module(module)
     return module

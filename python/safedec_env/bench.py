@@ -35,7 +35,7 @@ import numpy as np
 
 from safedec_env._core import Spec, named_spec
 
-#: Design budgets (DESIGN.md, "Budgets").
+#: Design budgets (docs/design/semantics.md, "Budgets").
 PEEK_BUDGET_S = 5e-6
 FLAT_BUDGET = 1.3
 WRAPPER_BUDGET = 0.10
@@ -197,7 +197,7 @@ def wrapper_overhead(
     steps: int,
     blocks: int,
     n_actions: int,
-    modes: Sequence[str] = ("monitor", "filter", "hcd", "rcd"),
+    modes: Sequence[str] = ("unconstrained", "filter", "hcd", "rcd"),
 ) -> List[Dict[str, Any]]:
     """Bare and wrapped envs stepped in alternating blocks with the same seeded
     random actions; per mode the median over blocks of the step time, the ratio

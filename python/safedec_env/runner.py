@@ -71,20 +71,20 @@ def config_hash(config: Any) -> str:
 
 # --- one task ----------------------------------------------------------------------
 
-#: Envs by (config, spec), least recently used first; per worker process.
-_ENVS: "OrderedDict[Tuple[str, str], Any]" = OrderedDict()
-#: A run uses one env per spec (4); an ablation adds a config or two.
-_MAX_ENVS = 8
+#: Envs by (config, spec, mode), least recently used first; per worker process.
+_ENVS: "OrderedDict[Tuple[str, str, str], Any]" = OrderedDict()
+#: A run uses one env per spec and mode (16); an ablation adds a config or two.
+_MAX_ENVS = 24
 
 
 def episode_task(config: Any, spec: str, mode: str, index: int) -> Any:
-    """Runs one episode with this worker's env for (config, spec)."""
+    """Runs one episode with this worker's env for (config, spec, mode)."""
     from safedec_env.eval import make_env, run_episode
 
-    key = (json.dumps(asdict(config), sort_keys=True, default=repr), spec)
+    key = (json.dumps(asdict(config), sort_keys=True, default=repr), spec, mode)
     env = _ENVS.pop(key, None)
     if env is None:
-        env = make_env(config, spec)
+        env = make_env(config, spec, mode)
     _ENVS[key] = env
     while len(_ENVS) > _MAX_ENVS:
         _, old = _ENVS.popitem(last=False)
