@@ -15,6 +15,7 @@ and stable-baselines3 glue and the MuJoCo ``SafeNav-v0`` scene.
 from safedec_env._core import (
     NAMED_SPECS,
     Decision,
+    Region,
     Scores,
     Shield,
     VectorShield,
@@ -40,6 +41,8 @@ from safedec_env._core import (
     UnknownVariableError,
     __version__,
     named_spec,
+    region_distances,
+    wrap_angle,
 )
 
 from safedec_env.dynamics import CallableDynamics, SimulationLookahead, as_dynamics, classic_control
@@ -56,6 +59,7 @@ __all__ = [
     "as_dynamics",
     "classic_control",
     "Decision",
+    "Region",
     "Scores",
     "Shield",
     "VectorShield",
@@ -81,4 +85,6 @@ __all__ = [
     "UnknownVariableError",
     "__version__",
     "named_spec",
+    "region_distances",
+    "wrap_angle",
 ]
