@@ -59,6 +59,9 @@ def differential(pairs: int, max_len: int, seed: int = 0, monitor_every: int = 1
     first = []
     for i in range(pairs):
         case = oracle.make_case(seed + i)
+        # `[a,inf)` as next/prev shifts, exact on any length: a finite
+        # stand-in bound of max_len makes rtamt's timed operators cubic.
+        case.theirs = oracle.formula_rtamt(case.formula, shift=True)
         try:
             theirs_spec = oracle.rtamt_spec(case.theirs)
             ours = sd.Spec(case.ours, regions=oracle.REGIONS, variables=oracle.VARS)
