@@ -47,15 +47,17 @@ def _oracle():
 # -- rtamt differential ------------------------------------------------------
 
 def differential(pairs: int, max_len: int, seed: int = 0, monitor_every: int = 10) -> dict:
-    """`pairs` formula/trace pairs of up to `max_len` samples: our offline
-    robustness against rtamt's at every index, and every `monitor_every`-th
-    pair the monitor against our offline values on every prefix."""
+    """`pairs` formula/trace draws of up to `max_len` samples: our offline
+    robustness against rtamt's at every index (`pairs` counts these; draws
+    with infinite samples, which our core refuses by design, are counted as
+    `infinite_refused`), and every `monitor_every`-th draw the monitor's peek
+    and push against our offline values on the prefixes."""
     oracle = _oracle()
     # Traces up to max_len: the oracle's finite stand-in for `inf` bounds
     # must reach past the longest trace.
     oracle.MAX_LEN = max_len
     oracle.RT_INF = max_len
-    counts = {"pairs": 0, "disagreements": 0, "monitor_disagreements": 0, "crashes": 0, "rtamt_nan_redrawn": 0}
+    counts = {"pairs": 0, "disagreements": 0, "monitor_disagreements": 0, "crashes": 0, "infinite_refused": 0, "rtamt_nan_redrawn": 0}
     first = []
     for i in range(pairs):
         case = oracle.make_case(seed + i)
@@ -79,7 +81,6 @@ def differential(pairs: int, max_len: int, seed: int = 0, monitor_every: int = 1
                 counts["rtamt_nan_redrawn"] += 1
         else:
             continue
-        counts["pairs"] += 1
         if not np.all(np.isfinite(w)):
             # KNOWN_DIFFERENCES["infinite_states_refused"]: rtamt evaluates
             # infinite samples, our core refuses them with NonFiniteError.
@@ -88,8 +89,9 @@ def differential(pairs: int, max_len: int, seed: int = 0, monitor_every: int = 1
                 counts["disagreements"] += 1
                 first.append(f"seed {seed + i}: an infinite sample was not refused")
             except sd.NonFiniteError:
-                counts["infinite_refused"] = counts.get("infinite_refused", 0) + 1
+                counts["infinite_refused"] += 1
             continue
+        counts["pairs"] += 1
         try:
             got = ours.robustness_trace(w)
             oracle.assert_same(got, theirs, "offline")
@@ -278,7 +280,10 @@ def fuzz_case(rng: random.Random, decode: bool = True) -> None:
             pass
 
 
-def _fuzz_child(seed: int, deadline: float, progress: str) -> None:
+def _fuzz_child(seed: int, deadline: float, progress: str, findings: str) -> None:
+    """Runs cases until `deadline`; `progress` holds the running case's seed
+    (so a crash names it), `findings` gets one line per undocumented
+    exception (the child goes on: only a crash ends it)."""
     rng = random.Random(seed)
     k = 0
     while time.time() < deadline:
@@ -289,26 +294,31 @@ def _fuzz_child(seed: int, deadline: float, progress: str) -> None:
             fuzz_case(random.Random(case_seed))
         except (sd.SafeDecError, MemoryError, TypeError):
             pass
+        except BaseException as e:  # noqa: BLE001 - PanicException derives from BaseException
+            with open(findings, "a") as f:
+                f.write(f"{case_seed}\t{type(e).__name__}: {str(e).splitlines()[0][:100] if str(e) else ''}\n")
         k += 1
     with open(progress, "w") as f:
         f.write(f"done {k}")
 
 
 def fuzz(seconds: float, seed: int = 0) -> dict:
-    """Fuzz cases in child processes for `seconds`: a child that dies (a
-    crash) or raises an undocumented exception is counted with the case's
-    seed (replay: `fuzz_case(random.Random(seed))`), and a new child goes on."""
+    """Fuzz cases in child processes for `seconds`. A child that dies (a
+    signal, an abort) is a crash, counted with the running case's seed, and a
+    new child goes on; undocumented exceptions are counted (distinct messages
+    shown with one seed each). Replay a case: `fuzz_case(random.Random(seed))`."""
     import tempfile
 
     deadline = time.time() + seconds
     counts = {"cases": 0, "crashes": 0, "undocumented_exceptions": 0}
-    examples = []
+    examples, seen = [], {}
     child = 0
     with tempfile.TemporaryDirectory() as tmp:
+        findings = os.path.join(tmp, "findings")
         while time.time() < deadline:
             progress = os.path.join(tmp, f"p{child}")
             code = (f"import sys; sys.path[:0] = {sys.path[:3]!r}; from safedec_env.stress import _fuzz_child; "
-                    f"_fuzz_child({seed * 1000 + child}, {deadline}, {progress!r})")
+                    f"_fuzz_child({seed * 1000 + child}, {deadline}, {progress!r}, {findings!r})")
             proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=seconds + 120)
             child += 1
             last = Path(progress).read_text() if os.path.exists(progress) else ""
@@ -316,10 +326,16 @@ def fuzz(seconds: float, seed: int = 0) -> dict:
                 counts["cases"] += int(last.split()[1])
                 continue
             counts["cases"] += 1
-            kind = "crashes" if proc.returncode < 0 or "Traceback" not in proc.stderr else "undocumented_exceptions"
-            counts[kind] += 1
-            examples.append(f"case seed {last} (exit {proc.returncode}): {proc.stderr.strip().splitlines()[-1:] }")
+            counts["crashes"] += 1
+            examples.append(f"crash: case seed {last} (exit {proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
+        if os.path.exists(findings):
+            for line in Path(findings).read_text().splitlines():
+                case_seed, message = line.split("\t", 1)
+                counts["undocumented_exceptions"] += 1
+                first_seed, n = seen.get(message, (case_seed, 0))
+                seen[message] = (first_seed, n + 1)
     counts["children"] = child
+    examples += [f"{n} x undocumented {m} (e.g. case seed {s})" for m, (s, n) in seen.items()]
     counts["examples"] = examples[:10]
     return counts
 
