@@ -172,7 +172,7 @@ impl Region {
                         let b = vertices[(i + 1) % vertices.len()];
                         let dir = [b[0] - a[0], b[1] - a[1]];
                         let len2 = dir[0] * dir[0] + dir[1] * dir[1];
-                        let len = norm(dir[0], dir[1]);
+                        let len = if len2.is_normal() { len2.sqrt() } else { dir[0].hypot(dir[1]) };
                         // Counter-clockwise: the interior is to the left.
                         Edge { start: a, dir, inv_len2: 1.0 / len2, inward: [-dir[1] / len, dir[0] / len] }
                     })
@@ -195,11 +195,33 @@ impl Region {
     /// Euclidean distance to the boundary, positive inside, negative outside.
     #[inline]
     pub fn signed_distance(&self, x: f64, y: f64) -> f64 {
-        match &self.fast {
+        let d = match &self.fast {
             Fast::Box { min, max } => box_signed_distance(min, max, x, y),
             Fast::Circle { center, radius } => circle_signed_distance(center, *radius, x, y),
             Fast::Polygon { edges, far: false } => polygon_signed_distance(edges, x, y),
             Fast::Polygon { edges, far: true } => polygon_signed_distance_far(edges, x, y),
+        };
+        if d.is_finite() {
+            d
+        } else {
+            self.signed_distance_far(x, y)
+        }
+    }
+
+    /// The signed distance computed without squaring anything: for points so
+    /// far away that the fast formulas' squares overflow (they give an
+    /// infinity, which no finite point's distance is while region
+    /// coordinates stay within [`MAX_COORDINATE`]).
+    #[cold]
+    fn signed_distance_far(&self, x: f64, y: f64) -> f64 {
+        match &self.fast {
+            Fast::Box { min, max } => {
+                let dx = (min[0] - x).max(x - max[0]);
+                let dy = (min[1] - y).max(y - max[1]);
+                -dx.max(0.0).hypot(dy.max(0.0))
+            }
+            Fast::Circle { center, radius } => radius - (x - center[0]).hypot(y - center[1]),
+            Fast::Polygon { edges, .. } => polygon_signed_distance_far(edges, x, y),
         }
     }
 
@@ -209,17 +231,25 @@ impl Region {
     #[inline]
     pub fn signed_distances_with(&self, xs: &[f64], ys: &[f64], out: &mut [f64], then: impl Fn(f64) -> f64) {
         let points = xs.iter().zip(ys).zip(out.iter_mut());
+        // The fast formulas in a branch-free loop; the rare overflow is
+        // redone afterwards, so the loop stays as it always was.
         match &self.fast {
-            Fast::Box { min, max } => points.for_each(|((&x, &y), o)| *o = then(box_signed_distance(min, max, x, y))),
+            Fast::Box { min, max } => points.for_each(|((&x, &y), o)| *o = box_signed_distance(min, max, x, y)),
             Fast::Circle { center, radius } => {
-                points.for_each(|((&x, &y), o)| *o = then(circle_signed_distance(center, *radius, x, y)))
+                points.for_each(|((&x, &y), o)| *o = circle_signed_distance(center, *radius, x, y))
             }
             Fast::Polygon { edges, far: false } => {
-                points.for_each(|((&x, &y), o)| *o = then(polygon_signed_distance(edges, x, y)))
+                points.for_each(|((&x, &y), o)| *o = polygon_signed_distance(edges, x, y))
             }
             Fast::Polygon { edges, far: true } => {
-                points.for_each(|((&x, &y), o)| *o = then(polygon_signed_distance_far(edges, x, y)))
+                points.for_each(|((&x, &y), o)| *o = polygon_signed_distance_far(edges, x, y))
             }
+        }
+        for (k, o) in out.iter_mut().enumerate() {
+            if !o.is_finite() {
+                *o = self.signed_distance_far(xs[k], ys[k]);
+            }
+            *o = then(*o);
         }
     }
 
@@ -238,26 +268,15 @@ fn box_signed_distance(min: &[f64; 2], max: &[f64; 2], x: f64, y: f64) -> f64 {
         // Inside: the nearest side is the closest boundary.
         -(dx.max(dy))
     } else {
-        -norm(dx.max(0.0), dy.max(0.0))
-    }
-}
-
-/// `sqrt(dx^2 + dy^2)`, falling back to `hypot` (which scales) when the
-/// squares overflow or underflow, so far-away points keep a finite
-/// distance; the fast path gives the very bits it always gave.
-#[inline]
-fn norm(dx: f64, dy: f64) -> f64 {
-    let d2 = dx * dx + dy * dy;
-    if d2.is_finite() && d2 >= f64::MIN_POSITIVE {
-        d2.sqrt()
-    } else {
-        dx.hypot(dy)
+        let (dx, dy) = (dx.max(0.0), dy.max(0.0));
+        -(dx * dx + dy * dy).sqrt()
     }
 }
 
 #[inline]
 fn circle_signed_distance(center: &[f64; 2], radius: f64, x: f64, y: f64) -> f64 {
-    radius - norm(x - center[0], y - center[1])
+    let (dx, dy) = (x - center[0], y - center[1]);
+    radius - (dx * dx + dy * dy).sqrt()
 }
 
 /// For a convex polygon the distance to the boundary of an inside point is the
@@ -278,18 +297,16 @@ fn polygon_signed_distance(edges: &[Edge], x: f64, y: f64) -> f64 {
             best2 = best2.min(ex * ex + ey * ey);
         }
     }
-    if margin >= 0.0 && margin.is_finite() {
+    if margin >= 0.0 {
         margin
-    } else if margin < 0.0 && best2.is_finite() && best2 >= f64::MIN_POSITIVE {
-        -best2.sqrt()
     } else {
-        polygon_signed_distance_far(edges, x, y)
+        -best2.sqrt()
     }
 }
 
 /// The same as `polygon_signed_distance` with the unit normals and
 /// projections written so that nothing is squared: for points so far away
-/// that squares overflow (or so close to an edge that they underflow).
+/// that squares overflow, and for polygons whose edges' squared lengths do.
 #[cold]
 fn polygon_signed_distance_far(edges: &[Edge], x: f64, y: f64) -> f64 {
     let (mut margin, mut best) = (f64::INFINITY, f64::INFINITY);
