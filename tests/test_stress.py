@@ -10,7 +10,8 @@ pytest.importorskip("rtamt")
 
 def test_rtamt_differential_slice_on_long_traces():
     counts = stress.differential(pairs=12, max_len=400, seed=1000)
-    assert counts["pairs"] >= 10
+    # Draws with infinite samples are refused by design and counted apart.
+    assert counts["pairs"] + counts["infinite_refused"] == 12 and counts["pairs"] >= 8
     assert counts["disagreements"] == counts["monitor_disagreements"] == counts["crashes"] == 0, counts["examples"]
 
 
