@@ -26,7 +26,7 @@ pub(crate) fn shape_str(shape: &[usize]) -> String {
 fn dtype_problem(kind: char) -> Option<String> {
     match kind {
         'b' | 'i' | 'u' | 'f' | 'O' => None,
-        'c' => Some("complex numbers are not states; pass the real part (`a.real`) if that is what you mean".into()),
+        'c' => Some("complex numbers are not real numbers; pass the real part (`a.real`) if that is what you mean".into()),
         'M' | 'm' => Some("datetime/timedelta values are not numbers; convert them (e.g. to seconds as floats) first".into()),
         'U' | 'S' => Some("text is not a number; convert it with float() first".into()),
         other => Some(format!("arrays of dtype kind `{other}` cannot be read as numbers")),

@@ -117,6 +117,9 @@ fn rcd<'py>(
 #[pyfunction]
 fn softmax<'py>(py: Python<'py>, z: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     let (z, shape) = read_obj("z", z, &[1, 2])?;
+    if shape.last() == Some(&0) {
+        return Err(to_py(Error::Shape(format!("z has shape {}; give at least one logit per row", shape_str(&shape)))));
+    }
     let r = vec![0.0; z.len()];
     map_rows(py, z, r, shape, |z, _, out| core::softmax_into(z, out))
 }
