@@ -46,8 +46,20 @@ impl<T> IntoPyResult<T> for safedec_core::Result<T> {
     }
 }
 
+/// The known name closest to `name` (the core's "did you mean" rule,
+/// `safedec_core::suggest`), or None when none is close.
+///
+/// >>> from safedec_env._core import suggest
+/// >>> suggest("hdc", ["unconstrained", "filter", "hcd", "rcd"])
+/// 'hcd'
+#[pyfunction]
+fn suggest(name: &str, known: Vec<String>) -> Option<String> {
+    safedec_core::suggest::suggest(name, known.iter().map(String::as_str)).map(str::to_string)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
+    m.add_function(wrap_pyfunction!(suggest, m)?)?;
     m.add("SafeDecError", py.get_type::<SafeDecError>())?;
     m.add("SpecError", py.get_type::<SpecError>())?;
     m.add("SpecSyntaxError", py.get_type::<SpecSyntaxError>())?;

@@ -164,6 +164,21 @@ impl Settings {
     }
 }
 
+/// An env's action mask (any real or bool array-like, nonzero = allowed) of `n` entries per row.
+fn read_mask(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
+    let (data, shape) = read_obj("allowed (the env's action mask)", obj, &[1, 2])?;
+    if shape.last() != Some(&n) {
+        return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
+            "allowed (the env's action mask) has shape {}, expected {n} entries per env (one per action, 1 = allowed)",
+            crate::arrays::shape_str(&shape)
+        ))));
+    }
+    if let Some(v) = data.iter().find(|v| v.is_nan()) {
+        return Err(crate::errors::to_py(safedec_core::Error::NonFinite(format!("allowed (the env's action mask) holds {v}"))));
+    }
+    Ok(data.iter().map(|&v| v != 0.0).collect())
+}
+
 fn decision(step: Step, mode: Mode) -> PyDecision {
     PyDecision::from_step(step, mode)
 }
@@ -247,12 +262,17 @@ impl PyShield {
         model: Option<&Bound<'_, PyAny>>,
         step_fn: Option<&Bound<'_, PyAny>>,
         actions: Option<&Bound<'_, PyAny>>,
+        allowed: Option<&Bound<'_, PyAny>>,
         commit: bool,
     ) -> PyResult<PyScores> {
         let (state, _) = read_obj("state", state, &[1])?;
         if commit {
             self.inner.commit(&state).py()?;
             self.history.extend_from_slice(&state);
+        }
+        if let Some(m) = allowed.filter(|m| !m.is_none()) {
+            let mask = read_mask(m, self.inner.n_actions())?;
+            self.inner.restrict(&mask).py()?;
         }
         let given = [candidates.is_some_and(|c| !c.is_none()), model.is_some_and(|m| !m.is_none()), step_fn.is_some_and(|f| !f.is_none())];
         if given.iter().filter(|&&g| g).count() > 1 {
@@ -342,8 +362,12 @@ impl PyShield {
     /// shield's unicycle, the `candidates` (A, n) handed in, `model`
     /// (`predict(state) -> (A, n)`, searched to the horizon), or `step_fn`
     /// (`f(state, action) -> next state`, called once per action with the
-    /// values `actions`, default 0..A-1; horizon 1).
-    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None))]
+    /// values `actions`, default 0..A-1; horizon 1). `allowed` (A,): the
+    /// env's own action mask in this state (nonzero = allowed), ANDed with
+    /// the mode's (a forbidden action is never executed, the fallback or the
+    /// agent's draw).
+    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, allowed=None))]
+    #[allow(clippy::too_many_arguments)]
     fn score(
         &mut self,
         py: Python<'_>,
@@ -352,13 +376,14 @@ impl PyShield {
         model: Option<&Bound<'_, PyAny>>,
         step_fn: Option<&Bound<'_, PyAny>>,
         actions: Option<&Bound<'_, PyAny>>,
+        allowed: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PyScores> {
-        self.observe_inner(py, state, candidates, model, step_fn, actions, false)
+        self.observe_inner(py, state, candidates, model, step_fn, actions, allowed, false)
     }
 
     /// `commit(state)` then `score(state, ...)`, in one call; `finished=True`
     /// ends the episode at this state instead of scoring it (`finish`).
-    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, finished=false))]
+    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, finished=false, allowed=None))]
     #[allow(clippy::too_many_arguments)]
     fn observe(
         &mut self,
@@ -369,13 +394,14 @@ impl PyShield {
         step_fn: Option<&Bound<'_, PyAny>>,
         actions: Option<&Bound<'_, PyAny>>,
         finished: bool,
+        allowed: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Py<PyScores>> {
         let scores = if finished {
             self.commit(state)?;
             self.inner.finish();
             PyScores::new(py, self.inner.scores())
         } else {
-            self.observe_inner(py, state, candidates, model, step_fn, actions, true)?
+            self.observe_inner(py, state, candidates, model, step_fn, actions, allowed, true)?
         };
         let scores = Py::new(py, scores)?;
         self.last_scores = Some(scores.clone_ref(py));
@@ -601,9 +627,14 @@ fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound
 
 /// `n_envs` shields stepped together (a vector env): one call observes,
 /// decides or acts for every env, with the GIL released. The arguments after
-/// `n_envs` are `Shield`'s; the dynamics must be a `Unicycle`.
+/// `n_envs` are `Shield`'s; `dynamics` is a `Unicycle` (predicted natively),
+/// or None with `n_actions` and every env's predictions handed to
+/// `observe(states, candidates=(B, A, n))`. Each env may have its own spec
+/// (`reset(index, spec)`: regions drawn per episode) over the same variables.
 ///
-/// `observe(states (B, n), finished=None)` returns a dict of arrays
+/// `observe(states (B, n), finished=None, candidates=None, allowed=None)`
+/// (`allowed` (B, A): the envs' own action masks, ANDed with the mode's)
+/// returns a dict of arrays
 /// ("robustness" (B, A), "mask" (B, A), "bias" (B, A), "dead_end" (B,),
 /// "prefix_robustness" (B,)); `decide(logits (B, A), greedy, seed)` and
 /// `act(actions (B,))` return a dict ("action", "agent_action" int64 (B,),
@@ -640,12 +671,12 @@ fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<
 #[pymethods]
 impl PyVectorShield {
     #[new]
-    #[pyo3(signature = (spec, n_envs, dynamics, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true))]
+    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
         n_envs: usize,
-        dynamics: &Bound<'_, PyAny>,
+        dynamics: Option<&Bound<'_, PyAny>>,
         mode: &str,
         margin: f64,
         alpha: f64,
@@ -654,11 +685,9 @@ impl PyVectorShield {
         fallback: Option<usize>,
         in_place: Option<Vec<usize>>,
         enforce: bool,
+        n_actions: Option<usize>,
     ) -> PyResult<Self> {
-        let settings = Settings::read(spec, Some(dynamics), None, mode, margin, alpha, beta, horizon, fallback, in_place, enforce)?;
-        if settings.unicycle.is_none() {
-            return Err(PyTypeError::new_err("VectorShield needs a safedec_env.Unicycle as dynamics"));
-        }
+        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce)?;
         let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;
         Ok(PyVectorShield { inner, settings })
     }
@@ -692,12 +721,27 @@ impl PyVectorShield {
 
     /// Observe one state per env (B, n); `finished` (B,) bool marks envs
     /// whose episode ended at that state.
-    #[pyo3(signature = (states, finished=None))]
-    fn observe<'py>(&mut self, py: Python<'py>, states: &Bound<'py, PyAny>, finished: Option<Vec<bool>>) -> PyResult<Bound<'py, PyDict>> {
+    #[pyo3(signature = (states, finished=None, candidates=None, allowed=None))]
+    fn observe<'py>(
+        &mut self,
+        py: Python<'py>,
+        states: &Bound<'py, PyAny>,
+        finished: Option<Vec<bool>>,
+        candidates: Option<&Bound<'py, PyAny>>,
+        allowed: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let (data, _) = read_obj("states", states, &[2])?;
         let finished = finished.unwrap_or_else(|| vec![false; self.inner.len()]);
+        let a = self.inner.shields()[0].n_actions();
+        let candidates = candidates.filter(|c| !c.is_none()).map(|c| read_obj("candidates", c, &[3]).map(|(d, _)| d)).transpose()?;
+        if candidates.is_none() && self.settings.unicycle.is_none() {
+            return Err(PyTypeError::new_err(
+                "this VectorShield has no Unicycle: hand every env's predictions in with observe(states, candidates=(B, A, n))",
+            ));
+        }
+        let allowed = allowed.filter(|m| !m.is_none()).map(|m| read_mask(m, a)).transpose()?;
         let inner = &mut self.inner;
-        py.detach(|| inner.observe(&data, &finished)).py()?;
+        py.detach(|| inner.observe_with(&data, candidates.as_deref(), &finished, allowed.as_deref())).py()?;
         let (b, a) = (self.inner.len(), self.inner.shields()[0].n_actions());
         let gather = |f: fn(&Scores) -> &Vec<f64>| -> Vec<f64> {
             self.inner.shields().iter().flat_map(|s| f(s.scores()).iter().copied()).collect()

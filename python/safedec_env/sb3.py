@@ -7,7 +7,10 @@ Three ways to use a :class:`~safedec_env.wrapper.SafeDecWrapper` with SB3:
 1. **HCD while training** with sb3-contrib's ``MaskablePPO``: nothing to do,
    the wrapper's ``action_masks()`` is what MaskablePPO queries (through
    ``DummyVecEnv``/``SubprocVecEnv`` too). :func:`masked_action_count` reads
-   how many executed actions were masked (0 under MaskablePPO).
+   how many executed actions were masked over the wrappers' lives (0 under
+   MaskablePPO), and :class:`SafeDecLogger` records each finished episode's
+   safety statistics (``info["safedec"]["episode"]``) to SB3's logger
+   (TensorBoard, CSV, stdout).
 2. **Decoding a trained model without retraining** (the paper's setting):
    :class:`SafeDecAgent` takes the logits of a PPO/A2C/MaskablePPO policy (or
    a DQN's Q-values as logits) and hands them to each env's shield
@@ -37,7 +40,10 @@ import numpy as np
 
 import safedec_env._core as _core
 
-__all__ = ["SafeDecAgent", "RCDPolicy", "ExcludeKeyExtractor", "rcd_log_bias", "find_wrapper", "masked_action_count"]
+__all__ = [
+    "SafeDecAgent", "RCDPolicy", "ExcludeKeyExtractor", "SafeDecLogger", "rcd_log_bias", "find_wrapper",
+    "masked_action_count", "episode_records",
+]
 
 _NEG = -1e8
 
@@ -191,14 +197,66 @@ def _torch_classes() -> dict:
             finally:
                 self._rcd_bias = None
 
-    for cls in (ExcludeKeyExtractor, RCDPolicy):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class SafeDecLogger(BaseCallback):
+        """Record each finished episode's safety statistics to SB3's logger (TensorBoard, CSV, stdout).
+
+        Reads ``info["safedec"]["episode"]`` from the final step's info of
+        every env (delivered there by the wrapper, so a vector env's
+        autoreset cannot lose it) and records the means over the episodes
+        finished since the last dump, under ``prefix/`` (default
+        ``safedec/``): ``satisfied``, ``trajectory_robustness`` (finite values
+        only), ``cost``, ``cost_robustness``, ``interventions``, ``masked``,
+        ``dead_ends``, ``steps``; and the running totals
+        ``safedec/episodes`` and ``safedec/masked_total`` (masked actions
+        executed since training began). ``episodes`` keeps every record.
+
+        ``model.learn(..., callback=SafeDecLogger())``.
+        """
+
+        def __init__(self, prefix: str = "safedec", verbose: int = 0):
+            super().__init__(verbose)
+            self.prefix = prefix
+            self.episodes: list = []
+            self.masked_total = 0
+
+        def _on_step(self) -> bool:
+            records = episode_records(self.locals.get("infos", ()))
+            for ep in records:
+                self.episodes.append(ep)
+                self.masked_total += int(ep["masked"])
+                for key in ("satisfied", "cost", "cost_robustness", "interventions", "masked", "dead_ends", "steps"):
+                    self.logger.record_mean(f"{self.prefix}/{key}", float(ep[key]))
+                if np.isfinite(ep["trajectory_robustness"]):
+                    self.logger.record_mean(f"{self.prefix}/trajectory_robustness", float(ep["trajectory_robustness"]))
+            if records:
+                self.logger.record(f"{self.prefix}/episodes", len(self.episodes))
+                self.logger.record(f"{self.prefix}/masked_total", self.masked_total)
+            return True
+
+    for cls in (ExcludeKeyExtractor, RCDPolicy, SafeDecLogger):
         cls.__module__ = __name__
         cls.__qualname__ = cls.__name__
-    return {"ExcludeKeyExtractor": ExcludeKeyExtractor, "RCDPolicy": RCDPolicy}
+    return {"ExcludeKeyExtractor": ExcludeKeyExtractor, "RCDPolicy": RCDPolicy, "SafeDecLogger": SafeDecLogger}
+
+
+def episode_records(infos: Any) -> list:
+    """The episode statistics (``info["safedec"]["episode"]``) in a list of infos (an SB3 VecEnv's step).
+
+    >>> episode_records([{"safedec": {"episode": {"masked": 0}}}, {"safedec": {}}, {}])
+    [{'masked': 0}]
+    """
+    out = []
+    for info in infos:
+        ep = info.get("safedec", {}).get("episode") if isinstance(info, dict) else None
+        if ep is not None:
+            out.append(ep)
+    return out
 
 
 def __getattr__(name: str) -> Any:
-    if name in ("ExcludeKeyExtractor", "RCDPolicy"):
+    if name in ("ExcludeKeyExtractor", "RCDPolicy", "SafeDecLogger"):
         cls = _torch_classes()[name]
         globals()[name] = cls
         return cls
@@ -218,12 +276,16 @@ def _is_gym_vector(env: Any) -> bool:
 
 
 def masked_action_count(env: Any) -> int:
-    """Masked actions executed in the current episodes of ``env`` (a wrapper chain or a vector env)."""
-    if _is_sb3_vecenv(env):
-        return int(sum(env.get_attr("episode_masked")))
-    if _is_gym_vector(env):
-        return int(sum(env.get_attr("episode_masked")))
-    return int(find_wrapper(env).episode_masked)
+    """Masked actions executed over the lives of the wrappers in ``env`` (a wrapper chain or a vector env):
+    every episode, finished or current, so a vector env's autoreset does not zero it.
+
+    Under sb3-contrib's ``MaskablePPO`` it is 0 (the policy never picks a masked action)."""
+    if _is_sb3_vecenv(env) or _is_gym_vector(env):
+        return int(sum(env.get_attr("total_masked")))
+    wrapper = find_wrapper(env)
+    if wrapper is None:
+        raise TypeError(f"masked_action_count needs a SafeDecWrapper (or a vector env of them), got {type(env).__name__}")
+    return int(wrapper.total_masked)
 
 
 def model_logits(model: Any, obs: Any) -> tuple:

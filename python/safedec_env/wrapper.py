@@ -60,10 +60,10 @@ import numpy as np
 from gymnasium import spaces
 
 from safedec_env import _core
-from safedec_env._core import Decision, InvalidArgumentError, Shield, Spec, Unicycle
+from safedec_env._core import Decision, InvalidArgumentError, NonFiniteError, ShapeError, Shield, Spec, Unicycle
 from safedec_env.dynamics import CallableDynamics, SimulationLookahead, as_dynamics
 
-__all__ = ["SafeDecWrapper", "MODES"]
+__all__ = ["SafeDecWrapper", "MODES", "COSTS", "STEP_ARGUMENTS"]
 
 #: The decoding modes, as the core spells them (``Shield``, ``decode``, ``safedec eval --modes``, CSV).
 MODES = _core.MODES
@@ -111,6 +111,46 @@ class _TextSpecOverEnvRegions:
         return Spec(self.text, u.regions, self.variables)
 
 
+class _TextSpecOverRegionsFn:
+    """Spec text over the regions a function of the env returns at each reset (``regions=callable``)."""
+
+    def __init__(self, text: str, fn: Callable[[gym.Env], Any], env: gym.Env, variables: Optional[Sequence[str]]):
+        self.text, self.fn, self.env, self.variables = text, fn, env, variables
+        self._regions: Any = None
+
+    def key(self, u: Any) -> Any:
+        self._regions = self.fn(self.env)
+        return _Always()
+
+    def build(self, u: Any) -> Spec:
+        return Spec(self.text, self._regions, self.variables)
+
+
+class _Always:
+    """A spec key unequal to every other: the spec is rebuilt at each reset (the regions are not compared)."""
+
+    def __eq__(self, other: Any) -> bool:
+        return False
+
+    def __ne__(self, other: Any) -> bool:
+        return True
+
+    def __deepcopy__(self, memo: Any) -> "_Always":
+        return self
+
+
+class _TextSpecOverEnvRegionsLate(_TextSpecOverEnvRegions):
+    """``regions="env"`` on an env that sets ``unwrapped.regions`` only in ``reset``."""
+
+    def key(self, u: Any) -> Any:
+        if not hasattr(u, "regions"):
+            raise InvalidArgumentError(
+                f"regions='env' but {type(u).__name__} has no attribute regions after reset(): set "
+                "unwrapped.regions in the env's reset, or pass regions=lambda env: {...} (called after each reset)"
+            )
+        return u.regions
+
+
 def _spec_source(env: gym.Env, spec: Any, regions: Any, variables: Optional[Sequence[str]]) -> Any:
     u = env.unwrapped
     if isinstance(spec, Spec):
@@ -126,9 +166,13 @@ def _spec_source(env: gym.Env, spec: Any, regions: Any, variables: Optional[Sequ
         return _EnvNamedSpec(variables)
     if isinstance(spec, str):
         if isinstance(regions, str) and regions != "env":
-            raise InvalidArgumentError(f"regions must be a dict or 'env', got {regions!r}")
+            raise InvalidArgumentError(f"regions must be a dict, a function of the env, or 'env', got {regions!r}")
+        if callable(regions):
+            return _TextSpecOverRegionsFn(spec, regions, env, variables)
         if (regions is None or regions == "env") and hasattr(u, "regions"):
             return _TextSpecOverEnvRegions(spec, variables)
+        if regions == "env":
+            return _TextSpecOverEnvRegionsLate(spec, variables)
         return _FixedSpec(Spec(spec, None if isinstance(regions, str) else regions, variables))
     raise TypeError(f"spec must be None, 'env', a text spec or an sd.Spec, got {type(spec).__name__}")
 
@@ -159,7 +203,7 @@ class _EnvState:
     def __init__(self, unwrapped: Any):
         self.unwrapped = unwrapped
 
-    def __call__(self, obs: Any) -> np.ndarray:
+    def __call__(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any) -> np.ndarray:
         return self.unwrapped.safedec_state()
 
 
@@ -169,14 +213,14 @@ class _SimulatorState:
     def __init__(self, dynamics: SimulationLookahead):
         self.dynamics = dynamics
 
-    def __call__(self, obs: Any) -> np.ndarray:
+    def __call__(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any) -> np.ndarray:
         return self.dynamics.current_state()
 
 
 class _ObservationState:
     """The flattened observation is the state."""
 
-    def __call__(self, obs: Any) -> Any:
+    def __call__(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any) -> Any:
         # a 1-D array goes to the core as it is (it reads any real dtype)
         if isinstance(obs, np.ndarray) and obs.ndim == 1:
             return obs
@@ -186,15 +230,63 @@ class _ObservationState:
 class _UserState:
     """The user's ``state_fn(env)``."""
 
+    sees_env_only = True
+
     def __init__(self, fn: Callable[[gym.Env], Any], env: gym.Env):
         self.fn, self.env = fn, env
 
-    def __call__(self, obs: Any) -> np.ndarray:
-        return np.asarray(self.fn(self.env), dtype=np.float64)
+    def __call__(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any) -> Any:
+        return self.fn(self.env)
 
 
-def _state_function(env: gym.Env, state_fn: Any, dynamics: Any) -> Callable[[Any], np.ndarray]:
-    """``f(obs) -> state`` from the ``state_fn`` argument."""
+#: The names a ``state_fn`` parameter may have to receive part of the step (see ``SafeDecWrapper``).
+STEP_ARGUMENTS = ("env", "obs", "reward", "terminated", "truncated", "info", "action")
+
+
+class _UserStepState:
+    """The user's ``state_fn`` with parameters named from :data:`STEP_ARGUMENTS`, given by keyword."""
+
+    sees_env_only = False
+
+    def __init__(self, fn: Callable[..., Any], env: gym.Env, names: Sequence[str]):
+        self.fn, self.env, self.names = fn, env, tuple(names)
+
+    def __call__(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any) -> Any:
+        given = {"env": self.env, "obs": obs, "reward": reward, "terminated": terminated, "truncated": truncated,
+                 "info": info, "action": action}
+        return self.fn(**{n: given[n] for n in self.names})
+
+
+def _user_state(fn: Callable[..., Any], env: gym.Env) -> Any:
+    """``state_fn(env)`` (one parameter of any other name), or a function of named parts of the step."""
+    import inspect
+
+    try:
+        params = [p for p in inspect.signature(fn).parameters.values()
+                  if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.default is p.empty]
+    except (TypeError, ValueError):  # a builtin without a signature: the documented default
+        return _UserState(fn, env)
+    names = [p.name for p in params]
+    if len(names) == 1 and names[0] not in STEP_ARGUMENTS:
+        return _UserState(fn, env)
+    unknown = [n for n in names if n not in STEP_ARGUMENTS]
+    if unknown or any(p.kind is p.POSITIONAL_ONLY for p in params):
+        raise TypeError(
+            f"state_fn's parameters ({', '.join(names)}) do not say what it needs: either one parameter, given the "
+            f"wrapped env (state_fn=lambda env: ...), or parameters named from {', '.join(STEP_ARGUMENTS)}, given "
+            "that part of the step by keyword (e.g. state_fn=lambda obs, reward: [obs, reward < -50])"
+            + _did_you_mean(unknown[0] if unknown else "", STEP_ARGUMENTS)
+        )
+    return _UserStepState(fn, env, names)
+
+
+def _did_you_mean(name: str, known: Sequence[str]) -> str:
+    best = _core.suggest(name, list(known)) if name and hasattr(_core, "suggest") else None
+    return f"; did you mean `{best}`?" if best else ""
+
+
+def _state_function(env: gym.Env, state_fn: Any, dynamics: Any) -> Callable[..., Any]:
+    """``f(obs, reward, terminated, truncated, info, action) -> state`` from the ``state_fn`` argument."""
     u = env.unwrapped
     if state_fn is None:
         if callable(getattr(u, "safedec_state", None)):
@@ -203,15 +295,107 @@ def _state_function(env: gym.Env, state_fn: Any, dynamics: Any) -> Callable[[Any
             return _SimulatorState(dynamics)
         raise TypeError(
             f"{type(u).__name__} has no safedec_state(): pass state_fn=(lambda env: ...) returning the "
-            "spec's variables, or state_fn='obs' if the observation is the state"
+            "spec's variables, or state_fn=(lambda obs, reward, info: ...) to see the step, or state_fn='obs' if "
+            "the observation is the state"
         )
     if isinstance(state_fn, str):
         if state_fn != "obs":
             raise InvalidArgumentError(f"state_fn must be callable or 'obs', got {state_fn!r}")
+        space = env.observation_space
+        if isinstance(space, (spaces.Dict, spaces.Tuple, spaces.Graph, spaces.Sequence, spaces.Text)):
+            keys = f" (keys {', '.join(map(str, space.spaces))})" if isinstance(space, spaces.Dict) else ""
+            raise TypeError(
+                f"state_fn='obs' needs an observation that is an array of numbers, but it is {type(space).__name__}{keys}: "
+                "pass state_fn=lambda obs: ... picking the spec's variables, "
+                "e.g. state_fn=lambda obs: np.concatenate([obs['a'], obs['b']])"
+            )
         return _ObservationState()
     if not callable(state_fn):
         raise TypeError(f"state_fn must be callable or 'obs', got {type(state_fn).__name__}")
-    return _UserState(state_fn, env)
+    return _user_state(state_fn, env)
+
+
+#: Where ``SafeDecWrapper(env_mask=...)`` reads the env's own action mask.
+ENV_MASKS = ("auto", "info", "method", "obs")
+
+#: What ``info["cost"]`` counts (``SafeDecWrapper(cost=...)``; docs/design/cost.md).
+COSTS = ("onset", "violated")
+
+
+def _not_discrete(space: spaces.Space) -> str:
+    head = f"SafeDecWrapper needs a Discrete action space (one candidate state per action), got {space}; "
+    if isinstance(space, (spaces.Tuple, spaces.MultiDiscrete, spaces.MultiBinary)):
+        return head + (
+            "enumerate the combinations as one Discrete action first: a gymnasium.ActionWrapper with "
+            "action_space = Discrete(prod of the sizes) whose action(i) returns np.unravel_index(i, sizes) "
+            "(as a tuple for a Tuple space); a Box inside a Tuple must be discretised too"
+        )
+    if isinstance(space, spaces.Box):
+        return head + "discretise the actions first, e.g. with gymnasium.wrappers.DiscretizeAction"
+    return head + "map it to a Discrete space with a gymnasium.ActionWrapper"
+
+
+class _Bounded:
+    """A state function whose +-inf components become +-bound (``inf_value=``)."""
+
+    sees_env_only = False
+
+    def __init__(self, inner: Any, bound: float):
+        self.inner, self.bound = inner, bound
+        self.sees_env_only = getattr(inner, "sees_env_only", False)
+
+    def __call__(self, *step: Any) -> np.ndarray:
+        return np.nan_to_num(np.asarray(self.inner(*step), dtype=np.float64), nan=np.nan, posinf=self.bound, neginf=-self.bound)
+
+
+class _BoundedModel:
+    """A Python dynamics model whose predictions' +-inf become +-bound (``inf_value=``)."""
+
+    def __init__(self, inner: Any, bound: float):
+        self.inner, self.bound = inner, bound
+        self.n_actions = inner.n_actions
+        self.in_place_actions = getattr(inner, "in_place_actions", None)
+        self._root = isinstance(inner, SimulationLookahead)
+
+    def predict(self, state: Any) -> np.ndarray:
+        # the simulator predicts from its own (unbounded) current state, not from the bounded one
+        out = self.inner.successors() if self._root else self.inner.predict(state)
+        return np.nan_to_num(np.asarray(out, dtype=np.float64), nan=np.nan, posinf=self.bound, neginf=-self.bound)
+
+
+def _explain_state(wrapper: "SafeDecWrapper", state: Any, exc: Exception) -> None:
+    """Raise an error that says what is wrong with the state ``state_fn`` gave and how to fix it (or return)."""
+    spec = wrapper.shield.spec if wrapper.shield is not None else None
+    names = list(spec.variables) if spec is not None else []
+    try:
+        arr = np.asarray(state, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"the state must be numbers, one per spec variable ({', '.join(names)}), but state_fn gave "
+            f"{type(state).__name__} {state!r:.80}: return e.g. np.array([...]) of the spec's variables"
+        ) from exc
+    if arr.ndim == 0:
+        raise ShapeError(
+            f"state_fn returned a scalar ({state!r}), but a state is a 1-D array with one value per spec variable "
+            f"({', '.join(names)}): return [value] (e.g. state_fn=lambda obs: [obs]) or a longer array"
+        ) from exc
+    if arr.ndim != 1 or (names and arr.shape[0] != len(names)):
+        hint = (" (the default variables are x, y, theta)" if tuple(names) == ("x", "y", "theta") else "")
+        raise ShapeError(
+            f"the state has shape {arr.shape} but the spec has {len(names)} variables ({', '.join(names)}){hint}: "
+            f"state_fn must return a 1-D array of {len(names)} values, and variables= must name every component "
+            "of the state in order"
+        ) from exc
+    bad = [(i, v) for i, v in enumerate(arr) if not np.isfinite(v)]
+    if bad:
+        i, v = bad[0]
+        what = f"`{names[i]}` (component {i})" if i < len(names) else f"component {i}"
+        if np.isnan(v):
+            raise NonFiniteError(f"the state's {what} is NaN: the spec cannot be evaluated on it; fix state_fn") from exc
+        raise NonFiniteError(
+            f"the state's {what} is {v}: robustness needs finite numbers; pass inf_value=B to SafeDecWrapper to map "
+            "+-inf to +-B (e.g. the sensor range for 'no car ahead'), or clamp it in state_fn"
+        ) from exc
 
 
 class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -229,11 +413,24 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             :func:`~safedec_env.dynamics.as_dynamics` accepts (a Unicycle, a
             callable ``f(state, action)``, an object with ``predict``).
         mode: one of :data:`MODES`.
-        state_fn: ``f(env) -> state`` (the spec's variables, shape (n,)),
-            ``"obs"`` (the flattened observation is the state); default: the
-            env's ``safedec_state()``, else the simulator's state.
-        regions: for a text spec: a dict of regions, or ``None`` / ``"env"``
-            for the env's ``regions`` (re-read at each reset) if it has any.
+        state_fn: the state the spec is written over (its variables, shape
+            (n,)), read after every reset and step: ``f(env)`` (one
+            parameter of any name: the wrapped env); or a function whose
+            parameters are named from :data:`STEP_ARGUMENTS` (``env``,
+            ``obs``, ``reward``, ``terminated``, ``truncated``, ``info``,
+            ``action``), given those parts of the step just taken by
+            keyword (at reset: ``reward=0.0``, ``action=None``, the reset's
+            ``obs`` and ``info``), e.g. ``lambda obs, reward: [obs // 12,
+            obs % 12, reward == -100]`` sees CliffWalking's fall, which the
+            env's state hides (it teleports back to the start); ``"obs"``
+            (the flattened observation is the state); default: the env's
+            ``safedec_state()``, else the simulator's state.
+        regions: for a text spec: a dict of regions; ``None``: the env's
+            ``regions`` attribute (re-read at each reset) if it has one;
+            ``"env"``: ``unwrapped.regions`` read after each reset (the env
+            may create it in ``reset``); or a function ``f(env) -> dict``
+            called after each reset, whose regions that episode's spec is
+            built over (regions drawn per episode, e.g. MiniGrid's lava).
         variables: the state's variable names for a text spec (default x, y, theta).
         alpha, beta: RCD's parameters.
         margin: demand ``r >= margin`` (the mask, the filter and dead ends).
@@ -253,6 +450,29 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             ``obs_key`` (RLlib's action masking reads ``"action_mask"`` and
             ``"observations"``).
         obs_key: the key of the original observation in that ``Dict``.
+        env_mask: the env's own action mask, ANDed with the safety mask (an
+            action the env forbids is never executed, never the fallback,
+            never in ``action_masks()``): ``"auto"`` (default) reads the
+            env's ``action_masks()`` if it has one, else a Dict
+            observation's ``"action_mask"``, else ``info["action_mask"]``
+            when the info has it (Taxi's); ``"info"``, ``"method"``,
+            ``"obs"`` / ``"obs:KEY"`` force one source; a function
+            ``f(obs, info) -> mask`` (nonzero = allowed); ``None``: ignore it.
+            The published ``info["action_mask"]`` is the combined mask.
+        inf_value: ``None`` (default): a state with an infinite component
+            is refused (robustness needs finite numbers); a bound ``B``:
+            ``+inf``/``-inf`` in the state and in the predicted states
+            become ``+B``/``-B`` (e.g. "no car ahead" as the sensor range).
+            NaN is always refused.
+        cost: what ``info["cost"]`` counts (Safety-Gymnasium's per-step
+            cost, see ``docs/design/cost.md``): ``"onset"`` (default) 1.0 on
+            the step at which the executed prefix's robustness drops below
+            0 from at least 0 (the step that made the trajectory violate),
+            ``"violated"`` 1.0 on every step whose prefix robustness is
+            below 0. ``info["safedec"]["cost_robustness"]`` is the
+            increase of the violation depth ``max(0, -prefix robustness)``
+            at this step (never negative; for a ``G`` spec its sum over an
+            episode is ``max(0, -trajectory robustness)``).
 
     >>> import gymnasium as gym
     >>> from safedec_env.wrapper import SafeDecWrapper
@@ -284,19 +504,26 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         rcd_obs_key: Optional[str] = None,
         mask_obs_key: Optional[str] = None,
         obs_key: str = "observation",
+        inf_value: Optional[float] = None,
+        cost: str = "onset",
+        env_mask: Any = "auto",
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
             alpha=alpha, beta=beta, margin=margin, horizon=horizon, fallback=fallback, enforce=enforce,
-            rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key,
+            rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key, inf_value=inf_value, cost=cost,
+            env_mask=env_mask,
         )
         gym.Wrapper.__init__(self, env)
         space = env.action_space
         if not isinstance(space, spaces.Discrete):
-            raise TypeError(
-                "SafeDecWrapper needs a Discrete action space (one candidate state per action), "
-                f"got {space}; discretise the actions first, e.g. with gymnasium.wrappers.DiscretizeAction"
-            )
+            raise TypeError(_not_discrete(space))
+        if cost not in COSTS:
+            raise InvalidArgumentError(f"cost must be one of {', '.join(map(repr, COSTS))}, got {cost!r}" + _did_you_mean(str(cost), COSTS))
+        self.cost = cost
+        if inf_value is not None and not (np.isfinite(inf_value) and inf_value > 0):
+            raise InvalidArgumentError(f"inf_value must be a finite bound > 0 (+-inf become +-inf_value), got {inf_value!r}")
+        self.inf_value = None if inf_value is None else float(inf_value)
         self.n_actions = int(space.n)
         self._start = int(space.start)
         self.dynamics = _dynamics(env, dynamics, self.n_actions, self._start)
@@ -305,6 +532,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._model = None if native else self.dynamics
         self._sync = getattr(self.dynamics, "sync", None)
         self._state_of = _state_function(env, state_fn, self.dynamics)
+        if self.inf_value is not None:
+            self._state_of = _Bounded(self._state_of, self.inf_value)
+            if self._model is not None:
+                self._model = _BoundedModel(self._model, self.inf_value)
         self._spec_source = _spec_source(env, spec, regions, variables)
         in_place = getattr(self.dynamics, "in_place_actions", None)
         if fallback is not None:
@@ -323,10 +554,69 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._spec_key: Any = None
         if isinstance(self._spec_source, _FixedSpec):
             self.shield = Shield(self._spec_source.spec, **self._shield_kwargs)
+        self._mask_source = self._env_mask_source(env, env_mask)
         self.observation_space = self._dict_space(env.observation_space, rcd_obs_key, mask_obs_key, obs_key)
         self.rcd_obs_key, self.mask_obs_key, self.obs_key = rcd_obs_key, mask_obs_key, obs_key
         self._plain_obs = rcd_obs_key is None and mask_obs_key is None
         self._scores: Any = None
+        # the cost of the episode so far and the violation depth at the last state
+        self._cost_sum = 0.0
+        self._cost_robustness_sum = 0.0
+        self._prefix = float("inf")
+        self._depth = 0.0
+        #: Counts over every finished or abandoned episode of this wrapper (``masked_action_count`` reads them).
+        self.totals = dict(episodes=0, steps=0, interventions=0, masked=0, dead_ends=0, cost=0.0)
+        self._banked = True
+
+    def _env_mask_source(self, env: gym.Env, env_mask: Any) -> Any:
+        """What ``_env_mask`` reads the env's own mask from: "info", "method", ("obs", key), a callable, or None."""
+        if env_mask is None or env_mask is False:
+            return None
+        if callable(env_mask):
+            return env_mask
+        space = env.observation_space
+        has_method = False
+        try:
+            has_method = callable(env.get_wrapper_attr("action_masks"))
+        except AttributeError:
+            pass
+        if env_mask == "auto":
+            if has_method:
+                return "method"
+            if isinstance(space, spaces.Dict) and "action_mask" in space.spaces:
+                return ("obs", "action_mask")
+            return "info"
+        if env_mask == "info":
+            return "info"
+        if env_mask == "method":
+            if not has_method:
+                raise InvalidArgumentError(f"env_mask='method' but {type(env.unwrapped).__name__} has no action_masks()")
+            return "method"
+        if isinstance(env_mask, str) and env_mask.startswith("obs"):
+            key = env_mask.partition(":")[2] or "action_mask"
+            if not (isinstance(space, spaces.Dict) and key in space.spaces):
+                raise InvalidArgumentError(
+                    f"env_mask={env_mask!r} but the observation is not a Dict with the key {key!r}: "
+                    "pass env_mask='obs:KEY' with the key of the env's mask"
+                )
+            return ("obs", key)
+        raise InvalidArgumentError(
+            f"env_mask must be 'auto', 'info', 'method', 'obs' or 'obs:KEY', a function (obs, info) -> mask, or None; "
+            f"got {env_mask!r}" + _did_you_mean(str(env_mask), ENV_MASKS)
+        )
+
+    def _env_mask(self, obs: Any, info: Any) -> Any:
+        """The env's own action mask in the state just reached (nonzero = allowed), or None."""
+        source = self._mask_source
+        if source == "info":
+            return info.get("action_mask") if isinstance(info, dict) else None
+        if source is None:
+            return None
+        if source == "method":
+            return self.env.get_wrapper_attr("action_masks")()
+        if isinstance(source, tuple):
+            return obs[source[1]]
+        return source(obs, info)
 
     def _dict_space(self, inner: spaces.Space, rcd_key: Optional[str], mask_key: Optional[str], obs_key: str) -> spaces.Space:
         extra = {}
@@ -339,7 +629,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if rcd_key is not None and rcd_key == mask_key:
             raise InvalidArgumentError("rcd_obs_key and mask_obs_key must differ")
         base = dict(inner.spaces) if isinstance(inner, spaces.Dict) else {obs_key: inner}
-        clash = [k for k in extra if k in base]
+        # the env's own mask key may be published again, now ANDed with the safety mask
+        env_key = self._mask_source[1] if isinstance(self._mask_source, tuple) else None
+        clash = [k for k in extra if k in base and k != env_key]
         if clash:
             raise InvalidArgumentError(f"the observation already has a key {clash[0]!r}; choose another key")
         return spaces.Dict({**base, **extra})
@@ -376,25 +668,42 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return None if self.shield is None else self.shield.monitor
 
     # ------------------------------------------------------------------ episode
-    def _observe(self, obs: Any, finished: bool = False) -> None:
-        state = self._state_of(obs)
+    def _observe(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any, finished: bool) -> None:
+        # the handlers only explain a failure (they re-raise); the happy path pays nothing for them
+        try:
+            state = self._state_of(obs, reward, terminated, truncated, info, action)
+        except (TypeError, AttributeError) as exc:
+            if getattr(self._state_of, "sees_env_only", False):
+                raise TypeError(
+                    f"state_fn(env) raised {type(exc).__name__}: {exc}. A state_fn with one parameter is called with "
+                    f"the wrapped env ({type(self.env).__name__}), not the observation: to receive the observation, "
+                    "name its parameter obs (state_fn=lambda obs: ...), or pass state_fn='obs'"
+                ) from exc
+            raise
+        try:
+            self._score(state, finished, None if finished else self._env_mask(obs, info))
+        except (ShapeError, NonFiniteError, TypeError, ValueError) as exc:
+            _explain_state(self, state, exc)
+            raise
+
+    def _score(self, state: Any, finished: bool, allowed: Any) -> None:
         shield: Any = self.shield
         if finished or self._model is None:
-            self._scores = shield.observe(state, finished=finished)
+            self._scores = shield.observe(state, finished=finished, allowed=allowed)
             return
         model = self._model
         if self._one_step and isinstance(model, SimulationLookahead):
-            self._scores = shield.observe(state, candidates=model.successors())
+            self._scores = shield.observe(state, candidates=model.successors(), allowed=allowed)
             return
         if self._sync is not None:
             self._sync()
         if not self._one_step:
-            self._scores = shield.observe(state, model=model)  # the core searches, calling back
+            self._scores = shield.observe(state, model=model, allowed=allowed)  # the core searches, calling back
         elif isinstance(model, CallableDynamics) and model.vectorized is False:
             # f(state, action) per action, called by the core (no Python loop per step)
-            self._scores = shield.observe(state, step_fn=model.fn, actions=model.actions)
+            self._scores = shield.observe(state, step_fn=model.fn, actions=model.actions, allowed=allowed)
         else:  # one prediction per step, handed in
-            self._scores = shield.observe(state, candidates=model.predict(state))
+            self._scores = shield.observe(state, candidates=model.predict(state), allowed=allowed)
 
     def _obs(self, obs: Any) -> Any:
         if self._plain_obs:
@@ -412,7 +721,19 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["action_mask"] = self._scores.action_mask
         return info
 
+    def _bank(self) -> None:
+        """Add the episode that ends (or is abandoned by a reset) to :attr:`totals`, once."""
+        if self._banked or self.shield is None:
+            return
+        e, t = self.shield.episode, self.totals
+        t["episodes"] += 1
+        for k in ("steps", "interventions", "masked", "dead_ends"):
+            t[k] += e[k]
+        t["cost"] += self._cost_sum
+        self._banked = True
+
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        self._bank()
         obs, info = self.env.reset(seed=seed, options=options)
         source, u = self._spec_source, self.env.unwrapped
         key = source.key(u)
@@ -424,7 +745,11 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._spec_key = copy.deepcopy(key)
         else:
             self.shield.reset()
-        self._observe(obs)
+        self._observe(obs, 0.0, False, False, info, None, False)
+        self._banked = False
+        self._cost_sum = self._cost_robustness_sum = 0.0
+        prefix = self._scores.prefix_robustness
+        self._prefix, self._depth = prefix, (-prefix if prefix < 0.0 else 0.0)
         return self._obs(obs), self._info(info)
 
     def decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> Decision:
@@ -444,15 +769,55 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not 0 <= index < self.n_actions:
             raise InvalidArgumentError(f"action {action!r} is not in {self.env.action_space}")
         d = self.shield.act(index)
-        obs, reward, terminated, truncated, info = self.env.step(action if d.action == index else d.action + self._start)
+        executed = action if d.action == index else d.action + self._start
+        obs, reward, terminated, truncated, info = self.env.step(executed)
         done = terminated or truncated
-        self._observe(obs, finished=done)
+        self._observe(obs, reward, terminated, truncated, info, executed, done)
         info = self._info(info)
+        # the safety cost (docs/design/cost.md)
+        prefix = self._scores.prefix_robustness
+        if self.cost == "onset":
+            cost = 1.0 if prefix < 0.0 <= self._prefix else 0.0
+        else:
+            cost = 1.0 if prefix < 0.0 else 0.0
+        depth = -prefix if prefix < 0.0 else 0.0
+        cost_r = depth - self._depth if depth > self._depth else 0.0
+        self._prefix, self._depth = prefix, depth
+        self._cost_sum += cost
+        self._cost_robustness_sum += cost_r
+        info["cost"] = cost
+        record = info["safedec"]
+        record["cost_robustness"] = cost_r
         if done:
-            prefix = self._scores.prefix_robustness
-            info["safedec"]["satisfied"] = bool(prefix >= 0.0)
-            info["safedec"]["trajectory_robustness"] = float(prefix)
+            record["satisfied"] = bool(prefix >= 0.0)
+            record["trajectory_robustness"] = float(prefix)
+            record["episode"] = self.episode_statistics()
         return self._obs(obs), reward, terminated, truncated, info
+
+    def episode_statistics(self) -> dict:
+        """The current episode's safety statistics (delivered in the final step's ``info["safedec"]["episode"]``).
+
+        ``steps``, ``interventions``, ``masked``, ``dead_ends`` (the shield's
+        counts), ``satisfied`` and ``trajectory_robustness`` (of the executed
+        prefix so far), ``cost`` and ``cost_robustness`` (sums of the
+        per-step costs).
+        """
+        stats = dict(self.shield.episode) if self.shield is not None else dict(steps=0, interventions=0, masked=0, dead_ends=0)
+        stats["satisfied"] = bool(self._prefix >= 0.0)
+        stats["trajectory_robustness"] = float(self._prefix)
+        stats["cost"] = self._cost_sum
+        stats["cost_robustness"] = self._cost_robustness_sum
+        return stats
+
+    @property
+    def total_masked(self) -> int:
+        """Masked actions executed over this wrapper's life (every episode, the current one included)."""
+        return self.totals["masked"] + (0 if self._banked else self.episode_masked)
+
+    @property
+    def total_interventions(self) -> int:
+        """Interventions over this wrapper's life (every episode, the current one included)."""
+        return self.totals["interventions"] + (0 if self._banked else self.episode_interventions)
 
     @property
     def episode_interventions(self) -> int:

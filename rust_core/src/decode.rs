@@ -108,7 +108,9 @@ impl FromStr for Mode {
             }
             lower => match Mode::ALL.into_iter().find(|m| m.as_str() == lower) {
                 Some(m) => format!(" (did you mean \"{m}\"? modes are lower case)"),
-                None => String::new(),
+                None => crate::suggest::suggest(s, Mode::ALL.iter().map(|m| m.as_str()))
+                    .map(|m| format!(" (did you mean \"{m}\"?)"))
+                    .unwrap_or_default(),
             },
         };
         Err(Error::InvalidArgument(format!("unknown decoding mode `{s}`{hint}; allowed: {}", Mode::ALLOWED)))

@@ -8,5 +8,6 @@ pub mod stl;
 pub mod dynamics;
 pub mod decode;
 pub mod shield;
+pub mod suggest;
 
 pub use error::{Error, Result};

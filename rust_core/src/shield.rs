@@ -18,6 +18,15 @@
 //!    was outside the mask. An action the mode does not allow is replaced by
 //!    the one fallback rule ([`fallback_action`]) unless enforcement is off.
 //!
+//! **The env's own mask.** An env may forbid actions itself (Taxi's
+//! `info["action_mask"]`, a MiniGrid-style `action_masks()`):
+//! [`restrict`](Shield::restrict) after a commit gives the actions the env
+//! allows in that state, and the shield's mask is the AND of both: a
+//! forbidden action is never in the mask, never the fallback and never the
+//! agent's own draw in [`decide`](Shield::decide) (its logit is taken as
+//! `-inf`), whatever the mode (`unconstrained` too). Its robustness is still
+//! reported as predicted. Dead ends are judged over the allowed actions.
+//!
 //! **The mask** is the set of actions a mode lets through:
 //! `unconstrained` all of them; `filter` the actions with `r >= margin` plus
 //! this step's fallback; `hcd` the actions with `r >= margin`, or in a dead
@@ -206,7 +215,12 @@ pub struct Shield {
     decided: Option<Step>,
     episode: EpisodeStats,
     candidates: Vec<f64>,
+    /// 0 for the actions the env allows, `-inf` for those it forbids (all 0
+    /// unless [`restrict`](Self::restrict)ed): the logits the fallback rule
+    /// and RCD's bias start from.
     zeros: Vec<f64>,
+    restricted: bool,
+    logits: Vec<f64>,
     agent_probs: Vec<f64>,
 }
 
@@ -263,6 +277,8 @@ impl Shield {
             episode: EpisodeStats::default(),
             candidates: vec![0.0; 0],
             zeros: vec![0.0; n],
+            restricted: false,
+            logits: vec![0.0; n],
             agent_probs: vec![0.0; n],
         })
     }
@@ -349,12 +365,42 @@ impl Shield {
         self.scores.prefix_robustness = prefix;
         self.scored = false;
         self.decided = None;
+        self.unrestrict();
         Ok(prefix)
     }
+
+    /// The env allows only the actions with `allowed[a]` in the state just
+    /// committed (see the module docs); call it after [`commit`](Self::commit)
+    /// and before scoring (a commit lifts it).
+    pub fn restrict(&mut self, allowed: &[bool]) -> Result<()> {
+        let n = self.n_actions();
+        if allowed.len() != n {
+            return Err(Error::Shape(format!("the env's action mask has {} entries, the shield has {n} actions", allowed.len())));
+        }
+        if !allowed.iter().any(|&a| a) {
+            return Err(Error::InvalidArgument(
+                "the env's action mask allows no action: there is nothing to execute (is the mask inverted? 1 = allowed)".into(),
+            ));
+        }
+        for (z, &a) in self.zeros.iter_mut().zip(allowed) {
+            *z = if a { 0.0 } else { f64::NEG_INFINITY };
+        }
+        self.restricted = !allowed.iter().all(|&a| a);
+        Ok(())
+    }
+
+    fn unrestrict(&mut self) {
+        if self.restricted {
+            self.zeros.iter_mut().for_each(|z| *z = 0.0);
+            self.restricted = false;
+        }
+    }
+
 
     /// The episode ended at the last committed state: nothing is constrained
     /// any more (robustness `+inf`, every action allowed).
     pub fn finish(&mut self) {
+        self.unrestrict();
         self.scores = Scores::unconstrained(self.n_actions(), self.scores.prefix_robustness);
         self.scored = true;
         self.decided = None;
@@ -447,21 +493,23 @@ impl Shield {
                 "the robustness of action {i} is NaN (a candidate state made the spec undefined); no decision is taken on it"
             )));
         }
-        let best = s.robustness.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let zeros = &self.zeros;
+        let legal = |a: usize| zeros[a] == 0.0;
+        let best = s.robustness.iter().enumerate().filter(|&(a, _)| legal(a)).map(|(_, &r)| r).fold(f64::NEG_INFINITY, f64::max);
         s.dead_end = best < margin;
         s.bias.iter_mut().for_each(|b| *b = 0.0);
         match mode {
-            Mode::Unconstrained => s.mask.iter_mut().for_each(|m| *m = true),
+            Mode::Unconstrained => s.mask.iter_mut().enumerate().for_each(|(a, m)| *m = legal(a)),
             Mode::Hcd => {
                 let threshold = if s.dead_end { best } else { margin };
-                for (m, &r) in s.mask.iter_mut().zip(&s.robustness) {
-                    *m = r >= threshold;
+                for (a, (m, &r)) in s.mask.iter_mut().zip(&s.robustness).enumerate() {
+                    *m = r >= threshold && legal(a);
                 }
             }
             Mode::Filter => {
                 let f = fallback_action(&self.zeros, &s.robustness, &self.config.params(&self.in_place));
                 for (a, (m, &r)) in s.mask.iter_mut().zip(&s.robustness).enumerate() {
-                    *m = r >= margin || a == f;
+                    *m = (r >= margin || a == f) && legal(a);
                 }
             }
             Mode::Rcd => {
@@ -497,6 +545,20 @@ impl Shield {
         }
         let mut probs = vec![0.0; n];
         let params = self.config.params(&self.in_place);
+        // the env's forbidden actions are not the agent's to draw either
+        let logits = if self.restricted {
+            for ((o, &z), &b) in self.logits.iter_mut().zip(logits).zip(&self.zeros) {
+                *o = z + b;
+            }
+            if self.logits.iter().all(|v| *v == f64::NEG_INFINITY) {
+                return Err(Error::InvalidArgument(
+                    "the agent's logits give probability 0 to every action the env allows".into(),
+                ));
+            }
+            &self.logits[..]
+        } else {
+            logits
+        };
         let v = decode::decode_into(
             logits,
             &self.scores.robustness,
@@ -626,6 +688,41 @@ impl ShieldBatch {
             if done {
                 shield.finish();
             }
+        }
+        Ok(())
+    }
+
+    /// [`observe`](Self::observe) with the options a vector env needs:
+    /// `candidates` `(B, A, n)` row-major handed in instead of the unicycle's
+    /// predictions (any dynamics model), and `allowed` `(B, A)`, the envs'
+    /// own masks ([`Shield::restrict`]).
+    pub fn observe_with(&mut self, states: &[f64], candidates: Option<&[f64]>, finished: &[bool], allowed: Option<&[bool]>) -> Result<()> {
+        let dim = self.shields[0].spec().dim();
+        let a = self.shields[0].n_actions();
+        self.check_rows("states", states.len(), dim)?;
+        self.check_rows("finished", finished.len(), 1)?;
+        if let Some(c) = candidates {
+            self.check_rows("candidates", c.len(), a * dim)?;
+        }
+        if let Some(m) = allowed {
+            self.check_rows("allowed", m.len(), a)?;
+        }
+        for (b, (shield, state)) in self.shields.iter_mut().zip(states.chunks_exact(dim)).enumerate() {
+            if shield.spec().dim() != dim {
+                return Err(Error::Shape(format!("env {b}'s spec has {} variables, env 0's {dim}: the envs share one state layout", shield.spec().dim())));
+            }
+            shield.commit(state)?;
+            if finished[b] {
+                shield.finish();
+                continue;
+            }
+            if let Some(m) = allowed {
+                shield.restrict(&m[b * a..(b + 1) * a])?;
+            }
+            match candidates {
+                Some(c) => shield.score_candidates(&c[b * a * dim..(b + 1) * a * dim])?,
+                None => shield.score(state)?,
+            };
         }
         Ok(())
     }

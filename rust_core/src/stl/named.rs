@@ -36,8 +36,9 @@ impl NamedSpec {
             _ => {
                 let known: Vec<&str> = NAMED_SPECS.iter().map(|(n, _)| *n).collect();
                 return Err(Error::InvalidArgument(format!(
-                    "unknown named spec `{name}`; known: {}",
-                    known.join(", ")
+                    "unknown named spec `{name}`; known: {}{}",
+                    known.join(", "),
+                    crate::suggest::did_you_mean(name, known.iter().copied())
                 )));
             }
         };

@@ -335,7 +335,14 @@ impl<'a> Parser<'a> {
                     let (at, excerpt) = locate(self.text, token.start);
                     Err(Error::UnknownVariable {
                         name: name.clone(),
-                        known: list_names(self.scope.variables, "variables=(...)"),
+                        // a mistyped keyword (`alwyas`) reads as a variable, so keywords are suggested too
+                        known: list_names(self.scope.variables, "variables=(...)")
+                            + &crate::suggest::did_you_mean(
+                                name,
+                                self.scope.variables.iter().map(String::as_str).chain(
+                                    super::lexer::KEYWORDS.iter().map(|(k, _)| *k).filter(|k| k.len() > 1),
+                                ),
+                            ),
                         at,
                         excerpt,
                     })
@@ -362,8 +369,9 @@ impl<'a> Parser<'a> {
             None => {
                 let (at, excerpt) = locate(self.text, token.start);
                 Err(Error::UnknownRegion {
+                    known: list_names(self.scope.regions.names(), "regions={...}")
+                        + &crate::suggest::did_you_mean(&name, self.scope.regions.names().iter().map(String::as_str)),
                     name,
-                    known: list_names(self.scope.regions.names(), "regions={...}"),
                     at,
                     excerpt,
                 })
