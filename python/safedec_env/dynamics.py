@@ -431,7 +431,18 @@ def _classic_restore(u: Any, snap: tuple) -> None:
 
 
 def _classic_state(u: Any) -> np.ndarray:
+    if getattr(u, "state", None) is None:
+        raise gym_reset_needed(f"{type(u).__name__} has no state yet: call env.reset() before stepping or predicting")
     return np.asarray(u.state, dtype=np.float64)
+
+
+def gym_reset_needed(message: str) -> Exception:
+    """Gymnasium's ``ResetNeeded`` (a plain RuntimeError without gymnasium)."""
+    try:
+        import gymnasium as gym
+    except ImportError:  # pragma: no cover
+        return RuntimeError(message)
+    return gym.error.ResetNeeded(message)
 
 
 def _classic_set_state(u: Any, state: Any) -> None:
@@ -464,7 +475,8 @@ def classic_control(env: Any, **kwargs: Any) -> SimulationLookahead:
     (3, 2)
     """
     u = getattr(env, "unwrapped", env)
-    if type(u).__name__ not in _CLASSIC or not hasattr(u, "state"):
+    # the state is read at each step, not now: the env may not have been reset yet
+    if type(u).__name__ not in _CLASSIC:
         raise TypeError(
             f"classic_control supports {', '.join(_CLASSIC)}, got {type(u).__name__}; "
             "use SimulationLookahead(env, snapshot=, restore=, state=) for other envs"

@@ -630,7 +630,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise InvalidArgumentError("rcd_obs_key and mask_obs_key must differ")
         base = dict(inner.spaces) if isinstance(inner, spaces.Dict) else {obs_key: inner}
         # the env's own mask key may be published again, now ANDed with the safety mask
-        env_key = self._mask_source[1] if isinstance(self._mask_source, tuple) else None
+        env_key = self._mask_source[1] if isinstance(self._mask_source, tuple) else (None if self._mask_source is None else "action_mask")
         clash = [k for k in extra if k in base and k != env_key]
         if clash:
             raise InvalidArgumentError(f"the observation already has a key {clash[0]!r}; choose another key")
