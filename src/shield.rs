@@ -721,7 +721,7 @@ impl PyVectorShield {
 
     /// Observe one state per env (B, n); `finished` (B,) bool marks envs
     /// whose episode ended at that state.
-    #[pyo3(signature = (states, finished=None, candidates=None, allowed=None))]
+    #[pyo3(signature = (states, finished=None, candidates=None, allowed=None, indices=None))]
     fn observe<'py>(
         &mut self,
         py: Python<'py>,
@@ -729,9 +729,11 @@ impl PyVectorShield {
         finished: Option<Vec<bool>>,
         candidates: Option<&Bound<'py, PyAny>>,
         allowed: Option<&Bound<'py, PyAny>>,
+        indices: Option<Vec<usize>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (data, _) = read_obj("states", states, &[2])?;
-        let finished = finished.unwrap_or_else(|| vec![false; self.inner.len()]);
+        let rows = indices.as_ref().map_or(self.inner.len(), Vec::len);
+        let finished = finished.unwrap_or_else(|| vec![false; rows]);
         let a = self.inner.shields()[0].n_actions();
         let candidates = candidates.filter(|c| !c.is_none()).map(|c| read_obj("candidates", c, &[3]).map(|(d, _)| d)).transpose()?;
         if candidates.is_none() && self.settings.unicycle.is_none() {
@@ -741,7 +743,7 @@ impl PyVectorShield {
         }
         let allowed = allowed.filter(|m| !m.is_none()).map(|m| read_mask(m, a)).transpose()?;
         let inner = &mut self.inner;
-        py.detach(|| inner.observe_with(&data, candidates.as_deref(), &finished, allowed.as_deref())).py()?;
+        py.detach(|| inner.observe_with(&data, candidates.as_deref(), &finished, allowed.as_deref(), indices.as_deref())).py()?;
         let (b, a) = (self.inner.len(), self.inner.shields()[0].n_actions());
         let gather = |f: fn(&Scores) -> &Vec<f64>| -> Vec<f64> {
             self.inner.shields().iter().flat_map(|s| f(s.scores()).iter().copied()).collect()
@@ -774,6 +776,21 @@ impl PyVectorShield {
         let inner = &mut self.inner;
         let steps = py.detach(|| inner.decide(&z, draws)).py()?;
         steps_dict(py, &steps, self.inner.shields()[0].n_actions())
+    }
+
+    /// Every env's counts of its current episode (`Shield.episode`): a dict of int64 arrays (B,).
+    #[getter]
+    fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let shields = self.inner.shields();
+        let col = |f: fn(&safedec_core::shield::EpisodeStats) -> u64| {
+            PyArray1::from_vec(py, shields.iter().map(|s| f(&s.episode()) as i64).collect())
+        };
+        d.set_item("steps", col(|e| e.steps))?;
+        d.set_item("interventions", col(|e| e.interventions))?;
+        d.set_item("masked", col(|e| e.masked))?;
+        d.set_item("dead_ends", col(|e| e.dead_ends))?;
+        Ok(d)
     }
 
     /// `Shield.act` for one bare action per env (B,).

@@ -695,19 +695,47 @@ impl ShieldBatch {
     /// [`observe`](Self::observe) with the options a vector env needs:
     /// `candidates` `(B, A, n)` row-major handed in instead of the unicycle's
     /// predictions (any dynamics model), and `allowed` `(B, A)`, the envs'
-    /// own masks ([`Shield::restrict`]).
-    pub fn observe_with(&mut self, states: &[f64], candidates: Option<&[f64]>, finished: &[bool], allowed: Option<&[bool]>) -> Result<()> {
+    /// own masks ([`Shield::restrict`]). With `indices`, the rows are those
+    /// envs' only (e.g. the envs that just reset); the others are left as they are.
+    pub fn observe_with(
+        &mut self,
+        states: &[f64],
+        candidates: Option<&[f64]>,
+        finished: &[bool],
+        allowed: Option<&[bool]>,
+        indices: Option<&[usize]>,
+    ) -> Result<()> {
         let dim = self.shields[0].spec().dim();
         let a = self.shields[0].n_actions();
-        self.check_rows("states", states.len(), dim)?;
-        self.check_rows("finished", finished.len(), 1)?;
+        let all: Vec<usize>;
+        let indices = match indices {
+            Some(i) => i,
+            None => {
+                all = (0..self.shields.len()).collect();
+                &all
+            }
+        };
+        let rows = indices.len();
+        let check = |what: &str, len: usize, width: usize| {
+            if len != rows * width {
+                return Err(Error::Shape(format!("{what} has {len} values, expected {rows} envs x {width}")));
+            }
+            Ok(())
+        };
+        check("states", states.len(), dim)?;
+        check("finished", finished.len(), 1)?;
         if let Some(c) = candidates {
-            self.check_rows("candidates", c.len(), a * dim)?;
+            check("candidates", c.len(), a * dim)?;
         }
         if let Some(m) = allowed {
-            self.check_rows("allowed", m.len(), a)?;
+            check("allowed", m.len(), a)?;
         }
-        for (b, (shield, state)) in self.shields.iter_mut().zip(states.chunks_exact(dim)).enumerate() {
+        let n = self.shields.len();
+        if let Some(&i) = indices.iter().find(|&&i| i >= n) {
+            return Err(Error::InvalidArgument(format!("env index {i} is out of range for {n} envs")));
+        }
+        for (b, (&i, state)) in indices.iter().zip(states.chunks_exact(dim)).enumerate() {
+            let shield = &mut self.shields[i];
             if shield.spec().dim() != dim {
                 return Err(Error::Shape(format!("env {b}'s spec has {} variables, env 0's {dim}: the envs share one state layout", shield.spec().dim())));
             }

@@ -1,0 +1,471 @@
+"""Vector-native SafeDec: one :class:`safedec_env.VectorShield` for all N envs of a vector env.
+
+Where a ``SafeDecWrapper`` inside every sub-env scores its own A actions
+(N calls per step, each in its own process under ``SubprocVecEnv``), these
+wrappers sit outside the vector env and score all N envs x A actions in one
+core call per step:
+
+- :class:`SafeDecVectorWrapper` for ``gymnasium.vector`` envs
+  (``SyncVectorEnv``, ``AsyncVectorEnv``; autoreset ``NEXT_STEP`` or
+  ``SAME_STEP``);
+- :class:`SafeDecVecEnv` for stable-baselines3 ``VecEnv`` s
+  (``DummyVecEnv``, ``SubprocVecEnv``; sb3-contrib's ``MaskablePPO`` reads its
+  ``action_masks``).
+
+The state and the dynamics are batch functions:
+
+- ``state_fn``: ``"obs"`` (the observation rows are the states) or
+  ``f(obs) -> (k, n)`` for a batch of k observations;
+- ``dynamics``: a :class:`safedec_env.Unicycle` (predicted in the core) or
+  ``f(states (k, n)) -> (k, A, n)``, every env's candidate next states.
+
+Published like the single-env wrapper's, batched: ``info["safedec"]``
+(``robustness`` (N, A), ``mask`` (N, A), ``prefix_robustness``, ``dead_end``,
+``action``, ``agent_action``, ``intervened``, ``masked``, ``cost_robustness``
+(N,)), ``info["cost"]`` (N,), ``info["action_mask"]`` (N, A) int8 and, for
+the envs whose episode ended, ``info["safedec"]["episode"]`` (arrays (N,),
+valid where ``info["safedec"]["_episode"]``; SB3: per-env dicts in
+``infos[i]``). The cost is the single-env wrapper's (docs/design/cost.md).
+The env's own mask (``info["action_mask"]``, Taxi's) is ANDed in.
+
+>>> import gymnasium as gym, numpy as np, safedec_env as sd
+>>> from safedec_env.vector import SafeDecVectorWrapper
+>>> venv = gym.vector.SyncVectorEnv([lambda: gym.make("CartPole-v1") for _ in range(3)])
+>>> push = np.array([[0.0, -0.02, 0.0, 0.03], [0.0, 0.02, 0.0, -0.03]])
+>>> env = SafeDecVectorWrapper(venv, spec="G (abs(x_dot) < 0.3)", variables=("x", "x_dot", "theta", "theta_dot"),
+...                            dynamics=lambda s: s[:, None, :] + push, state_fn="obs", mode="hcd")
+>>> obs, info = env.reset(seed=0)
+>>> env.action_masks().shape
+(3, 2)
+>>> obs, r, term, trunc, info = env.step(np.ones(3, dtype=np.int64))
+>>> sorted(k for k in info if not k.startswith("_"))
+['action_mask', 'cost', 'safedec']
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from safedec_env._core import InvalidArgumentError, ShapeError, Spec, Unicycle, VectorShield
+from safedec_env.wrapper import COSTS, _did_you_mean
+
+__all__ = ["SafeDecVectorWrapper", "SafeDecVecEnv"]
+
+
+class _Batch:
+    """The shared bookkeeping: one VectorShield, batch state and dynamics, costs and episode totals."""
+
+    def __init__(
+        self,
+        n_envs: int,
+        n_actions: int,
+        start: int,
+        spec: Union[str, Spec],
+        dynamics: Any,
+        mode: str,
+        state_fn: Union[str, Callable[[Any], Any]],
+        regions: Any,
+        variables: Optional[Sequence[str]],
+        cost: str,
+        env_mask: Any,
+        shield_kwargs: Mapping[str, Any],
+    ):
+        if cost not in COSTS:
+            raise InvalidArgumentError(f"cost must be one of {', '.join(map(repr, COSTS))}, got {cost!r}" + _did_you_mean(str(cost), COSTS))
+        self.n, self.a, self.start, self.cost = n_envs, n_actions, start, cost
+        self.regions_fn = regions if callable(regions) else None
+        self.text, self.variables = (spec, variables) if isinstance(spec, str) else (None, None)
+        if isinstance(spec, str):
+            spec = Spec(spec, None if self.regions_fn is not None else regions, variables)
+        self.unicycle = dynamics if isinstance(dynamics, Unicycle) else None
+        if self.unicycle is None and not callable(dynamics):
+            raise TypeError(
+                "dynamics must be a safedec_env.Unicycle or a batch function f(states (k, n)) -> (k, A, n) "
+                f"(every env's candidate next states), got {type(dynamics).__name__}"
+            )
+        self.predict = None if self.unicycle is not None else dynamics
+        if state_fn != "obs" and not callable(state_fn):
+            raise TypeError(f"state_fn must be 'obs' or a batch function f(obs) -> (k, n), got {state_fn!r}")
+        self.state_fn = state_fn
+        if env_mask not in ("auto", "info", None, False):
+            raise InvalidArgumentError(f"env_mask must be 'auto'/'info' (read info['action_mask']) or None, got {env_mask!r}")
+        self.read_mask = env_mask not in (None, False)
+        self.shields = VectorShield(
+            spec, n_envs, self.unicycle, mode=mode, n_actions=None if self.unicycle is not None else n_actions, **shield_kwargs
+        )
+        self.mode = mode
+        self.prefix = np.full(n_envs, np.inf)
+        self.depth = np.zeros(n_envs)
+        self.cost_sum = np.zeros(n_envs)
+        self.cost_r_sum = np.zeros(n_envs)
+        self.scores: Optional[dict] = None
+        self.last: Optional[dict] = None
+        self.totals = dict(episodes=0, steps=0, interventions=0, masked=0, dead_ends=0, cost=0.0)
+        self.envs_for_regions: Any = None
+
+    # ---------------------------------------------------------------- states
+    def states(self, obs: Any) -> np.ndarray:
+        s = obs if self.state_fn == "obs" else self.state_fn(obs)
+        s = np.asarray(s, dtype=np.float64)
+        if s.ndim == 1:
+            s = s[:, None]
+        return s
+
+    def observe(self, obs: Any, finished: np.ndarray, allowed: Any, indices: Optional[Sequence[int]] = None) -> dict:
+        states = self.states(obs)
+        k = len(states) if indices is None else len(indices)
+        if states.shape[0] != k:
+            raise ShapeError(f"state_fn gave {states.shape[0]} states for {k} envs: it maps a batch of observations to (k, n)")
+        candidates = None
+        if self.predict is not None:
+            candidates = np.asarray(self.predict(states), dtype=np.float64)
+            if candidates.shape != (k, self.a, states.shape[1]):
+                raise ShapeError(
+                    f"dynamics gave candidates of shape {candidates.shape}, expected {(k, self.a, states.shape[1])} "
+                    "(envs, actions, state)"
+                )
+        self.scores = self.shields.observe(
+            states, finished=[bool(f) for f in finished], candidates=candidates, allowed=allowed,
+            indices=None if indices is None else [int(i) for i in indices],
+        )
+        return self.scores
+
+    def restart(self, indices: Sequence[int]) -> None:
+        """A new episode in envs ``indices`` (their spec rebuilt over the regions of this episode)."""
+        for i in indices:
+            if self.regions_fn is not None:
+                self.shields.reset(int(i), Spec(self.text, self.regions_fn(self.envs_for_regions, int(i)), self.variables))
+            else:
+                self.shields.reset(int(i))
+
+    def started(self, indices: Any) -> None:
+        """The reset states of envs ``indices`` were observed: their cost starts here."""
+        p = self.scores["prefix_robustness"][indices]
+        self.prefix[indices] = p
+        self.depth[indices] = np.where(p < 0.0, -p, 0.0)
+        self.cost_sum[indices] = 0.0
+        self.cost_r_sum[indices] = 0.0
+
+    def costs(self, stepped: np.ndarray) -> tuple:
+        """Per-env cost and cost_robustness of the step just observed (0 where not ``stepped``)."""
+        p = self.scores["prefix_robustness"]
+        if self.cost == "onset":
+            c = (p < 0.0) & (self.prefix >= 0.0)
+        else:
+            c = p < 0.0
+        c = np.where(stepped, c, False).astype(np.float64)
+        depth = np.where(p < 0.0, -p, 0.0)
+        with np.errstate(invalid="ignore"):
+            cr = np.where(stepped & (depth > self.depth), depth - self.depth, 0.0)
+        self.prefix = np.where(stepped, p, self.prefix)
+        self.depth = np.where(stepped, depth, self.depth)
+        self.cost_sum += c
+        self.cost_r_sum += cr
+        return c, cr
+
+    def episode(self, done: np.ndarray) -> dict:
+        """The episode statistics of every env (valid where ``done``), banked into ``totals`` for the done ones."""
+        e = {k: np.asarray(v) for k, v in self.shields.episode.items()}
+        e["satisfied"] = self.prefix >= 0.0
+        e["trajectory_robustness"] = self.prefix.copy()
+        e["cost"] = self.cost_sum.copy()
+        e["cost_robustness"] = self.cost_r_sum.copy()
+        t = self.totals
+        t["episodes"] += int(done.sum())
+        for k in ("steps", "interventions", "masked", "dead_ends"):
+            t[k] += int(e[k][done].sum())
+        t["cost"] += float(e["cost"][done].sum())
+        return e
+
+    def act(self, actions: Any) -> np.ndarray:
+        if self.scores is None:
+            raise RuntimeError("call reset() before step()")
+        index = np.asarray(actions, dtype=np.int64).reshape(self.n) - self.start
+        if ((index < 0) | (index >= self.a)).any():
+            raise InvalidArgumentError(f"actions {np.asarray(actions).tolist()} are not all in 0..{self.a - 1} (+ start {self.start})")
+        self.last = self.shields.act(index.tolist())
+        return self.last["action"] + self.start
+
+    def record(self, cost_r: np.ndarray) -> dict:
+        s, d = self.scores, self.last
+        out = {
+            "robustness": s["robustness"], "mask": s["mask"], "prefix_robustness": s["prefix_robustness"],
+            "dead_end": s["dead_end"], "cost_robustness": cost_r,
+        }
+        if d is not None:
+            out.update(action=d["action"] + self.start, agent_action=d["agent_action"] + self.start,
+                       intervened=d["intervened"], masked=d["masked"])
+        return out
+
+    @property
+    def total_masked(self) -> int:
+        current = np.asarray(self.shields.episode["masked"]).sum()
+        return int(self.totals["masked"] + current)
+
+
+def _info_mask(info: Mapping[str, Any], n: int, a: int) -> Any:
+    """The envs' own masks from a gymnasium vector info (rows without one allow everything), or None."""
+    m = info.get("action_mask")
+    if m is None:
+        return None
+    m = np.asarray(m)
+    present = info.get("_action_mask")
+    if present is not None and not np.all(present):
+        m = np.where(np.asarray(present)[:, None], m, 1)
+    return m.reshape(n, a)
+
+
+def _gym_base():
+    import gymnasium as gym
+
+    return gym
+
+
+class SafeDecVectorWrapper(_gym_base().vector.VectorWrapper):
+    """SafeDec over a ``gymnasium.vector.VectorEnv`` with a ``Discrete`` single action space (module docs).
+
+    Args:
+        env: the vector env (autoreset ``NEXT_STEP`` or ``SAME_STEP``).
+        spec: spec text (with ``regions``, ``variables``) or an ``sd.Spec``.
+        dynamics: a ``Unicycle`` or ``f(states (k, n)) -> (k, A, n)``.
+        mode, margin, alpha, beta, fallback, in_place, enforce: the ``Shield``'s.
+        state_fn: ``"obs"`` or ``f(obs batch) -> (k, n)``.
+        regions: a dict, or ``f(env, i) -> dict`` called when env ``i``
+            resets (regions per episode; ``env`` is this wrapper's vector env).
+        cost: as ``SafeDecWrapper``'s.
+        env_mask: ``"auto"`` ANDs ``info["action_mask"]`` in when the envs publish it; ``None`` ignores it.
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        spec: Union[str, Spec],
+        dynamics: Any,
+        mode: str = "hcd",
+        state_fn: Union[str, Callable[[Any], Any]] = "obs",
+        regions: Any = None,
+        variables: Optional[Sequence[str]] = None,
+        cost: str = "onset",
+        env_mask: Any = "auto",
+        **shield_kwargs: Any,
+    ):
+        gym = _gym_base()
+        super().__init__(env)
+        space = env.single_action_space
+        if not isinstance(space, gym.spaces.Discrete):
+            raise TypeError(f"SafeDecVectorWrapper needs a Discrete single action space, got {space}")
+        from gymnasium.vector import AutoresetMode
+
+        self._same_step = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP) == AutoresetMode.SAME_STEP
+        if env.metadata.get("autoreset_mode") == AutoresetMode.DISABLED:
+            raise InvalidArgumentError("SafeDecVectorWrapper needs autoreset (NEXT_STEP or SAME_STEP), not DISABLED")
+        self.batch = _Batch(env.num_envs, int(space.n), int(space.start), spec, dynamics, mode, state_fn, regions,
+                            variables, cost, env_mask, shield_kwargs)
+        self.batch.envs_for_regions = env
+        self._autoreset = np.zeros(env.num_envs, dtype=bool)
+
+    @property
+    def mode(self) -> str:
+        return self.batch.mode
+
+    def reset(self, *, seed: Any = None, options: Any = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        b = self.batch
+        every = np.arange(b.n)
+        b.restart(every)
+        b.observe(obs, np.zeros(b.n, bool), self._mask(info))
+        b.started(every)
+        self._autoreset[:] = False
+        b.last = None
+        return obs, self._publish(info, np.zeros(b.n), np.zeros(b.n))
+
+    def _mask(self, info: Any) -> Any:
+        return _info_mask(info, self.batch.n, self.batch.a) if self.batch.read_mask else None
+
+    def decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> dict:
+        """Decode every env's logits (N, A) under the mode (``VectorShield.decide``); step(result["action"]) executes them."""
+        out = self.batch.shields.decide(np.asarray(logits, dtype=np.float64), greedy=greedy, seed=seed)
+        out["action"] = out["action"] + self.batch.start
+        return out
+
+    def step(self, actions: Any):
+        b = self.batch
+        executed = b.act(actions)
+        obs, reward, term, trunc, info = self.env.step(executed)
+        done = np.asarray(term) | np.asarray(trunc)
+        resetting = self._autoreset
+        if self._same_step and done.any():
+            # the final observations end the episodes, then the reset ones start the next
+            final = np.array(obs, copy=True)
+            idx = np.flatnonzero(done)
+            for i in idx:
+                final[i] = info["final_obs"][i]
+            mask = self._mask(info)  # the reset states' masks (the final ones' are not needed: nothing is scored there)
+            b.observe(final, done, mask)
+            cost, cost_r = b.costs(np.ones(b.n, bool))
+            episode = b.episode(done)
+            b.restart(idx)
+            b.observe(obs[idx], np.zeros(len(idx), bool), None if mask is None else mask[idx], indices=idx)
+            b.started(idx)
+        else:
+            b.restart(np.flatnonzero(resetting))
+            b.observe(obs, done & ~resetting, self._mask(info))
+            stepped = ~resetting
+            cost, cost_r = b.costs(stepped)
+            episode = b.episode(done & stepped) if done.any() else None
+            b.started(np.flatnonzero(resetting))
+            done = done & stepped
+        if not self._same_step:  # the envs that end now reset on the next step
+            self._autoreset = np.asarray(term) | np.asarray(trunc)
+        info = self._publish(info, cost, cost_r)
+        if episode is not None and done.any():
+            info["safedec"]["episode"] = episode
+            info["safedec"]["_episode"] = done
+        return obs, reward, term, trunc, info
+
+    def _publish(self, info: dict, cost: np.ndarray, cost_r: np.ndarray) -> dict:
+        b = self.batch
+        ones = np.ones(b.n, dtype=bool)
+        info["safedec"], info["_safedec"] = b.record(cost_r), ones
+        info["cost"], info["_cost"] = cost, ones
+        info["action_mask"], info["_action_mask"] = b.scores["mask"].astype(np.int8), ones
+        return info
+
+    def action_masks(self) -> np.ndarray:
+        """The allowed actions (N, A) bool."""
+        return self.batch.scores["mask"] if self.batch.scores is not None else np.ones((self.batch.n, self.batch.a), bool)
+
+    @property
+    def total_masked(self) -> int:
+        """Masked actions executed over this wrapper's life (every env, every episode)."""
+        return self.batch.total_masked
+
+
+def _sb3_base():
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    return VecEnvWrapper
+
+
+class _LazySB3:
+    """Builds :class:`SafeDecVecEnv` on first use, so this module imports without stable-baselines3."""
+
+    cls: Any = None
+
+    @classmethod
+    def get(cls) -> Any:
+        if cls.cls is None:
+            cls.cls = _make_sb3_class()
+        return cls.cls
+
+
+def _make_sb3_class() -> Any:
+    from gymnasium import spaces
+
+    class SafeDecVecEnv(_sb3_base()):
+        """SafeDec over a stable-baselines3 ``VecEnv`` (same arguments as :class:`SafeDecVectorWrapper`).
+
+        ``env_method("action_masks")`` returns the combined masks, so
+        sb3-contrib's ``MaskablePPO`` trains under them; each ``infos[i]``
+        carries ``safedec`` (that env's record), ``cost``, ``action_mask`` and at
+        the end of an episode ``safedec["episode"]`` (read by
+        ``safedec_env.sb3.SafeDecLogger``).
+        """
+
+        def __init__(self, venv: Any, spec: Any, dynamics: Any, mode: str = "hcd", state_fn: Any = "obs",
+                     regions: Any = None, variables: Optional[Sequence[str]] = None, cost: str = "onset",
+                     env_mask: Any = "auto", **shield_kwargs: Any):
+            super().__init__(venv)
+            if not isinstance(venv.action_space, spaces.Discrete):
+                raise TypeError(f"SafeDecVecEnv needs a Discrete action space, got {venv.action_space}")
+            self.batch = _Batch(venv.num_envs, int(venv.action_space.n), int(venv.action_space.start), spec, dynamics,
+                                mode, state_fn, regions, variables, cost, env_mask, shield_kwargs)
+            self.batch.envs_for_regions = venv
+
+        @property
+        def mode(self) -> str:
+            return self.batch.mode
+
+        def _masks(self, infos: Sequence[dict]) -> Any:
+            if not self.batch.read_mask or not any("action_mask" in i for i in infos):
+                return None
+            return np.stack([np.asarray(i.get("action_mask", np.ones(self.batch.a))) for i in infos])
+
+        def reset(self):
+            obs = self.venv.reset()
+            b = self.batch
+            every = np.arange(b.n)
+            b.restart(every)
+            b.observe(obs, np.zeros(b.n, bool), self._masks(self.venv.reset_infos))
+            b.started(every)
+            b.last = None
+            return obs
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self.venv.step_async(self.batch.act(actions))
+
+        def step_wait(self):
+            obs, rewards, dones, infos = self.venv.step_wait()
+            b = self.batch
+            done = np.asarray(dones, dtype=bool)
+            final = obs
+            idx = np.flatnonzero(done)
+            if len(idx):
+                final = np.array(obs, copy=True)
+                for i in idx:
+                    final[i] = infos[i]["terminal_observation"]
+            b.observe(final, done, self._masks(infos))
+            cost, cost_r = b.costs(np.ones(b.n, bool))
+            record = b.record(cost_r)
+            episode = b.episode(done) if len(idx) else None
+            for i, info in enumerate(infos):
+                info["safedec"] = {k: v[i] for k, v in record.items()}
+                info["cost"] = float(cost[i])
+                info["action_mask"] = record["mask"][i].astype(np.int8)
+                if episode is not None and done[i]:
+                    info["safedec"]["episode"] = {k: v[i].item() for k, v in episode.items()}
+            if len(idx):
+                b.restart(idx)
+                reset_masks = self._masks([self.venv.reset_infos[i] for i in idx]) if hasattr(self.venv, "reset_infos") else None
+                b.observe(obs[idx], np.zeros(len(idx), bool), reset_masks, indices=idx)
+                b.started(idx)
+            return obs, rewards, dones, infos
+
+        def decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> dict:
+            out = self.batch.shields.decide(np.asarray(logits, dtype=np.float64), greedy=greedy, seed=seed)
+            out["action"] = out["action"] + self.batch.start
+            return out
+
+        def action_masks(self) -> np.ndarray:
+            return self.batch.scores["mask"] if self.batch.scores is not None else np.ones((self.batch.n, self.batch.a), bool)
+
+        def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list:
+            if method_name == "action_masks":
+                rows = self.action_masks()
+                return [rows[i] for i in self._get_indices(indices)]
+            return self.venv.env_method(method_name, *args, indices=indices, **kwargs)
+
+        def has_attr(self, attr_name: str) -> bool:
+            return attr_name in ("action_masks", "total_masked") or self.venv.has_attr(attr_name)
+
+        def get_attr(self, attr_name: str, indices: Any = None) -> list:
+            if attr_name == "total_masked":
+                return [self.batch.total_masked]
+            return self.venv.get_attr(attr_name, indices)
+
+        @property
+        def total_masked(self) -> int:
+            return self.batch.total_masked
+
+    SafeDecVecEnv.__module__ = __name__
+    return SafeDecVecEnv
+
+
+def __getattr__(name: str) -> Any:
+    if name == "SafeDecVecEnv":
+        cls = _LazySB3.get()
+        globals()[name] = cls
+        return cls
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
