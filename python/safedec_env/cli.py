@@ -43,27 +43,83 @@ def _load_regions(value: str | None) -> dict | None:
     return regions
 
 
-def _load_trace(path: str, width: int) -> np.ndarray:
-    p = Path(path)
+def _trace_error(path: str, message: str) -> SystemExit:
+    return SystemExit(f"--trace {path}: {message}")
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _load_trace(path: str, variables: Sequence[str]) -> np.ndarray:
+    """A (T, n) trace in the order of ``variables``: a .npy of shape (T, n), or a CSV whose header row (if any)
+    names the columns (read by name, in any order); shapes that could be read two ways are refused."""
+    from safedec_env._core import suggest
+
+    p, width = Path(path), len(variables)
     if not p.is_file():
-        raise SystemExit(f"--trace {path}: no such file")
+        raise _trace_error(path, "no such file")
     if p.suffix == ".npy":
-        trace = np.load(p)
-    else:
-        # CSV with an optional header row of variable names.
-        trace = np.genfromtxt(p, delimiter=",", dtype=float, skip_header=0)
-        if trace.ndim >= 1 and np.isnan(np.atleast_2d(trace)[0]).all():
-            trace = np.genfromtxt(p, delimiter=",", dtype=float, skip_header=1)
-    trace = np.atleast_2d(np.asarray(trace, dtype=float))
-    if trace.shape[1] != width:
-        raise SystemExit(f"--trace {path}: has {trace.shape[1]} columns, the spec's state has {width}")
-    return trace
+        trace = np.asarray(np.load(p), dtype=float)
+        if trace.ndim == 1 and width == 1:
+            trace = trace[:, None]
+        if trace.ndim != 2:
+            raise _trace_error(path, f"has shape {trace.shape}; save the trace with shape (T, {width}): one row per sample")
+        if trace.shape[1] != width:
+            raise _trace_error(path, f"has {trace.shape[1]} columns, the spec's state has {width} ({', '.join(variables)})")
+        return trace
+    import csv
+
+    with open(p, newline="") as f:
+        rows = [[c.strip() for c in row] for row in csv.reader(f) if row and any(c.strip() for c in row)]
+    if not rows:
+        raise _trace_error(path, "is empty")
+    header = None
+    if not all(_is_number(c) for c in rows[0]):
+        header, rows = rows[0], rows[1:]
+    widths = {len(r) for r in rows}
+    if len(widths) > 1:
+        raise _trace_error(path, f"rows have different numbers of values ({sorted(widths)})")
+    try:
+        data = np.array([[float(c) for c in r] for r in rows], dtype=float).reshape(len(rows), -1)
+    except ValueError as err:
+        raise _trace_error(path, f"a value is not a number ({err})") from None
+    if not len(data):
+        raise _trace_error(path, "has a header but no samples")
+    if header is not None:
+        if len(header) != data.shape[1]:
+            raise _trace_error(path, f"the header names {len(header)} columns but the rows have {data.shape[1]} values")
+        dupes = sorted({h for h in header if header.count(h) > 1})
+        if dupes:
+            raise _trace_error(path, f"the header names {', '.join(dupes)} twice")
+        unknown = [h for h in header if h not in variables]
+        if unknown:
+            hint = suggest(unknown[0], list(variables))
+            raise _trace_error(
+                path,
+                f"column {unknown[0]!r} is not a spec variable ({', '.join(variables)})"
+                + (f"; did you mean `{hint}`?" if hint else "; drop the column or add it to --variables"),
+            )
+        missing = [v for v in variables if v not in header]
+        if missing:
+            raise _trace_error(path, f"has no column for {', '.join(missing)} (columns: {', '.join(header)})")
+        return data[:, [header.index(v) for v in variables]]
+    if data.shape[1] != width:
+        raise _trace_error(
+            path, f"has {data.shape[1]} columns, the spec's state has {width} ({', '.join(variables)}); "
+            "write one sample per line with one column per variable, or a header row naming the columns"
+        )
+    return data
 
 
 def _check(args: argparse.Namespace) -> int:
     regions = _load_regions(args.regions)
     variables = tuple(args.variables) if args.variables else None
-    if args.spec in NAMED_SPECS and args.named:
+    if args.named:  # an unknown name is told the closest named spec
         spec = named_spec(args.spec, regions or {}, variables=variables)
     else:
         spec = Spec(args.spec, regions=regions, variables=variables)
@@ -83,7 +139,7 @@ def _check(args: argparse.Namespace) -> int:
         print(f"regions: {', '.join(spec.regions)}")
     print(f"horizon: {horizon}; online monitor: {cost}")
     if args.trace:
-        trace = _load_trace(args.trace, len(spec.variables))
+        trace = _load_trace(args.trace, list(spec.variables))
         rho = spec.robustness_trace(trace)
         verdict = "satisfied" if rho[0] >= 0 else "violated"
         print(f"robustness at t=0 over {len(trace)} samples: {float(rho[0])!r} ({verdict})")
@@ -210,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--regions", help="regions as a JSON file or JSON text: {name: {type: box|circle|polygon, ...}}")
     check.add_argument("--variables", nargs="+", help="state variables in order (default: x y theta)")
     check.add_argument("--named", action="store_true", help="SPEC is a named spec of the paper, over every region")
-    check.add_argument("--trace", help="a trace to evaluate: CSV (optional header) or .npy of shape (T, n)")
+    check.add_argument("--trace", help="a trace to evaluate: CSV (a header row names the columns, read by name) or .npy of shape (T, n)")
     check.add_argument("--all", action="store_true", help="with --trace: print the robustness at every step")
     check.set_defaults(run=_check)
 
