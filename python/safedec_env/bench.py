@@ -257,3 +257,90 @@ def wrapper_table(rows: List[Dict[str, Any]]) -> str:
         lines.append(f"{r['env']:<20} {r['mode']:<8} {r['us_per_step']:10.1f} {r['ratio']:7.3f} {100 * r['own_fraction']:7.2f} {ok:>7}")
     lines.append(f"  budget: own % < {100 * WRAPPER_BUDGET:.0f}")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ the user's own env
+def _cpu_block(env: gym.Env, actions: np.ndarray) -> float:
+    """CPU seconds per ``step`` over ``actions`` (resets are not timed)."""
+    clock = time.thread_time  # CPU time of this thread: other processes on a busy machine do not count
+    total = 0.0
+    for a in actions:
+        t = clock()
+        _, _, terminated, truncated, _ = env.step(int(a))
+        total += clock() - t
+        if terminated or truncated:
+            env.reset()
+    return total / len(actions)
+
+
+def env_rows(
+    env: Any,
+    spec: str,
+    variables: Sequence[str] | None = None,
+    dynamics: Any = "simulate",
+    state_fn: Any = "obs",
+    modes: Sequence[str] = ("unconstrained", "filter", "hcd", "rcd"),
+    steps: int = 2000,
+    blocks: int = 10,
+    seed: int = 0,
+    **wrapper_kwargs: Any,
+) -> List[Dict[str, Any]]:
+    """Time the user's own env bare and under ``SafeDecWrapper`` in each mode, in the same run.
+
+    ``env``: a Gymnasium id or a function returning a fresh env. The bare env
+    and one wrapped env per mode are stepped in alternating blocks with the
+    same seeded random actions; each row has the median over blocks of the
+    CPU time per step (``time.thread_time``), the ratio to the bare env and
+    the overhead in µs. ``dynamics``, ``state_fn`` and the other keyword
+    arguments go to ``SafeDecWrapper`` (``dynamics="stay"``: every action
+    predicts the current state, to time the wrapper without a model).
+
+    >>> rows = env_rows("CartPole-v1", "G (abs(x) < 1)", variables=("x", "x_dot", "theta", "theta_dot"),
+    ...                 modes=("hcd",), steps=40, blocks=2)
+    >>> [r["mode"] for r in rows], rows[0]["ratio"]
+    (['bare', 'hcd'], 1.0)
+    """
+    from safedec_env.wrapper import SafeDecWrapper
+
+    make = (lambda: gym.make(env)) if isinstance(env, str) else env
+    name = env if isinstance(env, str) else getattr(env, "__name__", "env")
+    if isinstance(dynamics, str) and dynamics == "stay":
+        dynamics = _stay
+    probe = make()
+    space = probe.action_space
+    if not isinstance(space, gym.spaces.Discrete):
+        raise TypeError(f"{name}: SafeDecWrapper needs a Discrete action space, got {space}")
+    n, start = int(space.n), int(space.start)
+    probe.close()
+    envs: Dict[str, gym.Env] = {"bare": make()}
+    for m in modes:
+        envs[m] = SafeDecWrapper(make(), spec=spec, variables=variables, dynamics=dynamics, state_fn=state_fn, mode=m,
+                                 **wrapper_kwargs)
+    rng = np.random.default_rng(seed)
+    for i, e in enumerate(envs.values()):
+        e.reset(seed=seed + i)
+        _cpu_block(e, start + rng.integers(0, n, size=min(100, steps)))  # warm-up
+    per_block = max(steps // blocks, 1)
+    times: Dict[str, List[float]] = {m: [] for m in envs}
+    for _ in range(blocks):
+        actions = start + rng.integers(0, n, size=per_block)
+        for m, e in envs.items():
+            times[m].append(_cpu_block(e, actions))
+    base = float(np.median(times["bare"]))
+    rows = []
+    for m in envs:
+        t = float(np.median(times[m]))
+        rows.append({"env": name, "mode": m, "us_per_step": 1e6 * t, "ratio": t / base, "overhead_us": 1e6 * (t - base)})
+    return rows
+
+
+def _stay(state: np.ndarray, action: int) -> np.ndarray:
+    return state
+
+
+def env_table(rows: List[Dict[str, Any]], spec: str) -> str:
+    lines = [f"SafeDecWrapper on {rows[0]['env']} under {spec!r} (CPU time per step, median over blocks)",
+             f"{'mode':<14} {'us/step':>10} {'x bare':>8} {'overhead us':>12}"]
+    for r in rows:
+        lines.append(f"{r['mode']:<14} {r['us_per_step']:10.2f} {r['ratio']:8.2f} {r['overhead_us']:12.2f}")
+    return "\n".join(lines)

@@ -276,6 +276,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="shorter timings (noisier)")
     bench.add_argument("--no-safenav", action="store_true", help="only the monitor (no MuJoCo)")
     bench.add_argument("--json", help="also write the rows to this JSON file")
+    bench.add_argument("--env", help="time this Gymnasium env id bare and wrapped instead (with --spec)")
+    bench.add_argument("--spec", help="with --env: the spec text over --variables")
+    bench.add_argument("--variables", nargs="+", help="with --env: the state's variables (default: x y theta)")
+    bench.add_argument("--dynamics", default="simulate", help="with --env: simulate (exact lookahead) or stay (no model)")
+    bench.add_argument("--modes", nargs="+", default=["unconstrained", "filter", "hcd", "rcd"], help="with --env: the modes to time")
+    bench.add_argument("--blocks", type=_positive, default=10, help="with --env: alternating timing blocks (default 10)")
     bench.set_defaults(run=_bench)
     return parser
 
@@ -283,6 +289,19 @@ def build_parser() -> argparse.ArgumentParser:
 def _bench(args: argparse.Namespace) -> int:
     from safedec_env import bench
 
+    if args.env or args.spec:
+        if not (args.env and args.spec):
+            raise SystemExit("bench --env ID needs --spec TEXT (and --variables naming the state's components)")
+        if args.dynamics not in ("simulate", "stay"):
+            raise SystemExit(f"--dynamics must be simulate or stay, got {args.dynamics!r}")
+        steps = args.steps if args.steps != 400 else 2000
+        rows = bench.env_rows(args.env, args.spec, variables=args.variables, dynamics=args.dynamics, modes=args.modes,
+                              steps=max(steps // 4, args.blocks) if args.quick else steps, blocks=args.blocks)
+        print(bench.env_table(rows, args.spec))
+        if args.json:
+            Path(args.json).write_text(json.dumps({"env": rows}, indent=2))
+            print(f"\nwrote {args.json}")
+        return 0
     result = {"monitor": bench.monitor_rows(args.lengths, target_s=0.05 if args.quick else 0.3)}
     print(bench.monitor_table(result["monitor"]))
     if not args.no_safenav:
@@ -299,7 +318,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (SafeDecError, ValueError, FileNotFoundError) as err:
+    except (SafeDecError, ValueError, TypeError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
 

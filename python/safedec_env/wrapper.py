@@ -315,6 +315,9 @@ def _state_function(env: gym.Env, state_fn: Any, dynamics: Any) -> Callable[...,
     return _user_state(state_fn, env)
 
 
+#: The env-mask source "info" (compared by identity on the per-step path).
+_INFO = "info"
+
 #: Where ``SafeDecWrapper(env_mask=...)`` reads the env's own action mask.
 ENV_MASKS = ("auto", "info", "method", "obs")
 
@@ -521,6 +524,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if cost not in COSTS:
             raise InvalidArgumentError(f"cost must be one of {', '.join(map(repr, COSTS))}, got {cost!r}" + _did_you_mean(str(cost), COSTS))
         self.cost = cost
+        self._cost_each = cost == "violated"
         if inf_value is not None and not (np.isfinite(inf_value) and inf_value > 0):
             raise InvalidArgumentError(f"inf_value must be a finite bound > 0 (+-inf become +-inf_value), got {inf_value!r}")
         self.inf_value = None if inf_value is None else float(inf_value)
@@ -585,9 +589,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 return "method"
             if isinstance(space, spaces.Dict) and "action_mask" in space.spaces:
                 return ("obs", "action_mask")
-            return "info"
+            return _INFO
         if env_mask == "info":
-            return "info"
+            return _INFO
         if env_mask == "method":
             if not has_method:
                 raise InvalidArgumentError(f"env_mask='method' but {type(env.unwrapped).__name__} has no action_masks()")
@@ -608,7 +612,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _env_mask(self, obs: Any, info: Any) -> Any:
         """The env's own action mask in the state just reached (nonzero = allowed), or None."""
         source = self._mask_source
-        if source == "info":
+        if source is _INFO:
             return info.get("action_mask") if isinstance(info, dict) else None
         if source is None:
             return None
@@ -681,7 +685,14 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 ) from exc
             raise
         try:
-            self._score(state, finished, None if finished else self._env_mask(obs, info))
+            source = self._mask_source
+            if finished or source is None:
+                allowed = None
+            elif source is _INFO:
+                allowed = info.get("action_mask")
+            else:
+                allowed = self._env_mask(obs, info)
+            self._score(state, finished, allowed)
         except (ShapeError, NonFiniteError, TypeError, ValueError) as exc:
             _explain_state(self, state, exc)
             raise
@@ -774,20 +785,23 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         done = terminated or truncated
         self._observe(obs, reward, terminated, truncated, info, executed, done)
         info = self._info(info)
-        # the safety cost (docs/design/cost.md)
+        # the safety cost (docs/design/cost.md); the common case, a satisfying prefix, costs two comparisons
         prefix = self._scores.prefix_robustness
-        if self.cost == "onset":
-            cost = 1.0 if prefix < 0.0 <= self._prefix else 0.0
-        else:
-            cost = 1.0 if prefix < 0.0 else 0.0
-        depth = -prefix if prefix < 0.0 else 0.0
-        cost_r = depth - self._depth if depth > self._depth else 0.0
-        self._prefix, self._depth = prefix, depth
-        self._cost_sum += cost
-        self._cost_robustness_sum += cost_r
-        info["cost"] = cost
         record = info["safedec"]
-        record["cost_robustness"] = cost_r
+        if prefix >= 0.0:
+            self._prefix = prefix
+            self._depth = 0.0
+            info["cost"] = 0.0
+            record["cost_robustness"] = 0.0
+        else:
+            cost = 1.0 if (self._prefix >= 0.0 or self._cost_each) else 0.0
+            depth = -prefix
+            cost_r = depth - self._depth if depth > self._depth else 0.0
+            self._prefix, self._depth = prefix, depth
+            self._cost_sum += cost
+            self._cost_robustness_sum += cost_r
+            info["cost"] = cost
+            record["cost_robustness"] = cost_r
         if done:
             record["satisfied"] = bool(prefix >= 0.0)
             record["trajectory_robustness"] = float(prefix)
