@@ -178,6 +178,11 @@ def _eval(args: argparse.Namespace) -> int:
         cells += got
         episodes += eps
     paths = experiment.write_outputs(out, base, cells, episodes)
+    if args.video:
+        from safedec_env.render import write_eval_videos
+
+        for path, stats in write_eval_videos(configs[0], args.video, fmt=args.video_format):
+            print(f"wrote {path} (satisfied: {stats.get('satisfied')}, steps: {stats.get('steps')})")
     print()
     print(experiment.table(cells))
     print()
@@ -259,6 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", default="safedec-eval", help="output directory (default ./safedec-eval)")
     ev.add_argument("--no-figures", action="store_true", help="skip the figures")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.add_argument("--video", metavar="DIR", help="also write one episode per mode as DIR/<spec>_<mode>.gif (needs imageio)")
+    ev.add_argument("--video-format", choices=("gif", "mp4"), default="gif", help="with --video (mp4 needs imageio-ffmpeg)")
     ev.set_defaults(run=_eval)
 
     check = commands.add_parser("check", help="parse a spec, print it normalised with its syntax tree, evaluate it on a trace")

@@ -870,5 +870,21 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Robustness of the executed trajectory so far."""
         return float("inf") if self._scores is None else float(self._scores.prefix_robustness)
 
+    def render(self) -> Any:
+        """The env's frame; in ``rgb_array`` mode with the per-action robustness and mask beside it
+        (``safedec_env.render.overlay``: green bars allowed, red masked, the executed action framed)."""
+        frame = self.env.render()
+        if not isinstance(frame, np.ndarray) or frame.ndim != 3 or self._scores is None:
+            return frame
+        from safedec_env.render import overlay
+
+        executed = None
+        if self.shield is not None:
+            action = self.shield.step_info(0)["action"]
+            executed = None if action < 0 else int(action)
+        title = f"{self.mode}  prefix {self._scores.prefix_robustness:+.3g}"
+        labels = getattr(self.env.unwrapped, "action_names", None)
+        return overlay(frame, self._scores.robustness, self._scores.mask, executed=executed, labels=labels, title=title)
+
     def __repr__(self) -> str:
         return f"<SafeDecWrapper mode={self.mode!r} horizon={self.horizon}{self.env}>"

@@ -1,0 +1,180 @@
+"""A live view of the shield: the per-action robustness and mask beside the env's frame, and episode videos.
+
+``SafeDecWrapper.render()`` (env created with ``render_mode="rgb_array"``)
+returns the wrapped env's frame with a panel on its right: one row per
+action, a bar for its robustness (right of the centre line: satisfying, left:
+violating; scaled to the largest finite magnitude, an infinite value fills its
+half), green where the mask allows the action, red where it does not, the
+executed action framed in white; with Pillow installed each row is labelled
+with the action and its value, and the panel's head says the mode and the
+prefix robustness. ``render_mode="human"`` shows the env's own window; call
+:func:`show` with the ``rgb_array`` frame to see the panel in a window.
+
+:func:`record_episode` runs one episode and writes it as a GIF or MP4
+(``pip install imageio``; MP4 also needs ``imageio-ffmpeg``);
+``safedec eval --video DIR`` writes one per decoding mode.
+
+>>> import numpy as np
+>>> frame = np.zeros((60, 80, 3), dtype=np.uint8)
+>>> out = overlay(frame, np.array([0.5, -0.2, np.inf]), np.array([True, False, True]), executed=0)
+>>> out.shape[0] == 60 and out.shape[1] > 80, out.dtype
+(True, dtype('uint8'))
+>>> bool((out[:, :80] == frame).all())   # the env's frame is left as it was
+True
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+__all__ = ["overlay", "record_episode", "show", "PANEL_WIDTH"]
+
+PANEL_WIDTH = 200
+_GREEN = np.array([60, 180, 75], dtype=np.uint8)
+_RED = np.array([220, 50, 50], dtype=np.uint8)
+_BG = np.array([30, 30, 30], dtype=np.uint8)
+_LINE = np.array([200, 200, 200], dtype=np.uint8)
+
+
+def overlay(
+    frame: np.ndarray,
+    robustness: Any,
+    mask: Any,
+    executed: Optional[int] = None,
+    labels: Optional[Sequence[str]] = None,
+    title: Optional[str] = None,
+    width: int = PANEL_WIDTH,
+) -> np.ndarray:
+    """``frame`` (H, W, 3) uint8 with the robustness/mask panel (H, width, 3) appended on the right."""
+    frame = np.asarray(frame)
+    if frame.ndim != 3 or frame.shape[2] < 3:
+        raise ValueError(f"overlay needs an RGB frame (H, W, 3), got shape {frame.shape}")
+    frame = frame[..., :3].astype(np.uint8, copy=False)
+    r = np.asarray(robustness, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool)
+    h = frame.shape[0]
+    panel = np.empty((h, width, 3), dtype=np.uint8)
+    panel[:] = _BG
+    a = len(r)
+    head = 14 if title else 0
+    row = max((h - head) // max(a, 1), 1)
+    finite = np.abs(r[np.isfinite(r)])
+    scale = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
+    mid, half = width // 2, width // 2 - 4
+    panel[head:, mid] = _LINE
+    for i in range(a):
+        top, bottom = head + i * row + 2, head + (i + 1) * row - 2
+        if bottom <= top:
+            continue
+        v = r[i]
+        length = half if not np.isfinite(v) else int(round(half * min(abs(v) / scale, 1.0)))
+        lo, hi = (mid, mid + length) if v >= 0 else (mid - length, mid)
+        panel[top:bottom, lo:hi] = _GREEN if m[i] else _RED
+        if not m[i]:
+            panel[top:bottom, 0:3] = _RED  # a masked action is marked even if its bar is empty
+        if executed is not None and i == executed:
+            panel[top, :], panel[bottom - 1, :] = 255, 255
+            panel[top:bottom, 0], panel[top:bottom, width - 1] = 255, 255
+    _label(panel, r, m, labels, title, head, row)
+    return np.concatenate([frame, panel], axis=1)
+
+
+def _label(panel: np.ndarray, r: np.ndarray, m: np.ndarray, labels: Any, title: Any, head: int, row: int) -> None:
+    """Text on the panel, drawn with Pillow when it is installed (the bars alone say it all without)."""
+    try:
+        from PIL import Image, ImageDraw
+    except ImportError:  # pragma: no cover - Pillow is optional
+        return
+    img = Image.fromarray(panel)
+    draw = ImageDraw.Draw(img)
+    if title:
+        draw.text((4, 1), title, fill=(230, 230, 230))
+    if row >= 10:
+        for i, v in enumerate(r):
+            name = labels[i] if labels is not None and i < len(labels) else str(i)
+            text = f"{name} {v:+.3g}" + ("" if m[i] else " x")
+            draw.text((6, head + i * row + max(row // 2 - 6, 0)), text, fill=(255, 255, 255))
+    panel[:] = np.asarray(img)
+
+
+def show(frame: np.ndarray, window: str = "safedec") -> None:
+    """Show an ``rgb_array`` frame (with its panel) in a matplotlib window, updated in place."""
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(window)
+    if not fig.axes:
+        ax = fig.add_axes([0, 0, 1, 1])
+        ax.axis("off")
+        fig._safedec_image = ax.imshow(frame)  # type: ignore[attr-defined]
+    else:
+        fig._safedec_image.set_data(frame)  # type: ignore[attr-defined]
+    plt.pause(0.001)
+
+
+def record_episode(
+    env: Any,
+    act: Callable[[Any, Any], Any],
+    path: str,
+    seed: Optional[int] = None,
+    fps: int = 10,
+    max_frames: int = 500,
+) -> dict:
+    """Run one episode of ``env`` (a SafeDecWrapper made with ``render_mode="rgb_array"``) and write its frames.
+
+    ``act(env, obs)`` returns the action to step (e.g. ``env.decide(logits).action``).
+    ``path`` ending in ``.gif`` or ``.mp4``. Returns the final step's episode statistics.
+    """
+    try:
+        import imageio.v2 as imageio
+    except ImportError as exc:  # pragma: no cover - the optional extra is missing
+        raise ImportError("record_episode writes videos with imageio: pip install imageio (MP4: imageio-ffmpeg)") from exc
+    if getattr(env, "render_mode", None) != "rgb_array":
+        raise ValueError(f"record_episode needs an env made with render_mode='rgb_array', got {getattr(env, 'render_mode', None)!r}")
+    obs, info = env.reset(seed=seed)
+    frames = [env.render()]
+    stats: dict = {}
+    while len(frames) < max_frames:
+        obs, _, terminated, truncated, info = env.step(act(env, obs))
+        frames.append(env.render())
+        if terminated or truncated:
+            stats = info["safedec"]["episode"]
+            break
+    if path.endswith(".gif"):
+        imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+    else:
+        imageio.mimsave(path, frames, fps=fps)
+    return stats
+
+
+def write_eval_videos(config: Any, directory: str, fmt: str = "gif", index: int = 0, max_frames: int = 300) -> list:
+    """One episode (``index``) of the first spec of a ``safedec eval`` config per decoding mode, as
+    ``DIRECTORY/<spec>_<mode>.<fmt>``, each frame with the shield's panel (``safedec eval --video DIR``).
+    The episode's seed and decoding stream are the eval's, so the videos show the cells' own episodes."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from safedec_env import eval as experiment
+
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    spec = config.specs[0]
+    rendering = replace(config, env_kwargs={**dict(config.env_kwargs), "render_mode": "rgb_array"})
+    written = []
+    for mode in config.modes:
+        env, _ = experiment.make_env(rendering, spec, mode)
+        try:
+            policy = experiment.make_policy(rendering, env)
+            policy.reset(config.seed + index)
+            rng = np.random.default_rng([config.seed, index])
+
+            def act(e: Any, obs: Any) -> int:
+                return e.decide(np.asarray(policy.logits(obs), dtype=np.float64), greedy=config.greedy, seed=rng).action
+
+            path = out / f"{spec}_{mode}.{fmt}"
+            stats = record_episode(env, act, str(path), seed=config.seed + index, max_frames=max_frames)
+            written.append((str(path), stats))
+        finally:
+            env.close()
+    return written
