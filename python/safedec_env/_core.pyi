@@ -37,6 +37,7 @@ __all__ = [
     "_shield_from_state",
     "_scores_from_fields",
     "__version__",
+    "suggest",
 ]
 
 __version__: str
@@ -296,7 +297,13 @@ class Shield:
     def reset(self, spec: Spec | None = None) -> None: ...
     def commit(self, state: _ArrayLike) -> float: ...
     def score(
-        self, state: _ArrayLike, candidates: _ArrayLike | None = None, model: Any = None, step_fn: Callable[..., Any] | None = None, actions: Sequence[Any] | None = None
+        self,
+        state: _ArrayLike,
+        candidates: _ArrayLike | None = None,
+        model: Any = None,
+        step_fn: Callable[..., Any] | None = None,
+        actions: Sequence[Any] | None = None,
+        allowed: _ArrayLike | None = None,
     ) -> Scores: ...
     def observe(
         self,
@@ -306,6 +313,7 @@ class Shield:
         step_fn: Callable[..., Any] | None = None,
         actions: Sequence[Any] | None = None,
         finished: bool = False,
+        allowed: _ArrayLike | None = None,
     ) -> Scores: ...
     def finish(self) -> None: ...
     def decide(self, logits: _ArrayLike, greedy: bool = True, seed: Any = None) -> Decision: ...
@@ -352,7 +360,7 @@ class VectorShield:
         cls,
         spec: Spec,
         n_envs: int,
-        dynamics: Unicycle,
+        dynamics: Unicycle | None = None,
         mode: _Mode = "hcd",
         margin: float = 0.0,
         alpha: float = 1.0,
@@ -361,16 +369,27 @@ class VectorShield:
         fallback: int | None = None,
         in_place: Sequence[int] | None = None,
         enforce: bool = True,
+        n_actions: int | None = None,
     ) -> VectorShield: ...
     @property
     def n_envs(self) -> int: ...
     @property
     def mode(self) -> str: ...
     def reset(self, index: int | None = None, spec: Spec | None = None) -> None: ...
-    def observe(self, states: _ArrayLike, finished: Sequence[bool] | None = None) -> dict[str, Any]: ...
+    def observe(
+        self,
+        states: _ArrayLike,
+        finished: Sequence[bool] | None = None,
+        candidates: _ArrayLike | None = None,
+        allowed: _ArrayLike | None = None,
+        indices: Sequence[int] | None = None,
+    ) -> dict[str, Any]: ...
+    @property
+    def episode(self) -> dict[str, npt.NDArray[np.int64]]: ...
     def decide(self, logits: _ArrayLike, greedy: bool = True, seed: Any = None) -> dict[str, Any]: ...
     def act(self, actions: Sequence[int]) -> dict[str, Any]: ...
     def __len__(self) -> int: ...
 
+def suggest(name: str, known: Sequence[str]) -> str | None: ...
 def _shield_from_state(spec: Spec, kwargs: Mapping[str, Any], history: _ArrayLike, scores: Any = None) -> Shield: ...
 def _scores_from_fields(robustness: Sequence[float], mask: Sequence[bool], bias: Sequence[float], dead_end: bool, prefix_robustness: float) -> Scores: ...

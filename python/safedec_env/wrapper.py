@@ -203,7 +203,7 @@ class _EnvState:
     def __init__(self, unwrapped: Any):
         self.unwrapped = unwrapped
 
-    def __call__(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any) -> np.ndarray:
+    def __call__(self, obs: Any) -> np.ndarray:
         return self.unwrapped.safedec_state()
 
 
@@ -213,14 +213,14 @@ class _SimulatorState:
     def __init__(self, dynamics: SimulationLookahead):
         self.dynamics = dynamics
 
-    def __call__(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any) -> np.ndarray:
+    def __call__(self, obs: Any) -> np.ndarray:
         return self.dynamics.current_state()
 
 
 class _ObservationState:
     """The flattened observation is the state."""
 
-    def __call__(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any) -> Any:
+    def __call__(self, obs: Any) -> Any:
         # a 1-D array goes to the core as it is (it reads any real dtype)
         if isinstance(obs, np.ndarray) and obs.ndim == 1:
             return obs
@@ -235,7 +235,7 @@ class _UserState:
     def __init__(self, fn: Callable[[gym.Env], Any], env: gym.Env):
         self.fn, self.env = fn, env
 
-    def __call__(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any) -> Any:
+    def __call__(self, obs: Any) -> Any:
         return self.fn(self.env)
 
 
@@ -250,8 +250,11 @@ class _UserStepState:
 
     def __init__(self, fn: Callable[..., Any], env: gym.Env, names: Sequence[str]):
         self.fn, self.env, self.names = fn, env, tuple(names)
+        #: (reward, terminated, truncated, info, action) of the step just taken, set by the wrapper
+        self.step: tuple = (0.0, False, False, {}, None)
 
-    def __call__(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any) -> Any:
+    def __call__(self, obs: Any) -> Any:
+        reward, terminated, truncated, info, action = self.step
         given = {"env": self.env, "obs": obs, "reward": reward, "terminated": terminated, "truncated": truncated,
                  "info": info, "action": action}
         return self.fn(**{n: given[n] for n in self.names})
@@ -286,7 +289,7 @@ def _did_you_mean(name: str, known: Sequence[str]) -> str:
 
 
 def _state_function(env: gym.Env, state_fn: Any, dynamics: Any) -> Callable[..., Any]:
-    """``f(obs, reward, terminated, truncated, info, action) -> state`` from the ``state_fn`` argument."""
+    """``f(obs) -> state`` from the ``state_fn`` argument."""
     u = env.unwrapped
     if state_fn is None:
         if callable(getattr(u, "safedec_state", None)):
@@ -347,8 +350,8 @@ class _Bounded:
         self.inner, self.bound = inner, bound
         self.sees_env_only = getattr(inner, "sees_env_only", False)
 
-    def __call__(self, *step: Any) -> np.ndarray:
-        return np.nan_to_num(np.asarray(self.inner(*step), dtype=np.float64), nan=np.nan, posinf=self.bound, neginf=-self.bound)
+    def __call__(self, obs: Any) -> np.ndarray:
+        return np.nan_to_num(np.asarray(self.inner(obs), dtype=np.float64), nan=np.nan, posinf=self.bound, neginf=-self.bound)
 
 
 class _BoundedModel:
@@ -536,6 +539,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._model = None if native else self.dynamics
         self._sync = getattr(self.dynamics, "sync", None)
         self._state_of = _state_function(env, state_fn, self.dynamics)
+        # a state_fn that sees the step is handed it before each call (the others are called with obs alone)
+        self._step_sink = self._state_of if isinstance(self._state_of, _UserStepState) else None
         if self.inf_value is not None:
             self._state_of = _Bounded(self._state_of, self.inf_value)
             if self._model is not None:
@@ -563,11 +568,11 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.rcd_obs_key, self.mask_obs_key, self.obs_key = rcd_obs_key, mask_obs_key, obs_key
         self._plain_obs = rcd_obs_key is None and mask_obs_key is None
         self._scores: Any = None
-        # the cost of the episode so far and the violation depth at the last state
+        # the cost of the episode so far, and the violation depth max(0, -prefix robustness) of the last
+        # state: None while the prefix satisfies
         self._cost_sum = 0.0
         self._cost_robustness_sum = 0.0
-        self._prefix = float("inf")
-        self._depth = 0.0
+        self._depth: Optional[float] = None
         #: Counts over every finished or abandoned episode of this wrapper (``masked_action_count`` reads them).
         self.totals = dict(episodes=0, steps=0, interventions=0, masked=0, dead_ends=0, cost=0.0)
         self._banked = True
@@ -612,7 +617,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _env_mask(self, obs: Any, info: Any) -> Any:
         """The env's own action mask in the state just reached (nonzero = allowed), or None."""
         source = self._mask_source
-        if source is _INFO:
+        if source == _INFO:  # by value here: an unpickled wrapper holds an equal, not the same, string
             return info.get("action_mask") if isinstance(info, dict) else None
         if source is None:
             return None
@@ -672,10 +677,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return None if self.shield is None else self.shield.monitor
 
     # ------------------------------------------------------------------ episode
-    def _observe(self, obs: Any, reward: Any, terminated: bool, truncated: bool, info: Any, action: Any, finished: bool) -> None:
+    def _observe(self, obs: Any, info: Any, finished: bool) -> None:
         # the handlers only explain a failure (they re-raise); the happy path pays nothing for them
         try:
-            state = self._state_of(obs, reward, terminated, truncated, info, action)
+            state = self._state_of(obs)
         except (TypeError, AttributeError) as exc:
             if getattr(self._state_of, "sees_env_only", False):
                 raise TypeError(
@@ -756,11 +761,13 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._spec_key = copy.deepcopy(key)
         else:
             self.shield.reset()
-        self._observe(obs, 0.0, False, False, info, None, False)
+        if self._step_sink is not None:
+            self._step_sink.step = (0.0, False, False, info, None)
+        self._observe(obs, info, False)
         self._banked = False
         self._cost_sum = self._cost_robustness_sum = 0.0
         prefix = self._scores.prefix_robustness
-        self._prefix, self._depth = prefix, (-prefix if prefix < 0.0 else 0.0)
+        self._depth = -prefix if prefix < 0.0 else None
         return self._obs(obs), self._info(info)
 
     def decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> Decision:
@@ -783,21 +790,26 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         executed = action if d.action == index else d.action + self._start
         obs, reward, terminated, truncated, info = self.env.step(executed)
         done = terminated or truncated
-        self._observe(obs, reward, terminated, truncated, info, executed, done)
-        info = self._info(info)
-        # the safety cost (docs/design/cost.md); the common case, a satisfying prefix, costs two comparisons
-        prefix = self._scores.prefix_robustness
-        record = info["safedec"]
+        if self._step_sink is not None:
+            self._step_sink.step = (reward, terminated, truncated, info, executed)
+        self._observe(obs, info, done)
+        scores = self._scores
+        # written into the env's info dict, as Gymnasium's own wrappers do (no copy per step)
+        record = info["safedec"] = self.shield.step_info(self._start)
+        info["action_mask"] = scores.action_mask
+        # the safety cost (docs/design/cost.md); the common case, a satisfying prefix, costs one comparison
+        prefix = scores.prefix_robustness
         if prefix >= 0.0:
-            self._prefix = prefix
-            self._depth = 0.0
+            if self._depth is not None:  # recovered from a violation
+                self._depth = None
             info["cost"] = 0.0
             record["cost_robustness"] = 0.0
         else:
-            cost = 1.0 if (self._prefix >= 0.0 or self._cost_each) else 0.0
+            before = self._depth
+            cost = 1.0 if (before is None or self._cost_each) else 0.0
             depth = -prefix
-            cost_r = depth - self._depth if depth > self._depth else 0.0
-            self._prefix, self._depth = prefix, depth
+            cost_r = depth - before if before is not None and depth > before else (depth if before is None else 0.0)
+            self._depth = depth
             self._cost_sum += cost
             self._cost_robustness_sum += cost_r
             info["cost"] = cost
@@ -817,8 +829,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         per-step costs).
         """
         stats = dict(self.shield.episode) if self.shield is not None else dict(steps=0, interventions=0, masked=0, dead_ends=0)
-        stats["satisfied"] = bool(self._prefix >= 0.0)
-        stats["trajectory_robustness"] = float(self._prefix)
+        prefix = self.prefix_robustness
+        stats["satisfied"] = bool(prefix >= 0.0)
+        stats["trajectory_robustness"] = prefix
         stats["cost"] = self._cost_sum
         stats["cost_robustness"] = self._cost_robustness_sum
         return stats

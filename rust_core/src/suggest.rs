@@ -32,7 +32,9 @@ pub fn distance(a: &str, b: &str) -> usize {
         rows[cur][0] = i;
         for j in 1..=m {
             let cost = usize::from(a[i - 1] != b[j - 1]);
-            let mut d = (rows[prev][j] + 1).min(rows[cur][j - 1] + 1).min(rows[prev][j - 1] + cost);
+            let mut d = (rows[prev][j] + 1)
+                .min(rows[cur][j - 1] + 1)
+                .min(rows[prev][j - 1] + cost);
             if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
                 d = d.min(rows[prev2][j - 2] + 1);
             }
@@ -70,7 +72,9 @@ pub fn did_you_mean<'a, I>(name: &str, known: I) -> String
 where
     I: IntoIterator<Item = &'a str>,
 {
-    suggest(name, known).map(|s| format!("; did you mean `{s}`?")).unwrap_or_default()
+    suggest(name, known)
+        .map(|s| format!("; did you mean `{s}`?"))
+        .unwrap_or_default()
 }
 
 #[cfg(test)]
@@ -88,8 +92,14 @@ mod tests {
 
     #[test]
     fn suggests_only_close_names() {
-        assert_eq!(suggest("hdc", ["unconstrained", "filter", "hcd", "rcd"]), Some("hcd"));
-        assert_eq!(suggest("filtr", ["unconstrained", "filter", "hcd", "rcd"]), Some("filter"));
+        assert_eq!(
+            suggest("hdc", ["unconstrained", "filter", "hcd", "rcd"]),
+            Some("hcd")
+        );
+        assert_eq!(
+            suggest("filtr", ["unconstrained", "filter", "hcd", "rcd"]),
+            Some("filter")
+        );
         assert_eq!(suggest("q", ["x", "y"]), Some("x")); // one edit is always allowed; first listed wins
         assert_eq!(suggest("velocity", ["x", "y", "theta"]), None);
         assert_eq!(suggest("x", ["x", "y"]), None);
