@@ -142,3 +142,82 @@ fn argument_checks() {
     assert!(matches!(sh.decide(&[0.0; 4], Selection::Greedy), Err(Error::Shape(_))));
     assert!(matches!(sh.act(5), Err(Error::InvalidArgument(_))));
 }
+
+fn allowed_mask() -> impl Strategy<Value = Vec<bool>> {
+    prop::collection::vec(any::<bool>(), 5).prop_filter("the env allows some action", |m| m.iter().any(|&a| a))
+}
+
+proptest! {
+    /// The env's own mask (`restrict`) is ANDed with the mode's: a forbidden action is never
+    /// in the mask, never executed by `act` (the fallback included), never drawn by `decide`.
+    #[test]
+    fn env_mask_is_anded_in_every_mode(
+        mode in mode(), margin in 0.0..0.2f64, poses in prop::collection::vec(pose(), 1..10),
+        masks in prop::collection::vec(allowed_mask(), 10), asked in prop::collection::vec(0usize..5, 10),
+        logits in prop::collection::vec(-3.0..3.0f64, 5), seed in any::<u64>(),
+    ) {
+        let mut sh = shield(mode, margin, true);
+        let mut free = shield(mode, margin, true); // the same shield without the env's mask
+        for ((p, allowed), &a) in poses.iter().zip(&masks).zip(&asked) {
+            sh.commit(p).unwrap();
+            sh.restrict(allowed).unwrap();
+            let scores = sh.score(p).unwrap().clone();
+            let unrestricted = free.observe(p).unwrap().clone();
+            prop_assert_eq!(&scores.robustness, &unrestricted.robustness, "the robustness is reported as predicted");
+            for (i, (&m, &ok)) in scores.mask.iter().zip(allowed).enumerate() {
+                prop_assert!(!m || ok, "action {} is forbidden by the env but in the mask", i);
+                if mode == Mode::Hcd && !scores.dead_end && ok {
+                    prop_assert_eq!(m, unrestricted.robustness[i] >= margin);
+                }
+            }
+            prop_assert!(scores.mask.iter().any(|&m| m));
+            let d = sh.decide(&logits, Selection::Sample(&mut safedec_core::decode::sample_rng(seed))).unwrap();
+            prop_assert!(allowed[d.action] && allowed[d.agent_action], "decide drew a forbidden action");
+            let step = sh.act(a).unwrap();
+            prop_assert!(allowed[step.action], "act executed the forbidden action {}", step.action);
+            free.act(a).unwrap();
+        }
+    }
+}
+
+#[test]
+fn restrict_checks_its_mask_and_a_commit_lifts_it() {
+    let mut sh = shield(Mode::Unconstrained, 0.0, true);
+    sh.commit(&[0.0, 0.0, 0.0]).unwrap();
+    assert!(matches!(sh.restrict(&[true, false]), Err(Error::Shape(_))));
+    assert!(matches!(sh.restrict(&[false; 5]), Err(Error::InvalidArgument(_))));
+    sh.restrict(&[false, true, true, true, true]).unwrap();
+    assert!(!sh.score(&[0.0, 0.0, 0.0]).unwrap().mask[0]);
+    assert_eq!(sh.act(0).unwrap().action == 0, false);
+    assert!(sh.observe(&[0.0, 0.0, 0.0]).unwrap().mask[0], "the next state is not restricted");
+}
+
+#[test]
+fn batch_observe_with_candidates_and_indices_equals_single_shields() {
+    let config = ShieldConfig { mode: Mode::Hcd, ..ShieldConfig::default() };
+    let single = Shield::new(spec(), None, Some(5), config).unwrap();
+    let mut batch = ShieldBatch::new(single.clone(), 3).unwrap();
+    let mut singles = vec![single.clone(), single.clone(), single];
+    let model = Unicycle::reference();
+    let poses = [[0.0, 0.0, 0.0], [0.1, 0.2, 0.5], [-0.3, 0.1, 3.0]];
+    let states: Vec<f64> = poses.iter().flatten().copied().collect();
+    let candidates: Vec<f64> = poses.iter().flat_map(|p| model.predict_vec(p).unwrap()).collect();
+    batch.observe_with(&states, Some(&candidates), &[false; 3], None, None).unwrap();
+    for (s, p) in singles.iter_mut().zip(&poses) {
+        s.observe_candidates(p, &model.predict_vec(p).unwrap()).unwrap();
+    }
+    // env 1 alone moves on, with the env forbidding action 2
+    let p = [0.35, 0.0, 0.0];
+    let mut allowed = vec![true; 5];
+    allowed[2] = false;
+    batch.observe_with(&p, Some(&model.predict_vec(&p).unwrap()), &[false], Some(&allowed), Some(&[1])).unwrap();
+    singles[1].commit(&p).unwrap();
+    singles[1].restrict(&allowed).unwrap();
+    singles[1].score_candidates(&model.predict_vec(&p).unwrap()).unwrap();
+    for (b, s) in batch.shields().iter().zip(&singles) {
+        assert_eq!(b.scores(), s.scores());
+        assert_eq!(b.monitor().len(), s.monitor().len());
+    }
+    assert!(!batch.shields()[1].scores().mask[2]);
+    assert!(matches!(batch.observe_with(&p, None, &[false], None, Some(&[7])), Err(Error::InvalidArgument(_))));
+}
