@@ -111,3 +111,43 @@ def test_sb3_vecenv_equals_single_wrappers_and_trains_under_masks(tmp_path):
     model.learn(total_timesteps=256, callback=callback)
     assert len(callback.episodes) >= 2
     assert masked_action_count(train) == 0
+
+
+class Line(gym.Env):
+    """A point on a line that draws a new hazard each episode (ends after 4 steps)."""
+
+    observation_space = gym.spaces.Box(-10, 10, (3,), dtype=np.float64)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.hazard = float(self.np_random.uniform(0.3, 1.5))
+        self.x, self.t = 0.0, 0
+        return np.array([self.x, 0.0, 0.0]), {}
+
+    def step(self, action):
+        self.x += 0.5 * action
+        self.t += 1
+        return np.array([self.x, 0.0, 0.0]), 0.0, False, self.t >= 4, {}
+
+
+def _hazard(cx):
+    return {"hazard": {"type": "box", "min": [cx - 0.2, -1.0], "max": [cx + 0.2, 1.0]}}
+
+
+def test_regions_per_env_and_episode():
+    venv = gym.vector.SyncVectorEnv([Line] * N)
+    env = SafeDecVectorWrapper(venv, spec="G not in(hazard)", dynamics=lambda s: s[:, None, :] + [[0, 0, 0], [0.5, 0, 0]],
+                               regions=lambda v, i: _hazard(v.envs[i].hazard), mode="hcd")
+    env.reset(seed=0)
+    hazards = set()
+    for t in range(12):
+        x = np.array([e.x for e in venv.envs])
+        h = np.array([e.hazard for e in venv.envs])
+        hazards.update(h.round(6))
+        # moving is allowed exactly where x + 0.5 stays out of this env's own hazard
+        want = np.abs(x + 0.5 - h) > 0.2
+        done_before = env._autoreset.copy()
+        np.testing.assert_array_equal(env.action_masks()[~done_before, 1], want[~done_before])
+        env.step(np.ones(N, dtype=np.int64))
+    assert len(hazards) > N  # new hazards were drawn at the autoresets

@@ -76,9 +76,11 @@ class _Batch:
             raise InvalidArgumentError(f"cost must be one of {', '.join(map(repr, COSTS))}, got {cost!r}" + _did_you_mean(str(cost), COSTS))
         self.n, self.a, self.start, self.cost = n_envs, n_actions, start, cost
         self.regions_fn = regions if callable(regions) else None
+        if self.regions_fn is not None and not isinstance(spec, str):
+            raise InvalidArgumentError("regions=f(env, i) goes with a text spec (an sd.Spec already has its regions)")
         self.text, self.variables = (spec, variables) if isinstance(spec, str) else (None, None)
-        if isinstance(spec, str):
-            spec = Spec(spec, None if self.regions_fn is not None else regions, variables)
+        if isinstance(spec, str) and self.regions_fn is None:
+            spec = Spec(spec, regions, variables)
         self.unicycle = dynamics if isinstance(dynamics, Unicycle) else None
         if self.unicycle is None and not callable(dynamics):
             raise TypeError(
@@ -92,9 +94,10 @@ class _Batch:
         if env_mask not in ("auto", "info", None, False):
             raise InvalidArgumentError(f"env_mask must be 'auto'/'info' (read info['action_mask']) or None, got {env_mask!r}")
         self.read_mask = env_mask not in (None, False)
-        self.shields = VectorShield(
-            spec, n_envs, self.unicycle, mode=mode, n_actions=None if self.unicycle is not None else n_actions, **shield_kwargs
-        )
+        self._shield_args = (n_envs, self.unicycle)
+        self._shield_kwargs = dict(mode=mode, n_actions=None if self.unicycle is not None else n_actions, **shield_kwargs)
+        # with regions from the envs, the shields are built at the first reset (the regions exist from then on)
+        self.shields: Any = None if self.regions_fn is not None else VectorShield(spec, *self._shield_args, **self._shield_kwargs)
         self.mode = mode
         self.prefix = np.full(n_envs, np.inf)
         self.depth = np.zeros(n_envs)
@@ -134,6 +137,9 @@ class _Batch:
 
     def restart(self, indices: Sequence[int]) -> None:
         """A new episode in envs ``indices`` (their spec rebuilt over the regions of this episode)."""
+        if self.shields is None:
+            first = Spec(self.text, self.regions_fn(self.envs_for_regions, int(indices[0])), self.variables)
+            self.shields = VectorShield(first, *self._shield_args, **self._shield_kwargs)
         for i in indices:
             if self.regions_fn is not None:
                 self.shields.reset(int(i), Spec(self.text, self.regions_fn(self.envs_for_regions, int(i)), self.variables))
@@ -201,6 +207,8 @@ class _Batch:
 
     @property
     def total_masked(self) -> int:
+        if self.shields is None:
+            return 0
         current = np.asarray(self.shields.episode["masked"]).sum()
         return int(self.totals["masked"] + current)
 
