@@ -4,7 +4,7 @@
 //! `hcd`, `rcd` and `softmax` take one step's (A,) arrays or a batch (B, A)
 //! (vector envs); batches release the GIL.
 
-use numpy::{AllowTypeChange, PyArray1, PyArrayDyn, PyArrayLikeDyn};
+use numpy::{PyArray1, PyArrayDyn};
 
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
@@ -14,18 +14,18 @@ use safedec_core::decode::{self as core, Draws, Mode, Params, Verdict};
 use safedec_core::shield::Step;
 use safedec_core::Error;
 
-use crate::arrays::{read, shape_str, write};
+use crate::arrays::{read_obj, shape_str, write};
 use crate::dynamics::{PyDynamics, PyUnicycle};
 use crate::errors::{to_py, IntoPyResult};
 
 /// Logits and robustness of the same shape, (A,) or (B, A): `(z, r, shape)`.
 fn read_pair(
-    logits: &PyArrayLikeDyn<'_, f64, AllowTypeChange>,
-    r: &PyArrayLikeDyn<'_, f64, AllowTypeChange>,
+    logits: &Bound<'_, PyAny>,
+    r: &Bound<'_, PyAny>,
     ranks: &[usize],
 ) -> PyResult<(Vec<f64>, Vec<f64>, Vec<usize>)> {
-    let (z, shape) = read("logits", logits, ranks)?;
-    let (r, r_shape) = read("r", r, ranks)?;
+    let (z, shape) = read_obj("logits", logits, ranks)?;
+    let (r, r_shape) = read_obj("r", r, ranks)?;
     if r_shape != shape {
         return Err(to_py(Error::Shape(format!(
             "r has shape {} but logits have shape {}; give one robustness per logit",
@@ -72,11 +72,11 @@ fn map_rows<'py>(
 #[pyo3(signature = (logits, r, margin=0.0))]
 fn hcd<'py>(
     py: Python<'py>,
-    logits: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
-    r: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    logits: &Bound<'py, PyAny>,
+    r: &Bound<'py, PyAny>,
     margin: f64,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let (z, r, shape) = read_pair(&logits, &r, &[1, 2])?;
+    let (z, r, shape) = read_pair(logits, r, &[1, 2])?;
     map_rows(py, z, r, shape, move |z, r, out| core::hcd_into(z, r, margin, out).map(|_| ()))
 }
 
@@ -99,12 +99,12 @@ fn hcd<'py>(
 #[pyo3(signature = (logits, r, alpha=1.0, beta=1.0))]
 fn rcd<'py>(
     py: Python<'py>,
-    logits: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
-    r: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    logits: &Bound<'py, PyAny>,
+    r: &Bound<'py, PyAny>,
     alpha: f64,
     beta: f64,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let (z, r, shape) = read_pair(&logits, &r, &[1, 2])?;
+    let (z, r, shape) = read_pair(logits, r, &[1, 2])?;
     map_rows(py, z, r, shape, move |z, r, out| core::rcd_into(z, r, alpha, beta, out))
 }
 
@@ -115,8 +115,8 @@ fn rcd<'py>(
 /// >>> sd.softmax([1000.0, 1000.0, float("-inf")]).tolist()
 /// [0.5, 0.5, 0.0]
 #[pyfunction]
-fn softmax<'py>(py: Python<'py>, z: PyArrayLikeDyn<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let (z, shape) = read("z", &z, &[1, 2])?;
+fn softmax<'py>(py: Python<'py>, z: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let (z, shape) = read_obj("z", z, &[1, 2])?;
     let r = vec![0.0; z.len()];
     map_rows(py, z, r, shape, |z, _, out| core::softmax_into(z, out))
 }
@@ -305,8 +305,8 @@ fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, dr
 #[allow(clippy::too_many_arguments)]
 fn decode<'py>(
     py: Python<'py>,
-    logits: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
-    r: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    logits: &Bound<'py, PyAny>,
+    r: &Bound<'py, PyAny>,
     mode: &str,
     alpha: f64,
     beta: f64,
@@ -317,7 +317,7 @@ fn decode<'py>(
     in_place: Option<Vec<usize>>,
 ) -> PyResult<PyDecision> {
     let config = config(mode, alpha, beta, margin, fallback, in_place)?;
-    let (z, r, _) = read_pair(&logits, &r, &[1])?;
+    let (z, r, _) = read_pair(logits, r, &[1])?;
     let drawn = if greedy { (Some(0), Vec::new()) } else { uniforms(py, seed, 1)? };
     let mut probs = vec![0.0; z.len()];
     let v = decode_rows(&config, &z, &r, z.len(), greedy, &drawn, &mut probs).py()?[0];
@@ -339,8 +339,8 @@ fn decode<'py>(
 #[allow(clippy::too_many_arguments)]
 fn decode_batch<'py>(
     py: Python<'py>,
-    logits: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
-    r: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    logits: &Bound<'py, PyAny>,
+    r: &Bound<'py, PyAny>,
     mode: &str,
     alpha: f64,
     beta: f64,
@@ -351,7 +351,7 @@ fn decode_batch<'py>(
     in_place: Option<Vec<usize>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let config = config(mode, alpha, beta, margin, fallback, in_place)?;
-    let (z, r, shape) = read_pair(&logits, &r, &[2])?;
+    let (z, r, shape) = read_pair(logits, r, &[2])?;
     let (b, a) = (shape[0], shape[1]);
     let drawn = if greedy { (Some(0), Vec::new()) } else { uniforms(py, seed, b)? };
     let (verdicts, probs) = py
@@ -399,19 +399,18 @@ fn decode_batch<'py>(
 fn lookahead<'py>(
     py: Python<'py>,
     model: &Bound<'py, PyAny>,
-    state: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    state: &Bound<'py, PyAny>,
     horizon: usize,
     score: &Bound<'py, PyAny>,
     margin: f64,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let (state, _) = read("state", &state, &[1])?;
+    let (state, _) = read_obj("state", state, &[1])?;
     let mut score_error: Option<PyErr> = None;
     let mut call_score = |seqs: &[f64], k: usize, r: &mut [f64]| -> safedec_core::Result<()> {
         let result = (|| -> PyResult<()> {
             let candidates = write(py, seqs.to_vec(), &[r.len(), k, state.len()]);
             let returned = score.call1((candidates,))?;
-            let returned: PyArrayLikeDyn<'_, f64, AllowTypeChange> = returned.extract()?;
-            let (values, shape) = read("the score's result", &returned, &[1])?;
+            let (values, shape) = read_obj("the score's result", &returned, &[1])?;
             if shape[0] != r.len() {
                 return Err(to_py(Error::Shape(format!(
                     "score returned shape {}, expected ({},) for {} candidate sequences",

@@ -16,7 +16,7 @@ use safedec_core::stl::Spec as CoreSpec;
 use crate::arrays::read_obj;
 use crate::decode::{uniforms, PyDecision};
 use crate::dynamics::{PyDynamics, PyUnicycle};
-use crate::errors::IntoPyResult;
+use crate::errors::{guarded, IntoPyResult};
 use crate::spec::{PyMonitor, PySpec};
 
 /// The scores of the state just observed: `robustness` (A,) of every
@@ -218,8 +218,6 @@ fn decision(step: Step, mode: Mode) -> PyDecision {
 pub struct PyShield {
     inner: Shield,
     settings: Settings,
-    /// The committed states of this episode (pickling replays them).
-    history: Vec<f64>,
     /// The scores object of the last observe and the last step taken, for `step_info`.
     last_scores: Option<Py<PyScores>>,
     last_step: Option<Step>,
@@ -267,8 +265,7 @@ impl PyShield {
     ) -> PyResult<PyScores> {
         let (state, _) = read_obj("state", state, &[1])?;
         if commit {
-            self.inner.commit(&state).py()?;
-            self.history.extend_from_slice(&state);
+            guarded(|| self.inner.commit(&state))?;
         }
         if let Some(m) = allowed.filter(|m| !m.is_none()) {
             let mask = read_mask(m, self.inner.n_actions())?;
@@ -280,8 +277,8 @@ impl PyShield {
         }
         if given[2] {
             let data = self.call_step_fn(py, step_fn.expect("given"), actions, &state)?;
-            let scores = self.inner.score_candidates(&data).py()?;
-            return Ok(PyScores::new(py, scores));
+            guarded(|| self.inner.score_candidates(&data).map(|_| ()))?;
+            return Ok(PyScores::new(py, self.inner.scores()));
         }
         let scores = match (candidates.filter(|c| !c.is_none()), model.filter(|m| !m.is_none())) {
             (Some(_), Some(_)) => unreachable!("checked above"),
@@ -294,17 +291,20 @@ impl PyShield {
                         self.inner.n_actions()
                     ))));
                 }
-                self.inner.score_candidates(&data).py()?
+                guarded(|| self.inner.score_candidates(&data).map(|_| ()))?;
+                self.inner.scores()
             }
             (None, Some(m)) => {
                 let dynamics = PyDynamics::new(m, self.inner.n_actions(), state.len())?;
-                let outcome = self.inner.score_with(&dynamics, &state).map(|_| ());
+                let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.inner.score_with(&dynamics, &state).map(|_| ())))
+                    .unwrap_or_else(|_| Err(safedec_core::Error::InvalidArgument("internal error in safedec_env's core while scoring; please report it".into())));
                 dynamics.result(outcome)?;
                 self.inner.scores()
             }
+            // One env's step is microseconds of work: releasing the GIL would cost more than
+            // it frees (the batch forms, VectorShield, release it).
             (None, None) => {
-                let inner = &mut self.inner;
-                py.detach(|| inner.score(&state).map(|_| ())).py()?;
+                guarded(|| self.inner.score(&state).map(|_| ()))?;
                 self.inner.scores()
             }
         };
@@ -331,7 +331,7 @@ impl PyShield {
         enforce: bool,
     ) -> PyResult<Self> {
         let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce)?;
-        Ok(PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None })
+        Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None })
     }
 
     /// Start a new episode; with `spec`, under that spec (e.g. this episode's regions).
@@ -344,7 +344,6 @@ impl PyShield {
             }
             None => self.inner.reset(),
         }
-        self.history.clear();
         self.last_scores = None;
         self.last_step = None;
         Ok(())
@@ -353,9 +352,7 @@ impl PyShield {
     /// Push the executed state (n,); returns the prefix robustness.
     fn commit(&mut self, state: &Bound<'_, PyAny>) -> PyResult<f64> {
         let (state, _) = read_obj("state", state, &[1])?;
-        let prefix = self.inner.commit(&state).py()?;
-        self.history.extend_from_slice(&state);
-        Ok(prefix)
+        guarded(|| self.inner.commit(&state))
     }
 
     /// Score the actions of `state` (the state just committed): with the
@@ -422,15 +419,12 @@ impl PyShield {
     #[pyo3(signature = (logits, greedy=true, seed=None))]
     fn decide(&mut self, py: Python<'_>, logits: &Bound<'_, PyAny>, greedy: bool, seed: Option<&Bound<'_, PyAny>>) -> PyResult<PyDecision> {
         let (z, _) = read_obj("logits", logits, &[1])?;
-        let step = if greedy {
-            self.inner.decide(&z, Selection::Greedy)
-        } else {
-            match uniforms(py, seed, 1)? {
-                (Some(seed), _) => self.inner.decide(&z, Selection::Sample(&mut safedec_core::decode::sample_rng(seed))),
-                (None, u) => self.inner.decide(&z, Selection::Uniforms([u[0], u[1], u[2]])),
-            }
-        }
-        .py()?;
+        let drawn = if greedy { None } else { Some(uniforms(py, seed, 1)?) };
+        let step = guarded(|| match drawn {
+            None => self.inner.decide(&z, Selection::Greedy),
+            Some((Some(seed), _)) => self.inner.decide(&z, Selection::Sample(&mut safedec_core::decode::sample_rng(seed))),
+            Some((None, u)) => self.inner.decide(&z, Selection::Uniforms([u[0], u[1], u[2]])),
+        })?;
         Ok(decision(step, self.inner.config().mode))
     }
 
@@ -438,7 +432,7 @@ impl PyShield {
     /// 0..A-1): this step's `decide` if it chose it, else `action` if the
     /// mask allows it, else the fallback (unless `enforce=False`).
     fn act(&mut self, action: usize) -> PyResult<PyDecision> {
-        let step = self.inner.act(action).py()?;
+        let step = guarded(|| self.inner.act(action))?;
         self.last_step = Some(step.clone());
         Ok(decision(step, self.inner.config().mode))
     }
@@ -507,7 +501,7 @@ impl PyShield {
     /// A copy of the monitor (the executed prefix of this episode).
     #[getter]
     fn monitor(&self) -> PyMonitor {
-        PyMonitor::from_core(self.inner.monitor().clone(), self.history.clone())
+        PyMonitor::from_core(self.inner.monitor().clone())
     }
 
     #[getter]
@@ -571,15 +565,15 @@ impl PyShield {
     }
 
     fn __copy__(&self) -> Self {
-        PyShield { inner: self.inner.clone(), settings: self.settings.clone(), history: self.history.clone(), last_scores: None, last_step: self.last_step.clone() }
+        PyShield { inner: self.inner.clone(), settings: self.settings.clone(), last_scores: None, last_step: self.last_step.clone() }
     }
 
     fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
         self.__copy__()
     }
 
-    /// Pickles as the constructor call plus the episode's committed states,
-    /// replayed on load (the scores are recomputed by the next observe).
+    /// Pickles as the constructor call plus a snapshot of the monitor (bounded
+    /// by the spec for incremental specs, not by the episode) and the scores.
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let this = slf.borrow();
@@ -587,17 +581,18 @@ impl PyShield {
         let spec = Bound::new(py, PySpec { inner: this.inner.spec().clone() })?;
         let s = this.inner.scores();
         let scores = this.inner.is_scored().then(|| (s.robustness.clone(), s.mask.clone(), s.bias.clone(), s.dead_end, s.prefix_robustness));
-        let args = (spec, this.settings.kwargs(py)?, PyArray1::from_slice(py, &this.history), scores);
+        let snapshot = PyArray1::from_vec(py, this.inner.monitor().snapshot());
+        let args = (spec, this.settings.kwargs(py)?, snapshot, scores);
         (restore, args).into_pyobject(py)
     }
 }
 
 type SavedScores = (Vec<f64>, Vec<bool>, Vec<f64>, bool, f64);
 
-/// Rebuilds a pickled shield by replaying its committed states.
+/// Rebuilds a pickled shield from its settings and its monitor's snapshot.
 #[pyfunction]
-#[pyo3(signature = (spec, kwargs, history, scores=None))]
-fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound<'_, PyAny>, scores: Option<SavedScores>) -> PyResult<PyShield> {
+#[pyo3(signature = (spec, kwargs, snapshot, scores=None))]
+fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, snapshot: &Bound<'_, PyAny>, scores: Option<SavedScores>) -> PyResult<PyShield> {
     let get = |k: &str| kwargs.get_item(k).ok().flatten();
     let settings = Settings::read(
         spec,
@@ -612,13 +607,10 @@ fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound
         get("in_place").map(|v| v.extract()).transpose()?.flatten(),
         get("enforce").map(|v| v.extract()).transpose()?.unwrap_or(true),
     )?;
-    let mut shield = PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None };
-    let (data, _) = read_obj("history", history, &[1])?;
-    let dim = spec.inner.dim();
-    for state in data.chunks(dim.max(1)) {
-        shield.inner.commit(state).py()?;
-    }
-    shield.history = data;
+    let mut shield = PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None };
+    let (snapshot, _) = read_obj("snapshot", snapshot, &[1])?;
+    let monitor = guarded(|| safedec_core::stl::Monitor::restore(spec.inner.clone(), &snapshot))?;
+    shield.inner.set_monitor(monitor).py()?;
     if let Some((robustness, mask, bias, dead_end, prefix_robustness)) = scores {
         shield.inner.restore_scores(Scores { robustness, mask, bias, dead_end, prefix_robustness }).py()?;
     }

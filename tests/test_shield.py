@@ -200,5 +200,7 @@ def test_argument_checks_are_the_cores():
         sh.decide([0.0, 1.0])
     with pytest.raises(sd.InvalidArgumentError, match="out of range"):
         sh.act(5)
-    with pytest.raises(TypeError, match="complex"):
+    with pytest.raises(sd.InvalidArgumentError, match="complex"):
         sh.observe(np.array([0.0, 0.0, 0.0], dtype=complex))
+    with pytest.raises(sd.InvalidArgumentError, match="complex"):
+        sh.decide(np.zeros(5, dtype=complex))

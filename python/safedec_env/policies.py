@@ -1,7 +1,7 @@
 """Learned base policies for SafeNav that run in numpy (no torch needed).
 
 The package ships a PPO policy trained on ``SafeNav-v0`` without specs
-(``examples/train_ppo.py``, notes/ppo.md) as a small ``.npz`` file:
+(``examples/train_ppo.py``, docs/design/ppo.md) as a small ``.npz`` file:
 ``python/safedec_env/data/ppo_safenav.npz``. :class:`NumpyPolicy` runs its
 forward pass (observation normalisation, the policy MLP and the action head)
 in numpy and gives the same logits as the stable-baselines3 policy.
@@ -43,6 +43,8 @@ from pathlib import Path
 from typing import Any, Callable, Dict, Optional, Sequence, Union
 
 import numpy as np
+
+from safedec_env._core import softmax
 
 __all__ = [
     "NumpyPolicy",
@@ -227,8 +229,8 @@ class NumpyPolicy:
         return _log_softmax(h)
 
     def probs(self, obs: np.ndarray) -> np.ndarray:
-        """``softmax(logits(obs))``."""
-        return np.exp(self.logits(obs))
+        """``softmax(logits(obs))`` (the core's softmax)."""
+        return softmax(self.logits(obs))
 
     def act(self, obs: np.ndarray, deterministic: bool = True) -> int:
         """The most likely action, or (``deterministic=False``) a sample from the policy."""
@@ -237,8 +239,7 @@ class NumpyPolicy:
             raise ValueError("act() takes a single observation; use logits() for a batch")
         if deterministic:
             return int(np.argmax(z))
-        p = np.exp(z - z.max())
-        p /= p.sum()
+        p = softmax(z)
         return int(self.rng.choice(len(p), p=p))
 
     def reset(self, seed: Optional[int] = None) -> None:
