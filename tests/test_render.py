@@ -1,5 +1,7 @@
 """The live view: the robustness/mask panel beside the env's frame, episode videos, safedec eval --video."""
 
+import os
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -70,6 +72,8 @@ def test_record_episode_writes_every_frame(tmp_path):
                        lambda e, o: 0, str(path))
 
 
+@pytest.mark.skipif(not (os.environ.get("MUJOCO_GL") or os.environ.get("DISPLAY")),
+                    reason="SafeNav renders with OpenGL: set MUJOCO_GL=egl (or osmesa) on a headless machine")
 def test_eval_video_writes_one_episode_per_mode(tmp_path):
     pytest.importorskip("imageio")
     pytest.importorskip("mujoco")
