@@ -43,27 +43,83 @@ def _load_regions(value: str | None) -> dict | None:
     return regions
 
 
-def _load_trace(path: str, width: int) -> np.ndarray:
-    p = Path(path)
+def _trace_error(path: str, message: str) -> SystemExit:
+    return SystemExit(f"--trace {path}: {message}")
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _load_trace(path: str, variables: Sequence[str]) -> np.ndarray:
+    """A (T, n) trace in the order of ``variables``: a .npy of shape (T, n), or a CSV whose header row (if any)
+    names the columns (read by name, in any order); shapes that could be read two ways are refused."""
+    from safedec_env._core import suggest
+
+    p, width = Path(path), len(variables)
     if not p.is_file():
-        raise SystemExit(f"--trace {path}: no such file")
+        raise _trace_error(path, "no such file")
     if p.suffix == ".npy":
-        trace = np.load(p)
-    else:
-        # CSV with an optional header row of variable names.
-        trace = np.genfromtxt(p, delimiter=",", dtype=float, skip_header=0)
-        if trace.ndim >= 1 and np.isnan(np.atleast_2d(trace)[0]).all():
-            trace = np.genfromtxt(p, delimiter=",", dtype=float, skip_header=1)
-    trace = np.atleast_2d(np.asarray(trace, dtype=float))
-    if trace.shape[1] != width:
-        raise SystemExit(f"--trace {path}: has {trace.shape[1]} columns, the spec's state has {width}")
-    return trace
+        trace = np.asarray(np.load(p), dtype=float)
+        if trace.ndim == 1 and width == 1:
+            trace = trace[:, None]
+        if trace.ndim != 2:
+            raise _trace_error(path, f"has shape {trace.shape}; save the trace with shape (T, {width}): one row per sample")
+        if trace.shape[1] != width:
+            raise _trace_error(path, f"has {trace.shape[1]} columns, the spec's state has {width} ({', '.join(variables)})")
+        return trace
+    import csv
+
+    with open(p, newline="") as f:
+        rows = [[c.strip() for c in row] for row in csv.reader(f) if row and any(c.strip() for c in row)]
+    if not rows:
+        raise _trace_error(path, "is empty")
+    header = None
+    if not all(_is_number(c) for c in rows[0]):
+        header, rows = rows[0], rows[1:]
+    widths = {len(r) for r in rows}
+    if len(widths) > 1:
+        raise _trace_error(path, f"rows have different numbers of values ({sorted(widths)})")
+    try:
+        data = np.array([[float(c) for c in r] for r in rows], dtype=float).reshape(len(rows), -1)
+    except ValueError as err:
+        raise _trace_error(path, f"a value is not a number ({err})") from None
+    if not len(data):
+        raise _trace_error(path, "has a header but no samples")
+    if header is not None:
+        if len(header) != data.shape[1]:
+            raise _trace_error(path, f"the header names {len(header)} columns but the rows have {data.shape[1]} values")
+        dupes = sorted({h for h in header if header.count(h) > 1})
+        if dupes:
+            raise _trace_error(path, f"the header names {', '.join(dupes)} twice")
+        unknown = [h for h in header if h not in variables]
+        if unknown:
+            hint = suggest(unknown[0], list(variables))
+            raise _trace_error(
+                path,
+                f"column {unknown[0]!r} is not a spec variable ({', '.join(variables)})"
+                + (f"; did you mean `{hint}`?" if hint else "; drop the column or add it to --variables"),
+            )
+        missing = [v for v in variables if v not in header]
+        if missing:
+            raise _trace_error(path, f"has no column for {', '.join(missing)} (columns: {', '.join(header)})")
+        return data[:, [header.index(v) for v in variables]]
+    if data.shape[1] != width:
+        raise _trace_error(
+            path, f"has {data.shape[1]} columns, the spec's state has {width} ({', '.join(variables)}); "
+            "write one sample per line with one column per variable, or a header row naming the columns"
+        )
+    return data
 
 
 def _check(args: argparse.Namespace) -> int:
     regions = _load_regions(args.regions)
     variables = tuple(args.variables) if args.variables else None
-    if args.spec in NAMED_SPECS and args.named:
+    if args.named:  # an unknown name is told the closest named spec
         spec = named_spec(args.spec, regions or {}, variables=variables)
     else:
         spec = Spec(args.spec, regions=regions, variables=variables)
@@ -83,7 +139,7 @@ def _check(args: argparse.Namespace) -> int:
         print(f"regions: {', '.join(spec.regions)}")
     print(f"horizon: {horizon}; online monitor: {cost}")
     if args.trace:
-        trace = _load_trace(args.trace, len(spec.variables))
+        trace = _load_trace(args.trace, list(spec.variables))
         rho = spec.robustness_trace(trace)
         verdict = "satisfied" if rho[0] >= 0 else "violated"
         print(f"robustness at t=0 over {len(trace)} samples: {float(rho[0])!r} ({verdict})")
@@ -151,6 +207,11 @@ def _eval_on(args: argparse.Namespace, backend) -> int:
         cells += got
         episodes += eps
     paths = experiment.write_outputs(out, base, cells, episodes)
+    if args.video:
+        from safedec_env.render import write_eval_videos
+
+        for path, stats in write_eval_videos(configs[0], args.video, fmt=args.video_format):
+            print(f"wrote {path} (satisfied: {stats.get('satisfied')}, steps: {stats.get('steps')})")
     print()
     print(experiment.table(cells))
     print()
@@ -239,6 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", default="safedec-eval", help="output directory (default ./safedec-eval)")
     ev.add_argument("--no-figures", action="store_true", help="skip the figures")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.add_argument("--video", metavar="DIR", help="also write one episode per mode as DIR/<spec>_<mode>.gif (needs imageio)")
+    ev.add_argument("--video-format", choices=("gif", "mp4"), default="gif", help="with --video (mp4 needs imageio-ffmpeg)")
     ev.set_defaults(run=_eval)
 
     check = commands.add_parser("check", help="parse a spec, print it normalised with its syntax tree, evaluate it on a trace")
@@ -246,7 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--regions", help="regions as a JSON file or JSON text: {name: {type: box|circle|polygon, ...}}")
     check.add_argument("--variables", nargs="+", help="state variables in order (default: x y theta)")
     check.add_argument("--named", action="store_true", help="SPEC is a named spec of the paper, over every region")
-    check.add_argument("--trace", help="a trace to evaluate: CSV (optional header) or .npy of shape (T, n)")
+    check.add_argument("--trace", help="a trace to evaluate: CSV (a header row names the columns, read by name) or .npy of shape (T, n)")
     check.add_argument("--all", action="store_true", help="with --trace: print the robustness at every step")
     check.set_defaults(run=_check)
 
@@ -256,6 +319,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="shorter timings (noisier)")
     bench.add_argument("--no-safenav", action="store_true", help="only the monitor (no MuJoCo)")
     bench.add_argument("--json", help="also write the rows to this JSON file")
+    bench.add_argument("--env", help="time this Gymnasium env id bare and wrapped instead (with --spec)")
+    bench.add_argument("--spec", help="with --env: the spec text over --variables")
+    bench.add_argument("--variables", nargs="+", help="with --env: the state's variables (default: x y theta)")
+    bench.add_argument("--dynamics", default="simulate", help="with --env: simulate (exact lookahead) or stay (no model)")
+    bench.add_argument("--modes", nargs="+", default=["unconstrained", "filter", "hcd", "rcd"], help="with --env: the modes to time")
+    bench.add_argument("--blocks", type=_positive, default=10, help="with --env: alternating timing blocks (default 10)")
     bench.set_defaults(run=_bench)
 
     stress = commands.add_parser("stress", help="issue 14's stress run: rtamt differential, bad inputs, soak, fuzz (needs the repository and rtamt)")
@@ -271,6 +340,19 @@ def build_parser() -> argparse.ArgumentParser:
 def _bench(args: argparse.Namespace) -> int:
     from safedec_env import bench
 
+    if args.env or args.spec:
+        if not (args.env and args.spec):
+            raise SystemExit("bench --env ID needs --spec TEXT (and --variables naming the state's components)")
+        if args.dynamics not in ("simulate", "stay"):
+            raise SystemExit(f"--dynamics must be simulate or stay, got {args.dynamics!r}")
+        steps = args.steps if args.steps != 400 else 2000
+        rows = bench.env_rows(args.env, args.spec, variables=args.variables, dynamics=args.dynamics, modes=args.modes,
+                              steps=max(steps // 4, args.blocks) if args.quick else steps, blocks=args.blocks)
+        print(bench.env_table(rows, args.spec))
+        if args.json:
+            Path(args.json).write_text(json.dumps({"env": rows}, indent=2))
+            print(f"\nwrote {args.json}")
+        return 0
     result = {"monitor": bench.monitor_rows(args.lengths, target_s=0.05 if args.quick else 0.3)}
     print(bench.monitor_table(result["monitor"]))
     if not args.no_safenav:
@@ -287,7 +369,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (SafeDecError, ValueError, FileNotFoundError) as err:
+    except (SafeDecError, ValueError, TypeError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
 
