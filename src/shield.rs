@@ -234,6 +234,21 @@ fn cost_dict<'py>(py: Python<'py>, c: &LookaheadCost) -> PyResult<Bound<'py, PyD
     Ok(d)
 }
 
+/// An env's action mask (any real or bool array-like, nonzero = allowed) of `n` entries per row.
+fn read_mask(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
+    let (data, shape) = read_obj("allowed (the env's action mask)", obj, &[1, 2])?;
+    if shape.last() != Some(&n) {
+        return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
+            "allowed (the env's action mask) has shape {}, expected {n} entries per env (one per action, 1 = allowed)",
+            crate::arrays::shape_str(&shape)
+        ))));
+    }
+    if let Some(v) = data.iter().find(|v| v.is_nan()) {
+        return Err(crate::errors::to_py(safedec_core::Error::NonFinite(format!("allowed (the env's action mask) holds {v}"))));
+    }
+    Ok(data.iter().map(|&v| v != 0.0).collect())
+}
+
 fn decision(step: Step, mode: Mode) -> PyDecision {
     PyDecision::from_step(step, mode)
 }
@@ -351,6 +366,7 @@ impl PyShield {
         model: Option<&Bound<'_, PyAny>>,
         step_fn: Option<&Bound<'_, PyAny>>,
         actions: Option<&Bound<'_, PyAny>>,
+        allowed: Option<&Bound<'_, PyAny>>,
         outcomes: Option<&Bound<'_, PyAny>>,
         weights: Option<&Bound<'_, PyAny>>,
         commit: bool,
@@ -358,6 +374,10 @@ impl PyShield {
         let (state, _) = read_obj("state", state, &[1])?;
         if commit {
             guarded(|| self.inner.commit(&state))?;
+        }
+        if let Some(m) = allowed.filter(|m| !m.is_none()) {
+            let mask = read_mask(m, self.inner.n_actions())?;
+            self.inner.restrict(&mask).py()?;
         }
         let outcomes = outcomes.filter(|o| !o.is_none());
         let weights = weights.filter(|w| !w.is_none());
@@ -494,8 +514,11 @@ impl PyShield {
     /// shield's unicycle, the `candidates` (A, n) handed in, `model`
     /// (`predict(state) -> (A, n)`, searched to the horizon), or `step_fn`
     /// (`f(state, action) -> next state`, called once per action with the
-    /// values `actions`, default 0..A-1; horizon 1).
-    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, outcomes=None, weights=None))]
+    /// values `actions`, default 0..A-1; horizon 1). `allowed` (A,): the
+    /// env's own action mask in this state (nonzero = allowed), ANDed with
+    /// the mode's (a forbidden action is never executed, the fallback or the
+    /// agent's draw).
+    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, allowed=None, outcomes=None, weights=None))]
     #[allow(clippy::too_many_arguments)]
     fn score(
         &mut self,
@@ -505,15 +528,16 @@ impl PyShield {
         model: Option<&Bound<'_, PyAny>>,
         step_fn: Option<&Bound<'_, PyAny>>,
         actions: Option<&Bound<'_, PyAny>>,
+        allowed: Option<&Bound<'_, PyAny>>,
         outcomes: Option<&Bound<'_, PyAny>>,
         weights: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PyScores> {
-        self.observe_inner(py, state, candidates, model, step_fn, actions, outcomes, weights, false)
+        self.observe_inner(py, state, candidates, model, step_fn, actions, allowed, outcomes, weights, false)
     }
 
     /// `commit(state)` then `score(state, ...)`, in one call; `finished=True`
     /// ends the episode at this state instead of scoring it (`finish`).
-    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, finished=false, outcomes=None, weights=None))]
+    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, finished=false, allowed=None, outcomes=None, weights=None))]
     #[allow(clippy::too_many_arguments)]
     fn observe(
         &mut self,
@@ -524,6 +548,7 @@ impl PyShield {
         step_fn: Option<&Bound<'_, PyAny>>,
         actions: Option<&Bound<'_, PyAny>>,
         finished: bool,
+        allowed: Option<&Bound<'_, PyAny>>,
         outcomes: Option<&Bound<'_, PyAny>>,
         weights: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Py<PyScores>> {
@@ -532,7 +557,7 @@ impl PyShield {
             self.inner.finish();
             PyScores::new(py, self.inner.scores())
         } else {
-            self.observe_inner(py, state, candidates, model, step_fn, actions, outcomes, weights, true)?
+            self.observe_inner(py, state, candidates, model, step_fn, actions, allowed, outcomes, weights, true)?
         };
         let scores = Py::new(py, scores)?;
         self.last_scores = Some(scores.clone_ref(py));
@@ -784,9 +809,14 @@ fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, snapshot: &Boun
 
 /// `n_envs` shields stepped together (a vector env): one call observes,
 /// decides or acts for every env, with the GIL released. The arguments after
-/// `n_envs` are `Shield`'s; the dynamics must be a `Unicycle`.
+/// `n_envs` are `Shield`'s; `dynamics` is a `Unicycle` (predicted natively),
+/// or None with `n_actions` and every env's predictions handed to
+/// `observe(states, candidates=(B, A, n))`. Each env may have its own spec
+/// (`reset(index, spec)`: regions drawn per episode) over the same variables.
 ///
-/// `observe(states (B, n), finished=None)` returns a dict of arrays
+/// `observe(states (B, n), finished=None, candidates=None, allowed=None)`
+/// (`allowed` (B, A): the envs' own action masks, ANDed with the mode's)
+/// returns a dict of arrays
 /// ("robustness" (B, A), "mask" (B, A), "bias" (B, A), "dead_end" (B,),
 /// "prefix_robustness" (B,)); `decide(logits (B, A), greedy, seed)` and
 /// `act(actions (B,))` return a dict ("action", "agent_action" int64 (B,),
@@ -823,12 +853,12 @@ fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<
 #[pymethods]
 impl PyVectorShield {
     #[new]
-    #[pyo3(signature = (spec, n_envs, dynamics, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true))]
+    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
         n_envs: usize,
-        dynamics: &Bound<'_, PyAny>,
+        dynamics: Option<&Bound<'_, PyAny>>,
         mode: &str,
         margin: f64,
         alpha: f64,
@@ -837,12 +867,9 @@ impl PyVectorShield {
         fallback: Option<usize>,
         in_place: Option<Vec<usize>>,
         enforce: bool,
+        n_actions: Option<usize>,
     ) -> PyResult<Self> {
-        let settings =
-            Settings::read(spec, Some(dynamics), None, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, Chance::default())?;
-        if settings.unicycle.is_none() {
-            return Err(PyTypeError::new_err("VectorShield needs a safedec_env.Unicycle as dynamics"));
-        }
+        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, Chance::default())?;
         let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;
         Ok(PyVectorShield { inner, settings })
     }
@@ -876,12 +903,29 @@ impl PyVectorShield {
 
     /// Observe one state per env (B, n); `finished` (B,) bool marks envs
     /// whose episode ended at that state.
-    #[pyo3(signature = (states, finished=None))]
-    fn observe<'py>(&mut self, py: Python<'py>, states: &Bound<'py, PyAny>, finished: Option<Vec<bool>>) -> PyResult<Bound<'py, PyDict>> {
+    #[pyo3(signature = (states, finished=None, candidates=None, allowed=None, indices=None))]
+    fn observe<'py>(
+        &mut self,
+        py: Python<'py>,
+        states: &Bound<'py, PyAny>,
+        finished: Option<Vec<bool>>,
+        candidates: Option<&Bound<'py, PyAny>>,
+        allowed: Option<&Bound<'py, PyAny>>,
+        indices: Option<Vec<usize>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let (data, _) = read_obj("states", states, &[2])?;
-        let finished = finished.unwrap_or_else(|| vec![false; self.inner.len()]);
+        let rows = indices.as_ref().map_or(self.inner.len(), Vec::len);
+        let finished = finished.unwrap_or_else(|| vec![false; rows]);
+        let a = self.inner.shields()[0].n_actions();
+        let candidates = candidates.filter(|c| !c.is_none()).map(|c| read_obj("candidates", c, &[3]).map(|(d, _)| d)).transpose()?;
+        if candidates.is_none() && self.settings.unicycle.is_none() {
+            return Err(PyTypeError::new_err(
+                "this VectorShield has no Unicycle: hand every env's predictions in with observe(states, candidates=(B, A, n))",
+            ));
+        }
+        let allowed = allowed.filter(|m| !m.is_none()).map(|m| read_mask(m, a)).transpose()?;
         let inner = &mut self.inner;
-        py.detach(|| inner.observe(&data, &finished)).py()?;
+        py.detach(|| inner.observe_with(&data, candidates.as_deref(), &finished, allowed.as_deref(), indices.as_deref())).py()?;
         let (b, a) = (self.inner.len(), self.inner.shields()[0].n_actions());
         let gather = |f: fn(&Scores) -> &Vec<f64>| -> Vec<f64> {
             self.inner.shields().iter().flat_map(|s| f(s.scores()).iter().copied()).collect()
@@ -914,6 +958,21 @@ impl PyVectorShield {
         let inner = &mut self.inner;
         let steps = py.detach(|| inner.decide(&z, draws)).py()?;
         steps_dict(py, &steps, self.inner.shields()[0].n_actions())
+    }
+
+    /// Every env's counts of its current episode (`Shield.episode`): a dict of int64 arrays (B,).
+    #[getter]
+    fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let shields = self.inner.shields();
+        let col = |f: fn(&safedec_core::shield::EpisodeStats) -> u64| {
+            PyArray1::from_vec(py, shields.iter().map(|s| f(&s.episode()) as i64).collect())
+        };
+        d.set_item("steps", col(|e| e.steps))?;
+        d.set_item("interventions", col(|e| e.interventions))?;
+        d.set_item("masked", col(|e| e.masked))?;
+        d.set_item("dead_ends", col(|e| e.dead_ends))?;
+        Ok(d)
     }
 
     /// `Shield.act` for one bare action per env (B,).

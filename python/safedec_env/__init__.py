@@ -15,6 +15,7 @@ and stable-baselines3 glue and the MuJoCo ``SafeNav-v0`` scene.
 from safedec_env._core import (
     NAMED_SPECS,
     Decision,
+    Region,
     Scores,
     Shield,
     VectorShield,
@@ -27,6 +28,7 @@ from safedec_env._core import (
     softmax,
     EmptyTraceError,
     IntervalError,
+    InternalError,
     InvalidArgumentError,
     LookaheadBudgetWarning,
     Monitor,
@@ -41,6 +43,8 @@ from safedec_env._core import (
     UnknownVariableError,
     __version__,
     named_spec,
+    region_distances,
+    wrap_angle,
 )
 
 from safedec_env.dynamics import (
@@ -65,6 +69,7 @@ __all__ = [
     "as_dynamics",
     "classic_control",
     "Decision",
+    "Region",
     "Scores",
     "Shield",
     "VectorShield",
@@ -77,6 +82,7 @@ __all__ = [
     "softmax",
     "EmptyTraceError",
     "IntervalError",
+    "InternalError",
     "InvalidArgumentError",
     "LookaheadBudgetWarning",
     "Monitor",
@@ -94,4 +100,6 @@ __all__ = [
     "UnknownVariableError",
     "__version__",
     "named_spec",
+    "region_distances",
+    "wrap_angle",
 ]

@@ -39,7 +39,11 @@ __all__ = [
     "VectorShield",
     "_shield_from_state",
     "_scores_from_fields",
+    "Region",
+    "region_distances",
+    "wrap_angle",
     "__version__",
+    "suggest",
 ]
 
 __version__: str
@@ -318,6 +322,7 @@ class Shield:
         model: Any = None,
         step_fn: Callable[..., Any] | None = None,
         actions: Sequence[Any] | None = None,
+        allowed: _ArrayLike | None = None,
         outcomes: _ArrayLike | None = None,
         weights: _ArrayLike | None = None,
     ) -> Scores: ...
@@ -329,6 +334,7 @@ class Shield:
         step_fn: Callable[..., Any] | None = None,
         actions: Sequence[Any] | None = None,
         finished: bool = False,
+        allowed: _ArrayLike | None = None,
         outcomes: _ArrayLike | None = None,
         weights: _ArrayLike | None = None,
     ) -> Scores: ...
@@ -383,7 +389,7 @@ class VectorShield:
         cls,
         spec: Spec,
         n_envs: int,
-        dynamics: Unicycle,
+        dynamics: Unicycle | None = None,
         mode: _Mode = "hcd",
         margin: float = 0.0,
         alpha: float = 1.0,
@@ -392,16 +398,53 @@ class VectorShield:
         fallback: int | None = None,
         in_place: Sequence[int] | None = None,
         enforce: bool = True,
+        n_actions: int | None = None,
     ) -> VectorShield: ...
     @property
     def n_envs(self) -> int: ...
     @property
     def mode(self) -> str: ...
     def reset(self, index: int | None = None, spec: Spec | None = None) -> None: ...
-    def observe(self, states: _ArrayLike, finished: Sequence[bool] | None = None) -> dict[str, Any]: ...
+    def observe(
+        self,
+        states: _ArrayLike,
+        finished: Sequence[bool] | None = None,
+        candidates: _ArrayLike | None = None,
+        allowed: _ArrayLike | None = None,
+        indices: Sequence[int] | None = None,
+    ) -> dict[str, Any]: ...
+    @property
+    def episode(self) -> dict[str, npt.NDArray[np.int64]]: ...
     def decide(self, logits: _ArrayLike, greedy: bool = True, seed: Any = None) -> dict[str, Any]: ...
     def act(self, actions: Sequence[int]) -> dict[str, Any]: ...
     def __len__(self) -> int: ...
 
+def suggest(name: str, known: Sequence[str]) -> str | None: ...
 def _shield_from_state(spec: Spec, kwargs: Mapping[str, Any], snapshot: _ArrayLike, scores: Any = None) -> Shield: ...
 def _scores_from_fields(robustness: Sequence[float], mask: Sequence[bool], bias: Sequence[float], dead_end: bool, prefix_robustness: float) -> Scores: ...
+@final
+class Region:
+    """One validated region of the floor plane (the spec's format) with the core's distances."""
+
+    def __new__(cls, shape: _Region) -> Region: ...
+    def signed_distance(self, x: float, y: float) -> float:
+        """Euclidean distance to the boundary, positive inside, negative outside."""
+    def distance(self, x: float, y: float) -> float:
+        """Distance from the point to the region (0 inside)."""
+    def signed_distances(self, points: _ArrayLike) -> npt.NDArray[np.float64]:
+        """`signed_distance` of every row of an (M, 2) array: (M,)."""
+    def distances(self, points: _ArrayLike) -> npt.NDArray[np.float64]:
+        """`distance` of every row of an (M, 2) array: (M,)."""
+    @property
+    def shape(self) -> dict[str, Any]:
+        """The shape as a dict in the spec's format (polygons counter-clockwise)."""
+    def __eq__(self, value: object, /) -> bool: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
+
+def region_distances(
+    regions: Mapping[str, _Region], points: _ArrayLike, signed: bool = True
+) -> npt.NDArray[np.float64]:
+    """Distances of (M, 2) points to every region, positive inside when signed: (K, M)."""
+
+def wrap_angle(theta: float) -> float:
+    """Wrap an angle (radians) into (-pi, pi]; angles in range come back bit for bit."""

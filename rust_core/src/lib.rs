@@ -9,5 +9,6 @@ pub mod dynamics;
 pub mod decode;
 pub mod shield;
 pub mod outcomes;
+pub mod suggest;
 
 pub use error::{Error, Result};
