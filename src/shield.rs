@@ -223,14 +223,18 @@ impl Settings {
     }
 }
 
-/// The cost of a step's scoring as a dict (`info["safedec"]["lookahead"]`).
-fn cost_dict<'py>(py: Python<'py>, c: &LookaheadCost) -> PyResult<Bound<'py, PyDict>> {
+/// The cost of a step's scoring as a dict; `info["safedec"]["lookahead"]`
+/// leaves out the seconds (`timed=false`) so the info of a seeded episode is
+/// the same on every run (Gymnasium's determinism check).
+fn cost_dict<'py>(py: Python<'py>, c: &LookaheadCost, timed: bool) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("sequences", c.sequences)?;
     d.set_item("predictions", c.predictions)?;
     d.set_item("depth", c.depth)?;
     d.set_item("truncated", c.truncated)?;
-    d.set_item("seconds", c.seconds)?;
+    if timed {
+        d.set_item("seconds", c.seconds)?;
+    }
     Ok(d)
 }
 
@@ -643,7 +647,7 @@ impl PyShield {
         d.set_item("intervened", intervened)?;
         d.set_item("masked", masked)?;
         d.set_item("enforced", self.inner.config().enforce)?;
-        d.set_item("lookahead", cost_dict(py, &self.inner.cost())?)?;
+        d.set_item("lookahead", cost_dict(py, &self.inner.cost(), false)?)?;
         Ok(d)
     }
 
@@ -653,7 +657,7 @@ impl PyShield {
     /// (max_sequences cut the search short) and `seconds`.
     #[getter]
     fn cost<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        cost_dict(py, &self.inner.cost())
+        cost_dict(py, &self.inner.cost(), true)
     }
 
     /// Which robustness of a candidate prefix meets the margin: "possible"
