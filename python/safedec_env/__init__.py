@@ -30,6 +30,7 @@ from safedec_env._core import (
     IntervalError,
     InternalError,
     InvalidArgumentError,
+    LookaheadBudgetWarning,
     Monitor,
     NonFiniteError,
     RegionError,
@@ -46,7 +47,15 @@ from safedec_env._core import (
     wrap_angle,
 )
 
-from safedec_env.dynamics import CallableDynamics, SimulationLookahead, as_dynamics, classic_control
+from safedec_env.dynamics import (
+    CallableDynamics,
+    NoisyDynamics,
+    OutcomeCallable,
+    SimulationLookahead,
+    TabularDynamics,
+    as_dynamics,
+    classic_control,
+)
 from safedec_env.envs import register_envs
 from safedec_env.wrapper import SafeDecWrapper
 
@@ -75,7 +84,11 @@ __all__ = [
     "IntervalError",
     "InternalError",
     "InvalidArgumentError",
+    "LookaheadBudgetWarning",
     "Monitor",
+    "NoisyDynamics",
+    "OutcomeCallable",
+    "TabularDynamics",
     "NonFiniteError",
     "RegionError",
     "SafeDecError",
