@@ -346,18 +346,32 @@ class SimulationLookahead:
             )
         return node
 
+    def _enter_simulation(self) -> tuple:
+        """Swap the env's own generator for the lookahead's (see the class docs) and mute
+        human rendering; returns what ``_leave_simulation`` puts back."""
+        u = self.env
+        own_rng = getattr(u, "_np_random", None)
+        human = self.quiet_render and getattr(u, "render_mode", None) == "human"
+        if human:
+            u.render_mode = None
+        if own_rng is not None:
+            u._np_random = self.rng
+        return own_rng, human
+
+    def _leave_simulation(self, saved: tuple) -> None:
+        own_rng, human = saved
+        if own_rng is not None:
+            self.env._np_random = own_rng
+        if human:
+            self.env.render_mode = "human"
+
     def successors(self) -> np.ndarray:
         """True successors (A, n) of the env's current state: ``predict(current_state())``
         for one step of lookahead, without the search tree's bookkeeping (what the
         wrapper calls each step at horizon 1)."""
         u = self.env
-        own_rng = getattr(u, "_np_random", None)
-        human = self.quiet_render and getattr(u, "render_mode", None) == "human"
         root = self._snapshot(u)
-        if human:
-            u.render_mode = None
-        if own_rng is not None:
-            u._np_random = self.rng
+        saved = self._enter_simulation()
         try:
             restore, step, read = self._restore, self._step_fn, self._state
             rows = []
@@ -370,10 +384,7 @@ class SimulationLookahead:
             out = np.array(rows, dtype=np.float64)
         finally:
             restore(u, root)
-            if own_rng is not None:
-                u._np_random = own_rng
-            if human:
-                u.render_mode = "human"
+            self._leave_simulation(saved)
         if out.ndim != 2:
             raise ShapeError(f"the simulated states do not share one shape (n,): {[np.shape(r) for r in rows]}")
         return out
@@ -383,13 +394,7 @@ class SimulationLookahead:
         state = _as_state(state)
         u = self.env
         key = state.tobytes()
-        # the env's own generator is swapped out while simulating (see the class docs)
-        own_rng = getattr(u, "_np_random", None)
-        human = self.quiet_render and getattr(u, "render_mode", None) == "human"
-        if human:
-            u.render_mode = None
-        if own_rng is not None:
-            u._np_random = self.rng
+        saved = self._enter_simulation()
         try:
             snap = self._node_snapshot(key, state)
             out = np.empty((self.n_actions, state.shape[0]))
@@ -408,10 +413,7 @@ class SimulationLookahead:
         finally:
             if self._root_snap is not None:
                 self._restore(u, self._root_snap)
-            if own_rng is not None:
-                u._np_random = own_rng
-            if human:
-                u.render_mode = "human"
+            self._leave_simulation(saved)
         return out
 
     def predict_outcomes(self, state: Any) -> np.ndarray:
@@ -426,12 +428,7 @@ class SimulationLookahead:
         state = _as_state(state)
         u = self.env
         key = state.tobytes()
-        own_rng = getattr(u, "_np_random", None)
-        human = self.quiet_render and getattr(u, "render_mode", None) == "human"
-        if human:
-            u.render_mode = None
-        if own_rng is not None:
-            u._np_random = self.rng
+        saved = self._enter_simulation()
         k = self.n_outcomes
         try:
             snap = self._node_snapshot(key, state)
@@ -452,10 +449,7 @@ class SimulationLookahead:
         finally:
             if self._root_snap is not None:
                 self._restore(u, self._root_snap)
-            if own_rng is not None:
-                u._np_random = own_rng
-            if human:
-                u.render_mode = "human"
+            self._leave_simulation(saved)
         return out
 
     def __getstate__(self) -> dict:
