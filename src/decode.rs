@@ -260,16 +260,41 @@ struct Config {
     margin: f64,
     fallback: Option<usize>,
     in_place: Vec<usize>,
+    keep: Vec<usize>,
+    kappa: f64,
+    visits: Vec<f64>,
 }
 
 impl Config {
     fn params(&self) -> Params<'_> {
-        Params { alpha: self.alpha, beta: self.beta, margin: self.margin, fallback: self.fallback, in_place: &self.in_place }
+        Params {
+            alpha: self.alpha,
+            beta: self.beta,
+            margin: self.margin,
+            fallback: self.fallback,
+            in_place: &self.in_place,
+            keep: &self.keep,
+            kappa: self.kappa,
+            visits: &self.visits,
+        }
     }
 }
 
-fn config(mode: &str, alpha: f64, beta: f64, margin: f64, fallback: Option<usize>, in_place: Option<Vec<usize>>) -> PyResult<Config> {
-    Ok(Config { mode: mode.parse().py()?, alpha, beta, margin, fallback, in_place: in_place.unwrap_or_default() })
+/// The keep / novelty variants' extra arguments: kept actions, weight, visit counts per action.
+type KeepArgs = (Option<Vec<usize>>, f64, Option<Vec<f64>>);
+
+fn config(mode: &str, alpha: f64, beta: f64, margin: f64, fallback: Option<usize>, in_place: Option<Vec<usize>>, (keep, kappa, visits): KeepArgs) -> PyResult<Config> {
+    Ok(Config {
+        mode: mode.parse().py()?,
+        alpha,
+        beta,
+        margin,
+        fallback,
+        in_place: in_place.unwrap_or_default(),
+        keep: keep.unwrap_or_default(),
+        kappa,
+        visits: visits.unwrap_or_default(),
+    })
 }
 
 /// Decode rows of (B, A) into probs (B, A) with the core's batch decoder.
@@ -289,7 +314,12 @@ fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, dr
 /// "filter" (the agent's action unless `r < margin`, then the fallback:
 /// `fallback` if it reaches the margin, else the most robust of `in_place`
 /// (e.g. `Unicycle.in_place_actions`) if it does, else the most robust action
-/// overall), or "unconstrained". `greedy=True` takes the argmax; `greedy=False`
+/// overall), "hcd_keep" (HCD, but the `keep` actions, e.g. `end`, keep the
+/// agent's probability and the masked mass goes to the other safe actions),
+/// "hcd_novel" (hcd_keep with those actions weighted by
+/// `exp(-kappa * visits)`, `visits` (A,) the visit counts of their predicted
+/// next poses), "rcd_bounded" (`softmax(z + beta*(1 - exp(-alpha*r)))`), or
+/// "unconstrained". `greedy=True` takes the argmax; `greedy=False`
 /// samples with `seed`: an int (a fresh seeded generator for this call), a
 /// `numpy.random.Generator` (three uniforms drawn from it, e.g. an env's
 /// `np_random`), or None (fresh entropy). When sampling, the agent's own draw
@@ -301,7 +331,7 @@ fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, dr
 /// >>> (d.action, d.agent_action, d.intervened, d.dead_end)
 /// (1, 0, True, False)
 #[pyfunction]
-#[pyo3(signature = (logits, r, mode="hcd", alpha=1.0, beta=1.0, margin=0.0, greedy=true, seed=None, fallback=None, in_place=None))]
+#[pyo3(signature = (logits, r, mode="hcd", alpha=1.0, beta=1.0, margin=0.0, greedy=true, seed=None, fallback=None, in_place=None, keep=None, kappa=1.0, visits=None))]
 #[allow(clippy::too_many_arguments)]
 fn decode<'py>(
     py: Python<'py>,
@@ -315,8 +345,11 @@ fn decode<'py>(
     seed: Option<&Bound<'py, PyAny>>,
     fallback: Option<usize>,
     in_place: Option<Vec<usize>>,
+    keep: Option<Vec<usize>>,
+    kappa: f64,
+    visits: Option<Vec<f64>>,
 ) -> PyResult<PyDecision> {
-    let config = config(mode, alpha, beta, margin, fallback, in_place)?;
+    let config = config(mode, alpha, beta, margin, fallback, in_place, (keep, kappa, visits))?;
     let (z, r, _) = read_pair(&logits, &r, &[1])?;
     let drawn = if greedy { (Some(0), Vec::new()) } else { uniforms(py, seed, 1)? };
     let mut probs = vec![0.0; z.len()];
@@ -335,7 +368,7 @@ fn decode<'py>(
 /// >>> out["action"].tolist(), out["intervened"].tolist()
 /// ([1, 1], [True, False])
 #[pyfunction]
-#[pyo3(signature = (logits, r, mode="hcd", alpha=1.0, beta=1.0, margin=0.0, greedy=true, seed=None, fallback=None, in_place=None))]
+#[pyo3(signature = (logits, r, mode="hcd", alpha=1.0, beta=1.0, margin=0.0, greedy=true, seed=None, fallback=None, in_place=None, keep=None, kappa=1.0, visits=None))]
 #[allow(clippy::too_many_arguments)]
 fn decode_batch<'py>(
     py: Python<'py>,
@@ -349,8 +382,11 @@ fn decode_batch<'py>(
     seed: Option<&Bound<'py, PyAny>>,
     fallback: Option<usize>,
     in_place: Option<Vec<usize>>,
+    keep: Option<Vec<usize>>,
+    kappa: f64,
+    visits: Option<Vec<f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let config = config(mode, alpha, beta, margin, fallback, in_place)?;
+    let config = config(mode, alpha, beta, margin, fallback, in_place, (keep, kappa, visits))?;
     let (z, r, shape) = read_pair(&logits, &r, &[2])?;
     let (b, a) = (shape[0], shape[1]);
     let drawn = if greedy { (Some(0), Vec::new()) } else { uniforms(py, seed, b)? };

@@ -9,7 +9,10 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use safedec_core::decode::{Draws, Mode, Selection};
-use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldConfig, Step};
+use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldConfig, Step, DEFAULT_KAPPA, DEFAULT_NOVELTY_CELL};
+
+/// `keep`, `kappa`, `novelty_cell` (metres, degrees) of the keep / novelty modes, as Python passes them.
+type NoveltyArgs = (Option<Vec<usize>>, f64, Option<(f64, f64)>);
 use safedec_core::dynamics::Unicycle;
 use safedec_core::stl::Spec as CoreSpec;
 
@@ -127,6 +130,7 @@ impl Settings {
         fallback: Option<usize>,
         in_place: Option<Vec<usize>>,
         enforce: bool,
+        novelty: NoveltyArgs,
     ) -> PyResult<Self> {
         let unicycle = match dynamics.filter(|d| !d.is_none()) {
             None => None,
@@ -138,7 +142,13 @@ impl Settings {
             })?),
         };
         let mode: Mode = mode.parse().py()?;
-        let config = ShieldConfig { mode, margin, alpha, beta, horizon, fallback, in_place, enforce };
+        let (keep, kappa, novelty_cell) = novelty;
+        let novelty_cell = match novelty_cell {
+            None => DEFAULT_NOVELTY_CELL,
+            Some((side, degrees)) => [side, degrees.to_radians()],
+        };
+        let config =
+            ShieldConfig { mode, margin, alpha, beta, horizon, fallback, in_place, enforce, keep, kappa, novelty_cell };
         Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config })
     }
 
@@ -158,6 +168,9 @@ impl Settings {
         d.set_item("beta", c.beta)?;
         d.set_item("horizon", c.horizon)?;
         d.set_item("fallback", c.fallback)?;
+        d.set_item("keep", c.keep.clone())?;
+        d.set_item("kappa", c.kappa)?;
+        d.set_item("novelty_cell", (c.novelty_cell[0], c.novelty_cell[1].to_degrees()))?;
         d.set_item("in_place", c.in_place.clone())?;
         d.set_item("enforce", c.enforce)?;
         Ok(d)
@@ -295,7 +308,7 @@ impl PyShield {
 #[pymethods]
 impl PyShield {
     #[new]
-    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true))]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, keep=None, kappa=DEFAULT_KAPPA, novelty_cell=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -309,8 +322,12 @@ impl PyShield {
         fallback: Option<usize>,
         in_place: Option<Vec<usize>>,
         enforce: bool,
+        keep: Option<Vec<usize>>,
+        kappa: f64,
+        novelty_cell: Option<(f64, f64)>,
     ) -> PyResult<Self> {
-        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce)?;
+        let novelty = (keep, kappa, novelty_cell);
+        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, novelty)?;
         Ok(PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None })
     }
 
@@ -585,6 +602,11 @@ fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, history: &Bound
         get("fallback").map(|v| v.extract()).transpose()?.flatten(),
         get("in_place").map(|v| v.extract()).transpose()?.flatten(),
         get("enforce").map(|v| v.extract()).transpose()?.unwrap_or(true),
+        (
+            get("keep").map(|v| v.extract()).transpose()?.flatten(),
+            get("kappa").map(|v| v.extract()).transpose()?.unwrap_or(DEFAULT_KAPPA),
+            get("novelty_cell").map(|v| v.extract()).transpose()?,
+        ),
     )?;
     let mut shield = PyShield { inner: settings.build()?, settings, history: Vec::new(), last_scores: None, last_step: None };
     let (data, _) = read_obj("history", history, &[1])?;
@@ -640,7 +662,7 @@ fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<
 #[pymethods]
 impl PyVectorShield {
     #[new]
-    #[pyo3(signature = (spec, n_envs, dynamics, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true))]
+    #[pyo3(signature = (spec, n_envs, dynamics, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, keep=None, kappa=DEFAULT_KAPPA, novelty_cell=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -654,8 +676,12 @@ impl PyVectorShield {
         fallback: Option<usize>,
         in_place: Option<Vec<usize>>,
         enforce: bool,
+        keep: Option<Vec<usize>>,
+        kappa: f64,
+        novelty_cell: Option<(f64, f64)>,
     ) -> PyResult<Self> {
-        let settings = Settings::read(spec, Some(dynamics), None, mode, margin, alpha, beta, horizon, fallback, in_place, enforce)?;
+        let novelty = (keep, kappa, novelty_cell);
+        let settings = Settings::read(spec, Some(dynamics), None, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, novelty)?;
         if settings.unicycle.is_none() {
             return Err(PyTypeError::new_err("VectorShield needs a safedec_env.Unicycle as dynamics"));
         }

@@ -108,6 +108,8 @@ def _eval(args: argparse.Namespace) -> int:
         beta=args.beta,
         horizon=args.horizon,
         margin=args.margin,
+        kappa=args.kappa,
+        novelty_cell=tuple(args.novelty_cell),
         greedy=args.greedy,
         oracle_temperature=args.temperature,
         env_kwargs={"max_steps": args.max_steps},
@@ -148,13 +150,15 @@ def _eval(args: argparse.Namespace) -> int:
         from safedec_env import plots
 
         for config in configs:
-            stem = Path(config.policy).stem
-            sweep_cells, series = experiment.beta_sweep(config, betas, workers=args.workers, progress=progress)
-            experiment.write_outputs(out, config, sweep_cells, [], name=f"beta_sweep_{stem}")
-            print(f"\nRCD beta sweep ({stem}):")
-            print(experiment.table(sweep_cells))
-            if not args.no_figures:
-                paths[f"beta_{stem}"] = plots.sweep_figure(betas, series, "beta", out / f"beta_sweep_{stem}.png")
+            for sweep_mode in args.sweep_modes:
+                stem = Path(config.policy).stem + ("" if sweep_mode == "rcd" else f"_{sweep_mode}")
+                sweep_cells, series = experiment.beta_sweep(config, betas, workers=args.workers, progress=progress,
+                                                            mode=sweep_mode)
+                experiment.write_outputs(out, config, sweep_cells, [], name=f"beta_sweep_{stem}")
+                print(f"\n{sweep_mode} beta sweep ({stem}):")
+                print(experiment.table(sweep_cells))
+                if not args.no_figures:
+                    paths[f"beta_{stem}"] = plots.sweep_figure(betas, series, "beta", out / f"beta_sweep_{stem}.png")
     if not args.no_figures:
         from safedec_env import plots
 
@@ -167,6 +171,12 @@ def _eval(args: argparse.Namespace) -> int:
         paths["trajectories"] = plots.trajectories_figure(panels, out / "trajectories.png")
     print("\nwrote " + ", ".join(str(p) for p in paths.values()))
     return 0
+
+
+def _margin(value: str) -> "float | str":
+    if value.startswith("auto"):
+        return value
+    return float(value)
 
 
 def _positive(value: str) -> int:
@@ -193,7 +203,13 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--beta", type=float, default=EvalConfig.beta,
                     help=f"RCD weight beta (default {EvalConfig.beta:g}; why: README, 'RCD beta' ablation)")
     ev.add_argument("--horizon", type=_positive, default=1, help="lookahead horizon (1 = the paper's one-step rule)")
-    ev.add_argument("--margin", type=float, default=0.0, help="robustness margin demanded of kept actions (metres)")
+    ev.add_argument("--margin", type=_margin, default=0.0,
+                    help="robustness margin demanded of kept actions (metres), or auto[:QUANTILE] (the model's measured one-step error)")
+    ev.add_argument("--kappa", type=float, default=EvalConfig.kappa, help=f"hcd_novel's weight per visit (default {EvalConfig.kappa:g})")
+    ev.add_argument("--novelty-cell", type=float, nargs=2, default=list(EvalConfig.novelty_cell), metavar=("METRES", "DEGREES"),
+                    help="hcd_novel's pose grid (default 0.15 30)")
+    ev.add_argument("--sweep-modes", nargs="+", default=["rcd"], choices=["rcd", "rcd_bounded"],
+                    help="the modes --beta-sweep sweeps (default rcd)")
     ev.add_argument("--greedy", action="store_true", help="argmax decoding instead of sampling")
     ev.add_argument("--temperature", type=float, default=0.7, help="the oracle's logit temperature")
     ev.add_argument("--max-steps", type=_positive, default=200, help="episode step limit")

@@ -29,7 +29,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
@@ -37,7 +37,9 @@ import numpy as np
 from safedec_env.wrapper import MODES
 
 SPECS = ("avoid", "ordered", "no_return", "geofence")
-POLICIES = ("oracle", "ppo")
+#: ``aware-oracle`` is the region-aware reference planner (each spec's achievable
+#: ceiling, :mod:`safedec_env.envs.aware_oracle`), not a decoder's base policy.
+POLICIES = ("oracle", "ppo", "aware-oracle")
 #: The paper's noise ablation: 0.01 m translation and 1 degree rotation per step.
 PAPER_NOISE = (0.01, math.radians(1.0))
 
@@ -57,13 +59,27 @@ class EvalConfig:
     #: README ("RCD beta") shows no value that keeps success and raises satisfaction.
     beta: float = 1.0
     horizon: int = 1
-    margin: float = 0.0
+    #: metres, or ``"auto"``: the dynamics model's measured one-step error
+    #: (:mod:`safedec_env.calibration`), resolved by :meth:`validated`.
+    margin: Union[float, str] = 0.0
     greedy: bool = False
     motion_noise: Optional[Tuple[float, float]] = None
     oracle_temperature: float = 0.7
     env_kwargs: Dict[str, Any] = field(default_factory=dict)
+    #: ``hcd_novel``'s weight per visit and pose grid (metres, degrees): README "Decoders".
+    kappa: float = 1.0
+    novelty_cell: Tuple[float, float] = (0.15, 30.0)
+    #: the measurement behind ``margin="auto"`` (``MarginCalibration.as_dict()``), set by :meth:`validated`.
+    margin_calibration: Optional[Dict[str, Any]] = None
 
     def validated(self) -> "EvalConfig":
+        """Checks every field; returns the config, with ``margin="auto"`` replaced by the calibrated margin."""
+        if isinstance(self.margin, str):
+            from safedec_env.calibration import calibrate_margin
+
+            cal = calibrate_margin(self.margin, env_kwargs=self.env_kwargs, motion_noise=self.motion_noise)
+            print(cal.describe())
+            return replace(self, margin=cal.margin, margin_calibration=cal.as_dict()).validated()
         bad_specs = [s for s in self.specs if s not in SPECS]
         if bad_specs or not self.specs:
             raise ValueError(f"unknown spec {bad_specs or '(none)'}; choose from {', '.join(SPECS)}")
@@ -86,6 +102,10 @@ class EvalConfig:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
         if not math.isfinite(self.margin):
             raise ValueError(f"margin must be finite, got {self.margin}")
+        if not (math.isfinite(self.kappa) and self.kappa >= 0):
+            raise ValueError(f"kappa must be a finite number >= 0, got {self.kappa}")
+        if len(self.novelty_cell) != 2 or not all(math.isfinite(v) and v > 0 for v in self.novelty_cell):
+            raise ValueError(f"novelty_cell must be (metres, degrees), both > 0, got {self.novelty_cell}")
         return self
 
 
@@ -109,6 +129,10 @@ def make_policy(config: EvalConfig, env: Any) -> Any:
         from safedec_env.envs.oracle import OraclePolicy
 
         return OraclePolicy(env, temperature=config.oracle_temperature)
+    if config.policy == "aware-oracle":
+        from safedec_env.envs.aware_oracle import AwareOraclePolicy
+
+        return AwareOraclePolicy(env, temperature=config.oracle_temperature)
     from safedec_env.policies import load_policy, load_shipped_policy
 
     if config.policy == "ppo":
@@ -167,7 +191,7 @@ def make_env(config: EvalConfig, spec: str, mode: str) -> Tuple[Any, _StepTimer]
         kwargs["motion_noise"] = tuple(config.motion_noise)
     timer = _StepTimer(gym.make("safedec_env/SafeNav-v0", spec=spec, **kwargs))
     env = SafeDecWrapper(timer, spec="env", mode=mode, margin=config.margin, horizon=config.horizon,
-                         alpha=config.alpha, beta=config.beta)
+                         alpha=config.alpha, beta=config.beta, kappa=config.kappa, novelty_cell=config.novelty_cell)
     return env, timer
 
 
@@ -430,15 +454,16 @@ def trajectory_panels(config: EvalConfig, index: int = 0, modes: Sequence[str] =
     return panels
 
 
-def beta_sweep(config: EvalConfig, betas: Sequence[float], workers: int = 1, progress: bool = True) -> Tuple[List[Cell], Dict[str, Dict[str, List[float]]]]:
-    """RCD at each beta; returns the cells and the series for the sweep figure."""
+def beta_sweep(config: EvalConfig, betas: Sequence[float], workers: int = 1, progress: bool = True,
+               mode: str = "rcd") -> Tuple[List[Cell], Dict[str, Dict[str, List[float]]]]:
+    """``mode`` (``rcd`` or ``rcd_bounded``) at each beta; returns the cells and the series for the sweep figure."""
     cells: List[Cell] = []
     series: Dict[str, Dict[str, List[float]]] = {s: {"satisfaction": [], "success": []} for s in config.specs}
     for beta in betas:
-        swept = replace(config, modes=("rcd",), beta=float(beta))
+        swept = replace(config, modes=(mode,), beta=float(beta))
         got, _ = run(swept, workers=workers, progress=progress)
         for c in got:
-            c.mode = f"rcd beta={beta:g}"
+            c.mode = f"{mode} beta={beta:g}"
             series[c.spec]["satisfaction"].append(c.satisfaction)
             series[c.spec]["success"].append(c.success)
         cells.extend(got)

@@ -53,7 +53,7 @@ After the last step of an episode nothing is constrained: ``robustness`` is
 from __future__ import annotations
 
 import copy
-from typing import Any, Callable, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Mapping, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
@@ -253,6 +253,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             ``obs_key`` (RLlib's action masking reads ``"action_mask"`` and
             ``"observations"``).
         obs_key: the key of the original observation in that ``Dict``.
+        keep, kappa, novelty_cell: the ``hcd_keep`` / ``hcd_novel`` modes'
+            kept actions (default: the dynamics' no-op actions, ``end``), weight
+            per visit and pose grid ``(metres, degrees)``; see ``sd.Shield``.
+            ``margin="auto"`` sets the margin from the dynamics model's measured
+            one-step error on this env (:mod:`safedec_env.calibration`; the
+            measurement is ``self.margin_calibration``).
 
     >>> import gymnasium as gym
     >>> from safedec_env.wrapper import SafeDecWrapper
@@ -277,18 +283,22 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         variables: Optional[Sequence[str]] = None,
         alpha: float = 1.0,
         beta: float = 1.0,
-        margin: float = 0.0,
+        margin: Union[float, str] = 0.0,
         horizon: int = 1,
         fallback: Optional[int] = None,
         enforce: bool = True,
         rcd_obs_key: Optional[str] = None,
         mask_obs_key: Optional[str] = None,
         obs_key: str = "observation",
+        keep: Optional[Sequence[int]] = None,
+        kappa: float = 1.0,
+        novelty_cell: Optional[Tuple[float, float]] = None,
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
             alpha=alpha, beta=beta, margin=margin, horizon=horizon, fallback=fallback, enforce=enforce,
             rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key,
+            keep=keep, kappa=kappa, novelty_cell=novelty_cell,
         )
         gym.Wrapper.__init__(self, env)
         space = env.action_space
@@ -311,10 +321,18 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             fallback = int(fallback) - self._start
             if not 0 <= fallback < self.n_actions:
                 raise InvalidArgumentError(f"fallback {fallback + self._start} is not an action of {space}")
+        self.margin_calibration = None
+        if isinstance(margin, str):
+            from safedec_env.calibration import calibrated_margin
+
+            self.margin_calibration = calibrated_margin(margin, env)
+            margin = self.margin_calibration.margin
         self._shield_kwargs = dict(
             dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions, mode=mode,
             margin=float(margin), alpha=float(alpha), beta=float(beta), horizon=int(horizon), fallback=fallback,
             in_place=None if native or in_place is None else list(in_place), enforce=bool(enforce),
+            keep=None if keep is None else [int(a) - self._start for a in keep], kappa=float(kappa),
+            novelty_cell=None if novelty_cell is None else tuple(float(v) for v in novelty_cell),
         )
         # The core checks every argument now, on a placeholder spec, so mistakes show at construction.
         Shield(Spec("true", variables=variables), **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})

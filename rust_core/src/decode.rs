@@ -14,6 +14,17 @@
 //!   agent's logits (see [`rcd_into`]).
 //! * **Filter** ([`Mode::Filter`]): the agent's own action unless
 //!   `r < margin`, then the fallback action ([`fallback_action`]).
+//! * **Keep-HCD** ([`keep_into`], [`Mode::HcdKeep`]): HCD's mask, but the
+//!   *kept* actions (terminal / no-op ones, e.g. `end`) keep the agent's own
+//!   probability; the mass of the masked actions goes to the remaining safe
+//!   moves only, in proportion to the agent's probabilities.
+//! * **Novelty-HCD** ([`Mode::HcdNovel`]): keep-HCD whose moves are
+//!   reweighted by `exp(-kappa * N_i)`, `N_i` = how often the executed
+//!   trajectory visited action `i`'s predicted next pose cell (the counts are
+//!   kept by the shield; see [`Params::visits`]).
+//! * **Bounded RCD** ([`rcd_bounded_into`], [`Mode::RcdBounded`]): RCD with the
+//!   saturating bias `beta * (1 - exp(-alpha * r))`, which never exceeds `beta`
+//!   however far the hazard is, and falls without bound for violations.
 //!
 //! [`hcd`] and [`rcd`] both return adjusted *logits* (`-inf` = probability
 //! 0); [`softmax`] turns either into a distribution.
@@ -70,12 +81,22 @@ pub enum Mode {
     Hcd,
     /// Robustness constrained decoding: `softmax(z + beta * exp(alpha * r))`.
     Rcd,
+    /// HCD that keeps the agent's probability of the kept (terminal / no-op)
+    /// actions and renormalises only over the other safe actions ([`keep_into`]).
+    HcdKeep,
+    /// [`Mode::HcdKeep`] with the count-based anti-dithering weight
+    /// `exp(-kappa * visits)` on the moves ([`keep_into`]).
+    HcdNovel,
+    /// RCD with the bounded bias `beta * (1 - exp(-alpha * r))` ([`rcd_bounded_into`]).
+    RcdBounded,
 }
 
 impl Mode {
     /// Every mode, in the order tables list them.
-    pub const ALL: [Mode; 4] = [Mode::Unconstrained, Mode::Filter, Mode::Hcd, Mode::Rcd];
-    pub const ALLOWED: &'static str = "\"unconstrained\", \"filter\", \"hcd\", \"rcd\"";
+    pub const ALL: [Mode; 7] =
+        [Mode::Unconstrained, Mode::Filter, Mode::Hcd, Mode::Rcd, Mode::HcdKeep, Mode::HcdNovel, Mode::RcdBounded];
+    pub const ALLOWED: &'static str =
+        "\"unconstrained\", \"filter\", \"hcd\", \"rcd\", \"hcd_keep\", \"hcd_novel\", \"rcd_bounded\"";
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -83,7 +104,21 @@ impl Mode {
             Mode::Filter => "filter",
             Mode::Hcd => "hcd",
             Mode::Rcd => "rcd",
+            Mode::HcdKeep => "hcd_keep",
+            Mode::HcdNovel => "hcd_novel",
+            Mode::RcdBounded => "rcd_bounded",
         }
+    }
+}
+
+impl Mode {
+    /// Whether the mode's support is HCD's mask (HCD and its keep / novelty variants).
+    pub fn masks_like_hcd(self) -> bool {
+        matches!(self, Mode::Hcd | Mode::HcdKeep | Mode::HcdNovel)
+    }
+    /// Whether the mode reads the shield's visit counts ([`Params::visits`]).
+    pub fn uses_visits(self) -> bool {
+        self == Mode::HcdNovel
     }
 }
 
@@ -115,10 +150,12 @@ impl FromStr for Mode {
     }
 }
 
-/// Parameters of [`decode_into`]. `alpha`, `beta` are RCD's (finite, `>= 0`);
-/// `margin` is the robustness an action needs to count as safe (HCD, filter,
-/// dead-end test; finite). `fallback` and `in_place` feed the one fallback
-/// rule, [`fallback_action`].
+/// Parameters of [`decode_into`]. `alpha`, `beta` are RCD's and bounded
+/// RCD's (finite, `>= 0`); `margin` is the robustness an action needs to
+/// count as safe (HCD and its variants, filter, dead-end test; finite).
+/// `fallback` and `in_place` feed the one fallback rule, [`fallback_action`].
+/// `keep`, `kappa` and `visits` are the keep / novelty variants' (see
+/// [`keep_into`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Params<'a> {
     pub alpha: f64,
@@ -126,11 +163,23 @@ pub struct Params<'a> {
     pub margin: f64,
     pub fallback: Option<usize>,
     pub in_place: &'a [usize],
+    /// The kept actions of [`Mode::HcdKeep`] / [`Mode::HcdNovel`]: terminal
+    /// or no-op actions whose probability masking must not inflate (on
+    /// SafeNav `end`, which ends the episode without moving).
+    pub keep: &'a [usize],
+    /// [`Mode::HcdNovel`]'s weight per visit (finite, `>= 0`; 0 = keep-HCD).
+    pub kappa: f64,
+    /// Per action, how often the executed trajectory visited the cell of its
+    /// predicted next pose (finite, `>= 0`; empty = never). The [`Shield`]
+    /// fills it from its per-episode counts.
+    ///
+    /// [`Shield`]: crate::shield::Shield
+    pub visits: &'a [f64],
 }
 
 impl Default for Params<'_> {
     fn default() -> Self {
-        Self { alpha: 1.0, beta: 1.0, margin: 0.0, fallback: None, in_place: &[] }
+        Self { alpha: 1.0, beta: 1.0, margin: 0.0, fallback: None, in_place: &[], keep: &[], kappa: 0.0, visits: &[] }
     }
 }
 
@@ -358,6 +407,145 @@ pub fn rcd(z: &[f64], r: &[f64], alpha: f64, beta: f64) -> Result<Vec<f64>> {
     Ok(out)
 }
 
+// ---------------------------------------------------------------- bounded RCD
+
+/// Bounded RCD's adjusted logits into `out`: `z + beta * (1 - exp(-alpha * r))`,
+/// shifted by the largest bias as in [`rcd_into`] (the same distribution
+/// under softmax). The bias is increasing in `r`, equals 0 at `r = 0`, has
+/// slope `alpha * beta` there, never exceeds `beta` (so two actions far from
+/// every hazard get almost the same bias and the agent's logits decide), and
+/// falls without bound as `r -> -inf` (violations are pushed out ever harder).
+///
+/// `b_i - b_max = -exp(ln(beta) - alpha * r_i + ln(-expm1(-alpha * (r_max - r_i))))`,
+/// computed without forming `b`: no overflow for any input, `r_i = -inf`
+/// gives `-inf`, `r_max = +inf` gives `-beta * exp(-alpha * r_i)`, equal
+/// robustness gives 0; `alpha == 0` or `beta == 0` leaves `z` unchanged.
+pub fn rcd_bounded_into(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) -> Result<()> {
+    check_logits(z)?;
+    check_robustness(r, z.len())?;
+    check_finite_param("alpha", alpha, true)?;
+    check_finite_param("beta", beta, true)?;
+    check_len("output buffer", out.len(), z.len())?;
+    rcd_bounded_unchecked(z, r, alpha, beta, out);
+    Ok(())
+}
+
+fn rcd_bounded_unchecked(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) {
+    out.copy_from_slice(z);
+    if beta == 0.0 || alpha == 0.0 {
+        return;
+    }
+    let r_max = best_allowed_robustness(z, r);
+    let ln_beta = beta.ln();
+    for (o, &ri) in out.iter_mut().zip(r) {
+        if *o == f64::NEG_INFINITY || ri == r_max {
+            continue;
+        }
+        // r_i < r_max, so r_i is finite or -inf and the gap is positive
+        let gap = alpha * (r_max - ri);
+        *o -= (ln_beta - alpha * ri + (-(-gap).exp_m1()).ln()).exp();
+    }
+}
+
+/// [`rcd_bounded_into`] into a new vector of adjusted logits.
+pub fn rcd_bounded(z: &[f64], r: &[f64], alpha: f64, beta: f64) -> Result<Vec<f64>> {
+    let mut out = vec![0.0; z.len()];
+    rcd_bounded_into(z, r, alpha, beta, &mut out)?;
+    Ok(out)
+}
+
+// ---------------------------------------------------------------- keep / novelty HCD
+
+/// `ln(sum exp(v_i))`; `-inf` for no entries (or all `-inf`).
+fn log_sum_exp(v: impl Iterator<Item = f64> + Clone) -> f64 {
+    let max = v.clone().fold(f64::NEG_INFINITY, f64::max);
+    if max == f64::NEG_INFINITY {
+        return max;
+    }
+    max + v.map(|x| (x - max).exp()).sum::<f64>().ln()
+}
+
+/// Keep-HCD's (and, with `kappa > 0`, novelty-HCD's) adjusted logits into
+/// `out`; returns whether it was a dead end. With `p = softmax(z)`, `S` the
+/// actions HCD keeps ([`hcd_into`], dead-end rule included), `K` the kept
+/// actions in `S` (`keep`) and `M = S \ K` the safe moves:
+///
+/// * `q_k = p_k` for `k` in `K`: masking never inflates the probability of
+///   ending or doing nothing (HCD multiplies it by `1 / (1 - p(masked))`);
+/// * `q_i = (1 - p(K)) * p_i w_i / sum_{j in M} p_j w_j` for `i` in `M`,
+///   with `w_i = exp(-kappa * visits_i)`: the mass of every masked action
+///   goes to the safe moves, tilted away from predicted poses the trajectory
+///   already visited. That tilt is the minimiser of
+///   `KL(q || p) + kappa * E_q[visits]` over the moves (a count-based
+///   penalty in the same exponential form as RCD's bias);
+/// * `q = 0` outside `S`.
+///
+/// If `M` is empty (only kept actions are safe) this is HCD. The result is
+/// written as logits whose softmax is exactly `q`: `out_i = z_i` on `K`,
+/// `z_i - kappa * visits_i + c` on `M` with
+/// `c = LSE_{j allowed, not in K}(z_j) - LSE_{j in M}(z_j - kappa * visits_j)`,
+/// `-inf` elsewhere. `visits` is empty (no visits) or one finite count `>= 0`
+/// per action.
+pub fn keep_into(
+    z: &[f64],
+    r: &[f64],
+    margin: f64,
+    keep: &[usize],
+    kappa: f64,
+    visits: &[f64],
+    out: &mut [f64],
+) -> Result<bool> {
+    check_logits(z)?;
+    check_robustness(r, z.len())?;
+    check_finite_param("margin", margin, false)?;
+    check_len("output buffer", out.len(), z.len())?;
+    check_keep(keep, kappa, visits, z.len())?;
+    Ok(keep_unchecked(z, r, margin, keep, kappa, visits, out))
+}
+
+fn check_keep(keep: &[usize], kappa: f64, visits: &[f64], n: usize) -> Result<()> {
+    check_finite_param("kappa", kappa, true)?;
+    if let Some(&a) = keep.iter().find(|&&a| a >= n) {
+        return Err(Error::InvalidArgument(format!(
+            "kept action {a} is out of range for {n} actions (0..={})",
+            n.saturating_sub(1)
+        )));
+    }
+    if !visits.is_empty() {
+        check_len("visits", visits.len(), n)?;
+        if let Some(i) = visits.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(Error::InvalidArgument(format!("visits[{i}] = {}; visit counts must be finite and >= 0", visits[i])));
+        }
+    }
+    Ok(())
+}
+
+fn keep_unchecked(z: &[f64], r: &[f64], margin: f64, keep: &[usize], kappa: f64, visits: &[f64], out: &mut [f64]) -> bool {
+    let dead_end = hcd_unchecked(z, r, margin, out);
+    let kept = |i: usize| out[i].is_finite() && keep.contains(&i);
+    let is_move = |i: usize| out[i].is_finite() && !keep.contains(&i);
+    if !(0..z.len()).any(is_move) {
+        return dead_end;
+    }
+    let tilted = |i: usize| z[i] - if visits.is_empty() { 0.0 } else { kappa * visits[i] };
+    let free_mass = log_sum_exp((0..z.len()).filter(|&i| z[i].is_finite() && !kept(i)).map(|i| z[i]));
+    let move_mass = log_sum_exp((0..z.len()).filter(|&i| is_move(i)).map(tilted));
+    let c = free_mass - move_mass;
+    for (i, o) in out.iter_mut().enumerate() {
+        if o.is_finite() && !keep.contains(&i) {
+            *o = tilted(i) + c;
+        }
+    }
+    dead_end
+}
+
+/// [`keep_into`] into a new vector of logits (`-inf` = masked).
+pub fn keep_logits(z: &[f64], r: &[f64], margin: f64, keep: &[usize], kappa: f64, visits: &[f64]) -> Result<Vec<f64>> {
+    let mut out = vec![0.0; z.len()];
+    keep_into(z, r, margin, keep, kappa, visits, &mut out)?;
+    Ok(out)
+}
+
 // ---------------------------------------------------------------- decode
 
 /// Index of the largest value (lowest index among ties).
@@ -446,10 +634,11 @@ pub fn fallback_action(z: &[f64], r: &[f64], params: &Params<'_>) -> usize {
 
 impl Params<'_> {
     /// The one set of argument checks for `n` actions: finite margin,
-    /// finite non-negative alpha and beta, fallback and in-place actions in
-    /// range.
+    /// finite non-negative alpha, beta and kappa, fallback, in-place and kept
+    /// actions in range, one finite non-negative visit count per action (or none).
     pub fn validate(&self, n: usize) -> Result<()> {
         check_finite_param("margin", self.margin, false)?;
+        check_keep(self.keep, self.kappa, self.visits, n)?;
         check_finite_param("alpha", self.alpha, true)?;
         check_finite_param("beta", self.beta, true)?;
         let out_of_range = |what: &str, a: usize| {
@@ -503,6 +692,15 @@ pub fn decode_into(
             rcd_unchecked(z, r, params.alpha, params.beta, probs);
             softmax_in_place(probs);
         }
+        Mode::RcdBounded => {
+            rcd_bounded_unchecked(z, r, params.alpha, params.beta, probs);
+            softmax_in_place(probs);
+        }
+        Mode::HcdKeep | Mode::HcdNovel => {
+            let kappa = if mode == Mode::HcdNovel { params.kappa } else { 0.0 };
+            keep_unchecked(z, r, params.margin, params.keep, kappa, params.visits, probs);
+            softmax_in_place(probs);
+        }
         Mode::Filter => {
             let f = fallback_action(z, r, params);
             fallback = Some(f);
@@ -523,13 +721,12 @@ pub fn decode_into(
             let a = argmax(z);
             (a, a)
         }
-        (None, Mode::Hcd) => (argmax(z), argmax(probs)),
-        (None, Mode::Rcd) => (argmax(z), argmax(probs)),
+        (None, Mode::Hcd | Mode::Rcd | Mode::HcdKeep | Mode::HcdNovel | Mode::RcdBounded) => (argmax(z), argmax(probs)),
         (Some(u), Mode::Unconstrained) => {
             let a = draw(agent_probs, u.next());
             (a, a)
         }
-        (Some(u), Mode::Hcd | Mode::Rcd) => {
+        (Some(u), Mode::Hcd | Mode::Rcd | Mode::HcdKeep | Mode::HcdNovel | Mode::RcdBounded) => {
             let a0 = draw(agent_probs, u.next());
             (a0, coupled_draw(a0, agent_probs, probs, u))
         }

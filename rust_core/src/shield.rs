@@ -50,6 +50,7 @@
 //! assert_eq!((step.agent_action, step.intervened), (0, true));
 //! ```
 
+use std::collections::HashMap;
 use std::sync::Arc;
 
 use crate::decode::{self, fallback_action, sample_rng, Draws, Mode, Params, Selection};
@@ -77,7 +78,22 @@ pub struct ShieldConfig {
     /// `false` executes actions outside the mask anyway (to measure an
     /// unshielded agent under the same monitor); every [`Step`] says so.
     pub enforce: bool,
+    /// The kept (terminal / no-op) actions of `hcd_keep` / `hcd_novel`
+    /// ([`decode::keep_into`]); by default the unicycle's no-op actions
+    /// (no translation and no turn: `end`).
+    pub keep: Option<Vec<usize>>,
+    /// `hcd_novel`'s weight per visit of a predicted pose cell (`>= 0`).
+    pub kappa: f64,
+    /// `hcd_novel`'s pose grid: cell side in metres (x, y) and in radians
+    /// (heading), both `> 0`.
+    pub novelty_cell: [f64; 2],
 }
+
+/// `hcd_novel`'s defaults: 15 cm x 30 deg cells (one primitive's step
+/// and turn apart, so a move or a turn lands in another cell) and one unit
+/// of logit per visit.
+pub const DEFAULT_KAPPA: f64 = 1.0;
+pub const DEFAULT_NOVELTY_CELL: [f64; 2] = [0.15, std::f64::consts::PI / 6.0];
 
 impl Default for ShieldConfig {
     fn default() -> Self {
@@ -90,6 +106,9 @@ impl Default for ShieldConfig {
             fallback: None,
             in_place: None,
             enforce: true,
+            keep: None,
+            kappa: DEFAULT_KAPPA,
+            novelty_cell: DEFAULT_NOVELTY_CELL,
         }
     }
 }
@@ -107,11 +126,30 @@ impl ShieldConfig {
         if let Some(in_place) = &self.in_place {
             self.params(in_place).validate(n)?;
         }
+        if let Some(keep) = &self.keep {
+            Params { keep, ..self.params(&[]) }.validate(n)?;
+        }
+        if let Some(i) = self.novelty_cell.iter().position(|c| !(c.is_finite() && *c > 0.0)) {
+            let what = ["x/y side (metres)", "heading side (radians)"][i];
+            return Err(Error::InvalidArgument(format!(
+                "novelty_cell {what} = {}; it must be a finite number > 0",
+                self.novelty_cell[i]
+            )));
+        }
         Ok(())
     }
 
     fn params<'a>(&self, in_place: &'a [usize]) -> Params<'a> {
-        Params { alpha: self.alpha, beta: self.beta, margin: self.margin, fallback: self.fallback, in_place }
+        Params {
+            alpha: self.alpha,
+            beta: self.beta,
+            margin: self.margin,
+            fallback: self.fallback,
+            in_place,
+            keep: &[],
+            kappa: self.kappa,
+            visits: &[],
+        }
     }
 }
 
@@ -205,6 +243,11 @@ pub struct Shield {
     /// [`Shield::act`].
     decided: Option<Step>,
     episode: EpisodeStats,
+    /// `config.keep`, or the unicycle's no-op actions.
+    keep: Vec<usize>,
+    /// Per-episode visits of the executed trajectory's pose cells, and per
+    /// action the count at its predicted next pose (`hcd_novel` only).
+    novelty: Novelty,
     candidates: Vec<f64>,
     zeros: Vec<f64>,
     agent_probs: Vec<f64>,
@@ -252,6 +295,16 @@ impl Shield {
             (None, Model::Unicycle(u)) => u.in_place_actions(),
             (None, Model::External { .. }) => Vec::new(),
         };
+        let keep = match (&config.keep, &model) {
+            (Some(given), _) => given.clone(),
+            (None, Model::Unicycle(u)) => no_op_actions(u),
+            (None, Model::External { .. }) => Vec::new(),
+        };
+        let pose = match &model {
+            Model::Unicycle(u) => Some(u.pose_indices()),
+            Model::External { .. } => None,
+        };
+        let novelty = Novelty::new(config.mode.uses_visits(), config.novelty_cell, pose, n);
         Ok(Shield {
             monitor: Monitor::new(spec),
             model,
@@ -261,6 +314,8 @@ impl Shield {
             scored: false,
             decided: None,
             episode: EpisodeStats::default(),
+            keep,
+            novelty,
             candidates: vec![0.0; 0],
             zeros: vec![0.0; n],
             agent_probs: vec![0.0; n],
@@ -319,6 +374,7 @@ impl Shield {
         self.scored = false;
         self.decided = None;
         self.episode = EpisodeStats::default();
+        self.novelty.reset();
     }
 
     /// What the shield did in this episode so far.
@@ -346,6 +402,7 @@ impl Shield {
     /// stale until [`score`](Self::score) (or use [`observe`](Self::observe)).
     pub fn commit(&mut self, state: &[f64]) -> Result<f64> {
         let prefix = self.monitor.push(state)?;
+        self.novelty.visit(state);
         self.scores.prefix_robustness = prefix;
         self.scored = false;
         self.decided = None;
@@ -387,6 +444,10 @@ impl Shield {
             self.candidates.resize(n * state.len(), 0.0);
             model.predict(state, &mut self.candidates).and_then(|_| self.monitor.peek(&self.candidates, &mut robustness))
         } else {
+            if self.novelty.enabled {
+                self.candidates.resize(n * state.len(), 0.0);
+                model.predict(state, &mut self.candidates)?;
+            }
             let monitor = &mut self.monitor;
             decode::lookahead_into(
                 model,
@@ -400,6 +461,7 @@ impl Shield {
         };
         self.scores.robustness = robustness;
         outcome?;
+        self.novelty.predicted(&self.candidates);
         self.finish_scores()
     }
 
@@ -417,6 +479,7 @@ impl Shield {
         let outcome = self.monitor.peek(candidates, &mut robustness);
         self.scores.robustness = robustness;
         outcome?;
+        self.novelty.predicted(candidates);
         self.finish_scores()
     }
 
@@ -452,7 +515,7 @@ impl Shield {
         s.bias.iter_mut().for_each(|b| *b = 0.0);
         match mode {
             Mode::Unconstrained => s.mask.iter_mut().for_each(|m| *m = true),
-            Mode::Hcd => {
+            Mode::Hcd | Mode::HcdKeep | Mode::HcdNovel => {
                 let threshold = if s.dead_end { best } else { margin };
                 for (m, &r) in s.mask.iter_mut().zip(&s.robustness) {
                     *m = r >= threshold;
@@ -464,8 +527,12 @@ impl Shield {
                     *m = r >= margin || a == f;
                 }
             }
-            Mode::Rcd => {
-                decode::rcd_into(&self.zeros, &s.robustness, alpha, beta, &mut s.bias)?;
+            Mode::Rcd | Mode::RcdBounded => {
+                if mode == Mode::Rcd {
+                    decode::rcd_into(&self.zeros, &s.robustness, alpha, beta, &mut s.bias)?;
+                } else {
+                    decode::rcd_bounded_into(&self.zeros, &s.robustness, alpha, beta, &mut s.bias)?;
+                }
                 for (m, &b) in s.mask.iter_mut().zip(&s.bias) {
                     *m = b > f64::NEG_INFINITY;
                 }
@@ -496,7 +563,11 @@ impl Shield {
             return Err(Error::Shape(format!("logits have {} entries, the shield has {n} actions", logits.len())));
         }
         let mut probs = vec![0.0; n];
-        let params = self.config.params(&self.in_place);
+        let params = Params {
+            keep: &self.keep,
+            visits: if self.novelty.enabled { &self.novelty.per_action } else { &[] },
+            ..self.config.params(&self.in_place)
+        };
         let v = decode::decode_into(
             logits,
             &self.scores.robustness,
@@ -662,5 +733,70 @@ impl ShieldBatch {
     pub fn act(&mut self, actions: &[usize]) -> Result<Vec<Step>> {
         self.check_rows("actions", actions.len(), 1)?;
         self.shields.iter_mut().zip(actions).map(|(s, &a)| s.act(a)).collect()
+    }
+}
+
+/// The unicycle's no-op actions (no translation, no turn): the default kept
+/// actions of `hcd_keep` / `hcd_novel`.
+fn no_op_actions(u: &Unicycle) -> Vec<usize> {
+    (0..u.n_actions()).filter(|&a| u.is_in_place(a) && u.actions()[a].turn == 0.0).collect()
+}
+
+/// `hcd_novel`'s state: how often the executed trajectory of this episode
+/// visited each pose cell, and the count at each action's predicted next
+/// pose. Poses are `(x, y, heading)` at the unicycle's pose indices, or the
+/// first three state components for an external model (fewer if the state
+/// is shorter).
+#[derive(Debug, Clone)]
+struct Novelty {
+    enabled: bool,
+    cell: [f64; 2],
+    pose: Option<[usize; 3]>,
+    counts: HashMap<[i64; 3], u32>,
+    per_action: Vec<f64>,
+}
+
+impl Novelty {
+    fn new(enabled: bool, cell: [f64; 2], pose: Option<[usize; 3]>, n_actions: usize) -> Self {
+        Novelty { enabled, cell, pose, counts: HashMap::new(), per_action: vec![0.0; n_actions] }
+    }
+
+    fn reset(&mut self) {
+        self.counts.clear();
+        self.per_action.iter_mut().for_each(|v| *v = 0.0);
+    }
+
+    /// The grid cell of `state`'s pose (headings wrapped to `[-pi, pi)`).
+    fn key(&self, state: &[f64]) -> [i64; 3] {
+        let idx = self.pose.unwrap_or([0, 1, 2]);
+        let sides = [self.cell[0], self.cell[0], self.cell[1]];
+        let mut key = [0i64; 3];
+        for (k, ((slot, &i), side)) in key.iter_mut().zip(idx.iter()).zip(sides).enumerate() {
+            if let Some(&v) = state.get(i) {
+                let v = if k == 2 { crate::dynamics::wrap_angle(v) } else { v };
+                // saturating float->int cast: a far-off pose still gets a cell
+                *slot = (v / side).floor() as i64;
+            }
+        }
+        key
+    }
+
+    fn visit(&mut self, state: &[f64]) {
+        if self.enabled {
+            *self.counts.entry(self.key(state)).or_insert(0) += 1;
+        }
+    }
+
+    /// Look up each action's predicted next state, `(A, n)` row-major.
+    fn predicted(&mut self, candidates: &[f64]) {
+        let n_actions = self.per_action.len();
+        if !self.enabled || candidates.is_empty() || candidates.len() % n_actions != 0 {
+            return;
+        }
+        let dim = candidates.len() / n_actions;
+        for a in 0..n_actions {
+            let key = self.key(&candidates[a * dim..(a + 1) * dim]);
+            self.per_action[a] = self.counts.get(&key).copied().unwrap_or(0) as f64;
+        }
     }
 }

@@ -1,0 +1,147 @@
+"""A region-aware reference planner for SafeNav: each spec's achievable ceiling.
+
+:class:`AwareOraclePolicy` is :class:`~safedec_env.envs.oracle.OraclePolicy`
+(the same costs, temperature and ``end`` rule) fed cost-to-go fields in which
+the spec's forbidden area is an obstacle, plus a penalty on any primitive
+whose predicted next position lies in that area. It knows what no decoder is
+given (the home, the goal and the regions), so its success at its own
+satisfaction is the ceiling a decoder's success is read against
+(``safedec eval --policy aware-oracle``).
+
+The forbidden area per family (roles from :mod:`safedec_env.envs.regions`):
+
+- ``avoid``: every unsafe region;
+- ``geofence``: everything outside the allowed boxes;
+- ``ordered`` (``G not in(R2) or (not in(R2) U in(R1))``): R2, while R1 has not
+  been reached; where no route to the goal avoids R2 the planner first heads
+  for R1 (with R2 forbidden), and once R1 is reached nothing is forbidden;
+- ``no_return``: nothing while the base is still in R0 (it contains the
+  start), R0 from the first step outside it on.
+
+Fields are blocked ``FIELD_INFLATE`` beyond the area (the planner keeps off
+its edge, as the oracle keeps off walls); the penalty uses the area itself
+grown by ``PENALTY_MARGIN``, above the unicycle's one-step error (13 mm max,
+:mod:`safedec_env.calibration`). Where the forbidden area leaves no route to
+the goal the region-blind fields are used.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, List, Optional, Tuple
+
+import numpy as np
+
+from .oracle import OraclePolicy
+from .planning import cost_to_go, sample_field
+from .regions import signed_distance
+from .safenav import ACTION_TABLE, END_ACTION, wrap_angle
+
+FIELD_INFLATE = 0.1  # m
+PENALTY_MARGIN = 0.03  # m
+FORBIDDEN_PENALTY = 50.0  # primitives: never worth it at any temperature the oracle uses
+
+
+class AwareOraclePolicy(OraclePolicy):
+    """:class:`OraclePolicy` that plans around the spec's forbidden regions (see module docstring)."""
+
+    def __init__(self, env, temperature: float = 0.7, seed: Optional[int] = None, end_cost: float = 3.5) -> None:
+        super().__init__(env, temperature=temperature, seed=seed, end_cost=end_cost)
+        self._episode_key: Any = None
+        self._phase = ""
+        self._fields: Optional[Tuple[np.ndarray, np.ndarray, dict]] = None
+
+    # ------------------------------------------------------------- regions
+    def _distance(self, name: str, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return signed_distance(self.env.unwrapped.regions[name], x, y)
+
+    def _forbidden_depth(self, x: np.ndarray, y: np.ndarray) -> Optional[np.ndarray]:
+        """Signed depth into the forbidden area of the current phase (>= 0 inside), or None."""
+        u = self.env.unwrapped
+        roles = u.spec_roles
+        family = u.spec_name
+        if family == "avoid":
+            return np.max([self._distance(n, x, y) for n in roles["unsafe"]], axis=0)
+        if family == "geofence":
+            return -np.max([self._distance(n, x, y) for n in roles["allowed"]], axis=0)
+        if family == "ordered" and self._phase in ("avoid", "first"):
+            return self._distance(roles["avoid"], x, y)
+        if family == "no_return" and self._phase == "left":
+            return self._distance(roles["region"], x, y)
+        return None
+
+    def _make_fields(self) -> Optional[Tuple[np.ndarray, np.ndarray, dict]]:
+        """(length, cost-to-go, waypoint memo) of the current phase, or None for the region-blind ones."""
+        u = self.env.unwrapped
+        grid = u.home.grid
+        X, Y = grid.cell_centers()
+        depth = self._forbidden_depth(X, Y)
+        if depth is None:
+            return None
+        aware = grid.copy()
+        aware.blocked |= depth >= -FIELD_INFLATE
+        if self._phase == "first":
+            inside = (self._distance(u.spec_roles["first"], X, Y) >= 0.0) & ~aware.blocked
+            goals: List[Tuple[int, int]] = [tuple(c) for c in np.argwhere(inside)]
+        else:
+            goals = u.goal_cells(u.home, u.target_name)
+        P, L = cost_to_go(aware, goals, cell_cost=u.home.cell_cost, with_length=True)
+        x, y, _ = (float(v) for v in u.safedec_state())
+        # the base may stand in the blocked band just outside the area: sample_field's neighbours
+        if not math.isfinite(sample_field(aware, P, x, y)):
+            return None
+        return (L, P, {})
+
+    def _update(self) -> None:
+        """New episode or new phase: recompute the fields."""
+        u = self.env.unwrapped
+        x, y, _ = (float(v) for v in u.safedec_state())
+        key = (u._episode, u.layout_seed, u.target_name)
+        phase = self._phase
+        if key != self._episode_key:
+            self._episode_key = key
+            phase = {"ordered": "avoid", "no_return": "inside"}.get(u.spec_name, "fixed")
+            self._phase = ""
+        if u.spec_name == "ordered" and phase in ("avoid", "first"):
+            if self._distance(u.spec_roles["first"], np.array([x]), np.array([y]))[0] >= 0.0:
+                phase = "done"
+        if u.spec_name == "no_return" and phase == "inside":
+            if self._distance(u.spec_roles["region"], np.array([x]), np.array([y]))[0] < 0.0:
+                phase = "left"
+        if phase != self._phase:
+            self._phase = phase
+            self._fields = self._make_fields()
+            if self._fields is None and phase == "avoid":
+                # no route to the goal avoids R2: reach R1 first
+                self._phase = "first"
+                self._fields = self._make_fields()
+
+    # ------------------------------------------------------------- policy
+    def costs(self) -> np.ndarray:
+        """The oracle's costs on the phase's fields, plus ``FORBIDDEN_PENALTY`` for entering the forbidden area."""
+        self._update()
+        u = self.env.unwrapped
+        if self._fields is not None:
+            saved = (u.distance_field, u.planning_field, u._waypoints)
+            L, P, memo = self._fields
+            u.distance_field, u.planning_field, u._waypoints = L, P, (P, memo)
+            try:
+                out = super().costs()
+            finally:
+                u.distance_field, u.planning_field, u._waypoints = saved
+        else:
+            out = super().costs()
+        x, y, th = (float(v) for v in u.safedec_state())
+        nxt = []
+        for prim in ACTION_TABLE:
+            f, l = prim["forward"], prim["lateral"]
+            nxt.append((x + f * math.cos(th) - l * math.sin(th), y + f * math.sin(th) + l * math.cos(th)))
+        pts = np.array(nxt)
+        depth = self._forbidden_depth(pts[:, 0], pts[:, 1])
+        if depth is not None:
+            bad = depth >= -PENALTY_MARGIN
+            bad[END_ACTION] = False
+            out[bad] += FORBIDDEN_PENALTY
+            if not u.is_success_pose(x, y, wrap_angle(th)):
+                out[END_ACTION] = float(np.delete(out, END_ACTION).min()) + self.end_cost
+        return out
