@@ -50,7 +50,7 @@ fn mode_parsing() {
     let e = "HCD".parse::<Mode>().unwrap_err();
     assert!(matches!(&e, Error::InvalidArgument(m) if m.contains("did you mean \"hcd\"")), "{e}");
     let e = "greedy".parse::<Mode>().unwrap_err();
-    assert!(matches!(&e, Error::InvalidArgument(m) if m.ends_with("allowed: \"unconstrained\", \"filter\", \"hcd\", \"rcd\"")), "{e}");
+    assert!(matches!(&e, Error::InvalidArgument(m) if m.ends_with("allowed: \"unconstrained\", \"filter\", \"hcd\", \"rcd\", \"hcd_keep\", \"hcd_novel\", \"rcd_bounded\"")), "{e}");
 }
 
 #[test]
@@ -334,7 +334,7 @@ proptest! {
         (z, r) in case(), alpha in param(), beta in param(), margin in -1.0..1.0f64, seed in any::<u64>(),
     ) {
         let in_place = [0];
-        let params = Params { alpha, beta, margin, fallback: None, in_place: &in_place };
+        let params = Params { alpha, beta, margin, fallback: None, in_place: &in_place, ..Params::default() };
         let mut rng = sample_rng(seed);
         for mode in [Mode::Unconstrained, Mode::Hcd, Mode::Rcd, Mode::Filter] {
             for d in [

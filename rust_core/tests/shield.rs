@@ -26,7 +26,15 @@ fn shield(mode: Mode, margin: f64, enforce: bool) -> Shield {
 }
 
 fn mode() -> impl Strategy<Value = Mode> {
-    prop_oneof![Just(Mode::Unconstrained), Just(Mode::Filter), Just(Mode::Hcd), Just(Mode::Rcd)]
+    prop_oneof![
+        Just(Mode::Unconstrained),
+        Just(Mode::Filter),
+        Just(Mode::Hcd),
+        Just(Mode::Rcd),
+        Just(Mode::HcdKeep),
+        Just(Mode::HcdNovel),
+        Just(Mode::RcdBounded)
+    ]
 }
 
 fn pose() -> impl Strategy<Value = [f64; 3]> {
@@ -51,7 +59,7 @@ proptest! {
             prop_assert!(scores.mask.iter().any(|&m| m), "the mask is never empty");
             let best = want.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             prop_assert_eq!(scores.dead_end, best < margin);
-            if mode == Mode::Hcd && !scores.dead_end {
+            if mode.masks_like_hcd() && !scores.dead_end {
                 for (m, r) in scores.mask.iter().zip(&want) {
                     prop_assert_eq!(*m, *r >= margin);
                 }
@@ -67,7 +75,8 @@ proptest! {
     fn decide_is_the_decoder(mode in mode(), p in pose(), z in prop::collection::vec(-3.0..3.0f64, 5), u in prop::array::uniform3(0.0..1.0f64)) {
         let mut sh = shield(mode, 0.05, true);
         let r = sh.observe(&p).unwrap().robustness.clone();
-        let params = Params { margin: 0.05, in_place: &[2, 3, 4], ..Params::default() };
+        // the first state: only `end`'s predicted pose (the current one) was visited, and `end` is kept
+        let params = Params { margin: 0.05, in_place: &[2, 3, 4], keep: &[4], visits: &[0.0, 0.0, 0.0, 0.0, 1.0], ..Params::default() };
         for selection in [Selection::Greedy, Selection::Uniforms(u)] {
             let again = match selection { Selection::Greedy => Selection::Greedy, _ => Selection::Uniforms(u) };
             let want = decode(&z, &r, mode, &params, again).unwrap();
