@@ -47,7 +47,7 @@ NAMED_SPECS: tuple[str, ...]
 
 _Region = Mapping[str, Any]
 _ArrayLike = npt.ArrayLike
-_Mode = Literal["unconstrained", "filter", "hcd", "rcd"]
+_Mode = Literal["unconstrained", "filter", "hcd", "rcd", "hcd_keep", "hcd_novel", "rcd_bounded"]
 _Seed = int | np.random.Generator | None
 
 class SafeDecError(ValueError): ...
@@ -228,6 +228,9 @@ def decode(
     seed: _Seed = None,
     fallback: int | None = None,
     in_place: Sequence[int] | None = None,
+    keep: Sequence[int] | None = None,
+    kappa: float = 1.0,
+    visits: Sequence[float] | None = None,
 ) -> Decision:
     """One step's action under `mode` (see the docstring of the compiled function)."""
 
@@ -242,6 +245,9 @@ def decode_batch(
     seed: _Seed = None,
     fallback: int | None = None,
     in_place: Sequence[int] | None = None,
+    keep: Sequence[int] | None = None,
+    kappa: float = 1.0,
+    visits: Sequence[float] | None = None,
 ) -> dict[str, Any]:
     """`decode` over (B, A): {"action", "agent_action": int64 (B,), "intervened",
     "dead_end": bool (B,), "probs": (B, A), "mode": str}. Releases the GIL."""
@@ -295,6 +301,9 @@ class Shield:
         fallback: int | None = None,
         in_place: Sequence[int] | None = None,
         enforce: bool = True,
+        keep: Sequence[int] | None = None,
+        kappa: float = 1.0,
+        novelty_cell: tuple[float, float] | None = None,
     ) -> Shield: ...
     def reset(self, spec: Spec | None = None) -> None: ...
     def commit(self, state: _ArrayLike) -> float: ...
@@ -364,6 +373,9 @@ class VectorShield:
         fallback: int | None = None,
         in_place: Sequence[int] | None = None,
         enforce: bool = True,
+        keep: Sequence[int] | None = None,
+        kappa: float = 1.0,
+        novelty_cell: tuple[float, float] | None = None,
     ) -> VectorShield: ...
     @property
     def n_envs(self) -> int: ...

@@ -364,6 +364,15 @@ impl Shield {
         }
         self.scores = scores;
         self.scored = true;
+        // hcd_novel's per-action visits are not part of the scores: re-predicted
+        // natively (an external model's come back at the next observe)
+        if let (true, Model::Unicycle(u)) = (self.novelty.enabled, &self.model) {
+            if let Some(last) = self.novelty.last_state.clone() {
+                self.candidates.resize(n * last.len(), 0.0);
+                u.predict(&last, &mut self.candidates)?;
+                self.novelty.predicted(&self.candidates);
+            }
+        }
         Ok(())
     }
 
@@ -754,16 +763,19 @@ struct Novelty {
     pose: Option<[usize; 3]>,
     counts: HashMap<[i64; 3], u32>,
     per_action: Vec<f64>,
+    /// The last visited state (to re-predict after unpickling).
+    last_state: Option<Vec<f64>>,
 }
 
 impl Novelty {
     fn new(enabled: bool, cell: [f64; 2], pose: Option<[usize; 3]>, n_actions: usize) -> Self {
-        Novelty { enabled, cell, pose, counts: HashMap::new(), per_action: vec![0.0; n_actions] }
+        Novelty { enabled, cell, pose, counts: HashMap::new(), per_action: vec![0.0; n_actions], last_state: None }
     }
 
     fn reset(&mut self) {
         self.counts.clear();
         self.per_action.iter_mut().for_each(|v| *v = 0.0);
+        self.last_state = None;
     }
 
     /// The grid cell of `state`'s pose (headings wrapped to `[-pi, pi)`).
@@ -784,6 +796,13 @@ impl Novelty {
     fn visit(&mut self, state: &[f64]) {
         if self.enabled {
             *self.counts.entry(self.key(state)).or_insert(0) += 1;
+            match &mut self.last_state {
+                Some(last) => {
+                    last.clear();
+                    last.extend_from_slice(state);
+                }
+                None => self.last_state = Some(state.to_vec()),
+            }
         }
     }
 

@@ -1,0 +1,162 @@
+"""The decoders beyond the paper (hcd_keep, hcd_novel, rcd_bounded) through every entry point,
+margin="auto", the region-aware reference planner, and where lookahead cannot matter on SafeNav."""
+
+import math
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safedec_env as sd
+from safedec_env import _core
+from safedec_env.calibration import MarginCalibration, one_step_errors, parse_auto
+from safedec_env.wrapper import SafeDecWrapper
+
+NEW_MODES = ("hcd_keep", "hcd_novel", "rcd_bounded")
+
+
+def softmax(z):
+    e = np.exp(np.asarray(z, dtype=float) - np.max(z))
+    return e / e.sum()
+
+
+def test_the_new_modes_are_in_the_one_vocabulary():
+    assert set(NEW_MODES) <= set(_core.MODES)
+    from safedec_env import eval as experiment
+
+    assert set(NEW_MODES) <= set(experiment.MODES)
+
+
+def test_decode_keep_does_not_inflate_end():
+    z = np.array([3.0, 0.0, 0.5, 0.5, -1.0])
+    r = np.array([-1.0, 0.2, 0.3, 0.3, 0.5])
+    p = softmax(z)
+    hcd = sd.decode(z, r, mode="hcd").probs
+    keep = sd.decode(z, r, mode="hcd_keep", keep=[4]).probs
+    assert hcd[4] == pytest.approx(p[4] / (1 - p[0]))  # HCD's inflation of `end`
+    assert keep[4] == pytest.approx(p[4])
+    # the masked mass goes to the safe moves in proportion to the agent's probabilities
+    assert keep[1] / keep[2] == pytest.approx(p[1] / p[2])
+    novel = sd.decode(z, r, mode="hcd_novel", keep=[4], kappa=2.0, visits=[0, 0, 1, 0, 3]).probs
+    assert novel[4] == pytest.approx(p[4])
+    assert novel[2] / novel[3] == pytest.approx(math.exp(-2.0))
+    with pytest.raises(_core.InvalidArgumentError, match="visit"):
+        sd.decode(z, r, mode="hcd_novel", visits=[0, 0, -1, 0, 0])
+
+
+def test_decode_rcd_bounded_is_its_formula():
+    z = np.array([0.3, 0.0, -0.2])
+    r = np.array([-0.05, 0.2, 4.0])
+    want = softmax(z + 3.0 * (1 - np.exp(-10.0 * r)))
+    assert sd.decode(z, r, mode="rcd_bounded", alpha=10.0, beta=3.0, greedy=True).probs == pytest.approx(want)
+
+
+def _safenav(mode, **kwargs):
+    return SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec="avoid"), mode=mode, **kwargs)
+
+
+def test_wrapper_passes_kappa_and_the_grid_to_the_shield():
+    # the same executed states (turn left, turn back) and logits: only kappa differs
+    probs = {}
+    for kappa in (0.0, 2.0):
+        env = _safenav("hcd_novel", kappa=kappa, novelty_cell=(0.15, 30.0))
+        env.reset(seed=3)
+        for a in (2, 3):
+            env.step(a)
+        probs[kappa] = env.decide(np.zeros(5)).probs
+        # the shield survives pickling with its decoding arguments
+        again = pickle.loads(pickle.dumps(env.shield))
+        assert np.allclose(again.decide(np.zeros(5)).probs, probs[kappa])
+        env.close()
+    assert np.allclose(probs[0.0], probs[0.0][0])  # kappa 0 (nothing masked at the start): uniform
+    # rotate_left leads back to a pose cell visited once
+    assert probs[2.0][2] < probs[2.0][3]
+    assert probs[2.0][4] == pytest.approx(0.2)  # `end` keeps the agent's probability
+
+
+def test_safedec_agent_decodes_with_the_new_modes():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from safedec_env.sb3 import SafeDecAgent
+
+    env = _safenav("hcd_keep")
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    agent = SafeDecAgent(model, env, mode="hcd_keep", seed=0)
+    obs, info = env.reset(seed=0)
+    for _ in range(10):
+        action, _ = agent.predict(obs, deterministic=False)
+        assert info["safedec"]["mask"][int(action)]
+        obs, _, term, trunc, info = env.step(int(action))
+        if term or trunc:
+            obs, info = env.reset()
+    env.close()
+
+
+def test_margin_auto_parsing_and_the_measured_error():
+    assert parse_auto("auto") == pytest.approx(0.999)
+    assert parse_auto("auto:0.9") == pytest.approx(0.9)
+    for bad in ("auto:2", "automatic", "auto:x"):
+        with pytest.raises(ValueError, match="auto"):
+            parse_auto(bad)
+    errors = one_step_errors(60, seed=123)
+    # the README's figure: the simulated base ends a move a few millimetres off the unicycle
+    assert len(errors) == 60 and np.all(np.isfinite(errors)) and errors.min() >= 0
+    assert 1e-4 < np.median(errors) < 0.03
+    cal = MarginCalibration(0.0127, 0.999, 3000, 0.006, 0.0128, 0.998, 3000)
+    assert "12.70 mm" in cal.describe() and cal.as_dict()["samples"] == 3000
+
+
+@pytest.mark.parametrize("family", ["avoid", "ordered", "no_return", "geofence"])
+def test_the_aware_oracle_satisfies_the_specs(family):
+    from safedec_env.envs.aware_oracle import AwareOraclePolicy
+
+    env = SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec=family), mode="unconstrained")
+    policy = AwareOraclePolicy(env)
+    for seed in range(3):
+        policy.reset(seed)
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            _, _, term, trunc, info = env.step(policy.act())
+            done = term or trunc
+        assert info["safedec"]["satisfied"], (family, seed)
+    env.close()
+
+
+@pytest.mark.parametrize("family", ["avoid", "ordered", "no_return", "geofence"])
+def test_lookahead_cannot_change_safenav_robustness(family):
+    """`end` leaves the state unchanged and every SafeNav spec is stutter-invariant, so an action's
+    best H-step continuation is as robust as the action itself: horizon 2 and 3 score exactly as 1."""
+    base = gym.make("safedec_env/SafeNav-v0", spec=family)
+    envs = {h: SafeDecWrapper(base, mode="hcd", horizon=h) for h in (1, 2, 3)}
+    rng = np.random.default_rng(0)
+    for seed in range(2):
+        scores = {}
+        for h, env in envs.items():
+            env.reset(seed=seed)
+        model = sd.Unicycle(actions=base.unwrapped.action_table)
+        state = np.asarray(base.unwrapped.safedec_state(), dtype=float)
+        shields = {h: env.shield for h, env in envs.items()}
+        for h, s in shields.items():
+            s.reset()
+        for _ in range(25):
+            for h, s in shields.items():
+                scores[h] = np.asarray(s.observe(state).robustness)
+            assert np.array_equal(scores[2], scores[1]) and np.array_equal(scores[3], scores[1])
+            a = int(rng.integers(0, 4))  # any move or turn, never `end`
+            state = np.asarray(model.predict(state))[a]
+    base.close()
+
+
+def test_lookahead_matters_without_a_stay_action():
+    """The counterpart: with only forward moves (no turn, no stop) a safe step can lead into a dead end,
+    and horizon 2 sees it."""
+    model = sd.Unicycle(actions=[{"name": "short", "forward": 0.25}, {"name": "long", "forward": 0.5}])
+    spec = sd.Spec("G not in(wall)", regions={"wall": {"type": "box", "min": [0.4, -1.0], "max": [2.0, 1.0]}})
+    one = sd.Shield(spec, dynamics=model, horizon=1)
+    two = sd.Shield(spec, dynamics=model, horizon=2)
+    r1 = np.asarray(one.observe([0.0, 0.0, 0.0]).robustness)
+    r2 = np.asarray(two.observe([0.0, 0.0, 0.0]).robustness)
+    assert r1[0] > 0 and r2[0] < 0  # "short" is safe now but every continuation enters the wall
