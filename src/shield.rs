@@ -308,7 +308,7 @@ impl PyShield {
 #[pymethods]
 impl PyShield {
     #[new]
-    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, keep=None, kappa=DEFAULT_KAPPA, novelty_cell=None))]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, keep=None, kappa=1.0, novelty_cell=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -662,7 +662,7 @@ fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<
 #[pymethods]
 impl PyVectorShield {
     #[new]
-    #[pyo3(signature = (spec, n_envs, dynamics, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, keep=None, kappa=DEFAULT_KAPPA, novelty_cell=None))]
+    #[pyo3(signature = (spec, n_envs, dynamics, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, keep=None, kappa=1.0, novelty_cell=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,

@@ -38,31 +38,37 @@ def test_the_mask_of_each_mode(mode):
     mask = sh.scores.mask
     if mode == "unconstrained":
         assert mask.all()
-    elif mode == "hcd":
+    elif mode in ("hcd", "hcd_keep", "hcd_novel"):
         np.testing.assert_array_equal(mask, r >= 0.02)
     elif mode == "filter":
         # the safe actions plus this step's fallback (here a safe in-place action)
         np.testing.assert_array_equal(mask, r >= 0.02)
+    elif mode == "rcd_bounded":  # forbids nothing; its bias is 1 - exp(-r), relative to the largest
+        assert mask.all()
+        b = 1.0 - np.exp(-np.asarray(r))
+        np.testing.assert_allclose(sh.scores.bias, b - b.max())
     else:  # rcd forbids nothing
         assert mask.all()
         np.testing.assert_allclose(sh.scores.bias, sd.rcd(np.zeros(5), r))
-    assert not mask[0] or mode in ("unconstrained", "rcd")
+    assert not mask[0] or mode in ("unconstrained", "rcd", "rcd_bounded")
 
 
 def test_decide_is_the_stateless_decoder_on_the_shields_scores():
     rng = np.random.default_rng(0)
+    # the keep modes' kept action (`end`) and, at the first state, the visits of each predicted pose
+    first = dict(keep=[4], visits=[0, 0, 0, 0, 1])
     for mode in sd.wrapper.MODES:
         sh = shield(mode, margin=0.01)
         r = sh.observe([0.0, 0.0, 0.0]).robustness
         for _ in range(20):
             z = rng.normal(size=5)
             got = sh.decide(z)
-            want = sd.decode(z, r, mode=mode, margin=0.01, in_place=sd.Unicycle().in_place_actions)
+            want = sd.decode(z, r, mode=mode, margin=0.01, in_place=sd.Unicycle().in_place_actions, **first)
             assert (got.action, got.agent_action, got.intervened, got.dead_end) == (want.action, want.agent_action, want.intervened, want.dead_end)
             np.testing.assert_array_equal(got.probs, want.probs)
             # sampling with the same numpy stream gives the same draw
             a = sh.decide(z, greedy=False, seed=np.random.default_rng(5))
-            b = sd.decode(z, r, mode=mode, margin=0.01, greedy=False, seed=np.random.default_rng(5), in_place=sd.Unicycle().in_place_actions)
+            b = sd.decode(z, r, mode=mode, margin=0.01, greedy=False, seed=np.random.default_rng(5), in_place=sd.Unicycle().in_place_actions, **first)
             assert a.action == b.action
 
 

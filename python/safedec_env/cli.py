@@ -123,6 +123,8 @@ def _eval(args: argparse.Namespace) -> int:
         got, eps = experiment.run(config, workers=args.workers, progress=progress)
         cells += got
         episodes += eps
+    # the config as run: margin="auto" resolved, with its measurement
+    base = replace(base, margin=configs[0].margin, margin_calibration=configs[0].margin_calibration)
     paths = experiment.write_outputs(out, base, cells, episodes)
     print()
     print(experiment.table(cells))
