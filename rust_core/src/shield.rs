@@ -809,7 +809,7 @@ impl Novelty {
     /// Look up each action's predicted next state, `(A, n)` row-major.
     fn predicted(&mut self, candidates: &[f64]) {
         let n_actions = self.per_action.len();
-        if !self.enabled || candidates.is_empty() || candidates.len() % n_actions != 0 {
+        if !self.enabled || candidates.is_empty() || !candidates.len().is_multiple_of(n_actions) {
             return;
         }
         let dim = candidates.len() / n_actions;
