@@ -10,7 +10,10 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use safedec_core::decode::{Draws, Mode, Selection};
-use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldConfig, Step};
+use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldConfig, Step, DEFAULT_KAPPA, DEFAULT_NOVELTY_CELL};
+
+/// `keep`, `kappa`, `novelty_cell` (metres, degrees) of the keep / novelty modes, as Python passes them.
+type NoveltyArgs = (Option<Vec<usize>>, f64, Option<(f64, f64)>);
 use safedec_core::dynamics::Unicycle;
 use safedec_core::outcomes::{Aggregate, LookaheadCost};
 use safedec_core::stl::Spec as CoreSpec;
@@ -161,6 +164,7 @@ impl Settings {
         in_place: Option<Vec<usize>>,
         enforce: bool,
         chance: Chance,
+        novelty: NoveltyArgs,
     ) -> PyResult<Self> {
         let unicycle = match dynamics.filter(|d| !d.is_none()) {
             None => None,
@@ -180,6 +184,11 @@ impl Settings {
                 ))));
             }
         }
+        let (keep, kappa, novelty_cell) = novelty;
+        let novelty_cell = match novelty_cell {
+            None => DEFAULT_NOVELTY_CELL,
+            Some((side, degrees)) => [side, degrees.to_radians()],
+        };
         let config = ShieldConfig {
             mode,
             margin,
@@ -192,7 +201,9 @@ impl Settings {
             aggregate,
             max_sequences: chance.max_sequences,
             rule: chance.rule.as_deref().unwrap_or("possible").parse().py()?,
-            ..ShieldConfig::default()
+            keep,
+            kappa,
+            novelty_cell,
         };
         Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config, budget_ms: chance.budget_ms })
     }
@@ -213,6 +224,9 @@ impl Settings {
         d.set_item("beta", c.beta)?;
         d.set_item("horizon", c.horizon)?;
         d.set_item("fallback", c.fallback)?;
+        d.set_item("keep", c.keep.clone())?;
+        d.set_item("kappa", c.kappa)?;
+        d.set_item("novelty_cell", (c.novelty_cell[0], c.novelty_cell[1].to_degrees()))?;
         d.set_item("in_place", c.in_place.clone())?;
         d.set_item("enforce", c.enforce)?;
         d.set_item("aggregate", c.aggregate.as_string())?;
@@ -469,7 +483,7 @@ impl PyShield {
 #[pymethods]
 impl PyShield {
     #[new]
-    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible"))]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -487,9 +501,13 @@ impl PyShield {
         max_sequences: Option<usize>,
         budget_ms: Option<f64>,
         rule: &str,
+        keep: Option<Vec<usize>>,
+        kappa: f64,
+        novelty_cell: Option<(f64, f64)>,
     ) -> PyResult<Self> {
         let chance = Chance { rule: Some(rule.to_string()), aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
-        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance)?;
+        let novelty = (keep, kappa, novelty_cell);
+        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
         Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false })
     }
 
@@ -775,7 +793,8 @@ impl PyShield {
         let s = this.inner.scores();
         let scores = this.inner.is_scored().then(|| (s.robustness.clone(), s.mask.clone(), s.bias.clone(), s.dead_end, s.prefix_robustness));
         let snapshot = PyArray1::from_vec(py, this.inner.monitor().snapshot());
-        let args = (spec, this.settings.kwargs(py)?, snapshot, scores);
+        let novelty = PyArray1::from_vec(py, this.inner.novelty_snapshot());
+        let args = (spec, this.settings.kwargs(py)?, snapshot, scores, novelty);
         (restore, args).into_pyobject(py)
     }
 }
@@ -784,8 +803,14 @@ type SavedScores = (Vec<f64>, Vec<bool>, Vec<f64>, bool, f64);
 
 /// Rebuilds a pickled shield from its settings and its monitor's snapshot.
 #[pyfunction]
-#[pyo3(signature = (spec, kwargs, snapshot, scores=None))]
-fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, snapshot: &Bound<'_, PyAny>, scores: Option<SavedScores>) -> PyResult<PyShield> {
+#[pyo3(signature = (spec, kwargs, snapshot, scores=None, novelty=None))]
+fn _shield_from_state(
+    spec: &PySpec,
+    kwargs: &Bound<'_, PyDict>,
+    snapshot: &Bound<'_, PyAny>,
+    scores: Option<SavedScores>,
+    novelty: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PyShield> {
     let get = |k: &str| kwargs.get_item(k).ok().flatten();
     let settings = Settings::read(
         spec,
@@ -800,11 +825,20 @@ fn _shield_from_state(spec: &PySpec, kwargs: &Bound<'_, PyDict>, snapshot: &Boun
         get("in_place").map(|v| v.extract()).transpose()?.flatten(),
         get("enforce").map(|v| v.extract()).transpose()?.unwrap_or(true),
         Chance::read(kwargs)?,
+        (
+            get("keep").map(|v| v.extract()).transpose()?.flatten(),
+            get("kappa").map(|v| v.extract()).transpose()?.unwrap_or(DEFAULT_KAPPA),
+            get("novelty_cell").map(|v| v.extract()).transpose()?,
+        ),
     )?;
     let mut shield = PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false };
     let (snapshot, _) = read_obj("snapshot", snapshot, &[1])?;
     let monitor = guarded(|| safedec_core::stl::Monitor::restore(spec.inner.clone(), &snapshot))?;
     shield.inner.set_monitor(monitor).py()?;
+    if let Some(novelty) = novelty.filter(|n| !n.is_none()) {
+        let (novelty, _) = read_obj("novelty", novelty, &[1])?;
+        shield.inner.restore_novelty(&novelty).py()?;
+    }
     if let Some((robustness, mask, bias, dead_end, prefix_robustness)) = scores {
         shield.inner.restore_scores(Scores { robustness, mask, bias, dead_end, prefix_robustness }).py()?;
     }
@@ -857,7 +891,7 @@ fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<
 #[pymethods]
 impl PyVectorShield {
     #[new]
-    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None))]
+    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None, keep=None, kappa=1.0, novelty_cell=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -872,8 +906,12 @@ impl PyVectorShield {
         in_place: Option<Vec<usize>>,
         enforce: bool,
         n_actions: Option<usize>,
+        keep: Option<Vec<usize>>,
+        kappa: f64,
+        novelty_cell: Option<(f64, f64)>,
     ) -> PyResult<Self> {
-        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, Chance::default())?;
+        let novelty = (keep, kappa, novelty_cell);
+        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, Chance::default(), novelty)?;
         let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;
         Ok(PyVectorShield { inner, settings })
     }

@@ -51,7 +51,7 @@ NAMED_SPECS: tuple[str, ...]
 
 _Region = Mapping[str, Any]
 _ArrayLike = npt.ArrayLike
-_Mode = Literal["unconstrained", "filter", "hcd", "rcd"]
+_Mode = Literal["unconstrained", "filter", "hcd", "rcd", "hcd_keep", "hcd_novel", "rcd_bounded"]
 _Seed = int | np.random.Generator | None
 
 class SafeDecError(ValueError): ...
@@ -241,6 +241,9 @@ def decode(
     seed: _Seed = None,
     fallback: int | None = None,
     in_place: Sequence[int] | None = None,
+    keep: Sequence[int] | None = None,
+    kappa: float = 1.0,
+    visits: Sequence[float] | None = None,
 ) -> Decision:
     """One step's action under `mode` (see the docstring of the compiled function)."""
 
@@ -255,6 +258,9 @@ def decode_batch(
     seed: _Seed = None,
     fallback: int | None = None,
     in_place: Sequence[int] | None = None,
+    keep: Sequence[int] | None = None,
+    kappa: float = 1.0,
+    visits: Sequence[float] | None = None,
 ) -> dict[str, Any]:
     """`decode` over (B, A): {"action", "agent_action": int64 (B,), "intervened",
     "dead_end": bool (B,), "probs": (B, A), "mode": str}. Releases the GIL."""
@@ -312,6 +318,9 @@ class Shield:
         max_sequences: int | None = None,
         budget_ms: float | None = None,
         rule: str = "possible",
+        keep: Sequence[int] | None = None,
+        kappa: float = 1.0,
+        novelty_cell: tuple[float, float] | None = None,
     ) -> Shield: ...
     def reset(self, spec: Spec | None = None) -> None: ...
     def commit(self, state: _ArrayLike) -> float: ...
@@ -399,6 +408,9 @@ class VectorShield:
         in_place: Sequence[int] | None = None,
         enforce: bool = True,
         n_actions: int | None = None,
+        keep: Sequence[int] | None = None,
+        kappa: float = 1.0,
+        novelty_cell: tuple[float, float] | None = None,
     ) -> VectorShield: ...
     @property
     def n_envs(self) -> int: ...
@@ -420,7 +432,7 @@ class VectorShield:
     def __len__(self) -> int: ...
 
 def suggest(name: str, known: Sequence[str]) -> str | None: ...
-def _shield_from_state(spec: Spec, kwargs: Mapping[str, Any], snapshot: _ArrayLike, scores: Any = None) -> Shield: ...
+def _shield_from_state(spec: Spec, kwargs: Mapping[str, Any], snapshot: _ArrayLike, scores: Any = None, novelty: _ArrayLike | None = None) -> Shield: ...
 def _scores_from_fields(robustness: Sequence[float], mask: Sequence[bool], bias: Sequence[float], dead_end: bool, prefix_robustness: float) -> Scores: ...
 @final
 class Region:

@@ -59,6 +59,7 @@
 //! assert_eq!((step.agent_action, step.intervened), (0, true));
 //! ```
 
+use std::collections::HashMap;
 use std::sync::Arc;
 
 use crate::decode::{self, fallback_action, sample_rng, Draws, Mode, Params, Selection};
@@ -148,7 +149,22 @@ pub struct ShieldConfig {
     pub max_sequences: Option<usize>,
     /// Which robustness of a candidate prefix is compared with the margin.
     pub rule: Rule,
+    /// The kept (terminal / no-op) actions of `hcd_keep` / `hcd_novel`
+    /// ([`decode::keep_into`]); by default the unicycle's no-op actions
+    /// (no translation and no turn: `end`).
+    pub keep: Option<Vec<usize>>,
+    /// `hcd_novel`'s weight per visit of a predicted pose cell (`>= 0`).
+    pub kappa: f64,
+    /// `hcd_novel`'s pose grid: cell side in metres (x, y) and in radians
+    /// (heading), both `> 0`.
+    pub novelty_cell: [f64; 2],
 }
+
+/// `hcd_novel`'s defaults: 15 cm x 30 deg cells (one primitive's step
+/// and turn apart, so a move or a turn lands in another cell) and one unit
+/// of logit per visit.
+pub const DEFAULT_KAPPA: f64 = 1.0;
+pub const DEFAULT_NOVELTY_CELL: [f64; 2] = [0.15, std::f64::consts::PI / 6.0];
 
 impl Default for ShieldConfig {
     fn default() -> Self {
@@ -164,6 +180,9 @@ impl Default for ShieldConfig {
             aggregate: Aggregate::Worst,
             max_sequences: None,
             rule: Rule::Possible,
+            keep: None,
+            kappa: DEFAULT_KAPPA,
+            novelty_cell: DEFAULT_NOVELTY_CELL,
         }
     }
 }
@@ -185,11 +204,30 @@ impl ShieldConfig {
         if let Some(in_place) = &self.in_place {
             self.params(in_place).validate(n)?;
         }
+        if let Some(keep) = &self.keep {
+            Params { keep, ..self.params(&[]) }.validate(n)?;
+        }
+        if let Some(i) = self.novelty_cell.iter().position(|c| !(c.is_finite() && *c > 0.0)) {
+            let what = ["x/y side (metres)", "heading side (radians)"][i];
+            return Err(Error::InvalidArgument(format!(
+                "novelty_cell {what} = {}; it must be a finite number > 0",
+                self.novelty_cell[i]
+            )));
+        }
         Ok(())
     }
 
     fn params<'a>(&self, in_place: &'a [usize]) -> Params<'a> {
-        Params { alpha: self.alpha, beta: self.beta, margin: self.margin, fallback: self.fallback, in_place }
+        Params {
+            alpha: self.alpha,
+            beta: self.beta,
+            margin: self.margin,
+            fallback: self.fallback,
+            in_place,
+            keep: &[],
+            kappa: self.kappa,
+            visits: &[],
+        }
     }
 }
 
@@ -285,6 +323,11 @@ pub struct Shield {
     episode: EpisodeStats,
     /// What the last scoring cost.
     cost: LookaheadCost,
+    /// `config.keep`, or the unicycle's no-op actions.
+    keep: Vec<usize>,
+    /// Per-episode visits of the executed trajectory's pose cells, and per
+    /// action the count at its predicted next pose (`hcd_novel` only).
+    novelty: Novelty,
     candidates: Vec<f64>,
     /// 0 for the actions the env allows, `-inf` for those it forbids (all 0
     /// unless [`restrict`](Self::restrict)ed): the logits the fallback rule
@@ -337,6 +380,16 @@ impl Shield {
             (None, Model::Unicycle(u)) => u.in_place_actions(),
             (None, Model::External { .. }) => Vec::new(),
         };
+        let keep = match (&config.keep, &model) {
+            (Some(given), _) => given.clone(),
+            (None, Model::Unicycle(u)) => no_op_actions(u),
+            (None, Model::External { .. }) => Vec::new(),
+        };
+        let pose = match &model {
+            Model::Unicycle(u) => Some(u.pose_indices()),
+            Model::External { .. } => None,
+        };
+        let novelty = Novelty::new(config.mode.uses_visits(), config.novelty_cell, pose, n);
         Ok(Shield {
             monitor: Monitor::new(spec),
             model,
@@ -347,6 +400,8 @@ impl Shield {
             decided: None,
             episode: EpisodeStats::default(),
             cost: LookaheadCost::default(),
+            keep,
+            novelty,
             candidates: vec![0.0; 0],
             zeros: vec![0.0; n],
             restricted: false,
@@ -397,6 +452,16 @@ impl Shield {
         Ok(())
     }
 
+    /// `hcd_novel`'s per-episode visit counts as numbers, for pickling.
+    pub fn novelty_snapshot(&self) -> Vec<f64> {
+        self.novelty.snapshot()
+    }
+
+    /// Put back visit counts from [`novelty_snapshot`](Self::novelty_snapshot).
+    pub fn restore_novelty(&mut self, snapshot: &[f64]) -> Result<()> {
+        self.novelty.restore(snapshot)
+    }
+
     /// Whether [`scores`](Self::scores) belong to the last committed state.
     pub fn is_scored(&self) -> bool {
         self.scored
@@ -412,6 +477,15 @@ impl Shield {
         }
         self.scores = scores;
         self.scored = true;
+        // hcd_novel's per-action visits are not part of the scores: re-predicted
+        // natively (an external model's come back at the next observe)
+        if let (true, Model::Unicycle(u)) = (self.novelty.enabled, &self.model) {
+            if let Some(last) = self.novelty.last_state.clone() {
+                self.candidates.resize(n * last.len(), 0.0);
+                u.predict(&last, &mut self.candidates)?;
+                self.novelty.predicted(&self.candidates);
+            }
+        }
         Ok(())
     }
 
@@ -422,6 +496,7 @@ impl Shield {
         self.scored = false;
         self.decided = None;
         self.episode = EpisodeStats::default();
+        self.novelty.reset();
     }
 
     /// What the last scoring of a step cost (sequences scored, model calls,
@@ -455,6 +530,7 @@ impl Shield {
     /// stale until [`score`](Self::score) (or use [`observe`](Self::observe)).
     pub fn commit(&mut self, state: &[f64]) -> Result<f64> {
         let prefix = self.monitor.push(state)?;
+        self.novelty.visit(state);
         self.scores.prefix_robustness = prefix;
         self.scored = false;
         self.decided = None;
@@ -544,6 +620,10 @@ impl Shield {
             let rule = self.config.rule;
             model.predict(state, &mut self.candidates).and_then(|_| peek_rule(&mut self.monitor, rule, &self.candidates, 1, &mut robustness))
         } else {
+            if self.novelty.enabled {
+                self.candidates.resize(n * state.len(), 0.0);
+                model.predict(state, &mut self.candidates)?;
+            }
             let monitor = &mut self.monitor;
             let rule = self.config.rule;
             decode::lookahead_into(
@@ -562,6 +642,7 @@ impl Shield {
         self.cost.seconds = started.elapsed().as_secs_f64();
         self.scores.robustness = robustness;
         outcome?;
+        self.novelty.predicted(&self.candidates);
         self.finish_scores()
     }
 
@@ -622,6 +703,7 @@ impl Shield {
         self.cost = LookaheadCost { sequences: n as u64, depth: 1, ..LookaheadCost::default() };
         self.scores.robustness = robustness;
         outcome?;
+        self.novelty.predicted(candidates);
         self.finish_scores()
     }
 
@@ -659,7 +741,7 @@ impl Shield {
         s.bias.iter_mut().for_each(|b| *b = 0.0);
         match mode {
             Mode::Unconstrained => s.mask.iter_mut().enumerate().for_each(|(a, m)| *m = legal(a)),
-            Mode::Hcd => {
+            Mode::Hcd | Mode::HcdKeep | Mode::HcdNovel => {
                 let threshold = if s.dead_end { best } else { margin };
                 for (a, (m, &r)) in s.mask.iter_mut().zip(&s.robustness).enumerate() {
                     *m = r >= threshold && legal(a);
@@ -671,8 +753,12 @@ impl Shield {
                     *m = (r >= margin || a == f) && legal(a);
                 }
             }
-            Mode::Rcd => {
-                decode::rcd_into(&self.zeros, &s.robustness, alpha, beta, &mut s.bias)?;
+            Mode::Rcd | Mode::RcdBounded => {
+                if mode == Mode::Rcd {
+                    decode::rcd_into(&self.zeros, &s.robustness, alpha, beta, &mut s.bias)?;
+                } else {
+                    decode::rcd_bounded_into(&self.zeros, &s.robustness, alpha, beta, &mut s.bias)?;
+                }
                 for (m, &b) in s.mask.iter_mut().zip(&s.bias) {
                     *m = b > f64::NEG_INFINITY;
                 }
@@ -703,7 +789,11 @@ impl Shield {
             return Err(Error::Shape(format!("logits have {} entries, the shield has {n} actions", logits.len())));
         }
         let mut probs = vec![0.0; n];
-        let params = self.config.params(&self.in_place);
+        let params = Params {
+            keep: &self.keep,
+            visits: if self.novelty.enabled { &self.novelty.per_action } else { &[] },
+            ..self.config.params(&self.in_place)
+        };
         // the env's forbidden actions are not the agent's to draw either
         let logits = if self.restricted {
             for ((o, &z), &b) in self.logits.iter_mut().zip(logits).zip(&self.zeros) {
@@ -946,5 +1036,119 @@ impl ShieldBatch {
     pub fn act(&mut self, actions: &[usize]) -> Result<Vec<Step>> {
         self.check_rows("actions", actions.len(), 1)?;
         self.shields.iter_mut().zip(actions).map(|(s, &a)| s.act(a)).collect()
+    }
+}
+
+/// The unicycle's no-op actions (no translation, no turn): the default kept
+/// actions of `hcd_keep` / `hcd_novel`.
+fn no_op_actions(u: &Unicycle) -> Vec<usize> {
+    (0..u.n_actions()).filter(|&a| u.is_in_place(a) && u.actions()[a].turn == 0.0).collect()
+}
+
+/// `hcd_novel`'s state: how often the executed trajectory of this episode
+/// visited each pose cell, and the count at each action's predicted next
+/// pose. Poses are `(x, y, heading)` at the unicycle's pose indices, or the
+/// first three state components for an external model (fewer if the state
+/// is shorter).
+#[derive(Debug, Clone)]
+struct Novelty {
+    enabled: bool,
+    cell: [f64; 2],
+    pose: Option<[usize; 3]>,
+    counts: HashMap<[i64; 3], u32>,
+    per_action: Vec<f64>,
+    /// The last visited state (to re-predict after unpickling).
+    last_state: Option<Vec<f64>>,
+}
+
+impl Novelty {
+    fn new(enabled: bool, cell: [f64; 2], pose: Option<[usize; 3]>, n_actions: usize) -> Self {
+        Novelty { enabled, cell, pose, counts: HashMap::new(), per_action: vec![0.0; n_actions], last_state: None }
+    }
+
+    fn reset(&mut self) {
+        self.counts.clear();
+        self.per_action.iter_mut().for_each(|v| *v = 0.0);
+        self.last_state = None;
+    }
+
+    /// The grid cell of `state`'s pose (headings wrapped to `[-pi, pi)`).
+    fn key(&self, state: &[f64]) -> [i64; 3] {
+        let idx = self.pose.unwrap_or([0, 1, 2]);
+        let sides = [self.cell[0], self.cell[0], self.cell[1]];
+        let mut key = [0i64; 3];
+        for (k, ((slot, &i), side)) in key.iter_mut().zip(idx.iter()).zip(sides).enumerate() {
+            if let Some(&v) = state.get(i) {
+                let v = if k == 2 { crate::dynamics::wrap_angle(v) } else { v };
+                // saturating float->int cast: a far-off pose still gets a cell
+                *slot = (v / side).floor() as i64;
+            }
+        }
+        key
+    }
+
+    fn visit(&mut self, state: &[f64]) {
+        if self.enabled {
+            *self.counts.entry(self.key(state)).or_insert(0) += 1;
+            match &mut self.last_state {
+                Some(last) => {
+                    last.clear();
+                    last.extend_from_slice(state);
+                }
+                None => self.last_state = Some(state.to_vec()),
+            }
+        }
+    }
+
+    /// The visit counts and the last visited state as numbers (pickling):
+    /// `[cells, (k0, k1, k2, count) per cell, per-action counts, state length, state]`.
+    fn snapshot(&self) -> Vec<f64> {
+        let mut out = vec![self.counts.len() as f64];
+        let mut cells: Vec<_> = self.counts.iter().collect();
+        cells.sort();
+        for (key, &count) in cells {
+            out.extend(key.iter().map(|&k| k as f64));
+            out.push(count as f64);
+        }
+        out.extend_from_slice(&self.per_action);
+        let last = self.last_state.as_deref().unwrap_or(&[]);
+        out.push(last.len() as f64);
+        out.extend_from_slice(last);
+        out
+    }
+
+    fn restore(&mut self, snap: &[f64]) -> Result<()> {
+        let bad = || Error::InvalidArgument("a damaged novelty snapshot (the shield's pickle)".into());
+        let mut it = snap.iter().copied();
+        let mut next = || it.next().ok_or_else(bad);
+        let cells = next()? as usize;
+        let mut counts = HashMap::new();
+        for _ in 0..cells {
+            let key = [next()? as i64, next()? as i64, next()? as i64];
+            counts.insert(key, next()? as u32);
+        }
+        let mut per_action = vec![0.0; self.per_action.len()];
+        for v in per_action.iter_mut() {
+            *v = next()?;
+        }
+        let len = next()? as usize;
+        let last: Vec<f64> = (0..len).map(|_| next()).collect::<Result<_>>()?;
+        self.counts = counts;
+        self.per_action = per_action;
+        self.last_state = (len > 0).then_some(last);
+        Ok(())
+    }
+
+    /// Look up each action's predicted next state, `(A, n)` row-major.
+    fn predicted(&mut self, candidates: &[f64]) {
+        let n_actions = self.per_action.len();
+        if !self.enabled || candidates.is_empty() || !candidates.len().is_multiple_of(n_actions) {
+            return;
+        }
+        let dim = candidates.len() / n_actions;
+        for a in 0..n_actions {
+            let key = self.key(&candidates[a * dim..(a + 1) * dim]);
+            self.per_action[a] = self.counts.get(&key).copied().unwrap_or(0) as f64;
+        }
     }
 }
