@@ -247,7 +247,8 @@ def test_joins_a_running_cluster_at_ray_address(tmp_path, eval_reference):
     import socket
     import tempfile
 
-    ray_cli = shutil.which("ray") or pytest.skip("no `ray` command")
+    # Ray's CLI through this interpreter: present wherever `ray` imports (no PATH lookup to skip on)
+    ray_cli = [sys.executable, "-m", "ray.scripts.scripts"]
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -256,7 +257,7 @@ def test_joins_a_running_cluster_at_ray_address(tmp_path, eval_reference):
     # file does not outlive the test where other `ray.init()` calls look.
     temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")
     # --block: the head lives as long as this process, which the test ends itself.
-    head = subprocess.Popen([ray_cli, "start", "--head", "--block", "--port", str(port), "--num-cpus", "2",
+    head = subprocess.Popen([*ray_cli, "start", "--head", "--block", "--port", str(port), "--num-cpus", "2",
                              "--include-dashboard", "false", "--disable-usage-stats", "--temp-dir", temp],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
