@@ -4,28 +4,29 @@
 //! plan around them (the MuJoCo scene), so that they measure what the
 //! monitor measures.
 
-use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArrayLike2, PyArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use safedec_core::geometry::{Region, Regions};
 use safedec_core::Error;
 
+use crate::arrays::read_obj;
 use crate::errors::{to_py, IntoPyResult};
 use crate::spec::{region_dict, regions_from, shape_region};
 
-/// `(xs, ys)` of an (M, 2) float array of finite points.
-fn points(points: &PyArrayLike2<'_, f64, AllowTypeChange>) -> PyResult<(Vec<f64>, Vec<f64>)> {
-    let view = points.as_array();
-    if view.shape()[1] != 2 {
+/// `(xs, ys)` of an (M, 2) array of finite real points (the shared reader
+/// refuses complex, datetime and text arrays).
+fn points(points: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<f64>)> {
+    let (data, shape) = read_obj("points", points, &[2])?;
+    if shape[1] != 2 {
         return Err(to_py(Error::Shape(format!(
             "points must have shape (M, 2) (one [x, y] per row), got ({}, {})",
-            view.shape()[0],
-            view.shape()[1]
+            shape[0], shape[1]
         ))));
     }
-    let xs: Vec<f64> = view.column(0).iter().copied().collect();
-    let ys: Vec<f64> = view.column(1).iter().copied().collect();
+    let xs: Vec<f64> = data.iter().step_by(2).copied().collect();
+    let ys: Vec<f64> = data.iter().skip(1).step_by(2).copied().collect();
     if let Some(k) = xs.iter().zip(&ys).position(|(x, y)| !(x.is_finite() && y.is_finite())) {
         return Err(to_py(Error::NonFinite(format!(
             "point {k} is [{}, {}]; every point must be finite",
@@ -53,7 +54,7 @@ fn points(points: &PyArrayLike2<'_, f64, AllowTypeChange>) -> PyResult<(Vec<f64>
 fn region_distances<'py>(
     py: Python<'py>,
     regions: &Bound<'py, PyAny>,
-    points: PyArrayLike2<'py, f64, AllowTypeChange>,
+    points: &Bound<'py, PyAny>,
     signed: bool,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     if regions.cast::<PyDict>().is_err() {
@@ -62,7 +63,7 @@ fn region_distances<'py>(
         ));
     }
     let regions: Regions = regions_from(Some(regions))?;
-    let (xs, ys) = self::points(&points)?;
+    let (xs, ys) = self::points(points)?;
     let m = xs.len();
     let out = py.detach(|| {
         let mut out = vec![0.0; regions.len() * m];
@@ -109,6 +110,16 @@ pub struct PyRegion {
     inner: Region,
 }
 
+impl PyRegion {
+    /// The signed distance of every point, mapped by `then`.
+    fn each<'py>(&self, py: Python<'py>, points: &Bound<'py, PyAny>, then: impl Fn(f64) -> f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (xs, ys) = self::points(points)?;
+        let mut out = vec![0.0; xs.len()];
+        self.inner.signed_distances_with(&xs, &ys, &mut out, then);
+        Ok(PyArray1::from_vec(py, out))
+    }
+}
+
 #[pymethods]
 impl PyRegion {
     #[new]
@@ -131,27 +142,13 @@ impl PyRegion {
     }
 
     /// `signed_distance` of every row of an (M, 2) array: (M,).
-    fn signed_distances<'py>(
-        &self,
-        py: Python<'py>,
-        points: PyArrayLike2<'py, f64, AllowTypeChange>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let (xs, ys) = self::points(&points)?;
-        let mut out = vec![0.0; xs.len()];
-        self.inner.signed_distances_with(&xs, &ys, &mut out, |d| d);
-        Ok(PyArray1::from_vec(py, out))
+    fn signed_distances<'py>(&self, py: Python<'py>, points: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        self.each(py, points, |d| d)
     }
 
     /// `distance` of every row of an (M, 2) array: (M,).
-    fn distances<'py>(
-        &self,
-        py: Python<'py>,
-        points: PyArrayLike2<'py, f64, AllowTypeChange>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let (xs, ys) = self::points(&points)?;
-        let mut out = vec![0.0; xs.len()];
-        self.inner.signed_distances_with(&xs, &ys, &mut out, |d| (-d).max(0.0));
-        Ok(PyArray1::from_vec(py, out))
+    fn distances<'py>(&self, py: Python<'py>, points: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        self.each(py, points, |d| (-d).max(0.0))
     }
 
     /// The shape as a dict in the spec's format (polygons counter-clockwise).
