@@ -83,6 +83,18 @@ pub(crate) fn read_obj(name: &str, obj: &Bound<'_, PyAny>, ranks: &[usize]) -> P
             }
         }
     }
+    // float32 too (Gymnasium's Box default: CartPole's observation): widened exactly, as numpy's astype would
+    if let Ok(array) = obj.cast::<PyArrayDyn<f32>>() {
+        if ranks.contains(&array.ndim()) && array.is_c_contiguous() {
+            // SAFETY: as above
+            if let Ok(data) = unsafe { array.as_slice() } {
+                let mut out = Vec::new();
+                safedec_core::error::try_reserve(&mut out, data.len(), name).map_err(to_py)?;
+                out.extend(data.iter().map(|&v| v as f64));
+                return Ok((out, array.shape().to_vec()));
+            }
+        }
+    }
     let array: PyArrayLikeDyn<'_, f64, AllowTypeChange> = real_array(obj, name)?;
     read(name, &array, ranks)
 }

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyTypeError, PyUserWarning};
+use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
@@ -19,7 +20,7 @@ use safedec_core::outcomes::{Aggregate, LookaheadCost};
 use safedec_core::stl::Spec as CoreSpec;
 
 use crate::arrays::read_obj;
-use crate::decode::{uniforms, PyDecision};
+use crate::decode::{uniforms as uniforms_of, PyDecision};
 use crate::dynamics::{PyDynamics, PyUnicycle};
 use crate::errors::{guarded, IntoPyResult};
 use crate::spec::{PyMonitor, PySpec};
@@ -33,7 +34,9 @@ pub struct PyScores {
     robustness: Py<PyArray1<f64>>,
     mask: Py<PyArray1<bool>>,
     action_mask: Py<PyArray1<i8>>,
-    bias: Py<PyArray1<f64>>,
+    /// Made into an array when first read: most steps never read it.
+    bias: Vec<f64>,
+    bias_array: std::sync::OnceLock<Py<PyArray1<f64>>>,
     #[pyo3(get)]
     dead_end: bool,
     #[pyo3(get)]
@@ -46,7 +49,8 @@ impl PyScores {
             robustness: PyArray1::from_slice(py, &s.robustness).unbind(),
             mask: PyArray1::from_slice(py, &s.mask).unbind(),
             action_mask: PyArray1::from_vec(py, s.mask.iter().map(|&m| m as i8).collect()).unbind(),
-            bias: PyArray1::from_slice(py, &s.bias).unbind(),
+            bias: s.bias.clone(),
+            bias_array: std::sync::OnceLock::new(),
             dead_end: s.dead_end,
             prefix_robustness: s.prefix_robustness,
         }
@@ -70,17 +74,17 @@ impl PyScores {
     }
     #[getter]
     fn bias(&self, py: Python<'_>) -> Py<PyArray1<f64>> {
-        self.bias.clone_ref(py)
+        self.bias_array.get_or_init(|| PyArray1::from_slice(py, &self.bias).unbind()).clone_ref(py)
     }
 
     /// The fields as a plain dict.
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
-        d.set_item("robustness", self.robustness.clone_ref(py))?;
-        d.set_item("mask", self.mask.clone_ref(py))?;
-        d.set_item("bias", self.bias.clone_ref(py))?;
-        d.set_item("dead_end", self.dead_end)?;
-        d.set_item("prefix_robustness", self.prefix_robustness)?;
+        d.set_item(intern!(py, "robustness"), self.robustness.clone_ref(py))?;
+        d.set_item(intern!(py, "mask"), self.mask.clone_ref(py))?;
+        d.set_item(intern!(py, "bias"), self.bias(py))?;
+        d.set_item(intern!(py, "dead_end"), self.dead_end)?;
+        d.set_item(intern!(py, "prefix_robustness"), self.prefix_robustness)?;
         Ok(d)
     }
 
@@ -88,7 +92,7 @@ impl PyScores {
         let py = slf.py();
         let this = slf.get();
         let restore = py.import("safedec_env._core")?.getattr("_scores_from_fields")?;
-        let args = (this.robustness.clone_ref(py), this.mask.clone_ref(py), this.bias.clone_ref(py), this.dead_end, this.prefix_robustness);
+        let args = (this.robustness.clone_ref(py), this.mask.clone_ref(py), this.bias(py), this.dead_end, this.prefix_robustness);
         (restore, args).into_pyobject(py)
     }
 
@@ -128,10 +132,11 @@ struct Settings {
     budget_ms: Option<f64>,
 }
 
-/// Optional settings of set-valued dynamics and the lookahead budget.
+/// Optional settings of set-valued dynamics, the lookahead budget and the safety cost.
 #[derive(Clone, Default)]
 struct Chance {
     rule: Option<String>,
+    cost: Option<String>,
     aggregate: Option<String>,
     max_sequences: Option<usize>,
     budget_ms: Option<f64>,
@@ -142,6 +147,7 @@ impl Chance {
         let get = |k: &str| kwargs.get_item(k).ok().flatten().filter(|v| !v.is_none());
         Ok(Chance {
             rule: get("rule").map(|v| v.extract()).transpose()?,
+            cost: get("cost").map(|v| v.extract()).transpose()?,
             aggregate: get("aggregate").map(|v| v.extract()).transpose()?,
             max_sequences: get("max_sequences").map(|v| v.extract()).transpose()?,
             budget_ms: get("budget_ms").map(|v| v.extract()).transpose()?,
@@ -204,6 +210,7 @@ impl Settings {
             keep,
             kappa,
             novelty_cell,
+            cost: chance.cost.as_deref().unwrap_or("onset").parse().py()?,
         };
         Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config, budget_ms: chance.budget_ms })
     }
@@ -216,23 +223,24 @@ impl Settings {
     fn kwargs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let c = &self.config;
         let d = PyDict::new(py);
-        d.set_item("dynamics", self.unicycle.clone().map(PyUnicycle::from_core))?;
-        d.set_item("n_actions", self.n_actions)?;
-        d.set_item("mode", c.mode.as_str())?;
-        d.set_item("margin", c.margin)?;
-        d.set_item("alpha", c.alpha)?;
-        d.set_item("beta", c.beta)?;
-        d.set_item("horizon", c.horizon)?;
-        d.set_item("fallback", c.fallback)?;
-        d.set_item("keep", c.keep.clone())?;
-        d.set_item("kappa", c.kappa)?;
-        d.set_item("novelty_cell", (c.novelty_cell[0], c.novelty_cell[1].to_degrees()))?;
-        d.set_item("in_place", c.in_place.clone())?;
-        d.set_item("enforce", c.enforce)?;
-        d.set_item("aggregate", c.aggregate.as_string())?;
-        d.set_item("rule", c.rule.as_str())?;
-        d.set_item("max_sequences", c.max_sequences)?;
-        d.set_item("budget_ms", self.budget_ms)?;
+        d.set_item(intern!(py, "dynamics"), self.unicycle.clone().map(PyUnicycle::from_core))?;
+        d.set_item(intern!(py, "n_actions"), self.n_actions)?;
+        d.set_item(intern!(py, "mode"), c.mode.as_str())?;
+        d.set_item(intern!(py, "margin"), c.margin)?;
+        d.set_item(intern!(py, "alpha"), c.alpha)?;
+        d.set_item(intern!(py, "beta"), c.beta)?;
+        d.set_item(intern!(py, "horizon"), c.horizon)?;
+        d.set_item(intern!(py, "fallback"), c.fallback)?;
+        d.set_item(intern!(py, "keep"), c.keep.clone())?;
+        d.set_item(intern!(py, "kappa"), c.kappa)?;
+        d.set_item(intern!(py, "novelty_cell"), (c.novelty_cell[0], c.novelty_cell[1].to_degrees()))?;
+        d.set_item(intern!(py, "in_place"), c.in_place.clone())?;
+        d.set_item(intern!(py, "enforce"), c.enforce)?;
+        d.set_item(intern!(py, "aggregate"), c.aggregate.as_string())?;
+        d.set_item(intern!(py, "rule"), c.rule.as_str())?;
+        d.set_item(intern!(py, "cost"), c.cost.as_str())?;
+        d.set_item(intern!(py, "max_sequences"), c.max_sequences)?;
+        d.set_item(intern!(py, "budget_ms"), self.budget_ms)?;
         Ok(d)
     }
 }
@@ -242,12 +250,12 @@ impl Settings {
 /// the same on every run (Gymnasium's determinism check).
 fn cost_dict<'py>(py: Python<'py>, c: &LookaheadCost, timed: bool) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("sequences", c.sequences)?;
-    d.set_item("predictions", c.predictions)?;
-    d.set_item("depth", c.depth)?;
-    d.set_item("truncated", c.truncated)?;
+    d.set_item(intern!(py, "sequences"), c.sequences)?;
+    d.set_item(intern!(py, "predictions"), c.predictions)?;
+    d.set_item(intern!(py, "depth"), c.depth)?;
+    d.set_item(intern!(py, "truncated"), c.truncated)?;
     if timed {
-        d.set_item("seconds", c.seconds)?;
+        d.set_item(intern!(py, "seconds"), c.seconds)?;
     }
     Ok(d)
 }
@@ -320,7 +328,8 @@ pub struct PyShield {
     settings: Settings,
     /// The scores object of the last observe and the last step taken, for `step_info`.
     last_scores: Option<Py<PyScores>>,
-    last_step: Option<Step>,
+    /// (action, agent_action, intervened, masked) of the last `act`.
+    last_step: Option<(usize, usize, bool, bool)>,
     /// Whether this shield already warned that a step exceeded `budget_ms`.
     warned: bool,
 }
@@ -483,7 +492,7 @@ impl PyShield {
 #[pymethods]
 impl PyShield {
     #[new]
-    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None))]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None, cost="onset"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -504,8 +513,9 @@ impl PyShield {
         keep: Option<Vec<usize>>,
         kappa: f64,
         novelty_cell: Option<(f64, f64)>,
+        cost: &str,
     ) -> PyResult<Self> {
-        let chance = Chance { rule: Some(rule.to_string()), aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
+        let chance = Chance { rule: Some(rule.to_string()), cost: Some(cost.to_string()), aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
         let novelty = (keep, kappa, novelty_cell);
         let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
         Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false })
@@ -559,7 +569,14 @@ impl PyShield {
 
     /// `commit(state)` then `score(state, ...)`, in one call; `finished=True`
     /// ends the episode at this state instead of scoring it (`finish`).
-    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, finished=false, allowed=None, outcomes=None, weights=None))]
+    ///
+    /// With `info` (the env's info dict of this step, or of the reset), also
+    /// writes what a wrapper publishes into it, as Gymnasium's own wrappers
+    /// do: `info["safedec"]` (`step_info(start)`; with `finished`, also
+    /// `satisfied`, `trajectory_robustness` and `episode`),
+    /// `info["action_mask"]` and, after a step (`stepped=True`),
+    /// `info["cost"]`.
+    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, finished=false, allowed=None, outcomes=None, weights=None, info=None, start=0, stepped=true))]
     #[allow(clippy::too_many_arguments)]
     fn observe(
         &mut self,
@@ -573,6 +590,9 @@ impl PyShield {
         allowed: Option<&Bound<'_, PyAny>>,
         outcomes: Option<&Bound<'_, PyAny>>,
         weights: Option<&Bound<'_, PyAny>>,
+        info: Option<&Bound<'_, PyDict>>,
+        start: i64,
+        stepped: bool,
     ) -> PyResult<Py<PyScores>> {
         let scores = if finished {
             self.commit(state)?;
@@ -583,6 +603,20 @@ impl PyShield {
         };
         let scores = Py::new(py, scores)?;
         self.last_scores = Some(scores.clone_ref(py));
+        if let Some(info) = info {
+            let record = self.step_info(py, start)?;
+            if finished {
+                let prefix = self.inner.scores().prefix_robustness;
+                record.set_item(intern!(py, "satisfied"), prefix >= 0.0)?;
+                record.set_item(intern!(py, "trajectory_robustness"), prefix)?;
+                record.set_item(intern!(py, "episode"), self.episode(py)?)?;
+            }
+            info.set_item(intern!(py, "safedec"), record)?;
+            info.set_item(intern!(py, "action_mask"), scores.get().action_mask.clone_ref(py))?;
+            if stepped {
+                info.set_item(intern!(py, "cost"), self.inner.step_cost().cost)?;
+            }
+        }
         Ok(scores)
     }
 
@@ -597,10 +631,38 @@ impl PyShield {
     /// int, a numpy Generator, or None), coupled with the agent's own draw so
     /// `intervened` means the mode really changed the action. The decision is
     /// remembered: `act(decision.action)` executes it as decided.
-    #[pyo3(signature = (logits, greedy=true, seed=None))]
-    fn decide(&mut self, py: Python<'_>, logits: &Bound<'_, PyAny>, greedy: bool, seed: Option<&Bound<'_, PyAny>>) -> PyResult<PyDecision> {
+    ///
+    /// `uniforms`: instead of `seed`, the three uniforms in [0, 1) of this
+    /// draw, e.g. a row of `rng.random((T, 3))` drawn once per episode (the
+    /// same numbers, in the same order, as passing `seed=rng` at every step).
+    #[pyo3(signature = (logits, greedy=true, seed=None, uniforms=None))]
+    fn decide(
+        &mut self,
+        py: Python<'_>,
+        logits: &Bound<'_, PyAny>,
+        greedy: bool,
+        seed: Option<&Bound<'_, PyAny>>,
+        uniforms: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyDecision> {
         let (z, _) = read_obj("logits", logits, &[1])?;
-        let drawn = if greedy { None } else { Some(uniforms(py, seed, 1)?) };
+        let drawn = match (greedy, uniforms.filter(|u| !u.is_none())) {
+            (true, _) => None,
+            (false, Some(u)) => {
+                if seed.is_some_and(|s| !s.is_none()) {
+                    return Err(PyTypeError::new_err("give seed= or uniforms=, not both"));
+                }
+                let (u, _) = read_obj("uniforms", u, &[1])?;
+                if u.len() != 3 {
+                    return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
+                        "uniforms holds {} numbers; a decision takes 3 (one row of rng.random((T, 3)))",
+                        u.len()
+                    ))));
+                }
+                safedec_core::decode::check_uniforms(&u).py()?;
+                Some((None, u))
+            }
+            (false, None) => Some(uniforms_of(py, seed, 1)?),
+        };
         let step = guarded(|| match drawn {
             None => self.inner.decide(&z, Selection::Greedy),
             Some((Some(seed), _)) => self.inner.decide(&z, Selection::Sample(&mut safedec_core::decode::sample_rng(seed))),
@@ -614,22 +676,43 @@ impl PyShield {
     /// mask allows it, else the fallback (unless `enforce=False`).
     fn act(&mut self, action: usize) -> PyResult<PyDecision> {
         let step = guarded(|| self.inner.act(action))?;
-        self.last_step = Some(step.clone());
+        self.last_step = Some((step.action, step.agent_action, step.intervened, step.masked));
         Ok(decision(step, self.inner.config().mode))
     }
 
     /// What the shield did in this episode: a dict of `steps`, `interventions`
     /// (executed action not the agent's), `masked` (agent's action outside the
-    /// mask) and `dead_ends`, counted by `act`.
+    /// mask) and `dead_ends`, counted by `act`; `satisfied` and
+    /// `trajectory_robustness` of the executed prefix so far; `cost` and
+    /// `cost_robustness`, the sums of the steps' safety costs
+    /// (docs/design/cost.md).
     #[getter]
     fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let e = self.inner.episode();
+        let prefix = self.inner.scores().prefix_robustness;
         let d = PyDict::new(py);
-        d.set_item("steps", e.steps)?;
-        d.set_item("interventions", e.interventions)?;
-        d.set_item("masked", e.masked)?;
-        d.set_item("dead_ends", e.dead_ends)?;
+        d.set_item(intern!(py, "steps"), e.steps)?;
+        d.set_item(intern!(py, "interventions"), e.interventions)?;
+        d.set_item(intern!(py, "masked"), e.masked)?;
+        d.set_item(intern!(py, "dead_ends"), e.dead_ends)?;
+        d.set_item(intern!(py, "satisfied"), prefix >= 0.0)?;
+        d.set_item(intern!(py, "trajectory_robustness"), prefix)?;
+        d.set_item(intern!(py, "cost"), e.cost)?;
+        d.set_item(intern!(py, "cost_robustness"), e.cost_robustness)?;
         Ok(d)
+    }
+
+    /// The safety cost of the last observed state's step, by the shield's
+    /// `cost` rule (0.0 for an episode's first state).
+    #[getter]
+    fn step_cost(&self) -> f64 {
+        self.inner.step_cost().cost
+    }
+
+    /// The shield's `cost` rule: "onset" or "violated".
+    #[getter]
+    fn cost_rule(&self) -> &'static str {
+        self.inner.config().cost.as_str()
     }
 
     /// The per-step record a wrapper publishes (`info["safedec"]`), in one
@@ -643,29 +726,30 @@ impl PyShield {
         match &self.last_scores {
             Some(scores) => {
                 let s = scores.get();
-                d.set_item("robustness", s.robustness.clone_ref(py))?;
-                d.set_item("mask", s.mask.clone_ref(py))?;
-                d.set_item("prefix_robustness", s.prefix_robustness)?;
-                d.set_item("dead_end", s.dead_end)?;
+                d.set_item(intern!(py, "robustness"), s.robustness.clone_ref(py))?;
+                d.set_item(intern!(py, "mask"), s.mask.clone_ref(py))?;
+                d.set_item(intern!(py, "prefix_robustness"), s.prefix_robustness)?;
+                d.set_item(intern!(py, "dead_end"), s.dead_end)?;
             }
             None => {
                 let s = PyScores::new(py, self.inner.scores());
-                d.set_item("robustness", s.robustness)?;
-                d.set_item("mask", s.mask)?;
-                d.set_item("prefix_robustness", s.prefix_robustness)?;
-                d.set_item("dead_end", s.dead_end)?;
+                d.set_item(intern!(py, "robustness"), s.robustness)?;
+                d.set_item(intern!(py, "mask"), s.mask)?;
+                d.set_item(intern!(py, "prefix_robustness"), s.prefix_robustness)?;
+                d.set_item(intern!(py, "dead_end"), s.dead_end)?;
             }
         }
-        let (action, agent_action, intervened, masked) = match &self.last_step {
-            Some(step) => (step.action as i64 + start, step.agent_action as i64 + start, step.intervened, step.masked),
+        let (action, agent_action, intervened, masked) = match self.last_step {
+            Some((action, agent_action, intervened, masked)) => (action as i64 + start, agent_action as i64 + start, intervened, masked),
             None => (-1, -1, false, false),
         };
-        d.set_item("action", action)?;
-        d.set_item("agent_action", agent_action)?;
-        d.set_item("intervened", intervened)?;
-        d.set_item("masked", masked)?;
-        d.set_item("enforced", self.inner.config().enforce)?;
-        d.set_item("lookahead", cost_dict(py, &self.inner.cost(), false)?)?;
+        d.set_item(intern!(py, "action"), action)?;
+        d.set_item(intern!(py, "agent_action"), agent_action)?;
+        d.set_item(intern!(py, "intervened"), intervened)?;
+        d.set_item(intern!(py, "masked"), masked)?;
+        d.set_item(intern!(py, "enforced"), self.inner.config().enforce)?;
+        d.set_item(intern!(py, "cost_robustness"), self.inner.step_cost().robustness)?;
+        d.set_item(intern!(py, "lookahead"), cost_dict(py, &self.inner.cost(), false)?)?;
         Ok(d)
     }
 
@@ -794,7 +878,8 @@ impl PyShield {
         let scores = this.inner.is_scored().then(|| (s.robustness.clone(), s.mask.clone(), s.bias.clone(), s.dead_end, s.prefix_robustness));
         let snapshot = PyArray1::from_vec(py, this.inner.monitor().snapshot());
         let novelty = PyArray1::from_vec(py, this.inner.novelty_snapshot());
-        let args = (spec, this.settings.kwargs(py)?, snapshot, scores, novelty);
+        let episode = PyArray1::from_vec(py, this.inner.episode_snapshot());
+        let args = (spec, this.settings.kwargs(py)?, snapshot, scores, novelty, episode);
         (restore, args).into_pyobject(py)
     }
 }
@@ -803,13 +888,14 @@ type SavedScores = (Vec<f64>, Vec<bool>, Vec<f64>, bool, f64);
 
 /// Rebuilds a pickled shield from its settings and its monitor's snapshot.
 #[pyfunction]
-#[pyo3(signature = (spec, kwargs, snapshot, scores=None, novelty=None))]
+#[pyo3(signature = (spec, kwargs, snapshot, scores=None, novelty=None, episode=None))]
 fn _shield_from_state(
     spec: &PySpec,
     kwargs: &Bound<'_, PyDict>,
     snapshot: &Bound<'_, PyAny>,
     scores: Option<SavedScores>,
     novelty: Option<&Bound<'_, PyAny>>,
+    episode: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyShield> {
     let get = |k: &str| kwargs.get_item(k).ok().flatten();
     let settings = Settings::read(
@@ -838,6 +924,10 @@ fn _shield_from_state(
     if let Some(novelty) = novelty.filter(|n| !n.is_none()) {
         let (novelty, _) = read_obj("novelty", novelty, &[1])?;
         shield.inner.restore_novelty(&novelty).py()?;
+    }
+    if let Some(episode) = episode.filter(|e| !e.is_none()) {
+        let (episode, _) = read_obj("episode", episode, &[1])?;
+        shield.inner.restore_episode(&episode).py()?;
     }
     if let Some((robustness, mask, bias, dead_end, prefix_robustness)) = scores {
         shield.inner.restore_scores(Scores { robustness, mask, bias, dead_end, prefix_robustness }).py()?;
@@ -878,20 +968,20 @@ fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<
     let out = PyDict::new(py);
     let ints = |f: fn(&Step) -> usize| PyArray1::from_vec(py, steps.iter().map(|s| f(s) as i64).collect());
     let flags = |f: fn(&Step) -> bool| PyArray1::from_vec(py, steps.iter().map(f).collect());
-    out.set_item("action", ints(|s| s.action))?;
-    out.set_item("agent_action", ints(|s| s.agent_action))?;
-    out.set_item("intervened", flags(|s| s.intervened))?;
-    out.set_item("masked", flags(|s| s.masked))?;
-    out.set_item("dead_end", flags(|s| s.dead_end))?;
+    out.set_item(intern!(py, "action"), ints(|s| s.action))?;
+    out.set_item(intern!(py, "agent_action"), ints(|s| s.agent_action))?;
+    out.set_item(intern!(py, "intervened"), flags(|s| s.intervened))?;
+    out.set_item(intern!(py, "masked"), flags(|s| s.masked))?;
+    out.set_item(intern!(py, "dead_end"), flags(|s| s.dead_end))?;
     let probs: Vec<f64> = steps.iter().flat_map(|s| s.probs.iter().copied()).collect();
-    out.set_item("probs", PyArray1::from_vec(py, probs).reshape([steps.len(), n])?)?;
+    out.set_item(intern!(py, "probs"), PyArray1::from_vec(py, probs).reshape([steps.len(), n])?)?;
     Ok(out)
 }
 
 #[pymethods]
 impl PyVectorShield {
     #[new]
-    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None, keep=None, kappa=1.0, novelty_cell=None))]
+    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None, keep=None, kappa=1.0, novelty_cell=None, rule="possible", cost="onset"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -909,9 +999,12 @@ impl PyVectorShield {
         keep: Option<Vec<usize>>,
         kappa: f64,
         novelty_cell: Option<(f64, f64)>,
+        rule: &str,
+        cost: &str,
     ) -> PyResult<Self> {
         let novelty = (keep, kappa, novelty_cell);
-        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, Chance::default(), novelty)?;
+        let chance = Chance { rule: Some(rule.to_string()), cost: Some(cost.to_string()), ..Chance::default() };
+        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
         let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;
         Ok(PyVectorShield { inner, settings })
     }
@@ -973,15 +1066,20 @@ impl PyVectorShield {
             self.inner.shields().iter().flat_map(|s| f(s.scores()).iter().copied()).collect()
         };
         let out = PyDict::new(py);
-        out.set_item("robustness", PyArray1::from_vec(py, gather(|s| &s.robustness)).reshape([b, a])?)?;
-        out.set_item("bias", PyArray1::from_vec(py, gather(|s| &s.bias)).reshape([b, a])?)?;
+        out.set_item(intern!(py, "robustness"), PyArray1::from_vec(py, gather(|s| &s.robustness)).reshape([b, a])?)?;
+        out.set_item(intern!(py, "bias"), PyArray1::from_vec(py, gather(|s| &s.bias)).reshape([b, a])?)?;
         let mask: Vec<bool> = self.inner.shields().iter().flat_map(|s| s.scores().mask.iter().copied()).collect();
         let mask: Bound<'py, PyArray2<bool>> = PyArray1::from_vec(py, mask).reshape([b, a])?;
-        out.set_item("mask", mask)?;
-        out.set_item("dead_end", PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.scores().dead_end).collect()))?;
+        out.set_item(intern!(py, "mask"), mask)?;
+        out.set_item(intern!(py, "dead_end"), PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.scores().dead_end).collect()))?;
         out.set_item(
             "prefix_robustness",
             PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.scores().prefix_robustness).collect()),
+        )?;
+        out.set_item(intern!(py, "cost"), PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.step_cost().cost).collect()))?;
+        out.set_item(
+            "cost_robustness",
+            PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.step_cost().robustness).collect()),
         )?;
         Ok(out)
     }
@@ -991,7 +1089,7 @@ impl PyVectorShield {
     fn decide<'py>(&mut self, py: Python<'py>, logits: &Bound<'py, PyAny>, greedy: bool, seed: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyDict>> {
         let (z, _) = read_obj("logits", logits, &[2])?;
         let b = self.inner.len();
-        let drawn = if greedy { (None, Vec::new()) } else { uniforms(py, seed, b)? };
+        let drawn = if greedy { (None, Vec::new()) } else { uniforms_of(py, seed, b)? };
         let draws = match (greedy, &drawn) {
             (true, _) => Draws::Greedy,
             (false, (Some(seed), _)) => Draws::Seed(*seed),
@@ -1002,7 +1100,8 @@ impl PyVectorShield {
         steps_dict(py, &steps, self.inner.shields()[0].n_actions())
     }
 
-    /// Every env's counts of its current episode (`Shield.episode`): a dict of int64 arrays (B,).
+    /// Every env's current episode (`Shield.episode`): a dict of arrays (B,),
+    /// int64 counts, bool `satisfied`, float64 `trajectory_robustness`, `cost`, `cost_robustness`.
     #[getter]
     fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
@@ -1010,10 +1109,15 @@ impl PyVectorShield {
         let col = |f: fn(&safedec_core::shield::EpisodeStats) -> u64| {
             PyArray1::from_vec(py, shields.iter().map(|s| f(&s.episode()) as i64).collect())
         };
-        d.set_item("steps", col(|e| e.steps))?;
-        d.set_item("interventions", col(|e| e.interventions))?;
-        d.set_item("masked", col(|e| e.masked))?;
-        d.set_item("dead_ends", col(|e| e.dead_ends))?;
+        let real = |f: fn(&Shield) -> f64| PyArray1::from_vec(py, shields.iter().map(f).collect());
+        d.set_item(intern!(py, "steps"), col(|e| e.steps))?;
+        d.set_item(intern!(py, "interventions"), col(|e| e.interventions))?;
+        d.set_item(intern!(py, "masked"), col(|e| e.masked))?;
+        d.set_item(intern!(py, "dead_ends"), col(|e| e.dead_ends))?;
+        d.set_item(intern!(py, "satisfied"), PyArray1::from_vec(py, shields.iter().map(|s| s.scores().prefix_robustness >= 0.0).collect()))?;
+        d.set_item(intern!(py, "trajectory_robustness"), real(|s| s.scores().prefix_robustness))?;
+        d.set_item(intern!(py, "cost"), real(|s| s.episode().cost))?;
+        d.set_item(intern!(py, "cost_robustness"), real(|s| s.episode().cost_robustness))?;
         Ok(d)
     }
 
@@ -1036,5 +1140,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("LookaheadBudgetWarning", m.py().get_type::<LookaheadBudgetWarning>())?;
     m.add_function(wrap_pyfunction!(_shield_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(_scores_from_fields, m)?)?;
+    let costs: Vec<&str> = safedec_core::safety_cost::CostRule::ALL.iter().map(|c| c.as_str()).collect();
+    m.add("COSTS", PyTuple::new(m.py(), costs)?)?;
     Ok(())
 }

@@ -775,11 +775,37 @@ def _classic_set_state(u: Any, state: Any) -> None:
         u.steps_beyond_terminated = None
 
 
+class _CheckedActions:
+    """Stands in for a classic-control env's action space during a simulated step.
+
+    The simulated actions are the space's own values (``SimulationLookahead``
+    enumerates them), so the env's ``assert self.action_space.contains(action)``
+    need not check them again: Gymnasium 1.4's ``Discrete.contains`` costs
+    about 1.8 us, a third of CartPole's step. Everything else is the space's.
+    """
+
+    __slots__ = ("space",)
+
+    def __init__(self, space: Any):
+        self.space = space
+
+    def contains(self, x: Any) -> bool:
+        return True
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.space, name)
+
+
 def _classic_step(u: Any, action: Any) -> None:
     # simulated nodes may be past termination; the physics continues, so do not warn
     if getattr(u, "steps_beyond_terminated", None) is not None:
         u.steps_beyond_terminated = None
-    u.step(action)
+    space = u.action_space
+    u.action_space = _CheckedActions(space)
+    try:
+        u.step(action)
+    finally:
+        u.action_space = space
 
 
 def classic_control(env: Any, **kwargs: Any) -> SimulationLookahead:
@@ -805,10 +831,15 @@ def classic_control(env: Any, **kwargs: Any) -> SimulationLookahead:
             f"classic_control supports {', '.join(_CLASSIC)}, got {type(u).__name__}; "
             "use SimulationLookahead(env, snapshot=, restore=, state=) for other envs"
         )
-    return SimulationLookahead(
+    model = SimulationLookahead(
         u, snapshot=_classic_snapshot, restore=_classic_restore, state=_classic_state, set_state=_classic_set_state,
         step=_classic_step, **kwargs
     )
+    # checked once here: the simulated steps skip the env's own check (_CheckedActions)
+    outside = [a for a in model._actions if not u.action_space.contains(a)]
+    if outside:
+        raise InvalidArgumentError(f"actions {outside} are not in {type(u).__name__}'s action space {u.action_space}")
+    return model
 
 
 def _is_env(obj: Any) -> bool:

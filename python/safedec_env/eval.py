@@ -194,6 +194,10 @@ def make_env(config: EvalConfig, spec: str, mode: str) -> Tuple[Any, _StepTimer]
     return env, timer
 
 
+#: Decisions whose uniforms are drawn at once (another block when an episode uses them up).
+_DRAW_BLOCK = 128
+
+
 def run_episode(
     config: EvalConfig,
     spec: str,
@@ -212,6 +216,8 @@ def run_episode(
     obs, info = env.reset(seed=seed)
     # The decoding stream depends on the episode, not the mode: paired comparisons.
     rng = np.random.default_rng([config.seed, index])
+    # drawn ahead in blocks: the same uniforms, in the same order, as drawing three per step
+    draws, row = rng.random((_DRAW_BLOCK, 3)), 0
     overhead = 0.0
     interventions = dead_ends = length = 0
     trajectory = [env.unwrapped.safedec_state().tolist()] if keep_trajectory else None
@@ -219,7 +225,10 @@ def run_episode(
     while not done:
         logits = np.asarray(policy.logits(obs), dtype=np.float64)
         start = _clock()
-        decision = env.decide(logits, greedy=config.greedy, seed=rng)
+        if row == _DRAW_BLOCK:
+            draws, row = rng.random((_DRAW_BLOCK, 3)), 0
+        decision = env.decide(logits, greedy=config.greedy, uniforms=draws[row])
+        row += 1
         timer.seconds = 0.0
         obs, _, terminated, truncated, info = env.step(decision.action)
         # Decoding plus the wrapper's scoring: everything but the env's own step.

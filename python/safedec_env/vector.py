@@ -49,7 +49,6 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 import numpy as np
 
 from safedec_env._core import InvalidArgumentError, ShapeError, Spec, Unicycle, VectorShield
-from safedec_env.wrapper import COSTS, _did_you_mean
 
 __all__ = ["SafeDecVectorWrapper", "SafeDecVecEnv"]
 
@@ -72,8 +71,6 @@ class _Batch:
         env_mask: Any,
         shield_kwargs: Mapping[str, Any],
     ):
-        if cost not in COSTS:
-            raise InvalidArgumentError(f"cost must be one of {', '.join(map(repr, COSTS))}, got {cost!r}" + _did_you_mean(str(cost), COSTS))
         self.n, self.a, self.start, self.cost = n_envs, n_actions, start, cost
         self.regions_fn = regions if callable(regions) else None
         if self.regions_fn is not None and not isinstance(spec, str):
@@ -95,14 +92,10 @@ class _Batch:
             raise InvalidArgumentError(f"env_mask must be 'auto'/'info' (read info['action_mask']) or None, got {env_mask!r}")
         self.read_mask = env_mask not in (None, False)
         self._shield_args = (n_envs, self.unicycle)
-        self._shield_kwargs = dict(mode=mode, n_actions=None if self.unicycle is not None else n_actions, **shield_kwargs)
+        self._shield_kwargs = dict(mode=mode, n_actions=None if self.unicycle is not None else n_actions, cost=cost, **shield_kwargs)
         # with regions from the envs, the shields are built at the first reset (the regions exist from then on)
         self.shields: Any = None if self.regions_fn is not None else VectorShield(spec, *self._shield_args, **self._shield_kwargs)
         self.mode = mode
-        self.prefix = np.full(n_envs, np.inf)
-        self.depth = np.zeros(n_envs)
-        self.cost_sum = np.zeros(n_envs)
-        self.cost_r_sum = np.zeros(n_envs)
         self.scores: Optional[dict] = None
         self.last: Optional[dict] = None
         self.totals = dict(episodes=0, steps=0, interventions=0, masked=0, dead_ends=0, cost=0.0)
@@ -146,38 +139,15 @@ class _Batch:
             else:
                 self.shields.reset(int(i))
 
-    def started(self, indices: Any) -> None:
-        """The reset states of envs ``indices`` were observed: their cost starts here."""
-        p = self.scores["prefix_robustness"][indices]
-        self.prefix[indices] = p
-        self.depth[indices] = np.where(p < 0.0, -p, 0.0)
-        self.cost_sum[indices] = 0.0
-        self.cost_r_sum[indices] = 0.0
-
     def costs(self, stepped: np.ndarray) -> tuple:
-        """Per-env cost and cost_robustness of the step just observed (0 where not ``stepped``)."""
-        p = self.scores["prefix_robustness"]
-        if self.cost == "onset":
-            c = (p < 0.0) & (self.prefix >= 0.0)
-        else:
-            c = p < 0.0
-        c = np.where(stepped, c, False).astype(np.float64)
-        depth = np.where(p < 0.0, -p, 0.0)
-        with np.errstate(invalid="ignore"):
-            cr = np.where(stepped & (depth > self.depth), depth - self.depth, 0.0)
-        self.prefix = np.where(stepped, p, self.prefix)
-        self.depth = np.where(stepped, depth, self.depth)
-        self.cost_sum += c
-        self.cost_r_sum += cr
-        return c, cr
+        """Per-env cost and cost_robustness of the step just observed (the shields', docs/design/cost.md;
+        0 where not ``stepped``)."""
+        s = self.scores
+        return np.where(stepped, s["cost"], 0.0), np.where(stepped, s["cost_robustness"], 0.0)
 
     def episode(self, done: np.ndarray) -> dict:
         """The episode statistics of every env (valid where ``done``), banked into ``totals`` for the done ones."""
-        e = {k: np.asarray(v) for k, v in self.shields.episode.items()}
-        e["satisfied"] = self.prefix >= 0.0
-        e["trajectory_robustness"] = self.prefix.copy()
-        e["cost"] = self.cost_sum.copy()
-        e["cost_robustness"] = self.cost_r_sum.copy()
+        e = self.shields.episode
         t = self.totals
         t["episodes"] += int(done.sum())
         for k in ("steps", "interventions", "masked", "dead_ends"):
@@ -284,7 +254,6 @@ class SafeDecVectorWrapper(_gym_base().vector.VectorWrapper):
         every = np.arange(b.n)
         b.restart(every)
         b.observe(obs, np.zeros(b.n, bool), self._mask(info))
-        b.started(every)
         self._autoreset[:] = False
         b.last = None
         return obs, self._publish(info, np.zeros(b.n), np.zeros(b.n))
@@ -316,14 +285,12 @@ class SafeDecVectorWrapper(_gym_base().vector.VectorWrapper):
             episode = b.episode(done)
             b.restart(idx)
             b.observe(obs[idx], np.zeros(len(idx), bool), None if mask is None else mask[idx], indices=idx)
-            b.started(idx)
         else:
             b.restart(np.flatnonzero(resetting))
             b.observe(obs, done & ~resetting, self._mask(info))
             stepped = ~resetting
             cost, cost_r = b.costs(stepped)
             episode = b.episode(done & stepped) if done.any() else None
-            b.started(np.flatnonzero(resetting))
             done = done & stepped
         if not self._same_step:  # the envs that end now reset on the next step
             self._autoreset = np.asarray(term) | np.asarray(trunc)
@@ -407,7 +374,6 @@ def _make_sb3_class() -> Any:
             every = np.arange(b.n)
             b.restart(every)
             b.observe(obs, np.zeros(b.n, bool), self._masks(self.venv.reset_infos))
-            b.started(every)
             b.last = None
             return obs
 
@@ -438,7 +404,6 @@ def _make_sb3_class() -> Any:
                 b.restart(idx)
                 reset_masks = self._masks([self.venv.reset_infos[i] for i in idx]) if hasattr(self.venv, "reset_infos") else None
                 b.observe(obs[idx], np.zeros(len(idx), bool), reset_masks, indices=idx)
-                b.started(idx)
             return obs, rewards, dones, infos
 
         def decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> dict:

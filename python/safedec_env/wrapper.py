@@ -60,7 +60,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safedec_env import _core
-from safedec_env._core import Decision, InvalidArgumentError, NonFiniteError, ShapeError, Shield, Spec, Unicycle
+from safedec_env._core import COSTS, Decision, InvalidArgumentError, NonFiniteError, ShapeError, Shield, Spec, Unicycle
 from safedec_env.dynamics import CallableDynamics, SimulationLookahead, as_dynamics
 
 __all__ = ["SafeDecWrapper", "MODES", "COSTS", "STEP_ARGUMENTS"]
@@ -260,6 +260,57 @@ class _UserStepState:
         return self.fn(**{n: given[n] for n in self.names})
 
 
+# How the wrapper scores a state's actions with a Python model (``SafeDecWrapper._scoring_rule``): each
+# gives ``Shield.observe``'s keyword arguments for a state; classes, not closures, so the wrapper pickles.
+
+
+class _Synced:
+    """Fixed arguments, after syncing the model with the env."""
+
+    def __init__(self, sync: Callable[[], Any], kwargs: dict):
+        self.sync, self.kwargs = sync, kwargs
+
+    def __call__(self, state: Any) -> dict:
+        self.sync()
+        return self.kwargs
+
+
+class _Outcomes:
+    """K possible next states per action (and their weights)."""
+
+    def __init__(self, model: Any, sync: Optional[Callable[[], Any]]):
+        self.model, self.sync = model, sync
+
+    def __call__(self, state: Any) -> dict:
+        if self.sync is not None:
+            self.sync()
+        got = self.model.predict_outcomes(state)
+        outcomes, weights = got if isinstance(got, tuple) else (got, None)
+        return {"outcomes": outcomes, "weights": weights}
+
+
+class _Successors:
+    """The simulator's successors of the current state (exact lookahead)."""
+
+    def __init__(self, model: SimulationLookahead):
+        self.model = model
+
+    def __call__(self, state: Any) -> dict:
+        return {"candidates": self.model.successors()}
+
+
+class _Predicted:
+    """One prediction per action, handed in."""
+
+    def __init__(self, model: Any, sync: Optional[Callable[[], Any]]):
+        self.model, self.sync = model, sync
+
+    def __call__(self, state: Any) -> dict:
+        if self.sync is not None:
+            self.sync()
+        return {"candidates": self.model.predict(state)}
+
+
 def _user_state(fn: Callable[..., Any], env: gym.Env) -> Any:
     """``state_fn(env)`` (one parameter of any other name), or a function of named parts of the step."""
     import inspect
@@ -324,8 +375,7 @@ _INFO = "info"
 #: Where ``SafeDecWrapper(env_mask=...)`` reads the env's own action mask.
 ENV_MASKS = ("auto", "info", "method", "obs")
 
-#: What ``info["cost"]`` counts (``SafeDecWrapper(cost=...)``; docs/design/cost.md).
-COSTS = ("onset", "violated")
+#: What ``info["cost"]`` counts (``SafeDecWrapper(cost=...)``; docs/design/cost.md); ``COSTS`` is the core's.
 
 
 def _not_discrete(space: spaces.Space) -> str:
@@ -550,10 +600,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         space = env.action_space
         if not isinstance(space, spaces.Discrete):
             raise TypeError(_not_discrete(space))
-        if cost not in COSTS:
-            raise InvalidArgumentError(f"cost must be one of {', '.join(map(repr, COSTS))}, got {cost!r}" + _did_you_mean(str(cost), COSTS))
         self.cost = cost
-        self._cost_each = cost == "violated"
         if inf_value is not None and not (np.isfinite(inf_value) and inf_value > 0):
             raise InvalidArgumentError(f"inf_value must be a finite bound > 0 (+-inf become +-inf_value), got {inf_value!r}")
         self.inf_value = None if inf_value is None else float(inf_value)
@@ -571,6 +618,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._state_of = _Bounded(self._state_of, self.inf_value)
             if self._model is not None:
                 self._model = _BoundedModel(self._model, self.inf_value)
+        obs_space = env.observation_space
+        # a 1-D Box observation goes to the core as it is (it reads any real dtype; after _Bounded, if any)
+        self._obs_is_state = (isinstance(self._state_of, _ObservationState) and isinstance(obs_space, spaces.Box)
+                              and len(obs_space.shape) == 1)
         self._spec_source = _spec_source(env, spec, regions, variables)
         in_place = getattr(self.dynamics, "in_place_actions", None)
         if fallback is not None:
@@ -589,11 +640,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             in_place=None if native or in_place is None else list(in_place), enforce=bool(enforce),
             aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
             keep=None if keep is None else [int(a) - self._start for a in keep], kappa=float(kappa),
-            novelty_cell=None if novelty_cell is None else tuple(float(v) for v in novelty_cell),
+            novelty_cell=None if novelty_cell is None else tuple(float(v) for v in novelty_cell), cost=cost,
         )
         # The core checks every argument now, on a placeholder spec, so mistakes show at construction.
         Shield(Spec("true", variables=variables), **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})
         self._one_step = int(horizon) == 1
+        self._set_scoring()
         self.shield: Optional[Shield] = None
         self._spec_key: Any = None
         if isinstance(self._spec_source, _FixedSpec):
@@ -603,11 +655,6 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.rcd_obs_key, self.mask_obs_key, self.obs_key = rcd_obs_key, mask_obs_key, obs_key
         self._plain_obs = rcd_obs_key is None and mask_obs_key is None
         self._scores: Any = None
-        # the cost of the episode so far, and the violation depth max(0, -prefix robustness) of the last
-        # state: None while the prefix satisfies
-        self._cost_sum = 0.0
-        self._cost_robustness_sum = 0.0
-        self._depth: Optional[float] = None
         #: Counts over every finished or abandoned episode of this wrapper (``masked_action_count`` reads them).
         self.totals = dict(episodes=0, steps=0, interventions=0, masked=0, dead_ends=0, cost=0.0)
         self._banked = True
@@ -712,10 +759,39 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return None if self.shield is None else self.shield.monitor
 
     # ------------------------------------------------------------------ episode
-    def _observe(self, obs: Any, info: Any, finished: bool) -> None:
+    def _set_scoring(self) -> None:
+        self._scoring, fixed = self._scoring_rule()
+        start = {"start": self._start} if self._start else {}
+        # Shield.observe's keyword arguments on a step, and on the last step of an episode
+        self._observe_kwargs = {**fixed, **start}
+        self._finish_kwargs = {"finished": True, **start}
+
+    def _scoring_rule(self) -> Tuple[Optional[Callable[[Any], dict]], dict]:
+        """How a state's actions are scored: ``Shield.observe``'s keyword arguments, fixed for the
+        wrapper's life, or a function of the state that gives them (decided once, here, not per step)."""
+        model, sync = self._model, self._sync
+        if model is None:  # the core's unicycle
+            return None, {}
+        if not self._one_step:  # the core searches to the horizon, calling the model back
+            fixed = {"model": model}
+        elif getattr(model, "n_outcomes", 1) > 1:  # K possible next states per action
+            return _Outcomes(model, sync), {}
+        elif isinstance(model, SimulationLookahead):
+            return _Successors(model), {}
+        elif isinstance(model, CallableDynamics) and model.vectorized is False:
+            # f(state, action) per action, called by the core (no Python loop per step)
+            fixed = {"step_fn": model.fn}
+            if list(model.actions) != list(range(self.n_actions)):  # the core passes 0..A-1 by default
+                fixed["actions"] = model.actions
+        else:
+            return _Predicted(model, sync), {}
+        return (None, fixed) if sync is None else (_Synced(sync, fixed), {})
+
+    def _observe(self, obs: Any, info: Any, finished: bool, stepped: bool = True) -> None:
+        """Score the state after a reset or a step, and write the step's record into ``info``."""
         # the handlers only explain a failure (they re-raise); the happy path pays nothing for them
         try:
-            state = self._state_of(obs)
+            state = obs if self._obs_is_state else self._state_of(obs)
         except (TypeError, AttributeError) as exc:
             if getattr(self._state_of, "sees_env_only", False):
                 raise TypeError(
@@ -725,43 +801,23 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 ) from exc
             raise
         try:
-            source = self._mask_source
-            if finished or source is None:
-                allowed = None
-            elif source is _INFO:
-                allowed = info.get("action_mask")
+            # only the arguments that differ from observe's defaults: keyword parsing is a good part of a step
+            if finished:
+                kwargs = self._finish_kwargs
+            elif self._scoring is None and self._mask_source is None:
+                kwargs = self._observe_kwargs
             else:
-                allowed = self._env_mask(obs, info)
-            self._score(state, finished, allowed)
+                kwargs = self._observe_kwargs if self._scoring is None else {**self._observe_kwargs, **self._scoring(state)}
+                source = self._mask_source
+                if source is not None:
+                    allowed = info.get("action_mask") if source is _INFO else self._env_mask(obs, info)
+                    kwargs = {**kwargs, "allowed": allowed}
+            if not stepped:
+                kwargs = {**kwargs, "stepped": False}
+            self._scores = self.shield.observe(state, info=info, **kwargs)  # type: ignore[union-attr]
         except (ShapeError, NonFiniteError, TypeError, ValueError) as exc:
             _explain_state(self, state, exc)
             raise
-
-    def _score(self, state: Any, finished: bool, allowed: Any) -> None:
-        shield: Any = self.shield
-        if finished or self._model is None:
-            self._scores = shield.observe(state, finished=finished, allowed=allowed)
-            return
-        model = self._model
-        if self._one_step and getattr(model, "n_outcomes", 1) > 1:  # K possible next states per action
-            if self._sync is not None:
-                self._sync()
-            got = model.predict_outcomes(state)
-            outcomes, weights = got if isinstance(got, tuple) else (got, None)
-            self._scores = shield.observe(state, outcomes=outcomes, weights=weights, allowed=allowed)
-            return
-        if self._one_step and isinstance(model, SimulationLookahead):
-            self._scores = shield.observe(state, candidates=model.successors(), allowed=allowed)
-            return
-        if self._sync is not None:
-            self._sync()
-        if not self._one_step:
-            self._scores = shield.observe(state, model=model, allowed=allowed)  # the core searches, calling back
-        elif isinstance(model, CallableDynamics) and model.vectorized is False:
-            # f(state, action) per action, called by the core (no Python loop per step)
-            self._scores = shield.observe(state, step_fn=model.fn, actions=model.actions, allowed=allowed)
-        else:  # one prediction per step, handed in
-            self._scores = shield.observe(state, candidates=model.predict(state), allowed=allowed)
 
     def _obs(self, obs: Any) -> Any:
         if self._plain_obs:
@@ -773,21 +829,14 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             out[self.mask_obs_key] = self._scores.mask.astype(np.float32)
         return out
 
-    def _info(self, info: dict) -> dict:
-        # written into the env's info dict, as Gymnasium's own wrappers do (no copy per step)
-        info["safedec"] = self.shield.step_info(self._start)  # type: ignore[union-attr]
-        info["action_mask"] = self._scores.action_mask
-        return info
-
     def _bank(self) -> None:
         """Add the episode that ends (or is abandoned by a reset) to :attr:`totals`, once."""
         if self._banked or self.shield is None:
             return
         e, t = self.shield.episode, self.totals
         t["episodes"] += 1
-        for k in ("steps", "interventions", "masked", "dead_ends"):
+        for k in ("steps", "interventions", "masked", "dead_ends", "cost"):
             t[k] += e[k]
-        t["cost"] += self._cost_sum
         self._banked = True
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
@@ -805,22 +854,24 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.shield.reset()
         if self._step_sink is not None:
             self._step_sink.step = (0.0, False, False, info, None)
-        self._observe(obs, info, False)
+        if type(info) is not dict:  # the shield writes its record into a dict
+            info = dict(info)
+        self._observe(obs, info, False, stepped=False)
+        # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
+        self._set_scoring()
         self._banked = False
-        self._cost_sum = self._cost_robustness_sum = 0.0
-        prefix = self._scores.prefix_robustness
-        self._depth = -prefix if prefix < 0.0 else None
-        return self._obs(obs), self._info(info)
+        return self._obs(obs), info
 
-    def decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> Decision:
+    def decide(self, logits: Any, greedy: bool = True, seed: Any = None, uniforms: Any = None) -> Decision:
         """Decode the agent's logits (A,) under the wrapper's mode (``Shield.decide``).
 
         ``step(decision.action + action_space.start)`` then executes the decision as decided.
-        ``seed``: an int, a numpy Generator (three uniforms are drawn from it) or None.
+        ``seed``: an int, a numpy Generator (three uniforms are drawn from it) or None; or
+        ``uniforms``: those three uniforms in [0, 1), drawn ahead (e.g. a row of ``rng.random((T, 3))``).
         """
         if self.shield is None or self._scores is None:
             raise gym.error.ResetNeeded("call reset() before decide()")
-        return self.shield.decide(logits, greedy=greedy, seed=seed)
+        return self.shield.decide(logits, greedy=greedy, seed=seed, uniforms=uniforms)
 
     def step(self, action: Any):
         if self.shield is None or self._scores is None:
@@ -834,33 +885,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         done = terminated or truncated
         if self._step_sink is not None:
             self._step_sink.step = (reward, terminated, truncated, info, executed)
+        if type(info) is not dict:  # the shield writes its record into a dict
+            info = dict(info)
+        # info["safedec"], info["action_mask"] and the safety cost info["cost"] (docs/design/cost.md),
+        # written by the shield into the env's info dict, as Gymnasium's own wrappers do
         self._observe(obs, info, done)
-        scores = self._scores
-        # written into the env's info dict, as Gymnasium's own wrappers do (no copy per step)
-        record = info["safedec"] = self.shield.step_info(self._start)
-        info["action_mask"] = scores.action_mask
-        # the safety cost (docs/design/cost.md); the common case, a satisfying prefix, costs one comparison
-        prefix = scores.prefix_robustness
-        if prefix >= 0.0:
-            if self._depth is not None:  # recovered from a violation
-                self._depth = None
-            info["cost"] = 0.0
-            record["cost_robustness"] = 0.0
-        else:
-            before = self._depth
-            cost = 1.0 if (before is None or self._cost_each) else 0.0
-            depth = -prefix
-            cost_r = depth - before if before is not None and depth > before else (depth if before is None else 0.0)
-            self._depth = depth
-            self._cost_sum += cost
-            self._cost_robustness_sum += cost_r
-            info["cost"] = cost
-            record["cost_robustness"] = cost_r
-        if done:
-            record["satisfied"] = bool(prefix >= 0.0)
-            record["trajectory_robustness"] = float(prefix)
-            record["episode"] = self.episode_statistics()
-        return self._obs(obs), reward, terminated, truncated, info
+        return (obs if self._plain_obs else self._obs(obs)), reward, terminated, truncated, info
 
     def episode_statistics(self) -> dict:
         """The current episode's safety statistics (delivered in the final step's ``info["safedec"]["episode"]``).
@@ -870,13 +900,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         prefix so far), ``cost`` and ``cost_robustness`` (sums of the
         per-step costs).
         """
-        stats = dict(self.shield.episode) if self.shield is not None else dict(steps=0, interventions=0, masked=0, dead_ends=0)
-        prefix = self.prefix_robustness
-        stats["satisfied"] = bool(prefix >= 0.0)
-        stats["trajectory_robustness"] = prefix
-        stats["cost"] = self._cost_sum
-        stats["cost_robustness"] = self._cost_robustness_sum
-        return stats
+        if self.shield is not None:
+            return self.shield.episode
+        return dict(steps=0, interventions=0, masked=0, dead_ends=0, satisfied=True, trajectory_robustness=float("inf"),
+                    cost=0.0, cost_robustness=0.0)
 
     @property
     def total_masked(self) -> int:
@@ -909,9 +936,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """The candidates' robustness (A,) for the current state (what the agent decodes with)."""
         return self.robustness
 
-    def safedec_decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> Decision:
+    def safedec_decide(self, logits: Any, greedy: bool = True, seed: Any = None, uniforms: Any = None) -> Decision:
         """:meth:`decide` under a name vector envs can call (``env_method("safedec_decide", ...)``)."""
-        return self.decide(logits, greedy=greedy, seed=seed)
+        return self.decide(logits, greedy=greedy, seed=seed, uniforms=uniforms)
 
     @property
     def robustness(self) -> np.ndarray:

@@ -196,6 +196,17 @@ pub enum Selection<'a> {
     Uniforms([f64; 3]),
 }
 
+/// Checks uniforms handed in for [`Selection::Uniforms`] / [`Draws::Uniforms`]:
+/// each must be a number in `[0, 1)` (what a generator's `random()` gives).
+pub fn check_uniforms(u: &[f64]) -> Result<()> {
+    match u.iter().find(|v| !(0.0..1.0).contains(*v)) {
+        Some(v) => Err(Error::InvalidArgument(format!(
+            "uniforms must lie in [0, 1) (e.g. numpy's Generator.random()), got {v}"
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// What [`decode_into`] decided; the distribution is in the caller's buffer.
 ///
 /// `agent_action` is what the agent would do unconstrained: the argmax of

@@ -8,6 +8,7 @@ pub mod stl;
 pub mod dynamics;
 pub mod decode;
 pub mod shield;
+pub mod safety_cost;
 pub mod outcomes;
 pub mod suggest;
 

@@ -66,6 +66,7 @@ use crate::decode::{self, fallback_action, sample_rng, Draws, Mode, Params, Sele
 use crate::dynamics::{Dynamics, Unicycle};
 use crate::error::{Error, Result};
 use crate::outcomes::{self, Aggregate, LookaheadCost};
+use crate::safety_cost::{CostRule, SafetyCost, StepCost};
 use crate::stl::{Monitor, Spec};
 
 /// Which robustness of a candidate prefix decoding compares with the margin.
@@ -158,6 +159,8 @@ pub struct ShieldConfig {
     /// `hcd_novel`'s pose grid: cell side in metres (x, y) and in radians
     /// (heading), both `> 0`.
     pub novelty_cell: [f64; 2],
+    /// What the safety cost of a step counts ([`Shield::step_cost`]).
+    pub cost: CostRule,
 }
 
 /// `hcd_novel`'s defaults: 15 cm x 30 deg cells (one primitive's step
@@ -183,6 +186,7 @@ impl Default for ShieldConfig {
             keep: None,
             kappa: DEFAULT_KAPPA,
             novelty_cell: DEFAULT_NOVELTY_CELL,
+            cost: CostRule::Onset,
         }
     }
 }
@@ -284,8 +288,9 @@ pub struct Step {
 }
 
 /// What the shield did over the current episode, counted by [`Shield::act`]
-/// (every executed step goes through it).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// (every executed step goes through it), and the episode's safety cost
+/// (summed by [`Shield::commit`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct EpisodeStats {
     /// Executed steps.
     pub steps: u64,
@@ -295,6 +300,9 @@ pub struct EpisodeStats {
     pub masked: u64,
     /// Steps taken from a dead end.
     pub dead_ends: u64,
+    /// The sums of the steps' safety costs ([`Shield::step_cost`]).
+    pub cost: f64,
+    pub cost_robustness: f64,
 }
 
 /// Where a shield's candidate states come from.
@@ -321,6 +329,7 @@ pub struct Shield {
     /// [`Shield::act`].
     decided: Option<Step>,
     episode: EpisodeStats,
+    safety: SafetyCost,
     /// What the last scoring cost.
     cost: LookaheadCost,
     /// `config.keep`, or the unicycle's no-op actions.
@@ -390,6 +399,7 @@ impl Shield {
             Model::External { .. } => None,
         };
         let novelty = Novelty::new(config.mode.uses_visits(), config.novelty_cell, pose, n);
+        let safety = SafetyCost::new(config.cost);
         Ok(Shield {
             monitor: Monitor::new(spec),
             model,
@@ -399,6 +409,7 @@ impl Shield {
             scored: false,
             decided: None,
             episode: EpisodeStats::default(),
+            safety,
             cost: LookaheadCost::default(),
             keep,
             novelty,
@@ -496,6 +507,7 @@ impl Shield {
         self.scored = false;
         self.decided = None;
         self.episode = EpisodeStats::default();
+        self.safety.reset();
         self.novelty.reset();
     }
 
@@ -507,7 +519,33 @@ impl Shield {
 
     /// What the shield did in this episode so far.
     pub fn episode(&self) -> EpisodeStats {
-        self.episode
+        let sum = self.safety.sum();
+        EpisodeStats { cost: sum.cost, cost_robustness: sum.robustness, ..self.episode }
+    }
+
+    /// The safety cost of the last committed state's step (0 for the
+    /// episode's first state), by [`ShieldConfig::cost`]; docs/design/cost.md.
+    pub fn step_cost(&self) -> StepCost {
+        self.safety.last()
+    }
+
+    /// The episode's counts and safety cost as numbers, for pickling a
+    /// shield mid-episode ([`restore_episode`](Self::restore_episode)).
+    pub fn episode_snapshot(&self) -> Vec<f64> {
+        let e = &self.episode;
+        let mut out = vec![e.steps as f64, e.interventions as f64, e.masked as f64, e.dead_ends as f64];
+        out.extend(self.safety.snapshot());
+        out
+    }
+
+    /// Restores [`episode_snapshot`](Self::episode_snapshot).
+    pub fn restore_episode(&mut self, s: &[f64]) -> Result<()> {
+        if s.len() != 10 || s[..4].iter().any(|c| !(c.is_finite() && *c >= 0.0 && c.fract() == 0.0)) {
+            return Err(Error::Shape(format!("an episode snapshot has 4 counts and 6 cost numbers, got {s:?}")));
+        }
+        self.safety.restore(&s[4..])?;
+        self.episode = EpisodeStats { steps: s[0] as u64, interventions: s[1] as u64, masked: s[2] as u64, dead_ends: s[3] as u64, ..EpisodeStats::default() };
+        Ok(())
     }
 
     /// Start a new episode under another spec (e.g. regions drawn per episode).
@@ -530,6 +568,7 @@ impl Shield {
     /// stale until [`score`](Self::score) (or use [`observe`](Self::observe)).
     pub fn commit(&mut self, state: &[f64]) -> Result<f64> {
         let prefix = self.monitor.push(state)?;
+        self.safety.push(prefix);
         self.novelty.visit(state);
         self.scores.prefix_robustness = prefix;
         self.scored = false;
