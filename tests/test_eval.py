@@ -22,6 +22,14 @@ def test_wilson_interval_matches_the_closed_form():
     assert math.isclose(sum(experiment.wilson_interval(k, n)) / 2, centre)
 
 
+def test_wilson_interval_always_holds_the_rate():
+    # rounding put the upper bound of 6/6 a last bit below 1.0 (the figure's error bars then failed)
+    for n in range(1, 301):
+        for k in range(n + 1):
+            low, high = experiment.wilson_interval(k, n)
+            assert 0.0 <= low <= k / n <= high <= 1.0, (k, n, low, high)
+
+
 @pytest.mark.parametrize(
     ("change", "needle"),
     [

@@ -116,7 +116,8 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> Tuple[float, flo
     denom = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # the interval holds p exactly; rounding may put a bound a last bit on the wrong side of it (6/6: hi < 1)
+    return (min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half)))
 
 
 # --- base policies ---------------------------------------------------------------
