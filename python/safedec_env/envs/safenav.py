@@ -448,11 +448,10 @@ class SafeNavEnv(gym.Env):
 
     # ------------------------------------------------------------------ state
     def _pose(self) -> Tuple[float, float, float]:
-        q = self.data.qpos
         a = self._qadr
-        w, x, y, z = q[a + 3], q[a + 4], q[a + 5], q[a + 6]
-        th = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        return (float(q[a]), float(q[a + 1]), wrap_angle(th))
+        # one slice to Python floats (cheaper than seven numpy scalars; the same floats)
+        x, y, _, qw, qx, qy, qz = self.data.qpos[a : a + 7].tolist()
+        return (x, y, wrap_angle(math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))))
 
     def safedec_state(self) -> np.ndarray:
         """(x, y, theta) of the base in the world frame, theta in (-pi, pi]; float64, shape (3,)."""
