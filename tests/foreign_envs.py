@@ -7,13 +7,11 @@ and returns per-episode records read from the env and the wrapper.
 
 from __future__ import annotations
 
-import copy
-
 import gymnasium as gym
 import numpy as np
 
 import safedec_env as sd
-from safedec_env.dynamics import SimulationLookahead
+from safedec_env.dynamics import SimulationLookahead, highway
 from safedec_env.wrapper import SafeDecWrapper
 
 
@@ -76,7 +74,7 @@ def make_lava(mode, size=6, **kw):
                           mode=mode, fallback=0, **kw)
 
 
-# ---------------------------------------------------------------- highway-env: keep a headway, exact lookahead by copying
+# ---------------------------------------------------------------- highway-env: keep a headway, lookahead by copying the road
 def headway_state(u):
     v = u.vehicle
     front, _ = u.road.neighbour_vehicles(v, v.lane_index)
@@ -84,21 +82,12 @@ def headway_state(u):
     return np.array([gap, float(v.speed), float(v.crashed)])
 
 
-def _road_snapshot(u):
-    return copy.deepcopy((u.road, u.controlled_vehicles)), u.time, u.steps
-
-
-def _road_restore(u, snap):
-    (road, vehicles), u.time, u.steps = snap
-    u.road, u.controlled_vehicles = copy.deepcopy((road, vehicles))
-
-
-def make_highway(mode, headway=8.0, **kw):
+def make_highway(mode, headway=8.0, env_id="highway-fast-v0", clairvoyant=False, config=None, **kw):
     import highway_env  # noqa: F401  (registers the highway envs)
 
-    env = gym.make("highway-fast-v0", config={"duration": 15, "vehicles_count": 15})
-    model = SimulationLookahead(env, snapshot=_road_snapshot, restore=_road_restore, state=headway_state,
-                                in_place_actions=[1, 4])  # IDLE, SLOWER
+    env = gym.make(env_id, config=config if config is not None else {"duration": 15, "vehicles_count": 15})
+    # fresh randomness per lookahead (highway-fast draws nothing in a step, so it is exact there)
+    model = highway(env, headway_state, clairvoyant=clairvoyant, in_place_actions=[1, 4])  # IDLE, SLOWER
     return SafeDecWrapper(env, spec=f"G (headway > {headway} and crashed < 0.5)", variables=("headway", "speed", "crashed"),
                           dynamics=model, mode=mode, inf_value=1000.0, fallback=4, **kw)
 

@@ -52,6 +52,7 @@ True
 
 from __future__ import annotations
 
+import copy
 from typing import Any, Callable, Optional, Protocol, Sequence, runtime_checkable
 
 import numpy as np
@@ -68,6 +69,7 @@ __all__ = [
     "OutcomeCallable",
     "classic_control",
     "toy_text",
+    "highway",
     "as_dynamics",
     "SIMULATION_PROTOCOL",
 ]
@@ -237,7 +239,11 @@ class SimulationLookahead:
     lookahead's generator, and the shield scores the worst case over them
     (``tests/test_chance.py`` checks that the predictions depend on the
     lookahead's seed only, never on the env's generator, and that looking
-    ahead leaves the episode unchanged).
+    ahead leaves the episode unchanged). ``clairvoyant=True`` is the explicit
+    opt-in to the opposite: simulated steps draw from a copy of the env's
+    generator (saved in every snapshot), so they replay what the env will
+    draw next: an oracle for stochastic transitions, which no real agent has;
+    the env's own generator is still never advanced.
 
     >>> import gymnasium as gym
     >>> env = gym.make("CartPole-v1")
@@ -265,6 +271,7 @@ class SimulationLookahead:
         quiet_render: bool = True,
         seed: Optional[int] = 0,
         outcomes: int = 1,
+        clairvoyant: bool = False,
     ):
         u = getattr(env, "unwrapped", env)
         if int(outcomes) < 1:
@@ -283,6 +290,10 @@ class SimulationLookahead:
         self._snapshot = snapshot if snapshot is not None else _protocol_snapshot
         self._restore = restore if restore is not None else _protocol_restore
         self._state = state if state is not None else _protocol_state
+        #: simulate with a copy of the env's own generator (replaying its next draws) instead of the lookahead's
+        self.clairvoyant = bool(clairvoyant)
+        if self.clairvoyant:  # each snapshot carries the generator's state, so every branch replays the same draws
+            self._snapshot, self._restore = _GeneratorSnapshot(self._snapshot), _GeneratorRestore(self._restore)
         self._set_state = set_state
         self._step_fn = step if step is not None else _plain_step
         space = getattr(u, "action_space", None)
@@ -355,7 +366,7 @@ class SimulationLookahead:
         if human:
             u.render_mode = None
         if own_rng is not None:
-            u._np_random = self.rng
+            u._np_random = copy.deepcopy(own_rng) if self.clairvoyant else self.rng
         return own_rng, human
 
     def _leave_simulation(self, saved: tuple) -> None:
@@ -460,6 +471,29 @@ class SimulationLookahead:
     def __repr__(self) -> str:
         extra = f", outcomes={self.n_outcomes}" if self.n_outcomes > 1 else ""
         return f"SimulationLookahead({type(self.env).__name__}, n_actions={self.n_actions}{extra})"
+
+
+class _GeneratorSnapshot:
+    """A snapshot plus a copy of the env's generator (``SimulationLookahead(clairvoyant=True)``)."""
+
+    def __init__(self, inner: Callable[[Any], Any]):
+        self.inner = inner
+
+    def __call__(self, u: Any) -> tuple:
+        return self.inner(u), copy.deepcopy(getattr(u, "_np_random", None))
+
+
+class _GeneratorRestore:
+    """Restores a ``_GeneratorSnapshot``: the state, and the generator copy the next simulated step replays."""
+
+    def __init__(self, inner: Callable[[Any, Any], None]):
+        self.inner = inner
+
+    def __call__(self, u: Any, snap: tuple) -> None:
+        state, generator = snap
+        self.inner(u, state)
+        if generator is not None:
+            u._np_random = copy.deepcopy(generator)
 
 
 class TabularDynamics:
@@ -809,6 +843,89 @@ def classic_control(env: Any, **kwargs: Any) -> SimulationLookahead:
         u, snapshot=_classic_snapshot, restore=_classic_restore, state=_classic_state, set_state=_classic_set_state,
         step=_classic_step, **kwargs
     )
+
+
+class _EnvGenerator:
+    """Stands in for the env's generator in highway-env's road copies (``road.np_random``).
+
+    A road built by ``reset`` holds the env's own generator, so its draws and
+    the env's interleave on one stream. A deep copy would copy that generator
+    (the copy then replays the env's next draws: a clairvoyant lookahead) and
+    leave the real road, once restored, on a stream of its own (the episode
+    changes). Every draw through this object goes to ``u.np_random`` as it is
+    at the time of the draw: the env's own generator in the real episode, the
+    lookahead's while :class:`SimulationLookahead` simulates (its one
+    generator swap covers the road too)."""
+
+    def __init__(self, unwrapped: Any):
+        self.unwrapped = unwrapped
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__") or name == "unwrapped":  # unpickling asks before __dict__ exists
+            raise AttributeError(name)
+        return getattr(self.unwrapped.np_random, name)
+
+    def __deepcopy__(self, memo: Any) -> "_EnvGenerator":
+        return self
+
+
+class _RoadSnapshot:
+    """highway-env's dynamic state: the road (every vehicle) and the controlled vehicles, copied, plus the clock;
+    the road's generator is never copied (``_EnvGenerator``)."""
+
+    def __init__(self, unwrapped: Any):
+        self.generator = _EnvGenerator(unwrapped)
+
+    def __call__(self, u: Any) -> tuple:
+        # the live road draws through the stand-in too (the same numbers as before: it forwards to the env's
+        # generator), so a step simulated on it before any restore cannot draw from the env's own generator
+        if u.road.np_random is not self.generator:
+            u.road.np_random = self.generator
+        return copy.deepcopy((u.road, u.controlled_vehicles)), u.time, u.steps
+
+
+def _road_restore(u: Any, snap: tuple) -> None:
+    road, u.time, u.steps = snap
+    u.road, u.controlled_vehicles = copy.deepcopy(road)
+
+
+def highway(env: Any, state: Callable[[Any], Any], *, clairvoyant: bool = False, **kwargs: Any) -> SimulationLookahead:
+    """Exact lookahead for highway-env (``highway-v0``, ``highway-fast-v0``, ``intersection-v0``, ...).
+
+    A snapshot is a deep copy of the road (every vehicle) and the controlled
+    vehicles, with the env's clock; ``state(u)`` is the state the spec sees
+    (a function of the unwrapped env, e.g. the headway to the car ahead).
+
+    **Randomness.** By default the lookahead is not clairvoyant: as for every
+    :class:`SimulationLookahead`, simulated steps draw fresh numbers from the
+    lookahead's own generator (``seed=``), never the env's, for the env's
+    draws (``intersection-v0``'s spawns) and the road's (vehicle behaviours,
+    route choices): the road's copies hold no copy of the generator
+    (``_EnvGenerator``). So the lookahead cannot foresee a car that will
+    appear, looking ahead leaves the episode exactly as it would be without
+    it, and a prediction is one sampled outcome per action (``outcomes=K``:
+    K of them, the worst case scored). On ``highway-fast-v0`` nothing in a
+    step is random, so the prediction is exact either way.
+    ``clairvoyant=True`` (``SimulationLookahead``'s opt-in) simulates with a
+    copy of the env's generator instead: simulated steps replay the env's own
+    next draws, so the prediction of the action taken is what will happen (an
+    oracle no real agent has; the episode is still unchanged).
+
+    >>> import gymnasium as gym, highway_env
+    >>> env = gym.make("highway-fast-v0"); _ = env.reset(seed=0)
+    >>> model = highway(env, lambda u: [u.vehicle.speed])
+    >>> model.successors().shape
+    (5, 1)
+    """
+    u = getattr(env, "unwrapped", env)
+    if not hasattr(u, "road") or not hasattr(u, "controlled_vehicles"):
+        raise TypeError(
+            f"highway() simulates highway-env envs (an unwrapped env with road and controlled_vehicles), got "
+            f"{type(u).__name__}; use SimulationLookahead(env, snapshot=, restore=, state=) for other envs"
+        )
+    if not callable(state):
+        raise TypeError(f"state must be a function of the unwrapped env returning the spec's variables, got {type(state).__name__}")
+    return SimulationLookahead(u, snapshot=_RoadSnapshot(u), restore=_road_restore, state=state, clairvoyant=clairvoyant, **kwargs)
 
 
 def _is_env(obj: Any) -> bool:
