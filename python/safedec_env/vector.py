@@ -26,7 +26,15 @@ Published like the single-env wrapper's, batched: ``info["safedec"]``
 the envs whose episode ended, ``info["safedec"]["episode"]`` (arrays (N,),
 valid where ``info["safedec"]["_episode"]``; SB3: per-env dicts in
 ``infos[i]``). The cost is the single-env wrapper's (docs/design/cost.md).
-The env's own mask (``info["action_mask"]``, Taxi's) is ANDed in.
+
+The envs' own masks are ANDed in, read from the sources ``SafeDecWrapper``
+reads, chosen by the same ``env_mask=`` rule (:func:`safedec_env.wrapper.env_mask_source`):
+``"auto"`` takes every sub-env's ``action_masks()`` if they have one
+(``call("action_masks")`` / ``env_method("action_masks")``), else a Dict
+observation's ``"action_mask"`` key, else ``info["action_mask"]`` (Taxi's);
+``"method"``, ``"obs"`` / ``"obs:KEY"``, ``"info"`` force one; a batch
+function ``f(obs, info) -> (N, A)`` (nonzero = allowed); ``None`` ignores
+them. With a Dict observation, pass a batch ``state_fn`` picking the state.
 
 >>> import gymnasium as gym, numpy as np, safedec_env as sd
 >>> from safedec_env.vector import SafeDecVectorWrapper
@@ -49,7 +57,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 import numpy as np
 
 from safedec_env._core import InvalidArgumentError, ShapeError, Spec, Unicycle, VectorShield
-from safedec_env.wrapper import COSTS, _did_you_mean
+from safedec_env.wrapper import _INFO, COSTS, _did_you_mean, env_mask_source
 
 __all__ = ["SafeDecVectorWrapper", "SafeDecVecEnv"]
 
@@ -69,7 +77,7 @@ class _Batch:
         regions: Any,
         variables: Optional[Sequence[str]],
         cost: str,
-        env_mask: Any,
+        mask_source: Any,
         shield_kwargs: Mapping[str, Any],
     ):
         if cost not in COSTS:
@@ -91,9 +99,8 @@ class _Batch:
         if state_fn != "obs" and not callable(state_fn):
             raise TypeError(f"state_fn must be 'obs' or a batch function f(obs) -> (k, n), got {state_fn!r}")
         self.state_fn = state_fn
-        if env_mask not in ("auto", "info", None, False):
-            raise InvalidArgumentError(f"env_mask must be 'auto'/'info' (read info['action_mask']) or None, got {env_mask!r}")
-        self.read_mask = env_mask not in (None, False)
+        #: where the envs' own masks are read (wrapper.env_mask_source)
+        self.mask_source = mask_source
         self._shield_args = (n_envs, self.unicycle)
         self._shield_kwargs = dict(mode=mode, n_actions=None if self.unicycle is not None else n_actions, **shield_kwargs)
         # with regions from the envs, the shields are built at the first reset (the regions exist from then on)
@@ -110,6 +117,11 @@ class _Batch:
 
     # ---------------------------------------------------------------- states
     def states(self, obs: Any) -> np.ndarray:
+        if self.state_fn == "obs" and isinstance(obs, Mapping):
+            raise TypeError(
+                f"state_fn='obs' needs array observations, but they are a Dict (keys {', '.join(map(str, obs))}): "
+                "pass a batch state_fn, e.g. state_fn=lambda obs: obs['observation']"
+            )
         s = obs if self.state_fn == "obs" else self.state_fn(obs)
         s = np.asarray(s, dtype=np.float64)
         if s.ndim == 1:
@@ -134,6 +146,30 @@ class _Batch:
             indices=None if indices is None else [int(i) for i in indices],
         )
         return self.scores
+
+    def env_masks(self, obs: Any, info: Any, from_info: Callable[[Any], Any], method: Callable[[], Any]) -> Any:
+        """The envs' own masks (k, A) in the states just reached (``obs``: k rows), or None."""
+        source = self.mask_source
+        if source is None:
+            return None
+        if source == _INFO:
+            m = from_info(info)
+        elif source == "method":
+            m = method()
+        elif isinstance(source, tuple):
+            m = obs[source[1]]
+        else:
+            m = source(obs, info)
+        if m is None:
+            return None
+        m = np.asarray(m)
+        k = len(_rows_of(obs))
+        if m.shape != (k, self.a):
+            raise ShapeError(
+                f"the envs' own action masks have shape {m.shape}, expected {(k, self.a)} (envs, actions): "
+                "each env's mask has one entry per action (nonzero = allowed)"
+            )
+        return m
 
     def restart(self, indices: Sequence[int]) -> None:
         """A new episode in envs ``indices`` (their spec rebuilt over the regions of this episode)."""
@@ -213,6 +249,32 @@ class _Batch:
         return int(self.totals["masked"] + current)
 
 
+def _rows_of(obs: Any) -> Any:
+    """A batch of observations' first array (its length is the batch's)."""
+    return next(iter(obs.values())) if isinstance(obs, Mapping) else obs
+
+
+def _take(obs: Any, idx: Any) -> Any:
+    """Rows ``idx`` of a batch of observations (arrays or a Dict of arrays)."""
+    if isinstance(obs, Mapping):
+        return {k: v[idx] for k, v in obs.items()}
+    return obs[idx]
+
+
+def _with_rows(obs: Any, idx: Any, rows: Sequence[Any]) -> Any:
+    """A copy of the batch ``obs`` with row ``idx[j]`` replaced by ``rows[j]`` (a final observation)."""
+    if isinstance(obs, Mapping):
+        out = {k: np.array(v, copy=True) for k, v in obs.items()}
+        for i, row in zip(idx, rows):
+            for k in out:
+                out[k][i] = row[k]
+        return out
+    out = np.array(obs, copy=True)
+    for i, row in zip(idx, rows):
+        out[i] = row
+    return out
+
+
 def _info_mask(info: Mapping[str, Any], n: int, a: int) -> Any:
     """The envs' own masks from a gymnasium vector info (rows without one allow everything), or None."""
     m = info.get("action_mask")
@@ -243,7 +305,9 @@ class SafeDecVectorWrapper(_gym_base().vector.VectorWrapper):
         regions: a dict, or ``f(env, i) -> dict`` called when env ``i``
             resets (regions per episode; ``env`` is this wrapper's vector env).
         cost: as ``SafeDecWrapper``'s.
-        env_mask: ``"auto"`` ANDs ``info["action_mask"]`` in when the envs publish it; ``None`` ignores it.
+        env_mask: where the envs' own masks are read (module docs; ``SafeDecWrapper``'s rule):
+            ``"auto"``, ``"method"``, ``"obs"`` / ``"obs:KEY"``, ``"info"``, ``f(obs, info) -> (N, A)``
+            or ``None``.
     """
 
     def __init__(
@@ -269,8 +333,12 @@ class SafeDecVectorWrapper(_gym_base().vector.VectorWrapper):
         self._same_step = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP) == AutoresetMode.SAME_STEP
         if env.metadata.get("autoreset_mode") == AutoresetMode.DISABLED:
             raise InvalidArgumentError("SafeDecVectorWrapper needs autoreset (NEXT_STEP or SAME_STEP), not DISABLED")
+        # "has every sub-env action_masks()?" asked through call(), which works in-process and in AsyncVectorEnv's
+        # workers alike (only when env_mask needs the answer)
+        source = env_mask_source(env_mask, env.single_observation_space,
+                                 lambda: all(env.call("has_wrapper_attr", "action_masks")), "a sub-env")
         self.batch = _Batch(env.num_envs, int(space.n), int(space.start), spec, dynamics, mode, state_fn, regions,
-                            variables, cost, env_mask, shield_kwargs)
+                            variables, cost, source, shield_kwargs)
         self.batch.envs_for_regions = env
         self._autoreset = np.zeros(env.num_envs, dtype=bool)
 
@@ -283,14 +351,15 @@ class SafeDecVectorWrapper(_gym_base().vector.VectorWrapper):
         b = self.batch
         every = np.arange(b.n)
         b.restart(every)
-        b.observe(obs, np.zeros(b.n, bool), self._mask(info))
+        b.observe(obs, np.zeros(b.n, bool), self._mask(obs, info))
         b.started(every)
         self._autoreset[:] = False
         b.last = None
         return obs, self._publish(info, np.zeros(b.n), np.zeros(b.n))
 
-    def _mask(self, info: Any) -> Any:
-        return _info_mask(info, self.batch.n, self.batch.a) if self.batch.read_mask else None
+    def _mask(self, obs: Any, info: Any) -> Any:
+        b = self.batch
+        return b.env_masks(obs, info, lambda i: _info_mask(i, b.n, b.a), lambda: self.env.call("action_masks"))
 
     def decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> dict:
         """Decode every env's logits (N, A) under the mode (``VectorShield.decide``); step(result["action"]) executes them."""
@@ -306,20 +375,18 @@ class SafeDecVectorWrapper(_gym_base().vector.VectorWrapper):
         resetting = self._autoreset
         if self._same_step and done.any():
             # the final observations end the episodes, then the reset ones start the next
-            final = np.array(obs, copy=True)
             idx = np.flatnonzero(done)
-            for i in idx:
-                final[i] = info["final_obs"][i]
-            mask = self._mask(info)  # the reset states' masks (the final ones' are not needed: nothing is scored there)
+            final = _with_rows(obs, idx, [info["final_obs"][i] for i in idx])
+            mask = self._mask(obs, info)  # the reset states' masks (the final ones' are not needed: nothing is scored there)
             b.observe(final, done, mask)
             cost, cost_r = b.costs(np.ones(b.n, bool))
             episode = b.episode(done)
             b.restart(idx)
-            b.observe(obs[idx], np.zeros(len(idx), bool), None if mask is None else mask[idx], indices=idx)
+            b.observe(_take(obs, idx), np.zeros(len(idx), bool), None if mask is None else mask[idx], indices=idx)
             b.started(idx)
         else:
             b.restart(np.flatnonzero(resetting))
-            b.observe(obs, done & ~resetting, self._mask(info))
+            b.observe(obs, done & ~resetting, self._mask(obs, info))
             stepped = ~resetting
             cost, cost_r = b.costs(stepped)
             episode = b.episode(done & stepped) if done.any() else None
@@ -388,16 +455,20 @@ def _make_sb3_class() -> Any:
             super().__init__(venv)
             if not isinstance(venv.action_space, spaces.Discrete):
                 raise TypeError(f"SafeDecVecEnv needs a Discrete action space, got {venv.action_space}")
+            source = env_mask_source(env_mask, venv.observation_space, lambda: venv.has_attr("action_masks"), "a sub-env")
             self.batch = _Batch(venv.num_envs, int(venv.action_space.n), int(venv.action_space.start), spec, dynamics,
-                                mode, state_fn, regions, variables, cost, env_mask, shield_kwargs)
+                                mode, state_fn, regions, variables, cost, source, shield_kwargs)
             self.batch.envs_for_regions = venv
 
         @property
         def mode(self) -> str:
             return self.batch.mode
 
-        def _masks(self, infos: Sequence[dict]) -> Any:
-            if not self.batch.read_mask or not any("action_mask" in i for i in infos):
+        def _masks(self, obs: Any, infos: Sequence[dict]) -> Any:
+            return self.batch.env_masks(obs, infos, self._info_masks, lambda: self.venv.env_method("action_masks"))
+
+        def _info_masks(self, infos: Sequence[dict]) -> Any:
+            if not any("action_mask" in i for i in infos):
                 return None
             return np.stack([np.asarray(i.get("action_mask", np.ones(self.batch.a))) for i in infos])
 
@@ -406,7 +477,7 @@ def _make_sb3_class() -> Any:
             b = self.batch
             every = np.arange(b.n)
             b.restart(every)
-            b.observe(obs, np.zeros(b.n, bool), self._masks(self.venv.reset_infos))
+            b.observe(obs, np.zeros(b.n, bool), self._masks(obs, self.venv.reset_infos))
             b.started(every)
             b.last = None
             return obs
@@ -418,13 +489,11 @@ def _make_sb3_class() -> Any:
             obs, rewards, dones, infos = self.venv.step_wait()
             b = self.batch
             done = np.asarray(dones, dtype=bool)
-            final = obs
             idx = np.flatnonzero(done)
-            if len(idx):
-                final = np.array(obs, copy=True)
-                for i in idx:
-                    final[i] = infos[i]["terminal_observation"]
-            b.observe(final, done, self._masks(infos))
+            final = _with_rows(obs, idx, [infos[i]["terminal_observation"] for i in idx]) if len(idx) else obs
+            # for the ended envs, info holds the final step's mask, obs and action_masks() the next episode's
+            masks = self._masks(obs, infos)
+            b.observe(final, done, masks)
             cost, cost_r = b.costs(np.ones(b.n, bool))
             record = b.record(cost_r)
             episode = b.episode(done) if len(idx) else None
@@ -436,8 +505,12 @@ def _make_sb3_class() -> Any:
                     info["safedec"]["episode"] = {k: v[i].item() for k, v in episode.items()}
             if len(idx):
                 b.restart(idx)
-                reset_masks = self._masks([self.venv.reset_infos[i] for i in idx]) if hasattr(self.venv, "reset_infos") else None
-                b.observe(obs[idx], np.zeros(len(idx), bool), reset_masks, indices=idx)
+                rows = _take(obs, idx)
+                if b.mask_source == _INFO:
+                    reset_masks = self._masks(rows, [self.venv.reset_infos[i] for i in idx]) if hasattr(self.venv, "reset_infos") else None
+                else:
+                    reset_masks = None if masks is None else masks[idx]
+                b.observe(rows, np.zeros(len(idx), bool), reset_masks, indices=idx)
                 b.started(idx)
             return obs, rewards, dones, infos
 

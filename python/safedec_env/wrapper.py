@@ -328,6 +328,42 @@ ENV_MASKS = ("auto", "info", "method", "obs")
 COSTS = ("onset", "violated")
 
 
+def env_mask_source(env_mask: Any, space: spaces.Space, has_method: Callable[[], bool], owner: str) -> Any:
+    """Where the env's own action mask is read (the ``env_mask=`` argument of ``SafeDecWrapper`` and of the
+    vector wrappers): ``"info"``, ``"method"`` (``action_masks()``), ``("obs", key)`` (a Dict observation's
+    key), the user's callable, or None. ``space`` is one env's observation space; ``has_method()`` says whether
+    the env (every sub-env) has ``action_masks()``, asked only when the answer matters; ``owner`` names the
+    env in errors."""
+    if env_mask is None or env_mask is False:
+        return None
+    if callable(env_mask):
+        return env_mask
+    if env_mask == "auto":
+        if has_method():
+            return "method"
+        if isinstance(space, spaces.Dict) and "action_mask" in space.spaces:
+            return ("obs", "action_mask")
+        return _INFO
+    if env_mask == "info":
+        return _INFO
+    if env_mask == "method":
+        if not has_method():
+            raise InvalidArgumentError(f"env_mask='method' but {owner} has no action_masks()")
+        return "method"
+    if isinstance(env_mask, str) and env_mask.startswith("obs"):
+        key = env_mask.partition(":")[2] or "action_mask"
+        if not (isinstance(space, spaces.Dict) and key in space.spaces):
+            raise InvalidArgumentError(
+                f"env_mask={env_mask!r} but the observation is not a Dict with the key {key!r}: "
+                "pass env_mask='obs:KEY' with the key of the env's mask"
+            )
+        return ("obs", key)
+    raise InvalidArgumentError(
+        f"env_mask must be 'auto', 'info', 'method', 'obs' or 'obs:KEY', a function (obs, info) -> mask, or None; "
+        f"got {env_mask!r}" + _did_you_mean(str(env_mask), ENV_MASKS)
+    )
+
+
 def _not_discrete(space: spaces.Space) -> str:
     head = f"SafeDecWrapper needs a Discrete action space (one candidate state per action), got {space}; "
     if isinstance(space, (spaces.Tuple, spaces.MultiDiscrete, spaces.MultiBinary)):
@@ -613,41 +649,15 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._banked = True
 
     def _env_mask_source(self, env: gym.Env, env_mask: Any) -> Any:
-        """What ``_env_mask`` reads the env's own mask from: "info", "method", ("obs", key), a callable, or None."""
-        if env_mask is None or env_mask is False:
-            return None
-        if callable(env_mask):
-            return env_mask
-        space = env.observation_space
-        has_method = False
-        try:
-            has_method = callable(env.get_wrapper_attr("action_masks"))
-        except AttributeError:
-            pass
-        if env_mask == "auto":
-            if has_method:
-                return "method"
-            if isinstance(space, spaces.Dict) and "action_mask" in space.spaces:
-                return ("obs", "action_mask")
-            return _INFO
-        if env_mask == "info":
-            return _INFO
-        if env_mask == "method":
-            if not has_method:
-                raise InvalidArgumentError(f"env_mask='method' but {type(env.unwrapped).__name__} has no action_masks()")
-            return "method"
-        if isinstance(env_mask, str) and env_mask.startswith("obs"):
-            key = env_mask.partition(":")[2] or "action_mask"
-            if not (isinstance(space, spaces.Dict) and key in space.spaces):
-                raise InvalidArgumentError(
-                    f"env_mask={env_mask!r} but the observation is not a Dict with the key {key!r}: "
-                    "pass env_mask='obs:KEY' with the key of the env's mask"
-                )
-            return ("obs", key)
-        raise InvalidArgumentError(
-            f"env_mask must be 'auto', 'info', 'method', 'obs' or 'obs:KEY', a function (obs, info) -> mask, or None; "
-            f"got {env_mask!r}" + _did_you_mean(str(env_mask), ENV_MASKS)
-        )
+        """What ``_env_mask`` reads the env's own mask from (:func:`env_mask_source`)."""
+
+        def has_method() -> bool:
+            try:
+                return callable(env.get_wrapper_attr("action_masks"))
+            except AttributeError:
+                return False
+
+        return env_mask_source(env_mask, env.observation_space, has_method, type(env.unwrapped).__name__)
 
     def _env_mask(self, obs: Any, info: Any) -> Any:
         """The env's own action mask in the state just reached (nonzero = allowed), or None."""
