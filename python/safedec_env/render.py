@@ -7,8 +7,17 @@ violating; scaled to the largest finite magnitude, an infinite value fills its
 half), green where the mask allows the action, red where it does not, the
 executed action framed in white; with Pillow installed each row is labelled
 with the action and its value, and the panel's head says the mode and the
-prefix robustness. ``render_mode="human"`` shows the env's own window; call
-:func:`show` with the ``rgb_array`` frame to see the panel in a window.
+prefix robustness.
+
+To watch it live, make the env with ``render_mode="rgb_array"`` and the
+wrapper with ``render_mode="human"``:
+``SafeDecWrapper(gym.make(id, render_mode="rgb_array"), ..., render_mode="human")``
+shows each frame, panel included, in a pygame window at reset and every step
+(Gymnasium's ``HumanRendering`` draws it; ``pip install pygame-ce``). The
+same in Gymnasium's own terms: ``HumanRendering(SafeDecWrapper(gym.make(id,
+render_mode="rgb_array"), ...))``. An env made with ``render_mode="human"``
+draws its own window, which has no room for the panel. :func:`show` puts one
+frame in a matplotlib window instead.
 
 :func:`record_episode` runs one episode and writes it as a GIF or MP4
 (``pip install imageio``; MP4 also needs ``imageio-ffmpeg``);
@@ -29,7 +38,7 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["overlay", "record_episode", "show", "PANEL_WIDTH"]
+__all__ = ["overlay", "record_episode", "show", "human_view", "PANEL_WIDTH"]
 
 PANEL_WIDTH = 200
 _GREEN = np.array([60, 180, 75], dtype=np.uint8)
@@ -97,6 +106,72 @@ def _label(panel: np.ndarray, r: np.ndarray, m: np.ndarray, labels: Any, title: 
             text = f"{name} {v:+.3g}" + ("" if m[i] else " x")
             draw.text((6, head + i * row + max(row // 2 - 6, 0)), text, fill=(255, 255, 255))
     panel[:] = np.asarray(img)
+
+
+#: Frames per second of the window when the env's metadata has no ``render_fps``.
+DEFAULT_FPS = 30
+
+#: The wrapper's render modes (``SafeDecWrapper(render_mode=...)``).
+RENDER_MODES = ("human", "rgb_array")
+
+
+def _composed_frames_env(wrapper: Any) -> Any:
+    import gymnasium as gym
+
+    class ComposedFrames(gym.Env):
+        """The wrapper's composed frames as an ``rgb_array`` env: what Gymnasium's ``HumanRendering`` shows."""
+
+        render_mode = "rgb_array"
+
+        def __init__(self) -> None:
+            meta = dict(wrapper.env.metadata)
+            meta["render_modes"] = ["rgb_array"]
+            if not meta.get("render_fps"):
+                meta["render_fps"] = DEFAULT_FPS
+            self.metadata = meta
+            self.action_space, self.observation_space = wrapper.action_space, wrapper.observation_space
+
+        def render(self) -> Any:
+            frame = wrapper.composed_frame()
+            if not isinstance(frame, np.ndarray) or frame.ndim != 3:
+                raise TypeError(
+                    f"render_mode='human' shows the env's rgb_array frames, but its render() returned "
+                    f"{type(frame).__name__}: make the env with render_mode='rgb_array'"
+                )
+            return frame
+
+    return ComposedFrames()
+
+
+def human_view(wrapper: Any, render_mode: str) -> Any:
+    """The window of ``SafeDecWrapper(render_mode="human")`` (None for ``"rgb_array"``): Gymnasium's
+    ``HumanRendering`` over the wrapper's composed frames, so pygame draws exactly what ``rgb_array`` returns."""
+    env_mode = wrapper.env.render_mode
+    if render_mode not in RENDER_MODES:
+        from safedec_env._core import InvalidArgumentError
+
+        raise InvalidArgumentError(f"render_mode must be 'human', 'rgb_array' or None, got {render_mode!r}")
+    if env_mode != "rgb_array":
+        from safedec_env._core import InvalidArgumentError
+
+        raise InvalidArgumentError(
+            f"SafeDecWrapper(render_mode={render_mode!r}) draws the robustness/mask panel on the env's rgb_array "
+            f"frames, but the env's render_mode is {env_mode!r}: make it with render_mode='rgb_array', e.g. "
+            f"SafeDecWrapper(gym.make(id, render_mode='rgb_array'), ..., render_mode={render_mode!r})"
+        )
+    if render_mode == "rgb_array":
+        return None
+    try:
+        import pygame  # noqa: F401
+    except ImportError as exc:  # pragma: no cover - the optional extra is missing
+        import gymnasium as gym
+
+        raise gym.error.DependencyNotInstalled(
+            "render_mode='human' shows the frames with pygame: pip install pygame-ce (the [render] extra)"
+        ) from exc
+    from gymnasium.wrappers import HumanRendering
+
+    return HumanRendering(_composed_frames_env(wrapper))
 
 
 def show(frame: np.ndarray, window: str = "safedec") -> None:

@@ -527,6 +527,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             increase of the violation depth ``max(0, -prefix robustness)``
             at this step (never negative; for a ``G`` spec its sum over an
             episode is ``max(0, -trajectory robustness)``).
+        render_mode: ``None`` (default): the env's; ``"human"``: every
+            frame (env frame and robustness/mask panel) is shown in a
+            window (pygame, Gymnasium's ``HumanRendering``) at reset, each
+            step and ``render()``; the env must be made with
+            ``render_mode="rgb_array"`` (an env's own human window has no room
+            for the panel); ``"rgb_array"``: ``render()`` returns the frames.
         keep, kappa, novelty_cell: the ``hcd_keep`` / ``hcd_novel`` modes'
             kept actions (default: the dynamics' no-op actions, ``end``), weight
             per visit and pose grid ``(metres, degrees)``; see ``sd.Shield``.
@@ -574,15 +580,17 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         keep: Optional[Sequence[int]] = None,
         kappa: float = 1.0,
         novelty_cell: Optional[Tuple[float, float]] = None,
+        render_mode: Optional[str] = None,
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
             alpha=alpha, beta=beta, margin=margin, horizon=horizon, fallback=fallback, enforce=enforce,
             rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key, inf_value=inf_value, cost=cost,
             env_mask=env_mask, aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
-            keep=keep, kappa=kappa, novelty_cell=novelty_cell,
+            keep=keep, kappa=kappa, novelty_cell=novelty_cell, render_mode=render_mode,
         )
         gym.Wrapper.__init__(self, env)
+        self._human: Any = None
         space = env.action_space
         if not isinstance(space, spaces.Discrete):
             raise TypeError(_not_discrete(space))
@@ -647,6 +655,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         #: Counts over every finished or abandoned episode of this wrapper (``masked_action_count`` reads them).
         self.totals = dict(episodes=0, steps=0, interventions=0, masked=0, dead_ends=0, cost=0.0)
         self._banked = True
+        if render_mode is not None:
+            from safedec_env.render import human_view
+
+            self._human = human_view(self, render_mode)  # None for "rgb_array"
+            if self._human is not None:
+                self.metadata = {**env.metadata, "render_modes": [*env.metadata.get("render_modes", []), "human"]}
 
     def _env_mask_source(self, env: gym.Env, env_mask: Any) -> Any:
         """What ``_env_mask`` reads the env's own mask from (:func:`env_mask_source`)."""
@@ -820,6 +834,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._cost_sum = self._cost_robustness_sum = 0.0
         prefix = self._scores.prefix_robustness
         self._depth = -prefix if prefix < 0.0 else None
+        if self._human is not None:
+            self.render()
         return self._obs(obs), self._info(info)
 
     def decide(self, logits: Any, greedy: bool = True, seed: Any = None) -> Decision:
@@ -870,6 +886,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             record["satisfied"] = bool(prefix >= 0.0)
             record["trajectory_robustness"] = float(prefix)
             record["episode"] = self.episode_statistics()
+        if self._human is not None:
+            self.render()
         return self._obs(obs), reward, terminated, truncated, info
 
     def episode_statistics(self) -> dict:
@@ -935,9 +953,22 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Robustness of the executed trajectory so far."""
         return float("inf") if self._scores is None else float(self._scores.prefix_robustness)
 
+    @property
+    def render_mode(self) -> Optional[str]:
+        """``"human"`` if the wrapper shows the frames in a window, else the env's render mode."""
+        return "human" if getattr(self, "_human", None) is not None else self.env.render_mode
+
     def render(self) -> Any:
         """The env's frame; in ``rgb_array`` mode with the per-action robustness and mask beside it
-        (``safedec_env.render.overlay``: green bars allowed, red masked, the executed action framed)."""
+        (``safedec_env.render.overlay``: green bars allowed, red masked, the executed action framed).
+        With ``render_mode="human"``: shows that frame in the window and returns None."""
+        if self._human is not None:
+            self._human._render_frame()  # Gymnasium's HumanRendering draws what composed_frame returns
+            return None
+        return self.composed_frame()
+
+    def composed_frame(self) -> Any:
+        """The env's frame with the robustness/mask panel beside it (what ``render()`` returns or shows)."""
         frame = self.env.render()
         if not isinstance(frame, np.ndarray) or frame.ndim != 3 or self._scores is None:
             return frame
@@ -950,6 +981,11 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         title = f"{self.mode}  prefix {self._scores.prefix_robustness:+.3g}"
         labels = getattr(self.env.unwrapped, "action_names", None)
         return overlay(frame, self._scores.robustness, self._scores.mask, executed=executed, labels=labels, title=title)
+
+    def close(self) -> None:
+        if self._human is not None:
+            self._human.close()  # the window
+        super().close()
 
     def __repr__(self) -> str:
         return f"<SafeDecWrapper mode={self.mode!r} horizon={self.horizon}{self.env}>"
