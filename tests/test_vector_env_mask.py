@@ -178,12 +178,13 @@ def _assert_enforced(c):
     assert c["unsafe_executed"] == 0
 
 
-@pytest.mark.parametrize("source", ["info", "method", "obs"])
-@pytest.mark.parametrize("vector, autoreset", [("sync", AutoresetMode.NEXT_STEP), ("sync", AutoresetMode.SAME_STEP),
-                                               ("async", AutoresetMode.NEXT_STEP)])
+GYM_CASES = [(source, "sync", mode) for source in ("info", "method", "obs")
+             for mode in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)]
+GYM_CASES += [("info", "async", AutoresetMode.NEXT_STEP), ("method", "async", AutoresetMode.NEXT_STEP)]  # worker calls
+
+
+@pytest.mark.parametrize("source, vector, autoreset", GYM_CASES)
 def test_gymnasium_vector_executes_nothing_outside_the_env_and_safety_masks(source, vector, autoreset):
-    if vector == "async" and source == "obs":
-        pytest.skip("one process-backed case per source that needs a call into the workers")
     env = SafeDecVectorWrapper(_gym_venv(source, vector, autoreset), spec=SPEC, variables=VARS,
                                state_fn=_state_fn(source), dynamics=taxi_model, mode="hcd")
     try:
