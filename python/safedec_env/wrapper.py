@@ -378,6 +378,42 @@ ENV_MASKS = ("auto", "info", "method", "obs")
 #: What ``info["cost"]`` counts (``SafeDecWrapper(cost=...)``; docs/design/cost.md); ``COSTS`` is the core's.
 
 
+def env_mask_source(env_mask: Any, space: spaces.Space, has_method: Callable[[], bool], owner: str) -> Any:
+    """Where the env's own action mask is read (the ``env_mask=`` argument of ``SafeDecWrapper`` and of the
+    vector wrappers): ``"info"``, ``"method"`` (``action_masks()``), ``("obs", key)`` (a Dict observation's
+    key), the user's callable, or None. ``space`` is one env's observation space; ``has_method()`` says whether
+    the env (every sub-env) has ``action_masks()``, asked only when the answer matters; ``owner`` names the
+    env in errors."""
+    if env_mask is None or env_mask is False:
+        return None
+    if callable(env_mask):
+        return env_mask
+    if env_mask == "auto":
+        if has_method():
+            return "method"
+        if isinstance(space, spaces.Dict) and "action_mask" in space.spaces:
+            return ("obs", "action_mask")
+        return _INFO
+    if env_mask == "info":
+        return _INFO
+    if env_mask == "method":
+        if not has_method():
+            raise InvalidArgumentError(f"env_mask='method' but {owner} has no action_masks()")
+        return "method"
+    if isinstance(env_mask, str) and env_mask.startswith("obs"):
+        key = env_mask.partition(":")[2] or "action_mask"
+        if not (isinstance(space, spaces.Dict) and key in space.spaces):
+            raise InvalidArgumentError(
+                f"env_mask={env_mask!r} but the observation is not a Dict with the key {key!r}: "
+                "pass env_mask='obs:KEY' with the key of the env's mask"
+            )
+        return ("obs", key)
+    raise InvalidArgumentError(
+        f"env_mask must be 'auto', 'info', 'method', 'obs' or 'obs:KEY', a function (obs, info) -> mask, or None; "
+        f"got {env_mask!r}" + _did_you_mean(str(env_mask), ENV_MASKS)
+    )
+
+
 def _not_discrete(space: spaces.Space) -> str:
     head = f"SafeDecWrapper needs a Discrete action space (one candidate state per action), got {space}; "
     if isinstance(space, (spaces.Tuple, spaces.MultiDiscrete, spaces.MultiBinary)):
@@ -541,6 +577,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             increase of the violation depth ``max(0, -prefix robustness)``
             at this step (never negative; for a ``G`` spec its sum over an
             episode is ``max(0, -trajectory robustness)``).
+        render_mode: ``None`` (default): the env's; ``"human"``: every
+            frame (env frame and robustness/mask panel) is shown in a
+            window (pygame, Gymnasium's ``HumanRendering``) at reset, each
+            step and ``render()``; the env must be made with
+            ``render_mode="rgb_array"`` (an env's own human window has no room
+            for the panel); ``"rgb_array"``: ``render()`` returns the frames.
         keep, kappa, novelty_cell: the ``hcd_keep`` / ``hcd_novel`` modes'
             kept actions (default: the dynamics' no-op actions, ``end``), weight
             per visit and pose grid ``(metres, degrees)``; see ``sd.Shield``.
@@ -588,15 +630,17 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         keep: Optional[Sequence[int]] = None,
         kappa: float = 1.0,
         novelty_cell: Optional[Tuple[float, float]] = None,
+        render_mode: Optional[str] = None,
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
             alpha=alpha, beta=beta, margin=margin, horizon=horizon, fallback=fallback, enforce=enforce,
             rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key, inf_value=inf_value, cost=cost,
             env_mask=env_mask, aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
-            keep=keep, kappa=kappa, novelty_cell=novelty_cell,
+            keep=keep, kappa=kappa, novelty_cell=novelty_cell, render_mode=render_mode,
         )
         gym.Wrapper.__init__(self, env)
+        self._human: Any = None
         space = env.action_space
         if not isinstance(space, spaces.Discrete):
             raise TypeError(_not_discrete(space))
@@ -658,43 +702,23 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         #: Counts over every finished or abandoned episode of this wrapper (``masked_action_count`` reads them).
         self.totals = dict(episodes=0, steps=0, interventions=0, masked=0, dead_ends=0, cost=0.0)
         self._banked = True
+        if render_mode is not None:
+            from safedec_env.render import human_view
+
+            self._human = human_view(self, render_mode)  # None for "rgb_array"
+            if self._human is not None:
+                self.metadata = {**env.metadata, "render_modes": [*env.metadata.get("render_modes", []), "human"]}
 
     def _env_mask_source(self, env: gym.Env, env_mask: Any) -> Any:
-        """What ``_env_mask`` reads the env's own mask from: "info", "method", ("obs", key), a callable, or None."""
-        if env_mask is None or env_mask is False:
-            return None
-        if callable(env_mask):
-            return env_mask
-        space = env.observation_space
-        has_method = False
-        try:
-            has_method = callable(env.get_wrapper_attr("action_masks"))
-        except AttributeError:
-            pass
-        if env_mask == "auto":
-            if has_method:
-                return "method"
-            if isinstance(space, spaces.Dict) and "action_mask" in space.spaces:
-                return ("obs", "action_mask")
-            return _INFO
-        if env_mask == "info":
-            return _INFO
-        if env_mask == "method":
-            if not has_method:
-                raise InvalidArgumentError(f"env_mask='method' but {type(env.unwrapped).__name__} has no action_masks()")
-            return "method"
-        if isinstance(env_mask, str) and env_mask.startswith("obs"):
-            key = env_mask.partition(":")[2] or "action_mask"
-            if not (isinstance(space, spaces.Dict) and key in space.spaces):
-                raise InvalidArgumentError(
-                    f"env_mask={env_mask!r} but the observation is not a Dict with the key {key!r}: "
-                    "pass env_mask='obs:KEY' with the key of the env's mask"
-                )
-            return ("obs", key)
-        raise InvalidArgumentError(
-            f"env_mask must be 'auto', 'info', 'method', 'obs' or 'obs:KEY', a function (obs, info) -> mask, or None; "
-            f"got {env_mask!r}" + _did_you_mean(str(env_mask), ENV_MASKS)
-        )
+        """What ``_env_mask`` reads the env's own mask from (:func:`env_mask_source`)."""
+
+        def has_method() -> bool:
+            try:
+                return callable(env.get_wrapper_attr("action_masks"))
+            except AttributeError:
+                return False
+
+        return env_mask_source(env_mask, env.observation_space, has_method, type(env.unwrapped).__name__)
 
     def _env_mask(self, obs: Any, info: Any) -> Any:
         """The env's own action mask in the state just reached (nonzero = allowed), or None."""
@@ -860,6 +884,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
         self._set_scoring()
         self._banked = False
+        if self._human is not None:
+            self.render()
         return self._obs(obs), info
 
     def decide(self, logits: Any, greedy: bool = True, seed: Any = None, uniforms: Any = None) -> Decision:
@@ -890,6 +916,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # info["safedec"], info["action_mask"] and the safety cost info["cost"] (docs/design/cost.md),
         # written by the shield into the env's info dict, as Gymnasium's own wrappers do
         self._observe(obs, info, done)
+        if self._human is not None:
+            self.render()
         return (obs if self._plain_obs else self._obs(obs)), reward, terminated, truncated, info
 
     def episode_statistics(self) -> dict:
@@ -952,9 +980,22 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Robustness of the executed trajectory so far."""
         return float("inf") if self._scores is None else float(self._scores.prefix_robustness)
 
+    @property
+    def render_mode(self) -> Optional[str]:
+        """``"human"`` if the wrapper shows the frames in a window, else the env's render mode."""
+        return "human" if getattr(self, "_human", None) is not None else self.env.render_mode
+
     def render(self) -> Any:
         """The env's frame; in ``rgb_array`` mode with the per-action robustness and mask beside it
-        (``safedec_env.render.overlay``: green bars allowed, red masked, the executed action framed)."""
+        (``safedec_env.render.overlay``: green bars allowed, red masked, the executed action framed).
+        With ``render_mode="human"``: shows that frame in the window and returns None."""
+        if self._human is not None:
+            self._human._render_frame()  # Gymnasium's HumanRendering draws what composed_frame returns
+            return None
+        return self.composed_frame()
+
+    def composed_frame(self) -> Any:
+        """The env's frame with the robustness/mask panel beside it (what ``render()`` returns or shows)."""
         frame = self.env.render()
         if not isinstance(frame, np.ndarray) or frame.ndim != 3 or self._scores is None:
             return frame
@@ -967,6 +1008,11 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         title = f"{self.mode}  prefix {self._scores.prefix_robustness:+.3g}"
         labels = getattr(self.env.unwrapped, "action_names", None)
         return overlay(frame, self._scores.robustness, self._scores.mask, executed=executed, labels=labels, title=title)
+
+    def close(self) -> None:
+        if self._human is not None:
+            self._human.close()  # the window
+        super().close()
 
     def __repr__(self) -> str:
         return f"<SafeDecWrapper mode={self.mode!r} horizon={self.horizon}{self.env}>"
