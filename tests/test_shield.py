@@ -210,3 +210,75 @@ def test_argument_checks_are_the_cores():
         sh.observe(np.array([0.0, 0.0, 0.0], dtype=complex))
     with pytest.raises(sd.InvalidArgumentError, match="complex"):
         sh.decide(np.zeros(5, dtype=complex))
+
+
+def test_observe_writes_the_step_record_into_info():
+    sh = shield()
+    reset_info: dict = {"kept": 1}
+    sh.observe([-0.6, 0.0, 0.0], info=reset_info, stepped=False)
+    assert reset_info["kept"] == 1 and "cost" not in reset_info  # a reset carries no cost
+    assert reset_info["safedec"] == {**sh.step_info(0), "robustness": reset_info["safedec"]["robustness"], "mask": reset_info["safedec"]["mask"]}
+    np.testing.assert_array_equal(reset_info["action_mask"], sh.scores.mask.astype(np.int8))
+    # into the hazard: the onset costs 1.0, and the last step's record carries the episode
+    for x, want in ((-0.1, 0.0), (0.4, 1.0), (0.45, 0.0)):
+        info: dict = {}
+        sh.act(1)
+        sh.observe([x, 0.0, 0.0], info=info, start=3)
+        assert info["cost"] == want == sh.step_cost
+        assert info["safedec"]["action"] == 4 and info["safedec"]["agent_action"] == 4  # shifted by start
+    final: dict = {}
+    sh.act(1)
+    sh.observe([0.5, 0.0, 0.0], info=final, finished=True)
+    record = final["safedec"]
+    assert record["satisfied"] is False and record["trajectory_robustness"] == sh.scores.prefix_robustness < 0
+    assert record["episode"] == sh.episode and record["episode"]["cost"] == 1.0 and record["episode"]["steps"] == 4
+    with pytest.raises(TypeError):
+        sh.observe([0.0, 0.0, 0.0], info=[1, 2])  # the record goes into a dict
+
+
+def test_decide_with_uniforms_drawn_ahead_equals_drawing_each_step():
+    logits = np.array([0.3, 1.0, -0.2, 0.5, 0.0])
+    runs = []
+    for ahead in (False, True):
+        sh, rng = shield("rcd", beta=2.0), np.random.default_rng([0, 7])
+        draws = rng.random((64, 3)) if ahead else None
+        actions = []
+        for t in range(40):
+            sh.observe([-0.9 + 0.02 * t, 0.01 * t, 0.1 * t])
+            d = sh.decide(logits, greedy=False, uniforms=draws[t]) if ahead else sh.decide(logits, greedy=False, seed=rng)
+            actions.append((d.action, d.agent_action))
+            sh.act(d.action)
+        runs.append(actions)
+    assert runs[0] == runs[1] and len({a for a, _ in runs[0]}) > 1
+
+
+@pytest.mark.parametrize(
+    ("uniforms", "error", "needle"),
+    [
+        ([0.1, 0.2], sd.ShapeError, "takes 3"),
+        ([0.1, 1.0, 0.2], sd.InvalidArgumentError, "[0, 1)"),
+        ([0.1, float("nan"), 0.2], sd.InvalidArgumentError, "[0, 1)"),
+        ([-0.1, 0.5, 0.2], sd.InvalidArgumentError, "[0, 1)"),
+    ],
+)
+def test_decide_checks_the_uniforms(uniforms, error, needle):
+    sh = shield()
+    sh.observe([0.0, 0.0, 0.0])
+    with pytest.raises(error, match=needle.replace("[", r"\[").replace(")", r"\)")):
+        sh.decide(np.zeros(5), greedy=False, uniforms=uniforms)
+    with pytest.raises(TypeError, match="not both"):
+        sh.decide(np.zeros(5), greedy=False, seed=1, uniforms=[0.1, 0.2, 0.3])
+
+
+def test_pickle_keeps_the_episodes_counts_and_cost():
+    sh = shield("hcd", cost="violated")
+    for x in (-0.6, 0.4, 0.45):
+        sh.observe([x, 0.0, 0.0])
+        sh.act(0)
+    back = pickle.loads(pickle.dumps(sh))
+    assert back.episode == sh.episode and back.cost_rule == "violated" and back.episode["cost"] == 2.0
+    for s in (sh, back):
+        s.observe([0.5, 0.0, 0.0])
+    assert back.episode == sh.episode and back.step_cost == sh.step_cost == 1.0
+    with pytest.raises(sd.InvalidArgumentError, match="did you mean `onset`"):
+        shield(cost="onsett")

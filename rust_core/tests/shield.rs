@@ -230,3 +230,47 @@ fn batch_observe_with_candidates_and_indices_equals_single_shields() {
     assert!(!batch.shields()[1].scores().mask[2]);
     assert!(matches!(batch.observe_with(&p, None, &[false], None, Some(&[7])), Err(Error::InvalidArgument(_))));
 }
+
+/// The shield's safety cost is the rule of `safety_cost` applied to the
+/// monitor's own prefix robustness, commit by commit: checked here against
+/// prefix values the test reads from a separate monitor.
+#[test]
+fn the_safety_cost_follows_the_monitors_prefix_robustness() {
+    use safedec_core::safety_cost::CostRule;
+    for rule in [CostRule::Onset, CostRule::Violated] {
+        let config = ShieldConfig { mode: Mode::Unconstrained, cost: rule, ..ShieldConfig::default() };
+        let mut shield = Shield::new(spec(), Some(Unicycle::reference()), None, config).unwrap();
+        let mut monitor = Monitor::new(spec());
+        // into the hazard (x = 0.5) and out again: G never recovers, so one onset
+        let xs = [-0.5, 0.0, 0.4, 0.5, 0.45, 1.2];
+        let (mut before, mut depth_before, mut cost_sum, mut depth_sum) = (None::<f64>, 0.0_f64, 0.0, 0.0);
+        for &x in &xs {
+            shield.observe(&[x, 0.0, 0.0]).unwrap();
+            let p = monitor.push(&[x, 0.0, 0.0]).unwrap();
+            let c = shield.step_cost();
+            let depth = if p < 0.0 { -p } else { 0.0 };
+            let (want_cost, want_depth) = match before {
+                None => (0.0, 0.0), // the reset state carries no cost
+                Some(prev) => {
+                    let cost = if p < 0.0 && (prev >= 0.0 || rule == CostRule::Violated) { 1.0 } else { 0.0 };
+                    (cost, (depth - depth_before).max(0.0))
+                }
+            };
+            assert_eq!((c.cost, c.robustness), (want_cost, want_depth), "{rule:?} at x = {x}");
+            cost_sum += want_cost;
+            depth_sum += want_depth;
+            before = Some(p);
+            depth_before = depth;
+        }
+        let e = shield.episode();
+        assert_eq!((e.cost, e.cost_robustness), (cost_sum, depth_sum));
+        assert!(e.cost >= 1.0);
+        // a snapshot carries the counts and the cost into another shield
+        let mut other = Shield::new(spec(), Some(Unicycle::reference()), None, shield.config().clone()).unwrap();
+        other.restore_episode(&shield.episode_snapshot()).unwrap();
+        assert_eq!(other.episode(), shield.episode());
+        shield.reset();
+        assert_eq!(shield.episode(), Default::default());
+        assert!(other.restore_episode(&[1.0, 2.0]).is_err());
+    }
+}
