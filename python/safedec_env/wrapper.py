@@ -39,8 +39,8 @@ After the last step of an episode nothing is constrained: ``robustness`` is
 ...                         dynamics="simulate", mode="hcd")
 >>> obs, info = env.reset(seed=0)
 >>> sorted(info["safedec"])  # doctest: +NORMALIZE_WHITESPACE
-['action', 'agent_action', 'dead_end', 'enforced', 'intervened', 'lookahead', 'mask', 'masked',
- 'prefix_robustness', 'robustness']
+['action', 'agent_action', 'cost_robustness', 'dead_end', 'enforced', 'intervened', 'lookahead', 'mask',
+ 'masked', 'prefix_robustness', 'robustness']
 >>> masked = 0
 >>> for _ in range(8):   # a naive agent that always pushes right
 ...     obs, reward, terminated, truncated, info = env.step(1)
