@@ -147,7 +147,7 @@ pub struct PyDecision {
     #[pyo3(get)]
     enforced: bool,
     #[pyo3(get)]
-    mode: String,
+    mode: &'static str,
     probs: Vec<f64>,
 }
 
@@ -160,7 +160,7 @@ impl PyDecision {
             masked: step.masked,
             dead_end: step.dead_end,
             enforced: step.enforced,
-            mode: mode.to_string(),
+            mode: mode.as_str(),
             probs: step.probs,
         }
     }
@@ -179,7 +179,7 @@ impl PyDecision {
     #[allow(clippy::too_many_arguments)]
     fn new(action: usize, agent_action: usize, intervened: bool, dead_end: bool, probs: Vec<f64>, mode: String, masked: bool, enforced: bool) -> PyResult<Self> {
         let mode: Mode = mode.parse().py()?;
-        Ok(Self { action, agent_action, intervened, masked, dead_end, enforced, mode: mode.to_string(), probs })
+        Ok(Self { action, agent_action, intervened, masked, dead_end, enforced, mode: mode.as_str(), probs })
     }
 
     /// The adjusted distribution (A,) (a new array each access).
@@ -198,7 +198,7 @@ impl PyDecision {
         d.set_item("dead_end", self.dead_end)?;
         d.set_item("enforced", self.enforced)?;
         d.set_item("probs", self.probs(py))?;
-        d.set_item("mode", &self.mode)?;
+        d.set_item("mode", self.mode)?;
         Ok(d)
     }
 
@@ -217,14 +217,14 @@ impl PyDecision {
     }
 
     fn __eq__(&self, other: &Self) -> bool {
-        let key = |d: &Self| (d.action, d.agent_action, d.intervened, d.masked, d.dead_end, d.enforced, d.mode.clone(), d.probs.clone());
+        let key = |d: &Self| (d.action, d.agent_action, d.intervened, d.masked, d.dead_end, d.enforced, d.mode, d.probs.clone());
         key(self) == key(other)
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let d = slf.get();
-        let args = (d.action, d.agent_action, d.intervened, d.dead_end, d.probs.clone(), d.mode.clone(), d.masked, d.enforced);
+        let args = (d.action, d.agent_action, d.intervened, d.dead_end, d.probs.clone(), d.mode, d.masked, d.enforced);
         (slf.get_type(), args).into_pyobject(py)
     }
 }

@@ -831,7 +831,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             elif self._scoring is None and self._mask_source is None:
                 kwargs = self._observe_kwargs
             else:
-                kwargs = self._observe_kwargs if self._scoring is None else {**self._observe_kwargs, **self._scoring(state)}
+                if self._scoring is None:
+                    kwargs = self._observe_kwargs
+                else:
+                    kwargs = self._scoring(state)
+                    if self._observe_kwargs:
+                        kwargs = {**self._observe_kwargs, **kwargs}
                 source = self._mask_source
                 if source is not None:
                     allowed = info.get("action_mask") if source is _INFO else self._env_mask(obs, info)
@@ -897,7 +902,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """
         if self.shield is None or self._scores is None:
             raise gym.error.ResetNeeded("call reset() before decide()")
-        return self.shield.decide(logits, greedy=greedy, seed=seed, uniforms=uniforms)
+        return self.shield.decide(logits, greedy, seed, uniforms)  # positional: cheaper to parse, once per step
 
     def step(self, action: Any):
         if self.shield is None or self._scores is None:
