@@ -254,6 +254,7 @@ fn cost_dict<'py>(py: Python<'py>, c: &LookaheadCost, timed: bool) -> PyResult<B
     d.set_item(intern!(py, "predictions"), c.predictions)?;
     d.set_item(intern!(py, "depth"), c.depth)?;
     d.set_item(intern!(py, "truncated"), c.truncated)?;
+    d.set_item(intern!(py, "postponed_to"), c.postponed_to)?;
     if timed {
         d.set_item(intern!(py, "seconds"), c.seconds)?;
     }

@@ -147,6 +147,11 @@ pub struct LookaheadCost {
     /// Wall-clock seconds of the scoring (reported only; no decision
     /// depends on it).
     pub seconds: f64,
+    /// Where no action stays above the margin over the full horizon, the
+    /// shorter horizon the scores come from: the deepest at which some
+    /// action still does ([`Shield`](crate::shield::Shield) postpones the
+    /// violation it cannot rule out). `None`: the full horizon.
+    pub postponed_to: Option<usize>,
 }
 
 /// One scored node of the search: a path ending in one outcome.

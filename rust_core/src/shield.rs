@@ -343,6 +343,9 @@ pub struct Shield {
     /// and RCD's bias start from.
     zeros: Vec<f64>,
     restricted: bool,
+    /// The last scoring found no action above the margin over the full
+    /// horizon and scored a shorter one ([`LookaheadCost::postponed_to`]).
+    postponed: bool,
     logits: Vec<f64>,
     agent_probs: Vec<f64>,
 }
@@ -416,6 +419,7 @@ impl Shield {
             candidates: vec![0.0; 0],
             zeros: vec![0.0; n],
             restricted: false,
+            postponed: false,
             logits: vec![0.0; n],
             agent_probs: vec![0.0; n],
         })
@@ -569,6 +573,7 @@ impl Shield {
     pub fn commit(&mut self, state: &[f64]) -> Result<f64> {
         let prefix = self.monitor.push(state)?;
         self.safety.push(prefix);
+        self.postponed = false;
         self.novelty.visit(state);
         self.scores.prefix_robustness = prefix;
         self.scored = false;
@@ -638,26 +643,66 @@ impl Shield {
         let started = std::time::Instant::now();
         let mut robustness = std::mem::take(&mut self.scores.robustness);
         robustness.resize(n, 0.0);
+        let horizon = self.config.horizon;
+        let outcome = self.search(model, state, horizon, &mut robustness).map(|cost| self.cost = cost);
+        self.postponed = false;
+        if outcome.is_ok() && horizon > 1 && self.best_allowed(&robustness) < self.config.margin {
+            // No action stays above the margin for the whole horizon: rather than give up (every action tied at
+            // the violation), keep the actions that stay above it longest, the deepest horizon at which one does.
+            let mut shorter = vec![0.0; n];
+            for h in (1..horizon).rev() {
+                let c = match self.search(model, state, h, &mut shorter) {
+                    Ok(c) => c,
+                    Err(e) => {
+                        self.scores.robustness = robustness;
+                        return Err(e);
+                    }
+                };
+                self.cost.sequences += c.sequences;
+                self.cost.predictions += c.predictions;
+                if self.best_allowed(&shorter) >= self.config.margin {
+                    robustness.copy_from_slice(&shorter);
+                    self.cost.postponed_to = Some(h);
+                    self.postponed = true;
+                    break;
+                }
+            }
+        }
+        self.cost.seconds = started.elapsed().as_secs_f64();
+        self.scores.robustness = robustness;
+        outcome?;
+        self.novelty.predicted(&self.candidates);
+        self.finish_scores()
+    }
+
+    /// The largest robustness among the actions the env allows.
+    fn best_allowed(&self, robustness: &[f64]) -> f64 {
+        robustness.iter().zip(&self.zeros).filter(|(_, &z)| z == 0.0).map(|(&r, _)| r).fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// Robustness per first action of a `horizon`-step search of `model` from `state` into `out`.
+    fn search(&mut self, model: &dyn Dynamics, state: &[f64], horizon: usize, out: &mut [f64]) -> Result<LookaheadCost> {
+        let n = self.n_actions();
         let searched = model.n_outcomes() > 1 || self.config.max_sequences.is_some();
-        let outcome = if searched {
+        if searched {
             let monitor = &mut self.monitor;
             let c = &self.config;
             outcomes::lookahead_outcomes_into(
                 model,
                 state,
-                c.horizon,
+                horizon,
                 c.margin,
                 c.aggregate,
                 c.max_sequences,
                 |seqs, k, r| peek_rule(monitor, c.rule, seqs, k, r),
-                &mut robustness,
+                out,
             )
-            .map(|cost| self.cost = cost)
-        } else if self.config.horizon == 1 {
-            self.cost = LookaheadCost { sequences: n as u64, predictions: 1, depth: 1, ..LookaheadCost::default() };
+        } else if horizon == 1 {
             self.candidates.resize(n * state.len(), 0.0);
             let rule = self.config.rule;
-            model.predict(state, &mut self.candidates).and_then(|_| peek_rule(&mut self.monitor, rule, &self.candidates, 1, &mut robustness))
+            model.predict(state, &mut self.candidates)?;
+            peek_rule(&mut self.monitor, rule, &self.candidates, 1, out)?;
+            Ok(LookaheadCost { sequences: n as u64, predictions: 1, depth: 1, ..LookaheadCost::default() })
         } else {
             if self.novelty.enabled {
                 self.candidates.resize(n * state.len(), 0.0);
@@ -665,24 +710,9 @@ impl Shield {
             }
             let monitor = &mut self.monitor;
             let rule = self.config.rule;
-            decode::lookahead_into(
-                model,
-                state,
-                self.config.horizon,
-                self.config.margin,
-                |seqs, k, r| peek_rule(monitor, rule, seqs, k, r),
-                &mut robustness,
-            )
-            .map(|scored| {
-                let depth = self.config.horizon;
-                self.cost = LookaheadCost { sequences: scored as u64, depth, ..LookaheadCost::default() };
-            })
-        };
-        self.cost.seconds = started.elapsed().as_secs_f64();
-        self.scores.robustness = robustness;
-        outcome?;
-        self.novelty.predicted(&self.candidates);
-        self.finish_scores()
+            let scored = decode::lookahead_into(model, state, horizon, self.config.margin, |seqs, k, r| peek_rule(monitor, rule, seqs, k, r), out)?;
+            Ok(LookaheadCost { sequences: scored as u64, depth: horizon, ..LookaheadCost::default() })
+        }
     }
 
     /// Score `K` possible next states per action handed in, `(A, K, n)`
@@ -716,6 +746,7 @@ impl Shield {
             depth: 1,
             truncated: false,
             seconds: started.elapsed().as_secs_f64(),
+            postponed_to: None,
         };
         outcome?;
         self.finish_scores()
@@ -776,12 +807,13 @@ impl Shield {
         let zeros = &self.zeros;
         let legal = |a: usize| zeros[a] == 0.0;
         let best = s.robustness.iter().enumerate().filter(|&(a, _)| legal(a)).map(|(_, &r)| r).fold(f64::NEG_INFINITY, f64::max);
-        s.dead_end = best < margin;
+        // a postponed search is a dead end at the full horizon, scored at a shorter one
+        s.dead_end = best < margin || self.postponed;
         s.bias.iter_mut().for_each(|b| *b = 0.0);
         match mode {
             Mode::Unconstrained => s.mask.iter_mut().enumerate().for_each(|(a, m)| *m = legal(a)),
             Mode::Hcd | Mode::HcdKeep | Mode::HcdNovel => {
-                let threshold = if s.dead_end { best } else { margin };
+                let threshold = if best < margin { best } else { margin };
                 for (a, (m, &r)) in s.mask.iter_mut().zip(&s.robustness).enumerate() {
                     *m = r >= threshold && legal(a);
                 }
@@ -861,7 +893,7 @@ impl Shield {
             agent_action: v.agent_action,
             intervened: v.intervened,
             masked: probs[v.agent_action] == 0.0,
-            dead_end: v.dead_end,
+            dead_end: v.dead_end || self.scores.dead_end,
             enforced: self.config.enforce,
             probs,
         };

@@ -208,3 +208,67 @@ fn the_shield_scores_outcomes_by_their_worst_case() {
     let err = "quantile:1.5".parse::<Aggregate>().unwrap_err();
     assert!(matches!(err, Error::InvalidArgument(m) if m.contains("[0, 1]")));
 }
+
+/// x moves right: action 0 one step, action 1 one or two (chance decides).
+struct Chain;
+
+impl Dynamics for Chain {
+    fn n_actions(&self) -> usize {
+        2
+    }
+    fn state_dim(&self) -> usize {
+        1
+    }
+    fn predict(&self, state: &[f64], out: &mut [f64]) -> Result<()> {
+        out.copy_from_slice(&[state[0] + 1.0, state[0] + 1.0]);
+        Ok(())
+    }
+    fn n_outcomes(&self) -> usize {
+        2
+    }
+    fn predict_outcomes(&self, state: &[f64], out: &mut [f64], weights: &mut [f64]) -> Result<()> {
+        let x = state[0];
+        out.copy_from_slice(&[x + 1.0, x + 1.0, x + 1.0, x + 2.0]);
+        weights.copy_from_slice(&[1.0, 0.0, 0.5, 0.5]);
+        Ok(())
+    }
+}
+
+/// Where every action violates within the horizon, the shield keeps the
+/// actions that stay safe longest (the deepest shorter horizon at which one
+/// does) instead of leaving every action tied at the violation; it says so
+/// (`postponed_to`, a dead end).
+#[test]
+fn a_doomed_state_postpones_the_violation_it_cannot_rule_out() {
+    let variables = vec!["x".to_string()];
+    let spec = Arc::new(Spec::parse("G (x < 2.5)", &variables, Regions::new()).unwrap());
+    for mode in [Mode::Hcd, Mode::Filter] {
+        let config = ShieldConfig { mode, horizon: 3, ..ShieldConfig::default() };
+        let mut shield = Shield::new(spec.clone(), None, Some(2), config.clone()).unwrap();
+        // far from x = 2.5: nothing is doomed within 3 steps, the full horizon is scored
+        shield.commit(&[-5.0]).unwrap();
+        let far = shield.score_with(&Chain, &[-5.0]).unwrap().clone();
+        assert_eq!(shield.cost().postponed_to, None);
+        assert!(!far.dead_end && far.mask == [true, true]);
+        let mut full = [0.0; 2];
+        let mut monitor = Monitor::new(spec.clone());
+        monitor.push(&[-5.0]).unwrap();
+        lookahead_outcomes_into(&Chain, &[-5.0], 3, 0.0, Aggregate::Worst, None, |s, k, r| monitor.peek_sequences(s, k, r), &mut full).unwrap();
+        assert_eq!(far.robustness, full);
+
+        // from x = 0 every path reaches 3 within 3 steps; two steps of action 0 stay below 2.5
+        let mut shield = Shield::new(spec.clone(), None, Some(2), config).unwrap();
+        shield.commit(&[0.0]).unwrap();
+        let s = shield.score_with(&Chain, &[0.0]).unwrap().clone();
+        assert_eq!(shield.cost().postponed_to, Some(2), "{mode:?}");
+        assert_eq!(s.robustness, [0.5, -0.5]);
+        assert!(s.dead_end && s.mask == [true, false], "{mode:?}: {s:?}");
+        let step = shield.act(1).unwrap();
+        assert_eq!((step.action, step.dead_end), (0, true));
+        // one step later only one step is left that action 0 can survive
+        shield.commit(&[1.0]).unwrap();
+        let s = shield.score_with(&Chain, &[1.0]).unwrap().clone();
+        assert_eq!(shield.cost().postponed_to, Some(1));
+        assert_eq!(s.mask, [true, false]);
+    }
+}
