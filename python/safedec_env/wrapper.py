@@ -666,6 +666,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # a 1-D Box observation goes to the core as it is (it reads any real dtype; after _Bounded, if any)
         self._obs_is_state = (isinstance(self._state_of, _ObservationState) and isinstance(obs_space, spaces.Box)
                               and len(obs_space.shape) == 1)
+        # the env's own safedec_state, called without the _EnvState frame
+        self._env_state = self._state_of.unwrapped.safedec_state if type(self._state_of) is _EnvState else None
         self._spec_source = _spec_source(env, spec, regions, variables)
         in_place = getattr(self.dynamics, "in_place_actions", None)
         if fallback is not None:
@@ -815,7 +817,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Score the state after a reset or a step, and write the step's record into ``info``."""
         # the handlers only explain a failure (they re-raise); the happy path pays nothing for them
         try:
-            state = obs if self._obs_is_state else self._state_of(obs)
+            if self._obs_is_state:
+                state = obs
+            elif self._env_state is not None:
+                state = self._env_state()
+            else:
+                state = self._state_of(obs)
         except (TypeError, AttributeError) as exc:
             if getattr(self._state_of, "sees_env_only", False):
                 raise TypeError(

@@ -455,8 +455,9 @@ class SafeNavEnv(gym.Env):
 
     def safedec_state(self) -> np.ndarray:
         """(x, y, theta) of the base in the world frame, theta in (-pi, pi]; float64, shape (3,)."""
-        self._require_reset()
-        return np.array(self._pose(), dtype=np.float64)
+        if self.data is None:
+            self._require_reset()
+        return np.array(self._pose())  # three Python floats: float64
 
     def _path_distance(self, x: float, y: float) -> float:
         return min(sample_field(self.home.grid, self.distance_field, x, y), self._path_cap)
