@@ -258,6 +258,46 @@ impl Region {
     pub fn distance(&self, x: f64, y: f64) -> f64 {
         (-self.signed_distance(x, y)).max(0.0)
     }
+
+    /// Bounds `(lo, hi)` of the signed distance over the points of the box
+    /// `x.0 ..= x.1`, `y.0 ..= y.1` (a side may be infinite): every point's
+    /// `signed_distance` lies in them (declared variable ranges,
+    /// `docs/design/intervals.md`). The negated signed distance of a convex
+    /// region is convex, so its maximum over the box is at a corner: `lo` is
+    /// exact up to rounding (`-inf` for an unbounded box). `hi` is exact for
+    /// boxes and circles (the distance decreases with each coordinate's
+    /// distance from the centre, so the box point nearest the centre is best)
+    /// and an upper bound for polygons (no point is deeper than the polygon's
+    /// half-width across any edge, nor than its margin to any edge's line).
+    /// Both are widened by 1e-9 relative to the box's coordinates: the float
+    /// evaluation of a distance need not be monotone to the last bit.
+    pub fn signed_distance_range(&self, x: (f64, f64), y: (f64, f64)) -> (f64, f64) {
+        let bounded = [x.0, x.1, y.0, y.1].iter().all(|v| v.is_finite());
+        let lo = if bounded {
+            [(x.0, y.0), (x.0, y.1), (x.1, y.0), (x.1, y.1)].iter().map(|&(a, b)| self.signed_distance(a, b)).fold(f64::INFINITY, f64::min)
+        } else {
+            f64::NEG_INFINITY
+        };
+        let nearest = |c: [f64; 2]| self.signed_distance(c[0].clamp(x.0, x.1), c[1].clamp(y.0, y.1));
+        let hi = match &self.fast {
+            Fast::Box { min, max } => nearest([0.5 * min[0] + 0.5 * max[0], 0.5 * min[1] + 0.5 * max[1]]),
+            Fast::Circle { center, .. } => nearest(*center),
+            Fast::Polygon { edges, .. } => {
+                // the largest value of a linear function over the box, per axis
+                let top = |w: f64, (a, b): (f64, f64)| if w > 0.0 { w * b } else if w < 0.0 { w * a } else { 0.0 };
+                let mut hi = f64::INFINITY;
+                for e in edges {
+                    let margin = top(e.inward[0], x) + top(e.inward[1], y) - (e.inward[0] * e.start[0] + e.inward[1] * e.start[1]);
+                    let width = edges.iter().map(|v| e.inward[0] * (v.start[0] - e.start[0]) + e.inward[1] * (v.start[1] - e.start[1])).fold(0.0, f64::max);
+                    hi = hi.min(margin).min(0.5 * width);
+                }
+                hi
+            }
+        };
+        let scale = [x.0, x.1, y.0, y.1].iter().filter(|v| v.is_finite()).fold(1.0f64, |m, v| m.max(v.abs()));
+        let slack = |v: f64| 1e-9 * v.abs().max(scale);
+        (lo - slack(lo), hi + slack(hi))
+    }
 }
 
 #[inline]

@@ -125,15 +125,51 @@ pub fn future_window(c: &[f64], lo: u64, hi: Option<u64>, agg: Agg, out: &mut Ve
         }
         Some(hi) => {
             let width = (hi as usize).saturating_sub(lo).min(n) + 1;
-            let mut window = Window::new(agg);
-            // Window starts s = t + lo slide from n-1 down to 0.
-            for s in (0..n).rev() {
-                window.push(s, c[s]);
-                window.expire(|i| i >= s + width);
-                if s >= lo {
-                    out[s - lo] = window.value();
-                }
+            // out[s] = agg c[s ..= min(s + width - 1, n - 1)], then shifted by lo
+            blocked_windows(c, width, agg, out);
+            out.copy_within(lo.., 0);
+            out[n - lo..].fill(agg.identity());
+        }
+    }
+}
+
+/// `out[s] = agg c[s ..= min(s + width - 1, n - 1)]` for every s, by van
+/// Herk and Gil-Werman's blocks: cut the signal into blocks of `width`;
+/// a window is the suffix of the block it starts in and the prefix of the
+/// next up to its end, so one backward pass (suffixes, into `out`) and one
+/// forward pass (running prefixes) give every window with two combines an
+/// index, no queue and no allocation. The streaming deque (`Window`) stays
+/// for until and since, whose windows are capped as they slide.
+fn blocked_windows(c: &[f64], width: usize, agg: Agg, out: &mut [f64]) {
+    match agg {
+        Agg::Min => blocked(c, width, f64::INFINITY, f64::min, out),
+        Agg::Max => blocked(c, width, f64::NEG_INFINITY, f64::max, out),
+    }
+}
+
+#[inline(always)]
+fn blocked(c: &[f64], width: usize, identity: f64, combine: impl Fn(f64, f64) -> f64, out: &mut [f64]) {
+    let n = c.len();
+    debug_assert!(width >= 1 && out.len() == n);
+    // the suffix of each block, from s to the block's end (or the signal's)
+    for (cb, ob) in c.chunks(width).zip(out.chunks_mut(width)) {
+        let mut acc = identity;
+        for (o, &v) in ob.iter_mut().zip(cb).rev() {
+            acc = combine(acc, v);
+            *o = acc;
+        }
+    }
+    // a window starting at offset i > 0 of block k - 1 (a full block) ends
+    // at offset i - 1 of block k, or at the signal's end if that comes first
+    for k in 1..n.div_ceil(width) {
+        let block = &c[k * width..n.min((k + 1) * width)];
+        let starts = &mut out[(k - 1) * width..k * width];
+        let mut prefix = identity;
+        for (i, o) in starts.iter_mut().enumerate().skip(1) {
+            if let Some(&v) = block.get(i - 1) {
+                prefix = combine(prefix, v);
             }
+            *o = combine(*o, prefix);
         }
     }
 }

@@ -181,39 +181,73 @@ fn split(agg: Agg, f: &Formula, out: &mut Vec<Formula>) {
 }
 
 impl Anchor {
-    /// One bound (`side` 0: lower, 1: upper) of the robustness at 0 over
-    /// every continuation, after an interval evaluation on `m` known samples
-    /// that computed the bounds [`needs`](Anchor::needs) asked for.
-    fn bound(&self, graph: &Graph, m: usize, side: usize) -> f64 {
-        let pick = |(l, u): (f64, f64)| if side == 0 { l } else { u };
+    /// `[lower, upper]` of the robustness at 0 over every continuation,
+    /// after an interval evaluation on `m` known samples that computed the
+    /// bounds [`needs`](Anchor::needs) asked for (a side not asked for is
+    /// garbage).
+    fn bounds(&self, graph: &Graph, m: usize) -> [f64; 2] {
         match self {
-            Anchor::Not(a) => -a.bound(graph, m, 1 - side),
-            Anchor::And(parts) => parts.iter().fold(f64::INFINITY, |acc, a| acc.min(a.bound(graph, m, side))),
-            Anchor::Or(parts) => parts.iter().fold(f64::NEG_INFINITY, |acc, a| acc.max(a.bound(graph, m, side))),
-            Anchor::Implies(p, q) => (-p.bound(graph, m, 1 - side)).max(q.bound(graph, m, side)),
+            Anchor::Not(a) => {
+                let [l, u] = a.bounds(graph, m);
+                [-u, -l]
+            }
+            Anchor::And(parts) => parts.iter().fold([f64::INFINITY; 2], |[l, u], a| {
+                let [al, au] = a.bounds(graph, m);
+                [l.min(al), u.min(au)]
+            }),
+            Anchor::Or(parts) => parts.iter().fold([f64::NEG_INFINITY; 2], |[l, u], a| {
+                let [al, au] = a.bounds(graph, m);
+                [l.max(al), u.max(au)]
+            }),
+            Anchor::Implies(p, q) => {
+                let ([pl, pu], [ql, qu]) = (p.bounds(graph, m), q.bounds(graph, m));
+                [(-pu).max(ql), (-pl).max(qu)]
+            }
             Anchor::Iff(p, q) => {
                 // iff(p, q) = min(max(-p, q), max(-q, p)), bounded term by term
-                let o = 1 - side;
-                (-p.bound(graph, m, o)).max(q.bound(graph, m, side)).min((-q.bound(graph, m, o)).max(p.bound(graph, m, side)))
+                let ([pl, pu], [ql, qu]) = (p.bounds(graph, m), q.bounds(graph, m));
+                [(-pu).max(ql).min((-qu).max(pl)), (-pl).max(qu).min((-ql).max(pu))]
             }
             Anchor::AtStart { node, first } => match first {
-                Some(v) => *v,
-                None => pick(graph.bounds(*node, 0)),
+                Some(v) => [*v; 2],
+                None => graph.bounds(*node, 0),
             },
             Anchor::Window { agg, lo, hi, node, acc, consumed } => {
-                // the last kept index stands for all later ones
-                let end = (m + graph.ext(*node)).min(hi.saturating_add(1));
-                ((*consumed).max(*lo)..end).fold(*acc, |acc, t| agg.combine(acc, graph.bound(*node, side, t)))
+                // indices from `last` on have the bounds of `last`
+                let last = m + graph.ext(*node) - 1;
+                let start = (*consumed).max(*lo);
+                let stop = (last + 1).min(hi.saturating_add(1));
+                let mut b = [*acc; 2];
+                let mut take = |t: usize| {
+                    let [l, u] = graph.bounds(*node, t);
+                    b = [agg.combine(b[0], l), agg.combine(b[1], u)];
+                };
+                (start..stop).for_each(&mut take);
+                if start > last && start <= *hi {
+                    // the window opens after the last kept index: all of it is that index's bounds
+                    take(last);
+                }
+                b
             }
             Anchor::Until { lo, hi, p, q, p_min, best, consumed } => {
-                let (mut p_min, mut best) = (*p_min, *best);
+                let (mut p_min, mut best) = ([*p_min; 2], [*best; 2]);
                 // past the last kept index p and q are constant: later t only lower the minimum over p
-                let end = (m + graph.ext(*p).max(graph.ext(*q))).min(hi.saturating_add(1));
-                for t in *consumed..end {
+                let last = m + graph.ext(*p).max(graph.ext(*q)) - 1;
+                let stop = (last + 1).min(hi.saturating_add(1));
+                let mut at = |t: usize, p_min: [f64; 2]| {
+                    let [ql, qu] = graph.bounds(*q, t);
+                    best = [best[0].max(ql.min(p_min[0])), best[1].max(qu.min(p_min[1]))];
+                };
+                for t in *consumed..stop {
                     if t >= *lo {
-                        best = best.max(graph.bound(*q, side, t).min(p_min));
+                        at(t, p_min);
                     }
-                    p_min = p_min.min(graph.bound(*p, side, t));
+                    let [pl, pu] = graph.bounds(*p, t);
+                    p_min = [p_min[0].min(pl), p_min[1].min(pu)];
+                }
+                if *lo > last && *lo <= *hi {
+                    // the window opens after the last kept index, which p_min has already taken in
+                    at(last, p_min);
                 }
                 best
             }
@@ -221,18 +255,41 @@ impl Anchor {
     }
 
     /// Whether the upper bound over continuations is the clipped prefix
-    /// value itself: `G` (from any time on) over a state or past-time body,
-    /// and `and`/`or` of such. An unknown sample's body value can be `+inf`,
-    /// so the minimum over the future is the minimum over what is known.
+    /// value capped by a constant ([`upper_value`](Self::upper_value)):
+    /// `G` (from any time on) over a state formula (capped by its upper
+    /// bound at an unknown sample) or over a past-time body whose value at
+    /// an unknown sample can be `+inf`, and `and`/`or` of such. The minimum
+    /// over the future is the minimum over what is known and the cap.
     fn upper_is_value(&self, graph: &Graph) -> bool {
         match self {
             Anchor::And(parts) | Anchor::Or(parts) => parts.iter().all(|a| a.upper_is_value(graph)),
-            Anchor::Window { agg: Agg::Min, node, .. } => graph.horizon(*node) == Some(0) && graph.unknown_upper_unbounded(*node),
+            Anchor::Window { agg: Agg::Min, node, .. } => {
+                graph.horizon(*node) == Some(0) && (graph.is_state(*node) || graph.unknown_upper_unbounded(*node))
+            }
             _ => false,
         }
     }
 
-    /// The graph nodes and bounds that [`bound`](Self::bound) on `sides` reads.
+    /// The upper bound over continuations after a point evaluation on `m`
+    /// samples, when [`upper_is_value`](Self::upper_is_value).
+    fn upper_value(&self, graph: &Graph, m: usize) -> f64 {
+        match self {
+            Anchor::And(parts) => parts.iter().fold(f64::INFINITY, |acc, a| acc.min(a.upper_value(graph, m))),
+            Anchor::Or(parts) => parts.iter().fold(f64::NEG_INFINITY, |acc, a| acc.max(a.upper_value(graph, m))),
+            Anchor::Window { node, hi, .. } => {
+                let value = self.value(graph, m);
+                // the window reaches unknown samples, whose upper bound is the state formula's cap
+                if *hi >= m && graph.is_state(*node) {
+                    value.min(graph.unknown_upper(*node))
+                } else {
+                    value
+                }
+            }
+            _ => unreachable!("only anchors with upper_is_value"),
+        }
+    }
+
+    /// The graph nodes and bounds that [`bounds`](Self::bounds) on `sides` reads.
     fn needs(&self, sides: [bool; 2], out: &mut Vec<(NodeId, [bool; 2])>) {
         let flip = [sides[1], sides[0]];
         match self {
@@ -414,22 +471,29 @@ pub struct Monitor {
     /// The bounds each graph node must compute for the lower bound, the
     /// upper bound and both (`Graph::bound_needs`), fixed by the spec.
     needs: Arc<[Vec<[bool; 2]>; 3]>,
-    /// The upper bound is the prefix value (`Anchor::upper_is_value`), so
-    /// the one-sided upper peek is the point peek.
+    /// The upper bound is the prefix value capped by constants
+    /// (`Anchor::upper_is_value`), so the one-sided upper peek is the point
+    /// peek.
     upper_is_value: bool,
+    /// The first pushed state outside the spec's declared ranges this
+    /// episode, as a sentence, until [`take_range_warning`](Self::take_range_warning).
+    range_warning: Option<String>,
+    /// Whether this episode has had a state outside the ranges (one warning an episode).
+    range_warned: bool,
 }
 
 impl Monitor {
     pub fn new(spec: Arc<Spec>) -> Monitor {
         let mut graph = Graph::new();
         let anchor = compile(spec.formula(), &mut graph);
+        graph.declare_ranges(&spec.variable_ranges(), spec.context());
         let needs = [[true, false], [false, true], [true, true]].map(|sides| {
             let mut roots = Vec::new();
             anchor.needs(sides, &mut roots);
             graph.bound_needs(&roots)
         });
         let upper_is_value = anchor.upper_is_value(&graph);
-        Monitor { spec, graph, anchor, len: 0, current: None, needs: Arc::new(needs), upper_is_value }
+        Monitor { spec, graph, anchor, len: 0, current: None, needs: Arc::new(needs), upper_is_value, range_warning: None, range_warned: false }
     }
 
     pub fn spec(&self) -> &Arc<Spec> {
@@ -461,6 +525,10 @@ impl Monitor {
     /// Appends one state and returns the robustness of the new prefix.
     pub fn push(&mut self, state: &[f64]) -> Result<f64> {
         self.spec.check_states(state, 1, "state")?;
+        if !self.range_warned && self.spec.ranges().is_some() {
+            self.range_warning = self.spec.out_of_range(state);
+            self.range_warned = self.range_warning.is_some();
+        }
         self.graph.evaluate(self.len, state, self.dim(), self.spec.context())?;
         let m = self.len + 1;
         let value = self.anchor.value(&self.graph, m);
@@ -470,6 +538,15 @@ impl Monitor {
         self.len = m;
         self.current = Some(value);
         Ok(value)
+    }
+
+    /// The first pushed state of this episode outside the spec's declared
+    /// ranges, as a warning sentence, once: the state is used as observed,
+    /// and the intervals still assume that later samples stay within the
+    /// ranges (docs/design/intervals.md). The bindings issue it as a
+    /// `RangeWarning`.
+    pub fn take_range_warning(&mut self) -> Option<String> {
+        self.range_warning.take()
     }
 
     /// Robustness of the prefix pushed so far.
@@ -513,7 +590,7 @@ impl Monitor {
         self.spec.check_states(candidates, count * horizon, "candidates")?;
         let (anchor, m, needs) = (&self.anchor, self.len + horizon, &self.needs[2]);
         self.graph.evaluate_bounds_each(self.len, candidates, horizon, dim, self.spec.context(), needs, |a, graph| {
-            (lower[a], upper[a]) = (anchor.bound(graph, m, 0), anchor.bound(graph, m, 1));
+            [lower[a], upper[a]] = anchor.bounds(graph, m);
         })
     }
 
@@ -526,13 +603,16 @@ impl Monitor {
             return Err(Error::InvalidArgument("a candidate sequence needs at least one state (horizon >= 1)".into()));
         }
         self.spec.check_states(candidates, out.len() * horizon, "candidates")?;
+        let (anchor, m) = (&self.anchor, self.len + horizon);
         if upper && self.upper_is_value {
-            return self.peek_sequences(candidates, horizon, out);
+            return self.graph.evaluate_each(self.len, candidates, horizon, dim, self.spec.context(), |a, graph| {
+                out[a] = anchor.upper_value(graph, m);
+            });
         }
         let side = upper as usize;
-        let (anchor, m, needs) = (&self.anchor, self.len + horizon, &self.needs[side]);
+        let needs = &self.needs[side];
         self.graph.evaluate_bounds_each(self.len, candidates, horizon, dim, self.spec.context(), needs, |a, graph| {
-            out[a] = anchor.bound(graph, m, side);
+            out[a] = anchor.bounds(graph, m)[side];
         })
     }
 
@@ -542,7 +622,8 @@ impl Monitor {
         let (anchor, m, needs) = (&self.anchor, self.len, &self.needs[2]);
         let mut out = (f64::NEG_INFINITY, f64::INFINITY);
         self.graph.evaluate_bounds_each(self.len, &[], 0, self.dim(), self.spec.context(), needs, |_, graph| {
-            out = (anchor.bound(graph, m, 0), anchor.bound(graph, m, 1));
+            let [l, u] = anchor.bounds(graph, m);
+            out = (l, u);
         })?;
         Ok(out)
     }
@@ -601,5 +682,7 @@ impl Monitor {
         self.anchor.reset();
         self.len = 0;
         self.current = None;
+        self.range_warning = None;
+        self.range_warned = false;
     }
 }

@@ -16,6 +16,9 @@ pub struct Spec {
     formula: Formula,
     variables: Vec<String>,
     context: Context,
+    /// Declared ranges of the variables, `(lo, hi)` per variable in state
+    /// order (undeclared: unbounded); `None` when none are declared.
+    ranges: Option<Vec<(f64, f64)>>,
 }
 
 impl Spec {
@@ -36,7 +39,84 @@ impl Spec {
                 ),
             });
         }
-        Ok(Spec { formula, variables: variables.to_vec(), context: Context { regions, position } })
+        Ok(Spec { formula, variables: variables.to_vec(), context: Context { regions, position }, ranges: None })
+    }
+
+    /// This spec with declared variable ranges: `(name, lo, hi)` says every
+    /// sample not yet seen has `lo <= name <= hi` (a side may be infinite).
+    /// Intervals over continuations (`Monitor::peek_bounds`) then bound each
+    /// unknown sample's atoms by their values over the declared box instead of
+    /// `+-inf` (docs/design/intervals.md). Replaces earlier declarations; an
+    /// empty list removes them. Robustness of traces does not change.
+    pub fn with_ranges(&self, declared: &[(String, f64, f64)]) -> Result<Spec> {
+        let mut bounds = vec![(f64::NEG_INFINITY, f64::INFINITY); self.dim()];
+        let mut seen = vec![false; self.dim()];
+        for (name, lo, hi) in declared {
+            let Some(i) = self.variables.iter().position(|v| v == name) else {
+                return Err(Error::InvalidArgument(format!(
+                    "ranges: `{name}` is not a variable of the spec; its variables are {}{}",
+                    self.variables.join(", "),
+                    crate::suggest::did_you_mean(name, self.variables.iter().map(String::as_str))
+                )));
+            };
+            if lo.is_nan() || hi.is_nan() {
+                return Err(Error::NonFinite(format!(
+                    "ranges: `{name}` has the bounds ({lo}, {hi}); a bound must be a number (an infinite one for an unbounded side), not NaN"
+                )));
+            }
+            if lo > hi || *lo == f64::INFINITY || *hi == f64::NEG_INFINITY {
+                return Err(Error::InvalidArgument(format!(
+                    "ranges: `{name}` has the bounds ({lo}, {hi}), which no value satisfies; give (lo, hi) with lo <= hi"
+                )));
+            }
+            if std::mem::replace(&mut seen[i], true) {
+                return Err(Error::InvalidArgument(format!("ranges: `{name}` is given twice")));
+            }
+            bounds[i] = (*lo, *hi);
+        }
+        // declaring (-inf, inf) declares nothing: the same intervals, nothing to check
+        let unbounded = bounds.iter().all(|b| *b == (f64::NEG_INFINITY, f64::INFINITY));
+        let ranges = (!unbounded).then_some(bounds);
+        Ok(Spec { ranges, ..self.clone() })
+    }
+
+    /// The declared range of every variable (state order; undeclared ones
+    /// `(-inf, inf)`), or `None` when no variable has a bounded one.
+    pub fn ranges(&self) -> Option<&[(f64, f64)]> {
+        self.ranges.as_deref()
+    }
+
+    /// The range of every variable, `(-inf, inf)` where none is declared.
+    pub fn variable_ranges(&self) -> Vec<(f64, f64)> {
+        self.ranges.clone().unwrap_or_else(|| vec![(f64::NEG_INFINITY, f64::INFINITY); self.dim()])
+    }
+
+    /// The declared ranges that bound something, in state order:
+    /// `with_ranges` of them gives this spec again.
+    pub fn declared_ranges(&self) -> Vec<(String, f64, f64)> {
+        match &self.ranges {
+            None => Vec::new(),
+            Some(bounds) => self
+                .variables
+                .iter()
+                .zip(bounds)
+                .filter(|(_, b)| **b != (f64::NEG_INFINITY, f64::INFINITY))
+                .map(|(v, &(lo, hi))| (v.clone(), lo, hi))
+                .collect(),
+        }
+    }
+
+    /// The first component of `state` outside its declared range, as a
+    /// sentence, or `None` (always when no range is declared).
+    pub fn out_of_range(&self, state: &[f64]) -> Option<String> {
+        let bounds = self.ranges.as_ref()?;
+        let i = state.iter().zip(bounds).position(|(v, (lo, hi))| !(lo <= v && v <= hi))?;
+        let (lo, hi) = bounds[i];
+        Some(format!(
+            "the state has `{}` = {} outside its declared range [{lo}, {hi}]; the intervals assume samples not yet seen stay \
+             within the ranges, so declare a range the variable cannot leave (ranges=)",
+            self.variables[i], state[i]
+        ))
     }
 
     pub fn formula(&self) -> &Formula {

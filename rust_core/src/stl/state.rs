@@ -192,6 +192,94 @@ impl StateProgram {
     }
 }
 
+impl StateProgram {
+    /// Bounds `(lo, hi)` of the formula's robustness over every sample whose
+    /// variable `i` lies in `ranges[i]` (sides may be infinite), by interval
+    /// arithmetic on the same code (docs/design/intervals.md, declared
+    /// ranges). Each operation is monotone in each argument (or, for `*`,
+    /// `/`, `abs`, has its extremes at the arguments' ends), and rounding is
+    /// monotone, so the bounds contain every value `eval_batch` can give; they
+    /// are the exact range when each variable occurs once and regions are
+    /// boxes or circles. A result that would be NaN (`inf - inf`) widens
+    /// to the whole line.
+    pub fn range(&self, ranges: &[(f64, f64)], ctx: &Context) -> (f64, f64) {
+        let whole = (f64::NEG_INFINITY, f64::INFINITY);
+        let fix = |(lo, hi): (f64, f64)| (if lo.is_nan() { f64::NEG_INFINITY } else { lo }, if hi.is_nan() { f64::INFINITY } else { hi });
+        let position = ctx.position.map(|(ix, iy)| (ranges[ix], ranges[iy])).unwrap_or((whole, whole));
+        let region = |r: usize| ctx.regions.region(r).signed_distance_range(position.0, position.1);
+        // products and quotients of the ends, with 0 * inf = 0: a finite sample times 0 is 0
+        let times = |a: f64, b: f64| if a == 0.0 || b == 0.0 { 0.0 } else { a * b };
+        let extremes = |v: [f64; 4]| {
+            if v.iter().any(|x| x.is_nan()) {
+                whole
+            } else {
+                (v.iter().copied().fold(f64::INFINITY, f64::min), v.iter().copied().fold(f64::NEG_INFINITY, f64::max))
+            }
+        };
+        let mut stack: Vec<(f64, f64)> = Vec::with_capacity(self.depth);
+        for instr in &self.code {
+            let value = match *instr {
+                Instr::Const(c) => (c, c),
+                Instr::Var(i) => ranges[i],
+                Instr::In(r) => region(r),
+                Instr::NotIn(r) => {
+                    let (lo, hi) = region(r);
+                    (-hi, -lo)
+                }
+                Instr::Dist(r) => {
+                    let (lo, hi) = region(r);
+                    ((-hi).max(0.0), (-lo).max(0.0))
+                }
+                Instr::Neg => {
+                    let (lo, hi) = stack.pop().expect("compiled code is balanced");
+                    (-hi, -lo)
+                }
+                Instr::Abs => {
+                    let (lo, hi) = stack.pop().expect("compiled code is balanced");
+                    if lo >= 0.0 {
+                        (lo, hi)
+                    } else if hi <= 0.0 {
+                        (-hi, -lo)
+                    } else {
+                        (0.0, hi.max(-lo))
+                    }
+                }
+                Instr::Min(k) | Instr::Max(k) => {
+                    let parts = stack.split_off(stack.len() - k);
+                    let pick = |f: fn(f64, f64) -> f64, init: f64| {
+                        (parts.iter().fold(init, |a, p| f(a, p.0)), parts.iter().fold(init, |a, p| f(a, p.1)))
+                    };
+                    if matches!(instr, Instr::Min(_)) {
+                        pick(f64::min, f64::INFINITY)
+                    } else {
+                        pick(f64::max, f64::NEG_INFINITY)
+                    }
+                }
+                binary => {
+                    let (r0, r1) = stack.pop().expect("compiled code is balanced");
+                    let (l0, l1) = stack.pop().expect("compiled code is balanced");
+                    match binary {
+                        Instr::Add => (l0 + r0, l1 + r1),
+                        Instr::Sub => (l0 - r1, l1 - r0),
+                        Instr::Greater => (l0 - r1, l1 - r0),
+                        Instr::Less => (r0 - l1, r1 - l0),
+                        Instr::Mul => extremes([times(l0, r0), times(l0, r1), times(l1, r0), times(l1, r1)]),
+                        Instr::Div if r0 > 0.0 || r1 < 0.0 => extremes([l0 / r0, l0 / r1, l1 / r0, l1 / r1]),
+                        // a divisor that may be 0 makes the quotient unbounded (or NaN, which the point evaluation refuses)
+                        Instr::Div => whole,
+                        // max(-p, q) and min(max(-p, q), max(-q, p)), bounded term by term
+                        Instr::Implies => ((-l1).max(r0), (-l0).max(r1)),
+                        Instr::Iff => ((-l1).max(r0).min((-r1).max(l0)), (-l0).max(r1).min((-r0).max(l1))),
+                        _ => unreachable!("all unary and leaf instructions are matched above"),
+                    }
+                }
+            };
+            stack.push(fix(value));
+        }
+        stack.pop().expect("a compiled formula leaves one value")
+    }
+}
+
 fn emit_expr(e: &Expr, code: &mut Vec<Instr>) {
     match e {
         Expr::Const(c) => code.push(Instr::Const(*c)),
