@@ -126,6 +126,8 @@ struct Settings {
     config: ShieldConfig,
     /// Milliseconds a step's scoring may take before `LookaheadBudgetWarning` (once).
     budget_ms: Option<f64>,
+    /// Declared variable ranges, applied to every spec the shield is given.
+    ranges: Option<Vec<(String, f64, f64)>>,
 }
 
 /// Optional settings of set-valued dynamics and the lookahead budget.
@@ -205,7 +207,7 @@ impl Settings {
             kappa,
             novelty_cell,
         };
-        Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config, budget_ms: chance.budget_ms })
+        Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config, budget_ms: chance.budget_ms, ranges: None })
     }
 
     fn build(&self) -> PyResult<Shield> {
@@ -233,6 +235,13 @@ impl Settings {
         d.set_item("rule", c.rule.as_str())?;
         d.set_item("max_sequences", c.max_sequences)?;
         d.set_item("budget_ms", self.budget_ms)?;
+        if let Some(r) = &self.ranges {
+            let ranges = PyDict::new(py);
+            for (name, lo, hi) in r {
+                ranges.set_item(name, (lo, hi))?;
+            }
+            d.set_item("ranges", ranges)?;
+        }
         Ok(d)
     }
 }
@@ -392,6 +401,7 @@ impl PyShield {
         let (state, _) = read_obj("state", state, &[1])?;
         if commit {
             guarded(|| self.inner.commit(&state))?;
+            crate::spec::warn_range(py, self.inner.take_range_warning())?;
         }
         if let Some(m) = allowed.filter(|m| !m.is_none()) {
             let mask = read_mask(m, self.inner.n_actions())?;
@@ -483,7 +493,7 @@ impl PyShield {
 #[pymethods]
 impl PyShield {
     #[new]
-    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None))]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None, ranges=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -504,10 +514,13 @@ impl PyShield {
         keep: Option<Vec<usize>>,
         kappa: f64,
         novelty_cell: Option<(f64, f64)>,
+        ranges: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let chance = Chance { rule: Some(rule.to_string()), aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
         let novelty = (keep, kappa, novelty_cell);
-        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
+        let mut settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
+        settings.ranges = crate::spec::ranges_from(ranges)?;
+        settings.spec = crate::spec::with_ranges(settings.spec, settings.ranges.as_deref())?;
         Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false })
     }
 
@@ -516,8 +529,9 @@ impl PyShield {
     fn reset(&mut self, spec: Option<&PySpec>) -> PyResult<()> {
         match spec {
             Some(s) => {
-                self.inner.set_spec(s.inner.clone()).py()?;
-                self.settings.spec = s.inner.clone();
+                let spec = crate::spec::with_ranges(s.inner.clone(), self.settings.ranges.as_deref())?;
+                self.inner.set_spec(spec.clone()).py()?;
+                self.settings.spec = spec;
             }
             None => self.inner.reset(),
         }
@@ -527,9 +541,11 @@ impl PyShield {
     }
 
     /// Push the executed state (n,); returns the prefix robustness.
-    fn commit(&mut self, state: &Bound<'_, PyAny>) -> PyResult<f64> {
+    fn commit(&mut self, py: Python<'_>, state: &Bound<'_, PyAny>) -> PyResult<f64> {
         let (state, _) = read_obj("state", state, &[1])?;
-        guarded(|| self.inner.commit(&state))
+        let prefix = guarded(|| self.inner.commit(&state))?;
+        crate::spec::warn_range(py, self.inner.take_range_warning())?;
+        Ok(prefix)
     }
 
     /// Score the actions of `state` (the state just committed): with the
@@ -575,7 +591,7 @@ impl PyShield {
         weights: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Py<PyScores>> {
         let scores = if finished {
-            self.commit(state)?;
+            self.commit(py, state)?;
             self.inner.finish();
             PyScores::new(py, self.inner.scores())
         } else {
@@ -812,7 +828,7 @@ fn _shield_from_state(
     novelty: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyShield> {
     let get = |k: &str| kwargs.get_item(k).ok().flatten();
-    let settings = Settings::read(
+    let mut settings = Settings::read(
         spec,
         get("dynamics").as_ref(),
         get("n_actions").map(|v| v.extract()).transpose()?.flatten(),
@@ -831,6 +847,8 @@ fn _shield_from_state(
             get("novelty_cell").map(|v| v.extract()).transpose()?,
         ),
     )?;
+    // the pickled spec has the ranges; a later reset(spec) applies them again
+    settings.ranges = crate::spec::ranges_from(get("ranges").as_ref())?;
     let mut shield = PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false };
     let (snapshot, _) = read_obj("snapshot", snapshot, &[1])?;
     let monitor = guarded(|| safedec_core::stl::Monitor::restore(spec.inner.clone(), &snapshot))?;

@@ -17,6 +17,57 @@ use safedec_core::Error;
 use crate::arrays::{copy, real_array, zeros};
 use crate::errors::{guarded, IntoPyResult};
 
+pyo3::create_exception!(
+    _core,
+    RangeWarning,
+    pyo3::exceptions::PyUserWarning,
+    "A pushed state has a variable outside the spec's declared range (once an episode). The state is used as \
+     observed; the intervals still assume that later samples stay within the ranges, so widen the declaration."
+);
+
+/// Declared variable ranges from Python: a dict `name -> (lo, hi)`, a side
+/// `None` for unbounded (`None`: no ranges).
+pub(crate) fn ranges_from(ranges: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<(String, f64, f64)>>> {
+    let Some(ranges) = ranges.filter(|r| !r.is_none()) else { return Ok(None) };
+    let dict = ranges.cast::<PyDict>().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "ranges must be a dict of variable name -> (lo, hi), e.g. {{\"x\": (-2.4, 2.4)}}, got {}",
+            ranges.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+        ))
+    })?;
+    let side = |v: &Bound<'_, PyAny>, name: &str, default: f64| -> PyResult<f64> {
+        if v.is_none() {
+            return Ok(default);
+        }
+        v.extract::<f64>().map_err(|_| PyTypeError::new_err(format!("ranges[{name:?}]: a bound is a number or None (unbounded), got {v}")))
+    };
+    let mut out = Vec::new();
+    for (k, v) in dict.iter() {
+        let name: String = k.extract().map_err(|_| PyTypeError::new_err(format!("ranges: variable names are strings, got {k}")))?;
+        let pair: (Bound<'_, PyAny>, Bound<'_, PyAny>) = v
+            .extract()
+            .map_err(|_| PyTypeError::new_err(format!("ranges[{name:?}] must be a pair (lo, hi), got {v}")))?;
+        out.push((name.clone(), side(&pair.0, &name, f64::NEG_INFINITY)?, side(&pair.1, &name, f64::INFINITY)?));
+    }
+    Ok(Some(out))
+}
+
+/// `spec` with `ranges` declared (unchanged when `None`).
+pub(crate) fn with_ranges(spec: Arc<CoreSpec>, ranges: Option<&[(String, f64, f64)]>) -> PyResult<Arc<CoreSpec>> {
+    match ranges {
+        None => Ok(spec),
+        Some(r) => Ok(Arc::new(guarded(|| spec.with_ranges(r))?)),
+    }
+}
+
+/// Issues the monitor's pending `RangeWarning`, if any.
+pub(crate) fn warn_range(py: Python<'_>, message: Option<String>) -> PyResult<()> {
+    match message {
+        None => Ok(()),
+        Some(m) => PyErr::warn(py, &py.get_type::<RangeWarning>(), &std::ffi::CString::new(m).unwrap_or_default(), 1),
+    }
+}
+
 pub(crate) fn shape_region(name: &str, shape: &Bound<'_, PyAny>) -> PyResult<Shape> {
     let bad = |message: String| crate::errors::to_py(Error::Region { name: name.to_string(), message });
     let dict = shape.cast::<PyDict>().map_err(|_| {
@@ -106,11 +157,39 @@ pub struct PySpec {
 #[pymethods]
 impl PySpec {
     #[new]
-    #[pyo3(signature = (text, regions=None, variables=None))]
-    fn new(text: &str, regions: Option<&Bound<'_, PyAny>>, variables: Option<Vec<String>>) -> PyResult<Self> {
+    #[pyo3(signature = (text, regions=None, variables=None, ranges=None))]
+    fn new(text: &str, regions: Option<&Bound<'_, PyAny>>, variables: Option<Vec<String>>, ranges: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         let variables = variables.unwrap_or_else(|| DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect());
         let regions = regions_from(regions)?;
-        Ok(PySpec { inner: Arc::new(guarded(|| CoreSpec::parse(text, &variables, regions))?) })
+        let spec = Arc::new(guarded(|| CoreSpec::parse(text, &variables, regions))?);
+        Ok(PySpec { inner: with_ranges(spec, ranges_from(ranges)?.as_deref())? })
+    }
+
+    /// The declared variable ranges: a dict name -> (lo, hi) of the
+    /// variables that have one (empty: none). Samples not yet seen are
+    /// assumed within them by `Monitor.peek_bounds` and the shield's
+    /// `rule="possible"` / `"certain"` (docs/design/intervals.md).
+    #[getter]
+    fn ranges<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        for (name, lo, hi) in self.inner.declared_ranges() {
+            d.set_item(name, (lo, hi))?;
+        }
+        Ok(d)
+    }
+
+    /// This spec with the variable ranges `ranges` declared (a dict name ->
+    /// (lo, hi), a side None for unbounded; replaces earlier ones, `{}`
+    /// removes them): an interval's unknown samples then keep each variable
+    /// within its range.
+    ///
+    /// >>> import safedec_env as sd
+    /// >>> m = sd.Spec("F[0,5] x > 3", variables=("x",)).with_ranges({"x": (-2.4, 2.4)}).monitor()
+    /// >>> [b.tolist() for b in m.peek_bounds([[0.0]])]   # x never reaches 3: violated at once
+    /// [[-3.0], [-0.6000000000000001]]
+    fn with_ranges(&self, ranges: &Bound<'_, PyAny>) -> PyResult<PySpec> {
+        let declared = ranges_from(Some(ranges))?.unwrap_or_default();
+        Ok(PySpec { inner: with_ranges(self.inner.clone(), Some(&declared))? })
     }
 
     /// The state variables, in state-vector order.
@@ -188,8 +267,10 @@ impl PySpec {
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
         let regions = self.regions(py)?;
         let names: Vec<String> = regions.keys().iter().map(|k| k.to_string()).collect();
+        let ranges: Vec<String> = self.inner.declared_ranges().iter().map(|(n, lo, hi)| format!("{n}: ({lo}, {hi})")).collect();
+        let ranges = if ranges.is_empty() { String::new() } else { format!(", ranges={{{}}}", ranges.join(", ")) };
         Ok(format!(
-            "Spec({:?}, variables={:?}, regions=[{}])",
+            "Spec({:?}, variables={:?}, regions=[{}]{ranges})",
             self.inner.to_text(),
             self.inner.variables(),
             names.join(", ")
@@ -216,6 +297,7 @@ impl PySpec {
                 this.inner.to_text().into_pyobject(py)?.into_any(),
                 this.regions(py)?.into_any(),
                 PyList::new(py, this.inner.variables())?.into_any(),
+                this.ranges(py)?.into_any(),
             ],
         )?;
         Ok((py.get_type::<PySpec>().into_any(), args))
@@ -320,14 +402,16 @@ impl PyMonitor {
     /// Appends the executed state (n,) and returns the new prefix's robustness.
     fn push(&self, py: Python<'_>, state: &Bound<'_, PyAny>) -> PyResult<f64> {
         let state = copy(real_array::<Ix1>(state, "state")?.as_array(), "state")?;
-        self.with(py, |m| {
+        let (value, warning) = self.with(py, |m| {
             let value = m.core.push(&state)?;
             if let Some(history) = &mut m.history {
                 safedec_core::error::try_reserve(history, state.len(), "the monitor's history")?;
                 history.extend_from_slice(&state);
             }
-            Ok(value)
-        })
+            Ok((value, m.core.take_range_warning()))
+        })?;
+        warn_range(py, warning)?;
+        Ok(value)
     }
 
     /// Robustness of the prefix pushed so far.
@@ -513,6 +597,8 @@ fn _monitor_from_history(spec: &PySpec, history: &Bound<'_, PyAny>) -> PyResult<
         for state in data.chunks(spec.inner.dim()) {
             core.push(state)?;
         }
+        // warned when it was pushed, not again when unpickled
+        core.take_range_warning();
         Ok(())
     })?;
     Ok(PyMonitor { state: Mutex::new(MonitorState { core, history: Some(data) }) })
@@ -529,11 +615,12 @@ fn _monitor_from_history(spec: &PySpec, history: &Bound<'_, PyAny>) -> PyResult<
 /// >>> str(sd.named_spec("avoid", regions))
 /// 'G not in(hazard)'
 #[pyfunction]
-#[pyo3(signature = (name, regions, variables=None, **roles))]
+#[pyo3(signature = (name, regions, variables=None, ranges=None, **roles))]
 fn named_spec(
     name: &str,
     regions: &Bound<'_, PyAny>,
     variables: Option<Vec<String>>,
+    ranges: Option<&Bound<'_, PyAny>>,
     roles: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PySpec> {
     let regions = regions_from(Some(regions))?;
@@ -549,12 +636,14 @@ fn named_spec(
     }
     let named = NamedSpec::from_roles(name, &regions, &role_list).py()?;
     let variables = variables.unwrap_or_else(|| DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect());
-    Ok(PySpec { inner: Arc::new(guarded(|| CoreSpec::parse(&named.text(), &variables, regions))?) })
+    let spec = Arc::new(guarded(|| CoreSpec::parse(&named.text(), &variables, regions))?);
+    Ok(PySpec { inner: with_ranges(spec, ranges_from(ranges)?.as_deref())? })
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySpec>()?;
     m.add_class::<PyMonitor>()?;
+    m.add("RangeWarning", m.py().get_type::<RangeWarning>())?;
     m.add_function(wrap_pyfunction!(named_spec, m)?)?;
     m.add_function(wrap_pyfunction!(_monitor_from_history, m)?)?;
     m.add_function(wrap_pyfunction!(_monitor_from_snapshot, m)?)?;

@@ -497,6 +497,14 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             ``margin="auto"`` sets the margin from the dynamics model's measured
             one-step error on this env (:mod:`safedec_env.calibration`; the
             measurement is ``self.margin_calibration``).
+        ranges: declared variable ranges, a dict ``name -> (lo, hi)`` (a side
+            ``None`` for unbounded), e.g. ``{"x": (-2.4, 2.4)}``: samples not
+            yet seen keep each variable within its range, so the intervals of
+            ``rule="possible"`` / ``"certain"`` are tighter (a deadline the
+            ranges cannot meet is violated at once). Applied to every
+            episode's spec; a state outside its range raises one
+            ``sd.RangeWarning`` an episode and is used as observed
+            (``docs/design/intervals.md``).
 
     >>> import gymnasium as gym
     >>> from safedec_env.wrapper import SafeDecWrapper
@@ -538,13 +546,14 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         keep: Optional[Sequence[int]] = None,
         kappa: float = 1.0,
         novelty_cell: Optional[Tuple[float, float]] = None,
+        ranges: Optional[Mapping[str, Tuple[Optional[float], Optional[float]]]] = None,
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
             alpha=alpha, beta=beta, margin=margin, horizon=horizon, fallback=fallback, enforce=enforce,
             rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key, inf_value=inf_value, cost=cost,
             env_mask=env_mask, aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
-            keep=keep, kappa=kappa, novelty_cell=novelty_cell,
+            keep=keep, kappa=kappa, novelty_cell=novelty_cell, ranges=ranges,
         )
         gym.Wrapper.__init__(self, env)
         space = env.action_space
@@ -590,9 +599,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
             keep=None if keep is None else [int(a) - self._start for a in keep], kappa=float(kappa),
             novelty_cell=None if novelty_cell is None else tuple(float(v) for v in novelty_cell),
+            ranges=None if ranges is None else dict(ranges),
         )
-        # The core checks every argument now, on a placeholder spec, so mistakes show at construction.
-        Shield(Spec("true", variables=variables), **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})
+        # The core checks every argument now, on a placeholder spec over the spec's variables, so mistakes show
+        # at construction.
+        placeholder = self._spec_source.spec if isinstance(self._spec_source, _FixedSpec) else Spec("true", variables=variables)
+        Shield(placeholder, **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})
         self._one_step = int(horizon) == 1
         self.shield: Optional[Shield] = None
         self._spec_key: Any = None

@@ -538,6 +538,12 @@ impl Shield {
         Ok(prefix)
     }
 
+    /// The monitor's pending warning about a committed state outside the
+    /// spec's declared ranges ([`Monitor::take_range_warning`]).
+    pub fn take_range_warning(&mut self) -> Option<String> {
+        self.monitor.take_range_warning()
+    }
+
     /// The env allows only the actions with `allowed[a]` in the state just
     /// committed (see the module docs); call it after [`commit`](Self::commit)
     /// and before scoring (a commit lifts it).

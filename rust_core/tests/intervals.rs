@@ -7,8 +7,9 @@
 use std::sync::Arc;
 
 use proptest::prelude::*;
-use safedec_core::geometry::Regions;
+use safedec_core::geometry::{Regions, Shape};
 use safedec_core::stl::{Monitor, Spec};
+use safedec_core::Error;
 
 const BIG: f64 = 1e6;
 
@@ -17,7 +18,7 @@ const BIG: f64 = 1e6;
 fn formula(depth: u32) -> BoxedStrategy<String> {
     let leaf = Just("@".to_string()).boxed();
     leaf.prop_recursive(depth, 12, 2, |inner| {
-        let w = (0u64..=1, 0u64..=1).prop_map(|(a, d)| (a, a + d));
+        let w = (0u64..=2, 0u64..=1).prop_map(|(a, d)| (a, a + d));
         prop_oneof![
             inner.clone().prop_map(|p| format!("(not {p})")),
             (inner.clone(), inner.clone()).prop_map(|(p, q)| format!("({p} and {q})")),
@@ -53,6 +54,22 @@ fn fill(template: &str, atom: impl Fn(usize) -> String) -> String {
 fn spec(text: &str, variables: &[&str]) -> Arc<Spec> {
     let variables: Vec<String> = variables.iter().map(|v| v.to_string()).collect();
     Arc::new(Spec::parse(text, &variables, Regions::new()).unwrap())
+}
+
+/// `spec` over `regions` with declared `ranges` (name, lo, hi).
+fn ranged(text: &str, variables: &[&str], regions: Regions, ranges: &[(&str, f64, f64)]) -> Arc<Spec> {
+    let variables: Vec<String> = variables.iter().map(|v| v.to_string()).collect();
+    let ranges: Vec<(String, f64, f64)> = ranges.iter().map(|(n, l, h)| (n.to_string(), *l, *h)).collect();
+    Arc::new(Spec::parse(text, &variables, regions).unwrap().with_ranges(&ranges).unwrap())
+}
+
+/// A box, a circle and a triangle around the unit square.
+fn shapes() -> Regions {
+    let mut r = Regions::new();
+    r.insert("B", Shape::Box { min: [0.2, -0.3], max: [0.9, 0.4] }).unwrap();
+    r.insert("C", Shape::Circle { center: [-0.4, 0.5], radius: 0.35 }).unwrap();
+    r.insert("P", Shape::Polygon { vertices: vec![[-0.8, -0.9], [0.3, -0.7], [-0.2, 0.1]] }).unwrap();
+    r
 }
 
 /// min and max of the offline robustness over every continuation of `prefix`
@@ -239,4 +256,236 @@ proptest! {
             prop_assert_eq!(point, u, "{}: a pure safety spec's upper bound is its prefix value", text);
         }
     }
+}
+
+
+// ------------------------------------------------------------ declared ranges
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// With declared ranges, every continuation whose samples stay in the
+    /// ranges lies in the interval: arithmetic atoms, regions and reused
+    /// variables, the prefix partly outside the ranges (known samples are
+    /// used as they are).
+    #[test]
+    fn every_continuation_within_the_ranges_lies_in_the_interval(
+        template in formula(3), atoms in prop::collection::vec(0usize..10, 12),
+        xr in (-4i32..=0, 0i32..=4), yr in (-4i32..=0, 0i32..=4),
+        prefix in prop::collection::vec(prop::sample::select(vec![-1.5, -0.5, 0.0, 0.5, 1.5]), 2..8),
+    ) {
+        const ATOMS: [&str; 10] = ["x > 0.5", "x - y < 0.3", "abs(x) > 0.8", "2 * x + y > 1", "x * y < 0.2",
+                                   "y / 2 > 0.1", "in(B)", "dist(C) < 0.4", "not in(P)", "x < -0.5"];
+        let text = fill(&template, |i| ATOMS[atoms[i % atoms.len()]].to_string());
+        let (xr, yr) = ((xr.0 as f64 / 4.0, xr.1 as f64 / 4.0), (yr.0 as f64 / 4.0, yr.1 as f64 / 4.0));
+        let spec = ranged(&text, &["x", "y"], shapes(), &[("x", xr.0, xr.1), ("y", yr.0, yr.1)]);
+        let h = spec.formula().future_horizon().unwrap() as usize;
+        prop_assume!(h <= 3);
+        let prefix = &prefix[..prefix.len() / 2 * 2];
+        let n = prefix.len() / 2;
+        let len = (h + 1).saturating_sub(n);
+        let (lo, hi) = interval(&spec, prefix, 2);
+        let inside = |(a, b): (f64, f64)| vec![a, 0.5 * (a + b), b];
+        let alphabet: Vec<Vec<f64>> = inside(xr).into_iter().flat_map(|x| inside(yr).into_iter().map(move |y| vec![x, y])).collect();
+        let (blo, bhi) = brute(&spec, prefix, 2, &alphabet, len);
+        prop_assert!(lo <= blo && bhi <= hi, "{text} with x in {xr:?}, y in {yr:?}: interval [{lo}, {hi}] misses brute force [{blo}, {bhi}]");
+        // the ranges only tighten the unbounded interval
+        let free = Arc::new(Spec::parse(&text, &["x".to_string(), "y".to_string()], shapes()).unwrap());
+        let (flo, fhi) = interval(&free, prefix, 2);
+        prop_assert!(flo <= lo && hi <= fhi, "{text}: ranged [{lo}, {hi}] is not inside unbounded [{flo}, {fhi}]");
+    }
+
+    /// Each variable feeding one comparison: the interval over the declared
+    /// box is the exact range, reached by continuations at the ranges' ends.
+    #[test]
+    fn with_ranges_the_interval_is_the_range_when_atoms_are_independent(
+        template in formula(3), signs in prop::collection::vec(any::<bool>(), 4),
+        thresholds in prop::collection::vec(-4i32..=4, 4), widths in prop::collection::vec((-4i32..=0, 0i32..=4), 4),
+        prefix in prop::collection::vec(prop::sample::select(vec![-1.0, 0.0, 1.0]), 4..12),
+    ) {
+        prop_assume!(template.matches('@').count() <= 4);
+        let vars = ["a", "b", "c", "d"];
+        let text = fill(&template, |i| format!("{} {} {}", vars[i], if signs[i] { ">" } else { "<" }, thresholds[i] as f64 / 4.0));
+        let ranges: Vec<(&str, f64, f64)> = vars.iter().zip(&widths).map(|(v, (l, h))| (*v, *l as f64 / 4.0, *h as f64 / 4.0)).collect();
+        let spec = ranged(&text, &vars, Regions::new(), &ranges);
+        let h = spec.formula().future_horizon().unwrap() as usize;
+        prop_assume!(h <= 2);
+        let prefix = &prefix[..prefix.len() / 4 * 4];
+        let n = prefix.len() / 4;
+        let len = (h + 1).saturating_sub(n);
+        let (lo, hi) = interval(&spec, prefix, 4);
+        let mut alphabet = vec![vec![]];
+        for (_, l, h) in &ranges {
+            alphabet = alphabet.into_iter().flat_map(|p: Vec<f64>| [*l, *h].map(|v| [p.clone(), vec![v]].concat())).collect();
+        }
+        let (blo, bhi) = brute(&spec, prefix, 4, &alphabet, len);
+        prop_assert_eq!((lo, hi), (blo, bhi), "{} over {:?}", text, ranges);
+    }
+
+    /// One side computed alone is that side of the pair, with ranges too
+    /// (the shield's upper bound may take the capped point peek).
+    #[test]
+    fn with_ranges_one_side_alone_is_that_side_of_the_interval(
+        template in formula(3), atoms in prop::collection::vec(0usize..6, 12), safety in 0usize..5,
+        prefix in prop::collection::vec(prop::sample::select(vec![-1.0, 0.0, 1.0]), 2..8),
+        cands in prop::collection::vec(prop::sample::select(vec![-1.0, 0.0, 1.0]), 6),
+    ) {
+        const ATOMS: [&str; 6] = ["x > 0.5", "x < -0.5", "y > 0", "y <= 0.5", "in(B)", "not in(C)"];
+        let body = fill(&template, |i| ATOMS[atoms[i % atoms.len()]].to_string());
+        let text = match safety {
+            0 => body.clone(),
+            1 => format!("G ({})", ATOMS[atoms[0]]),
+            2 => format!("G ({} and {}) or G ({})", ATOMS[atoms[0]], ATOMS[atoms[1]], ATOMS[atoms[2]]),
+            3 => format!("G ({} -> G ({} -> G {}))", ATOMS[atoms[0]], ATOMS[atoms[1]], ATOMS[atoms[1]]),
+            _ => format!("G[0,2] ({})", ATOMS[atoms[0]]),
+        };
+        let spec = ranged(&text, &["x", "y"], shapes(), &[("x", -1.0, 1.0), ("y", -0.5, 2.0)]);
+        let mut monitor = Monitor::new(spec);
+        for s in prefix[..prefix.len() / 2 * 2].chunks(2) {
+            monitor.push(s).unwrap();
+        }
+        let (mut l, mut u) = ([0.0; 3], [0.0; 3]);
+        monitor.peek_bounds(&cands, &mut l, &mut u).unwrap();
+        let (mut lo, mut hi) = ([0.0; 3], [0.0; 3]);
+        monitor.peek_sequences_bound(&cands, 1, false, &mut lo).unwrap();
+        monitor.peek_sequences_bound(&cands, 1, true, &mut hi).unwrap();
+        prop_assert_eq!((l, u), (lo, hi), "{}", text);
+    }
+}
+
+#[test]
+fn a_deadline_that_the_ranges_cannot_meet_is_violated_at_once() {
+    // x never exceeds 2.4, so `x > 3` within 5 steps cannot happen
+    let spec = ranged("F[0,5] x > 3", &["x"], Regions::new(), &[("x", -2.4, 2.4)]);
+    let mut monitor = Monitor::new(spec);
+    let (mut l, mut u) = ([0.0], [0.0]);
+    monitor.peek_bounds(&[0.0], &mut l, &mut u).unwrap();
+    assert_eq!((l[0], u[0]), (-3.0, 2.4 - 3.0));
+    let mut upper = [0.0];
+    monitor.peek_sequences_bound(&[0.0], 1, true, &mut upper).unwrap();
+    assert!(upper[0] < 0.0, "violated whatever happens next");
+    // without ranges it stays open
+    let mut free = Monitor::new(spec_of("F[0,5] x > 3", &["x"]));
+    free.peek_bounds(&[0.0], &mut l, &mut u).unwrap();
+    assert_eq!((l[0], u[0]), (-3.0, f64::INFINITY));
+    // a safety spec's upper bound is capped by the best the ranges allow
+    let spec = ranged("G x < 3", &["x"], Regions::new(), &[("x", 1.0, 2.4)]);
+    let mut monitor = Monitor::new(spec);
+    monitor.push(&[-4.0]).unwrap();
+    monitor.peek_bounds(&[-2.0], &mut l, &mut u).unwrap();
+    assert_eq!((l[0], u[0]), (3.0 - 2.4, 2.0));
+    monitor.peek_sequences_bound(&[-2.0], 1, true, &mut upper).unwrap();
+    assert_eq!(upper[0], 2.0);
+    // `lower > 0`: satisfied whatever happens next, which no unbounded `G` can be
+    assert!(l[0] > 0.0);
+}
+
+#[test]
+fn a_window_opening_after_the_known_samples_is_bounded_by_the_unknown_ones() {
+    // at time 0 with one sample, G[3,4] reads only unknown samples
+    let spec = ranged("G[3,4] x > 0", &["x"], Regions::new(), &[("x", 1.0, 2.0)]);
+    let mut monitor = Monitor::new(spec);
+    monitor.push(&[-5.0]).unwrap();
+    assert_eq!(monitor.bounds().unwrap(), (1.0, 2.0));
+    let spec = ranged("(x > -10) U[3,4] x > 0", &["x"], Regions::new(), &[("x", 1.0, 2.0)]);
+    let mut monitor = Monitor::new(spec);
+    monitor.push(&[-5.0]).unwrap();
+    assert_eq!(monitor.bounds().unwrap(), (1.0, 2.0));
+    let mut monitor = Monitor::new(spec_of("G[3,4] x > 0", &["x"]));
+    monitor.push(&[-5.0]).unwrap();
+    assert_eq!(monitor.bounds().unwrap(), (f64::NEG_INFINITY, f64::INFINITY));
+}
+
+fn spec_of(text: &str, variables: &[&str]) -> Arc<Spec> {
+    spec(text, variables)
+}
+
+#[test]
+fn region_distance_bounds_hold_over_the_box() {
+    let regions = shapes();
+    let boxes = [((-1.0, 1.0), (-1.0, 1.0)), ((0.3, 0.5), (0.0, 0.1)), ((2.0, 3.0), (-2.0, -1.5)), ((-0.5, -0.3), (0.4, 0.6))];
+    for region in regions.regions() {
+        for &(x, y) in &boxes {
+            let (lo, hi) = region.signed_distance_range(x, y);
+            let (mut smin, mut smax) = (f64::INFINITY, f64::NEG_INFINITY);
+            for i in 0..=60 {
+                for j in 0..=60 {
+                    let (px, py) = (x.0 + (x.1 - x.0) * i as f64 / 60.0, y.0 + (y.1 - y.0) * j as f64 / 60.0);
+                    let d = region.signed_distance(px, py);
+                    (smin, smax) = (smin.min(d), smax.max(d));
+                }
+            }
+            assert!(lo <= smin && smax <= hi, "{:?} over {x:?} x {y:?}: [{lo}, {hi}] misses [{smin}, {smax}]", region.shape());
+            // the corner minimum is exact (up to the slack)
+            assert!(smin - lo < 1e-6, "{:?}: lower bound {lo} far below {smin}", region.shape());
+            if !matches!(region.shape(), Shape::Polygon { .. }) {
+                assert!(hi - smax < 0.02, "{:?}: upper bound {hi} far above {smax}", region.shape());
+            }
+        }
+        // an unbounded box: only the region's depth bounds the distance
+        let (lo, hi) = region.signed_distance_range((f64::NEG_INFINITY, f64::INFINITY), (0.0, f64::INFINITY));
+        assert_eq!(lo, f64::NEG_INFINITY);
+        assert!(hi.is_finite() && hi > 0.0);
+    }
+}
+
+#[test]
+fn bad_ranges_are_refused_with_what_to_fix() {
+    let base = Spec::parse("G x > 0", &["x".to_string(), "speed".to_string()], Regions::new()).unwrap();
+    let err = |r: &[(&str, f64, f64)]| {
+        let r: Vec<(String, f64, f64)> = r.iter().map(|(n, l, h)| (n.to_string(), *l, *h)).collect();
+        base.with_ranges(&r).unwrap_err()
+    };
+    match err(&[("sped", 0.0, 1.0)]) {
+        Error::InvalidArgument(m) => assert!(m.contains("`sped`") && m.contains("did you mean `speed`?"), "{m}"),
+        e => panic!("{e:?}"),
+    }
+    match err(&[("x", f64::NAN, 1.0)]) {
+        Error::NonFinite(m) => assert!(m.contains("NaN"), "{m}"),
+        e => panic!("{e:?}"),
+    }
+    match err(&[("x", 2.0, 1.0)]) {
+        Error::InvalidArgument(m) => assert!(m.contains("lo <= hi"), "{m}"),
+        e => panic!("{e:?}"),
+    }
+    match err(&[("x", f64::INFINITY, f64::INFINITY)]) {
+        Error::InvalidArgument(m) => assert!(m.contains("no value"), "{m}"),
+        e => panic!("{e:?}"),
+    }
+    match err(&[("x", 0.0, 1.0), ("x", 0.0, 2.0)]) {
+        Error::InvalidArgument(m) => assert!(m.contains("twice"), "{m}"),
+        e => panic!("{e:?}"),
+    }
+    // declared ranges round-trip; (-inf, inf) declares nothing
+    let r = base.with_ranges(&[("speed".into(), 0.0, f64::INFINITY), ("x".into(), f64::NEG_INFINITY, f64::INFINITY)]).unwrap();
+    assert_eq!(r.declared_ranges(), vec![("speed".to_string(), 0.0, f64::INFINITY)]);
+    assert_eq!(r.with_ranges(&r.declared_ranges()).unwrap(), r);
+    assert_eq!(base.with_ranges(&[("x".into(), f64::NEG_INFINITY, f64::INFINITY)]).unwrap(), base);
+    assert_ne!(r, base);
+}
+
+#[test]
+fn an_observed_state_outside_its_range_is_reported_once_an_episode() {
+    let spec = ranged("G x < 3", &["x", "v"], Regions::new(), &[("x", -2.4, 2.4)]);
+    let mut monitor = Monitor::new(spec.clone());
+    monitor.push(&[0.0, 100.0]).unwrap();
+    assert_eq!(monitor.take_range_warning(), None, "an undeclared variable has no range");
+    monitor.push(&[2.5, 0.0]).unwrap();
+    let w = monitor.take_range_warning().unwrap();
+    assert!(w.contains("`x` = 2.5") && w.contains("[-2.4, 2.4]"), "{w}");
+    assert_eq!(monitor.take_range_warning(), None);
+    monitor.push(&[3.5, 0.0]).unwrap();
+    assert_eq!(monitor.take_range_warning(), None, "once an episode");
+    // the state is used as observed
+    assert_eq!(monitor.robustness().unwrap(), -0.5);
+    monitor.reset();
+    monitor.push(&[-3.0, 0.0]).unwrap();
+    assert!(monitor.take_range_warning().is_some());
+    // a restored monitor keeps the spec's ranges
+    let snap = monitor.snapshot();
+    let mut restored = Monitor::restore(spec, &snap).unwrap();
+    let (mut l, mut u) = ([0.0], [0.0]);
+    // the known samples give 6 and 5.9; an unknown one is at most 3 - (-2.4)
+    restored.peek_bounds(&[-2.9, 0.0], &mut l, &mut u).unwrap();
+    assert_eq!(u[0], 3.0 - (-2.4));
 }
