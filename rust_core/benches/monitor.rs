@@ -83,7 +83,8 @@ fn bench_peek(c: &mut Criterion) {
 }
 
 /// The robust satisfaction interval over the same candidates (the shield's
-/// default rule reads its upper side): compare with `peek6` in the same run.
+/// default rule reads its upper side), also with declared variable ranges:
+/// compare with `peek6` in the same run (issue 11's budget: at most 2x).
 fn bench_peek_bounds(c: &mut Criterion) {
     let mut group = c.benchmark_group("peek6_bounds");
     for name in ["avoid", "ordered", "no_return", "geofence", "bounded_response"] {
@@ -106,6 +107,18 @@ fn bench_peek_bounds(c: &mut Criterion) {
             group.bench_with_input(BenchmarkId::new(format!("{name}/upper"), len), &len, |b, _| {
                 b.iter(|| {
                     monitor.peek_sequences_bound(black_box(&cands), 1, true, &mut upper).unwrap();
+                    black_box(upper[0])
+                })
+            });
+            // declared ranges (the arena's box) change the constants, not the work
+            let ranges = [("x".to_string(), 0.0, 12.0), ("y".to_string(), 0.0, 6.0)];
+            let mut ranged = Monitor::new(Arc::new(monitor.spec().with_ranges(&ranges).unwrap()));
+            for s in trace.chunks(3) {
+                ranged.push(s).unwrap();
+            }
+            group.bench_with_input(BenchmarkId::new(format!("{name}/both_ranges"), len), &len, |b, _| {
+                b.iter(|| {
+                    ranged.peek_bounds(black_box(&cands), &mut lower, &mut upper).unwrap();
                     black_box(upper[0])
                 })
             });
