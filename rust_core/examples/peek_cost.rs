@@ -10,7 +10,10 @@
 //! ```
 //! The instructions per peek are the difference between runs with two
 //! iteration counts, divided by their difference (the setup cancels).
-//! Kinds: `peek` (the point peek), `both` (`peek_bounds`), `upper`, `lower`.
+//! Kinds: `peek` (the point peek), `both` (`peek_bounds`), `upper`, `lower`;
+//! `ratio` prints the wall-clock ratios of `both` and `upper` to `peek`,
+//! interleaved in rounds of 200 peeks (the median over `iterations` rounds):
+//! `target/release/examples/peek_cost no_return ratio 500`.
 //! A fourth argument `ranges` declares `x` in [0, 12], `y` in [0, 6].
 
 use std::hint::black_box;
@@ -71,6 +74,32 @@ fn main() {
     let step = |f: f64, turn: f64| [x + f * th.cos(), y + f * th.sin(), th + turn];
     let cands = [step(0.25, 0.0), step(-0.25, 0.0), step(0.0, 0.52), step(0.0, -0.52), step(0.0, 0.0), step(0.1, 0.0)].concat();
     let (mut lower, mut upper) = ([0.0; 6], [0.0; 6]);
+    if kind == "ratio" {
+        // Wall-clock ratio of peek_bounds (and the upper side alone) to peek,
+        // interleaved in short rounds so that the load of a shared machine
+        // hits both alike; the median over rounds.
+        let time = |f: &mut dyn FnMut()| {
+            let start = std::time::Instant::now();
+            for _ in 0..200 {
+                f();
+            }
+            start.elapsed().as_secs_f64()
+        };
+        let (mut both, mut up) = (Vec::new(), Vec::new());
+        for _ in 0..iterations {
+            let p = time(&mut || monitor.peek(black_box(&cands), &mut upper).unwrap());
+            let b = time(&mut || monitor.peek_bounds(black_box(&cands), &mut lower, &mut upper).unwrap());
+            let u = time(&mut || monitor.peek_sequences_bound(black_box(&cands), 1, true, &mut upper).unwrap());
+            both.push(b / p);
+            up.push(u / p);
+        }
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        println!("{name}{} both/peek {:.2} upper/peek {:.2}", if ranges { " (ranges)" } else { "" }, median(&mut both), median(&mut up));
+        return;
+    }
     for _ in 0..iterations {
         match kind {
             "peek" => monitor.peek(black_box(&cands), &mut upper).unwrap(),
