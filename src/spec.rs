@@ -442,7 +442,8 @@ impl PyMonitor {
     /// The robust satisfaction interval of the prefix extended by each
     /// candidate: a pair of arrays `(lower, upper)`, (A,) each, bounding the
     /// robustness of every continuation (the samples after the candidate
-    /// unknown). `upper < 0`: violated whatever happens next; `lower > 0`:
+    /// unknown, within the spec's declared `ranges` if it has any).
+    /// `upper < 0`: violated whatever happens next; `lower > 0`:
     /// satisfied whatever happens next. For a pure safety spec `upper` is
     /// `peek`'s value.
     ///

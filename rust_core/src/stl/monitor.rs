@@ -563,15 +563,15 @@ impl Monitor {
         self.peek_sequences(candidates, 1, out)
     }
 
-    /// Robustness of the prefix extended by each of `out.len()` candidate
-    /// sequences of `horizon` states (row-major `(A, horizon, dim)`).
     /// The robust satisfaction interval of the prefix extended by each
     /// candidate state: `lower[a]` and `upper[a]` bound the robustness of
     /// every continuation of it (the samples after it unknown, each state
-    /// formula ranging over its values independently: unbounded unless
-    /// constant). `upper < 0`: violated whatever happens next; `lower > 0`:
-    /// satisfied whatever happens next. The monitor is unchanged. See
-    /// `docs/design/intervals.md` for the definition and when it is tight.
+    /// formula ranging independently over its values on the spec's declared
+    /// variable ranges: unbounded where none is declared, unless the
+    /// formula bounds itself, like a constant or `in(R)`). `upper < 0`:
+    /// violated whatever happens next; `lower > 0`: satisfied whatever
+    /// happens next. The monitor is unchanged. See `docs/design/intervals.md`
+    /// for the definition and when it is tight.
     pub fn peek_bounds(&mut self, candidates: &[f64], lower: &mut [f64], upper: &mut [f64]) -> Result<()> {
         self.peek_sequences_bounds(candidates, 1, lower, upper)
     }
@@ -628,6 +628,8 @@ impl Monitor {
         Ok(out)
     }
 
+    /// Robustness of the prefix extended by each of `out.len()` candidate
+    /// sequences of `horizon` states (row-major `(A, horizon, dim)`).
     pub fn peek_sequences(&mut self, candidates: &[f64], horizon: usize, out: &mut [f64]) -> Result<()> {
         let dim = self.dim();
         if horizon == 0 {
