@@ -489,3 +489,36 @@ fn an_observed_state_outside_its_range_is_reported_once_an_episode() {
     restored.peek_bounds(&[-2.9, 0.0], &mut l, &mut u).unwrap();
     assert_eq!(u[0], 3.0 - (-2.4));
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(128))]
+
+    /// Peeking a sequence of candidate states gives the interval of pushing them.
+    #[test]
+    fn a_peeked_sequence_has_the_interval_of_its_pushes(
+        template in formula(3), atoms in prop::collection::vec(0usize..6, 12), ranged_spec in any::<bool>(),
+        prefix in prop::collection::vec(prop::sample::select(vec![-1.0, 0.0, 1.0]), 0..8),
+        seqs in prop::collection::vec(prop::sample::select(vec![-1.0, 0.0, 1.0]), 12),
+    ) {
+        const ATOMS: [&str; 6] = ["x > 0.5", "x < -0.5", "y > 0", "y <= 0.5", "in(B)", "not in(C)"];
+        let text = fill(&template, |i| ATOMS[atoms[i % atoms.len()]].to_string());
+        let ranges: &[(&str, f64, f64)] = if ranged_spec { &[("x", -1.0, 1.0), ("y", -0.5, 2.0)] } else { &[] };
+        let spec = ranged(&text, &["x", "y"], shapes(), ranges);
+        let mut monitor = Monitor::new(spec);
+        for s in prefix[..prefix.len() / 2 * 2].chunks(2) {
+            monitor.push(s).unwrap();
+        }
+        // three sequences of two states
+        let (mut l, mut u) = ([0.0; 3], [0.0; 3]);
+        monitor.peek_sequences_bounds(&seqs, 2, &mut l, &mut u).unwrap();
+        let mut upper = [0.0; 3];
+        monitor.peek_sequences_bound(&seqs, 2, true, &mut upper).unwrap();
+        prop_assert_eq!(upper, u, "{}", text);
+        for a in 0..3 {
+            let mut pushed = monitor.clone();
+            pushed.push(&seqs[a * 4..a * 4 + 2]).unwrap();
+            pushed.push(&seqs[a * 4 + 2..a * 4 + 4]).unwrap();
+            prop_assert_eq!(pushed.bounds().unwrap(), (l[a], u[a]), "{}: sequence {}", text, a);
+        }
+    }
+}
