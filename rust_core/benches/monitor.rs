@@ -97,6 +97,14 @@ fn bench_peek_bounds(c: &mut Criterion) {
             }
             let cands = candidates(&trace[trace.len() - 3..]);
             let (mut lower, mut upper) = ([0.0; 6], [0.0; 6]);
+            // the point peek again, next to the intervals: on a shared machine the
+            // load drifts between groups, so ratios are read within this group
+            group.bench_with_input(BenchmarkId::new(format!("{name}/peek"), len), &len, |b, _| {
+                b.iter(|| {
+                    monitor.peek(black_box(&cands), &mut upper).unwrap();
+                    black_box(upper[0])
+                })
+            });
             group.bench_with_input(BenchmarkId::new(format!("{name}/both"), len), &len, |b, _| {
                 b.iter(|| {
                     monitor.peek_bounds(black_box(&cands), &mut lower, &mut upper).unwrap();
