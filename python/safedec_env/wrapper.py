@@ -502,7 +502,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             yet seen keep each variable within its range, so the intervals of
             ``rule="possible"`` / ``"certain"`` are tighter (a deadline the
             ranges cannot meet is violated at once). Applied to every
-            episode's spec; a state outside its range raises one
+            episode's spec (replacing an ``sd.Spec``'s own); a state outside its range raises one
             ``sd.RangeWarning`` an episode and is used as observed
             (``docs/design/intervals.md``).
 
