@@ -5,7 +5,9 @@ Two measurements, each reported against its budget:
 * ``Monitor.peek`` of 6 candidates and ``Monitor.push`` on the paper's four
   specs over 8 regions (boxes, circles, polygons), after prefixes of several
   lengths: under 5 µs a peek through Python, and flat in the prefix length
-  (the longest within 1.3x of the shortest).
+  (the longest within 1.3x of the shortest); and ``Monitor.peek_bounds``
+  (both bounds of the satisfaction interval) timed alternately with the
+  peek on the same monitor: at most 2x the peek.
 * ``SafeDecWrapper``'s own time per ``SafeNav-v0`` step in each mode, as a
   fraction of the time spent inside the wrapped env's step in the very same
   steps (a timer wrapper sits under it): under 10 %.
@@ -39,6 +41,8 @@ from safedec_env._core import Spec, named_spec
 PEEK_BUDGET_S = 5e-6
 FLAT_BUDGET = 1.3
 WRAPPER_BUDGET = 0.10
+#: peek_bounds (both bounds) against peek on the same monitor (docs/design/intervals.md).
+BOUNDS_BUDGET = 2.0
 
 N_CANDIDATES = 6
 VARIABLES = ("x", "y", "theta")
@@ -134,6 +138,20 @@ def time_peek(spec: Spec, traj: np.ndarray, length: int, target_s: float, rng: n
     return per_call(lambda: monitor.peek(cands), target_s)
 
 
+def time_peek_and_bounds(spec: Spec, traj: np.ndarray, length: int, target_s: float, rng: np.random.Generator) -> Tuple[float, float]:
+    """Seconds per ``peek`` and per ``peek_bounds`` of the same 6 candidates after pushing `traj[:length]`,
+    timed in three alternating rounds (the best of each), so both see the same machine."""
+    monitor = spec.monitor()
+    for state in traj[:length]:
+        monitor.push(state)
+    cands = candidates(traj[length - 1], rng)
+    peek, bounds = [], []
+    for _ in range(3):
+        peek.append(per_call(lambda: monitor.peek(cands), target_s / 3))
+        bounds.append(per_call(lambda: monitor.peek_bounds(cands), target_s / 3))
+    return min(peek), min(bounds)
+
+
 def time_push(spec: Spec, traj: np.ndarray, length: int) -> float:
     """Mean seconds per ``push`` over `traj[:length]`."""
     monitor = spec.monitor()
@@ -152,7 +170,8 @@ def monitor_rows(lengths: Sequence[int] = (100, 1_000, 10_000), target_s: float 
     for name in PAPER_ROLES:
         spec = paper_spec(name)
         for n in lengths:
-            rows.append({"spec": name, "T": n, "peek_s": time_peek(spec, traj, n, target_s, rng), "push_s": time_push(spec, traj, n)})
+            peek, bounds = time_peek_and_bounds(spec, traj, n, target_s, rng)
+            rows.append({"spec": name, "T": n, "peek_s": peek, "bounds_s": bounds, "push_s": time_push(spec, traj, n)})
     return rows
 
 
@@ -246,6 +265,12 @@ def monitor_table(rows: List[Dict[str, Any]]) -> str:
         cells = " ".join(f"{fmt_time(mine[n]['peek_s']) + ' / ' + fmt_time(mine[n]['push_s']):>20}" for n in lengths)
         lines.append(f"{name:<10} {cells} {growth:>11.2f}x {'ok' if ok else 'MISSED':>7}")
     lines.append(f"  budget: peek < {PEEK_BUDGET_S * 1e6:.0f} µs, T_max within {FLAT_BUDGET}x of T_min")
+    lines.append("Monitor.peek_bounds (both bounds) / peek of the same candidates, T=" + ", ".join(map(str, lengths)))
+    for name in dict.fromkeys(r["spec"] for r in rows):
+        ratios = [r["bounds_s"] / r["peek_s"] for r in rows if r["spec"] == name]
+        ok = all(x <= BOUNDS_BUDGET for x in ratios)
+        lines.append(f"{name:<10} " + " ".join(f"{x:>6.2f}x" for x in ratios) + f" {'ok' if ok else 'MISSED':>7}")
+    lines.append(f"  budget: peek_bounds within {BOUNDS_BUDGET:g}x of peek")
     return "\n".join(lines)
 
 
