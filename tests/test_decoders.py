@@ -157,6 +157,14 @@ def test_lookahead_matters_without_a_stay_action():
     spec = sd.Spec("G not in(wall)", regions={"wall": {"type": "box", "min": [0.4, -1.0], "max": [2.0, 1.0]}})
     one = sd.Shield(spec, dynamics=model, horizon=1)
     two = sd.Shield(spec, dynamics=model, horizon=2)
-    r1 = np.asarray(one.observe([0.0, 0.0, 0.0]).robustness)
-    r2 = np.asarray(two.observe([0.0, 0.0, 0.0]).robustness)
-    assert r1[0] > 0 and r2[0] < 0  # "short" is safe now but every continuation enters the wall
+    s1 = one.observe([0.0, 0.0, 0.0])
+    s2 = two.observe([0.0, 0.0, 0.0])
+    assert s1.robustness[0] > 0 and not s1.dead_end  # "short" is safe now ...
+    # ... but every continuation enters the wall: horizon 2 sees a dead end, and postpones the violation to the
+    # horizon at which an action still stays out (1: "short")
+    assert s2.dead_end and two.cost["postponed_to"] == 1
+    assert s2.mask.tolist() == [True, False]
+    # from 0.2 "short" is doomed at once: no horizon keeps an action out, nothing is postponed
+    two.reset()
+    s3 = two.observe([0.2, 0.0, 0.0])
+    assert s3.dead_end and two.cost["postponed_to"] is None and (s3.robustness < 0).all()

@@ -265,6 +265,8 @@ def monitor_table(rows: List[Dict[str, Any]]) -> str:
         cells = " ".join(f"{fmt_time(mine[n]['peek_s']) + ' / ' + fmt_time(mine[n]['push_s']):>20}" for n in lengths)
         lines.append(f"{name:<10} {cells} {growth:>11.2f}x {'ok' if ok else 'MISSED':>7}")
     lines.append(f"  budget: peek < {PEEK_BUDGET_S * 1e6:.0f} µs, T_max within {FLAT_BUDGET}x of T_min")
+    if not all("bounds_s" in r for r in rows):
+        return "\n".join(lines)
     lines.append("Monitor.peek_bounds (both bounds) / peek of the same candidates, T=" + ", ".join(map(str, lengths)))
     for name in dict.fromkeys(r["spec"] for r in rows):
         ratios = [r["bounds_s"] / r["peek_s"] for r in rows if r["spec"] == name]
