@@ -263,7 +263,8 @@ fn cost_dict<'py>(py: Python<'py>, c: &LookaheadCost, timed: bool) -> PyResult<B
     d.set_item(intern!(py, "predictions"), c.predictions)?;
     d.set_item(intern!(py, "depth"), c.depth)?;
     d.set_item(intern!(py, "truncated"), c.truncated)?;
-    d.set_item(intern!(py, "postponed_to"), c.postponed_to)?;
+    // 0, not None, for the full horizon: per-step infos go into buffers (Tianshou's turns None into NaN)
+    d.set_item(intern!(py, "postponed_to"), c.postponed_to.unwrap_or(0))?;
     if timed {
         d.set_item(intern!(py, "seconds"), c.seconds)?;
     }

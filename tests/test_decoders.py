@@ -167,4 +167,4 @@ def test_lookahead_matters_without_a_stay_action():
     # from 0.2 "short" is doomed at once: no horizon keeps an action out, nothing is postponed
     two.reset()
     s3 = two.observe([0.2, 0.0, 0.0])
-    assert s3.dead_end and two.cost["postponed_to"] is None and (s3.robustness < 0).all()
+    assert s3.dead_end and two.cost["postponed_to"] == 0 and (s3.robustness < 0).all()
