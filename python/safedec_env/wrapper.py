@@ -722,6 +722,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._human = human_view(self, render_mode)  # None for "rgb_array"
             if self._human is not None:
                 self.metadata = {**env.metadata, "render_modes": [*env.metadata.get("render_modes", []), "human"]}
+        self._plain_step = self._is_plain_step()
 
     def _env_mask_source(self, env: gym.Env, env_mask: Any) -> Any:
         """What ``_env_mask`` reads the env's own mask from (:func:`env_mask_source`)."""
@@ -797,6 +798,14 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return None if self.shield is None else self.shield.monitor
 
     # ------------------------------------------------------------------ episode
+    def _is_plain_step(self) -> bool:
+        """Whether a step needs nothing but the state and the shield: the state is the observation or the
+        env's ``safedec_state()``, fixed scoring arguments, the env's mask (if any) in ``info``, no
+        step-seeing ``state_fn``, a plain observation, no window (``step`` then takes its inlined path)."""
+        return (self._scoring is None and (self._mask_source is None or self._mask_source is _INFO)
+                and self._step_sink is None and self._plain_obs and self._human is None
+                and (self._obs_is_state or self._env_state is not None))
+
     def _set_scoring(self) -> None:
         self._scoring, fixed = self._scoring_rule()
         start = {"start": self._start} if self._start else {}
@@ -907,6 +916,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._observe(obs, info, False, stepped=False)
         # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
         self._set_scoring()
+        self._plain_step = self._is_plain_step()
         self._banked = False
         if self._human is not None:
             self.render()
@@ -932,6 +942,19 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         d = self.shield.act(index)
         executed = action if d.action == index else d.action + self._start
         obs, reward, terminated, truncated, info = self.env.step(executed)
+        if self._plain_step and not (terminated or truncated) and type(info) is dict:
+            # the common step, _observe inlined (half a microsecond of a CartPole step)
+            state = obs if self._obs_is_state else self._env_state()  # type: ignore[misc]
+            allowed = info.get("action_mask") if self._mask_source is _INFO else None
+            try:
+                if allowed is None:
+                    self._scores = self.shield.observe(state, info=info, **self._observe_kwargs)
+                else:
+                    self._scores = self.shield.observe(state, info=info, allowed=allowed, **self._observe_kwargs)
+            except (ShapeError, NonFiniteError, TypeError, ValueError) as exc:
+                _explain_state(self, state, exc)
+                raise
+            return obs, reward, terminated, truncated, info
         done = terminated or truncated
         if self._step_sink is not None:
             self._step_sink.step = (reward, terminated, truncated, info, executed)
