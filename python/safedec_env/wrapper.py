@@ -675,8 +675,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # a 1-D Box observation goes to the core as it is (it reads any real dtype; after _Bounded, if any)
         self._obs_is_state = (isinstance(self._state_of, _ObservationState) and isinstance(obs_space, spaces.Box)
                               and len(obs_space.shape) == 1)
-        # the env's own safedec_state, called without the _EnvState frame
-        self._env_state = self._state_of.unwrapped.safedec_state if type(self._state_of) is _EnvState else None
+        # the env's own safedec_state (or the simulator's state), called without the state class's frame
+        self._env_state = (self._state_of.unwrapped.safedec_state if type(self._state_of) is _EnvState
+                           else self._state_of.dynamics.current_state if type(self._state_of) is _SimulatorState
+                           else None)
         self._spec_source = _spec_source(env, spec, regions, variables)
         in_place = getattr(self.dynamics, "in_place_actions", None)
         if fallback is not None:
@@ -802,7 +804,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Whether a step needs nothing but the state and the shield: the state is the observation or the
         env's ``safedec_state()``, fixed scoring arguments, the env's mask (if any) in ``info``, no
         step-seeing ``state_fn``, a plain observation, no window (``step`` then takes its inlined path)."""
-        return (self._scoring is None and (self._mask_source is None or self._mask_source is _INFO)
+        # exact lookahead's successors are handed to observe by position
+        self._successors = self._scoring.model.successors if type(self._scoring) is _Successors else None
+        return ((self._scoring is None or self._successors is not None)
+                and (self._mask_source is None or self._mask_source is _INFO)
                 and self._step_sink is None and self._plain_obs and self._human is None
                 and (self._obs_is_state or self._env_state is not None))
 
@@ -946,11 +951,13 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             # the common step, _observe inlined (half a microsecond of a CartPole step)
             state = obs if self._obs_is_state else self._env_state()  # type: ignore[misc]
             allowed = info.get("action_mask") if self._mask_source is _INFO else None
+            successors = self._successors
             try:
+                candidates = None if successors is None else successors()
                 if allowed is None:
-                    self._scores = self.shield.observe(state, info=info, **self._observe_kwargs)
+                    self._scores = self.shield.observe(state, candidates, info=info, **self._observe_kwargs)
                 else:
-                    self._scores = self.shield.observe(state, info=info, allowed=allowed, **self._observe_kwargs)
+                    self._scores = self.shield.observe(state, candidates, info=info, allowed=allowed, **self._observe_kwargs)
             except (ShapeError, NonFiniteError, TypeError, ValueError) as exc:
                 _explain_state(self, state, exc)
                 raise
