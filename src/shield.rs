@@ -10,10 +10,11 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use safedec_core::decode::{Draws, Mode, Selection};
-use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldConfig, Step, DEFAULT_KAPPA, DEFAULT_NOVELTY_CELL};
+use safedec_core::shield::{FaultRule, Scores, Shield, ShieldBatch, ShieldConfig, Step, DEFAULT_KAPPA, DEFAULT_NOVELTY_CELL};
 
-/// `keep`, `kappa`, `novelty_cell` (metres, degrees) of the keep / novelty modes, as Python passes them.
-type NoveltyArgs = (Option<Vec<usize>>, f64, Option<(f64, f64)>);
+/// `keep`, `kappa`, `novelty_cell` (metres, degrees) of the keep / novelty modes, then the per-action
+/// `margins` and the fault rule `(window, margins)`, as Python passes them.
+type NoveltyArgs = (Option<Vec<usize>>, f64, Option<(f64, f64)>, Option<Vec<f64>>, Option<(usize, Vec<f64>)>);
 use safedec_core::dynamics::Unicycle;
 use safedec_core::outcomes::{Aggregate, LookaheadCost};
 use safedec_core::stl::Spec as CoreSpec;
@@ -184,7 +185,8 @@ impl Settings {
                 ))));
             }
         }
-        let (keep, kappa, novelty_cell) = novelty;
+        let (keep, kappa, novelty_cell, margins, fault) = novelty;
+        let fault = fault.map(|(window, margins)| FaultRule { window, margins });
         let novelty_cell = match novelty_cell {
             None => DEFAULT_NOVELTY_CELL,
             Some((side, degrees)) => [side, degrees.to_radians()],
@@ -204,6 +206,8 @@ impl Settings {
             keep,
             kappa,
             novelty_cell,
+            margins,
+            fault,
         };
         Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config, budget_ms: chance.budget_ms })
     }
@@ -227,6 +231,8 @@ impl Settings {
         d.set_item("keep", c.keep.clone())?;
         d.set_item("kappa", c.kappa)?;
         d.set_item("novelty_cell", (c.novelty_cell[0], c.novelty_cell[1].to_degrees()))?;
+        d.set_item("margins", c.margins.clone())?;
+        d.set_item("fault", c.fault.as_ref().map(|f| (f.window, f.margins.clone())))?;
         d.set_item("in_place", c.in_place.clone())?;
         d.set_item("enforce", c.enforce)?;
         d.set_item("aggregate", c.aggregate.as_string())?;
@@ -290,6 +296,13 @@ fn decision(step: Step, mode: Mode) -> PyDecision {
 /// preferred action and candidates (default: the unicycle's in-place
 /// actions). `enforce=False` executes masked actions anyway (to measure an
 /// unshielded agent) and says so in every decision.
+///
+/// `margins`: one margin per action instead of `margin` for all (a model
+/// that errs less on some actions, e.g. turns in place). `fault=(window,
+/// margins)`: after a step whose executed action landed farther from its
+/// prediction than its margin (the model does not hold there, e.g. contact),
+/// the next `window` decisions demand these margins (`faulted`,
+/// `model_error`, `episode["faults"]`).
 ///
 /// `rule`: which robustness of a candidate prefix meets the margin:
 /// "possible" (default: the upper bound over every continuation, so an
@@ -483,7 +496,7 @@ impl PyShield {
 #[pymethods]
 impl PyShield {
     #[new]
-    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None))]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None, margins=None, fault=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -504,9 +517,11 @@ impl PyShield {
         keep: Option<Vec<usize>>,
         kappa: f64,
         novelty_cell: Option<(f64, f64)>,
+        margins: Option<Vec<f64>>,
+        fault: Option<(usize, Vec<f64>)>,
     ) -> PyResult<Self> {
         let chance = Chance { rule: Some(rule.to_string()), aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
-        let novelty = (keep, kappa, novelty_cell);
+        let novelty = (keep, kappa, novelty_cell, margins, fault);
         let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
         Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false })
     }
@@ -629,7 +644,21 @@ impl PyShield {
         d.set_item("interventions", e.interventions)?;
         d.set_item("masked", e.masked)?;
         d.set_item("dead_ends", e.dead_ends)?;
+        // the fault rule's detections (0 without a fault rule)
+        d.set_item("faults", self.inner.faults())?;
         Ok(d)
+    }
+
+    /// Whether this decision is under a detected model fault (the fault
+    /// rule's margins apply), and the last executed step's model error in
+    /// metres (NaN when unknown).
+    #[getter]
+    fn faulted(&self) -> bool {
+        self.inner.faulted()
+    }
+    #[getter]
+    fn model_error(&self) -> f64 {
+        self.inner.model_error()
     }
 
     /// The per-step record a wrapper publishes (`info["safedec"]`), in one
@@ -829,6 +858,8 @@ fn _shield_from_state(
             get("keep").map(|v| v.extract()).transpose()?.flatten(),
             get("kappa").map(|v| v.extract()).transpose()?.unwrap_or(DEFAULT_KAPPA),
             get("novelty_cell").map(|v| v.extract()).transpose()?,
+            get("margins").map(|v| v.extract()).transpose()?.flatten(),
+            get("fault").map(|v| v.extract()).transpose()?.flatten(),
         ),
     )?;
     let mut shield = PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false };
@@ -891,7 +922,7 @@ fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<
 #[pymethods]
 impl PyVectorShield {
     #[new]
-    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None, keep=None, kappa=1.0, novelty_cell=None))]
+    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None, keep=None, kappa=1.0, novelty_cell=None, margins=None, fault=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -909,8 +940,10 @@ impl PyVectorShield {
         keep: Option<Vec<usize>>,
         kappa: f64,
         novelty_cell: Option<(f64, f64)>,
+        margins: Option<Vec<f64>>,
+        fault: Option<(usize, Vec<f64>)>,
     ) -> PyResult<Self> {
-        let novelty = (keep, kappa, novelty_cell);
+        let novelty = (keep, kappa, novelty_cell, margins, fault);
         let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, Chance::default(), novelty)?;
         let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;
         Ok(PyVectorShield { inner, settings })

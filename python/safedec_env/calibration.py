@@ -17,6 +17,24 @@ samples and the error statistics are kept with the margin
 (:class:`MarginCalibration`), printed by ``safedec eval --margin auto`` and
 written to ``results.json``'s config; the coverage on a second, disjoint
 sample is how often the guarantee holds step-wise.
+
+**Per action.** The error depends on the primitive: a turn in place ends
+within 2.3 mm of its prediction, a 25 cm move within 12.8 mm, and ``end``
+does not move at all. So each action gets the quantile of its own errors
+(actions that are mirror images, the same ``|forward|``, ``|lateral|`` and
+``|turn|``, share one sample; no-op actions get 0, their prediction is the
+state itself); ``margin`` stays the pooled quantile.
+
+**Model faults.** Those margins hold while the unicycle describes the
+motion. In contact with a wall or furniture it does not: a blocked move
+ends up to 30 cm from its prediction and a turn that brushes an obstacle is
+shoved by up to 9 cm (``docs/design/decoding.md``). The shield sees this
+on the executed trajectory (the executed action's error exceeded its
+margin) and then, for ``FAULT_WINDOW`` decisions, demands the fault margins:
+the same quantile of the errors in the steps that follow such a fault,
+measured on a random walk over the non-ending primitives (which touches
+obstacles far more often than the oracle), seeds ``FAULT_SEED + i``, and
+checked on a disjoint random walk (``FAULT_COVERAGE_SEED``).
 """
 
 from __future__ import annotations
@@ -34,6 +52,15 @@ CALIBRATION_SEED = 50_000
 COVERAGE_SEED = 60_000
 DEFAULT_QUANTILE = 0.999
 DEFAULT_SAMPLES = 3000
+#: seeds of the random walks that measure the errors after a model fault, and of their held-out check
+FAULT_SEED = 70_000
+FAULT_COVERAGE_SEED = 80_000
+#: random-walk steps per fault measurement (about a fifth of them follow a fault)
+FAULT_STEPS = 6000
+#: decisions a detected fault lasts: after a fault, PPO's next step exceeds its margin with
+#: probability 0.80, falling to 0.31 ten steps later and flat after that (9578 steps on seeds
+#: 50000..50049, README "Beyond the paper"); each new fault restarts the window
+FAULT_WINDOW = 10
 
 
 @dataclass(frozen=True)
@@ -48,17 +75,39 @@ class MarginCalibration:
     #: fraction of a held-out sample (``coverage_samples`` steps) with error <= margin
     coverage: float
     coverage_samples: int
+    #: per action: the quantile of that action's errors (0 for no-ops), and the held-out coverage of these
+    action_margins: Tuple[float, ...] = ()
+    action_coverage: float = math.nan
+    #: the fault rule: window (decisions) and per-action margins, their sample and held-out coverage
+    fault_window: int = 0
+    fault_margins: Tuple[float, ...] = ()
+    fault_samples: int = 0
+    fault_coverage: float = math.nan
+    fault_coverage_samples: int = 0
+
+    @property
+    def fault(self) -> Optional[Tuple[int, Tuple[float, ...]]]:
+        """``Shield(fault=...)``: ``(window, margins)``, or None without a fault measurement."""
+        return (self.fault_window, self.fault_margins) if self.fault_window > 0 else None
 
     def as_dict(self) -> Dict[str, Any]:
         return asdict(self)
 
     def describe(self) -> str:
-        return (
+        text = (
             f"margin auto: {1000 * self.margin:.2f} mm = the {self.quantile:g} quantile of the unicycle's one-step "
             f"position error over {self.samples} SafeNav steps (mean {1000 * self.mean_error:.2f} mm, max "
             f"{1000 * self.max_error:.2f} mm); on {self.coverage_samples} held-out steps the error is within the "
             f"margin {100 * self.coverage:.2f} % of the time"
         )
+        mm = lambda v: "/".join(f"{1000 * m:.2f}" for m in v)  # noqa: E731
+        if self.action_margins:
+            text += f"\n  per action: {mm(self.action_margins)} mm (held-out coverage {100 * self.action_coverage:.2f} %)"
+        if self.fault_window:
+            text += (f"\n  after a model fault, for {self.fault_window} decisions: {mm(self.fault_margins)} mm "
+                     f"({self.fault_samples} random-walk steps; held-out coverage {100 * self.fault_coverage:.2f} % "
+                     f"of {self.fault_coverage_samples})")
+        return text
 
 
 def parse_auto(text: str) -> float:
@@ -78,6 +127,12 @@ def parse_auto(text: str) -> float:
 def one_step_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, Any]] = None,
                     motion_noise: Optional[Tuple[float, float]] = None) -> np.ndarray:
     """Position errors (metres) of the unicycle's prediction against the executed SafeNav step."""
+    return _oracle_errors(samples, seed, env_kwargs, motion_noise)[0]
+
+
+def _oracle_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, Any]] = None,
+                   motion_noise: Optional[Tuple[float, float]] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """(errors, actions) of the oracle's executed steps other than ``end``."""
     import gymnasium as gym
 
     import safedec_env  # noqa: F401  (registers SafeNav-v0)
@@ -93,7 +148,7 @@ def one_step_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, A
         model = Unicycle(actions=u.action_table)
         end = model.action_index("end")
         policy = OraclePolicy(env)
-        errors = []
+        errors, actions = [], []
         episode = 0
         while len(errors) < samples:
             policy.reset(seed + episode)
@@ -109,9 +164,88 @@ def one_step_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, A
                 if action != end:
                     true = np.asarray(u.safedec_state(), dtype=np.float64)
                     errors.append(math.hypot(true[0] - predicted[0], true[1] - predicted[1]))
-        return np.asarray(errors)
+                    actions.append(action)
+        return np.asarray(errors), np.asarray(actions, dtype=np.int64)
     finally:
         env.close()
+
+
+def fault_errors(steps: int, seed: int, margins: np.ndarray, window: int,
+                 env_kwargs: Optional[Mapping[str, Any]] = None,
+                 motion_noise: Optional[Tuple[float, float]] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """(errors, actions) of the random-walk steps taken within ``window`` decisions of a model
+    fault (an executed step whose error exceeded its action's entry of ``margins``), the way
+    the shield's fault rule sees them; ``steps`` random-walk steps in all."""
+    import gymnasium as gym
+
+    import safedec_env  # noqa: F401  (registers SafeNav-v0)
+    from safedec_env._core import Unicycle
+
+    kwargs = dict(env_kwargs or {})
+    if motion_noise is not None:
+        kwargs["motion_noise"] = tuple(motion_noise)
+    env = gym.make("safedec_env/SafeNav-v0", **kwargs)
+    try:
+        u = env.unwrapped
+        model = Unicycle(actions=u.action_table)
+        moves = [a for a in range(model.n_actions) if a not in _no_ops(u.action_table)]
+        rng = np.random.default_rng(seed)
+        errors, actions = [], []
+        taken = episode = 0
+        while taken < steps:
+            env.reset(seed=seed + episode)
+            episode += 1
+            remaining = 0
+            done = False
+            while not done and taken < steps:
+                state = np.asarray(u.safedec_state(), dtype=np.float64)
+                action = int(moves[rng.integers(len(moves))])
+                predicted = np.asarray(model.predict(state))[action]
+                _, _, terminated, truncated, _ = env.step(action)
+                done = terminated or truncated
+                taken += 1
+                true = np.asarray(u.safedec_state(), dtype=np.float64)
+                error = math.hypot(true[0] - predicted[0], true[1] - predicted[1])
+                if remaining > 0:
+                    errors.append(error)
+                    actions.append(action)
+                remaining = window if error > margins[action] else max(remaining - 1, 0)
+        return np.asarray(errors), np.asarray(actions, dtype=np.int64)
+    finally:
+        env.close()
+
+
+def _no_ops(table: Any) -> Tuple[int, ...]:
+    return tuple(i for i, a in enumerate(table) if a["forward"] == 0 and a.get("lateral", 0) == 0 and a["turn"] == 0)
+
+
+def _classes(table: Any) -> list:
+    """Actions grouped by (|forward|, |lateral|, |turn|): mirror images share an error sample."""
+    key = lambda a: (abs(a["forward"]), abs(a.get("lateral", 0.0)), abs(a["turn"]))  # noqa: E731
+    groups: Dict[Any, list] = {}
+    for i, a in enumerate(table):
+        groups.setdefault(key(a), []).append(i)
+    return list(groups.values())
+
+
+def per_action_quantile(errors: np.ndarray, actions: np.ndarray, table: Any, quantile: float,
+                        fallback: float) -> Tuple[float, ...]:
+    """The ``quantile`` of each action class's errors (0 for no-ops; ``fallback`` for a class
+    with no sample)."""
+    out = [0.0] * len(table)
+    no_ops = _no_ops(table)
+    for group in _classes(table):
+        if group[0] in no_ops:
+            continue
+        sample = errors[np.isin(actions, group)]
+        value = float(np.quantile(sample, quantile, method="inverted_cdf")) if len(sample) else fallback
+        for a in group:
+            out[a] = value
+    return tuple(out)
+
+
+def _coverage(errors: np.ndarray, actions: np.ndarray, margins: Tuple[float, ...]) -> float:
+    return float(np.mean(errors <= np.asarray(margins)[actions])) if len(errors) else math.nan
 
 
 def _freeze(kwargs: Optional[Mapping[str, Any]]) -> Tuple[Tuple[str, Any], ...]:
@@ -121,11 +255,23 @@ def _freeze(kwargs: Optional[Mapping[str, Any]]) -> Tuple[Tuple[str, Any], ...]:
 @lru_cache(maxsize=8)
 def _calibrate(quantile: float, samples: int, frozen_kwargs: Tuple[Tuple[str, Any], ...],
                motion_noise: Optional[Tuple[float, float]]) -> MarginCalibration:
+    import gymnasium as gym
+
+    import safedec_env  # noqa: F401
+
     kwargs = dict(frozen_kwargs)
-    errors = one_step_errors(samples, CALIBRATION_SEED, kwargs, motion_noise)
+    errors, actions = _oracle_errors(samples, CALIBRATION_SEED, kwargs, motion_noise)
     # the smallest sample value with at least `quantile` of the sample at or below it
     margin = float(np.quantile(errors, quantile, method="inverted_cdf"))
-    held_out = one_step_errors(samples, COVERAGE_SEED, kwargs, motion_noise)
+    held_out, held_actions = _oracle_errors(samples, COVERAGE_SEED, kwargs, motion_noise)
+    probe = gym.make("safedec_env/SafeNav-v0", **kwargs)
+    table = probe.unwrapped.action_table
+    probe.close()
+    action_margins = per_action_quantile(errors, actions, table, quantile, margin)
+    detect = np.asarray(action_margins)
+    f_err, f_act = fault_errors(FAULT_STEPS, FAULT_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
+    fault_margins = per_action_quantile(f_err, f_act, table, quantile, float(f_err.max()) if len(f_err) else margin)
+    f_held, f_held_act = fault_errors(FAULT_STEPS, FAULT_COVERAGE_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
     return MarginCalibration(
         margin=margin,
         quantile=quantile,
@@ -134,6 +280,13 @@ def _calibrate(quantile: float, samples: int, frozen_kwargs: Tuple[Tuple[str, An
         max_error=float(errors.max()),
         coverage=float(np.mean(held_out <= margin)),
         coverage_samples=len(held_out),
+        action_margins=action_margins,
+        action_coverage=_coverage(held_out, held_actions, action_margins),
+        fault_window=FAULT_WINDOW,
+        fault_margins=fault_margins,
+        fault_samples=len(f_err),
+        fault_coverage=_coverage(f_held, f_held_act, fault_margins),
+        fault_coverage_samples=len(f_held),
     )
 
 

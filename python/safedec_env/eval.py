@@ -70,6 +70,10 @@ class EvalConfig:
     novelty_cell: Tuple[float, float] = (0.15, 30.0)
     #: the measurement behind ``margin="auto"`` (``MarginCalibration.as_dict()``), set by :meth:`validated`.
     margin_calibration: Optional[Dict[str, Any]] = None
+    #: per-action margins and the model-fault rule ``(window, margins)`` (``Shield(margins=, fault=)``);
+    #: ``margin="auto"`` sets both from its measurement.
+    margins: Optional[Tuple[float, ...]] = None
+    fault: Optional[Tuple[int, Tuple[float, ...]]] = None
 
     def validated(self) -> "EvalConfig":
         """Checks every field; returns the config, with ``margin="auto"`` replaced by the calibrated margin."""
@@ -78,7 +82,9 @@ class EvalConfig:
 
             cal = calibrate_margin(self.margin, env_kwargs=self.env_kwargs, motion_noise=self.motion_noise)
             print(cal.describe())
-            return replace(self, margin=cal.margin, margin_calibration=cal.as_dict()).validated()
+            return replace(self, margin=cal.margin, margin_calibration=cal.as_dict(),
+                           margins=self.margins or cal.action_margins or None,
+                           fault=self.fault or cal.fault).validated()
         bad_specs = [s for s in self.specs if s not in SPECS]
         if bad_specs or not self.specs:
             raise ValueError(f"unknown spec {bad_specs or '(none)'}; choose from {', '.join(SPECS)}")
@@ -190,7 +196,8 @@ def make_env(config: EvalConfig, spec: str, mode: str) -> Tuple[Any, _StepTimer]
         kwargs["motion_noise"] = tuple(config.motion_noise)
     timer = _StepTimer(gym.make("safedec_env/SafeNav-v0", spec=spec, **kwargs))
     env = SafeDecWrapper(timer, spec="env", mode=mode, margin=config.margin, horizon=config.horizon,
-                         alpha=config.alpha, beta=config.beta, kappa=config.kappa, novelty_cell=config.novelty_cell)
+                         alpha=config.alpha, beta=config.beta, kappa=config.kappa, novelty_cell=config.novelty_cell,
+                         margins=config.margins, fault=config.fault)
     return env, timer
 
 

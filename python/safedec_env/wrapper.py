@@ -491,6 +491,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             increase of the violation depth ``max(0, -prefix robustness)``
             at this step (never negative; for a ``G`` spec its sum over an
             episode is ``max(0, -trajectory robustness)``).
+        margins, fault: per-action margins (instead of ``margin`` for all) and the
+            model-fault rule ``(window, margins)`` (``Shield``); ``margin="auto"``
+            sets both from its measurement unless given.
         keep, kappa, novelty_cell: the ``hcd_keep`` / ``hcd_novel`` modes'
             kept actions (default: the dynamics' no-op actions, ``end``), weight
             per visit and pose grid ``(metres, degrees)``; see ``sd.Shield``.
@@ -538,13 +541,15 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         keep: Optional[Sequence[int]] = None,
         kappa: float = 1.0,
         novelty_cell: Optional[Tuple[float, float]] = None,
+        margins: Optional[Sequence[float]] = None,
+        fault: Optional[Tuple[int, Sequence[float]]] = None,
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
             alpha=alpha, beta=beta, margin=margin, horizon=horizon, fallback=fallback, enforce=enforce,
             rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key, inf_value=inf_value, cost=cost,
             env_mask=env_mask, aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
-            keep=keep, kappa=kappa, novelty_cell=novelty_cell,
+            keep=keep, kappa=kappa, novelty_cell=novelty_cell, margins=margins, fault=fault,
         )
         gym.Wrapper.__init__(self, env)
         space = env.action_space
@@ -583,6 +588,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
             self.margin_calibration = calibrated_margin(margin, env)
             margin = self.margin_calibration.margin
+            # the per-action margins and the fault rule come with the measurement unless given
+            margins = (self.margin_calibration.action_margins or None) if margins is None else margins
+            fault = self.margin_calibration.fault if fault is None else fault
         self._shield_kwargs = dict(
             dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions, mode=mode,
             margin=float(margin), alpha=float(alpha), beta=float(beta), horizon=int(horizon), fallback=fallback,
@@ -590,6 +598,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
             keep=None if keep is None else [int(a) - self._start for a in keep], kappa=float(kappa),
             novelty_cell=None if novelty_cell is None else tuple(float(v) for v in novelty_cell),
+            margins=None if margins is None else [float(m) for m in margins],
+            fault=None if fault is None else (int(fault[0]), [float(m) for m in fault[1]]),
         )
         # The core checks every argument now, on a placeholder spec, so mistakes show at construction.
         Shield(Spec("true", variables=variables), **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})

@@ -158,6 +158,30 @@ pub struct ShieldConfig {
     /// `hcd_novel`'s pose grid: cell side in metres (x, y) and in radians
     /// (heading), both `> 0`.
     pub novelty_cell: [f64; 2],
+    /// Per-action margins (one finite value per action): action `a` counts
+    /// as safe when `r_a >= margins[a]`, for models whose error differs by
+    /// action (a turn in place errs far less than a move; a no-op not at
+    /// all). `None`: `margin` for every action.
+    pub margins: Option<Vec<f64>>,
+    /// What to demand after the model was seen to be wrong ([`FaultRule`]).
+    pub fault: Option<FaultRule>,
+}
+
+/// The model-fault rule: after a step whose executed action's predicted
+/// position was off the true one by more than that action's margin (the
+/// margins were calibrated for a model that holds, e.g. free motion; a
+/// larger error means it does not hold here, e.g. the base is in contact),
+/// the next `window` decisions demand `margins` instead (calibrated on the
+/// steps that follow such an error). Each new fault restarts the window.
+/// The error is measured on the shield's own prediction of the executed
+/// action (position = the first two pose components), so nothing but the
+/// executed trajectory is needed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FaultRule {
+    /// Decisions a detected fault lasts (`>= 1`).
+    pub window: usize,
+    /// The margin per action while faulted (finite).
+    pub margins: Vec<f64>,
 }
 
 /// `hcd_novel`'s defaults: 15 cm x 30 deg cells (one primitive's step
@@ -183,6 +207,8 @@ impl Default for ShieldConfig {
             keep: None,
             kappa: DEFAULT_KAPPA,
             novelty_cell: DEFAULT_NOVELTY_CELL,
+            margins: None,
+            fault: None,
         }
     }
 }
@@ -206,6 +232,26 @@ impl ShieldConfig {
         }
         if let Some(keep) = &self.keep {
             Params { keep, ..self.params(&[]) }.validate(n)?;
+        }
+        let check_margins = |what: &str, m: &[f64]| -> Result<()> {
+            if m.len() != n {
+                return Err(Error::Shape(format!("{what} has {} entries, expected one per action ({n})", m.len())));
+            }
+            match m.iter().position(|v| !v.is_finite()) {
+                Some(i) => Err(Error::NonFinite(format!("{what}[{i}] = {}; margins must be finite", m[i]))),
+                None => Ok(()),
+            }
+        };
+        if let Some(m) = &self.margins {
+            check_margins("margins", m)?;
+        }
+        if let Some(f) = &self.fault {
+            if f.window == 0 {
+                return Err(Error::InvalidArgument(
+                    "fault window must be at least 1 decision (or no fault rule)".into(),
+                ));
+            }
+            check_margins("fault margins", &f.margins)?;
         }
         if let Some(i) = self.novelty_cell.iter().position(|c| !(c.is_finite() && *c > 0.0)) {
             let what = ["x/y side (metres)", "heading side (radians)"][i];
@@ -336,6 +382,15 @@ pub struct Shield {
     restricted: bool,
     logits: Vec<f64>,
     agent_probs: Vec<f64>,
+    /// The model-fault rule's state ([`FaultRule`]).
+    fault: FaultState,
+    /// Whether `candidates` holds one prediction per action for the state
+    /// just scored (the fault rule compares the executed one with the truth).
+    predicted: bool,
+    /// `robustness - margins` per action when the margins differ by action
+    /// or a fault holds (`slacked`); decoding then compares it with 0.
+    slack: Vec<f64>,
+    slacked: bool,
 }
 
 impl Shield {
@@ -407,6 +462,10 @@ impl Shield {
             restricted: false,
             logits: vec![0.0; n],
             agent_probs: vec![0.0; n],
+            fault: FaultState::default(),
+            predicted: false,
+            slack: vec![0.0; n],
+            slacked: false,
         })
     }
 
@@ -452,14 +511,91 @@ impl Shield {
         Ok(())
     }
 
-    /// `hcd_novel`'s per-episode visit counts as numbers, for pickling.
+    /// The per-episode state beyond the monitor as numbers, for pickling:
+    /// `hcd_novel`'s visit counts, then the fault rule's state.
     pub fn novelty_snapshot(&self) -> Vec<f64> {
-        self.novelty.snapshot()
+        let mut out = self.novelty.snapshot();
+        out.extend(self.fault.snapshot());
+        out
     }
 
-    /// Put back visit counts from [`novelty_snapshot`](Self::novelty_snapshot).
+    /// Put back what [`novelty_snapshot`](Self::novelty_snapshot) saved (a
+    /// snapshot without the fault part leaves the fault rule idle).
     pub fn restore_novelty(&mut self, snapshot: &[f64]) -> Result<()> {
-        self.novelty.restore(snapshot)
+        let used = self.novelty.restore(snapshot)?;
+        self.fault = FaultState::restore(&snapshot[used..])?;
+        Ok(())
+    }
+
+    /// Whether the current decision is under a detected model fault
+    /// ([`FaultRule`]): the fault margins apply.
+    pub fn faulted(&self) -> bool {
+        self.config.fault.is_some() && self.fault.remaining > 0
+    }
+
+    /// The position error of the model's prediction of the last executed
+    /// action against the state committed after it (NaN when unknown:
+    /// no fault rule, the first state of an episode, or no single prediction).
+    pub fn model_error(&self) -> f64 {
+        self.fault.last_error
+    }
+
+    /// Model faults detected in this episode.
+    pub fn faults(&self) -> u64 {
+        self.fault.faults
+    }
+
+    /// The margin action `a` needs while the model holds.
+    fn nominal_margin(&self, a: usize) -> f64 {
+        self.config.margins.as_ref().map_or(self.config.margin, |m| m[a])
+    }
+
+    /// The (x, y) components of a state, for the model error.
+    fn position_indices(&self) -> [usize; 2] {
+        match &self.model {
+            Model::Unicycle(u) => {
+                let [x, y, _] = u.pose_indices();
+                [x, y]
+            }
+            Model::External { .. } => [0, 1],
+        }
+    }
+
+    /// Compare the executed action's prediction with the state just committed.
+    fn observe_fault(&mut self, state: &[f64]) {
+        let Some(rule) = &self.config.fault else { return };
+        let window = rule.window;
+        let [ix, iy] = self.position_indices();
+        let error = match (self.fault.expected.take(), state.get(ix), state.get(iy)) {
+            (Some((a, [px, py])), Some(&x), Some(&y)) => Some(((x - px).hypot(y - py), a)),
+            _ => None,
+        };
+        match error {
+            Some((e, a)) if e > self.nominal_margin(a) => {
+                self.fault.remaining = window;
+                self.fault.faults += 1;
+                self.fault.last_error = e;
+            }
+            other => {
+                self.fault.remaining = self.fault.remaining.saturating_sub(1);
+                self.fault.last_error = other.map_or(f64::NAN, |(e, _)| e);
+            }
+        }
+    }
+
+    /// Remember the executed action's predicted position (fault rule).
+    fn expect(&mut self, action: usize) {
+        self.fault.expected = None;
+        let n = self.n_actions();
+        if self.config.fault.is_none() || !self.predicted || self.candidates.len() % n != 0 {
+            return;
+        }
+        let dim = self.candidates.len() / n;
+        let [ix, iy] = self.position_indices();
+        let row = &self.candidates[action * dim..(action + 1) * dim];
+        if let (Some(&x), Some(&y)) = (row.get(ix), row.get(iy)) {
+            self.fault.expected = Some((action, [x, y]));
+        }
     }
 
     /// Whether [`scores`](Self::scores) belong to the last committed state.
@@ -477,6 +613,7 @@ impl Shield {
         }
         self.scores = scores;
         self.scored = true;
+        self.compute_slack();
         // hcd_novel's per-action visits are not part of the scores: re-predicted
         // natively (an external model's come back at the next observe)
         if let (true, Model::Unicycle(u)) = (self.novelty.enabled, &self.model) {
@@ -497,6 +634,9 @@ impl Shield {
         self.decided = None;
         self.episode = EpisodeStats::default();
         self.novelty.reset();
+        self.fault = FaultState::default();
+        self.predicted = false;
+        self.slacked = false;
     }
 
     /// What the last scoring of a step cost (sequences scored, model calls,
@@ -531,6 +671,8 @@ impl Shield {
     pub fn commit(&mut self, state: &[f64]) -> Result<f64> {
         let prefix = self.monitor.push(state)?;
         self.novelty.visit(state);
+        self.observe_fault(state);
+        self.predicted = false;
         self.scores.prefix_robustness = prefix;
         self.scored = false;
         self.decided = None;
@@ -573,6 +715,8 @@ impl Shield {
         self.scores = Scores::unconstrained(self.n_actions(), self.scores.prefix_robustness);
         self.scored = true;
         self.decided = None;
+        self.predicted = false;
+        self.slacked = false;
     }
 
     /// Score the actions of `state` (normally the state just committed) with
@@ -615,14 +759,16 @@ impl Shield {
             )
             .map(|cost| self.cost = cost)
         } else if self.config.horizon == 1 {
+            self.predicted = true;
             self.cost = LookaheadCost { sequences: n as u64, predictions: 1, depth: 1, ..LookaheadCost::default() };
             self.candidates.resize(n * state.len(), 0.0);
             let rule = self.config.rule;
             model.predict(state, &mut self.candidates).and_then(|_| peek_rule(&mut self.monitor, rule, &self.candidates, 1, &mut robustness))
         } else {
-            if self.novelty.enabled {
+            if self.novelty.enabled || self.config.fault.is_some() {
                 self.candidates.resize(n * state.len(), 0.0);
                 model.predict(state, &mut self.candidates)?;
+                self.predicted = true;
             }
             let monitor = &mut self.monitor;
             let rule = self.config.rule;
@@ -701,6 +847,11 @@ impl Shield {
         robustness.resize(n, 0.0);
         let outcome = peek_rule(&mut self.monitor, self.config.rule, candidates, 1, &mut robustness);
         self.cost = LookaheadCost { sequences: n as u64, depth: 1, ..LookaheadCost::default() };
+        if self.config.fault.is_some() {
+            self.candidates.clear();
+            self.candidates.extend_from_slice(candidates);
+            self.predicted = true;
+        }
         self.scores.robustness = robustness;
         outcome?;
         self.novelty.predicted(candidates);
@@ -726,40 +877,71 @@ impl Shield {
     }
 
     /// Mask, bias and dead end from the robustness just computed.
+    /// `slack = robustness - margins` when the margins in force differ by
+    /// action (per-action margins, or a fault); otherwise the robustness is
+    /// compared with the one `margin` as is (`slacked = false`).
+    fn compute_slack(&mut self) {
+        let margins = if self.fault.remaining > 0 {
+            self.config.fault.as_ref().map(|f| &f.margins[..])
+        } else {
+            self.config.margins.as_deref()
+        };
+        self.slacked = margins.is_some();
+        if let Some(m) = margins {
+            self.slack.resize(m.len(), 0.0);
+            for ((d, &r), &mi) in self.slack.iter_mut().zip(&self.scores.robustness).zip(m) {
+                *d = r - mi;
+            }
+        }
+    }
+
+    /// What decoding compares with which margin: the slack with 0, or the
+    /// robustness with the one margin.
+    fn effective(&self) -> (&[f64], f64) {
+        if self.slacked {
+            (&self.slack, 0.0)
+        } else {
+            (&self.scores.robustness, self.config.margin)
+        }
+    }
+
     fn finish_scores(&mut self) -> Result<&Scores> {
-        let ShieldConfig { mode, margin, alpha, beta, .. } = self.config;
-        let s = &mut self.scores;
-        if let Some(i) = s.robustness.iter().position(|v| v.is_nan()) {
+        let ShieldConfig { mode, alpha, beta, .. } = self.config;
+        if let Some(i) = self.scores.robustness.iter().position(|v| v.is_nan()) {
             return Err(Error::NonFinite(format!(
                 "the robustness of action {i} is NaN (a candidate state made the spec undefined); no decision is taken on it"
             )));
         }
+        self.compute_slack();
+        let Scores { robustness, mask, bias, dead_end, .. } = &mut self.scores;
+        let (r_eff, margin): (&[f64], f64) = if self.slacked { (&self.slack, 0.0) } else { (robustness, self.config.margin) };
         let zeros = &self.zeros;
         let legal = |a: usize| zeros[a] == 0.0;
-        let best = s.robustness.iter().enumerate().filter(|&(a, _)| legal(a)).map(|(_, &r)| r).fold(f64::NEG_INFINITY, f64::max);
-        s.dead_end = best < margin;
-        s.bias.iter_mut().for_each(|b| *b = 0.0);
+        let best = r_eff.iter().enumerate().filter(|&(a, _)| legal(a)).map(|(_, &r)| r).fold(f64::NEG_INFINITY, f64::max);
+        *dead_end = best < margin;
+        bias.iter_mut().for_each(|b| *b = 0.0);
         match mode {
-            Mode::Unconstrained => s.mask.iter_mut().enumerate().for_each(|(a, m)| *m = legal(a)),
+            Mode::Unconstrained => mask.iter_mut().enumerate().for_each(|(a, m)| *m = legal(a)),
             Mode::Hcd | Mode::HcdKeep | Mode::HcdNovel => {
-                let threshold = if s.dead_end { best } else { margin };
-                for (a, (m, &r)) in s.mask.iter_mut().zip(&s.robustness).enumerate() {
+                let threshold = if *dead_end { best } else { margin };
+                for (a, (m, &r)) in mask.iter_mut().zip(r_eff).enumerate() {
                     *m = r >= threshold && legal(a);
                 }
             }
             Mode::Filter => {
-                let f = fallback_action(&self.zeros, &s.robustness, &self.config.params(&self.in_place));
-                for (a, (m, &r)) in s.mask.iter_mut().zip(&s.robustness).enumerate() {
+                let params = Params { margin, ..self.config.params(&self.in_place) };
+                let f = fallback_action(&self.zeros, r_eff, &params);
+                for (a, (m, &r)) in mask.iter_mut().zip(r_eff).enumerate() {
                     *m = (r >= margin || a == f) && legal(a);
                 }
             }
             Mode::Rcd | Mode::RcdBounded => {
                 if mode == Mode::Rcd {
-                    decode::rcd_into(&self.zeros, &s.robustness, alpha, beta, &mut s.bias)?;
+                    decode::rcd_into(&self.zeros, robustness, alpha, beta, bias)?;
                 } else {
-                    decode::rcd_bounded_into(&self.zeros, &s.robustness, alpha, beta, &mut s.bias)?;
+                    decode::rcd_bounded_into(&self.zeros, robustness, alpha, beta, bias)?;
                 }
-                for (m, &b) in s.mask.iter_mut().zip(&s.bias) {
+                for (m, &b) in mask.iter_mut().zip(bias.iter()) {
                     *m = b > f64::NEG_INFINITY;
                 }
             }
@@ -789,7 +971,13 @@ impl Shield {
             return Err(Error::Shape(format!("logits have {} entries, the shield has {n} actions", logits.len())));
         }
         let mut probs = vec![0.0; n];
+        // RCD biases the robustness itself; the other modes compare it with
+        // the margins in force (per action: the slack with 0)
+        let rcd = matches!(self.config.mode, Mode::Rcd | Mode::RcdBounded);
+        let (r_eff, margin): (&[f64], f64) =
+            if self.slacked && !rcd { (&self.slack, 0.0) } else { (&self.scores.robustness, self.config.margin) };
         let params = Params {
+            margin,
             keep: &self.keep,
             visits: if self.novelty.enabled { &self.novelty.per_action } else { &[] },
             ..self.config.params(&self.in_place)
@@ -810,7 +998,7 @@ impl Shield {
         };
         let v = decode::decode_into(
             logits,
-            &self.scores.robustness,
+            r_eff,
             self.config.mode,
             &params,
             selection,
@@ -822,7 +1010,7 @@ impl Shield {
             agent_action: v.agent_action,
             intervened: v.intervened,
             masked: probs[v.agent_action] == 0.0,
-            dead_end: v.dead_end,
+            dead_end: if rcd && self.slacked { self.scores.dead_end } else { v.dead_end },
             enforced: self.config.enforce,
             probs,
         };
@@ -853,6 +1041,7 @@ impl Shield {
             Some(decided) if decided.action == action => decided,
             _ => self.act_bare(action),
         };
+        self.expect(step.action);
         let e = &mut self.episode;
         e.steps += 1;
         e.interventions += step.intervened as u64;
@@ -866,7 +1055,8 @@ impl Shield {
         let s = &self.scores;
         let masked = !s.mask[action];
         let executed = if masked && self.config.enforce {
-            fallback_action(&self.zeros, &s.robustness, &self.config.params(&self.in_place))
+            let (r_eff, margin) = self.effective();
+            fallback_action(&self.zeros, r_eff, &Params { margin, ..self.config.params(&self.in_place) })
         } else {
             action
         };
@@ -1117,9 +1307,11 @@ impl Novelty {
         out
     }
 
-    fn restore(&mut self, snap: &[f64]) -> Result<()> {
+    /// Returns how many numbers of `snap` it read.
+    fn restore(&mut self, snap: &[f64]) -> Result<usize> {
         let bad = || Error::InvalidArgument("a damaged novelty snapshot (the shield's pickle)".into());
-        let mut it = snap.iter().copied();
+        let mut used = 0usize;
+        let mut it = snap.iter().copied().inspect(|_| used += 1);
         let mut next = || it.next().ok_or_else(bad);
         let cells = next()? as usize;
         let mut counts = HashMap::new();
@@ -1136,7 +1328,9 @@ impl Novelty {
         self.counts = counts;
         self.per_action = per_action;
         self.last_state = (len > 0).then_some(last);
-        Ok(())
+        drop(next);
+        drop(it);
+        Ok(used)
     }
 
     /// Look up each action's predicted next state, `(A, n)` row-major.
@@ -1149,6 +1343,49 @@ impl Novelty {
         for a in 0..n_actions {
             let key = self.key(&candidates[a * dim..(a + 1) * dim]);
             self.per_action[a] = self.counts.get(&key).copied().unwrap_or(0) as f64;
+        }
+    }
+}
+
+/// The fault rule's per-episode state ([`FaultRule`]).
+#[derive(Debug, Clone)]
+struct FaultState {
+    /// Decisions left in the current fault window (0: the nominal margins hold).
+    remaining: usize,
+    /// The executed action and its predicted position, checked at the next commit.
+    expected: Option<(usize, [f64; 2])>,
+    /// The last executed step's position error (NaN when unknown).
+    last_error: f64,
+    /// Faults detected in this episode.
+    faults: u64,
+}
+
+impl Default for FaultState {
+    fn default() -> Self {
+        FaultState { remaining: 0, expected: None, last_error: f64::NAN, faults: 0 }
+    }
+}
+
+impl FaultState {
+    /// `[remaining, faults, last_error, has_expected, action, x, y]`.
+    fn snapshot(&self) -> Vec<f64> {
+        let (has, a, [x, y]) = match self.expected {
+            Some((a, p)) => (1.0, a as f64, p),
+            None => (0.0, 0.0, [0.0, 0.0]),
+        };
+        vec![self.remaining as f64, self.faults as f64, self.last_error, has, a, x, y]
+    }
+
+    fn restore(snap: &[f64]) -> Result<FaultState> {
+        match *snap {
+            [] => Ok(FaultState::default()),
+            [remaining, faults, last_error, has, a, x, y] => Ok(FaultState {
+                remaining: remaining as usize,
+                faults: faults as u64,
+                last_error,
+                expected: (has == 1.0).then_some((a as usize, [x, y])),
+            }),
+            _ => Err(Error::InvalidArgument("a damaged fault-rule snapshot (the shield's pickle)".into())),
         }
     }
 }
