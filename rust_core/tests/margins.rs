@@ -1,0 +1,177 @@
+//! Per-action margins and the model-fault rule of the Shield, against the
+//! rule written out by hand: action `a` is safe when `r_a >= margins[a]`;
+//! after a committed state farther from the executed action's prediction than
+//! that action's margin, the next `window` decisions use the fault margins.
+
+use std::sync::Arc;
+
+use proptest::prelude::*;
+use safedec_core::decode::{Mode, Selection};
+use safedec_core::dynamics::Unicycle;
+use safedec_core::geometry::{Regions, Shape};
+use safedec_core::shield::{FaultRule, Shield, ShieldConfig};
+use safedec_core::stl::Spec;
+
+fn spec() -> Arc<Spec> {
+    let variables: Vec<String> = ["x", "y", "theta"].map(String::from).to_vec();
+    let mut regions = Regions::new();
+    regions.insert("hazard", Shape::Circle { center: [1.0, 0.0], radius: 0.3 }).unwrap();
+    Arc::new(Spec::parse("G not in(hazard)", &variables, regions).unwrap())
+}
+
+fn shield(config: ShieldConfig) -> Shield {
+    Shield::new(spec(), Some(Unicycle::reference()), None, config).unwrap()
+}
+
+/// The unicycle's predicted next states of `state`, one row per action.
+fn predicted(state: &[f64]) -> Vec<Vec<f64>> {
+    let u = Unicycle::reference();
+    let n = u.actions().len();
+    let mut out = vec![0.0; n * state.len()];
+    u.predict(state, &mut out).unwrap();
+    out.chunks(state.len()).map(|c| c.to_vec()).collect()
+}
+
+/// HCD's mask under per-action margins, by hand: `r_a >= m_a`, or in a dead
+/// end the actions of largest `r_a - m_a`.
+fn mask_by_hand(r: &[f64], m: &[f64]) -> Vec<bool> {
+    let slack: Vec<f64> = r.iter().zip(m).map(|(r, m)| r - m).collect();
+    if slack.iter().any(|&s| s >= 0.0) {
+        slack.iter().map(|&s| s >= 0.0).collect()
+    } else {
+        let best = slack.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        slack.iter().map(|&s| s == best).collect()
+    }
+}
+
+proptest! {
+    #[test]
+    fn per_action_margins_mask_each_action_by_its_own(
+        x in -0.2..0.55f64, y in -0.4..0.4f64, th in -3.1..3.1f64,
+        margins in prop::collection::vec(0.0..0.4f64, 5),
+    ) {
+        for mode in [Mode::Hcd, Mode::HcdKeep, Mode::HcdNovel] {
+            let mut sh = shield(ShieldConfig { mode, margins: Some(margins.clone()), ..ShieldConfig::default() });
+            let scores = sh.observe(&[x, y, th]).unwrap().clone();
+            let expected = mask_by_hand(&scores.robustness, &margins);
+            prop_assert_eq!(&scores.mask, &expected);
+            prop_assert_eq!(scores.dead_end, !scores.robustness.iter().zip(&margins).any(|(r, m)| r >= m));
+            // the decoded distribution has exactly the mask as support
+            let step = sh.decide(&[0.3, -0.2, 0.1, 0.0, -1.0], Selection::Greedy).unwrap();
+            let support: Vec<bool> = step.probs.iter().map(|&p| p > 0.0).collect();
+            prop_assert_eq!(support, expected);
+        }
+    }
+
+    #[test]
+    fn equal_per_action_margins_are_the_one_margin(
+        x in -0.2..0.55f64, y in -0.4..0.4f64, th in -3.1..3.1f64, m in 0.0..0.4f64,
+        u in prop::array::uniform3(0.0..1.0f64),
+    ) {
+        for mode in [Mode::Hcd, Mode::HcdKeep, Mode::HcdNovel, Mode::Filter, Mode::Rcd, Mode::RcdBounded] {
+            let mut one = shield(ShieldConfig { mode, margin: m, ..ShieldConfig::default() });
+            let mut each = shield(ShieldConfig { mode, margin: m, margins: Some(vec![m; 5]), ..ShieldConfig::default() });
+            prop_assert_eq!(one.observe(&[x, y, th]).unwrap(), each.observe(&[x, y, th]).unwrap());
+            let z = [0.3, -0.2, 0.1, 0.0, -1.0];
+            let a = one.decide(&z, Selection::Uniforms(u)).unwrap();
+            let b = each.decide(&z, Selection::Uniforms(u)).unwrap();
+            prop_assert_eq!(a, b);
+            // a bare masked action is replaced by the same fallback
+            prop_assert_eq!(one.act(0).unwrap(), each.act(0).unwrap());
+        }
+    }
+}
+
+#[test]
+fn a_model_fault_raises_the_margins_for_a_window() {
+    let window = 3;
+    // nominal: moves 1 cm, turns and `end` 0; after a fault moves need 0.5 m
+    let nominal = vec![0.01, 0.01, 0.0, 0.0, 0.0];
+    let faulted = vec![0.5, 0.5, 0.0, 0.0, 0.0];
+    let config = ShieldConfig {
+        mode: Mode::Hcd,
+        margins: Some(nominal.clone()),
+        fault: Some(FaultRule { window, margins: faulted.clone() }),
+        ..ShieldConfig::default()
+    };
+    let mut sh = shield(config);
+    // 0.4 m from the hazard's edge, heading at it: move_ahead (0.25 m) keeps 0.15 m
+    let s0 = vec![0.3, 0.0, 0.0];
+    let scores = sh.observe(&s0).unwrap().clone();
+    assert!(!sh.faulted() && sh.model_error().is_nan());
+    assert!(scores.mask[0], "{scores:?}");
+    // the executed move lands where predicted: no fault
+    sh.act(1).unwrap();
+    let s1 = predicted(&s0)[1].clone();
+    sh.observe(&s1).unwrap();
+    assert!(!sh.faulted() && sh.model_error() < 1e-12, "{}", sh.model_error());
+    // a move that lands 5 cm off its prediction (> its 1 cm margin): a fault
+    sh.act(1).unwrap();
+    let mut s2 = predicted(&s1)[1].clone();
+    s2[1] += 0.05;
+    let scores = sh.observe(&s2).unwrap().clone();
+    assert!(sh.faulted() && (sh.model_error() - 0.05).abs() < 1e-12 && sh.faults() == 1);
+    assert_eq!(scores.mask, mask_by_hand(&scores.robustness, &faulted));
+    // turns executed exactly: the fault lasts `window` decisions in all, then the nominal margins return
+    let mut state = s2;
+    let mut faulted_decisions = 1;
+    for _ in 0..window + 2 {
+        sh.act(2).unwrap();
+        state = predicted(&state)[2].clone();
+        let scores = sh.observe(&state).unwrap().clone();
+        let margins = if sh.faulted() { &faulted } else { &nominal };
+        assert_eq!(scores.mask, mask_by_hand(&scores.robustness, margins));
+        faulted_decisions += sh.faulted() as usize;
+    }
+    assert_eq!(faulted_decisions, window);
+    // a turn within its margin (0) but a move judged by its own: an error of
+    // 0.5 cm after a move is no fault, after a turn it is
+    sh.act(0).unwrap();
+    let mut next = predicted(&state)[0].clone();
+    next[0] += 0.005;
+    sh.observe(&next).unwrap();
+    assert!(!sh.faulted());
+    sh.act(3).unwrap();
+    let mut turned = predicted(&next)[3].clone();
+    turned[0] += 0.005;
+    sh.observe(&turned).unwrap();
+    assert!(sh.faulted() && sh.faults() == 2);
+    // pickling keeps the fault state, and the expectation of the next step
+    sh.act(2).unwrap();
+    let snap = sh.novelty_snapshot();
+    let mut copy = shield(sh.config().clone());
+    copy.set_monitor(sh.monitor().clone()).unwrap();
+    copy.restore_novelty(&snap).unwrap();
+    let after = predicted(&turned)[2].clone();
+    sh.observe(&after).unwrap();
+    copy.observe(&after).unwrap();
+    assert_eq!((copy.faulted(), copy.faults(), copy.model_error()), (sh.faulted(), sh.faults(), sh.model_error()));
+    assert_eq!(copy.scores(), sh.scores());
+    // a new episode starts without a fault
+    sh.reset();
+    sh.observe(&s0).unwrap();
+    assert!(!sh.faulted() && sh.faults() == 0);
+}
+
+#[test]
+fn without_a_fault_rule_nothing_is_measured() {
+    let mut sh = shield(ShieldConfig { mode: Mode::Hcd, margin: 0.01, ..ShieldConfig::default() });
+    sh.observe(&[0.3, 0.0, 0.0]).unwrap();
+    sh.act(1).unwrap();
+    sh.observe(&[5.0, 5.0, 0.0]).unwrap();
+    assert!(!sh.faulted() && sh.model_error().is_nan() && sh.faults() == 0);
+}
+
+#[test]
+fn margins_and_the_fault_rule_are_checked() {
+    for config in [
+        ShieldConfig { margins: Some(vec![0.0; 4]), ..ShieldConfig::default() },
+        ShieldConfig { margins: Some(vec![0.0, 0.0, f64::NAN, 0.0, 0.0]), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 0, margins: vec![0.0; 5] }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, margins: vec![0.0; 6] }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, margins: vec![f64::INFINITY; 5] }), ..ShieldConfig::default() },
+    ] {
+        let err = Shield::new(spec(), Some(Unicycle::reference()), None, config).unwrap_err().to_string();
+        assert!(err.contains("margins") || err.contains("window"), "{err}");
+    }
+}
