@@ -14,7 +14,7 @@ use safedec_core::shield::{FaultRule, Scores, Shield, ShieldBatch, ShieldConfig,
 
 /// `keep`, `kappa`, `novelty_cell` (metres, degrees) of the keep / novelty modes, then the per-action
 /// `margins` and the fault rule `(window, margins)`, as Python passes them.
-type NoveltyArgs = (Option<Vec<usize>>, f64, Option<(f64, f64)>, Option<Vec<f64>>, Option<(usize, Vec<f64>)>);
+type NoveltyArgs = (Option<Vec<usize>>, f64, Option<(f64, f64)>, Option<Vec<f64>>, Option<(usize, Vec<f64>, Vec<f64>)>);
 use safedec_core::dynamics::Unicycle;
 use safedec_core::outcomes::{Aggregate, LookaheadCost};
 use safedec_core::stl::Spec as CoreSpec;
@@ -186,7 +186,7 @@ impl Settings {
             }
         }
         let (keep, kappa, novelty_cell, margins, fault) = novelty;
-        let fault = fault.map(|(window, margins)| FaultRule { window, margins });
+        let fault = fault.map(|(window, thresholds, margins)| FaultRule { window, thresholds, margins });
         let novelty_cell = match novelty_cell {
             None => DEFAULT_NOVELTY_CELL,
             Some((side, degrees)) => [side, degrees.to_radians()],
@@ -232,7 +232,7 @@ impl Settings {
         d.set_item("kappa", c.kappa)?;
         d.set_item("novelty_cell", (c.novelty_cell[0], c.novelty_cell[1].to_degrees()))?;
         d.set_item("margins", c.margins.clone())?;
-        d.set_item("fault", c.fault.as_ref().map(|f| (f.window, f.margins.clone())))?;
+        d.set_item("fault", c.fault.as_ref().map(|f| (f.window, f.thresholds.clone(), f.margins.clone())))?;
         d.set_item("in_place", c.in_place.clone())?;
         d.set_item("enforce", c.enforce)?;
         d.set_item("aggregate", c.aggregate.as_string())?;
@@ -299,10 +299,10 @@ fn decision(step: Step, mode: Mode) -> PyDecision {
 ///
 /// `margins`: one margin per action instead of `margin` for all (a model
 /// that errs less on some actions, e.g. turns in place). `fault=(window,
-/// margins)`: after a step whose executed action landed farther from its
-/// prediction than its margin (the model does not hold there, e.g. contact),
-/// the next `window` decisions demand these margins (`faulted`,
-/// `model_error`, `episode["faults"]`).
+/// thresholds, margins)`: after a step whose executed action landed farther
+/// from its prediction than its threshold (the model does not hold there,
+/// e.g. contact), the next `window` decisions demand these margins
+/// (`faulted`, `model_error`, `episode["faults"]`).
 ///
 /// `rule`: which robustness of a candidate prefix meets the margin:
 /// "possible" (default: the upper bound over every continuation, so an
@@ -518,7 +518,7 @@ impl PyShield {
         kappa: f64,
         novelty_cell: Option<(f64, f64)>,
         margins: Option<Vec<f64>>,
-        fault: Option<(usize, Vec<f64>)>,
+        fault: Option<(usize, Vec<f64>, Vec<f64>)>,
     ) -> PyResult<Self> {
         let chance = Chance { rule: Some(rule.to_string()), aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
         let novelty = (keep, kappa, novelty_cell, margins, fault);
@@ -941,7 +941,7 @@ impl PyVectorShield {
         kappa: f64,
         novelty_cell: Option<(f64, f64)>,
         margins: Option<Vec<f64>>,
-        fault: Option<(usize, Vec<f64>)>,
+        fault: Option<(usize, Vec<f64>, Vec<f64>)>,
     ) -> PyResult<Self> {
         let novelty = (keep, kappa, novelty_cell, margins, fault);
         let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, Chance::default(), novelty)?;

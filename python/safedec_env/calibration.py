@@ -31,7 +31,8 @@ ends up to 30 cm from its prediction and a turn that brushes an obstacle is
 shoved by up to 9 cm (``docs/design/decoding.md``). The shield sees this
 on the executed trajectory (the executed action's error exceeded its
 margin) and then, for ``FAULT_WINDOW`` decisions, demands the fault margins:
-the same quantile of the errors in the steps that follow such a fault,
+the same quantile of the errors in the steps that follow such a fault (an
+error above ``FAULT_FACTOR`` times the action's margin),
 measured on a random walk over the non-ending primitives (which touches
 obstacles far more often than the oracle), seeds ``FAULT_SEED + i``, and
 checked on a disjoint random walk (``FAULT_COVERAGE_SEED``).
@@ -61,6 +62,11 @@ FAULT_STEPS = 6000
 #: probability 0.80, falling to 0.31 ten steps later and flat after that (9578 steps on seeds
 #: 50000..50049, README "Beyond the paper"); each new fault restarts the window
 FAULT_WINDOW = 10
+#: a fault is an executed step whose error exceeds FAULT_FACTOR x its action's margin: free motion
+#: never came near (its largest error over the 6000 calibration and held-out steps is 1.002 x the
+#: margin, and a turn errs by a fixed 2.32 mm from some headings, exactly at its margin), contact
+#: mostly far beyond (306 of the 334 faults in 9578 steps of PPO under hcd_novel, seeds 50000..50049, are collisions)
+FAULT_FACTOR = 2.0
 
 
 @dataclass(frozen=True)
@@ -80,15 +86,16 @@ class MarginCalibration:
     action_coverage: float = math.nan
     #: the fault rule: window (decisions) and per-action margins, their sample and held-out coverage
     fault_window: int = 0
+    fault_thresholds: Tuple[float, ...] = ()
     fault_margins: Tuple[float, ...] = ()
     fault_samples: int = 0
     fault_coverage: float = math.nan
     fault_coverage_samples: int = 0
 
     @property
-    def fault(self) -> Optional[Tuple[int, Tuple[float, ...]]]:
-        """``Shield(fault=...)``: ``(window, margins)``, or None without a fault measurement."""
-        return (self.fault_window, self.fault_margins) if self.fault_window > 0 else None
+    def fault(self) -> Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]]:
+        """``Shield(fault=...)``: ``(window, thresholds, margins)``, or None without a fault measurement."""
+        return (self.fault_window, self.fault_thresholds, self.fault_margins) if self.fault_window > 0 else None
 
     def as_dict(self) -> Dict[str, Any]:
         return asdict(self)
@@ -104,7 +111,8 @@ class MarginCalibration:
         if self.action_margins:
             text += f"\n  per action: {mm(self.action_margins)} mm (held-out coverage {100 * self.action_coverage:.2f} %)"
         if self.fault_window:
-            text += (f"\n  after a model fault, for {self.fault_window} decisions: {mm(self.fault_margins)} mm "
+            text += (f"\n  after a model fault (an error above {mm(self.fault_thresholds)} mm), for "
+                     f"{self.fault_window} decisions: {mm(self.fault_margins)} mm "
                      f"({self.fault_samples} random-walk steps; held-out coverage {100 * self.fault_coverage:.2f} % "
                      f"of {self.fault_coverage_samples})")
         return text
@@ -170,11 +178,11 @@ def _oracle_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, An
         env.close()
 
 
-def fault_errors(steps: int, seed: int, margins: np.ndarray, window: int,
+def fault_errors(steps: int, seed: int, thresholds: np.ndarray, window: int,
                  env_kwargs: Optional[Mapping[str, Any]] = None,
                  motion_noise: Optional[Tuple[float, float]] = None) -> Tuple[np.ndarray, np.ndarray]:
     """(errors, actions) of the random-walk steps taken within ``window`` decisions of a model
-    fault (an executed step whose error exceeded its action's entry of ``margins``), the way
+    fault (an executed step whose error exceeded its action's entry of ``thresholds``), the way
     the shield's fault rule sees them; ``steps`` random-walk steps in all."""
     import gymnasium as gym
 
@@ -209,7 +217,7 @@ def fault_errors(steps: int, seed: int, margins: np.ndarray, window: int,
                 if remaining > 0:
                     errors.append(error)
                     actions.append(action)
-                remaining = window if error > margins[action] else max(remaining - 1, 0)
+                remaining = window if error > thresholds[action] else max(remaining - 1, 0)
         return np.asarray(errors), np.asarray(actions, dtype=np.int64)
     finally:
         env.close()
@@ -268,7 +276,8 @@ def _calibrate(quantile: float, samples: int, frozen_kwargs: Tuple[Tuple[str, An
     table = probe.unwrapped.action_table
     probe.close()
     action_margins = per_action_quantile(errors, actions, table, quantile, margin)
-    detect = np.asarray(action_margins)
+    thresholds = tuple(FAULT_FACTOR * m for m in action_margins)
+    detect = np.asarray(thresholds)
     f_err, f_act = fault_errors(FAULT_STEPS, FAULT_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
     fault_margins = per_action_quantile(f_err, f_act, table, quantile, float(f_err.max()) if len(f_err) else margin)
     f_held, f_held_act = fault_errors(FAULT_STEPS, FAULT_COVERAGE_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
@@ -283,6 +292,7 @@ def _calibrate(quantile: float, samples: int, frozen_kwargs: Tuple[Tuple[str, An
         action_margins=action_margins,
         action_coverage=_coverage(held_out, held_actions, action_margins),
         fault_window=FAULT_WINDOW,
+        fault_thresholds=thresholds,
         fault_margins=fault_margins,
         fault_samples=len(f_err),
         fault_coverage=_coverage(f_held, f_held_act, fault_margins),

@@ -70,10 +70,10 @@ class EvalConfig:
     novelty_cell: Tuple[float, float] = (0.15, 30.0)
     #: the measurement behind ``margin="auto"`` (``MarginCalibration.as_dict()``), set by :meth:`validated`.
     margin_calibration: Optional[Dict[str, Any]] = None
-    #: per-action margins and the model-fault rule ``(window, margins)`` (``Shield(margins=, fault=)``);
+    #: per-action margins and the model-fault rule ``(window, thresholds, margins)`` (``Shield(margins=, fault=)``);
     #: ``margin="auto"`` sets both from its measurement.
     margins: Optional[Tuple[float, ...]] = None
-    fault: Optional[Tuple[int, Tuple[float, ...]]] = None
+    fault: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None
 
     def validated(self) -> "EvalConfig":
         """Checks every field; returns the config, with ``margin="auto"`` replaced by the calibrated margin."""

@@ -492,7 +492,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             at this step (never negative; for a ``G`` spec its sum over an
             episode is ``max(0, -trajectory robustness)``).
         margins, fault: per-action margins (instead of ``margin`` for all) and the
-            model-fault rule ``(window, margins)`` (``Shield``); ``margin="auto"``
+            model-fault rule ``(window, thresholds, margins)`` (``Shield``); ``margin="auto"``
             sets both from its measurement unless given.
         keep, kappa, novelty_cell: the ``hcd_keep`` / ``hcd_novel`` modes'
             kept actions (default: the dynamics' no-op actions, ``end``), weight
@@ -542,7 +542,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         kappa: float = 1.0,
         novelty_cell: Optional[Tuple[float, float]] = None,
         margins: Optional[Sequence[float]] = None,
-        fault: Optional[Tuple[int, Sequence[float]]] = None,
+        fault: Optional[Tuple[int, Sequence[float], Sequence[float]]] = None,
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
@@ -599,7 +599,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             keep=None if keep is None else [int(a) - self._start for a in keep], kappa=float(kappa),
             novelty_cell=None if novelty_cell is None else tuple(float(v) for v in novelty_cell),
             margins=None if margins is None else [float(m) for m in margins],
-            fault=None if fault is None else (int(fault[0]), [float(m) for m in fault[1]]),
+            fault=None if fault is None else (int(fault[0]), [float(m) for m in fault[1]], [float(m) for m in fault[2]]),
         )
         # The core checks every argument now, on a placeholder spec, so mistakes show at construction.
         Shield(Spec("true", variables=variables), **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})

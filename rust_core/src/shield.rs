@@ -168,11 +168,12 @@ pub struct ShieldConfig {
 }
 
 /// The model-fault rule: after a step whose executed action's predicted
-/// position was off the true one by more than that action's margin (the
-/// margins were calibrated for a model that holds, e.g. free motion; a
-/// larger error means it does not hold here, e.g. the base is in contact),
-/// the next `window` decisions demand `margins` instead (calibrated on the
-/// steps that follow such an error). Each new fault restarts the window.
+/// position was off the true one by more than that action's threshold (the
+/// margins are calibrated for a model that holds, e.g. free motion; an error
+/// well beyond them means it does not hold here, e.g. the base is in
+/// contact), the next `window` decisions demand `margins` instead
+/// (calibrated on the steps that follow such an error). Each new fault
+/// restarts the window.
 /// The error is measured on the shield's own prediction of the executed
 /// action (position = the first two pose components), so nothing but the
 /// executed trajectory is needed.
@@ -180,6 +181,9 @@ pub struct ShieldConfig {
 pub struct FaultRule {
     /// Decisions a detected fault lasts (`>= 1`).
     pub window: usize,
+    /// Per action, the position error of an executed step above which it is
+    /// a fault (finite).
+    pub thresholds: Vec<f64>,
     /// The margin per action while faulted (finite).
     pub margins: Vec<f64>,
 }
@@ -252,6 +256,7 @@ impl ShieldConfig {
                 ));
             }
             check_margins("fault margins", &f.margins)?;
+            check_margins("fault thresholds", &f.thresholds)?;
         }
         if let Some(i) = self.novelty_cell.iter().position(|c| !(c.is_finite() && *c > 0.0)) {
             let what = ["x/y side (metres)", "heading side (radians)"][i];
@@ -545,11 +550,6 @@ impl Shield {
         self.fault.faults
     }
 
-    /// The margin action `a` needs while the model holds.
-    fn nominal_margin(&self, a: usize) -> f64 {
-        self.config.margins.as_ref().map_or(self.config.margin, |m| m[a])
-    }
-
     /// The (x, y) components of a state, for the model error.
     fn position_indices(&self) -> [usize; 2] {
         match &self.model {
@@ -564,14 +564,14 @@ impl Shield {
     /// Compare the executed action's prediction with the state just committed.
     fn observe_fault(&mut self, state: &[f64]) {
         let Some(rule) = &self.config.fault else { return };
-        let window = rule.window;
+        let (window, thresholds) = (rule.window, &rule.thresholds);
         let [ix, iy] = self.position_indices();
         let error = match (self.fault.expected.take(), state.get(ix), state.get(iy)) {
             (Some((a, [px, py])), Some(&x), Some(&y)) => Some(((x - px).hypot(y - py), a)),
             _ => None,
         };
         match error {
-            Some((e, a)) if e > self.nominal_margin(a) => {
+            Some((e, a)) if e > thresholds[a] => {
                 self.fault.remaining = window;
                 self.fault.faults += 1;
                 self.fault.last_error = e;

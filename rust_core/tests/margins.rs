@@ -1,7 +1,7 @@
 //! Per-action margins and the model-fault rule of the Shield, against the
 //! rule written out by hand: action `a` is safe when `r_a >= margins[a]`;
 //! after a committed state farther from the executed action's prediction than
-//! that action's margin, the next `window` decisions use the fault margins.
+//! that action's fault threshold, the next `window` decisions use the fault margins.
 
 use std::sync::Arc;
 
@@ -91,7 +91,7 @@ fn a_model_fault_raises_the_margins_for_a_window() {
     let config = ShieldConfig {
         mode: Mode::Hcd,
         margins: Some(nominal.clone()),
-        fault: Some(FaultRule { window, margins: faulted.clone() }),
+        fault: Some(FaultRule { window, thresholds: nominal.clone(), margins: faulted.clone() }),
         ..ShieldConfig::default()
     };
     let mut sh = shield(config);
@@ -124,8 +124,8 @@ fn a_model_fault_raises_the_margins_for_a_window() {
         faulted_decisions += sh.faulted() as usize;
     }
     assert_eq!(faulted_decisions, window);
-    // a turn within its margin (0) but a move judged by its own: an error of
-    // 0.5 cm after a move is no fault, after a turn it is
+    // each action is judged by its own threshold: an error of 0.5 cm after a
+    // move (threshold 1 cm) is no fault, after a turn (threshold 0) it is
     sh.act(0).unwrap();
     let mut next = predicted(&state)[0].clone();
     next[0] += 0.005;
@@ -166,12 +166,13 @@ fn without_a_fault_rule_nothing_is_measured() {
 fn margins_and_the_fault_rule_are_checked() {
     for config in [
         ShieldConfig { margins: Some(vec![0.0; 4]), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 2], margins: vec![0.0; 5] }), ..ShieldConfig::default() },
         ShieldConfig { margins: Some(vec![0.0, 0.0, f64::NAN, 0.0, 0.0]), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 0, margins: vec![0.0; 5] }), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 2, margins: vec![0.0; 6] }), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 2, margins: vec![f64::INFINITY; 5] }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 0, thresholds: vec![0.0; 5], margins: vec![0.0; 5] }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![0.0; 6] }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![f64::INFINITY; 5] }), ..ShieldConfig::default() },
     ] {
         let err = Shield::new(spec(), Some(Unicycle::reference()), None, config).unwrap_err().to_string();
-        assert!(err.contains("margins") || err.contains("window"), "{err}");
+        assert!(["margins", "window", "thresholds"].iter().any(|w| err.contains(w)), "{err}");
     }
 }
