@@ -70,8 +70,8 @@ class EvalConfig:
     novelty_cell: Tuple[float, float] = (0.15, 30.0)
     #: the measurement behind ``margin="auto"`` (``MarginCalibration.as_dict()``), set by :meth:`validated`.
     margin_calibration: Optional[Dict[str, Any]] = None
-    #: per-action margins and the model-fault rule ``(window, thresholds, margins)`` (``Shield(margins=, fault=)``);
-    #: ``margin="auto"`` sets both from its measurement.
+    #: per-action margins and the model-fault rule ``(window, thresholds, radii)`` (``Shield(margins=, fault=)``);
+    #: ``margin="auto"`` sets the fault rule from its measurement.
     margins: Optional[Tuple[float, ...]] = None
     fault: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None
 
@@ -83,7 +83,6 @@ class EvalConfig:
             cal = calibrate_margin(self.margin, env_kwargs=self.env_kwargs, motion_noise=self.motion_noise)
             print(cal.describe())
             return replace(self, margin=cal.margin, margin_calibration=cal.as_dict(),
-                           margins=self.margins or cal.action_margins or None,
                            fault=self.fault or cal.fault).validated()
         bad_specs = [s for s in self.specs if s not in SPECS]
         if bad_specs or not self.specs:

@@ -492,8 +492,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             at this step (never negative; for a ``G`` spec its sum over an
             episode is ``max(0, -trajectory robustness)``).
         margins, fault: per-action margins (instead of ``margin`` for all) and the
-            model-fault rule ``(window, thresholds, margins)`` (``Shield``); ``margin="auto"``
-            sets both from its measurement unless given.
+            model-fault rule ``(window, thresholds, radii)`` (``Shield``); ``margin="auto"``
+            sets the fault rule from its measurement unless given.
         keep, kappa, novelty_cell: the ``hcd_keep`` / ``hcd_novel`` modes'
             kept actions (default: the dynamics' no-op actions, ``end``), weight
             per visit and pose grid ``(metres, degrees)``; see ``sd.Shield``.
@@ -588,8 +588,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
             self.margin_calibration = calibrated_margin(margin, env)
             margin = self.margin_calibration.margin
-            # the per-action margins and the fault rule come with the measurement unless given
-            margins = (self.margin_calibration.action_margins or None) if margins is None else margins
+            # the fault rule comes with the measurement unless given
             fault = self.margin_calibration.fault if fault is None else fault
         self._shield_kwargs = dict(
             dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions, mode=mode,

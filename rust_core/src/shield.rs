@@ -171,9 +171,11 @@ pub struct ShieldConfig {
 /// position was off the true one by more than that action's threshold (the
 /// margins are calibrated for a model that holds, e.g. free motion; an error
 /// well beyond them means it does not hold here, e.g. the base is in
-/// contact), the next `window` decisions demand `margins` instead
-/// (calibrated on the steps that follow such an error). Each new fault
-/// restarts the window.
+/// contact), the next `window` decisions score each action by the worst
+/// case over its error set: every position within `margins[a]` of the
+/// prediction (calibrated on the steps that follow such an error), compared
+/// with 0. Each new fault restarts the window. One-step scoring only (the
+/// unicycle at horizon 1, or candidates handed in).
 /// The error is measured on the shield's own prediction of the executed
 /// action (position = the first two pose components), so nothing but the
 /// executed trajectory is needed.
@@ -184,7 +186,7 @@ pub struct FaultRule {
     /// Per action, the position error of an executed step above which it is
     /// a fault (finite).
     pub thresholds: Vec<f64>,
-    /// The margin per action while faulted (finite).
+    /// Per action, the radius of the position error set while faulted (finite, `>= 0`).
     pub margins: Vec<f64>,
 }
 
@@ -256,6 +258,9 @@ impl ShieldConfig {
                 ));
             }
             check_margins("fault margins", &f.margins)?;
+            if let Some(i) = f.margins.iter().position(|&m| m < 0.0) {
+                return Err(Error::InvalidArgument(format!("fault margins[{i}] = {}; a radius must be >= 0", f.margins[i])));
+            }
             check_margins("fault thresholds", &f.thresholds)?;
         }
         if let Some(i) = self.novelty_cell.iter().position(|c| !(c.is_finite() && *c > 0.0)) {
@@ -583,6 +588,40 @@ impl Shield {
         }
     }
 
+    /// Under a fault: each action's robustness is the worst over its error
+    /// set, the predicted state and eight states around it displaced in
+    /// position by `radius / cos(pi/8)` (the octagon circumscribing the disc
+    /// of the fault radius, so that for a convex region, or the inside of
+    /// one, some vertex lies at least the radius deeper than the prediction
+    /// along the boundary normal). Unlike `r - radius`, this does not charge
+    /// an action whose robustness is held down by the executed prefix (a
+    /// closest approach long ago) rather than by the state it leads to.
+    fn score_fault_set(&mut self, out: &mut [f64]) -> Result<()> {
+        const K: usize = 9;
+        let n = self.n_actions();
+        let dim = self.candidates.len() / n;
+        let [ix, iy] = self.position_indices();
+        let radii = &self.config.fault.as_ref().expect("faulted implies a fault rule").margins;
+        let stretch = 1.0 / (std::f64::consts::PI / 8.0).cos();
+        let mut set = Vec::with_capacity(n * K * dim);
+        for (row, &radius) in self.candidates.chunks_exact(dim).zip(radii) {
+            set.extend_from_slice(row);
+            for k in 0..K - 1 {
+                let angle = k as f64 * std::f64::consts::FRAC_PI_4;
+                let start = set.len();
+                set.extend_from_slice(row);
+                set[start + ix] += radius * stretch * angle.cos();
+                set[start + iy] += radius * stretch * angle.sin();
+            }
+        }
+        let mut r = vec![0.0; n * K];
+        peek_rule(&mut self.monitor, self.config.rule, &set, 1, &mut r)?;
+        for (o, set_r) in out.iter_mut().zip(r.chunks_exact(K)) {
+            *o = set_r.iter().copied().fold(f64::INFINITY, f64::min);
+        }
+        Ok(())
+    }
+
     /// Remember the executed action's predicted position (fault rule).
     fn expect(&mut self, action: usize) {
         self.fault.expected = None;
@@ -763,7 +802,11 @@ impl Shield {
             self.cost = LookaheadCost { sequences: n as u64, predictions: 1, depth: 1, ..LookaheadCost::default() };
             self.candidates.resize(n * state.len(), 0.0);
             let rule = self.config.rule;
-            model.predict(state, &mut self.candidates).and_then(|_| peek_rule(&mut self.monitor, rule, &self.candidates, 1, &mut robustness))
+            match model.predict(state, &mut self.candidates) {
+                Ok(()) if self.faulted() => self.score_fault_set(&mut robustness),
+                Ok(()) => peek_rule(&mut self.monitor, rule, &self.candidates, 1, &mut robustness),
+                Err(e) => Err(e),
+            }
         } else {
             if self.novelty.enabled || self.config.fault.is_some() {
                 self.candidates.resize(n * state.len(), 0.0);
@@ -845,13 +888,17 @@ impl Shield {
         let n = self.n_actions();
         let mut robustness = std::mem::take(&mut self.scores.robustness);
         robustness.resize(n, 0.0);
-        let outcome = peek_rule(&mut self.monitor, self.config.rule, candidates, 1, &mut robustness);
-        self.cost = LookaheadCost { sequences: n as u64, depth: 1, ..LookaheadCost::default() };
         if self.config.fault.is_some() {
             self.candidates.clear();
             self.candidates.extend_from_slice(candidates);
             self.predicted = true;
         }
+        let outcome = if self.faulted() {
+            self.score_fault_set(&mut robustness)
+        } else {
+            peek_rule(&mut self.monitor, self.config.rule, candidates, 1, &mut robustness)
+        };
+        self.cost = LookaheadCost { sequences: n as u64, depth: 1, ..LookaheadCost::default() };
         self.scores.robustness = robustness;
         outcome?;
         self.novelty.predicted(candidates);
@@ -881,13 +928,15 @@ impl Shield {
     /// action (per-action margins, or a fault); otherwise the robustness is
     /// compared with the one `margin` as is (`slacked = false`).
     fn compute_slack(&mut self) {
-        let margins = if self.fault.remaining > 0 {
-            self.config.fault.as_ref().map(|f| &f.margins[..])
-        } else {
-            self.config.margins.as_deref()
-        };
-        self.slacked = margins.is_some();
-        if let Some(m) = margins {
+        // under a fault the robustness is already the worst case over the
+        // fault's error set (`score_fault_set`): it is compared with 0
+        let faulted = self.faulted();
+        let margins = if faulted { None } else { self.config.margins.as_deref() };
+        self.slacked = faulted || margins.is_some();
+        if faulted {
+            self.slack.clear();
+            self.slack.extend_from_slice(&self.scores.robustness);
+        } else if let Some(m) = margins {
             self.slack.resize(m.len(), 0.0);
             for ((d, &r), &mi) in self.slack.iter_mut().zip(&self.scores.robustness).zip(m) {
                 *d = r - mi;

@@ -82,52 +82,88 @@ proptest! {
     }
 }
 
+/// `G not in(hazard)` by hand: the least signed distance to the circle
+/// (centre (1, 0), radius 0.3) over the states.
+fn distance(p: &[f64]) -> f64 {
+    (p[0] - 1.0).hypot(p[1]) - 0.3
+}
+
+/// The robustness of `history` extended by the worst state of the fault's
+/// error set around `s`: `s` and eight positions at `radius / cos(pi/8)`.
+fn worst_by_hand(history: &[Vec<f64>], s: &[f64], radius: f64) -> f64 {
+    let prefix = history.iter().map(|p| distance(p)).fold(f64::INFINITY, f64::min);
+    let rho = radius / (std::f64::consts::PI / 8.0).cos();
+    let ring = (0..8).map(|k| {
+        let a = k as f64 * std::f64::consts::FRAC_PI_4;
+        distance(&[s[0] + rho * a.cos(), s[1] + rho * a.sin()])
+    });
+    ring.fold(prefix.min(distance(s)), f64::min)
+}
+
 #[test]
-fn a_model_fault_raises_the_margins_for_a_window() {
+fn a_model_fault_scores_the_worst_case_over_its_error_set_for_a_window() {
     let window = 3;
-    // nominal: moves 1 cm, turns and `end` 0; after a fault moves need 0.5 m
-    let nominal = vec![0.01, 0.01, 0.0, 0.0, 0.0];
-    let faulted = vec![0.5, 0.5, 0.0, 0.0, 0.0];
+    // detection: a move errs by more than 1 cm, a turn at all; while faulted
+    // moves may land anywhere within 0.2 m, turns within 0.1 m, `end` stays put
+    let thresholds = vec![0.01, 0.01, 0.0, 0.0, 0.0];
+    let radii = vec![0.2, 0.2, 0.1, 0.1, 0.0];
     let config = ShieldConfig {
         mode: Mode::Hcd,
-        margins: Some(nominal.clone()),
-        fault: Some(FaultRule { window, thresholds: nominal.clone(), margins: faulted.clone() }),
+        margin: 0.01,
+        fault: Some(FaultRule { window, thresholds, margins: radii.clone() }),
         ..ShieldConfig::default()
     };
     let mut sh = shield(config);
+    let mut history = vec![vec![0.3, 0.0, 0.0]];
     // 0.4 m from the hazard's edge, heading at it: move_ahead (0.25 m) keeps 0.15 m
-    let s0 = vec![0.3, 0.0, 0.0];
-    let scores = sh.observe(&s0).unwrap().clone();
+    let scores = sh.observe(&history[0]).unwrap().clone();
     assert!(!sh.faulted() && sh.model_error().is_nan());
     assert!(scores.mask[0], "{scores:?}");
     // the executed move lands where predicted: no fault
     sh.act(1).unwrap();
-    let s1 = predicted(&s0)[1].clone();
+    let s1 = predicted(&history[0])[1].clone();
     sh.observe(&s1).unwrap();
+    history.push(s1.clone());
     assert!(!sh.faulted() && sh.model_error() < 1e-12, "{}", sh.model_error());
-    // a move that lands 5 cm off its prediction (> its 1 cm margin): a fault
-    sh.act(1).unwrap();
-    let mut s2 = predicted(&s1)[1].clone();
+    // a move that lands 5 cm off its prediction (> its 1 cm threshold): a fault
+    sh.act(0).unwrap();
+    let mut s2 = predicted(&s1)[0].clone();
     s2[1] += 0.05;
     let scores = sh.observe(&s2).unwrap().clone();
+    history.push(s2.clone());
     assert!(sh.faulted() && (sh.model_error() - 0.05).abs() < 1e-12 && sh.faults() == 1);
-    assert_eq!(scores.mask, mask_by_hand(&scores.robustness, &faulted));
-    // turns executed exactly: the fault lasts `window` decisions in all, then the nominal margins return
+    let check = |scores: &safedec_core::shield::Scores, history: &[Vec<f64>], state: &[f64]| {
+        let next = predicted(state);
+        for a in 0..5 {
+            let expected = worst_by_hand(history, &next[a], radii[a]);
+            assert!((scores.robustness[a] - expected).abs() < 1e-12, "action {a}: {} vs {expected}", scores.robustness[a]);
+        }
+        assert_eq!(scores.mask, mask_by_hand(&scores.robustness, &[0.0; 5]));
+    };
+    check(&scores, &history, &s2);
+    // move_ahead now lands 0.15 m short of the hazard's edge by prediction,
+    // inside its 0.2 m error set: masked; its nominal margin would allow it
+    assert!(!scores.mask[0] && distance(&predicted(&s2)[0]) > 0.01);
+    // turns executed exactly: the fault lasts `window` decisions in all, then the nominal margin returns
     let mut state = s2;
     let mut faulted_decisions = 1;
     for _ in 0..window + 2 {
         sh.act(2).unwrap();
         state = predicted(&state)[2].clone();
         let scores = sh.observe(&state).unwrap().clone();
-        let margins = if sh.faulted() { &faulted } else { &nominal };
-        assert_eq!(scores.mask, mask_by_hand(&scores.robustness, margins));
-        faulted_decisions += sh.faulted() as usize;
+        history.push(state.clone());
+        if sh.faulted() {
+            check(&scores, &history, &state);
+            faulted_decisions += 1;
+        } else {
+            assert_eq!(scores.mask, mask_by_hand(&scores.robustness, &[0.01; 5]));
+        }
     }
     assert_eq!(faulted_decisions, window);
     // each action is judged by its own threshold: an error of 0.5 cm after a
     // move (threshold 1 cm) is no fault, after a turn (threshold 0) it is
-    sh.act(0).unwrap();
-    let mut next = predicted(&state)[0].clone();
+    sh.act(1).unwrap();
+    let mut next = predicted(&state)[1].clone();
     next[0] += 0.005;
     sh.observe(&next).unwrap();
     assert!(!sh.faulted());
@@ -149,8 +185,28 @@ fn a_model_fault_raises_the_margins_for_a_window() {
     assert_eq!(copy.scores(), sh.scores());
     // a new episode starts without a fault
     sh.reset();
-    sh.observe(&s0).unwrap();
+    sh.observe(&[0.3, 0.0, 0.0]).unwrap();
     assert!(!sh.faulted() && sh.faults() == 0);
+}
+
+#[test]
+fn a_fault_far_from_the_hazard_does_not_charge_a_closest_approach_long_ago() {
+    // the base came within 5 cm of the hazard, then went 2 m away; a fault
+    // there (radius 0.2 m > 5 cm) leaves every action allowed: the error set
+    // is far from the hazard, the 5 cm belong to the executed prefix
+    let config = ShieldConfig {
+        mode: Mode::Hcd,
+        fault: Some(FaultRule { window: 5, thresholds: vec![0.0; 5], margins: vec![0.2, 0.2, 0.1, 0.1, 0.0] }),
+        ..ShieldConfig::default()
+    };
+    let mut sh = shield(config);
+    sh.observe(&[0.65, 0.0, std::f64::consts::PI]).unwrap();
+    sh.act(0).unwrap();
+    let far = [-1.5, 0.0, std::f64::consts::PI];
+    let scores = sh.observe(&far).unwrap().clone();
+    assert!(sh.faulted());
+    assert!(scores.mask.iter().all(|&m| m), "{scores:?}");
+    assert!(scores.robustness.iter().all(|&r| (r - 0.05).abs() < 1e-12), "{scores:?}");
 }
 
 #[test]
