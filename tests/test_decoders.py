@@ -160,3 +160,48 @@ def test_lookahead_matters_without_a_stay_action():
     r1 = np.asarray(one.observe([0.0, 0.0, 0.0]).robustness)
     r2 = np.asarray(two.observe([0.0, 0.0, 0.0]).robustness)
     assert r1[0] > 0 and r2[0] < 0  # "short" is safe now but every continuation enters the wall
+
+
+def test_the_fault_rule_through_python_and_pickling():
+    """Shield(fault=(window, thresholds, radii)): a step that lands off its prediction starts a fault; the
+    next decisions score each action's worst case over its error set (here: move_ahead's set reaches the
+    hazard, so it is masked although its prediction keeps 15 cm); pickling keeps the fault state."""
+    import pickle
+
+    spec = sd.Spec("G not in(hazard)", regions={"hazard": {"type": "circle", "center": [1.0, 0.0], "radius": 0.3}})
+    model = sd.Unicycle()
+    fault = (3, [0.01, 0.01, 0.0, 0.0, 0.0], [0.2, 0.2, 0.1, 0.1, 0.0])
+    shield = sd.Shield(spec, dynamics=model, mode="hcd", margin=0.01, fault=fault)
+    start = np.array([0.3, 0.0, 0.0])
+    assert shield.observe(start).mask.tolist()[0] and not shield.faulted
+    shield.act(1)
+    s1 = np.asarray(model.predict(start))[1]
+    shield.observe(s1)
+    assert not shield.faulted and shield.model_error < 1e-12
+    shield.act(0)
+    s2 = np.asarray(model.predict(s1))[0] + np.array([0.0, 0.05, 0.0])
+    scores = shield.observe(s2)
+    assert shield.faulted and abs(shield.model_error - 0.05) < 1e-12 and shield.episode["faults"] == 1
+    predicted_clearance = np.hypot(*(np.asarray(model.predict(s2))[0][:2] - [1.0, 0.0])) - 0.3
+    assert predicted_clearance > 0.1 and not scores.mask.tolist()[0]
+    copy = pickle.loads(pickle.dumps(shield))
+    assert copy.faulted and copy.episode["faults"] == 1
+    assert np.array_equal(copy.scores.robustness, scores.robustness)
+    with pytest.raises(sd.InvalidArgumentError, match="window"):
+        sd.Shield(spec, dynamics=model, fault=(0, [0.0] * 5, [0.0] * 5))
+
+
+def test_fault_calibration_helpers():
+    from safedec_env.calibration import fault_errors, per_action_quantile
+
+    table = gym.make("safedec_env/SafeNav-v0").unwrapped.action_table
+    errors = np.array([0.01, 0.02, 0.001, 0.003, 0.0])
+    actions = np.array([0, 1, 2, 3, 4])
+    # mirror images share a sample (move_ahead/move_back, the two turns); the no-op gets 0
+    assert per_action_quantile(errors, actions, table, 1.0, 9.0) == (0.02, 0.02, 0.003, 0.003, 0.0)
+    # a random walk with thresholds 0 faults at every step: every step after the first is in a window
+    err, act = fault_errors(20, seed=70_000, thresholds=np.zeros(5), window=3)
+    assert len(err) >= 19 and set(act.tolist()) <= {0, 1, 2, 3}
+    cal = MarginCalibration(0.0127, 0.999, 3000, 0.006, 0.0128, 0.998, 3000, fault_window=10,
+                            fault_thresholds=(0.02,) * 5, fault_margins=(0.3,) * 5)
+    assert cal.fault == (10, (0.02,) * 5, (0.3,) * 5) and "for 10 decisions" in cal.describe()
