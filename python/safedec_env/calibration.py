@@ -20,22 +20,26 @@ sample is how often the guarantee holds step-wise.
 
 **Per action.** The error depends on the primitive: a turn in place ends
 within 2.3 mm of its prediction, a 25 cm move within 12.8 mm, and ``end``
-does not move at all. So each action gets the quantile of its own errors
-(actions that are mirror images, the same ``|forward|``, ``|lateral|`` and
+does not move at all. So each action's quantile is measured too (actions
+that are mirror images, the same ``|forward|``, ``|lateral|`` and
 ``|turn|``, share one sample; no-op actions get 0, their prediction is the
-state itself); ``margin`` stays the pooled quantile.
+state itself): twice it is the fault rule's detection threshold. They are
+not used as margins (``Shield(margins=)`` could): with ``end``'s margin 0
+it becomes the only safe action once the clamped robustness is within a
+move's margin (``docs/design/decoding.md``); ``margin`` stays the pooled quantile.
 
-**Model faults.** Those margins hold while the unicycle describes the
+**Model faults.** The margin holds while the unicycle describes the
 motion. In contact with a wall or furniture it does not: a blocked move
 ends up to 30 cm from its prediction and a turn that brushes an obstacle is
-shoved by up to 9 cm (``docs/design/decoding.md``). The shield sees this
-on the executed trajectory (the executed action's error exceeded its
-margin) and then, for ``FAULT_WINDOW`` decisions, demands the fault margins:
-the same quantile of the errors in the steps that follow such a fault (an
-error above ``FAULT_FACTOR`` times the action's margin),
-measured on a random walk over the non-ending primitives (which touches
-obstacles far more often than the oracle), seeds ``FAULT_SEED + i``, and
-checked on a disjoint random walk (``FAULT_COVERAGE_SEED``).
+shoved by up to 17 cm (``docs/design/decoding.md``). The shield sees this
+on the executed trajectory (the executed action's error exceeded
+``FAULT_FACTOR`` times its action's quantile) and then, for
+``FAULT_WINDOW`` decisions, scores each action by the worst case over its
+fault error set, whose radius is the same quantile of the errors in the
+steps that follow such a fault, measured on a random walk over the
+non-ending primitives (which touches obstacles far more often than the
+oracle), seeds ``FAULT_SEED + i``, and checked on a disjoint random walk
+(``FAULT_COVERAGE_SEED``).
 """
 
 from __future__ import annotations
@@ -109,10 +113,11 @@ class MarginCalibration:
         )
         mm = lambda v: "/".join(f"{1000 * m:.2f}" for m in v)  # noqa: E731
         if self.action_margins:
-            text += f"\n  per action: {mm(self.action_margins)} mm (held-out coverage {100 * self.action_coverage:.2f} %)"
+            text += (f"\n  per action: {mm(self.action_margins)} mm (held-out coverage {100 * self.action_coverage:.2f} %; "
+                     f"Shield(margins=) takes them, margin auto does not)")
         if self.fault_window:
             text += (f"\n  after a model fault (an error above {mm(self.fault_thresholds)} mm), for "
-                     f"{self.fault_window} decisions: {mm(self.fault_margins)} mm "
+                     f"{self.fault_window} decisions the worst case within {mm(self.fault_margins)} mm "
                      f"({self.fault_samples} random-walk steps; held-out coverage {100 * self.fault_coverage:.2f} % "
                      f"of {self.fault_coverage_samples})")
         return text
