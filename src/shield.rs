@@ -13,7 +13,7 @@ use safedec_core::decode::{Draws, Mode, Selection};
 use safedec_core::shield::{FaultRule, Scores, Shield, ShieldBatch, ShieldConfig, Step, DEFAULT_KAPPA, DEFAULT_NOVELTY_CELL};
 
 /// `keep`, `kappa`, `novelty_cell` (metres, degrees) of the keep / novelty modes, then the per-action
-/// `margins` and the fault rule `(window, margins)`, as Python passes them.
+/// `margins` and the fault rule `(window, thresholds, radii)`, as Python passes them.
 type NoveltyArgs = (Option<Vec<usize>>, f64, Option<(f64, f64)>, Option<Vec<f64>>, Option<(usize, Vec<f64>, Vec<f64>)>);
 use safedec_core::dynamics::Unicycle;
 use safedec_core::outcomes::{Aggregate, LookaheadCost};
@@ -299,10 +299,11 @@ fn decision(step: Step, mode: Mode) -> PyDecision {
 ///
 /// `margins`: one margin per action instead of `margin` for all (a model
 /// that errs less on some actions, e.g. turns in place). `fault=(window,
-/// thresholds, margins)`: after a step whose executed action landed farther
+/// thresholds, radii)`: after a step whose executed action landed farther
 /// from its prediction than its threshold (the model does not hold there,
-/// e.g. contact), the next `window` decisions demand these margins
-/// (`faulted`, `model_error`, `episode["faults"]`).
+/// e.g. contact), the next `window` decisions score each action by its worst
+/// case over the positions within its radius of the prediction, compared
+/// with 0 (`faulted`, `model_error`, `episode["faults"]`).
 ///
 /// `rule`: which robustness of a candidate prefix meets the margin:
 /// "possible" (default: the upper bound over every continuation, so an
@@ -650,7 +651,7 @@ impl PyShield {
     }
 
     /// Whether this decision is under a detected model fault (the fault
-    /// rule's margins apply), and the last executed step's model error in
+    /// rule's error sets apply), and the last executed step's model error in
     /// metres (NaN when unknown).
     #[getter]
     fn faulted(&self) -> bool {
