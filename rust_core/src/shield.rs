@@ -626,7 +626,7 @@ impl Shield {
     fn expect(&mut self, action: usize) {
         self.fault.expected = None;
         let n = self.n_actions();
-        if self.config.fault.is_none() || !self.predicted || self.candidates.len() % n != 0 {
+        if self.config.fault.is_none() || !self.predicted || !self.candidates.len().is_multiple_of(n) {
             return;
         }
         let dim = self.candidates.len() / n;
@@ -1377,8 +1377,6 @@ impl Novelty {
         self.counts = counts;
         self.per_action = per_action;
         self.last_state = (len > 0).then_some(last);
-        drop(next);
-        drop(it);
         Ok(used)
     }
 
