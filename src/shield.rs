@@ -11,10 +11,11 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use safedec_core::decode::{Draws, Mode, Selection};
-use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldConfig, Step, DEFAULT_KAPPA, DEFAULT_NOVELTY_CELL};
+use safedec_core::shield::{FaultRule, Scores, Shield, ShieldBatch, ShieldConfig, Step, DEFAULT_KAPPA, DEFAULT_NOVELTY_CELL};
 
-/// `keep`, `kappa`, `novelty_cell` (metres, degrees) of the keep / novelty modes, as Python passes them.
-type NoveltyArgs = (Option<Vec<usize>>, f64, Option<(f64, f64)>);
+/// `keep`, `kappa`, `novelty_cell` (metres, degrees) of the keep / novelty modes, then the per-action
+/// `margins` and the fault rule `(window, thresholds, radii)`, as Python passes them.
+type NoveltyArgs = (Option<Vec<usize>>, f64, Option<(f64, f64)>, Option<Vec<f64>>, Option<(usize, Vec<f64>, Vec<f64>)>);
 use safedec_core::dynamics::Unicycle;
 use safedec_core::outcomes::{Aggregate, LookaheadCost};
 use safedec_core::stl::Spec as CoreSpec;
@@ -192,7 +193,8 @@ impl Settings {
                 ))));
             }
         }
-        let (keep, kappa, novelty_cell) = novelty;
+        let (keep, kappa, novelty_cell, margins, fault) = novelty;
+        let fault = fault.map(|(window, thresholds, margins)| FaultRule { window, thresholds, margins });
         let novelty_cell = match novelty_cell {
             None => DEFAULT_NOVELTY_CELL,
             Some((side, degrees)) => [side, degrees.to_radians()],
@@ -213,6 +215,8 @@ impl Settings {
             kappa,
             novelty_cell,
             cost: chance.cost.as_deref().unwrap_or("onset").parse().py()?,
+            margins,
+            fault,
         };
         Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config, budget_ms: chance.budget_ms, ranges: None })
     }
@@ -236,6 +240,8 @@ impl Settings {
         d.set_item(intern!(py, "keep"), c.keep.clone())?;
         d.set_item(intern!(py, "kappa"), c.kappa)?;
         d.set_item(intern!(py, "novelty_cell"), (c.novelty_cell[0], c.novelty_cell[1].to_degrees()))?;
+        d.set_item(intern!(py, "margins"), c.margins.clone())?;
+        d.set_item(intern!(py, "fault"), c.fault.as_ref().map(|f| (f.window, f.thresholds.clone(), f.margins.clone())))?;
         d.set_item(intern!(py, "in_place"), c.in_place.clone())?;
         d.set_item(intern!(py, "enforce"), c.enforce)?;
         d.set_item(intern!(py, "aggregate"), c.aggregate.as_string())?;
@@ -309,6 +315,14 @@ fn decision(step: Step, mode: Mode) -> PyDecision {
 /// preferred action and candidates (default: the unicycle's in-place
 /// actions). `enforce=False` executes masked actions anyway (to measure an
 /// unshielded agent) and says so in every decision.
+///
+/// `margins`: one margin per action instead of `margin` for all (a model
+/// that errs less on some actions, e.g. turns in place). `fault=(window,
+/// thresholds, radii)`: after a step whose executed action landed farther
+/// from its prediction than its threshold (the model does not hold there,
+/// e.g. contact), the next `window` decisions score each action by its worst
+/// case over the positions within its radius of the prediction, compared
+/// with 0 (`faulted`, `model_error`, `episode["faults"]`).
 ///
 /// `rule`: which robustness of a candidate prefix meets the margin:
 /// "possible" (default: the upper bound over every continuation, so an
@@ -504,7 +518,7 @@ impl PyShield {
 #[pymethods]
 impl PyShield {
     #[new]
-    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None, cost="onset", ranges=None))]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None, cost="onset", ranges=None, margins=None, fault=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -527,9 +541,11 @@ impl PyShield {
         novelty_cell: Option<(f64, f64)>,
         cost: &str,
         ranges: Option<&Bound<'_, PyAny>>,
+        margins: Option<Vec<f64>>,
+        fault: Option<(usize, Vec<f64>, Vec<f64>)>,
     ) -> PyResult<Self> {
         let chance = Chance { rule: Some(rule.to_string()), cost: Some(cost.to_string()), aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
-        let novelty = (keep, kappa, novelty_cell);
+        let novelty = (keep, kappa, novelty_cell, margins, fault);
         let mut settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
         settings.ranges = crate::spec::ranges_from(ranges)?;
         settings.spec = crate::spec::with_ranges(settings.spec, settings.ranges.as_deref())?;
@@ -717,6 +733,8 @@ impl PyShield {
         d.set_item(intern!(py, "trajectory_robustness"), prefix)?;
         d.set_item(intern!(py, "cost"), e.cost)?;
         d.set_item(intern!(py, "cost_robustness"), e.cost_robustness)?;
+        // the fault rule's detections (0 without a fault rule)
+        d.set_item(intern!(py, "faults"), self.inner.faults())?;
         Ok(d)
     }
 
@@ -731,6 +749,19 @@ impl PyShield {
     #[getter]
     fn cost_rule(&self) -> &'static str {
         self.inner.config().cost.as_str()
+
+    }
+
+    /// Whether this decision is under a detected model fault (the fault
+    /// rule's error sets apply), and the last executed step's model error in
+    /// metres (NaN when unknown).
+    #[getter]
+    fn faulted(&self) -> bool {
+        self.inner.faulted()
+    }
+    #[getter]
+    fn model_error(&self) -> f64 {
+        self.inner.model_error()
     }
 
     /// The per-step record a wrapper publishes (`info["safedec"]`), in one
@@ -933,6 +964,8 @@ fn _shield_from_state(
             get("keep").map(|v| v.extract()).transpose()?.flatten(),
             get("kappa").map(|v| v.extract()).transpose()?.unwrap_or(DEFAULT_KAPPA),
             get("novelty_cell").map(|v| v.extract()).transpose()?,
+            get("margins").map(|v| v.extract()).transpose()?.flatten(),
+            get("fault").map(|v| v.extract()).transpose()?.flatten(),
         ),
     )?;
     // the pickled spec has the ranges; a later reset(spec) applies them again
@@ -1001,7 +1034,7 @@ fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<
 #[pymethods]
 impl PyVectorShield {
     #[new]
-    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None, keep=None, kappa=1.0, novelty_cell=None, rule="possible", cost="onset"))]
+    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None, keep=None, kappa=1.0, novelty_cell=None, rule="possible", cost="onset", margins=None, fault=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         spec: &PySpec,
@@ -1021,8 +1054,10 @@ impl PyVectorShield {
         novelty_cell: Option<(f64, f64)>,
         rule: &str,
         cost: &str,
+        margins: Option<Vec<f64>>,
+        fault: Option<(usize, Vec<f64>, Vec<f64>)>,
     ) -> PyResult<Self> {
-        let novelty = (keep, kappa, novelty_cell);
+        let novelty = (keep, kappa, novelty_cell, margins, fault);
         let chance = Chance { rule: Some(rule.to_string()), cost: Some(cost.to_string()), ..Chance::default() };
         let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
         let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;

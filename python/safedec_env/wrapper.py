@@ -583,6 +583,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             step and ``render()``; the env must be made with
             ``render_mode="rgb_array"`` (an env's own human window has no room
             for the panel); ``"rgb_array"``: ``render()`` returns the frames.
+        margins, fault: per-action margins (instead of ``margin`` for all) and the
+            model-fault rule ``(window, thresholds, radii)`` (``Shield``); ``margin="auto"``
+            sets the fault rule from its measurement unless given.
         keep, kappa, novelty_cell: the ``hcd_keep`` / ``hcd_novel`` modes'
             kept actions (default: the dynamics' no-op actions, ``end``), weight
             per visit and pose grid ``(metres, degrees)``; see ``sd.Shield``.
@@ -640,13 +643,15 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         novelty_cell: Optional[Tuple[float, float]] = None,
         render_mode: Optional[str] = None,
         ranges: Optional[Mapping[str, Tuple[Optional[float], Optional[float]]]] = None,
+        margins: Optional[Sequence[float]] = None,
+        fault: Optional[Tuple[int, Sequence[float], Sequence[float]]] = None,
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, spec=spec, dynamics=dynamics, mode=mode, state_fn=state_fn, regions=regions, variables=variables,
             alpha=alpha, beta=beta, margin=margin, horizon=horizon, fallback=fallback, enforce=enforce,
             rcd_obs_key=rcd_obs_key, mask_obs_key=mask_obs_key, obs_key=obs_key, inf_value=inf_value, cost=cost,
             env_mask=env_mask, aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
-            keep=keep, kappa=kappa, novelty_cell=novelty_cell, render_mode=render_mode, ranges=ranges,
+            keep=keep, kappa=kappa, novelty_cell=novelty_cell, render_mode=render_mode, ranges=ranges, margins=margins, fault=fault,
         )
         gym.Wrapper.__init__(self, env)
         self._human: Any = None
@@ -691,6 +696,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
             self.margin_calibration = calibrated_margin(margin, env)
             margin = self.margin_calibration.margin
+            # the fault rule comes with the measurement unless given
+            fault = self.margin_calibration.fault if fault is None else fault
         self._shield_kwargs = dict(
             dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions, mode=mode,
             margin=float(margin), alpha=float(alpha), beta=float(beta), horizon=int(horizon), fallback=fallback,
@@ -699,6 +706,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             keep=None if keep is None else [int(a) - self._start for a in keep], kappa=float(kappa),
             novelty_cell=None if novelty_cell is None else tuple(float(v) for v in novelty_cell), cost=cost,
             ranges=None if ranges is None else dict(ranges),
+            margins=None if margins is None else [float(m) for m in margins],
+            fault=None if fault is None else (int(fault[0]), [float(m) for m in fault[1]], [float(m) for m in fault[2]]),
         )
         # The core checks every argument now, on a placeholder spec over the spec's variables, so mistakes show
         # at construction.
