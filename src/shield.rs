@@ -1173,6 +1173,7 @@ impl PyVectorShield {
         d.set_item(intern!(py, "trajectory_robustness"), real(|s| s.scores().prefix_robustness))?;
         d.set_item(intern!(py, "cost"), real(|s| s.episode().cost))?;
         d.set_item(intern!(py, "cost_robustness"), real(|s| s.episode().cost_robustness))?;
+        d.set_item(intern!(py, "faults"), PyArray1::from_vec(py, shields.iter().map(|s| s.faults() as i64).collect()))?;
         Ok(d)
     }
 
