@@ -146,16 +146,10 @@ def one_step_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, A
 def _oracle_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, Any]] = None,
                    motion_noise: Optional[Tuple[float, float]] = None) -> Tuple[np.ndarray, np.ndarray]:
     """(errors, actions) of the oracle's executed steps other than ``end``."""
-    import gymnasium as gym
-
-    import safedec_env  # noqa: F401  (registers SafeNav-v0)
     from safedec_env._core import Unicycle
     from safedec_env.envs.oracle import OraclePolicy
 
-    kwargs = dict(env_kwargs or {})
-    if motion_noise is not None:
-        kwargs["motion_noise"] = tuple(motion_noise)
-    env = gym.make("safedec_env/SafeNav-v0", **kwargs)
+    env = _safenav(env_kwargs, motion_noise)
     try:
         u = env.unwrapped
         model = Unicycle(actions=u.action_table)
@@ -189,15 +183,9 @@ def fault_errors(steps: int, seed: int, thresholds: np.ndarray, window: int,
     """(errors, actions) of the random-walk steps taken within ``window`` decisions of a model
     fault (an executed step whose error exceeded its action's entry of ``thresholds``), the way
     the shield's fault rule sees them; ``steps`` random-walk steps in all."""
-    import gymnasium as gym
-
-    import safedec_env  # noqa: F401  (registers SafeNav-v0)
     from safedec_env._core import Unicycle
 
-    kwargs = dict(env_kwargs or {})
-    if motion_noise is not None:
-        kwargs["motion_noise"] = tuple(motion_noise)
-    env = gym.make("safedec_env/SafeNav-v0", **kwargs)
+    env = _safenav(env_kwargs, motion_noise)
     try:
         u = env.unwrapped
         model = Unicycle(actions=u.action_table)
@@ -323,3 +311,15 @@ def calibrated_margin(text: str, env: Any) -> MarginCalibration:
     kwargs = dict(spec.kwargs or {})
     noise = kwargs.pop("motion_noise", None)
     return calibrate_margin(text, env_kwargs=kwargs, motion_noise=noise)
+
+
+def _safenav(env_kwargs: Optional[Mapping[str, Any]], motion_noise: Optional[Tuple[float, float]]) -> Any:
+    """The SafeNav env the calibration drives (the evaluation's kwargs and motion noise)."""
+    import gymnasium as gym
+
+    import safedec_env  # noqa: F401  (registers SafeNav-v0)
+
+    kwargs = dict(env_kwargs or {})
+    if motion_noise is not None:
+        kwargs["motion_noise"] = tuple(motion_noise)
+    return gym.make("safedec_env/SafeNav-v0", **kwargs)
