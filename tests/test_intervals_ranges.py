@@ -141,7 +141,7 @@ def test_the_wrapper_declares_ranges_for_every_episode():
         for episode in range(2):
             env.reset(seed=episode)
             for _ in range(40):
-                _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+                _, _, terminated, truncated, _ = env.step(1)  # pushing right: x leaves +-0.05 within 8 steps
                 if terminated or truncated:
                     break
         ranged = [w for w in caught if w.category is sd.RangeWarning]
