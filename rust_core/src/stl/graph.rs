@@ -281,10 +281,8 @@ impl Graph {
         horizon: usize,
         dim: usize,
         ctx: &Context,
-        mut each: impl FnMut(usize, &Graph),
+        each: impl FnMut(usize, &Graph),
     ) -> Result<()> {
-        let stride = horizon * dim;
-        let count = candidates.len().checked_div(stride).unwrap_or(1);
         let m = committed + horizon;
         // Each node's tail grows to its provisional values (the whole trace
         // for unbounded horizons); reserving first turns an impossible size
@@ -293,13 +291,34 @@ impl Graph {
             let more = m.saturating_sub(node.n_final).saturating_sub(node.tail.len());
             crate::error::try_reserve(&mut node.tail, more, "evaluating the trace")?;
         }
+        debug_assert!(
+            self.nodes.iter().all(|n| !matches!(n.op, Op::State(_)) || n.n_final == committed),
+            "state nodes are final up to the committed prefix"
+        );
+        self.for_each_candidate(candidates, horizon, dim, ctx, |g, id, own, windows| g.evaluate_node(id, m, own, windows), each)
+    }
+
+    /// The candidate loop shared by point and interval evaluation: the state
+    /// nodes score every candidate sample in one batched pass, then, for each
+    /// candidate `a`, `visit(graph, id, own, windows)` runs on every node in
+    /// order (`own`: a state node's batched values of that candidate, empty
+    /// for the others) and `each(a, graph)` follows.
+    fn for_each_candidate(
+        &mut self,
+        candidates: &[f64],
+        horizon: usize,
+        dim: usize,
+        ctx: &Context,
+        mut visit: impl FnMut(&mut Graph, NodeId, &[f64], &mut [Vec<f64>; 3]),
+        mut each: impl FnMut(usize, &Graph),
+    ) -> Result<()> {
+        let count = candidates.len().checked_div(horizon * dim).unwrap_or(1);
         let mut scratch = std::mem::take(&mut self.scratch);
         let result = (|| {
             let Scratch { windows, states, lanes } = &mut scratch;
             states.clear();
             for node in &self.nodes {
                 if let Op::State(program) = &node.op {
-                    debug_assert_eq!(node.n_final, committed, "state nodes are final up to the committed prefix");
                     program.eval_batch(candidates, dim, ctx, states, lanes)?;
                 }
             }
@@ -313,7 +332,7 @@ impl Graph {
                     } else {
                         &[]
                     };
-                    self.evaluate_node(id, m, own, windows);
+                    visit(self, id, own, windows);
                 }
                 each(a, self);
             }
@@ -602,44 +621,25 @@ impl Graph {
         dim: usize,
         ctx: &Context,
         needs: &[[bool; 2]],
-        mut each: impl FnMut(usize, &Graph),
+        each: impl FnMut(usize, &Graph),
     ) -> Result<()> {
-        let stride = horizon * dim;
-        let count = candidates.len().checked_div(stride).unwrap_or(1);
         let m = committed + horizon;
         for node in &mut self.nodes {
             let more = (m + node.ext).saturating_sub(node.n_final).saturating_sub(node.bounds.len());
             crate::error::try_reserve(&mut node.bounds, more, "evaluating the trace's bounds")?;
         }
-        let mut scratch = std::mem::take(&mut self.scratch);
-        let result = (|| {
-            let Scratch { windows, states, lanes } = &mut scratch;
-            states.clear();
-            for node in &self.nodes {
-                if let Op::State(program) = &node.op {
-                    program.eval_batch(candidates, dim, ctx, states, lanes)?;
+        self.for_each_candidate(
+            candidates,
+            horizon,
+            dim,
+            ctx,
+            |g, id, own, windows| {
+                if needs[id] != [false, false] {
+                    g.bound_node(id, m, own, windows, needs[id]);
                 }
-            }
-            for a in 0..count {
-                let mut state_index = 0;
-                for id in 0..self.nodes.len() {
-                    let own = if matches!(self.nodes[id].op, Op::State(_)) {
-                        let start = (state_index * count + a) * horizon;
-                        state_index += 1;
-                        &states[start..start + horizon]
-                    } else {
-                        &[]
-                    };
-                    if needs[id] != [false, false] {
-                        self.bound_node(id, m, own, windows, needs[id]);
-                    }
-                }
-                each(a, self);
-            }
-            Ok(())
-        })();
-        self.scratch = scratch;
-        result
+            },
+            each,
+        )
     }
 
     /// Which bounds of every node the bounds `roots` (node, [lower, upper])
