@@ -9,67 +9,17 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion};
-use safedec_core::geometry::{Regions, Shape};
-use safedec_core::stl::{Monitor, NamedSpec, Spec, DEFAULT_VARIABLES};
+use safedec_core::geometry::Regions;
+use safedec_core::stl::{Monitor, Spec, DEFAULT_VARIABLES};
 
-fn regions() -> Regions {
-    let mut r = Regions::new();
-    for i in 0..8 {
-        let (cx, cy) = (3.0 * (i % 4) as f64, 3.0 * (i / 4) as f64);
-        let shape = match i % 3 {
-            0 => Shape::Box { min: [cx - 0.5, cy - 0.5], max: [cx + 0.5, cy + 0.5] },
-            1 => Shape::Circle { center: [cx, cy], radius: 0.6 },
-            _ => Shape::Polygon { vertices: vec![[cx - 0.6, cy - 0.4], [cx + 0.6, cy - 0.4], [cx + 0.2, cy + 0.6], [cx - 0.3, cy + 0.5]] },
-        };
-        r.insert(&format!("R{i}"), shape).unwrap();
-    }
-    r
-}
-
-fn spec(name: &str) -> Arc<Spec> {
-    let vars: Vec<String> = DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect();
-    if name == "bounded_response" {
-        // A bounded-window spec: after entering R0, leave it within 20 steps.
-        return Arc::new(Spec::parse("G (in(R0) -> F[0,20] not in(R0))", &vars, regions()).unwrap());
-    }
-    let roles: Vec<(String, Vec<String>)> = match name {
-        "ordered" => vec![("first".into(), vec!["R1".into()]), ("avoid".into(), vec!["R2".into()])],
-        "no_return" => vec![("region".into(), vec!["R0".into()])],
-        _ => vec![],
-    };
-    let text = NamedSpec::from_roles(name, &regions(), &roles).unwrap().text();
-    Arc::new(Spec::parse(&text, &vars, regions()).unwrap())
-}
-
-/// A deterministic wandering trajectory over the region grid. Time runs
-/// backwards from the last state, so every length ends in the same states
-/// and the peeks at different prefix lengths score the same candidates.
-fn trajectory(n: usize) -> Vec<f64> {
-    (0..n)
-        .flat_map(|i| {
-            let t = (n - 1 - i) as f64 * 0.05;
-            [4.5 + 4.0 * (0.7 * t).sin(), 1.5 + 2.0 * (0.3 * t).cos(), t % std::f64::consts::TAU]
-        })
-        .collect()
-}
-
-fn candidates(state: &[f64]) -> Vec<f64> {
-    let (x, y, th) = (state[0], state[1], state[2]);
-    let step = |f: f64, turn: f64| [x + f * th.cos(), y + f * th.sin(), th + turn];
-    [step(0.25, 0.0), step(-0.25, 0.0), step(0.0, 0.52), step(0.0, -0.52), step(0.0, 0.0), step(0.1, 0.0)].concat()
-}
+mod scenario;
+use scenario::{candidates, primed, spec, trajectory};
 
 fn bench_peek(c: &mut Criterion) {
     let mut group = c.benchmark_group("peek6");
     for name in ["avoid", "ordered", "no_return", "geofence", "bounded_response"] {
         for len in [100usize, 1_000, 10_000] {
-            let spec = spec(name);
-            let trace = trajectory(len);
-            let mut monitor = Monitor::new(spec);
-            for s in trace.chunks(3) {
-                monitor.push(s).unwrap();
-            }
-            let cands = candidates(&trace[trace.len() - 3..]);
+            let (mut monitor, cands) = primed(spec(name), len);
             let mut out = [0.0; 6];
             group.bench_with_input(BenchmarkId::new(name, len), &len, |b, _| {
                 b.iter(|| {
@@ -89,13 +39,7 @@ fn bench_peek_bounds(c: &mut Criterion) {
     let mut group = c.benchmark_group("peek6_bounds");
     for name in ["avoid", "ordered", "no_return", "geofence", "bounded_response"] {
         for len in [100usize, 1_000, 10_000] {
-            let spec = spec(name);
-            let trace = trajectory(len);
-            let mut monitor = Monitor::new(spec);
-            for s in trace.chunks(3) {
-                monitor.push(s).unwrap();
-            }
-            let cands = candidates(&trace[trace.len() - 3..]);
+            let (mut monitor, cands) = primed(spec(name), len);
             let (mut lower, mut upper) = ([0.0; 6], [0.0; 6]);
             // the point peek again, next to the intervals: on a shared machine the
             // load drifts between groups, so ratios are read within this group
@@ -120,10 +64,7 @@ fn bench_peek_bounds(c: &mut Criterion) {
             });
             // declared ranges (the arena's box) change the constants, not the work
             let ranges = [("x".to_string(), 0.0, 12.0), ("y".to_string(), 0.0, 6.0)];
-            let mut ranged = Monitor::new(Arc::new(monitor.spec().with_ranges(&ranges).unwrap()));
-            for s in trace.chunks(3) {
-                ranged.push(s).unwrap();
-            }
+            let (mut ranged, _) = primed(Arc::new(monitor.spec().with_ranges(&ranges).unwrap()), len);
             group.bench_with_input(BenchmarkId::new(format!("{name}/both_ranges"), len), &len, |b, _| {
                 b.iter(|| {
                     ranged.peek_bounds(black_box(&cands), &mut lower, &mut upper).unwrap();

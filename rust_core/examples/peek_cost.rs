@@ -19,60 +19,18 @@
 use std::hint::black_box;
 use std::sync::Arc;
 
-use safedec_core::geometry::{Regions, Shape};
-use safedec_core::stl::{Monitor, NamedSpec, Spec, DEFAULT_VARIABLES};
-
-fn regions() -> Regions {
-    let mut r = Regions::new();
-    for i in 0..8 {
-        let (cx, cy) = (3.0 * (i % 4) as f64, 3.0 * (i / 4) as f64);
-        let shape = match i % 3 {
-            0 => Shape::Box { min: [cx - 0.5, cy - 0.5], max: [cx + 0.5, cy + 0.5] },
-            1 => Shape::Circle { center: [cx, cy], radius: 0.6 },
-            _ => Shape::Polygon { vertices: vec![[cx - 0.6, cy - 0.4], [cx + 0.6, cy - 0.4], [cx + 0.2, cy + 0.6], [cx - 0.3, cy + 0.5]] },
-        };
-        r.insert(&format!("R{i}"), shape).unwrap();
-    }
-    r
-}
-
-fn spec(name: &str) -> Spec {
-    let vars: Vec<String> = DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect();
-    if name == "bounded_response" {
-        return Spec::parse("G (in(R0) -> F[0,20] not in(R0))", &vars, regions()).unwrap();
-    }
-    let roles: Vec<(String, Vec<String>)> = match name {
-        "ordered" => vec![("first".into(), vec!["R1".into()]), ("avoid".into(), vec!["R2".into()])],
-        "no_return" => vec![("region".into(), vec!["R0".into()])],
-        _ => vec![],
-    };
-    let text = NamedSpec::from_roles(name, &regions(), &roles).unwrap().text();
-    Spec::parse(&text, &vars, regions()).unwrap()
-}
+#[path = "../benches/scenario/mod.rs"]
+mod scenario;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let (name, kind, iterations) = (&args[1], args[2].as_str(), args[3].parse::<usize>().unwrap());
     let ranges = args.get(4).is_some_and(|a| a == "ranges");
-    let mut spec = spec(name);
+    let mut spec = scenario::spec(name);
     if ranges {
-        spec = spec.with_ranges(&[("x".into(), 0.0, 12.0), ("y".into(), 0.0, 6.0)]).unwrap();
+        spec = Arc::new(spec.with_ranges(&[("x".into(), 0.0, 12.0), ("y".into(), 0.0, 6.0)]).unwrap());
     }
-    let n = 1000;
-    let trace: Vec<f64> = (0..n)
-        .flat_map(|i| {
-            let t = (n - 1 - i) as f64 * 0.05;
-            [4.5 + 4.0 * (0.7 * t).sin(), 1.5 + 2.0 * (0.3 * t).cos(), t % std::f64::consts::TAU]
-        })
-        .collect();
-    let mut monitor = Monitor::new(Arc::new(spec));
-    for s in trace.chunks(3) {
-        monitor.push(s).unwrap();
-    }
-    let last = &trace[trace.len() - 3..];
-    let (x, y, th) = (last[0], last[1], last[2]);
-    let step = |f: f64, turn: f64| [x + f * th.cos(), y + f * th.sin(), th + turn];
-    let cands = [step(0.25, 0.0), step(-0.25, 0.0), step(0.0, 0.52), step(0.0, -0.52), step(0.0, 0.0), step(0.1, 0.0)].concat();
+    let (mut monitor, cands) = scenario::primed(spec, 1000);
     let (mut lower, mut upper) = ([0.0; 6], [0.0; 6]);
     if kind == "ratio" {
         // Wall-clock ratio of peek_bounds (and the upper side alone) to peek,
