@@ -48,6 +48,7 @@ class _Timed(gym.Wrapper):
 
 
 def _time_block(env: gym.Env, actions: np.ndarray, clock: Any) -> float:
+    # not safedec_env.bench's: --compare runs this file against older versions of the package
     total = 0.0
     for a in actions:
         t = clock()

@@ -129,22 +129,24 @@ def fmt_time(seconds: float | None) -> str:
     return f"{seconds:.2f} s"
 
 
-def time_peek(spec: Spec, traj: np.ndarray, length: int, target_s: float, rng: np.random.Generator) -> float:
-    """Seconds per ``peek`` of 6 candidates after pushing `traj[:length]`."""
+def _primed(spec: Spec, traj: np.ndarray, length: int, rng: np.random.Generator) -> Tuple[Any, np.ndarray]:
+    """A monitor after pushing `traj[:length]`, and 6 candidates of its last state."""
     monitor = spec.monitor()
     for state in traj[:length]:
         monitor.push(state)
-    cands = candidates(traj[length - 1], rng)
+    return monitor, candidates(traj[length - 1], rng)
+
+
+def time_peek(spec: Spec, traj: np.ndarray, length: int, target_s: float, rng: np.random.Generator) -> float:
+    """Seconds per ``peek`` of 6 candidates after pushing `traj[:length]`."""
+    monitor, cands = _primed(spec, traj, length, rng)
     return per_call(lambda: monitor.peek(cands), target_s)
 
 
 def time_peek_and_bounds(spec: Spec, traj: np.ndarray, length: int, target_s: float, rng: np.random.Generator) -> Tuple[float, float]:
     """Seconds per ``peek`` and per ``peek_bounds`` of the same 6 candidates after pushing `traj[:length]`,
     timed in three alternating rounds (the best of each), so both see the same machine."""
-    monitor = spec.monitor()
-    for state in traj[:length]:
-        monitor.push(state)
-    cands = candidates(traj[length - 1], rng)
+    monitor, cands = _primed(spec, traj, length, rng)
     peek, bounds = [], []
     for _ in range(3):
         peek.append(per_call(lambda: monitor.peek(cands), target_s / 3))

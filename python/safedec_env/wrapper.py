@@ -375,9 +375,6 @@ _INFO = "info"
 #: Where ``SafeDecWrapper(env_mask=...)`` reads the env's own action mask.
 ENV_MASKS = ("auto", "info", "method", "obs")
 
-#: What ``info["cost"]`` counts (``SafeDecWrapper(cost=...)``; docs/design/cost.md); ``COSTS`` is the core's.
-
-
 def env_mask_source(env_mask: Any, space: spaces.Space, has_method: Callable[[], bool], owner: str) -> Any:
     """Where the env's own action mask is read (the ``env_mask=`` argument of ``SafeDecWrapper`` and of the
     vector wrappers): ``"info"``, ``"method"`` (``action_masks()``), ``("obs", key)`` (a Dict observation's
@@ -813,8 +810,6 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Whether a step needs nothing but the state and the shield: the state is the observation or the
         env's ``safedec_state()``, fixed scoring arguments, the env's mask (if any) in ``info``, no
         step-seeing ``state_fn``, a plain observation, no window (``step`` then takes its inlined path)."""
-        # exact lookahead's successors are handed to observe by position
-        self._successors = self._scoring.model.successors if type(self._scoring) is _Successors else None
         return ((self._scoring is None or self._successors is not None)
                 and (self._mask_source is None or self._mask_source is _INFO)
                 and self._step_sink is None and self._plain_obs and self._human is None
@@ -822,6 +817,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _set_scoring(self) -> None:
         self._scoring, fixed = self._scoring_rule()
+        # exact lookahead's successors, handed to observe by position on the inlined step
+        self._successors = self._scoring.model.successors if type(self._scoring) is _Successors else None
         start = {"start": self._start} if self._start else {}
         # Shield.observe's keyword arguments on a step, and on the last step of an episode
         self._observe_kwargs = {**fixed, **start}
