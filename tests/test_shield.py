@@ -43,14 +43,14 @@ def test_the_mask_of_each_mode(mode):
     elif mode == "filter":
         # the safe actions plus this step's fallback (here a safe in-place action)
         np.testing.assert_array_equal(mask, r >= 0.02)
-    elif mode == "rcd_bounded":  # forbids nothing; its bias is 1 - exp(-r), relative to the largest
+    elif mode in ("rcd_bounded", "rcd_keep"):  # forbid nothing; the bias is 1 - exp(-r), relative to the largest
         assert mask.all()
         b = 1.0 - np.exp(-np.asarray(r))
         np.testing.assert_allclose(sh.scores.bias, b - b.max())
     else:  # rcd forbids nothing
         assert mask.all()
         np.testing.assert_allclose(sh.scores.bias, sd.rcd(np.zeros(5), r))
-    assert not mask[0] or mode in ("unconstrained", "rcd", "rcd_bounded")
+    assert not mask[0] or mode in ("unconstrained", "rcd", "rcd_bounded", "rcd_keep")
 
 
 def test_decide_is_the_stateless_decoder_on_the_shields_scores():

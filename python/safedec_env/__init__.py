@@ -58,11 +58,12 @@ from safedec_env.dynamics import (
     classic_control,
 )
 from safedec_env.envs import register_envs
-from safedec_env.wrapper import SafeDecWrapper
+from safedec_env.wrapper import MODES, SafeDecWrapper
 
 register_envs()
 
 __all__ = [
+    "MODES",
     "NAMED_SPECS",
     "CallableDynamics",
     "SafeDecWrapper",

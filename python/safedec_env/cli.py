@@ -176,7 +176,7 @@ def _eval(args: argparse.Namespace) -> int:
 def _eval_settings(args: argparse.Namespace) -> dict:
     """What decides the results of a `safedec eval` run (checked by --resume)."""
     names = ("specs", "modes", "policy", "episodes", "seed", "alpha", "beta", "horizon", "margin", "greedy",
-             "temperature", "max_steps", "dynamics_noise", "beta_sweep")
+             "temperature", "max_steps", "dynamics_noise", "beta_sweep", "sweep_modes", "kappa", "novelty_cell")
     return {name: getattr(args, name) for name in names}
 
 
@@ -310,10 +310,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--horizon", type=_positive, default=1, help="lookahead horizon (1 = the paper's one-step rule)")
     ev.add_argument("--margin", type=_margin, default=0.0,
                     help="robustness margin demanded of kept actions (metres), or auto[:QUANTILE] (the model's measured one-step error)")
-    ev.add_argument("--kappa", type=float, default=EvalConfig.kappa, help=f"hcd_novel's weight per visit (default {EvalConfig.kappa:g})")
+    ev.add_argument("--kappa", type=float, default=EvalConfig.kappa, help=f"hcd_novel's and rcd_keep's weight per visit (default {EvalConfig.kappa:g})")
     ev.add_argument("--novelty-cell", type=float, nargs=2, default=list(EvalConfig.novelty_cell), metavar=("METRES", "DEGREES"),
-                    help="hcd_novel's pose grid (default 0.15 30)")
-    ev.add_argument("--sweep-modes", nargs="+", default=["rcd"], choices=["rcd", "rcd_bounded"],
+                    help="hcd_novel's and rcd_keep's pose grid (default 0.15 30)")
+    ev.add_argument("--sweep-modes", nargs="+", default=["rcd"], choices=["rcd", "rcd_bounded", "rcd_keep"],
                     help="the modes --beta-sweep sweeps (default rcd)")
     ev.add_argument("--greedy", action="store_true", help="argmax decoding instead of sampling")
     ev.add_argument("--temperature", type=float, default=0.7, help="the oracle's logit temperature")

@@ -65,7 +65,7 @@ class EvalConfig:
     motion_noise: Optional[Tuple[float, float]] = None
     oracle_temperature: float = 0.7
     env_kwargs: Dict[str, Any] = field(default_factory=dict)
-    #: ``hcd_novel``'s weight per visit and pose grid (metres, degrees): README "Decoders".
+    #: ``hcd_novel``'s (and ``rcd_keep``'s) weight per visit and pose grid (metres, degrees): README "Decoders".
     kappa: float = 1.0
     novelty_cell: Tuple[float, float] = (0.15, 30.0)
     #: the measurement behind ``margin="auto"`` (``MarginCalibration.as_dict()``), set by :meth:`validated`.
@@ -486,7 +486,7 @@ def trajectory_panels(config: EvalConfig, index: int = 0, modes: Sequence[str] =
 
 def beta_sweep(config: EvalConfig, betas: Sequence[float], workers: int = 1, progress: bool = True,
                mode: str = "rcd", **run_options: Any) -> Tuple[List[Cell], Dict[str, Dict[str, List[float]]]]:
-    """``mode`` (``rcd`` or ``rcd_bounded``) at each beta; returns the cells and the series for the sweep figure.
+    """``mode`` (``rcd``, ``rcd_bounded`` or ``rcd_keep``) at each beta; returns the cells and the series for the sweep figure.
     ``run_options`` (``backend``, ``address``, ``log``) go to :func:`run`."""
     cells: List[Cell] = []
     series: Dict[str, Dict[str, List[float]]] = {s: {"satisfaction": [], "success": []} for s in config.specs}

@@ -583,7 +583,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         margins, fault: per-action margins (instead of ``margin`` for all) and the
             model-fault rule ``(window, thresholds, radii)`` (``Shield``); ``margin="auto"``
             sets the fault rule from its measurement unless given.
-        keep, kappa, novelty_cell: the ``hcd_keep`` / ``hcd_novel`` modes'
+        keep, kappa, novelty_cell: the ``hcd_keep`` / ``hcd_novel`` / ``rcd_keep`` modes'
             kept actions (default: the dynamics' no-op actions, ``end``), weight
             per visit and pose grid ``(metres, degrees)``; see ``sd.Shield``.
             ``margin="auto"`` sets the margin from the dynamics model's measured
@@ -607,7 +607,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     >>> SafeDecWrapper(gym.make("CartPole-v1"), spec="G true", dynamics="simulate", mode="monitor")
     Traceback (most recent call last):
     ...
-    _core.InvalidArgumentError: unknown decoding mode `monitor` (every mode monitors the spec; "unconstrained" is the one that enforces nothing); allowed: "unconstrained", "filter", "hcd", "rcd", "hcd_keep", "hcd_novel", "rcd_bounded"
+    _core.InvalidArgumentError: unknown decoding mode `monitor` (every mode monitors the spec; "unconstrained" is the one that enforces nothing); allowed: "unconstrained", "filter", "hcd", "rcd", "hcd_keep", "hcd_novel", "rcd_bounded", "rcd_keep"
     """
 
     def __init__(

@@ -25,6 +25,9 @@
 //! * **Bounded RCD** ([`rcd_bounded_into`], [`Mode::RcdBounded`]): RCD with the
 //!   saturating bias `beta * (1 - exp(-alpha * r))`, which never exceeds `beta`
 //!   however far the hazard is, and falls without bound for violations.
+//! * **Keep-RCD** ([`rcd_keep_into`], [`Mode::RcdKeep`]): bounded RCD whose
+//!   kept actions (e.g. `end`) keep the agent's own probability; the bounded
+//!   bias (and optionally the visit penalty) tilts only the moves' share.
 //!
 //! [`hcd`] and [`rcd`] both return adjusted *logits* (`-inf` = probability
 //! 0); [`softmax`] turns either into a distribution.
@@ -89,14 +92,25 @@ pub enum Mode {
     HcdNovel,
     /// RCD with the bounded bias `beta * (1 - exp(-alpha * r))` ([`rcd_bounded_into`]).
     RcdBounded,
+    /// Bounded RCD that keeps the agent's probability of the kept actions and
+    /// tilts only the moves by the bounded bias ([`rcd_keep_into`]).
+    RcdKeep,
 }
 
 impl Mode {
     /// Every mode, in the order tables list them.
-    pub const ALL: [Mode; 7] =
-        [Mode::Unconstrained, Mode::Filter, Mode::Hcd, Mode::Rcd, Mode::HcdKeep, Mode::HcdNovel, Mode::RcdBounded];
+    pub const ALL: [Mode; 8] = [
+        Mode::Unconstrained,
+        Mode::Filter,
+        Mode::Hcd,
+        Mode::Rcd,
+        Mode::HcdKeep,
+        Mode::HcdNovel,
+        Mode::RcdBounded,
+        Mode::RcdKeep,
+    ];
     pub const ALLOWED: &'static str =
-        "\"unconstrained\", \"filter\", \"hcd\", \"rcd\", \"hcd_keep\", \"hcd_novel\", \"rcd_bounded\"";
+        "\"unconstrained\", \"filter\", \"hcd\", \"rcd\", \"hcd_keep\", \"hcd_novel\", \"rcd_bounded\", \"rcd_keep\"";
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -107,6 +121,7 @@ impl Mode {
             Mode::HcdKeep => "hcd_keep",
             Mode::HcdNovel => "hcd_novel",
             Mode::RcdBounded => "rcd_bounded",
+            Mode::RcdKeep => "rcd_keep",
         }
     }
 }
@@ -118,7 +133,12 @@ impl Mode {
     }
     /// Whether the mode reads the shield's visit counts ([`Params::visits`]).
     pub fn uses_visits(self) -> bool {
-        self == Mode::HcdNovel
+        matches!(self, Mode::HcdNovel | Mode::RcdKeep)
+    }
+    /// Whether the mode biases the robustness itself (RCD and its variants)
+    /// rather than comparing it with a margin.
+    pub fn biases_like_rcd(self) -> bool {
+        matches!(self, Mode::Rcd | Mode::RcdBounded | Mode::RcdKeep)
     }
 }
 
@@ -451,19 +471,123 @@ fn rcd_bounded_unchecked(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut 
     let r_max = best_allowed_robustness(z, r);
     let ln_beta = beta.ln();
     for (o, &ri) in out.iter_mut().zip(r) {
-        if *o == f64::NEG_INFINITY || ri == r_max {
-            continue;
+        if *o != f64::NEG_INFINITY {
+            *o += bounded_bias_gap(ri, r_max, alpha, ln_beta);
         }
-        // r_i < r_max, so r_i is finite or -inf and the gap is positive
-        let gap = alpha * (r_max - ri);
-        *o -= (ln_beta - alpha * ri + (-(-gap).exp_m1()).ln()).exp();
     }
+}
+
+/// `b_i - b_max <= 0` for the bounded bias `b = beta * (1 - exp(-alpha * r))`
+/// (`alpha > 0`, `ln_beta = ln(beta)` finite, `r_i <= r_max`); see
+/// [`rcd_bounded_into`] for the form and its limits.
+fn bounded_bias_gap(ri: f64, r_max: f64, alpha: f64, ln_beta: f64) -> f64 {
+    if ri == r_max {
+        return 0.0;
+    }
+    // r_i < r_max, so r_i is finite or -inf and the gap is positive
+    let gap = alpha * (r_max - ri);
+    -(ln_beta - alpha * ri + (-(-gap).exp_m1()).ln()).exp()
 }
 
 /// [`rcd_bounded_into`] into a new vector of adjusted logits.
 pub fn rcd_bounded(z: &[f64], r: &[f64], alpha: f64, beta: f64) -> Result<Vec<f64>> {
     let mut out = vec![0.0; z.len()];
     rcd_bounded_into(z, r, alpha, beta, &mut out)?;
+    Ok(out)
+}
+
+// ---------------------------------------------------------------- keep-RCD
+
+/// Keep-RCD's adjusted logits into `out`: bounded RCD ([`rcd_bounded_into`])
+/// that never moves probability onto or off the kept actions. With
+/// `p = softmax(z)`, `K` the kept actions the agent allows (`keep`), `M` the
+/// other allowed actions (the moves) and `b_i = beta * (1 - exp(-alpha * r_i))
+/// - kappa * visits_i`:
+///
+/// * `q_k = p_k` for `k` in `K`: however strongly a move near a hazard is
+///   penalised, the probability of ending or doing nothing stays the agent's
+///   (bounded RCD raises it by the penalised moves' lost mass);
+/// * `q_i = (1 - p(K)) * p_i exp(b_i) / sum_{j in M} p_j exp(b_j)` for `i`
+///   in `M`: the moves' own share, tilted by the bias. Over the moves this
+///   is the minimiser of `KL(q || p) - E_q[b]` (the same exponential tilt as
+///   RCD's, restricted to the moves), so `kappa * visits` is novelty-HCD's
+///   anti-dithering penalty and `kappa = 0` or empty `visits` drops it.
+///
+/// If no move is allowed, or `beta == 0` / `alpha == 0` and no visits
+/// count, `q = p`. Nothing is masked: a move predicted to violate keeps a
+/// positive probability unless its bias is `-inf` (`r_i = -inf`, or it
+/// underflows). The bias enters relative to the moves' largest robustness,
+/// as in [`rcd_bounded_into`], and the moves' logits are written as
+/// `out_i = (t_i - LSE_M(t)) + LSE_M(z)` with `t_i = z_i + b_i - b_max`, so
+/// `softmax(out)` is exactly `q` and no input (huge `alpha`, `beta`, `kappa`,
+/// `r = +-inf`) gives NaN or `+inf`. If the visit penalty overflows for
+/// every move (`kappa * visits` beyond the float range), it is dropped and
+/// the bounded bias alone tilts the moves.
+#[allow(clippy::too_many_arguments)]
+pub fn rcd_keep_into(
+    z: &[f64],
+    r: &[f64],
+    alpha: f64,
+    beta: f64,
+    keep: &[usize],
+    kappa: f64,
+    visits: &[f64],
+    out: &mut [f64],
+) -> Result<()> {
+    check_logits(z)?;
+    check_robustness(r, z.len())?;
+    check_finite_param("alpha", alpha, true)?;
+    check_finite_param("beta", beta, true)?;
+    check_len("output buffer", out.len(), z.len())?;
+    check_keep(keep, kappa, visits, z.len())?;
+    rcd_keep_unchecked(z, r, alpha, beta, keep, kappa, visits, out);
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn rcd_keep_unchecked(
+    z: &[f64],
+    r: &[f64],
+    alpha: f64,
+    beta: f64,
+    keep: &[usize],
+    kappa: f64,
+    visits: &[f64],
+    out: &mut [f64],
+) {
+    out.copy_from_slice(z);
+    let is_move = |i: usize| z[i].is_finite() && !keep.contains(&i);
+    let r_max = (0..z.len()).filter(|&i| is_move(i)).map(|i| r[i]).fold(f64::NEG_INFINITY, f64::max);
+    if !(0..z.len()).any(is_move) {
+        return;
+    }
+    let bounded = beta != 0.0 && alpha != 0.0;
+    let ln_beta = beta.ln();
+    let tilt = |i: usize, counted: bool| {
+        let b = if bounded { bounded_bias_gap(r[i], r_max, alpha, ln_beta) } else { 0.0 };
+        let n = if counted && !visits.is_empty() { kappa * visits[i] } else { 0.0 };
+        z[i] + b - n
+    };
+    let moves = || (0..z.len()).filter(|&i| is_move(i));
+    let move_mass = log_sum_exp(moves().map(|i| z[i]));
+    let mut counted = true;
+    let mut tilted_mass = log_sum_exp(moves().map(|i| tilt(i, true)));
+    if tilted_mass == f64::NEG_INFINITY {
+        // the moves of largest robustness have bias gap 0, so only an
+        // overflowing visit penalty can get here
+        counted = false;
+        tilted_mass = log_sum_exp(moves().map(|i| tilt(i, false)));
+    }
+    for i in moves() {
+        out[i] = (tilt(i, counted) - tilted_mass) + move_mass;
+    }
+}
+
+/// [`rcd_keep_into`] into a new vector of adjusted logits.
+#[allow(clippy::too_many_arguments)]
+pub fn rcd_keep(z: &[f64], r: &[f64], alpha: f64, beta: f64, keep: &[usize], kappa: f64, visits: &[f64]) -> Result<Vec<f64>> {
+    let mut out = vec![0.0; z.len()];
+    rcd_keep_into(z, r, alpha, beta, keep, kappa, visits, &mut out)?;
     Ok(out)
 }
 
@@ -709,6 +833,10 @@ pub fn decode_into(
             rcd_bounded_unchecked(z, r, params.alpha, params.beta, probs);
             softmax_in_place(probs);
         }
+        Mode::RcdKeep => {
+            rcd_keep_unchecked(z, r, params.alpha, params.beta, params.keep, params.kappa, params.visits, probs);
+            softmax_in_place(probs);
+        }
         Mode::HcdKeep | Mode::HcdNovel => {
             let kappa = if mode == Mode::HcdNovel { params.kappa } else { 0.0 };
             keep_unchecked(z, r, params.margin, params.keep, kappa, params.visits, probs);
@@ -734,12 +862,12 @@ pub fn decode_into(
             let a = argmax(z);
             (a, a)
         }
-        (None, Mode::Hcd | Mode::Rcd | Mode::HcdKeep | Mode::HcdNovel | Mode::RcdBounded) => (argmax(z), argmax(probs)),
+        (None, Mode::Hcd | Mode::Rcd | Mode::HcdKeep | Mode::HcdNovel | Mode::RcdBounded | Mode::RcdKeep) => (argmax(z), argmax(probs)),
         (Some(u), Mode::Unconstrained) => {
             let a = draw(agent_probs, u.next());
             (a, a)
         }
-        (Some(u), Mode::Hcd | Mode::Rcd | Mode::HcdKeep | Mode::HcdNovel | Mode::RcdBounded) => {
+        (Some(u), Mode::Hcd | Mode::Rcd | Mode::HcdKeep | Mode::HcdNovel | Mode::RcdBounded | Mode::RcdKeep) => {
             let a0 = draw(agent_probs, u.next());
             (a0, coupled_draw(a0, agent_probs, probs, u))
         }

@@ -150,11 +150,11 @@ pub struct ShieldConfig {
     pub max_sequences: Option<usize>,
     /// Which robustness of a candidate prefix is compared with the margin.
     pub rule: Rule,
-    /// The kept (terminal / no-op) actions of `hcd_keep` / `hcd_novel`
-    /// ([`decode::keep_into`]); by default the unicycle's no-op actions
+    /// The kept (terminal / no-op) actions of `hcd_keep` / `hcd_novel` /
+    /// `rcd_keep` ([`decode::keep_into`], [`decode::rcd_keep_into`]); by default the unicycle's no-op actions
     /// (no translation and no turn: `end`).
     pub keep: Option<Vec<usize>>,
-    /// `hcd_novel`'s weight per visit of a predicted pose cell (`>= 0`).
+    /// `hcd_novel`'s (and `rcd_keep`'s) weight per visit of a predicted pose cell (`>= 0`).
     pub kappa: f64,
     /// `hcd_novel`'s pose grid: cell side in metres (x, y) and in radians
     /// (heading), both `> 0`.
@@ -1061,14 +1061,16 @@ impl Shield {
                     *m = (r >= margin || a == f) && legal(a);
                 }
             }
-            Mode::Rcd | Mode::RcdBounded => {
+            Mode::Rcd | Mode::RcdBounded | Mode::RcdKeep => {
                 if mode == Mode::Rcd {
                     decode::rcd_into(&self.zeros, robustness, alpha, beta, bias)?;
                 } else {
                     decode::rcd_bounded_into(&self.zeros, robustness, alpha, beta, bias)?;
                 }
-                for (m, &b) in mask.iter_mut().zip(bias.iter()) {
-                    *m = b > f64::NEG_INFINITY;
+                // rcd_keep never takes probability off a kept action
+                let keep = if mode == Mode::RcdKeep { &self.keep[..] } else { &[] };
+                for (a, (m, &b)) in mask.iter_mut().zip(bias.iter()).enumerate() {
+                    *m = b > f64::NEG_INFINITY || (legal(a) && keep.contains(&a));
                 }
             }
         }
@@ -1099,7 +1101,7 @@ impl Shield {
         let mut probs = vec![0.0; n];
         // RCD biases the robustness itself; the other modes compare it with
         // the margins in force (per action: the slack with 0)
-        let rcd = matches!(self.config.mode, Mode::Rcd | Mode::RcdBounded);
+        let rcd = self.config.mode.biases_like_rcd();
         let (r_eff, margin): (&[f64], f64) =
             if self.slacked && !rcd { (&self.slack, 0.0) } else { (&self.scores.robustness, self.config.margin) };
         let params = Params {

@@ -6,7 +6,7 @@
 use std::sync::Arc;
 
 use proptest::prelude::*;
-use safedec_core::decode::{decode, keep_logits, rcd_bounded, softmax, Mode, Params, Selection};
+use safedec_core::decode::{decode, keep_logits, rcd_bounded, rcd_keep, softmax, Mode, Params, Selection};
 use safedec_core::dynamics::Unicycle;
 use safedec_core::geometry::Regions;
 use safedec_core::shield::{Shield, ShieldConfig};
@@ -41,6 +41,18 @@ fn keep_by_hand(z: &[f64], r: &[f64], margin: f64, keep: &[usize], kappa: f64, v
             }
         })
         .collect()
+}
+
+/// Keep-RCD from its definition: kept actions keep `p`, the moves share the
+/// rest in proportion to `p * exp(beta * (1 - exp(-alpha r)) - kappa * visits)`
+/// (the bias as written, not relative to the largest).
+fn rcd_keep_by_hand(z: &[f64], r: &[f64], alpha: f64, beta: f64, keep: &[usize], kappa: f64, visits: &[f64]) -> Vec<f64> {
+    let p = p_of(z);
+    let kept_mass: f64 = keep.iter().map(|&k| p[k]).sum();
+    let w: Vec<f64> =
+        (0..z.len()).map(|i| p[i] * (beta * (1.0 - (-alpha * r[i]).exp()) - kappa * visits[i]).exp()).collect();
+    let move_w: f64 = (0..z.len()).filter(|i| !keep.contains(i)).map(|i| w[i]).sum();
+    (0..z.len()).map(|i| if keep.contains(&i) { p[i] } else { (1.0 - kept_mass) * w[i] / move_w }).collect()
 }
 
 fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
@@ -104,6 +116,101 @@ proptest! {
         let want = p_of(&biased);
         prop_assert!(close(&q, &want, 1e-9), "{:?} vs {:?}", q, want);
     }
+}
+
+proptest! {
+    #[test]
+    fn rcd_keep_matches_its_definition(
+        z in prop::collection::vec(-4.0..4.0f64, 5),
+        r in prop::collection::vec(-0.2..2.0f64, 5),
+        visits in prop::collection::vec(0u32..6, 5),
+        alpha in 0.0..40.0f64,
+        beta in 0.0..30.0f64,
+        kappa in 0.0..3.0f64,
+    ) {
+        let keep = [4usize];
+        let visits: Vec<f64> = visits.into_iter().map(f64::from).collect();
+        let q = softmax(&rcd_keep(&z, &r, alpha, beta, &keep, kappa, &visits).unwrap()).unwrap();
+        let want = rcd_keep_by_hand(&z, &r, alpha, beta, &keep, kappa, &visits);
+        prop_assert!(close(&q, &want, 1e-9), "{:?} vs {:?}", q, want);
+        // `end` keeps exactly the agent's probability, whatever the moves' robustness
+        prop_assert!((q[4] - p_of(&z)[4]).abs() < 1e-12);
+        // through decode, with the shield's parameters
+        let params = Params { alpha, beta, keep: &keep, kappa, visits: &visits, ..Params::default() };
+        let d = decode(&z, &r, Mode::RcdKeep, &params, Selection::Greedy).unwrap();
+        prop_assert!(close(&d.probs, &want, 1e-9));
+    }
+
+    #[test]
+    fn rcd_keep_is_finite_for_any_input(
+        z in prop::collection::vec(prop_oneof![6 => -50.0..50.0f64, 1 => Just(NEG_INF), 1 => prop::num::f64::NORMAL], 1..7),
+        r in prop::collection::vec(prop_oneof![6 => -1e3..1e3f64, 1 => Just(f64::INFINITY), 1 => Just(NEG_INF), 1 => prop::num::f64::NORMAL], 7),
+        visits in prop::collection::vec(prop_oneof![3 => 0.0..10.0f64, 1 => 0.0..f64::MAX], 7),
+        alpha in prop_oneof![3 => 0.0..50.0f64, 1 => Just(0.0), 1 => 0.0..f64::MAX],
+        beta in prop_oneof![3 => 0.0..50.0f64, 1 => Just(0.0), 1 => 0.0..f64::MAX],
+        kappa in prop_oneof![3 => 0.0..3.0f64, 1 => 0.0..f64::MAX],
+        kept in 0usize..7,
+    ) {
+        prop_assume!(z.iter().any(|v| v.is_finite()));
+        let n = z.len();
+        let (r, visits) = (&r[..n], &visits[..n]);
+        let keep: Vec<usize> = if kept < n { vec![kept] } else { vec![] };
+        let out = rcd_keep(&z, r, alpha, beta, &keep, kappa, visits).unwrap();
+        prop_assert!(out.iter().all(|v| !v.is_nan() && *v != f64::INFINITY), "{:?}", out);
+        let q = softmax(&out).unwrap();
+        prop_assert!(q.iter().all(|v| v.is_finite() && *v >= 0.0));
+        prop_assert!((q.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        let p = p_of(&z);
+        let moves_mass: f64 = (0..n).filter(|i| !keep.contains(i)).map(|i| p[i]).sum();
+        for i in 0..n {
+            if !z[i].is_finite() { prop_assert_eq!(q[i], 0.0); }
+        }
+        // the kept action's probability is the agent's, and the moves keep theirs in total
+        for &k in &keep { prop_assert!((q[k] - p[k]).abs() < 1e-9, "{:?} vs {:?}", q, p); }
+        let got: f64 = (0..n).filter(|i| !keep.contains(i)).map(|i| q[i]).sum();
+        prop_assert!((got - moves_mass).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn rcd_keep_limits() {
+    let z = [1.0, 0.5, 0.0, -1.0];
+    let keep = [3usize];
+    let p = p_of(&z);
+    // bounded RCD raises `end` when a move is penalised; rcd_keep does not
+    let r = [-0.05, 0.5, 0.5, 0.5];
+    let bounded = softmax(&rcd_bounded(&z, &r, 30.0, 10.0).unwrap()).unwrap();
+    let kept = softmax(&rcd_keep(&z, &r, 30.0, 10.0, &keep, 0.0, &[]).unwrap()).unwrap();
+    assert!(bounded[3] > 1.5 * p[3], "{bounded:?}");
+    assert!((kept[3] - p[3]).abs() < 1e-12);
+    // the violating move's mass goes to the other moves, in the agent's proportions
+    assert!(kept[0] < 1e-12);
+    assert!((kept[1] / kept[2] - p[1] / p[2]).abs() < 1e-9);
+    // no bias and no visits: the agent's distribution
+    assert!(close(&softmax(&rcd_keep(&z, &r, 0.0, 10.0, &keep, 1.0, &[]).unwrap()).unwrap(), &p, 1e-12));
+    assert!(close(&softmax(&rcd_keep(&z, &r, 30.0, 0.0, &keep, 1.0, &[]).unwrap()).unwrap(), &p, 1e-12));
+    // only the kept action allowed: unchanged logits
+    let zk = [NEG_INF, NEG_INF, NEG_INF, 0.3];
+    assert_eq!(rcd_keep(&zk, &r, 30.0, 10.0, &keep, 1.0, &[]).unwrap(), zk.to_vec());
+    // r = -inf is probability 0; r = +inf has the bias's bound beta, r = 1 falls short by beta * exp(-alpha)
+    let q = softmax(&rcd_keep(&z, &[NEG_INF, 1.0, 1.0, 0.0], 1.0, 1.0, &keep, 0.0, &[]).unwrap()).unwrap();
+    assert_eq!(q[0], 0.0);
+    let q = softmax(&rcd_keep(&z, &[f64::INFINITY, 1.0, 1.0, 0.0], 1.0, 1.0, &keep, 0.0, &[]).unwrap()).unwrap();
+    let w = [p[0], p[1] * (-(-1.0f64).exp()).exp(), p[2] * (-(-1.0f64).exp()).exp()];
+    let want: Vec<f64> = w.iter().map(|wi| (1.0 - p[3]) * wi / w.iter().sum::<f64>()).chain([p[3]]).collect();
+    assert!(close(&q, &want, 1e-12), "{q:?} vs {want:?}");
+    // however far the hazard, the bias saturates: +inf and 1 m with alpha = 1e300 are the same
+    let q = softmax(&rcd_keep(&z, &[f64::INFINITY, 1.0, 1.0, 0.0], 1e300, 1.0, &keep, 0.0, &[]).unwrap()).unwrap();
+    assert!(close(&q, &p, 1e-12), "{q:?}");
+    // an overflowing visit penalty on every move is dropped, not turned into NaN
+    let q = softmax(&rcd_keep(&z, &[0.5; 4], 1.0, 1.0, &keep, 1e300, &[1e10, 2e10, 3e10, 0.0]).unwrap()).unwrap();
+    assert!(close(&q, &p, 1e-12), "{q:?}");
+    // bad arguments are refused
+    assert!(rcd_keep(&z, &r, -1.0, 1.0, &keep, 0.0, &[]).is_err());
+    assert!(rcd_keep(&z, &r, 1.0, f64::INFINITY, &keep, 0.0, &[]).is_err());
+    assert!(rcd_keep(&z, &r, 1.0, 1.0, &[9], 0.0, &[]).is_err());
+    assert!(rcd_keep(&z, &r, 1.0, 1.0, &keep, f64::NAN, &[]).is_err());
+    assert!(rcd_keep(&z, &r, 1.0, 1.0, &keep, 1.0, &[0.0; 2]).is_err());
 }
 
 #[test]
