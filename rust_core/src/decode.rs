@@ -177,7 +177,7 @@ impl FromStr for Mode {
 /// count as safe (HCD and its variants, filter, dead-end test; finite).
 /// `fallback` and `in_place` feed the one fallback rule, [`fallback_action`].
 /// `keep`, `kappa` and `visits` are the keep / novelty variants' (see
-/// [`keep_into`]).
+/// [`keep_into`]) and keep-RCD's ([`rcd_keep_into`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Params<'a> {
     pub alpha: f64,
@@ -185,11 +185,13 @@ pub struct Params<'a> {
     pub margin: f64,
     pub fallback: Option<usize>,
     pub in_place: &'a [usize],
-    /// The kept actions of [`Mode::HcdKeep`] / [`Mode::HcdNovel`]: terminal
+    /// The kept actions of [`Mode::HcdKeep`] / [`Mode::HcdNovel`] /
+    /// [`Mode::RcdKeep`]: terminal
     /// or no-op actions whose probability masking must not inflate (on
     /// SafeNav `end`, which ends the episode without moving).
     pub keep: &'a [usize],
-    /// [`Mode::HcdNovel`]'s weight per visit (finite, `>= 0`; 0 = keep-HCD).
+    /// [`Mode::HcdNovel`]'s and [`Mode::RcdKeep`]'s weight per visit (finite,
+    /// `>= 0`; 0 = no visit penalty).
     pub kappa: f64,
     /// Per action, how often the executed trajectory visited the cell of its
     /// predicted next pose (finite, `>= 0`; empty = never). The [`Shield`]

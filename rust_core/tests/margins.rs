@@ -68,7 +68,7 @@ proptest! {
         x in -0.2..0.55f64, y in -0.4..0.4f64, th in -3.1..3.1f64, m in 0.0..0.4f64,
         u in prop::array::uniform3(0.0..1.0f64),
     ) {
-        for mode in [Mode::Hcd, Mode::HcdKeep, Mode::HcdNovel, Mode::Filter, Mode::Rcd, Mode::RcdBounded] {
+        for mode in [Mode::Hcd, Mode::HcdKeep, Mode::HcdNovel, Mode::Filter, Mode::Rcd, Mode::RcdBounded, Mode::RcdKeep] {
             let mut one = shield(ShieldConfig { mode, margin: m, ..ShieldConfig::default() });
             let mut each = shield(ShieldConfig { mode, margin: m, margins: Some(vec![m; 5]), ..ShieldConfig::default() });
             prop_assert_eq!(one.observe(&[x, y, th]).unwrap(), each.observe(&[x, y, th]).unwrap());

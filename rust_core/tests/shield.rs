@@ -33,7 +33,8 @@ fn mode() -> impl Strategy<Value = Mode> {
         Just(Mode::Rcd),
         Just(Mode::HcdKeep),
         Just(Mode::HcdNovel),
-        Just(Mode::RcdBounded)
+        Just(Mode::RcdBounded),
+        Just(Mode::RcdKeep)
     ]
 }
 
