@@ -10,6 +10,7 @@ mod spec;
 mod dynamics;
 mod decode;
 mod shield;
+mod env_step;
 mod geometry;
 
 #[pymodule]
@@ -19,6 +20,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     dynamics::register(m)?;
     decode::register(m)?;
     shield::register(m)?;
+    env_step::register(m)?;
     geometry::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

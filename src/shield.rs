@@ -7,6 +7,7 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyTypeError, PyUserWarning};
 use pyo3::intern;
+use pyo3::sync::PyOnceLock;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
@@ -263,8 +264,29 @@ impl Settings {
 /// The cost of a step's scoring as a dict; `info["safedec"]["lookahead"]`
 /// leaves out the seconds (`timed=false`) so the info of a seeded episode is
 /// the same on every run (Gymnasium's determinism check).
+/// The keys of a step's record (`step_info`), in the order it writes them.
+const STEP_RECORD_KEYS: &[&str] =
+    &["robustness", "mask", "prefix_robustness", "dead_end", "action", "agent_action", "intervened", "masked", "enforced", "cost_robustness", "lookahead"];
+/// The keys of the per-step `lookahead` record (`cost_dict` untimed).
+const COST_RECORD_KEYS: &[&str] = &["sequences", "predictions", "depth", "truncated", "postponed_to"];
+static STEP_RECORD: PyOnceLock<Py<PyDict>> = PyOnceLock::new();
+static COST_RECORD: PyOnceLock<Py<PyDict>> = PyOnceLock::new();
+
+/// A fresh dict holding `keys` (values None) for a record written every step: a copy of a dict
+/// already that size skips the two resizes of filling an empty one (a fifth of the record's cost).
+fn record_template<'py>(py: Python<'py>, template: &PyOnceLock<Py<PyDict>>, keys: &[&str]) -> PyResult<Bound<'py, PyDict>> {
+    let t = template.get_or_try_init(py, || -> PyResult<Py<PyDict>> {
+        let d = PyDict::new(py);
+        for k in keys {
+            d.set_item(pyo3::types::PyString::intern(py, k), py.None())?;
+        }
+        Ok(d.unbind())
+    })?;
+    t.bind(py).copy()
+}
+
 fn cost_dict<'py>(py: Python<'py>, c: &LookaheadCost, timed: bool) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
+    let d = if timed { PyDict::new(py) } else { record_template(py, &COST_RECORD, COST_RECORD_KEYS)? };
     d.set_item(intern!(py, "sequences"), c.sequences)?;
     d.set_item(intern!(py, "predictions"), c.predictions)?;
     d.set_item(intern!(py, "depth"), c.depth)?;
@@ -360,6 +382,36 @@ pub struct PyShield {
 }
 
 impl PyShield {
+    /// The number of actions (for `EnvStep`).
+    pub(crate) fn n_actions_(&self) -> usize {
+        self.inner.n_actions()
+    }
+
+    /// `act(action)` for `EnvStep`: the index of the action to execute.
+    pub(crate) fn act_index(&mut self, action: usize) -> PyResult<usize> {
+        let step = guarded(|| self.inner.act(action))?;
+        self.last_step = Some((step.action, step.agent_action, step.intervened, step.masked));
+        Ok(step.action)
+    }
+
+    /// `observe(state, ..., info=info, start=start)` after a step, for `EnvStep`.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn observe_step(
+        &mut self,
+        py: Python<'_>,
+        state: &Bound<'_, PyAny>,
+        candidates: Option<&Bound<'_, PyAny>>,
+        model: Option<&Bound<'_, PyAny>>,
+        step_fn: Option<&Bound<'_, PyAny>>,
+        actions: Option<&Bound<'_, PyAny>>,
+        finished: bool,
+        allowed: Option<&Bound<'_, PyAny>>,
+        info: &Bound<'_, PyDict>,
+        start: i64,
+    ) -> PyResult<()> {
+        self.observe(py, state, candidates, model, step_fn, actions, finished, allowed, None, None, Some(info), start, true).map(|_| ())
+    }
+
     /// Warn once when the last scoring took longer than `budget_ms`.
     fn check_budget(&mut self, py: Python<'_>) -> PyResult<()> {
         let (Some(budget), false) = (self.settings.budget_ms, self.warned) else { return Ok(()) };
@@ -771,7 +823,7 @@ impl PyShield {
     /// -1 and False before the first step of an episode).
     #[pyo3(signature = (start=0))]
     fn step_info<'py>(&self, py: Python<'py>, start: i64) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
+        let d = record_template(py, &STEP_RECORD, STEP_RECORD_KEYS)?;
         match &self.last_scores {
             Some(scores) => {
                 let s = scores.get();
@@ -829,6 +881,13 @@ impl PyShield {
     #[getter]
     fn scores(&self, py: Python<'_>) -> PyScores {
         PyScores::new(py, self.inner.scores())
+    }
+
+    /// The object the last `observe` returned (None before the first
+    /// observe of an episode): what a wrapper reads between steps.
+    #[getter]
+    fn last_scores(&self, py: Python<'_>) -> Option<Py<PyScores>> {
+        self.last_scores.as_ref().map(|s| s.clone_ref(py))
     }
 
     #[getter]
@@ -902,18 +961,19 @@ impl PyShield {
         )
     }
 
-    fn __copy__(&self) -> Self {
+    fn __copy__(&self, py: Python<'_>) -> Self {
         PyShield {
             inner: self.inner.clone(),
             settings: self.settings.clone(),
-            last_scores: None,
+            // frozen: the copy may share them
+            last_scores: self.last_scores.as_ref().map(|s| s.clone_ref(py)),
             last_step: self.last_step.clone(),
             warned: self.warned,
         }
     }
 
-    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
-        self.__copy__()
+    fn __deepcopy__(&self, py: Python<'_>, _memo: &Bound<'_, PyAny>) -> Self {
+        self.__copy__(py)
     }
 
     /// Pickles as the constructor call plus a snapshot of the monitor (bounded
@@ -939,6 +999,7 @@ type SavedScores = (Vec<f64>, Vec<bool>, Vec<f64>, bool, f64);
 #[pyfunction]
 #[pyo3(signature = (spec, kwargs, snapshot, scores=None, novelty=None, episode=None))]
 fn _shield_from_state(
+    py: Python<'_>,
     spec: &PySpec,
     kwargs: &Bound<'_, PyDict>,
     snapshot: &Bound<'_, PyAny>,
@@ -984,6 +1045,7 @@ fn _shield_from_state(
     }
     if let Some((robustness, mask, bias, dead_end, prefix_robustness)) = scores {
         shield.inner.restore_scores(Scores { robustness, mask, bias, dead_end, prefix_robustness }).py()?;
+        shield.last_scores = Some(Py::new(py, PyScores::new(py, shield.inner.scores()))?);
     }
     Ok(shield)
 }

@@ -34,6 +34,7 @@ __all__ = [
     "decode",
     "decode_batch",
     "Decision",
+    "EnvStep",
     "MODES",
     "COSTS",
     "Shield",
@@ -387,6 +388,9 @@ class Shield:
     @property
     def scores(self) -> Scores: ...
     @property
+    def last_scores(self) -> Scores | None:
+        """The object the last ``observe`` returned (None before the first observe of an episode)."""
+    @property
     def spec(self) -> Spec: ...
     @property
     def monitor(self) -> Monitor: ...
@@ -413,6 +417,28 @@ class Shield:
     def __len__(self) -> int: ...
     def __copy__(self) -> Shield: ...
     def __deepcopy__(self, memo: Any) -> Shield: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
+
+@final
+class EnvStep:
+    """One shielded env step in one call (``SafeDecWrapper.step``'s common path): ``Shield.act``, the env's own
+    ``step``, then ``Shield.observe`` with the record written into the step's info; returns the env's tuple."""
+
+    def __new__(
+        cls,
+        shield: Shield,
+        env: Any,
+        start: int = 0,
+        step_fn: Any = None,
+        model: Any = None,
+        actions: Any = None,
+        successors: Any = None,
+        env_state: Any = None,
+        mask_from_info: bool = False,
+    ) -> EnvStep: ...
+    def __call__(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]: ...
+    def take_failed_state(self) -> Any:
+        """The state whose scoring raised in the last call (then None until the next failure)."""
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
 
 @final

@@ -60,7 +60,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safedec_env import _core
-from safedec_env._core import COSTS, Decision, InvalidArgumentError, NonFiniteError, ShapeError, Shield, Spec, Unicycle
+from safedec_env._core import COSTS, Decision, EnvStep, InvalidArgumentError, NonFiniteError, ShapeError, Shield, Spec, Unicycle
 from safedec_env.dynamics import CallableDynamics, SimulationLookahead, as_dynamics
 
 __all__ = ["SafeDecWrapper", "MODES", "COSTS", "STEP_ARGUMENTS"]
@@ -720,7 +720,6 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.observation_space = self._dict_space(env.observation_space, rcd_obs_key, mask_obs_key, obs_key)
         self.rcd_obs_key, self.mask_obs_key, self.obs_key = rcd_obs_key, mask_obs_key, obs_key
         self._plain_obs = rcd_obs_key is None and mask_obs_key is None
-        self._scores: Any = None
         #: Counts over every finished or abandoned episode of this wrapper (``masked_action_count`` reads them).
         self.totals = dict(episodes=0, steps=0, interventions=0, masked=0, dead_ends=0, cost=0.0)
         self._banked = True
@@ -731,6 +730,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if self._human is not None:
                 self.metadata = {**env.metadata, "render_modes": [*env.metadata.get("render_modes", []), "human"]}
         self._plain_step = self._is_plain_step()
+        self._env_step: Optional[EnvStep] = None
 
     def _env_mask_source(self, env: gym.Env, env_mask: Any) -> Any:
         """What ``_env_mask`` reads the env's own mask from (:func:`env_mask_source`)."""
@@ -809,15 +809,20 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _is_plain_step(self) -> bool:
         """Whether a step needs nothing but the state and the shield: the state is the observation or the
         env's ``safedec_state()``, fixed scoring arguments, the env's mask (if any) in ``info``, no
-        step-seeing ``state_fn``, a plain observation, no window (``step`` then takes its inlined path)."""
+        step-seeing ``state_fn``, a plain observation, no window (``step`` is then one :class:`EnvStep` call)."""
         return ((self._scoring is None or self._successors is not None)
                 and (self._mask_source is None or self._mask_source is _INFO)
                 and self._step_sink is None and self._plain_obs and self._human is None
                 and (self._obs_is_state or self._env_state is not None))
 
+    @property
+    def _scores(self) -> Any:
+        """The scores of the state just reached (None before the first reset)."""
+        return None if self.shield is None else self.shield.last_scores
+
     def _set_scoring(self) -> None:
         self._scoring, fixed = self._scoring_rule()
-        # exact lookahead's successors, handed to observe by position on the inlined step
+        # exact lookahead's successors, called by EnvStep on the plain step
         self._successors = self._scoring.model.successors if type(self._scoring) is _Successors else None
         start = {"start": self._start} if self._start else {}
         # Shield.observe's keyword arguments on a step, and on the last step of an episode
@@ -882,7 +887,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     kwargs = {**kwargs, "allowed": allowed}
             if not stepped:
                 kwargs = {**kwargs, "stepped": False}
-            self._scores = self.shield.observe(state, info=info, **kwargs)  # type: ignore[union-attr]
+            self.shield.observe(state, info=info, **kwargs)  # type: ignore[union-attr]
         except (ShapeError, NonFiniteError, TypeError, ValueError) as exc:
             _explain_state(self, state, exc)
             raise
@@ -928,10 +933,18 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
         self._set_scoring()
         self._plain_step = self._is_plain_step()
+        self._env_step = self._plain_env_step() if self._plain_step else None
         self._banked = False
         if self._human is not None:
             self.render()
         return self._obs(obs), info
+
+    def _plain_env_step(self) -> EnvStep:
+        """The plain step (``_is_plain_step``) as one core call: act, the env's step, observe."""
+        kwargs = self._observe_kwargs
+        return EnvStep(self.shield, self.env, start=self._start, step_fn=kwargs.get("step_fn"), model=kwargs.get("model"),
+                       actions=kwargs.get("actions"), successors=self._successors, env_state=self._env_state,
+                       mask_from_info=self._mask_source is _INFO)
 
     def decide(self, logits: Any, greedy: bool = True, seed: Any = None, uniforms: Any = None) -> Decision:
         """Decode the agent's logits (A,) under the wrapper's mode (``Shield.decide``).
@@ -945,6 +958,15 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self.shield.decide(logits, greedy, seed, uniforms)  # positional: cheaper to parse, once per step
 
     def step(self, action: Any):
+        env_step = self._env_step
+        if env_step is not None:
+            try:
+                return env_step(action)
+            except (ShapeError, NonFiniteError, TypeError, ValueError) as exc:
+                state = env_step.take_failed_state()
+                if state is not None:
+                    _explain_state(self, state, exc)
+                raise
         if self.shield is None or self._scores is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         index = int(action) - self._start
@@ -953,21 +975,6 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         d = self.shield.act(index)
         executed = action if d.action == index else d.action + self._start
         obs, reward, terminated, truncated, info = self.env.step(executed)
-        if self._plain_step and not (terminated or truncated) and type(info) is dict:
-            # the common step, _observe inlined (half a microsecond of a CartPole step)
-            state = obs if self._obs_is_state else self._env_state()  # type: ignore[misc]
-            allowed = info.get("action_mask") if self._mask_source is _INFO else None
-            successors = self._successors
-            try:
-                candidates = None if successors is None else successors()
-                if allowed is None:
-                    self._scores = self.shield.observe(state, candidates, info=info, **self._observe_kwargs)
-                else:
-                    self._scores = self.shield.observe(state, candidates, info=info, allowed=allowed, **self._observe_kwargs)
-            except (ShapeError, NonFiniteError, TypeError, ValueError) as exc:
-                _explain_state(self, state, exc)
-                raise
-            return obs, reward, terminated, truncated, info
         done = terminated or truncated
         if self._step_sink is not None:
             self._step_sink.step = (reward, terminated, truncated, info, executed)
