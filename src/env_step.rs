@@ -29,6 +29,8 @@ use crate::shield::PyShield;
 pub struct PyEnvStep {
     shield: Py<PyShield>,
     env: Py<PyAny>,
+    /// `env.step`, looked up once.
+    env_step: Py<PyAny>,
     /// The action space's `start` (the shield counts actions from 0).
     start: i64,
     step_fn: Option<Py<PyAny>>,
@@ -47,6 +49,7 @@ impl PyEnvStep {
     #[pyo3(signature = (shield, env, start=0, step_fn=None, model=None, actions=None, successors=None, env_state=None, mask_from_info=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
+        py: Python<'_>,
         shield: Py<PyShield>,
         env: Py<PyAny>,
         start: i64,
@@ -56,8 +59,9 @@ impl PyEnvStep {
         successors: Option<Py<PyAny>>,
         env_state: Option<Py<PyAny>>,
         mask_from_info: bool,
-    ) -> Self {
-        PyEnvStep { shield, env, start, step_fn, model, actions, successors, env_state, mask_from_info, failed_state: None }
+    ) -> PyResult<Self> {
+        let env_step = env.getattr(py, intern!(py, "step"))?;
+        Ok(PyEnvStep { shield, env, env_step, start, step_fn, model, actions, successors, env_state, mask_from_info, failed_state: None })
     }
 
     /// One step for the agent's `action` (an element of the env's action
@@ -78,11 +82,8 @@ impl PyEnvStep {
         let index = index as usize;
         let executed = shield.borrow_mut().act_index(index)?;
         // the agent's own object when it is executed (its type is the env's business), else an int
-        let result = if executed == index {
-            self.env.bind(py).call_method1(intern!(py, "step"), (action,))?
-        } else {
-            self.env.bind(py).call_method1(intern!(py, "step"), (executed as i64 + self.start,))?
-        };
+        let env_step = self.env_step.bind(py);
+        let result = if executed == index { env_step.call1((action,))? } else { env_step.call1((executed as i64 + self.start,))? };
         let t = result.cast::<PyTuple>().ok().filter(|t| t.len() == 5).ok_or_else(|| {
             pyo3::exceptions::PyTypeError::new_err(format!(
                 "env.step returned {}; a Gymnasium env returns (obs, reward, terminated, truncated, info)",
