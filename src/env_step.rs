@@ -108,7 +108,7 @@ impl PyEnvStep {
             None => obs,
         };
         let observed = if done {
-            shield.borrow_mut().observe_step(py, &state, None, None, None, None, true, None, &info, self.start)
+            shield.borrow_mut().observe(py, &state, None, None, None, None, true, None, None, None, Some(&info), self.start, true)
         } else {
             let candidates = match &self.successors {
                 Some(f) => Some(f.bind(py).call0()?),
@@ -117,18 +117,8 @@ impl PyEnvStep {
             let allowed = if self.mask_from_info { info.get_item(intern!(py, "action_mask"))? } else { None };
             let bind = |o: &Option<Py<PyAny>>| o.as_ref().map(|o| o.bind(py).clone());
             let (step_fn, model, actions) = (bind(&self.step_fn), bind(&self.model), bind(&self.actions));
-            shield.borrow_mut().observe_step(
-                py,
-                &state,
-                candidates.as_ref(),
-                model.as_ref(),
-                step_fn.as_ref(),
-                actions.as_ref(),
-                false,
-                allowed.as_ref(),
-                &info,
-                self.start,
-            )
+            let (candidates, allowed) = (candidates.as_ref(), allowed.as_ref());
+            shield.borrow_mut().observe(py, &state, candidates, model.as_ref(), step_fn.as_ref(), actions.as_ref(), false, allowed, None, None, Some(&info), self.start, true)
         };
         if let Err(e) = observed {
             self.failed_state = Some(state.unbind());

@@ -394,24 +394,6 @@ impl PyShield {
         Ok(step.action)
     }
 
-    /// `observe(state, ..., info=info, start=start)` after a step, for `EnvStep`.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn observe_step(
-        &mut self,
-        py: Python<'_>,
-        state: &Bound<'_, PyAny>,
-        candidates: Option<&Bound<'_, PyAny>>,
-        model: Option<&Bound<'_, PyAny>>,
-        step_fn: Option<&Bound<'_, PyAny>>,
-        actions: Option<&Bound<'_, PyAny>>,
-        finished: bool,
-        allowed: Option<&Bound<'_, PyAny>>,
-        info: &Bound<'_, PyDict>,
-        start: i64,
-    ) -> PyResult<()> {
-        self.observe(py, state, candidates, model, step_fn, actions, finished, allowed, None, None, Some(info), start, true).map(|_| ())
-    }
-
     /// Warn once when the last scoring took longer than `budget_ms`.
     fn check_budget(&mut self, py: Python<'_>) -> PyResult<()> {
         let (Some(budget), false) = (self.settings.budget_ms, self.warned) else { return Ok(()) };
@@ -664,7 +646,7 @@ impl PyShield {
     /// `info["cost"]`.
     #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, finished=false, allowed=None, outcomes=None, weights=None, info=None, start=0, stepped=true))]
     #[allow(clippy::too_many_arguments)]
-    fn observe(
+    pub(crate) fn observe(
         &mut self,
         py: Python<'_>,
         state: &Bound<'_, PyAny>,
