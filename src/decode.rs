@@ -279,6 +279,7 @@ impl Config {
             keep: &self.keep,
             kappa: self.kappa,
             visits: &self.visits,
+            demoted: &[],
         }
     }
 }
@@ -321,8 +322,9 @@ fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, dr
 /// agent's probability and the masked mass goes to the other safe actions),
 /// "hcd_novel" (hcd_keep with those actions weighted by
 /// `exp(-kappa * visits)`, `visits` (A,) the visit counts of their predicted
-/// next poses), "rcd_bounded" (`softmax(z + beta*(1 - exp(-alpha*r)))`), or
-/// "unconstrained". `greedy=True` takes the argmax; `greedy=False`
+/// next poses), "rcd_bounded" (`softmax(z + beta*(1 - exp(-alpha*r)))`),
+/// "hcd_detour" (here the same as "hcd_novel": its demoted turns come from
+/// a `Shield`'s detour rule, which needs the dynamics), or "unconstrained". `greedy=True` takes the argmax; `greedy=False`
 /// samples with `seed`: an int (a fresh seeded generator for this call), a
 /// `numpy.random.Generator` (three uniforms drawn from it, e.g. an env's
 /// `np_random`), or None (fresh entropy). When sampling, the agent's own draw

@@ -53,7 +53,7 @@ NAMED_SPECS: tuple[str, ...]
 
 _Region = Mapping[str, Any]
 _ArrayLike = npt.ArrayLike
-_Mode = Literal["unconstrained", "filter", "hcd", "rcd", "hcd_keep", "hcd_novel", "rcd_bounded"]
+_Mode = Literal["unconstrained", "filter", "hcd", "rcd", "hcd_keep", "hcd_novel", "rcd_bounded", "hcd_detour"]
 _Ranges = Mapping[str, tuple[float | None, float | None]]
 _Seed = int | np.random.Generator | None
 

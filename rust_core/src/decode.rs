@@ -22,6 +22,10 @@
 //!   reweighted by `exp(-kappa * N_i)`, `N_i` = how often the executed
 //!   trajectory visited action `i`'s predicted next pose cell (the counts are
 //!   kept by the shield; see [`Params::visits`]).
+//! * **Detour-HCD** ([`detour_into`], [`Mode::HcdDetour`]): novelty-HCD that
+//!   also gives no mass to the safe moves the shield's detour rule *demotes*
+//!   (a turn towards a heading whose forward step is masked), unless every
+//!   safe move is demoted ([`Params::demoted`]).
 //! * **Bounded RCD** ([`rcd_bounded_into`], [`Mode::RcdBounded`]): RCD with the
 //!   saturating bias `beta * (1 - exp(-alpha * r))`, which never exceeds `beta`
 //!   however far the hazard is, and falls without bound for violations.
@@ -89,14 +93,25 @@ pub enum Mode {
     HcdNovel,
     /// RCD with the bounded bias `beta * (1 - exp(-alpha * r))` ([`rcd_bounded_into`]).
     RcdBounded,
+    /// [`Mode::HcdNovel`] that gives no mass to the moves the shield's detour
+    /// rule demotes while another safe move is left ([`detour_into`]).
+    HcdDetour,
 }
 
 impl Mode {
     /// Every mode, in the order tables list them.
-    pub const ALL: [Mode; 7] =
-        [Mode::Unconstrained, Mode::Filter, Mode::Hcd, Mode::Rcd, Mode::HcdKeep, Mode::HcdNovel, Mode::RcdBounded];
+    pub const ALL: [Mode; 8] = [
+        Mode::Unconstrained,
+        Mode::Filter,
+        Mode::Hcd,
+        Mode::Rcd,
+        Mode::HcdKeep,
+        Mode::HcdNovel,
+        Mode::RcdBounded,
+        Mode::HcdDetour,
+    ];
     pub const ALLOWED: &'static str =
-        "\"unconstrained\", \"filter\", \"hcd\", \"rcd\", \"hcd_keep\", \"hcd_novel\", \"rcd_bounded\"";
+        "\"unconstrained\", \"filter\", \"hcd\", \"rcd\", \"hcd_keep\", \"hcd_novel\", \"rcd_bounded\", \"hcd_detour\"";
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -107,6 +122,7 @@ impl Mode {
             Mode::HcdKeep => "hcd_keep",
             Mode::HcdNovel => "hcd_novel",
             Mode::RcdBounded => "rcd_bounded",
+            Mode::HcdDetour => "hcd_detour",
         }
     }
 }
@@ -114,11 +130,15 @@ impl Mode {
 impl Mode {
     /// Whether the mode's support is HCD's mask (HCD and its keep / novelty variants).
     pub fn masks_like_hcd(self) -> bool {
-        matches!(self, Mode::Hcd | Mode::HcdKeep | Mode::HcdNovel)
+        matches!(self, Mode::Hcd | Mode::HcdKeep | Mode::HcdNovel | Mode::HcdDetour)
     }
     /// Whether the mode reads the shield's visit counts ([`Params::visits`]).
     pub fn uses_visits(self) -> bool {
-        self == Mode::HcdNovel
+        matches!(self, Mode::HcdNovel | Mode::HcdDetour)
+    }
+    /// Whether the mode reads the shield's detour rule ([`Params::demoted`]).
+    pub fn uses_detour(self) -> bool {
+        self == Mode::HcdDetour
     }
 }
 
@@ -177,11 +197,27 @@ pub struct Params<'a> {
     ///
     /// [`Shield`]: crate::shield::Shield
     pub visits: &'a [f64],
+    /// [`Mode::HcdDetour`]'s demoted moves, one flag per action (empty =
+    /// none): safe moves that get no mass while a safe, undemoted move is
+    /// left. The [`Shield`]'s detour rule sets them.
+    ///
+    /// [`Shield`]: crate::shield::Shield
+    pub demoted: &'a [bool],
 }
 
 impl Default for Params<'_> {
     fn default() -> Self {
-        Self { alpha: 1.0, beta: 1.0, margin: 0.0, fallback: None, in_place: &[], keep: &[], kappa: 0.0, visits: &[] }
+        Self {
+            alpha: 1.0,
+            beta: 1.0,
+            margin: 0.0,
+            fallback: None,
+            in_place: &[],
+            keep: &[],
+            kappa: 0.0,
+            visits: &[],
+            demoted: &[],
+        }
     }
 }
 
@@ -513,7 +549,58 @@ pub fn keep_into(
     check_finite_param("margin", margin, false)?;
     check_len("output buffer", out.len(), z.len())?;
     check_keep(keep, kappa, visits, z.len())?;
-    Ok(keep_unchecked(z, r, margin, keep, kappa, visits, out))
+    Ok(keep_unchecked(z, r, margin, keep, kappa, visits, &[], out))
+}
+
+/// Detour-HCD's adjusted logits into `out` ([`Mode::HcdDetour`]); returns
+/// whether it was a dead end. [`keep_into`] over the safe moves that are not
+/// `demoted` (one flag per action): the kept actions keep `p_k`, the
+/// demoted safe moves get 0 and the rest of the free mass goes to the
+/// undemoted safe moves, tilted by `exp(-kappa * visits)` as in
+/// [`keep_into`]. If every safe move is demoted the flags are ignored (the
+/// rule only ever chooses among safe moves; it never leaves only the kept
+/// actions). `demoted` empty = [`keep_into`].
+#[allow(clippy::too_many_arguments)]
+pub fn detour_into(
+    z: &[f64],
+    r: &[f64],
+    margin: f64,
+    keep: &[usize],
+    kappa: f64,
+    visits: &[f64],
+    demoted: &[bool],
+    out: &mut [f64],
+) -> Result<bool> {
+    check_logits(z)?;
+    check_robustness(r, z.len())?;
+    check_finite_param("margin", margin, false)?;
+    check_len("output buffer", out.len(), z.len())?;
+    check_keep(keep, kappa, visits, z.len())?;
+    check_demoted(demoted, z.len())?;
+    Ok(keep_unchecked(z, r, margin, keep, kappa, visits, demoted, out))
+}
+
+/// [`detour_into`] into a new vector of logits (`-inf` = masked or demoted).
+pub fn detour_logits(
+    z: &[f64],
+    r: &[f64],
+    margin: f64,
+    keep: &[usize],
+    kappa: f64,
+    visits: &[f64],
+    demoted: &[bool],
+) -> Result<Vec<f64>> {
+    let mut out = vec![0.0; z.len()];
+    detour_into(z, r, margin, keep, kappa, visits, demoted, &mut out)?;
+    Ok(out)
+}
+
+fn check_demoted(demoted: &[bool], n: usize) -> Result<()> {
+    if demoted.is_empty() {
+        Ok(())
+    } else {
+        check_len("demoted", demoted.len(), n)
+    }
 }
 
 fn check_keep(keep: &[usize], kappa: f64, visits: &[f64], n: usize) -> Result<()> {
@@ -533,13 +620,33 @@ fn check_keep(keep: &[usize], kappa: f64, visits: &[f64], n: usize) -> Result<()
     Ok(())
 }
 
-fn keep_unchecked(z: &[f64], r: &[f64], margin: f64, keep: &[usize], kappa: f64, visits: &[f64], out: &mut [f64]) -> bool {
+#[allow(clippy::too_many_arguments)]
+fn keep_unchecked(
+    z: &[f64],
+    r: &[f64],
+    margin: f64,
+    keep: &[usize],
+    kappa: f64,
+    visits: &[f64],
+    demoted: &[bool],
+    out: &mut [f64],
+) -> bool {
     let dead_end = hcd_unchecked(z, r, margin, out);
-    let kept = |i: usize| out[i].is_finite() && keep.contains(&i);
-    let is_move = |i: usize| out[i].is_finite() && !keep.contains(&i);
-    if !(0..z.len()).any(is_move) {
+    let safe_move = |i: usize| out[i].is_finite() && !keep.contains(&i);
+    if !(0..z.len()).any(safe_move) {
         return dead_end;
     }
+    // the demotion only chooses among safe moves: ignored when it would leave none
+    let demote = !demoted.is_empty() && (0..z.len()).any(|i| safe_move(i) && !demoted[i]);
+    if demote {
+        for (i, o) in out.iter_mut().enumerate() {
+            if demoted[i] && o.is_finite() && !keep.contains(&i) {
+                *o = f64::NEG_INFINITY;
+            }
+        }
+    }
+    let kept = |i: usize| out[i].is_finite() && keep.contains(&i);
+    let is_move = |i: usize| out[i].is_finite() && !keep.contains(&i);
     let tilted = |i: usize| z[i] - if visits.is_empty() { 0.0 } else { kappa * visits[i] };
     let free_mass = log_sum_exp((0..z.len()).filter(|&i| z[i].is_finite() && !kept(i)).map(|i| z[i]));
     let move_mass = log_sum_exp((0..z.len()).filter(|&i| is_move(i)).map(tilted));
@@ -652,6 +759,7 @@ impl Params<'_> {
     pub fn validate(&self, n: usize) -> Result<()> {
         check_finite_param("margin", self.margin, false)?;
         check_keep(self.keep, self.kappa, self.visits, n)?;
+        check_demoted(self.demoted, n)?;
         check_finite_param("alpha", self.alpha, true)?;
         check_finite_param("beta", self.beta, true)?;
         let out_of_range = |what: &str, a: usize| {
@@ -709,9 +817,10 @@ pub fn decode_into(
             rcd_bounded_unchecked(z, r, params.alpha, params.beta, probs);
             softmax_in_place(probs);
         }
-        Mode::HcdKeep | Mode::HcdNovel => {
-            let kappa = if mode == Mode::HcdNovel { params.kappa } else { 0.0 };
-            keep_unchecked(z, r, params.margin, params.keep, kappa, params.visits, probs);
+        Mode::HcdKeep | Mode::HcdNovel | Mode::HcdDetour => {
+            let kappa = if mode == Mode::HcdKeep { 0.0 } else { params.kappa };
+            let demoted = if mode == Mode::HcdDetour { params.demoted } else { &[] };
+            keep_unchecked(z, r, params.margin, params.keep, kappa, params.visits, demoted, probs);
             softmax_in_place(probs);
         }
         Mode::Filter => {
@@ -734,12 +843,12 @@ pub fn decode_into(
             let a = argmax(z);
             (a, a)
         }
-        (None, Mode::Hcd | Mode::Rcd | Mode::HcdKeep | Mode::HcdNovel | Mode::RcdBounded) => (argmax(z), argmax(probs)),
+        (None, Mode::Hcd | Mode::Rcd | Mode::HcdKeep | Mode::HcdNovel | Mode::RcdBounded | Mode::HcdDetour) => (argmax(z), argmax(probs)),
         (Some(u), Mode::Unconstrained) => {
             let a = draw(agent_probs, u.next());
             (a, a)
         }
-        (Some(u), Mode::Hcd | Mode::Rcd | Mode::HcdKeep | Mode::HcdNovel | Mode::RcdBounded) => {
+        (Some(u), Mode::Hcd | Mode::Rcd | Mode::HcdKeep | Mode::HcdNovel | Mode::RcdBounded | Mode::HcdDetour) => {
             let a0 = draw(agent_probs, u.next());
             (a0, coupled_draw(a0, agent_probs, probs, u))
         }

@@ -287,6 +287,7 @@ impl ShieldConfig {
             keep: &[],
             kappa: self.kappa,
             visits: &[],
+            demoted: &[],
         }
     }
 }
@@ -413,6 +414,8 @@ pub struct Shield {
     /// or a fault holds (`slacked`); decoding then compares it with 0.
     slack: Vec<f64>,
     slacked: bool,
+    /// `hcd_detour`'s rule ([`Detour`]).
+    detour: Detour,
 }
 
 impl Shield {
@@ -467,6 +470,10 @@ impl Shield {
             Model::External { .. } => None,
         };
         let novelty = Novelty::new(config.mode.uses_visits(), config.novelty_cell, pose, n);
+        let detour = match &model {
+            Model::Unicycle(u) if config.mode.uses_detour() => Detour::new(u),
+            _ => Detour::default(),
+        };
         let safety = SafetyCost::new(config.cost);
         Ok(Shield {
             monitor: Monitor::new(spec),
@@ -491,6 +498,7 @@ impl Shield {
             predicted: false,
             slack: vec![0.0; n],
             slacked: false,
+            detour,
         })
     }
 
@@ -675,6 +683,16 @@ impl Shield {
                 self.candidates.resize(n * last.len(), 0.0);
                 u.predict(&last, &mut self.candidates)?;
                 self.novelty.predicted(&self.candidates);
+                // hcd_detour's chains, like the visits, are re-predicted from the last state
+                if self.detour.enabled() && self.config.horizon == 1 && !self.scores.mask.iter().all(|&m| !m) {
+                    let u = u.clone();
+                    self.detour.score(&u, &last, &mut self.monitor, self.config.rule)?;
+                    let forward_margin = match (&self.config.margins, self.detour.forward) {
+                        (Some(m), Some(f)) => m[f],
+                        _ => self.config.margin,
+                    };
+                    self.detour.demote(&self.scores.mask, forward_margin);
+                }
             }
         }
         Ok(())
@@ -692,6 +710,7 @@ impl Shield {
         self.fault = FaultState::default();
         self.predicted = false;
         self.slacked = false;
+        self.detour.scored = false;
     }
 
     /// What the last scoring of a step cost (sequences scored, model calls,
@@ -755,6 +774,7 @@ impl Shield {
         self.postponed = false;
         self.novelty.visit(state);
         self.observe_fault(state);
+        self.detour.scored = false;
         self.predicted = false;
         self.scores.prefix_robustness = prefix;
         self.scored = false;
@@ -806,6 +826,8 @@ impl Shield {
         self.decided = None;
         self.predicted = false;
         self.slacked = false;
+        self.detour.scored = false;
+        self.detour.demoted.clear();
     }
 
     /// Score the actions of `state` (normally the state just committed) with
@@ -895,6 +917,9 @@ impl Shield {
                 self.score_fault_set(out)?;
             } else {
                 peek_rule(&mut self.monitor, rule, &self.candidates, 1, out)?;
+            }
+            if self.detour.enabled() {
+                self.detour.score(model, state, &mut self.monitor, rule)?;
             }
             Ok(LookaheadCost { sequences: n as u64, predictions: 1, depth: 1, ..LookaheadCost::default() })
         } else {
@@ -1048,7 +1073,7 @@ impl Shield {
         bias.iter_mut().for_each(|b| *b = 0.0);
         match mode {
             Mode::Unconstrained => mask.iter_mut().enumerate().for_each(|(a, m)| *m = legal(a)),
-            Mode::Hcd | Mode::HcdKeep | Mode::HcdNovel => {
+            Mode::Hcd | Mode::HcdKeep | Mode::HcdNovel | Mode::HcdDetour => {
                 let threshold = if best < margin { best } else { margin };
                 for (a, (m, &r)) in mask.iter_mut().zip(r_eff).enumerate() {
                     *m = r >= threshold && legal(a);
@@ -1071,6 +1096,13 @@ impl Shield {
                     *m = b > f64::NEG_INFINITY;
                 }
             }
+        }
+        if self.detour.enabled() {
+            let forward_margin = match (&self.config.margins, self.detour.forward) {
+                (Some(m), Some(f)) => m[f],
+                _ => self.config.margin,
+            };
+            self.detour.demote(&self.scores.mask, forward_margin);
         }
         self.scored = true;
         Ok(&self.scores)
@@ -1106,6 +1138,7 @@ impl Shield {
             margin,
             keep: &self.keep,
             visits: if self.novelty.enabled { &self.novelty.per_action } else { &[] },
+            demoted: &self.detour.demoted,
             ..self.config.params(&self.in_place)
         };
         // the env's forbidden actions are not the agent's to draw either
@@ -1359,6 +1392,109 @@ impl ShieldBatch {
 /// actions of `hcd_keep` / `hcd_novel`.
 fn no_op_actions(u: &Unicycle) -> Vec<usize> {
     (0..u.n_actions()).filter(|&a| u.is_in_place(a) && u.actions()[a].turn == 0.0).collect()
+}
+
+/// `hcd_detour`'s rule: which safe turns lead nowhere. For each in-place
+/// turn `t` and `k = 1..=K` (`K` turns make half a revolution), the
+/// robustness of the two-state continuation "turn `k` times, then the
+/// forward primitive" (`[t^k, forward]`, predicted by the unicycle and scored
+/// by the monitor after the prefix). Then, among the safe turns:
+///
+/// * if the forward primitive is safe now, a turn whose forward step after
+///   one turn (`k = 1`) is below the margin is demoted (turning back towards
+///   a heading the shield just masked is the boundary dithering);
+/// * if the forward primitive is masked, the turns on the side that needs
+///   more turns before some forward step is safe are demoted (ties: none), so
+///   a detour commits to the nearer free heading.
+///
+/// Demoted turns get no mass in [`decode::detour_into`] while some safe,
+/// undemoted move is left. The rule never changes the mask: safety is the
+/// same as `hcd_novel`'s. Needs the shield's unicycle at horizon 1 with a
+/// forward primitive (forward > 0, no lateral, no turn) and in-place turns;
+/// otherwise nothing is demoted.
+#[derive(Debug, Clone, Default)]
+struct Detour {
+    /// The forward primitive (the first, if several).
+    forward: Option<usize>,
+    /// The in-place turns and, per turn, how many make half a revolution.
+    turns: Vec<(usize, usize)>,
+    /// Per turn, the continuations' robustness for `k = 1..=K` (concatenated).
+    robustness: Vec<f64>,
+    /// Per action: demoted for the current state (empty: nothing demoted).
+    pub demoted: Vec<bool>,
+    /// Whether `robustness` belongs to the state just committed.
+    scored: bool,
+    buffer: Vec<f64>,
+    states: Vec<f64>,
+}
+
+/// The most turns a detour chain looks at per side (a turn of at least
+/// 180 / 12 = 15 degrees gets half a revolution).
+const MAX_DETOUR_TURNS: usize = 12;
+
+impl Detour {
+    fn new(u: &Unicycle) -> Detour {
+        let actions = u.actions();
+        let forward = actions.iter().position(|p| p.forward > 0.0 && p.lateral == 0.0 && p.turn == 0.0);
+        let turns = actions
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.is_in_place() && p.turn != 0.0 && p.turn.is_finite())
+            .map(|(a, p)| (a, ((std::f64::consts::PI / p.turn.abs()).ceil() as usize).clamp(1, MAX_DETOUR_TURNS)))
+            .collect();
+        Detour { forward, turns, ..Detour::default() }
+    }
+
+    fn enabled(&self) -> bool {
+        self.forward.is_some() && !self.turns.is_empty()
+    }
+
+    /// The continuations' robustness from `state` (the state just committed).
+    fn score(&mut self, model: &dyn Dynamics, state: &[f64], monitor: &mut Monitor, rule: Rule) -> Result<()> {
+        let Some(forward) = self.forward else { return Ok(()) };
+        let (n, dim) = (model.n_actions(), state.len());
+        self.buffer.resize(n * dim, 0.0);
+        self.states.clear();
+        let mut current = vec![0.0; dim];
+        for &(t, k_max) in &self.turns {
+            current.copy_from_slice(state);
+            for _ in 0..k_max {
+                model.predict(&current, &mut self.buffer)?;
+                current.copy_from_slice(&self.buffer[t * dim..(t + 1) * dim]);
+                model.predict(&current, &mut self.buffer)?;
+                self.states.extend_from_slice(&current);
+                self.states.extend_from_slice(&self.buffer[forward * dim..(forward + 1) * dim]);
+            }
+        }
+        self.robustness.resize(self.states.len() / (2 * dim), 0.0);
+        peek_rule(monitor, rule, &self.states, 2, &mut self.robustness)?;
+        self.scored = true;
+        Ok(())
+    }
+
+    /// The demoted turns for `mask` (the mode's mask of the state just scored).
+    fn demote(&mut self, mask: &[bool], margin: f64) {
+        self.demoted.clear();
+        let Some(forward) = self.forward.filter(|_| self.scored) else { return };
+        self.demoted.resize(mask.len(), false);
+        let mut first_free = Vec::with_capacity(self.turns.len());
+        let mut at = 0;
+        for &(_, k_max) in &self.turns {
+            let chain = &self.robustness[at..at + k_max];
+            at += k_max;
+            // NaN never counts as safe
+            first_free.push(chain.iter().position(|&r| r >= margin));
+        }
+        if mask[forward] {
+            for (&(t, _), free) in self.turns.iter().zip(&first_free) {
+                self.demoted[t] = mask[t] && *free != Some(0);
+            }
+        } else if let Some(nearest) = first_free.iter().flatten().min() {
+            for (&(t, _), free) in self.turns.iter().zip(&first_free) {
+                self.demoted[t] = mask[t] && free.is_none_or(|k| k > *nearest);
+            }
+        }
+    }
 }
 
 /// `hcd_novel`'s state: how often the executed trajectory of this episode

@@ -50,7 +50,7 @@ fn mode_parsing() {
     let e = "HCD".parse::<Mode>().unwrap_err();
     assert!(matches!(&e, Error::InvalidArgument(m) if m.contains("did you mean \"hcd\"")), "{e}");
     let e = "greedy".parse::<Mode>().unwrap_err();
-    assert!(matches!(&e, Error::InvalidArgument(m) if m.ends_with("allowed: \"unconstrained\", \"filter\", \"hcd\", \"rcd\", \"hcd_keep\", \"hcd_novel\", \"rcd_bounded\"")), "{e}");
+    assert!(matches!(&e, Error::InvalidArgument(m) if m.ends_with("allowed: \"unconstrained\", \"filter\", \"hcd\", \"rcd\", \"hcd_keep\", \"hcd_novel\", \"rcd_bounded\", \"hcd_detour\"")), "{e}");
 }
 
 #[test]
