@@ -684,7 +684,7 @@ impl Shield {
                 u.predict(&last, &mut self.candidates)?;
                 self.novelty.predicted(&self.candidates);
                 // hcd_detour's chains, like the visits, are re-predicted from the last state
-                if self.detour.enabled() && self.config.horizon == 1 && !self.scores.mask.iter().all(|&m| !m) {
+                if self.detour.enabled() && self.config.horizon == 1 {
                     let u = u.clone();
                     self.detour.score(&u, &last, &mut self.monitor, self.config.rule)?;
                     let forward_margin = match (&self.config.margins, self.detour.forward) {
@@ -1408,8 +1408,9 @@ fn no_op_actions(u: &Unicycle) -> Vec<usize> {
 ///   a detour commits to the nearer free heading.
 ///
 /// Demoted turns get no mass in [`decode::detour_into`] while some safe,
-/// undemoted move is left. The rule never changes the mask: safety is the
-/// same as `hcd_novel`'s. Needs the shield's unicycle at horizon 1 with a
+/// undemoted move is left. The rule never changes the mask: every decision
+/// keeps `hcd_novel`'s guarantee (the trajectories, and so the contacts the
+/// margin does not cover, differ). Needs the shield's unicycle at horizon 1 with a
 /// forward primitive (forward > 0, no lateral, no turn) and in-place turns;
 /// otherwise nothing is demoted.
 #[derive(Debug, Clone, Default)]
