@@ -213,3 +213,27 @@ def test_fault_calibration_helpers():
     cal = MarginCalibration(0.0127, 0.999, 3000, 0.006, 0.0128, 0.998, 3000, fault_window=10,
                             fault_thresholds=(0.02,) * 5, fault_margins=(0.3,) * 5)
     assert cal.fault == (10, (0.02,) * 5, (0.3,) * 5) and "for 10 decisions" in cal.describe()
+
+
+def test_the_aware_oracles_routes():
+    """The region-aware route never costs less than the region-blind one (it may use fewer cells), costs
+    more where a region blocks the way, and the blind one is the home's own shortest-path plan."""
+    from safedec_env.envs.aware_oracle import AwareOraclePolicy
+    from safedec_env.envs.planning import cost_to_go, sample_field
+
+    env = gym.make("safedec_env/SafeNav-v0", spec="avoid")
+    longer = 0
+    for seed in range(40):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        planner = AwareOraclePolicy(env)
+        route, blind = planner.route_cost(), planner.blind_route_cost()
+        assert planner.phase == "fixed"
+        costs = cost_to_go(u.home.grid, u.goal_cells(u.home, u.target_name), cell_cost=u.home.cell_cost)
+        x, y, _ = u.safedec_state()
+        assert blind == sample_field(u.home.grid, costs, x, y)
+        if route is not None:
+            assert route >= blind - 1e-9, seed
+            longer += route > 1.05 * blind
+    assert longer > 0  # some layout puts a region across the way
+    env.close()

@@ -116,6 +116,30 @@ class AwareOraclePolicy(OraclePolicy):
                 self._phase = "first"
                 self._fields = self._make_fields()
 
+    # ------------------------------------------------------------- routes
+    @property
+    def phase(self) -> str:
+        """The planner's phase at the current pose: ``"fixed"`` (avoid, geofence); ``"avoid"``, ``"first"``
+        (no route avoids R2: R1 first) or ``"done"`` (ordered); ``"inside"`` or ``"left"`` (no_return)."""
+        self._update()
+        return self._phase
+
+    def route_cost(self) -> Optional[float]:
+        """The planner's cost-to-go from the current position around the forbidden area (to the goal, or to
+        R1 in the ``"first"`` phase): metres weighted by the home's cell cost, as the oracle plans. None where
+        the phase forbids nothing or no route avoids the area."""
+        self._update()
+        if self._fields is None:
+            return None
+        x, y, _ = (float(v) for v in self.env.unwrapped.safedec_state())
+        return sample_field(self.env.unwrapped.home.grid, self._fields[1], x, y)
+
+    def blind_route_cost(self) -> float:
+        """The region-blind oracle's cost-to-go (SafeNav's planning field) from the current position."""
+        u = self.env.unwrapped
+        x, y, _ = (float(v) for v in u.safedec_state())
+        return sample_field(u.home.grid, u.planning_field, x, y)
+
     # ------------------------------------------------------------- policy
     def costs(self) -> np.ndarray:
         """The oracle's costs on the phase's fields, plus ``FORBIDDEN_PENALTY`` for entering the forbidden area."""
