@@ -329,7 +329,9 @@ fn decision(step: Step, mode: Mode) -> PyDecision {
 /// does not allow it. Both return a `Decision` (`action` to execute,
 /// `agent_action`, `intervened`, `masked`, ...).
 ///
-/// `mode`: "unconstrained" (nothing enforced), "filter", "hcd" or "rcd".
+/// `mode`: one of `safedec_env.MODES`: "unconstrained" (nothing enforced),
+/// "filter", "hcd", "rcd" (the paper's) or this project's "hcd_keep",
+/// "hcd_novel", "rcd_bounded", "rcd_keep", "hcd_detour" (README "Decoders").
 /// `dynamics`: a `Unicycle` (predicted natively), or None with `n_actions`
 /// and the predictions handed to `observe(state, candidates=(A, n))` or a
 /// model with `predict(state) -> (A, n)` to `observe(state, model=...)`
