@@ -663,12 +663,7 @@ pub fn keep_into(
     visits: &[f64],
     out: &mut [f64],
 ) -> Result<bool> {
-    check_logits(z)?;
-    check_robustness(r, z.len())?;
-    check_finite_param("margin", margin, false)?;
-    check_len("output buffer", out.len(), z.len())?;
-    check_keep(keep, kappa, visits, z.len())?;
-    Ok(keep_unchecked(z, r, margin, keep, kappa, visits, &[], out))
+    detour_into(z, r, margin, keep, kappa, visits, &[], out)
 }
 
 /// Detour-HCD's adjusted logits into `out` ([`Mode::HcdDetour`]); returns
