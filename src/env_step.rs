@@ -8,8 +8,10 @@
 //! this only calls them in order and hands the env's own step result back
 //! untouched.
 
+use pyo3::gc::PyVisit;
 use pyo3::intern;
 use pyo3::prelude::*;
+use pyo3::PyTraverseError;
 use pyo3::types::{PyDict, PyInt, PyTuple};
 
 use crate::errors::InvalidArgumentError;
@@ -125,6 +127,24 @@ impl PyEnvStep {
             return Err(e);
         }
         Ok(result)
+    }
+
+    // A user's model or env may refer back to the wrapper that holds this step: the collector must see
+    // these references to free such a cycle.
+    fn __traverse__(&self, visit: PyVisit<'_>) -> Result<(), PyTraverseError> {
+        visit.call(&self.shield)?;
+        visit.call(&self.env)?;
+        visit.call(&self.env_step)?;
+        for o in [&self.step_fn, &self.model, &self.actions, &self.successors, &self.env_state, &self.failed_state] {
+            visit.call(o)?;
+        }
+        Ok(())
+    }
+
+    fn __clear__(&mut self) {
+        for o in [&mut self.step_fn, &mut self.model, &mut self.actions, &mut self.successors, &mut self.env_state, &mut self.failed_state] {
+            *o = None;
+        }
     }
 
     /// The state whose scoring raised in the last call (then None until the next failure).

@@ -202,3 +202,21 @@ def test_a_pickled_wrapper_steps_its_own_env() -> None:
     for u, v in zip(a, b):
         assert same(u, v)
     assert clone.shield.episode == env.shield.episode
+
+
+def test_a_wrapper_its_own_model_refers_to_is_collected() -> None:
+    import gc
+    import weakref
+
+    def model(state: np.ndarray, action: int) -> np.ndarray:
+        return state + PUSH[action]
+
+    env = cartpole("hcd", dynamics=model)
+    model.wrapper = env  # type: ignore[attr-defined]  # a cycle: wrapper -> EnvStep -> model -> wrapper
+    env.reset(seed=0)
+    env.step(0)
+    assert env._env_step is not None
+    ref = weakref.ref(env)
+    del env, model
+    gc.collect()
+    assert ref() is None  # the collector saw the EnvStep's reference to the model and freed the cycle
