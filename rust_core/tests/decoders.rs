@@ -3,6 +3,8 @@
 //! their definitions written out independently, plus the Shield's per-episode
 //! visit counts.
 
+mod common;
+
 use std::sync::Arc;
 
 use proptest::prelude::*;
@@ -12,14 +14,9 @@ use safedec_core::geometry::Regions;
 use safedec_core::shield::{Shield, ShieldConfig};
 use safedec_core::stl::Spec;
 
-const NEG_INF: f64 = f64::NEG_INFINITY;
+use common::{close, p_of};
 
-fn p_of(z: &[f64]) -> Vec<f64> {
-    let m = z.iter().copied().fold(NEG_INF, f64::max);
-    let e: Vec<f64> = z.iter().map(|v| (v - m).exp()).collect();
-    let s: f64 = e.iter().sum();
-    e.iter().map(|v| v / s).collect()
-}
+const NEG_INF: f64 = f64::NEG_INFINITY;
 
 /// The keep / novelty rule from its definition: kept safe actions keep `p`,
 /// the rest of the mass goes to the safe moves in proportion to `p * w`.
@@ -53,10 +50,6 @@ fn rcd_keep_by_hand(z: &[f64], r: &[f64], alpha: f64, beta: f64, keep: &[usize],
         (0..z.len()).map(|i| p[i] * (beta * (1.0 - (-alpha * r[i]).exp()) - kappa * visits[i]).exp()).collect();
     let move_w: f64 = (0..z.len()).filter(|i| !keep.contains(i)).map(|i| w[i]).sum();
     (0..z.len()).map(|i| if keep.contains(&i) { p[i] } else { (1.0 - kept_mass) * w[i] / move_w }).collect()
-}
-
-fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
-    a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
 }
 
 proptest! {

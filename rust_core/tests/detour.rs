@@ -2,6 +2,8 @@
 //! written out independently, and the Shield's detour rule against headings
 //! and positions computed by hand (trigonometry, not the unicycle).
 
+mod common;
+
 use std::sync::Arc;
 
 use proptest::prelude::*;
@@ -11,18 +13,12 @@ use safedec_core::geometry::{Regions, Shape};
 use safedec_core::shield::{Shield, ShieldConfig};
 use safedec_core::stl::Spec;
 
-const NEG_INF: f64 = f64::NEG_INFINITY;
+use common::{close, p_of};
+
 const F: usize = 0;
 const L: usize = 2;
 const R: usize = 3;
 const E: usize = 4;
-
-fn p_of(z: &[f64]) -> Vec<f64> {
-    let m = z.iter().copied().fold(NEG_INF, f64::max);
-    let e: Vec<f64> = z.iter().map(|v| (v - m).exp()).collect();
-    let s: f64 = e.iter().sum();
-    e.iter().map(|v| v / s).collect()
-}
 
 /// The rule from its definition: kept safe actions keep `p`; the rest of the
 /// mass goes to the safe, undemoted moves in proportion to `p * exp(-kappa N)`
@@ -65,10 +61,6 @@ fn detour_by_hand(
             }
         })
         .collect()
-}
-
-fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
-    a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
 }
 
 proptest! {

@@ -129,11 +129,8 @@ proptest! {
         const CMP: [&str; 4] = ["x > 0.5", "x < -0.5", "y > 0", "y <= 0.5"];
         let text = fill(&template, |i| CMP[atoms[i % atoms.len()].1].to_string());
         let spec = spec(&text, &["x", "y"]);
-        let h = spec.formula().future_horizon().unwrap() as usize;
-        prop_assume!(h <= 3);
-        let prefix = &prefix[..prefix.len() / 2 * 2];
-        let n = prefix.len() / 2;
-        let len = (h + 1).saturating_sub(n);
+        prop_assume!(spec.formula().future_horizon().unwrap() <= 3);
+        let (prefix, len) = whole_samples(&spec, &prefix, 2);
         let (lo, hi) = interval(&spec, prefix, 2);
         let (blo, bhi) = brute(&spec, prefix, 2, &letters(&[-1.0, 0.0, 1.0], 2), len);
         prop_assert!(lo <= blo && bhi <= hi, "{text}: interval [{lo}, {hi}] misses brute force [{blo}, {bhi}]");
@@ -152,11 +149,8 @@ proptest! {
         let vars = ["a", "b", "c", "d"];
         let text = fill(&template, |i| format!("{} {} 0", vars[i], if signs[i] { ">" } else { "<" }));
         let spec = spec(&text, &vars);
-        let h = spec.formula().future_horizon().unwrap() as usize;
-        prop_assume!(h <= 2);
-        let prefix = &prefix[..prefix.len() / 4 * 4];
-        let n = prefix.len() / 4;
-        let len = (h + 1).saturating_sub(n);
+        prop_assume!(spec.formula().future_horizon().unwrap() <= 2);
+        let (prefix, len) = whole_samples(&spec, &prefix, 4);
         let (lo, hi) = interval(&spec, prefix, 4);
         let (blo, bhi) = brute(&spec, prefix, 4, &letters(&[-BIG, BIG], 4), len);
         // an unbounded side is reached by the extreme letters; a finite one exactly
@@ -198,6 +192,30 @@ fn a_deadline_is_open_until_it_passes() {
     }
 }
 
+/// After the whole (x, y) samples of `prefix`, each side of the interval of the three candidates
+/// `cands`, computed alone (`peek_sequences_bound`), equals that side of the pair (`peek_bounds`).
+fn sides_alone_match(spec: Arc<Spec>, prefix: &[f64], cands: &[f64], text: &str) -> Result<(), TestCaseError> {
+    let mut monitor = Monitor::new(spec);
+    for s in prefix[..prefix.len() / 2 * 2].chunks(2) {
+        monitor.push(s).unwrap();
+    }
+    let (mut l, mut u) = ([0.0; 3], [0.0; 3]);
+    monitor.peek_bounds(cands, &mut l, &mut u).unwrap();
+    let (mut lo, mut hi) = ([0.0; 3], [0.0; 3]);
+    monitor.peek_sequences_bound(cands, 1, false, &mut lo).unwrap();
+    monitor.peek_sequences_bound(cands, 1, true, &mut hi).unwrap();
+    prop_assert_eq!((l, u), (lo, hi), "{}", text);
+    Ok(())
+}
+
+/// `prefix` cut to whole samples of `dim` values, and how many samples of the spec's horizon are still
+/// open after it (0: the prefix decides the value).
+fn whole_samples<'a>(spec: &Spec, prefix: &'a [f64], dim: usize) -> (&'a [f64], usize) {
+    let h = spec.formula().future_horizon().unwrap() as usize;
+    let prefix = &prefix[..prefix.len() / dim * dim];
+    (prefix, (h + 1).saturating_sub(prefix.len() / dim))
+}
+
 fn spec_safety() -> Arc<Spec> {
     spec("G x < 0.5", &["x"])
 }
@@ -216,16 +234,7 @@ proptest! {
         const CMP: [&str; 4] = ["x > 0.5", "x < -0.5", "y > 0", "y <= 0.5"];
         let text = fill(&template, |i| CMP[atoms[i % atoms.len()]].to_string());
         let spec = spec(&text, &["x", "y"]);
-        let mut monitor = Monitor::new(spec);
-        for s in prefix[..prefix.len() / 2 * 2].chunks(2) {
-            monitor.push(s).unwrap();
-        }
-        let (mut l, mut u) = ([0.0; 3], [0.0; 3]);
-        monitor.peek_bounds(&cands, &mut l, &mut u).unwrap();
-        let (mut lo, mut hi) = ([0.0; 3], [0.0; 3]);
-        monitor.peek_sequences_bound(&cands, 1, false, &mut lo).unwrap();
-        monitor.peek_sequences_bound(&cands, 1, true, &mut hi).unwrap();
-        prop_assert_eq!((l, u), (lo, hi), "{}", text);
+        sides_alone_match(spec, &prefix, &cands, &text)?;
     }
 }
 
@@ -279,11 +288,8 @@ proptest! {
         let text = fill(&template, |i| ATOMS[atoms[i % atoms.len()]].to_string());
         let (xr, yr) = ((xr.0 as f64 / 4.0, xr.1 as f64 / 4.0), (yr.0 as f64 / 4.0, yr.1 as f64 / 4.0));
         let spec = ranged(&text, &["x", "y"], shapes(), &[("x", xr.0, xr.1), ("y", yr.0, yr.1)]);
-        let h = spec.formula().future_horizon().unwrap() as usize;
-        prop_assume!(h <= 3);
-        let prefix = &prefix[..prefix.len() / 2 * 2];
-        let n = prefix.len() / 2;
-        let len = (h + 1).saturating_sub(n);
+        prop_assume!(spec.formula().future_horizon().unwrap() <= 3);
+        let (prefix, len) = whole_samples(&spec, &prefix, 2);
         let (lo, hi) = interval(&spec, prefix, 2);
         let inside = |(a, b): (f64, f64)| vec![a, 0.5 * (a + b), b];
         let alphabet: Vec<Vec<f64>> = inside(xr).into_iter().flat_map(|x| inside(yr).into_iter().map(move |y| vec![x, y])).collect();
@@ -308,11 +314,8 @@ proptest! {
         let text = fill(&template, |i| format!("{} {} {}", vars[i], if signs[i] { ">" } else { "<" }, thresholds[i] as f64 / 4.0));
         let ranges: Vec<(&str, f64, f64)> = vars.iter().zip(&widths).map(|(v, (l, h))| (*v, *l as f64 / 4.0, *h as f64 / 4.0)).collect();
         let spec = ranged(&text, &vars, Regions::new(), &ranges);
-        let h = spec.formula().future_horizon().unwrap() as usize;
-        prop_assume!(h <= 2);
-        let prefix = &prefix[..prefix.len() / 4 * 4];
-        let n = prefix.len() / 4;
-        let len = (h + 1).saturating_sub(n);
+        prop_assume!(spec.formula().future_horizon().unwrap() <= 2);
+        let (prefix, len) = whole_samples(&spec, &prefix, 4);
         let (lo, hi) = interval(&spec, prefix, 4);
         let mut alphabet = vec![vec![]];
         for (_, l, h) in &ranges {
@@ -340,24 +343,14 @@ proptest! {
             _ => format!("G[0,2] ({})", ATOMS[atoms[0]]),
         };
         let spec = ranged(&text, &["x", "y"], shapes(), &[("x", -1.0, 1.0), ("y", -0.5, 2.0)]);
-        let mut monitor = Monitor::new(spec);
-        for s in prefix[..prefix.len() / 2 * 2].chunks(2) {
-            monitor.push(s).unwrap();
-        }
-        let (mut l, mut u) = ([0.0; 3], [0.0; 3]);
-        monitor.peek_bounds(&cands, &mut l, &mut u).unwrap();
-        let (mut lo, mut hi) = ([0.0; 3], [0.0; 3]);
-        monitor.peek_sequences_bound(&cands, 1, false, &mut lo).unwrap();
-        monitor.peek_sequences_bound(&cands, 1, true, &mut hi).unwrap();
-        prop_assert_eq!((l, u), (lo, hi), "{}", text);
+        sides_alone_match(spec, &prefix, &cands, &text)?;
     }
 }
 
 #[test]
 fn a_deadline_that_the_ranges_cannot_meet_is_violated_at_once() {
     // x never exceeds 2.4, so `x > 3` within 5 steps cannot happen
-    let spec = ranged("F[0,5] x > 3", &["x"], Regions::new(), &[("x", -2.4, 2.4)]);
-    let mut monitor = Monitor::new(spec);
+    let mut monitor = Monitor::new(ranged("F[0,5] x > 3", &["x"], Regions::new(), &[("x", -2.4, 2.4)]));
     let (mut l, mut u) = ([0.0], [0.0]);
     monitor.peek_bounds(&[0.0], &mut l, &mut u).unwrap();
     assert_eq!((l[0], u[0]), (-3.0, 2.4 - 3.0));
@@ -365,12 +358,11 @@ fn a_deadline_that_the_ranges_cannot_meet_is_violated_at_once() {
     monitor.peek_sequences_bound(&[0.0], 1, true, &mut upper).unwrap();
     assert!(upper[0] < 0.0, "violated whatever happens next");
     // without ranges it stays open
-    let mut free = Monitor::new(spec_of("F[0,5] x > 3", &["x"]));
+    let mut free = Monitor::new(spec("F[0,5] x > 3", &["x"]));
     free.peek_bounds(&[0.0], &mut l, &mut u).unwrap();
     assert_eq!((l[0], u[0]), (-3.0, f64::INFINITY));
     // a safety spec's upper bound is capped by the best the ranges allow
-    let spec = ranged("G x < 3", &["x"], Regions::new(), &[("x", 1.0, 2.4)]);
-    let mut monitor = Monitor::new(spec);
+    let mut monitor = Monitor::new(ranged("G x < 3", &["x"], Regions::new(), &[("x", 1.0, 2.4)]));
     monitor.push(&[-4.0]).unwrap();
     monitor.peek_bounds(&[-2.0], &mut l, &mut u).unwrap();
     assert_eq!((l[0], u[0]), (3.0 - 2.4, 2.0));
@@ -383,21 +375,15 @@ fn a_deadline_that_the_ranges_cannot_meet_is_violated_at_once() {
 #[test]
 fn a_window_opening_after_the_known_samples_is_bounded_by_the_unknown_ones() {
     // at time 0 with one sample, G[3,4] reads only unknown samples
-    let spec = ranged("G[3,4] x > 0", &["x"], Regions::new(), &[("x", 1.0, 2.0)]);
-    let mut monitor = Monitor::new(spec);
+    let mut monitor = Monitor::new(ranged("G[3,4] x > 0", &["x"], Regions::new(), &[("x", 1.0, 2.0)]));
     monitor.push(&[-5.0]).unwrap();
     assert_eq!(monitor.bounds().unwrap(), (1.0, 2.0));
-    let spec = ranged("(x > -10) U[3,4] x > 0", &["x"], Regions::new(), &[("x", 1.0, 2.0)]);
-    let mut monitor = Monitor::new(spec);
+    let mut monitor = Monitor::new(ranged("(x > -10) U[3,4] x > 0", &["x"], Regions::new(), &[("x", 1.0, 2.0)]));
     monitor.push(&[-5.0]).unwrap();
     assert_eq!(monitor.bounds().unwrap(), (1.0, 2.0));
-    let mut monitor = Monitor::new(spec_of("G[3,4] x > 0", &["x"]));
+    let mut monitor = Monitor::new(spec("G[3,4] x > 0", &["x"]));
     monitor.push(&[-5.0]).unwrap();
     assert_eq!(monitor.bounds().unwrap(), (f64::NEG_INFINITY, f64::INFINITY));
-}
-
-fn spec_of(text: &str, variables: &[&str]) -> Arc<Spec> {
-    spec(text, variables)
 }
 
 #[test]

@@ -243,3 +243,16 @@ pub fn naive_trace(f: &Formula, w: &[f64]) -> Vec<f64> {
         }
     }
 }
+
+/// `softmax(z)` written out (the decoders' reference distributions are built from it).
+pub fn p_of(z: &[f64]) -> Vec<f64> {
+    let m = z.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let e: Vec<f64> = z.iter().map(|v| (v - m).exp()).collect();
+    let s: f64 = e.iter().sum();
+    e.iter().map(|v| v / s).collect()
+}
+
+/// Element-wise within `tol`.
+pub fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
+}
