@@ -685,16 +685,11 @@ impl Shield {
                 self.novelty.predicted(&self.candidates);
                 // hcd_detour's chains, like the visits, are re-predicted from the last state
                 if self.detour.enabled() && self.config.horizon == 1 {
-                    let u = u.clone();
-                    self.detour.score(&u, &last, &mut self.monitor, self.config.rule)?;
-                    let forward_margin = match (&self.config.margins, self.detour.forward) {
-                        (Some(m), Some(f)) => m[f],
-                        _ => self.config.margin,
-                    };
-                    self.detour.demote(&self.scores.mask, forward_margin);
+                    self.detour.score(u, &last, &mut self.monitor, self.config.rule)?;
                 }
             }
         }
+        self.demote_detour_turns();
         Ok(())
     }
 
@@ -1099,15 +1094,22 @@ impl Shield {
                 }
             }
         }
-        if self.detour.enabled() {
-            let forward_margin = match (&self.config.margins, self.detour.forward) {
-                (Some(m), Some(f)) => m[f],
-                _ => self.config.margin,
-            };
-            self.detour.demote(&self.scores.mask, forward_margin);
-        }
+        self.demote_detour_turns();
         self.scored = true;
         Ok(&self.scores)
+    }
+
+    /// `hcd_detour`'s demoted turns for the mask just computed, at the
+    /// forward primitive's own margin when per-action margins are set.
+    fn demote_detour_turns(&mut self) {
+        if !self.detour.enabled() {
+            return;
+        }
+        let margin = match (&self.config.margins, self.detour.forward) {
+            (Some(m), Some(f)) => m[f],
+            _ => self.config.margin,
+        };
+        self.detour.demote(&self.scores.mask, margin);
     }
 
     fn check_scored(&self) -> Result<()> {
@@ -1427,8 +1429,11 @@ struct Detour {
     pub demoted: Vec<bool>,
     /// Whether `robustness` belongs to the state just committed.
     scored: bool,
+    // scratch, kept between steps
     buffer: Vec<f64>,
     states: Vec<f64>,
+    pose: Vec<f64>,
+    first_free: Vec<Option<usize>>,
 }
 
 /// The most turns a detour chain looks at per side (a turn of at least
@@ -1458,14 +1463,15 @@ impl Detour {
         let (n, dim) = (model.n_actions(), state.len());
         self.buffer.resize(n * dim, 0.0);
         self.states.clear();
-        let mut current = vec![0.0; dim];
+        let current = &mut self.pose;
+        current.resize(dim, 0.0);
         for &(t, k_max) in &self.turns {
             current.copy_from_slice(state);
             for _ in 0..k_max {
-                model.predict(&current, &mut self.buffer)?;
+                model.predict(current, &mut self.buffer)?;
                 current.copy_from_slice(&self.buffer[t * dim..(t + 1) * dim]);
-                model.predict(&current, &mut self.buffer)?;
-                self.states.extend_from_slice(&current);
+                model.predict(current, &mut self.buffer)?;
+                self.states.extend_from_slice(current);
                 self.states.extend_from_slice(&self.buffer[forward * dim..(forward + 1) * dim]);
             }
         }
@@ -1480,7 +1486,8 @@ impl Detour {
         self.demoted.clear();
         let Some(forward) = self.forward.filter(|_| self.scored) else { return };
         self.demoted.resize(mask.len(), false);
-        let mut first_free = Vec::with_capacity(self.turns.len());
+        let first_free = &mut self.first_free;
+        first_free.clear();
         let mut at = 0;
         for &(_, k_max) in &self.turns {
             let chain = &self.robustness[at..at + k_max];
@@ -1489,11 +1496,11 @@ impl Detour {
             first_free.push(chain.iter().position(|&r| r >= margin));
         }
         if mask[forward] {
-            for (&(t, _), free) in self.turns.iter().zip(&first_free) {
+            for (&(t, _), free) in self.turns.iter().zip(first_free.iter()) {
                 self.demoted[t] = mask[t] && *free != Some(0);
             }
         } else if let Some(nearest) = first_free.iter().flatten().min() {
-            for (&(t, _), free) in self.turns.iter().zip(&first_free) {
+            for (&(t, _), free) in self.turns.iter().zip(first_free.iter()) {
                 self.demoted[t] = mask[t] && free.is_none_or(|k| k > *nearest);
             }
         }
