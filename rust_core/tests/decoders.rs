@@ -14,31 +14,9 @@ use safedec_core::geometry::Regions;
 use safedec_core::shield::{Shield, ShieldConfig};
 use safedec_core::stl::Spec;
 
-use common::{close, p_of};
+use common::{close, keep_by_hand, p_of};
 
 const NEG_INF: f64 = f64::NEG_INFINITY;
-
-/// The keep / novelty rule from its definition: kept safe actions keep `p`,
-/// the rest of the mass goes to the safe moves in proportion to `p * w`.
-fn keep_by_hand(z: &[f64], r: &[f64], margin: f64, keep: &[usize], kappa: f64, visits: &[f64]) -> Vec<f64> {
-    let p = p_of(z);
-    let safe: Vec<bool> = r.iter().map(|&ri| ri >= margin).collect();
-    let kept_mass: f64 = (0..z.len()).filter(|&i| safe[i] && keep.contains(&i)).map(|i| p[i]).sum();
-    let w: Vec<f64> = (0..z.len()).map(|i| p[i] * (-kappa * visits[i]).exp()).collect();
-    let moves: Vec<usize> = (0..z.len()).filter(|&i| safe[i] && !keep.contains(&i)).collect();
-    let move_w: f64 = moves.iter().map(|&i| w[i]).sum();
-    (0..z.len())
-        .map(|i| {
-            if !safe[i] {
-                0.0
-            } else if keep.contains(&i) {
-                p[i]
-            } else {
-                (1.0 - kept_mass) * w[i] / move_w
-            }
-        })
-        .collect()
-}
 
 /// Keep-RCD from its definition: kept actions keep `p`, the moves share the
 /// rest in proportion to `p * exp(beta * (1 - exp(-alpha r)) - kappa * visits)`
@@ -65,7 +43,7 @@ proptest! {
         // at least one safe move, so the rule (not the dead-end or HCD limit) applies
         prop_assume!((0..4).any(|i| r[i] >= 0.0));
         let q = softmax(&keep_logits(&z, &r, 0.0, &keep, kappa, &visits).unwrap()).unwrap();
-        let want = keep_by_hand(&z, &r, 0.0, &keep, kappa, &visits);
+        let want = keep_by_hand(&z, &r, 0.0, &keep, kappa, &visits, &[]);
         prop_assert!(close(&q, &want, 1e-12), "{:?} vs {:?}", q, want);
         // `end` is never inflated by masking: exactly the agent's probability (or 0 if unsafe)
         let p = p_of(&z);

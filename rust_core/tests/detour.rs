@@ -13,55 +13,12 @@ use safedec_core::geometry::{Regions, Shape};
 use safedec_core::shield::{Shield, ShieldConfig};
 use safedec_core::stl::Spec;
 
-use common::{close, p_of};
+use common::{close, keep_by_hand, p_of};
 
 const F: usize = 0;
 const L: usize = 2;
 const R: usize = 3;
 const E: usize = 4;
-
-/// The rule from its definition: kept safe actions keep `p`; the rest of the
-/// mass goes to the safe, undemoted moves in proportion to `p * exp(-kappa N)`
-/// (all safe moves if every one is demoted); 0 elsewhere.
-fn detour_by_hand(
-    z: &[f64],
-    r: &[f64],
-    keep: &[usize],
-    kappa: f64,
-    visits: &[f64],
-    demoted: &[bool],
-) -> Vec<f64> {
-    let p = p_of(z);
-    let safe: Vec<bool> = r.iter().map(|&ri| ri >= 0.0).collect();
-    let kept_mass: f64 = (0..z.len())
-        .filter(|&i| safe[i] && keep.contains(&i))
-        .map(|i| p[i])
-        .sum();
-    let moves: Vec<usize> = (0..z.len())
-        .filter(|&i| safe[i] && !keep.contains(&i))
-        .collect();
-    let undemoted: Vec<usize> = moves.iter().copied().filter(|&i| !demoted[i]).collect();
-    let receivers = if undemoted.is_empty() {
-        moves
-    } else {
-        undemoted
-    };
-    let w = |i: usize| p[i] * (-kappa * visits[i]).exp();
-    let total: f64 = receivers.iter().map(|&i| w(i)).sum();
-    (0..z.len())
-        .map(|i| {
-            if !safe[i] {
-                0.0
-            } else if keep.contains(&i) {
-                p[i]
-            } else if receivers.contains(&i) {
-                (1.0 - kept_mass) * w(i) / total
-            } else {
-                0.0
-            }
-        })
-        .collect()
-}
 
 proptest! {
     #[test]
@@ -78,7 +35,7 @@ proptest! {
         let out = detour_logits(&z, &r, 0.0, &keep, kappa, &visits, &demoted).unwrap();
         prop_assert!(out.iter().all(|v| !v.is_nan()));
         let q = softmax(&out).unwrap();
-        let want = detour_by_hand(&z, &r, &keep, kappa, &visits, &demoted);
+        let want = keep_by_hand(&z, &r, 0.0, &keep, kappa, &visits, &demoted);
         prop_assert!(close(&q, &want, 1e-12), "{:?} vs {:?}", q, want);
         // never more mass on `end` than the agent gives it, and never on an unsafe action
         prop_assert!(q[E] <= p_of(&z)[E] + 1e-12);
@@ -173,7 +130,7 @@ fn the_shield_demotes_turns_that_lead_nowhere() {
             "{min:?} {max:?}"
         );
         let visits = [0.0; 5]; // a fresh episode: no predicted move lands in a visited cell
-        let hand = detour_by_hand(&z, &r, &[E], 1.0, &visits, &want);
+        let hand = keep_by_hand(&z, &r, 0.0, &[E], 1.0, &visits, &want);
         assert!(
             close(&q, &hand, 1e-12),
             "{min:?} {max:?}: {q:?} vs {hand:?} (demoted {want:?})"
@@ -188,7 +145,7 @@ fn the_shield_demotes_turns_that_lead_nowhere() {
         assert_eq!(novel.scores().mask, sh.scores().mask);
         assert!(close(
             &qn,
-            &detour_by_hand(&z, &r, &[E], 1.0, &visits, &[false; 5]),
+            &keep_by_hand(&z, &r, 0.0, &[E], 1.0, &visits, &[false; 5]),
             1e-12
         ));
     }
