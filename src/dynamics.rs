@@ -210,6 +210,13 @@ impl PyUnicycle {
         self.inner.in_place_actions()
     }
 
+    /// Indices of the no-op actions (no translation, no turn: SafeNav's
+    /// `end`): what `hcd_keep` keeps by default.
+    #[getter]
+    fn no_op_actions(&self) -> Vec<usize> {
+        self.inner.no_op_actions()
+    }
+
     /// The index of the action called `name` (InvalidArgumentError lists the names).
     fn action_index(&self, name: &str) -> PyResult<usize> {
         self.inner.action_index(name).py()

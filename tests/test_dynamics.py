@@ -15,6 +15,9 @@ def test_default_table_and_predict_shape():
     assert model.n_actions == 5
     assert model.action_names == ["move_ahead", "move_back", "rotate_left", "rotate_right", "end"]
     assert model.in_place_actions == [2, 3, 4]
+    assert model.no_op_actions == [4]  # turns stay in place but turn
+    out = model.predict(np.zeros(3))
+    np.testing.assert_array_equal(out[4], np.zeros(3))
     assert model.actions[0] == {"name": "move_ahead", "forward": 0.25, "lateral": 0.0, "turn": 0.0}
     out = model.predict(np.zeros(3))
     assert out.shape == (5, 3) and out.dtype == np.float64

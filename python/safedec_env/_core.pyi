@@ -176,6 +176,9 @@ class Unicycle:
     @property
     def in_place_actions(self) -> list[int]:
         """Actions that do not translate: the filter's default fallback set."""
+    @property
+    def no_op_actions(self) -> list[int]:
+        """Actions that neither translate nor turn (SafeNav's ``end``): what ``hcd_keep`` keeps by default."""
     def action_index(self, name: str) -> int: ...
     def predict(self, state: _ArrayLike) -> npt.NDArray[np.float64]:
         """Noise-free successors of state (n,) under every action: (A, n)."""

@@ -189,7 +189,7 @@ def fault_errors(steps: int, seed: int, thresholds: np.ndarray, window: int,
     try:
         u = env.unwrapped
         model = Unicycle(actions=u.action_table)
-        moves = [a for a in range(model.n_actions) if a not in _no_ops(u.action_table)]
+        moves = [a for a in range(model.n_actions) if a not in model.no_op_actions]
         rng = np.random.default_rng(seed)
         errors, actions = [], []
         taken = episode = 0
@@ -216,10 +216,6 @@ def fault_errors(steps: int, seed: int, thresholds: np.ndarray, window: int,
         env.close()
 
 
-def _no_ops(table: Any) -> Tuple[int, ...]:
-    return tuple(i for i, a in enumerate(table) if a["forward"] == 0 and a.get("lateral", 0) == 0 and a["turn"] == 0)
-
-
 def _classes(table: Any) -> list:
     """Actions grouped by (|forward|, |lateral|, |turn|): mirror images share an error sample."""
     key = lambda a: (abs(a["forward"]), abs(a.get("lateral", 0.0)), abs(a["turn"]))  # noqa: E731
@@ -234,7 +230,9 @@ def per_action_quantile(errors: np.ndarray, actions: np.ndarray, table: Any, qua
     """The ``quantile`` of each action class's errors (0 for no-ops; ``fallback`` for a class
     with no sample)."""
     out = [0.0] * len(table)
-    no_ops = _no_ops(table)
+    from safedec_env._core import Unicycle
+
+    no_ops = Unicycle(actions=table).no_op_actions
     for group in _classes(table):
         if group[0] in no_ops:
             continue
@@ -256,16 +254,12 @@ def _freeze(kwargs: Optional[Mapping[str, Any]]) -> Tuple[Tuple[str, Any], ...]:
 @lru_cache(maxsize=8)
 def _calibrate(quantile: float, samples: int, frozen_kwargs: Tuple[Tuple[str, Any], ...],
                motion_noise: Optional[Tuple[float, float]]) -> MarginCalibration:
-    import gymnasium as gym
-
-    import safedec_env  # noqa: F401
-
     kwargs = dict(frozen_kwargs)
     errors, actions = _oracle_errors(samples, CALIBRATION_SEED, kwargs, motion_noise)
     # the smallest sample value with at least `quantile` of the sample at or below it
     margin = float(np.quantile(errors, quantile, method="inverted_cdf"))
     held_out, held_actions = _oracle_errors(samples, COVERAGE_SEED, kwargs, motion_noise)
-    probe = gym.make("safedec_env/SafeNav-v0", **kwargs)
+    probe = _safenav(kwargs, motion_noise)
     table = probe.unwrapped.action_table
     probe.close()
     action_margins = per_action_quantile(errors, actions, table, quantile, margin)

@@ -251,6 +251,13 @@ impl Unicycle {
         (0..self.n_actions()).filter(|&a| self.is_in_place(a)).collect()
     }
 
+    /// Indices of the no-op actions (no translation, no turn: SafeNav's
+    /// `end`), ascending: what `hcd_keep` keeps by default, and what the
+    /// model predicts exactly (its prediction is the state itself).
+    pub fn no_op_actions(&self) -> Vec<usize> {
+        (0..self.n_actions()).filter(|&a| self.is_in_place(a) && self.actions[a].turn == 0.0).collect()
+    }
+
     /// The index of the action called `name`.
     pub fn action_index(&self, name: &str) -> Result<usize> {
         self.actions.iter().position(|p| p.name == name).ok_or_else(|| {

@@ -462,7 +462,7 @@ impl Shield {
         };
         let keep = match (&config.keep, &model) {
             (Some(given), _) => given.clone(),
-            (None, Model::Unicycle(u)) => no_op_actions(u),
+            (None, Model::Unicycle(u)) => u.no_op_actions(),
             (None, Model::External { .. }) => Vec::new(),
         };
         let pose = match &model {
@@ -1390,12 +1390,6 @@ impl ShieldBatch {
         self.check_rows("actions", actions.len(), 1)?;
         self.shields.iter_mut().zip(actions).map(|(s, &a)| s.act(a)).collect()
     }
-}
-
-/// The unicycle's no-op actions (no translation, no turn): the default kept
-/// actions of `hcd_keep` / `hcd_novel`.
-fn no_op_actions(u: &Unicycle) -> Vec<usize> {
-    (0..u.n_actions()).filter(|&a| u.is_in_place(a) && u.actions()[a].turn == 0.0).collect()
 }
 
 /// `hcd_detour`'s rule: which safe turns lead nowhere. For each in-place
