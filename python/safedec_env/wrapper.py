@@ -729,7 +729,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._human = human_view(self, render_mode)  # None for "rgb_array"
             if self._human is not None:
                 self.metadata = {**env.metadata, "render_modes": [*env.metadata.get("render_modes", []), "human"]}
-        self._plain_step = self._is_plain_step()
+        #: the plain step as one core call, built at each reset (``_plain_env_step``)
         self._env_step: Optional[EnvStep] = None
 
     def _env_mask_source(self, env: gym.Env, env_mask: Any) -> Any:
@@ -932,8 +932,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._observe(obs, info, False, stepped=False)
         # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
         self._set_scoring()
-        self._plain_step = self._is_plain_step()
-        self._env_step = self._plain_env_step() if self._plain_step else None
+        self._env_step = self._plain_env_step() if self._is_plain_step() else None
         self._banked = False
         if self._human is not None:
             self.render()
