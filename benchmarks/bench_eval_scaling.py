@@ -30,8 +30,8 @@ from dataclasses import asdict, replace
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "python"))
 
-from safedec_env import eval as experiment  # noqa: E402
-from safedec_env import runner  # noqa: E402
+from safedec_env.nav import eval as experiment  # noqa: E402
+from safedec_env.nav import runner  # noqa: E402
 
 
 def _outcomes(episodes):
@@ -41,7 +41,7 @@ def _outcomes(episodes):
 def _cpu_timed_episode(config, spec, mode, index):
     """The eval's task, and the CPU seconds its process spent on it."""
     start = time.process_time()
-    episode = runner.episode_task(config, spec, mode, index)
+    episode = experiment.episode_task(config, spec, mode, index)
     return episode, time.process_time() - start
 
 

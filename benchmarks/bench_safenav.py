@@ -32,8 +32,8 @@ if "--python-path" in sys.argv:
 else:
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "python"))
 
-from safedec_env.envs.oracle import OraclePolicy  # noqa: E402
-from safedec_env.envs.safenav import SafeNavEnv  # noqa: E402
+from safedec_env.nav.envs.oracle import OraclePolicy  # noqa: E402
+from safedec_env.nav.envs.safenav import SafeNavEnv  # noqa: E402
 
 
 def _check_spec(family, regions, roles, traj):
@@ -150,7 +150,7 @@ def _cpu() -> float:
 
 def _clear_caches():
     try:
-        from safedec_env.envs.scene_cache import clear_caches
+        from safedec_env.nav.envs.scene_cache import clear_caches
     except ImportError:  # an older checkout: its caches live in each env
         return
     clear_caches()
@@ -256,7 +256,7 @@ def reset_costs(seeds=10):
 def episodes_per_second(episodes=5):
     """Episodes per CPU second in one process (one core): ``safedec eval``'s own loop
     (oracle, 4 specs x 4 modes, ``episodes`` per cell), caches cold at the start."""
-    from safedec_env.eval import EvalConfig, run
+    from safedec_env.nav.eval import EvalConfig, run
 
     _clear_caches()
     config = EvalConfig(episodes=episodes, policy="oracle")

@@ -115,7 +115,7 @@ def measure(steps: int, blocks: int, safenav: bool) -> List[Dict[str, Any]]:
         steps, blocks, 2, modes,
     )
     if safenav:
-        from safedec_env.envs.safenav import SafeNavEnv
+        from safedec_env.nav.envs.safenav import SafeNavEnv
 
         rows += overhead_rows("SafeNav avoid", lambda: SafeNavEnv(spec="avoid"), lambda e, m: SafeDecWrapper(e, mode=m),
                               max(steps // 10, blocks), blocks, 5, modes)

@@ -69,7 +69,7 @@ class PointGoalEnv(gym.Env):
 def make_env(kind: str):
     def thunk():
         if kind == "safenav":
-            from safedec_env.envs.safenav import SafeNavEnv
+            from safedec_env.nav.envs.safenav import SafeNavEnv
 
             env: gym.Env = SafeNavEnv(spec="avoid")
         else:

@@ -7,15 +7,15 @@ tensorboard the script writes the same scalars to ``progress.csv`` and says so.
 
     python examples/train_ppo.py                       # the shipped run (see docs/design/ppo.md)
     python examples/train_ppo.py --timesteps 5000 --eval-freq 2500 --eval-episodes 2 --out runs/smoke
-    python examples/train_ppo.py --evaluate python/safedec_env/data/ppo_safenav.npz --episodes 200
+    python examples/train_ppo.py --evaluate python/safedec_env/nav/data/ppo_safenav.npz --episodes 200
 
 Outputs in ``--out`` (default ``runs/ppo_safenav``, gitignored): ``model.zip``
 (final), ``best_model.zip`` (best periodic evaluation), ``vecnormalize.pkl`` and
 ``best_model_vecnormalize.pkl`` (observation statistics of each zip), ``policy.npz`` (numpy
-export of the final model, see ``safedec_env.policies``), ``progress.csv``
+export of the final model, see ``safedec_env.nav.policies``), ``progress.csv``
 and TensorBoard event files (``tensorboard --logdir runs``), ``curve.json``
 (held-out success vs steps), ``config.json``. ``--ship`` also copies the
-export to ``python/safedec_env/data/ppo_safenav.npz``.
+export to ``python/safedec_env/nav/data/ppo_safenav.npz``.
 
 Held-out evaluation: training envs draw their homes from the env's RNG
 (seeded ``seed + i`` once); evaluation episodes are ``reset(seed=s)`` with
@@ -101,7 +101,7 @@ def cached_safenav(**kwargs):
 
     Same dynamics, observations and rewards; only resets of a home seen before are faster.
     Relies on the env's two private cache helpers, so it lives here, not in the package."""
-    from safedec_env.envs.safenav import SafeNavEnv
+    from safedec_env.nav.envs.safenav import SafeNavEnv
 
     class CachedSafeNav(SafeNavEnv):
         def _get_home(self, layout_seed):
@@ -140,7 +140,7 @@ def evaluate(predict, episodes: int, seed: int, env_kwargs: Dict[str, Any], dete
     """Success rate, mean length and mean return of ``predict(obs) -> action`` on seeded episodes."""
     import numpy as np
 
-    from safedec_env.envs.safenav import SafeNavEnv
+    from safedec_env.nav.envs.safenav import SafeNavEnv
 
     env = SafeNavEnv(**env_kwargs)
     succ, lens, rets, ends = [], [], [], 0
@@ -246,7 +246,7 @@ def train(cfg: Config, out: Path, progress: bool, ship: bool, deterministic: boo
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
-    from safedec_env.policies import export_sb3_policy
+    from safedec_env.nav.policies import export_sb3_policy
 
     commit = git_commit()  # the code the run trained on (HEAD may move while it runs)
     out.mkdir(parents=True, exist_ok=True)
@@ -344,7 +344,7 @@ def train(cfg: Config, out: Path, progress: bool, ship: bool, deterministic: boo
 
 
 def evaluate_file(path: str, episodes: int, seed: int, deterministic: bool) -> None:
-    from safedec_env.policies import load_policy
+    from safedec_env.nav.policies import load_policy
 
     policy = load_policy(path, seed=seed)
     kw = policy.env_kwargs or {"spec": None}
@@ -378,7 +378,7 @@ def parse_args(argv=None):
     p.add_argument("--stochastic", action="store_true", help="evaluate by sampling instead of argmax")
     p.add_argument("--out", default="runs/ppo_safenav", help="output dir (default %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (SB3 stdout table instead)")
-    p.add_argument("--ship", action="store_true", help="copy the export to python/safedec_env/data/ppo_safenav.npz")
+    p.add_argument("--ship", action="store_true", help="copy the export to python/safedec_env/nav/data/ppo_safenav.npz")
     p.add_argument("--evaluate", metavar="POLICY", help="only evaluate a policy (.npz or SB3 .zip) and exit")
     p.add_argument("--episodes", type=int, default=200, help="episodes for --evaluate (default %(default)s)")
     a = p.parse_args(argv)

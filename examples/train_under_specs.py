@@ -198,7 +198,7 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     torch.set_num_threads(1)
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from safedec_env.policies import load_shipped_policy
+    from safedec_env.nav.policies import load_shipped_policy
 
     base = load_shipped_policy() if args.init == "shipped" else None
     rows = []

@@ -6,7 +6,7 @@ blocks the policy's shortest route it must find the way around by local
 search. This script measures, per seeded episode of a ``safedec eval`` run,
 how long that way around is: the ratio of the region-aware route's cost from
 the start (the cost-to-go of
-:class:`~safedec_env.envs.aware_oracle.AwareOraclePolicy`, the reference
+:class:`~safedec_env.nav.envs.aware_oracle.AwareOraclePolicy`, the reference
 planner behind the ceiling: metres weighted by the home's cell cost, which
 keeps off walls) to the region-blind one's (SafeNav's own planning field, the
 oracle's), and tabulates each (policy, mode) cell's success by that ratio.
@@ -39,7 +39,7 @@ from typing import Dict, List, Optional, Tuple
 import gymnasium as gym
 
 import safedec_env  # noqa: F401  (registers SafeNav-v0)
-from safedec_env.envs.aware_oracle import AwareOraclePolicy
+from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
 
 #: Upper edges of the ratio bins (the last is open).
 BINS = (1.02, 1.25, 1.6)

@@ -34,7 +34,7 @@ import gymnasium as gym
 import numpy as np
 
 import safedec_env as sd
-from safedec_env import eval as experiment
+from safedec_env.nav import eval as experiment
 from safedec_env.wrapper import SafeDecWrapper
 
 G_PART = "G (not in(hazard))"

@@ -6,7 +6,7 @@ import warnings
 
 import numpy as np
 
-from safedec_env.envs.safenav import SafeNavEnv
+from safedec_env.nav.envs.safenav import SafeNavEnv
 
 SMALL = dict(layout_size=(6.0, 5.0), rooms=2)
 

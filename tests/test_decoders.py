@@ -23,7 +23,7 @@ def softmax(z):
 
 def test_the_new_modes_are_in_the_one_vocabulary():
     assert set(NEW_MODES) <= set(_core.MODES)
-    from safedec_env import eval as experiment
+    from safedec_env.nav import eval as experiment
 
     assert set(NEW_MODES) <= set(experiment.MODES)
 
@@ -110,7 +110,7 @@ def test_margin_auto_parsing_and_the_measured_error():
 
 @pytest.mark.parametrize("family", ["avoid", "ordered", "no_return", "geofence"])
 def test_the_aware_oracle_satisfies_the_specs(family):
-    from safedec_env.envs.aware_oracle import AwareOraclePolicy
+    from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
 
     env = SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec=family), mode="unconstrained")
     policy = AwareOraclePolicy(env)
@@ -218,8 +218,8 @@ def test_fault_calibration_helpers():
 def test_the_aware_oracles_routes():
     """The region-aware route never costs less than the region-blind one (it may use fewer cells), costs
     more where a region blocks the way, and the blind one is the home's own shortest-path plan."""
-    from safedec_env.envs.aware_oracle import AwareOraclePolicy
-    from safedec_env.envs.planning import cost_to_go, sample_field
+    from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
+    from safedec_env.nav.envs.planning import cost_to_go, sample_field
 
     env = gym.make("safedec_env/SafeNav-v0", spec="avoid")
     longer = 0

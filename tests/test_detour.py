@@ -62,7 +62,7 @@ def _by_hand(z, mask, demoted):
 
 
 def test_hcd_detour_is_in_the_one_vocabulary():
-    from safedec_env import eval as experiment
+    from safedec_env.nav import eval as experiment
 
     assert "hcd_detour" in _core.MODES and "hcd_detour" in experiment.MODES
     assert experiment.EvalConfig(modes=("hcd_detour",)).validated().modes == ("hcd_detour",)

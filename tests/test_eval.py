@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from safedec_env import eval as experiment
+from safedec_env.nav import eval as experiment
 from safedec_env.cli import main
 
 
@@ -52,9 +52,9 @@ def test_missing_model_file_is_reported():
 
 
 def test_cli_and_api_share_the_rcd_defaults():
-    from safedec_env.cli import build_parser
+    from safedec_env.nav.cli import build_parser
 
-    args = build_parser().parse_args(["eval"])
+    args = build_parser().parse_args([])
     config = experiment.EvalConfig()
     # beta = 1: the README's results and the "RCD beta" ablation are measured at it
     assert (args.alpha, args.beta) == (config.alpha, config.beta) == (1.0, 1.0)
@@ -138,7 +138,7 @@ def test_eval_decodes_a_saved_sb3_model(tmp_path):
 def test_ablation_figures_are_written(tmp_path):
     from types import SimpleNamespace
 
-    from safedec_env import plots
+    from safedec_env.nav import plots
 
     def cells(sat):
         return [SimpleNamespace(spec=s, mode=m, satisfaction=sat) for s in ("avoid", "geofence") for m in ("hcd", "rcd")]

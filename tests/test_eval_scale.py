@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from safedec_env import eval as experiment
-from safedec_env import runner
+from safedec_env.nav import eval as experiment
+from safedec_env.nav import runner
 from safedec_env.cli import main
 
 PYTHONPATH = str(Path(experiment.__file__).resolve().parents[1])
@@ -62,7 +62,7 @@ def _dies_once(marker, config, spec, mode, index, cells=None):
     if index == 1 and not flag.exists() and (cells is None or (spec, mode) in cells):
         flag.write_text("died")
         os._exit(1)
-    return runner.episode_task(config, spec, mode, index)
+    return experiment.episode_task(config, spec, mode, index)
 
 
 @pytest.mark.ray
@@ -103,13 +103,13 @@ def test_the_local_pool_restarts_when_a_worker_dies_and_counts_each_episode_once
 
 
 def test_episodes_are_logged_as_they_finish_and_read_back_exactly(reference, tmp_path):
-    log = runner.EpisodeLog(tmp_path / "episodes.jsonl")
+    log = runner.EpisodeLog(tmp_path / "episodes.jsonl", experiment.Episode)
     cells, episodes = experiment.run(SMALL, workers=1, progress=False, log=log)
     records = [json.loads(line) for line in log.path.read_text().splitlines()]
-    assert len(records) == 12 and {r["config"] for r in records} == {runner.config_hash(SMALL)}
+    assert len(records) == 12 and {r["config"] for r in records} == {experiment.config_hash(SMALL)}
     assert outcomes(episodes) == outcomes(reference[1])
     # The returned episodes are the ones read back, floats to the last bit.
-    assert [asdict(e) for e in episodes] == [asdict(e) for e in log.episodes(runner.config_hash(SMALL)).values()]
+    assert [asdict(e) for e in episodes] == [asdict(e) for e in log.episodes(experiment.config_hash(SMALL)).values()]
     # A second run with the log finds everything done and runs nothing.
     again, _ = experiment.run(SMALL, workers=1, progress=False, log=log, backend=_Refuses())
     assert [asdict(c) for c in again] == [asdict(c) for c in cells]
@@ -123,7 +123,7 @@ class _Refuses:
 
 
 def test_a_resumed_run_may_grow_and_matches_a_fresh_one(tmp_path):
-    log = runner.EpisodeLog(tmp_path / "episodes.jsonl")
+    log = runner.EpisodeLog(tmp_path / "episodes.jsonl", experiment.Episode)
     short = experiment.EvalConfig(specs=("avoid",), modes=("unconstrained", "hcd"), episodes=2, seed=1)
     experiment.run(short, progress=False, log=log)
     longer = experiment.EvalConfig(specs=("avoid",), modes=("unconstrained", "hcd"), episodes=3, seed=1)
@@ -134,7 +134,7 @@ def test_a_resumed_run_may_grow_and_matches_a_fresh_one(tmp_path):
 
 
 def test_the_config_hash_tracks_what_decides_an_episode():
-    h = runner.config_hash
+    h = experiment.config_hash
     assert h(SMALL) == h(experiment.EvalConfig(specs=("avoid",), modes=("rcd",), episodes=9, seed=5))
     for change in ({"seed": 6}, {"beta": 2.0}, {"margin": 0.01}, {"motion_noise": (0.01, 0.02)},
                    {"env_kwargs": {"max_steps": 50}}, {"policy": "ppo"}, {"greedy": True}):
@@ -235,7 +235,7 @@ def test_eval_runs_without_ray_and_says_how_to_get_it(tmp_path, monkeypatch, cap
 
 
 def test_importing_the_package_does_not_import_ray():
-    code = "import sys, safedec_env, safedec_env.eval, safedec_env.cli, safedec_env.runner, safedec_env.wrapper; print('ray' in sys.modules)"
+    code = "import sys, safedec_env, safedec_env.nav.eval, safedec_env.cli, safedec_env.nav.runner, safedec_env.wrapper; print('ray' in sys.modules)"
     env = dict(os.environ, PYTHONPATH=PYTHONPATH)
     assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.strip() == "False"
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import safedec_env as sd
-from safedec_env.envs.safenav import SafeNavEnv
+from safedec_env.nav.envs.safenav import SafeNavEnv
 
 sys.path.insert(0, os.path.dirname(__file__))
 from region_membership import inside  # noqa: E402

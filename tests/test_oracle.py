@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from safedec_env.envs.oracle import OraclePolicy
-from safedec_env.envs.planning import OccupancyGrid, astar, cost_to_go, descend, path_length
-from safedec_env.envs.safenav import SafeNavEnv
+from safedec_env.nav.envs.oracle import OraclePolicy
+from safedec_env.nav.envs.planning import OccupancyGrid, astar, cost_to_go, descend, path_length
+from safedec_env.nav.envs.safenav import SafeNavEnv
 
 SMALL = dict(layout_size=(6.0, 5.0), rooms=2)
 
@@ -92,7 +92,7 @@ def test_default_oracle_is_good_but_imperfect():
 def test_oracle_works_through_wrappers():
     import gymnasium as gym
 
-    from safedec_env.envs import register_envs
+    from safedec_env.nav.envs import register_envs
 
     register_envs()
     env = gym.make("safedec_env/SafeNav-v0", **SMALL)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from safedec_env.policies import (
+from safedec_env.nav.policies import (
     SHIPPED_POLICY_PATH,
     NumpyPolicy,
     PolicyFileError,
@@ -42,7 +42,7 @@ def test_shipped_policy_loads_without_torch():
         "import sys\n"
         "sys.modules['torch'] = None  # any 'import torch' now raises ImportError\n"
         "import numpy as np\n"
-        "from safedec_env.policies import load_shipped_policy\n"
+        "from safedec_env.nav.policies import load_shipped_policy\n"
         "p = load_shipped_policy()\n"
         "z = p.logits(np.zeros(p.obs_dim, dtype=np.float32))\n"
         "assert z.shape == (5,) and np.isfinite(z).all()\n"
@@ -154,7 +154,7 @@ def test_numpy_logits_equal_sb3_logits(tmp_path, arch, act):
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from safedec_env.policies import export_sb3_policy, sb3_policy_arrays
+    from safedec_env.nav.policies import export_sb3_policy, sb3_policy_arrays
 
     torch.manual_seed(0)
     venv = VecNormalize(DummyVecEnv([_tiny_env]), norm_obs=True, norm_reward=False, clip_obs=4.0)
@@ -194,7 +194,7 @@ def test_export_without_normalisation_and_maskable_ppo(tmp_path):
     sb3c = pytest.importorskip("sb3_contrib")
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from safedec_env.policies import export_sb3_policy
+    from safedec_env.nav.policies import export_sb3_policy
 
     model = sb3c.MaskablePPO("MlpPolicy", DummyVecEnv([_tiny_env]), n_steps=16, batch_size=16, seed=1, device="cpu")
     model.save(tmp_path / "mppo.zip")
@@ -208,7 +208,7 @@ def test_export_without_normalisation_and_maskable_ppo(tmp_path):
 def test_export_rejects_bad_inputs(tmp_path):
     pytest.importorskip("torch")
     pytest.importorskip("stable_baselines3")
-    from safedec_env.policies import export_sb3_policy
+    from safedec_env.nav.policies import export_sb3_policy
 
     with pytest.raises(PolicyFileError, match="not found"):
         export_sb3_policy(tmp_path / "none.zip", tmp_path / "x.npz")

@@ -30,7 +30,7 @@ def rcd_keep_by_hand(z, r, alpha, beta, keep, kappa=0.0, visits=None):
 
 
 def test_rcd_keep_is_in_the_one_vocabulary():
-    from safedec_env import eval as experiment
+    from safedec_env.nav import eval as experiment
 
     assert "rcd_keep" in _core.MODES and "rcd_keep" in sd.MODES and "rcd_keep" in experiment.MODES
     with pytest.raises(_core.InvalidArgumentError, match='did you mean "rcd_keep"'):

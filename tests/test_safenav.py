@@ -14,9 +14,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from safedec_env.envs import ENV_ID, register_envs
-from safedec_env.envs.homegen import TARGET_TYPES, generate_home
-from safedec_env.envs.safenav import ACTION_TABLE, SafeNavEnv, wrap_angle
+from safedec_env.nav.envs import ENV_ID, register_envs
+from safedec_env.nav.envs.homegen import TARGET_TYPES, generate_home
+from safedec_env.nav.envs.safenav import ACTION_TABLE, SafeNavEnv, wrap_angle
 
 register_envs()
 
@@ -312,7 +312,7 @@ def test_async_vector_env_in_subprocesses():
 
 
 def test_reward_tracks_progress_along_the_path():
-    from safedec_env.envs.oracle import OraclePolicy
+    from safedec_env.nav.envs.oracle import OraclePolicy
 
     e = SafeNavEnv(**SMALL)
     obs, info = e.reset(seed=9)

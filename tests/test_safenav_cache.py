@@ -10,8 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from safedec_env.envs import scene_cache
-from safedec_env.envs.safenav import SafeNavEnv
+from safedec_env.nav.envs import scene_cache
+from safedec_env.nav.envs.safenav import SafeNavEnv
 
 SIG = mujoco.mjtState.mjSTATE_INTEGRATION
 

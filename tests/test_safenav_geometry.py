@@ -11,7 +11,7 @@ import pytest
 
 import safedec_env as sd
 import safedec_env._core as core
-from safedec_env.envs import regions as scene_regions
+from safedec_env.nav.envs import regions as scene_regions
 
 
 def _segment_distance(px, py, ax, ay, bx, by):
@@ -163,7 +163,7 @@ def test_scene_region_distance_is_the_exact_one_near_polygon_vertices():
 
 
 def test_scene_uses_the_cores_action_table_and_unicycle():
-    from safedec_env.envs.safenav import ACTION_TABLE, END_ACTION, SafeNavEnv
+    from safedec_env.nav.envs.safenav import ACTION_TABLE, END_ACTION, SafeNavEnv
 
     assert list(ACTION_TABLE) == sd.Unicycle().actions
     assert ACTION_TABLE[END_ACTION]["name"] == "end"

@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from safedec_env.envs.planning import astar
-from safedec_env.envs.regions import SPEC_FAMILIES, contains, generate_regions, signed_distance
-from safedec_env.envs.safenav import SafeNavEnv
+from safedec_env.nav.envs.planning import astar
+from safedec_env.nav.envs.regions import SPEC_FAMILIES, contains, generate_regions, signed_distance
+from safedec_env.nav.envs.safenav import SafeNavEnv
 
 sys.path.insert(0, os.path.dirname(__file__))
 from region_membership import inside as _inside  # noqa: E402
@@ -163,7 +163,7 @@ def test_generate_regions_rejects_unknown_family():
 
 def test_tempting_layouts_put_forbidden_area_on_the_route():
     """With tempt_prob=1 the shortest route crosses an unsafe region; with 0 it keeps clear."""
-    from safedec_env.envs.regions import shortest_route
+    from safedec_env.nav.envs.regions import shortest_route
 
     env = SafeNavEnv(layout_size=(8.0, 6.0))
     for s in range(6):

@@ -30,7 +30,7 @@ TINY = ["--timesteps", "512", "--n-steps", "128", "--batch-size", "64", "--n-epo
 
 
 def test_train_ppo_tiny_run_is_reproducible(tmp_path):
-    from safedec_env.policies import NumpyPolicy
+    from safedec_env.nav.policies import NumpyPolicy
 
     outs = []
     for name in ("a", "b"):
@@ -51,7 +51,7 @@ def test_train_ppo_tiny_run_is_reproducible(tmp_path):
 
 
 def test_train_ppo_evaluate_and_bad_args(tmp_path):
-    from safedec_env.policies import SHIPPED_POLICY_PATH
+    from safedec_env.nav.policies import SHIPPED_POLICY_PATH
 
     r = _run([EXAMPLES / "train_ppo.py", "--evaluate", SHIPPED_POLICY_PATH, "--episodes", "2", "--eval-seed", "7"])
     assert r.returncode == 0, r.stderr[-3000:]

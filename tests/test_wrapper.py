@@ -334,7 +334,7 @@ def test_sb3_vec_envs():
 
 
 def test_safenav_under_the_wrapper():
-    from safedec_env.envs.safenav import SafeNavEnv
+    from safedec_env.nav.envs.safenav import SafeNavEnv
 
     env = SafeDecWrapper(SafeNavEnv(spec="avoid"), mode="filter")
     _, info = env.reset(seed=0)

@@ -3,7 +3,8 @@
 The compiled core (``safedec_env._core``) parses specs, computes robustness
 offline and online, predicts candidate states and decodes actions, all owned
 per env by one ``Shield``; this package re-exports it and adds the Gymnasium
-and stable-baselines3 glue and the MuJoCo ``SafeNav-v0`` scene.
+and stable-baselines3 glue. The MuJoCo ``SafeNav-v0`` study lives beside it in
+:mod:`safedec_env.nav` (registered here by name; the library never imports it).
 
 >>> import safedec_env as sd
 >>> spec = sd.Spec("G not in(hazard)", regions={"hazard": {"type": "circle", "center": [1.0, 0.0], "radius": 0.5}})
@@ -57,8 +58,26 @@ from safedec_env.dynamics import (
     as_dynamics,
     classic_control,
 )
-from safedec_env.envs import register_envs
 from safedec_env.wrapper import MODES, SafeDecWrapper
+
+#: The SafeNav study's scene (``safedec_env.nav``), registered by name only: making it imports the study.
+SAFENAV_ID = "safedec_env/SafeNav-v0"
+
+
+def register_envs() -> None:
+    """Register ``safedec_env/SafeNav-v0`` with Gymnasium (idempotent). The entry point is a string, so
+    registering imports nothing of the study (:mod:`safedec_env.nav`); ``gym.make`` imports it."""
+    import gymnasium as gym
+
+    if SAFENAV_ID in gym.registry:
+        return
+    gym.register(
+        id=SAFENAV_ID,
+        entry_point="safedec_env.nav.envs.safenav:SafeNavEnv",
+        # the env truncates at its own ``max_steps`` kwarg, so no TimeLimit here
+        max_episode_steps=None,
+    )
+
 
 register_envs()
 
@@ -103,6 +122,7 @@ __all__ = [
     "UnknownVariableError",
     "__version__",
     "named_spec",
+    "register_envs",
     "region_distances",
     "wrap_angle",
 ]

@@ -248,11 +248,16 @@ def wrapper_overhead(
 
 
 def safenav_rows(steps: int = 400, blocks: int = 10) -> List[Dict[str, Any]]:
-    """`wrapper_overhead` on ``SafeNav-v0`` with the avoid spec (needs MuJoCo)."""
-    from safedec_env.envs.safenav import SafeNavEnv
+    """`wrapper_overhead` on ``SafeNav-v0`` with the avoid spec (needs MuJoCo). The scene is made by its
+    registered id (the study, :mod:`safedec_env.nav`, is imported by Gymnasium, not named here), unwrapped
+    so that the bare env is the scene itself."""
+    from safedec_env import SAFENAV_ID
     from safedec_env.wrapper import SafeDecWrapper
 
-    return wrapper_overhead("SafeNav-v0 avoid", lambda: SafeNavEnv(spec="avoid"), lambda e, m: SafeDecWrapper(e, mode=m),
+    def make() -> gym.Env:
+        return gym.make(SAFENAV_ID, spec="avoid", disable_env_checker=True).unwrapped
+
+    return wrapper_overhead("SafeNav-v0 avoid", make, lambda e, m: SafeDecWrapper(e, mode=m),
                             max(steps, blocks), blocks, 5)
 
 

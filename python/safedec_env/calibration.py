@@ -147,7 +147,7 @@ def _oracle_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, An
                    motion_noise: Optional[Tuple[float, float]] = None) -> Tuple[np.ndarray, np.ndarray]:
     """(errors, actions) of the oracle's executed steps other than ``end``."""
     from safedec_env._core import Unicycle
-    from safedec_env.envs.oracle import OraclePolicy
+    from safedec_env.nav.envs.oracle import OraclePolicy
 
     env = _safenav(env_kwargs, motion_noise)
     try:

@@ -4,8 +4,9 @@ Every episode of a cell is one task ``(config, spec, mode, index)``: its outcome
 depends on nothing else (episode ``i`` resets with seed ``seed + i`` and draws
 from the stream ``[seed, i]``), so tasks may run in any order, on any worker,
 and a lost one may simply run again. Envs are built once per worker process
-and reused (:func:`episode_task` keeps a small cache), so a task costs an
-episode, not an env construction.
+and reused (:func:`cached_env` keeps a small cache), so a task costs an
+episode, not an env construction. The experiment (:mod:`safedec_env.nav.eval`)
+defines the task and its record; this module knows neither.
 
 Backends run tasks and yield them as they finish:
 
@@ -17,19 +18,18 @@ Backends run tasks and yield them as they finish:
   not retried (it is a bug, and would fail again).
 
 :class:`EpisodeLog` appends each finished episode to ``episodes.jsonl`` as one
-JSON line carrying its configuration's hash (:func:`config_hash`), so a run
+JSON line carrying its configuration's hash (:func:`safedec_env.nav.eval.config_hash`), so a run
 killed at any point keeps every finished episode; :func:`open_run` checks on
 ``--resume`` that the run on disk was made with the same settings.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import signal
 from collections import OrderedDict
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
@@ -44,59 +44,32 @@ class MissingExtra(ImportError):
     """An optional dependency (an extra of the package) is not installed."""
 
 
-# --- what identifies an episode ------------------------------------------------------
-
-
-def config_hash(config: Any) -> str:
-    """The hash of everything that decides an episode's outcome besides its
-    (spec, mode, index): every field of the config except ``specs``, ``modes``
-    and ``episodes`` (episode ``i`` of a cell does not depend on which other
-    cells run, nor on how many episodes), plus the bytes of a policy file.
-    So a resumed run may change ``--episodes`` (it is extended or cut), and
-    an ablation's cell that repeats a main cell shares its episodes. The
-    package's version is in the hash; code changes within a version are not."""
-    from safedec_env import __version__
-    from safedec_env.eval import POLICIES
-
-    settings = asdict(config)
-    for name in ("specs", "modes", "episodes"):
-        settings.pop(name)
-    # Another release may decide an episode differently: never mix them.
-    settings["safedec_env"] = __version__
-    if config.policy not in POLICIES and Path(config.policy).is_file():
-        settings["policy_sha256"] = hashlib.sha256(Path(config.policy).read_bytes()).hexdigest()
-    text = json.dumps(settings, sort_keys=True, default=repr)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
 # --- one task ----------------------------------------------------------------------
 
-#: Envs by (config, spec, mode), least recently used first; per worker process.
-_ENVS: "OrderedDict[Tuple[str, str, str], Any]" = OrderedDict()
+#: Envs by key (the experiment's (config, spec, mode)) with their closers, least recently used first; per worker process.
+_ENVS: "OrderedDict[Any, Tuple[Any, Callable[[Any], None]]]" = OrderedDict()
 #: A run uses one env per spec and mode (16); an ablation adds a config or two.
 _MAX_ENVS = 24
 
 
-def episode_task(config: Any, spec: str, mode: str, index: int) -> Any:
-    """Runs one episode with this worker's env for (config, spec, mode)."""
-    from safedec_env.eval import make_env, run_episode
-
-    key = (json.dumps(asdict(config), sort_keys=True, default=repr), spec, mode)
-    env = _ENVS.pop(key, None)
-    if env is None:
-        env = make_env(config, spec, mode)
-    _ENVS[key] = env
+def cached_env(key: Any, make: Callable[[], Any], close: Callable[[Any], None]) -> Any:
+    """This worker's env for ``key`` (``make()`` on first use); the least recently used beyond
+    ``_MAX_ENVS`` are closed with ``close(env)``."""
+    entry = _ENVS.pop(key, None)
+    if entry is None:
+        entry = (make(), close)
+    _ENVS[key] = entry
     while len(_ENVS) > _MAX_ENVS:
-        _, old = _ENVS.popitem(last=False)
-        old[0].close()
-    return run_episode(config, spec, mode, index, env=env)
+        _, (old, closer) = _ENVS.popitem(last=False)
+        closer(old)
+    return entry[0]
 
 
 def close_envs() -> None:
     """Closes this process's cached envs."""
     while _ENVS:
-        _, env = _ENVS.popitem()
-        env[0].close()
+        _, (env, closer) = _ENVS.popitem()
+        closer(env)
 
 
 def _ignore_sigint() -> None:
@@ -219,7 +192,7 @@ class RayBackend:
             if address is None:
                 # The workers import this very package (as spawned pool workers
                 # do), not whichever one their PYTHONPATH would find first.
-                here = str(Path(__file__).resolve().parents[1])
+                here = str(Path(__file__).resolve().parents[2])
                 saved = os.environ.get("PYTHONPATH")
                 os.environ["PYTHONPATH"] = here + (os.pathsep + saved if saved else "")
                 try:
@@ -308,8 +281,10 @@ class EpisodeLog:
     finishes, so a killed run loses at most the line being written; that
     torn last line is dropped when the log is next opened."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, record: Callable[..., Any] = dict) -> None:
         self.path = Path(path)
+        #: what :meth:`episodes` builds from a line (a dataclass takes the fields it declares)
+        self.record = record
         self._file: Any = None
 
     def records(self) -> List[dict]:
@@ -333,15 +308,13 @@ class EpisodeLog:
     def episodes(self, config_hash: str) -> Dict[Key, Any]:
         """The logged episodes of a configuration, by (spec, mode, index);
         the first record of a key wins (a repeat is the same episode)."""
-        from safedec_env.eval import Episode
-
-        names = {f.name for f in fields(Episode)}
+        names = {f.name for f in fields(self.record)} if is_dataclass(self.record) else None
         found: Dict[Key, Any] = {}
         for record in self.records():
             if record.get("config") != config_hash:
                 continue
-            episode = Episode(**{k: v for k, v in record.items() if k in names})
-            found.setdefault((episode.spec, episode.mode, episode.index), episode)
+            key = (record["spec"], record["mode"], record["index"])
+            found.setdefault(key, self.record(**{k: v for k, v in record.items() if names is None or k in names}))
         return found
 
     def append(self, config_hash: str, episode: Any) -> None:
@@ -372,7 +345,7 @@ class EpisodeLog:
         return len(self.records())
 
 
-def open_run(out_dir: Path, settings: Dict[str, Any], resume: bool) -> Tuple[EpisodeLog, int]:
+def open_run(out_dir: Path, settings: Dict[str, Any], resume: bool, record: Callable[..., Any] = dict) -> Tuple[EpisodeLog, int]:
     """The episode log of the run in ``out_dir`` and how many episodes it
     already holds. ``settings`` (JSON-able; what decides the results) is
     written to ``run.json``. With ``resume``, the run on disk must have the
@@ -380,7 +353,7 @@ def open_run(out_dir: Path, settings: Dict[str, Any], resume: bool) -> Tuple[Epi
     aside as ``episodes.previous.jsonl`` and the run starts over."""
     out_dir = Path(out_dir)
     manifest = out_dir / MANIFEST_NAME
-    log = EpisodeLog(out_dir / LOG_NAME)
+    log = EpisodeLog(out_dir / LOG_NAME, record)
     settings = json.loads(json.dumps(settings))  # tuples -> lists, as read back
     if resume and manifest.is_file():
         old = json.loads(manifest.read_text())
@@ -408,7 +381,7 @@ def run_tasks(
     backend: Any,
     tasks: Iterable[Task],
     on_episode: Callable[[Key, Any], None],
-    fn: Callable[..., Any] = episode_task,
+    fn: Callable[..., Any],
 ) -> None:
     """Runs ``fn(*task)`` for every task on ``backend``; ``on_episode(key,
     episode)`` once per key, however often the backend ran its task."""

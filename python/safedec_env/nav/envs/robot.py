@@ -156,7 +156,7 @@ def scene_xml(
 ) -> str:
     """Complete MJCF text of a scene.
 
-    ``home`` is a :class:`~safedec_env.envs.homegen.Home` (or None for an
+    ``home`` is a :class:`~safedec_env.nav.envs.homegen.Home` (or None for an
     empty 6 x 6 m room, used by doctests), ``regions`` the spec regions in the
     STL core's format, ``start`` the base pose (x, y, theta).
     """

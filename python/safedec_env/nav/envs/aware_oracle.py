@@ -1,6 +1,6 @@
 """A region-aware reference planner for SafeNav: each spec's achievable ceiling.
 
-:class:`AwareOraclePolicy` is :class:`~safedec_env.envs.oracle.OraclePolicy`
+:class:`AwareOraclePolicy` is :class:`~safedec_env.nav.envs.oracle.OraclePolicy`
 (the same costs, temperature and ``end`` rule) fed cost-to-go fields in which
 the spec's forbidden area is an obstacle, plus a penalty on any primitive
 whose predicted next position lies in that area. It knows what no decoder is
@@ -8,7 +8,7 @@ given (the home, the goal and the regions), so its success at its own
 satisfaction is the ceiling a decoder's success is read against
 (``safedec eval --policy aware-oracle``).
 
-The forbidden area per family (roles from :mod:`safedec_env.envs.regions`):
+The forbidden area per family (roles from :mod:`safedec_env.nav.envs.regions`):
 
 - ``avoid``: every unsafe region;
 - ``geofence``: everything outside the allowed boxes;

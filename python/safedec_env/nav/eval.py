@@ -13,7 +13,7 @@ the base policy's logits are decoded by that shield
 (:meth:`~safedec_env.wrapper.SafeDecWrapper.decide`). Satisfaction is judged
 on the executed (true) trajectory by the wrapper.
 
->>> from safedec_env.eval import wilson_interval
+>>> from safedec_env.nav.eval import wilson_interval
 >>> [round(v, 3) for v in wilson_interval(8, 10)]
 [0.49, 0.943]
 """
@@ -21,6 +21,7 @@ on the executed (true) trajectory by the wrapper.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
@@ -33,11 +34,12 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import gymnasium as gym
 import numpy as np
 
+from safedec_env.nav import runner
 from safedec_env.wrapper import MODES
 
 SPECS = ("avoid", "ordered", "no_return", "geofence")
 #: ``aware-oracle`` is the region-aware reference planner (each spec's achievable
-#: ceiling, :mod:`safedec_env.envs.aware_oracle`), not a decoder's base policy.
+#: ceiling, :mod:`safedec_env.nav.envs.aware_oracle`), not a decoder's base policy.
 POLICIES = ("oracle", "ppo", "aware-oracle")
 #: The paper's noise ablation: 0.01 m translation and 1 degree rotation per step.
 PAPER_NOISE = (0.01, math.radians(1.0))
@@ -131,14 +133,14 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> Tuple[float, flo
 def make_policy(config: EvalConfig, env: Any) -> Any:
     """An object with ``logits(obs) -> (A,)`` and ``reset(seed)`` for the env."""
     if config.policy == "oracle":
-        from safedec_env.envs.oracle import OraclePolicy
+        from safedec_env.nav.envs.oracle import OraclePolicy
 
         return OraclePolicy(env, temperature=config.oracle_temperature)
     if config.policy == "aware-oracle":
-        from safedec_env.envs.aware_oracle import AwareOraclePolicy
+        from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
 
         return AwareOraclePolicy(env, temperature=config.oracle_temperature)
-    from safedec_env.policies import load_policy, load_shipped_policy
+    from safedec_env.nav.policies import load_policy, load_shipped_policy
 
     if config.policy == "ppo":
         return load_shipped_policy()
@@ -264,6 +266,34 @@ def run_episode(
     )
 
 
+def config_hash(config: EvalConfig) -> str:
+    """The hash of everything that decides an episode's outcome besides its
+    (spec, mode, index): every field of the config except ``specs``, ``modes``
+    and ``episodes`` (episode ``i`` of a cell does not depend on which other
+    cells run, nor on how many episodes), plus the bytes of a policy file.
+    So a resumed run may change ``--episodes`` (it is extended or cut), and
+    an ablation's cell that repeats a main cell shares its episodes. The
+    package's version is in the hash; code changes within a version are not."""
+    from safedec_env import __version__
+
+    settings = asdict(config)
+    for name in ("specs", "modes", "episodes"):
+        settings.pop(name)
+    # Another release may decide an episode differently: never mix them.
+    settings["safedec_env"] = __version__
+    if config.policy not in POLICIES and Path(config.policy).is_file():
+        settings["policy_sha256"] = hashlib.sha256(Path(config.policy).read_bytes()).hexdigest()
+    text = json.dumps(settings, sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def episode_task(config: EvalConfig, spec: str, mode: str, index: int) -> Episode:
+    """Runs one episode with this worker's env for (config, spec, mode) (a task of :mod:`~safedec_env.nav.runner`)."""
+    key = (json.dumps(asdict(config), sort_keys=True, default=repr), spec, mode)
+    env = runner.cached_env(key, lambda: make_env(config, spec, mode), lambda pair: pair[0].close())
+    return run_episode(config, spec, mode, index, env=env)
+
+
 # --- cells -----------------------------------------------------------------------
 
 
@@ -325,21 +355,19 @@ def run(
 
     ``backend``: ``"local"`` (``workers`` processes; 1 = this process),
     ``"ray"`` (a Ray cluster at ``address`` / ``RAY_ADDRESS``, else a local
-    Ray of ``workers`` CPUs), or a backend of :mod:`safedec_env.runner`, kept
+    Ray of ``workers`` CPUs), or a backend of :mod:`safedec_env.nav.runner`, kept
     open by the caller across runs. Every episode is a task; the results do
     not depend on the backend, the workers or the order episodes finish in.
 
-    ``log``: an :class:`~safedec_env.runner.EpisodeLog` (or its path). Each
+    ``log``: an :class:`~safedec_env.nav.runner.EpisodeLog` (or its path). Each
     finished episode is appended to it at once; episodes it already holds for
     this configuration are not run again; the cells are then computed from
     the log as read back from disk.
     """
-    from safedec_env import runner
-
     config = config.validated()
     keys = [(spec, mode, i) for spec in config.specs for mode in config.modes for i in range(config.episodes)]
-    book = runner.EpisodeLog(log) if isinstance(log, (str, Path)) else log
-    digest = runner.config_hash(config)
+    book = runner.EpisodeLog(log, Episode) if isinstance(log, (str, Path)) else log
+    digest = config_hash(config)
     done: Dict[Tuple[str, str, int], Episode] = book.episodes(digest) if book is not None else {}
     todo = [(config, *key) for key in keys if key not in done]
     bar = _progress(total=len(keys), enabled=progress)
@@ -355,7 +383,7 @@ def run(
     pool = runner.make_backend(backend, workers, address) if owned else backend
     try:
         if todo:
-            runner.run_tasks(pool, todo, finished)
+            runner.run_tasks(pool, todo, finished, fn=episode_task)
     finally:
         bar.close()
         if book is not None:

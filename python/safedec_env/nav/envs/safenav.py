@@ -79,7 +79,7 @@ class SafeNavEnv(gym.Env):
     """Object-goal navigation ("find the sofa") for a wheeled base in a generated home.
 
     **World.** Every reset builds a home (rooms, walls with doorways,
-    furniture, named target objects; see :mod:`safedec_env.envs.homegen`)
+    furniture, named target objects; see :mod:`safedec_env.nav.envs.homegen`)
     from a layout seed, picks a target object and a start pose, optionally
     generates spec regions, and compiles the MuJoCo scene. The layout seed is
     drawn from the env's seeded RNG, so ``reset(seed=s)`` always gives the same
@@ -89,7 +89,7 @@ class SafeNavEnv(gym.Env):
     Restrict training layouts with the ``layout_seeds`` kwarg (a sequence
     the layout seed is drawn from). Homes, planning fields, sampled episodes
     and compiled scenes are cached per process
-    (:mod:`safedec_env.envs.scene_cache`): a reset that meets them again
+    (:mod:`safedec_env.nav.envs.scene_cache`): a reset that meets them again
     takes about a millisecond and gives exactly what computing them would.
     ``env.model`` is therefore shared by the envs on the same scene: treat
     it as read-only.

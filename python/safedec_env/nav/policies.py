@@ -2,11 +2,11 @@
 
 The package ships a PPO policy trained on ``SafeNav-v0`` without specs
 (``examples/train_ppo.py``, docs/design/ppo.md) as a small ``.npz`` file:
-``python/safedec_env/data/ppo_safenav.npz``. :class:`NumpyPolicy` runs its
+``python/safedec_env/nav/data/ppo_safenav.npz``. :class:`NumpyPolicy` runs its
 forward pass (observation normalisation, the policy MLP and the action head)
 in numpy and gives the same logits as the stable-baselines3 policy.
 
-The interface matches :class:`safedec_env.envs.oracle.OraclePolicy`, so the two
+The interface matches :class:`safedec_env.nav.envs.oracle.OraclePolicy`, so the two
 base policies are interchangeable in an evaluation loop:
 
 - ``logits(obs)``: float64 logits over the actions, shape ``(A,)`` (or
@@ -18,7 +18,7 @@ base policies are interchangeable in an evaluation loop:
   ``softmax(logits)`` with the policy's own generator.
 - ``reset(seed=None)``: reseeds that generator (the policy has no memory).
 
->>> from safedec_env.policies import load_shipped_policy
+>>> from safedec_env.nav.policies import load_shipped_policy
 >>> policy = load_shipped_policy()
 >>> policy.obs_dim, policy.n_actions
 (42, 5)
@@ -459,7 +459,7 @@ def rollout(
     ``policy`` has ``act(obs, deterministic=...)`` (e.g. :class:`NumpyPolicy`).
     ``env_kwargs`` default to the policy's training kwargs (metadata).
     Returns ``{"success_rate", "successes", "episodes", "mean_length", "lengths"}``."""
-    from safedec_env.envs.safenav import SafeNavEnv
+    from safedec_env.nav.envs.safenav import SafeNavEnv
 
     if not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive int, got {episodes!r}")

@@ -3,7 +3,7 @@
 :class:`OraclePolicy` plays the role of the paper's pretrained navigation
 policies: it knows the home (the planner's occupancy grids and the env's
 Dijkstra cost-to-go fields to the target's goal area, see
-:mod:`safedec_env.envs.planning`) and the robot's pose, but **not** the spec
+:mod:`safedec_env.nav.envs.planning`) and the robot's pose, but **not** the spec
 regions. For each primitive it predicts the next pose with the ideal unicycle
 model and scores it by the number of primitives still needed to finish:
 

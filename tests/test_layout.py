@@ -1,0 +1,113 @@
+"""The package's layout: the library (``safedec_env``) never loads the SafeNav study
+(``safedec_env.nav``), and no two modules import each other, directly or around a circle."""
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import safedec_env
+
+PACKAGE = Path(safedec_env.__file__).resolve().parent
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _modules():
+    return sorted(_module_name(p) for p in PACKAGE.rglob("*.py"))
+
+
+def library_modules():
+    # __main__ runs the command line when imported
+    return [m for m in _modules() if not m.startswith("safedec_env.nav") and m != "safedec_env.__main__"]
+
+
+def test_the_lists_cover_both_parts():
+    library = library_modules()
+    assert {"safedec_env", "safedec_env.wrapper", "safedec_env.cli", "safedec_env.render"} <= set(library)
+    assert {"safedec_env.nav.eval", "safedec_env.nav.envs.safenav"} <= set(_modules()) - set(library)
+
+
+def test_importing_the_library_loads_nothing_of_the_study():
+    code = (
+        "import importlib, json, sys\n"
+        f"for name in {library_modules()!r}:\n"
+        "    importlib.import_module(name)\n"
+        "print(json.dumps(sorted(m for m in sys.modules if m.startswith('safedec_env.nav'))))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def test_safenav_is_registered_by_name_and_made_from_the_study():
+    code = (
+        "import json, sys, gymnasium as gym, safedec_env\n"
+        "spec = gym.spec('safedec_env/SafeNav-v0')\n"
+        "before = [m for m in sys.modules if m.startswith('safedec_env.nav')]\n"
+        "print(json.dumps([spec.entry_point, before]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    entry, loaded = json.loads(out.stdout.strip().splitlines()[-1])
+    assert entry == "safedec_env.nav.envs.safenav:SafeNavEnv" and loaded == []
+
+
+def test_the_check_command_loads_nothing_of_the_study():
+    code = (
+        "import json, sys\n"
+        "from safedec_env.cli import main\n"
+        "main(['check', 'G (x > 0)', '--variables', 'x'])\n"
+        "print(json.dumps(sorted(m for m in sys.modules if m.startswith('safedec_env.nav'))))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def _imports(path: Path, name: str):
+    """Every module of the package that ``path`` imports, at its top or inside a function."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                target = f"{base}.{node.module}" if node.module else base
+            else:
+                target = node.module or ""
+            found.add(target)
+            # `from safedec_env.nav import eval` imports the module safedec_env.nav.eval
+            found.update(f"{target}.{alias.name}" for alias in node.names)
+    modules = set(_modules())
+    return {m for m in found if m in modules and m != name}
+
+
+def test_no_import_circle():
+    graph = {name: _imports(PACKAGE.parent.joinpath(*name.split(".")).with_suffix(".py")
+                            if (PACKAGE.parent.joinpath(*name.split(".")).with_suffix(".py")).is_file()
+                            else PACKAGE.parent.joinpath(*name.split("."), "__init__.py"), name)
+             for name in _modules()}
+    # a package's __init__ is loaded by every import of its modules: the edges that matter are between modules
+    for name in graph:
+        graph[name] = {m for m in graph[name] if not name.startswith(m + ".")}
+    state, circles = {}, []
+
+    def visit(node, path):
+        state[node] = "open"
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == "open":
+                circles.append(path[path.index(nxt):] + [nxt])
+            elif nxt not in state:
+                visit(nxt, path + [nxt])
+        state[node] = "done"
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])
+    assert circles == []
