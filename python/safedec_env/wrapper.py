@@ -411,6 +411,11 @@ def env_mask_source(env_mask: Any, space: spaces.Space, has_method: Callable[[],
     )
 
 
+def _is_integer(value: Any) -> bool:
+    """An action number the wrapper may shift by the space's start (anything else goes to the Shield, which refuses it)."""
+    return isinstance(value, (int, np.integer))
+
+
 def _not_discrete(space: spaces.Space) -> str:
     head = f"SafeDecWrapper needs a Discrete action space (one candidate state per action), got {space}; "
     if isinstance(space, (spaces.Tuple, spaces.MultiDiscrete, spaces.MultiBinary)):
@@ -450,6 +455,19 @@ class _BoundedModel:
         # the simulator predicts from its own (unbounded) current state, not from the bounded one
         out = self.inner.successors() if self._root else self.inner.predict(state)
         return np.nan_to_num(np.asarray(out, dtype=np.float64), nan=np.nan, posinf=self.bound, neginf=-self.bound)
+
+
+class _Refusing:
+    """Stands for the step after a step or reset raised: refuses until ``reset()`` (no check on the happy path)."""
+
+    def __init__(self, failed: Optional[EnvStep], message: str):
+        self.failed, self.message = failed, message
+
+    def __call__(self, action: Any) -> Any:
+        raise gym.error.ResetNeeded(self.message)
+
+    def take_failed_state(self) -> Any:
+        return None if self.failed is None else self.failed.take_failed_state()
 
 
 def _explain_state(wrapper: "SafeDecWrapper", state: Any, exc: Exception) -> None:
@@ -683,8 +701,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                            else None)
         self._spec_source = _spec_source(env, spec, regions, variables)
         in_place = getattr(self.dynamics, "in_place_actions", None)
-        if fallback is not None:
-            fallback = int(fallback) - self._start
+        if _is_integer(fallback):
+            fallback = fallback - self._start
             if not 0 <= fallback < self.n_actions:
                 raise InvalidArgumentError(f"fallback {fallback + self._start} is not an action of {space}")
         self.margin_calibration = None
@@ -695,22 +713,22 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             margin = self.margin_calibration.margin
             # the fault rule comes with the measurement unless given
             fault = self.margin_calibration.fault if fault is None else fault
+        # The values go to the Shield as given (no int()/float() here): the Shield refuses what it refuses
+        # (horizon=2.9, fallback=0.9), with its own message; only actions are moved to the shield's 0..A-1.
         self._shield_kwargs = dict(
             dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions, mode=mode,
-            margin=float(margin), alpha=float(alpha), beta=float(beta), horizon=int(horizon), fallback=fallback,
-            in_place=None if native or in_place is None else list(in_place), enforce=bool(enforce),
+            margin=margin, alpha=alpha, beta=beta, horizon=horizon, fallback=fallback,
+            in_place=None if native or in_place is None else list(in_place), enforce=enforce,
             aggregate=aggregate, max_sequences=max_sequences, budget_ms=budget_ms, rule=rule,
-            keep=None if keep is None else [int(a) - self._start for a in keep], kappa=float(kappa),
-            novelty_cell=None if novelty_cell is None else tuple(float(v) for v in novelty_cell), cost=cost,
-            ranges=None if ranges is None else dict(ranges),
-            margins=None if margins is None else [float(m) for m in margins],
-            fault=None if fault is None else (int(fault[0]), [float(m) for m in fault[1]], [float(m) for m in fault[2]]),
+            keep=None if keep is None else [a - self._start if _is_integer(a) else a for a in keep], kappa=kappa,
+            novelty_cell=novelty_cell, cost=cost, ranges=None if ranges is None else dict(ranges),
+            margins=margins, fault=fault,
         )
         # The core checks every argument now, on a placeholder spec over the spec's variables, so mistakes show
         # at construction.
         placeholder = self._spec_source.spec if isinstance(self._spec_source, _FixedSpec) else Spec("true", variables=variables)
         Shield(placeholder, **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})
-        self._one_step = int(horizon) == 1
+        self._one_step = horizon == 1
         self._set_scoring()
         self.shield: Optional[Shield] = None
         self._spec_key: Any = None
@@ -731,6 +749,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 self.metadata = {**env.metadata, "render_modes": [*env.metadata.get("render_modes", []), "human"]}
         #: the plain step as one core call, built at each reset (``_plain_env_step``)
         self._env_step: Optional[EnvStep] = None
+        #: why the wrapper refuses to step until reset() (a step or reset raised), else None
+        self._failed: Optional[str] = None
 
     def _env_mask_source(self, env: gym.Env, env_mask: Any) -> Any:
         """What ``_env_mask`` reads the env's own mask from (:func:`env_mask_source`)."""
@@ -914,6 +934,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         self._bank()
+        # until this reset has observed its state, a failure below leaves the wrapper unusable (as a failed step does)
+        self._failed = "the last reset() raised: call reset() again"
+        self._env_step = _Refusing(None, self._failed)  # type: ignore[assignment]
         obs, info = self.env.reset(seed=seed, options=options)
         source, u = self._spec_source, self.env.unwrapped
         key = source.key(u)
@@ -934,6 +957,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._set_scoring()
         self._env_step = self._plain_env_step() if self._is_plain_step() else None
         self._banked = False
+        self._failed = None
         if self._human is not None:
             self.render()
         return self._obs(obs), info
@@ -952,6 +976,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ``seed``: an int, a numpy Generator (three uniforms are drawn from it) or None; or
         ``uniforms``: those three uniforms in [0, 1), drawn ahead (e.g. a row of ``rng.random((T, 3))``).
         """
+        if self._failed is not None:
+            raise gym.error.ResetNeeded(self._failed)
         if self.shield is None or self._scores is None:
             raise gym.error.ResetNeeded("call reset() before decide()")
         return self.shield.decide(logits, greedy, seed, uniforms)  # positional: cheaper to parse, once per step
@@ -961,16 +987,41 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if env_step is not None:
             try:
                 return env_step(action)
-            except (ShapeError, NonFiniteError, TypeError, ValueError) as exc:
-                state = env_step.take_failed_state()
-                if state is not None:
-                    _explain_state(self, state, exc)
+            except BaseException as exc:
+                if type(env_step) is _Refusing:
+                    raise
+                if self._is_action(action):  # else refused before anything ran: still in step with the env
+                    self._refuse_until_reset(exc, env_step)
+                if isinstance(exc, (ShapeError, NonFiniteError, TypeError, ValueError)):
+                    state = env_step.take_failed_state()
+                    if state is not None:
+                        _explain_state(self, state, exc)
                 raise
         if self.shield is None or self._scores is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         index = int(action) - self._start
         if not 0 <= index < self.n_actions:
             raise InvalidArgumentError(f"action {action!r} is not in {self.env.action_space}")
+        try:
+            return self._shielded_step(action, index)
+        except BaseException as exc:
+            self._refuse_until_reset(exc, None)
+            raise
+
+    def _is_action(self, action: Any) -> bool:
+        try:
+            return 0 <= int(action) - self._start < self.n_actions
+        except (TypeError, ValueError):
+            return False
+
+    def _refuse_until_reset(self, exc: BaseException, env_step: Optional[EnvStep]) -> None:
+        """A step that raised leaves the env a step ahead of the shield's trace (or not, if the env raised):
+        either way the two no longer agree, so nothing but ``reset()`` is accepted until then."""
+        self._failed = (f"the last step raised {type(exc).__name__} ({str(exc)[:200]}), so the shield's trace no "
+                        "longer matches the env's: call reset() before step() or decide()")
+        self._env_step = _Refusing(env_step, self._failed)  # type: ignore[assignment]
+
+    def _shielded_step(self, action: Any, index: int):
         d = self.shield.act(index)
         executed = action if d.action == index else d.action + self._start
         obs, reward, terminated, truncated, info = self.env.step(executed)
