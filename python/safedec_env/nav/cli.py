@@ -168,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="continue the run in --out from its episode log (the settings must match; --episodes may grow)")
     ev.add_argument("--alpha", type=float, default=EvalConfig.alpha, help=f"RCD temperature alpha (default {EvalConfig.alpha:g})")
     ev.add_argument("--beta", type=float, default=EvalConfig.beta,
-                    help=f"RCD weight beta (default {EvalConfig.beta:g}; why: README, 'RCD beta' ablation)")
+                    help=f"RCD weight beta (default {EvalConfig.beta:g}; why: docs/results.md, 'RCD beta')")
     ev.add_argument("--horizon", type=_positive, default=1, help="lookahead horizon (1 = the paper's one-step rule)")
     ev.add_argument("--margin", type=_margin, default=0.0,
                     help="robustness margin demanded of kept actions (metres), or auto[:QUANTILE] (the model's measured one-step error)")

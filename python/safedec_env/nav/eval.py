@@ -57,7 +57,7 @@ class EvalConfig:
     seed: int = 0
     alpha: float = 1.0
     #: RCD's weight. 1 (as ``safedec eval --beta``): the 200-episode sweep in the
-    #: README ("RCD beta") shows no value that keeps success and raises satisfaction.
+    #: docs/results.md ("RCD beta") shows no value that keeps success and raises satisfaction.
     beta: float = 1.0
     horizon: int = 1
     #: metres, or ``"auto"``: the dynamics model's measured one-step error
@@ -67,7 +67,7 @@ class EvalConfig:
     motion_noise: Optional[Tuple[float, float]] = None
     oracle_temperature: float = 0.7
     env_kwargs: Dict[str, Any] = field(default_factory=dict)
-    #: ``hcd_novel``'s (and ``rcd_keep``'s) weight per visit and pose grid (metres, degrees): README "Decoders".
+    #: ``hcd_novel``'s (and ``rcd_keep``'s) weight per visit and pose grid (metres, degrees): docs/design/decoders.md.
     kappa: float = 1.0
     novelty_cell: Tuple[float, float] = (0.15, 30.0)
     #: the measurement behind ``margin="auto"`` (``MarginCalibration.as_dict()``), set by :meth:`validated`.
