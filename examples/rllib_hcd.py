@@ -1,7 +1,7 @@
 """PPO with RLlib under HCD masks, on SafeNav-v0 and on CartPole-v1.
 
 The SafeDec wrapper scores every action's predicted next state against the
-spec; with ``mask_obs_key="action_mask", obs_key="observations"`` its HCD
+spec; under ``ShieldObservation(..., mask_obs_key="action_mask", obs_key="observations")`` its HCD
 mask (the actions that keep ``r >= margin``; at a dead end the most robust
 ones) goes into a ``Dict`` observation::
 
@@ -46,6 +46,7 @@ import gymnasium as gym
 import numpy as np
 
 import safedec_env  # noqa: F401  (registers SafeNav-v0)
+from safedec_env.observation import ShieldObservation
 from safedec_env.wrapper import SafeDecWrapper
 
 #: The keys RLlib's ActionMaskingTorchRLModule reads.
@@ -89,7 +90,7 @@ def make_env(env_config: Dict[str, Any]) -> gym.Env:
         raise ValueError(f"unknown env {name!r}; choose safenav or cartpole")
     options["margin"] = env_config.get("margin", 0.0)
     options["horizon"] = env_config.get("horizon") or DEFAULT_HORIZONS[name]
-    env: gym.Env = SafeDecWrapper(base, mode="hcd", mask_obs_key=MASK_KEY, obs_key=OBS_KEY, **options)
+    env: gym.Env = ShieldObservation(SafeDecWrapper(base, mode="hcd", **options), mask_obs_key=MASK_KEY, obs_key=OBS_KEY)
     return RefuseMaskedActions(env) if env_config.get("strict") else env
 
 

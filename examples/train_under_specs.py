@@ -9,7 +9,7 @@ drawn per episode) through ``safedec_env.wrapper.SafeDecWrapper(spec="env")``:
   ``action_masks()`` (``mode="hcd"``) removes every action whose predicted
   next state violates the spec, in training and evaluation;
 - ``ppo_rcd``: PPO with ``safedec_env.sb3.RCDPolicy``; the wrapper adds the
-  candidates' robustness to the observation (``rcd_obs_key="robustness"``)
+  candidates' robustness to the observation (``ShieldObservation(..., rcd_obs_key="robustness")``)
   and the policy adds the RCD bias ``beta * exp(alpha * r)`` to its logits.
 
 Then every learned policy runs on the same held-out seeded episodes
@@ -73,6 +73,7 @@ def make_env(method: str, args, base_policy, rank: int = 0):
     from stable_baselines3.common.monitor import Monitor
 
     from safedec_env.sb3 import find_wrapper
+    from safedec_env.observation import ShieldObservation
     from safedec_env.wrapper import SafeDecWrapper
 
     kw: Dict[str, Any] = dict(spec=args.spec, max_steps=args.max_steps)
@@ -82,8 +83,9 @@ def make_env(method: str, args, base_policy, rank: int = 0):
     if base_policy is not None:
         env = normalized(env, base_policy)
     mode = {"ppo": "unconstrained", "maskable_hcd": "hcd", "ppo_rcd": "rcd", "shipped": "unconstrained"}[method]
-    extra = dict(rcd_obs_key="robustness") if method == "ppo_rcd" else {}
-    env = SafeDecWrapper(env, spec="env", mode=mode, alpha=args.alpha, beta=args.beta, margin=args.margin, **extra)
+    env = SafeDecWrapper(env, spec="env", mode=mode, alpha=args.alpha, beta=args.beta, margin=args.margin)
+    if method == "ppo_rcd":
+        env = ShieldObservation(env, rcd_obs_key="robustness")
     env = Monitor(env)
     env.safedec = find_wrapper(env)
     env.reset(seed=args.seed + rank)

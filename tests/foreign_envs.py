@@ -23,8 +23,10 @@ def make_taxi(mode, **kw):
     def model(s, a):  # the env's own transition table: exact
         return list(u.decode(u.P[u.encode(*[int(v) for v in s])][a][0][1]))
 
-    return SafeDecWrapper(env, spec="G (row >= 2 or col >= 2)", variables=("row", "col", "passenger", "destination"),
-                          state_fn=lambda obs: list(u.decode(obs)), dynamics=model, mode=mode, **kw)
+    keys = {k: kw.pop(k) for k in ("mask_obs_key", "rcd_obs_key", "obs_key") if k in kw}
+    shielded = SafeDecWrapper(env, spec="G (row >= 2 or col >= 2)", variables=("row", "col", "passenger", "destination"),
+                              state_fn=lambda obs: list(u.decode(obs)), dynamics=model, mode=mode, **kw)
+    return sd.ShieldObservation(shielded, **keys) if keys else shielded
 
 
 # ---------------------------------------------------------------- CliffWalking: never fall (the fall is in the reward)

@@ -106,8 +106,8 @@ def test_action_masks_method_and_safety_mask_combine():
 
 
 def test_dict_observation_mask_is_read_and_republished():
-    w = SafeDecWrapper(DictMaskEnv(), spec="G (x <= 1)", variables=("x",), state_fn=lambda obs: obs["obs"],
-                       dynamics=lambda s, a: s + (a - 1), mode="hcd", mask_obs_key="action_mask")
+    w = sd.ShieldObservation(SafeDecWrapper(DictMaskEnv(), spec="G (x <= 1)", variables=("x",), state_fn=lambda obs: obs["obs"],
+                                            dynamics=lambda s, a: s + (a - 1), mode="hcd"), mask_obs_key="action_mask")
     assert isinstance(w.observation_space, gym.spaces.Dict)
     assert set(w.observation_space.spaces) == {"obs", "action_mask"}
     w.reset(seed=0)
@@ -117,8 +117,9 @@ def test_dict_observation_mask_is_read_and_republished():
 
 
 def test_rllib_style_dict_observation():
-    w = SafeDecWrapper(gym.make("CartPole-v1"), spec="G (abs(x_dot) < 0.3)", variables=("x", "x_dot", "theta", "theta_dot"),
-                       dynamics="simulate", mode="hcd", mask_obs_key="action_mask", obs_key="observations")
+    w = sd.ShieldObservation(SafeDecWrapper(gym.make("CartPole-v1"), spec="G (abs(x_dot) < 0.3)",
+                                            variables=("x", "x_dot", "theta", "theta_dot"), dynamics="simulate", mode="hcd"),
+                             mask_obs_key="action_mask", obs_key="observations")
     obs, _ = w.reset(seed=0)
     assert set(obs) == {"observations", "action_mask"} and obs["action_mask"].dtype == np.float32
     assert w.observation_space.contains(obs)

@@ -44,8 +44,8 @@ def test_overlay_draws_one_bar_per_action_coloured_by_the_mask():
 
 
 def test_wrapper_render_adds_the_panel_in_rgb_array_mode():
-    env = sd.SafeDecWrapper(gym.make("CartPole-v1", render_mode="rgb_array"), spec="G (abs(x_dot) < 0.3)",
-                            variables=VARS, dynamics="simulate", mode="hcd")
+    env = sd.ShieldPanel(sd.SafeDecWrapper(gym.make("CartPole-v1", render_mode="rgb_array"), spec="G (abs(x_dot) < 0.3)",
+                                           variables=VARS, dynamics="simulate", mode="hcd"))
     env.reset(seed=0)
     bare = env.env.render()
     framed = env.render()

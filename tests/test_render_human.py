@@ -23,8 +23,8 @@ def headless(monkeypatch):
 
 
 def _wrap(render_mode=None, env_mode="rgb_array"):
-    return sd.SafeDecWrapper(gym.make("CartPole-v1", render_mode=env_mode), spec=SPEC, variables=VARS,
-                             dynamics="simulate", mode="hcd", render_mode=render_mode)
+    return sd.ShieldPanel(sd.SafeDecWrapper(gym.make("CartPole-v1", render_mode=env_mode), spec=SPEC, variables=VARS,
+                                            dynamics="simulate", mode="hcd"), render_mode=render_mode)
 
 
 def shown():

@@ -142,7 +142,7 @@ def test_safedec_agent_on_a_single_wrapper_and_sampling():
 
 def test_rcd_policy_stored_log_probs_equal_re_evaluated_ones():
     def make():
-        return SafeDecWrapper(PointNavEnv(random_regions=True), mode="rcd", rcd_obs_key="robustness", beta=2.0)
+        return sd.ShieldObservation(SafeDecWrapper(PointNavEnv(random_regions=True), mode="rcd", beta=2.0), rcd_obs_key="robustness")
 
     venv = DummyVecEnv([make, make])
     # learning_rate 0: the parameters that collected the rollout are the ones re-evaluating it
@@ -166,7 +166,7 @@ def test_rcd_policy_stored_log_probs_equal_re_evaluated_ones():
 
 
 def test_rcd_policy_trains_saves_and_loads(tmp_path):
-    env = SafeDecWrapper(PointNavEnv(), mode="rcd", rcd_obs_key="robustness")
+    env = sd.ShieldObservation(SafeDecWrapper(PointNavEnv(), mode="rcd"), rcd_obs_key="robustness")
     model = PPO(RCDPolicy, env, n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu", policy_kwargs=dict(beta=3.0))
     model.learn(total_timesteps=128)
     model.save(tmp_path / "rcd")

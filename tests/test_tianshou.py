@@ -1,6 +1,6 @@
 """Tianshou, a consumer we did not write, reads the mask from the Dict observation: its DQN policy masks the
 Q-values with ``obs["mask"]`` (greedy and epsilon-greedy actions alike) when the observation is
-``{"obs": ..., "mask": ...}``, which ``SafeDecWrapper(mask_obs_key="mask", obs_key="obs")`` publishes.
+``{"obs": ..., "mask": ...}``, which ``sd.ShieldObservation(SafeDecWrapper(...), mask_obs_key="mask", obs_key="obs")`` publishes.
 
 DQN trains (seeded, a few hundred steps) and is evaluated on Taxi under HCD (the combined mask: Taxi's own legal
 actions AND the spec's) and executes no masked action; the same agent shown the plain observation does.
@@ -56,8 +56,9 @@ def _envs(n, counts, shields, with_mask=True):
     def make():
         kw = dict(mask_obs_key="mask", obs_key="obs") if with_mask else {}
         w = fe.make_taxi("hcd", **kw)
-        w.env = Audit(w.env, counts, w)
-        shields.append(w)
+        shielded = w.shielded if with_mask else w  # the SafeDecWrapper inside the ShieldObservation
+        shielded.env = Audit(shielded.env, counts, shielded)
+        shields.append(shielded)
         return w
 
     return DummyVectorEnv([make for _ in range(n)])

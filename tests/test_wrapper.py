@@ -206,7 +206,7 @@ def test_dead_end_uses_the_core_rule():
 def test_rcd_obs_key_and_check_env():
     for mode in sd.wrapper.MODES:
         check_env(SafeDecWrapper(make_pointnav(), mode=mode), skip_render_check=True)
-    env = SafeDecWrapper(make_pointnav(), mode="rcd", rcd_obs_key="robustness")
+    env = sd.ShieldObservation(SafeDecWrapper(make_pointnav(), mode="rcd"), rcd_obs_key="robustness")
     check_env(env, skip_render_check=True)
     obs, info = env.reset(seed=0)
     assert set(obs) == {"observation", "robustness"} and obs["robustness"].dtype == np.float32

@@ -58,6 +58,10 @@ from safedec_env.dynamics import (
     as_dynamics,
     classic_control,
 )
+from safedec_env.infinity import InfinityBound
+from safedec_env.observation import ShieldObservation
+from safedec_env.render import ShieldPanel
+from safedec_env.totals import LifetimeTotals
 from safedec_env.wrapper import MODES, SafeDecWrapper
 
 #: The SafeNav study's scene (``safedec_env.nav``), registered by name only: making it imports the study.
@@ -86,6 +90,10 @@ __all__ = [
     "NAMED_SPECS",
     "CallableDynamics",
     "SafeDecWrapper",
+    "ShieldObservation",
+    "ShieldPanel",
+    "InfinityBound",
+    "LifetimeTotals",
     "SimulationLookahead",
     "as_dynamics",
     "classic_control",

@@ -18,8 +18,8 @@ Three ways to use a :class:`~safedec_env.wrapper.SafeDecWrapper` with SB3:
    ``predict`` has SB3's signature, so ``evaluate_policy(agent, venv)`` works.
 3. **Training with RCD**: :class:`RCDPolicy` (an ``ActorCriticPolicy`` for
    PPO/A2C) adds the RCD bias to its logits in the forward pass. The bias is a
-   function of the observation only: the wrapper, created with
-   ``rcd_obs_key="robustness"``, puts the candidates' robustness (A,) into a
+   function of the observation only: ``sd.ShieldObservation(wrapper,
+   rcd_obs_key="robustness")`` puts the candidates' robustness (A,) into a
    ``Dict`` observation, the rollout buffer stores it, and the policy
    recomputes the identical bias when PPO re-evaluates the stored actions, so
    the stored log-probabilities and the re-evaluated ones agree and the PPO
@@ -123,7 +123,7 @@ def _torch_classes() -> dict:
     class RCDPolicy(ActorCriticPolicy):
         """An ``ActorCriticPolicy`` whose categorical logits are ``z + RCD bias(obs[rcd_key])``.
 
-        Use with PPO/A2C on a ``SafeDecWrapper(..., rcd_obs_key=rcd_key)`` env:
+        Use with PPO/A2C on a ``ShieldObservation(SafeDecWrapper(...), rcd_obs_key=rcd_key)`` env:
         ``PPO(RCDPolicy, env, policy_kwargs=dict(alpha=1.0, beta=1.0))``. The
         sampled actions are distributed as ``sd.rcd(z, r, alpha, beta)`` and the
         log-probs PPO stores are the ones it re-evaluates.
@@ -145,7 +145,7 @@ def _torch_classes() -> dict:
             if not isinstance(observation_space, spaces.Dict) or rcd_key not in observation_space.spaces:
                 raise TypeError(
                     f"RCDPolicy needs a Dict observation with the key {rcd_key!r}: wrap the env with "
-                    f"SafeDecWrapper(..., rcd_obs_key={rcd_key!r})"
+                    f"sd.ShieldObservation(SafeDecWrapper(...), rcd_obs_key={rcd_key!r})"
                 )
             kwargs.setdefault("features_extractor_class", ExcludeKeyExtractor)
             fe_kwargs = dict(kwargs.pop("features_extractor_kwargs", None) or {})

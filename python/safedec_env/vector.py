@@ -57,7 +57,9 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 import numpy as np
 
 from safedec_env._core import InvalidArgumentError, ShapeError, Spec, Unicycle, VectorShield
-from safedec_env.wrapper import _INFO, env_mask_source
+from safedec_env.totals import LifetimeTotals
+from safedec_env.wiring import INFO as _INFO
+from safedec_env.wiring import env_mask_source
 
 __all__ = ["SafeDecVectorWrapper", "SafeDecVecEnv"]
 
@@ -106,7 +108,7 @@ class _Batch:
         self.mode = mode
         self.scores: Optional[dict] = None
         self.last: Optional[dict] = None
-        self.totals = dict(episodes=0, steps=0, interventions=0, masked=0, dead_ends=0, cost=0.0)
+        self.totals = LifetimeTotals()
         self.envs_for_regions: Any = None
 
     # ---------------------------------------------------------------- states
@@ -185,11 +187,7 @@ class _Batch:
     def episode(self, done: np.ndarray) -> dict:
         """The episode statistics of every env (valid where ``done``), banked into ``totals`` for the done ones."""
         e = self.shields.episode
-        t = self.totals
-        t["episodes"] += int(done.sum())
-        for k in ("steps", "interventions", "masked", "dead_ends"):
-            t[k] += int(e[k][done].sum())
-        t["cost"] += float(e["cost"][done].sum())
+        self.totals.add_done(e, done)
         return e
 
     def act(self, actions: Any) -> np.ndarray:
