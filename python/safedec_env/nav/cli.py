@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from safedec_env.nav.eval import MODES, SPECS, EvalConfig
+from safedec_env.nav.eval import DEFAULT_MODES, MODES, SPECS, EvalConfig
 
 
 def _positive(value: str) -> int:
@@ -154,7 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev = argparse.ArgumentParser(prog="safedec eval", description=EVAL_HELP)
 
     ev.add_argument("--specs", nargs="+", default=list(SPECS), choices=SPECS, metavar="SPEC", help=f"spec families (default: all of {', '.join(SPECS)})")
-    ev.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES, metavar="MODE", help=f"decoding modes (default: all of {', '.join(MODES)})")
+    ev.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=MODES, metavar="MODE",
+                    help=f"decoding modes (default: {', '.join(DEFAULT_MODES)}; any of {', '.join(MODES)})")
     ev.add_argument("--policy", nargs="+", default=["oracle"], help="base policies: oracle, ppo (shipped, numpy), or paths to SB3 .zip models")
     ev.add_argument("--episodes", type=_positive, default=10, help="seeded episodes per cell (default 10; the paper: 200)")
     ev.add_argument("--seed", type=int, default=0, help="episode i of every cell uses seed + i (default 0)")

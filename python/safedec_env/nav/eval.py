@@ -38,6 +38,8 @@ from safedec_env.nav import runner
 from safedec_env.wrapper import MODES
 
 SPECS = ("avoid", "ordered", "no_return", "geofence")
+#: ``safedec eval``'s default modes: the paper's four and our best (every mode of :data:`MODES` may be asked for).
+DEFAULT_MODES = ("unconstrained", "filter", "hcd", "rcd", "hcd_novel")
 #: ``aware-oracle`` is the region-aware reference planner (each spec's achievable
 #: ceiling, :mod:`safedec_env.nav.envs.aware_oracle`), not a decoder's base policy.
 POLICIES = ("oracle", "ppo", "aware-oracle")
@@ -51,7 +53,7 @@ class EvalConfig:
     policy, numpy only) or a path to a stable-baselines3 ``.zip``."""
 
     specs: Tuple[str, ...] = SPECS
-    modes: Tuple[str, ...] = MODES
+    modes: Tuple[str, ...] = DEFAULT_MODES
     policy: str = "oracle"
     episodes: int = 20
     seed: int = 0
@@ -76,6 +78,11 @@ class EvalConfig:
     #: ``margin="auto"`` sets the fault rule from its measurement.
     margins: Optional[Tuple[float, ...]] = None
     fault: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None
+
+    def shield_options(self) -> Dict[str, Any]:
+        """The Shield's settings of every cell (the cell adds its mode): what ``SafeDecWrapper(config=)`` gets."""
+        return dict(margin=self.margin, horizon=self.horizon, alpha=self.alpha, beta=self.beta, kappa=self.kappa,
+                    novelty_cell=self.novelty_cell, margins=self.margins, fault=self.fault)
 
     def validated(self) -> "EvalConfig":
         """Checks every field; returns the config, with ``margin="auto"`` replaced by the calibrated margin."""
@@ -197,10 +204,7 @@ def make_env(config: EvalConfig, spec: str, mode: str) -> Tuple[Any, _StepTimer]
     if config.motion_noise is not None:
         kwargs["motion_noise"] = tuple(config.motion_noise)
     timer = _StepTimer(gym.make("safedec_env/SafeNav-v0", spec=spec, **kwargs))
-    env = SafeDecWrapper(timer, spec="env", mode=mode, margin=config.margin, horizon=config.horizon,
-                         alpha=config.alpha, beta=config.beta, kappa=config.kappa, novelty_cell=config.novelty_cell,
-                         margins=config.margins, fault=config.fault)
-    return env, timer
+    return SafeDecWrapper(timer, spec="env", config=config.shield_options(), mode=mode), timer
 
 
 #: Decisions whose uniforms are drawn at once (another block when an episode uses them up).
