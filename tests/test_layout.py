@@ -34,38 +34,26 @@ def test_the_lists_cover_both_parts():
     assert {"safedec_env.nav.eval", "safedec_env.nav.envs.safenav"} <= set(_modules()) - set(library)
 
 
-def test_importing_the_library_loads_nothing_of_the_study():
-    code = (
-        "import importlib, json, sys\n"
-        f"for name in {library_modules()!r}:\n"
-        "    importlib.import_module(name)\n"
-        "print(json.dumps(sorted(m for m in sys.modules if m.startswith('safedec_env.nav'))))\n"
-    )
+def _study_modules_after(code: str) -> list:
+    """The ``safedec_env.nav`` modules loaded after running ``code`` in a fresh interpreter."""
+    code += "\nimport json, sys\nprint(json.dumps(sorted(m for m in sys.modules if m.startswith('safedec_env.nav'))))\n"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_importing_the_library_loads_nothing_of_the_study():
+    assert _study_modules_after(f"import importlib\nfor name in {library_modules()!r}: importlib.import_module(name)") == []
 
 
 def test_safenav_is_registered_by_name_and_made_from_the_study():
-    code = (
-        "import json, sys, gymnasium as gym, safedec_env\n"
-        "spec = gym.spec('safedec_env/SafeNav-v0')\n"
-        "before = [m for m in sys.modules if m.startswith('safedec_env.nav')]\n"
-        "print(json.dumps([spec.entry_point, before]))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    entry, loaded = json.loads(out.stdout.strip().splitlines()[-1])
-    assert entry == "safedec_env.nav.envs.safenav:SafeNavEnv" and loaded == []
+    import gymnasium as gym
+
+    assert gym.spec("safedec_env/SafeNav-v0").entry_point == "safedec_env.nav.envs.safenav:SafeNavEnv"
+    assert _study_modules_after("import gymnasium as gym, safedec_env\ngym.spec('safedec_env/SafeNav-v0')") == []
 
 
 def test_the_check_command_loads_nothing_of_the_study():
-    code = (
-        "import json, sys\n"
-        "from safedec_env.cli import main\n"
-        "main(['check', 'G (x > 0)', '--variables', 'x'])\n"
-        "print(json.dumps(sorted(m for m in sys.modules if m.startswith('safedec_env.nav'))))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    assert _study_modules_after("from safedec_env.cli import main\nmain(['check', 'G (x > 0)', '--variables', 'x'])") == []
 
 
 def _imports(path: Path, name: str):
