@@ -156,7 +156,7 @@ Shield's (``sd.Shield``), and ``config`` holds the same settings (options overri
 from __future__ import annotations
 
 import copy
-from typing import Any, Callable, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Mapping, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
@@ -183,8 +183,10 @@ _COMPOSED = {"mask_obs_key": "ShieldObservation", "rcd_obs_key": "ShieldObservat
 _DERIVED = ("n_actions", "in_place")
 
 
-def _shield_options(config: Any, options: Mapping[str, Any]) -> dict:
-    """The Shield's settings: ``config`` (a mapping of them) with ``options`` over it."""
+def _shield_options(config: Any, options: Mapping[str, Any]) -> Tuple[Any, dict]:
+    """The Shield's settings: ``(config, options)`` as the Shield takes them. ``config`` is an
+    ``sd.ShieldConfig`` (handed on, the core merges ``options`` over it) or a mapping of settings (merged
+    here, ``options`` over it)."""
     for name in options:
         if name in _COMPOSED:
             raise TypeError(
@@ -194,10 +196,13 @@ def _shield_options(config: Any, options: Mapping[str, Any]) -> dict:
         if name in _DERIVED:
             raise TypeError(f"SafeDecWrapper derives {name} from the env and its dynamics model: do not pass it")
     if config is None:
-        return dict(options)
-    if not isinstance(config, Mapping):
-        raise TypeError(f"config must be a mapping of the Shield's settings (e.g. {{'mode': 'hcd'}}), got {type(config).__name__}")
-    return {**config, **options}
+        return None, dict(options)
+    if isinstance(config, Mapping):
+        return None, {**config, **options}
+    schema = getattr(_core, "ShieldConfig", None)
+    if schema is not None and isinstance(config, schema):
+        return config, dict(options)
+    raise TypeError(f"config must be an sd.ShieldConfig or a mapping of the Shield's settings, got {type(config).__name__}")
 
 
 def _calibrated_margin(options: dict, env: gym.Env) -> Any:
@@ -246,7 +251,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             env_mask=env_mask, inf_value=inf_value, **options,
         )
         gym.Wrapper.__init__(self, env)
-        options = _shield_options(config, options)
+        schema, options = _shield_options(config, options)
         space = env.action_space
         if not isinstance(space, spaces.Discrete):
             raise TypeError(not_discrete(space))
@@ -268,9 +273,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # (horizon=2.9, fallback=0.9), with its own message; only actions are moved to the shield's 0..A-1.
         actions = shield_actions(options, self._start, space)
         in_place = getattr(self.dynamics, "in_place_actions", None)
-        self._shield_kwargs = dict({"mode": "hcd", **options}, **actions, dynamics=self.dynamics if native else None,
-                                   n_actions=None if native else self.n_actions,
-                                   in_place=None if native or in_place is None else list(in_place))
+        derived = {**actions, "in_place": None if native or in_place is None else list(in_place), "config": schema}
+        self._shield_kwargs = dict(options if schema is not None else {"mode": "hcd", **options},
+                                   dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions,
+                                   **{k: v for k, v in derived.items() if v is not None})  # unset: the core's default
         # The core checks every setting now, on a placeholder spec over the spec's variables, so mistakes show
         # at construction; the settings are read back from it, as the core normalised them.
         placeholder = self._spec_source.spec if isinstance(self._spec_source, FixedSpec) else Spec("true", variables=variables)
