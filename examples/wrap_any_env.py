@@ -4,12 +4,16 @@ The spec is over CartPole's own state (x, x_dot, theta, theta_dot); the
 dynamics is exact lookahead by simulation (the env's state is saved, each
 action simulated, the state restored: ``dynamics="simulate"``); the agent is
 a noisy balancing heuristic that lets the cart drift. The script compares the
-four modes over a few episodes and prints a table per spec:
+paper's four modes over a few episodes and prints a table per spec:
 
-- monitor: the agent alone (the spec is only recorded);
-- filter:  the wrapper replaces actions predicted to violate (Simplex);
-- hcd:     the agent's logits with violating actions masked (``sd.decode``);
-- rcd:     the agent's logits biased by ``beta * exp(alpha * r)``.
+- unconstrained: the agent alone (the spec is only monitored and recorded);
+- filter:        the wrapper replaces actions predicted to violate (Simplex);
+- hcd:           the agent's logits with violating actions masked;
+- rcd:           the agent's logits biased by ``beta * exp(alpha * r)``.
+
+The agent hands its logits to ``env.decide`` and steps with the decision's
+action: that is the only way RCD acts (it masks nothing, so ``env.step(a)``
+alone would execute the agent's own choice).
 
 Two specs by default. ``G (abs(theta) < 0.1)``: a 6-step exact lookahead sees
 every fall coming, so the filter and HCD keep it at 100% while the agent
