@@ -51,9 +51,12 @@ def test_readme_quick_start_and_wrap_example_run():
     assert quick["decision"].action in (0, 1)
     wrap: dict = {}
     exec(compile(blocks[1][1], "README.md (wrap your own env)", "exec"), wrap)
-    mask = wrap["info"]["safedec"]["mask"]
-    assert len(mask) == 4 and mask.any()
-    assert wrap["info"]["cost"] == 0.0  # stepping right from the start does not fall
+    record = wrap["info"]["safedec"]
+    # right from the start is the cliff in the env's own table, so HCD must have replaced it
+    _, _, cliff_reward, _ = wrap["P"][36][1][0]  # state 36: the start, row 3 col 0
+    assert cliff_reward == -100
+    assert record["intervened"] and record["action"] != 1
+    assert wrap["info"]["cost"] == 0.0 and record["mask"].any()
 
 
 def test_using_page_shield_example_runs():
