@@ -269,18 +269,19 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._spec_source = spec_source(env, spec, regions, variables)
         #: the measurement behind ``margin="auto"`` (:mod:`safedec_env.calibration`), else None
         self.margin_calibration = _calibrated_margin(options, env) if isinstance(options.get("margin"), str) else None
-        # The values go to the Shield as given (no int()/float() here): the Shield refuses what it refuses
-        # (horizon=2.9, fallback=0.9), with its own message; only actions are moved to the shield's 0..A-1.
+        # Values go to the Shield as given (no int()/float(): it refuses horizon=2.9); actions move to its 0..A-1.
         actions = shield_actions(options, self._start, space)
         in_place = getattr(self.dynamics, "in_place_actions", None)
-        derived = {**actions, "in_place": None if native or in_place is None else list(in_place), "config": schema}
+        pose = getattr(self.dynamics, "pose", None)  # what a model declares of its state (novelty, fault rule)
+        derived = {**actions, "in_place": None if native or in_place is None else list(in_place), "config": schema,
+                   "pose": None if native else pose}
         self._shield_kwargs = dict(options if schema is not None else {"mode": "hcd", **options},
                                    dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions,
                                    **{k: v for k, v in derived.items() if v is not None})  # unset: the core's default
-        # The core checks every setting now, on a placeholder spec over the spec's variables, so mistakes show
-        # at construction; the settings are read back from it, as the core normalised them.
+        # The core checks every setting now (a placeholder spec over the spec's variables); settings are read back.
         placeholder = self._spec_source.spec if isinstance(self._spec_source, FixedSpec) else Spec("true", variables=variables)
-        self._settings = Shield(placeholder, **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})
+        self._settings = Shield(placeholder, **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions,
+                                                **({} if pose is None else {"pose": pose})})
         self.cost = self._settings.cost_rule
         self._one_step = self._settings.horizon == 1
         self._set_scoring()
