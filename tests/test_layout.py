@@ -99,3 +99,11 @@ def test_no_import_circle():
         if name not in state:
             visit(name, [name])
     assert circles == []
+
+
+def test_the_library_files_and_the_wrapper_class_stay_small():
+    sizes = {p.name: len(p.read_text().splitlines()) for p in PACKAGE.glob("*.py")}
+    assert {name: n for name, n in sizes.items() if n > 800} == {}
+    tree = ast.parse((PACKAGE / "wrapper.py").read_text())
+    (cls,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "SafeDecWrapper"]
+    assert cls.end_lineno - cls.lineno + 1 < 300
