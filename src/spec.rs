@@ -314,7 +314,7 @@ impl PySpec {
                 "trace has shape ({}, {}), expected (T, {dim}) for variables ({})",
                 shape[0],
                 shape[1],
-                self.inner.variables().join(", ")
+                self.inner.variable_listing()
             ))));
         }
         copy(trace.as_array(), "trace")
@@ -569,7 +569,7 @@ impl PyMonitor {
         if width != dim {
             return Err(crate::errors::to_py(Error::Shape(format!(
                 "{what}: the last axis has {width} values, expected {dim} ({})",
-                spec.variables().join(", ")
+                spec.variable_listing()
             ))));
         }
         copy(view, what)

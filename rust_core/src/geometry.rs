@@ -79,6 +79,8 @@ impl Shape {
                     return Err(bad(format!("polygon vertices must be finite numbers within ±{MAX_COORDINATE:e}")));
                 }
                 let n = vertices.len();
+                // its passes over the vertices below
+                crate::work::add(4 * n);
                 for i in 0..n {
                     if vertices[i] == vertices[(i + 1) % n] {
                         return Err(bad(format!("polygon repeats vertex {:?} (at {i})", vertices[i])));
@@ -147,7 +149,9 @@ pub struct Region {
 enum Fast {
     Box { min: [f64; 2], max: [f64; 2] },
     Circle { center: [f64; 2], radius: f64 },
-    Polygon { edges: Vec<Edge>, far: bool },
+    /// `half_width`: half the smallest width of the polygon across one of
+    /// its edges (no point inside is deeper than that).
+    Polygon { edges: Vec<Edge>, far: bool, half_width: f64 },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -166,6 +170,7 @@ impl Region {
             Shape::Box { min, max } => Fast::Box { min: *min, max: *max },
             Shape::Circle { center, radius } => Fast::Circle { center: *center, radius: *radius },
             Shape::Polygon { vertices } => {
+                crate::work::add(vertices.len());
                 let edges: Vec<Edge> = (0..vertices.len())
                     .map(|i| {
                         let a = vertices[i];
@@ -181,7 +186,8 @@ impl Region {
                 // make the fast projection wrong; such polygons (coordinates
                 // beyond ~1e154 or edges below ~1e-154) take the slow path.
                 let far = edges.iter().any(|e| !(e.inv_len2.is_normal() && (1.0 / e.inv_len2).is_normal()));
-                Fast::Polygon { edges, far }
+                let half_width = 0.5 * smallest_width(&edges);
+                Fast::Polygon { edges, far, half_width }
             }
         };
         Ok(Region { shape, fast })
@@ -198,8 +204,8 @@ impl Region {
         let d = match &self.fast {
             Fast::Box { min, max } => box_signed_distance(min, max, x, y),
             Fast::Circle { center, radius } => circle_signed_distance(center, *radius, x, y),
-            Fast::Polygon { edges, far: false } => polygon_signed_distance(edges, x, y),
-            Fast::Polygon { edges, far: true } => polygon_signed_distance_far(edges, x, y),
+            Fast::Polygon { edges, far: false, .. } => polygon_signed_distance(edges, x, y),
+            Fast::Polygon { edges, far: true, .. } => polygon_signed_distance_far(edges, x, y),
         };
         if d.is_finite() {
             d
@@ -238,10 +244,10 @@ impl Region {
             Fast::Circle { center, radius } => {
                 points.for_each(|((&x, &y), o)| *o = circle_signed_distance(center, *radius, x, y))
             }
-            Fast::Polygon { edges, far: false } => {
+            Fast::Polygon { edges, far: false, .. } => {
                 points.for_each(|((&x, &y), o)| *o = polygon_signed_distance(edges, x, y))
             }
-            Fast::Polygon { edges, far: true } => {
+            Fast::Polygon { edges, far: true, .. } => {
                 points.for_each(|((&x, &y), o)| *o = polygon_signed_distance_far(edges, x, y))
             }
         }
@@ -282,22 +288,50 @@ impl Region {
         let hi = match &self.fast {
             Fast::Box { min, max } => nearest([0.5 * min[0] + 0.5 * max[0], 0.5 * min[1] + 0.5 * max[1]]),
             Fast::Circle { center, .. } => nearest(*center),
-            Fast::Polygon { edges, .. } => {
+            Fast::Polygon { edges, half_width, .. } => {
                 // the largest value of a linear function over the box, per axis
                 let top = |w: f64, (a, b): (f64, f64)| if w > 0.0 { w * b } else if w < 0.0 { w * a } else { 0.0 };
-                let mut hi = f64::INFINITY;
-                for e in edges {
-                    let margin = top(e.inward[0], x) + top(e.inward[1], y) - (e.inward[0] * e.start[0] + e.inward[1] * e.start[1]);
-                    let width = edges.iter().map(|v| e.inward[0] * (v.start[0] - e.start[0]) + e.inward[1] * (v.start[1] - e.start[1])).fold(0.0, f64::max);
-                    hi = hi.min(margin).min(0.5 * width);
-                }
-                hi
+                crate::work::add(edges.len());
+                edges
+                    .iter()
+                    .map(|e| top(e.inward[0], x) + top(e.inward[1], y) - (e.inward[0] * e.start[0] + e.inward[1] * e.start[1]))
+                    .fold(*half_width, f64::min)
             }
         };
         let scale = [x.0, x.1, y.0, y.1].iter().filter(|v| v.is_finite()).fold(1.0f64, |m, v| m.max(v.abs()));
         let slack = |v: f64| 1e-9 * v.abs().max(scale);
         (lo - slack(lo), hi + slack(hi))
     }
+}
+
+/// The smallest over the edges of the polygon's width across the edge (the
+/// largest distance of a vertex from the edge's line, inside): rotating
+/// calipers, O(n). The vertex farthest from edge `i` moves forward (never
+/// back) as `i` goes around a convex polygon, so one pointer visits each
+/// vertex a bounded number of times; the first edge's farthest vertex is
+/// found by a full scan. Each width is the same expression as a scan over
+/// every vertex would compute, so the result is the very number such a
+/// scan gives (up to ties in rounding at the farthest vertex).
+fn smallest_width(edges: &[Edge]) -> f64 {
+    let n = edges.len();
+    let depth = |i: usize, j: usize| {
+        let (e, v) = (&edges[i], &edges[j % n]);
+        e.inward[0] * (v.start[0] - e.start[0]) + e.inward[1] * (v.start[1] - e.start[1])
+    };
+    let mut far = (0..n).fold(0, |best, j| if depth(0, j) > depth(0, best) { j } else { best });
+    let (mut smallest, mut moves) = (f64::INFINITY, 0);
+    for i in 0..n {
+        // Forward while the next vertex is at least as deep; a budget of 2n
+        // moves over all edges is more than a convex polygon needs and stops
+        // a (rounding-)degenerate one from cycling.
+        while moves < 2 * n && depth(i, far + 1) >= depth(i, far) {
+            far = (far + 1) % n;
+            moves += 1;
+        }
+        smallest = smallest.min(depth(i, far).max(0.0));
+    }
+    crate::work::add(2 * n + moves);
+    smallest
 }
 
 #[inline]
@@ -371,6 +405,9 @@ fn polygon_signed_distance_far(edges: &[Edge], x: f64, y: f64) -> f64 {
 pub struct Regions {
     names: Vec<String>,
     regions: Vec<Region>,
+    /// Index of each name (lookups and the uniqueness check stay O(1) with
+    /// many regions).
+    index: std::collections::HashMap<String, usize>,
 }
 
 impl Regions {
@@ -392,13 +429,15 @@ impl Regions {
             return Err(Error::Region { name: name.to_string(), message: "given twice".into() });
         }
         let region = Region::new(name, shape)?;
+        crate::work::add(1);
+        self.index.insert(name.to_string(), self.names.len());
         self.names.push(name.to_string());
         self.regions.push(region);
         Ok(())
     }
 
     pub fn index_of(&self, name: &str) -> Option<usize> {
-        self.names.iter().position(|n| n == name)
+        self.index.get(name).copied()
     }
 
     pub fn names(&self) -> &[String] {

@@ -58,8 +58,14 @@ where
         if candidate == name {
             return None;
         }
+        let (a, b) = (name.chars().count(), candidate.chars().count());
+        let limit = (a.max(b) / 3).max(1);
+        // the distance is at least the difference in length: no need to
+        // align a name of 10^6 chars with a keyword
+        if a.abs_diff(b) > limit {
+            continue;
+        }
         let d = distance(name, candidate);
-        let limit = (name.chars().count().max(candidate.chars().count()) / 3).max(1);
         if d <= limit && best.is_none_or(|(bd, _)| d < bd) {
             best = Some((d, candidate));
         }
@@ -75,6 +81,26 @@ where
     suggest(name, known)
         .map(|s| format!("; did you mean `{s}`?"))
         .unwrap_or_default()
+}
+
+/// At most this many names are listed in a message; the rest are counted.
+pub const LISTED_NAMES: usize = 20;
+
+/// `names` for an error message, each formatted by `show`, joined by `, `:
+/// the first [`LISTED_NAMES`] and then `... and N more`, so that a spec of
+/// 10^5 variables does not put all of them in every message.
+pub fn listing<'a, I>(names: I, show: impl Fn(&str) -> String) -> String
+where
+    I: IntoIterator<Item = &'a str>,
+    I::IntoIter: ExactSizeIterator,
+{
+    let names = names.into_iter();
+    let total = names.len();
+    let mut shown: Vec<String> = names.take(LISTED_NAMES).map(show).collect();
+    if total > LISTED_NAMES {
+        shown.push(format!("... and {} more", total - LISTED_NAMES));
+    }
+    shown.join(", ")
 }
 
 #[cfg(test)]
@@ -104,5 +130,13 @@ mod tests {
         assert_eq!(suggest("velocity", ["x", "y", "theta"]), None);
         assert_eq!(suggest("x", ["x", "y"]), None);
         assert_eq!(did_you_mean("zzz", ["x"]), "");
+    }
+
+    #[test]
+    fn long_listings_are_cut() {
+        let names: Vec<String> = (0..100_000).map(|i| format!("v{i}")).collect();
+        let text = listing(names.iter().map(String::as_str), |n| format!("`{n}`"));
+        assert!(text.starts_with("`v0`, `v1`") && text.ends_with("`v19`, ... and 99980 more"), "{text}");
+        assert_eq!(listing(["x", "y"], str::to_string), "x, y");
     }
 }

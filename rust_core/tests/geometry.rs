@@ -281,3 +281,73 @@ fn random_polygons_and_perturbed_stars() {
 fn num_gcd(a: usize, b: usize) -> usize {
     if b == 0 { a } else { num_gcd(b, a % b) }
 }
+
+/// A regular polygon of `n` vertices on the unit circle, counter-clockwise.
+fn regular(n: usize) -> Vec<[f64; 2]> {
+    (0..n).map(|k| {
+        let a = std::f64::consts::TAU * k as f64 / n as f64;
+        [a.cos(), a.sin()]
+    }).collect()
+}
+
+/// Half the smallest width across an edge, by scanning every vertex for
+/// every edge (the definition; quadratic).
+fn half_width_by_scan(vertices: &[[f64; 2]]) -> f64 {
+    let n = vertices.len();
+    (0..n)
+        .map(|i| {
+            let (a, b) = (vertices[i], vertices[(i + 1) % n]);
+            let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+            let inward = [-(b[1] - a[1]) / len, (b[0] - a[0]) / len];
+            vertices.iter().map(|v| inward[0] * (v[0] - a[0]) + inward[1] * (v[1] - a[1])).fold(0.0, f64::max)
+        })
+        .fold(f64::INFINITY, f64::min)
+        * 0.5
+}
+
+/// Issue 19, item 1: preparing a polygon and bounding its distance over a
+/// box (what `monitor()` and `Shield()` do with every `in(R)`) took work
+/// quadratic in the vertices; it is linear: doubling them at most doubles
+/// the steps counted (plus a little).
+#[test]
+fn preparing_and_bounding_a_polygon_is_linear_in_its_vertices() {
+    use safedec_core::work::measure;
+    let steps = |n: usize| {
+        let (_, steps) = measure(|| {
+            let r = Region::new("P", Shape::Polygon { vertices: regular(n) }).unwrap();
+            r.signed_distance_range((f64::NEG_INFINITY, f64::INFINITY), (-0.5, 0.5))
+        });
+        steps
+    };
+    let counts: Vec<u64> = [1024, 2048, 4096, 8192].iter().map(|&n| steps(n)).collect();
+    for w in counts.windows(2) {
+        assert!(w[1] <= 2 * w[0] + 64, "doubling the vertices: {counts:?} steps");
+    }
+    assert!(counts[0] >= 1024, "the count covers the vertices at all: {counts:?}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+    /// The linear computation of the deepest-point bound finds the width
+    /// the scan over every vertex finds (random convex polygons: sorted
+    /// angles on an ellipse, rotated and shifted).
+    #[test]
+    fn polygon_depth_bound_equals_the_scan_over_every_vertex(
+        mut angles in prop::collection::vec(0.0f64..std::f64::consts::TAU, 3..40),
+        rx in 0.1f64..10.0, ry in 0.1f64..10.0, turn in 0.0f64..6.3, dx in -50.0f64..50.0,
+    ) {
+        angles.sort_by(f64::total_cmp);
+        angles.dedup_by(|a, b| (*a - *b).abs() < 1e-6);
+        prop_assume!(angles.len() >= 3);
+        let vertices: Vec<[f64; 2]> = angles.iter().map(|a| {
+            let (x, y) = (rx * a.cos(), ry * a.sin());
+            [dx + x * turn.cos() - y * turn.sin(), x * turn.sin() + y * turn.cos()]
+        }).collect();
+        let Ok(region) = Region::new("P", Shape::Polygon { vertices: vertices.clone() }) else { return Ok(()) };
+        let unbounded = (f64::NEG_INFINITY, f64::INFINITY);
+        let (_, hi) = region.signed_distance_range(unbounded, unbounded);
+        let want = half_width_by_scan(&vertices);
+        // the range widens its bounds by 1e-9 relative (at least 1e-9)
+        prop_assert!((hi - want).abs() <= 1e-9 * want.abs().max(1.0) * 1.01 + 1e-12, "hi {} want {}", hi, want);
+    }
+}

@@ -276,3 +276,83 @@ fn the_deepest_accepted_specs_run_on_a_small_stack() {
         });
     }
 }
+
+/// Issue 19, item 7: refusing `not(not(...))` nested 10^5 deep took a scan
+/// of the rest of the spec at every level (about 100 steps a token here);
+/// it takes a bounded number of steps a token, and the message quotes a
+/// window around the caret, not the whole input.
+#[test]
+fn refusing_deep_nesting_takes_steps_linear_in_the_text_and_a_short_message() {
+    use safedec_core::work::measure;
+    for (open, close) in [("not(", ")"), ("(", ")"), ("abs(", ")"), ("G (", ")")] {
+        let mut last = 0;
+        for n in [25_000usize, 50_000, 100_000] {
+            let text = format!("{}x > 0{}", open.repeat(n), close.repeat(n));
+            let tokens = safedec_core::stl::lexer::tokenize(&text).unwrap().len();
+            let (message, steps) = measure(|| message(&text));
+            assert!(message.contains("nests deeper than 200 levels"), "{message}");
+            assert!(message.len() < 600, "{} characters: {message}", message.len());
+            assert!(steps <= 4 * tokens as u64, "{open}: {steps} steps for {tokens} tokens");
+            assert!(last == 0 || steps <= 2 * last + 100, "{open}: doubling the spec: {last} -> {steps} steps");
+            last = steps;
+        }
+    }
+    let chain = chain(" U ", 100_000);
+    assert!(message(&chain).len() < 600, "{}", message(&chain).len());
+}
+
+#[test]
+fn an_excerpt_is_a_window_around_the_caret() {
+    let text = format!("{} and y >> 2 and {}", chain(" and ", 30), chain(" or ", 30));
+    let m = message(&text);
+    let excerpt: Vec<&str> = m.lines().skip(1).collect();
+    assert_eq!(excerpt.len(), 2, "{m}");
+    let caret = excerpt[1].find('^').unwrap();
+    assert_eq!(&excerpt[0][caret..caret + 1], ">", "the caret points at the second `>`: {m}");
+    assert!(excerpt[0].starts_with("  ...") && excerpt[0].ends_with("..."), "{m}");
+    assert!(excerpt[0].len() <= 2 + 3 + 2 * 40 + 1 + 3, "{m}");
+    // a column far along a line is still the column in the whole text
+    assert!(m.contains(&format!("column {}", text.find(">>").unwrap() + 2)), "{m}");
+    // a short line is shown whole, without dots
+    let m = message("x >> 1");
+    assert!(m.ends_with("  x >> 1\n     ^"), "{m:?}");
+    // an enormous unknown name is shortened
+    let m = message(&format!("{} > 0", "q".repeat(1_000_000)));
+    assert!(m.len() < 2000 && m.contains("(1000000 characters)"), "{} characters", m.len());
+}
+
+/// Issue 19, item 2: declaring n variables compared each name with every
+/// one before it (32,000 took 2.7 s); a spec over every one of its
+/// variables, and one over many regions, take steps linear in their number.
+#[test]
+fn many_variables_and_regions_take_linear_steps() {
+    use safedec_core::work::measure;
+    let over_variables = |n: usize| {
+        let names: Vec<String> = (0..n).map(|i| format!("v{i}")).collect();
+        let text = names.iter().map(|v| format!("{v} > 0")).collect::<Vec<_>>().join(" and ");
+        measure(|| Spec::parse(&text, &names, Regions::new()).unwrap()).1
+    };
+    let over_regions = |n: usize| {
+        let text = (0..n).map(|i| format!("not in(R{i})")).collect::<Vec<_>>().join(" and ");
+        measure(|| {
+            let mut regions = Regions::new();
+            for i in 0..n {
+                regions.insert(&format!("R{i}"), Shape::Circle { center: [i as f64, 0.0], radius: 0.5 }).unwrap();
+            }
+            Spec::parse(&text, &vars(), regions).unwrap()
+        })
+        .1
+    };
+    let kinds: [&dyn Fn(usize) -> u64; 2] = [&over_variables, &over_regions];
+    for steps in kinds {
+        let counts: Vec<u64> = [4_000, 8_000, 16_000].iter().map(|&n| steps(n)).collect();
+        assert!(counts[0] >= 4_000, "{counts:?}");
+        for w in counts.windows(2) {
+            assert!(w[1] <= 2 * w[0] + 100, "doubling the names: {counts:?} steps");
+        }
+    }
+    // a long variable list is cut in messages
+    let names: Vec<String> = (0..100_000).map(|i| format!("v{i}")).collect();
+    let err = Spec::parse("w > 0", &names, Regions::new()).unwrap_err().to_string();
+    assert!(err.len() < 1000 && err.contains("... and 99980 more"), "{} characters: {}", err.len(), &err[..200.min(err.len())]);
+}

@@ -44,7 +44,7 @@ impl Tok {
     /// How the token reads in an error message.
     pub fn describe(&self) -> String {
         match self {
-            Tok::Ident(name) => format!("name `{name}`"),
+            Tok::Ident(name) => format!("name `{}`", shortened(name)),
             Tok::Number(v) => format!("number `{v}`"),
             Tok::Eof => "end of spec".to_string(),
             other => format!("`{}`", other.spelling()),
@@ -132,7 +132,12 @@ pub struct Token {
     pub end: usize,
 }
 
-/// Where a char offset is, plus the offending line with a caret, for errors.
+/// Chars of the offending line shown on each side of the caret: a message
+/// quotes the neighbourhood of the mistake, not a spec of megabytes.
+pub const EXCERPT_CHARS: usize = 40;
+
+/// Where a char offset is, plus the offending line around it (at most
+/// [`EXCERPT_CHARS`] each side, `...` where it is cut) with a caret, for errors.
 pub fn locate(text: &str, offset: usize) -> (Position, String) {
     let mut line = 1;
     let mut line_start = 0;
@@ -146,9 +151,23 @@ pub fn locate(text: &str, offset: usize) -> (Position, String) {
         }
     }
     let column = offset - line_start + 1;
-    let line_text: String = text.chars().skip(line_start).take_while(|&c| c != '\n').collect();
-    let caret = format!("{}^", " ".repeat(column - 1));
-    (Position { line, column }, format!("  {line_text}\n  {caret}"))
+    let from = line_start.max(offset.saturating_sub(EXCERPT_CHARS));
+    let mut rest = text.chars().skip(from).take_while(|&c| c != '\n');
+    let shown: String = rest.by_ref().take(offset - from + EXCERPT_CHARS + 1).collect();
+    let (left, right) = (if from > line_start { "..." } else { "" }, if rest.next().is_some() { "..." } else { "" });
+    let caret = format!("{}^", " ".repeat(left.len() + offset - from));
+    (Position { line, column }, format!("  {left}{shown}{right}\n  {caret}"))
+}
+
+/// A name as a message shows it: whole up to [`EXCERPT_CHARS`] chars, else
+/// its start and its length.
+pub fn shortened(name: &str) -> String {
+    let length = name.chars().count();
+    if length <= EXCERPT_CHARS {
+        name.to_string()
+    } else {
+        format!("{}... ({length} characters)", name.chars().take(EXCERPT_CHARS).collect::<String>())
+    }
 }
 
 pub fn syntax_error(text: &str, offset: usize, message: impl Into<String>) -> Error {

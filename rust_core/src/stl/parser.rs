@@ -15,10 +15,11 @@
 //! Every binary operator is left-associative (`a -> b -> c` is
 //! `(a -> b) -> c`, as in rtamt).
 
+use std::collections::HashMap;
 use std::sync::Arc;
 
 use super::ast::{BinOp, CmpOp, Expr, Formula, Interval};
-use super::lexer::{locate, syntax_error, tokenize, Tok, Token};
+use super::lexer::{locate, shortened, syntax_error, tokenize, Tok, Token};
 use crate::error::{Error, Result};
 use crate::geometry::Regions;
 
@@ -32,7 +33,10 @@ pub struct Scope<'a> {
 /// Parses `text` into a formula whose names are resolved in `scope`.
 pub fn parse(text: &str, scope: Scope<'_>) -> Result<Formula> {
     let tokens = tokenize(text)?;
-    let mut parser = Parser { text, tokens, pos: 0, scope, depth: 0 };
+    let variables = scope.variables.iter().enumerate().map(|(i, v)| (v.as_str(), i)).collect();
+    crate::work::add(scope.variables.len() + tokens.len());
+    let closing = matching_parens(&tokens);
+    let mut parser = Parser { text, tokens, pos: 0, scope, depth: 0, variables, closing };
     if parser.peek() == &Tok::Eof {
         return Err(syntax_error(text, 0, "the spec is empty; write a formula such as `G (x > 0)`"));
     }
@@ -64,6 +68,39 @@ struct Parser<'a> {
     pos: usize,
     scope: Scope<'a>,
     depth: usize,
+    /// The scope's variables by name (a spec may declare 10^5 of them).
+    variables: HashMap<&'a str, usize>,
+    /// For each `(` token, the index of its matching `)` (`usize::MAX`: none).
+    closing: Vec<usize>,
+}
+
+/// The matching `)` of every `(` token, in one pass: deciding what a `(`
+/// opens looks past its `)`, and a scan there from each `(` would make
+/// `not(not(...))` quadratic in its length. An interval (`[0,inf)` may
+/// close with `)`) is skipped whole.
+fn matching_parens(tokens: &[Token]) -> Vec<usize> {
+    let mut closing = vec![usize::MAX; tokens.len()];
+    let mut open = Vec::new();
+    let mut i = 0;
+    while i < tokens.len() {
+        match tokens[i].tok {
+            Tok::LBracket => {
+                while i + 1 < tokens.len() && !matches!(tokens[i].tok, Tok::RBracket | Tok::RParen | Tok::Eof) {
+                    i += 1;
+                }
+            }
+            Tok::LParen => open.push(i),
+            Tok::RParen => {
+                if let Some(o) = open.pop() {
+                    closing[o] = i;
+                }
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    crate::work::add(tokens.len());
+    closing
 }
 
 fn binary_power(tok: &Tok) -> Option<u8> {
@@ -247,33 +284,11 @@ impl<'a> Parser<'a> {
     /// `(` starts an arithmetic term, not a sub-formula, when the token after
     /// its matching `)` continues a term or a comparison.
     fn paren_opens_expression(&self) -> bool {
-        let mut depth = 0usize;
-        let mut i = self.pos;
-        while i < self.tokens.len() {
-            match self.tokens[i].tok {
-                // An interval may close with `)` (`[0,inf)`): skip it whole.
-                Tok::LBracket => {
-                    while i + 1 < self.tokens.len() && !matches!(self.tokens[i].tok, Tok::RBracket | Tok::RParen | Tok::Eof) {
-                        i += 1;
-                    }
-                }
-                Tok::LParen => depth += 1,
-                Tok::RParen => {
-                    depth -= 1;
-                    if depth == 0 {
-                        let next = &self.tokens[(i + 1).min(self.tokens.len() - 1)].tok;
-                        return matches!(
-                            next,
-                            Tok::Plus | Tok::Minus | Tok::Star | Tok::Slash | Tok::Lt | Tok::Le | Tok::Gt | Tok::Ge
-                        );
-                    }
-                }
-                Tok::Eof => return false,
-                _ => {}
-            }
-            i += 1;
-        }
-        false
+        crate::work::add(1);
+        let Some(next) = self.closing.get(self.pos).filter(|&&c| c != usize::MAX).map(|&c| &self.tokens[(c + 1).min(self.tokens.len() - 1)].tok) else {
+            return false;
+        };
+        matches!(next, Tok::Plus | Tok::Minus | Tok::Star | Tok::Slash | Tok::Lt | Tok::Le | Tok::Gt | Tok::Ge)
     }
 
     fn comparison(&mut self) -> Result<(Formula, usize)> {
@@ -370,15 +385,15 @@ impl<'a> Parser<'a> {
             Tok::Ident(ref name) if name == "in" && *self.peek_at(1) == Tok::LParen => Err(self.error_here(
                 "`in(R)` is a formula, not a number; compare its distance with `dist(R)` instead".to_string(),
             )),
-            Tok::Ident(ref name) => match self.scope.variables.iter().position(|v| v == name) {
-                Some(index) => {
+            Tok::Ident(ref name) => match self.variables.get(name.as_str()) {
+                Some(&index) => {
                     self.bump();
                     Ok((Expr::Var(index), 1))
                 }
                 None => {
                     let (at, excerpt) = locate(self.text, token.start);
                     Err(Error::UnknownVariable {
-                        name: name.clone(),
+                        name: shortened(name),
                         // a mistyped keyword (`alwyas`) reads as a variable, so keywords are suggested too
                         known: list_names(self.scope.variables, "variables=(...)")
                             + &crate::suggest::did_you_mean(
@@ -415,7 +430,7 @@ impl<'a> Parser<'a> {
                 Err(Error::UnknownRegion {
                     known: list_names(self.scope.regions.names(), "regions={...}")
                         + &crate::suggest::did_you_mean(&name, self.scope.regions.names().iter().map(String::as_str)),
-                    name,
+                    name: shortened(&name),
                     at,
                     excerpt,
                 })
@@ -520,6 +535,6 @@ fn list_names(names: &[String], how_to_add: &str) -> String {
     if names.is_empty() {
         format!("none (give them with {how_to_add})")
     } else {
-        names.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", ")
+        crate::suggest::listing(names.iter().map(String::as_str), |n| format!("`{n}`"))
     }
 }

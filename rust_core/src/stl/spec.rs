@@ -35,7 +35,8 @@ impl Spec {
             return Err(Error::Region {
                 name,
                 message: format!(
-                    "`in(...)` and `dist(...)` need state variables named `x` and `y`; the spec's variables are {variables:?}"
+                    "`in(...)` and `dist(...)` need state variables named `x` and `y`; the spec's variables are [{}]",
+                    crate::suggest::listing(variables.iter().map(String::as_str), |v| format!("{v:?}"))
                 ),
             });
         }
@@ -55,7 +56,7 @@ impl Spec {
             let Some(i) = self.variables.iter().position(|v| v == name) else {
                 return Err(Error::InvalidArgument(format!(
                     "ranges: `{name}` is not a variable of the spec; its variables are {}{}",
-                    self.variables.join(", "),
+                    self.variable_listing(),
                     crate::suggest::did_you_mean(name, self.variables.iter().map(String::as_str))
                 )));
             };
@@ -117,6 +118,11 @@ impl Spec {
              within the ranges, so declare a range the variable cannot leave (ranges=)",
             self.variables[i], state[i]
         ))
+    }
+
+    /// The variables for a message (the first few of a long list).
+    pub fn variable_listing(&self) -> String {
+        crate::suggest::listing(self.variables.iter().map(String::as_str), str::to_string)
     }
 
     pub fn formula(&self) -> &Formula {
@@ -197,7 +203,7 @@ impl Spec {
             return Err(Error::Shape(format!(
                 "{what} has {} numbers, expected {count} state(s) of {dim} ({})",
                 data.len(),
-                self.variables.join(", ")
+                self.variable_listing()
             )));
         }
         if let Some(i) = data.iter().position(|v| !v.is_finite()) {
@@ -216,7 +222,10 @@ fn check_variables(variables: &[String]) -> Result<()> {
     if variables.is_empty() {
         return Err(Error::InvalidArgument("a spec needs at least one state variable".into()));
     }
-    for (i, v) in variables.iter().enumerate() {
+    // a set, not a scan of the names before: 10^5 variables are declared in linear time
+    let mut seen = std::collections::HashSet::with_capacity(variables.len());
+    crate::work::add(variables.len());
+    for v in variables {
         let identifier = v.chars().next().is_some_and(|c| c.is_alphabetic() || c == '_')
             && v.chars().all(|c| c.is_alphanumeric() || c == '_');
         if !identifier || super::lexer::is_keyword(v) || ["in", "abs", "dist"].contains(&v.as_str()) {
@@ -224,7 +233,7 @@ fn check_variables(variables: &[String]) -> Result<()> {
                 "variable name `{v}` is not usable: names are identifiers and not keywords of the spec language (G, F, U, not, ...)"
             )));
         }
-        if variables[..i].contains(v) {
+        if !seen.insert(v.as_str()) {
             return Err(Error::InvalidArgument(format!("variable `{v}` is given twice")));
         }
     }
