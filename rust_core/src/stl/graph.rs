@@ -248,6 +248,34 @@ impl Graph {
         self.nodes[id].horizon
     }
 
+    /// The most samples any node re-evaluates or reads back at each step:
+    /// its horizon (the provisional tail every evaluation recomputes) plus
+    /// how far back it reads its operand (a past window's length, a delay),
+    /// with the node (the first, innermost, one to reach it); `None` if a
+    /// node's horizon is unbounded. Every step costs this much per node,
+    /// whatever the trace length, once the trace is longer than it.
+    pub fn largest_window(&self) -> Option<(usize, NodeId)> {
+        let mut largest = (0, 0);
+        for (id, node) in self.nodes.iter().enumerate() {
+            let lookback = match &node.op {
+                Op::Delay { k, .. } => *k,
+                Op::PastWindow { hi, .. } | Op::SinceWindow { hi, .. } => clamp_steps(*hi),
+                Op::PastRunning { lo, .. } => *lo,
+                _ => 0,
+            };
+            let window = node.horizon?.saturating_add(lookback);
+            if window > largest.0 {
+                largest = (window, id);
+            }
+        }
+        Some(largest)
+    }
+
+    /// The formula of node `id` (`None` for a helper node the graph made).
+    pub fn formula(&self, id: NodeId) -> Option<&Formula> {
+        self.formulas[id].as_ref()
+    }
+
     pub fn n_final(&self, id: NodeId) -> usize {
         self.nodes[id].n_final
     }
@@ -295,7 +323,17 @@ impl Graph {
             self.nodes.iter().all(|n| !matches!(n.op, Op::State(_)) || n.n_final == committed),
             "state nodes are final up to the committed prefix"
         );
-        self.for_each_candidate(candidates, horizon, dim, ctx, |g, id, own, windows| g.evaluate_node(id, m, own, windows), each)
+        let mut values = 0;
+        let result = self.for_each_candidate(
+            candidates,
+            horizon,
+            dim,
+            ctx,
+            |g, id, own, windows| values += g.evaluate_node(id, m, own, windows),
+            each,
+        );
+        crate::work::add(values);
+        result
     }
 
     /// The candidate loop shared by point and interval evaluation: the state
@@ -343,8 +381,9 @@ impl Graph {
     }
 
     /// Recomputes the tail of node `id` for a trace of `m` samples; a state
-    /// node takes its tail from `state` (its batched values).
-    fn evaluate_node(&mut self, id: NodeId, m: usize, state: &[f64], [a, b, out]: &mut [Vec<f64>; 3]) {
+    /// node takes its tail from `state` (its batched values). Returns how
+    /// many values it read and wrote (its work, for `crate::work`).
+    fn evaluate_node(&mut self, id: NodeId, m: usize, state: &[f64], [a, b, out]: &mut [Vec<f64>; 3]) -> usize {
         let (before, rest) = self.nodes.split_at_mut(id);
         let node = &mut rest[0];
         let lo = node.n_final;
@@ -399,7 +438,13 @@ impl Graph {
                 }
             }
         }
+        let work = match &node.op {
+            Op::Future { .. } | Op::PastWindow { .. } => a.len(),
+            Op::Until { .. } | Op::SinceWindow { .. } => a.len() + b.len(),
+            _ => 0,
+        } + tail.len();
         node.tail = tail;
+        work
     }
 
     /// Makes the last evaluation (on `m` samples) the committed prefix: the
@@ -471,7 +516,23 @@ impl Graph {
             if start.checked_add(h)? != n_final || n_final > len {
                 return None;
             }
-            node.hist = take(h)?.to_vec();
+            // What `finalize` and `trim` leave after `len` pushes, exactly:
+            // the values older than the horizon are final; at least the
+            // readers' `retain` of them are kept, and trimming keeps no
+            // more than twice that plus its batch.
+            if n_final != node.horizon.map_or(0, |horizon| len.saturating_sub(horizon)) {
+                return None;
+            }
+            let kept_enough = h >= n_final.min(node.retain);
+            let trimmed = if node.retain == RETAIN_ALL { start == 0 } else { h <= node.retain.saturating_mul(2).saturating_add(64) };
+            if !(kept_enough && trimmed) {
+                return None;
+            }
+            let values = take(h)?;
+            if values.iter().any(|v| v.is_nan()) {
+                return None;
+            }
+            node.hist = values.to_vec();
             node.tail = Vec::new();
             (node.hist_start, node.n_final) = (start, n_final);
         }
@@ -639,7 +700,10 @@ impl Graph {
                 }
             },
             each,
-        )
+        )?;
+        let count = candidates.len().checked_div(horizon * dim).unwrap_or(1);
+        crate::work::add(count * self.nodes.iter().map(|n| n.bounds.len()).sum::<usize>());
+        Ok(())
     }
 
     /// Which bounds of every node the bounds `roots` (node, [lower, upper])

@@ -7,6 +7,7 @@
 //! paper's specs.
 
 pub mod ast;
+pub mod cost;
 pub mod graph;
 pub mod kernels;
 pub mod lexer;
@@ -19,6 +20,7 @@ pub mod spec;
 pub mod state;
 
 pub use ast::{BinOp, CmpOp, Expr, Formula, Interval};
-pub use monitor::Monitor;
+pub use cost::{linear_cost, LinearCost};
+pub use monitor::{Monitor, MAX_INCREMENTAL_WINDOW};
 pub use named::{NamedSpec, NAMED_SPECS};
 pub use spec::{Spec, DEFAULT_VARIABLES};

@@ -47,6 +47,13 @@ enum Anchor {
     Until { lo: usize, hi: usize, p: NodeId, q: NodeId, p_min: f64, best: f64, consumed: usize },
 }
 
+/// The longest window (in steps, ahead plus back) of a sub-formula the
+/// monitor evaluates at every step for which it still counts as
+/// incremental: the design's budget compares episodes of 100 and 10,000
+/// steps, and a longer window keeps the per-step cost growing over every
+/// episode that budget speaks of.
+pub const MAX_INCREMENTAL_WINDOW: usize = 10_000;
+
 /// Format tag of [`Monitor::snapshot`].
 const SNAPSHOT_VERSION: f64 = 1.0;
 
@@ -408,35 +415,46 @@ impl Anchor {
         }
     }
 
-    fn restore(&mut self, data: &[f64], at: &mut usize) -> Option<()> {
+    /// Loads what `snapshot` wrote, checking it is what `commit` leaves
+    /// over `graph`'s restored final values: the folds have consumed
+    /// exactly the final indices, nothing is NaN, a flag is 0 or 1, and a
+    /// fold over nothing is its identity.
+    fn restore(&mut self, data: &[f64], at: &mut usize, graph: &Graph) -> Option<()> {
         let mut take = |k: usize| -> Option<&[f64]> {
             let slice = data.get(*at..at.checked_add(k)?)?;
             *at += k;
-            Some(slice)
+            slice.iter().all(|v| !v.is_nan()).then_some(slice)
         };
         let count = |v: f64| (v >= 0.0 && v.fract() == 0.0 && v < 9e15).then_some(v as usize);
+        let check = |ok: bool| ok.then_some(());
         match self {
-            Anchor::Not(a) => a.restore(data, at)?,
+            Anchor::Not(a) => a.restore(data, at, graph)?,
             Anchor::And(parts) | Anchor::Or(parts) => {
                 for a in parts {
-                    a.restore(data, at)?;
+                    a.restore(data, at, graph)?;
                 }
             }
             Anchor::Implies(p, q) | Anchor::Iff(p, q) => {
-                p.restore(data, at)?;
-                q.restore(data, at)?;
+                p.restore(data, at, graph)?;
+                q.restore(data, at, graph)?;
             }
-            Anchor::AtStart { first, .. } => {
+            Anchor::AtStart { node, first } => {
                 let v = take(2)?;
-                *first = (v[0] == 1.0).then_some(v[1]);
+                let has = graph.n_final(*node) > 0;
+                check(v[0] == has as u8 as f64 && (has || v[1] == 0.0))?;
+                *first = has.then_some(v[1]);
             }
-            Anchor::Window { acc, consumed, .. } => {
+            Anchor::Window { agg, lo, hi, node, acc, consumed } => {
                 let v = take(2)?;
                 (*acc, *consumed) = (v[0], count(v[1])?);
+                let folded = (*consumed).min(hi.saturating_add(1)) > *lo;
+                check(*consumed == graph.n_final(*node) && (folded || *acc == agg.identity()))?;
             }
-            Anchor::Until { p_min, best, consumed, .. } => {
+            Anchor::Until { lo, hi, p, q, p_min, best, consumed } => {
                 let v = take(3)?;
                 (*p_min, *best, *consumed) = (v[0], v[1], count(v[2])?);
+                let end = graph.n_final(*p).min(graph.n_final(*q)).min(hi.saturating_add(1));
+                check(*consumed == end && (end > 0 || *p_min == f64::INFINITY) && (end > *lo || *best == f64::NEG_INFINITY))?;
             }
         }
         Some(())
@@ -514,12 +532,24 @@ impl Monitor {
         self.spec.dim()
     }
 
-    /// Whether push and peek cost O(1) in the trace length (plus the spec's
-    /// windows), rather than a re-evaluation of the whole trace.
+    /// Whether push and peek cost O(1) in the trace length: every
+    /// sub-formula the monitor evaluates looks a bounded number of steps
+    /// ahead and back, and no more than [`MAX_INCREMENTAL_WINDOW`] (a
+    /// longer window re-evaluates up to that many samples at every step, so
+    /// over any episode shorter than it the cost grows with the trace as an
+    /// unbounded one does). [`cost::linear_cost`](super::cost::linear_cost)
+    /// names what makes a spec not incremental.
     pub fn is_incremental(&self) -> bool {
         let mut nodes = Vec::new();
         self.anchor.nodes(&mut nodes);
         nodes.iter().all(|&n| self.graph.horizon(n).is_some())
+            && self.graph.largest_window().is_some_and(|(w, _)| w <= MAX_INCREMENTAL_WINDOW)
+    }
+
+    /// The longest window the monitor evaluates at each step, in samples,
+    /// and the sub-formula that has it (`None`: one is unbounded).
+    pub fn largest_window(&self) -> Option<(usize, Option<&Formula>)> {
+        self.graph.largest_window().map(|(w, id)| (w, self.graph.formula(id)))
     }
 
     /// Appends one state and returns the robustness of the new prefix.
@@ -667,12 +697,22 @@ impl Monitor {
         if *version != SNAPSHOT_VERSION || !(*len >= 0.0 && len.fract() == 0.0 && *len < 9e15) {
             return Err(bad());
         }
+        if let Some(i) = snapshot.iter().position(|v| v.is_nan()) {
+            return Err(Error::NonFinite(format!(
+                "the monitor snapshot has NaN at position {i}; a monitor's state never holds NaN, so it is damaged"
+            )));
+        }
         monitor.len = *len as usize;
-        monitor.current = (*has_current == 1.0).then_some(*current);
+        let has = monitor.len > 0;
+        if *has_current != has as u8 as f64 || !(has || *current == 0.0) {
+            return Err(bad());
+        }
+        monitor.current = has.then_some(*current);
         let mut at = 4;
         monitor.graph.restore(snapshot, &mut at, monitor.len).ok_or_else(bad)?;
-        monitor.anchor.restore(snapshot, &mut at).ok_or_else(bad)?;
-        if at != snapshot.len() || monitor.current.is_some() != (monitor.len > 0) {
+        let Monitor { anchor, graph, .. } = &mut monitor;
+        anchor.restore(snapshot, &mut at, graph).ok_or_else(bad)?;
+        if at != snapshot.len() {
             return Err(bad());
         }
         Ok(monitor)

@@ -120,6 +120,11 @@ impl Spec {
         ))
     }
 
+    /// This spec with another formula over the same names (a rewrite).
+    pub(crate) fn with_formula(&self, formula: Formula) -> Spec {
+        Spec { formula, ..self.clone() }
+    }
+
     /// The variables for a message (the first few of a long list).
     pub fn variable_listing(&self) -> String {
         crate::suggest::listing(self.variables.iter().map(String::as_str), str::to_string)
