@@ -45,6 +45,15 @@ pub fn real_array<'py, D: Dimension + 'py>(obj: &Bound<'py, PyAny>, what: &str) 
     if let Some(why) = dtype_problem(array.dtype().kind() as char) {
         return Err(to_py(Error::InvalidArgument(format!("{what}: {why}"))));
     }
+    if let Some(axes) = D::NDIM.filter(|&axes| axes != array.ndim()) {
+        // numpy's own error ("dimensionality mismatch: from=2, to=1") names neither
+        return Err(to_py(Error::Shape(format!(
+            "{what} must be an array with {axes} {}, got one of shape ({}{})",
+            if axes == 1 { "axis" } else { "axes" },
+            array.shape().iter().map(usize::to_string).collect::<Vec<_>>().join(", "),
+            if array.ndim() == 1 { "," } else { "" }
+        ))));
+    }
     array.into_any().extract()
 }
 
@@ -119,4 +128,20 @@ pub(crate) fn read(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>,
 pub(crate) fn write<'py>(py: Python<'py>, data: Vec<f64>, shape: &[usize]) -> Bound<'py, PyArrayDyn<f64>> {
     let array = ArrayD::from_shape_vec(IxDyn(shape), data).expect("the core filled shape's element count");
     PyArrayDyn::from_owned_array(py, array)
+}
+
+/// The `horizon` argument: a whole number of steps, at least 1. A negative
+/// or enormous int is a clear error naming the range (PyO3's own
+/// conversion to `usize` raises a bare `OverflowError`); a float stays a
+/// `TypeError`, as every integer argument's.
+pub(crate) fn horizon_arg(obj: &Bound<'_, PyAny>) -> PyResult<usize> {
+    match obj.extract::<usize>() {
+        Ok(steps) => Ok(steps),
+        Err(e) if e.is_instance_of::<pyo3::exceptions::PyOverflowError>(obj.py()) => Err(to_py(Error::InvalidArgument(format!(
+            "horizon must be a whole number of steps from 1 to {}, got {}",
+            usize::MAX,
+            obj.str().map(|s| s.to_string()).unwrap_or_default()
+        )))),
+        Err(e) => Err(e),
+    }
 }

@@ -557,6 +557,7 @@ impl PyShield {
     #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None, cost="onset", ranges=None, margins=None, fault=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
+        py: Python<'_>,
         spec: &PySpec,
         dynamics: Option<&Bound<'_, PyAny>>,
         n_actions: Option<usize>,
@@ -564,7 +565,7 @@ impl PyShield {
         margin: f64,
         alpha: f64,
         beta: f64,
-        horizon: usize,
+        #[pyo3(from_py_with = crate::arrays::horizon_arg)] horizon: usize,
         fallback: Option<usize>,
         in_place: Option<Vec<usize>>,
         enforce: bool,
@@ -585,15 +586,17 @@ impl PyShield {
         let mut settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
         settings.ranges = crate::spec::ranges_from(ranges)?;
         settings.spec = crate::spec::with_ranges(settings.spec, settings.ranges.as_deref())?;
+        crate::spec::warn_linear_cost(py, &settings.spec)?;
         Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false })
     }
 
     /// Start a new episode; with `spec`, under that spec (e.g. this episode's regions).
     #[pyo3(signature = (spec=None))]
-    fn reset(&mut self, spec: Option<&PySpec>) -> PyResult<()> {
+    fn reset(&mut self, py: Python<'_>, spec: Option<&PySpec>) -> PyResult<()> {
         match spec {
             Some(s) => {
                 let spec = crate::spec::with_ranges(s.inner.clone(), self.settings.ranges.as_deref())?;
+                crate::spec::warn_linear_cost(py, &spec)?;
                 self.inner.set_spec(spec.clone()).py()?;
                 self.settings.spec = spec;
             }
@@ -1083,6 +1086,7 @@ impl PyVectorShield {
     #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None, keep=None, kappa=1.0, novelty_cell=None, rule="possible", cost="onset", margins=None, fault=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
+        py: Python<'_>,
         spec: &PySpec,
         n_envs: usize,
         dynamics: Option<&Bound<'_, PyAny>>,
@@ -1090,7 +1094,7 @@ impl PyVectorShield {
         margin: f64,
         alpha: f64,
         beta: f64,
-        horizon: usize,
+        #[pyo3(from_py_with = crate::arrays::horizon_arg)] horizon: usize,
         fallback: Option<usize>,
         in_place: Option<Vec<usize>>,
         enforce: bool,
@@ -1106,6 +1110,7 @@ impl PyVectorShield {
         let novelty = (keep, kappa, novelty_cell, margins, fault);
         let chance = Chance { rule: Some(rule.to_string()), cost: Some(cost.to_string()), ..Chance::default() };
         let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
+        crate::spec::warn_linear_cost(py, &settings.spec)?;
         let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;
         Ok(PyVectorShield { inner, settings })
     }
@@ -1122,7 +1127,10 @@ impl PyVectorShield {
 
     /// Start a new episode in env `index` (every env if None), optionally under `spec`.
     #[pyo3(signature = (index=None, spec=None))]
-    fn reset(&mut self, index: Option<usize>, spec: Option<&PySpec>) -> PyResult<()> {
+    fn reset(&mut self, py: Python<'_>, index: Option<usize>, spec: Option<&PySpec>) -> PyResult<()> {
+        if let Some(s) = spec {
+            crate::spec::warn_linear_cost(py, &s.inner)?;
+        }
         let indices: Vec<usize> = match index {
             Some(i) => vec![i],
             None => (0..self.inner.len()).collect(),

@@ -25,6 +25,37 @@ pyo3::create_exception!(
      observed; the intervals still assume that later samples stay within the ranges, so widen the declaration."
 );
 
+pyo3::create_exception!(
+    _core,
+    LinearCostWarning,
+    pyo3::exceptions::PyUserWarning,
+    "The spec's online monitor costs time linear in the trace length at every step (a future operator without a \
+     bound under another temporal operator, or a window longer than 10,000 steps). Given once per spec by \
+     `Spec.monitor()`, `Shield` and `SafeDecWrapper`; the message names the sub-formula and a bounded rewrite. \
+     Silence it with `warnings.filterwarnings(\"ignore\", category=safedec_env.LinearCostWarning)`."
+);
+
+/// Gives the `LinearCostWarning` for `spec` if its monitor is linear, the
+/// first time a monitor is built over it (or over a copy of it): every
+/// binding that builds a monitor calls this (`Spec.monitor()`, `Shield`,
+/// `VectorShield`, a shield's `reset(spec)`).
+pub(crate) fn warn_linear_cost(py: Python<'_>, spec: &Arc<CoreSpec>) -> PyResult<()> {
+    if !spec.first_announcement() {
+        return Ok(());
+    }
+    let spec = spec.clone();
+    let found = py.detach(move || guarded(|| Ok(safedec_core::stl::linear_cost(&spec))))?;
+    match found {
+        None => Ok(()),
+        Some(cost) => PyErr::warn(
+            py,
+            &py.get_type::<LinearCostWarning>(),
+            &std::ffi::CString::new(cost.message()).unwrap_or_default(),
+            1,
+        ),
+    }
+}
+
 /// Declared variable ranges from Python: a dict `name -> (lo, hi)`, a side
 /// `None` for unbounded (`None`: no ranges).
 pub(crate) fn ranges_from(ranges: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<(String, f64, f64)>>> {
@@ -81,6 +112,24 @@ pub(crate) fn shape_region(name: &str, shape: &Bound<'_, PyAny>) -> PyResult<Sha
         <[f64; 2]>::try_from(v.as_slice()).map_err(|_| bad(format!("`{key}` must be two numbers [x, y]")))
     };
     let kind: String = get("type")?.extract().map_err(|_| bad("`type` must be a string".into()))?;
+    let keys: &[&str] = match kind.as_str() {
+        "box" => &["type", "min", "max"],
+        "circle" => &["type", "center", "radius"],
+        "polygon" => &["type", "vertices"],
+        _ => &[],
+    };
+    if !keys.is_empty() {
+        for key in dict.keys() {
+            let key = key.str()?.to_string();
+            if !keys.contains(&key.as_str()) {
+                return Err(bad(format!(
+                    "unknown key `{key}` for a {kind} (its keys are {}){}",
+                    keys.join(", "),
+                    safedec_core::suggest::did_you_mean(&key, keys.iter().copied())
+                )));
+            }
+        }
+    }
     match kind.as_str() {
         "box" => Ok(Shape::Box { min: point("min")?, max: point("max")? }),
         "circle" => Ok(Shape::Circle {
@@ -235,9 +284,37 @@ impl PySpec {
     /// `keep_history=True` it also keeps the pushed states for `history()`
     /// (memory growing with the trace); otherwise its memory is bounded by
     /// the spec when `is_incremental`.
+    ///
+    /// The first monitor of a spec whose monitor costs time linear in the
+    /// trace at every step gives a `LinearCostWarning` naming the
+    /// sub-formula and a bounded rewrite (see `linear_cost()`).
     #[pyo3(signature = (keep_history=false))]
-    fn monitor(&self, keep_history: bool) -> PyMonitor {
-        PyMonitor::new(self.inner.clone(), keep_history)
+    fn monitor(&self, py: Python<'_>, keep_history: bool) -> PyResult<PyMonitor> {
+        warn_linear_cost(py, &self.inner)?;
+        Ok(PyMonitor::new(self.inner.clone(), keep_history))
+    }
+
+    /// Why the online monitor of this spec costs time linear in the trace
+    /// length at every step, or None when it is incremental: a dict with
+    /// `culprit` (the sub-formula that makes it so), `steps` (its window,
+    /// None when unbounded), `rewrite` (the spec with bounded windows, which
+    /// the monitor runs incrementally; None if none was found) and
+    /// `message`.
+    ///
+    /// >>> import safedec_env as sd
+    /// >>> sd.Spec("G (x > 0 -> F y > 0)").linear_cost()["rewrite"]
+    /// 'G (x > 0 -> F[0,100] (y > 0))'
+    /// >>> sd.Spec("G (x > 0 -> F[0,20] y > 0)").linear_cost() is None
+    /// True
+    fn linear_cost<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let spec = self.inner.clone();
+        let Some(cost) = py.detach(move || guarded(|| Ok(safedec_core::stl::linear_cost(&spec))))? else { return Ok(None) };
+        let d = PyDict::new(py);
+        d.set_item("culprit", &cost.culprit)?;
+        d.set_item("steps", cost.steps)?;
+        d.set_item("rewrite", &cost.rewrite)?;
+        d.set_item("message", cost.message())?;
+        Ok(Some(d))
     }
 
     /// The sub-formulas decided only by later samples: a list of
@@ -586,6 +663,14 @@ fn _monitor_from_snapshot(spec: &PySpec, snapshot: &Bound<'_, PyAny>, history: O
         Some(h) if !h.is_none() => Some(copy(real_array::<Ix1>(h, "history")?.as_array(), "history")?),
         _ => None,
     };
+    if let Some(h) = &history {
+        // the pushed states: as many as the snapshot says, and states
+        if h.len() != core.len() * core.dim() || h.iter().any(|v| !v.is_finite()) {
+            return Err(crate::errors::to_py(Error::InvalidArgument(
+                "the monitor snapshot's history does not match its state (or is damaged)".into(),
+            )));
+        }
+    }
     Ok(PyMonitor { state: Mutex::new(MonitorState { core, history }) })
 }
 
@@ -645,6 +730,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySpec>()?;
     m.add_class::<PyMonitor>()?;
     m.add("RangeWarning", m.py().get_type::<RangeWarning>())?;
+    m.add("LinearCostWarning", m.py().get_type::<LinearCostWarning>())?;
     m.add_function(wrap_pyfunction!(named_spec, m)?)?;
     m.add_function(wrap_pyfunction!(_monitor_from_history, m)?)?;
     m.add_function(wrap_pyfunction!(_monitor_from_snapshot, m)?)?;

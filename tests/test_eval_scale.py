@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -147,17 +146,44 @@ EVAL_CONFIG = experiment.EvalConfig(specs=("avoid",), modes=("unconstrained", "h
                                     env_kwargs={"max_steps": 200})
 
 
+# The driver of the interrupted runs: `safedec eval` whose run stops after
+# its `HOLD_AFTER`-th logged episode until a signal ends it, so the test's
+# kill or Ctrl-C always lands mid-run however fast the machine is (the
+# workers finish their tasks meanwhile; the driver logs nothing more).
+HOLD_AFTER = 3
+HELD_DRIVER = f"""
+import sys, time
+from safedec_env.nav import runner
+from safedec_env.cli import main
+run_tasks = runner.run_tasks
+def held(backend, tasks, on_episode, fn=runner.episode_task):
+    logged = []
+    def log_then_hold(key, episode):
+        on_episode(key, episode)
+        logged.append(key)
+        if len(logged) == {HOLD_AFTER}:
+            print("held", flush=True)
+            while True:  # a short sleep sees a signal at once (pause() could miss one that came first)
+                time.sleep(0.05)
+    run_tasks(backend, tasks, log_then_hold, fn)
+runner.run_tasks = held
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 def _start(out, *extra, **popen):
+    """The eval run in a child process, held after HOLD_AFTER logged episodes."""
     env = dict(os.environ, PYTHONPATH=PYTHONPATH + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.Popen([sys.executable, "-m", "safedec_env", *EVAL, "--out", str(out), *extra],
+    return subprocess.Popen([sys.executable, "-c", HELD_DRIVER, *EVAL, "--out", str(out), *extra],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
 
 
-def _wait_for_episodes(proc, log, n):
-    """Until the log holds n episodes (the run must still be going then)."""
-    while not (log.is_file() and log.read_text().count("\n") >= n):
-        assert proc.poll() is None, f"the run ended before {n} episodes were logged: {proc.communicate()}"
-        time.sleep(0.02)
+def _wait_until_held(proc):
+    """Until the run is held (its log then holds HOLD_AFTER episodes, and it cannot end by itself)."""
+    for line in proc.stdout:
+        if line.strip() == "held":
+            return
+    pytest.fail(f"the run ended before it was held: {proc.communicate()} (exit {proc.wait()})")
 
 
 def _check_results(out, reference):
@@ -179,11 +205,11 @@ def eval_reference():
 def test_a_killed_run_resumes_to_the_uninterrupted_results(tmp_path, eval_reference, capsys):
     out = tmp_path / "run"
     proc = _start(out, "--workers", "1")
-    _wait_for_episodes(proc, out / "episodes.jsonl", 3)
+    _wait_until_held(proc)
     proc.kill()
     proc.wait()
     held = (out / "episodes.jsonl").read_text().count("\n")
-    assert 3 <= held < 12
+    assert held == HOLD_AFTER
     with (out / "episodes.jsonl").open("a") as f:
         f.write('{"config": "torn mid-wri')  # what a kill during a write leaves
     assert main([*EVAL, "--out", str(out), "--workers", "1", "--resume"]) == 0
@@ -195,12 +221,12 @@ def test_ctrl_c_keeps_the_finished_episodes_and_resume_completes_them(tmp_path, 
     out = tmp_path / "run"
     # Its own process group, as a terminal's Ctrl-C reaches the driver and its workers.
     proc = _start(out, "--workers", "2", start_new_session=True)
-    _wait_for_episodes(proc, out / "episodes.jsonl", 3)
+    _wait_until_held(proc)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate()
     assert proc.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
-    assert (out / "episodes.jsonl").read_text().count("\n") < 12
+    assert (out / "episodes.jsonl").read_text().count("\n") == HOLD_AFTER
     # Resumed with another worker count: the results do not depend on it.
     assert main([*EVAL, "--out", str(out), "--workers", "1", "--resume"]) == 0
     _check_results(out, eval_reference)

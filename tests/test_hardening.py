@@ -104,17 +104,27 @@ def deepest(shape):
         n += 1
 
 
+#: The thread stack every spec the parser accepts fits in (docs/design/hardening.md,
+#: "Stack": the deepest of each shape measured at most 144 KiB, `abs(` 197 deep).
+DOCUMENTED_STACK = 256 * 1024
+
+
 @pytest.mark.parametrize(
     "shape",
     [
         lambda n: chain(" U ", n),
+        lambda n: chain(" -> ", n),
         lambda n: " + ".join(["x"] * n) + " > 0",
         lambda n: "not " * n + "x > 0",
+        lambda n: "G[0,2] " * n + "x > 0",
         lambda n: "(y > 0 U " * n + "x > 0" + ")" * n,
         lambda n: "G (x > 0 or " * n + "y > 0" + ")" * n,
+        lambda n: "abs(" * n + "x" + ")" * n + " > 0",
+        lambda n: "-(x + " * n + "x" + ")" * n + " > 0",
+        lambda n: "(" * n + "x > 0" + ")" * n,
     ],
 )
-def test_the_deepest_accepted_specs_work_on_a_small_stack(shape):
+def test_the_deepest_specs_need_at_most_the_documented_stack(shape):
     text = deepest(shape)
 
     def run():
@@ -130,7 +140,7 @@ def test_the_deepest_accepted_specs_work_on_a_small_stack(shape):
         pickle.loads(pickle.dumps(monitor))
         return True
 
-    assert on_small_stack(run)
+    assert on_small_stack(run, size=DOCUMENTED_STACK)
 
 
 def test_pickling_avoid_over_4000_regions_on_a_small_stack():
@@ -250,16 +260,23 @@ def test_peek_and_push_from_several_threads():
     candidates = np.array([[2.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
     errors, results = [], []
     stop = threading.Event()
+    # Every thread starts before any pushes, and a peeker peeks at least
+    # once: the assertions hold however the threads are scheduled.
+    start = threading.Barrier(4)
 
     def peeker():
         try:
-            while not stop.is_set():
+            start.wait()
+            while True:
                 results.append(monitor.peek(candidates).tolist())
+                if stop.is_set():
+                    break
         except BaseException as e:  # noqa: BLE001
             errors.append(e)
 
     def pusher():
         try:
+            start.wait()
             for _ in range(2000):
                 monitor.push([3.0, 0.0, 0.0])
         except BaseException as e:  # noqa: BLE001
@@ -278,3 +295,129 @@ def test_peek_and_push_from_several_threads():
     assert len(monitor) == 2001
     # Every peek saw a consistent trace: all pushes were the same state.
     assert results and all(r == [1.0, -0.5] for r in results)
+
+
+# Issue 19 ---------------------------------------------------------------------
+# (the quadratic items are checked by counting work in the Rust tests:
+# rust_core/tests/geometry.rs, parser.rs and cost.rs)
+
+REGULAR = {"type": "polygon", "vertices": [[np.cos(a), np.sin(a)] for a in 2 * np.pi * np.arange(4096) / 4096]}
+
+
+def test_a_large_polygon_gives_its_distances_through_monitor_and_shield():
+    spec = sd.Spec("G in(R)", regions={"R": REGULAR})
+    assert spec.monitor().push([0.0, 0.0, 0.0]) == pytest.approx(np.cos(np.pi / 4096), abs=1e-12)
+    assert len(sd.Shield(spec, n_actions=2)) == 0
+
+
+def test_many_variables_are_declared_and_listed_briefly():
+    names = [f"v{i}" for i in range(50_000)]
+    spec = sd.Spec("G (v0 > 0 and v49999 < 5)", variables=names)
+    assert spec.monitor().push(np.linspace(1.0, 2.0, 50_000)) == 1.0
+    with pytest.raises(sd.UnknownVariableError) as err:
+        sd.Spec("w > 0", variables=names)
+    assert len(str(err.value)) < 1000 and "... and 49980 more" in str(err.value)
+
+
+LINEAR = ["F G x > 0", "G (x > 0 -> F y > 0)", "G (x > 0 -> F[0,1000000000000] y > 10)"]
+
+
+@pytest.mark.parametrize("text", LINEAR)
+def test_a_linear_cost_spec_is_not_incremental_and_is_warned_about_once(text):
+    import warnings
+
+    spec = sd.Spec(text)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        monitor = spec.monitor()
+        spec.monitor()
+        sd.Shield(spec, n_actions=2)
+        sd.VectorShield(spec, 2, n_actions=2)
+    given = [w for w in caught if issubclass(w.category, sd.LinearCostWarning)]
+    assert len(given) == 1, [str(w.message) for w in caught]
+    assert not monitor.is_incremental
+    cost = spec.linear_cost()
+    assert cost["culprit"] in str(given[0].message) and cost["rewrite"] in str(given[0].message)
+    assert sd.Spec(cost["rewrite"]).monitor().is_incremental
+    assert issubclass(sd.LinearCostWarning, UserWarning)
+
+
+def test_the_wrapper_warns_once_about_a_linear_cost_spec():
+    import warnings
+
+    import gymnasium as gym
+
+    def step(state, action):
+        return np.asarray(state, dtype=float) + (0.1 if action else -0.1)
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = sd.SafeDecWrapper(gym.make("CartPole-v1"), spec="G (x > 0 -> F theta > 0)",
+                                variables=("x", "x_dot", "theta", "theta_dot"), dynamics=step, state_fn="obs")
+        env.reset(seed=0)
+        env.step(0)
+    assert len([w for w in caught if issubclass(w.category, sd.LinearCostWarning)]) == 1
+
+
+def test_an_incremental_spec_is_not_warned_about():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", sd.LinearCostWarning)
+        sd.Spec("G (x > 0 -> F[0,20] y > 0)").monitor()
+        sd.named_spec("no_return", {"R": {"type": "box", "min": [0, 0], "max": [1, 1]}}, region="R").monitor()
+
+
+def test_a_pickled_monitor_with_nan_anywhere_in_its_state_is_refused():
+    spec = sd.Spec("G (x > 0 -> F[0,20] y > 0)")
+    monitor = spec.monitor()
+    for state in np.random.default_rng(0).normal(size=(30, 3)):
+        monitor.push(state)
+    restore, (s, snapshot, history) = monitor.__reduce__()
+    for i in range(len(snapshot)):
+        damaged = np.array(snapshot)
+        damaged[i] = np.nan
+        with pytest.raises(sd.SafeDecError, match="snapshot"):
+            restore(s, damaged, history)
+    kept = spec.monitor(keep_history=True)
+    kept.push([1.0, 2.0, 3.0])
+    restore, (s, snapshot, history) = kept.__reduce__()
+    for bad in (np.append(history, 1.0), np.where(np.arange(3) == 1, np.nan, history)):
+        with pytest.raises(sd.InvalidArgumentError, match="history"):
+            restore(s, snapshot, bad)
+
+
+def test_deep_nesting_is_refused_at_once_with_a_short_message():
+    text = "not(" * 100_000 + "x > 0" + ")" * 100_000
+    with pytest.raises(sd.SpecError, match="nests deeper than 200 levels") as err:
+        sd.Spec(text)
+    assert len(str(err.value)) < 600
+    with pytest.raises(sd.SpecError) as err:
+        sd.Spec(chain(" U ", 100_000))
+    assert len(str(err.value)) < 600
+
+
+def test_a_state_of_the_wrong_rank_says_which_shape_was_expected():
+    m = sd.Spec("G x > 0").monitor()
+    with pytest.raises(sd.ShapeError, match=r"state must be an array with 1 axis, got one of shape \(12, 3\)"):
+        m.push(np.zeros((12, 3)))
+    with pytest.raises(sd.ShapeError, match=r"candidates must be an array with 2 axes, got one of shape \(3,\)"):
+        m.peek(np.zeros(3))
+
+
+@pytest.mark.parametrize("horizon", [-1, 2**70])
+def test_a_horizon_out_of_range_says_the_range(horizon):
+    with pytest.raises(sd.InvalidArgumentError, match="horizon must be a whole number of steps from 1 to"):
+        sd.Shield(sd.Spec("G x > 0"), n_actions=2, horizon=horizon)
+
+
+@pytest.mark.parametrize(
+    "region, key, hint",
+    [({"type": "box", "min": [0, 0], "max": [1, 1], "radius": 1.0}, "radius", None),
+     ({"type": "circle", "center": [0, 0], "radius": 1.0, "raduis": 2.0}, "raduis", "radius"),
+     ({"type": "polygon", "vertices": [[0, 0], [1, 0], [0, 1]], "vertice": []}, "vertice", "vertices")],
+)
+def test_a_region_with_an_unknown_key_is_refused(region, key, hint):
+    with pytest.raises(sd.RegionError, match=f"unknown key `{key}`") as err:
+        sd.Spec("in(R)", regions={"R": region})
+    assert (f"did you mean `{hint}`" in str(err.value)) == (hint is not None)

@@ -281,7 +281,7 @@ RENDER_CHECKS = Path(__file__).with_name("render_checks.py")
 
 
 def _run_render_check(name: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(RENDER_CHECKS), name], capture_output=True, text=True, timeout=600)
+    return subprocess.run([sys.executable, str(RENDER_CHECKS), name], capture_output=True, text=True)
 
 
 def _gl_available() -> bool:

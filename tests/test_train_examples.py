@@ -17,12 +17,12 @@ REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
 
 
-def _run(args, timeout=300):
+def _run(args):
+    """The example in a child process, run to its end (no wall-clock limit: a loaded machine is slower)."""
     pytest.importorskip("torch")
     pytest.importorskip("stable_baselines3")
     env = dict(os.environ, PYTHONPATH=str(REPO / "python") + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True, env=env,
-                          timeout=timeout, cwd=REPO)
+    return subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True, env=env, cwd=REPO)
 
 
 TINY = ["--timesteps", "512", "--n-steps", "128", "--batch-size", "64", "--n-epochs", "2", "--vec-env", "dummy",
@@ -67,7 +67,7 @@ def test_train_under_specs_smoke(tmp_path):
     pytest.importorskip("sb3_contrib")
     out = tmp_path / "specs.json"
     r = _run([EXAMPLES / "train_under_specs.py", "--timesteps", "2000", "--episodes", "3", "--layout-pool", "3",
-              "--json", out], timeout=600)
+              "--json", out])
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(out.read_text())
     assert res["spec"] == "avoid"

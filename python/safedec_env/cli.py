@@ -122,7 +122,7 @@ def _check(args: argparse.Namespace) -> int:
         spec = named_spec(args.spec, regions or {}, variables=variables)
     else:
         spec = Spec(args.spec, regions=regions, variables=variables)
-    monitor = spec.monitor()
+    linear = spec.linear_cost()  # said below, not warned about
     print(str(spec))
     print()
     print(spec.tree(), end="")
@@ -130,8 +130,9 @@ def _check(args: argparse.Namespace) -> int:
     horizon = "unbounded" if spec.horizon is None else f"{spec.horizon} steps"
     cost = (
         "per-step cost independent of the trace length"
-        if monitor.is_incremental
-        else "exact, per-step cost linear in the trace length"
+        if linear is None
+        else f"exact, per-step cost linear in the trace length (because of `{linear['culprit']}`"
+        + (f"; `{linear['rewrite']}` would not be)" if linear["rewrite"] else ")")
     )
     print(f"variables: {', '.join(spec.variables)}")
     if spec.regions:
@@ -195,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--blocks", type=_positive, default=10, help="with --env: alternating timing blocks (default 10)")
     bench.set_defaults(run=_bench)
 
-    stress = commands.add_parser("stress", help="issue 14's stress run: rtamt differential, bad inputs, soak, fuzz (needs the repository and rtamt)")
+    stress = commands.add_parser("stress", help="the stress run: rtamt differential, bad inputs, soak, fuzz, threads, copies, the wrapper, costs, sizes (needs the [stress] extra)")
     stress.add_argument("--pairs", type=_positive, default=100_000, help="formula/trace pairs against rtamt (default 100000)")
     stress.add_argument("--max-len", type=_positive, default=2_000, help="longest trace (default 2000)")
     stress.add_argument("--soak-steps", type=_positive, default=1_000_000, help="soak pushes (default 1000000)")

@@ -1,21 +1,23 @@
-"""The standing stress run of issue 14: rtamt differential, bad-input
-catalogue, soak and a time-boxed fuzz of the Python-facing API.
+"""The standing stress run (issues 14 and 19): rtamt differential, bad-input
+catalogue, soak, a time-boxed fuzz of the Python-facing API, and the
+categories issue 19 found uncovered: threads on one monitor, mid-trace
+copies and pickles (and damaged snapshots), the wrapper with bad arguments
+and NaN observations, non-incremental specs, large polygons and many
+variables.
 
-    python -m safedec_env stress                    # the full run (10^5 pairs; hours)
-    python -m safedec_env stress --pairs 2000 --max-len 400 --soak-steps 100000 --fuzz-seconds 60
+    safedec stress                    # the full run (10^5 pairs; hours)
+    safedec stress --pairs 2000 --max-len 400 --soak-steps 100000 --fuzz-seconds 60
 
-Every part prints its counts (pairs, disagreements, crashes, silent garbage,
-memory growth); the exit status is non-zero if any count that must be zero
-is not. The rtamt differential reuses the oracle of tests/test_rtamt_oracle.py
-(its formula generator, translation and documented differences), so it needs
-a checkout of the repository and rtamt installed. The fuzz runs its cases in
-child processes, so a crash (a signal, an abort) is counted and its input
+It runs from an installed package: ``pip install 'safedec-env[stress]'``
+brings rtamt, which the differential needs (its oracle is
+``safedec_env.rtamt_oracle``). Every part prints its counts; the exit status
+is non-zero if any count that must be zero is not. The fuzz runs its cases
+in child processes, so a crash (a signal, an abort) is counted and its input
 printed instead of ending the run. CI runs a small slice (tests/test_stress.py).
 """
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
 import pickle
@@ -30,18 +32,10 @@ import numpy as np
 
 import safedec_env as sd
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
 def _oracle():
-    path = ROOT / "tests" / "test_rtamt_oracle.py"
-    if not path.exists():
-        raise SystemExit(f"the rtamt differential needs the repository's {path.relative_to(ROOT)}")
-    spec = importlib.util.spec_from_file_location("_safedec_rtamt_oracle", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    from safedec_env import rtamt_oracle  # rtamt: the `stress` extra
+
+    return rtamt_oracle
 
 
 # -- rtamt differential ------------------------------------------------------
@@ -340,6 +334,309 @@ def fuzz(seconds: float, seed: int = 0) -> dict:
     return counts
 
 
+# -- threads -----------------------------------------------------------------
+
+THREAD_SPECS = ("G (x > 0 -> F[0,20] y > 0)", "G not in(R) and F[0,30] x > 2", "(x > -3) U[5,60] (y > 2)")
+
+
+def threads(n_threads: int = 8, steps: int = 300, seed: int = 0) -> dict:
+    """`n_threads` threads peek at one shared monitor while the main thread
+    pushes a trace into it: every peek must be the sequential monitor's peek
+    at some prefix, and each thread's prefixes never go back. Then the
+    threads push copies of the monitor concurrently: each copy must end as
+    the sequential run does."""
+    import threading
+
+    counts = {"threads": n_threads, "peeks": 0, "mismatches": 0, "went_back": 0, "copies_pushed": 0, "copy_mismatches": 0}
+    rng = np.random.default_rng(seed)
+    for text in THREAD_SPECS:
+        spec = sd.Spec(text, regions={"R": BOX})
+        trace = rng.normal(scale=2.0, size=(steps, 3))
+        candidates = rng.normal(scale=2.0, size=(6, 3))
+        sequential = spec.monitor()
+        expected = {}
+        for k in range(steps + 1):
+            expected.setdefault(tuple(sequential.peek(candidates).tolist()), []).append(k)
+            if k < steps:
+                sequential.push(trace[k])
+        shared = spec.monitor()
+        results = [[] for _ in range(n_threads)]
+        done = threading.Event()
+
+        def peeker(out):
+            while not done.is_set():
+                out.append(tuple(shared.peek(candidates).tolist()))
+
+        workers = [threading.Thread(target=peeker, args=(results[i],)) for i in range(n_threads)]
+        for w in workers:
+            w.start()
+        for state in trace:
+            shared.push(state)
+        done.set()
+        for w in workers:
+            w.join()
+        for out in results:
+            last = 0  # the prefix length a thread saw last: pushes only add samples
+            for values in out:
+                counts["peeks"] += 1
+                later = [k for k in expected.get(values, []) if k >= last]
+                if values not in expected:
+                    counts["mismatches"] += 1
+                elif not later:
+                    counts["went_back"] += 1
+                else:
+                    last = min(later)
+        want = sequential.robustness()
+        halfway = spec.monitor()
+        for state in trace[: steps // 2]:
+            halfway.push(state)
+        copies = [halfway.copy() for _ in range(n_threads)]
+
+        def finish(m):
+            for state in trace[steps // 2 :]:
+                m.push(state)
+
+        workers = [threading.Thread(target=finish, args=(c,)) for c in copies]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join()
+        counts["copies_pushed"] += len(copies)
+        counts["copy_mismatches"] += sum(1 for c in copies if c.robustness() != want)
+    return counts
+
+
+# -- copies, pickles and snapshots -------------------------------------------
+
+def copies(specs: int = 40, steps: int = 120, seed: int = 0) -> dict:
+    """Random specs (the oracle's generator when rtamt is installed, else a
+    fixed list): at a random point of a trace the monitor is copied,
+    deep-copied and pickled; each continues the trace and must give the
+    original's values bit for bit. A NaN written into any position of the
+    pickled state must be refused."""
+    import copy as copy_module
+
+    counts = {"specs": 0, "copies": 0, "mismatches": 0, "nan_positions": 0, "nan_accepted": 0}
+    rng = random.Random(seed)
+    try:
+        oracle = _oracle()
+        texts = [(oracle.make_case(seed + i).ours, oracle.REGIONS, oracle.VARS) for i in range(specs)]
+    except ImportError:
+        texts = [(t, {"R": BOX}, ("x", "y", "theta")) for t in THREAD_SPECS * (specs // len(THREAD_SPECS) + 1)][:specs]
+    examples = []
+    for text, regions, variables in texts:
+        spec = sd.Spec(text, regions=regions, variables=variables)
+        counts["specs"] += 1
+        trace = np.random.default_rng(rng.randrange(2**32)).normal(scale=2.0, size=(steps, len(variables)))
+        original = spec.monitor()
+        cut = rng.randrange(steps)
+        for state in trace[:cut]:
+            original.push(state)
+        twins = [original.copy(), copy_module.copy(original), copy_module.deepcopy(original), pickle.loads(pickle.dumps(original))]
+        restore, (pickled_spec, snapshot, history) = original.__reduce__()
+        for i in range(len(snapshot)):
+            damaged = np.array(snapshot, dtype=float)
+            damaged[i] = math.nan
+            counts["nan_positions"] += 1
+            try:
+                restore(pickled_spec, damaged, history)
+                counts["nan_accepted"] += 1
+                examples.append(f"NaN at position {i} of {text!r}'s snapshot after {cut} pushes was accepted")
+            except sd.SafeDecError:
+                pass
+        want = [original.push(state) for state in trace[cut:]]
+        for twin in twins:
+            counts["copies"] += 1
+            got = [twin.push(state) for state in trace[cut:]]
+            if [v.hex() for v in got] != [v.hex() for v in want]:
+                counts["mismatches"] += 1
+                examples.append(f"a copy of {text!r} after {cut} pushes continued differently")
+    counts["examples"] = examples[:5]
+    return counts
+
+
+# -- the wrapper -------------------------------------------------------------
+
+CARTPOLE_VARS = ("x", "x_dot", "theta", "theta_dot")
+CARTPOLE_SPEC = "G (abs(x) < 1.0 and abs(theta) < 0.15)"
+
+
+def _cartpole_step(state, action):
+    """A crude CartPole model (the shield only needs a prediction)."""
+    x, v, theta, w = state
+    push = 1.0 if action == 1 else -1.0
+    return np.array([x + 0.02 * v, v + 0.2 * push, theta + 0.02 * w, w - 0.3 * push])
+
+
+def _wrapped(**options):
+    import gymnasium as gym
+
+    kwargs = dict(spec=CARTPOLE_SPEC, variables=CARTPOLE_VARS, dynamics=_cartpole_step, state_fn="obs", mode="hcd")
+    kwargs.update(options)
+    return sd.SafeDecWrapper(gym.make("CartPole-v1"), **kwargs)
+
+
+BAD_WRAPPER_ARGUMENTS = [
+    {"horizon": 2.9}, {"horizon": -1}, {"horizon": 0}, {"horizon": "2"}, {"fallback": 0.9}, {"fallback": -1},
+    {"fallback": 7}, {"mode": "nope"}, {"mode": None}, {"alpha": math.nan}, {"beta": math.nan}, {"margin": math.nan},
+    {"margin": math.inf}, {"spec": "G (bogus > 0)"}, {"spec": "G ("}, {"variables": ("x", "y")},
+    {"variables": ("x", "x", "theta", "w")}, {"dynamics": 3}, {"state_fn": "nope"}, {"no_such_option": 1},
+    {"mode": "filter", "fallback": 2}, {"mode": "rcd", "beta": -math.inf},
+]
+
+
+def wrapper(episodes: int = 3, nan_at: int = 5, seed: int = 0) -> dict:
+    """The wrapper on CartPole: every bad argument is refused with a
+    documented error (at construction, reset or the first step), never
+    accepted; an observation with NaN is refused at the step that brings
+    it, and afterwards the wrapper either refuses to step until `reset()`
+    or stays in step with the env (its shield holds one state per step)."""
+    import gymnasium as gym
+
+    counts = {"bad_arguments": 0, "refused": 0, "accepted": 0, "crashes": 0,
+              "nan_observations": 0, "nan_refused": 0, "nan_accepted": 0, "out_of_step": 0}
+    examples = []
+    for options in BAD_WRAPPER_ARGUMENTS:
+        counts["bad_arguments"] += 1
+        try:
+            env = _wrapped(**options)
+            env.reset(seed=seed)
+            env.step(0)
+        except (sd.SafeDecError, TypeError, ValueError):
+            counts["refused"] += 1
+        except Exception as e:  # noqa: BLE001 - another type is a defect
+            counts["crashes"] += 1
+            examples.append(f"{options}: {type(e).__name__}: {e}")
+        else:
+            counts["accepted"] += 1
+            examples.append(f"{options}: accepted")
+
+    class NaNAt(gym.Wrapper):
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            self.count += 1
+            if self.count == nan_at:
+                obs = np.array(obs, dtype=float)
+                obs[2] = math.nan
+            return obs, reward, terminated, truncated, info
+
+        def reset(self, **kwargs):
+            self.count = 0
+            return self.env.reset(**kwargs)
+
+    for episode in range(episodes):
+        env = sd.SafeDecWrapper(NaNAt(gym.make("CartPole-v1")), spec=CARTPOLE_SPEC, variables=CARTPOLE_VARS,
+                                dynamics=_cartpole_step, state_fn="obs", mode="hcd")
+        env.reset(seed=seed + episode)
+        inner = env.env
+        for call in range(1, 2 * nan_at + 1):
+            try:
+                _, _, terminated, truncated, _ = env.step(call % 2)
+                stepped = True
+            except sd.SafeDecError:
+                stepped = False
+            if call == nan_at:
+                counts["nan_observations"] += 1
+                counts["nan_accepted" if stepped else "nan_refused"] += 1
+                if stepped:
+                    examples.append(f"episode {episode}: the NaN observation at step {nan_at} was accepted")
+            if not stepped:
+                continue  # refusing every step until reset() is one of the two allowed outcomes
+            # the other: in step with the env, one state per env step plus the reset's
+            if len(env.shield) != inner.count + 1:
+                counts["out_of_step"] += 1
+                examples.append(f"episode {episode}: after {inner.count} env steps the shield holds {len(env.shield)} states")
+                break
+            if terminated or truncated:
+                break
+    counts["examples"] = examples[:10]
+    return counts
+
+
+# -- non-incremental specs ---------------------------------------------------
+
+LINEAR_SPECS = ("F G x > 0", "G (x > 0 -> F y > 0)", "G (x > 0 -> F[0,1000000000000] y > 10)", "(F x > 0) U (y > 0)")
+
+
+def linear_specs(steps: int = 400, seed: int = 0) -> dict:
+    """Specs the monitor runs in linear time per step: each is reported not
+    incremental, warned about once (a `LinearCostWarning` naming a rewrite
+    the monitor runs incrementally) across `monitor()` and `Shield`, and
+    still gives the offline values."""
+    import warnings
+
+    counts = {"specs": 0, "called_incremental": 0, "warnings": 0, "bad_rewrites": 0, "mismatches": 0}
+    rng = np.random.default_rng(seed)
+    examples = []
+    for text in LINEAR_SPECS:
+        counts["specs"] += 1
+        spec = sd.Spec(text)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            m = spec.monitor()
+            spec.monitor()
+            sd.Shield(spec, n_actions=2)
+        given = [w for w in caught if issubclass(w.category, sd.LinearCostWarning)]
+        counts["warnings"] += len(given)
+        if len(given) != 1:
+            examples.append(f"{text}: {len(given)} warnings")
+        if m.is_incremental:
+            counts["called_incremental"] += 1
+        rewrite = (spec.linear_cost() or {}).get("rewrite")
+        if rewrite is None or not sd.Spec(rewrite).monitor().is_incremental:
+            counts["bad_rewrites"] += 1
+            examples.append(f"{text}: rewrite {rewrite!r}")
+        trace = rng.normal(size=(steps, 3))
+        for k, state in enumerate(trace):
+            v = m.push(state)
+            if k % 50 == 49 and v != spec.robustness(trace[: k + 1]):
+                counts["mismatches"] += 1
+    counts["examples"] = examples[:5]
+    return counts
+
+
+# -- sizes -------------------------------------------------------------------
+
+def sizes(max_vertices: int = 1 << 16, max_variables: int = 100_000) -> dict:
+    """Regular polygons of up to `max_vertices` vertices (each size twice
+    the last) and specs of up to `max_variables` variables: `Spec()`,
+    `monitor()`, `Shield()` and a push/peek give the values computed here
+    independently. The seconds each size took are printed (work linear in
+    the size doubles them; the tests count it)."""
+    counts = {"polygons": 0, "largest_polygon": 0, "variable_specs": 0, "most_variables": 0, "mismatches": 0}
+    timings = []
+    n = 1024
+    while n <= max_vertices:
+        start = time.perf_counter()
+        angles = 2 * np.pi * np.arange(n) / n
+        spec = sd.Spec("G in(R)", regions={"R": {"type": "polygon", "vertices": np.c_[np.cos(angles), np.sin(angles)].tolist()}})
+        m = spec.monitor()
+        sd.Shield(spec, n_actions=2)
+        # at the centre the distance to the boundary is the inradius, cos(pi/n)
+        value = m.push([0.0, 0.0, 0.0])
+        if abs(value - math.cos(math.pi / n)) > 1e-12:
+            counts["mismatches"] += 1
+        counts["polygons"] += 1
+        counts["largest_polygon"] = n
+        timings.append(f"{n} vertices {time.perf_counter() - start:.3f} s")
+        n *= 2
+    for n in sorted({min(n, max_variables) for n in (1000, 4000, 16_000, 64_000, max_variables)}):
+        start = time.perf_counter()
+        names = [f"v{i}" for i in range(n)]
+        spec = sd.Spec(f"G (v0 > 0 and v{n - 1} < 5)", variables=names)
+        m = spec.monitor()
+        state = np.linspace(1.0, 2.0, n)
+        first = min(state[0], 5 - state[-1])
+        # before any push, a zero state alone: v0 > 0 has robustness 0 there
+        if m.peek(np.zeros((1, n)))[0] != min(first, 0.0) or m.push(state) != first:
+            counts["mismatches"] += 1
+        counts["variable_specs"] += 1
+        counts["most_variables"] = n
+        timings.append(f"{n} variables {time.perf_counter() - start:.3f} s")
+    counts["examples"] = timings
+    return counts
+
+
 # -- command -----------------------------------------------------------------
 
 def main(pairs: int = 100_000, max_len: int = 2_000, soak_steps: int = 1_000_000, fuzz_seconds: float = 600.0,
@@ -365,5 +662,10 @@ def main(pairs: int = 100_000, max_len: int = 2_000, soak_steps: int = 1_000_000
     if soaked["stored_values_growth"] > 1000:
         failures += 1
     report(f"fuzz ({fuzz_seconds:g} s)", fuzz(fuzz_seconds, seed), ("crashes", "undocumented_exceptions"))
+    report("threads", threads(seed=seed), ("mismatches", "went_back", "copy_mismatches"))
+    report("copies and pickles", copies(seed=seed), ("mismatches", "nan_accepted"))
+    report("wrapper", wrapper(seed=seed), ("accepted", "crashes", "nan_accepted", "out_of_step"))
+    report("non-incremental specs", linear_specs(seed=seed), ("called_incremental", "bad_rewrites", "mismatches"))
+    report("sizes", sizes(), ("mismatches",))
     out(f"stress: {'FAILED' if failures else 'ok'} in {time.time() - started:.0f} s")
     return 1 if failures else 0

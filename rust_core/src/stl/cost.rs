@@ -42,19 +42,22 @@ pub struct LinearCost {
 }
 
 impl LinearCost {
-    /// The warning sentence: what is linear, why, and what would not be.
+    /// The warning sentence: what is linear, why, and what would not be
+    /// (formulas longer than [`QUOTED_CHARS`] are cut; `Spec.linear_cost()`
+    /// has them whole).
     pub fn message(&self) -> String {
+        let culprit = clip(&self.culprit);
         let why = match self.steps {
             None => format!(
                 "`{}` is an unbounded future operator under another temporal operator: its value at every earlier time can \
                  change with each new sample, so every push and peek re-evaluates the whole trace",
-                self.culprit
+                culprit
             ),
             Some(steps) => format!(
                 "`{}` has a window of {steps} steps, beyond the {MAX_INCREMENTAL_WINDOW} the monitor runs in constant time: \
                  every push and peek re-evaluates up to that many samples, so over any episode shorter than it the cost grows \
                  with the trace as an unbounded window's does",
-                self.culprit
+                culprit
             ),
         };
         let others = match self.others {
@@ -64,8 +67,9 @@ impl LinearCost {
         };
         let fix = match &self.rewrite {
             Some(text) => format!(
-                "; a bounded window keeps the cost per step constant, e.g. `{text}` (choose the bound: the steps within \
-                 which it must hold or happen)"
+                "; a bounded window keeps the cost per step constant, e.g. `{}` (choose the bound: the steps within \
+                 which it must hold or happen)",
+                clip(text)
             ),
             None => "; bound its windows to keep the cost per step constant".to_string(),
         };
@@ -103,6 +107,16 @@ pub fn linear_cost(spec: &Spec) -> Option<LinearCost> {
     let (_, culprit, steps) = chosen[0].clone();
     let text = spec.with_formula(rewritten).to_text();
     Some(LinearCost { culprit, others: chosen.len() - 1, steps, rewrite: Some(text) })
+}
+
+/// Formulas a message quotes whole up to this many characters.
+pub const QUOTED_CHARS: usize = 160;
+
+fn clip(text: &str) -> String {
+    match text.char_indices().nth(QUOTED_CHARS) {
+        None => text.to_string(),
+        Some((at, _)) => format!("{}... ({} characters; Spec.linear_cost() has it whole)", &text[..at], text.chars().count()),
+    }
 }
 
 /// A future operator whose window the rewrite may bound: its pre-order

@@ -1,5 +1,8 @@
 //! `Spec`: parsed formula plus the names and regions it is over.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
 use super::ast::Formula;
 use super::parser::{parse, Scope};
 use super::printer::print;
@@ -11,9 +14,23 @@ use crate::geometry::Regions;
 /// The state variables of a spec when none are given: a planar pose.
 pub const DEFAULT_VARIABLES: [&str; 3] = ["x", "y", "theta"];
 
+/// Whether the linear-cost warning (`cost::linear_cost`) has been given
+/// for a spec: shared by the spec's copies (a shield's spec with ranges
+/// declared is a copy), so `monitor()`, `Shield` and the wrapper give it
+/// once for one spec. Not part of a spec's value: every two compare equal.
+#[derive(Debug, Clone, Default)]
+pub struct Announced(Arc<AtomicBool>);
+
+impl PartialEq for Announced {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Spec {
     formula: Formula,
+    announced: Announced,
     variables: Vec<String>,
     context: Context,
     /// Declared ranges of the variables, `(lo, hi)` per variable in state
@@ -40,7 +57,13 @@ impl Spec {
                 ),
             });
         }
-        Ok(Spec { formula, variables: variables.to_vec(), context: Context { regions, position }, ranges: None })
+        Ok(Spec {
+            formula,
+            announced: Announced::default(),
+            variables: variables.to_vec(),
+            context: Context { regions, position },
+            ranges: None,
+        })
     }
 
     /// This spec with declared variable ranges: `(name, lo, hi)` says every
@@ -122,7 +145,13 @@ impl Spec {
 
     /// This spec with another formula over the same names (a rewrite).
     pub(crate) fn with_formula(&self, formula: Formula) -> Spec {
-        Spec { formula, ..self.clone() }
+        Spec { formula, announced: Announced::default(), ..self.clone() }
+    }
+
+    /// True the first time it is asked of this spec or any copy of it: the
+    /// bindings give the linear-cost warning then.
+    pub fn first_announcement(&self) -> bool {
+        !self.announced.0.swap(true, Ordering::Relaxed)
     }
 
     /// The variables for a message (the first few of a long list).
