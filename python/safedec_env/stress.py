@@ -494,7 +494,7 @@ def wrapper(episodes: int = 3, nan_at: int = 5, seed: int = 0) -> dict:
     import gymnasium as gym
 
     counts = {"bad_arguments": 0, "refused": 0, "accepted": 0, "crashes": 0,
-              "nan_observations": 0, "nan_refused": 0, "nan_accepted": 0, "out_of_step": 0}
+              "nan_observations": 0, "nan_refused": 0, "nan_accepted": 0, "refused_until_reset": 0, "out_of_step": 0}
     examples = []
     for options in BAD_WRAPPER_ARGUMENTS:
         counts["bad_arguments"] += 1
@@ -534,6 +534,9 @@ def wrapper(episodes: int = 3, nan_at: int = 5, seed: int = 0) -> dict:
                 _, _, terminated, truncated, _ = env.step(call % 2)
                 stepped = True
             except sd.SafeDecError:
+                stepped = False
+            except gym.error.ResetNeeded:  # refusing every step until reset(), saying so
+                counts["refused_until_reset"] += 1
                 stepped = False
             if call == nan_at:
                 counts["nan_observations"] += 1
@@ -640,7 +643,7 @@ def sizes(max_vertices: int = 1 << 16, max_variables: int = 100_000) -> dict:
 # -- command -----------------------------------------------------------------
 
 def main(pairs: int = 100_000, max_len: int = 2_000, soak_steps: int = 1_000_000, fuzz_seconds: float = 600.0,
-         seed: int = 0, out=print) -> int:
+         seed: int = 0, out=print, max_vertices: int = 1 << 16, max_variables: int = 100_000) -> int:
     started = time.time()
     failures = 0
 
@@ -666,6 +669,6 @@ def main(pairs: int = 100_000, max_len: int = 2_000, soak_steps: int = 1_000_000
     report("copies and pickles", copies(seed=seed), ("mismatches", "nan_accepted"))
     report("wrapper", wrapper(seed=seed), ("accepted", "crashes", "nan_accepted", "out_of_step"))
     report("non-incremental specs", linear_specs(seed=seed), ("called_incremental", "bad_rewrites", "mismatches"))
-    report("sizes", sizes(), ("mismatches",))
+    report("sizes", sizes(max_vertices, max_variables), ("mismatches",))
     out(f"stress: {'FAILED' if failures else 'ok'} in {time.time() - started:.0f} s")
     return 1 if failures else 0
