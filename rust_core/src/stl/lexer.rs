@@ -175,6 +175,15 @@ pub fn syntax_error(text: &str, offset: usize, message: impl Into<String>) -> Er
     Error::Syntax { message: message.into(), at, excerpt }
 }
 
+/// The chars at the lexer's position, for `starts_with` on operators.
+struct Ahead<'a>(&'a [char]);
+
+impl Ahead<'_> {
+    fn starts_with(&self, s: &str) -> bool {
+        s.chars().count() <= self.0.len() && s.chars().zip(self.0).all(|(a, &b)| a == b)
+    }
+}
+
 pub fn tokenize(text: &str) -> Result<Vec<Token>> {
     let chars: Vec<char> = text.chars().collect();
     let mut tokens = Vec::new();
@@ -193,7 +202,9 @@ pub fn tokenize(text: &str) -> Result<Vec<Token>> {
             }
             continue;
         }
-        let two: String = chars[i..chars.len().min(i + 3)].iter().collect();
+        // the next chars, compared in place (no string made per token)
+        let ahead = &chars[i..chars.len().min(i + 3)];
+        let two = Ahead(ahead);
         let (tok, len) = if two.starts_with("<->") {
             (Tok::Iff, 3)
         } else if two.starts_with("->") {

@@ -32,6 +32,9 @@ pub struct Scope<'a> {
 
 /// Parses `text` into a formula whose names are resolved in `scope`.
 pub fn parse(text: &str, scope: Scope<'_>) -> Result<Formula> {
+    if let Some(at) = parenthesis_beyond_the_limit(text) {
+        return Err(syntax_error(text, at, format!("the spec nests deeper than {MAX_DEPTH} levels (parentheses)")));
+    }
     let tokens = tokenize(text)?;
     let variables = scope.variables.iter().enumerate().map(|(i, v)| (v.as_str(), i)).collect();
     crate::work::add(scope.variables.len() + tokens.len());
@@ -74,6 +77,32 @@ struct Parser<'a> {
     variables: HashMap<&'a str, usize>,
     /// For each `(` token, the index of its matching `)` (`usize::MAX`: none).
     closing: Vec<usize>,
+}
+
+/// The char offset of the first `(` nested deeper than [`MAX_DEPTH`], by
+/// one pass over the chars before anything is tokenized: each level of
+/// parentheses is at least one level of the parser, which refuses such a
+/// spec anyway, so `not(` nested 10^6 deep is refused at once. (A `)` that
+/// closes an interval, `[0,inf)`, only makes this undercount: the parser
+/// still checks.)
+fn parenthesis_beyond_the_limit(text: &str) -> Option<usize> {
+    let (mut depth, mut comment) = (0usize, false);
+    for (i, c) in text.chars().enumerate() {
+        match c {
+            '\n' => comment = false,
+            _ if comment => {}
+            '#' => comment = true,
+            '(' => {
+                depth += 1;
+                if depth > MAX_DEPTH {
+                    return Some(i);
+                }
+            }
+            ')' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
+    None
 }
 
 /// The matching `)` of every `(` token, in one pass: deciding what a `(`
