@@ -34,6 +34,59 @@ pub enum BinOp {
     Div,
 }
 
+/// The functions a term may call: `abs` aside (its own variant), every
+/// function of the spec language, with its name and number of arguments in
+/// one table the parser and printer share.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Func {
+    Sin,
+    Cos,
+    Tan,
+    Sqrt,
+    Exp,
+    Log,
+    Min,
+    Max,
+    Pow,
+}
+
+impl Func {
+    pub const ALL: [Func; 9] =
+        [Func::Sin, Func::Cos, Func::Tan, Func::Sqrt, Func::Exp, Func::Log, Func::Min, Func::Max, Func::Pow];
+
+    /// How the function is spelled in a spec.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Func::Sin => "sin",
+            Func::Cos => "cos",
+            Func::Tan => "tan",
+            Func::Sqrt => "sqrt",
+            Func::Exp => "exp",
+            Func::Log => "log",
+            Func::Min => "min",
+            Func::Max => "max",
+            Func::Pow => "pow",
+        }
+    }
+
+    /// Its arguments, as the error for a wrong count names them.
+    pub fn parameters(&self) -> &'static [&'static str] {
+        match self {
+            Func::Min | Func::Max => &["a", "b"],
+            Func::Pow => &["base", "exponent"],
+            _ => &["x"],
+        }
+    }
+
+    pub fn arity(&self) -> usize {
+        self.parameters().len()
+    }
+
+    pub fn from_name(name: &str) -> Option<Func> {
+        Func::ALL.into_iter().find(|f| f.name() == name)
+    }
+}
+
 /// Real-valued terms over one state.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Expr {
@@ -45,6 +98,8 @@ pub enum Expr {
     Bin(BinOp, Box<Expr>, Box<Expr>),
     /// Unsigned Euclidean distance from (x, y) to a region (0 inside).
     Dist(usize),
+    /// A function of [`Func`] applied to its [`arity`](Func::arity) arguments.
+    Call(Func, Vec<Expr>),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -225,6 +280,7 @@ impl Expr {
             Expr::Const(_) | Expr::Var(_) | Expr::Dist(_) => 1,
             Expr::Neg(a) | Expr::Abs(a) => 1 + a.depth(),
             Expr::Bin(_, a, b) => 1 + a.depth().max(b.depth()),
+            Expr::Call(_, args) => 1 + args.iter().map(Expr::depth).max().unwrap_or(0),
         }
     }
 }
@@ -243,6 +299,10 @@ impl Hash for Expr {
                 op.hash(state);
                 a.hash(state);
                 b.hash(state);
+            }
+            Expr::Call(f, args) => {
+                f.hash(state);
+                args.hash(state);
             }
         }
     }

@@ -18,7 +18,7 @@ pub mod semantics;
 pub mod spec;
 pub mod state;
 
-pub use ast::{BinOp, CmpOp, Expr, Formula, Interval};
+pub use ast::{BinOp, CmpOp, Expr, Formula, Func, Interval};
 pub use monitor::Monitor;
 pub use named::{NamedSpec, NAMED_SPECS};
 pub use spec::{Spec, DEFAULT_VARIABLES};

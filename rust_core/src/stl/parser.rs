@@ -17,7 +17,7 @@
 
 use std::sync::Arc;
 
-use super::ast::{BinOp, CmpOp, Expr, Formula, Interval};
+use super::ast::{BinOp, CmpOp, Expr, Formula, Func, Interval};
 use super::lexer::{locate, syntax_error, tokenize, Tok, Token};
 use crate::error::{Error, Result};
 use crate::geometry::Regions;
@@ -353,6 +353,10 @@ impl<'a> Parser<'a> {
                 self.expect(Tok::RParen, "to close the parenthesis")?;
                 Ok(inner)
             }
+            Tok::Ident(ref name) if *self.peek_at(1) == Tok::LParen && Func::from_name(name).is_some() => {
+                let f = Func::from_name(name).expect("matched by the guard");
+                self.call(f)
+            }
             Tok::Ident(ref name) if name == "abs" && *self.peek_at(1) == Tok::LParen => {
                 self.bump();
                 self.bump();
@@ -393,10 +397,41 @@ impl<'a> Parser<'a> {
                 }
             },
             other => Err(self.error_here(format!(
-                "expected a term (a number, a variable, abs(...), dist(R) or a parenthesis), found {}",
+                "expected a term (a number, a variable, a function such as abs(x), sin(x) or min(a, b), dist(R) or a parenthesis), found {}",
                 other.describe()
             ))),
         }
+    }
+
+    /// `f(arg, ...)` from its name on: the arguments, counted against the
+    /// function's arity.
+    fn call(&mut self, f: Func) -> Result<(Expr, usize)> {
+        self.bump();
+        self.bump();
+        let (mut args, mut depth) = (Vec::new(), 0);
+        loop {
+            let (arg, arg_depth) = self.expr(0)?;
+            args.push(arg);
+            depth = depth.max(arg_depth);
+            if *self.peek() != Tok::Comma {
+                break;
+            }
+            self.bump();
+        }
+        if args.len() != f.arity() {
+            let (name, parameters) = (f.name(), f.parameters());
+            let takes = match parameters.len() {
+                1 => "one argument".to_string(),
+                k => format!("{k} arguments ({})", parameters.join(", ")),
+            };
+            return Err(self.error_here(format!(
+                "`{name}` takes {takes}, found {}; write {name}({})",
+                args.len(),
+                parameters.join(", ")
+            )));
+        }
+        self.expect(Tok::RParen, &format!("to close `{}(`", f.name()))?;
+        Ok((Expr::Call(f, args), self.levels(depth + 1)?))
     }
 
     fn region_name(&mut self) -> Result<usize> {

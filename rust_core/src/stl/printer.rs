@@ -152,6 +152,17 @@ impl Printer<'_> {
                 self.expr(inner, 0, out)?;
                 out.push(')');
             }
+            Expr::Call(f, args) => {
+                out.push_str(f.name());
+                out.push('(');
+                for (k, arg) in args.iter().enumerate() {
+                    if k > 0 {
+                        out.push_str(", ");
+                    }
+                    self.expr(arg, 0, out)?;
+                }
+                out.push(')');
+            }
             Expr::Neg(inner) => {
                 out.push('-');
                 let parens = matches!(**inner, Expr::Bin(..) | Expr::Const(_));

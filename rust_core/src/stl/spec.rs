@@ -242,6 +242,7 @@ fn first_region(f: &Formula) -> Option<usize> {
             Expr::Dist(r) => Some(*r),
             Expr::Neg(a) | Expr::Abs(a) => in_expr(a),
             Expr::Bin(_, a, b) => in_expr(a).or_else(|| in_expr(b)),
+            Expr::Call(_, args) => args.iter().find_map(in_expr),
             Expr::Const(_) | Expr::Var(_) => None,
         }
     }

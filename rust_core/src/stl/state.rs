@@ -4,7 +4,7 @@
 //! A comparison whose value is NaN (e.g. `0/0`, `inf - inf`) is an error:
 //! min and max would silently drop it and let it decide.
 
-use super::ast::{BinOp, CmpOp, Expr, Formula};
+use super::ast::{BinOp, CmpOp, Expr, Formula, Func};
 use crate::error::{Error, Result};
 use crate::geometry::Regions;
 
@@ -56,6 +56,10 @@ enum Instr {
     Mul,
     Div,
     Dist(usize),
+    /// A one-argument function of the spec language, refusing a domain error.
+    Call1(Func),
+    /// `min`, `max` or `pow`, refusing a domain error.
+    Call2(Func),
     In(usize),
     /// `not in(R)`, fused: the paper's avoid spec is a conjunction of these.
     NotIn(usize),
@@ -78,7 +82,7 @@ impl StateProgram {
         for i in &code {
             let (pops, pushes) = match i {
                 Instr::Const(_) | Instr::Var(_) | Instr::Dist(_) | Instr::In(_) | Instr::NotIn(_) => (0, 1),
-                Instr::Neg | Instr::Abs => (1, 1),
+                Instr::Neg | Instr::Abs | Instr::Call1(_) => (1, 1),
                 Instr::Min(k) | Instr::Max(k) => (*k, 1),
                 _ => (2, 1),
             };
@@ -147,6 +151,15 @@ impl StateProgram {
                 }
                 Instr::Neg => stack[sp - 1][..n].iter_mut().for_each(|v| *v = -*v),
                 Instr::Abs => stack[sp - 1][..n].iter_mut().for_each(|v| *v = v.abs()),
+                Instr::Call1(f) => {
+                    for v in stack[sp - 1][..n].iter_mut() {
+                        let value = apply1(f, *v);
+                        if value.is_nan() && !v.is_nan() {
+                            return Err(domain_error(f, &[*v]));
+                        }
+                        *v = value;
+                    }
+                }
                 Instr::Min(k) | Instr::Max(k) => {
                     let is_min = matches!(instr, Instr::Min(_));
                     let mut acc = [if is_min { f64::INFINITY } else { f64::NEG_INFINITY }; LANES];
@@ -169,6 +182,15 @@ impl StateProgram {
                         Instr::Sub => pairs.for_each(|(l, r)| *l -= r),
                         Instr::Mul => pairs.for_each(|(l, r)| *l *= r),
                         Instr::Div => pairs.for_each(|(l, r)| *l /= r),
+                        Instr::Call2(f) => {
+                            for (l, &r) in pairs {
+                                let value = apply2(f, *l, r);
+                                if value.is_nan() && !l.is_nan() && !r.is_nan() {
+                                    return Err(domain_error(f, &[*l, r]));
+                                }
+                                *l = value;
+                            }
+                        }
                         Instr::Greater | Instr::Less => {
                             let greater = binary == Instr::Greater;
                             for (l, &r) in pairs {
@@ -244,6 +266,7 @@ impl StateProgram {
                         (0.0, hi.max(-lo))
                     }
                 }
+                Instr::Call1(f) => call1_range(f, stack.pop().expect("compiled code is balanced")),
                 Instr::Min(k) | Instr::Max(k) => {
                     let parts = stack.split_off(stack.len() - k);
                     let pick = |f: fn(f64, f64) -> f64, init: f64| {
@@ -267,6 +290,9 @@ impl StateProgram {
                         Instr::Div if r0 > 0.0 || r1 < 0.0 => extremes([l0 / r0, l0 / r1, l1 / r0, l1 / r1]),
                         // a divisor that may be 0 makes the quotient unbounded (or NaN, which the point evaluation refuses)
                         Instr::Div => whole,
+                        Instr::Call2(Func::Min) => (l0.min(r0), l1.min(r1)),
+                        Instr::Call2(Func::Max) => (l0.max(r0), l1.max(r1)),
+                        Instr::Call2(_) => pow_range((l0, l1), (r0, r1)),
                         // max(-p, q) and min(max(-p, q), max(-q, p)), bounded term by term
                         Instr::Implies => ((-l1).max(r0), (-l0).max(r1)),
                         Instr::Iff => ((-l1).max(r0).min((-r1).max(l0)), (-l0).max(r1).min((-r0).max(l1))),
@@ -302,6 +328,10 @@ fn emit_expr(e: &Expr, code: &mut Vec<Instr>) {
                 BinOp::Mul => Instr::Mul,
                 BinOp::Div => Instr::Div,
             });
+        }
+        Expr::Call(f, args) => {
+            args.iter().for_each(|a| emit_expr(a, code));
+            code.push(if args.len() == 1 { Instr::Call1(*f) } else { Instr::Call2(*f) });
         }
     }
 }
@@ -360,5 +390,147 @@ fn emit_chain(f: &Formula, is_and: bool, code: &mut Vec<Instr>, count: &mut usiz
             emit_formula(other, code);
             *count += 1;
         }
+    }
+}
+
+/// `f(x)` for a one-argument function: NaN outside its domain (`run`
+/// refuses it there). Each is the platform's libm function, the one Python's
+/// `math` module calls, so values agree with rtamt's bit for bit.
+fn apply1(f: Func, x: f64) -> f64 {
+    match f {
+        Func::Sin => x.sin(),
+        Func::Cos => x.cos(),
+        Func::Tan => x.tan(),
+        Func::Sqrt => x.sqrt(),
+        Func::Exp => x.exp(),
+        Func::Log => x.ln(),
+        Func::Min | Func::Max | Func::Pow => unreachable!("two-argument functions are Call2"),
+    }
+}
+
+/// `f(a, b)` for `min`, `max` and `pow`. A NaN argument gives NaN: IEEE's
+/// `min`, `max` and `pow(1, NaN) = 1` would drop it, and a NaN must reach
+/// the comparison that refuses it.
+fn apply2(f: Func, a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        return f64::NAN;
+    }
+    match f {
+        Func::Min => a.min(b),
+        Func::Max => a.max(b),
+        Func::Pow => a.powf(b),
+        _ => unreachable!("one-argument functions are Call1"),
+    }
+}
+
+fn domain_error(f: Func, args: &[f64]) -> Error {
+    let call = format!("{}({})", f.name(), args.iter().map(|a| a.to_string()).collect::<Vec<_>>().join(", "));
+    let why = match f {
+        Func::Sqrt => "sqrt needs an argument >= 0",
+        Func::Log => "log needs an argument >= 0 (log(0) is -inf)",
+        Func::Pow => "a negative base needs a whole exponent",
+        _ => "the argument must be finite",
+    };
+    Error::NonFinite(format!(
+        "{call} is undefined: {why}; keep the term inside the function's domain (e.g. sqrt(abs(x)), log(max(x, 1e-9)))"
+    ))
+}
+
+/// One unit in the last place outward: libm's transcendental functions are
+/// faithfully rounded, not guaranteed monotone, so their value at an end of
+/// a range may sit one ulp inside a value at an interior point.
+fn widened((lo, hi): (f64, f64)) -> (f64, f64) {
+    (lo.next_down(), hi.next_up())
+}
+
+/// Beyond this magnitude the distance of an argument to the nearest multiple
+/// of pi/2 is not worth resolving: the range is the function's whole range.
+const TRIG_RESOLVED: f64 = 1e6;
+/// How close (in units of pi) a critical point may come to a range's end
+/// and still count as inside it: covers the rounding of `x / pi`.
+const TRIG_SLACK: f64 = 1e-8;
+
+/// Whether `[lo, hi]` contains (within the slack) a point `offset + k pi`
+/// with `k` of the given parity (`None`: any `k`).
+fn contains_multiple(lo: f64, hi: f64, offset: f64, parity: Option<i64>) -> bool {
+    let pi = std::f64::consts::PI;
+    let first = ((lo - offset) / pi - TRIG_SLACK).ceil() as i64;
+    let last = ((hi - offset) / pi + TRIG_SLACK).floor() as i64;
+    (first..=last).any(|k| parity.is_none_or(|p| k.rem_euclid(2) == p))
+}
+
+/// Bounds of `f(x)` over `x` in `[lo, hi]`, for the one-argument functions.
+fn call1_range(f: Func, (lo, hi): (f64, f64)) -> (f64, f64) {
+    let whole = (f64::NEG_INFINITY, f64::INFINITY);
+    match f {
+        // a range wholly outside the domain: every sample is refused, nothing to bound
+        Func::Sqrt | Func::Log if hi < 0.0 => whole,
+        // correctly rounded (IEEE 754), so monotone: the ends are exact
+        Func::Sqrt => (lo.max(0.0).sqrt(), hi.sqrt()),
+        Func::Log => widened((lo.max(0.0).ln(), hi.ln())),
+        Func::Exp => {
+            let (l, h) = widened((lo.exp(), hi.exp()));
+            (l.max(0.0), h)
+        }
+        Func::Sin | Func::Cos => {
+            let bounded = lo.is_finite() && hi.is_finite() && lo.abs().max(hi.abs()) < TRIG_RESOLVED;
+            if !bounded || hi - lo >= 2.0 * std::f64::consts::PI {
+                return (-1.0, 1.0);
+            }
+            // sin peaks at pi/2 + 2k pi and dips at pi/2 + (2k+1) pi; cos at 2k pi and (2k+1) pi
+            let offset = if f == Func::Sin { std::f64::consts::FRAC_PI_2 } else { 0.0 };
+            let value = |x: f64| apply1(f, x);
+            let (a, b) = (value(lo), value(hi));
+            let (l, h) = widened((a.min(b), a.max(b)));
+            let l = if contains_multiple(lo, hi, offset, Some(1)) { -1.0 } else { l.max(-1.0) };
+            let h = if contains_multiple(lo, hi, offset, Some(0)) { 1.0 } else { h.min(1.0) };
+            (l, h)
+        }
+        Func::Tan => {
+            let bounded = lo.is_finite() && hi.is_finite() && lo.abs().max(hi.abs()) < TRIG_RESOLVED;
+            if !bounded || hi - lo >= std::f64::consts::PI || contains_multiple(lo, hi, std::f64::consts::FRAC_PI_2, None) {
+                return whole;
+            }
+            // increasing between its poles
+            widened((lo.tan(), hi.tan()))
+        }
+        Func::Min | Func::Max | Func::Pow => unreachable!("two-argument functions have their own ranges"),
+    }
+}
+
+/// Bounds of `pow(a, b)` over `a` in `[l0, l1]`, `b` in `[r0, r1]`. For
+/// `a >= 0` the power is monotone in each argument (the direction set by the
+/// other), so its extremes over the box are at the corners; a negative base
+/// is bounded only under one whole exponent `n`, where `a^n` is monotone on
+/// each side of 0. A zero base under a negative exponent may be `-0`, whose
+/// odd negative powers are `-inf`.
+fn pow_range((l0, l1): (f64, f64), (r0, r1): (f64, f64)) -> (f64, f64) {
+    let whole = (f64::NEG_INFINITY, f64::INFINITY);
+    let ends = |v: &[f64]| -> (f64, f64) {
+        if v.iter().any(|x| x.is_nan()) {
+            return whole;
+        }
+        widened((v.iter().copied().fold(f64::INFINITY, f64::min), v.iter().copied().fold(f64::NEG_INFINITY, f64::max)))
+    };
+    let zero_under_negative = l0 <= 0.0 && l1 >= 0.0 && r0 < 0.0;
+    if l0 >= 0.0 {
+        let (lo, hi) = ends(&[l0.powf(r0), l0.powf(r1), l1.powf(r0), l1.powf(r1)]);
+        return (if zero_under_negative { f64::NEG_INFINITY } else { lo }, hi);
+    }
+    let whole_exponent = r0 == r1 && r0.is_finite() && r0.fract() == 0.0;
+    if !whole_exponent || zero_under_negative {
+        return whole;
+    }
+    let n = r0;
+    let (at_l0, at_l1) = (l0.powf(n), l1.powf(n));
+    if l1 <= 0.0 || n == 0.0 {
+        return ends(&[at_l0, at_l1]);
+    }
+    // the base crosses 0 under a positive whole exponent
+    if n % 2.0 == 0.0 {
+        let (_, hi) = ends(&[at_l0, at_l1]);
+        (0.0, hi)
+    } else {
+        ends(&[at_l0, at_l1])
     }
 }

@@ -6,7 +6,7 @@
 use std::sync::Arc;
 
 use proptest::prelude::*;
-use safedec_core::stl::{BinOp, CmpOp, Expr, Formula, Interval};
+use safedec_core::stl::{BinOp, CmpOp, Expr, Formula, Func, Interval};
 
 pub const VARS: [&str; 3] = ["x", "y", "z"];
 
@@ -25,6 +25,11 @@ fn expr() -> impl Strategy<Value = Expr> {
             (inner.clone(), inner.clone()).prop_map(|(a, b)| Expr::Bin(BinOp::Sub, Box::new(a), Box::new(b))),
             (inner.clone(), inner.clone()).prop_map(|(a, b)| Expr::Bin(BinOp::Mul, Box::new(a), Box::new(b))),
             inner.clone().prop_map(|a| Expr::Abs(Box::new(a))),
+            // the functions defined on every finite number (the others have their own tests)
+            (prop_oneof![Just(Func::Sin), Just(Func::Cos)], inner.clone()).prop_map(|(f, a)| Expr::Call(f, vec![a])),
+            (prop_oneof![Just(Func::Min), Just(Func::Max)], inner.clone(), inner.clone())
+                .prop_map(|(f, a, b)| Expr::Call(f, vec![a, b])),
+            inner.clone().prop_map(|a| Expr::Call(Func::Sqrt, vec![Expr::Abs(Box::new(a))])),
             inner.prop_map(|a| match a {
                 // The parser folds the sign into literals.
                 Expr::Const(c) => Expr::Const(-c),
@@ -93,6 +98,20 @@ fn eval_expr(e: &Expr, s: &[f64]) -> f64 {
                 BinOp::Sub => a - b,
                 BinOp::Mul => a * b,
                 BinOp::Div => a / b,
+            }
+        }
+        Expr::Call(f, args) => {
+            let v: Vec<f64> = args.iter().map(|a| eval_expr(a, s)).collect();
+            match f {
+                Func::Sin => v[0].sin(),
+                Func::Cos => v[0].cos(),
+                Func::Tan => v[0].tan(),
+                Func::Sqrt => v[0].sqrt(),
+                Func::Exp => v[0].exp(),
+                Func::Log => v[0].ln(),
+                Func::Min => v[0].min(v[1]),
+                Func::Max => v[0].max(v[1]),
+                Func::Pow => v[0].powf(v[1]),
             }
         }
         Expr::Dist(_) => panic!("the naive evaluator has no regions"),
