@@ -35,28 +35,84 @@ def _prefix_robustness(spec_text, states):
     return np.array([spec.robustness(states[: t + 1]) for t in range(len(states))])
 
 
-@pytest.mark.parametrize("spec", ["G (abs(x_dot) < 0.5)", "G (abs(theta) < 0.1)", "F (x > 0.05)"])
-def test_cost_follows_the_prefix_robustness(spec):
-    env, states, infos = _run(spec, "unconstrained")
+def _atom(text, states, variables=VARS):
+    """The robustness of a state formula at each state."""
+    spec = sd.Spec(text, variables=variables)
+    return np.array([spec.robustness(s[None]) for s in states])
+
+
+def _expected_costs(certain, trajectory_robustness, rule="onset"):
+    """The cost of each step (states 1..T) by docs/design/cost.md, from ``certain[t]`` (the prefix up to
+    state t is violated whatever follows, worked out by hand for each spec below) and the trajectory's
+    offline robustness: the first certain step (a violation certain at reset: step 1), else the last step
+    when the trajectory ends unsatisfied."""
+    n = len(certain) - 1
+    first = next((t for t in range(n + 1) if certain[t]), None)
+    if first is None and trajectory_robustness < 0:
+        first = n
+    costs = np.zeros(n)
+    if first is not None:
+        first = max(first, 1)
+        if rule == "onset":
+            costs[first - 1] = 1.0
+        else:
+            costs[first - 1:] = 1.0
+    return list(costs)
+
+
+def _certain_always(atom):
+    return np.minimum.accumulate(atom) < 0
+
+
+def _certain_deadline(atom, k):
+    """F[0,k] a: violated for certain once step k passed with a < 0 throughout."""
+    return np.array([t >= k and np.max(atom[: k + 1]) < 0 for t in range(len(atom))])
+
+
+def _certain_response(trigger, response, k):
+    """G (p -> F[0,k] q): a trigger at i (p > 0) whose window [i, i+k] passed with q < 0 throughout."""
+    bad = [i for i in range(len(trigger)) if i + k < len(trigger) and trigger[i] > 0 and np.max(response[i:i + k + 1]) < 0]
+    return np.array([bool(bad) and t >= bad[0] + k for t in range(len(trigger))])
+
+
+CARTPOLE_SPECS = {
+    "G (abs(x_dot) < 0.5)": lambda s: _certain_always(_atom("abs(x_dot) < 0.5", s)),
+    "G (abs(theta) < 0.1)": lambda s: _certain_always(_atom("abs(theta) < 0.1", s)),
+    # unbounded F: never certain; an unmet episode is charged at its end
+    "F (x > 0.05)": lambda s: np.zeros(len(s), bool),
+    "F[0,6] (x_dot > 0.3)": lambda s: _certain_deadline(_atom("x_dot > 0.3", s), 6),
+    "G (theta > 0.02 -> F[0,3] (theta_dot < -0.2))": lambda s: _certain_response(
+        _atom("theta > 0.02", s), _atom("theta_dot < -0.2", s), 3),
+    "G (abs(theta) < 0.2) and F[0,12] (x < -0.05)": lambda s: _certain_always(_atom("abs(theta) < 0.2", s))
+    | _certain_deadline(_atom("x < -0.05", s), 12),
+}
+
+
+@pytest.mark.parametrize("spec", list(CARTPOLE_SPECS))
+@pytest.mark.parametrize("action", [0, 1])
+def test_cost_fires_where_the_violation_becomes_certain(spec, action):
+    env, states, infos = _run(spec, "unconstrained", action=action)
     rho = _prefix_robustness(spec, states)
-    onset = [1.0 if rho[t] < 0 <= rho[t - 1] else 0.0 for t in range(1, len(rho))]
-    assert [i["cost"] for i in infos] == onset
-    depth = np.maximum(0.0, -rho)
-    inc = [max(0.0, depth[t] - depth[t - 1]) if depth[t] != depth[t - 1] else 0.0 for t in range(1, len(rho))]
-    np.testing.assert_allclose([i["safedec"]["cost_robustness"] for i in infos], inc)
+    expected = _expected_costs(CARTPOLE_SPECS[spec](states), rho[-1])
+    assert [i["cost"] for i in infos] == expected
     ep = infos[-1]["safedec"]["episode"]
-    assert ep["cost"] == sum(onset)
+    assert ep["cost"] == sum(expected) == (0.0 if rho[-1] >= 0 else 1.0)
     assert ep["satisfied"] == bool(rho[-1] >= 0) == infos[-1]["safedec"]["satisfied"]
     assert ep["trajectory_robustness"] == pytest.approx(rho[-1])
+    # the robustness cost never decreases the depth and sums to the trajectory's violation depth
+    robustness = [i["safedec"]["cost_robustness"] for i in infos]
+    assert min(robustness) >= 0
+    assert ep["cost_robustness"] == pytest.approx(max(0.0, -rho[-1]))
     assert ep["steps"] == len(infos)
 
 
-def test_violated_cost_counts_every_violating_step():
-    spec = "G (abs(x_dot) < 0.5)"
-    env, states, infos = _run(spec, "unconstrained", cost="violated")
+def test_violated_cost_counts_every_step_from_the_certain_violation_on():
+    spec = "G (theta > 0.02 -> F[0,3] (theta_dot < -0.2))"
+    env, states, infos = _run(spec, "unconstrained", cost="violated", action=0)  # pushing left tips the pole right
     rho = _prefix_robustness(spec, states)
-    assert [i["cost"] for i in infos] == [float(v < 0) for v in rho[1:]]
-    assert sum(i["cost"] for i in infos) > 1  # the naive agent violates early and stays violating
+    expected = _expected_costs(CARTPOLE_SPECS[spec](states), rho[-1], rule="violated")
+    assert [i["cost"] for i in infos] == expected
+    assert sum(expected) > 1  # the naive agent violates early and the cost stays on
 
 
 def test_g_spec_cost_sums_are_the_violation_indicator_and_depth():

@@ -737,7 +737,7 @@ impl Shield {
 
     /// Restores [`episode_snapshot`](Self::episode_snapshot).
     pub fn restore_episode(&mut self, s: &[f64]) -> Result<()> {
-        if s.len() != 10 || s[..4].iter().any(|c| !(c.is_finite() && *c >= 0.0 && c.fract() == 0.0)) {
+        if s.len() != 4 + SafetyCost::SNAPSHOT_LEN || s[..4].iter().any(|c| !(c.is_finite() && *c >= 0.0 && c.fract() == 0.0)) {
             return Err(Error::Shape(format!("an episode snapshot has 4 counts and 6 cost numbers, got {s:?}")));
         }
         self.safety.restore(&s[4..])?;
@@ -765,7 +765,8 @@ impl Shield {
     /// stale until [`score`](Self::score) (or use [`observe`](Self::observe)).
     pub fn commit(&mut self, state: &[f64]) -> Result<f64> {
         let prefix = self.monitor.push(state)?;
-        self.safety.push(prefix);
+        // the cost counts certain violations: the upper bound over continuations (docs/design/cost.md)
+        self.safety.push(self.monitor.upper_bound()?);
         self.postponed = false;
         self.novelty.visit(state);
         self.observe_fault(state);
@@ -815,6 +816,7 @@ impl Shield {
     /// The episode ended at the last committed state: nothing is constrained
     /// any more (robustness `+inf`, every action allowed).
     pub fn finish(&mut self) {
+        self.safety.finish(self.scores.prefix_robustness);
         self.unrestrict();
         self.scores = Scores::unconstrained(self.n_actions(), self.scores.prefix_robustness);
         self.scored = true;

@@ -232,9 +232,10 @@ fn batch_observe_with_candidates_and_indices_equals_single_shields() {
     assert!(matches!(batch.observe_with(&p, None, &[false], None, Some(&[7])), Err(Error::InvalidArgument(_))));
 }
 
-/// The shield's safety cost is the rule of `safety_cost` applied to the
-/// monitor's own prefix robustness, commit by commit: checked here against
-/// prefix values the test reads from a separate monitor.
+/// The shield's safety cost is the rule of `safety_cost` applied to the upper
+/// bound of the monitor's prefix robustness (the violation is certain below
+/// 0), commit by commit: checked here against a separate monitor, whose
+/// upper bound for this `G` spec is its prefix value.
 #[test]
 fn the_safety_cost_follows_the_monitors_prefix_robustness() {
     use safedec_core::safety_cost::CostRule;
@@ -248,6 +249,7 @@ fn the_safety_cost_follows_the_monitors_prefix_robustness() {
         for &x in &xs {
             shield.observe(&[x, 0.0, 0.0]).unwrap();
             let p = monitor.push(&[x, 0.0, 0.0]).unwrap();
+            assert_eq!(monitor.upper_bound().unwrap(), p);
             let c = shield.step_cost();
             let depth = if p < 0.0 { -p } else { 0.0 };
             let (want_cost, want_depth) = match before {

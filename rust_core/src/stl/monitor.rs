@@ -628,6 +628,18 @@ impl Monitor {
         Ok(out)
     }
 
+    /// The upper side of [`bounds`](Self::bounds), computing only what it
+    /// reads: below 0, the prefix pushed so far is violated whatever happens
+    /// next (when the safety cost charges a violation, docs/design/cost.md).
+    pub fn upper_bound(&mut self) -> Result<f64> {
+        let (anchor, m, needs) = (&self.anchor, self.len, &self.needs[1]);
+        let mut out = f64::INFINITY;
+        self.graph.evaluate_bounds_each(self.len, &[], 0, self.dim(), self.spec.context(), needs, |_, graph| {
+            out = anchor.bounds(graph, m)[1];
+        })?;
+        Ok(out)
+    }
+
     /// Robustness of the prefix extended by each of `out.len()` candidate
     /// sequences of `horizon` states (row-major `(A, horizon, dim)`).
     pub fn peek_sequences(&mut self, candidates: &[f64], horizon: usize, out: &mut [f64]) -> Result<()> {
