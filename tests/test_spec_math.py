@@ -6,6 +6,9 @@ outside a function's domain is an error in both (rtamt raises Python's ``ValueEr
 
 from __future__ import annotations
 
+import os
+import sys
+
 import math
 import random
 
@@ -15,6 +18,7 @@ import pytest
 import safedec_env as sd
 
 pytest.importorskip("rtamt")
+sys.path.insert(0, os.path.dirname(__file__))
 from test_rtamt_oracle import VARS, rtamt_robustness  # noqa: E402  (the oracle's own runner)
 
 
@@ -32,7 +36,8 @@ def random_term(rng: random.Random, depth: int) -> str:
         # bounded below 1 in magnitude by 1 / (1 + |a|): no overflow to inf - inf
         return f"exp(({a}) / (1 + abs({a})))"
     if kind == "pow_whole":
-        return f"pow({a}, {rng.randint(-2, 3)})" if "/" not in a else f"pow({a}, 2)"
+        # a negative whole exponent only away from 0 (pow(0, -1): test_a_pole_is_infinite_not_an_error)
+        return f"pow({a}, {rng.randint(0, 3)})" if rng.random() < 0.5 else f"pow(abs({a}) + 0.25, {rng.randint(-3, -1)})"
     if kind == "pow_real":
         return f"pow(abs({a}) + 0.5, {rng.choice([0.5, 1.5, -0.5, 2.25])})"
     if kind == "pow_var":
@@ -63,8 +68,8 @@ def test_robustness_equals_rtamts_to_the_bit(seed):
         trace = np.array([[rng.randint(-12, 12) / 4 for _ in VARS] for _ in range(rng.randint(1, 12))])
         try:
             theirs = rtamt_robustness(text, trace)
-        except (ValueError, OverflowError, ZeroDivisionError) as exc:
-            # a domain error (pow of 0 under a negative exponent) or division by 0 in rtamt: ours refuses too
+        except (ValueError, OverflowError):
+            # a domain error in rtamt: ours refuses too
             with pytest.raises(sd.SafeDecError):
                 spec.robustness_trace(trace)
             continue
@@ -79,6 +84,16 @@ def test_a_domain_error_is_an_error_in_both():
             rtamt_robustness(text, trace)
         with pytest.raises(sd.NonFiniteError, match=call.replace("(", r"\(").replace(")", r"\)")):
             sd.Spec(text, variables=list(VARS)).robustness_trace(trace)
+
+
+def test_a_pole_is_infinite_not_an_error():
+    """pow(0, -1) is a pole, not outside the domain: +inf as IEEE 754 says and as our `1 / 0` is (Python's
+    math.pow, hence rtamt, raises instead: a documented difference)."""
+    trace = np.array([[0.0, 0.0, 0.0]])
+    with pytest.raises(ValueError):
+        rtamt_robustness("always (pow(x, -1) > 0)", trace)
+    assert sd.Spec("G (pow(x, -1) > 0)", variables=list(VARS)).robustness(trace) == math.inf
+    assert sd.Spec("G (1 / x > 0)", variables=list(VARS)).robustness(trace) == math.inf
 
 
 def test_the_functions_rtamt_lacks_are_libm_values_in_python_too():
