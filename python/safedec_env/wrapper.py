@@ -929,6 +929,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._step_sink.step = (0.0, False, False, info, None)
         if type(info) is not dict:  # the shield writes its record into a dict
             info = dict(info)
+        begin_episode = getattr(self.dynamics, "begin_episode", None)
+        if begin_episode is not None:  # a SimulationLookahead checks its restores on each episode's first steps
+            begin_episode()
         self._observe(obs, info, False, stepped=False)
         # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
         self._set_scoring()
