@@ -52,7 +52,6 @@ True
 
 from __future__ import annotations
 
-import copy
 from typing import Any, Callable, Optional, Protocol, Sequence, runtime_checkable
 
 import numpy as np
