@@ -56,7 +56,11 @@ from typing import Any, Callable, Optional, Protocol, Sequence, runtime_checkabl
 
 import numpy as np
 
+from safedec_env import simulators
 from safedec_env._core import InvalidArgumentError, ShapeError, Unicycle
+# exact lookahead by simulation and the env-specific lookaheads live beside this module, re-exported here
+from safedec_env.simulation import SIMULATION_PROTOCOL, IncompleteSnapshotError, SimulationLookahead, _as_state
+from safedec_env.simulators import classic_control, gym_reset_needed, highway, minigrid  # noqa: F401
 
 __all__ = [
     "Dynamics",
@@ -75,8 +79,6 @@ __all__ = [
     "SIMULATION_PROTOCOL",
 ]
 
-#: The methods an env's ``unwrapped`` must have for exact lookahead by simulation.
-SIMULATION_PROTOCOL = ("safedec_snapshot", "safedec_restore", "safedec_state")
 
 
 @runtime_checkable
@@ -92,13 +94,6 @@ class Dynamics(Protocol):
     def n_actions(self) -> int: ...
 
     def predict(self, state: Any) -> np.ndarray: ...
-
-
-def _as_state(state: Any) -> np.ndarray:
-    arr = np.asarray(state, dtype=np.float64)
-    if arr.ndim != 1:
-        raise ShapeError(f"state must have shape (n,), got {arr.shape}")
-    return arr
 
 
 class PredictDynamics:
@@ -423,6 +418,52 @@ class OutcomeCallable:
         return f"OutcomeCallable({getattr(self.fn, '__name__', self.fn)!r}, n_actions={self.n_actions}, n_outcomes={self.n_outcomes})"
 
 
+_TOY_TEXT = ("FrozenLakeEnv", "CliffWalkingEnv", "TaxiEnv")
+
+
+def _toy_snapshot(u: Any) -> tuple:
+    # no RNG state: simulated steps use the lookahead's own generator
+    return (int(u.s), getattr(u, "lastaction", None), getattr(u, "fickle_step", None), getattr(u, "taxi_orientation", None))
+
+
+def _toy_restore(u: Any, snap: tuple) -> None:
+    u.s, u.lastaction = snap[0], snap[1]
+    if snap[2] is not None:
+        u.fickle_step = snap[2]
+    if snap[3] is not None:
+        u.taxi_orientation = snap[3]
+
+
+class _ToyState:
+    """The features of a toy-text env's discrete state (picklable)."""
+
+    def __init__(self, table: np.ndarray):
+        self.table = table
+
+    def __call__(self, u: Any) -> np.ndarray:
+        return self.table[int(u.s)]
+
+
+def toy_text(env: Any, features: Any = None, **kwargs: Any) -> SimulationLookahead:
+    """Lookahead by simulation for Gymnasium's FrozenLake, CliffWalking and Taxi.
+
+    The state the spec sees is ``features`` of ``unwrapped.s`` (as in
+    :class:`TabularDynamics`: None = ``[s]``, a function of ``s`` or an
+    array ``(S, n)``). Pass ``outcomes=K`` to sample K next states per action
+    (with the lookahead's own generator) instead of one.
+
+    >>> import gymnasium as gym
+    >>> env = gym.make("FrozenLake-v1", is_slippery=True); _ = env.reset(seed=0)
+    >>> toy_text(env, outcomes=4).predict_outcomes([0.0]).shape
+    (4, 4, 1)
+    """
+    u = getattr(env, "unwrapped", env)
+    if type(u).__name__ not in _TOY_TEXT:
+        raise TypeError(f"toy_text supports {', '.join(_TOY_TEXT)}, got {type(u).__name__}")
+    table = TabularDynamics(u.P, features).features
+    return SimulationLookahead(u, snapshot=_toy_snapshot, restore=_toy_restore, state=_ToyState(table), **kwargs)
+
+
 def _is_env(obj: Any) -> bool:
     try:
         import gymnasium as gym
@@ -487,11 +528,3 @@ def as_dynamics(
             "pass a table with one entry per action"
         )
     return model
-
-
-# Exact lookahead by simulation and the env-specific lookaheads live beside this module; imported last (they
-# build on the adapters above) and re-exported so that `safedec_env.dynamics.SimulationLookahead`,
-# `safedec_env.dynamics.highway` and the others keep their names.
-from safedec_env.simulation import IncompleteSnapshotError, SimulationLookahead  # noqa: E402,F401
-from safedec_env import simulators  # noqa: E402
-from safedec_env.simulators import classic_control, gym_reset_needed, highway, minigrid, toy_text  # noqa: E402,F401

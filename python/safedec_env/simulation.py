@@ -19,10 +19,19 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from safedec_env._core import InvalidArgumentError, ShapeError, Unicycle
-from safedec_env.dynamics import SIMULATION_PROTOCOL, _as_state
 from safedec_env.restore_check import differences, probe
 
-__all__ = ["SimulationLookahead", "IncompleteSnapshotError"]
+__all__ = ["SimulationLookahead", "IncompleteSnapshotError", "SIMULATION_PROTOCOL"]
+
+#: The methods an env's ``unwrapped`` must have for exact lookahead by simulation.
+SIMULATION_PROTOCOL = ("safedec_snapshot", "safedec_restore", "safedec_state")
+
+
+def _as_state(state: Any) -> np.ndarray:
+    arr = np.asarray(state, dtype=np.float64)
+    if arr.ndim != 1:
+        raise ShapeError(f"state must have shape (n,), got {arr.shape}")
+    return arr
 
 
 class IncompleteSnapshotError(InvalidArgumentError):

@@ -1,6 +1,7 @@
 """Exact lookahead for environments nobody wrote a snapshot for: ready-made :class:`SimulationLookahead`
-builders that know what a family of envs keeps as its dynamic state (Gymnasium's toy-text and classic-control
-envs, highway-env, MiniGrid). ``safedec_env.dynamics`` re-exports each of them."""
+builders that know what a family of envs keeps as its dynamic state (Gymnasium's classic-control envs,
+highway-env, MiniGrid; the toy-text ones are in ``safedec_env.dynamics`` beside their tabular model).
+``safedec_env.dynamics`` re-exports each of them."""
 
 from __future__ import annotations
 
@@ -10,56 +11,9 @@ from typing import Any, Callable
 import numpy as np
 
 from safedec_env._core import InvalidArgumentError
-from safedec_env.dynamics import TabularDynamics
 from safedec_env.simulation import SimulationLookahead
 
-__all__ = ["toy_text", "classic_control", "highway", "minigrid", "gym_reset_needed", "CLASSIC"]
-
-_TOY_TEXT = ("FrozenLakeEnv", "CliffWalkingEnv", "TaxiEnv")
-
-
-def _toy_snapshot(u: Any) -> tuple:
-    # no RNG state: simulated steps use the lookahead's own generator
-    return (int(u.s), getattr(u, "lastaction", None), getattr(u, "fickle_step", None), getattr(u, "taxi_orientation", None))
-
-
-def _toy_restore(u: Any, snap: tuple) -> None:
-    u.s, u.lastaction = snap[0], snap[1]
-    if snap[2] is not None:
-        u.fickle_step = snap[2]
-    if snap[3] is not None:
-        u.taxi_orientation = snap[3]
-
-
-class _ToyState:
-    """The features of a toy-text env's discrete state (picklable)."""
-
-    def __init__(self, table: np.ndarray):
-        self.table = table
-
-    def __call__(self, u: Any) -> np.ndarray:
-        return self.table[int(u.s)]
-
-
-def toy_text(env: Any, features: Any = None, **kwargs: Any) -> SimulationLookahead:
-    """Lookahead by simulation for Gymnasium's FrozenLake, CliffWalking and Taxi.
-
-    The state the spec sees is ``features`` of ``unwrapped.s`` (as in
-    :class:`TabularDynamics`: None = ``[s]``, a function of ``s`` or an
-    array ``(S, n)``). Pass ``outcomes=K`` to sample K next states per action
-    (with the lookahead's own generator) instead of one.
-
-    >>> import gymnasium as gym
-    >>> env = gym.make("FrozenLake-v1", is_slippery=True); _ = env.reset(seed=0)
-    >>> toy_text(env, outcomes=4).predict_outcomes([0.0]).shape
-    (4, 4, 1)
-    """
-    u = getattr(env, "unwrapped", env)
-    if type(u).__name__ not in _TOY_TEXT:
-        raise TypeError(f"toy_text supports {', '.join(_TOY_TEXT)}, got {type(u).__name__}")
-    table = TabularDynamics(u.P, features).features
-    return SimulationLookahead(u, snapshot=_toy_snapshot, restore=_toy_restore, state=_ToyState(table), **kwargs)
-
+__all__ = ["classic_control", "highway", "minigrid", "gym_reset_needed", "CLASSIC"]
 
 CLASSIC = ("CartPoleEnv", "AcrobotEnv", "MountainCarEnv")
 
