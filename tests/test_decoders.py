@@ -10,7 +10,7 @@ import pytest
 
 import safedec_env as sd
 from safedec_env import _core
-from safedec_env.calibration import MarginCalibration, one_step_errors, parse_auto
+from safedec_env.nav.calibration import MarginCalibration, one_step_errors, parse_auto
 from safedec_env.wrapper import SafeDecWrapper
 
 NEW_MODES = ("hcd_keep", "hcd_novel", "rcd_bounded")
@@ -200,7 +200,7 @@ def test_the_fault_rule_through_python_and_pickling():
 
 
 def test_fault_calibration_helpers():
-    from safedec_env.calibration import fault_errors, per_action_quantile
+    from safedec_env.nav.calibration import fault_errors, per_action_quantile
 
     table = gym.make("safedec_env/SafeNav-v0").unwrapped.action_table
     errors = np.array([0.01, 0.02, 0.001, 0.003, 0.0])

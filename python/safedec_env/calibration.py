@@ -1,130 +1,227 @@
-"""``margin="auto"``: the robustness margin from the dynamics model's measured one-step error.
+"""``margin="auto"``: the robustness margin from a dynamics model's measured one-step error, for any env.
 
-HCD's guarantee is made on the model's prediction of each primitive; the
-simulated base ends a move a few millimetres elsewhere. The spec's
-predicates over the position are distances to regions, which change by at
-most the position error (they are 1-Lipschitz in ``(x, y)``), so an action
-whose predicted robustness is ``>= e`` keeps ``r >= 0`` on the simulator
-whenever the position error of that step is ``<= e``. ``calibrate_margin``
-measures that error on the env, step by step against the model's prediction
-from the same (true) state, and sets the margin to a high quantile of it.
+HCD keeps an action when its predicted robustness is at least ``margin``. The prediction is the model's;
+the env then steps somewhere near it. Each step's contribution to the robustness is a min / max of the
+spec's atoms (comparisons, region memberships) at that state, and min and max are 1-Lipschitz, so if every
+atom's value at the true next state is within ``e`` of its value at the predicted one, an action predicted
+``>= e`` keeps the true robustness ``>= 0``. :func:`calibrate` measures exactly that error, in the spec's
+own units: it steps a fresh copy of the env, predicts each executed step from the same (true) state with
+the model, and takes the largest atom error of the step; the margin is a high quantile of those errors
+(``"auto"``: 0.999, ``"auto:Q"``: Q), and its coverage (how often a step's error is within it) is measured
+on a second, disjoint range of episode seeds.
 
-The sample: the shortest-path oracle (the base policy that hugs nothing and
-collides rarely) on SafeNav episodes with seeds ``CALIBRATION_SEED + i``, far
-from the evaluation seeds, every executed step except ``end`` (which does not
-move), until ``samples`` steps are collected. The quantile, the number of
-samples and the error statistics are kept with the margin
-(:class:`MarginCalibration`), printed by ``safedec eval --margin auto`` and
-written to ``results.json``'s config; the coverage on a second, disjoint
-sample is how often the guarantee holds step-wise.
+``SafeDecWrapper(env, spec, dynamics=model, margin="auto")`` calibrates its own model this way on a fresh
+env made like ``env`` (under uniformly random actions; for another policy call :func:`calibrate` with
+``policy=`` and pass the result as ``margin=``). An env that knows better provides its own measurement,
+``unwrapped.safedec_calibration(quantile)`` or an entry of :data:`ENV_CALIBRATIONS`, and the wrapper uses
+it instead: SafeNav's (``safedec_env.nav.calibration``) measures the unicycle's position error under the
+shortest-path oracle and adds the per-action and model-fault margins. Either way the result has
+``margin``, ``fault`` (a ``Shield(fault=)`` rule, or None), ``describe()`` and ``as_dict()``, and any
+object with those can be passed as ``margin=``.
 
-**Per action.** The error depends on the primitive: a turn in place ends
-within 2.3 mm of its prediction, a 25 cm move within 12.8 mm, and ``end``
-does not move at all. So each action's quantile is measured too (actions
-that are mirror images, the same ``|forward|``, ``|lateral|`` and
-``|turn|``, share one sample; no-op actions get 0, their prediction is the
-state itself): twice it is the fault rule's detection threshold. They are
-not used as margins (``Shield(margins=)`` could): with ``end``'s margin 0
-it becomes the only safe action once the clamped robustness is within a
-move's margin (``docs/design/decoding.md``); ``margin`` stays the pooled quantile.
-
-**Model faults.** The margin holds while the unicycle describes the
-motion. In contact with a wall or furniture it does not: a blocked move
-ends up to 30 cm from its prediction and a turn that brushes an obstacle is
-shoved by up to 17 cm (``docs/design/decoding.md``). The shield sees this
-on the executed trajectory (the executed action's error exceeded
-``FAULT_FACTOR`` times its action's quantile) and then, for
-``FAULT_WINDOW`` decisions, scores each action by the worst case over its
-fault error set, whose radius is the same quantile of the errors in the
-steps that follow such a fault, measured on a random walk over the
-non-ending primitives (which touches obstacles far more often than the
-oracle), seeds ``FAULT_SEED + i``, and checked on a disjoint random walk
-(``FAULT_COVERAGE_SEED``).
+Seeds: calibration episodes ``CALIBRATION_SEED + i``, held-out ``COVERAGE_SEED + i`` (the evaluations use
+``0..`` and ``1000..``).
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import asdict, dataclass
-from functools import lru_cache
-from typing import Any, Dict, Mapping, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-#: seeds of the calibration episodes (the evaluation uses 0.. and 1000..)
+from safedec_env._core import InvalidArgumentError
+
+#: seeds of the calibration episodes (the evaluations use 0.. and 1000..)
 CALIBRATION_SEED = 50_000
 #: seeds of the held-out check of the margin's coverage
 COVERAGE_SEED = 60_000
 DEFAULT_QUANTILE = 0.999
 DEFAULT_SAMPLES = 3000
-#: seeds of the random walks that measure the errors after a model fault, and of their held-out check
-FAULT_SEED = 70_000
-FAULT_COVERAGE_SEED = 80_000
-#: random-walk steps per fault measurement (about a fifth of them follow a fault)
-FAULT_STEPS = 6000
-#: decisions a detected fault lasts: after a fault, PPO's next step exceeds its margin with
-#: probability 0.80, falling to 0.31 ten steps later and flat after that (9578 steps on seeds
-#: 50000..50049, README "Beyond the paper"); each new fault restarts the window
-FAULT_WINDOW = 10
-#: a fault is an executed step whose error exceeds FAULT_FACTOR x its action's margin: free motion
-#: never came near (its largest error over the 6000 calibration and held-out steps is 1.002 x the
-#: margin, and a turn errs by a fixed 2.32 mm from some headings, exactly at its margin), contact
-#: mostly far beyond (306 of the 334 faults in 9578 steps of PPO under hcd_novel, seeds 50000..50049, are collisions)
-FAULT_FACTOR = 2.0
+
+
+#: Env ids whose own calibration ``margin="auto"`` uses instead of the generic one, as ``"module:function"``
+#: (called with the env and the quantile; imported only then, so naming the study here loads nothing of it).
+#: An env of your own can instead define ``unwrapped.safedec_calibration(quantile)``.
+ENV_CALIBRATIONS: Dict[str, str] = {
+    "safedec_env/SafeNav-v0": "safedec_env.nav.calibration:safenav_calibration",
+}
 
 
 @dataclass(frozen=True)
-class MarginCalibration:
-    """A margin and the measurement it came from (errors in metres)."""
+class Calibration:
+    """A margin and the measurement it came from, in the spec's robustness units (see the module docs)."""
 
     margin: float
     quantile: float
     samples: int
     mean_error: float
     max_error: float
-    #: fraction of a held-out sample (``coverage_samples`` steps) with error <= margin
+    #: fraction of the held-out steps (``coverage_samples``) whose error is within the margin
     coverage: float
     coverage_samples: int
-    #: per action: the quantile of that action's errors (0 for no-ops), and the held-out coverage of these
-    action_margins: Tuple[float, ...] = ()
-    action_coverage: float = math.nan
-    #: the fault rule: window (decisions) and per-action margins, their sample and held-out coverage
-    fault_window: int = 0
-    fault_thresholds: Tuple[float, ...] = ()
-    fault_margins: Tuple[float, ...] = ()
-    fault_samples: int = 0
-    fault_coverage: float = math.nan
-    fault_coverage_samples: int = 0
+    #: first episode seeds of the calibration and of the held-out sample
+    seeds: Tuple[int, int] = (CALIBRATION_SEED, COVERAGE_SEED)
+    #: what was measured against what, for the report
+    source: str = ""
 
     @property
-    def fault(self) -> Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]]:
-        """``Shield(fault=...)``: ``(window, thresholds, margins)``, or None without a fault measurement."""
-        return (self.fault_window, self.fault_thresholds, self.fault_margins) if self.fault_window > 0 else None
+    def fault(self) -> None:
+        """No model-fault rule: the generic measurement has none (``Shield(fault=)``)."""
+        return None
 
     def as_dict(self) -> Dict[str, Any]:
         return asdict(self)
 
     def describe(self) -> str:
-        text = (
-            f"margin auto: {1000 * self.margin:.2f} mm = the {self.quantile:g} quantile of the unicycle's one-step "
-            f"position error over {self.samples} SafeNav steps (mean {1000 * self.mean_error:.2f} mm, max "
-            f"{1000 * self.max_error:.2f} mm); on {self.coverage_samples} held-out steps the error is within the "
-            f"margin {100 * self.coverage:.2f} % of the time"
+        return (
+            f"margin auto: {self.margin:.6g} = the {self.quantile:g} quantile of {self.source or 'the model'}'s one-step "
+            f"robustness error over {self.samples} steps (seeds {self.seeds[0]}.., mean {self.mean_error:.3g}, max "
+            f"{self.max_error:.3g}); on {self.coverage_samples} held-out steps (seeds {self.seeds[1]}..) the error is "
+            f"within the margin {100 * self.coverage:.2f} % of the time"
         )
-        mm = lambda v: "/".join(f"{1000 * m:.2f}" for m in v)  # noqa: E731
-        if self.action_margins:
-            text += (f"\n  per action: {mm(self.action_margins)} mm (held-out coverage {100 * self.action_coverage:.2f} %; "
-                     f"Shield(margins=) takes them, margin auto does not)")
-        if self.fault_window:
-            text += (f"\n  after a model fault (an error above {mm(self.fault_thresholds)} mm), for "
-                     f"{self.fault_window} decisions the worst case within {mm(self.fault_margins)} mm "
-                     f"({self.fault_samples} random-walk steps; held-out coverage {100 * self.fault_coverage:.2f} % "
-                     f"of {self.fault_coverage_samples})")
-        return text
+
+
+def spec_atoms(spec: Any) -> List[Any]:
+    """The spec's atoms (comparisons and region memberships, constants left out), each as its own ``Spec``:
+    its robustness on one state is the atom's value there. Read from the core's printed tree."""
+    from safedec_env._core import Spec
+
+    lines = spec.tree().splitlines()
+    indent = lambda line: len(line) - len(line.lstrip())  # noqa: E731
+    leaves = [line.strip() for i, line in enumerate(lines)
+              if i + 1 == len(lines) or indent(lines[i + 1]) <= indent(line)]
+    return [Spec(text, spec.regions, list(spec.variables)) for text in dict.fromkeys(leaves) if text not in ("true", "false")]
+
+
+def _fresh_env(env: Any) -> Any:
+    """A new env made like ``env`` (an id, a function returning an env, or an env made by ``gym.make``)."""
+    import gymnasium as gym
+
+    if isinstance(env, str):
+        return gym.make(env)
+    if callable(env) and not isinstance(env, gym.Env):
+        return env()
+    spec = getattr(env, "spec", None)
+    if spec is None:
+        raise InvalidArgumentError(
+            f"margin='auto' steps a fresh copy of the env, and {type(env).__name__} was not made by gym.make (no "
+            "env.spec): call safedec_env.calibration.calibrate(make_env, model, spec) with a function making "
+            "the env, and pass its result as margin="
+        )
+    return gym.make(spec.id, **(spec.kwargs or {}))
+
+
+def _reader(state_fn: Any) -> Callable[[Any, Any], np.ndarray]:
+    """``read(env, obs)``: the state from the user's ``state_fn`` (``f(env)``, ``"obs"`` or None)."""
+    if state_fn is None:
+        return lambda env, obs: np.asarray(env.unwrapped.safedec_state(), dtype=np.float64)
+    if isinstance(state_fn, str) and state_fn == "obs":
+        return lambda env, obs: np.asarray(obs, dtype=np.float64).ravel()
+    if callable(state_fn) and len(inspect.signature(state_fn).parameters) == 1:
+        return lambda env, obs: np.asarray(state_fn(env), dtype=np.float64)
+    raise InvalidArgumentError(
+        "margin='auto' reads the state of a fresh env with state_fn(env) or 'obs'; this state_fn needs more of "
+        "the step: calibrate with safedec_env.calibration.calibrate(..., state_fn=) and pass the result as margin="
+    )
+
+
+def robustness_errors(env: Any, model: Any, spec: Any, state_fn: Any = None, samples: int = DEFAULT_SAMPLES,
+                      seed: int = CALIBRATION_SEED, policy: Optional[Callable[[Any, np.random.Generator], int]] = None,
+                      ) -> np.ndarray:
+    """The one-step errors of ``model`` on the env, one per executed step: the largest difference, over the
+    spec's atoms, between an atom's value at the env's true next state and at the model's prediction from
+    the same state. ``spec``: a ``Spec``, or a function of the unwrapped env giving this episode's spec
+    (regions drawn per episode). Episode ``i`` uses seed ``seed + i``; actions are ``policy(env, rng)``
+    (default: uniformly random, ``rng = default_rng(seed)``)."""
+    env = _fresh_env(env)
+    read = _reader(state_fn)
+    try:
+        n = int(env.action_space.n)
+        start = int(getattr(env.action_space, "start", 0))
+        rng = np.random.default_rng(seed)
+        errors: List[float] = []
+        episode = 0
+        while len(errors) < samples:
+            obs, _ = env.reset(seed=seed + episode)
+            episode += 1
+            atoms = spec_atoms(spec(env.unwrapped) if callable(spec) else spec)
+            if not atoms:
+                raise InvalidArgumentError("the spec has no atom to measure an error on (it is a constant)")
+            state, done = read(env, obs), False
+            predicted, true = [], []
+            while not done and len(errors) + len(true) < samples:
+                action = int(policy(env, rng)) if policy is not None else start + int(rng.integers(n))
+                predicted.append(np.asarray(model.predict(state), dtype=np.float64)[action - start])
+                obs, _, terminated, truncated, _ = env.step(action)
+                state, done = read(env, obs), terminated or truncated
+                true.append(state)
+            if true:
+                diffs = [np.abs(a.robustness_trace(np.array(true)) - a.robustness_trace(np.array(predicted)))
+                         for a in atoms]
+                errors.extend(np.max(diffs, axis=0).tolist())
+        return np.asarray(errors)
+    finally:
+        env.close()
+
+
+def calibrate(env: Any, model: Any, spec: Any, state_fn: Any = None, quantile: float = DEFAULT_QUANTILE,
+              samples: int = DEFAULT_SAMPLES, seed: int = CALIBRATION_SEED, held_out_seed: int = COVERAGE_SEED,
+              policy: Optional[Callable[[Any, np.random.Generator], int]] = None) -> Calibration:
+    """The margin covering ``model``'s one-step robustness error on ``env`` (see the module docs): the
+    ``quantile`` of :func:`robustness_errors` on seeds ``seed..``, its coverage on seeds ``held_out_seed..``."""
+    if not 0.0 < quantile <= 1.0:
+        raise InvalidArgumentError(f"quantile must be in (0, 1], got {quantile}")
+    if abs(int(seed) - int(held_out_seed)) < int(samples):
+        raise InvalidArgumentError(
+            f"the calibration seeds ({seed}..) and the held-out seeds ({held_out_seed}..) may overlap: put them at "
+            f"least samples={samples} apart"
+        )
+    from safedec_env.simulation import SimulationLookahead
+
+    if isinstance(model, SimulationLookahead):
+        # the prediction is the env's own step: no model error to cover (chance is covered by outcomes=K)
+        return Calibration(0.0, quantile, 0, 0.0, 0.0, 1.0, 0, (int(seed), int(held_out_seed)),
+                           "exact lookahead by simulation")
+    errors = robustness_errors(env, model, spec, state_fn, samples, seed, policy)
+    held = robustness_errors(env, model, spec, state_fn, samples, held_out_seed, policy)
+    margin = float(np.quantile(errors, quantile, method="inverted_cdf"))
+    name = getattr(getattr(env, "spec", None), "id", env if isinstance(env, str) else type(env).__name__)
+    return Calibration(
+        margin=margin, quantile=float(quantile), samples=len(errors), mean_error=float(errors.mean()),
+        max_error=float(errors.max()), coverage=float(np.mean(held <= margin)), coverage_samples=len(held),
+        seeds=(int(seed), int(held_out_seed)),
+        source=f"{model!r} against {name}'s true steps under {'the given policy' if policy else 'random actions'}",
+    )
+
+
+def resolve_margin(margin: Any, env: Any, model: Any, spec: Any, state_fn: Any) -> Any:
+    """``SafeDecWrapper(margin=...)`` when not a number: a calibration object (anything with ``margin``) as
+    given; ``"auto"`` / ``"auto:Q"``: the env's own ``safedec_calibration(Q)`` if it has one, else
+    :func:`calibrate` of the wrapper's model on a fresh env made like ``env``."""
+    if not isinstance(margin, str):
+        if not isinstance(getattr(margin, "margin", None), (int, float)):
+            raise InvalidArgumentError(
+                f"margin must be a number, 'auto', 'auto:Q' or a calibration (an object with .margin), got {margin!r}"
+            )
+        return margin
+    quantile = parse_auto(margin)
+    own = getattr(env.unwrapped, "safedec_calibration", None)
+    if callable(own):
+        return own(quantile)
+    env_id = getattr(getattr(env, "spec", None), "id", None)
+    if env_id in ENV_CALIBRATIONS:
+        import importlib
+
+        module, _, name = ENV_CALIBRATIONS[env_id].partition(":")
+        return getattr(importlib.import_module(module), name)(env, quantile)
+    return calibrate(env, model, spec, state_fn, quantile=quantile)
 
 
 def parse_auto(text: str) -> float:
-    """``"auto"`` -> the default quantile; ``"auto:Q"`` -> ``Q`` in (0, 1]."""
+    """``"auto"`` -> the default quantile; ``"auto:Q"`` -> ``Q`` in (0, 1] (else ``ValueError``)."""
     if text == "auto":
         return DEFAULT_QUANTILE
     head, _, q = text.partition(":")
@@ -135,185 +232,3 @@ def parse_auto(text: str) -> float:
     if head != "auto" or not 0.0 < quantile <= 1.0:
         raise ValueError(f"margin {text!r}: use a number of metres, 'auto' or 'auto:Q' with a quantile 0 < Q <= 1")
     return quantile
-
-
-def one_step_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, Any]] = None,
-                    motion_noise: Optional[Tuple[float, float]] = None) -> np.ndarray:
-    """Position errors (metres) of the unicycle's prediction against the executed SafeNav step."""
-    return _oracle_errors(samples, seed, env_kwargs, motion_noise)[0]
-
-
-def _oracle_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, Any]] = None,
-                   motion_noise: Optional[Tuple[float, float]] = None) -> Tuple[np.ndarray, np.ndarray]:
-    """(errors, actions) of the oracle's executed steps other than ``end``."""
-    from safedec_env._core import Unicycle
-    from safedec_env.nav.envs.oracle import OraclePolicy
-
-    env = _safenav(env_kwargs, motion_noise)
-    try:
-        u = env.unwrapped
-        model = Unicycle(actions=u.action_table)
-        end = model.action_index("end")
-        policy = OraclePolicy(env)
-        errors, actions = [], []
-        episode = 0
-        while len(errors) < samples:
-            policy.reset(seed + episode)
-            env.reset(seed=seed + episode)
-            episode += 1
-            done = False
-            while not done and len(errors) < samples:
-                state = np.asarray(u.safedec_state(), dtype=np.float64)
-                action = policy.act()
-                predicted = np.asarray(model.predict(state))[action]
-                _, _, terminated, truncated, _ = env.step(action)
-                done = terminated or truncated
-                if action != end:
-                    true = np.asarray(u.safedec_state(), dtype=np.float64)
-                    errors.append(math.hypot(true[0] - predicted[0], true[1] - predicted[1]))
-                    actions.append(action)
-        return np.asarray(errors), np.asarray(actions, dtype=np.int64)
-    finally:
-        env.close()
-
-
-def fault_errors(steps: int, seed: int, thresholds: np.ndarray, window: int,
-                 env_kwargs: Optional[Mapping[str, Any]] = None,
-                 motion_noise: Optional[Tuple[float, float]] = None) -> Tuple[np.ndarray, np.ndarray]:
-    """(errors, actions) of the random-walk steps taken within ``window`` decisions of a model
-    fault (an executed step whose error exceeded its action's entry of ``thresholds``), the way
-    the shield's fault rule sees them; ``steps`` random-walk steps in all."""
-    from safedec_env._core import Unicycle
-
-    env = _safenav(env_kwargs, motion_noise)
-    try:
-        u = env.unwrapped
-        model = Unicycle(actions=u.action_table)
-        moves = [a for a in range(model.n_actions) if a not in model.no_op_actions]
-        rng = np.random.default_rng(seed)
-        errors, actions = [], []
-        taken = episode = 0
-        while taken < steps:
-            env.reset(seed=seed + episode)
-            episode += 1
-            remaining = 0
-            done = False
-            while not done and taken < steps:
-                state = np.asarray(u.safedec_state(), dtype=np.float64)
-                action = int(moves[rng.integers(len(moves))])
-                predicted = np.asarray(model.predict(state))[action]
-                _, _, terminated, truncated, _ = env.step(action)
-                done = terminated or truncated
-                taken += 1
-                true = np.asarray(u.safedec_state(), dtype=np.float64)
-                error = math.hypot(true[0] - predicted[0], true[1] - predicted[1])
-                if remaining > 0:
-                    errors.append(error)
-                    actions.append(action)
-                remaining = window if error > thresholds[action] else max(remaining - 1, 0)
-        return np.asarray(errors), np.asarray(actions, dtype=np.int64)
-    finally:
-        env.close()
-
-
-def _classes(table: Any) -> list:
-    """Actions grouped by (|forward|, |lateral|, |turn|): mirror images share an error sample."""
-    key = lambda a: (abs(a["forward"]), abs(a.get("lateral", 0.0)), abs(a["turn"]))  # noqa: E731
-    groups: Dict[Any, list] = {}
-    for i, a in enumerate(table):
-        groups.setdefault(key(a), []).append(i)
-    return list(groups.values())
-
-
-def per_action_quantile(errors: np.ndarray, actions: np.ndarray, table: Any, quantile: float,
-                        fallback: float) -> Tuple[float, ...]:
-    """The ``quantile`` of each action class's errors (0 for no-ops; ``fallback`` for a class
-    with no sample)."""
-    out = [0.0] * len(table)
-    from safedec_env._core import Unicycle
-
-    no_ops = Unicycle(actions=table).no_op_actions
-    for group in _classes(table):
-        if group[0] in no_ops:
-            continue
-        sample = errors[np.isin(actions, group)]
-        value = float(np.quantile(sample, quantile, method="inverted_cdf")) if len(sample) else fallback
-        for a in group:
-            out[a] = value
-    return tuple(out)
-
-
-def _coverage(errors: np.ndarray, actions: np.ndarray, margins: Tuple[float, ...]) -> float:
-    return float(np.mean(errors <= np.asarray(margins)[actions])) if len(errors) else math.nan
-
-
-def _freeze(kwargs: Optional[Mapping[str, Any]]) -> Tuple[Tuple[str, Any], ...]:
-    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in (kwargs or {}).items()))
-
-
-@lru_cache(maxsize=8)
-def _calibrate(quantile: float, samples: int, frozen_kwargs: Tuple[Tuple[str, Any], ...],
-               motion_noise: Optional[Tuple[float, float]]) -> MarginCalibration:
-    kwargs = dict(frozen_kwargs)
-    errors, actions = _oracle_errors(samples, CALIBRATION_SEED, kwargs, motion_noise)
-    # the smallest sample value with at least `quantile` of the sample at or below it
-    margin = float(np.quantile(errors, quantile, method="inverted_cdf"))
-    held_out, held_actions = _oracle_errors(samples, COVERAGE_SEED, kwargs, motion_noise)
-    probe = _safenav(kwargs, motion_noise)
-    table = probe.unwrapped.action_table
-    probe.close()
-    action_margins = per_action_quantile(errors, actions, table, quantile, margin)
-    thresholds = tuple(FAULT_FACTOR * m for m in action_margins)
-    detect = np.asarray(thresholds)
-    f_err, f_act = fault_errors(FAULT_STEPS, FAULT_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
-    fault_margins = per_action_quantile(f_err, f_act, table, quantile, float(f_err.max()) if len(f_err) else margin)
-    f_held, f_held_act = fault_errors(FAULT_STEPS, FAULT_COVERAGE_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
-    return MarginCalibration(
-        margin=margin,
-        quantile=quantile,
-        samples=len(errors),
-        mean_error=float(errors.mean()),
-        max_error=float(errors.max()),
-        coverage=float(np.mean(held_out <= margin)),
-        coverage_samples=len(held_out),
-        action_margins=action_margins,
-        action_coverage=_coverage(held_out, held_actions, action_margins),
-        fault_window=FAULT_WINDOW,
-        fault_thresholds=thresholds,
-        fault_margins=fault_margins,
-        fault_samples=len(f_err),
-        fault_coverage=_coverage(f_held, f_held_act, fault_margins),
-        fault_coverage_samples=len(f_held),
-    )
-
-
-def calibrate_margin(text: str = "auto", samples: int = DEFAULT_SAMPLES, env_kwargs: Optional[Mapping[str, Any]] = None,
-                     motion_noise: Optional[Tuple[float, float]] = None) -> MarginCalibration:
-    """The margin for ``text`` (``"auto"`` or ``"auto:Q"``) on SafeNav with ``env_kwargs``; cached per process."""
-    noise = None if motion_noise is None else tuple(float(v) for v in motion_noise)
-    return _calibrate(parse_auto(text), int(samples), _freeze(env_kwargs), noise)
-
-
-def calibrated_margin(text: str, env: Any) -> MarginCalibration:
-    """``SafeDecWrapper(margin="auto")``: calibrate on a SafeNav env made like ``env``."""
-    spec = getattr(env, "spec", None)
-    if spec is None or "SafeNav" not in str(spec.id):
-        raise ValueError(
-            "margin='auto' measures the unicycle's one-step error on SafeNav (safedec_env/SafeNav-v0); "
-            "for another env pass a number (its model's measured error bound, in the spec's units)"
-        )
-    kwargs = dict(spec.kwargs or {})
-    noise = kwargs.pop("motion_noise", None)
-    return calibrate_margin(text, env_kwargs=kwargs, motion_noise=noise)
-
-
-def _safenav(env_kwargs: Optional[Mapping[str, Any]], motion_noise: Optional[Tuple[float, float]]) -> Any:
-    """The SafeNav env the calibration drives (the evaluation's kwargs and motion noise)."""
-    import gymnasium as gym
-
-    import safedec_env  # noqa: F401  (registers SafeNav-v0)
-
-    kwargs = dict(env_kwargs or {})
-    if motion_noise is not None:
-        kwargs["motion_noise"] = tuple(motion_noise)
-    return gym.make("safedec_env/SafeNav-v0", **kwargs)

@@ -688,10 +688,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if not 0 <= fallback < self.n_actions:
                 raise InvalidArgumentError(f"fallback {fallback + self._start} is not an action of {space}")
         self.margin_calibration = None
-        if isinstance(margin, str):
-            from safedec_env.calibration import calibrated_margin
+        if not isinstance(margin, (int, float, np.integer, np.floating)):
+            from safedec_env.calibration import resolve_margin
 
-            self.margin_calibration = calibrated_margin(margin, env)
+            # "auto": this wrapper's own model measured against a fresh env's true steps, or the env's own
+            # calibration; or a calibration object passed in
+            self.margin_calibration = resolve_margin(margin, env, self.dynamics, self._spec_source.build, state_fn)
             margin = self.margin_calibration.margin
             # the fault rule comes with the measurement unless given
             fault = self.margin_calibration.fault if fault is None else fault

@@ -80,7 +80,7 @@ class EvalConfig:
     def validated(self) -> "EvalConfig":
         """Checks every field; returns the config, with ``margin="auto"`` replaced by the calibrated margin."""
         if isinstance(self.margin, str):
-            from safedec_env.calibration import calibrate_margin
+            from safedec_env.nav.calibration import calibrate_margin
 
             cal = calibrate_margin(self.margin, env_kwargs=self.env_kwargs, motion_noise=self.motion_noise)
             print(cal.describe())

@@ -1,0 +1,300 @@
+"""SafeNav's ``margin="auto"``: one instance of the library's calibration (``safedec_env.calibration``).
+
+HCD's guarantee is made on the model's prediction of each primitive; the
+simulated base ends a move a few millimetres elsewhere. The spec's
+predicates over the position are distances to regions, which change by at
+most the position error (they are 1-Lipschitz in ``(x, y)``), so an action
+whose predicted robustness is ``>= e`` keeps ``r >= 0`` on the simulator
+whenever the position error of that step is ``<= e``. ``calibrate_margin``
+measures that error on the env, step by step against the model's prediction
+from the same (true) state, and sets the margin to a high quantile of it.
+
+The sample: the shortest-path oracle (the base policy that hugs nothing and
+collides rarely) on SafeNav episodes with seeds ``CALIBRATION_SEED + i``, far
+from the evaluation seeds, every executed step except ``end`` (which does not
+move), until ``samples`` steps are collected. The quantile, the number of
+samples and the error statistics are kept with the margin
+(:class:`MarginCalibration`), printed by ``safedec eval --margin auto`` and
+written to ``results.json``'s config; the coverage on a second, disjoint
+sample is how often the guarantee holds step-wise.
+
+**Per action.** The error depends on the primitive: a turn in place ends
+within 2.3 mm of its prediction, a 25 cm move within 12.8 mm, and ``end``
+does not move at all. So each action's quantile is measured too (actions
+that are mirror images, the same ``|forward|``, ``|lateral|`` and
+``|turn|``, share one sample; no-op actions get 0, their prediction is the
+state itself): twice it is the fault rule's detection threshold. They are
+not used as margins (``Shield(margins=)`` could): with ``end``'s margin 0
+it becomes the only safe action once the clamped robustness is within a
+move's margin (``docs/design/decoding.md``); ``margin`` stays the pooled quantile.
+
+**Model faults.** The margin holds while the unicycle describes the
+motion. In contact with a wall or furniture it does not: a blocked move
+ends up to 30 cm from its prediction and a turn that brushes an obstacle is
+shoved by up to 17 cm (``docs/design/decoding.md``). The shield sees this
+on the executed trajectory (the executed action's error exceeded
+``FAULT_FACTOR`` times its action's quantile) and then, for
+``FAULT_WINDOW`` decisions, scores each action by the worst case over its
+fault error set, whose radius is the same quantile of the errors in the
+steps that follow such a fault, measured on a random walk over the
+non-ending primitives (which touches obstacles far more often than the
+oracle), seeds ``FAULT_SEED + i``, and checked on a disjoint random walk
+(``FAULT_COVERAGE_SEED``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from functools import lru_cache
+from typing import Any, Dict, Mapping, Optional, Tuple
+
+import numpy as np
+
+from safedec_env.calibration import CALIBRATION_SEED, COVERAGE_SEED, DEFAULT_QUANTILE, DEFAULT_SAMPLES, parse_auto
+
+__all__ = ["MarginCalibration", "calibrate_margin", "safenav_calibration", "one_step_errors", "fault_errors",
+           "per_action_quantile", "parse_auto", "DEFAULT_QUANTILE"]
+
+#: seeds of the random walks that measure the errors after a model fault, and of their held-out check
+FAULT_SEED = 70_000
+FAULT_COVERAGE_SEED = 80_000
+#: random-walk steps per fault measurement (about a fifth of them follow a fault)
+FAULT_STEPS = 6000
+#: decisions a detected fault lasts: after a fault, PPO's next step exceeds its margin with
+#: probability 0.80, falling to 0.31 ten steps later and flat after that (9578 steps on seeds
+#: 50000..50049, docs/results.md, "Beyond the paper"); each new fault restarts the window
+FAULT_WINDOW = 10
+#: a fault is an executed step whose error exceeds FAULT_FACTOR x its action's margin: free motion
+#: never came near (its largest error over the 6000 calibration and held-out steps is 1.002 x the
+#: margin, and a turn errs by a fixed 2.32 mm from some headings, exactly at its margin), contact
+#: mostly far beyond (306 of the 334 faults in 9578 steps of PPO under hcd_novel, seeds 50000..50049, are collisions)
+FAULT_FACTOR = 2.0
+
+
+@dataclass(frozen=True)
+class MarginCalibration:
+    """A margin and the measurement it came from (errors in metres)."""
+
+    margin: float
+    quantile: float
+    samples: int
+    mean_error: float
+    max_error: float
+    #: fraction of a held-out sample (``coverage_samples`` steps) with error <= margin
+    coverage: float
+    coverage_samples: int
+    #: per action: the quantile of that action's errors (0 for no-ops), and the held-out coverage of these
+    action_margins: Tuple[float, ...] = ()
+    action_coverage: float = math.nan
+    #: the fault rule: window (decisions) and per-action margins, their sample and held-out coverage
+    fault_window: int = 0
+    fault_thresholds: Tuple[float, ...] = ()
+    fault_margins: Tuple[float, ...] = ()
+    fault_samples: int = 0
+    fault_coverage: float = math.nan
+    fault_coverage_samples: int = 0
+
+    @property
+    def fault(self) -> Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]]:
+        """``Shield(fault=...)``: ``(window, thresholds, margins)``, or None without a fault measurement."""
+        return (self.fault_window, self.fault_thresholds, self.fault_margins) if self.fault_window > 0 else None
+
+    def as_dict(self) -> Dict[str, Any]:
+        return asdict(self)
+
+    def describe(self) -> str:
+        text = (
+            f"margin auto: {1000 * self.margin:.2f} mm = the {self.quantile:g} quantile of the unicycle's one-step "
+            f"position error over {self.samples} SafeNav steps (mean {1000 * self.mean_error:.2f} mm, max "
+            f"{1000 * self.max_error:.2f} mm); on {self.coverage_samples} held-out steps the error is within the "
+            f"margin {100 * self.coverage:.2f} % of the time"
+        )
+        mm = lambda v: "/".join(f"{1000 * m:.2f}" for m in v)  # noqa: E731
+        if self.action_margins:
+            text += (f"\n  per action: {mm(self.action_margins)} mm (held-out coverage {100 * self.action_coverage:.2f} %; "
+                     f"Shield(margins=) takes them, margin auto does not)")
+        if self.fault_window:
+            text += (f"\n  after a model fault (an error above {mm(self.fault_thresholds)} mm), for "
+                     f"{self.fault_window} decisions the worst case within {mm(self.fault_margins)} mm "
+                     f"({self.fault_samples} random-walk steps; held-out coverage {100 * self.fault_coverage:.2f} % "
+                     f"of {self.fault_coverage_samples})")
+        return text
+
+
+def one_step_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, Any]] = None,
+                    motion_noise: Optional[Tuple[float, float]] = None) -> np.ndarray:
+    """Position errors (metres) of the unicycle's prediction against the executed SafeNav step."""
+    return _oracle_errors(samples, seed, env_kwargs, motion_noise)[0]
+
+
+def _oracle_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, Any]] = None,
+                   motion_noise: Optional[Tuple[float, float]] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """(errors, actions) of the oracle's executed steps other than ``end``."""
+    from safedec_env._core import Unicycle
+    from safedec_env.nav.envs.oracle import OraclePolicy
+
+    env = _safenav(env_kwargs, motion_noise)
+    try:
+        u = env.unwrapped
+        model = Unicycle(actions=u.action_table)
+        end = model.action_index("end")
+        policy = OraclePolicy(env)
+        errors, actions = [], []
+        episode = 0
+        while len(errors) < samples:
+            policy.reset(seed + episode)
+            env.reset(seed=seed + episode)
+            episode += 1
+            done = False
+            while not done and len(errors) < samples:
+                state = np.asarray(u.safedec_state(), dtype=np.float64)
+                action = policy.act()
+                predicted = np.asarray(model.predict(state))[action]
+                _, _, terminated, truncated, _ = env.step(action)
+                done = terminated or truncated
+                if action != end:
+                    true = np.asarray(u.safedec_state(), dtype=np.float64)
+                    errors.append(math.hypot(true[0] - predicted[0], true[1] - predicted[1]))
+                    actions.append(action)
+        return np.asarray(errors), np.asarray(actions, dtype=np.int64)
+    finally:
+        env.close()
+
+
+def fault_errors(steps: int, seed: int, thresholds: np.ndarray, window: int,
+                 env_kwargs: Optional[Mapping[str, Any]] = None,
+                 motion_noise: Optional[Tuple[float, float]] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """(errors, actions) of the random-walk steps taken within ``window`` decisions of a model
+    fault (an executed step whose error exceeded its action's entry of ``thresholds``), the way
+    the shield's fault rule sees them; ``steps`` random-walk steps in all."""
+    from safedec_env._core import Unicycle
+
+    env = _safenav(env_kwargs, motion_noise)
+    try:
+        u = env.unwrapped
+        model = Unicycle(actions=u.action_table)
+        moves = [a for a in range(model.n_actions) if a not in model.no_op_actions]
+        rng = np.random.default_rng(seed)
+        errors, actions = [], []
+        taken = episode = 0
+        while taken < steps:
+            env.reset(seed=seed + episode)
+            episode += 1
+            remaining = 0
+            done = False
+            while not done and taken < steps:
+                state = np.asarray(u.safedec_state(), dtype=np.float64)
+                action = int(moves[rng.integers(len(moves))])
+                predicted = np.asarray(model.predict(state))[action]
+                _, _, terminated, truncated, _ = env.step(action)
+                done = terminated or truncated
+                taken += 1
+                true = np.asarray(u.safedec_state(), dtype=np.float64)
+                error = math.hypot(true[0] - predicted[0], true[1] - predicted[1])
+                if remaining > 0:
+                    errors.append(error)
+                    actions.append(action)
+                remaining = window if error > thresholds[action] else max(remaining - 1, 0)
+        return np.asarray(errors), np.asarray(actions, dtype=np.int64)
+    finally:
+        env.close()
+
+
+def _classes(table: Any) -> list:
+    """Actions grouped by (|forward|, |lateral|, |turn|): mirror images share an error sample."""
+    key = lambda a: (abs(a["forward"]), abs(a.get("lateral", 0.0)), abs(a["turn"]))  # noqa: E731
+    groups: Dict[Any, list] = {}
+    for i, a in enumerate(table):
+        groups.setdefault(key(a), []).append(i)
+    return list(groups.values())
+
+
+def per_action_quantile(errors: np.ndarray, actions: np.ndarray, table: Any, quantile: float,
+                        fallback: float) -> Tuple[float, ...]:
+    """The ``quantile`` of each action class's errors (0 for no-ops; ``fallback`` for a class
+    with no sample)."""
+    out = [0.0] * len(table)
+    from safedec_env._core import Unicycle
+
+    no_ops = Unicycle(actions=table).no_op_actions
+    for group in _classes(table):
+        if group[0] in no_ops:
+            continue
+        sample = errors[np.isin(actions, group)]
+        value = float(np.quantile(sample, quantile, method="inverted_cdf")) if len(sample) else fallback
+        for a in group:
+            out[a] = value
+    return tuple(out)
+
+
+def _coverage(errors: np.ndarray, actions: np.ndarray, margins: Tuple[float, ...]) -> float:
+    return float(np.mean(errors <= np.asarray(margins)[actions])) if len(errors) else math.nan
+
+
+def _freeze(kwargs: Optional[Mapping[str, Any]]) -> Tuple[Tuple[str, Any], ...]:
+    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in (kwargs or {}).items()))
+
+
+@lru_cache(maxsize=8)
+def _calibrate(quantile: float, samples: int, frozen_kwargs: Tuple[Tuple[str, Any], ...],
+               motion_noise: Optional[Tuple[float, float]]) -> MarginCalibration:
+    kwargs = dict(frozen_kwargs)
+    errors, actions = _oracle_errors(samples, CALIBRATION_SEED, kwargs, motion_noise)
+    # the smallest sample value with at least `quantile` of the sample at or below it
+    margin = float(np.quantile(errors, quantile, method="inverted_cdf"))
+    held_out, held_actions = _oracle_errors(samples, COVERAGE_SEED, kwargs, motion_noise)
+    probe = _safenav(kwargs, motion_noise)
+    table = probe.unwrapped.action_table
+    probe.close()
+    action_margins = per_action_quantile(errors, actions, table, quantile, margin)
+    thresholds = tuple(FAULT_FACTOR * m for m in action_margins)
+    detect = np.asarray(thresholds)
+    f_err, f_act = fault_errors(FAULT_STEPS, FAULT_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
+    fault_margins = per_action_quantile(f_err, f_act, table, quantile, float(f_err.max()) if len(f_err) else margin)
+    f_held, f_held_act = fault_errors(FAULT_STEPS, FAULT_COVERAGE_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
+    return MarginCalibration(
+        margin=margin,
+        quantile=quantile,
+        samples=len(errors),
+        mean_error=float(errors.mean()),
+        max_error=float(errors.max()),
+        coverage=float(np.mean(held_out <= margin)),
+        coverage_samples=len(held_out),
+        action_margins=action_margins,
+        action_coverage=_coverage(held_out, held_actions, action_margins),
+        fault_window=FAULT_WINDOW,
+        fault_thresholds=thresholds,
+        fault_margins=fault_margins,
+        fault_samples=len(f_err),
+        fault_coverage=_coverage(f_held, f_held_act, fault_margins),
+        fault_coverage_samples=len(f_held),
+    )
+
+
+def calibrate_margin(text: str = "auto", samples: int = DEFAULT_SAMPLES, env_kwargs: Optional[Mapping[str, Any]] = None,
+                     motion_noise: Optional[Tuple[float, float]] = None) -> MarginCalibration:
+    """The margin for ``text`` (``"auto"`` or ``"auto:Q"``) on SafeNav with ``env_kwargs``; cached per process."""
+    noise = None if motion_noise is None else tuple(float(v) for v in motion_noise)
+    return _calibrate(parse_auto(text), int(samples), _freeze(env_kwargs), noise)
+
+
+def safenav_calibration(env: Any, quantile: float = DEFAULT_QUANTILE) -> MarginCalibration:
+    """``SafeDecWrapper(safenav, margin="auto")`` (``SafeNavEnv.safedec_calibration``): calibrate on a SafeNav
+    env made like ``env``, at ``quantile``."""
+    spec = getattr(env, "spec", None)
+    kwargs = dict(spec.kwargs or {}) if spec is not None else {}
+    noise = kwargs.pop("motion_noise", None)
+    return _calibrate(float(quantile), DEFAULT_SAMPLES, _freeze(kwargs), None if noise is None else tuple(float(v) for v in noise))
+
+
+def _safenav(env_kwargs: Optional[Mapping[str, Any]], motion_noise: Optional[Tuple[float, float]]) -> Any:
+    """The SafeNav env the calibration drives (the evaluation's kwargs and motion noise)."""
+    import gymnasium as gym
+
+    import safedec_env  # noqa: F401  (registers SafeNav-v0)
+
+    kwargs = dict(env_kwargs or {})
+    if motion_noise is not None:
+        kwargs["motion_noise"] = tuple(motion_noise)
+    return gym.make("safedec_env/SafeNav-v0", **kwargs)
