@@ -35,7 +35,8 @@ from typing import Any, Callable, Dict, List, Sequence, Tuple
 import gymnasium as gym
 import numpy as np
 
-from safedec_env._core import Spec, named_spec
+from safedec_env._core import InvalidArgumentError, Spec, named_spec
+from safedec_env.learned import flat_observation, read_state
 
 #: Design budgets (docs/design/semantics.md, "Budgets").
 PEEK_BUDGET_S = 5e-6
@@ -317,6 +318,7 @@ def env_rows(
     steps: int = 2000,
     blocks: int = 10,
     seed: int = 0,
+    name: str | None = None,
     **wrapper_kwargs: Any,
 ) -> List[Dict[str, Any]]:
     """Time the user's own env bare and under ``SafeDecWrapper`` in each mode, in the same run.
@@ -337,7 +339,7 @@ def env_rows(
     from safedec_env.wrapper import SafeDecWrapper
 
     make = (lambda: gym.make(env)) if isinstance(env, str) else env
-    name = env if isinstance(env, str) else getattr(env, "__name__", "env")
+    name = name or (env if isinstance(env, str) else getattr(env, "__name__", "env"))
     if isinstance(dynamics, str) and dynamics == "stay":
         dynamics = _stay
     probe = make()
@@ -370,6 +372,134 @@ def env_rows(
 
 def _stay(state: np.ndarray, action: int) -> np.ndarray:
     return state
+
+
+# ------------------------------------------------------------------ `--env`'s flags, resolved on the env
+#: ``--dynamics`` choices besides ``module:function``
+ENV_DYNAMICS = ("simulate", "stay", "learned", "learned:linear", "learned:quadratic", "learned:mlp")
+#: seeds of the rollouts a learned model is fitted on, and of its held-out error (the benchmark's own runs use 0..)
+LEARN_SEED = 100_000
+LEARN_HELD_OUT_SEED = 200_000
+
+
+def _import_path(text: str, what: str) -> Any:
+    """``module:attribute`` imported, with an error that says what was expected."""
+    import importlib
+    import os
+    import sys
+
+    if os.getcwd() not in sys.path:  # `safedec` is a console script: let it import the user's own modules
+        sys.path.insert(0, os.getcwd())
+    module, _, name = text.partition(":")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise InvalidArgumentError(f"{what} {text!r}: cannot import it ({exc}); write module:function") from None
+
+
+class AttributeState:
+    """The state is an attribute of the unwrapped env (``--state-fn state``: Acrobot's ``unwrapped.state``)."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def __call__(self, env: Any) -> np.ndarray:
+        u = env.unwrapped
+        if not hasattr(u, self.name):
+            raise InvalidArgumentError(
+                f"--state-fn {self.name}: {type(u).__name__} has no attribute {self.name!r}; give an attribute of the "
+                "unwrapped env, module:function (a function of the env), or obs"
+            )
+        return np.asarray(getattr(u, self.name), dtype=np.float64).ravel()
+
+
+def state_function(text: str, space: gym.spaces.Space) -> Any:
+    """``--state-fn``: ``obs`` (the observation, a Tuple or Dict of numbers flattened), ``module:function`` (a
+    function of the env) or the name of an attribute of the unwrapped env."""
+    if text == "obs":
+        if isinstance(space, (gym.spaces.Tuple, gym.spaces.Dict)):
+            return _FlatObservation()
+        return "obs"
+    if ":" in text:
+        fn = _import_path(text, "--state-fn")
+        if not callable(fn):
+            raise InvalidArgumentError(f"--state-fn {text!r} is not a function (of the env)")
+        return fn
+    if not text.isidentifier():
+        raise InvalidArgumentError(f"--state-fn {text!r}: give obs, module:function or an attribute name of the unwrapped env")
+    return AttributeState(text)
+
+
+class _FlatObservation:
+    """``state_fn(obs)`` for a Tuple or Dict observation (the wrapper passes the parameter named ``obs``)."""
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        return flat_observation(obs)
+
+
+def learned_model(make: Callable[[], Any], state_fn: Any, kind: str, steps: int) -> Any:
+    """A :class:`~safedec_env.learned.LearnedDynamics` fitted on ``steps`` random transitions (seeds
+    ``LEARN_SEED..``), its error measured on ``steps // 4`` held-out ones (``LEARN_HELD_OUT_SEED..``)."""
+    from safedec_env.learned import LearnedDynamics, rollouts
+
+    data = rollouts(make, state_fn, steps, LEARN_SEED)
+    held = rollouts(make, state_fn, max(steps // 4, 1), LEARN_HELD_OUT_SEED)
+    return LearnedDynamics.fit(data, kind=kind, held_out=held, n_actions=int(make().action_space.n))
+
+
+def env_setup(env: Any, state_fn: str = "obs", dynamics: str = "simulate", variables: Sequence[str] | None = None,
+              learn_steps: int = 5000) -> Dict[str, Any]:
+    """What ``safedec bench --env`` builds from its flags, checked on one reset of the env: ``make``, the
+    wrapper's ``state_fn`` and ``dynamics``, the ``variables`` (default ``s0 .. s{n-1}`` for a state of n
+    numbers) and, for a learned model, its held-out one-step ``error``."""
+    make = (lambda: gym.make(env)) if isinstance(env, str) else env
+    probe = make()
+    try:
+        if not isinstance(probe.action_space, gym.spaces.Discrete):
+            raise TypeError(f"{env}: SafeDecWrapper needs a Discrete action space, got {probe.action_space}")
+        fn = state_function(state_fn, probe.observation_space)
+        obs, _ = probe.reset(seed=0)
+        n = read_state(fn, probe, obs).size
+        if variables is None:
+            variables = [f"s{i}" for i in range(n)]
+        elif len(variables) != n:
+            raise InvalidArgumentError(
+                f"--variables names {len(variables)} components but the state ({_describe_state(state_fn)}) has {n}; "
+                f"name all {n}, or pick the state with --state-fn"
+            )
+        out: Dict[str, Any] = {"make": make, "state_fn": fn, "variables": list(variables), "error": None}
+        if dynamics == "stay":
+            out["dynamics"] = _stay
+        elif dynamics == "simulate":
+            from safedec_env.dynamics import as_dynamics
+
+            try:
+                simulated = as_dynamics(probe)
+            except TypeError as exc:
+                raise InvalidArgumentError(f"{exc}; or time it with --dynamics learned (a model fitted from rollouts) or stay") from None
+            size = simulated.current_state().size
+            if size != n:
+                raise InvalidArgumentError(
+                    f"--dynamics simulate predicts the simulator's state ({size} numbers) but the state "
+                    f"({_describe_state(state_fn)}) has {n}: pick the simulator's state with --state-fn (e.g. state for "
+                    "unwrapped.state), or use --dynamics learned"
+                )
+            out["dynamics"] = "simulate"
+        elif dynamics.startswith("learned"):
+            kind = dynamics.partition(":")[2] or "linear"
+            model = learned_model(make, fn, kind, learn_steps)
+            out["dynamics"], out["error"] = model, model.error
+        elif ":" in dynamics:
+            out["dynamics"] = _import_path(dynamics, "--dynamics")
+        else:
+            raise InvalidArgumentError(f"--dynamics must be one of {', '.join(ENV_DYNAMICS)} or module:function, got {dynamics!r}")
+        return out
+    finally:
+        probe.close()
+
+
+def _describe_state(state_fn: str) -> str:
+    return "the observation" if state_fn == "obs" else f"--state-fn {state_fn}"
 
 
 def env_table(rows: List[Dict[str, Any]], spec: str) -> str:

@@ -189,8 +189,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", help="also write the rows to this JSON file")
     bench.add_argument("--env", help="time this Gymnasium env id bare and wrapped instead (with --spec)")
     bench.add_argument("--spec", help="with --env: the spec text over --variables")
-    bench.add_argument("--variables", nargs="+", help="with --env: the state's variables (default: x y theta)")
-    bench.add_argument("--dynamics", default="simulate", help="with --env: simulate (exact lookahead) or stay (no model)")
+    bench.add_argument("--variables", nargs="+", help="with --env: the state's variables (default: s0 s1 ... for each number of the state)")
+    bench.add_argument("--state-fn", default="obs",
+                       help="with --env: the state the spec reads: obs (the observation; a Tuple or Dict flattened, default), "
+                            "an attribute of the unwrapped env (e.g. state), or module:function (a function of the env)")
+    bench.add_argument("--dynamics", default="simulate",
+                       help="with --env: simulate (exact lookahead), stay (no model), learned[:linear|quadratic|mlp] "
+                            "(fitted from --learn-steps random steps; needs scikit-learn), or module:function f(state, action)")
+    bench.add_argument("--learn-steps", type=_positive, default=5000, help="with --dynamics learned: fitting steps (default 5000)")
     bench.add_argument("--modes", nargs="+", default=["unconstrained", "filter", "hcd", "rcd"], help="with --env: the modes to time")
     bench.add_argument("--blocks", type=_positive, default=10, help="with --env: alternating timing blocks (default 10)")
     bench.set_defaults(run=_bench)
@@ -217,10 +223,16 @@ def _bench(args: argparse.Namespace) -> int:
     if args.env or args.spec:
         if not (args.env and args.spec):
             raise SystemExit("bench --env ID needs --spec TEXT (and --variables naming the state's components)")
-        if args.dynamics not in ("simulate", "stay"):
-            raise SystemExit(f"--dynamics must be simulate or stay, got {args.dynamics!r}")
+        setup = bench.env_setup(args.env, state_fn=args.state_fn, dynamics=args.dynamics, variables=args.variables,
+                                learn_steps=args.learn_steps)
+        print(f"state: {' '.join(setup['variables'])} ({args.state_fn}); dynamics: {args.dynamics}")
+        if setup["error"] is not None:
+            rmse = " ".join(f"{v:.3g}" for v in setup["error"]["rmse"])
+            print(f"learned model's one-step error on {setup['error']['samples']} held-out steps "
+                  f"(seeds {setup['error']['seeds'][0]}..): rmse per component {rmse}")
         steps = args.steps if args.steps != 400 else 2000
-        rows = bench.env_rows(args.env, args.spec, variables=args.variables, dynamics=args.dynamics, modes=args.modes,
+        rows = bench.env_rows(setup["make"], args.spec, variables=setup["variables"], dynamics=setup["dynamics"],
+                              state_fn=setup["state_fn"], modes=args.modes, name=args.env,
                               steps=max(steps // 4, args.blocks) if args.quick else steps, blocks=args.blocks)
         print(bench.env_table(rows, args.spec))
         if args.json:
