@@ -4,12 +4,19 @@ The spec is over CartPole's own state (x, x_dot, theta, theta_dot); the
 dynamics is exact lookahead by simulation (the env's state is saved, each
 action simulated, the state restored: ``dynamics="simulate"``); the agent is
 a noisy balancing heuristic that lets the cart drift. The script compares the
-four modes over a few episodes and prints a table per spec:
+modes over a few episodes and prints a table per spec (``--modes`` picks them;
+every mode monitors the spec and reports ``info["safedec"]``):
 
-- monitor: the agent alone (the spec is only recorded);
-- filter:  the wrapper replaces actions predicted to violate (Simplex);
-- hcd:     the agent's logits with violating actions masked (``sd.decode``);
-- rcd:     the agent's logits biased by ``beta * exp(alpha * r)``.
+- unconstrained: the agent alone (nothing enforced);
+- filter:        the wrapper replaces actions predicted to violate (Simplex);
+- hcd:           the agent's logits with violating actions masked (``sd.decode``);
+- rcd:           the agent's logits biased by ``beta * exp(alpha * r)``.
+
+HCD and RCD act on the agent's *logits*: the agent calls ``env.decide(logits)``
+and executes the decision, as below. An agent that only calls ``env.step(a)``
+gets a masked action replaced under ``hcd`` (the filter's behaviour, not HCD's
+renormalised distribution) and nothing at all from ``rcd``, which masks nothing
+and has no distribution to bias.
 
 Two specs by default. ``G (abs(theta) < 0.1)``: a 6-step exact lookahead sees
 every fall coming, so the filter and HCD keep it at 100% while the agent

@@ -51,8 +51,9 @@ ENV_CALIBRATIONS: Dict[str, str] = {
 
 
 @dataclass(frozen=True)
-class Calibration:
-    """A margin and the measurement it came from, in the spec's robustness units (see the module docs)."""
+class MeasuredMargin:
+    """What every calibration measures: the margin, the quantile it is of the errors, the errors' count,
+    mean and maximum, and the margin's coverage on held-out steps."""
 
     margin: float
     quantile: float
@@ -62,6 +63,12 @@ class Calibration:
     #: fraction of the held-out steps (``coverage_samples``) whose error is within the margin
     coverage: float
     coverage_samples: int
+
+
+@dataclass(frozen=True)
+class Calibration(MeasuredMargin):
+    """A margin and the measurement it came from, in the spec's robustness units (see the module docs)."""
+
     #: first episode seeds of the calibration and of the held-out sample
     seeds: Tuple[int, int] = (CALIBRATION_SEED, COVERAGE_SEED)
     #: what was measured against what, for the report
@@ -77,8 +84,8 @@ class Calibration:
 
     def describe(self) -> str:
         return (
-            f"margin auto: {self.margin:.6g} = the {self.quantile:g} quantile of {self.source or 'the model'}'s one-step "
-            f"robustness error over {self.samples} steps (seeds {self.seeds[0]}.., mean {self.mean_error:.3g}, max "
+            f"margin auto: {self.margin:.6g} = the {self.quantile:g} quantile of the one-step robustness error of "
+            f"{self.source or 'the model'} over {self.samples} steps (seeds {self.seeds[0]}.., mean {self.mean_error:.3g}, max "
             f"{self.max_error:.3g}); on {self.coverage_samples} held-out steps (seeds {self.seeds[1]}..) the error is "
             f"within the margin {100 * self.coverage:.2f} % of the time"
         )

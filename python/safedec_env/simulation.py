@@ -292,6 +292,15 @@ class SimulationLookahead:
             raise ShapeError(f"the simulated states do not share one shape (n,): {[np.shape(r) for r in rows]}")
         return out
 
+    def _simulated(self, snap: Any, action: int, shape: tuple) -> Any:
+        """The state after ``action`` from ``snap`` (the env is left there), checked to have ``shape``."""
+        self._restore(self.env, snap)
+        self._step_fn(self.env, action)
+        nxt = self._state(self.env)
+        if np.shape(nxt) != shape:
+            raise ShapeError(f"the simulated state has shape {np.shape(nxt)}, expected {shape}")
+        return nxt
+
     def predict(self, state: Any) -> np.ndarray:
         """True successors (A, n) of ``state``, simulated; the env is left as it was."""
         state = _as_state(state)
@@ -302,14 +311,9 @@ class SimulationLookahead:
         try:
             snap = self._node_snapshot(key, state)
             out = np.empty((self.n_actions, state.shape[0]))
-            nodes, pending, restore, step, read = self._nodes, self._pending, self._restore, self._step_fn, self._state
+            nodes, pending = self._nodes, self._pending
             for i, a in enumerate(self._actions):
-                restore(u, snap)
-                step(u, a)
-                nxt = read(u)
-                if np.shape(nxt) != state.shape:
-                    raise ShapeError(f"the simulated state has shape {np.shape(nxt)}, expected {state.shape}")
-                out[i] = nxt
+                out[i] = self._simulated(snap, a, state.shape)
                 child = out[i].tobytes()
                 if child not in nodes:
                     pending[child] = (key, a)
@@ -339,15 +343,10 @@ class SimulationLookahead:
         try:
             snap = self._node_snapshot(key, state)
             out = np.empty((self.n_actions, k, state.shape[0]))
-            nodes, restore, step, read = self._nodes, self._restore, self._step_fn, self._state
+            nodes = self._nodes
             for i, a in enumerate(self._actions):
                 for j in range(k):
-                    restore(u, snap)
-                    step(u, a)
-                    nxt = read(u)
-                    if np.shape(nxt) != state.shape:
-                        raise ShapeError(f"the simulated state has shape {np.shape(nxt)}, expected {state.shape}")
-                    out[i, j] = nxt
+                    out[i, j] = self._simulated(snap, a, state.shape)
                     child = out[i, j].tobytes()
                     if child not in nodes:
                         nodes[child] = self._snapshot(u)

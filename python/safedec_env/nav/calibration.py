@@ -51,7 +51,14 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 
-from safedec_env.calibration import CALIBRATION_SEED, COVERAGE_SEED, DEFAULT_QUANTILE, DEFAULT_SAMPLES, parse_auto
+from safedec_env.calibration import (
+    CALIBRATION_SEED,
+    COVERAGE_SEED,
+    DEFAULT_QUANTILE,
+    DEFAULT_SAMPLES,
+    MeasuredMargin,
+    parse_auto,
+)
 
 __all__ = ["MarginCalibration", "calibrate_margin", "safenav_calibration", "one_step_errors", "fault_errors",
            "per_action_quantile", "parse_auto", "DEFAULT_QUANTILE"]
@@ -73,17 +80,10 @@ FAULT_FACTOR = 2.0
 
 
 @dataclass(frozen=True)
-class MarginCalibration:
-    """A margin and the measurement it came from (errors in metres)."""
+class MarginCalibration(MeasuredMargin):
+    """A margin and the measurement it came from (errors in metres; the coverage is on a held-out sample of
+    ``coverage_samples`` oracle steps)."""
 
-    margin: float
-    quantile: float
-    samples: int
-    mean_error: float
-    max_error: float
-    #: fraction of a held-out sample (``coverage_samples`` steps) with error <= margin
-    coverage: float
-    coverage_samples: int
     #: per action: the quantile of that action's errors (0 for no-ops), and the held-out coverage of these
     action_margins: Tuple[float, ...] = ()
     action_coverage: float = math.nan
