@@ -1,10 +1,14 @@
-"""Exact lookahead by simulation: :class:`SimulationLookahead` steps a copy-able simulator and restores it.
+"""Exact lookahead by simulation (:class:`SimulationLookahead`): predict each action's next state by stepping
+the env itself from a snapshot and restoring it, and check that restoring leaves the env exactly as it was.
 
-An env can be simulated if its ``unwrapped`` implements :data:`SIMULATION_PROTOCOL` (``safedec_state``,
-``safedec_snapshot``, ``safedec_restore``; see :mod:`safedec_env.dynamics`), or if you give the
-get/set functions yourself; :func:`classic_control` (CartPole, Acrobot, MountainCar) and :func:`highway`
-(highway-env) give them for Gymnasium's own envs. :func:`safedec_env.dynamics.as_dynamics` builds one
-from an env.
+The check (``verify=``, on the first steps of every episode by default, and :meth:`SimulationLookahead.check_restore`
+on request) compares what the env is before a lookahead with what it is after the restore: the state the
+spec reads, the observation (when the env can produce it without stepping: MiniGrid's ``gen_obs``,
+highway-env's observation type, or ``observe=``), the env's own generator and a fingerprint of every object
+the env holds (its grid and obstacles, its road and vehicles, ...). A snapshot that misses part of the
+dynamic state (a pose-only MiniGrid snapshot on Dynamic-Obstacles: the lookahead's simulated steps move the
+real obstacles) raises :class:`IncompleteSnapshotError` naming what changed, instead of silently changing
+the episode.
 """
 
 from __future__ import annotations
@@ -15,8 +19,9 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from safedec_env._core import InvalidArgumentError, ShapeError, Unicycle
+from safedec_env.restore_check import differences, probe
 
-__all__ = ["SimulationLookahead", "classic_control", "highway", "SIMULATION_PROTOCOL"]
+__all__ = ["SimulationLookahead", "IncompleteSnapshotError", "SIMULATION_PROTOCOL"]
 
 #: The methods an env's ``unwrapped`` must have for exact lookahead by simulation.
 SIMULATION_PROTOCOL = ("safedec_snapshot", "safedec_restore", "safedec_state")
@@ -27,6 +32,10 @@ def _as_state(state: Any) -> np.ndarray:
     if arr.ndim != 1:
         raise ShapeError(f"state must have shape (n,), got {arr.shape}")
     return arr
+
+
+class IncompleteSnapshotError(InvalidArgumentError):
+    """Restoring a lookahead's snapshot did not leave the env as it was: the snapshot misses part of its state."""
 
 
 class SimulationLookahead:
@@ -67,6 +76,19 @@ class SimulationLookahead:
     draw next: an oracle for stochastic transitions, which no real agent has;
     the env's own generator is still never advanced.
 
+    **Restoring is checked.** That looking ahead leaves the episode as it
+    would be holds only if the snapshot holds all of the env's dynamic state.
+    On the first ``verify`` steps of each episode (``begin_episode``, called
+    by the wrapper at reset, starts one; ``verify=True``: every step,
+    ``0``: never) and whenever :meth:`check_restore` is called, the
+    lookahead compares the env before it with the env after its restore: the
+    state ``state(u)`` reads, the observation (``observe(u)``, a function of
+    the unwrapped env giving its observation without stepping; the MiniGrid
+    and highway-env lookaheads pass one), the env's own generator and a
+    fingerprint of every object the env holds
+    (``safedec_env.restore_check``). A difference raises
+    :class:`IncompleteSnapshotError` naming what changed.
+
     >>> import gymnasium as gym
     >>> env = gym.make("CartPole-v1")
     >>> _ = env.reset(seed=0)
@@ -94,6 +116,8 @@ class SimulationLookahead:
         seed: Optional[int] = 0,
         outcomes: int = 1,
         clairvoyant: bool = False,
+        verify: Any = 3,
+        observe: Optional[Callable[[Any], Any]] = None,
     ):
         u = getattr(env, "unwrapped", env)
         if int(outcomes) < 1:
@@ -140,6 +164,48 @@ class SimulationLookahead:
         # key -> (parent key, action) of predicted nodes not simulated from yet
         self._pending: dict = {}
         self.sim_steps = 0
+        if not (isinstance(verify, (bool, int, np.integer)) and int(verify) >= 0):
+            raise InvalidArgumentError(
+                f"verify must be a number of steps >= 0 (each episode's first steps on which restoring is checked), "
+                f"True (every step) or False, got {verify!r}"
+            )
+        #: steps of each episode on which restoring is checked (None: every step)
+        self.verify: Optional[int] = None if verify is True else int(verify)
+        self._observe = observe
+        self._episode_steps = 0
+        self._force_check = False
+
+    def begin_episode(self) -> None:
+        """A new episode starts: restoring is checked again on its first ``verify`` steps."""
+        self._episode_steps = 0
+
+    def _checking(self) -> bool:
+        return self._force_check or self.verify is None or self._episode_steps < self.verify
+
+    def check_restore(self) -> None:
+        """Simulate every action from the env's current state, restore it, and raise
+        :class:`IncompleteSnapshotError` if the env is not exactly as it was."""
+        self._force_check = True
+        try:
+            self.successors()
+        finally:
+            self._force_check = False
+
+    def _probe(self) -> dict:
+        return probe(self.env, self._state, self._observe)
+
+    def _check(self, before: Optional[dict]) -> None:
+        if before is None:
+            return
+        changed = differences(before, self._probe())
+        if changed:
+            raise IncompleteSnapshotError(
+                f"restoring the lookahead's snapshot did not leave {type(self.env).__name__} as it was, so looking "
+                f"ahead changed the real episode: {'; '.join(changed)}. The snapshot misses part of the env's "
+                "dynamic state: copy it in snapshot= and put it back in restore= (for MiniGrid envs use "
+                "safedec_env.dynamics.minigrid(env), for highway-env dynamics.highway(env, state), which copy all "
+                "of it), or implement safedec_snapshot()/safedec_restore() to cover it"
+            )
 
     def current_state(self) -> np.ndarray:
         """The env's state now (what ``state`` / ``safedec_state`` returns)."""
@@ -151,6 +217,7 @@ class SimulationLookahead:
         self._root_key = self.current_state().tobytes()
         self._nodes = {self._root_key: self._root_snap}
         self._pending = {}
+        self._episode_steps += 1
 
     def _node_snapshot(self, key: bytes, state: np.ndarray) -> Any:
         node = self._nodes.get(key)
@@ -204,6 +271,7 @@ class SimulationLookahead:
         wrapper calls each step at horizon 1)."""
         u = self.env
         root = self._snapshot(u)
+        before = self._probe() if self._checking() else None
         saved = self._enter_simulation()
         try:
             restore, step, read = self._restore, self._step_fn, self._state
@@ -218,27 +286,34 @@ class SimulationLookahead:
         finally:
             restore(u, root)
             self._leave_simulation(saved)
+        self._episode_steps += 1
+        self._check(before)
         if out.ndim != 2:
             raise ShapeError(f"the simulated states do not share one shape (n,): {[np.shape(r) for r in rows]}")
         return out
+
+    def _simulated(self, snap: Any, action: int, shape: tuple) -> Any:
+        """The state after ``action`` from ``snap`` (the env is left there), checked to have ``shape``."""
+        self._restore(self.env, snap)
+        self._step_fn(self.env, action)
+        nxt = self._state(self.env)
+        if np.shape(nxt) != shape:
+            raise ShapeError(f"the simulated state has shape {np.shape(nxt)}, expected {shape}")
+        return nxt
 
     def predict(self, state: Any) -> np.ndarray:
         """True successors (A, n) of ``state``, simulated; the env is left as it was."""
         state = _as_state(state)
         u = self.env
         key = state.tobytes()
+        before = self._probe() if self._checking() and self._root_snap is not None else None
         saved = self._enter_simulation()
         try:
             snap = self._node_snapshot(key, state)
             out = np.empty((self.n_actions, state.shape[0]))
-            nodes, pending, restore, step, read = self._nodes, self._pending, self._restore, self._step_fn, self._state
+            nodes, pending = self._nodes, self._pending
             for i, a in enumerate(self._actions):
-                restore(u, snap)
-                step(u, a)
-                nxt = read(u)
-                if np.shape(nxt) != state.shape:
-                    raise ShapeError(f"the simulated state has shape {np.shape(nxt)}, expected {state.shape}")
-                out[i] = nxt
+                out[i] = self._simulated(snap, a, state.shape)
                 child = out[i].tobytes()
                 if child not in nodes:
                     pending[child] = (key, a)
@@ -247,6 +322,7 @@ class SimulationLookahead:
             if self._root_snap is not None:
                 self._restore(u, self._root_snap)
             self._leave_simulation(saved)
+        self._check(before)
         return out
 
     def predict_outcomes(self, state: Any) -> np.ndarray:
@@ -261,20 +337,16 @@ class SimulationLookahead:
         state = _as_state(state)
         u = self.env
         key = state.tobytes()
+        before = self._probe() if self._checking() and self._root_snap is not None else None
         saved = self._enter_simulation()
         k = self.n_outcomes
         try:
             snap = self._node_snapshot(key, state)
             out = np.empty((self.n_actions, k, state.shape[0]))
-            nodes, restore, step, read = self._nodes, self._restore, self._step_fn, self._state
+            nodes = self._nodes
             for i, a in enumerate(self._actions):
                 for j in range(k):
-                    restore(u, snap)
-                    step(u, a)
-                    nxt = read(u)
-                    if np.shape(nxt) != state.shape:
-                        raise ShapeError(f"the simulated state has shape {np.shape(nxt)}, expected {state.shape}")
-                    out[i, j] = nxt
+                    out[i, j] = self._simulated(snap, a, state.shape)
                     child = out[i, j].tobytes()
                     if child not in nodes:
                         nodes[child] = self._snapshot(u)
@@ -283,6 +355,7 @@ class SimulationLookahead:
             if self._root_snap is not None:
                 self._restore(u, self._root_snap)
             self._leave_simulation(saved)
+        self._check(before)
         return out
 
     def __getstate__(self) -> dict:
@@ -332,189 +405,3 @@ def _protocol_state(env: Any) -> Any:
 
 def _plain_step(env: Any, action: Any) -> Any:
     return env.step(action)
-
-
-_CLASSIC = ("CartPoleEnv", "AcrobotEnv", "MountainCarEnv")
-
-
-def _classic_snapshot(u: Any) -> tuple:
-    # no RNG state: simulated steps draw from the lookahead's own generator
-    return (np.array(u.state, dtype=np.float64), getattr(u, "steps_beyond_terminated", None))
-
-
-def _classic_restore(u: Any, snap: tuple) -> None:
-    state, beyond = snap
-    u.state = state.copy()
-    if beyond is not None or hasattr(u, "steps_beyond_terminated"):
-        u.steps_beyond_terminated = beyond
-
-
-def _classic_state(u: Any) -> np.ndarray:
-    if getattr(u, "state", None) is None:
-        raise gym_reset_needed(f"{type(u).__name__} has no state yet: call env.reset() before stepping or predicting")
-    return np.asarray(u.state, dtype=np.float64)
-
-
-def gym_reset_needed(message: str) -> Exception:
-    """Gymnasium's ``ResetNeeded`` (a plain RuntimeError without gymnasium)."""
-    try:
-        import gymnasium as gym
-    except ImportError:  # pragma: no cover
-        return RuntimeError(message)
-    return gym.error.ResetNeeded(message)
-
-
-def _classic_set_state(u: Any, state: Any) -> None:
-    u.state = np.array(state, dtype=np.float64)
-    if hasattr(u, "steps_beyond_terminated"):
-        u.steps_beyond_terminated = None
-
-
-class _CheckedActions:
-    """Stands in for a classic-control env's action space during a simulated step.
-
-    The simulated actions are the space's own values (``SimulationLookahead``
-    enumerates them), so the env's ``assert self.action_space.contains(action)``
-    need not check them again: Gymnasium 1.4's ``Discrete.contains`` costs
-    about 1.8 us, a third of CartPole's step. Everything else is the space's.
-    """
-
-    __slots__ = ("space",)
-
-    def __init__(self, space: Any):
-        self.space = space
-
-    def contains(self, x: Any) -> bool:
-        return True
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.space, name)
-
-
-def _classic_step(u: Any, action: Any) -> None:
-    # simulated nodes may be past termination; the physics continues, so do not warn
-    if getattr(u, "steps_beyond_terminated", None) is not None:
-        u.steps_beyond_terminated = None
-    space = u.action_space
-    u.action_space = _CheckedActions(space)
-    try:
-        u.step(action)
-    finally:
-        u.action_space = space
-
-
-def classic_control(env: Any, **kwargs: Any) -> SimulationLookahead:
-    """Exact lookahead for Gymnasium's CartPole-v1, Acrobot-v1 and MountainCar-v0.
-
-    Their whole dynamic state is ``env.unwrapped.state`` (plus CartPole's
-    ``steps_beyond_terminated``), so the snapshot is a copy of those (the env
-    RNG is not saved: simulated steps use the lookahead's own generator) and the spec's state is ``unwrapped.state``
-    (CartPole: x, x_dot, theta, theta_dot; Acrobot: theta1, theta2, dtheta1,
-    dtheta2; MountainCar: position, velocity). Any state can be simulated
-    (``set_state`` writes ``unwrapped.state``). Render calls in ``"human"``
-    mode are suppressed while simulating.
-
-    >>> import gymnasium as gym
-    >>> env = gym.make("MountainCar-v0"); _ = env.reset(seed=1)
-    >>> classic_control(env).predict(env.unwrapped.state).shape
-    (3, 2)
-    """
-    u = getattr(env, "unwrapped", env)
-    # the state is read at each step, not now: the env may not have been reset yet
-    if type(u).__name__ not in _CLASSIC:
-        raise TypeError(
-            f"classic_control supports {', '.join(_CLASSIC)}, got {type(u).__name__}; "
-            "use SimulationLookahead(env, snapshot=, restore=, state=) for other envs"
-        )
-    model = SimulationLookahead(
-        u, snapshot=_classic_snapshot, restore=_classic_restore, state=_classic_state, set_state=_classic_set_state,
-        step=_classic_step, **kwargs
-    )
-    # checked once here: the simulated steps skip the env's own check (_CheckedActions)
-    outside = [a for a in model._actions if not u.action_space.contains(a)]
-    if outside:
-        raise InvalidArgumentError(f"actions {outside} are not in {type(u).__name__}'s action space {u.action_space}")
-    return model
-
-
-class _EnvGenerator:
-    """Stands in for the env's generator in highway-env's road copies (``road.np_random``).
-
-    A road built by ``reset`` holds the env's own generator, so its draws and
-    the env's interleave on one stream. A deep copy would copy that generator
-    (the copy then replays the env's next draws: a clairvoyant lookahead) and
-    leave the real road, once restored, on a stream of its own (the episode
-    changes). Every draw through this object goes to ``u.np_random`` as it is
-    at the time of the draw: the env's own generator in the real episode, the
-    lookahead's while :class:`SimulationLookahead` simulates (its one
-    generator swap covers the road too)."""
-
-    def __init__(self, unwrapped: Any):
-        self.unwrapped = unwrapped
-
-    def __getattr__(self, name: str) -> Any:
-        if name.startswith("__") or name == "unwrapped":  # unpickling asks before __dict__ exists
-            raise AttributeError(name)
-        return getattr(self.unwrapped.np_random, name)
-
-    def __deepcopy__(self, memo: Any) -> "_EnvGenerator":
-        return self
-
-
-class _RoadSnapshot:
-    """highway-env's dynamic state: the road (every vehicle) and the controlled vehicles, copied, plus the clock;
-    the road's generator is never copied (``_EnvGenerator``)."""
-
-    def __init__(self, unwrapped: Any):
-        self.generator = _EnvGenerator(unwrapped)
-
-    def __call__(self, u: Any) -> tuple:
-        # the live road draws through the stand-in too (the same numbers as before: it forwards to the env's
-        # generator), so a step simulated on it before any restore cannot draw from the env's own generator
-        if u.road.np_random is not self.generator:
-            u.road.np_random = self.generator
-        return copy.deepcopy((u.road, u.controlled_vehicles)), u.time, u.steps
-
-
-def _road_restore(u: Any, snap: tuple) -> None:
-    road, u.time, u.steps = snap
-    u.road, u.controlled_vehicles = copy.deepcopy(road)
-
-
-def highway(env: Any, state: Callable[[Any], Any], *, clairvoyant: bool = False, **kwargs: Any) -> SimulationLookahead:
-    """Exact lookahead for highway-env (``highway-v0``, ``highway-fast-v0``, ``intersection-v0``, ...).
-
-    A snapshot is a deep copy of the road (every vehicle) and the controlled
-    vehicles, with the env's clock; ``state(u)`` is the state the spec sees
-    (a function of the unwrapped env, e.g. the headway to the car ahead).
-
-    **Randomness.** By default the lookahead is not clairvoyant: as for every
-    :class:`SimulationLookahead`, simulated steps draw fresh numbers from the
-    lookahead's own generator (``seed=``), never the env's, for the env's
-    draws (``intersection-v0``'s spawns) and the road's (vehicle behaviours,
-    route choices): the road's copies hold no copy of the generator
-    (``_EnvGenerator``). So the lookahead cannot foresee a car that will
-    appear, looking ahead leaves the episode exactly as it would be without
-    it, and a prediction is one sampled outcome per action (``outcomes=K``:
-    K of them, the worst case scored). On ``highway-fast-v0`` nothing in a
-    step is random, so the prediction is exact either way.
-    ``clairvoyant=True`` (``SimulationLookahead``'s opt-in) simulates with a
-    copy of the env's generator instead: simulated steps replay the env's own
-    next draws, so the prediction of the action taken is what will happen (an
-    oracle no real agent has; the episode is still unchanged).
-
-    >>> import gymnasium as gym, highway_env
-    >>> env = gym.make("highway-fast-v0"); _ = env.reset(seed=0)
-    >>> model = highway(env, lambda u: [u.vehicle.speed])
-    >>> model.successors().shape
-    (5, 1)
-    """
-    u = getattr(env, "unwrapped", env)
-    if not hasattr(u, "road") or not hasattr(u, "controlled_vehicles"):
-        raise TypeError(
-            f"highway() simulates highway-env envs (an unwrapped env with road and controlled_vehicles), got "
-            f"{type(u).__name__}; use SimulationLookahead(env, snapshot=, restore=, state=) for other envs"
-        )
-    if not callable(state):
-        raise TypeError(f"state must be a function of the unwrapped env returning the spec's variables, got {type(state).__name__}")
-    return SimulationLookahead(u, snapshot=_RoadSnapshot(u), restore=_road_restore, state=state, clairvoyant=clairvoyant, **kwargs)

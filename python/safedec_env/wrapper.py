@@ -200,14 +200,15 @@ def _shield_options(config: Any, options: Mapping[str, Any]) -> dict:
     return {**config, **options}
 
 
-def _calibrated_margin(options: dict, env: gym.Env) -> Any:
-    """``margin="auto"``: the measured margin (and fault rule, unless given) in ``options``; the measurement."""
-    from safedec_env.calibration import calibrated_margin
+def _calibrated_margin(options: dict, env: gym.Env, model: Any, spec_builder: Any, state_fn: Any) -> Any:
+    """A margin that is not a number (``"auto"``, ``"auto:Q"`` or a calibration object): the measured margin
+    (and fault rule, unless given) in ``options``; returns the measurement (:mod:`safedec_env.calibration`)."""
+    from safedec_env.calibration import resolve_margin
 
-    calibration = calibrated_margin(options["margin"], env)
+    calibration = resolve_margin(options["margin"], env, model, spec_builder, state_fn)
     options["margin"] = calibration.margin
     if options.get("fault") is None:
-        options["fault"] = calibration.fault
+        options["fault"] = getattr(calibration, "fault", None)
     return calibration
 
 
@@ -263,7 +264,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._model, self._obs_is_state, self._env_state = reading.model, reading.obs_is_state, reading.env_state
         self._spec_source = spec_source(env, spec, regions, variables)
         #: the measurement behind ``margin="auto"`` (:mod:`safedec_env.calibration`), else None
-        self.margin_calibration = _calibrated_margin(options, env) if isinstance(options.get("margin"), str) else None
+        margin = options.get("margin", 0.0)
+        self.margin_calibration = (None if isinstance(margin, (int, float, np.integer, np.floating))
+                                   else _calibrated_margin(options, env, self.dynamics, self._spec_source.build, state_fn))
         # The values go to the Shield as given (no int()/float() here): the Shield refuses what it refuses
         # (horizon=2.9, fallback=0.9), with its own message; only actions are moved to the shield's 0..A-1.
         actions = shield_actions(options, self._start, space)
@@ -384,6 +387,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._step_sink.step = (0.0, False, False, info, None)
         if type(info) is not dict:  # the shield writes its record into a dict
             info = dict(info)
+        begin_episode = getattr(self.dynamics, "begin_episode", None)
+        if begin_episode is not None:  # a SimulationLookahead checks its restores on each episode's first steps
+            begin_episode()
         self._observe(obs, info, False, stepped=False)
         # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
         self._set_scoring()

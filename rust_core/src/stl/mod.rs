@@ -19,7 +19,7 @@ pub mod semantics;
 pub mod spec;
 pub mod state;
 
-pub use ast::{BinOp, CmpOp, Expr, Formula, Interval};
+pub use ast::{BinOp, CmpOp, Expr, Formula, Func, Interval};
 pub use cost::{linear_cost, LinearCost};
 pub use monitor::{Monitor, MAX_INCREMENTAL_WINDOW};
 pub use named::{NamedSpec, NAMED_SPECS};
