@@ -156,7 +156,7 @@ import sys, time
 from safedec_env.nav import runner
 from safedec_env.cli import main
 run_tasks = runner.run_tasks
-def held(backend, tasks, on_episode, fn=runner.episode_task):
+def held(backend, tasks, on_episode, fn):
     logged = []
     def log_then_hold(key, episode):
         on_episode(key, episode)
