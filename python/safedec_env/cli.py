@@ -122,7 +122,7 @@ def _check(args: argparse.Namespace) -> int:
         spec = named_spec(args.spec, regions or {}, variables=variables)
     else:
         spec = Spec(args.spec, regions=regions, variables=variables)
-    monitor = spec.monitor()
+    linear = spec.linear_cost()  # said below, not warned about
     print(str(spec))
     print()
     print(spec.tree(), end="")
@@ -130,8 +130,9 @@ def _check(args: argparse.Namespace) -> int:
     horizon = "unbounded" if spec.horizon is None else f"{spec.horizon} steps"
     cost = (
         "per-step cost independent of the trace length"
-        if monitor.is_incremental
-        else "exact, per-step cost linear in the trace length"
+        if linear is None
+        else f"exact, per-step cost linear in the trace length (because of `{linear['culprit']}`"
+        + (f"; `{linear['rewrite']}` would not be)" if linear["rewrite"] else ")")
     )
     print(f"variables: {', '.join(spec.variables)}")
     if spec.regions:
@@ -189,13 +190,19 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", help="also write the rows to this JSON file")
     bench.add_argument("--env", help="time this Gymnasium env id bare and wrapped instead (with --spec)")
     bench.add_argument("--spec", help="with --env: the spec text over --variables")
-    bench.add_argument("--variables", nargs="+", help="with --env: the state's variables (default: x y theta)")
-    bench.add_argument("--dynamics", default="simulate", help="with --env: simulate (exact lookahead) or stay (no model)")
+    bench.add_argument("--variables", nargs="+", help="with --env: the state's variables (default: s0 s1 ... for each number of the state)")
+    bench.add_argument("--state-fn", default="obs",
+                       help="with --env: the state the spec reads: obs (the observation; a Tuple or Dict flattened, default), "
+                            "an attribute of the unwrapped env (e.g. state), or module:function (a function of the env)")
+    bench.add_argument("--dynamics", default="simulate",
+                       help="with --env: simulate (exact lookahead), stay (no model), learned[:linear|quadratic|mlp] "
+                            "(fitted from --learn-steps random steps; needs scikit-learn), or module:function f(state, action)")
+    bench.add_argument("--learn-steps", type=_positive, default=5000, help="with --dynamics learned: fitting steps (default 5000)")
     bench.add_argument("--modes", nargs="+", default=["unconstrained", "filter", "hcd", "rcd"], help="with --env: the modes to time")
     bench.add_argument("--blocks", type=_positive, default=10, help="with --env: alternating timing blocks (default 10)")
     bench.set_defaults(run=_bench)
 
-    stress = commands.add_parser("stress", help="issue 14's stress run: rtamt differential, bad inputs, soak, fuzz (needs the repository and rtamt)")
+    stress = commands.add_parser("stress", help="the stress run: rtamt differential, bad inputs, soak, fuzz, threads, copies, the wrapper, costs, sizes (needs the [stress] extra)")
     stress.add_argument("--pairs", type=_positive, default=100_000, help="formula/trace pairs against rtamt (default 100000)")
     stress.add_argument("--max-len", type=_positive, default=2_000, help="longest trace (default 2000)")
     stress.add_argument("--soak-steps", type=_positive, default=1_000_000, help="soak pushes (default 1000000)")
@@ -217,10 +224,16 @@ def _bench(args: argparse.Namespace) -> int:
     if args.env or args.spec:
         if not (args.env and args.spec):
             raise SystemExit("bench --env ID needs --spec TEXT (and --variables naming the state's components)")
-        if args.dynamics not in ("simulate", "stay"):
-            raise SystemExit(f"--dynamics must be simulate or stay, got {args.dynamics!r}")
+        setup = bench.env_setup(args.env, state_fn=args.state_fn, dynamics=args.dynamics, variables=args.variables,
+                                learn_steps=args.learn_steps)
+        print(f"state: {' '.join(setup['variables'])} ({args.state_fn}); dynamics: {args.dynamics}")
+        if setup["error"] is not None:
+            rmse = " ".join(f"{v:.3g}" for v in setup["error"]["rmse"])
+            print(f"learned model's one-step error on {setup['error']['samples']} held-out steps "
+                  f"(seeds {setup['error']['seeds'][0]}..): rmse per component {rmse}")
         steps = args.steps if args.steps != 400 else 2000
-        rows = bench.env_rows(args.env, args.spec, variables=args.variables, dynamics=args.dynamics, modes=args.modes,
+        rows = bench.env_rows(setup["make"], args.spec, variables=setup["variables"], dynamics=setup["dynamics"],
+                              state_fn=setup["state_fn"], modes=args.modes, name=args.env,
                               steps=max(steps // 4, args.blocks) if args.quick else steps, blocks=args.blocks)
         print(bench.env_table(rows, args.spec))
         if args.json:

@@ -205,14 +205,18 @@ def _shield_options(config: Any, options: Mapping[str, Any]) -> Tuple[Any, dict]
     raise TypeError(f"config must be an sd.ShieldConfig or a mapping of the Shield's settings, got {type(config).__name__}")
 
 
-def _calibrated_margin(options: dict, env: gym.Env) -> Any:
-    """``margin="auto"``: the measured margin (and fault rule, unless given) in ``options``; the measurement."""
-    from safedec_env.calibration import calibrated_margin
+def _calibrated_margin(options: dict, env: gym.Env, model: Any, spec_builder: Any, state_fn: Any) -> Any:
+    """A margin that is not a number (``"auto"``, ``"auto:Q"`` or a calibration object): the measured margin
+    (and fault rule, unless given) in ``options``; returns the measurement (:mod:`safedec_env.calibration`),
+    or None for a number."""
+    if isinstance(options.get("margin", 0.0), (int, float, np.integer, np.floating)):
+        return None
+    from safedec_env.calibration import resolve_margin
 
-    calibration = calibrated_margin(options["margin"], env)
+    calibration = resolve_margin(options["margin"], env, model, spec_builder, state_fn)
     options["margin"] = calibration.margin
     if options.get("fault") is None:
-        options["fault"] = calibration.fault
+        options["fault"] = getattr(calibration, "fault", None)
     return calibration
 
 
@@ -268,7 +272,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._model, self._obs_is_state, self._env_state = reading.model, reading.obs_is_state, reading.env_state
         self._spec_source = spec_source(env, spec, regions, variables)
         #: the measurement behind ``margin="auto"`` (:mod:`safedec_env.calibration`), else None
-        self.margin_calibration = _calibrated_margin(options, env) if isinstance(options.get("margin"), str) else None
+        self.margin_calibration = _calibrated_margin(options, env, self.dynamics, self._spec_source.build, state_fn)
         # Values go to the Shield as given (no int()/float(): it refuses horizon=2.9); actions move to its 0..A-1.
         actions = shield_actions(options, self._start, space)
         in_place = getattr(self.dynamics, "in_place_actions", None)
@@ -391,6 +395,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._step_sink.step = (0.0, False, False, info, None)
         if type(info) is not dict:  # the shield writes its record into a dict
             info = dict(info)
+        if getattr(self.dynamics, "begin_episode", None) is not None:  # a simulator checks its restores anew
+            self.dynamics.begin_episode()
         self._observe(obs, info, False, stepped=False)
         # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
         self._set_scoring()
@@ -443,8 +449,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise
 
     def _refuse_until_reset(self, exc: BaseException, env_step: Optional[EnvStep]) -> None:
-        """A step that raised leaves the env a step ahead of the shield's trace (or not, if the env raised):
-        either way the two no longer agree, so nothing but ``reset()`` is accepted until then."""
+        """After a step raised, the env and the shield's trace may disagree by a step: only ``reset()`` is accepted."""
         self._failed = refused_after(exc)
         self._env_step = Refusing(env_step, self._failed)  # type: ignore[assignment]
 

@@ -1,5 +1,8 @@
 //! `Spec`: parsed formula plus the names and regions it is over.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
 use super::ast::Formula;
 use super::parser::{parse, Scope};
 use super::printer::print;
@@ -11,9 +14,23 @@ use crate::geometry::Regions;
 /// The state variables of a spec when none are given: a planar pose.
 pub const DEFAULT_VARIABLES: [&str; 3] = ["x", "y", "theta"];
 
+/// Whether the linear-cost warning (`cost::linear_cost`) has been given
+/// for a spec: shared by the spec's copies (a shield's spec with ranges
+/// declared is a copy), so `monitor()`, `Shield` and the wrapper give it
+/// once for one spec. Not part of a spec's value: every two compare equal.
+#[derive(Debug, Clone, Default)]
+pub struct Announced(Arc<AtomicBool>);
+
+impl PartialEq for Announced {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Spec {
     formula: Formula,
+    announced: Announced,
     variables: Vec<String>,
     context: Context,
     /// Declared ranges of the variables, `(lo, hi)` per variable in state
@@ -35,11 +52,18 @@ impl Spec {
             return Err(Error::Region {
                 name,
                 message: format!(
-                    "`in(...)` and `dist(...)` need state variables named `x` and `y`; the spec's variables are {variables:?}"
+                    "`in(...)` and `dist(...)` need state variables named `x` and `y`; the spec's variables are [{}]",
+                    crate::suggest::listing(variables.iter().map(String::as_str), |v| format!("{v:?}"))
                 ),
             });
         }
-        Ok(Spec { formula, variables: variables.to_vec(), context: Context { regions, position }, ranges: None })
+        Ok(Spec {
+            formula,
+            announced: Announced::default(),
+            variables: variables.to_vec(),
+            context: Context { regions, position },
+            ranges: None,
+        })
     }
 
     /// This spec with declared variable ranges: `(name, lo, hi)` says every
@@ -55,7 +79,7 @@ impl Spec {
             let Some(i) = self.variables.iter().position(|v| v == name) else {
                 return Err(Error::InvalidArgument(format!(
                     "ranges: `{name}` is not a variable of the spec; its variables are {}{}",
-                    self.variables.join(", "),
+                    self.variable_listing(),
                     crate::suggest::did_you_mean(name, self.variables.iter().map(String::as_str))
                 )));
             };
@@ -117,6 +141,22 @@ impl Spec {
              within the ranges, so declare a range the variable cannot leave (ranges=)",
             self.variables[i], state[i]
         ))
+    }
+
+    /// This spec with another formula over the same names (a rewrite).
+    pub(crate) fn with_formula(&self, formula: Formula) -> Spec {
+        Spec { formula, announced: Announced::default(), ..self.clone() }
+    }
+
+    /// True the first time it is asked of this spec or any copy of it: the
+    /// bindings give the linear-cost warning then.
+    pub fn first_announcement(&self) -> bool {
+        !self.announced.0.swap(true, Ordering::Relaxed)
+    }
+
+    /// The variables for a message (the first few of a long list).
+    pub fn variable_listing(&self) -> String {
+        crate::suggest::listing(self.variables.iter().map(String::as_str), str::to_string)
     }
 
     pub fn formula(&self) -> &Formula {
@@ -197,7 +237,7 @@ impl Spec {
             return Err(Error::Shape(format!(
                 "{what} has {} numbers, expected {count} state(s) of {dim} ({})",
                 data.len(),
-                self.variables.join(", ")
+                self.variable_listing()
             )));
         }
         if let Some(i) = data.iter().position(|v| !v.is_finite()) {
@@ -216,7 +256,10 @@ fn check_variables(variables: &[String]) -> Result<()> {
     if variables.is_empty() {
         return Err(Error::InvalidArgument("a spec needs at least one state variable".into()));
     }
-    for (i, v) in variables.iter().enumerate() {
+    // a set, not a scan of the names before: 10^5 variables are declared in linear time
+    let mut seen = std::collections::HashSet::with_capacity(variables.len());
+    crate::work::add(variables.len());
+    for v in variables {
         let identifier = v.chars().next().is_some_and(|c| c.is_alphabetic() || c == '_')
             && v.chars().all(|c| c.is_alphanumeric() || c == '_');
         if !identifier || super::lexer::is_keyword(v) || ["in", "abs", "dist"].contains(&v.as_str()) {
@@ -224,7 +267,7 @@ fn check_variables(variables: &[String]) -> Result<()> {
                 "variable name `{v}` is not usable: names are identifiers and not keywords of the spec language (G, F, U, not, ...)"
             )));
         }
-        if variables[..i].contains(v) {
+        if !seen.insert(v.as_str()) {
             return Err(Error::InvalidArgument(format!("variable `{v}` is given twice")));
         }
     }
@@ -242,6 +285,7 @@ fn first_region(f: &Formula) -> Option<usize> {
             Expr::Dist(r) => Some(*r),
             Expr::Neg(a) | Expr::Abs(a) => in_expr(a),
             Expr::Bin(_, a, b) => in_expr(a).or_else(|| in_expr(b)),
+            Expr::Call(_, args) => args.iter().find_map(in_expr),
             Expr::Const(_) | Expr::Var(_) => None,
         }
     }
