@@ -498,11 +498,14 @@ def trajectory_panels(config: EvalConfig, index: int = 0, modes: Sequence[str] =
             if mode != modes[-1]:
                 env.close()
         u = env.unwrapped
+        from safedec_env.nav.plots import region_roles
+
         panels.append(
             {
-                "title": f"{spec}: {u.target_name}, seed {config.seed + index}",
+                "title": f"{spec}: {u.target_name}, episode {index} of the table (seed {config.seed + index})",
                 "home": u.home,
                 "regions": u.regions,
+                "roles": region_roles(u.spec_name, u.spec_roles),
                 "target": u.home.targets[u.target_name].position,
                 "runs": runs,
                 "outcomes": outcomes,
@@ -530,14 +533,14 @@ def beta_sweep(config: EvalConfig, betas: Sequence[float], workers: int = 1, pro
 
 
 def find_trajectory_index(config: EvalConfig, tries: int = 30) -> int:
-    """An episode that shows decoding at work: the unconstrained run violates
-    the first spec while HCD satisfies it and succeeds (failing that, the first
-    violating episode; failing that, 0)."""
+    """An episode of the table (one of its ``config.episodes``, at most ``tries`` looked at) that shows
+    decoding at work: the unconstrained run violates the first spec while HCD satisfies it and succeeds
+    (failing that, the first violating episode; failing that, 0)."""
     spec = config.specs[0]
     envs = {mode: make_env(config, spec, mode) for mode in ("unconstrained", "hcd")}
     fallback = None
     try:
-        for index in range(tries):
+        for index in range(min(tries, config.episodes)):
             if run_episode(config, spec, "unconstrained", index, env=envs["unconstrained"]).satisfied:
                 continue
             fallback = index if fallback is None else fallback
