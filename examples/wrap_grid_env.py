@@ -6,8 +6,12 @@ the env, called after every reset (no placeholder ``unwrapped.regions`` needed).
 Each lava cell ``(x, y)`` is the box ``[x, x+1] x [y, y+1]`` and the agent's
 state is the centre of its cell and its direction. The observation is a Dict
 (an image), so the state comes from the simulator instead: exact lookahead by
-simulation with ``SimulationLookahead(env, snapshot=, restore=, state=)``, whose
-snapshot is the agent's pose and step count (the grid does not change here).
+simulation with ``safedec_env.dynamics.minigrid(env, state=)``, whose snapshot
+is everything the env holds (the grid and its objects, moving obstacles, the
+agent's pose, what it carries, the step count), so the same line works on every
+MiniGrid env; the lookahead checks on each episode's first steps that restoring
+leaves the env exactly as it was. (A snapshot of the pose alone would do here,
+where nothing else moves, and would fail that check on Dynamic-Obstacles.)
 Turning never enters a cell, so turns are the filter's fallback.
 
 Run: ``python examples/wrap_grid_env.py --episodes 20``
@@ -21,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 import safedec_env as sd
-from safedec_env.dynamics import SimulationLookahead
+from safedec_env import dynamics
 
 
 def lava_regions(env) -> dict:
@@ -36,21 +40,13 @@ def pose(u) -> np.ndarray:
     return np.array([x + 0.5, y + 0.5, float(u.agent_dir)])
 
 
-def snapshot(u):
-    return (tuple(int(v) for v in u.agent_pos), int(u.agent_dir), int(u.step_count), u.carrying)
-
-
-def restore(u, snap) -> None:
-    u.agent_pos, u.agent_dir, u.step_count, u.carrying = snap
-
-
 def make(mode: str, size: int) -> sd.SafeDecWrapper:
     import minigrid  # noqa: F401  (registers the MiniGrid envs)
 
     env = gym.make(f"MiniGrid-LavaGapS{size}-v0")
     n_lava = size - 3  # the wall's cells minus its gap (the same count every episode; the cells move)
     spec = "G not (" + " or ".join(f"in(lava{i})" for i in range(n_lava)) + ")"
-    model = SimulationLookahead(env, snapshot=snapshot, restore=restore, state=pose, in_place_actions=[0, 1])
+    model = dynamics.minigrid(env, state=pose, in_place_actions=[0, 1])
     return sd.SafeDecWrapper(env, spec=spec, variables=("x", "y", "dir"), regions=lava_regions, dynamics=model,
                              mode=mode, fallback=0)
 
