@@ -6,8 +6,6 @@ outside a function's domain is an error in both (rtamt raises Python's ``ValueEr
 
 from __future__ import annotations
 
-import os
-import sys
 
 import math
 import random
@@ -18,8 +16,7 @@ import pytest
 import safedec_env as sd
 
 pytest.importorskip("rtamt")
-sys.path.insert(0, os.path.dirname(__file__))
-from test_rtamt_oracle import VARS, rtamt_robustness  # noqa: E402  (the oracle's own runner)
+from safedec_env.rtamt_oracle import VARS, rtamt_robustness  # noqa: E402  (the oracle's own runner)
 
 
 def random_term(rng: random.Random, depth: int) -> str:

@@ -90,6 +90,7 @@ class SimulationLookahead:
     :class:`IncompleteSnapshotError` naming what changed.
 
     >>> import gymnasium as gym
+    >>> from safedec_env.dynamics import classic_control
     >>> env = gym.make("CartPole-v1")
     >>> _ = env.reset(seed=0)
     >>> model = classic_control(env)

@@ -247,7 +247,9 @@ def minigrid(env: Any, state: Callable[[Any], Any] | None = None, **kwargs: Any)
     the spec sees, a function of the unwrapped env (default: the agent's x, y
     and direction).
 
-    >>> import gymnasium as gym, minigrid
+    >>> import gymnasium as gym
+    >>> import minigrid as _registers_the_envs
+    >>> from safedec_env.dynamics import minigrid
     >>> env = gym.make("MiniGrid-Dynamic-Obstacles-6x6-v0"); _ = env.reset(seed=3)
     >>> model = minigrid(env)
     >>> model.successors().shape
