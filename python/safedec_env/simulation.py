@@ -293,6 +293,12 @@ class SimulationLookahead:
             raise ShapeError(f"the simulated states do not share one shape (n,): {[np.shape(r) for r in rows]}")
         return out
 
+    def _back_to_root(self, saved: tuple) -> None:
+        """The end of every prediction: the env back at the root, its generator and rendering back."""
+        if self._root_snap is not None:
+            self._restore(self.env, self._root_snap)
+        self._leave_simulation(saved)
+
     def _simulated(self, snap: Any, action: int, shape: tuple) -> Any:
         """The state after ``action`` from ``snap`` (the env is left there), checked to have ``shape``."""
         self._restore(self.env, snap)
@@ -320,9 +326,7 @@ class SimulationLookahead:
                     pending[child] = (key, a)
             self.sim_steps += len(self._actions)
         finally:
-            if self._root_snap is not None:
-                self._restore(u, self._root_snap)
-            self._leave_simulation(saved)
+            self._back_to_root(saved)
         self._check(before)
         return out
 
@@ -353,9 +357,7 @@ class SimulationLookahead:
                         nodes[child] = self._snapshot(u)
             self.sim_steps += self.n_actions * k
         finally:
-            if self._root_snap is not None:
-                self._restore(u, self._root_snap)
-            self._leave_simulation(saved)
+            self._back_to_root(saved)
         self._check(before)
         return out
 
