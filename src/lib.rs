@@ -12,6 +12,7 @@ mod decode;
 mod shield;
 mod env_step;
 mod geometry;
+mod grid;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -22,6 +23,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     shield::register(m)?;
     env_step::register(m)?;
     geometry::register(m)?;
+    grid::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -11,5 +11,6 @@ pub mod shield;
 pub mod safety_cost;
 pub mod outcomes;
 pub mod suggest;
+pub mod grid;
 
 pub use error::{Error, Result};

@@ -1,7 +1,8 @@
 """Occupancy grids, cost-to-go fields and A* on the floor plane of a SafeNav home.
 
-Everything here is pure NumPy on a 2-D boolean grid; it knows nothing of
-MuJoCo. Cell ``(i, j)`` covers ``x in [x0 + j*res, x0 + (j+1)*res)`` and
+Everything here works on a 2-D boolean grid and knows nothing of MuJoCo;
+the searches (Dijkstra, A*, descent, components) run in the core
+(``safedec_core::grid``). Cell ``(i, j)`` covers ``x in [x0 + j*res, x0 + (j+1)*res)`` and
 ``y in [y0 + i*res, y0 + (i+1)*res)`` (row = y, column = x), so an image of the
 grid with ``origin="lower"`` looks like the top-down render.
 
@@ -21,12 +22,13 @@ between two obstacles touching at a corner.
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 from typing import Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
+
+from safedec_env._core import grid_astar, grid_components, grid_cost_to_go, grid_descend
 
 Cell = Tuple[int, int]
 
@@ -164,55 +166,20 @@ def cost_to_go(
 ):
     """Exact 8-connected shortest-path cost (in cells) from every cell to ``goals``.
 
-    A multi-source Dijkstra search from the goal cells over the free cells:
-    the result is a shortest-path plan from every cell at once (follow it
-    with :func:`descend`). Without ``cell_cost`` the cost is the path length in
+    A multi-source Dijkstra search from the goal cells over the free cells, in
+    the core (``safedec_env._core.grid_cost_to_go``): the result is a
+    shortest-path plan from every cell at once (follow it with
+    :func:`descend`). Without ``cell_cost`` the cost is the path length in
     cells; with it, a move between two cells costs its length times the mean
-    of their cell costs. Blocked and unreachable cells are ``inf``.
+    of their cell costs. Blocked and unreachable cells are ``inf``; blocked
+    goals are skipped.
 
     With ``with_length=True`` it returns ``(cost, length)``, where ``length`` is
     the length in cells of the optimal path each cell's cost refers to (equal
     to the cost without ``cell_cost``), computed in the same search.
     """
-    blocked = grid.blocked
-    h, w = blocked.shape
-    free = ~blocked.ravel()
-    wc = None if cell_cost is None else np.asarray(cell_cost, dtype=float).ravel().tolist()
-    dist = [math.inf] * (h * w)
-    length = [math.inf] * (h * w)
-    heap: List[Tuple[float, int]] = []
-    for i, j in goals:
-        if 0 <= i < h and 0 <= j < w and free[i * w + j]:
-            dist[i * w + j] = 0.0
-            length[i * w + j] = 0.0
-            heap.append((0.0, i * w + j))
-    heapq.heapify(heap)
-    freel = free.tolist()
-    moves = [(di, dj, di * w + dj, c) for di, dj, c in _MOVES]
-    pop, push = heapq.heappop, heapq.heappush
-    while heap:
-        d, k = pop(heap)
-        if d > dist[k]:
-            continue
-        i, j = divmod(k, w)
-        for di, dj, dk, c in moves:
-            ni, nj = i + di, j + dj
-            if ni < 0 or ni >= h or nj < 0 or nj >= w:
-                continue
-            nk = k + dk
-            if not freel[nk]:
-                continue
-            if di and dj and not (freel[k + di * w] and freel[k + dj]):
-                continue  # no squeezing between two blocked cells touching at a corner
-            nd = d + (c if wc is None else c * 0.5 * (wc[k] + wc[nk]))
-            if nd < dist[nk]:
-                dist[nk] = nd
-                length[nk] = length[k] + c
-                push(heap, (nd, nk))
-    D = np.array(dist).reshape(h, w)
-    if with_length:
-        return D, np.array(length).reshape(h, w)
-    return D
+    cost, length = grid_cost_to_go(grid.blocked, [(int(i), int(j)) for i, j in goals], cell_cost)
+    return (cost, length) if with_length else cost
 
 
 def astar(
@@ -225,56 +192,27 @@ def astar(
 
     ``extra_blocked`` optionally marks more cells as forbidden (e.g. a
     candidate spec region while checking a detour exists). The heuristic is
-    the octile distance, admissible and consistent for these move costs.
+    the octile distance, admissible and consistent for these move costs. An
+    end outside the grid has no path.
     """
-    blocked = grid.blocked if extra_blocked is None else (grid.blocked | extra_blocked)
-    h, w = blocked.shape
+    h, w = grid.shape
     if not (0 <= start[0] < h and 0 <= start[1] < w and 0 <= goal[0] < h and 0 <= goal[1] < w):
         return None
-    # flat indices and plain lists: several times faster than tuple keys in CPython
-    freel = (~blocked).ravel().tolist()
-    s_k, g_k = start[0] * w + start[1], goal[0] * w + goal[1]
-    if not freel[s_k] or not freel[g_k]:
-        return None
-    gi, gj = goal
-    k2 = SQRT2 - 2.0
+    return grid_astar(grid.blocked, (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1])), extra_blocked)
 
-    def heur(i: int, j: int) -> float:
-        di, dj = abs(i - gi), abs(j - gj)
-        return (di + dj) + k2 * (di if di < dj else dj)
 
-    g = {s_k: 0.0}
-    parent = {s_k: s_k}
-    heap = [(heur(*start), 0.0, s_k)]
-    closed = set()
-    moves = [(di, dj, di * w + dj, c) for di, dj, c in _MOVES]
-    pop, push = heapq.heappop, heapq.heappush
-    while heap:
-        _, gc, k = pop(heap)
-        if k in closed:
-            continue
-        if k == g_k:
-            path = [k]
-            while path[-1] != s_k:
-                path.append(parent[path[-1]])
-            return [divmod(c, w) for c in reversed(path)]
-        closed.add(k)
-        i, j = divmod(k, w)
-        for di, dj, dk, c in moves:
-            ni, nj = i + di, j + dj
-            if ni < 0 or ni >= h or nj < 0 or nj >= w:
-                continue
-            nk = k + dk
-            if not freel[nk] or nk in closed:
-                continue
-            if di and dj and not (freel[k + di * w] and freel[k + dj]):
-                continue
-            ng = gc + c
-            if ng < g.get(nk, math.inf):
-                g[nk] = ng
-                parent[nk] = k
-                push(heap, (ng + heur(ni, nj), ng, nk))
-    return None
+def components(grid: OccupancyGrid, extra_blocked: Optional[np.ndarray] = None) -> np.ndarray:
+    """Connected-component labels of the free cells (``-1`` where blocked, or where
+    ``extra_blocked`` marks): :func:`astar` finds a path between two cells iff both
+    are free and their labels are equal, so one labelling answers every
+    "is there a path" question about that grid."""
+    return grid_components(grid.blocked, extra_blocked)
+
+
+def joined(labels: np.ndarray, a: Cell, b: Cell) -> bool:
+    """Whether a path joins cells ``a`` and ``b`` (labels from :func:`components`)."""
+    la = labels[a]
+    return bool(la >= 0 and la == labels[b])
 
 
 def descend(
@@ -287,30 +225,7 @@ def descend(
     successor. Returns the cell path (start included); empty if ``start`` is
     unreachable. Ties are broken by the fixed move order, so it is deterministic.
     """
-    h, w = D.shape
-    if not np.isfinite(D[start]):
-        return []
-    path = [start]
-    cur = start
-    limit = max_len if max_len is not None else h * w
-    while D[cur] > 0 and len(path) < limit:
-        ci, cj = cur
-        best, best_v = None, math.inf
-        for di, dj, c in _MOVES:
-            nb = (ci + di, cj + dj)
-            if not (0 <= nb[0] < h and 0 <= nb[1] < w) or not np.isfinite(D[nb]) or D[nb] >= D[cur]:
-                continue
-            if di != 0 and dj != 0 and not (np.isfinite(D[ci + di, cj]) and np.isfinite(D[ci, cj + dj])):
-                continue
-            mc = c if cell_cost is None else c * 0.5 * (cell_cost[cur] + cell_cost[nb])
-            v = D[nb] + mc
-            if v < best_v - 1e-12:
-                best, best_v = nb, v
-        if best is None:
-            break
-        path.append(best)
-        cur = best
-    return path
+    return grid_descend(D, (int(start[0]), int(start[1])), max_len, cell_cost)
 
 
 def path_length(grid: OccupancyGrid, path: Sequence[Cell]) -> float:

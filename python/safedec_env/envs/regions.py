@@ -43,7 +43,7 @@ import numpy as np
 
 from safedec_env._core import Region
 
-from .planning import OccupancyGrid, astar, descend
+from .planning import OccupancyGrid, astar, components, descend, joined
 
 SPEC_FAMILIES: Tuple[str, ...] = ("avoid", "ordered", "no_return", "geofence")
 
@@ -118,7 +118,8 @@ def _route_dist(shape: dict, route: np.ndarray) -> np.ndarray:
 
 
 def _detour_exists(grid: OccupancyGrid, start_cell, goal_cell, forbidden: np.ndarray) -> bool:
-    return astar(grid, start_cell, goal_cell, extra_blocked=forbidden) is not None
+    # one labelling instead of a search: a path exists iff both ends share a component
+    return joined(components(grid, forbidden), start_cell, goal_cell)
 
 
 def _start_clear(shape: dict, start: Sequence[float], margin: float) -> bool:
@@ -236,6 +237,9 @@ def _ordered(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, te
         return None
     # the checkpoint: a free spot off the route, reachable without crossing the hazard
     free = np.argwhere(~grid.blocked & ~forbidden)
+    # every candidate's two reachability questions from two labellings (what
+    # A* from the start avoiding the hazard, and A* to the goal, would answer)
+    around, anywhere = components(grid, forbidden), components(grid)
     for _ in range(20):
         i, j = free[int(rng.integers(len(free)))]
         cx, cy = grid.center_of((int(i), int(j)))
@@ -248,9 +252,9 @@ def _ordered(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, te
         if signed_distance(hazard, np.array([cx]), np.array([cy]))[0] > -(first["radius"] + 0.3):
             continue
         cell = (int(i), int(j))
-        if astar(grid, start_cell, cell, extra_blocked=forbidden) is None:
+        if not joined(around, start_cell, cell):
             continue
-        if astar(grid, cell, goal_cell) is None:
+        if not joined(anywhere, cell, goal_cell):
             continue
         return {"checkpoint": first, "hazard": hazard}, {"first": "checkpoint", "avoid": "hazard"}
     return None
