@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import safedec_env._core as core
-from safedec_env.envs.homegen import generate_home
-from safedec_env.envs.planning import OccupancyGrid, astar, components, cost_to_go, descend, joined
+from safedec_env.nav.envs.homegen import generate_home
+from safedec_env.nav.envs.planning import OccupancyGrid, astar, components, cost_to_go, descend, joined
 
 SQRT2 = math.sqrt(2.0)
 MOVES = [(1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0), (1, 1, SQRT2), (1, -1, SQRT2), (-1, 1, SQRT2), (-1, -1, SQRT2)]

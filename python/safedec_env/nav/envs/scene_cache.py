@@ -30,7 +30,7 @@ from typing import Any, Callable, Dict, Hashable, Optional, Tuple
 import mujoco
 import numpy as np
 
-from safedec_env._core import region_distances
+from safedec_env._core import Region
 
 #: Entries kept per cache (a home with its grids is ~0.1 MB, a field pair
 #: ~0.1 MB, a compiled scene ~0.3 MB).
@@ -217,13 +217,26 @@ def _clear_grid(m: mujoco.MjModel, robot, obstacles, grid, base_body: int):
     need = reach + TICK_TRAVEL + res * math.sqrt(0.5)
 
     def make():
-        X, Y = np.meshgrid(ox + (np.arange(n_j) + 0.5) * res, oy + (np.arange(n_i) + 0.5) * res)
-        points = np.stack([X.ravel(), Y.ravel()], axis=1)
-        if regions:
-            clearance = region_distances(regions, points, signed=False).min(axis=0).reshape(X.shape)
-        else:
-            clearance = np.full(X.shape, np.inf)
-        clear = clearance > need
+        # a cell is near an obstacle only inside the obstacle's box grown by `need`:
+        # the distances are computed there alone (the core's, as for the whole grid)
+        clear = np.ones((n_i, n_j), dtype=bool)
+        xs = ox + (np.arange(n_j) + 0.5) * res
+        ys = oy + (np.arange(n_i) + 0.5) * res
+        for shape in regions.values():
+            if shape["type"] == "box":
+                (x0, y0), (x1, y1) = shape["min"], shape["max"]
+            else:
+                (cx, cy), r = shape["center"], shape["radius"]
+                x0, y0, x1, y1 = cx - r, cy - r, cx + r, cy + r
+            # one cell of slack each way: the window only has to contain the near cells
+            j0, j1 = np.searchsorted(xs, x0 - need - res), np.searchsorted(xs, x1 + need + res, side="right")
+            i0, i1 = np.searchsorted(ys, y0 - need - res), np.searchsorted(ys, y1 + need + res, side="right")
+            if i0 >= i1 or j0 >= j1:
+                continue
+            X, Y = np.meshgrid(xs[j0:j1], ys[i0:i1])
+            points = np.stack([X.ravel(), Y.ravel()], axis=1)
+            far = Region(shape).distances(points).reshape(X.shape) > need
+            clear[i0:i1, j0:j1] &= far
         read_only(clear)
         return clear
 
