@@ -3,18 +3,21 @@ second, and the oracle's success/violation rates.
 
     PYTHONPATH=python python benchmarks/bench_safenav.py --episodes 200
     PYTHONPATH=python python benchmarks/bench_safenav.py --episode-speed 10   # speed rows only
+    python benchmarks/bench_safenav.py --compare /work/venvs/base/bin/python /work/wt-base/python --episode-speed 3
 
 Prints a table. Violation rates are the named specs' robustness on the
 executed trajectory, computed by the STL core (``_check_spec``).
 
-The speed rows (``--episode-speed``) also run against an older checkout of the
-package (``--python-path OLD/python``), so one call of the script per tree, in
-turn on the same machine, gives before/after figures. They are CPU time of the
-process (one core), so that a shared machine's waiting does not count: a
-primitive against the bare MuJoCo steps it runs from the same state (best of
-3 each), a reset both on a layout never seen and as ``safedec eval`` meets it
-(every seed in 4 specs x 4 modes, a new env per 5 episodes), and episodes per
-CPU second of eval's own loop.
+The speed rows (``--episode-speed``) are CPU time of the process (one core),
+so that a shared machine's waiting does not count: a primitive against the
+bare MuJoCo steps it runs from the same state (best of 3 each), a reset on a
+layout never seen (cold caches), on a layout seen before (``layout_seed``
+pinned: a new start, target and regions in a cached home) and as ``safedec
+eval`` meets it (every seed in 4 specs x 4 modes, a new env per 5 episodes),
+each also in units of one env step, and episodes per CPU second of eval's own
+loop (oracle, the paper's 16 cells). ``--compare PYTHON TREE`` measures an
+older checkout (its interpreter and its ``python/`` folder) and this one, in
+alternating child processes of one run, and prints both with their ratio.
 """
 
 from __future__ import annotations
@@ -32,8 +35,12 @@ if "--python-path" in sys.argv:
 else:
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "python"))
 
-from safedec_env.nav.envs.oracle import OraclePolicy  # noqa: E402
-from safedec_env.nav.envs.safenav import SafeNavEnv  # noqa: E402
+try:
+    from safedec_env.nav.envs.oracle import OraclePolicy  # noqa: E402
+    from safedec_env.nav.envs.safenav import SafeNavEnv  # noqa: E402
+except ImportError:  # a checkout from before the study moved to safedec_env.nav
+    from safedec_env.envs.oracle import OraclePolicy  # noqa: E402
+    from safedec_env.envs.safenav import SafeNavEnv  # noqa: E402
 
 
 def _check_spec(family, regions, roles, traj):
@@ -226,8 +233,10 @@ def primitive_cost(episodes=4, spec="avoid"):
 
 
 def reset_costs(seeds=10):
-    """(ms per reset on new layouts with cold caches, ms per reset in safedec eval's order):
-    eval runs seed i in all 16 cells (4 specs x 4 modes), a new env per chunk of 5 seeds."""
+    """(ms per reset on new layouts with cold caches, ms per reset on a layout seen before,
+    ms per reset in safedec eval's order): a seen layout is ``layout_seed`` pinned to a
+    home already built (a new start, target and regions); eval runs seed i in all 16 cells
+    (4 specs x 4 modes), a new env per chunk of 5 seeds."""
     specs = ("avoid", "ordered", "no_return", "geofence")
     _clear_caches()
     env = SafeNavEnv(spec="avoid")
@@ -237,6 +246,12 @@ def reset_costs(seeds=10):
         t0 = _cpu()
         env.reset(seed=5000 + k)
         t_fresh += _cpu() - t0
+    layout = int(env.layout_seed)
+    t_seen = 0.0
+    for k in range(seeds):
+        t0 = _cpu()
+        env.reset(seed=6000 + k, options={"layout_seed": layout})
+        t_seen += _cpu() - t0
     env.close()
     _clear_caches()
     t_eval, n = 0.0, 0
@@ -250,20 +265,101 @@ def reset_costs(seeds=10):
                     t_eval += _cpu() - t0
                     n += 1
                 env.close()
-    return 1000 * t_fresh / seeds, 1000 * t_eval / n
+    return 1000 * t_fresh / seeds, 1000 * t_seen / seeds, 1000 * t_eval / n
+
+
+def step_cost(episodes=3, spec="avoid"):
+    """Mean CPU ms of one ``env.step`` (a primitive, its observation and info) along oracle episodes."""
+    env = SafeNavEnv(spec=spec)
+    total, n = 0.0, 0
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=ep)
+        pol = OraclePolicy(env, seed=ep)
+        done = False
+        while not done:
+            a = pol.act(obs)
+            t0 = _cpu()
+            obs, r, term, trunc, info = env.step(a)
+            total += _cpu() - t0
+            n += 1
+            done = term or trunc
+    env.close()
+    return 1000 * total / n
 
 
 def episodes_per_second(episodes=5):
     """Episodes per CPU second in one process (one core): ``safedec eval``'s own loop
     (oracle, 4 specs x 4 modes, ``episodes`` per cell), caches cold at the start."""
-    from safedec_env.nav.eval import EvalConfig, run
+    try:
+        from safedec_env.nav.eval import EvalConfig, run
+    except ImportError:  # before the study moved to safedec_env.nav
+        from safedec_env.eval import EvalConfig, run
 
     _clear_caches()
-    config = EvalConfig(episodes=episodes, policy="oracle")
+    config = EvalConfig(episodes=episodes, policy="oracle", modes=("unconstrained", "filter", "hcd", "rcd"))
     t0 = _cpu()
     cells, eps = run(config, workers=1, progress=False)
     dt = _cpu() - t0
     return len(eps) / dt, len(eps), sum(e.length for e in eps) / len(eps)
+
+
+def speed_rows(episodes):
+    """The speed measures of the package this process imports, as a dict of numbers."""
+    import safedec_env
+
+    prim, bare, ratio = primitive_cost()
+    fresh, seen, in_eval = reset_costs()
+    step = step_cost()
+    eps, n, length = episodes_per_second(episodes)
+    return {
+        "package": os.path.dirname(safedec_env.__file__), "primitive_us": prim, "bare_us": bare,
+        "primitive_over_bare": ratio, "step_ms": step, "reset_fresh_ms": fresh, "reset_seen_ms": seen,
+        "reset_eval_ms": in_eval, "episodes_per_cpu_s": eps, "episodes": n, "mean_length": length,
+    }
+
+
+def _speed_table(r):
+    step = r["step_ms"]
+    return [
+        ("primitive us / bare physics us (ratio)", f"{r['primitive_us']:.0f} / {r['bare_us']:.0f} ({r['primitive_over_bare']:.2f}x)"),
+        ("env step CPU ms (oracle episodes)", f"{step:.2f}"),
+        ("reset CPU ms, new layout, cold caches (in steps)", f"{r['reset_fresh_ms']:.1f} ({r['reset_fresh_ms'] / step:.1f})"),
+        ("reset CPU ms, layout seen before (in steps)", f"{r['reset_seen_ms']:.1f} ({r['reset_seen_ms'] / step:.1f})"),
+        ("reset CPU ms, in safedec eval's order (in steps)", f"{r['reset_eval_ms']:.2f} ({r['reset_eval_ms'] / step:.2f})"),
+        (f"episodes per CPU second (eval loop, {r['episodes']} episodes)", f"{r['episodes_per_cpu_s']:.2f} (mean length {r['mean_length']:.1f})"),
+    ]
+
+
+def compare(old, episodes, rounds=2):
+    """Runs the speed rows of the old tree and of this one in alternating child processes
+    (``rounds`` each, best kept: load only ever adds time) and prints both with after/before."""
+    import json
+    import subprocess
+
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python")
+    trees = {"before": (old[0], old[1]), "after": (sys.executable, here)}
+    best = {}
+    for _ in range(rounds):
+        for name, (python, tree) in trees.items():
+            out = subprocess.run(
+                [python, os.path.abspath(__file__), "--python-path", tree, "--episode-speed", str(episodes), "--json"],
+                check=True, capture_output=True, text=True,
+            ).stdout.strip().splitlines()[-1]
+            rows = json.loads(out)
+            keep = best.setdefault(name, rows)
+            for k, v in rows.items():
+                if isinstance(v, float):
+                    bigger_is_better = k == "episodes_per_cpu_s"
+                    keep[k] = max(keep[k], v) if bigger_is_better else min(keep[k], v)
+    print(f"load average at the end: {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)")
+    for name in trees:
+        print(f"{name}: {best[name]['package']}")
+    before, after = (dict(_speed_table(best[n])) for n in trees)
+    print(f"{'measure':<52} {'before':>26} {'after':>26} {'after/before':>12}")
+    for (k, v), (_, w) in zip(before.items(), after.items()):
+        print(f"{k:<52} {v:>26} {w:>26}")
+    for k in ("primitive_over_bare", "step_ms", "reset_fresh_ms", "reset_seen_ms", "reset_eval_ms", "episodes_per_cpu_s"):
+        print(f"{k:<52} {best['before'][k]:>26.3f} {best['after'][k]:>26.3f} {best['after'][k] / best['before'][k]:>12.3f}")
 
 
 def main(argv=None):
@@ -276,22 +372,25 @@ def main(argv=None):
     ap.add_argument("--episode-speed", type=int, default=0, metavar="N",
                     help="only the speed rows: primitive cost, reset costs, episodes/s over N episodes per cell")
     ap.add_argument("--python-path", default=None, help="the package tree to measure (default: this checkout's)")
+    ap.add_argument("--compare", nargs=2, metavar=("PYTHON", "TREE"), default=None,
+                    help="the speed rows of an older checkout (its interpreter, its python/ folder) and this one, in one run")
+    ap.add_argument("--json", action="store_true", help="with --episode-speed: print the speed rows as one JSON line")
     args = ap.parse_args(argv)
     rows = []
-    if args.episode_speed:
-        import safedec_env
+    if args.compare:
+        compare(args.compare, args.episode_speed or 3)
+        return
+    if args.episode_speed and args.json:
+        import json
 
-        print(f"package: {os.path.dirname(safedec_env.__file__)}")
-        prim, bare, ratio = primitive_cost()
-        rows.append(("primitive us / bare physics us (ratio)", f"{prim:.0f} / {bare:.0f} ({ratio:.2f}x)"))
-        fresh, in_eval = reset_costs()
-        rows.append(("reset CPU ms, new layout, cold caches", f"{fresh:.1f}"))
-        rows.append(("reset CPU ms, in safedec eval's order", f"{in_eval:.2f}"))
-        eps, n, length = episodes_per_second(args.episode_speed)
-        rows.append((f"episodes per CPU second (eval loop, {n} episodes)", f"{eps:.2f} (mean length {length:.1f})"))
-        print(f"{'measure':<48} value")
-        for k, v in rows:
-            print(f"{k:<48} {v}", flush=True)
+        print(json.dumps(speed_rows(args.episode_speed)))
+        return
+    if args.episode_speed:
+        speed = speed_rows(args.episode_speed)
+        print(f"package: {speed.pop('package')}")
+        print(f"{'measure':<52} value")
+        for k, v in _speed_table(speed):
+            print(f"{k:<52} {v}", flush=True)
         return
     if not args.skip_speed:
         rows.append(("env steps/s (raw, random actions)", f"{throughput():.0f}"))
