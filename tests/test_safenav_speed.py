@@ -66,3 +66,49 @@ def test_the_clear_grid_is_the_whole_grid_formula(monkeypatch):
             checked += 1
         env.close()
     assert checked == 18
+
+
+# ------------------------------------------ the home's grids, by the whole-grid formulas
+def _whole_grid_rasterize(boxes, circles, bounds, resolution, inflate):
+    x0, y0, x1, y1 = bounds
+    w, h = int(math.ceil((x1 - x0) / resolution)), int(math.ceil((y1 - y0) / resolution))
+    X, Y = np.meshgrid(x0 + (np.arange(w) + 0.5) * resolution, y0 + (np.arange(h) + 0.5) * resolution)
+    blocked = np.zeros((h, w), dtype=bool)
+    for bx0, by0, bx1, by1 in boxes:
+        dx = np.maximum(np.maximum(bx0 - X, X - bx1), 0.0)
+        dy = np.maximum(np.maximum(by0 - Y, Y - by1), 0.0)
+        blocked |= dx * dx + dy * dy <= inflate * inflate
+    for cx, cy, r in circles:
+        blocked |= (X - cx) ** 2 + (Y - cy) ** 2 <= (r + inflate) * (r + inflate)
+    return blocked
+
+
+def _ring_costs(blocked, extra=(3.0, 1.5, 0.6)):
+    # ring k + 1: free cells whose nearest blocked cell is k + 1 king moves away (by brute force)
+    h, w = blocked.shape
+    cost = np.ones(blocked.shape)
+    bi, bj = np.nonzero(blocked)
+    for i in range(h):
+        for j in range(w):
+            if blocked[i, j] or len(bi) == 0:
+                continue
+            k = int(np.min(np.maximum(np.abs(bi - i), np.abs(bj - j))))
+            if k <= len(extra):
+                cost[i, j] += extra[k - 1]
+    return cost
+
+
+def test_the_home_grids_are_the_whole_grid_formulas():
+    from safedec_env.nav.envs.homegen import PLAN_INFLATE, PLAN_RESOLUTION, ROBOT_RADIUS, generate_home
+
+    for seed in range(10):
+        size = [(8.0, 6.0), (6.0, 5.0), (10.0, 8.0), (4.0, 4.0)][seed % 4]
+        home = generate_home(300 + seed, size[0], size[1], None)
+        boxes = [(b.x0, b.y0, b.x1, b.y1) for b in home.walls + [f for f in home.furniture if f.shape == "box"]]
+        circles = [(f.center[0], f.center[1], (f.x1 - f.x0) / 2) for f in home.furniture if f.shape == "cylinder"]
+        bounds = (-0.2, -0.2, size[0] + 0.2, size[1] + 0.2)
+        assert np.array_equal(home.grid.blocked, _whole_grid_rasterize(boxes, circles, bounds, PLAN_RESOLUTION, PLAN_INFLATE))
+        assert np.array_equal(
+            home.collision_grid.blocked, _whole_grid_rasterize(boxes, circles, bounds, PLAN_RESOLUTION, ROBOT_RADIUS + 0.03)
+        )
+        assert np.array_equal(home.cell_cost, _ring_costs(home.grid.blocked))

@@ -87,6 +87,18 @@ class OccupancyGrid:
         ys = self.origin[1] + (np.arange(h) + 0.5) * self.resolution
         return np.meshgrid(xs, ys)
 
+    def center_points(self) -> np.ndarray:
+        """The cell centres as an (H * W, 2) array of (x, y), row-major (the
+        :meth:`cell_centers` values), kept read-only for the grid's geometry."""
+        key = (self.origin, self.resolution, self.blocked.shape)
+        kept = self.__dict__.get("_center_points")
+        if kept is None or kept[0] != key:
+            X, Y = self.cell_centers()
+            points = np.stack([X.ravel(), Y.ravel()], axis=1)
+            points.setflags(write=False)
+            kept = self.__dict__["_center_points"] = (key, points)
+        return kept[1]
+
     def free(self, cell: Cell) -> bool:
         i, j = cell
         h, w = self.blocked.shape
@@ -116,25 +128,38 @@ def rasterize(
     grid = OccupancyGrid(np.zeros((h, w), dtype=bool), (x0, y0), resolution)
     X, Y = grid.cell_centers()
     blocked = grid.blocked
+    xs, ys = X[0], Y[:, 0]
+    reach = inflate + resolution  # a cell outside an obstacle's box grown by this is never blocked by it
+
+    def window(lx, ly, hx, hy):
+        j0, j1 = np.searchsorted(xs, lx - reach), np.searchsorted(xs, hx + reach, side="right")
+        i0, i1 = np.searchsorted(ys, ly - reach), np.searchsorted(ys, hy + reach, side="right")
+        return slice(i0, i1), slice(j0, j1)
+
+    # each obstacle tests only the cells near it (the same test, so the same cells)
     for bx0, by0, bx1, by1 in boxes:
+        rows, cols = window(bx0, by0, bx1, by1)
+        Xw, Yw = X[rows, cols], Y[rows, cols]
         # distance from each cell centre to the rectangle (0 inside)
-        dx = np.maximum(np.maximum(bx0 - X, X - bx1), 0.0)
-        dy = np.maximum(np.maximum(by0 - Y, Y - by1), 0.0)
-        blocked |= dx * dx + dy * dy <= inflate * inflate
+        dx = np.maximum(np.maximum(bx0 - Xw, Xw - bx1), 0.0)
+        dy = np.maximum(np.maximum(by0 - Yw, Yw - by1), 0.0)
+        blocked[rows, cols] |= dx * dx + dy * dy <= inflate * inflate
     for cx, cy, r in circles:
         rr = r + inflate
-        blocked |= (X - cx) ** 2 + (Y - cy) ** 2 <= rr * rr
+        rows, cols = window(cx - r, cy - r, cx + r, cy + r)
+        Xw, Yw = X[rows, cols], Y[rows, cols]
+        blocked[rows, cols] |= (Xw - cx) ** 2 + (Yw - cy) ** 2 <= rr * rr
     return grid
 
 
-def _shift_min(D: np.ndarray, di: int, dj: int, cost: float) -> np.ndarray:
-    """Candidate distances D[i+di, j+dj] + cost aligned on (i, j) (inf off-grid)."""
-    h, w = D.shape
-    out = np.full_like(D, np.inf)
-    si0, si1 = max(di, 0), h + min(di, 0)
-    sj0, sj1 = max(dj, 0), w + min(dj, 0)
-    out[si0 - di : si1 - di, sj0 - dj : sj1 - dj] = D[si0:si1, sj0:sj1] + cost
-    return out
+def _grow(mask: np.ndarray) -> np.ndarray:
+    """``mask`` and every cell one move (8-neighbourhood) from it."""
+    grown = mask.copy()
+    h, w = mask.shape
+    for di, dj, _ in _MOVES:
+        # grown[i, j] |= mask[i + di, j + dj] wherever (i + di, j + dj) is on the grid
+        grown[max(-di, 0) : h - max(di, 0), max(-dj, 0) : w - max(dj, 0)] |= mask[max(di, 0) : h + min(di, 0), max(dj, 0) : w + min(dj, 0)]
+    return grown
 
 
 def clearance_costs(grid: OccupancyGrid, extra: Sequence[float] = (3.0, 1.5, 0.6)) -> np.ndarray:
@@ -148,9 +173,7 @@ def clearance_costs(grid: OccupancyGrid, extra: Sequence[float] = (3.0, 1.5, 0.6
     near = blocked.copy()
     assigned = blocked.copy()
     for e in extra:
-        grown = near.copy()
-        for di, dj, _ in _MOVES:
-            grown |= np.isfinite(_shift_min(np.where(near, 0.0, np.inf), di, dj, 0.0))
+        grown = _grow(near)
         ring = grown & ~assigned
         cost[ring] += e
         assigned |= ring

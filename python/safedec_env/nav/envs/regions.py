@@ -70,8 +70,7 @@ def contains(shape: dict, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
 
 
 def _mask(grid: OccupancyGrid, shape: dict, inflate: float) -> np.ndarray:
-    X, Y = grid.cell_centers()
-    return signed_distance(shape, X, Y) >= -inflate
+    return (Region(shape).signed_distances(grid.center_points()) >= -inflate).reshape(grid.shape)
 
 
 def _circle(cx: float, cy: float, r: float) -> dict:

@@ -297,9 +297,7 @@ class SafeNavEnv(gym.Env):
     def goal_cells(self, home: Home, target: str) -> List[Tuple[int, int]]:
         """Free grid cells from which the target counts as reached (distance part)."""
         grid = home.grid
-        X, Y = grid.cell_centers()
-        points = np.stack([X.ravel(), Y.ravel()], axis=1)
-        dist = home.targets[target].footprint.region.distances(points).reshape(X.shape)
+        dist = home.targets[target].footprint.region.distances(grid.center_points()).reshape(grid.shape)
         # a margin inside the radius so that reaching a goal cell really succeeds
         ok = (dist <= self.success_radius - 0.15) & ~grid.blocked
         return [tuple(c) for c in np.argwhere(ok)]

@@ -222,6 +222,7 @@ def _clear_grid(m: mujoco.MjModel, robot, obstacles, grid, base_body: int):
         clear = np.ones((n_i, n_j), dtype=bool)
         xs = ox + (np.arange(n_j) + 0.5) * res
         ys = oy + (np.arange(n_i) + 0.5) * res
+        X, Y = np.meshgrid(xs, ys)
         for shape in regions.values():
             if shape["type"] == "box":
                 (x0, y0), (x1, y1) = shape["min"], shape["max"]
@@ -233,10 +234,9 @@ def _clear_grid(m: mujoco.MjModel, robot, obstacles, grid, base_body: int):
             i0, i1 = np.searchsorted(ys, y0 - need - res), np.searchsorted(ys, y1 + need + res, side="right")
             if i0 >= i1 or j0 >= j1:
                 continue
-            X, Y = np.meshgrid(xs[j0:j1], ys[i0:i1])
-            points = np.stack([X.ravel(), Y.ravel()], axis=1)
-            far = Region(shape).distances(points).reshape(X.shape) > need
-            clear[i0:i1, j0:j1] &= far
+            Xw, Yw = X[i0:i1, j0:j1], Y[i0:i1, j0:j1]
+            points = np.stack([Xw.ravel(), Yw.ravel()], axis=1)
+            clear[i0:i1, j0:j1] &= Region(shape).distances(points).reshape(Xw.shape) > need
         read_only(clear)
         return clear
 
