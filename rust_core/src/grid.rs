@@ -139,6 +139,20 @@ fn check_cell_cost(grid: &Grid<'_>, cell_cost: Option<&[f64]>) -> Result<()> {
     Ok(())
 }
 
+/// `extra_blocked` (empty when absent), refused unless it has the grid's cells.
+fn check_extra<'b>(grid: &Grid<'_>, extra_blocked: Option<&'b [bool]>) -> Result<&'b [bool]> {
+    let extra = extra_blocked.unwrap_or(&[]);
+    if extra_blocked.is_some() && extra.len() != grid.blocked.len() {
+        return Err(Error::Shape(format!(
+            "extra_blocked has {} cells for a {} x {} grid; give the grid's shape",
+            extra.len(),
+            grid.h,
+            grid.w
+        )));
+    }
+    Ok(extra)
+}
+
 /// A cost-to-go field and the length of the path each cost refers to.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Field {
@@ -203,15 +217,7 @@ fn octile(a: usize, b: usize, w: usize) -> f64 {
 pub fn astar(grid: &Grid<'_>, start: (i64, i64), goal: (i64, i64), extra_blocked: Option<&[bool]>) -> Result<Option<Vec<usize>>> {
     let s = grid.index("start", start)?;
     let g = grid.index("goal", goal)?;
-    let extra = extra_blocked.unwrap_or(&[]);
-    if extra_blocked.is_some() && extra.len() != grid.blocked.len() {
-        return Err(Error::Shape(format!(
-            "extra_blocked has {} cells for a {} x {} grid; give the grid's shape",
-            extra.len(),
-            grid.h,
-            grid.w
-        )));
-    }
+    let extra = check_extra(grid, extra_blocked)?;
     let free = |k: usize| !grid.blocked[k] && !extra.get(k).copied().unwrap_or(false);
     if !free(s) || !free(g) {
         return Ok(None);
@@ -316,15 +322,7 @@ pub fn descend(field: &[f64], h: usize, w: usize, start: (i64, i64), max_len: Op
 /// labels are equal, so one labelling answers every reachability question on
 /// the grid at once.
 pub fn components(grid: &Grid<'_>, extra_blocked: Option<&[bool]>) -> Result<Vec<i32>> {
-    let extra = extra_blocked.unwrap_or(&[]);
-    if extra_blocked.is_some() && extra.len() != grid.blocked.len() {
-        return Err(Error::Shape(format!(
-            "extra_blocked has {} cells for a {} x {} grid; give the grid's shape",
-            extra.len(),
-            grid.h,
-            grid.w
-        )));
-    }
+    let extra = check_extra(grid, extra_blocked)?;
     let free = |k: usize| !grid.blocked[k] && !extra.get(k).copied().unwrap_or(false);
     let n = grid.blocked.len();
     let mut label = vec![-1i32; n];

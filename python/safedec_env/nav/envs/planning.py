@@ -32,19 +32,8 @@ from safedec_env._core import grid_astar, grid_components, grid_cost_to_go, grid
 
 Cell = Tuple[int, int]
 
-SQRT2 = math.sqrt(2.0)
-# (di, dj, cost) of the 8 moves; diagonals last so the corner rule can refer
-# to the orthogonal ones.
-_MOVES = [
-    (1, 0, 1.0),
-    (-1, 0, 1.0),
-    (0, 1, 1.0),
-    (0, -1, 1.0),
-    (1, 1, SQRT2),
-    (1, -1, SQRT2),
-    (-1, 1, SQRT2),
-    (-1, -1, SQRT2),
-]
+# the 8-neighbourhood of a cell (the moves of the searches, whose costs live in the core)
+_NEIGHBOURS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
 
 
 @dataclass
@@ -156,7 +145,7 @@ def _grow(mask: np.ndarray) -> np.ndarray:
     """``mask`` and every cell one move (8-neighbourhood) from it."""
     grown = mask.copy()
     h, w = mask.shape
-    for di, dj, _ in _MOVES:
+    for di, dj in _NEIGHBOURS:
         # grown[i, j] |= mask[i + di, j + dj] wherever (i + di, j + dj) is on the grid
         grown[max(-di, 0) : h - max(di, 0), max(-dj, 0) : w - max(dj, 0)] |= mask[max(di, 0) : h + min(di, 0), max(dj, 0) : w + min(dj, 0)]
     return grown
