@@ -12,5 +12,6 @@ pub mod safety_cost;
 pub mod outcomes;
 pub mod suggest;
 pub mod grid;
+pub mod work;
 
 pub use error::{Error, Result};
