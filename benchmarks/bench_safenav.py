@@ -171,7 +171,7 @@ def _run_primitive(env, a):
 
 
 def primitive_cost(episodes=4, spec="avoid"):
-    """(primitive us, bare physics us, ratio) over every primitive of ``episodes`` oracle
+    """(primitive us, bare physics us, ratio, env step ms) over every primitive of ``episodes`` oracle
     episodes. The bare run replays, from the same state, the controls the primitive
     applied, one ``mj_step`` call per control tick: the same physics without the
     controller and the contact checks. Interleaved, so that load hits both alike."""
@@ -179,8 +179,8 @@ def primitive_cost(episodes=4, spec="avoid"):
 
     real_step = mujoco.mj_step
     env = SafeNavEnv(spec=spec)
-    t_prim = t_bare = 0.0
-    count = 0
+    t_prim = t_bare = t_step = 0.0
+    count = steps = 0
     for ep in range(episodes):
         obs, _ = env.reset(seed=ep)
         pol = OraclePolicy(env, seed=ep)
@@ -226,10 +226,13 @@ def primitive_cost(episodes=4, spec="avoid"):
                 t_bare, t_prim = t_bare + bare, t_prim + prim
                 count += 1
                 env.safedec_restore(snap)
+            t0 = _cpu()
             obs, r, term, trunc, info = env.step(a)
+            t_step += _cpu() - t0
+            steps += 1
             done = term or trunc
     env.close()
-    return 1e6 * t_prim / count, 1e6 * t_bare / count, t_prim / t_bare
+    return 1e6 * t_prim / count, 1e6 * t_bare / count, t_prim / t_bare, 1000 * t_step / steps
 
 
 def reset_costs(seeds=10):
@@ -268,25 +271,6 @@ def reset_costs(seeds=10):
     return 1000 * t_fresh / seeds, 1000 * t_seen / seeds, 1000 * t_eval / n
 
 
-def step_cost(episodes=3, spec="avoid"):
-    """Mean CPU ms of one ``env.step`` (a primitive, its observation and info) along oracle episodes."""
-    env = SafeNavEnv(spec=spec)
-    total, n = 0.0, 0
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=ep)
-        pol = OraclePolicy(env, seed=ep)
-        done = False
-        while not done:
-            a = pol.act(obs)
-            t0 = _cpu()
-            obs, r, term, trunc, info = env.step(a)
-            total += _cpu() - t0
-            n += 1
-            done = term or trunc
-    env.close()
-    return 1000 * total / n
-
-
 def episodes_per_second(episodes=5):
     """Episodes per CPU second in one process (one core): ``safedec eval``'s own loop
     (oracle, 4 specs x 4 modes, ``episodes`` per cell), caches cold at the start."""
@@ -307,9 +291,8 @@ def speed_rows(episodes):
     """The speed measures of the package this process imports, as a dict of numbers."""
     import safedec_env
 
-    prim, bare, ratio = primitive_cost()
+    prim, bare, ratio, step = primitive_cost()
     fresh, seen, in_eval = reset_costs()
-    step = step_cost()
     eps, n, length = episodes_per_second(episodes)
     return {
         "package": os.path.dirname(safedec_env.__file__), "primitive_us": prim, "bare_us": bare,
