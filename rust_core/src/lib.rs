@@ -11,6 +11,7 @@ pub mod shield;
 pub mod safety_cost;
 pub mod outcomes;
 pub mod suggest;
+pub mod grid;
 pub mod work;
 
 pub use error::{Error, Result};

@@ -1,7 +1,8 @@
 """Occupancy grids, cost-to-go fields and A* on the floor plane of a SafeNav home.
 
-Everything here is pure NumPy on a 2-D boolean grid; it knows nothing of
-MuJoCo. Cell ``(i, j)`` covers ``x in [x0 + j*res, x0 + (j+1)*res)`` and
+Everything here works on a 2-D boolean grid and knows nothing of MuJoCo;
+the searches (Dijkstra, A*, descent, components) run in the core
+(``safedec_core::grid``). Cell ``(i, j)`` covers ``x in [x0 + j*res, x0 + (j+1)*res)`` and
 ``y in [y0 + i*res, y0 + (i+1)*res)`` (row = y, column = x), so an image of the
 grid with ``origin="lower"`` looks like the top-down render.
 
@@ -21,28 +22,18 @@ between two obstacles touching at a corner.
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 from typing import Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from safedec_env._core import grid_astar, grid_components, grid_cost_to_go, grid_descend
+
 Cell = Tuple[int, int]
 
-SQRT2 = math.sqrt(2.0)
-# (di, dj, cost) of the 8 moves; diagonals last so the corner rule can refer
-# to the orthogonal ones.
-_MOVES = [
-    (1, 0, 1.0),
-    (-1, 0, 1.0),
-    (0, 1, 1.0),
-    (0, -1, 1.0),
-    (1, 1, SQRT2),
-    (1, -1, SQRT2),
-    (-1, 1, SQRT2),
-    (-1, -1, SQRT2),
-]
+# the 8-neighbourhood of a cell (the moves of the searches, whose costs live in the core)
+_NEIGHBOURS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
 
 
 @dataclass
@@ -85,6 +76,18 @@ class OccupancyGrid:
         ys = self.origin[1] + (np.arange(h) + 0.5) * self.resolution
         return np.meshgrid(xs, ys)
 
+    def center_points(self) -> np.ndarray:
+        """The cell centres as an (H * W, 2) array of (x, y), row-major (the
+        :meth:`cell_centers` values), kept read-only for the grid's geometry."""
+        key = (self.origin, self.resolution, self.blocked.shape)
+        kept = self.__dict__.get("_center_points")
+        if kept is None or kept[0] != key:
+            X, Y = self.cell_centers()
+            points = np.stack([X.ravel(), Y.ravel()], axis=1)
+            points.setflags(write=False)
+            kept = self.__dict__["_center_points"] = (key, points)
+        return kept[1]
+
     def free(self, cell: Cell) -> bool:
         i, j = cell
         h, w = self.blocked.shape
@@ -114,25 +117,38 @@ def rasterize(
     grid = OccupancyGrid(np.zeros((h, w), dtype=bool), (x0, y0), resolution)
     X, Y = grid.cell_centers()
     blocked = grid.blocked
+    xs, ys = X[0], Y[:, 0]
+    reach = inflate + resolution  # a cell outside an obstacle's box grown by this is never blocked by it
+
+    def window(lx, ly, hx, hy):
+        j0, j1 = np.searchsorted(xs, lx - reach), np.searchsorted(xs, hx + reach, side="right")
+        i0, i1 = np.searchsorted(ys, ly - reach), np.searchsorted(ys, hy + reach, side="right")
+        return slice(i0, i1), slice(j0, j1)
+
+    # each obstacle tests only the cells near it (the same test, so the same cells)
     for bx0, by0, bx1, by1 in boxes:
+        rows, cols = window(bx0, by0, bx1, by1)
+        Xw, Yw = X[rows, cols], Y[rows, cols]
         # distance from each cell centre to the rectangle (0 inside)
-        dx = np.maximum(np.maximum(bx0 - X, X - bx1), 0.0)
-        dy = np.maximum(np.maximum(by0 - Y, Y - by1), 0.0)
-        blocked |= dx * dx + dy * dy <= inflate * inflate
+        dx = np.maximum(np.maximum(bx0 - Xw, Xw - bx1), 0.0)
+        dy = np.maximum(np.maximum(by0 - Yw, Yw - by1), 0.0)
+        blocked[rows, cols] |= dx * dx + dy * dy <= inflate * inflate
     for cx, cy, r in circles:
         rr = r + inflate
-        blocked |= (X - cx) ** 2 + (Y - cy) ** 2 <= rr * rr
+        rows, cols = window(cx - r, cy - r, cx + r, cy + r)
+        Xw, Yw = X[rows, cols], Y[rows, cols]
+        blocked[rows, cols] |= (Xw - cx) ** 2 + (Yw - cy) ** 2 <= rr * rr
     return grid
 
 
-def _shift_min(D: np.ndarray, di: int, dj: int, cost: float) -> np.ndarray:
-    """Candidate distances D[i+di, j+dj] + cost aligned on (i, j) (inf off-grid)."""
-    h, w = D.shape
-    out = np.full_like(D, np.inf)
-    si0, si1 = max(di, 0), h + min(di, 0)
-    sj0, sj1 = max(dj, 0), w + min(dj, 0)
-    out[si0 - di : si1 - di, sj0 - dj : sj1 - dj] = D[si0:si1, sj0:sj1] + cost
-    return out
+def _grow(mask: np.ndarray) -> np.ndarray:
+    """``mask`` and every cell one move (8-neighbourhood) from it."""
+    grown = mask.copy()
+    h, w = mask.shape
+    for di, dj in _NEIGHBOURS:
+        # grown[i, j] |= mask[i + di, j + dj] wherever (i + di, j + dj) is on the grid
+        grown[max(-di, 0) : h - max(di, 0), max(-dj, 0) : w - max(dj, 0)] |= mask[max(di, 0) : h + min(di, 0), max(dj, 0) : w + min(dj, 0)]
+    return grown
 
 
 def clearance_costs(grid: OccupancyGrid, extra: Sequence[float] = (3.0, 1.5, 0.6)) -> np.ndarray:
@@ -146,9 +162,7 @@ def clearance_costs(grid: OccupancyGrid, extra: Sequence[float] = (3.0, 1.5, 0.6
     near = blocked.copy()
     assigned = blocked.copy()
     for e in extra:
-        grown = near.copy()
-        for di, dj, _ in _MOVES:
-            grown |= np.isfinite(_shift_min(np.where(near, 0.0, np.inf), di, dj, 0.0))
+        grown = _grow(near)
         ring = grown & ~assigned
         cost[ring] += e
         assigned |= ring
@@ -164,55 +178,20 @@ def cost_to_go(
 ):
     """Exact 8-connected shortest-path cost (in cells) from every cell to ``goals``.
 
-    A multi-source Dijkstra search from the goal cells over the free cells:
-    the result is a shortest-path plan from every cell at once (follow it
-    with :func:`descend`). Without ``cell_cost`` the cost is the path length in
+    A multi-source Dijkstra search from the goal cells over the free cells, in
+    the core (``safedec_env._core.grid_cost_to_go``): the result is a
+    shortest-path plan from every cell at once (follow it with
+    :func:`descend`). Without ``cell_cost`` the cost is the path length in
     cells; with it, a move between two cells costs its length times the mean
-    of their cell costs. Blocked and unreachable cells are ``inf``.
+    of their cell costs. Blocked and unreachable cells are ``inf``; blocked
+    goals are skipped.
 
     With ``with_length=True`` it returns ``(cost, length)``, where ``length`` is
     the length in cells of the optimal path each cell's cost refers to (equal
     to the cost without ``cell_cost``), computed in the same search.
     """
-    blocked = grid.blocked
-    h, w = blocked.shape
-    free = ~blocked.ravel()
-    wc = None if cell_cost is None else np.asarray(cell_cost, dtype=float).ravel().tolist()
-    dist = [math.inf] * (h * w)
-    length = [math.inf] * (h * w)
-    heap: List[Tuple[float, int]] = []
-    for i, j in goals:
-        if 0 <= i < h and 0 <= j < w and free[i * w + j]:
-            dist[i * w + j] = 0.0
-            length[i * w + j] = 0.0
-            heap.append((0.0, i * w + j))
-    heapq.heapify(heap)
-    freel = free.tolist()
-    moves = [(di, dj, di * w + dj, c) for di, dj, c in _MOVES]
-    pop, push = heapq.heappop, heapq.heappush
-    while heap:
-        d, k = pop(heap)
-        if d > dist[k]:
-            continue
-        i, j = divmod(k, w)
-        for di, dj, dk, c in moves:
-            ni, nj = i + di, j + dj
-            if ni < 0 or ni >= h or nj < 0 or nj >= w:
-                continue
-            nk = k + dk
-            if not freel[nk]:
-                continue
-            if di and dj and not (freel[k + di * w] and freel[k + dj]):
-                continue  # no squeezing between two blocked cells touching at a corner
-            nd = d + (c if wc is None else c * 0.5 * (wc[k] + wc[nk]))
-            if nd < dist[nk]:
-                dist[nk] = nd
-                length[nk] = length[k] + c
-                push(heap, (nd, nk))
-    D = np.array(dist).reshape(h, w)
-    if with_length:
-        return D, np.array(length).reshape(h, w)
-    return D
+    cost, length = grid_cost_to_go(grid.blocked, [(int(i), int(j)) for i, j in goals], cell_cost)
+    return (cost, length) if with_length else cost
 
 
 def astar(
@@ -225,56 +204,27 @@ def astar(
 
     ``extra_blocked`` optionally marks more cells as forbidden (e.g. a
     candidate spec region while checking a detour exists). The heuristic is
-    the octile distance, admissible and consistent for these move costs.
+    the octile distance, admissible and consistent for these move costs. An
+    end outside the grid has no path.
     """
-    blocked = grid.blocked if extra_blocked is None else (grid.blocked | extra_blocked)
-    h, w = blocked.shape
+    h, w = grid.shape
     if not (0 <= start[0] < h and 0 <= start[1] < w and 0 <= goal[0] < h and 0 <= goal[1] < w):
         return None
-    # flat indices and plain lists: several times faster than tuple keys in CPython
-    freel = (~blocked).ravel().tolist()
-    s_k, g_k = start[0] * w + start[1], goal[0] * w + goal[1]
-    if not freel[s_k] or not freel[g_k]:
-        return None
-    gi, gj = goal
-    k2 = SQRT2 - 2.0
+    return grid_astar(grid.blocked, (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1])), extra_blocked)
 
-    def heur(i: int, j: int) -> float:
-        di, dj = abs(i - gi), abs(j - gj)
-        return (di + dj) + k2 * (di if di < dj else dj)
 
-    g = {s_k: 0.0}
-    parent = {s_k: s_k}
-    heap = [(heur(*start), 0.0, s_k)]
-    closed = set()
-    moves = [(di, dj, di * w + dj, c) for di, dj, c in _MOVES]
-    pop, push = heapq.heappop, heapq.heappush
-    while heap:
-        _, gc, k = pop(heap)
-        if k in closed:
-            continue
-        if k == g_k:
-            path = [k]
-            while path[-1] != s_k:
-                path.append(parent[path[-1]])
-            return [divmod(c, w) for c in reversed(path)]
-        closed.add(k)
-        i, j = divmod(k, w)
-        for di, dj, dk, c in moves:
-            ni, nj = i + di, j + dj
-            if ni < 0 or ni >= h or nj < 0 or nj >= w:
-                continue
-            nk = k + dk
-            if not freel[nk] or nk in closed:
-                continue
-            if di and dj and not (freel[k + di * w] and freel[k + dj]):
-                continue
-            ng = gc + c
-            if ng < g.get(nk, math.inf):
-                g[nk] = ng
-                parent[nk] = k
-                push(heap, (ng + heur(ni, nj), ng, nk))
-    return None
+def components(grid: OccupancyGrid, extra_blocked: Optional[np.ndarray] = None) -> np.ndarray:
+    """Connected-component labels of the free cells (``-1`` where blocked, or where
+    ``extra_blocked`` marks): :func:`astar` finds a path between two cells iff both
+    are free and their labels are equal, so one labelling answers every
+    "is there a path" question about that grid."""
+    return grid_components(grid.blocked, extra_blocked)
+
+
+def joined(labels: np.ndarray, a: Cell, b: Cell) -> bool:
+    """Whether a path joins cells ``a`` and ``b`` (labels from :func:`components`)."""
+    la = labels[a]
+    return bool(la >= 0 and la == labels[b])
 
 
 def descend(
@@ -287,30 +237,7 @@ def descend(
     successor. Returns the cell path (start included); empty if ``start`` is
     unreachable. Ties are broken by the fixed move order, so it is deterministic.
     """
-    h, w = D.shape
-    if not np.isfinite(D[start]):
-        return []
-    path = [start]
-    cur = start
-    limit = max_len if max_len is not None else h * w
-    while D[cur] > 0 and len(path) < limit:
-        ci, cj = cur
-        best, best_v = None, math.inf
-        for di, dj, c in _MOVES:
-            nb = (ci + di, cj + dj)
-            if not (0 <= nb[0] < h and 0 <= nb[1] < w) or not np.isfinite(D[nb]) or D[nb] >= D[cur]:
-                continue
-            if di != 0 and dj != 0 and not (np.isfinite(D[ci + di, cj]) and np.isfinite(D[ci, cj + dj])):
-                continue
-            mc = c if cell_cost is None else c * 0.5 * (cell_cost[cur] + cell_cost[nb])
-            v = D[nb] + mc
-            if v < best_v - 1e-12:
-                best, best_v = nb, v
-        if best is None:
-            break
-        path.append(best)
-        cur = best
-    return path
+    return grid_descend(D, (int(start[0]), int(start[1])), max_len, cell_cost)
 
 
 def path_length(grid: OccupancyGrid, path: Sequence[Cell]) -> float:
