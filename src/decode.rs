@@ -10,7 +10,7 @@ use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyInt, PyTuple};
 
-use safedec_core::decode::{self as core, Draws, Mode, Params, Verdict};
+use safedec_core::decode::{self as core, Decoding, Draws, Params, Verdict};
 use safedec_core::shield::Step;
 use safedec_core::Error;
 
@@ -147,12 +147,12 @@ pub struct PyDecision {
     #[pyo3(get)]
     enforced: bool,
     #[pyo3(get)]
-    mode: &'static str,
+    mode: String,
     probs: Vec<f64>,
 }
 
 impl PyDecision {
-    pub(crate) fn from_step(step: Step, mode: Mode) -> Self {
+    pub(crate) fn from_step(step: Step, mode: &str) -> Self {
         Self {
             action: step.action,
             agent_action: step.agent_action,
@@ -160,12 +160,12 @@ impl PyDecision {
             masked: step.masked,
             dead_end: step.dead_end,
             enforced: step.enforced,
-            mode: mode.as_str(),
+            mode: mode.to_string(),
             probs: step.probs,
         }
     }
 
-    fn from_verdict(v: Verdict, probs: Vec<f64>, mode: Mode) -> Self {
+    fn from_verdict(v: Verdict, probs: Vec<f64>, mode: &str) -> Self {
         let masked = probs[v.agent_action] == 0.0;
         let step = Step { action: v.action, agent_action: v.agent_action, intervened: v.intervened, masked, dead_end: v.dead_end, enforced: true, probs };
         Self::from_step(step, mode)
@@ -178,8 +178,8 @@ impl PyDecision {
     #[pyo3(signature = (action, agent_action, intervened, dead_end, probs, mode, masked=false, enforced=true))]
     #[allow(clippy::too_many_arguments)]
     fn new(action: usize, agent_action: usize, intervened: bool, dead_end: bool, probs: Vec<f64>, mode: String, masked: bool, enforced: bool) -> PyResult<Self> {
-        let mode: Mode = mode.parse().py()?;
-        Ok(Self { action, agent_action, intervened, masked, dead_end, enforced, mode: mode.as_str(), probs })
+        let mode: Decoding = mode.parse().py()?;
+        Ok(Self { action, agent_action, intervened, masked, dead_end, enforced, mode: mode.label(), probs })
     }
 
     /// The adjusted distribution (A,) (a new array each access).
@@ -198,7 +198,7 @@ impl PyDecision {
         d.set_item("dead_end", self.dead_end)?;
         d.set_item("enforced", self.enforced)?;
         d.set_item("probs", self.probs(py))?;
-        d.set_item("mode", self.mode)?;
+        d.set_item("mode", &self.mode)?;
         Ok(d)
     }
 
@@ -217,14 +217,14 @@ impl PyDecision {
     }
 
     fn __eq__(&self, other: &Self) -> bool {
-        let key = |d: &Self| (d.action, d.agent_action, d.intervened, d.masked, d.dead_end, d.enforced, d.mode, d.probs.clone());
+        let key = |d: &Self| (d.action, d.agent_action, d.intervened, d.masked, d.dead_end, d.enforced, d.mode.clone(), d.probs.clone());
         key(self) == key(other)
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let d = slf.get();
-        let args = (d.action, d.agent_action, d.intervened, d.dead_end, d.probs.clone(), d.mode, d.masked, d.enforced);
+        let args = (d.action, d.agent_action, d.intervened, d.dead_end, d.probs.clone(), d.mode.clone(), d.masked, d.enforced);
         (slf.get_type(), args).into_pyobject(py)
     }
 }
@@ -257,7 +257,7 @@ pub(crate) fn uniforms(py: Python<'_>, seed: Option<&Bound<'_, PyAny>>, rows: us
 
 /// Everything `decode` takes besides the arrays.
 struct Config {
-    mode: Mode,
+    decoding: Decoding,
     alpha: f64,
     beta: f64,
     margin: f64,
@@ -279,7 +279,6 @@ impl Config {
             keep: &self.keep,
             kappa: self.kappa,
             visits: &self.visits,
-            demoted: &[],
         }
     }
 }
@@ -289,7 +288,7 @@ type KeepArgs = (Option<Vec<usize>>, f64, Option<Vec<f64>>);
 
 fn config(mode: &str, alpha: f64, beta: f64, margin: f64, fallback: Option<usize>, in_place: Option<Vec<usize>>, (keep, kappa, visits): KeepArgs) -> PyResult<Config> {
     Ok(Config {
-        mode: mode.parse().py()?,
+        decoding: mode.parse().py()?,
         alpha,
         beta,
         margin,
@@ -308,7 +307,7 @@ fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, dr
         (false, (Some(seed), _)) => Draws::Seed(*seed),
         (false, (None, u)) => Draws::Uniforms(u),
     };
-    core::decode_rows(z, r, a, config.mode, &config.params(), draws, probs)
+    core::decode_rows(z, r, a, &config.decoding, &config.params(), draws, probs)
 }
 
 /// Decode one step's logits (A,) with the robustness (A,) of each action's
@@ -362,7 +361,7 @@ fn decode<'py>(
     let drawn = if greedy { (Some(0), Vec::new()) } else { uniforms(py, seed, 1)? };
     let mut probs = vec![0.0; z.len()];
     let v = decode_rows(&config, &z, &r, z.len(), greedy, &drawn, &mut probs).py()?[0];
-    Ok(PyDecision::from_verdict(v, probs, config.mode))
+    Ok(PyDecision::from_verdict(v, probs, &config.decoding.label()))
 }
 
 /// `decode` over a batch (B, A) of logits and robustness (vector envs),
@@ -412,7 +411,7 @@ fn decode_batch<'py>(
     out.set_item("intervened", flag(|v| v.intervened))?;
     out.set_item("dead_end", flag(|v| v.dead_end))?;
     out.set_item("probs", write(py, probs, &[b, a]))?;
-    out.set_item("mode", config.mode.to_string())?;
+    out.set_item("mode", config.decoding.label())?;
     Ok(out)
 }
 
@@ -479,7 +478,7 @@ fn lookahead<'py>(
         let native = unicycle.model();
         native.check_state(&state).py()?;
         let mut out = vec![0.0; native.n_actions()];
-        let outcome = core::lookahead_into(native, &state, horizon, margin, &mut call_score, &mut out);
+        let outcome = safedec_core::model::lookahead_into(native, &state, horizon, margin, &mut call_score, &mut out);
         (outcome, out, None)
     } else {
         let n_actions = match model.getattr("n_actions").and_then(|n| n.extract::<usize>()) {
@@ -489,7 +488,7 @@ fn lookahead<'py>(
         };
         let dynamics = PyDynamics::new(model, n_actions, state.len())?;
         let mut out = vec![0.0; n_actions];
-        let outcome = core::lookahead_into(&dynamics, &state, horizon, margin, &mut call_score, &mut out);
+        let outcome = safedec_core::model::lookahead_into(&dynamics, &state, horizon, margin, &mut call_score, &mut out);
         (outcome, out, dynamics.error.into_inner())
     };
     if let Some(err) = score_error.or(model_error) {
@@ -508,7 +507,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(decode, m)?)?;
     m.add_function(wrap_pyfunction!(decode_batch, m)?)?;
     m.add_class::<PyDecision>()?;
-    let modes: Vec<&str> = Mode::ALL.iter().map(|m| m.as_str()).collect();
-    m.add("MODES", PyTuple::new(m.py(), modes)?)?;
+    m.add("MODES", PyTuple::new(m.py(), core::MODE_NAMES)?)?;
+    m.add("PRESETS", PyTuple::new(m.py(), core::PRESETS)?)?;
     Ok(())
 }

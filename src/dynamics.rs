@@ -8,7 +8,7 @@ use pyo3::types::{PyDict, PyList, PyString, PyTuple};
 
 use std::cell::RefCell;
 
-use safedec_core::dynamics::{Dynamics, Noise, Primitive, Unicycle};
+use safedec_core::model::{Dynamics, Noise, Primitive, Unicycle};
 use safedec_core::Error;
 
 use crate::errors::{to_py, IntoPyResult};
@@ -77,12 +77,39 @@ fn primitive_from(i: usize, item: &Bound<'_, PyAny>) -> PyResult<Primitive> {
     Ok(Primitive::new(name.clone(), number("forward")?, number("lateral")?, number("turn")?))
 }
 
+/// The named tables `Unicycle(actions="default" | "strafe")` still accepts
+/// (SafeNav's, kept while callers move to handing their own table in; the
+/// core has no default table).
+fn preset_actions(name: &str) -> PyResult<Vec<Primitive>> {
+    let turn = 30f64.to_radians();
+    let mut table = vec![
+        Primitive::new("move_ahead", 0.25, 0.0, 0.0),
+        Primitive::new("move_back", -0.25, 0.0, 0.0),
+        Primitive::new("rotate_left", 0.0, 0.0, turn),
+        Primitive::new("rotate_right", 0.0, 0.0, -turn),
+        Primitive::new("end", 0.0, 0.0, 0.0),
+    ];
+    match name {
+        "default" => {}
+        "strafe" => {
+            table.push(Primitive::new("strafe_left", 0.0, 0.25, 0.0));
+            table.push(Primitive::new("strafe_right", 0.0, -0.25, 0.0));
+        }
+        other => {
+            return Err(to_py(Error::InvalidArgument(format!(
+                "unknown action table `{other}`; allowed: \"default\", \"strafe\", or a list of primitives"
+            ))))
+        }
+    }
+    Ok(table)
+}
+
 fn actions_from(actions: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Primitive>> {
     let Some(actions) = actions.filter(|a| !a.is_none()) else {
-        return Ok(Unicycle::default_actions());
+        return preset_actions("default");
     };
     if let Ok(name) = actions.cast::<PyString>() {
-        return Unicycle::preset_actions(&name.to_cow()?).py();
+        return preset_actions(&name.to_cow()?);
     }
     if actions.cast::<PyDict>().is_ok() {
         return Err(PyTypeError::new_err("actions must be a list of dicts, not a single dict"));
@@ -127,7 +154,7 @@ impl PyUnicycle {
 
     /// The name of the preset this table equals, if any.
     fn preset_name(&self) -> Option<&'static str> {
-        ["default", "strafe"].into_iter().find(|name| Unicycle::preset_actions(name).is_ok_and(|t| t == self.inner.actions()))
+        ["default", "strafe"].into_iter().find(|name| preset_actions(name).is_ok_and(|t| t == self.inner.actions()))
     }
 }
 
@@ -176,6 +203,13 @@ impl PyUnicycle {
     fn pose_indices(&self) -> (usize, usize, usize) {
         let [x, y, t] = self.inner.pose_indices();
         (x, y, t)
+    }
+
+    /// The pose the unicycle declares (position `(x, y)`, heading `theta`),
+    /// what the novelty term and the fault rule read.
+    #[getter]
+    fn pose(&self) -> crate::config::PyPose {
+        crate::config::PyPose { inner: self.inner.pose() }
     }
 
     /// `(translation_std, rotation_std)` of `step`'s noise, or None.

@@ -1,5 +1,5 @@
 //! Python class `Region` and functions `region_distances`, `wrap_angle` over
-//! `safedec_core::geometry` and `safedec_core::dynamics::wrap_angle`: the
+//! `safedec_core::geometry` and `safedec_core::model::wrap_angle`: the
 //! planar geometry the spec is judged with, for callers that place regions or
 //! plan around them (the MuJoCo scene), so that they measure what the
 //! monitor measures.
@@ -90,7 +90,7 @@ fn wrap_angle(theta: f64) -> PyResult<f64> {
     if !theta.is_finite() {
         return Err(to_py(Error::NonFinite(format!("cannot wrap the angle {theta}; give a finite number"))));
     }
-    Ok(safedec_core::dynamics::wrap_angle(theta))
+    Ok(safedec_core::model::wrap_angle(theta))
 }
 
 /// One validated region of the floor plane, in the spec's format, with the

@@ -9,6 +9,7 @@ mod errors;
 mod spec;
 mod dynamics;
 mod decode;
+mod config;
 mod shield;
 mod env_step;
 mod geometry;
@@ -19,6 +20,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     spec::register(m)?;
     dynamics::register(m)?;
     decode::register(m)?;
+    config::register(m)?;
     shield::register(m)?;
     env_step::register(m)?;
     geometry::register(m)?;

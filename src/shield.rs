@@ -11,15 +11,12 @@ use pyo3::sync::PyOnceLock;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
-use safedec_core::decode::{Draws, Mode, Selection};
-use safedec_core::shield::{FaultRule, Scores, Shield, ShieldBatch, ShieldConfig, Step, DEFAULT_KAPPA, DEFAULT_NOVELTY_CELL};
-
-/// `keep`, `kappa`, `novelty_cell` (metres, degrees) of the keep / novelty modes, then the per-action
-/// `margins` and the fault rule `(window, thresholds, radii)`, as Python passes them.
-type NoveltyArgs = (Option<Vec<usize>>, f64, Option<(f64, f64)>, Option<Vec<f64>>, Option<(usize, Vec<f64>, Vec<f64>)>);
-use safedec_core::dynamics::Unicycle;
-use safedec_core::outcomes::{Aggregate, LookaheadCost};
+use safedec_core::decode::{Draws, Selection};
+use safedec_core::model::{LookaheadCost, Pose, Unicycle};
+use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldState, Step};
 use safedec_core::stl::Spec as CoreSpec;
+
+use crate::config::{PyPose, PyShieldConfig};
 
 use crate::arrays::read_obj;
 use crate::decode::{uniforms as uniforms_of, PyDecision};
@@ -129,135 +126,64 @@ struct Settings {
     spec: Arc<CoreSpec>,
     unicycle: Option<Unicycle>,
     n_actions: Option<usize>,
-    config: ShieldConfig,
-    /// Milliseconds a step's scoring may take before `LookaheadBudgetWarning` (once).
-    budget_ms: Option<f64>,
-    /// Declared variable ranges, applied to every spec the shield is given.
-    ranges: Option<Vec<(String, f64, f64)>>,
-}
-
-/// Optional settings of set-valued dynamics, the lookahead budget and the safety cost.
-#[derive(Clone, Default)]
-struct Chance {
-    rule: Option<String>,
-    cost: Option<String>,
-    aggregate: Option<String>,
-    max_sequences: Option<usize>,
-    budget_ms: Option<f64>,
-}
-
-impl Chance {
-    fn read(kwargs: &Bound<'_, PyDict>) -> PyResult<Chance> {
-        let get = |k: &str| kwargs.get_item(k).ok().flatten().filter(|v| !v.is_none());
-        Ok(Chance {
-            rule: get("rule").map(|v| v.extract()).transpose()?,
-            cost: get("cost").map(|v| v.extract()).transpose()?,
-            aggregate: get("aggregate").map(|v| v.extract()).transpose()?,
-            max_sequences: get("max_sequences").map(|v| v.extract()).transpose()?,
-            budget_ms: get("budget_ms").map(|v| v.extract()).transpose()?,
-        })
-    }
+    pose: Option<Pose>,
+    config: PyShieldConfig,
 }
 
 impl Settings {
-    #[allow(clippy::too_many_arguments)]
+    /// The constructors' arguments: `config` updated by the keyword `options`.
     fn read(
         spec: &PySpec,
         dynamics: Option<&Bound<'_, PyAny>>,
         n_actions: Option<usize>,
-        mode: &str,
-        margin: f64,
-        alpha: f64,
-        beta: f64,
-        horizon: usize,
-        fallback: Option<usize>,
-        in_place: Option<Vec<usize>>,
-        enforce: bool,
-        chance: Chance,
-        novelty: NoveltyArgs,
+        config: Option<&PyShieldConfig>,
+        pose: Option<&PyPose>,
+        options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let unicycle = match dynamics.filter(|d| !d.is_none()) {
             None => None,
             Some(d) => Some(d.cast::<PyUnicycle>().map(|u| u.borrow().model().clone()).map_err(|_| {
                 PyTypeError::new_err(
                     "Shield(dynamics=...) takes a safedec_env.Unicycle (predicted natively); for any other model \
-                     pass n_actions= and hand its predictions to observe(state, candidates=...) or observe(state, model=...)",
+                     pass n_actions= (and pose= for the pose-based options) and hand its predictions to \
+                     observe(state, candidates=...) or observe(state, model=...)",
                 )
             })?),
         };
-        let mode: Mode = mode.parse().py()?;
-        let aggregate: Aggregate = chance.aggregate.as_deref().unwrap_or("worst").parse().py()?;
-        if let Some(b) = chance.budget_ms {
-            if !(b.is_finite() && b > 0.0) {
-                return Err(crate::errors::to_py(safedec_core::Error::InvalidArgument(format!(
-                    "budget_ms must be a positive number of milliseconds, got {b}"
-                ))));
-            }
-        }
-        let (keep, kappa, novelty_cell, margins, fault) = novelty;
-        let fault = fault.map(|(window, thresholds, margins)| FaultRule { window, thresholds, margins });
-        let novelty_cell = match novelty_cell {
-            None => DEFAULT_NOVELTY_CELL,
-            Some((side, degrees)) => [side, degrees.to_radians()],
-        };
-        let config = ShieldConfig {
-            mode,
-            margin,
-            alpha,
-            beta,
-            horizon,
-            fallback,
-            in_place,
-            enforce,
-            aggregate,
-            max_sequences: chance.max_sequences,
-            rule: chance.rule.as_deref().unwrap_or("possible").parse().py()?,
-            keep,
-            kappa,
-            novelty_cell,
-            cost: chance.cost.as_deref().unwrap_or("onset").parse().py()?,
-            margins,
-            fault,
-        };
-        Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, config, budget_ms: chance.budget_ms, ranges: None })
+        let config = PyShieldConfig { inner: PyShieldConfig::merged(config, options)? };
+        Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, pose: pose.map(|p| p.inner.clone()), config })
     }
 
     fn build(&self) -> PyResult<Shield> {
-        Shield::new(self.spec.clone(), self.unicycle.clone(), self.n_actions, self.config.clone()).py()
+        Shield::build(self.spec.clone(), self.unicycle.clone(), self.n_actions, self.pose.clone(), self.config.inner.clone()).py()
     }
 
-    /// The constructor's keyword arguments (pickling, repr).
+    /// The constructor's arguments (pickling).
     fn kwargs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let c = &self.config;
         let d = PyDict::new(py);
         d.set_item(intern!(py, "dynamics"), self.unicycle.clone().map(PyUnicycle::from_core))?;
         d.set_item(intern!(py, "n_actions"), self.n_actions)?;
-        d.set_item(intern!(py, "mode"), c.mode.as_str())?;
-        d.set_item(intern!(py, "margin"), c.margin)?;
-        d.set_item(intern!(py, "alpha"), c.alpha)?;
-        d.set_item(intern!(py, "beta"), c.beta)?;
-        d.set_item(intern!(py, "horizon"), c.horizon)?;
-        d.set_item(intern!(py, "fallback"), c.fallback)?;
-        d.set_item(intern!(py, "keep"), c.keep.clone())?;
-        d.set_item(intern!(py, "kappa"), c.kappa)?;
-        d.set_item(intern!(py, "novelty_cell"), (c.novelty_cell[0], c.novelty_cell[1].to_degrees()))?;
-        d.set_item(intern!(py, "margins"), c.margins.clone())?;
-        d.set_item(intern!(py, "fault"), c.fault.as_ref().map(|f| (f.window, f.thresholds.clone(), f.margins.clone())))?;
-        d.set_item(intern!(py, "in_place"), c.in_place.clone())?;
-        d.set_item(intern!(py, "enforce"), c.enforce)?;
-        d.set_item(intern!(py, "aggregate"), c.aggregate.as_string())?;
-        d.set_item(intern!(py, "rule"), c.rule.as_str())?;
-        d.set_item(intern!(py, "cost"), c.cost.as_str())?;
-        d.set_item(intern!(py, "max_sequences"), c.max_sequences)?;
-        d.set_item(intern!(py, "budget_ms"), self.budget_ms)?;
-        if let Some(r) = &self.ranges {
-            let ranges = PyDict::new(py);
-            for (name, lo, hi) in r {
-                ranges.set_item(name, (lo, hi))?;
-            }
-            d.set_item(intern!(py, "ranges"), ranges)?;
-        }
+        d.set_item(intern!(py, "pose"), self.pose.clone().map(|inner| PyPose { inner }))?;
+        d.set_item(intern!(py, "config"), self.config.clone())?;
         Ok(d)
+    }
+
+    fn from_kwargs(spec: &PySpec, kwargs: &Bound<'_, PyDict>) -> PyResult<Self> {
+        let get = |k: &str| kwargs.get_item(k).ok().flatten().filter(|v| !v.is_none());
+        let config = match get("config") {
+            Some(c) => Some(c.cast::<PyShieldConfig>()?.get().clone()),
+            None => None,
+        };
+        let pose = match get("pose") {
+            Some(p) => Some(p.cast::<PyPose>()?.get().clone()),
+            None => None,
+        };
+        let n_actions = get("n_actions").map(|v| v.extract()).transpose()?;
+        Settings::read(spec, get("dynamics").as_ref(), n_actions, config.as_ref(), pose.as_ref(), None)
+    }
+
+    fn repr(&self, py: Python<'_>) -> PyResult<String> {
+        Ok(self.config.clone().into_pyobject(py)?.repr()?.to_string())
     }
 }
 
@@ -314,8 +240,8 @@ fn read_mask(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
     Ok(data.iter().map(|&v| v != 0.0).collect())
 }
 
-fn decision(step: Step, mode: Mode) -> PyDecision {
-    PyDecision::from_step(step, mode)
+fn decision(step: Step, shield: &Shield) -> PyDecision {
+    PyDecision::from_step(step, &shield.decoding().label())
 }
 
 /// The decision pipeline of one environment: the compiled spec and its
@@ -398,22 +324,12 @@ impl PyShield {
 
     /// Warn once when the last scoring took longer than `budget_ms`.
     fn check_budget(&mut self, py: Python<'_>) -> PyResult<()> {
-        let (Some(budget), false) = (self.settings.budget_ms, self.warned) else { return Ok(()) };
-        let c = self.inner.cost();
-        if c.seconds * 1e3 > budget {
+        if self.warned {
+            return Ok(());
+        }
+        if let Some(message) = self.inner.over_budget() {
             self.warned = true;
-            let message = std::ffi::CString::new(format!(
-                "a step's lookahead took {:.3} ms, over the budget of {budget} ms ({} sequences scored, {} model calls, \
-                 depth {}{}); lower the horizon or the outcomes per action, or set max_sequences= to prune the search \
-                 (this warning is shown once per shield)",
-                c.seconds * 1e3,
-                c.sequences,
-                c.predictions,
-                c.depth,
-                if c.truncated { ", truncated by max_sequences" } else { "" }
-            ))
-            .unwrap_or_default();
-            PyErr::warn(py, &py.get_type::<LookaheadBudgetWarning>(), &message, 1)?;
+            PyErr::warn(py, &py.get_type::<LookaheadBudgetWarning>(), &std::ffi::CString::new(message).unwrap_or_default(), 1)?;
         }
         Ok(())
     }
@@ -554,38 +470,23 @@ impl PyShield {
 #[pymethods]
 impl PyShield {
     #[new]
-    #[pyo3(signature = (spec, dynamics=None, n_actions=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, aggregate="worst", max_sequences=None, budget_ms=None, rule="possible", keep=None, kappa=1.0, novelty_cell=None, cost="onset", ranges=None, margins=None, fault=None))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (spec, dynamics=None, n_actions=None, config=None, pose=None, **options))]
     fn new(
         spec: &PySpec,
         dynamics: Option<&Bound<'_, PyAny>>,
         n_actions: Option<usize>,
-        mode: &str,
-        margin: f64,
-        alpha: f64,
-        beta: f64,
-        horizon: usize,
-        fallback: Option<usize>,
-        in_place: Option<Vec<usize>>,
-        enforce: bool,
-        aggregate: &str,
-        max_sequences: Option<usize>,
-        budget_ms: Option<f64>,
-        rule: &str,
-        keep: Option<Vec<usize>>,
-        kappa: f64,
-        novelty_cell: Option<(f64, f64)>,
-        cost: &str,
-        ranges: Option<&Bound<'_, PyAny>>,
-        margins: Option<Vec<f64>>,
-        fault: Option<(usize, Vec<f64>, Vec<f64>)>,
+        config: Option<PyRef<'_, PyShieldConfig>>,
+        pose: Option<PyRef<'_, PyPose>>,
+        options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let chance = Chance { rule: Some(rule.to_string()), cost: Some(cost.to_string()), aggregate: Some(aggregate.to_string()), max_sequences, budget_ms };
-        let novelty = (keep, kappa, novelty_cell, margins, fault);
-        let mut settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
-        settings.ranges = crate::spec::ranges_from(ranges)?;
-        settings.spec = crate::spec::with_ranges(settings.spec, settings.ranges.as_deref())?;
+        let settings = Settings::read(spec, dynamics, n_actions, config.as_deref(), pose.as_deref(), options)?;
         Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false })
+    }
+
+    /// The settings (`ShieldConfig`), presets expanded.
+    #[getter]
+    fn config(&self) -> PyShieldConfig {
+        self.settings.config.clone()
     }
 
     /// Start a new episode; with `spec`, under that spec (e.g. this episode's regions).
@@ -593,9 +494,8 @@ impl PyShield {
     fn reset(&mut self, spec: Option<&PySpec>) -> PyResult<()> {
         match spec {
             Some(s) => {
-                let spec = crate::spec::with_ranges(s.inner.clone(), self.settings.ranges.as_deref())?;
-                self.inner.set_spec(spec.clone()).py()?;
-                self.settings.spec = spec;
+                self.inner.set_spec(s.inner.clone()).py()?;
+                self.settings.spec = self.inner.spec().clone();
             }
             None => self.inner.reset(),
         }
@@ -738,7 +638,7 @@ impl PyShield {
             Some((Some(seed), _)) => self.inner.decide(&z, Selection::Sample(&mut safedec_core::decode::sample_rng(seed))),
             Some((None, u)) => self.inner.decide(&z, Selection::Uniforms([u[0], u[1], u[2]])),
         })?;
-        Ok(decision(step, self.inner.config().mode))
+        Ok(decision(step, &self.inner))
     }
 
     /// The action to execute for the agent's bare `action` (an index
@@ -747,7 +647,7 @@ impl PyShield {
     fn act(&mut self, action: usize) -> PyResult<PyDecision> {
         let step = guarded(|| self.inner.act(action))?;
         self.last_step = Some((step.action, step.agent_action, step.intervened, step.masked));
-        Ok(decision(step, self.inner.config().mode))
+        Ok(decision(step, &self.inner))
     }
 
     /// What the shield did in this episode: a dict of `steps`, `interventions`
@@ -886,8 +786,8 @@ impl PyShield {
     }
 
     #[getter]
-    fn mode(&self) -> &'static str {
-        self.inner.config().mode.as_str()
+    fn mode(&self) -> String {
+        self.inner.decoding().label()
     }
     #[getter]
     fn margin(&self) -> f64 {
@@ -932,17 +832,14 @@ impl PyShield {
         self.inner.monitor().len()
     }
 
-    fn __repr__(&self) -> String {
-        let c = self.inner.config();
-        format!(
-            "Shield({:?}, mode='{}', margin={}, horizon={}, n_actions={}, len={})",
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        Ok(format!(
+            "Shield({:?}, {}, n_actions={}, len={})",
             self.inner.spec().to_text(),
-            c.mode,
-            c.margin,
-            c.horizon,
+            self.settings.repr(py)?,
             self.inner.n_actions(),
             self.inner.monitor().len()
-        )
+        ))
     }
 
     fn __copy__(&self, py: Python<'_>) -> Self {
@@ -960,75 +857,26 @@ impl PyShield {
         self.__copy__(py)
     }
 
-    /// Pickles as the constructor call plus a snapshot of the monitor (bounded
-    /// by the spec for incremental specs, not by the episode) and the scores.
+    /// Pickles as the settings (`ShieldConfig`) and the episode's state (`ShieldState` as JSON).
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let this = slf.borrow();
         let restore = py.import("safedec_env._core")?.getattr("_shield_from_state")?;
         let spec = Bound::new(py, PySpec { inner: this.inner.spec().clone() })?;
-        let s = this.inner.scores();
-        let scores = this.inner.is_scored().then(|| (s.robustness.clone(), s.mask.clone(), s.bias.clone(), s.dead_end, s.prefix_robustness));
-        let snapshot = PyArray1::from_vec(py, this.inner.monitor().snapshot());
-        let novelty = PyArray1::from_vec(py, this.inner.novelty_snapshot());
-        let episode = PyArray1::from_vec(py, this.inner.episode_snapshot());
-        let args = (spec, this.settings.kwargs(py)?, snapshot, scores, novelty, episode);
-        (restore, args).into_pyobject(py)
+        let state = serde_json::to_string(&this.inner.state()).map_err(|e| PyTypeError::new_err(e.to_string()))?;
+        (restore, (spec, this.settings.kwargs(py)?, state)).into_pyobject(py)
     }
 }
 
-type SavedScores = (Vec<f64>, Vec<bool>, Vec<f64>, bool, f64);
-
-/// Rebuilds a pickled shield from its settings and its monitor's snapshot.
+/// Rebuilds a pickled shield from its settings and its state.
 #[pyfunction]
-#[pyo3(signature = (spec, kwargs, snapshot, scores=None, novelty=None, episode=None))]
-fn _shield_from_state(
-    py: Python<'_>,
-    spec: &PySpec,
-    kwargs: &Bound<'_, PyDict>,
-    snapshot: &Bound<'_, PyAny>,
-    scores: Option<SavedScores>,
-    novelty: Option<&Bound<'_, PyAny>>,
-    episode: Option<&Bound<'_, PyAny>>,
-) -> PyResult<PyShield> {
-    let get = |k: &str| kwargs.get_item(k).ok().flatten();
-    let mut settings = Settings::read(
-        spec,
-        get("dynamics").as_ref(),
-        get("n_actions").map(|v| v.extract()).transpose()?.flatten(),
-        &get("mode").map(|v| v.extract::<String>()).transpose()?.unwrap_or_else(|| "hcd".into()),
-        get("margin").map(|v| v.extract()).transpose()?.unwrap_or(0.0),
-        get("alpha").map(|v| v.extract()).transpose()?.unwrap_or(1.0),
-        get("beta").map(|v| v.extract()).transpose()?.unwrap_or(1.0),
-        get("horizon").map(|v| v.extract()).transpose()?.unwrap_or(1),
-        get("fallback").map(|v| v.extract()).transpose()?.flatten(),
-        get("in_place").map(|v| v.extract()).transpose()?.flatten(),
-        get("enforce").map(|v| v.extract()).transpose()?.unwrap_or(true),
-        Chance::read(kwargs)?,
-        (
-            get("keep").map(|v| v.extract()).transpose()?.flatten(),
-            get("kappa").map(|v| v.extract()).transpose()?.unwrap_or(DEFAULT_KAPPA),
-            get("novelty_cell").map(|v| v.extract()).transpose()?,
-            get("margins").map(|v| v.extract()).transpose()?.flatten(),
-            get("fault").map(|v| v.extract()).transpose()?.flatten(),
-        ),
-    )?;
-    // the pickled spec has the ranges; a later reset(spec) applies them again
-    settings.ranges = crate::spec::ranges_from(get("ranges").as_ref())?;
+fn _shield_from_state(py: Python<'_>, spec: &PySpec, kwargs: &Bound<'_, PyDict>, state: &str) -> PyResult<PyShield> {
+    let settings = Settings::from_kwargs(spec, kwargs)?;
     let mut shield = PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false };
-    let (snapshot, _) = read_obj("snapshot", snapshot, &[1])?;
-    let monitor = guarded(|| safedec_core::stl::Monitor::restore(spec.inner.clone(), &snapshot))?;
-    shield.inner.set_monitor(monitor).py()?;
-    if let Some(novelty) = novelty.filter(|n| !n.is_none()) {
-        let (novelty, _) = read_obj("novelty", novelty, &[1])?;
-        shield.inner.restore_novelty(&novelty).py()?;
-    }
-    if let Some(episode) = episode.filter(|e| !e.is_none()) {
-        let (episode, _) = read_obj("episode", episode, &[1])?;
-        shield.inner.restore_episode(&episode).py()?;
-    }
-    if let Some((robustness, mask, bias, dead_end, prefix_robustness)) = scores {
-        shield.inner.restore_scores(Scores { robustness, mask, bias, dead_end, prefix_robustness }).py()?;
+    let state: ShieldState = serde_json::from_str(state)
+        .map_err(|e| crate::errors::to_py(safedec_core::Error::InvalidArgument(format!("a damaged shield pickle: {e}"))))?;
+    guarded(|| shield.inner.restore(&state))?;
+    if shield.inner.is_scored() {
         shield.last_scores = Some(Py::new(py, PyScores::new(py, shield.inner.scores()))?);
     }
     Ok(shield)
@@ -1080,34 +928,41 @@ fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<
 #[pymethods]
 impl PyVectorShield {
     #[new]
-    #[pyo3(signature = (spec, n_envs, dynamics=None, mode="hcd", margin=0.0, alpha=1.0, beta=1.0, horizon=1, fallback=None, in_place=None, enforce=true, n_actions=None, keep=None, kappa=1.0, novelty_cell=None, rule="possible", cost="onset", margins=None, fault=None))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (spec, n_envs, dynamics=None, n_actions=None, config=None, pose=None, **options))]
     fn new(
         spec: &PySpec,
         n_envs: usize,
         dynamics: Option<&Bound<'_, PyAny>>,
-        mode: &str,
-        margin: f64,
-        alpha: f64,
-        beta: f64,
-        horizon: usize,
-        fallback: Option<usize>,
-        in_place: Option<Vec<usize>>,
-        enforce: bool,
         n_actions: Option<usize>,
-        keep: Option<Vec<usize>>,
-        kappa: f64,
-        novelty_cell: Option<(f64, f64)>,
-        rule: &str,
-        cost: &str,
-        margins: Option<Vec<f64>>,
-        fault: Option<(usize, Vec<f64>, Vec<f64>)>,
+        config: Option<PyRef<'_, PyShieldConfig>>,
+        pose: Option<PyRef<'_, PyPose>>,
+        options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let novelty = (keep, kappa, novelty_cell, margins, fault);
-        let chance = Chance { rule: Some(rule.to_string()), cost: Some(cost.to_string()), ..Chance::default() };
-        let settings = Settings::read(spec, dynamics, n_actions, mode, margin, alpha, beta, horizon, fallback, in_place, enforce, chance, novelty)?;
+        let settings = Settings::read(spec, dynamics, n_actions, config.as_deref(), pose.as_deref(), options)?;
         let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;
         Ok(PyVectorShield { inner, settings })
+    }
+
+    /// The settings (`ShieldConfig`), presets expanded.
+    #[getter]
+    fn config(&self) -> PyShieldConfig {
+        self.settings.config.clone()
+    }
+
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        Ok(format!("VectorShield({:?}, n_envs={}, {}, n_actions={})", self.inner.shields()[0].spec().to_text(), self.inner.len(), self.settings.repr(py)?, self.inner.shields()[0].n_actions()))
+    }
+
+    /// Pickles as the settings and every env's state (`ShieldState` as JSON).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let restore = py.import("safedec_env._core")?.getattr("_vector_shield_from_state")?;
+        let shields = this.inner.shields();
+        let specs: Vec<PySpec> = shields.iter().map(|s| PySpec { inner: s.spec().clone() }).collect();
+        let states: Vec<ShieldState> = shields.iter().map(Shield::state).collect();
+        let states = serde_json::to_string(&states).map_err(|e| PyTypeError::new_err(e.to_string()))?;
+        (restore, (specs, this.settings.kwargs(py)?, states)).into_pyobject(py)
     }
 
     #[getter]
@@ -1116,8 +971,8 @@ impl PyVectorShield {
     }
 
     #[getter]
-    fn mode(&self) -> &'static str {
-        self.settings.config.mode.as_str()
+    fn mode(&self) -> String {
+        self.settings.config.inner.label()
     }
 
     /// Start a new episode in env `index` (every env if None), optionally under `spec`.
@@ -1241,8 +1096,25 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVectorShield>()?;
     m.add("LookaheadBudgetWarning", m.py().get_type::<LookaheadBudgetWarning>())?;
     m.add_function(wrap_pyfunction!(_shield_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(_vector_shield_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(_scores_from_fields, m)?)?;
     let costs: Vec<&str> = safedec_core::safety_cost::CostRule::ALL.iter().map(|c| c.as_str()).collect();
     m.add("COSTS", PyTuple::new(m.py(), costs)?)?;
     Ok(())
+}
+
+/// Rebuilds a pickled `VectorShield`.
+#[pyfunction]
+fn _vector_shield_from_state(specs: Vec<PyRef<'_, PySpec>>, kwargs: &Bound<'_, PyDict>, states: &str) -> PyResult<PyVectorShield> {
+    let first = specs.first().ok_or_else(|| PyTypeError::new_err("a damaged VectorShield pickle: no envs"))?;
+    let settings = Settings::from_kwargs(first, kwargs)?;
+    let mut inner = ShieldBatch::new(settings.build()?, specs.len()).py()?;
+    let states: Vec<ShieldState> = serde_json::from_str(states)
+        .map_err(|e| crate::errors::to_py(safedec_core::Error::InvalidArgument(format!("a damaged VectorShield pickle: {e}"))))?;
+    for (i, (spec, state)) in specs.iter().zip(&states).enumerate() {
+        let shield = inner.shield_mut(i).py()?;
+        shield.set_spec(spec.inner.clone()).py()?;
+        guarded(|| shield.restore(state))?;
+    }
+    Ok(PyVectorShield { inner, settings })
 }

@@ -705,11 +705,13 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             ranges=None if ranges is None else dict(ranges),
             margins=None if margins is None else [float(m) for m in margins],
             fault=None if fault is None else (int(fault[0]), [float(m) for m in fault[1]], [float(m) for m in fault[2]]),
+            pose=None if native else getattr(self.dynamics, "pose", None),
         )
         # The core checks every argument now, on a placeholder spec over the spec's variables, so mistakes show
         # at construction.
         placeholder = self._spec_source.spec if isinstance(self._spec_source, _FixedSpec) else Spec("true", variables=variables)
-        Shield(placeholder, **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})
+        Shield(placeholder, **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions,
+                               "pose": getattr(self.dynamics, "pose", None)})
         self._one_step = int(horizon) == 1
         self._set_scoring()
         self.shield: Optional[Shield] = None

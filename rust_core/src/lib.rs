@@ -5,11 +5,11 @@
 pub mod error;
 pub mod geometry;
 pub mod stl;
-pub mod dynamics;
+pub mod model;
 pub mod decode;
 pub mod shield;
 pub mod safety_cost;
-pub mod outcomes;
+pub(crate) mod floats;
 pub mod suggest;
 
 pub use error::{Error, Result};

@@ -26,25 +26,22 @@
 //! per step), stepped by the environment, not by the decoder.
 //!
 //! ```
-//! use safedec_core::dynamics::Unicycle;
-//! let model = Unicycle::reference();
+//! use safedec_core::model::{Primitive, Unicycle};
+//! let table = vec![Primitive::new("ahead", 0.25, 0.0, 0.0), Primitive::new("left", 0.0, 0.0, 0.5)];
+//! let model = Unicycle::new(table).unwrap();
 //! let mut next = vec![0.0; model.n_actions() * 3];
 //! model.predict(&[0.0, 0.0, 0.0], &mut next).unwrap();
-//! assert_eq!(&next[0..3], &[0.25, 0.0, 0.0]); // move_ahead
+//! assert_eq!(&next[0..3], &[0.25, 0.0, 0.0]); // ahead
 //! ```
 
-use std::f64::consts::{PI, TAU};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::{Error, Result};
+use super::{wrap_angle, Dynamics, Pose, MAX_ROLLOUT_SEQUENCES};
 
-/// Largest number of action sequences [`Unicycle::rollout_all`] enumerates
-/// (`A^H`); beyond it the caller should expand a pruned tree with
-/// [`Unicycle::predict_batch`] instead.
-pub const MAX_ROLLOUT_SEQUENCES: usize = 1 << 20;
 
 /// One discrete action: a displacement in the robot frame (metres, `forward`
 /// along the heading, `lateral` to the left), then a rotation `turn`
@@ -85,15 +82,6 @@ impl Noise {
     }
 }
 
-/// Wrap an angle into `(-pi, pi]`; angles already in range are returned
-/// bit-for-bit unchanged.
-pub fn wrap_angle(theta: f64) -> f64 {
-    if theta > -PI && theta <= PI {
-        theta
-    } else {
-        PI - (PI - theta).rem_euclid(TAU)
-    }
-}
 
 /// A kinematic unicycle over a discrete primitive table (see the module docs).
 #[derive(Debug, Clone)]
@@ -107,53 +95,12 @@ pub struct Unicycle {
 }
 
 impl Unicycle {
-    /// The reference scene's table, in index order: 0 `move_ahead` (0.25 m),
-    /// 1 `move_back` (-0.25 m), 2 `rotate_left` (+30 deg), 3 `rotate_right`
-    /// (-30 deg), 4 `end` (no motion).
-    pub fn default_actions() -> Vec<Primitive> {
-        let turn = 30f64.to_radians();
-        vec![
-            Primitive::new("move_ahead", 0.25, 0.0, 0.0),
-            Primitive::new("move_back", -0.25, 0.0, 0.0),
-            Primitive::new("rotate_left", 0.0, 0.0, turn),
-            Primitive::new("rotate_right", 0.0, 0.0, -turn),
-            Primitive::new("end", 0.0, 0.0, 0.0),
-        ]
-    }
-
-    /// The paper's table with lateral strafing: the default table (same
-    /// indices 0..=4) followed by 5 `strafe_left` (+0.25 m lateral) and
-    /// 6 `strafe_right` (-0.25 m lateral). Appending keeps the default
-    /// indices valid for agents trained on either table.
-    pub fn strafe_actions() -> Vec<Primitive> {
-        let mut actions = Self::default_actions();
-        actions.push(Primitive::new("strafe_left", 0.0, 0.25, 0.0));
-        actions.push(Primitive::new("strafe_right", 0.0, -0.25, 0.0));
-        actions
-    }
-
-    /// A named table: `"default"` or `"strafe"`.
-    pub fn preset_actions(name: &str) -> Result<Vec<Primitive>> {
-        match name {
-            "default" => Ok(Self::default_actions()),
-            "strafe" => Ok(Self::strafe_actions()),
-            other => Err(Error::InvalidArgument(format!(
-                "unknown action table `{other}`; allowed: \"default\", \"strafe\", or a list of primitives"
-            ))),
-        }
-    }
-
-    /// The reference model: default table, state `(x, y, theta)`, no noise.
-    pub fn reference() -> Self {
-        Self::new(Self::default_actions()).expect("the default table is valid")
-    }
-
     /// A noise-free model over state `(x, y, theta)`. Refuses an empty
     /// table, duplicate names and non-finite entries.
     pub fn new(actions: Vec<Primitive>) -> Result<Self> {
         if actions.is_empty() {
             return Err(Error::InvalidArgument(
-                "the action table is empty; give at least one primitive (or use the \"default\" table)".into(),
+                "the action table is empty; give at least one primitive".into(),
             ));
         }
         for (i, p) in actions.iter().enumerate() {
@@ -235,6 +182,11 @@ impl Unicycle {
     }
     pub fn pose_indices(&self) -> [usize; 3] {
         self.pose
+    }
+    /// The pose the unicycle declares: position `(x, y)`, heading `theta`.
+    pub fn pose(&self) -> Pose {
+        let [x, y, theta] = self.pose;
+        Pose { position: vec![x, y], heading: Some(theta) }
     }
     pub fn noise(&self) -> Option<Noise> {
         self.noise
@@ -442,30 +394,6 @@ impl Unicycle {
     }
 }
 
-/// A deterministic model that predicts every action's successor at once:
-/// what lookahead search ([`crate::decode::lookahead_into`]) needs.
-pub trait Dynamics {
-    fn n_actions(&self) -> usize;
-    fn state_dim(&self) -> usize;
-    /// The successor of `state` under every action into `out` `(A, n)`.
-    fn predict(&self, state: &[f64], out: &mut [f64]) -> Result<()>;
-    /// How many possible next states [`predict_outcomes`](Self::predict_outcomes)
-    /// gives per action (1: a deterministic model).
-    fn n_outcomes(&self) -> usize {
-        1
-    }
-    /// The `K = n_outcomes()` possible next states of every action into `out`
-    /// `(A, K, n)` and their weights into `weights` `(A, K)` (probabilities,
-    /// or 1 for a set without probabilities). Weight 0 marks a padding row
-    /// of an action whose support is smaller than `K`: it is never scored as
-    /// an outcome. The default is [`predict`](Self::predict) with weight 1.
-    fn predict_outcomes(&self, state: &[f64], out: &mut [f64], weights: &mut [f64]) -> Result<()> {
-        self.predict(state, out)?;
-        weights.iter_mut().for_each(|w| *w = 1.0);
-        Ok(())
-    }
-}
-
 impl Dynamics for Unicycle {
     fn n_actions(&self) -> usize {
         Unicycle::n_actions(self)
@@ -476,10 +404,7 @@ impl Dynamics for Unicycle {
     fn predict(&self, state: &[f64], out: &mut [f64]) -> Result<()> {
         Unicycle::predict(self, state, out)
     }
-}
-
-impl Default for Unicycle {
-    fn default() -> Self {
-        Self::reference()
+    fn pose(&self) -> Option<Pose> {
+        Some(Unicycle::pose(self))
     }
 }

@@ -17,7 +17,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crate::dynamics::{Dynamics, MAX_ROLLOUT_SEQUENCES};
+use super::{Dynamics, MAX_ROLLOUT_SEQUENCES};
 use crate::error::{Error, Result};
 
 /// How an action's outcomes are combined into its robustness.

@@ -1,0 +1,224 @@
+//! Python classes `ShieldConfig` and `Pose` over `safedec_core::shield::ShieldConfig`
+//! and `safedec_core::model::Pose`: the one conversion of a shield's settings
+//! from and to Python (through the schema's JSON form; numbers that JSON
+//! cannot hold, inf and NaN, travel as the strings the schema reads).
+
+use pyo3::exceptions::PyTypeError;
+use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+use serde_json::{Map, Number, Value};
+
+use safedec_core::model::Pose;
+use safedec_core::shield::ShieldConfig;
+
+use crate::errors::IntoPyResult;
+
+/// A Python value as JSON: None, bool, int, float (inf/NaN as "inf"/"-inf"/"nan"),
+/// str, dicts with str keys, and sequences (lists, tuples, arrays).
+pub(crate) fn to_json(obj: &Bound<'_, PyAny>) -> PyResult<Value> {
+    if obj.is_none() {
+        return Ok(Value::Null);
+    }
+    if obj.is_instance_of::<PyBool>() {
+        return Ok(Value::Bool(obj.extract()?));
+    }
+    if obj.is_instance_of::<PyString>() {
+        return Ok(Value::String(obj.extract()?));
+    }
+    if let Ok(d) = obj.cast::<PyDict>() {
+        let mut m = Map::new();
+        for (k, v) in d.iter() {
+            let key: String = k.extract().map_err(|_| PyTypeError::new_err(format!("setting keys must be strings, got {k}")))?;
+            m.insert(key, to_json(&v)?);
+        }
+        return Ok(Value::Object(m));
+    }
+    if obj.is_instance_of::<PyInt>() || obj.hasattr("__index__")? && !obj.hasattr("__len__")? {
+        if let Ok(i) = obj.extract::<i64>() {
+            return Ok(Value::Number(i.into()));
+        }
+    }
+    if obj.is_instance_of::<PyFloat>() || obj.hasattr("__float__")? && !obj.hasattr("__len__")? {
+        let v: f64 = obj.extract()?;
+        return Ok(match Number::from_f64(v) {
+            Some(n) => Value::Number(n),
+            None if v.is_nan() => Value::String("nan".into()),
+            None if v > 0.0 => Value::String("inf".into()),
+            None => Value::String("-inf".into()),
+        });
+    }
+    if let Ok(items) = obj.try_iter() {
+        return Ok(Value::Array(items.map(|i| to_json(&i?)).collect::<PyResult<_>>()?));
+    }
+    Err(PyTypeError::new_err(format!(
+        "a shield setting must be a number, a string, a bool, None, a list or a dict; got {}",
+        obj.get_type().name()?
+    )))
+}
+
+/// JSON as a Python value (the strings "inf", "-inf", "nan" as floats: the schema has no text setting of those values).
+pub(crate) fn to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>> {
+    Ok(match v {
+        Value::Null => py.None().into_bound(py),
+        Value::Bool(b) => PyBool::new(py, *b).to_owned().into_any(),
+        Value::Number(n) => match n.as_i64() {
+            Some(i) => i.into_pyobject(py)?.into_any(),
+            None => n.as_f64().unwrap_or(f64::NAN).into_pyobject(py)?.into_any(),
+        },
+        Value::String(s) => match s.as_str() {
+            "inf" => f64::INFINITY.into_pyobject(py)?.into_any(),
+            "-inf" => f64::NEG_INFINITY.into_pyobject(py)?.into_any(),
+            "nan" => f64::NAN.into_pyobject(py)?.into_any(),
+            _ => PyString::new(py, s).into_any(),
+        },
+        Value::Array(items) => PyList::new(py, items.iter().map(|i| to_py(py, i)).collect::<PyResult<Vec<_>>>()?)?.into_any(),
+        Value::Object(m) => {
+            let d = PyDict::new(py);
+            for (k, v) in m {
+                d.set_item(k, to_py(py, v)?)?;
+            }
+            d.into_any()
+        }
+    })
+}
+
+/// A shield's settings: `ShieldConfig(mode="hcd", **options)`, the one
+/// schema `Shield`, `VectorShield`, the wrappers and `safedec eval` take.
+///
+/// `mode`: "unconstrained", "filter", "hcd", "rcd", or a preset ("hcd_keep"
+/// = hcd + keep_mass, "hcd_novel" = hcd + keep_mass + novelty=1,
+/// "rcd_bounded" = rcd + bias="bounded", "rcd_keep" = rcd + bias="bounded" +
+/// keep_mass + novelty=1). Options: `keep_mass`, `keep`, `novelty`,
+/// `novelty_cell`, `bias`, `margin`, `alpha`, `beta`, `horizon`, `fallback`,
+/// `in_place`, `enforce`, `aggregate`, `max_sequences`, `budget_ms`, `rule`,
+/// `cost`, `ranges`, `margins`, `fault`; an option the mode does not use is
+/// refused. `to_dict()` gives every field (the preset expanded).
+///
+/// >>> import safedec_env as sd
+/// >>> sd.ShieldConfig(mode="hcd_novel").to_dict()["novelty"]
+/// 1.0
+#[pyclass(module = "safedec_env._core", name = "ShieldConfig", frozen, eq)]
+#[derive(Clone, PartialEq)]
+pub struct PyShieldConfig {
+    pub(crate) inner: ShieldConfig,
+}
+
+impl PyShieldConfig {
+    /// The settings of `config` (if any) updated by `options` (a dict of keyword arguments), checked by the core.
+    pub(crate) fn merged(config: Option<&PyShieldConfig>, options: Option<&Bound<'_, PyDict>>) -> PyResult<ShieldConfig> {
+        let mut map = config.map(|c| c.inner.to_options()).unwrap_or_default();
+        if let Some(o) = options {
+            if config.is_some() && o.contains("mode")? {
+                // a preset given beside a config sets its options afresh
+                map = Map::new();
+                map.extend(config.map(|c| c.inner.to_options()).unwrap_or_default().into_iter().filter(|(k, _)| !matches!(k.as_str(), "mode" | "keep_mass" | "novelty" | "bias")));
+            }
+            match to_json(o.as_any())? {
+                Value::Object(m) => map.extend(m),
+                _ => unreachable!("a dict converts to an object"),
+            }
+        }
+        ShieldConfig::from_options(map).py()
+    }
+}
+
+#[pymethods]
+impl PyShieldConfig {
+    #[new]
+    #[pyo3(signature = (**options))]
+    fn new(options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let inner = Self::merged(None, options)?;
+        inner.decoding().validate().py()?;
+        Ok(PyShieldConfig { inner })
+    }
+
+    /// Every setting as a dict (presets expanded into mode and options).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_py(py, &Value::Object(self.inner.to_options()))
+    }
+
+    /// A copy with `options` changed.
+    #[pyo3(signature = (**options))]
+    fn replace(&self, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        Ok(PyShieldConfig { inner: Self::merged(Some(self), options)? })
+    }
+
+    /// The mode with its options, as tables name it ("hcd_novel", "rcd", ...).
+    #[getter]
+    fn label(&self) -> String {
+        self.inner.label()
+    }
+
+    #[getter]
+    fn mode(&self) -> &'static str {
+        self.inner.mode.as_str()
+    }
+
+    /// Only the settings that differ from the defaults, as `ShieldConfig(...)` would be written.
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        let defaults = ShieldConfig::default().to_options();
+        let mut parts = vec![format!("mode={:?}", self.inner.mode.as_str())];
+        for (k, v) in self.inner.to_options() {
+            if k != "mode" && defaults.get(&k) != Some(&v) {
+                parts.push(format!("{k}={}", to_py(py, &v)?.repr()?));
+            }
+        }
+        Ok(format!("ShieldConfig({})", parts.join(", ")))
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let options = slf.get().to_dict(py)?;
+        let build = py.import("safedec_env._core")?.getattr("_config_from_dict")?;
+        (build, (options,)).into_pyobject(py)
+    }
+}
+
+/// Rebuilds a pickled `ShieldConfig`.
+#[pyfunction]
+fn _config_from_dict(options: &Bound<'_, PyDict>) -> PyResult<PyShieldConfig> {
+    Ok(PyShieldConfig { inner: PyShieldConfig::merged(None, Some(options))? })
+}
+
+/// Which state components are a position and which one is a heading that
+/// wraps (radians): what the novelty term and the fault rule need of a
+/// model. The Unicycle declares its own; pass one with any other model,
+/// `Shield(spec, n_actions=A, pose=sd.Pose(position=(0, 1), heading=2))`.
+#[pyclass(module = "safedec_env._core", name = "Pose", frozen, eq)]
+#[derive(Clone, PartialEq)]
+pub struct PyPose {
+    pub(crate) inner: Pose,
+}
+
+#[pymethods]
+impl PyPose {
+    #[new]
+    #[pyo3(signature = (position, heading=None))]
+    fn new(position: Vec<usize>, heading: Option<usize>) -> PyResult<Self> {
+        Ok(PyPose { inner: Pose::new(position, heading).py()? })
+    }
+    #[getter]
+    fn position(&self) -> Vec<usize> {
+        self.inner.position.clone()
+    }
+    #[getter]
+    fn heading(&self) -> Option<usize> {
+        self.inner.heading
+    }
+    fn __repr__(&self) -> String {
+        let heading = self.inner.heading.map_or("None".to_string(), |h| h.to_string());
+        format!("Pose(position={:?}, heading={heading})", self.inner.position)
+    }
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let p = &slf.get().inner;
+        (slf.get_type(), (p.position.clone(), p.heading)).into_pyobject(py)
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyShieldConfig>()?;
+    m.add_class::<PyPose>()?;
+    m.add_function(wrap_pyfunction!(_config_from_dict, m)?)?;
+    Ok(())
+}
