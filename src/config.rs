@@ -157,7 +157,7 @@ impl PyShieldConfig {
     /// Only the settings that differ from the defaults, as `ShieldConfig(...)` would be written.
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
         let defaults = ShieldConfig::default().to_options();
-        let mut parts = vec![format!("mode={:?}", self.inner.mode.as_str())];
+        let mut parts = vec![format!("mode='{}'", self.inner.mode.as_str())];
         for (k, v) in self.inner.to_options() {
             if k != "mode" && defaults.get(&k) != Some(&v) {
                 parts.push(format!("{k}={}", to_py(py, &v)?.repr()?));

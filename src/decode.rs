@@ -307,7 +307,7 @@ fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, dr
         (false, (Some(seed), _)) => Draws::Seed(*seed),
         (false, (None, u)) => Draws::Uniforms(u),
     };
-    core::decode_rows(z, r, a, &config.decoding, &config.params(), draws, probs)
+    core::decode_rows(z, r, a, config.decoding, &config.params(), draws, probs)
 }
 
 /// Decode one step's logits (A,) with the robustness (A,) of each action's

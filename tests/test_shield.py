@@ -282,3 +282,86 @@ def test_pickle_keeps_the_episodes_counts_and_cost():
     assert back.episode == sh.episode and back.step_cost == sh.step_cost == 1.0
     with pytest.raises(sd.InvalidArgumentError, match="did you mean `onset`"):
         shield(cost="onsett")
+
+
+def test_shield_and_vector_shield_take_one_config_and_round_trip_it():
+    spec = sd.Spec("G not in(hazard)", REGIONS)
+    config = sd.ShieldConfig(mode="hcd_novel", margin=0.02, horizon=1, aggregate="worst", max_sequences=500,
+                             budget_ms=50.0, ranges={"x": (-3.0, 3.0)}, fallback=4)
+    # the preset expands into its mode and options, once, in the core
+    d = config.to_dict()
+    assert (d["mode"], d["keep_mass"], d["novelty"], d["margin"], d["max_sequences"]) == ("hcd", True, 1.0, 0.02, 500)
+    single = sd.Shield(spec, sd.Unicycle(), config=config)
+    vector = sd.VectorShield(spec, 2, sd.Unicycle(), config=config)
+    assert single.config == vector.config == config
+    # the same settings as keywords make the same config
+    assert sd.Shield(spec, sd.Unicycle(), mode="hcd_novel", margin=0.02, max_sequences=500, budget_ms=50.0,
+                     ranges={"x": (-3.0, 3.0)}, fallback=4).config == config
+    assert eval(repr(config), {"ShieldConfig": sd.ShieldConfig, "inf": float("inf")}) == config
+    assert pickle.loads(pickle.dumps(config)) == config
+    assert "ShieldConfig(mode='hcd'" in repr(single) and "ShieldConfig(mode='hcd'" in repr(vector)
+    states = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.2]])
+    single.observe(states[0])
+    vector.observe(states)
+    for clone in (pickle.loads(pickle.dumps(single)), copy.deepcopy(single)):
+        assert clone.config == config and repr(clone) == repr(single)
+        np.testing.assert_array_equal(clone.scores.robustness, single.scores.robustness)
+        assert clone.decide(np.zeros(5)) == single.decide(np.zeros(5))
+    again = pickle.loads(pickle.dumps(vector))
+    assert again.config == config and repr(again) == repr(vector)
+    z = np.zeros((2, 5))
+    np.testing.assert_array_equal(again.decide(z)["probs"], vector.decide(z)["probs"])
+    # the vector shield takes every setting the single one does
+    sd.VectorShield(spec, 2, sd.Unicycle(), aggregate="mean", max_sequences=10, budget_ms=5.0, ranges={"y": (-1, 1)})
+
+
+def test_an_option_the_mode_does_not_use_is_refused():
+    spec = sd.Spec("G not in(hazard)", REGIONS)
+    cases = [
+        (dict(mode="hcd", bias="bounded"), 'bias is not used by mode "hcd"'),
+        (dict(mode="filter", keep_mass=True), 'keep_mass is not used by mode "filter"'),
+        (dict(mode="hcd", novelty=1.0), "novelty needs keep_mass=True"),
+        (dict(mode="rcd", keep=[4]), "keep .* is used only with keep_mass=True"),
+        (dict(mode="hcd_keep", novelty_cell=[0.2, 0.2, 0.5]), "novelty_cell is used only with novelty="),
+        (dict(mode="hcd", colour="red"), "unknown field `colour`"),
+        (dict(mode="hcd_detour"), "hcd_detour was removed"),
+    ]
+    for options, message in cases:
+        with pytest.raises(sd.InvalidArgumentError, match=message):
+            sd.Shield(spec, sd.Unicycle(), **options)
+        with pytest.raises(sd.InvalidArgumentError, match=message):
+            sd.VectorShield(spec, 2, sd.Unicycle(), **options)
+    with pytest.raises(sd.InvalidArgumentError, match='bias is not used by mode "hcd"'):
+        sd.ShieldConfig(mode="hcd", bias="bounded")
+    # composed options are the presets' decoders
+    spec_true = sd.Spec("G true", variables=("x", "y", "theta"))
+    a = sd.Shield(spec_true, sd.Unicycle(), mode="rcd", bias="bounded", keep_mass=True, novelty=1.0)
+    b = sd.Shield(spec_true, sd.Unicycle(), mode="rcd_keep")
+    assert a.config == b.config and a.mode == "rcd_keep"
+
+
+def test_the_pose_based_options_refuse_a_model_without_a_pose():
+    spec = sd.Spec("G not in(hazard)", REGIONS)
+    unicycle = sd.Unicycle()
+    # a model whose predictions are handed in declares nothing
+    fault = (2, [0.05] * 5, [0.05] * 5)
+    for options in (dict(mode="hcd_novel"), dict(mode="rcd_keep"), dict(mode="hcd", fault=fault)):
+        with pytest.raises(sd.InvalidArgumentError, match=r"declare a pose, e\.g\. pose=sd\.Pose\(position=\(0, 1\), heading=2\)"):
+            sd.Shield(spec, n_actions=5, **options)
+        with pytest.raises(sd.InvalidArgumentError, match="declare a pose"):
+            sd.VectorShield(spec, 2, n_actions=5, **options)
+    # with the pose declared, the external model decides as the native unicycle does
+    declared = sd.Shield(spec, n_actions=5, pose=sd.Pose(position=(0, 1), heading=2), mode="hcd_novel", keep=[4])
+    native = sd.Shield(spec, unicycle, mode="hcd_novel")
+    assert unicycle.pose == sd.Pose(position=(0, 1), heading=2)
+    for state in ([0.0, 0.0, 0.0], [0.0, 0.0, 0.5], [0.0, 0.0, 0.0]):
+        declared.observe(state, candidates=unicycle.predict(state))
+        native.observe(state)
+        assert declared.decide(np.zeros(5)) == native.decide(np.zeros(5))
+        declared.act(4)
+        native.act(4)
+    # a pose of one position (a 1-D state) takes the fault rule too
+    line = sd.Shield(sd.Spec("G x < 1", variables=("x",)), n_actions=2, pose=sd.Pose(position=(0,)),
+                     fault=(1, [0.01, 0.01], [0.1, 0.1]))
+    line.observe([0.0], candidates=[[0.5], [-0.5]])
+    assert line.act(0).action == 0

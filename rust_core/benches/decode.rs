@@ -2,11 +2,14 @@
 //! predicting 6 successors with the unicycle. Run:
 //! `cargo bench -p safedec-core --bench decode`.
 
+#[path = "common/mod.rs"]
+mod common;
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use safedec_core::decode::{decode_into, hcd_into, lookahead_into, rcd_into, sample_rng, Mode, Params, Selection};
-use safedec_core::dynamics::{Primitive, Unicycle};
+use safedec_core::decode::{decode_into, hcd_into, rcd_into, sample_rng, Mode, Params, Selection};
+use safedec_core::model::lookahead_into;
+use safedec_core::model::{Primitive, Unicycle};
 
 const Z: [f64; 6] = [1.2, -0.3, 0.4, 0.1, -1.0, 0.7];
 const R: [f64; 6] = [-0.2, 0.5, 0.3, 0.3, 0.3, -0.05];
@@ -33,7 +36,7 @@ fn decoding(c: &mut Criterion) {
 }
 
 fn dynamics(c: &mut Criterion) {
-    let mut actions = Unicycle::default_actions();
+    let mut actions = common::safenav_table();
     actions.push(Primitive::new("strafe_left", 0.0, 0.25, 0.0));
     let model = Unicycle::new(actions).unwrap();
     let mut out = [0.0; 18];

@@ -2,6 +2,7 @@
 //! computations, the documented limits where they overflow, filter and
 //! dead-end semantics, sampling correctness and determinism, validation.
 
+mod common;
 use proptest::prelude::*;
 use safedec_core::decode::{
     decode, decode_into, hcd, hcd_into, rcd, sample_rng, softmax, Mode, Params, Selection,
@@ -50,7 +51,7 @@ fn mode_parsing() {
     let e = "HCD".parse::<Mode>().unwrap_err();
     assert!(matches!(&e, Error::InvalidArgument(m) if m.contains("did you mean \"hcd\"")), "{e}");
     let e = "greedy".parse::<Mode>().unwrap_err();
-    assert!(matches!(&e, Error::InvalidArgument(m) if m.ends_with("allowed: \"unconstrained\", \"filter\", \"hcd\", \"rcd\", \"hcd_keep\", \"hcd_novel\", \"rcd_bounded\", \"rcd_keep\", \"hcd_detour\"")), "{e}");
+    assert!(matches!(&e, Error::InvalidArgument(m) if m.ends_with("allowed: \"unconstrained\", \"filter\", \"hcd\", \"rcd\", \"hcd_keep\", \"hcd_novel\", \"rcd_bounded\", \"rcd_keep\"")), "{e}");
 }
 
 #[test]
@@ -402,8 +403,8 @@ proptest! {
 
 // ------------------------------------------------------------- lookahead
 
-use safedec_core::decode::lookahead_into;
-use safedec_core::dynamics::{Primitive, Unicycle};
+use safedec_core::model::lookahead_into;
+use safedec_core::model::{Primitive, Unicycle};
 
 /// A score of the last state only (not monotone along a path), so the
 /// path-minimum in the lookahead matters.
@@ -474,7 +475,7 @@ proptest! {
     fn lookahead_matches_exhaustive_search(
         x in -2.0..2.0f64, y in -2.0..2.0f64, th in -3.0..3.0f64, h in 1usize..4, margin in -0.5..0.5f64,
     ) {
-        let model = Unicycle::new(Unicycle::strafe_actions()).unwrap();
+        let model = Unicycle::new(common::strafe_table()).unwrap();
         let state = [x, y, th];
         let mut r = [0.0; 7];
         let scored = lookahead_into(&model, &state, h, margin, last_state_score, &mut r).unwrap();

@@ -8,8 +8,7 @@ mod common;
 use std::sync::Arc;
 
 use proptest::prelude::*;
-use safedec_core::decode::{decode, keep_logits, rcd_bounded, rcd_keep, softmax, Mode, Params, Selection};
-use safedec_core::dynamics::Unicycle;
+use safedec_core::decode::{Decoding, decode, keep_logits, rcd_bounded, rcd_keep, softmax, Mode, Params, Selection};
 use safedec_core::geometry::Regions;
 use safedec_core::shield::{Shield, ShieldConfig};
 use safedec_core::stl::Spec;
@@ -43,7 +42,7 @@ proptest! {
         // at least one safe move, so the rule (not the dead-end or HCD limit) applies
         prop_assume!((0..4).any(|i| r[i] >= 0.0));
         let q = softmax(&keep_logits(&z, &r, 0.0, &keep, kappa, &visits).unwrap()).unwrap();
-        let want = keep_by_hand(&z, &r, 0.0, &keep, kappa, &visits, &[]);
+        let want = keep_by_hand(&z, &r, 0.0, &keep, kappa, &visits);
         prop_assert!(close(&q, &want, 1e-12), "{:?} vs {:?}", q, want);
         // `end` is never inflated by masking: exactly the agent's probability (or 0 if unsafe)
         let p = p_of(&z);
@@ -108,7 +107,7 @@ proptest! {
         prop_assert!((q[4] - p_of(&z)[4]).abs() < 1e-12);
         // through decode, with the shield's parameters
         let params = Params { alpha, beta, keep: &keep, kappa, visits: &visits, ..Params::default() };
-        let d = decode(&z, &r, Mode::RcdKeep, &params, Selection::Greedy).unwrap();
+        let d = decode(&z, &r, Decoding::RCD_KEEP, &params, Selection::Greedy).unwrap();
         prop_assert!(close(&d.probs, &want, 1e-9));
     }
 
@@ -198,12 +197,12 @@ fn keep_limits() {
     // HCD inflates `end` by 1 / (1 - p(masked)); keep does not
     let r = [-1.0, 0.5, 0.5, 0.5, 0.5];
     let hcd = decode(&z, &r, Mode::Hcd, &Params::default(), Selection::Greedy).unwrap().probs;
-    let keep = decode(&z, &r, Mode::HcdKeep, &Params { keep: &[4], ..Params::default() }, Selection::Greedy).unwrap().probs;
+    let keep = decode(&z, &r, Decoding::HCD_KEEP, &Params { keep: &[4], ..Params::default() }, Selection::Greedy).unwrap().probs;
     assert!((hcd[4] - p[4] / (1.0 - p[0])).abs() < 1e-12);
     assert!((keep[4] - p[4]).abs() < 1e-12);
     // the dead-end rule is HCD's
     let r = [-0.3, -0.1, -0.2, -0.1, -0.5];
-    let d = decode(&z, &r, Mode::HcdKeep, &Params { keep: &[4], ..Params::default() }, Selection::Greedy).unwrap();
+    let d = decode(&z, &r, Decoding::HCD_KEEP, &Params { keep: &[4], ..Params::default() }, Selection::Greedy).unwrap();
     assert!(d.dead_end);
     assert_eq!((d.probs[0], d.probs[2], d.probs[4]), (0.0, 0.0, 0.0));
     // bad arguments are refused, not decoded
@@ -233,17 +232,18 @@ fn bounded_rcd_saturates_where_rcd_explodes() {
     assert_eq!(rcd_bounded(&z, &[NEG_INF, NEG_INF], 1.0, 1.0).unwrap(), z.to_vec());
 }
 
-fn true_shield(mode: Mode, kappa: f64) -> Shield {
+fn true_shield(mode: impl Into<Decoding>, kappa: f64) -> Shield {
+    let mode = mode.into();
     let variables: Vec<String> = ["x", "y", "theta"].map(String::from).to_vec();
     let spec = Arc::new(Spec::parse("G true", &variables, Regions::new()).unwrap());
-    let config = ShieldConfig { mode, kappa, ..ShieldConfig::default() };
-    Shield::new(spec, Some(Unicycle::reference()), None, config).unwrap()
+    let config = ShieldConfig { novelty: mode.novelty.then_some(kappa), ..ShieldConfig::of(mode) };
+    Shield::new(spec, Some(common::reference()), None, config).unwrap()
 }
 
 #[test]
 fn the_shield_counts_visits_of_predicted_poses_per_episode() {
     let kappa = 0.7;
-    let mut sh = true_shield(Mode::HcdNovel, kappa);
+    let mut sh = true_shield(Decoding::HCD_NOVEL, kappa);
     let turn = 30f64.to_radians();
     // at the origin, then turned left (in the next heading cell), then back
     for pose in [[0.01, 0.01, 0.01], [0.01, 0.01, 0.01 + turn], [0.01, 0.01, 0.01]] {
@@ -263,7 +263,7 @@ fn the_shield_counts_visits_of_predicted_poses_per_episode() {
     let q = sh.decide(&z, Selection::Greedy).unwrap().probs;
     assert!(close(&q, &[0.2; 5], 1e-12), "{q:?}");
     // keep-HCD and HCD ignore visits
-    for mode in [Mode::HcdKeep, Mode::Hcd] {
+    for mode in [Decoding::HCD_KEEP, Mode::Hcd.into()] {
         let mut sh = true_shield(mode, kappa);
         for pose in [[0.01, 0.01, 0.01], [0.01, 0.01, 0.01 + turn], [0.01, 0.01, 0.01]] {
             sh.observe(&pose).unwrap();
@@ -278,11 +278,11 @@ fn novelty_cell_and_keep_are_checked() {
     let variables: Vec<String> = ["x", "y", "theta"].map(String::from).to_vec();
     let spec = Arc::new(Spec::parse("G true", &variables, Regions::new()).unwrap());
     for config in [
-        ShieldConfig { novelty_cell: [0.0, 0.5], ..ShieldConfig::default() },
-        ShieldConfig { novelty_cell: [0.1, f64::NAN], ..ShieldConfig::default() },
-        ShieldConfig { keep: Some(vec![9]), ..ShieldConfig::default() },
-        ShieldConfig { kappa: -1.0, ..ShieldConfig::default() },
+        ShieldConfig { novelty_cell: Some(vec![0.0, 0.5]), ..ShieldConfig::of(Decoding::HCD_NOVEL) },
+        ShieldConfig { novelty_cell: Some(vec![0.1, f64::NAN]), ..ShieldConfig::of(Decoding::HCD_NOVEL) },
+        ShieldConfig { keep: Some(vec![9]), ..ShieldConfig::of(Decoding::HCD_KEEP) },
+        ShieldConfig { novelty: Some(-1.0), ..ShieldConfig::of(Decoding::HCD_NOVEL) },
     ] {
-        assert!(Shield::new(spec.clone(), Some(Unicycle::reference()), None, config).is_err());
+        assert!(Shield::new(spec.clone(), Some(common::reference()), None, config).is_err());
     }
 }

@@ -2,10 +2,11 @@
 //! predict / rollout / rollout_all / predict_batch, noise determinism, and
 //! input validation.
 
+mod common;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_6, PI};
 
 use proptest::prelude::*;
-use safedec_core::dynamics::{wrap_angle, Noise, Primitive, Unicycle, MAX_ROLLOUT_SEQUENCES};
+use safedec_core::model::{wrap_angle, Noise, Primitive, Unicycle, MAX_ROLLOUT_SEQUENCES};
 use safedec_core::Error;
 
 const EPS: f64 = 1e-12;
@@ -16,7 +17,7 @@ fn close(a: &[f64], b: &[f64]) -> bool {
 
 #[test]
 fn default_table_in_index_order() {
-    let m = Unicycle::reference();
+    let m = common::reference();
     let names: Vec<&str> = m.actions().iter().map(|p| p.name.as_str()).collect();
     assert_eq!(names, ["move_ahead", "move_back", "rotate_left", "rotate_right", "end"]);
     assert_eq!(m.in_place_actions(), vec![2, 3, 4]);
@@ -28,7 +29,7 @@ fn default_table_in_index_order() {
 
 #[test]
 fn predict_from_origin_heading_east() {
-    let m = Unicycle::reference();
+    let m = common::reference();
     let out = m.predict_vec(&[0.0, 0.0, 0.0]).unwrap();
     let expected = [
         [0.25, 0.0, 0.0],
@@ -52,7 +53,7 @@ fn forward_along_heading_90_degrees_moves_along_y() {
 
 #[test]
 fn strafe_is_perpendicular_to_heading() {
-    let m = Unicycle::new(Unicycle::strafe_actions()).unwrap();
+    let m = Unicycle::new(common::strafe_table()).unwrap();
     assert_eq!(m.n_actions(), 7);
     let (left, right) = (m.action_index("strafe_left").unwrap(), m.action_index("strafe_right").unwrap());
     assert_eq!((left, right), (5, 6));
@@ -64,10 +65,7 @@ fn strafe_is_perpendicular_to_heading() {
     let out = m.predict_vec(&[1.0, 1.0, FRAC_PI_2]).unwrap();
     assert!(close(&out[left * 3..left * 3 + 3], &[0.75, 1.0, FRAC_PI_2]));
     // first five actions are the default table
-    assert_eq!(&m.actions()[..5], Unicycle::default_actions().as_slice());
-    assert_eq!(Unicycle::preset_actions("strafe").unwrap(), Unicycle::strafe_actions());
-    let err = Unicycle::preset_actions("fancy").unwrap_err().to_string();
-    assert!(err.contains("\"default\", \"strafe\""), "{err}");
+    assert_eq!(&m.actions()[..5], common::safenav_table().as_slice());
 }
 
 #[test]
@@ -89,7 +87,7 @@ fn heading_wraps_into_half_open_interval() {
     assert!((wrap_angle(-PI) - PI).abs() < EPS);
     assert!((wrap_angle(3.0 * PI / 2.0) + FRAC_PI_2).abs() < EPS);
     assert_eq!(wrap_angle(0.3), 0.3);
-    let m = Unicycle::reference();
+    let m = common::reference();
     // rotate_left from 165deg lands at 195deg = -165deg
     let out = m.predict_vec(&[0.0, 0.0, 165f64.to_radians()]).unwrap();
     assert!((out[2 * 3 + 2] - (-165f64).to_radians()).abs() < 1e-12);
@@ -98,7 +96,7 @@ fn heading_wraps_into_half_open_interval() {
 #[test]
 fn pose_inside_longer_state_copies_the_rest() {
     // state (v, theta, x, w, y): pose at (2, 4, 1)
-    let m = Unicycle::reference().with_pose([2, 4, 1], 5).unwrap();
+    let m = common::reference().with_pose([2, 4, 1], 5).unwrap();
     let out = m.predict_vec(&[7.0, FRAC_PI_2, 1.0, -3.0, 2.0]).unwrap();
     assert_eq!(out.len(), 5 * 5);
     let ahead = &out[0..5];
@@ -107,7 +105,7 @@ fn pose_inside_longer_state_copies_the_rest() {
 
 #[test]
 fn rollout_rollout_all_and_batch_agree_with_predict() {
-    let m = Unicycle::new(Unicycle::strafe_actions()).unwrap();
+    let m = Unicycle::new(common::strafe_table()).unwrap();
     let x0 = [0.3, -0.2, 1.0];
     let seq = [0, 2, 5, 3, 1];
     let mut states = vec![0.0; seq.len() * 3];
@@ -139,13 +137,13 @@ fn rollout_rollout_all_and_batch_agree_with_predict() {
 
 #[test]
 fn step_without_noise_equals_predict_and_noise_is_seeded() {
-    let mut m = Unicycle::reference();
+    let mut m = common::reference();
     let x = [0.5, 0.5, 0.1];
     let mut out = [0.0; 3];
     m.step(&x, 0, &mut out).unwrap();
     assert_eq!(&out[..], &m.predict_vec(&x).unwrap()[0..3]);
 
-    let noisy = Unicycle::reference().with_noise(Noise::paper(), 42).unwrap();
+    let noisy = common::reference().with_noise(Noise::paper(), 42).unwrap();
     let run = |mut m: Unicycle| -> Vec<f64> {
         let mut x = vec![0.0, 0.0, 0.0];
         let mut trace = Vec::new();
@@ -159,21 +157,21 @@ fn step_without_noise_equals_predict_and_noise_is_seeded() {
     };
     let a = run(noisy.clone());
     assert_eq!(a, run(noisy.clone()), "same seed, same trajectory");
-    let other = Unicycle::reference().with_noise(Noise::paper(), 43).unwrap();
+    let other = common::reference().with_noise(Noise::paper(), 43).unwrap();
     assert_ne!(a, run(other));
     // noise-free model predictions stay exact even on a noisy model
-    assert_eq!(noisy.predict_vec(&x).unwrap(), Unicycle::reference().predict_vec(&x).unwrap());
+    assert_eq!(noisy.predict_vec(&x).unwrap(), common::reference().predict_vec(&x).unwrap());
 }
 
 #[test]
 fn rng_state_restores_the_stream() {
-    let mut m = Unicycle::reference().with_noise(Noise::paper(), 7).unwrap();
+    let mut m = common::reference().with_noise(Noise::paper(), 7).unwrap();
     let mut out = [0.0; 3];
     for _ in 0..5 {
         m.step(&[0.0; 3], 0, &mut out).unwrap();
     }
     let (seed, pos) = m.rng_state();
-    let mut copy = Unicycle::reference().with_noise(Noise::paper(), 0).unwrap();
+    let mut copy = common::reference().with_noise(Noise::paper(), 0).unwrap();
     copy.set_rng_state(seed, pos);
     let (mut a, mut b) = ([0.0; 3], [0.0; 3]);
     m.step(&[0.0; 3], 2, &mut a).unwrap();
@@ -184,7 +182,7 @@ fn rng_state_restores_the_stream() {
 #[test]
 fn noise_statistics_match_the_stds() {
     let noise = Noise { translation_std: 0.01, rotation_std: 1f64.to_radians() };
-    let mut m = Unicycle::reference().with_noise(noise, 1).unwrap();
+    let mut m = common::reference().with_noise(noise, 1).unwrap();
     let n = 20_000;
     let (mut sx, mut sxx, mut st) = (0.0, 0.0, 0.0);
     let mut out = [0.0; 3];
@@ -210,7 +208,7 @@ fn validation_messages_say_what_to_fix() {
     assert!(matches!(&e, Error::NonFinite(m) if m.contains("forward")), "{e}");
     let e = Unicycle::new(vec![Primitive::new("a", 0.0, 0.0, 0.0), Primitive::new("a", 1.0, 0.0, 0.0)]).unwrap_err();
     assert!(msg(e).contains("unique"));
-    let m = Unicycle::reference();
+    let m = common::reference();
     let e = m.predict_vec(&[0.0, 0.0]).unwrap_err();
     assert!(matches!(&e, Error::Shape(s) if s.contains("state_dim = 3")), "{e}");
     let e = m.predict_vec(&[0.0, f64::NAN, 0.0]).unwrap_err();
@@ -220,15 +218,15 @@ fn validation_messages_say_what_to_fix() {
     let mut out = [0.0; 6];
     let e = m.rollout(&[0.0; 3], &[0, 9], &mut out).unwrap_err();
     assert!(matches!(&e, Error::InvalidArgument(s) if s.contains("out of range")), "{e}");
-    assert!(matches!(Unicycle::reference().with_pose([0, 1, 3], 3), Err(Error::InvalidArgument(_))));
-    assert!(matches!(Unicycle::reference().with_pose([0, 1, 1], 4), Err(Error::InvalidArgument(_))));
+    assert!(matches!(common::reference().with_pose([0, 1, 3], 3), Err(Error::InvalidArgument(_))));
+    assert!(matches!(common::reference().with_pose([0, 1, 1], 4), Err(Error::InvalidArgument(_))));
     let bad_noise = Noise { translation_std: -1.0, rotation_std: 0.0 };
-    assert!(matches!(Unicycle::reference().with_noise(bad_noise, 0), Err(Error::InvalidArgument(_))));
+    assert!(matches!(common::reference().with_noise(bad_noise, 0), Err(Error::InvalidArgument(_))));
     let e = m.n_sequences(20).unwrap_err();
     assert!(msg(e).contains(&MAX_ROLLOUT_SEQUENCES.to_string()));
     assert!(matches!(m.rollout_all(&[0.0; 3], 0, &mut []), Err(Error::InvalidArgument(_))));
     let mut step_out = [0.0; 3];
-    assert!(Unicycle::reference().step(&[0.0; 3], 5, &mut step_out).is_err());
+    assert!(common::reference().step(&[0.0; 3], 5, &mut step_out).is_err());
 }
 
 proptest! {

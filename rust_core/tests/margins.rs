@@ -3,11 +3,11 @@
 //! after a committed state farther from the executed action's prediction than
 //! that action's fault threshold, the next `window` decisions use the fault margins.
 
+mod common;
 use std::sync::Arc;
 
 use proptest::prelude::*;
-use safedec_core::decode::{Mode, Selection};
-use safedec_core::dynamics::Unicycle;
+use safedec_core::decode::{Decoding, Mode, Selection};
 use safedec_core::geometry::{Regions, Shape};
 use safedec_core::shield::{FaultRule, Shield, ShieldConfig};
 use safedec_core::stl::Spec;
@@ -20,12 +20,12 @@ fn spec() -> Arc<Spec> {
 }
 
 fn shield(config: ShieldConfig) -> Shield {
-    Shield::new(spec(), Some(Unicycle::reference()), None, config).unwrap()
+    Shield::new(spec(), Some(common::reference()), None, config).unwrap()
 }
 
 /// The unicycle's predicted next states of `state`, one row per action.
 fn predicted(state: &[f64]) -> Vec<Vec<f64>> {
-    let u = Unicycle::reference();
+    let u = common::reference();
     let n = u.actions().len();
     let mut out = vec![0.0; n * state.len()];
     u.predict(state, &mut out).unwrap();
@@ -50,8 +50,8 @@ proptest! {
         x in -0.2..0.55f64, y in -0.4..0.4f64, th in -3.1..3.1f64,
         margins in prop::collection::vec(0.0..0.4f64, 5),
     ) {
-        for mode in [Mode::Hcd, Mode::HcdKeep, Mode::HcdNovel] {
-            let mut sh = shield(ShieldConfig { mode, margins: Some(margins.clone()), ..ShieldConfig::default() });
+        for mode in [Decoding::of(Mode::Hcd), Decoding::HCD_KEEP, Decoding::HCD_NOVEL] {
+            let mut sh = shield(ShieldConfig { margins: Some(margins.clone()), ..ShieldConfig::of(mode) });
             let scores = sh.observe(&[x, y, th]).unwrap().clone();
             let expected = mask_by_hand(&scores.robustness, &margins);
             prop_assert_eq!(&scores.mask, &expected);
@@ -68,9 +68,9 @@ proptest! {
         x in -0.2..0.55f64, y in -0.4..0.4f64, th in -3.1..3.1f64, m in 0.0..0.4f64,
         u in prop::array::uniform3(0.0..1.0f64),
     ) {
-        for mode in [Mode::Hcd, Mode::HcdKeep, Mode::HcdNovel, Mode::Filter, Mode::Rcd, Mode::RcdBounded, Mode::RcdKeep] {
-            let mut one = shield(ShieldConfig { mode, margin: m, ..ShieldConfig::default() });
-            let mut each = shield(ShieldConfig { mode, margin: m, margins: Some(vec![m; 5]), ..ShieldConfig::default() });
+        for mode in [Decoding::of(Mode::Hcd), Decoding::HCD_KEEP, Decoding::HCD_NOVEL, Decoding::of(Mode::Filter), Decoding::of(Mode::Rcd), Decoding::RCD_BOUNDED, Decoding::RCD_KEEP] {
+            let mut one = shield(ShieldConfig { margin: m, ..ShieldConfig::of(mode) });
+            let mut each = shield(ShieldConfig { margin: m, margins: Some(vec![m; 5]), ..ShieldConfig::of(mode) });
             prop_assert_eq!(one.observe(&[x, y, th]).unwrap(), each.observe(&[x, y, th]).unwrap());
             let z = [0.3, -0.2, 0.1, 0.0, -1.0];
             let a = one.decide(&z, Selection::Uniforms(u)).unwrap();
@@ -174,10 +174,9 @@ fn a_model_fault_scores_the_worst_case_over_its_error_set_for_a_window() {
     assert!(sh.faulted() && sh.faults() == 2);
     // pickling keeps the fault state, and the expectation of the next step
     sh.act(2).unwrap();
-    let snap = sh.novelty_snapshot();
+    let snap = sh.state();
     let mut copy = shield(sh.config().clone());
-    copy.set_monitor(sh.monitor().clone()).unwrap();
-    copy.restore_novelty(&snap).unwrap();
+    copy.restore(&snap).unwrap();
     let after = predicted(&turned)[2].clone();
     sh.observe(&after).unwrap();
     copy.observe(&after).unwrap();
@@ -228,7 +227,7 @@ fn margins_and_the_fault_rule_are_checked() {
         ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![0.0; 6] }), ..ShieldConfig::default() },
         ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![f64::INFINITY; 5] }), ..ShieldConfig::default() },
     ] {
-        let err = Shield::new(spec(), Some(Unicycle::reference()), None, config).unwrap_err().to_string();
+        let err = Shield::new(spec(), Some(common::reference()), None, config).unwrap_err().to_string();
         assert!(["margins", "window", "thresholds"].iter().any(|w| err.contains(w)), "{err}");
     }
 }

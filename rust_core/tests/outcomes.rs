@@ -2,13 +2,15 @@
 //! lookahead against a brute-force AND-OR recursion over offline robustness,
 //! against the one-outcome lookahead, and its budget.
 
+mod common;
 use std::sync::Arc;
 
 use proptest::prelude::*;
-use safedec_core::decode::{lookahead_into, Mode};
-use safedec_core::dynamics::{Dynamics, Unicycle};
+use safedec_core::decode::Mode;
+use safedec_core::model::lookahead_into;
+use safedec_core::model::{Dynamics, Unicycle};
 use safedec_core::geometry::{Regions, Shape};
-use safedec_core::outcomes::{lookahead_outcomes_into, Aggregate};
+use safedec_core::model::outcomes::{lookahead_outcomes_into, Aggregate};
 use safedec_core::shield::{Shield, ShieldConfig};
 use safedec_core::stl::{Monitor, Spec};
 use safedec_core::{Error, Result};
@@ -129,7 +131,7 @@ proptest! {
     ) {
         let spec = spec("G not in(hazard) and F in(goal)");
         let model = Noisy {
-            model: Unicycle::reference(),
+            model: common::reference(),
             offsets: vec![[0.0, 0.0, 0.0], [spread, 0.0, 0.0], [0.0, -spread, 0.1]],
             weights: vec![0.5, 0.25, 0.25],
         };
@@ -153,7 +155,7 @@ proptest! {
         x in -0.3..0.3f64, y in -0.3..0.3f64, th in -3.0..3.0f64, horizon in 1usize..=3, margin in -0.2..0.2f64,
     ) {
         let spec = spec("G not in(hazard)");
-        let model = Unicycle::reference();
+        let model = common::reference();
         let mut m1 = Monitor::new(spec.clone());
         m1.push(&[x, y, th]).unwrap();
         let mut m2 = m1.clone();
@@ -168,7 +170,7 @@ proptest! {
 #[test]
 fn the_budget_stops_at_the_last_level_that_fits() {
     let spec = spec("G not in(hazard)");
-    let model = Noisy { model: Unicycle::reference(), offsets: vec![[0.0; 3], [0.01, 0.0, 0.0]], weights: vec![1.0, 1.0] };
+    let model = Noisy { model: common::reference(), offsets: vec![[0.0; 3], [0.01, 0.0, 0.0]], weights: vec![1.0, 1.0] };
     let mut monitor = Monitor::new(spec.clone());
     monitor.push(&[-1.0, 0.0, 0.0]).unwrap();
     let mut full = vec![0.0; 5];

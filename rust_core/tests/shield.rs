@@ -2,11 +2,11 @@
 //! decoder's, `act` never lets through an action outside the mask while
 //! enforcing, the batch equals single shields, and the argument checks.
 
+mod common;
 use std::sync::Arc;
 
 use proptest::prelude::*;
-use safedec_core::decode::{decode, Draws, Mode, Params, Selection};
-use safedec_core::dynamics::Unicycle;
+use safedec_core::decode::{Decoding, decode, Draws, Mode, Params, Selection};
 use safedec_core::geometry::{Regions, Shape};
 use safedec_core::shield::{Shield, ShieldBatch, ShieldConfig};
 use safedec_core::stl::{Monitor, Spec};
@@ -20,21 +20,21 @@ fn spec() -> Arc<Spec> {
     Arc::new(Spec::parse("G (not in(hazard) and not in(wall))", &variables, regions).unwrap())
 }
 
-fn shield(mode: Mode, margin: f64, enforce: bool) -> Shield {
-    let config = ShieldConfig { mode, margin, enforce, ..ShieldConfig::default() };
-    Shield::new(spec(), Some(Unicycle::reference()), None, config).unwrap()
+fn shield(mode: impl Into<Decoding>, margin: f64, enforce: bool) -> Shield {
+    let config = ShieldConfig { margin, enforce, ..ShieldConfig::of(mode) };
+    Shield::new(spec(), Some(common::reference()), None, config).unwrap()
 }
 
-fn mode() -> impl Strategy<Value = Mode> {
+fn mode() -> impl Strategy<Value = Decoding> {
     prop_oneof![
-        Just(Mode::Unconstrained),
-        Just(Mode::Filter),
-        Just(Mode::Hcd),
-        Just(Mode::Rcd),
-        Just(Mode::HcdKeep),
-        Just(Mode::HcdNovel),
-        Just(Mode::RcdBounded),
-        Just(Mode::RcdKeep)
+        Just(Mode::Unconstrained.into()),
+        Just(Mode::Filter.into()),
+        Just(Mode::Hcd.into()),
+        Just(Mode::Rcd.into()),
+        Just(Decoding::HCD_KEEP),
+        Just(Decoding::HCD_NOVEL),
+        Just(Decoding::RCD_BOUNDED),
+        Just(Decoding::RCD_KEEP)
     ]
 }
 
@@ -50,7 +50,7 @@ proptest! {
     ) {
         let mut sh = shield(mode, margin, true);
         let mut monitor = Monitor::new(spec()); // the monitor the shield should hold, built apart
-        let model = Unicycle::reference();
+        let model = common::reference();
         for (p, &a) in poses.iter().zip(&asked) {
             let scores = sh.observe(p).unwrap().clone();
             monitor.push(p).unwrap();
@@ -60,7 +60,7 @@ proptest! {
             prop_assert!(scores.mask.iter().any(|&m| m), "the mask is never empty");
             let best = want.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             prop_assert_eq!(scores.dead_end, best < margin);
-            if mode.masks_like_hcd() && !scores.dead_end {
+            if mode.mode == Mode::Hcd && !scores.dead_end {
                 for (m, r) in scores.mask.iter().zip(&want) {
                     prop_assert_eq!(*m, *r >= margin);
                 }
@@ -104,7 +104,7 @@ fn enforce_false_executes_masked_actions_and_says_so() {
 #[test]
 fn the_fallback_prefers_the_configured_action_when_it_is_safe() {
     let config = ShieldConfig { mode: Mode::Filter, fallback: Some(4), ..ShieldConfig::default() };
-    let mut sh = Shield::new(spec(), Some(Unicycle::reference()), None, config).unwrap();
+    let mut sh = Shield::new(spec(), Some(common::reference()), None, config).unwrap();
     sh.observe(&[0.0, 0.0, 0.0]).unwrap();
     assert_eq!(sh.act(0).unwrap().action, 4);
     // without a preference: the most robust in-place action, ties to the lowest index
@@ -141,10 +141,10 @@ fn argument_checks() {
         ShieldConfig { in_place: Some(vec![9]), ..ShieldConfig::default() },
     ];
     for config in bad {
-        assert!(Shield::new(spec(), Some(Unicycle::reference()), None, config.clone()).is_err(), "{config:?}");
+        assert!(Shield::new(spec(), Some(common::reference()), None, config.clone()).is_err(), "{config:?}");
     }
     assert!(matches!(Shield::new(spec(), None, None, ShieldConfig::default()), Err(Error::InvalidArgument(_))));
-    assert!(matches!(Shield::new(spec(), Some(Unicycle::reference()), Some(3), ShieldConfig::default()), Err(Error::InvalidArgument(_))));
+    assert!(matches!(Shield::new(spec(), Some(common::reference()), Some(3), ShieldConfig::default()), Err(Error::InvalidArgument(_))));
     let mut sh = shield(Mode::Hcd, 0.0, true);
     assert!(matches!(sh.act(0), Err(Error::InvalidArgument(m)) if m.contains("call observe")));
     assert!(matches!(sh.observe(&[f64::NAN, 0.0, 0.0]), Err(Error::NonFinite(_))));
@@ -176,7 +176,7 @@ proptest! {
             prop_assert_eq!(&scores.robustness, &unrestricted.robustness, "the robustness is reported as predicted");
             for (i, (&m, &ok)) in scores.mask.iter().zip(allowed).enumerate() {
                 prop_assert!(!m || ok, "action {} is forbidden by the env but in the mask", i);
-                if mode == Mode::Hcd && !scores.dead_end && ok {
+                if mode == Mode::Hcd.into() && !scores.dead_end && ok {
                     prop_assert_eq!(m, unrestricted.robustness[i] >= margin);
                 }
             }
@@ -208,7 +208,7 @@ fn batch_observe_with_candidates_and_indices_equals_single_shields() {
     let single = Shield::new(spec(), None, Some(5), config).unwrap();
     let mut batch = ShieldBatch::new(single.clone(), 3).unwrap();
     let mut singles = vec![single.clone(), single.clone(), single];
-    let model = Unicycle::reference();
+    let model = common::reference();
     let poses = [[0.0, 0.0, 0.0], [0.1, 0.2, 0.5], [-0.3, 0.1, 3.0]];
     let states: Vec<f64> = poses.iter().flatten().copied().collect();
     let candidates: Vec<f64> = poses.iter().flat_map(|p| model.predict_vec(p).unwrap()).collect();
@@ -240,7 +240,7 @@ fn the_safety_cost_follows_the_monitors_prefix_robustness() {
     use safedec_core::safety_cost::CostRule;
     for rule in [CostRule::Onset, CostRule::Violated] {
         let config = ShieldConfig { mode: Mode::Unconstrained, cost: rule, ..ShieldConfig::default() };
-        let mut shield = Shield::new(spec(), Some(Unicycle::reference()), None, config).unwrap();
+        let mut shield = Shield::new(spec(), Some(common::reference()), None, config).unwrap();
         let mut monitor = Monitor::new(spec());
         // into the hazard (x = 0.5) and out again: G never recovers, so one onset
         let xs = [-0.5, 0.0, 0.4, 0.5, 0.45, 1.2];
@@ -267,11 +267,13 @@ fn the_safety_cost_follows_the_monitors_prefix_robustness() {
         assert_eq!((e.cost, e.cost_robustness), (cost_sum, depth_sum));
         assert!(e.cost >= 1.0);
         // a snapshot carries the counts and the cost into another shield
-        let mut other = Shield::new(spec(), Some(Unicycle::reference()), None, shield.config().clone()).unwrap();
-        other.restore_episode(&shield.episode_snapshot()).unwrap();
+        let mut other = Shield::new(spec(), Some(common::reference()), None, shield.config().clone()).unwrap();
+        other.restore(&shield.state()).unwrap();
         assert_eq!(other.episode(), shield.episode());
+        let mut damaged = shield.state();
+        damaged.safety = vec![1.0, 2.0];
         shield.reset();
         assert_eq!(shield.episode(), Default::default());
-        assert!(other.restore_episode(&[1.0, 2.0]).is_err());
+        assert!(other.restore(&damaged).is_err());
     }
 }

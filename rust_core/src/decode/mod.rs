@@ -32,7 +32,7 @@
 //! let z = [2.0, 1.0, 0.0];
 //! let r = [-0.5, 0.3, 1.0]; // the agent's favourite would violate
 //! let hcd: Decoding = "hcd".parse().unwrap();
-//! let d = decode(&z, &r, &hcd, &Params::default(), Selection::Greedy).unwrap();
+//! let d = decode(&z, &r, hcd, &Params::default(), Selection::Greedy).unwrap();
 //! assert_eq!((d.action, d.agent_action, d.intervened, d.dead_end), (1, 0, true, false));
 //! assert_eq!(d.probs[0], 0.0);
 //! ```
@@ -122,20 +122,34 @@ pub struct Decoding {
     pub bias: Bias,
 }
 
+impl From<Mode> for Decoding {
+    fn from(mode: Mode) -> Decoding {
+        Decoding::of(mode)
+    }
+}
+
 impl Decoding {
     pub const fn of(mode: Mode) -> Decoding {
         Decoding { mode, keep_mass: false, novelty: false, bias: Bias::Exp }
     }
 
+    /// `hcd_keep` = hcd + keep_mass.
+    pub const HCD_KEEP: Decoding = Decoding { mode: Mode::Hcd, keep_mass: true, novelty: false, bias: Bias::Exp };
+    /// `hcd_novel` = hcd + keep_mass + novelty.
+    pub const HCD_NOVEL: Decoding = Decoding { mode: Mode::Hcd, keep_mass: true, novelty: true, bias: Bias::Exp };
+    /// `rcd_bounded` = rcd + bias="bounded".
+    pub const RCD_BOUNDED: Decoding = Decoding { mode: Mode::Rcd, keep_mass: false, novelty: false, bias: Bias::Bounded };
+    /// `rcd_keep` = rcd + bias="bounded" + keep_mass + novelty.
+    pub const RCD_KEEP: Decoding = Decoding { mode: Mode::Rcd, keep_mass: true, novelty: true, bias: Bias::Bounded };
+
     /// The decoding a preset or mode name stands for, or `None`.
     pub fn preset(name: &str) -> Option<Decoding> {
-        let base = |mode| Decoding::of(mode);
         Some(match name {
-            "hcd_keep" => Decoding { keep_mass: true, ..base(Mode::Hcd) },
-            "hcd_novel" => Decoding { keep_mass: true, novelty: true, ..base(Mode::Hcd) },
-            "rcd_bounded" => Decoding { bias: Bias::Bounded, ..base(Mode::Rcd) },
-            "rcd_keep" => Decoding { bias: Bias::Bounded, keep_mass: true, novelty: true, ..base(Mode::Rcd) },
-            other => base(Mode::ALL.into_iter().find(|m| m.as_str() == other)?),
+            "hcd_keep" => Decoding::HCD_KEEP,
+            "hcd_novel" => Decoding::HCD_NOVEL,
+            "rcd_bounded" => Decoding::RCD_BOUNDED,
+            "rcd_keep" => Decoding::RCD_KEEP,
+            other => Decoding::of(Mode::ALL.into_iter().find(|m| m.as_str() == other)?),
         })
     }
 
@@ -554,12 +568,13 @@ impl Params<'_> {
 pub fn decode_into(
     z: &[f64],
     r: &[f64],
-    decoding: &Decoding,
+    decoding: impl Into<Decoding>,
     params: &Params<'_>,
     selection: Selection<'_>,
     probs: &mut [f64],
     agent_probs: &mut [f64],
 ) -> Result<Verdict> {
+    let decoding = decoding.into();
     check_logits(z)?;
     check_robustness(r, z.len())?;
     params.validate(z.len())?;
@@ -634,7 +649,7 @@ fn coupled_draw(a0: usize, p: &[f64], q: &[f64], u: &mut Uniforms<'_>) -> usize 
 
 /// [`decode_into`] with fresh buffers, returning the adjusted distribution
 /// in the [`Decision`].
-pub fn decode(z: &[f64], r: &[f64], decoding: &Decoding, params: &Params<'_>, selection: Selection<'_>) -> Result<Decision> {
+pub fn decode(z: &[f64], r: &[f64], decoding: impl Into<Decoding>, params: &Params<'_>, selection: Selection<'_>) -> Result<Decision> {
     let mut probs = vec![0.0; z.len()];
     let mut agent_probs = vec![0.0; z.len()];
     let v = decode_into(z, r, decoding, params, selection, &mut probs, &mut agent_probs)?;
@@ -658,11 +673,12 @@ pub fn decode_rows(
     z: &[f64],
     r: &[f64],
     n_actions: usize,
-    decoding: &Decoding,
+    decoding: impl Into<Decoding>,
     params: &Params<'_>,
     draws: Draws<'_>,
     probs: &mut [f64],
 ) -> Result<Vec<Verdict>> {
+    let decoding = decoding.into();
     if n_actions == 0 || z.len() % n_actions != 0 {
         return Err(Error::Shape(format!("{} logits do not form rows of {n_actions} actions", z.len())));
     }

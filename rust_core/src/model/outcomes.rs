@@ -175,7 +175,7 @@ struct Node {
 /// only if it fits in `max_sequences` scored sequences in total (default
 /// [`MAX_ROLLOUT_SEQUENCES`]); a deeper level that does not fit is left out
 /// and the cost says `truncated`. With one outcome of weight 1 per action
-/// this is [`crate::decode::lookahead_into`]'s search.
+/// this is [`crate::model::lookahead_into`]'s search.
 #[allow(clippy::too_many_arguments)]
 pub fn lookahead_outcomes_into<D: Dynamics + ?Sized>(
     model: &D,

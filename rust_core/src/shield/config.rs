@@ -212,6 +212,18 @@ mod as_text {
 }
 
 impl ShieldConfig {
+    /// The default settings under `decoding` (novelty at its default weight).
+    pub fn of(decoding: impl Into<Decoding>) -> ShieldConfig {
+        let d = decoding.into();
+        ShieldConfig {
+            mode: d.mode,
+            keep_mass: d.keep_mass,
+            novelty: d.novelty.then_some(DEFAULT_KAPPA),
+            bias: (d.bias != Bias::Exp).then_some(d.bias),
+            ..ShieldConfig::default()
+        }
+    }
+
     /// A config from named options (the keyword arguments of the Python
     /// constructors, or a JSON object): `mode` may be a preset, which sets its
     /// options first (options given beside it win). The former keyword

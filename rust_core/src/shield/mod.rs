@@ -801,7 +801,7 @@ impl Shield {
         } else {
             logits
         };
-        let v = decode::decode_into(logits, r_eff, &self.decoding, &params, selection, &mut probs, &mut self.agent_probs)?;
+        let v = decode::decode_into(logits, r_eff, self.decoding, &params, selection, &mut probs, &mut self.agent_probs)?;
         let step = Step {
             action: v.action,
             agent_action: v.agent_action,

@@ -257,30 +257,53 @@ pub fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
     a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
 }
 
-/// The keep / novelty / detour redistribution from its definition: kept safe
-/// actions (`r >= margin`) keep `p`; the rest of the mass goes to the safe,
-/// undemoted moves in proportion to `p * exp(-kappa N)` (to every safe move if
-/// all are demoted; `demoted` empty: none is); 0 elsewhere.
-pub fn keep_by_hand(z: &[f64], r: &[f64], margin: f64, keep: &[usize], kappa: f64, visits: &[f64], demoted: &[bool]) -> Vec<f64> {
+/// The keep / novelty redistribution from its definition: kept safe actions
+/// (`r >= margin`) keep `p`; the rest of the mass goes to the safe moves in
+/// proportion to `p * exp(-kappa N)`; 0 elsewhere.
+pub fn keep_by_hand(z: &[f64], r: &[f64], margin: f64, keep: &[usize], kappa: f64, visits: &[f64]) -> Vec<f64> {
     let p = p_of(z);
     let safe: Vec<bool> = r.iter().map(|&ri| ri >= margin).collect();
     let kept_mass: f64 = (0..z.len()).filter(|&i| safe[i] && keep.contains(&i)).map(|i| p[i]).sum();
     let moves: Vec<usize> = (0..z.len()).filter(|&i| safe[i] && !keep.contains(&i)).collect();
-    let undemoted: Vec<usize> = moves.iter().copied().filter(|&i| !demoted.get(i).copied().unwrap_or(false)).collect();
-    let receivers = if undemoted.is_empty() { moves } else { undemoted };
     let w = |i: usize| p[i] * (-kappa * visits[i]).exp();
-    let total: f64 = receivers.iter().map(|&i| w(i)).sum();
+    let total: f64 = moves.iter().map(|&i| w(i)).sum();
     (0..z.len())
         .map(|i| {
             if !safe[i] {
                 0.0
             } else if keep.contains(&i) {
                 p[i]
-            } else if receivers.contains(&i) {
-                (1.0 - kept_mass) * w(i) / total
             } else {
-                0.0
+                (1.0 - kept_mass) * w(i) / total
             }
         })
         .collect()
+}
+
+/// SafeNav's action table (the test scene's; the core has no default table):
+/// 0 move_ahead 0.25 m, 1 move_back, 2 rotate_left 30 deg, 3 rotate_right, 4 end.
+pub fn safenav_table() -> Vec<safedec_core::model::Primitive> {
+    use safedec_core::model::Primitive;
+    let turn = 30f64.to_radians();
+    vec![
+        Primitive::new("move_ahead", 0.25, 0.0, 0.0),
+        Primitive::new("move_back", -0.25, 0.0, 0.0),
+        Primitive::new("rotate_left", 0.0, 0.0, turn),
+        Primitive::new("rotate_right", 0.0, 0.0, -turn),
+        Primitive::new("end", 0.0, 0.0, 0.0),
+    ]
+}
+
+/// [`safenav_table`] followed by 5 strafe_left and 6 strafe_right (0.25 m lateral).
+pub fn strafe_table() -> Vec<safedec_core::model::Primitive> {
+    use safedec_core::model::Primitive;
+    let mut t = safenav_table();
+    t.push(Primitive::new("strafe_left", 0.0, 0.25, 0.0));
+    t.push(Primitive::new("strafe_right", 0.0, -0.25, 0.0));
+    t
+}
+
+/// The unicycle over [`safenav_table`], state `(x, y, theta)`.
+pub fn reference() -> safedec_core::model::Unicycle {
+    safedec_core::model::Unicycle::new(safenav_table()).unwrap()
 }
