@@ -39,13 +39,7 @@ pub(crate) fn to_json(obj: &Bound<'_, PyAny>) -> PyResult<Value> {
         }
     }
     if obj.is_instance_of::<PyFloat>() || obj.hasattr("__float__")? && !obj.hasattr("__len__")? {
-        let v: f64 = obj.extract()?;
-        return Ok(match Number::from_f64(v) {
-            Some(n) => Value::Number(n),
-            None if v.is_nan() => Value::String("nan".into()),
-            None if v > 0.0 => Value::String("inf".into()),
-            None => Value::String("-inf".into()),
-        });
+        return Ok(float(obj.extract()?));
     }
     if let Ok(items) = obj.try_iter() {
         return Ok(Value::Array(items.map(|i| to_json(&i?)).collect::<PyResult<_>>()?));
@@ -54,6 +48,16 @@ pub(crate) fn to_json(obj: &Bound<'_, PyAny>) -> PyResult<Value> {
         "a shield setting must be a number, a string, a bool, None, a list or a dict; got {}",
         obj.get_type().name()?
     )))
+}
+
+/// A number as JSON (inf and NaN as the strings the schema reads).
+fn float(v: f64) -> Value {
+    match Number::from_f64(v) {
+        Some(n) => Value::Number(n),
+        None if v.is_nan() => Value::String("nan".into()),
+        None if v > 0.0 => Value::String("inf".into()),
+        None => Value::String("-inf".into()),
+    }
 }
 
 /// JSON as a Python value (the strings "inf", "-inf", "nan" as floats: the schema has no text setting of those values).
@@ -113,9 +117,16 @@ impl PyShieldConfig {
                 map = Map::new();
                 map.extend(config.map(|c| c.inner.to_options()).unwrap_or_default().into_iter().filter(|(k, _)| !matches!(k.as_str(), "mode" | "keep_mass" | "novelty" | "bias")));
             }
-            match to_json(o.as_any())? {
-                Value::Object(m) => map.extend(m),
-                _ => unreachable!("a dict converts to an object"),
+            for (k, v) in o.iter() {
+                let key: String = k.extract().map_err(|_| PyTypeError::new_err(format!("setting names are strings, got {k}")))?;
+                let value = if key == "ranges" && !v.is_none() {
+                    // the spec's own reading of ranges (its errors say what to fix); None bounds are unbounded
+                    let ranges = crate::spec::ranges_from(Some(&v))?.unwrap_or_default();
+                    Value::Object(ranges.into_iter().map(|(name, lo, hi)| (name, Value::Array(vec![float(lo), float(hi)]))).collect())
+                } else {
+                    to_json(&v)?
+                };
+                map.insert(key, value);
             }
         }
         ShieldConfig::from_options(map).py()

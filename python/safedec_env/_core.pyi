@@ -38,9 +38,14 @@ __all__ = [
     "MODES",
     "COSTS",
     "Shield",
+    "ShieldConfig",
+    "Pose",
+    "PRESETS",
     "Scores",
     "VectorShield",
     "_shield_from_state",
+    "_vector_shield_from_state",
+    "_config_from_dict",
     "_scores_from_fields",
     "Region",
     "region_distances",
@@ -54,7 +59,7 @@ NAMED_SPECS: tuple[str, ...]
 
 _Region = Mapping[str, Any]
 _ArrayLike = npt.ArrayLike
-_Mode = Literal["unconstrained", "filter", "hcd", "rcd", "hcd_keep", "hcd_novel", "rcd_bounded", "rcd_keep", "hcd_detour"]
+_Mode = Literal["unconstrained", "filter", "hcd", "rcd", "hcd_keep", "hcd_novel", "rcd_bounded", "rcd_keep"]
 _Ranges = Mapping[str, tuple[float | None, float | None]]
 _Seed = int | np.random.Generator | None
 
@@ -164,6 +169,8 @@ class Unicycle:
     def state_dim(self) -> int: ...
     @property
     def pose_indices(self) -> tuple[int, int, int]: ...
+    @property
+    def pose(self) -> Pose: ...
     @property
     def noise(self) -> tuple[float, float] | None: ...
     @property
@@ -312,6 +319,31 @@ class Scores:
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
 
 @final
+PRESETS: tuple[str, ...]
+
+class ShieldConfig:
+    """A shield's settings: the one schema Shield, VectorShield and the wrappers take (presets expanded)."""
+
+    def __new__(cls, **options: Any) -> ShieldConfig: ...
+    def to_dict(self) -> dict[str, Any]: ...
+    def replace(self, **options: Any) -> ShieldConfig: ...
+    @property
+    def label(self) -> str: ...
+    @property
+    def mode(self) -> str: ...
+
+class Pose:
+    """Which state components are a position and which one is a heading that wraps."""
+
+    def __new__(cls, position: Sequence[int], heading: int | None = None) -> Pose: ...
+    @property
+    def position(self) -> list[int]: ...
+    @property
+    def heading(self) -> int | None: ...
+
+def _config_from_dict(options: Mapping[str, Any]) -> ShieldConfig: ...
+def _vector_shield_from_state(specs: Sequence[Spec], kwargs: Mapping[str, Any], states: str) -> VectorShield: ...
+
 class Shield:
     """The decision pipeline of one environment (spec, monitor, dynamics, decoding rule)."""
 
@@ -320,26 +352,12 @@ class Shield:
         spec: Spec,
         dynamics: Unicycle | None = None,
         n_actions: int | None = None,
-        mode: _Mode = "hcd",
-        margin: float = 0.0,
-        alpha: float = 1.0,
-        beta: float = 1.0,
-        horizon: int = 1,
-        fallback: int | None = None,
-        in_place: Sequence[int] | None = None,
-        enforce: bool = True,
-        aggregate: str = "worst",
-        max_sequences: int | None = None,
-        budget_ms: float | None = None,
-        rule: str = "possible",
-        keep: Sequence[int] | None = None,
-        kappa: float = 1.0,
-        novelty_cell: tuple[float, float] | None = None,
-        cost: str = "onset",
-        ranges: _Ranges | None = None,
-        margins: Sequence[float] | None = None,
-        fault: tuple[int, Sequence[float], Sequence[float]] | None = None,
+        config: ShieldConfig | None = None,
+        pose: Pose | None = None,
+        **options: Any,
     ) -> Shield: ...
+    @property
+    def config(self) -> ShieldConfig: ...
     def reset(self, spec: Spec | None = None) -> None: ...
     def commit(self, state: _ArrayLike) -> float: ...
     def score(
@@ -453,23 +471,13 @@ class VectorShield:
         spec: Spec,
         n_envs: int,
         dynamics: Unicycle | None = None,
-        mode: _Mode = "hcd",
-        margin: float = 0.0,
-        alpha: float = 1.0,
-        beta: float = 1.0,
-        horizon: int = 1,
-        fallback: int | None = None,
-        in_place: Sequence[int] | None = None,
-        enforce: bool = True,
         n_actions: int | None = None,
-        keep: Sequence[int] | None = None,
-        kappa: float = 1.0,
-        novelty_cell: tuple[float, float] | None = None,
-        rule: str = "possible",
-        cost: str = "onset",
-        margins: Sequence[float] | None = None,
-        fault: tuple[int, Sequence[float], Sequence[float]] | None = None,
+        config: ShieldConfig | None = None,
+        pose: Pose | None = None,
+        **options: Any,
     ) -> VectorShield: ...
+    @property
+    def config(self) -> ShieldConfig: ...
     @property
     def n_envs(self) -> int: ...
     @property
@@ -490,7 +498,7 @@ class VectorShield:
     def __len__(self) -> int: ...
 
 def suggest(name: str, known: Sequence[str]) -> str | None: ...
-def _shield_from_state(spec: Spec, kwargs: Mapping[str, Any], snapshot: _ArrayLike, scores: Any = None, novelty: _ArrayLike | None = None, episode: _ArrayLike | None = None) -> Shield: ...
+def _shield_from_state(spec: Spec, kwargs: Mapping[str, Any], state: str) -> Shield: ...
 def _scores_from_fields(robustness: Sequence[float], mask: Sequence[bool], bias: Sequence[float], dead_end: bool, prefix_robustness: float) -> Scores: ...
 @final
 class Region:

@@ -104,7 +104,7 @@ pub mod option_vec {
     }
 }
 
-/// A range's bounds: `None` (null, or an infinite number) is unbounded.
+/// A range's bounds: `None` (null) is unbounded.
 pub mod bounds {
     use super::*;
     use std::collections::BTreeMap;
@@ -122,7 +122,6 @@ pub mod bounds {
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Ranges, D::Error> {
         let raw = Option::<BTreeMap<String, (Bound, Bound)>>::deserialize(d)?;
-        let finite = |b: Bound| b.0.filter(|v| v.is_finite() || v.is_nan());
-        Ok(raw.map(|m| m.into_iter().map(|(k, (lo, hi))| (k, (finite(lo), finite(hi)))).collect()))
+        Ok(raw.map(|m| m.into_iter().map(|(k, (lo, hi))| (k, (lo.0, hi.0))).collect()))
     }
 }

@@ -109,6 +109,7 @@ pub struct ShieldConfig {
     #[serde(with = "crate::floats::option_vec")]
     pub novelty_cell: Option<Vec<f64>>,
     /// RCD's bias (`None`: the paper's `exp`).
+    #[serde(with = "as_text::option")]
     pub bias: Option<Bias>,
     /// Robustness an action needs to count as safe (finite).
     #[serde(with = "crate::floats")]
@@ -136,6 +137,7 @@ pub struct ShieldConfig {
     #[serde(with = "crate::floats::option")]
     pub budget_ms: Option<f64>,
     /// Which robustness of a candidate prefix is compared with the margin.
+    #[serde(with = "as_text")]
     pub rule: Rule,
     /// What the safety cost of a step counts ("onset", "violated").
     #[serde(with = "as_text")]
@@ -200,6 +202,35 @@ mod as_text {
         }
         fn parse(s: &str) -> crate::Result<Self> {
             s.parse()
+        }
+    }
+    impl Text for super::Rule {
+        fn text(&self) -> String {
+            self.as_str().to_string()
+        }
+        fn parse(s: &str) -> crate::Result<Self> {
+            s.parse()
+        }
+    }
+    impl Text for crate::decode::Bias {
+        fn text(&self) -> String {
+            self.as_str().to_string()
+        }
+        fn parse(s: &str) -> crate::Result<Self> {
+            s.parse()
+        }
+    }
+    pub mod option {
+        use super::Text;
+        use serde::{Deserialize, Deserializer, Serializer};
+        pub fn serialize<T: Text, S: Serializer>(v: &Option<T>, s: S) -> Result<S::Ok, S::Error> {
+            match v {
+                None => s.serialize_none(),
+                Some(t) => s.serialize_str(&t.text()),
+            }
+        }
+        pub fn deserialize<'de, T: Text, D: Deserializer<'de>>(d: D) -> Result<Option<T>, D::Error> {
+            Option::<String>::deserialize(d)?.map(|s| T::parse(&s).map_err(serde::de::Error::custom)).transpose()
         }
     }
     pub fn serialize<T: Text, S: Serializer>(v: &T, s: S) -> Result<S::Ok, S::Error> {
