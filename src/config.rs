@@ -123,6 +123,8 @@ impl PyShieldConfig {
                     // the spec's own reading of ranges (its errors say what to fix); None bounds are unbounded
                     let ranges = crate::spec::ranges_from(Some(&v))?.unwrap_or_default();
                     Value::Object(ranges.into_iter().map(|(name, lo, hi)| (name, Value::Array(vec![float(lo), float(hi)]))).collect())
+                } else if key == "horizon" && !v.is_none() {
+                    Value::Number(crate::arrays::horizon_arg(&v)?.into())
                 } else {
                     to_json(&v)?
                 };
@@ -145,7 +147,14 @@ impl PyShieldConfig {
 
     /// Every setting as a dict (presets expanded into mode and options).
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        to_py(py, &Value::Object(self.inner.to_options()))
+        let d = to_py(py, &Value::Object(self.inner.to_options()))?;
+        // ranges as the spec writes them: name -> (lo, hi)
+        if let Some(ranges) = d.get_item("ranges")?.cast::<PyDict>().ok() {
+            for (name, pair) in ranges.iter() {
+                ranges.set_item(name, PyTuple::new(py, pair.try_iter()?.collect::<PyResult<Vec<_>>>()?)?)?;
+            }
+        }
+        Ok(d)
     }
 
     /// A copy with `options` changed.

@@ -472,6 +472,7 @@ impl PyShield {
     #[new]
     #[pyo3(signature = (spec, dynamics=None, n_actions=None, config=None, pose=None, **options))]
     fn new(
+        py: Python<'_>,
         spec: &PySpec,
         dynamics: Option<&Bound<'_, PyAny>>,
         n_actions: Option<usize>,
@@ -480,6 +481,7 @@ impl PyShield {
         options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let settings = Settings::read(spec, dynamics, n_actions, config.as_deref(), pose.as_deref(), options)?;
+        crate::spec::warn_linear_cost(py, &settings.spec)?;
         Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false })
     }
 
@@ -491,9 +493,10 @@ impl PyShield {
 
     /// Start a new episode; with `spec`, under that spec (e.g. this episode's regions).
     #[pyo3(signature = (spec=None))]
-    fn reset(&mut self, spec: Option<&PySpec>) -> PyResult<()> {
+    fn reset(&mut self, py: Python<'_>, spec: Option<&PySpec>) -> PyResult<()> {
         match spec {
             Some(s) => {
+                crate::spec::warn_linear_cost(py, &s.inner)?;
                 self.inner.set_spec(s.inner.clone()).py()?;
                 self.settings.spec = self.inner.spec().clone();
             }
@@ -930,6 +933,7 @@ impl PyVectorShield {
     #[new]
     #[pyo3(signature = (spec, n_envs, dynamics=None, n_actions=None, config=None, pose=None, **options))]
     fn new(
+        py: Python<'_>,
         spec: &PySpec,
         n_envs: usize,
         dynamics: Option<&Bound<'_, PyAny>>,
@@ -939,6 +943,7 @@ impl PyVectorShield {
         options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let settings = Settings::read(spec, dynamics, n_actions, config.as_deref(), pose.as_deref(), options)?;
+        crate::spec::warn_linear_cost(py, &settings.spec)?;
         let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;
         Ok(PyVectorShield { inner, settings })
     }
@@ -977,7 +982,10 @@ impl PyVectorShield {
 
     /// Start a new episode in env `index` (every env if None), optionally under `spec`.
     #[pyo3(signature = (index=None, spec=None))]
-    fn reset(&mut self, index: Option<usize>, spec: Option<&PySpec>) -> PyResult<()> {
+    fn reset(&mut self, py: Python<'_>, index: Option<usize>, spec: Option<&PySpec>) -> PyResult<()> {
+        if let Some(s) = spec {
+            crate::spec::warn_linear_cost(py, &s.inner)?;
+        }
         let indices: Vec<usize> = match index {
             Some(i) => vec![i],
             None => (0..self.inner.len()).collect(),

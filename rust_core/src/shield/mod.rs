@@ -434,7 +434,8 @@ impl Shield {
     /// stale until [`score`](Self::score) (or use [`observe`](Self::observe)).
     pub fn commit(&mut self, state: &[f64]) -> Result<f64> {
         let prefix = self.monitor.push(state)?;
-        self.safety.push(prefix);
+        // the cost counts certain violations: the upper bound over continuations (docs/design/cost.md)
+        self.safety.push(self.monitor.upper_bound()?);
         if let Some(n) = &mut self.novelty {
             n.visit(state);
         }
@@ -475,6 +476,7 @@ impl Shield {
     /// The episode ended at the last committed state: nothing is constrained
     /// any more (robustness `+inf`, every action allowed).
     pub fn finish(&mut self) {
+        self.safety.finish(self.scores.prefix_robustness);
         self.zeros.iter_mut().for_each(|z| *z = 0.0);
         self.scores = Scores::unconstrained(self.n_actions(), self.scores.prefix_robustness);
         self.phase = Phase::Finished;
