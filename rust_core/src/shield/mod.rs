@@ -71,7 +71,7 @@ use std::sync::Arc;
 
 use crate::decode::{self, fallback_action, Decoding, MaskInput, Mode, Novelty, Params, Selection};
 use crate::error::{Error, Result};
-use crate::model::{outcomes, Dynamics, LookaheadCost, Pose, Unicycle};
+use crate::model::{Dynamics, LookaheadCost, Pose, Unicycle};
 use crate::safety_cost::{SafetyCost, StepCost};
 use crate::stl::{Monitor, Spec};
 
@@ -79,6 +79,7 @@ mod batch;
 mod config;
 mod margins;
 mod record;
+mod scoring;
 
 pub use batch::ShieldBatch;
 pub use config::{FaultRule, Rule, ShieldConfig, DEFAULT_KAPPA, LEGACY_NOVELTY_CELL};
@@ -544,141 +545,6 @@ impl Shield {
     /// The largest robustness among the actions the env allows.
     fn best_allowed(&self, robustness: &[f64]) -> f64 {
         robustness.iter().zip(&self.zeros).filter(|(_, &z)| z == 0.0).map(|(&r, _)| r).fold(f64::NEG_INFINITY, f64::max)
-    }
-
-    /// Robustness per first action of a `horizon`-step search of `model` from `state` into `out`.
-    fn search(&mut self, model: &dyn Dynamics, state: &[f64], horizon: usize, out: &mut [f64], predicted: &mut bool) -> Result<LookaheadCost> {
-        let n = self.n_actions();
-        let searched = model.n_outcomes() > 1 || self.config.max_sequences.is_some();
-        if searched {
-            let monitor = &mut self.monitor;
-            let c = &self.config;
-            outcomes::lookahead_outcomes_into(
-                model,
-                state,
-                horizon,
-                c.margin,
-                c.aggregate,
-                c.max_sequences,
-                |seqs, k, r| peek_rule(monitor, c.rule, seqs, k, r),
-                out,
-            )
-        } else if horizon == 1 {
-            *predicted = true;
-            self.candidates.resize(n * state.len(), 0.0);
-            model.predict(state, &mut self.candidates)?;
-            if self.faulted() {
-                self.score_fault_set(out)?;
-            } else {
-                peek_rule(&mut self.monitor, self.config.rule, &self.candidates, 1, out)?;
-            }
-            Ok(LookaheadCost { sequences: n as u64, predictions: 1, depth: 1, ..LookaheadCost::default() })
-        } else {
-            if self.novelty.is_some() || self.config.fault.is_some() {
-                self.candidates.resize(n * state.len(), 0.0);
-                model.predict(state, &mut self.candidates)?;
-                *predicted = true;
-            }
-            let monitor = &mut self.monitor;
-            let rule = self.config.rule;
-            let scored = crate::model::lookahead_into(model, state, horizon, self.config.margin, |seqs, k, r| peek_rule(monitor, rule, seqs, k, r), out)?;
-            Ok(LookaheadCost { sequences: scored as u64, depth: horizon, ..LookaheadCost::default() })
-        }
-    }
-
-    /// Under a fault: each action's robustness is the worst over its error
-    /// set ([`margins::error_set`]). Unlike `r - radius`, this does not charge
-    /// an action whose robustness is held down by the executed prefix (a
-    /// closest approach long ago) rather than by the state it leads to.
-    fn score_fault_set(&mut self, out: &mut [f64]) -> Result<()> {
-        let n = self.n_actions();
-        let dim = self.candidates.len() / n;
-        let pose = self.pose.as_ref().expect("a fault rule implies a pose (validated)");
-        let radii = &self.config.fault.as_ref().expect("faulted implies a fault rule").margins;
-        let mut set = Vec::with_capacity(n * 9 * dim);
-        let mut k = 1;
-        for (row, &radius) in self.candidates.chunks_exact(dim).zip(radii) {
-            k = margins::error_set(pose, row, radius, &mut set);
-        }
-        let mut r = vec![0.0; n * k];
-        peek_rule(&mut self.monitor, self.config.rule, &set, 1, &mut r)?;
-        for (o, set_r) in out.iter_mut().zip(r.chunks_exact(k)) {
-            *o = set_r.iter().copied().fold(f64::INFINITY, f64::min);
-        }
-        Ok(())
-    }
-
-    /// Score `K` possible next states per action handed in, `(A, K, n)`
-    /// row-major, with their weights `(A, K)` (default 1; 0 marks padding of
-    /// a smaller support): each action's robustness is the configured
-    /// [`Aggregate`](crate::model::Aggregate) over its outcomes (horizon 1).
-    pub fn score_outcomes(&mut self, outcomes: &[f64], k: usize, weights: Option<&[f64]>) -> Result<&Scores> {
-        if self.config.horizon != 1 {
-            return Err(Error::InvalidArgument(format!(
-                "horizon = {} needs a dynamics model to search with, not the outcomes of one step",
-                self.config.horizon
-            )));
-        }
-        let (n, dim) = (self.n_actions(), self.spec().dim());
-        if k == 0 || outcomes.len() != n * k * dim {
-            return Err(Error::Shape(format!(
-                "outcomes have {} values, expected {n} actions x {k} outcomes x {dim} state components",
-                outcomes.len()
-            )));
-        }
-        let started = std::time::Instant::now();
-        let mut r = vec![0.0; n * k];
-        peek_rule(&mut self.monitor, self.config.rule, outcomes, 1, &mut r)?;
-        let mut robustness = std::mem::take(&mut self.scores.robustness);
-        robustness.resize(n, 0.0);
-        let outcome = outcomes::aggregate_rows(&r, weights, k, self.config.aggregate, &mut robustness);
-        self.scores.robustness = robustness;
-        self.cost = LookaheadCost {
-            sequences: (n * k) as u64,
-            predictions: 0,
-            depth: 1,
-            truncated: false,
-            seconds: started.elapsed().as_secs_f64(),
-            postponed_to: None,
-        };
-        outcome?;
-        self.finish_scores(false, false)
-    }
-
-    /// [`commit`](Self::commit) then [`score_outcomes`](Self::score_outcomes).
-    pub fn observe_outcomes(&mut self, state: &[f64], outcomes: &[f64], k: usize, weights: Option<&[f64]>) -> Result<&Scores> {
-        self.commit(state)?;
-        self.score_outcomes(outcomes, k, weights)
-    }
-
-    /// Score candidate next states handed in, `(A, n)` row-major (horizon 1).
-    pub fn score_candidates(&mut self, candidates: &[f64]) -> Result<&Scores> {
-        if self.config.horizon != 1 {
-            return Err(Error::InvalidArgument(format!(
-                "horizon = {} needs a dynamics model to search with, not one candidate per action",
-                self.config.horizon
-            )));
-        }
-        let n = self.n_actions();
-        let mut robustness = std::mem::take(&mut self.scores.robustness);
-        robustness.resize(n, 0.0);
-        let predicted = self.config.fault.is_some();
-        if predicted {
-            self.candidates.clear();
-            self.candidates.extend_from_slice(candidates);
-        }
-        let outcome = if self.faulted() {
-            self.score_fault_set(&mut robustness)
-        } else {
-            peek_rule(&mut self.monitor, self.config.rule, candidates, 1, &mut robustness)
-        };
-        self.cost = LookaheadCost { sequences: n as u64, depth: 1, ..LookaheadCost::default() };
-        self.scores.robustness = robustness;
-        outcome?;
-        if let Some(nv) = &mut self.novelty {
-            nv.predicted(candidates);
-        }
-        self.finish_scores(predicted, false)
     }
 
     /// [`commit`](Self::commit) then [`score`](Self::score): one call per step.
