@@ -156,7 +156,7 @@ import sys, time
 from safedec_env.nav import runner
 from safedec_env.cli import main
 run_tasks = runner.run_tasks
-def held(backend, tasks, on_episode, fn=runner.episode_task):
+def held(backend, tasks, on_episode, *args, **kwargs):
     logged = []
     def log_then_hold(key, episode):
         on_episode(key, episode)
@@ -165,7 +165,7 @@ def held(backend, tasks, on_episode, fn=runner.episode_task):
             print("held", flush=True)
             while True:  # a short sleep sees a signal at once (pause() could miss one that came first)
                 time.sleep(0.05)
-    run_tasks(backend, tasks, log_then_hold, fn)
+    run_tasks(backend, tasks, log_then_hold, *args, **kwargs)
 runner.run_tasks = held
 sys.exit(main(sys.argv[1:]))
 """

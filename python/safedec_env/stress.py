@@ -644,6 +644,15 @@ def sizes(max_vertices: int = 1 << 16, max_variables: int = 100_000) -> dict:
 
 def main(pairs: int = 100_000, max_len: int = 2_000, soak_steps: int = 1_000_000, fuzz_seconds: float = 600.0,
          seed: int = 0, out=print, max_vertices: int = 1 << 16, max_variables: int = 100_000) -> int:
+    import warnings
+
+    with warnings.catch_warnings():
+        # random specs are often linear: the warning is the non-incremental category's to count
+        warnings.filterwarnings("ignore", category=sd.LinearCostWarning)
+        return _run(pairs, max_len, soak_steps, fuzz_seconds, seed, out, max_vertices, max_variables)
+
+
+def _run(pairs, max_len, soak_steps, fuzz_seconds, seed, out, max_vertices, max_variables) -> int:
     started = time.time()
     failures = 0
 
