@@ -105,7 +105,7 @@ def deepest(shape):
 
 
 #: The thread stack every spec the parser accepts fits in (docs/design/hardening.md,
-#: "Stack": the deepest of each shape measured at most 144 KiB, `abs(` 197 deep).
+#: "Stack": the deepest of each shape measured at most 176 KiB, `abs(` 197 deep).
 DOCUMENTED_STACK = 256 * 1024
 
 
@@ -120,6 +120,8 @@ DOCUMENTED_STACK = 256 * 1024
         lambda n: "(y > 0 U " * n + "x > 0" + ")" * n,
         lambda n: "G (x > 0 or " * n + "y > 0" + ")" * n,
         lambda n: "abs(" * n + "x" + ")" * n + " > 0",
+        lambda n: "sin(" * n + "x" + ")" * n + " > 0",
+        lambda n: "max(x, " * n + "y" + ")" * n + " > 0",
         lambda n: "-(x + " * n + "x" + ")" * n + " > 0",
         lambda n: "(" * n + "x > 0" + ")" * n,
     ],

@@ -60,8 +60,9 @@ const MAX_STEPS: f64 = 1e15;
 /// Deep nesting is refused rather than overflowing the stack: both the
 /// parser's own recursion and the depth of the tree it builds (every walk
 /// over a formula recurses once per level) stay below this. The deepest
-/// accepted spec of any shape needs at most 144 KiB of thread stack
-/// (measured on the release build through Python: `abs(` nested 197 deep);
+/// accepted spec of any shape needs at most 176 KiB of thread stack
+/// (measured on the release build through Python: `abs(`, `sin(` or
+/// `max(x, ` nested 197 deep);
 /// 256 KiB is the documented minimum (docs/design/hardening.md, "Stack"). A chain of a non-associative operator (`U`, `->`,
 /// `+`, ...) adds one level per operator; `and` / `or` chains are balanced
 /// (`Formula::balanced`) and add log2 of their length.
