@@ -56,23 +56,29 @@ from typing import Any, Callable, Optional, Protocol, Sequence, runtime_checkabl
 
 import numpy as np
 
+from safedec_env import simulators
 from safedec_env._core import InvalidArgumentError, ShapeError, Unicycle
-from safedec_env.simulation import _CLASSIC, SIMULATION_PROTOCOL, SimulationLookahead, _as_state, classic_control, highway
+# exact lookahead by simulation and the env-specific lookaheads live beside this module, re-exported here
+from safedec_env.simulation import SIMULATION_PROTOCOL, IncompleteSnapshotError, SimulationLookahead, _as_state
+from safedec_env.simulators import classic_control, gym_reset_needed, highway, minigrid  # noqa: F401
 
 __all__ = [
     "Dynamics",
     "CallableDynamics",
     "PredictDynamics",
     "SimulationLookahead",
+    "IncompleteSnapshotError",
     "TabularDynamics",
     "NoisyDynamics",
     "OutcomeCallable",
     "classic_control",
     "toy_text",
     "highway",
+    "minigrid",
     "as_dynamics",
     "SIMULATION_PROTOCOL",
 ]
+
 
 
 @runtime_checkable
@@ -195,6 +201,7 @@ class CallableDynamics:
 
     def __repr__(self) -> str:
         return f"CallableDynamics({getattr(self.fn, '__name__', self.fn)!r}, n_actions={self.n_actions}, vectorized={self.vectorized})"
+
 
 class TabularDynamics:
     """A tabular env's transition model ``P`` as set-valued dynamics.
@@ -456,6 +463,7 @@ def toy_text(env: Any, features: Any = None, **kwargs: Any) -> SimulationLookahe
     table = TabularDynamics(u.P, features).features
     return SimulationLookahead(u, snapshot=_toy_snapshot, restore=_toy_restore, state=_ToyState(table), **kwargs)
 
+
 def _is_env(obj: Any) -> bool:
     try:
         import gymnasium as gym
@@ -493,8 +501,8 @@ def as_dynamics(
         u = obj.unwrapped
         if all(callable(getattr(u, name, None)) for name in SIMULATION_PROTOCOL):
             model = SimulationLookahead(u)
-        elif type(u).__name__ in _CLASSIC:
-            model = classic_control(u)
+        elif type(u).__name__ in simulators.CLASSIC:
+            model = simulators.classic_control(u)
         else:
             model = SimulationLookahead(u)  # raises the TypeError that names what is missing
     elif callable(getattr(obj, "predict", None)):

@@ -7,6 +7,7 @@
 //! paper's specs.
 
 pub mod ast;
+pub mod cost;
 pub mod graph;
 pub mod kernels;
 pub mod lexer;
@@ -18,7 +19,8 @@ pub mod semantics;
 pub mod spec;
 pub mod state;
 
-pub use ast::{BinOp, CmpOp, Expr, Formula, Interval};
-pub use monitor::Monitor;
+pub use ast::{BinOp, CmpOp, Expr, Formula, Func, Interval};
+pub use cost::{linear_cost, LinearCost};
+pub use monitor::{Monitor, MAX_INCREMENTAL_WINDOW};
 pub use named::{NamedSpec, NAMED_SPECS};
 pub use spec::{Spec, DEFAULT_VARIABLES};
