@@ -137,3 +137,14 @@ def test_modes_table_rcd_acts_only_through_decide():
         outcomes[mode] = (env.episode_interventions, info["safedec"]["prefix_robustness"])
     assert outcomes["rcd"][0] == 0 and outcomes["rcd"][1] < 0
     assert outcomes["hcd"][0] > 0 and outcomes["hcd"][1] >= 0
+
+
+def test_no_code_cites_the_readme():
+    """Constants and rules are explained in docs/ (results, design notes), which code may cite; the README
+    is a five-minute overview whose sections move, so code that cites it goes stale."""
+    sources = [p for folder in ("python", "rust_core/src", "src", "examples", "benchmarks", "scripts")
+               for p in (ROOT / folder).rglob("*") if p.suffix in (".py", ".pyi", ".rs")]
+    assert sources
+    citing = [f"{p.relative_to(ROOT)}:{n}" for p in sources
+              for n, line in enumerate(p.read_text().splitlines(), 1) if "README" in line]
+    assert not citing, "cite docs/ (results.md, design/*.md) instead of the README at " + ", ".join(citing)
