@@ -9,9 +9,11 @@ mod errors;
 mod spec;
 mod dynamics;
 mod decode;
+mod config;
 mod shield;
 mod env_step;
 mod geometry;
+mod grid;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -19,9 +21,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     spec::register(m)?;
     dynamics::register(m)?;
     decode::register(m)?;
+    config::register(m)?;
     shield::register(m)?;
     env_step::register(m)?;
     geometry::register(m)?;
+    grid::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

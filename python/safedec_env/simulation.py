@@ -91,6 +91,7 @@ class SimulationLookahead:
 
     >>> import gymnasium as gym
     >>> from safedec_env.dynamics import classic_control
+    >>> from safedec_env.simulators import classic_control
     >>> env = gym.make("CartPole-v1")
     >>> _ = env.reset(seed=0)
     >>> model = classic_control(env)

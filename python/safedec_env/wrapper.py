@@ -156,7 +156,7 @@ Shield's (``sd.Shield``), and ``config`` holds the same settings (options overri
 from __future__ import annotations
 
 import copy
-from typing import Any, Callable, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Mapping, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
@@ -183,8 +183,10 @@ _COMPOSED = {"mask_obs_key": "ShieldObservation", "rcd_obs_key": "ShieldObservat
 _DERIVED = ("n_actions", "in_place")
 
 
-def _shield_options(config: Any, options: Mapping[str, Any]) -> dict:
-    """The Shield's settings: ``config`` (a mapping of them) with ``options`` over it."""
+def _shield_options(config: Any, options: Mapping[str, Any]) -> Tuple[Any, dict]:
+    """The Shield's settings: ``(config, options)`` as the Shield takes them. ``config`` is an
+    ``sd.ShieldConfig`` (handed on, the core merges ``options`` over it) or a mapping of settings (merged
+    here, ``options`` over it)."""
     for name in options:
         if name in _COMPOSED:
             raise TypeError(
@@ -194,15 +196,21 @@ def _shield_options(config: Any, options: Mapping[str, Any]) -> dict:
         if name in _DERIVED:
             raise TypeError(f"SafeDecWrapper derives {name} from the env and its dynamics model: do not pass it")
     if config is None:
-        return dict(options)
-    if not isinstance(config, Mapping):
-        raise TypeError(f"config must be a mapping of the Shield's settings (e.g. {{'mode': 'hcd'}}), got {type(config).__name__}")
-    return {**config, **options}
+        return None, dict(options)
+    if isinstance(config, Mapping):
+        return None, {**config, **options}
+    schema = getattr(_core, "ShieldConfig", None)
+    if schema is not None and isinstance(config, schema):
+        return config, dict(options)
+    raise TypeError(f"config must be an sd.ShieldConfig or a mapping of the Shield's settings, got {type(config).__name__}")
 
 
 def _calibrated_margin(options: dict, env: gym.Env, model: Any, spec_builder: Any, state_fn: Any) -> Any:
     """A margin that is not a number (``"auto"``, ``"auto:Q"`` or a calibration object): the measured margin
-    (and fault rule, unless given) in ``options``; returns the measurement (:mod:`safedec_env.calibration`)."""
+    (and fault rule, unless given) in ``options``; returns the measurement (:mod:`safedec_env.calibration`),
+    or None for a number."""
+    if isinstance(options.get("margin", 0.0), (int, float, np.integer, np.floating)):
+        return None
     from safedec_env.calibration import resolve_margin
 
     calibration = resolve_margin(options["margin"], env, model, spec_builder, state_fn)
@@ -247,7 +255,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             env_mask=env_mask, inf_value=inf_value, **options,
         )
         gym.Wrapper.__init__(self, env)
-        options = _shield_options(config, options)
+        schema, options = _shield_options(config, options)
         space = env.action_space
         if not isinstance(space, spaces.Discrete):
             raise TypeError(not_discrete(space))
@@ -264,20 +272,20 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._model, self._obs_is_state, self._env_state = reading.model, reading.obs_is_state, reading.env_state
         self._spec_source = spec_source(env, spec, regions, variables)
         #: the measurement behind ``margin="auto"`` (:mod:`safedec_env.calibration`), else None
-        margin = options.get("margin", 0.0)
-        self.margin_calibration = (None if isinstance(margin, (int, float, np.integer, np.floating))
-                                   else _calibrated_margin(options, env, self.dynamics, self._spec_source.build, state_fn))
-        # The values go to the Shield as given (no int()/float() here): the Shield refuses what it refuses
-        # (horizon=2.9, fallback=0.9), with its own message; only actions are moved to the shield's 0..A-1.
+        self.margin_calibration = _calibrated_margin(options, env, self.dynamics, self._spec_source.build, state_fn)
+        # Values go to the Shield as given (no int()/float(): it refuses horizon=2.9); actions move to its 0..A-1.
         actions = shield_actions(options, self._start, space)
         in_place = getattr(self.dynamics, "in_place_actions", None)
-        self._shield_kwargs = dict({"mode": "hcd", **options}, **actions, dynamics=self.dynamics if native else None,
-                                   n_actions=None if native else self.n_actions,
-                                   in_place=None if native or in_place is None else list(in_place))
-        # The core checks every setting now, on a placeholder spec over the spec's variables, so mistakes show
-        # at construction; the settings are read back from it, as the core normalised them.
+        pose = getattr(self.dynamics, "pose", None)  # what a model declares of its state (novelty, fault rule)
+        derived = {**actions, "in_place": None if native or in_place is None else list(in_place), "config": schema,
+                   "pose": None if native else pose}
+        self._shield_kwargs = dict(options if schema is not None else {"mode": "hcd", **options},
+                                   dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions,
+                                   **{k: v for k, v in derived.items() if v is not None})  # unset: the core's default
+        # The core checks every setting now (a placeholder spec over the spec's variables); settings are read back.
         placeholder = self._spec_source.spec if isinstance(self._spec_source, FixedSpec) else Spec("true", variables=variables)
-        self._settings = Shield(placeholder, **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions})
+        self._settings = Shield(placeholder, **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions,
+                                                **({} if pose is None else {"pose": pose})})
         self.cost = self._settings.cost_rule
         self._one_step = self._settings.horizon == 1
         self._set_scoring()
@@ -387,9 +395,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._step_sink.step = (0.0, False, False, info, None)
         if type(info) is not dict:  # the shield writes its record into a dict
             info = dict(info)
-        begin_episode = getattr(self.dynamics, "begin_episode", None)
-        if begin_episode is not None:  # a SimulationLookahead checks its restores on each episode's first steps
-            begin_episode()
+        if getattr(self.dynamics, "begin_episode", None) is not None:  # a simulator checks its restores anew
+            self.dynamics.begin_episode()
         self._observe(obs, info, False, stepped=False)
         # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
         self._set_scoring()
@@ -442,8 +449,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise
 
     def _refuse_until_reset(self, exc: BaseException, env_step: Optional[EnvStep]) -> None:
-        """A step that raised leaves the env a step ahead of the shield's trace (or not, if the env raised):
-        either way the two no longer agree, so nothing but ``reset()`` is accepted until then."""
+        """After a step raised, the env and the shield's trace may disagree by a step: only ``reset()`` is accepted."""
         self._failed = refused_after(exc)
         self._env_step = Refusing(env_step, self._failed)  # type: ignore[assignment]
 

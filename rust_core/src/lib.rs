@@ -5,12 +5,13 @@
 pub mod error;
 pub mod geometry;
 pub mod stl;
-pub mod dynamics;
+pub mod model;
 pub mod decode;
 pub mod shield;
 pub mod safety_cost;
-pub mod outcomes;
+pub(crate) mod floats;
 pub mod suggest;
+pub mod grid;
 pub mod work;
 
 pub use error::{Error, Result};
