@@ -99,7 +99,7 @@ def main() -> None:
     p.add_argument("--noise", type=float, default=3.0, help="std of the agent's logit noise")
     p.add_argument("--spec", action="append", help="an STL spec over x, x_dot, theta, theta_dot (repeatable)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--modes", default=",".join(sd.wrapper.MODES))
+    p.add_argument("--modes", default="unconstrained,filter,hcd,rcd")
     args = p.parse_args()
     specs = args.spec or ["G (abs(theta) < 0.1)", "G (abs(x) < 1.0 and abs(theta) < 0.15)"]
     for spec in specs:

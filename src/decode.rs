@@ -325,8 +325,7 @@ fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, dr
 /// "rcd_keep" (the `keep` actions keep the agent's probability, the other
 /// actions share the rest in proportion to `p * exp(beta*(1 - exp(-alpha*r))
 /// - kappa * visits)`),
-/// "hcd_detour" (here the same as "hcd_novel": its demoted turns come from
-/// a `Shield`'s detour rule, which needs the dynamics), or "unconstrained". `greedy=True` takes the argmax; `greedy=False`
+/// or "unconstrained". `greedy=True` takes the argmax; `greedy=False`
 /// samples with `seed`: an int (a fresh seeded generator for this call), a
 /// `numpy.random.Generator` (three uniforms drawn from it, e.g. an env's
 /// `np_random`), or None (fresh entropy). When sampling, the agent's own draw

@@ -256,8 +256,9 @@ fn decision(step: Step, shield: &Shield) -> PyDecision {
 /// `agent_action`, `intervened`, `masked`, ...).
 ///
 /// `mode`: one of `safedec_env.MODES`: "unconstrained" (nothing enforced),
-/// "filter", "hcd", "rcd" (the paper's) or this project's "hcd_keep",
-/// "hcd_novel", "rcd_bounded", "rcd_keep", "hcd_detour" (README "Decoders").
+/// "filter", "hcd", "rcd" (the paper's), with options (`keep_mass`, `novelty`,
+/// `bias`) or this project's presets "hcd_keep", "hcd_novel", "rcd_bounded",
+/// "rcd_keep" (docs/design/decoders.md).
 /// `dynamics`: a `Unicycle` (predicted natively), or None with `n_actions`
 /// and the predictions handed to `observe(state, candidates=(A, n))` or a
 /// model with `predict(state) -> (A, n)` to `observe(state, model=...)`

@@ -101,7 +101,7 @@ def test_margin_auto_parsing_and_the_measured_error():
         with pytest.raises(ValueError, match="auto"):
             parse_auto(bad)
     errors = one_step_errors(60, seed=123)
-    # the README's figure: the simulated base ends a move a few millimetres off the unicycle
+    # docs/results.md's figure: the simulated base ends a move a few millimetres off the unicycle
     assert len(errors) == 60 and np.all(np.isfinite(errors)) and errors.min() >= 0
     assert 1e-4 < np.median(errors) < 0.03
     cal = MarginCalibration(0.0127, 0.999, 3000, 0.006, 0.0128, 0.998, 3000)

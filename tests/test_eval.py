@@ -56,7 +56,7 @@ def test_cli_and_api_share_the_rcd_defaults():
 
     args = build_parser().parse_args([])
     config = experiment.EvalConfig()
-    # beta = 1: the README's results and the "RCD beta" ablation are measured at it
+    # beta = 1: docs/results.md's results and the "RCD beta" ablation are measured at it
     assert (args.alpha, args.beta) == (config.alpha, config.beta) == (1.0, 1.0)
 
 

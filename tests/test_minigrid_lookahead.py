@@ -23,7 +23,7 @@ def _pose(u):
 
 
 def _pose_snapshot(u):
-    """The README's old LavaGap recipe: the agent's pose and step count only."""
+    """The old LavaGap recipe of the docs: the agent's pose and step count only."""
     return (tuple(int(v) for v in u.agent_pos), int(u.agent_dir), int(u.step_count), u.carrying)
 
 

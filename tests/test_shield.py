@@ -38,7 +38,7 @@ def test_the_mask_of_each_mode(mode):
     mask = sh.scores.mask
     if mode == "unconstrained":
         assert mask.all()
-    elif mode in ("hcd", "hcd_keep", "hcd_novel", "hcd_detour"):
+    elif mode in ("hcd", "hcd_keep", "hcd_novel"):
         np.testing.assert_array_equal(mask, r >= 0.02)
     elif mode == "filter":
         # the safe actions plus this step's fallback (here a safe in-place action)

@@ -1,4 +1,4 @@
-"""The README's "Wrap your own env" cases run end to end (examples/wrap_*_env.py) and show what they claim."""
+"""The "Wrap your own env" cases of docs/wrap_your_env.md run end to end (examples/wrap_*_env.py) and show what they claim."""
 
 import os
 import subprocess

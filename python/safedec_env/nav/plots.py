@@ -21,7 +21,6 @@ MODE_STYLE = {
     "hcd_novel": ("#ff7f0e", "P", "--", "hcd_novel"),
     "rcd_bounded": ("#8c564b", "X", ":", "rcd_bounded"),
     "rcd_keep": ("#e377c2", "*", "-.", "rcd_keep"),
-    "hcd_detour": ("#7f7f7f", "h", ":", "hcd_detour"),
 }
 #: For modes not in the table (e.g. ``"rcd beta=3"`` of a sweep), in order of appearance.
 _EXTRA_COLOURS = ["#bcbd22", "#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd", "#31a354"]
