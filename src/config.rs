@@ -178,9 +178,10 @@ impl PyShieldConfig {
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
         let defaults = ShieldConfig::default().to_options();
         let mut parts = vec![format!("mode='{}'", self.inner.mode.as_str())];
+        let values = self.to_dict(py)?;
         for (k, v) in self.inner.to_options() {
             if k != "mode" && defaults.get(&k) != Some(&v) {
-                parts.push(format!("{k}={}", to_py(py, &v)?.repr()?));
+                parts.push(format!("{k}={}", values.get_item(&k)?.repr()?));
             }
         }
         Ok(format!("ShieldConfig({})", parts.join(", ")))
