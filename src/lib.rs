@@ -13,6 +13,7 @@ mod config;
 mod shield;
 mod env_step;
 mod geometry;
+mod grid;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -24,6 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     shield::register(m)?;
     env_step::register(m)?;
     geometry::register(m)?;
+    grid::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
