@@ -18,8 +18,9 @@ def taxi(mode, spec="G (row >= 1 or col >= 1)", **kw):
     def model(s, a):
         return list(u.decode(u.P[u.encode(*[int(v) for v in s])][a][0][1]))
 
+    # the taxi's (row, col) is its position: the visit-count presets (hcd_novel, rcd_keep) count cells of it
     return SafeDecWrapper(env, spec=spec, variables=TAXI_VARS, state_fn=lambda obs: list(u.decode(obs)),
-                          dynamics=model, mode=mode, **kw)
+                          dynamics=model, mode=mode, pose=sd.Pose(position=(0, 1)), **kw)
 
 
 def test_taxi_mask_is_kept_when_the_spec_allows_everything():
