@@ -6,7 +6,7 @@
 //! under an explicit budget and reports what the search cost.
 //!
 //! ```
-//! use safedec_core::outcomes::Aggregate;
+//! use safedec_core::model::outcomes::Aggregate;
 //! let r = [0.5, -1.0, 2.0];
 //! let w = [0.6, 0.1, 0.3];
 //! assert_eq!(Aggregate::Worst.combine(&r, &w).unwrap(), -1.0);
