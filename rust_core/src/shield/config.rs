@@ -261,6 +261,13 @@ impl ShieldConfig {
     /// `kappa` sets the novelty weight when novelty is on (and is ignored
     /// otherwise). `None`/`null` values mean "the default".
     pub fn from_options(mut options: Map<String, Value>) -> Result<ShieldConfig> {
+        // `mode=None` could be read as "no shield"; it is refused rather than taken as the default (hcd)
+        if options.get("mode").is_some_and(Value::is_null) {
+            return Err(Error::InvalidArgument(format!(
+                "mode=None is not a mode: give one of {} (\"unconstrained\" enforces nothing), or leave mode out for \"hcd\"",
+                MODE_NAMES.map(|m| format!("\"{m}\"")).join(", ")
+            )));
+        }
         options.retain(|_, v| !v.is_null());
         let mode = match options.remove("mode") {
             None => Decoding::of(Mode::Hcd),
