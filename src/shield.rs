@@ -3,114 +3,27 @@
 
 use std::sync::Arc;
 
-use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use numpy::PyArray1;
 use pyo3::create_exception;
 use pyo3::exceptions::{PyTypeError, PyUserWarning};
 use pyo3::intern;
-use pyo3::sync::PyOnceLock;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
-use safedec_core::decode::{Draws, Selection};
-use safedec_core::model::{LookaheadCost, Pose, Unicycle};
-use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldState, Step};
+use safedec_core::decode::Selection;
+use safedec_core::model::{Pose, Unicycle};
+use safedec_core::shield::{Shield, ShieldState, Step};
 use safedec_core::stl::Spec as CoreSpec;
 
 use crate::config::{PyPose, PyShieldConfig};
+use crate::record::{cost_dict, record_template, STEP_RECORD, STEP_RECORD_KEYS};
+use crate::scores::PyScores;
 
 use crate::arrays::read_obj;
 use crate::decode::{uniforms as uniforms_of, PyDecision};
 use crate::dynamics::{PyDynamics, PyUnicycle};
 use crate::errors::{guarded, IntoPyResult};
 use crate::spec::{PyMonitor, PySpec};
-
-/// The scores of the state just observed: `robustness` (A,) of every
-/// action's predicted next state, `mask` (A,) bool (what the mode lets
-/// through; `action_mask` the same as int8), `bias` (A,) (RCD's bias relative to the largest, 0 in other
-/// modes), `dead_end` and `prefix_robustness`.
-#[pyclass(module = "safedec_env._core", name = "Scores", frozen)]
-pub struct PyScores {
-    robustness: Py<PyArray1<f64>>,
-    mask: Py<PyArray1<bool>>,
-    action_mask: Py<PyArray1<i8>>,
-    /// Made into an array when first read: most steps never read it.
-    bias: Vec<f64>,
-    bias_array: std::sync::OnceLock<Py<PyArray1<f64>>>,
-    #[pyo3(get)]
-    dead_end: bool,
-    #[pyo3(get)]
-    prefix_robustness: f64,
-}
-
-impl PyScores {
-    fn new(py: Python<'_>, s: &Scores) -> Self {
-        PyScores {
-            robustness: PyArray1::from_slice(py, &s.robustness).unbind(),
-            mask: PyArray1::from_slice(py, &s.mask).unbind(),
-            action_mask: PyArray1::from_vec(py, s.mask.iter().map(|&m| m as i8).collect()).unbind(),
-            bias: s.bias.clone(),
-            bias_array: std::sync::OnceLock::new(),
-            dead_end: s.dead_end,
-            prefix_robustness: s.prefix_robustness,
-        }
-    }
-}
-
-#[pymethods]
-impl PyScores {
-    #[getter]
-    fn robustness(&self, py: Python<'_>) -> Py<PyArray1<f64>> {
-        self.robustness.clone_ref(py)
-    }
-    #[getter]
-    fn mask(&self, py: Python<'_>) -> Py<PyArray1<bool>> {
-        self.mask.clone_ref(py)
-    }
-    /// The mask as int8 (1 = allowed), as Gymnasium's Taxi publishes `info["action_mask"]`.
-    #[getter]
-    fn action_mask(&self, py: Python<'_>) -> Py<PyArray1<i8>> {
-        self.action_mask.clone_ref(py)
-    }
-    #[getter]
-    fn bias(&self, py: Python<'_>) -> Py<PyArray1<f64>> {
-        self.bias_array.get_or_init(|| PyArray1::from_slice(py, &self.bias).unbind()).clone_ref(py)
-    }
-
-    /// The fields as a plain dict.
-    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
-        d.set_item(intern!(py, "robustness"), self.robustness.clone_ref(py))?;
-        d.set_item(intern!(py, "mask"), self.mask.clone_ref(py))?;
-        d.set_item(intern!(py, "bias"), self.bias(py))?;
-        d.set_item(intern!(py, "dead_end"), self.dead_end)?;
-        d.set_item(intern!(py, "prefix_robustness"), self.prefix_robustness)?;
-        Ok(d)
-    }
-
-    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
-        let py = slf.py();
-        let this = slf.get();
-        let restore = py.import("safedec_env._core")?.getattr("_scores_from_fields")?;
-        let args = (this.robustness.clone_ref(py), this.mask.clone_ref(py), this.bias(py), this.dead_end, this.prefix_robustness);
-        (restore, args).into_pyobject(py)
-    }
-
-    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
-        Ok(format!(
-            "Scores(robustness={}, mask={}, dead_end={}, prefix_robustness={})",
-            self.robustness.bind(py).repr()?,
-            self.mask.bind(py).repr()?,
-            if self.dead_end { "True" } else { "False" },
-            self.prefix_robustness
-        ))
-    }
-}
-
-/// Rebuilds pickled `Scores`.
-#[pyfunction]
-fn _scores_from_fields(py: Python<'_>, robustness: Vec<f64>, mask: Vec<bool>, bias: Vec<f64>, dead_end: bool, prefix_robustness: f64) -> PyScores {
-    PyScores::new(py, &Scores { robustness, mask, bias, dead_end, prefix_robustness })
-}
 
 create_exception!(
     _core,
@@ -122,17 +35,17 @@ create_exception!(
 
 /// The arguments every shield is built from, read from Python once.
 #[derive(Clone)]
-struct Settings {
-    spec: Arc<CoreSpec>,
-    unicycle: Option<Unicycle>,
-    n_actions: Option<usize>,
-    pose: Option<Pose>,
-    config: PyShieldConfig,
+pub(crate) struct Settings {
+    pub(crate) spec: Arc<CoreSpec>,
+    pub(crate) unicycle: Option<Unicycle>,
+    pub(crate) n_actions: Option<usize>,
+    pub(crate) pose: Option<Pose>,
+    pub(crate) config: PyShieldConfig,
 }
 
 impl Settings {
     /// The constructors' arguments: `config` updated by the keyword `options`.
-    fn read(
+    pub(crate) fn read(
         spec: &PySpec,
         dynamics: Option<&Bound<'_, PyAny>>,
         n_actions: Option<usize>,
@@ -154,12 +67,12 @@ impl Settings {
         Ok(Settings { spec: spec.inner.clone(), unicycle, n_actions, pose: pose.map(|p| p.inner.clone()), config })
     }
 
-    fn build(&self) -> PyResult<Shield> {
+    pub(crate) fn build(&self) -> PyResult<Shield> {
         Shield::build(self.spec.clone(), self.unicycle.clone(), self.n_actions, self.pose.clone(), self.config.inner.clone()).py()
     }
 
     /// The constructor's arguments (pickling).
-    fn kwargs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    pub(crate) fn kwargs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         d.set_item(intern!(py, "dynamics"), self.unicycle.clone().map(PyUnicycle::from_core))?;
         d.set_item(intern!(py, "n_actions"), self.n_actions)?;
@@ -168,7 +81,7 @@ impl Settings {
         Ok(d)
     }
 
-    fn from_kwargs(spec: &PySpec, kwargs: &Bound<'_, PyDict>) -> PyResult<Self> {
+    pub(crate) fn from_kwargs(spec: &PySpec, kwargs: &Bound<'_, PyDict>) -> PyResult<Self> {
         let get = |k: &str| kwargs.get_item(k).ok().flatten().filter(|v| !v.is_none());
         let config = match get("config") {
             Some(c) => Some(c.cast::<PyShieldConfig>()?.get().clone()),
@@ -182,51 +95,13 @@ impl Settings {
         Settings::read(spec, get("dynamics").as_ref(), n_actions, config.as_ref(), pose.as_ref(), None)
     }
 
-    fn repr(&self, py: Python<'_>) -> PyResult<String> {
+    pub(crate) fn repr(&self, py: Python<'_>) -> PyResult<String> {
         Ok(self.config.clone().into_pyobject(py)?.repr()?.to_string())
     }
 }
 
-/// The cost of a step's scoring as a dict; `info["safedec"]["lookahead"]`
-/// leaves out the seconds (`timed=false`) so the info of a seeded episode is
-/// the same on every run (Gymnasium's determinism check).
-/// The keys of a step's record (`step_info`), in the order it writes them.
-const STEP_RECORD_KEYS: &[&str] =
-    &["robustness", "mask", "prefix_robustness", "dead_end", "action", "agent_action", "intervened", "masked", "enforced", "cost_robustness", "lookahead"];
-/// The keys of the per-step `lookahead` record (`cost_dict` untimed).
-const COST_RECORD_KEYS: &[&str] = &["sequences", "predictions", "depth", "truncated", "postponed_to"];
-static STEP_RECORD: PyOnceLock<Py<PyDict>> = PyOnceLock::new();
-static COST_RECORD: PyOnceLock<Py<PyDict>> = PyOnceLock::new();
-
-/// A fresh dict holding `keys` (values None) for a record written every step: a copy of a dict
-/// already that size skips the two resizes of filling an empty one (a fifth of the record's cost).
-fn record_template<'py>(py: Python<'py>, template: &PyOnceLock<Py<PyDict>>, keys: &[&str]) -> PyResult<Bound<'py, PyDict>> {
-    let t = template.get_or_try_init(py, || -> PyResult<Py<PyDict>> {
-        let d = PyDict::new(py);
-        for k in keys {
-            d.set_item(pyo3::types::PyString::intern(py, k), py.None())?;
-        }
-        Ok(d.unbind())
-    })?;
-    t.bind(py).copy()
-}
-
-fn cost_dict<'py>(py: Python<'py>, c: &LookaheadCost, timed: bool) -> PyResult<Bound<'py, PyDict>> {
-    let d = if timed { PyDict::new(py) } else { record_template(py, &COST_RECORD, COST_RECORD_KEYS)? };
-    d.set_item(intern!(py, "sequences"), c.sequences)?;
-    d.set_item(intern!(py, "predictions"), c.predictions)?;
-    d.set_item(intern!(py, "depth"), c.depth)?;
-    d.set_item(intern!(py, "truncated"), c.truncated)?;
-    // 0, not None, for the full horizon: per-step infos go into buffers (Tianshou's turns None into NaN)
-    d.set_item(intern!(py, "postponed_to"), c.postponed_to.unwrap_or(0))?;
-    if timed {
-        d.set_item(intern!(py, "seconds"), c.seconds)?;
-    }
-    Ok(d)
-}
-
 /// An env's action mask (any real or bool array-like, nonzero = allowed) of `n` entries per row.
-fn read_mask(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
+pub(crate) fn read_mask(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
     let (data, shape) = read_obj("allowed (the env's action mask)", obj, &[1, 2])?;
     if shape.last() != Some(&n) {
         return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
@@ -886,244 +761,16 @@ fn _shield_from_state(py: Python<'_>, spec: &PySpec, kwargs: &Bound<'_, PyDict>,
     Ok(shield)
 }
 
-/// `n_envs` shields stepped together (a vector env): one call observes,
-/// decides or acts for every env, with the GIL released. The arguments after
-/// `n_envs` are `Shield`'s; `dynamics` is a `Unicycle` (predicted natively),
-/// or None with `n_actions` and every env's predictions handed to
-/// `observe(states, candidates=(B, A, n))`. Each env may have its own spec
-/// (`reset(index, spec)`: regions drawn per episode) over the same variables.
-///
-/// `observe(states (B, n), finished=None, candidates=None, allowed=None)`
-/// (`allowed` (B, A): the envs' own action masks, ANDed with the mode's)
-/// returns a dict of arrays
-/// ("robustness" (B, A), "mask" (B, A), "bias" (B, A), "dead_end" (B,),
-/// "prefix_robustness" (B,)); `decide(logits (B, A), greedy, seed)` and
-/// `act(actions (B,))` return a dict ("action", "agent_action" int64 (B,),
-/// "intervened", "masked", "dead_end" bool (B,), "probs" (B, A)).
-///
-/// >>> import numpy as np, safedec_env as sd
-/// >>> spec = sd.Spec("G (x <= 1)")
-/// >>> shields = sd.VectorShield(spec, 2, sd.Unicycle(), mode="hcd")
-/// >>> scores = shields.observe(np.array([[0.0, 0.0, 0.0], [0.9, 0.0, 0.0]]))
-/// >>> scores["mask"][:, 0].tolist()      # move_ahead is unsafe only at x = 0.9
-/// [True, False]
-/// >>> shields.act([0, 0])["action"].tolist()
-/// [0, 2]
-#[pyclass(module = "safedec_env._core", name = "VectorShield")]
-pub struct PyVectorShield {
-    inner: ShieldBatch,
-    settings: Settings,
-}
-
-fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<'py, PyDict>> {
-    let out = PyDict::new(py);
-    let ints = |f: fn(&Step) -> usize| PyArray1::from_vec(py, steps.iter().map(|s| f(s) as i64).collect());
-    let flags = |f: fn(&Step) -> bool| PyArray1::from_vec(py, steps.iter().map(f).collect());
-    out.set_item(intern!(py, "action"), ints(|s| s.action))?;
-    out.set_item(intern!(py, "agent_action"), ints(|s| s.agent_action))?;
-    out.set_item(intern!(py, "intervened"), flags(|s| s.intervened))?;
-    out.set_item(intern!(py, "masked"), flags(|s| s.masked))?;
-    out.set_item(intern!(py, "dead_end"), flags(|s| s.dead_end))?;
-    let probs: Vec<f64> = steps.iter().flat_map(|s| s.probs.iter().copied()).collect();
-    out.set_item(intern!(py, "probs"), PyArray1::from_vec(py, probs).reshape([steps.len(), n])?)?;
-    Ok(out)
-}
-
-#[pymethods]
-impl PyVectorShield {
-    #[new]
-    #[pyo3(signature = (spec, n_envs, dynamics=None, n_actions=None, config=None, pose=None, **options))]
-    fn new(
-        py: Python<'_>,
-        spec: &PySpec,
-        n_envs: usize,
-        dynamics: Option<&Bound<'_, PyAny>>,
-        n_actions: Option<usize>,
-        config: Option<PyRef<'_, PyShieldConfig>>,
-        pose: Option<PyRef<'_, PyPose>>,
-        options: Option<&Bound<'_, PyDict>>,
-    ) -> PyResult<Self> {
-        let settings = Settings::read(spec, dynamics, n_actions, config.as_deref(), pose.as_deref(), options)?;
-        crate::spec::warn_linear_cost(py, &settings.spec)?;
-        let inner = ShieldBatch::new(settings.build()?, n_envs).py()?;
-        Ok(PyVectorShield { inner, settings })
-    }
-
-    /// The settings (`ShieldConfig`), presets expanded.
-    #[getter]
-    fn config(&self) -> PyShieldConfig {
-        self.settings.config.clone()
-    }
-
-    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
-        Ok(format!("VectorShield({:?}, n_envs={}, {}, n_actions={})", self.inner.shields()[0].spec().to_text(), self.inner.len(), self.settings.repr(py)?, self.inner.shields()[0].n_actions()))
-    }
-
-    /// Pickles as the settings and every env's state (`ShieldState` as JSON).
-    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
-        let py = slf.py();
-        let this = slf.borrow();
-        let restore = py.import("safedec_env._core")?.getattr("_vector_shield_from_state")?;
-        let shields = this.inner.shields();
-        let specs: Vec<PySpec> = shields.iter().map(|s| PySpec { inner: s.spec().clone() }).collect();
-        let states: Vec<ShieldState> = shields.iter().map(Shield::state).collect();
-        let states = serde_json::to_string(&states).map_err(|e| PyTypeError::new_err(e.to_string()))?;
-        (restore, (specs, this.settings.kwargs(py)?, states)).into_pyobject(py)
-    }
-
-    #[getter]
-    fn n_envs(&self) -> usize {
-        self.inner.len()
-    }
-
-    #[getter]
-    fn mode(&self) -> String {
-        self.settings.config.inner.label()
-    }
-
-    /// Start a new episode in env `index` (every env if None), optionally under `spec`.
-    #[pyo3(signature = (index=None, spec=None))]
-    fn reset(&mut self, py: Python<'_>, index: Option<usize>, spec: Option<&PySpec>) -> PyResult<()> {
-        if let Some(s) = spec {
-            crate::spec::warn_linear_cost(py, &s.inner)?;
-        }
-        let indices: Vec<usize> = match index {
-            Some(i) => vec![i],
-            None => (0..self.inner.len()).collect(),
-        };
-        for i in indices {
-            let shield = self.inner.shield_mut(i).py()?;
-            match spec {
-                Some(s) => shield.set_spec(s.inner.clone()).py()?,
-                None => shield.reset(),
-            }
-        }
-        Ok(())
-    }
-
-    /// Observe one state per env (B, n); `finished` (B,) bool marks envs
-    /// whose episode ended at that state.
-    #[pyo3(signature = (states, finished=None, candidates=None, allowed=None, indices=None))]
-    fn observe<'py>(
-        &mut self,
-        py: Python<'py>,
-        states: &Bound<'py, PyAny>,
-        finished: Option<Vec<bool>>,
-        candidates: Option<&Bound<'py, PyAny>>,
-        allowed: Option<&Bound<'py, PyAny>>,
-        indices: Option<Vec<usize>>,
-    ) -> PyResult<Bound<'py, PyDict>> {
-        let (data, _) = read_obj("states", states, &[2])?;
-        let rows = indices.as_ref().map_or(self.inner.len(), Vec::len);
-        let finished = finished.unwrap_or_else(|| vec![false; rows]);
-        let a = self.inner.shields()[0].n_actions();
-        let candidates = candidates.filter(|c| !c.is_none()).map(|c| read_obj("candidates", c, &[3]).map(|(d, _)| d)).transpose()?;
-        if candidates.is_none() && self.settings.unicycle.is_none() {
-            return Err(PyTypeError::new_err(
-                "this VectorShield has no Unicycle: hand every env's predictions in with observe(states, candidates=(B, A, n))",
-            ));
-        }
-        let allowed = allowed.filter(|m| !m.is_none()).map(|m| read_mask(m, a)).transpose()?;
-        let inner = &mut self.inner;
-        py.detach(|| inner.observe_with(&data, candidates.as_deref(), &finished, allowed.as_deref(), indices.as_deref())).py()?;
-        let (b, a) = (self.inner.len(), self.inner.shields()[0].n_actions());
-        let gather = |f: fn(&Scores) -> &Vec<f64>| -> Vec<f64> {
-            self.inner.shields().iter().flat_map(|s| f(s.scores()).iter().copied()).collect()
-        };
-        let out = PyDict::new(py);
-        out.set_item(intern!(py, "robustness"), PyArray1::from_vec(py, gather(|s| &s.robustness)).reshape([b, a])?)?;
-        out.set_item(intern!(py, "bias"), PyArray1::from_vec(py, gather(|s| &s.bias)).reshape([b, a])?)?;
-        let mask: Vec<bool> = self.inner.shields().iter().flat_map(|s| s.scores().mask.iter().copied()).collect();
-        let mask: Bound<'py, PyArray2<bool>> = PyArray1::from_vec(py, mask).reshape([b, a])?;
-        out.set_item(intern!(py, "mask"), mask)?;
-        out.set_item(intern!(py, "dead_end"), PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.scores().dead_end).collect()))?;
-        out.set_item(
-            "prefix_robustness",
-            PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.scores().prefix_robustness).collect()),
-        )?;
-        out.set_item(intern!(py, "cost"), PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.step_cost().cost).collect()))?;
-        out.set_item(
-            "cost_robustness",
-            PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.step_cost().robustness).collect()),
-        )?;
-        Ok(out)
-    }
-
-    /// Decode every env's logits (B, A); see `Shield.decide`.
-    #[pyo3(signature = (logits, greedy=true, seed=None))]
-    fn decide<'py>(&mut self, py: Python<'py>, logits: &Bound<'py, PyAny>, greedy: bool, seed: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyDict>> {
-        let (z, _) = read_obj("logits", logits, &[2])?;
-        let b = self.inner.len();
-        let drawn = if greedy { (None, Vec::new()) } else { uniforms_of(py, seed, b)? };
-        let draws = match (greedy, &drawn) {
-            (true, _) => Draws::Greedy,
-            (false, (Some(seed), _)) => Draws::Seed(*seed),
-            (false, (None, u)) => Draws::Uniforms(u),
-        };
-        let inner = &mut self.inner;
-        let steps = py.detach(|| inner.decide(&z, draws)).py()?;
-        steps_dict(py, &steps, self.inner.shields()[0].n_actions())
-    }
-
-    /// Every env's current episode (`Shield.episode`): a dict of arrays (B,),
-    /// int64 counts, bool `satisfied`, float64 `trajectory_robustness`, `cost`, `cost_robustness`.
-    #[getter]
-    fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
-        let shields = self.inner.shields();
-        let col = |f: fn(&safedec_core::shield::EpisodeStats) -> u64| {
-            PyArray1::from_vec(py, shields.iter().map(|s| f(&s.episode()) as i64).collect())
-        };
-        let real = |f: fn(&Shield) -> f64| PyArray1::from_vec(py, shields.iter().map(f).collect());
-        d.set_item(intern!(py, "steps"), col(|e| e.steps))?;
-        d.set_item(intern!(py, "interventions"), col(|e| e.interventions))?;
-        d.set_item(intern!(py, "masked"), col(|e| e.masked))?;
-        d.set_item(intern!(py, "dead_ends"), col(|e| e.dead_ends))?;
-        d.set_item(intern!(py, "satisfied"), PyArray1::from_vec(py, shields.iter().map(|s| s.scores().prefix_robustness >= 0.0).collect()))?;
-        d.set_item(intern!(py, "trajectory_robustness"), real(|s| s.scores().prefix_robustness))?;
-        d.set_item(intern!(py, "cost"), real(|s| s.episode().cost))?;
-        d.set_item(intern!(py, "cost_robustness"), real(|s| s.episode().cost_robustness))?;
-        d.set_item(intern!(py, "faults"), PyArray1::from_vec(py, shields.iter().map(|s| s.faults() as i64).collect()))?;
-        Ok(d)
-    }
-
-    /// `Shield.act` for one bare action per env (B,).
-    fn act<'py>(&mut self, py: Python<'py>, actions: Vec<usize>) -> PyResult<Bound<'py, PyDict>> {
-        let inner = &mut self.inner;
-        let steps = py.detach(|| inner.act(&actions)).py()?;
-        steps_dict(py, &steps, self.inner.shields()[0].n_actions())
-    }
-
-    fn __len__(&self) -> usize {
-        self.inner.len()
-    }
-}
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyShield>()?;
-    m.add_class::<PyScores>()?;
-    m.add_class::<PyVectorShield>()?;
+    m.add_class::<crate::scores::PyScores>()?;
+    m.add_class::<crate::vector_shield::PyVectorShield>()?;
     m.add("LookaheadBudgetWarning", m.py().get_type::<LookaheadBudgetWarning>())?;
     m.add_function(wrap_pyfunction!(_shield_from_state, m)?)?;
-    m.add_function(wrap_pyfunction!(_vector_shield_from_state, m)?)?;
-    m.add_function(wrap_pyfunction!(_scores_from_fields, m)?)?;
+    m.add_function(wrap_pyfunction!(crate::vector_shield::_vector_shield_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(crate::scores::_scores_from_fields, m)?)?;
     let costs: Vec<&str> = safedec_core::safety_cost::CostRule::ALL.iter().map(|c| c.as_str()).collect();
     m.add("COSTS", PyTuple::new(m.py(), costs)?)?;
     Ok(())
-}
-
-/// Rebuilds a pickled `VectorShield`.
-#[pyfunction]
-fn _vector_shield_from_state(specs: Vec<PyRef<'_, PySpec>>, kwargs: &Bound<'_, PyDict>, states: &str) -> PyResult<PyVectorShield> {
-    let first = specs.first().ok_or_else(|| PyTypeError::new_err("a damaged VectorShield pickle: no envs"))?;
-    let settings = Settings::from_kwargs(first, kwargs)?;
-    let mut inner = ShieldBatch::new(settings.build()?, specs.len()).py()?;
-    let states: Vec<ShieldState> = serde_json::from_str(states)
-        .map_err(|e| crate::errors::to_py(safedec_core::Error::InvalidArgument(format!("a damaged VectorShield pickle: {e}"))))?;
-    for (i, (spec, state)) in specs.iter().zip(&states).enumerate() {
-        let shield = inner.shield_mut(i).py()?;
-        shield.set_spec(spec.inner.clone()).py()?;
-        guarded(|| shield.restore(state))?;
-    }
-    Ok(PyVectorShield { inner, settings })
 }
