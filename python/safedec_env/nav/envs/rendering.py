@@ -13,10 +13,13 @@ set before mujoco is imported.
 
 from __future__ import annotations
 
-from typing import Callable, Optional
+from typing import Callable, Optional, Tuple
 
+import gymnasium as gym
 import mujoco
 import numpy as np
+
+from .robot import GROUP_MARKER
 
 
 class OffscreenRenderer:
@@ -108,3 +111,82 @@ class OffscreenRenderer:
             self.close()
         except Exception:
             pass
+
+
+class SafeNavRendering:
+    """SafeNav's views (``render``, ``render_top_down``, ``render_robot_camera``) for the env class that
+    mixes it in; it reads the env's ``model``, ``data``, ``render_mode``, ``render_size``, ``_trajectory``
+    and ``_require_reset`` and keeps its one renderer in ``_offscreen``."""
+
+    def render(self):
+        """``rgb_array``: top-down view; ``robot_camera``: the base's forward camera."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        if self.render_mode == "robot_camera":
+            return self.render_robot_camera()
+        return self.render_top_down()
+
+    def _renderer(self) -> OffscreenRenderer:
+        # one GL context for the env's life; only the model-dependent parts are
+        # rebuilt when reset() compiles a new scene
+        if self._offscreen is None:
+            self._offscreen = OffscreenRenderer(max_geom=4000)
+        return self._offscreen
+
+    def _scene_option(self) -> mujoco.MjvOption:
+        opt = mujoco.MjvOption()
+        opt.geomgroup[:] = 1
+        opt.sitegroup[:] = 0
+        opt.sitegroup[GROUP_MARKER] = 1
+        return opt
+
+    def _image_size(self, height: Optional[int]) -> Tuple[int, int]:
+        if height is None:
+            return self.render_size
+        return int(height), int(height)
+
+    def _prepare_render(self) -> None:
+        # positions for the renderer from the current state; only kinematics and
+        # cameras, so that rendering never touches what step() integrates from
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+
+    def render_top_down(self, height: Optional[int] = None) -> np.ndarray:
+        """Top-down RGB image (H, W, 3) uint8: home, regions, target marker, trajectory, robot.
+
+        The size is ``render_size`` (H, W), or (height, height) when given."""
+        self._require_reset()
+        self._prepare_render()
+        h, w = self._image_size(height)
+        pts = [(p[0], p[1]) for p in self._trajectory]
+        rgba = np.array([0.1, 0.1, 0.9, 1.0], dtype=np.float32)
+
+        def draw_trajectory(scn: mujoco.MjvScene) -> None:
+            for (x0, y0), (x1, y1) in zip(pts[:-1], pts[1:]):
+                if scn.ngeom >= scn.maxgeom or (x0 == x1 and y0 == y1):
+                    continue
+                g = scn.geoms[scn.ngeom]
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3),
+                                    np.eye(3).ravel(), rgba)
+                mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.025, np.array([x0, y0, 1.2]),
+                                     np.array([x1, y1, 1.2]))
+                scn.ngeom += 1
+
+        return self._renderer().render(self.model, self.data, "top", h, w, self._scene_option(), draw_trajectory)
+
+    def render_robot_camera(self, height: Optional[int] = None) -> np.ndarray:
+        """RGB image (H, W, 3) uint8 from the camera on the base, looking ahead.
+
+        The size is ``render_size`` (H, W), or (height, height) when given."""
+        self._require_reset()
+        self._prepare_render()
+        h, w = self._image_size(height)
+        opt = self._scene_option()
+        opt.sitegroup[GROUP_MARKER] = 0
+        return self._renderer().render(self.model, self.data, "robot_cam", h, w, opt)
+
+    def _close_renderers(self) -> None:
+        if self._offscreen is not None:
+            self._offscreen.close()
+            self._offscreen = None
