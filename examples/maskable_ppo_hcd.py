@@ -22,6 +22,7 @@ from gymnasium import spaces
 
 import safedec_env as sd
 from safedec_env.wrapper import SafeDecWrapper
+from safedec_env.nav.envs.actions import ACTIONS
 
 
 class PointGoalEnv(gym.Env):
@@ -31,7 +32,7 @@ class PointGoalEnv(gym.Env):
 
     def __init__(self, max_steps: int = 60):
         self.max_steps = max_steps
-        self.model = sd.Unicycle(noise=(0.01, 0.017), seed=0)
+        self.model = sd.Unicycle(ACTIONS, noise=(0.01, 0.017), seed=0)
         self.action_table = self.model.actions
         self.action_space = spaces.Discrete(self.model.n_actions)
         self.observation_space = spaces.Box(-10.0, 10.0, shape=(6,), dtype=np.float32)

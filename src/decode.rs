@@ -488,7 +488,7 @@ fn lookahead<'py>(
         let dynamics = PyDynamics::new(model, n_actions, state.len())?;
         let mut out = vec![0.0; n_actions];
         let outcome = safedec_core::model::lookahead_into(&dynamics, &state, horizon, margin, &mut call_score, &mut out);
-        (outcome, out, dynamics.error.into_inner())
+        (outcome, out, dynamics.captured.take())
     };
     if let Some(err) = score_error.or(model_error) {
         return Err(err);

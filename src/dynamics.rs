@@ -8,7 +8,7 @@ use pyo3::types::{PyDict, PyList, PyString, PyTuple};
 
 use std::cell::RefCell;
 
-use safedec_core::model::{Dynamics, Noise, Primitive, Unicycle};
+use safedec_core::model::{ActionStep, Dynamics, Noise, Primitive, Unicycle};
 use safedec_core::Error;
 
 use crate::errors::{to_py, IntoPyResult};
@@ -25,9 +25,8 @@ use crate::arrays::{read_obj, shape_str, write};
 /// state (`pose_indices` into a state of `state_dim` components); the other
 /// components are copied unchanged.
 ///
-/// `actions`: `None` or `"default"` (0 move_ahead 0.25 m, 1 move_back,
-/// 2 rotate_left 30 deg, 3 rotate_right, 4 end), `"strafe"` (the default
-/// table plus 5 strafe_left, 6 strafe_right, 0.25 m), or a list of dicts
+/// `actions` (required: the model's own table, e.g. SafeNav's
+/// `safedec_env.nav.envs.actions.ACTIONS`): a list of dicts
 /// `{"name": str, "forward": m, "lateral": m, "turn": rad}` (missing numbers
 /// are 0).
 ///
@@ -37,13 +36,14 @@ use crate::arrays::{read_obj, shape_str, write};
 /// from a generator seeded with `seed` (None: a random seed, kept for
 /// pickling): it is the "true" system of the noisy-dynamics ablation.
 ///
-/// >>> import safedec_env as sd
-/// >>> model = sd.Unicycle()
-/// >>> model.predict([0.0, 0.0, 0.0])[0].tolist()   # move_ahead
+/// >>> import math, safedec_env as sd
+/// >>> model = sd.Unicycle(actions=[{"name": "ahead", "forward": 0.25}, {"name": "left", "turn": math.pi / 6},
+/// ...                              {"name": "stop"}])
+/// >>> model.predict([0.0, 0.0, 0.0])[0].tolist()   # ahead
 /// [0.25, 0.0, 0.0]
 /// >>> model.in_place_actions
-/// [2, 3, 4]
-/// >>> model([0.0, 0.0, 0.0], 2)[2].round(4)          # rotate_left: 30 deg
+/// [1, 2]
+/// >>> model([0.0, 0.0, 0.0], 1)[2].round(4)          # left: 30 deg
 /// np.float64(0.5236)
 #[pyclass(module = "safedec_env._core", name = "Unicycle")]
 pub struct PyUnicycle {
@@ -77,47 +77,19 @@ fn primitive_from(i: usize, item: &Bound<'_, PyAny>) -> PyResult<Primitive> {
     Ok(Primitive::new(name.clone(), number("forward")?, number("lateral")?, number("turn")?))
 }
 
-/// The named tables `Unicycle(actions="default" | "strafe")` still accepts
-/// (SafeNav's, kept while callers move to handing their own table in; the
-/// core has no default table).
-fn preset_actions(name: &str) -> PyResult<Vec<Primitive>> {
-    let turn = 30f64.to_radians();
-    let mut table = vec![
-        Primitive::new("move_ahead", 0.25, 0.0, 0.0),
-        Primitive::new("move_back", -0.25, 0.0, 0.0),
-        Primitive::new("rotate_left", 0.0, 0.0, turn),
-        Primitive::new("rotate_right", 0.0, 0.0, -turn),
-        Primitive::new("end", 0.0, 0.0, 0.0),
-    ];
-    match name {
-        "default" => {}
-        "strafe" => {
-            table.push(Primitive::new("strafe_left", 0.0, 0.25, 0.0));
-            table.push(Primitive::new("strafe_right", 0.0, -0.25, 0.0));
-        }
-        other => {
-            return Err(to_py(Error::InvalidArgument(format!(
-                "unknown action table `{other}`; allowed: \"default\", \"strafe\", or a list of primitives"
-            ))))
-        }
-    }
-    Ok(table)
-}
+const NEEDS_TABLE: &str = "Unicycle needs its action table: actions=[{\"name\": \"move_ahead\", \"forward\": 0.25}, \
+     {\"name\": \"rotate_left\", \"turn\": 0.52}, ...] (one dict per action: name, forward and lateral in metres, turn in \
+     radians; missing numbers are 0). SafeNav's is safedec_env.nav.envs.actions.ACTIONS";
 
 fn actions_from(actions: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Primitive>> {
-    let Some(actions) = actions.filter(|a| !a.is_none()) else {
-        return preset_actions("default");
+    let Some(actions) = actions.filter(|a| !a.is_none() && a.cast::<PyString>().is_err()) else {
+        let given = actions.filter(|a| !a.is_none()).map(|a| format!(" (got {})", a.repr().map(|r| r.to_string()).unwrap_or_default()));
+        return Err(to_py(Error::InvalidArgument(format!("{NEEDS_TABLE}{}", given.unwrap_or_default()))));
     };
-    if let Ok(name) = actions.cast::<PyString>() {
-        return preset_actions(&name.to_cow()?);
-    }
     if actions.cast::<PyDict>().is_ok() {
         return Err(PyTypeError::new_err("actions must be a list of dicts, not a single dict"));
     }
-    let items: Vec<Bound<'_, PyAny>> = actions
-        .try_iter()
-        .map_err(|_| PyTypeError::new_err("actions must be None, \"default\", \"strafe\" or a list of dicts"))?
-        .collect::<PyResult<_>>()?;
+    let items: Vec<Bound<'_, PyAny>> = actions.try_iter().map_err(|_| PyTypeError::new_err(NEEDS_TABLE))?.collect::<PyResult<_>>()?;
     items.iter().enumerate().map(|(i, item)| primitive_from(i, item)).collect()
 }
 
@@ -150,11 +122,6 @@ impl PyUnicycle {
         let (data, _) = read_obj("state", state, &[1])?;
         self.inner.check_state(&data).py()?;
         Ok(data)
-    }
-
-    /// The name of the preset this table equals, if any.
-    fn preset_name(&self) -> Option<&'static str> {
-        ["default", "strafe"].into_iter().find(|name| preset_actions(name).is_ok_and(|t| t == self.inner.actions()))
     }
 }
 
@@ -349,10 +316,7 @@ impl PyUnicycle {
     }
 
     fn __repr__(&self) -> String {
-        let actions = match self.preset_name() {
-            Some(name) => format!("'{name}'"),
-            None => format!("[{}]", self.action_names().iter().map(|n| format!("'{n}'")).collect::<Vec<_>>().join(", ")),
-        };
+        let actions = format!("[{}]", self.action_names().iter().map(|n| format!("'{n}'")).collect::<Vec<_>>().join(", "));
         let noise = match self.inner.noise() {
             Some(n) => format!("({}, {})", n.translation_std, n.rotation_std),
             None => "None".into(),
@@ -385,18 +349,88 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     Ok(())
 }
 
+/// The first Python error of a model the core called back, re-raised by
+/// the caller in place of the core's generic one.
+#[derive(Default)]
+pub(crate) struct Captured(RefCell<Option<PyErr>>);
+
+impl Captured {
+    /// Keep `result`'s error (the first one) and give the core its own.
+    fn keep<T>(&self, result: PyResult<T>) -> safedec_core::Result<T> {
+        result.map_err(|e| {
+            self.0.borrow_mut().get_or_insert(e);
+            Error::InvalidArgument("the Python dynamics model failed".into())
+        })
+    }
+    pub(crate) fn take(&self) -> Option<PyErr> {
+        self.0.borrow_mut().take()
+    }
+}
+
 /// A Python dynamics model (`predict(state) -> (A, n)`, e.g. a
 /// `CallableDynamics` or an exact `SimulationLookahead`) as core
-/// [`Dynamics`], so the core's lookahead can expand it. The first Python
-/// error is kept and re-raised by the caller in place of the core's generic
-/// one.
+/// [`Dynamics`], so the core's lookahead can expand it (the way tokenizers'
+/// `PyPreTokenizer` implements its core trait).
 pub(crate) struct PyDynamics<'py> {
     model: Bound<'py, PyAny>,
     n_actions: usize,
     state_dim: usize,
     /// `model.n_outcomes` when the model has `predict_outcomes` (set-valued or stochastic), else 1.
     n_outcomes: usize,
-    pub(crate) error: RefCell<Option<PyErr>>,
+    pub(crate) captured: Captured,
+}
+
+/// A Python `step_fn(state, action) -> next state` as a core
+/// [`ActionStep`] (`PerAction` of it is a [`Dynamics`]: the core loops over
+/// the actions). `actions`: the values passed for actions 0..A-1 (default
+/// the indices); each call gets a fresh copy of the state (the function may
+/// change it).
+pub(crate) struct PyStepFn<'py> {
+    step_fn: Bound<'py, PyAny>,
+    actions: Vec<Bound<'py, PyAny>>,
+    state_dim: usize,
+    pub(crate) captured: Captured,
+}
+
+impl<'py> PyStepFn<'py> {
+    pub(crate) fn new(step_fn: &Bound<'py, PyAny>, actions: Option<&Bound<'py, PyAny>>, n_actions: usize, state_dim: usize) -> PyResult<Self> {
+        let py = step_fn.py();
+        let actions: Vec<Bound<'py, PyAny>> = match actions.filter(|v| !v.is_none()) {
+            Some(v) => v.try_iter()?.collect::<PyResult<_>>()?,
+            None => (0..n_actions).map(|i| Ok(i.into_pyobject(py)?.into_any())).collect::<PyResult<_>>()?,
+        };
+        if actions.len() != n_actions {
+            return Err(PyTypeError::new_err(format!("actions= must hold {n_actions} action values, one per action")));
+        }
+        Ok(PyStepFn { step_fn: step_fn.clone(), actions, state_dim, captured: Captured::default() })
+    }
+
+    fn call(&self, state: &[f64], action: usize, out: &mut [f64]) -> PyResult<()> {
+        let value = &self.actions[action];
+        let next = self.step_fn.call1((write(self.step_fn.py(), state.to_vec(), &[state.len()]), value))?;
+        let (data, shape) = read_obj("step_fn(state, action)", &next, &[1])?;
+        if shape[0] != out.len() {
+            return Err(to_py(Error::Shape(format!(
+                "step_fn(state, {value}) returned shape {}, expected ({},): the next state",
+                shape_str(&shape),
+                out.len()
+            ))));
+        }
+        out.copy_from_slice(&data);
+        Ok(())
+    }
+}
+
+impl ActionStep for PyStepFn<'_> {
+    fn n_actions(&self) -> usize {
+        self.actions.len()
+    }
+    fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+    fn step(&self, state: &[f64], action: usize, out: &mut [f64]) -> safedec_core::Result<()> {
+        self.captured.keep(self.call(state, action, out))
+    }
 }
 
 impl<'py> PyDynamics<'py> {
@@ -418,7 +452,7 @@ impl<'py> PyDynamics<'py> {
         } else {
             1
         };
-        Ok(Self { model: model.clone(), n_actions, state_dim, n_outcomes, error: RefCell::new(None) })
+        Ok(Self { model: model.clone(), n_actions, state_dim, n_outcomes, captured: Captured::default() })
     }
 
     /// The number of actions of a model without `n_actions`: the rows of one prediction.
@@ -436,14 +470,6 @@ impl<'py> PyDynamics<'py> {
             ))));
         }
         Ok(shape[0])
-    }
-
-    /// Re-raise the Python error behind a failed core call, if there was one.
-    pub(crate) fn result<T>(self, outcome: safedec_core::Result<T>) -> PyResult<T> {
-        match (outcome, self.error.into_inner()) {
-            (_, Some(err)) => Err(err),
-            (outcome, None) => outcome.py(),
-        }
     }
 
     fn call(&self, state: &[f64], out: &mut [f64]) -> PyResult<()> {
@@ -506,10 +532,7 @@ impl Dynamics for PyDynamics<'_> {
         self.state_dim
     }
     fn predict(&self, state: &[f64], out: &mut [f64]) -> safedec_core::Result<()> {
-        self.call(state, out).map_err(|e| {
-            self.error.borrow_mut().get_or_insert(e);
-            Error::InvalidArgument("the Python dynamics model failed".into())
-        })
+        self.captured.keep(self.call(state, out))
     }
     fn n_outcomes(&self) -> usize {
         self.n_outcomes
@@ -520,9 +543,6 @@ impl Dynamics for PyDynamics<'_> {
             weights.iter_mut().for_each(|w| *w = 1.0);
             return Ok(());
         }
-        self.call_outcomes(state, out, weights).map_err(|e| {
-            self.error.borrow_mut().get_or_insert(e);
-            Error::InvalidArgument("the Python dynamics model failed".into())
-        })
+        self.captured.keep(self.call_outcomes(state, out, weights))
     }
 }

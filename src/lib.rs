@@ -10,11 +10,10 @@ mod spec;
 mod dynamics;
 mod decode;
 mod config;
-mod record;
+mod convert;
 mod scores;
 mod shield;
 mod vector_shield;
-mod env_step;
 mod geometry;
 mod grid;
 
@@ -26,7 +25,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     decode::register(m)?;
     config::register(m)?;
     shield::register(m)?;
-    env_step::register(m)?;
     geometry::register(m)?;
     grid::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -3,7 +3,6 @@
 
 use std::sync::Arc;
 
-use numpy::PyArray1;
 use pyo3::create_exception;
 use pyo3::exceptions::{PyTypeError, PyUserWarning};
 use pyo3::intern;
@@ -11,17 +10,17 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use safedec_core::decode::Selection;
-use safedec_core::model::{Pose, Unicycle};
-use safedec_core::shield::{Shield, ShieldState, Step};
+use safedec_core::model::{PerAction, Pose, Unicycle};
+use safedec_core::shield::{Prediction, Shield, ShieldState, Step};
 use safedec_core::stl::Spec as CoreSpec;
 
 use crate::config::{PyPose, PyShieldConfig};
-use crate::record::{cost_dict, record_template, STEP_RECORD, STEP_RECORD_KEYS};
+use crate::convert::to_python;
 use crate::scores::PyScores;
 
 use crate::arrays::read_obj;
 use crate::decode::{uniforms as uniforms_of, PyDecision};
-use crate::dynamics::{PyDynamics, PyUnicycle};
+use crate::dynamics::{Captured, PyDynamics, PyStepFn, PyUnicycle};
 use crate::errors::{guarded, IntoPyResult};
 use crate::spec::{PyMonitor, PySpec};
 
@@ -71,28 +70,11 @@ impl Settings {
         Shield::build(self.spec.clone(), self.unicycle.clone(), self.n_actions, self.pose.clone(), self.config.inner.clone()).py()
     }
 
-    /// The constructor's arguments (pickling).
-    pub(crate) fn kwargs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
-        d.set_item(intern!(py, "dynamics"), self.unicycle.clone().map(PyUnicycle::from_core))?;
-        d.set_item(intern!(py, "n_actions"), self.n_actions)?;
-        d.set_item(intern!(py, "pose"), self.pose.clone().map(|inner| PyPose { inner }))?;
-        d.set_item(intern!(py, "config"), self.config.clone())?;
-        Ok(d)
-    }
-
-    pub(crate) fn from_kwargs(spec: &PySpec, kwargs: &Bound<'_, PyDict>) -> PyResult<Self> {
-        let get = |k: &str| kwargs.get_item(k).ok().flatten().filter(|v| !v.is_none());
-        let config = match get("config") {
-            Some(c) => Some(c.cast::<PyShieldConfig>()?.get().clone()),
-            None => None,
-        };
-        let pose = match get("pose") {
-            Some(p) => Some(p.cast::<PyPose>()?.get().clone()),
-            None => None,
-        };
-        let n_actions = get("n_actions").map(|v| v.extract()).transpose()?;
-        Settings::read(spec, get("dynamics").as_ref(), n_actions, config.as_ref(), pose.as_ref(), None)
+    /// The constructor's positional arguments after `leading` (the spec, and the vector's n_envs): pickling.
+    pub(crate) fn args<'py>(&self, py: Python<'py>, leading: Vec<Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyTuple>> {
+        let (dynamics, pose) = (self.unicycle.clone().map(PyUnicycle::from_core), self.pose.clone().map(|inner| PyPose { inner }));
+        let rest = (dynamics, self.n_actions, self.config.clone(), pose).into_pyobject(py)?;
+        PyTuple::new(py, leading.into_iter().chain(rest.iter()).collect::<Vec<_>>())
     }
 
     pub(crate) fn repr(&self, py: Python<'_>) -> PyResult<String> {
@@ -119,124 +101,38 @@ fn decision(step: Step, shield: &Shield) -> PyDecision {
     PyDecision::from_step(step, &shield.decoding().label())
 }
 
-/// The decision pipeline of one environment: the compiled spec and its
-/// online monitor, the dynamics, the decoding mode and its parameters.
+/// The decision pipeline of one environment: `observe(state)` scores every
+/// action, then `decide(logits)` or `act(action)` returns the `Decision`
+/// (the full reference is in `safedec_env/_core.pyi` and docs/design/wrapper.md).
 ///
-/// Each env step: `observe(state)` pushes the executed state and scores every
-/// action's predicted next state (`Scores`: robustness, the mask of actions
-/// the mode allows, the RCD bias, dead end); then either `decide(logits)`
-/// decodes the agent's logits under the mode, or `act(action)` takes a bare
-/// action the agent chose itself and replaces it by the fallback if the mode
-/// does not allow it. Both return a `Decision` (`action` to execute,
-/// `agent_action`, `intervened`, `masked`, ...).
-///
-/// `mode`: one of `safedec_env.MODES`: "unconstrained" (nothing enforced),
-/// "filter", "hcd", "rcd" (the paper's), with options (`keep_mass`, `novelty`,
-/// `bias`) or this project's presets "hcd_keep", "hcd_novel", "rcd_bounded",
-/// "rcd_keep" (docs/design/decoders.md).
-/// `dynamics`: a `Unicycle` (predicted natively), or None with `n_actions`
-/// and the predictions handed to `observe(state, candidates=(A, n))` or a
-/// model with `predict(state) -> (A, n)` to `observe(state, model=...)`
-/// (needed for `horizon > 1`). `fallback`/`in_place`: the fallback rule's
-/// preferred action and candidates (default: the unicycle's in-place
-/// actions). `enforce=False` executes masked actions anyway (to measure an
-/// unshielded agent) and says so in every decision.
-///
-/// `margins`: one margin per action instead of `margin` for all (a model
-/// that errs less on some actions, e.g. turns in place). `fault=(window,
-/// thresholds, radii)`: after a step whose executed action landed farther
-/// from its prediction than its threshold (the model does not hold there,
-/// e.g. contact), the next `window` decisions score each action by its worst
-/// case over the positions within its radius of the prediction, compared
-/// with 0 (`faulted`, `model_error`, `episode["faults"]`).
-///
-/// `rule`: which robustness of a candidate prefix meets the margin:
-/// "possible" (default: the upper bound over every continuation, so an
-/// obligation whose deadline has not passed is not a violation), "certain"
-/// (the lower bound: every continuation must satisfy) or "prefix" (the
-/// prefix as if the episode ended, the paper's rule); for a pure safety spec
-/// "possible" and "prefix" agree. `observe(state, outcomes=(A, K, n),
-/// weights=(A, K))` or a `model` with `n_outcomes` and `predict_outcomes`
-/// scores K possible next states per action by `aggregate` ("worst",
-/// "mean", "quantile:Q"); `max_sequences` prunes the lookahead, `cost` says
-/// what the last step's scoring cost, and `budget_ms` warns once
-/// (`LookaheadBudgetWarning`) when a step's scoring takes longer.
-///
-/// >>> import safedec_env as sd
+/// >>> import math, safedec_env as sd
+/// >>> table = [{"name": "ahead", "forward": 0.25}, {"name": "left", "turn": math.pi / 6}, {"name": "stop"}]
 /// >>> regions = {"hazard": {"type": "circle", "center": [0.5, 0.0], "radius": 0.3}}
-/// >>> shield = sd.Shield(sd.Spec("G not in(hazard)", regions), sd.Unicycle(), mode="hcd")
-/// >>> scores = shield.observe([0.0, 0.0, 0.0])
-/// >>> scores.mask.tolist()          # move_ahead would enter the hazard
-/// [False, True, True, True, True]
+/// >>> shield = sd.Shield(sd.Spec("G not in(hazard)", regions), sd.Unicycle(actions=table), mode="hcd")
+/// >>> shield.observe([0.0, 0.0, 0.0]).mask.tolist()          # ahead would enter the hazard
+/// [False, True, True]
 /// >>> d = shield.act(0)             # an agent that ignores the mask
 /// >>> (d.action, d.agent_action, d.intervened, d.masked)
-/// (2, 0, True, True)
-/// >>> shield.decide([3.0, 0.0, 1.0, 0.0, -1.0]).action
-/// 2
+/// (1, 0, True, True)
 #[pyclass(module = "safedec_env._core", name = "Shield")]
 pub struct PyShield {
     inner: Shield,
     settings: Settings,
-    /// The scores object of the last observe and the last step taken, for `step_info`.
+    /// The scores object of the last observe (`last_scores`).
     last_scores: Option<Py<PyScores>>,
-    /// (action, agent_action, intervened, masked) of the last `act`.
-    last_step: Option<(usize, usize, bool, bool)>,
-    /// Whether this shield already warned that a step exceeded `budget_ms`.
-    warned: bool,
+}
+
+/// Runs a core scoring that may call back into Python through `captured`,
+/// re-raising the Python error behind a failure in place of the core's.
+fn scoring<T>(captured: &Captured, f: impl FnOnce() -> safedec_core::Result<T>) -> PyResult<T> {
+    let outcome = guarded(f);
+    match captured.take() {
+        Some(err) => Err(err),
+        None => outcome,
+    }
 }
 
 impl PyShield {
-    /// The number of actions (for `EnvStep`).
-    pub(crate) fn n_actions_(&self) -> usize {
-        self.inner.n_actions()
-    }
-
-    /// `act(action)` for `EnvStep`: the index of the action to execute.
-    pub(crate) fn act_index(&mut self, action: usize) -> PyResult<usize> {
-        let step = guarded(|| self.inner.act(action))?;
-        self.last_step = Some((step.action, step.agent_action, step.intervened, step.masked));
-        Ok(step.action)
-    }
-
-    /// Warn once when the last scoring took longer than `budget_ms`.
-    fn check_budget(&mut self, py: Python<'_>) -> PyResult<()> {
-        if self.warned {
-            return Ok(());
-        }
-        if let Some(message) = self.inner.over_budget() {
-            self.warned = true;
-            PyErr::warn(py, &py.get_type::<LookaheadBudgetWarning>(), &std::ffi::CString::new(message).unwrap_or_default(), 1)?;
-        }
-        Ok(())
-    }
-
-    /// One prediction per action from a Python `step_fn(state, action)`,
-    /// each call on a fresh copy of the state (the function may change it).
-    fn call_step_fn(&self, py: Python<'_>, step_fn: &Bound<'_, PyAny>, actions: Option<&Bound<'_, PyAny>>, state: &[f64]) -> PyResult<Vec<f64>> {
-        let (n, a) = (state.len(), self.inner.n_actions());
-        let values: Option<Vec<Bound<'_, PyAny>>> = actions.map(|v| v.try_iter()?.collect::<PyResult<_>>()).transpose()?;
-        if values.as_ref().is_some_and(|v| v.len() != a) {
-            return Err(PyTypeError::new_err(format!("actions= must hold {a} action values, one per action")));
-        }
-        let mut out = vec![0.0; a * n];
-        for (i, row) in out.chunks_exact_mut(n).enumerate() {
-            let action = match &values {
-                Some(v) => v[i].clone(),
-                None => i.into_pyobject(py)?.into_any(),
-            };
-            let next = step_fn.call1((PyArray1::from_slice(py, state), &action))?;
-            let (data, shape) = read_obj("step_fn(state, action)", &next, &[1])?;
-            if shape[0] != n {
-                return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
-                    "step_fn(state, {action}) returned shape {}, expected ({n},): the next state",
-                    crate::arrays::shape_str(&shape)
-                ))));
-            }
-            row.copy_from_slice(&data);
-        }
-        Ok(out)
-    }
-
     #[allow(clippy::too_many_arguments)]
     fn observe_inner(
         &mut self,
@@ -260,86 +156,40 @@ impl PyShield {
             let mask = read_mask(m, self.inner.n_actions())?;
             self.inner.restrict(&mask).py()?;
         }
-        let outcomes = outcomes.filter(|o| !o.is_none());
-        let weights = weights.filter(|w| !w.is_none());
-        let given = [
-            candidates.is_some_and(|c| !c.is_none()),
-            model.is_some_and(|m| !m.is_none()),
-            step_fn.is_some_and(|f| !f.is_none()),
-            outcomes.is_some(),
-        ];
-        if given.iter().filter(|&&g| g).count() > 1 {
+        fn given<'a, 'py>(o: Option<&'a Bound<'py, PyAny>>) -> Option<&'a Bound<'py, PyAny>> {
+            o.filter(|v| !v.is_none())
+        }
+        let (candidates, model, step_fn, outcomes, weights) = (given(candidates), given(model), given(step_fn), given(outcomes), given(weights));
+        if [candidates.is_some(), model.is_some(), step_fn.is_some(), outcomes.is_some()].iter().filter(|&&g| g).count() > 1 {
             return Err(PyTypeError::new_err("give at most one of candidates=, model=, step_fn= and outcomes="));
         }
         if weights.is_some() && outcomes.is_none() {
             return Err(PyTypeError::new_err("weights= go with outcomes= (A, K, n): one weight per outcome, (A, K)"));
         }
+        let (a, inner) = (self.inner.n_actions(), &mut self.inner);
+        // One env's step is microseconds of work: releasing the GIL would cost more than
+        // it frees (the batch forms, VectorShield, release it).
         if let Some(o) = outcomes {
             let (data, shape) = read_obj("outcomes", o, &[3])?;
-            let a = self.inner.n_actions();
-            if shape[0] != a {
-                return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
-                    "outcomes has shape {}, expected ({a}, K, n): K possible next states for each of the {a} actions",
-                    crate::arrays::shape_str(&shape)
-                ))));
-            }
-            let w = match weights {
-                None => None,
-                Some(w) => {
-                    let (wd, wshape) = read_obj("weights", w, &[2])?;
-                    if wshape != [a, shape[1]] {
-                        return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
-                            "weights has shape {}, expected ({a}, {}) (one per outcome)",
-                            crate::arrays::shape_str(&wshape),
-                            shape[1]
-                        ))));
-                    }
-                    Some(wd)
-                }
-            };
-            guarded(|| self.inner.score_outcomes(&data, shape[1], w.as_deref()).map(|_| ()))?;
-            let scores = PyScores::new(py, self.inner.scores());
-            self.check_budget(py)?;
-            return Ok(scores);
+            let w = weights.map(|w| read_obj("weights", w, &[2]).map(|(d, _)| d)).transpose()?;
+            let k = shape[1];
+            guarded(|| inner.score_from(&state, Prediction::Outcomes { outcomes: &data, k, weights: w.as_deref() }).map(|_| ()))?;
+        } else if let Some(c) = candidates {
+            let (data, _) = read_obj("candidates", c, &[2])?;
+            guarded(|| inner.score_from(&state, Prediction::Candidates(&data)).map(|_| ()))?;
+        } else if let Some(m) = model {
+            let dynamics = PyDynamics::new(m, a, state.len())?;
+            scoring(&dynamics.captured, || inner.score_from(&state, Prediction::Model(&dynamics)).map(|_| ()))?;
+        } else if let Some(f) = step_fn {
+            let dynamics = PerAction(PyStepFn::new(f, actions, a, state.len())?);
+            scoring(&dynamics.0.captured, || inner.score_from(&state, Prediction::Model(&dynamics)).map(|_| ()))?;
+        } else {
+            guarded(|| inner.score_from(&state, Prediction::Native).map(|_| ()))?;
         }
-        if given[2] {
-            let data = self.call_step_fn(py, step_fn.expect("given"), actions, &state)?;
-            guarded(|| self.inner.score_candidates(&data).map(|_| ()))?;
-            let scores = PyScores::new(py, self.inner.scores());
-            self.check_budget(py)?;
-            return Ok(scores);
+        if let Some(message) = self.inner.take_budget_warning() {
+            PyErr::warn(py, &py.get_type::<LookaheadBudgetWarning>(), &std::ffi::CString::new(message).unwrap_or_default(), 1)?;
         }
-        let scores = match (candidates.filter(|c| !c.is_none()), model.filter(|m| !m.is_none())) {
-            (Some(_), Some(_)) => unreachable!("checked above"),
-            (Some(c), None) => {
-                let (data, shape) = read_obj("candidates", c, &[2])?;
-                if shape[0] != self.inner.n_actions() {
-                    return Err(crate::errors::to_py(safedec_core::Error::Shape(format!(
-                        "candidates has {} rows, the shield has {} actions (one predicted state per action)",
-                        shape[0],
-                        self.inner.n_actions()
-                    ))));
-                }
-                guarded(|| self.inner.score_candidates(&data).map(|_| ()))?;
-                self.inner.scores()
-            }
-            (None, Some(m)) => {
-                let dynamics = PyDynamics::new(m, self.inner.n_actions(), state.len())?;
-                let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.inner.score_with(&dynamics, &state).map(|_| ())))
-                    .unwrap_or_else(|_| Err(safedec_core::Error::InvalidArgument("internal error in safedec_env's core while scoring; please report it".into())));
-                dynamics.result(outcome)?;
-                self.inner.scores()
-            }
-            // One env's step is microseconds of work: releasing the GIL would cost more than
-            // it frees (the batch forms, VectorShield, release it).
-            (None, None) => {
-                guarded(|| self.inner.score(&state).map(|_| ()))?;
-                self.inner.scores()
-            }
-        };
-        let scores = PyScores::new(py, scores);
-        self.check_budget(py)?;
-        Ok(scores)
+        Ok(PyScores::new(py, self.inner.scores()))
     }
 }
 
@@ -358,7 +208,7 @@ impl PyShield {
     ) -> PyResult<Self> {
         let settings = Settings::read(spec, dynamics, n_actions, config.as_deref(), pose.as_deref(), options)?;
         crate::spec::warn_linear_cost(py, &settings.spec)?;
-        Ok(PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false })
+        Ok(PyShield { inner: settings.build()?, settings, last_scores: None })
     }
 
     /// The settings (`ShieldConfig`), presets expanded.
@@ -379,7 +229,6 @@ impl PyShield {
             None => self.inner.reset(),
         }
         self.last_scores = None;
-        self.last_step = None;
         Ok(())
     }
 
@@ -453,18 +302,8 @@ impl PyShield {
         let scores = Py::new(py, scores)?;
         self.last_scores = Some(scores.clone_ref(py));
         if let Some(info) = info {
-            let record = self.step_info(py, start)?;
-            if finished {
-                let prefix = self.inner.scores().prefix_robustness;
-                record.set_item(intern!(py, "satisfied"), prefix >= 0.0)?;
-                record.set_item(intern!(py, "trajectory_robustness"), prefix)?;
-                record.set_item(intern!(py, "episode"), self.episode(py)?)?;
-            }
-            info.set_item(intern!(py, "safedec"), record)?;
+            info.update(to_python(py, &self.inner.info_record(start, finished, stepped))?.cast::<PyDict>()?.as_mapping())?;
             info.set_item(intern!(py, "action_mask"), scores.get().action_mask.clone_ref(py))?;
-            if stepped {
-                info.set_item(intern!(py, "cost"), self.inner.step_cost().cost)?;
-            }
         }
         Ok(scores)
     }
@@ -525,7 +364,6 @@ impl PyShield {
     /// mask allows it, else the fallback (unless `enforce=False`).
     fn act(&mut self, action: usize) -> PyResult<PyDecision> {
         let step = guarded(|| self.inner.act(action))?;
-        self.last_step = Some((step.action, step.agent_action, step.intervened, step.masked));
         Ok(decision(step, &self.inner))
     }
 
@@ -536,21 +374,8 @@ impl PyShield {
     /// `cost_robustness`, the sums of the steps' safety costs
     /// (docs/design/cost.md).
     #[getter]
-    fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let e = self.inner.episode();
-        let prefix = self.inner.scores().prefix_robustness;
-        let d = PyDict::new(py);
-        d.set_item(intern!(py, "steps"), e.steps)?;
-        d.set_item(intern!(py, "interventions"), e.interventions)?;
-        d.set_item(intern!(py, "masked"), e.masked)?;
-        d.set_item(intern!(py, "dead_ends"), e.dead_ends)?;
-        d.set_item(intern!(py, "satisfied"), prefix >= 0.0)?;
-        d.set_item(intern!(py, "trajectory_robustness"), prefix)?;
-        d.set_item(intern!(py, "cost"), e.cost)?;
-        d.set_item(intern!(py, "cost_robustness"), e.cost_robustness)?;
-        // the fault rule's detections (0 without a fault rule)
-        d.set_item(intern!(py, "faults"), self.inner.faults())?;
-        Ok(d)
+    fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.inner.episode_record())
     }
 
     /// The safety cost of the last observed state's step, by the shield's
@@ -585,36 +410,8 @@ impl PyShield {
     /// `agent_action` shifted by `start`, `intervened`, `masked`, `enforced`;
     /// -1 and False before the first step of an episode).
     #[pyo3(signature = (start=0))]
-    fn step_info<'py>(&self, py: Python<'py>, start: i64) -> PyResult<Bound<'py, PyDict>> {
-        let d = record_template(py, &STEP_RECORD, STEP_RECORD_KEYS)?;
-        match &self.last_scores {
-            Some(scores) => {
-                let s = scores.get();
-                d.set_item(intern!(py, "robustness"), s.robustness.clone_ref(py))?;
-                d.set_item(intern!(py, "mask"), s.mask.clone_ref(py))?;
-                d.set_item(intern!(py, "prefix_robustness"), s.prefix_robustness)?;
-                d.set_item(intern!(py, "dead_end"), s.dead_end)?;
-            }
-            None => {
-                let s = PyScores::new(py, self.inner.scores());
-                d.set_item(intern!(py, "robustness"), s.robustness)?;
-                d.set_item(intern!(py, "mask"), s.mask)?;
-                d.set_item(intern!(py, "prefix_robustness"), s.prefix_robustness)?;
-                d.set_item(intern!(py, "dead_end"), s.dead_end)?;
-            }
-        }
-        let (action, agent_action, intervened, masked) = match self.last_step {
-            Some((action, agent_action, intervened, masked)) => (action as i64 + start, agent_action as i64 + start, intervened, masked),
-            None => (-1, -1, false, false),
-        };
-        d.set_item(intern!(py, "action"), action)?;
-        d.set_item(intern!(py, "agent_action"), agent_action)?;
-        d.set_item(intern!(py, "intervened"), intervened)?;
-        d.set_item(intern!(py, "masked"), masked)?;
-        d.set_item(intern!(py, "enforced"), self.inner.config().enforce)?;
-        d.set_item(intern!(py, "cost_robustness"), self.inner.step_cost().robustness)?;
-        d.set_item(intern!(py, "lookahead"), cost_dict(py, &self.inner.cost(), false)?)?;
-        Ok(d)
+    fn step_info<'py>(&self, py: Python<'py>, start: i64) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.inner.step_record(start, false))
     }
 
     /// What the last scoring cost: a dict of `sequences` (candidate
@@ -622,8 +419,8 @@ impl PyShield {
     /// (calls to the dynamics model), `depth` (levels searched), `truncated`
     /// (max_sequences cut the search short) and `seconds`.
     #[getter]
-    fn cost<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        cost_dict(py, &self.inner.cost(), true)
+    fn cost<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.inner.timed_cost())
     }
 
     /// Which robustness of a candidate prefix meets the margin: "possible"
@@ -727,8 +524,6 @@ impl PyShield {
             settings: self.settings.clone(),
             // frozen: the copy may share them
             last_scores: self.last_scores.as_ref().map(|s| s.clone_ref(py)),
-            last_step: self.last_step.clone(),
-            warned: self.warned,
         }
     }
 
@@ -736,39 +531,35 @@ impl PyShield {
         self.__copy__(py)
     }
 
-    /// Pickles as the settings (`ShieldConfig`) and the episode's state (`ShieldState` as JSON).
+    /// Pickles as the constructor's arguments and the episode's state (`ShieldState` as JSON).
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let this = slf.borrow();
-        let restore = py.import("safedec_env._core")?.getattr("_shield_from_state")?;
-        let spec = Bound::new(py, PySpec { inner: this.inner.spec().clone() })?;
-        let state = serde_json::to_string(&this.inner.state()).map_err(|e| PyTypeError::new_err(e.to_string()))?;
-        (restore, (spec, this.settings.kwargs(py)?, state)).into_pyobject(py)
+        let spec = PySpec { inner: this.inner.spec().clone() };
+        (slf.get_type(), this.settings.args(py, vec![Bound::new(py, spec)?.into_any()])?, state_json(&this.inner.state())?).into_pyobject(py)
+    }
+
+    fn __setstate__(&mut self, py: Python<'_>, state: &str) -> PyResult<()> {
+        let state: ShieldState = from_json(state)?;
+        guarded(|| self.inner.restore(&state))?;
+        self.last_scores = if self.inner.is_scored() { Some(Py::new(py, PyScores::new(py, self.inner.scores()))?) } else { None };
+        Ok(())
     }
 }
 
-/// Rebuilds a pickled shield from its settings and its state.
-#[pyfunction]
-fn _shield_from_state(py: Python<'_>, spec: &PySpec, kwargs: &Bound<'_, PyDict>, state: &str) -> PyResult<PyShield> {
-    let settings = Settings::from_kwargs(spec, kwargs)?;
-    let mut shield = PyShield { inner: settings.build()?, settings, last_scores: None, last_step: None, warned: false };
-    let state: ShieldState = serde_json::from_str(state)
-        .map_err(|e| crate::errors::to_py(safedec_core::Error::InvalidArgument(format!("a damaged shield pickle: {e}"))))?;
-    guarded(|| shield.inner.restore(&state))?;
-    if shield.inner.is_scored() {
-        shield.last_scores = Some(Py::new(py, PyScores::new(py, shield.inner.scores()))?);
-    }
-    Ok(shield)
+pub(crate) fn state_json<T: serde::Serialize>(state: &T) -> PyResult<String> {
+    serde_json::to_string(state).map_err(|e| PyTypeError::new_err(e.to_string()))
 }
 
+pub(crate) fn from_json<T: serde::de::DeserializeOwned>(state: &str) -> PyResult<T> {
+    serde_json::from_str(state).map_err(|e| crate::errors::to_py(safedec_core::Error::InvalidArgument(format!("a damaged shield pickle: {e}"))))
+}
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyShield>()?;
     m.add_class::<crate::scores::PyScores>()?;
     m.add_class::<crate::vector_shield::PyVectorShield>()?;
     m.add("LookaheadBudgetWarning", m.py().get_type::<LookaheadBudgetWarning>())?;
-    m.add_function(wrap_pyfunction!(_shield_from_state, m)?)?;
-    m.add_function(wrap_pyfunction!(crate::vector_shield::_vector_shield_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(crate::scores::_scores_from_fields, m)?)?;
     let costs: Vec<&str> = safedec_core::safety_cost::CostRule::ALL.iter().map(|c| c.as_str()).collect();
     m.add("COSTS", PyTuple::new(m.py(), costs)?)?;

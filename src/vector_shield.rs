@@ -8,15 +8,16 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use safedec_core::decode::Draws;
-use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldState, Step};
+use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldState};
 
+use crate::convert::{columns, to_python};
 use crate::errors::{guarded, IntoPyResult};
 use pyo3::types::PyTuple;
 
 use crate::arrays::read_obj;
 use crate::config::{PyPose, PyShieldConfig};
 use crate::decode::uniforms as uniforms_of;
-use crate::shield::{read_mask, Settings};
+use crate::shield::{from_json, read_mask, state_json, Settings};
 use crate::spec::PySpec;
 
 /// `n_envs` shields stepped together (a vector env): one call observes,
@@ -32,11 +33,12 @@ use crate::spec::PySpec;
 /// ("robustness" (B, A), "mask" (B, A), "bias" (B, A), "dead_end" (B,),
 /// "prefix_robustness" (B,)); `decide(logits (B, A), greedy, seed)` and
 /// `act(actions (B,))` return a dict ("action", "agent_action" int64 (B,),
-/// "intervened", "masked", "dead_end" bool (B,), "probs" (B, A)).
+/// "intervened", "masked", "dead_end", "enforced" bool (B,), "probs" (B, A)).
 ///
 /// >>> import numpy as np, safedec_env as sd
 /// >>> spec = sd.Spec("G (x <= 1)")
-/// >>> shields = sd.VectorShield(spec, 2, sd.Unicycle(), mode="hcd")
+/// >>> table = [{"name": "ahead", "forward": 0.25}, {"name": "back", "forward": -0.25}, {"name": "stop"}]
+/// >>> shields = sd.VectorShield(spec, 2, sd.Unicycle(actions=table), mode="hcd")
 /// >>> scores = shields.observe(np.array([[0.0, 0.0, 0.0], [0.9, 0.0, 0.0]]))
 /// >>> scores["mask"][:, 0].tolist()      # move_ahead is unsafe only at x = 0.9
 /// [True, False]
@@ -46,20 +48,6 @@ use crate::spec::PySpec;
 pub struct PyVectorShield {
     inner: ShieldBatch,
     settings: Settings,
-}
-
-fn steps_dict<'py>(py: Python<'py>, steps: &[Step], n: usize) -> PyResult<Bound<'py, PyDict>> {
-    let out = PyDict::new(py);
-    let ints = |f: fn(&Step) -> usize| PyArray1::from_vec(py, steps.iter().map(|s| f(s) as i64).collect());
-    let flags = |f: fn(&Step) -> bool| PyArray1::from_vec(py, steps.iter().map(f).collect());
-    out.set_item(intern!(py, "action"), ints(|s| s.action))?;
-    out.set_item(intern!(py, "agent_action"), ints(|s| s.agent_action))?;
-    out.set_item(intern!(py, "intervened"), flags(|s| s.intervened))?;
-    out.set_item(intern!(py, "masked"), flags(|s| s.masked))?;
-    out.set_item(intern!(py, "dead_end"), flags(|s| s.dead_end))?;
-    let probs: Vec<f64> = steps.iter().flat_map(|s| s.probs.iter().copied()).collect();
-    out.set_item(intern!(py, "probs"), PyArray1::from_vec(py, probs).reshape([steps.len(), n])?)?;
-    Ok(out)
 }
 
 #[pymethods]
@@ -92,16 +80,27 @@ impl PyVectorShield {
         Ok(format!("VectorShield({:?}, n_envs={}, {}, n_actions={})", self.inner.shields()[0].spec().to_text(), self.inner.len(), self.settings.repr(py)?, self.inner.shields()[0].n_actions()))
     }
 
-    /// Pickles as the settings and every env's state (`ShieldState` as JSON).
+    /// Pickles as the constructor's arguments and every env's spec and state (`ShieldState` as JSON).
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let this = slf.borrow();
-        let restore = py.import("safedec_env._core")?.getattr("_vector_shield_from_state")?;
         let shields = this.inner.shields();
         let specs: Vec<PySpec> = shields.iter().map(|s| PySpec { inner: s.spec().clone() }).collect();
-        let states: Vec<ShieldState> = shields.iter().map(Shield::state).collect();
-        let states = serde_json::to_string(&states).map_err(|e| PyTypeError::new_err(e.to_string()))?;
-        (restore, (specs, this.settings.kwargs(py)?, states)).into_pyobject(py)
+        let states = state_json(&shields.iter().map(Shield::state).collect::<Vec<_>>())?;
+        let first = PySpec { inner: shields[0].spec().clone() };
+        let args = this.settings.args(py, vec![Bound::new(py, first)?.into_any(), shields.len().into_pyobject(py)?.into_any()])?;
+        (slf.get_type(), args, (specs, states)).into_pyobject(py)
+    }
+
+    fn __setstate__(&mut self, state: (Vec<PyRef<'_, PySpec>>, String)) -> PyResult<()> {
+        let (specs, states) = state;
+        let states: Vec<ShieldState> = from_json(&states)?;
+        for (i, (spec, state)) in specs.iter().zip(&states).enumerate() {
+            let shield = self.inner.shield_mut(i).py()?;
+            shield.set_spec(spec.inner.clone()).py()?;
+            guarded(|| shield.restore(state))?;
+        }
+        Ok(())
     }
 
     #[getter]
@@ -114,9 +113,11 @@ impl PyVectorShield {
         self.settings.config.inner.label()
     }
 
-    /// Start a new episode in env `index` (every env if None), optionally under `spec`.
-    #[pyo3(signature = (index=None, spec=None))]
-    fn reset(&mut self, py: Python<'_>, index: Option<usize>, spec: Option<&PySpec>) -> PyResult<()> {
+    /// Start a new episode in env `index` (every env if None), optionally
+    /// under `spec`; `within_step`: the step that ended the last episode
+    /// stays in the record (same-step autoreset, `Shield.reset_within_step`).
+    #[pyo3(signature = (index=None, spec=None, within_step=false))]
+    fn reset(&mut self, py: Python<'_>, index: Option<usize>, spec: Option<&PySpec>, within_step: bool) -> PyResult<()> {
         if let Some(s) = spec {
             crate::spec::warn_linear_cost(py, &s.inner)?;
         }
@@ -126,9 +127,11 @@ impl PyVectorShield {
         };
         for i in indices {
             let shield = self.inner.shield_mut(i).py()?;
-            match spec {
-                Some(s) => shield.set_spec(s.inner.clone()).py()?,
-                None => shield.reset(),
+            let spec = spec.map(|s| s.inner.clone());
+            match (within_step, spec) {
+                (true, spec) => shield.reset_within_step(spec).py()?,
+                (false, Some(s)) => shield.set_spec(s).py()?,
+                (false, None) => shield.reset(),
             }
         }
         Ok(())
@@ -184,7 +187,7 @@ impl PyVectorShield {
 
     /// Decode every env's logits (B, A); see `Shield.decide`.
     #[pyo3(signature = (logits, greedy=true, seed=None))]
-    fn decide<'py>(&mut self, py: Python<'py>, logits: &Bound<'py, PyAny>, greedy: bool, seed: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyDict>> {
+    fn decide<'py>(&mut self, py: Python<'py>, logits: &Bound<'py, PyAny>, greedy: bool, seed: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyAny>> {
         let (z, _) = read_obj("logits", logits, &[2])?;
         let b = self.inner.len();
         let drawn = if greedy { (None, Vec::new()) } else { uniforms_of(py, seed, b)? };
@@ -195,55 +198,36 @@ impl PyVectorShield {
         };
         let inner = &mut self.inner;
         let steps = py.detach(|| inner.decide(&z, draws)).py()?;
-        steps_dict(py, &steps, self.inner.shields()[0].n_actions())
+        columns(py, &steps)
     }
 
-    /// Every env's current episode (`Shield.episode`): a dict of arrays (B,),
-    /// int64 counts, bool `satisfied`, float64 `trajectory_robustness`, `cost`, `cost_robustness`.
+    /// Every env's current episode (`Shield.episode`), as a dict of arrays (B,).
     #[getter]
-    fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
-        let shields = self.inner.shields();
-        let col = |f: fn(&safedec_core::shield::EpisodeStats) -> u64| {
-            PyArray1::from_vec(py, shields.iter().map(|s| f(&s.episode()) as i64).collect())
-        };
-        let real = |f: fn(&Shield) -> f64| PyArray1::from_vec(py, shields.iter().map(f).collect());
-        d.set_item(intern!(py, "steps"), col(|e| e.steps))?;
-        d.set_item(intern!(py, "interventions"), col(|e| e.interventions))?;
-        d.set_item(intern!(py, "masked"), col(|e| e.masked))?;
-        d.set_item(intern!(py, "dead_ends"), col(|e| e.dead_ends))?;
-        d.set_item(intern!(py, "satisfied"), PyArray1::from_vec(py, shields.iter().map(|s| s.scores().prefix_robustness >= 0.0).collect()))?;
-        d.set_item(intern!(py, "trajectory_robustness"), real(|s| s.scores().prefix_robustness))?;
-        d.set_item(intern!(py, "cost"), real(|s| s.episode().cost))?;
-        d.set_item(intern!(py, "cost_robustness"), real(|s| s.episode().cost_robustness))?;
-        d.set_item(intern!(py, "faults"), PyArray1::from_vec(py, shields.iter().map(|s| s.faults() as i64).collect()))?;
-        Ok(d)
+    fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        columns(py, &self.inner.shields().iter().map(Shield::episode_record).collect::<Vec<_>>())
+    }
+
+    /// Every env's step record (`Shield.step_info`), as a dict of arrays
+    /// ((B,) or (B, A)): what the vector wrappers publish as `info["safedec"]`;
+    /// `per_env`: a list of B dicts instead (SB3's `infos[i]`).
+    #[pyo3(signature = (start=0, per_env=false))]
+    fn record<'py>(&self, py: Python<'py>, start: i64, per_env: bool) -> PyResult<Bound<'py, PyAny>> {
+        let records: Vec<_> = self.inner.shields().iter().map(|s| s.step_record(start, false)).collect();
+        if per_env {
+            to_python(py, &records)
+        } else {
+            columns(py, &records)
+        }
     }
 
     /// `Shield.act` for one bare action per env (B,).
-    fn act<'py>(&mut self, py: Python<'py>, actions: Vec<usize>) -> PyResult<Bound<'py, PyDict>> {
+    fn act<'py>(&mut self, py: Python<'py>, actions: Vec<usize>) -> PyResult<Bound<'py, PyAny>> {
         let inner = &mut self.inner;
         let steps = py.detach(|| inner.act(&actions)).py()?;
-        steps_dict(py, &steps, self.inner.shields()[0].n_actions())
+        columns(py, &steps)
     }
 
     fn __len__(&self) -> usize {
         self.inner.len()
     }
-}
-
-/// Rebuilds a pickled `VectorShield`.
-#[pyfunction]
-pub(crate) fn _vector_shield_from_state(specs: Vec<PyRef<'_, PySpec>>, kwargs: &Bound<'_, PyDict>, states: &str) -> PyResult<PyVectorShield> {
-    let first = specs.first().ok_or_else(|| PyTypeError::new_err("a damaged VectorShield pickle: no envs"))?;
-    let settings = Settings::from_kwargs(first, kwargs)?;
-    let mut inner = ShieldBatch::new(settings.build()?, specs.len()).py()?;
-    let states: Vec<ShieldState> = serde_json::from_str(states)
-        .map_err(|e| crate::errors::to_py(safedec_core::Error::InvalidArgument(format!("a damaged VectorShield pickle: {e}"))))?;
-    for (i, (spec, state)) in specs.iter().zip(&states).enumerate() {
-        let shield = inner.shield_mut(i).py()?;
-        shield.set_spec(spec.inner.clone()).py()?;
-        guarded(|| shield.restore(state))?;
-    }
-    Ok(PyVectorShield { inner, settings })
 }

@@ -19,6 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 import safedec_env as sd
+from safedec_env.nav.envs.actions import ACTIONS
 
 
 class PointNavEnv(gym.Env):
@@ -28,7 +29,7 @@ class PointNavEnv(gym.Env):
         self.max_steps = max_steps
         self.random_regions = random_regions
         self.spec_name = spec
-        self._model = sd.Unicycle(noise=noise, seed=0)
+        self._model = sd.Unicycle(ACTIONS, noise=noise, seed=0)
         self.action_table = self._model.actions
         self.action_space = spaces.Discrete(self._model.n_actions)
         self.observation_space = spaces.Box(-10.0, 10.0, shape=(5,), dtype=np.float32)

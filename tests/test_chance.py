@@ -11,6 +11,7 @@ import pytest
 
 import safedec_env as sd
 from safedec_env.dynamics import NoisyDynamics, OutcomeCallable, TabularDynamics, toy_text
+from safedec_env.nav.envs.actions import ACTIONS
 
 
 def frozen_lake(**kw):
@@ -44,7 +45,7 @@ def test_tabular_support_is_what_the_env_samples():
 def test_outcomes_are_scored_by_their_worst_case():
     regions = {"hazard": {"type": "circle", "center": [0.5, 0.0], "radius": 0.3}}
     spec = sd.Spec("G not in(hazard)", regions)
-    noisy = NoisyDynamics(sd.Unicycle(), [[0, 0, 0], [0.1, 0, 0], [0, 0.2, 0]])
+    noisy = NoisyDynamics(sd.Unicycle(ACTIONS), [[0, 0, 0], [0.1, 0, 0], [0, 0.2, 0]])
     shield = sd.Shield(spec, n_actions=5, mode="hcd")
     state = np.array([-0.1, -0.1, 0.0])
     outcomes, weights = noisy.predict_outcomes(state)

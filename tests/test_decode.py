@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import safedec_env as sd
+from safedec_env.nav.envs.actions import ACTIONS, STRAFE_ACTIONS
 
 INF = math.inf
 
@@ -90,7 +91,7 @@ def test_batched_hcd_rcd_match_rows():
 def test_decode_modes_greedy():
     z = [3.0, 0.0, 1.0, 2.0, -1.0]
     r = [-0.5, 0.4, 0.2, 0.2, 0.2]
-    in_place = sd.Unicycle().in_place_actions
+    in_place = sd.Unicycle(ACTIONS).in_place_actions
     d = sd.decode(z, r, mode="unconstrained")
     assert (d.action, d.intervened, d.masked, d.dead_end, d.mode) == (0, False, False, False, "unconstrained")
     d = sd.decode(z, r, mode="hcd")
@@ -205,7 +206,7 @@ def test_lookahead_with_python_dynamics():
     monitor = sd.Spec("G (x <= 1 and y <= 0.3)").monitor()
     x0 = [0.6, 0.0, 0.0]
     monitor.push(x0)
-    native = sd.Unicycle("strafe")
+    native = sd.Unicycle(STRAFE_ACTIONS)
 
     class Simulated:
         calls = 0

@@ -12,6 +12,7 @@ import safedec_env as sd
 from safedec_env import _core
 from safedec_env.nav.calibration import MarginCalibration, one_step_errors, parse_auto
 from safedec_env.wrapper import SafeDecWrapper
+from safedec_env.nav.envs.actions import ACTIONS
 
 NEW_MODES = ("hcd_keep", "hcd_novel", "rcd_bounded")
 
@@ -177,7 +178,7 @@ def test_the_fault_rule_through_python_and_pickling():
     import pickle
 
     spec = sd.Spec("G not in(hazard)", regions={"hazard": {"type": "circle", "center": [1.0, 0.0], "radius": 0.3}})
-    model = sd.Unicycle()
+    model = sd.Unicycle(ACTIONS)
     fault = (3, [0.01, 0.01, 0.0, 0.0, 0.0], [0.2, 0.2, 0.1, 0.1, 0.0])
     shield = sd.Shield(spec, dynamics=model, mode="hcd", margin=0.01, fault=fault)
     start = np.array([0.3, 0.0, 0.0])

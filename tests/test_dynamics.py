@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 import safedec_env as sd
+from safedec_env.nav.envs.actions import ACTIONS, STRAFE_ACTIONS
 
 
 def test_default_table_and_predict_shape():
-    model = sd.Unicycle()
+    model = sd.Unicycle(ACTIONS)
     assert model.n_actions == 5
     assert model.action_names == ["move_ahead", "move_back", "rotate_left", "rotate_right", "end"]
     assert model.in_place_actions == [2, 3, 4]
@@ -32,7 +33,7 @@ def test_forward_at_heading_90_degrees_moves_along_y():
 
 
 def test_strafe_table():
-    model = sd.Unicycle("strafe")
+    model = sd.Unicycle(STRAFE_ACTIONS)
     assert model.n_actions == 7
     left = model.action_index("strafe_left")
     np.testing.assert_allclose(model.predict([0.0, 0.0, math.pi / 2])[left], [-0.25, 0.0, math.pi / 2], atol=1e-12)
@@ -41,14 +42,14 @@ def test_strafe_table():
 
 
 def test_pose_inside_a_longer_state():
-    model = sd.Unicycle(pose_indices=(1, 2, 0), state_dim=4)
+    model = sd.Unicycle(ACTIONS, pose_indices=(1, 2, 0), state_dim=4)
     out = model.predict([0.0, 1.0, 1.0, 9.0])  # (theta, x, y, v)
     np.testing.assert_allclose(out[0], [0.0, 1.25, 1.0, 9.0])
     np.testing.assert_allclose(out[2], [math.radians(30), 1.0, 1.0, 9.0])
 
 
 def test_rollout_rollout_all_batch_and_call_agree():
-    model = sd.Unicycle("strafe")
+    model = sd.Unicycle(STRAFE_ACTIONS)
     x0 = np.array([0.3, -0.2, 1.0])
     seq = [0, 2, 5, 1]
     states = model.rollout(x0, seq)
@@ -75,15 +76,15 @@ def test_noise_only_in_step_and_seeded():
             out.append(x)
         return np.array(out)
 
-    noisy = sd.Unicycle(noise=(0.01, math.radians(1)), seed=5)
-    np.testing.assert_array_equal(noisy.predict([0.0, 0.0, 0.0]), sd.Unicycle().predict([0.0, 0.0, 0.0]))
-    a = trajectory(sd.Unicycle(noise=(0.01, math.radians(1)), seed=5))
-    b = trajectory(sd.Unicycle(noise=(0.01, math.radians(1)), seed=5))
+    noisy = sd.Unicycle(ACTIONS, noise=(0.01, math.radians(1)), seed=5)
+    np.testing.assert_array_equal(noisy.predict([0.0, 0.0, 0.0]), sd.Unicycle(ACTIONS).predict([0.0, 0.0, 0.0]))
+    a = trajectory(sd.Unicycle(ACTIONS, noise=(0.01, math.radians(1)), seed=5))
+    b = trajectory(sd.Unicycle(ACTIONS, noise=(0.01, math.radians(1)), seed=5))
     np.testing.assert_array_equal(a, b)
-    assert not np.array_equal(a, trajectory(sd.Unicycle(noise=(0.01, math.radians(1)), seed=6)))
-    clean = trajectory(sd.Unicycle())
+    assert not np.array_equal(a, trajectory(sd.Unicycle(ACTIONS, noise=(0.01, math.radians(1)), seed=6)))
+    clean = trajectory(sd.Unicycle(ACTIONS))
     assert 0 < np.abs(a - clean).max() < 0.5
-    model = sd.Unicycle(noise=(0.01, 0.0), seed=1)
+    model = sd.Unicycle(ACTIONS, noise=(0.01, 0.0), seed=1)
     first = model.step([0.0, 0.0, 0.0], 4)
     model.reseed(1)
     np.testing.assert_array_equal(model.step([0.0, 0.0, 0.0], 4), first)
@@ -103,7 +104,8 @@ def test_pickle_keeps_table_and_noise_stream():
     "kwargs, error, text",
     [
         ({"actions": []}, sd.InvalidArgumentError, "empty"),
-        ({"actions": "fancy"}, sd.InvalidArgumentError, '"strafe"'),
+        ({"actions": "fancy"}, sd.InvalidArgumentError, "needs its action table"),
+        ({"actions": None}, sd.InvalidArgumentError, "safedec_env.nav.envs.actions.ACTIONS"),
         ({"actions": [{"name": "a", "angle": 1.0}]}, sd.InvalidArgumentError, "unknown key `angle`"),
         ({"actions": [{"forward": 1.0}]}, sd.InvalidArgumentError, "no \"name\""),
         ({"actions": [{"name": "a", "forward": float("nan")}]}, sd.NonFiniteError, "forward"),
@@ -113,13 +115,16 @@ def test_pickle_keeps_table_and_noise_stream():
     ],
 )
 def test_constructor_refuses_bad_tables(kwargs, error, text):
+    if kwargs == {"actions": None}:  # no table at all: the same message
+        with pytest.raises(sd.InvalidArgumentError, match="needs its action table"):
+            sd.Unicycle()
     with pytest.raises(error, match=None) as info:
-        sd.Unicycle(**kwargs)
+        sd.Unicycle(**{"actions": ACTIONS, **kwargs})
     assert text in str(info.value)
 
 
 def test_bad_states_are_refused():
-    model = sd.Unicycle()
+    model = sd.Unicycle(ACTIONS)
     with pytest.raises(sd.ShapeError, match="state_dim = 3"):
         model.predict([0.0, 0.0])
     with pytest.raises(sd.ShapeError, match="1-D"):

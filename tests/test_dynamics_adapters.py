@@ -21,6 +21,7 @@ from safedec_env.dynamics import (
 
 sys.path.insert(0, os.path.dirname(__file__))
 from pointnav import PointNavEnv  # noqa: E402
+from safedec_env.nav.envs.actions import ACTIONS, STRAFE_ACTIONS
 
 
 def scalar_f(s, a):
@@ -76,11 +77,11 @@ def test_errors_are_clear():
     with pytest.raises(sd.ShapeError):
         as_dynamics(scalar_f, n_actions=2).predict([[0.0]])
     with pytest.raises(sd.InvalidArgumentError, match="has 5 actions but 3"):
-        as_dynamics(sd.Unicycle(), n_actions=3)
+        as_dynamics(sd.Unicycle(ACTIONS), n_actions=3)
 
 
 def test_unicycle_passes_through_and_predict_objects_are_wrapped():
-    u = sd.Unicycle("strafe")
+    u = sd.Unicycle(STRAFE_ACTIONS)
     assert as_dynamics(u, n_actions=7) is u
 
     class Model:
@@ -103,7 +104,7 @@ def test_simulation_of_a_protocol_env_equals_the_unicycle_and_leaves_env_untouch
     assert isinstance(sim, SimulationLookahead) and sim.in_place_actions == [2, 3, 4]
     before = env.safedec_snapshot()
     s = env.safedec_state()
-    np.testing.assert_array_equal(sim.predict(s), sd.Unicycle().predict(s))
+    np.testing.assert_array_equal(sim.predict(s), sd.Unicycle(ACTIONS).predict(s))
     after = env.safedec_snapshot()
     np.testing.assert_array_equal(before[0], after[0])
     assert before[1:3] == after[1:3]
@@ -125,7 +126,7 @@ def test_core_lookahead_by_simulation_equals_lookahead_on_the_model():
     sim = as_dynamics(env)
     sim.sync()
     exact = _core.lookahead(sim, s, 3, monitor.peek_sequences)
-    model = _core.lookahead(sd.Unicycle(), s, 3, monitor.peek_sequences)
+    model = _core.lookahead(sd.Unicycle(ACTIONS), s, 3, monitor.peek_sequences)
     np.testing.assert_array_equal(exact, model)
     assert (exact < 0).any() and (exact >= 0).any()
     np.testing.assert_array_equal(env.safedec_state(), s)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import safedec_env as sd
+from safedec_env.nav.envs.actions import ACTIONS
 
 DEADLINE = "G (p > 0.5 -> F[0,3] q > 0.5)"
 
@@ -120,7 +121,7 @@ def test_a_state_outside_its_range_warns_once_an_episode():
 
 def test_the_shield_keeps_its_ranges_across_specs_and_pickling():
     regions = {"r1": {"type": "circle", "center": [1.0, 0.0], "radius": 0.3}}
-    shield = sd.Shield(sd.named_spec("avoid", regions), dynamics=sd.Unicycle(), ranges={"x": (-2, 2), "y": (-2, 2)})
+    shield = sd.Shield(sd.named_spec("avoid", regions), dynamics=sd.Unicycle(ACTIONS), ranges={"x": (-2, 2), "y": (-2, 2)})
     shield.reset(sd.named_spec("avoid", {"r1": {"type": "circle", "center": [0.0, 1.0], "radius": 0.3}}))
     assert shield.spec.ranges == {"x": (-2.0, 2.0), "y": (-2.0, 2.0)}
     shield.observe([0.0, 0.0, 0.0])

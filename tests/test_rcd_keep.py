@@ -10,6 +10,7 @@ import safedec_env as sd
 from safedec_env import _core
 from safedec_env.cli import main
 from safedec_env.wrapper import SafeDecWrapper
+from safedec_env.nav.envs.actions import ACTIONS
 
 END = 4  # SafeNav's `end`: the unicycle's one no-op primitive
 
@@ -103,7 +104,7 @@ def test_the_visit_term_counts_predicted_poses():
 
 def test_vector_shield_and_the_agent_use_rcd_keep():
     spec = sd.Spec("G not in(hazard)", {"hazard": {"type": "circle", "center": [0.2, 0.0], "radius": 0.1}})
-    vec = sd.VectorShield(spec, 2, sd.Unicycle(), mode="rcd_keep", alpha=30.0, beta=10.0, kappa=0.0)
+    vec = sd.VectorShield(spec, 2, sd.Unicycle(ACTIONS), mode="rcd_keep", alpha=30.0, beta=10.0, kappa=0.0)
     states = np.array([[0.0, 0.0, 0.0], [0.0, 0.3, 0.0]])
     out = vec.observe(states)
     z = np.array([[2.0, 0.0, 0.0, 0.0, -1.0], [0.5, 0.0, 0.3, 0.3, 0.2]])

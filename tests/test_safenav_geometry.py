@@ -12,6 +12,7 @@ import pytest
 import safedec_env as sd
 import safedec_env._core as core
 from safedec_env.nav.envs import regions as scene_regions
+from safedec_env.nav.envs.actions import ACTIONS
 
 
 def _segment_distance(px, py, ax, ay, bx, by):
@@ -162,13 +163,13 @@ def test_scene_region_distance_is_the_exact_one_near_polygon_vertices():
     assert scene_regions.contains(square, np.array([0.5, 1.2]), np.array([0.5, 0.5])).tolist() == [True, False]
 
 
-def test_scene_uses_the_cores_action_table_and_unicycle():
-    from safedec_env.nav.envs.safenav import ACTION_TABLE, END_ACTION, SafeNavEnv
+def test_scene_hands_its_action_table_to_the_cores_unicycle():
+    from safedec_env.nav.envs.safenav import ACTION_TABLE, END_ACTION, UNICYCLE, SafeNavEnv
 
-    assert list(ACTION_TABLE) == sd.Unicycle().actions
+    assert list(ACTION_TABLE) == UNICYCLE.actions == [dict(a) for a in ACTIONS]
     assert ACTION_TABLE[END_ACTION]["name"] == "end"
     env = SafeNavEnv(layout_size=(6.0, 5.0), rooms=2)
     env.reset(seed=2)
-    assert env.action_table == sd.Unicycle().actions
+    assert env.action_table == sd.Unicycle(ACTIONS).actions
     assert env.target_distance(*env.home.targets[env.target_name].position) == 0.0
     env.close()

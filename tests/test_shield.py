@@ -10,17 +10,18 @@ import numpy as np
 import pytest
 
 import safedec_env as sd
+from safedec_env.nav.envs.actions import ACTIONS
 
 REGIONS = {"hazard": {"type": "circle", "center": [0.5, 0.0], "radius": 0.3}}
 
 
 def shield(mode="hcd", **kw):
-    return sd.Shield(sd.Spec("G not in(hazard)", REGIONS), sd.Unicycle(), mode=mode, **kw)
+    return sd.Shield(sd.Spec("G not in(hazard)", REGIONS), sd.Unicycle(ACTIONS), mode=mode, **kw)
 
 
 def test_scores_are_the_offline_robustness_of_prefix_plus_candidate():
     sh = shield()
-    spec, model = sh.spec, sd.Unicycle()
+    spec, model = sh.spec, sd.Unicycle(ACTIONS)
     states = [np.array([-0.6, 0.1, 0.2]), np.array([-0.4, 0.1, 0.2]), np.array([-0.2, 0.05, 0.0])]
     for t, s in enumerate(states):
         scores = sh.observe(s)
@@ -63,12 +64,12 @@ def test_decide_is_the_stateless_decoder_on_the_shields_scores():
         for _ in range(20):
             z = rng.normal(size=5)
             got = sh.decide(z)
-            want = sd.decode(z, r, mode=mode, margin=0.01, in_place=sd.Unicycle().in_place_actions, **first)
+            want = sd.decode(z, r, mode=mode, margin=0.01, in_place=sd.Unicycle(ACTIONS).in_place_actions, **first)
             assert (got.action, got.agent_action, got.intervened, got.dead_end) == (want.action, want.agent_action, want.intervened, want.dead_end)
             np.testing.assert_array_equal(got.probs, want.probs)
             # sampling with the same numpy stream gives the same draw
             a = sh.decide(z, greedy=False, seed=np.random.default_rng(5))
-            b = sd.decode(z, r, mode=mode, margin=0.01, greedy=False, seed=np.random.default_rng(5), in_place=sd.Unicycle().in_place_actions, **first)
+            b = sd.decode(z, r, mode=mode, margin=0.01, greedy=False, seed=np.random.default_rng(5), in_place=sd.Unicycle(ACTIONS).in_place_actions, **first)
             assert a.action == b.action
 
 
@@ -90,7 +91,7 @@ def test_act_executes_a_decision_as_decided_and_replaces_what_the_mode_forbids()
 
 
 def test_handed_in_candidates_and_a_python_model_equal_the_native_unicycle():
-    native, native1, model = shield(horizon=3), shield(), sd.Unicycle()
+    native, native1, model = shield(horizon=3), shield(), sd.Unicycle(ACTIONS)
 
     class PyModel:
         n_actions = 5
@@ -141,8 +142,8 @@ def test_vector_shield_equals_single_shields():
     rng = np.random.default_rng(1)
     spec = sd.Spec("G not in(hazard)", REGIONS)
     for mode in sd.wrapper.MODES:
-        vec = sd.VectorShield(spec, 3, sd.Unicycle(), mode=mode)
-        singles = [sd.Shield(spec, sd.Unicycle(), mode=mode) for _ in range(3)]
+        vec = sd.VectorShield(spec, 3, sd.Unicycle(ACTIONS), mode=mode)
+        singles = [sd.Shield(spec, sd.Unicycle(ACTIONS), mode=mode) for _ in range(3)]
         for _ in range(4):
             states = np.column_stack([rng.uniform(-0.5, 0.5, 3), rng.uniform(-0.3, 0.3, 3), rng.uniform(-3, 3, 3)])
             out = vec.observe(states)
@@ -189,13 +190,13 @@ def test_argument_checks_are_the_cores():
     ]
     for kwargs, error, match in bad:
         with pytest.raises(error, match=match):
-            sd.Shield(spec, sd.Unicycle(), **kwargs)
+            sd.Shield(spec, sd.Unicycle(ACTIONS), **kwargs)
     with pytest.raises(sd.InvalidArgumentError, match="needs n_actions"):
         sd.Shield(spec)
     with pytest.raises(sd.InvalidArgumentError, match="has 5 actions but n_actions = 3"):
-        sd.Shield(spec, sd.Unicycle(), n_actions=3)
+        sd.Shield(spec, sd.Unicycle(ACTIONS), n_actions=3)
     with pytest.raises(sd.ShapeError, match="state_dim"):
-        sd.Shield(sd.Spec("G (x < 1)", variables=("x",)), sd.Unicycle())
+        sd.Shield(sd.Spec("G (x < 1)", variables=("x",)), sd.Unicycle(ACTIONS))
     with pytest.raises(TypeError, match="takes a safedec_env.Unicycle"):
         sd.Shield(spec, lambda s, a: s)
     sh = shield()
@@ -291,11 +292,11 @@ def test_shield_and_vector_shield_take_one_config_and_round_trip_it():
     # the preset expands into its mode and options, once, in the core
     d = config.to_dict()
     assert (d["mode"], d["keep_mass"], d["novelty"], d["margin"], d["max_sequences"]) == ("hcd", True, 1.0, 0.02, 500)
-    single = sd.Shield(spec, sd.Unicycle(), config=config)
-    vector = sd.VectorShield(spec, 2, sd.Unicycle(), config=config)
+    single = sd.Shield(spec, sd.Unicycle(ACTIONS), config=config)
+    vector = sd.VectorShield(spec, 2, sd.Unicycle(ACTIONS), config=config)
     assert single.config == vector.config == config
     # the same settings as keywords make the same config
-    assert sd.Shield(spec, sd.Unicycle(), mode="hcd_novel", margin=0.02, max_sequences=500, budget_ms=50.0,
+    assert sd.Shield(spec, sd.Unicycle(ACTIONS), mode="hcd_novel", margin=0.02, max_sequences=500, budget_ms=50.0,
                      ranges={"x": (-3.0, 3.0)}, fallback=4).config == config
     assert eval(repr(config), {"ShieldConfig": sd.ShieldConfig, "inf": float("inf")}) == config
     assert pickle.loads(pickle.dumps(config)) == config
@@ -312,7 +313,7 @@ def test_shield_and_vector_shield_take_one_config_and_round_trip_it():
     z = np.zeros((2, 5))
     np.testing.assert_array_equal(again.decide(z)["probs"], vector.decide(z)["probs"])
     # the vector shield takes every setting the single one does
-    sd.VectorShield(spec, 2, sd.Unicycle(), aggregate="mean", max_sequences=10, budget_ms=5.0, ranges={"y": (-1, 1)})
+    sd.VectorShield(spec, 2, sd.Unicycle(ACTIONS), aggregate="mean", max_sequences=10, budget_ms=5.0, ranges={"y": (-1, 1)})
 
 
 def test_an_option_the_mode_does_not_use_is_refused():
@@ -328,21 +329,21 @@ def test_an_option_the_mode_does_not_use_is_refused():
     ]
     for options, message in cases:
         with pytest.raises(sd.InvalidArgumentError, match=message):
-            sd.Shield(spec, sd.Unicycle(), **options)
+            sd.Shield(spec, sd.Unicycle(ACTIONS), **options)
         with pytest.raises(sd.InvalidArgumentError, match=message):
-            sd.VectorShield(spec, 2, sd.Unicycle(), **options)
+            sd.VectorShield(spec, 2, sd.Unicycle(ACTIONS), **options)
     with pytest.raises(sd.InvalidArgumentError, match='bias is not used by mode "hcd"'):
         sd.ShieldConfig(mode="hcd", bias="bounded")
     # composed options are the presets' decoders
     spec_true = sd.Spec("G true", variables=("x", "y", "theta"))
-    a = sd.Shield(spec_true, sd.Unicycle(), mode="rcd", bias="bounded", keep_mass=True, novelty=1.0)
-    b = sd.Shield(spec_true, sd.Unicycle(), mode="rcd_keep")
+    a = sd.Shield(spec_true, sd.Unicycle(ACTIONS), mode="rcd", bias="bounded", keep_mass=True, novelty=1.0)
+    b = sd.Shield(spec_true, sd.Unicycle(ACTIONS), mode="rcd_keep")
     assert a.config == b.config and a.mode == "rcd_keep"
 
 
 def test_the_pose_based_options_refuse_a_model_without_a_pose():
     spec = sd.Spec("G not in(hazard)", REGIONS)
-    unicycle = sd.Unicycle()
+    unicycle = sd.Unicycle(ACTIONS)
     # a model whose predictions are handed in declares nothing
     fault = (2, [0.05] * 5, [0.05] * 5)
     for options in (dict(mode="hcd_novel"), dict(mode="rcd_keep"), dict(mode="hcd", fault=fault)):
@@ -365,3 +366,22 @@ def test_the_pose_based_options_refuse_a_model_without_a_pose():
                      fault=(1, [0.01, 0.01], [0.1, 0.1]))
     line.observe([0.0], candidates=[[0.5], [-0.5]])
     assert line.act(0).action == 0
+
+
+def test_a_wrapped_env_whose_state_has_no_pose_refuses_the_pose_based_options():
+    """CartPole's state (x, x_dot, theta, theta_dot) has no planar pose: a model that declares none makes the novelty
+    term and the fault rule refuse, at construction, with a message that says what to declare."""
+    import gymnasium as gym
+
+    from safedec_env.wrapper import SafeDecWrapper
+
+    push = (np.array([0.0, -0.004, 0.0, 0.006]), np.array([0.0, 0.004, 0.0, -0.006]))
+    kw = dict(spec="G (abs(x) < 1.0)", variables=("x", "x_dot", "theta", "theta_dot"), state_fn="obs",
+              dynamics=lambda s, a: s + push[a])
+    for options in (dict(mode="hcd_novel"), dict(mode="rcd_keep"), dict(mode="hcd", fault=(2, [0.05] * 2, [0.05] * 2))):
+        with pytest.raises(sd.InvalidArgumentError, match=r"needs to know which state components are the position.*declare a pose"):
+            SafeDecWrapper(gym.make("CartPole-v1"), **kw, **options)
+    # the options that need no pose still work on it
+    env = SafeDecWrapper(gym.make("CartPole-v1"), **kw, mode="hcd_keep", keep=[0])
+    _, info = env.reset(seed=0)
+    assert info["safedec"]["action"] == -1 and set(info["safedec"]["mask"].tolist()) <= {True, False}

@@ -16,6 +16,7 @@ from safedec_env.wrapper import SafeDecWrapper
 
 sys.path.insert(0, os.path.dirname(__file__))
 from pointnav import PointNavEnv, greedy_to_goal, make_pointnav  # noqa: E402
+from safedec_env.nav.envs.actions import ACTIONS, STRAFE_ACTIONS
 
 CARTPOLE_SPEC = "G (abs(x) < 1.0 and abs(theta) < 0.15)"
 CARTPOLE_VARS = ("x", "x_dot", "theta", "theta_dot")
@@ -53,7 +54,7 @@ def test_refuses_non_discrete_and_missing_pieces():
     with pytest.raises(sd.InvalidArgumentError, match="mode"):
         SafeDecWrapper(PointNavEnv(), mode="strict")
     with pytest.raises(sd.InvalidArgumentError, match="has 7 actions but 5"):
-        SafeDecWrapper(PointNavEnv(), dynamics=sd.Unicycle("strafe"))
+        SafeDecWrapper(PointNavEnv(), dynamics=sd.Unicycle(STRAFE_ACTIONS))
     with pytest.raises(sd.UnknownVariableError):
         SafeDecWrapper(cart, spec="G (abs(q) < 1)", variables=CARTPOLE_VARS, dynamics="simulate")
 
@@ -63,7 +64,7 @@ def test_info_contract_and_robustness_is_the_offline_value():
     env = SafeDecWrapper(make_pointnav(), mode="hcd", enforce=False)
     obs, info = env.reset(seed=0)
     spec = env.stl_spec
-    model = sd.Unicycle()
+    model = sd.Unicycle(ACTIONS)
     states = [env.unwrapped.safedec_state()]
     for t in range(6):
         s = info["safedec"]

@@ -35,7 +35,6 @@ __all__ = [
     "decode",
     "decode_batch",
     "Decision",
-    "EnvStep",
     "MODES",
     "COSTS",
     "Shield",
@@ -44,8 +43,6 @@ __all__ = [
     "PRESETS",
     "Scores",
     "VectorShield",
-    "_shield_from_state",
-    "_vector_shield_from_state",
     "_config_from_dict",
     "_scores_from_fields",
     "Region",
@@ -164,7 +161,7 @@ class Unicycle:
 
     def __new__(
         cls,
-        actions: None | Literal["default", "strafe"] | Sequence[Mapping[str, Any]] = None,
+        actions: Sequence[Mapping[str, Any]],
         pose_indices: tuple[int, int, int] = (0, 1, 2),
         state_dim: int = 3,
         noise: tuple[float, float] | None = None,
@@ -350,11 +347,40 @@ class Pose:
     def heading(self) -> int | None: ...
 
 def _config_from_dict(options: Mapping[str, Any]) -> ShieldConfig: ...
-def _vector_shield_from_state(specs: Sequence[Spec], kwargs: Mapping[str, Any], states: str) -> VectorShield: ...
 
 @final
 class Shield:
-    """The decision pipeline of one environment (spec, monitor, dynamics, decoding rule)."""
+    """The decision pipeline of one environment: the compiled spec and its online monitor, the dynamics, the
+    decoding mode and its parameters (``ShieldConfig``).
+
+    Each env step: ``observe(state)`` pushes the executed state and scores every action's predicted next state
+    (``Scores``: robustness, the mask of actions the mode allows, the RCD bias, dead end); then either
+    ``decide(logits)`` decodes the agent's logits under the mode, or ``act(action)`` takes a bare action the agent
+    chose itself and replaces it by the fallback if the mode does not allow it. Both return a ``Decision``.
+
+    ``mode``: one of ``safedec_env.MODES`` ("unconstrained", "filter", "hcd", "rcd") with options (``keep_mass``,
+    ``novelty``, ``bias``, ...) or a preset ("hcd_keep", "hcd_novel", "rcd_bounded", "rcd_keep";
+    docs/design/decoders.md). ``dynamics``: a ``Unicycle`` (predicted natively), or None with ``n_actions`` and the
+    predictions handed to ``observe``: ``candidates=(A, n)``, a ``model`` with ``predict(state) -> (A, n)``
+    (searched to the horizon by the core, which calls it back; with ``n_outcomes`` and ``predict_outcomes``, K
+    possible next states per action), ``step_fn(state, action) -> next`` (the core calls it once per action, with
+    the values ``actions``) or ``outcomes=(A, K, n)`` with ``weights=(A, K)``, aggregated by ``aggregate``
+    ("worst", "mean", "quantile:Q"). ``pose=sd.Pose(...)`` declares a handed-in model's position and heading for
+    the pose-based options (``novelty``, ``fault``).
+
+    ``fallback``/``in_place``: the fallback rule's preferred action and candidates (default: the unicycle's in-place
+    actions). ``enforce=False`` executes masked actions anyway (to measure an unshielded agent) and says so in every
+    decision. ``margins``: one margin per action. ``fault=(window, thresholds, radii)``: after a step whose executed
+    action landed farther from its prediction than its threshold, the next ``window`` decisions score each action
+    by its worst case within its radius of the prediction (``faulted``, ``model_error``, ``episode["faults"]``).
+    ``rule``: which robustness of a candidate prefix meets the margin: "possible" (default, the upper bound over
+    continuations), "certain" (the lower bound) or "prefix" (the paper's rule). ``max_sequences`` prunes the
+    lookahead, ``cost`` says what the last scoring cost, and ``budget_ms`` warns once
+    (``LookaheadBudgetWarning``) when a step's scoring takes longer.
+
+    The step record (``step_info``, ``observe(..., info=)``'s ``info["safedec"]`` and ``info["cost"]``) and
+    ``episode`` are written by the core (``rust_core/src/shield/record.rs``), the same for ``VectorShield.record``.
+    """
 
     def __new__(
         cls,
@@ -450,28 +476,6 @@ class Shield:
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
 
 @final
-class EnvStep:
-    """One shielded env step in one call (``SafeDecWrapper.step``'s common path): ``Shield.act``, the env's own
-    ``step``, then ``Shield.observe`` with the record written into the step's info; returns the env's tuple."""
-
-    def __new__(
-        cls,
-        shield: Shield,
-        env: Any,
-        start: int = 0,
-        step_fn: Any = None,
-        model: Any = None,
-        actions: Any = None,
-        successors: Any = None,
-        env_state: Any = None,
-        mask_from_info: bool = False,
-    ) -> EnvStep: ...
-    def __call__(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]: ...
-    def take_failed_state(self) -> Any:
-        """The state whose scoring raised in the last call (then None until the next failure)."""
-    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
-
-@final
 class VectorShield:
     """n_envs shields stepped together (a vector env), one core call per step."""
 
@@ -491,7 +495,10 @@ class VectorShield:
     def n_envs(self) -> int: ...
     @property
     def mode(self) -> str: ...
-    def reset(self, index: int | None = None, spec: Spec | None = None) -> None: ...
+    def reset(self, index: int | None = None, spec: Spec | None = None, within_step: bool = False) -> None: ...
+    def record(self, start: int = 0, per_env: bool = False) -> Any:
+        """Every env's step record (``Shield.step_info``'s keys, written by the core): a dict of arrays (B,) / (B, A),
+        or with ``per_env`` a list of B dicts."""
     def observe(
         self,
         states: _ArrayLike,
@@ -507,7 +514,6 @@ class VectorShield:
     def __len__(self) -> int: ...
 
 def suggest(name: str, known: Sequence[str]) -> str | None: ...
-def _shield_from_state(spec: Spec, kwargs: Mapping[str, Any], state: str) -> Shield: ...
 def _scores_from_fields(robustness: Sequence[float], mask: Sequence[bool], bias: Sequence[float], dead_end: bool, prefix_robustness: float) -> Scores: ...
 @final
 class Region:

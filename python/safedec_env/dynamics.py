@@ -45,7 +45,7 @@ never see the simulated steps) and restores it before returning.
 [[-0.1, 0.0], [0.0, 0.0], [0.1, 0.0]]
 >>> model.vectorized
 False
->>> unicycle = sd.Unicycle()
+>>> unicycle = sd.Unicycle(actions=[{"name": "ahead", "forward": 0.25}, {"name": "stop"}])
 >>> as_dynamics(unicycle) is unicycle
 True
 """
@@ -319,7 +319,7 @@ class TabularDynamics:
 class NoisyDynamics:
     """A model's prediction plus each of a set of perturbations: ``K`` outcomes per action.
 
-    ``model``: anything :func:`as_dynamics` accepts (e.g. ``sd.Unicycle()``);
+    ``model``: anything :func:`as_dynamics` accepts (e.g. a ``sd.Unicycle``);
     ``offsets``: ``(K, n)`` additive perturbations of the predicted state
     (include a zero row to keep the nominal outcome); ``weights``: their
     probabilities ``(K,)`` (default: a set, every outcome weight 1). The
@@ -328,9 +328,10 @@ class NoisyDynamics:
     slip). Angles are not re-wrapped.
 
     >>> import safedec_env as sd
-    >>> noisy = NoisyDynamics(sd.Unicycle(), [[0, 0, 0], [0.05, 0, 0], [0, 0.05, 0]])
+    >>> table = [{"name": "ahead", "forward": 0.25}, {"name": "left", "turn": 0.5}, {"name": "stop"}]
+    >>> noisy = NoisyDynamics(sd.Unicycle(actions=table), [[0, 0, 0], [0.05, 0, 0], [0, 0.05, 0]])
     >>> noisy.predict_outcomes([0.0, 0.0, 0.0])[0].shape, noisy.n_outcomes
-    ((5, 3, 3), 3)
+    ((3, 3, 3), 3)
     """
 
     def __init__(self, model: Any, offsets: Any, weights: Any = None, n_actions: Optional[int] = None):

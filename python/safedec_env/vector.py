@@ -20,9 +20,10 @@ The state and the dynamics are batch functions:
   ``f(states (k, n)) -> (k, A, n)``, every env's candidate next states.
 
 Published like the single-env wrapper's, batched: ``info["safedec"]``
-(``robustness`` (N, A), ``mask`` (N, A), ``prefix_robustness``, ``dead_end``,
-``action``, ``agent_action``, ``intervened``, ``masked``, ``cost_robustness``
-(N,)), ``info["cost"]`` (N,), ``info["action_mask"]`` (N, A) int8 and, for
+(the single wrapper's keys, written by the core: ``robustness`` (N, A),
+``mask`` (N, A), ``prefix_robustness``, ``dead_end``, ``action``,
+``agent_action``, ``intervened``, ``masked``, ``enforced``,
+``cost_robustness`` (N,), ``lookahead`` (a dict of (N,))), ``info["cost"]`` (N,), ``info["action_mask"]`` (N, A) int8 and, for
 the envs whose episode ended, ``info["safedec"]["episode"]`` (arrays (N,),
 valid where ``info["safedec"]["_episode"]``; SB3: per-env dicts in
 ``infos[i]``). The cost is the single-env wrapper's (docs/design/cost.md).
@@ -107,7 +108,6 @@ class _Batch:
         self.shields: Any = None if self.regions_fn is not None else VectorShield(spec, *self._shield_args, **self._shield_kwargs)
         self.mode = mode
         self.scores: Optional[dict] = None
-        self.last: Optional[dict] = None
         self.totals = LifetimeTotals()
         self.envs_for_regions: Any = None
 
@@ -167,22 +167,19 @@ class _Batch:
             )
         return m
 
-    def restart(self, indices: Sequence[int]) -> None:
-        """A new episode in envs ``indices`` (their spec rebuilt over the regions of this episode)."""
+    def restart(self, indices: Sequence[int], within_step: bool = False) -> None:
+        """A new episode in envs ``indices`` (their spec rebuilt over the regions of this episode); ``within_step``:
+        in the step that ended the last one (same-step autoreset: the record still reports that step)."""
         if self.shields is None:
             first = Spec(self.text, self.regions_fn(self.envs_for_regions, int(indices[0])), self.variables)
             self.shields = VectorShield(first, *self._shield_args, **self._shield_kwargs)
         for i in indices:
-            if self.regions_fn is not None:
-                self.shields.reset(int(i), Spec(self.text, self.regions_fn(self.envs_for_regions, int(i)), self.variables))
-            else:
-                self.shields.reset(int(i))
+            spec = None if self.regions_fn is None else Spec(self.text, self.regions_fn(self.envs_for_regions, int(i)), self.variables)
+            self.shields.reset(int(i), spec, within_step)
 
-    def costs(self, stepped: np.ndarray) -> tuple:
-        """Per-env cost and cost_robustness of the step just observed (the shields', docs/design/cost.md;
-        0 where not ``stepped``)."""
-        s = self.scores
-        return np.where(stepped, s["cost"], 0.0), np.where(stepped, s["cost_robustness"], 0.0)
+    def costs(self, stepped: np.ndarray) -> np.ndarray:
+        """Per-env cost of the step just observed (the shields', docs/design/cost.md; 0 where not ``stepped``)."""
+        return np.where(stepped, self.scores["cost"], 0.0)
 
     def episode(self, done: np.ndarray) -> dict:
         """The episode statistics of every env (valid where ``done``), banked into ``totals`` for the done ones."""
@@ -196,19 +193,11 @@ class _Batch:
         index = np.asarray(actions, dtype=np.int64).reshape(self.n) - self.start
         if ((index < 0) | (index >= self.a)).any():
             raise InvalidArgumentError(f"actions {np.asarray(actions).tolist()} are not all in 0..{self.a - 1} (+ start {self.start})")
-        self.last = self.shields.act(index.tolist())
-        return self.last["action"] + self.start
+        return self.shields.act(index.tolist())["action"] + self.start
 
-    def record(self, cost_r: np.ndarray) -> dict:
-        s, d = self.scores, self.last
-        out = {
-            "robustness": s["robustness"], "mask": s["mask"], "prefix_robustness": s["prefix_robustness"],
-            "dead_end": s["dead_end"], "cost_robustness": cost_r,
-        }
-        if d is not None:
-            out.update(action=d["action"] + self.start, agent_action=d["agent_action"] + self.start,
-                       intervened=d["intervened"], masked=d["masked"])
-        return out
+    def record(self, per_env: bool = False) -> Any:
+        """Every env's step record, written by the core (``VectorShield.record``)."""
+        return self.shields.record(self.start, per_env)
 
     @property
     def total_masked(self) -> int:
@@ -322,8 +311,7 @@ class SafeDecVectorWrapper(_gym_base().vector.VectorWrapper):
         b.restart(every)
         b.observe(obs, np.zeros(b.n, bool), self._mask(obs, info))
         self._autoreset[:] = False
-        b.last = None
-        return obs, self._publish(info, np.zeros(b.n), np.zeros(b.n))
+        return obs, self._publish(info, np.zeros(b.n))
 
     def _mask(self, obs: Any, info: Any) -> Any:
         b = self.batch
@@ -347,29 +335,29 @@ class SafeDecVectorWrapper(_gym_base().vector.VectorWrapper):
             final = _with_rows(obs, idx, [info["final_obs"][i] for i in idx])
             mask = self._mask(obs, info)  # the reset states' masks (the final ones' are not needed: nothing is scored there)
             b.observe(final, done, mask)
-            cost, cost_r = b.costs(np.ones(b.n, bool))
+            cost = b.costs(np.ones(b.n, bool))
             episode = b.episode(done)
-            b.restart(idx)
+            b.restart(idx, within_step=True)
             b.observe(_take(obs, idx), np.zeros(len(idx), bool), None if mask is None else mask[idx], indices=idx)
         else:
             b.restart(np.flatnonzero(resetting))
             b.observe(obs, done & ~resetting, self._mask(obs, info))
             stepped = ~resetting
-            cost, cost_r = b.costs(stepped)
+            cost = b.costs(stepped)
             episode = b.episode(done & stepped) if done.any() else None
             done = done & stepped
         if not self._same_step:  # the envs that end now reset on the next step
             self._autoreset = np.asarray(term) | np.asarray(trunc)
-        info = self._publish(info, cost, cost_r)
+        info = self._publish(info, cost)
         if episode is not None and done.any():
             info["safedec"]["episode"] = episode
             info["safedec"]["_episode"] = done
         return obs, reward, term, trunc, info
 
-    def _publish(self, info: dict, cost: np.ndarray, cost_r: np.ndarray) -> dict:
+    def _publish(self, info: dict, cost: np.ndarray) -> dict:
         b = self.batch
         ones = np.ones(b.n, dtype=bool)
-        info["safedec"], info["_safedec"] = b.record(cost_r), ones
+        info["safedec"], info["_safedec"] = b.record(), ones
         info["cost"], info["_cost"] = cost, ones
         info["action_mask"], info["_action_mask"] = b.scores["mask"].astype(np.int8), ones
         return info
@@ -444,7 +432,6 @@ def _make_sb3_class() -> Any:
             every = np.arange(b.n)
             b.restart(every)
             b.observe(obs, np.zeros(b.n, bool), self._masks(obs, self.venv.reset_infos))
-            b.last = None
             return obs
 
         def step_async(self, actions: np.ndarray) -> None:
@@ -459,13 +446,13 @@ def _make_sb3_class() -> Any:
             # for the ended envs, info holds the final step's mask, obs and action_masks() the next episode's
             masks = self._masks(obs, infos)
             b.observe(final, done, masks)
-            cost, cost_r = b.costs(np.ones(b.n, bool))
-            record = b.record(cost_r)
+            cost = b.costs(np.ones(b.n, bool))
+            records = b.record(per_env=True)
             episode = b.episode(done) if len(idx) else None
             for i, info in enumerate(infos):
-                info["safedec"] = {k: v[i] for k, v in record.items()}
+                info["safedec"] = records[i]
                 info["cost"] = float(cost[i])
-                info["action_mask"] = record["mask"][i].astype(np.int8)
+                info["action_mask"] = records[i]["mask"].astype(np.int8)
                 if episode is not None and done[i]:
                     info["safedec"]["episode"] = {k: v[i].item() for k, v in episode.items()}
             if len(idx):

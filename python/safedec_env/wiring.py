@@ -12,7 +12,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safedec_env import _core
-from safedec_env._core import EnvStep, InvalidArgumentError, NonFiniteError, ShapeError, Spec, Unicycle
+from safedec_env._core import InvalidArgumentError, NonFiniteError, ShapeError, Spec, Unicycle
 from safedec_env.dynamics import CallableDynamics, SimulationLookahead, as_dynamics
 
 # ------------------------------------------------------------------ spec sources
@@ -398,19 +398,6 @@ def not_discrete(space: spaces.Space) -> str:
 
 
 
-class Refusing:
-    """Stands for the step after a step or reset raised: refuses until ``reset()`` (no check on the happy path)."""
-
-    def __init__(self, failed: Optional[EnvStep], message: str):
-        self.failed, self.message = failed, message
-
-    def __call__(self, action: Any) -> Any:
-        raise gym.error.ResetNeeded(self.message)
-
-    def take_failed_state(self) -> Any:
-        return None if self.failed is None else self.failed.take_failed_state()
-
-
 def explain_state(wrapper: "SafeDecWrapper", state: Any, exc: Exception) -> None:
     """Raise an error that says what is wrong with the state ``state_fn`` gave and how to fix it (or return)."""
     spec = wrapper.shield.spec if wrapper.shield is not None else None
@@ -520,14 +507,6 @@ def shield_actions(options: dict, start: int, space: spaces.Discrete) -> dict:
         if not 0 <= fallback < int(space.n):
             raise InvalidArgumentError(f"fallback {fallback + start} is not an action of {space}")
     return {"fallback": fallback, "keep": None if keep is None else [a - start if is_integer(a) else a for a in keep]}
-
-
-def is_action(action: Any, start: int, n_actions: int) -> bool:
-    """Whether ``action`` is one of the env's (a step given anything else is refused before it runs)."""
-    try:
-        return 0 <= int(action) - start < n_actions
-    except (TypeError, ValueError):
-        return False
 
 
 def refused_after(exc: BaseException) -> str:

@@ -163,12 +163,12 @@ import numpy as np
 from gymnasium import spaces
 
 from safedec_env import _core
-from safedec_env._core import COSTS, Decision, EnvStep, InvalidArgumentError, NonFiniteError, ShapeError, Shield, Spec, Unicycle
+from safedec_env._core import COSTS, Decision, InvalidArgumentError, NonFiniteError, ShapeError, Shield, Spec, Unicycle
 from safedec_env.infinity import InfinityBound
 from safedec_env.totals import LifetimeTotals
 from safedec_env.wiring import (
-    INFO, STEP_ARGUMENTS, EnvMask, FixedSpec, Refusing, StateReading, Successors, dynamics_model, explain_state,
-    is_action, not_discrete, refused_after, scoring_rule, shield_actions, spec_source,
+    INFO, STEP_ARGUMENTS, EnvMask, FixedSpec, StateReading, dynamics_model, explain_state,
+    not_discrete, refused_after, scoring_rule, shield_actions, spec_source,
 )
 
 __all__ = ["SafeDecWrapper", "MODES", "COSTS", "STEP_ARGUMENTS"]
@@ -298,8 +298,6 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         #: Counts over every finished or abandoned episode of this wrapper (``masked_action_count`` reads them).
         self.totals = LifetimeTotals()
         self._banked = True
-        #: the plain step as one core call, built at each reset (``_plain_env_step``)
-        self._env_step: Optional[EnvStep] = None
         #: why the wrapper refuses to step until reset() (a step or reset raised), else None
         self._failed: Optional[str] = None
 
@@ -317,19 +315,11 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                        doc="A copy of the current episode's monitor (the executed prefix).")
 
     # ------------------------------------------------------------------ episode
-    def _is_plain_step(self) -> bool:
-        """Whether a step needs nothing but the state and the shield (then ``step`` is one :class:`EnvStep` call)."""
-        return ((self._scoring is None or self._successors is not None)
-                and (self._mask_source is None or self._mask_source is INFO)
-                and self._step_sink is None and (self._obs_is_state or self._env_state is not None))
-
     _scores = property(lambda self: None if self.shield is None else self.shield.last_scores,
                        doc="The scores of the state just reached (None before the first reset).")
 
     def _set_scoring(self) -> None:
         self._scoring, fixed = scoring_rule(self._model, self._sync, self._one_step, self.n_actions)
-        # exact lookahead's successors, called by EnvStep on the plain step
-        self._successors = self._scoring.model.successors if type(self._scoring) is Successors else None
         start = {"start": self._start} if self._start else {}
         # Shield.observe's keyword arguments on a step, and on the last step of an episode
         self._observe_kwargs = {**fixed, **start}
@@ -379,7 +369,6 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._bank()
         # until this reset has observed its state, a failure below leaves the wrapper unusable (as a failed step does)
         self._failed = "the last reset() raised: call reset() again"
-        self._env_step = Refusing(None, self._failed)  # type: ignore[assignment]
         obs, info = self.env.reset(seed=seed, options=options)
         source, u = self._spec_source, self.env.unwrapped
         key = source.key(u)
@@ -400,17 +389,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._observe(obs, info, False, stepped=False)
         # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
         self._set_scoring()
-        self._env_step = self._plain_env_step() if self._is_plain_step() else None
         self._banked = False
         self._failed = None
         return obs, info
-
-    def _plain_env_step(self) -> EnvStep:
-        """The plain step (``_is_plain_step``) as one core call: act, the env's step, observe."""
-        kwargs = self._observe_kwargs
-        return EnvStep(self.shield, self.env, start=self._start, step_fn=kwargs.get("step_fn"), model=kwargs.get("model"),
-                       actions=kwargs.get("actions"), successors=self._successors, env_state=self._env_state,
-                       mask_from_info=self._mask_source is INFO)
 
     def decide(self, logits: Any, greedy: bool = True, seed: Any = None, uniforms: Any = None) -> Decision:
         """Decode the agent's logits (A,) under the wrapper's mode (``Shield.decide``); ``step(decision.action +
@@ -423,20 +404,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self.shield.decide(logits, greedy, seed, uniforms)  # positional: cheaper to parse, once per step
 
     def step(self, action: Any):
-        env_step = self._env_step
-        if env_step is not None:
-            try:
-                return env_step(action)
-            except BaseException as exc:
-                if type(env_step) is Refusing:
-                    raise
-                if is_action(action, self._start, self.n_actions):  # else refused before it ran: still in step
-                    self._refuse_until_reset(exc, env_step)
-                if isinstance(exc, (ShapeError, NonFiniteError, TypeError, ValueError)):
-                    state = env_step.take_failed_state()
-                    if state is not None:
-                        explain_state(self, state, exc)
-                raise
+        if self._failed is not None:
+            raise gym.error.ResetNeeded(self._failed)
         if self.shield is None or self._scores is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         index = int(action) - self._start
@@ -445,13 +414,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         try:
             return self._shielded_step(action, index)
         except BaseException as exc:
-            self._refuse_until_reset(exc, None)
+            # the env and the shield's trace may disagree by a step: only reset() is accepted
+            self._failed = refused_after(exc)
             raise
-
-    def _refuse_until_reset(self, exc: BaseException, env_step: Optional[EnvStep]) -> None:
-        """After a step raised, the env and the shield's trace may disagree by a step: only ``reset()`` is accepted."""
-        self._failed = refused_after(exc)
-        self._env_step = Refusing(env_step, self._failed)  # type: ignore[assignment]
 
     def _shielded_step(self, action: Any, index: int):
         d = self.shield.act(index)

@@ -107,13 +107,20 @@ impl Strategy for Rcd {
 ///
 /// `alpha` and `beta` must be finite and `>= 0`.
 pub fn rcd_into(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) -> Result<()> {
+    check_rcd_args(z, r, alpha, beta, out)?;
+    rcd_unchecked(z, r, alpha, beta, out);
+    Ok(())
+}
+
+/// The arguments of [`rcd_into`] and [`rcd_bounded_into`]: finite logits
+/// (or `-inf`), one robustness per logit, finite `alpha, beta >= 0`, an
+/// output of the logits' length.
+fn check_rcd_args(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &[f64]) -> Result<()> {
     check_logits(z)?;
     check_robustness(r, z.len())?;
     check_finite_param("alpha", alpha, true)?;
     check_finite_param("beta", beta, true)?;
-    check_len("output buffer", out.len(), z.len())?;
-    rcd_unchecked(z, r, alpha, beta, out);
-    Ok(())
+    check_len("output buffer", out.len(), z.len())
 }
 
 pub(crate) fn rcd_unchecked(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) {
@@ -162,11 +169,7 @@ pub fn rcd(z: &[f64], r: &[f64], alpha: f64, beta: f64) -> Result<Vec<f64>> {
 /// gives `-inf`, `r_max = +inf` gives `-beta * exp(-alpha * r_i)`, equal
 /// robustness gives 0; `alpha == 0` or `beta == 0` leaves `z` unchanged.
 pub fn rcd_bounded_into(z: &[f64], r: &[f64], alpha: f64, beta: f64, out: &mut [f64]) -> Result<()> {
-    check_logits(z)?;
-    check_robustness(r, z.len())?;
-    check_finite_param("alpha", alpha, true)?;
-    check_finite_param("beta", beta, true)?;
-    check_len("output buffer", out.len(), z.len())?;
+    check_rcd_args(z, r, alpha, beta, out)?;
     rcd_bounded_unchecked(z, r, alpha, beta, out);
     Ok(())
 }

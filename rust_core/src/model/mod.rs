@@ -15,6 +15,7 @@ pub use lookahead::lookahead_into;
 pub use outcomes::{Aggregate, LookaheadCost};
 pub use unicycle::{Noise, Primitive, Unicycle};
 
+
 /// What a model's state means where a rule needs it: which components are
 /// a position (in one unit, e.g. metres) and which one, if any, is a heading
 /// (an angle in radians that wraps). The core assumes no pose: a model
@@ -112,6 +113,37 @@ pub trait Dynamics {
     }
 }
 
+/// A model known one action at a time, `f(state, action) -> next state`
+/// (e.g. a Python function of one action): [`PerAction`] makes it a
+/// [`Dynamics`] that predicts every action in turn.
+pub trait ActionStep {
+    fn n_actions(&self) -> usize;
+    fn state_dim(&self) -> usize;
+    /// The successor of `state` under `action` into `out` (n,).
+    fn step(&self, state: &[f64], action: usize, out: &mut [f64]) -> Result<()>;
+}
+
+/// An [`ActionStep`] as [`Dynamics`].
+pub struct PerAction<S>(pub S);
+
+impl<S: ActionStep> Dynamics for PerAction<S> {
+    fn n_actions(&self) -> usize {
+        self.0.n_actions()
+    }
+    fn state_dim(&self) -> usize {
+        self.0.state_dim()
+    }
+    fn predict(&self, state: &[f64], out: &mut [f64]) -> Result<()> {
+        let n = self.0.state_dim();
+        if state.len() != n || out.len() != n * self.0.n_actions() {
+            return Err(Error::Shape(format!("a state of {} components, expected {n}", state.len())));
+        }
+        for (action, row) in out.chunks_exact_mut(n).enumerate() {
+            self.0.step(state, action, row)?;
+        }
+        Ok(())
+    }
+}
 
 /// Largest number of action sequences [`Unicycle::rollout_all`] enumerates
 /// (`A^H`); beyond it the caller should expand a pruned tree with

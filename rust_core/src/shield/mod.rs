@@ -84,7 +84,9 @@ mod scoring;
 pub use batch::ShieldBatch;
 pub use config::{FaultRule, Rule, ShieldConfig, DEFAULT_KAPPA, LEGACY_NOVELTY_CELL};
 pub use margins::FaultState;
-pub use record::{EpisodeStats, Scores, ShieldState, Step};
+pub use scoring::Prediction;
+pub use record::{EpisodeEnd, EpisodeRecord, EpisodeStats, InfoRecord, LookaheadRecord, Scores, ShieldState, Step, StepRecord, TimedCost};
+use record::Executed;
 
 /// Scores of candidate sequences `(count, k, n)` under `rule`.
 fn peek_rule(monitor: &mut Monitor, rule: Rule, seqs: &[f64], k: usize, out: &mut [f64]) -> Result<()> {
@@ -138,6 +140,11 @@ pub struct Shield {
     safety: SafetyCost,
     /// What the last scoring cost.
     cost: LookaheadCost,
+    /// The last executed step of this episode (the record's action), or
+    /// the one that ended the last episode ([`reset_within_step`](Self::reset_within_step)).
+    executed: Option<Executed>,
+    /// Whether the budget warning was taken ([`take_budget_warning`](Self::take_budget_warning)).
+    budget_warned: bool,
     /// The novelty option's visit counts of this episode.
     novelty: Option<Novelty>,
     /// The fault rule's state.
@@ -232,6 +239,8 @@ impl Shield {
             scores: Scores::unconstrained(n, f64::INFINITY),
             episode: EpisodeStats::default(),
             cost: LookaheadCost::default(),
+            executed: None,
+            budget_warned: false,
             novelty,
             fault: FaultState::default(),
             candidates: Vec::new(),
@@ -333,6 +342,7 @@ impl Shield {
             n.restore(snap)?;
         }
         self.fault = state.fault.clone().unwrap_or_default();
+        self.executed = None;
         self.phase = Phase::Unscored;
         if let Some(scores) = &state.scores {
             let n = self.n_actions();
@@ -361,6 +371,7 @@ impl Shield {
         self.scores = Scores::unconstrained(self.n_actions(), f64::INFINITY);
         self.phase = Phase::Unscored;
         self.episode = EpisodeStats::default();
+        self.executed = None;
         self.safety.reset();
         if let Some(n) = &mut self.novelty {
             n.reset();
@@ -721,6 +732,7 @@ impl Shield {
             let dim = self.candidates.len() / n;
             self.fault.expect(pose, step.action, &self.candidates[step.action * dim..(step.action + 1) * dim]);
         }
+        self.executed = Some(Executed { action: step.action, agent_action: step.agent_action, intervened: step.intervened, masked: step.masked, cost_robustness: None });
         let e = &mut self.episode;
         e.steps += 1;
         e.interventions += step.intervened as u64;

@@ -1,10 +1,15 @@
 //! What a shield reports: the [`Scores`] of a state, the [`Step`] it
-//! decided, the [`EpisodeStats`] so far, and the per-episode state a pickle
-//! carries ([`ShieldState`]).
+//! decided, the [`EpisodeStats`] so far, the per-episode state a pickle
+//! carries ([`ShieldState`]), and the one schema of what a wrapper publishes
+//! each step ([`InfoRecord`]: `info["safedec"]`, `info["cost"]`) and at an
+//! episode's end ([`EpisodeRecord`]), for single and vector wrappers alike.
 
 use serde::{Deserialize, Serialize};
 
 use crate::decode::NoveltySnapshot;
+use crate::model::LookaheadCost;
+
+use super::Shield;
 
 /// The scores of the state just observed, one entry per action.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -40,7 +45,7 @@ impl Scores {
 }
 
 /// What the shield decided for one step.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Step {
     /// The action to execute.
     pub action: usize,
@@ -100,4 +105,172 @@ pub struct ShieldState {
     pub novelty: Option<NoveltySnapshot>,
     /// The fault rule's state (with `fault`).
     pub fault: Option<super::margins::FaultState>,
+}
+
+/// The last executed step's decision (what [`Shield::act`] returned), for the record.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Executed {
+    pub(crate) action: usize,
+    pub(crate) agent_action: usize,
+    pub(crate) intervened: bool,
+    pub(crate) masked: bool,
+    /// The cost robustness of the step, kept across a [`Shield::reset_within_step`].
+    pub(crate) cost_robustness: Option<f64>,
+}
+
+/// What a wrapper writes into a step's info dict: `safedec` (the
+/// [`StepRecord`]) and, after a step (not at a reset), `cost`, the step's
+/// safety cost (docs/design/cost.md).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct InfoRecord {
+    pub safedec: StepRecord,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cost: Option<f64>,
+}
+
+/// One step's record (`info["safedec"]`): the scores of the state just
+/// reached, the decision that reached it (action indices shifted by the
+/// action space's `start`; -1 and false before an episode's first step),
+/// the step's cost robustness and what its scoring cost; at the episode's
+/// end also its verdict ([`EpisodeEnd`], flattened in).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StepRecord {
+    pub robustness: Vec<f64>,
+    pub mask: Vec<bool>,
+    pub prefix_robustness: f64,
+    pub dead_end: bool,
+    pub action: i64,
+    pub agent_action: i64,
+    pub intervened: bool,
+    pub masked: bool,
+    pub enforced: bool,
+    pub cost_robustness: f64,
+    pub lookahead: LookaheadRecord,
+    #[serde(flatten)]
+    pub end: Option<EpisodeEnd>,
+}
+
+/// The episode's verdict in its last step's record.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EpisodeEnd {
+    pub satisfied: bool,
+    pub trajectory_robustness: f64,
+    pub episode: EpisodeRecord,
+}
+
+/// [`LookaheadCost`] without the seconds, so the record of a seeded episode
+/// is the same on every run (Gymnasium's determinism check).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LookaheadRecord {
+    pub sequences: u64,
+    pub predictions: u64,
+    pub depth: usize,
+    pub truncated: bool,
+    /// 0, not None, for the full horizon: per-step infos go into buffers
+    /// (Tianshou's turns None into NaN).
+    pub postponed_to: usize,
+}
+
+/// [`LookaheadRecord`] with the seconds (`Shield.cost`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TimedCost {
+    #[serde(flatten)]
+    pub cost: LookaheadRecord,
+    pub seconds: f64,
+}
+
+impl From<LookaheadCost> for LookaheadRecord {
+    fn from(c: LookaheadCost) -> Self {
+        LookaheadRecord { sequences: c.sequences, predictions: c.predictions, depth: c.depth, truncated: c.truncated, postponed_to: c.postponed_to.unwrap_or(0) }
+    }
+}
+
+/// What the shield did over the episode so far (`Shield.episode`,
+/// `info["safedec"]["episode"]`): the counts, the verdict of the executed
+/// prefix, the summed safety costs and the fault rule's detections.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EpisodeRecord {
+    pub steps: u64,
+    pub interventions: u64,
+    pub masked: u64,
+    pub dead_ends: u64,
+    pub satisfied: bool,
+    pub trajectory_robustness: f64,
+    pub cost: f64,
+    pub cost_robustness: f64,
+    /// 0 without a fault rule.
+    pub faults: u64,
+}
+
+impl Shield {
+    /// The record of the step just observed (see [`StepRecord`]); `finished`:
+    /// the episode ended at it.
+    pub fn step_record(&self, start: i64, finished: bool) -> StepRecord {
+        let s = self.scores();
+        let (action, agent_action, intervened, masked) = match self.executed {
+            Some(e) => (e.action as i64 + start, e.agent_action as i64 + start, e.intervened, e.masked),
+            None => (-1, -1, false, false),
+        };
+        let cost_robustness = self.executed.and_then(|e| e.cost_robustness).unwrap_or(self.step_cost().robustness);
+        StepRecord {
+            robustness: s.robustness.clone(),
+            mask: s.mask.clone(),
+            prefix_robustness: s.prefix_robustness,
+            dead_end: s.dead_end,
+            action,
+            agent_action,
+            intervened,
+            masked,
+            enforced: self.config().enforce,
+            cost_robustness,
+            lookahead: self.cost().into(),
+            end: finished.then(|| EpisodeEnd {
+                satisfied: self.satisfied(),
+                trajectory_robustness: s.prefix_robustness,
+                episode: self.episode_record(),
+            }),
+        }
+    }
+
+    /// [`reset`](Self::reset) within an env step that ended the episode and
+    /// started the next (a vector env's same-step autoreset): the record of
+    /// the new episode's first state still reports the step that ended the
+    /// last one (its action and cost robustness), until the next act.
+    /// `spec`: the new episode's, as [`set_spec`](Self::set_spec).
+    pub fn reset_within_step(&mut self, spec: Option<std::sync::Arc<crate::stl::Spec>>) -> crate::error::Result<()> {
+        let executed = self.executed.map(|e| Executed { cost_robustness: Some(self.step_cost().robustness), ..e });
+        match spec {
+            Some(spec) => self.set_spec(spec)?,
+            None => self.reset(),
+        }
+        self.executed = executed;
+        Ok(())
+    }
+
+    /// [`step_record`](Self::step_record) with the step's cost (`stepped`:
+    /// after a step, not a reset).
+    pub fn info_record(&self, start: i64, finished: bool, stepped: bool) -> InfoRecord {
+        InfoRecord { safedec: self.step_record(start, finished), cost: stepped.then(|| self.step_cost().cost) }
+    }
+
+    /// What the last scoring cost, with its seconds.
+    pub fn timed_cost(&self) -> TimedCost {
+        TimedCost { cost: self.cost().into(), seconds: self.cost().seconds }
+    }
+
+    /// The episode so far (see [`EpisodeRecord`]).
+    pub fn episode_record(&self) -> EpisodeRecord {
+        let e = self.episode();
+        EpisodeRecord {
+            steps: e.steps,
+            interventions: e.interventions,
+            masked: e.masked,
+            dead_ends: e.dead_ends,
+            satisfied: self.satisfied(),
+            trajectory_robustness: self.scores().prefix_robustness,
+            cost: e.cost,
+            cost_robustness: e.cost_robustness,
+            faults: self.faults(),
+        }
+    }
 }

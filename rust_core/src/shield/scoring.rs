@@ -7,7 +7,43 @@ use crate::model::{outcomes, Dynamics, LookaheadCost};
 
 use super::{margins, peek_rule, Scores, Shield};
 
+/// Where the candidate next states of a scoring come from: the one choice
+/// every caller (the bindings' `observe(model=...)`, `candidates=`,
+/// `outcomes=`, `step_fn=`) goes through ([`Shield::score_from`]).
+pub enum Prediction<'a> {
+    /// The shield's unicycle, searched to the horizon.
+    Native,
+    /// A model handed in, searched to the horizon (a Python model, or
+    /// [`PerAction`](crate::model::PerAction) over a function of one action).
+    Model(&'a dyn Dynamics),
+    /// One predicted next state per action, `(A, n)` row-major (horizon 1).
+    Candidates(&'a [f64]),
+    /// `k` possible next states per action, `(A, k, n)`, with their weights `(A, k)` (horizon 1).
+    Outcomes { outcomes: &'a [f64], k: usize, weights: Option<&'a [f64]> },
+}
+
 impl Shield {
+    /// Score the actions of `state` (the state just committed) from `source`.
+    pub fn score_from(&mut self, state: &[f64], source: Prediction<'_>) -> Result<&Scores> {
+        match source {
+            Prediction::Native => self.score(state),
+            Prediction::Model(model) => self.score_with(model, state),
+            Prediction::Candidates(c) => self.score_candidates(c),
+            Prediction::Outcomes { outcomes, k, weights } => self.score_outcomes(outcomes, k, weights),
+        }
+    }
+
+    /// The warning to issue when the last scoring took longer than the
+    /// config's `budget_ms`, once per shield (then `None` for good).
+    pub fn take_budget_warning(&mut self) -> Option<String> {
+        if self.budget_warned {
+            return None;
+        }
+        let message = self.over_budget();
+        self.budget_warned = message.is_some();
+        message
+    }
+
     /// Robustness per first action of a `horizon`-step search of `model` from `state` into `out`.
     pub(super) fn search(&mut self, model: &dyn Dynamics, state: &[f64], horizon: usize, out: &mut [f64], predicted: &mut bool) -> Result<LookaheadCost> {
         let n = self.n_actions();
@@ -84,7 +120,7 @@ impl Shield {
         let (n, dim) = (self.n_actions(), self.spec().dim());
         if k == 0 || outcomes.len() != n * k * dim {
             return Err(Error::Shape(format!(
-                "outcomes have {} values, expected {n} actions x {k} outcomes x {dim} state components",
+                "outcomes have {} values, expected ({n}, K, n) = {n} x {k} x {dim}: K possible next states for each of the {n} actions",
                 outcomes.len()
             )));
         }
@@ -121,7 +157,13 @@ impl Shield {
                 self.config.horizon
             )));
         }
-        let n = self.n_actions();
+        let (n, dim) = (self.n_actions(), self.spec().dim());
+        if candidates.len() != n * dim {
+            return Err(Error::Shape(format!(
+                "candidates have {} values, expected {n} actions x {dim} state components (one predicted state per action)",
+                candidates.len()
+            )));
+        }
         let mut robustness = std::mem::take(&mut self.scores.robustness);
         robustness.resize(n, 0.0);
         let predicted = self.config.fault.is_some();

@@ -22,6 +22,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safedec_env._core import Unicycle, wrap_angle
+from safedec_env.nav.envs.actions import ACTIONS
 
 from . import homegen
 from .homegen import TARGET_TYPES, Home, generate_home
@@ -39,13 +40,11 @@ from .robot import (
     scene_xml,
 )
 
-#: The core's unicycle over its default table: the dynamics SafeDec scores
+#: The core's unicycle over SafeNav's table (nav/envs/actions.py): the dynamics SafeDec scores
 #: actions with, and the goal pose every primitive's controller tracks.
-UNICYCLE = Unicycle()
+UNICYCLE = Unicycle(actions=ACTIONS)
 
-#: The discrete action primitives, in action-index order: the core's default
-#: table (``forward``/``lateral`` in metres, ``turn`` in radians, positive =
-#: counter-clockwise).
+#: The discrete action primitives, in action-index order, as the core holds them.
 ACTION_TABLE: Tuple[Dict[str, Any], ...] = tuple(UNICYCLE.actions)
 END_ACTION = UNICYCLE.action_index("end")
 

@@ -1,4 +1,4 @@
-"""`EnvStep`: the wrapper's common step in one core call gives the same steps as the Python path."""
+"""The wrapper's step path: what it hands the env, what it refuses, what it explains, what it frees."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 import safedec_env as sd
-from safedec_env._core import EnvStep
 from safedec_env.wrapper import SafeDecWrapper
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -33,12 +32,6 @@ def cartpole(mode: str, **kwargs: Any) -> SafeDecWrapper:
     kwargs.setdefault("dynamics", cartpole_model)
     kwargs.setdefault("state_fn", "obs")
     return SafeDecWrapper(gym.make("CartPole-v1"), spec=CARTPOLE_SPEC, variables=CARTPOLE_VARS, mode=mode, **kwargs)
-
-
-def python_path(env: SafeDecWrapper) -> SafeDecWrapper:
-    """The same wrapper with the EnvStep turned off (every step takes the Python path)."""
-    env._plain_env_step = lambda: None  # type: ignore[method-assign]
-    return env
 
 
 def same(a: Any, b: Any) -> bool:
@@ -62,31 +55,6 @@ def rollout(env: SafeDecWrapper, steps: int, seed: int = 0) -> Iterator[Any]:
             yield env.reset(seed=seed + episode)
 
 
-@pytest.mark.parametrize(
-    "make",
-    [
-        pytest.param(lambda m: cartpole(m), id="cartpole-callable"),
-        pytest.param(lambda m: cartpole(m, dynamics="simulate", state_fn=None), id="cartpole-simulate"),
-        pytest.param(lambda m: SafeDecWrapper(PointNavEnv(max_steps=15), mode=m), id="pointnav-unicycle-safedec_state"),
-        pytest.param(lambda m: SafeDecWrapper(PointNavEnv(max_steps=15), mode=m, dynamics="simulate"), id="pointnav-simulate"),
-        pytest.param(lambda m: cartpole(m, horizon=2), id="cartpole-horizon2-model"),
-    ],
-)
-@pytest.mark.parametrize("mode", ["unconstrained", "filter", "hcd", "rcd"])
-def test_env_step_gives_the_python_paths_steps(make: Any, mode: str) -> None:
-    fused, plain = make(mode), python_path(make(mode))
-    a, b = list(rollout(fused, 120)), list(rollout(plain, 120))
-    assert isinstance(fused._env_step, EnvStep) and plain._env_step is None
-    assert len(a) == len(b)
-    finished = 0
-    for x, y in zip(a, b):
-        assert len(x) == len(y)
-        for u, v in zip(x, y):
-            assert same(u, v), (u, v)
-        finished += "episode" in x[-1]["safedec"]
-    assert finished > 0  # the last step of an episode (finish, episode statistics) went through both paths
-
-
 class _TaxiWithState(TaxiEnv):
     """Taxi with the SafeDec state protocol, so its step is the plain one (the env's mask in info)."""
 
@@ -99,19 +67,16 @@ def taxi() -> SafeDecWrapper:
                           dynamics=lambda s, a: [float(s[0])], mode="hcd")
 
 
-def test_the_envs_mask_in_info_is_anded_on_the_env_step() -> None:
-    fused, plain = taxi(), python_path(taxi())
-    for x, y in zip(rollout(fused, 100, seed=1), rollout(plain, 100, seed=1)):
-        for u, v in zip(x, y):
-            assert same(u, v)
-    assert fused._env_step is not None
-    _, _, _, _, info = fused.step(0)
+def test_the_envs_mask_in_info_is_anded() -> None:
+    env = taxi()
+    assert sum(1 for _ in rollout(env, 100, seed=1)) > 100
+    _, _, _, _, info = env.step(0)
     assert not info["action_mask"].all()  # Taxi forbids pickup/dropoff away from the passenger
     np.testing.assert_array_equal(info["action_mask"], info["safedec"]["mask"].astype(np.int8))
 
 
-def test_a_bad_action_is_refused_as_on_the_python_path() -> None:
-    for env in (cartpole("hcd"), python_path(cartpole("hcd"))):
+def test_a_bad_action_is_refused_before_anything_runs() -> None:
+    for env in (cartpole("hcd"), cartpole("filter")):
         env.reset(seed=0)
         with pytest.raises(sd.InvalidArgumentError, match=r"action 2 is not in Discrete\(2\)"):
             env.step(2)
@@ -157,7 +122,6 @@ def test_the_agents_own_action_object_reaches_the_env() -> None:
     rec = _Recorder(gym.make("CartPole-v1"))
     env = SafeDecWrapper(rec, spec="G (x > -100)", variables=CARTPOLE_VARS, dynamics=cartpole_model, state_fn="obs", mode="hcd")
     env.reset(seed=0)
-    assert env._env_step is not None
     env.step(np.int64(1))
     env.step(np.array(0, dtype=np.int32))  # a 0-d array, as some agents return
     assert type(rec.actions[0]) is np.int64 and type(rec.actions[1]) is np.ndarray
@@ -173,20 +137,18 @@ def test_an_info_mapping_is_copied_into_a_dict() -> None:
     assert obs.shape == (4,) and reward == 1.0
 
 
-@pytest.mark.parametrize("fused", [True, False])
-def test_a_nan_state_is_explained_on_the_env_step(fused: bool) -> None:
+def test_a_nan_state_is_explained_and_the_wrapper_refuses_until_reset() -> None:
     env = SafeDecWrapper(_Recorder(gym.make("CartPole-v1"), nan_at=3), spec=CARTPOLE_SPEC, variables=CARTPOLE_VARS,
                          dynamics=cartpole_model, state_fn="obs", mode="hcd")
-    if not fused:
-        python_path(env)
     env.reset(seed=0)
-    assert (env._env_step is not None) == fused
     env.step(0)
     env.step(0)
     with pytest.raises(sd.NonFiniteError, match=r"the state's `theta` \(component 2\) is NaN"):
         env.step(0)
-    if fused:
-        assert env._env_step.take_failed_state() is None  # taken once, by the wrapper
+    with pytest.raises(gym.error.ResetNeeded, match="call reset"):
+        env.step(0)
+    env.reset(seed=1)
+    env.step(0)
 
 
 def test_a_pickled_wrapper_steps_its_own_env() -> None:
@@ -194,7 +156,6 @@ def test_a_pickled_wrapper_steps_its_own_env() -> None:
     env.reset(seed=4)
     env.step(0)
     clone = pickle.loads(pickle.dumps(env))
-    assert clone._env_step is not env._env_step
     before = np.array(env.unwrapped.state)
     a = clone.step(1)
     np.testing.assert_array_equal(np.array(env.unwrapped.state), before)  # the original did not move
@@ -212,11 +173,10 @@ def test_a_wrapper_its_own_model_refers_to_is_collected() -> None:
         return state + PUSH[action]
 
     env = cartpole("hcd", dynamics=model)
-    model.wrapper = env  # type: ignore[attr-defined]  # a cycle: wrapper -> EnvStep -> model -> wrapper
+    model.wrapper = env  # type: ignore[attr-defined]  # a cycle: wrapper -> model -> wrapper
     env.reset(seed=0)
     env.step(0)
-    assert env._env_step is not None
     ref = weakref.ref(env)
     del env, model
     gc.collect()
-    assert ref() is None  # the collector saw the EnvStep's reference to the model and freed the cycle
+    assert ref() is None  # the collector freed the cycle

@@ -1,0 +1,102 @@
+//! The one conversion of the core's serde records to Python: structs and
+//! maps as dicts, lists of numbers or bools as numpy arrays, other lists as
+//! lists; [`columns`] stacks the records of a batch field by field
+//! (`(B,)` and `(B, A)` arrays), as the vector wrappers publish them.
+
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::exceptions::PyTypeError;
+use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyDict, PyList, PyString};
+use serde::Serialize;
+
+use safedec_core::tree::{to_tree, Tree};
+
+fn tree_of<T: Serialize + ?Sized>(value: &T) -> PyResult<Tree> {
+    to_tree(value).map_err(|e| PyTypeError::new_err(format!("internal error converting a record: {e}")))
+}
+
+/// `value` as a Python object (see the module docs).
+pub(crate) fn to_python<'py, T: Serialize + ?Sized>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
+    convert(py, &tree_of(value)?)
+}
+
+/// The records `rows` of a batch as one object of the same keys whose leaves are stacked along a first axis.
+pub(crate) fn columns<'py, T: Serialize>(py: Python<'py>, rows: &[T]) -> PyResult<Bound<'py, PyAny>> {
+    let trees = rows.iter().map(tree_of).collect::<PyResult<Vec<_>>>()?;
+    stack(py, &trees.iter().collect::<Vec<_>>())
+}
+
+fn convert<'py>(py: Python<'py>, t: &Tree) -> PyResult<Bound<'py, PyAny>> {
+    Ok(match t {
+        Tree::None => py.None().into_bound(py),
+        Tree::Bool(b) => PyBool::new(py, *b).to_owned().into_any(),
+        Tree::Int(i) => i.into_pyobject(py)?.into_any(),
+        Tree::Float(v) => v.into_pyobject(py)?.into_any(),
+        Tree::Str(s) => PyString::new(py, s).into_any(),
+        Tree::List(items) => match array(py, &items.iter().collect::<Vec<_>>(), &[items.len()])? {
+            Some(a) => a,
+            None => PyList::new(py, items.iter().map(|i| convert(py, i)).collect::<PyResult<Vec<_>>>()?)?.into_any(),
+        },
+        Tree::Map(entries) => {
+            let d = PyDict::new(py);
+            for (k, v) in entries {
+                d.set_item(PyString::intern(py, k), convert(py, v)?)?;
+            }
+            d.into_any()
+        }
+    })
+}
+
+/// Leaves of one kind (all floats, all bools or all ints) as an array of `shape`; None otherwise.
+fn array<'py>(py: Python<'py>, leaves: &[&Tree], shape: &[usize]) -> PyResult<Option<Bound<'py, PyAny>>> {
+    macro_rules! of {
+        ($variant:ident) => {{
+            let values: Option<Vec<_>> = leaves.iter().map(|t| if let Tree::$variant(v) = t { Some(*v) } else { None }).collect();
+            match values {
+                Some(v) => Some(PyArray1::from_vec(py, v).reshape(shape)?.into_any()),
+                None => None,
+            }
+        }};
+    }
+    Ok(match leaves.first() {
+        Some(Tree::Float(_)) => of!(Float),
+        Some(Tree::Bool(_)) => of!(Bool),
+        Some(Tree::Int(_)) => of!(Int),
+        _ => None,
+    })
+}
+
+fn stack<'py>(py: Python<'py>, rows: &[&Tree]) -> PyResult<Bound<'py, PyAny>> {
+    match rows.first() {
+        Some(Tree::Map(first)) => {
+            let d = PyDict::new(py);
+            for (i, (k, _)) in first.iter().enumerate() {
+                let column = rows
+                    .iter()
+                    .map(|r| match r {
+                        Tree::Map(e) if e.get(i).is_some_and(|(key, _)| key == k) => Ok(&e[i].1),
+                        _ => Err(PyTypeError::new_err(format!("internal error: the batch's records differ at `{k}`"))),
+                    })
+                    .collect::<PyResult<Vec<_>>>()?;
+                d.set_item(PyString::intern(py, k), stack(py, &column)?)?;
+            }
+            Ok(d.into_any())
+        }
+        Some(Tree::List(first)) => {
+            let width = first.len();
+            let leaves: Option<Vec<&Tree>> =
+                rows.iter().map(|r| match r { Tree::List(l) if l.len() == width => Some(l.iter()), _ => None }).try_fold(Vec::new(), |mut acc, l| {
+                    acc.extend(l?);
+                    Some(acc)
+                });
+            if let Some(a) = leaves.map(|l| array(py, &l, &[rows.len(), width])).transpose()?.flatten() {
+                return Ok(a);
+            }
+            Ok(PyList::new(py, rows.iter().map(|r| convert(py, r)).collect::<PyResult<Vec<_>>>()?)?.into_any())
+        }
+        _ => match array(py, rows, &[rows.len()])? {
+            Some(a) => Ok(a),
+            None => Ok(PyList::new(py, rows.iter().map(|r| convert(py, r)).collect::<PyResult<Vec<_>>>()?)?.into_any()),
+        },
+    }
+}
