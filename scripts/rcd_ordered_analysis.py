@@ -43,7 +43,7 @@ ACTIONS = ("move_ahead", "move_back", "rotate_left", "rotate_right", "end")
 
 
 def run_cell(family: str, variant: str, episodes: int, alpha: float, beta: float) -> list:
-    config = experiment.EvalConfig(specs=(family,), modes=("rcd",), policy="oracle", alpha=alpha, beta=beta)
+    config = experiment.EvalConfig(specs=(family,), modes=("rcd",), policy="oracle", shield=sd.ShieldConfig(alpha=alpha, beta=beta))
     inner = gym.make("safedec_env/SafeNav-v0", spec=family)
     text = {"rcd:G": G_PART, "rcd:U": U_PART}.get(variant)
     mode = "unconstrained" if variant == "unconstrained" else "rcd"

@@ -163,6 +163,13 @@ impl PyShieldConfig {
         Ok(PyShieldConfig { inner: Self::merged(Some(self), options)? })
     }
 
+    /// Raises what `Shield(spec, n_actions=n_actions, pose=pose, config=self)` would of these settings
+    /// (the checks that need no spec): a wrapper refuses bad settings before its first episode's spec exists.
+    #[pyo3(signature = (n_actions, pose=None))]
+    fn validate(&self, n_actions: usize, pose: Option<PyRef<'_, PyPose>>) -> PyResult<()> {
+        self.inner.validate(n_actions, pose.as_deref().map(|p| &p.inner)).py()
+    }
+
     /// The mode with its options, as tables name it ("hcd_novel", "rcd", ...).
     #[getter]
     fn label(&self) -> String {

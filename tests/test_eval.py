@@ -5,8 +5,10 @@ import math
 
 import pytest
 
+import safedec_env as sd
 from safedec_env.nav import eval as experiment
 from safedec_env.cli import main
+from safedec_env.nav.envs.safenav import ACTION_TABLE
 
 
 def test_wilson_interval_matches_the_closed_form():
@@ -34,16 +36,83 @@ def test_wilson_interval_always_holds_the_rate():
     ("change", "needle"),
     [
         ({"specs": ("avoid", "fly")}, "unknown spec"),
-        ({"modes": ("hcd", "magic")}, "unknown mode"),
         ({"episodes": 0}, "at least 1"),
         ({"policy": "ppo2"}, "unknown policy"),
-        ({"beta": -1.0}, "beta must be"),
-        ({"horizon": 0}, "horizon"),
+        ({"modes": ()}, "no mode"),
     ],
 )
-def test_bad_configurations_say_what_is_allowed(change, needle):
+def test_bad_episode_settings_say_what_is_allowed(change, needle):
     with pytest.raises(ValueError, match=needle):
         experiment.EvalConfig(**change).validated()
+
+
+@pytest.mark.parametrize(
+    ("modes", "refused_in", "options"),
+    [
+        (("hcd", "magic"), "magic", {}),
+        (("rcd",), "rcd", {"beta": -1.0}),
+        (("hcd",), "hcd", {"horizon": 0}),
+        (("hcd",), "hcd", {"fallback": 7}),
+        (("hcd", "hcd_novel"), "hcd_novel", {"novelty_cell": (0.0, 30.0)}),
+    ],
+)
+def test_bad_shield_settings_are_refused_with_the_cores_message(modes, refused_in, options):
+    # the core decides what is wrong (EvalConfig re-checks nothing): its message, for the cell it refuses
+    with pytest.raises(Exception) as core:
+        if refused_in == "magic":
+            sd.ShieldConfig(mode="magic")
+        else:
+            sd.Shield(sd.Spec("G true"), sd.Unicycle(actions=ACTION_TABLE), mode=refused_in, **options)
+    try:
+        config = experiment.EvalConfig(modes=modes, shield=sd.ShieldConfig(**options))
+    except Exception as err:  # the schema itself refuses it
+        assert (type(err), str(err)) == (core.type, str(core.value))
+        return
+    with pytest.raises(core.type) as ours:
+        config.validated()
+    assert str(ours.value) == str(core.value)
+
+
+def test_a_cell_takes_the_shared_settings_and_its_modes_options():
+    shared = sd.ShieldConfig(mode="hcd_novel", novelty=2.0, novelty_cell=(0.2, 45.0), beta=3.0, margin=0.01)
+    config = experiment.EvalConfig(modes=("hcd", "hcd_novel", "rcd_keep"), shield=shared)
+    hcd, novel, keep = (config.cell_shield(m).to_dict() for m in config.modes)
+    assert (hcd["mode"], hcd["keep_mass"], hcd["novelty"], hcd["novelty_cell"]) == ("hcd", False, None, None)
+    assert (novel["novelty"], novel["novelty_cell"]) == (keep["novelty"], keep["novelty_cell"]) == (2.0, [0.2, 45.0])
+    assert keep["bias"] == "bounded" and config.cell_shield("rcd_keep").label == "rcd_keep"
+    assert all((c["beta"], c["margin"]) == (3.0, 0.01) for c in (hcd, novel, keep))
+    assert config.validated() is config
+
+
+def test_the_config_hash_is_the_one_runs_were_logged_under():
+    # the hash as EvalConfig wrote it when its shield settings were loose fields (runs on disk were
+    # logged under it, so --resume finds them): those fields, written out here by name
+    import hashlib
+
+    from safedec_env import __version__
+
+    config = experiment.EvalConfig(episodes=200, modes=("unconstrained", "filter", "hcd", "rcd"), env_kwargs={"max_steps": 200})
+    before = {"policy": "oracle", "seed": 0, "alpha": 1.0, "beta": 1.0, "horizon": 1, "margin": 0.0, "greedy": False,
+              "motion_noise": None, "oracle_temperature": 0.7, "env_kwargs": {"max_steps": 200}, "kappa": 1.0,
+              "novelty_cell": [0.15, 30.0], "margin_calibration": None, "margins": None, "fault": None,
+              "safedec_env": __version__}
+    text = json.dumps(before, sort_keys=True)
+    assert experiment.config_hash(config) == hashlib.sha256(text.encode()).hexdigest()[:16]
+    # the CLI's settings of that run hash the same
+    from safedec_env.nav.cli import build_parser, shield_config
+
+    args = build_parser().parse_args(["--episodes", "200", "--modes", "unconstrained", "filter", "hcd", "rcd"])
+    assert experiment.config_hash(experiment.EvalConfig(shield=shield_config(args), env_kwargs={"max_steps": 200})) \
+        == experiment.config_hash(config)
+
+
+def test_eval_runs_the_papers_four_modes_and_our_best_by_default():
+    from safedec_env.nav.cli import build_parser
+
+    paper = ("unconstrained", "filter", "hcd", "rcd")
+    assert sd.MODES[:4] == paper  # the core's vocabulary: the paper's four first
+    assert experiment.DEFAULT_MODES == paper + ("hcd_novel",)
+    assert tuple(build_parser().parse_args([]).modes) == experiment.EvalConfig().modes == experiment.DEFAULT_MODES
 
 
 def test_missing_model_file_is_reported():
@@ -55,9 +124,9 @@ def test_cli_and_api_share_the_rcd_defaults():
     from safedec_env.nav.cli import build_parser
 
     args = build_parser().parse_args([])
-    config = experiment.EvalConfig()
+    shared = experiment.EvalConfig().shield.to_dict()
     # beta = 1: docs/results.md's results and the "RCD beta" ablation are measured at it
-    assert (args.alpha, args.beta) == (config.alpha, config.beta) == (1.0, 1.0)
+    assert (args.alpha, args.beta) == (shared["alpha"], shared["beta"]) == (1.0, 1.0)
 
 
 def test_cli_rejects_bad_options(capsys):

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from safedec_env import ShieldConfig
 from safedec_env.nav import eval as experiment
 from safedec_env.nav import runner
 from safedec_env.cli import main
@@ -135,8 +136,9 @@ def test_a_resumed_run_may_grow_and_matches_a_fresh_one(tmp_path):
 def test_the_config_hash_tracks_what_decides_an_episode():
     h = experiment.config_hash
     assert h(SMALL) == h(experiment.EvalConfig(specs=("avoid",), modes=("rcd",), episodes=9, seed=5))
-    for change in ({"seed": 6}, {"beta": 2.0}, {"margin": 0.01}, {"motion_noise": (0.01, 0.02)},
-                   {"env_kwargs": {"max_steps": 50}}, {"policy": "ppo"}, {"greedy": True}):
+    for change in ({"seed": 6}, {"shield": ShieldConfig(beta=2.0)}, {"shield": ShieldConfig(margin=0.01)},
+                   {"shield": ShieldConfig(rule="certain")}, {"shield": ShieldConfig(mode="hcd_novel", novelty=2.0)},
+                   {"motion_noise": (0.01, 0.02)}, {"env_kwargs": {"max_steps": 50}}, {"policy": "ppo"}, {"greedy": True}):
         assert h(experiment.EvalConfig(**change)) != h(experiment.EvalConfig()), change
 
 

@@ -163,7 +163,9 @@ import numpy as np
 from gymnasium import spaces
 
 from safedec_env import _core
-from safedec_env._core import COSTS, Decision, EnvStep, InvalidArgumentError, NonFiniteError, ShapeError, Shield, Spec, Unicycle
+from safedec_env._core import (
+    COSTS, Decision, EnvStep, InvalidArgumentError, NonFiniteError, ShapeError, Shield, ShieldConfig, Spec, Unicycle,
+)
 from safedec_env.infinity import InfinityBound
 from safedec_env.totals import LifetimeTotals
 from safedec_env.wiring import (
@@ -183,10 +185,9 @@ _COMPOSED = {"mask_obs_key": "ShieldObservation", "rcd_obs_key": "ShieldObservat
 _DERIVED = ("n_actions", "in_place")
 
 
-def _shield_options(config: Any, options: Mapping[str, Any]) -> Tuple[Any, dict]:
-    """The Shield's settings: ``(config, options)`` as the Shield takes them. ``config`` is an
-    ``sd.ShieldConfig`` (handed on, the core merges ``options`` over it) or a mapping of settings (merged
-    here, ``options`` over it)."""
+def _shield_options(config: Any, options: Mapping[str, Any]) -> Tuple[Optional[ShieldConfig], dict]:
+    """``(config, options)``: ``config`` as an ``sd.ShieldConfig`` (or None), and the keyword options that
+    update it; a mapping given as ``config`` joins the options (``options`` over it)."""
     for name in options:
         if name in _COMPOSED:
             raise TypeError(
@@ -195,29 +196,26 @@ def _shield_options(config: Any, options: Mapping[str, Any]) -> Tuple[Any, dict]
             )
         if name in _DERIVED:
             raise TypeError(f"SafeDecWrapper derives {name} from the env and its dynamics model: do not pass it")
-    if config is None:
-        return None, dict(options)
+    if config is None or isinstance(config, ShieldConfig):
+        return config, dict(options)
     if isinstance(config, Mapping):
         return None, {**config, **options}
-    schema = getattr(_core, "ShieldConfig", None)
-    if schema is not None and isinstance(config, schema):
-        return config, dict(options)
     raise TypeError(f"config must be an sd.ShieldConfig or a mapping of the Shield's settings, got {type(config).__name__}")
 
 
-def _calibrated_margin(options: dict, env: gym.Env, model: Any, spec_builder: Any, state_fn: Any) -> Any:
-    """A margin that is not a number (``"auto"``, ``"auto:Q"`` or a calibration object): the measured margin
-    (and fault rule, unless given) in ``options``; returns the measurement (:mod:`safedec_env.calibration`),
-    or None for a number."""
-    if isinstance(options.get("margin", 0.0), (int, float, np.integer, np.floating)):
-        return None
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating))
+
+
+def _calibrated(config: ShieldConfig, margin: Any, env: gym.Env, model: Any, spec_builder: Any,
+                state_fn: Any) -> Tuple[ShieldConfig, Any]:
+    """A margin that is not a number (``"auto"``, ``"auto:Q"`` or a calibration object): ``config`` with the
+    measured margin (and fault rule, unless it has one), and the measurement (:mod:`safedec_env.calibration`)."""
     from safedec_env.calibration import resolve_margin
 
-    calibration = resolve_margin(options["margin"], env, model, spec_builder, state_fn)
-    options["margin"] = calibration.margin
-    if options.get("fault") is None:
-        options["fault"] = getattr(calibration, "fault", None)
-    return calibration
+    calibration = resolve_margin(margin, env, model, spec_builder, state_fn)
+    fault = getattr(calibration, "fault", None) if config.to_dict()["fault"] is None else None
+    return config.replace(margin=calibration.margin, **({} if fault is None else {"fault": fault})), calibration
 
 
 class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -242,7 +240,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         spec: Union[None, str, Spec] = None,
         dynamics: Any = None,
         *,
-        config: Optional[Mapping[str, Any]] = None,
+        config: Union[None, ShieldConfig, Mapping[str, Any]] = None,
         state_fn: Union[None, str, Callable[..., Any]] = None,
         regions: Union[None, str, Mapping[str, Any], Callable[[gym.Env], Any]] = None,
         variables: Optional[Sequence[str]] = None,
@@ -271,23 +269,30 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._reading, self._state_of, self._step_sink = reading, reading.state_of, reading.step_sink
         self._model, self._obs_is_state, self._env_state = reading.model, reading.obs_is_state, reading.env_state
         self._spec_source = spec_source(env, spec, regions, variables)
-        #: the measurement behind ``margin="auto"`` (:mod:`safedec_env.calibration`), else None
-        self.margin_calibration = _calibrated_margin(options, env, self.dynamics, self._spec_source.build, state_fn)
-        # Values go to the Shield as given (no int()/float(): it refuses horizon=2.9); actions move to its 0..A-1.
-        actions = shield_actions(options, self._start, space)
+        # Values go to the config as given (no int()/float(): the core refuses horizon=2.9); actions move to its 0..A-1.
+        margin = options.pop("margin", None)
+        if margin is not None and _is_number(margin):
+            options["margin"] = margin
+        options.update((k, v) for k, v in shield_actions(options, self._start, space).items() if v is not None)
         in_place = getattr(self.dynamics, "in_place_actions", None)
+        if not native and in_place is not None:
+            options["in_place"] = list(in_place)
+        settings = schema.replace(**options) if schema is not None else ShieldConfig(**options)
         pose = getattr(self.dynamics, "pose", None)  # what a model declares of its state (novelty, fault rule)
-        derived = {**actions, "in_place": None if native or in_place is None else list(in_place), "config": schema,
-                   "pose": None if native else pose}
-        self._shield_kwargs = dict(options if schema is not None else {"mode": "hcd", **options},
-                                   dynamics=self.dynamics if native else None, n_actions=None if native else self.n_actions,
-                                   **{k: v for k, v in derived.items() if v is not None})  # unset: the core's default
-        # The core checks every setting now (a placeholder spec over the spec's variables); settings are read back.
-        placeholder = self._spec_source.spec if isinstance(self._spec_source, FixedSpec) else Spec("true", variables=variables)
-        self._settings = Shield(placeholder, **{**self._shield_kwargs, "dynamics": None, "n_actions": self.n_actions,
-                                                **({} if pose is None else {"pose": pose})})
-        self.cost = self._settings.cost_rule
-        self._one_step = self._settings.horizon == 1
+        settings.validate(self.n_actions, pose)  # the core's checks, before any episode's spec exists
+        #: the measurement behind ``margin="auto"`` (:mod:`safedec_env.calibration`), else None
+        self.margin_calibration = None
+        if margin is not None and not _is_number(margin):
+            settings, self.margin_calibration = _calibrated(settings, margin, env, self.dynamics,
+                                                            self._spec_source.build, state_fn)
+            settings.validate(self.n_actions, pose)
+        #: the shield's settings (``sd.ShieldConfig``): every episode's Shield is built from them
+        self.shield_config = settings
+        self._settings = settings.to_dict()
+        self._shield_kwargs = dict(config=settings, dynamics=self.dynamics if native else None,
+                                   **({} if native else {"n_actions": self.n_actions, "pose": pose}))
+        self.cost = self._settings["cost"]
+        self._one_step = self._settings["horizon"] == 1
         self._set_scoring()
         self.shield: Optional[Shield] = None
         self._spec_key: Any = None
@@ -306,11 +311,11 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     env_mask_key = property(lambda self: self._env_mask.key, doc="The key of the env's own mask in a Dict observation.")
 
     # ------------------------------------------------------------------ settings, as the core holds them
-    mode = property(lambda self: self._settings.mode)
-    margin = property(lambda self: self._settings.margin)
-    alpha = property(lambda self: self._settings.alpha)
-    beta = property(lambda self: self._settings.beta)
-    horizon = property(lambda self: self._settings.horizon)
+    mode = property(lambda self: self.shield_config.label, doc="The mode with its options (``ShieldConfig.label``).")
+    margin = property(lambda self: self._settings["margin"])
+    alpha = property(lambda self: self._settings["alpha"])
+    beta = property(lambda self: self._settings["beta"])
+    horizon = property(lambda self: self._settings["horizon"])
 
     stl_spec = property(lambda self: None if self.shield is None else self.shield.spec, doc="The spec of the current episode.")
     monitor = property(lambda self: None if self.shield is None else self.shield.monitor,

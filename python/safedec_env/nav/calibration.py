@@ -5,8 +5,9 @@ simulated base ends a move a few millimetres elsewhere. The spec's
 predicates over the position are distances to regions, which change by at
 most the position error (they are 1-Lipschitz in ``(x, y)``), so an action
 whose predicted robustness is ``>= e`` keeps ``r >= 0`` on the simulator
-whenever the position error of that step is ``<= e``. ``calibrate_margin``
-measures that error on the env, step by step against the model's prediction
+whenever the position error of that step is ``<= e``. ``safenav_calibration``
+(SafeNav's entry of ``safedec_env.calibration.ENV_CALIBRATIONS``, reached through
+``resolve_margin`` like any env's) measures that error on the env, step by step against the model's prediction
 from the same (true) state, and sets the margin to a high quantile of it.
 
 The sample: the shortest-path oracle (the base policy that hugs nothing and
@@ -57,11 +58,10 @@ from safedec_env.calibration import (
     DEFAULT_QUANTILE,
     DEFAULT_SAMPLES,
     MeasuredMargin,
-    parse_auto,
 )
 
-__all__ = ["MarginCalibration", "calibrate_margin", "safenav_calibration", "one_step_errors", "fault_errors",
-           "per_action_quantile", "parse_auto", "DEFAULT_QUANTILE"]
+__all__ = ["MarginCalibration", "safenav_calibration", "one_step_errors", "fault_errors", "per_action_quantile",
+           "DEFAULT_QUANTILE"]
 
 #: seeds of the random walks that measure the errors after a model fault, and of their held-out check
 FAULT_SEED = 70_000
@@ -272,16 +272,11 @@ def _calibrate(quantile: float, samples: int, frozen_kwargs: Tuple[Tuple[str, An
     )
 
 
-def calibrate_margin(text: str = "auto", samples: int = DEFAULT_SAMPLES, env_kwargs: Optional[Mapping[str, Any]] = None,
-                     motion_noise: Optional[Tuple[float, float]] = None) -> MarginCalibration:
-    """The margin for ``text`` (``"auto"`` or ``"auto:Q"``) on SafeNav with ``env_kwargs``; cached per process."""
-    noise = None if motion_noise is None else tuple(float(v) for v in motion_noise)
-    return _calibrate(parse_auto(text), int(samples), _freeze(env_kwargs), noise)
-
-
 def safenav_calibration(env: Any, quantile: float = DEFAULT_QUANTILE) -> MarginCalibration:
-    """``SafeDecWrapper(safenav, margin="auto")`` (``SafeNavEnv.safedec_calibration``): calibrate on a SafeNav
-    env made like ``env``, at ``quantile``."""
+    """SafeNav's entry of ``safedec_env.calibration.ENV_CALIBRATIONS``, the one way ``margin="auto"`` is resolved
+    on SafeNav (``resolve_margin``, called by ``SafeDecWrapper(safenav, margin="auto")`` and ``safedec eval
+    --margin auto``): calibrate on a SafeNav env made like ``env`` (its kwargs and motion noise) at ``quantile``;
+    cached per process."""
     spec = getattr(env, "spec", None)
     kwargs = dict(spec.kwargs or {}) if spec is not None else {}
     noise = kwargs.pop("motion_noise", None)

@@ -15,7 +15,11 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from safedec_env.nav.eval import DEFAULT_MODES, MODES, SPECS, EvalConfig
+from safedec_env._core import ShieldConfig
+from safedec_env.nav.eval import DEFAULT_MODES, MODES, SPECS
+
+#: The core's defaults of the options ``safedec eval`` exposes (the novelty weight as ``hcd_novel`` has it).
+DEFAULTS = ShieldConfig(mode="hcd_novel").to_dict()
 
 
 def _positive(value: str) -> int:
@@ -50,6 +54,17 @@ def _eval_settings(args: argparse.Namespace) -> dict:
     return {name: getattr(args, name) for name in names}
 
 
+def shield_config(args: argparse.Namespace) -> ShieldConfig:
+    """The settings every cell shares, read by the core's schema (``sd.ShieldConfig``, which checks them); each
+    cell sets its mode on them (``EvalConfig.cell_shield``). The novelty weight is held by a config whose mode has
+    the term (the cells with the term take it)."""
+    options = dict(alpha=args.alpha, beta=args.beta, horizon=args.horizon, novelty_cell=tuple(args.novelty_cell))
+    if not isinstance(args.margin, str):
+        options["margin"] = args.margin
+    shield = ShieldConfig(**options)
+    return shield if args.kappa == DEFAULTS["novelty"] else shield.replace(mode="hcd_novel", novelty=args.kappa)
+
+
 def _eval_on(args: argparse.Namespace, backend) -> int:
     from dataclasses import replace
 
@@ -62,12 +77,8 @@ def _eval_on(args: argparse.Namespace, backend) -> int:
         modes=tuple(args.modes),
         episodes=args.episodes,
         seed=args.seed,
-        alpha=args.alpha,
-        beta=args.beta,
-        horizon=args.horizon,
-        margin=args.margin,
-        kappa=args.kappa,
-        novelty_cell=tuple(args.novelty_cell),
+        shield=shield_config(args),
+        auto_margin=args.margin if isinstance(args.margin, str) else None,
         greedy=args.greedy,
         oracle_temperature=args.temperature,
         env_kwargs={"max_steps": args.max_steps},
@@ -85,7 +96,7 @@ def _eval_on(args: argparse.Namespace, backend) -> int:
         cells += got
         episodes += eps
     # the config as run: margin="auto" resolved, with its measurement
-    base = replace(base, margin=configs[0].margin, margin_calibration=configs[0].margin_calibration)
+    base = replace(base, shield=configs[0].shield, auto_margin=None, margin_calibration=configs[0].margin_calibration)
     paths = experiment.write_outputs(out, base, cells, episodes)
     if args.video:
         from safedec_env.nav.videos import write_eval_videos
@@ -167,14 +178,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --backend ray: the cluster to join (default: $RAY_ADDRESS, else a local Ray of --workers CPUs)")
     ev.add_argument("--resume", action="store_true",
                     help="continue the run in --out from its episode log (the settings must match; --episodes may grow)")
-    ev.add_argument("--alpha", type=float, default=EvalConfig.alpha, help=f"RCD temperature alpha (default {EvalConfig.alpha:g})")
-    ev.add_argument("--beta", type=float, default=EvalConfig.beta,
-                    help=f"RCD weight beta (default {EvalConfig.beta:g}; why: docs/results.md, 'RCD beta')")
+    ev.add_argument("--alpha", type=float, default=DEFAULTS["alpha"], help=f"RCD temperature alpha (default {DEFAULTS['alpha']:g})")
+    ev.add_argument("--beta", type=float, default=DEFAULTS["beta"],
+                    help=f"RCD weight beta (default {DEFAULTS['beta']:g}; why: docs/results.md, 'RCD beta')")
     ev.add_argument("--horizon", type=_positive, default=1, help="lookahead horizon (1 = the paper's one-step rule)")
     ev.add_argument("--margin", type=_margin, default=0.0,
                     help="robustness margin demanded of kept actions (metres), or auto[:QUANTILE] (the model's measured one-step error)")
-    ev.add_argument("--kappa", type=float, default=EvalConfig.kappa, help=f"hcd_novel's and rcd_keep's weight per visit (default {EvalConfig.kappa:g})")
-    ev.add_argument("--novelty-cell", type=float, nargs=2, default=list(EvalConfig.novelty_cell), metavar=("METRES", "DEGREES"),
+    ev.add_argument("--kappa", type=float, default=DEFAULTS["novelty"], help=f"hcd_novel's and rcd_keep's weight per visit (default {DEFAULTS['novelty']:g})")
+    ev.add_argument("--novelty-cell", type=float, nargs=2, default=[0.15, 30.0], metavar=("METRES", "DEGREES"),
                     help="hcd_novel's and rcd_keep's pose grid (default 0.15 30)")
     ev.add_argument("--sweep-modes", nargs="+", default=["rcd"], choices=["rcd", "rcd_bounded", "rcd_keep"],
                     help="the modes --beta-sweep sweeps (default rcd)")

@@ -27,13 +27,14 @@ import math
 import os
 import platform
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
 
+from safedec_env._core import ShieldConfig
 from safedec_env.nav import runner
 from safedec_env.wrapper import MODES
 
@@ -47,58 +48,72 @@ POLICIES = ("oracle", "ppo", "aware-oracle")
 PAPER_NOISE = (0.01, math.radians(1.0))
 
 
+#: The novelty term's default weight and cell (metres, degrees) as :func:`config_hash` has always written them.
+_LEGACY_NOVELTY = (1.0, (0.15, 30.0))
+#: Settings of ``EvalConfig.shield`` that :func:`config_hash` writes under their own (pre-ShieldConfig) names;
+#: a cell's mode replaces ``mode``, ``keep_mass`` and ``bias``.
+_HASHED_APART = ("alpha", "beta", "horizon", "margin", "novelty", "novelty_cell", "margins", "fault", "mode", "keep_mass", "bias")
+
+
 @dataclass(frozen=True)
 class EvalConfig:
-    """One experiment. ``policy`` is ``"oracle"``, ``"ppo"`` (the shipped
-    policy, numpy only) or a path to a stable-baselines3 ``.zip``."""
+    """One experiment: the Shield's settings (``shield``, an ``sd.ShieldConfig``) and what is the episodes'
+    own. ``policy`` is ``"oracle"``, ``"ppo"`` (the shipped policy, numpy only) or a path to a
+    stable-baselines3 ``.zip``.
+
+    Each cell (spec, mode) runs ``shield.replace(mode=mode)`` (:meth:`cell_shield`: a preset of ``modes`` sets
+    its own options afresh), the novelty term's weight and cell of ``shield`` going to the cells whose mode
+    has the term: ``EvalConfig(modes=("hcd", "hcd_novel"), shield=sd.ShieldConfig(mode="hcd_novel",
+    novelty=2.0))`` runs ``hcd_novel`` at weight 2 and ``hcd`` as it is.
+
+    >>> import safedec_env as sd
+    >>> config = EvalConfig(modes=("rcd", "hcd_novel"), shield=sd.ShieldConfig(beta=2.0, margin=0.01))
+    >>> config.cell_shield("hcd_novel")
+    ShieldConfig(mode='hcd', keep_mass=True, novelty=1.0, margin=0.01, beta=2.0)
+    """
 
     specs: Tuple[str, ...] = SPECS
     modes: Tuple[str, ...] = DEFAULT_MODES
     policy: str = "oracle"
     episodes: int = 20
     seed: int = 0
-    alpha: float = 1.0
-    #: RCD's weight. 1 (as ``safedec eval --beta``): the 200-episode sweep in the
-    #: docs/results.md ("RCD beta") shows no value that keeps success and raises satisfaction.
-    beta: float = 1.0
-    horizon: int = 1
-    #: metres, or ``"auto"``: the dynamics model's measured one-step error
-    #: (:mod:`safedec_env.calibration`), resolved by :meth:`validated`.
-    margin: Union[float, str] = 0.0
+    #: every cell's settings but its mode (RCD's beta = 1, as ``safedec eval --beta``: the 200-episode
+    #: sweep in docs/results.md, "RCD beta", shows no value that keeps success and raises satisfaction)
+    shield: ShieldConfig = field(default_factory=ShieldConfig)
+    #: ``"auto"`` or ``"auto:Q"``: :meth:`validated` sets ``shield``'s margin (and its fault rule, unless it has
+    #: one) from :func:`safedec_env.calibration.resolve_margin` on SafeNav (SafeNav's registered calibration).
+    auto_margin: Optional[str] = None
     greedy: bool = False
     motion_noise: Optional[Tuple[float, float]] = None
     oracle_temperature: float = 0.7
     env_kwargs: Dict[str, Any] = field(default_factory=dict)
-    #: ``hcd_novel``'s (and ``rcd_keep``'s) weight per visit and pose grid (metres, degrees): docs/design/decoders.md.
-    kappa: float = 1.0
-    novelty_cell: Tuple[float, float] = (0.15, 30.0)
-    #: the measurement behind ``margin="auto"`` (``MarginCalibration.as_dict()``), set by :meth:`validated`.
+    #: the measurement behind ``auto_margin`` (``MarginCalibration.as_dict()``), set by :meth:`validated`.
     margin_calibration: Optional[Dict[str, Any]] = None
-    #: per-action margins and the model-fault rule ``(window, thresholds, radii)`` (``Shield(margins=, fault=)``);
-    #: ``margin="auto"`` sets the fault rule from its measurement.
-    margins: Optional[Tuple[float, ...]] = None
-    fault: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None
 
-    def shield_options(self) -> Dict[str, Any]:
-        """The Shield's settings of every cell (the cell adds its mode): what ``SafeDecWrapper(config=)`` gets."""
-        return dict(margin=self.margin, horizon=self.horizon, alpha=self.alpha, beta=self.beta, kappa=self.kappa,
-                    novelty_cell=self.novelty_cell, margins=self.margins, fault=self.fault)
+    def cell_shield(self, mode: str) -> ShieldConfig:
+        """The settings of the cells in ``mode``: ``shield`` in that mode (a preset sets its options afresh),
+        with ``shield``'s novelty weight and cell where the mode has the novelty term."""
+        base = self.shield.to_dict()
+        cell = self.shield.replace(mode=mode, **({} if base["novelty"] is None else {"kappa": base["novelty"]}))
+        if cell.to_dict()["novelty"] is None and base["novelty_cell"] is not None:
+            cell = cell.replace(novelty_cell=None)
+        return cell
+
+    def as_dict(self) -> Dict[str, Any]:
+        """Every field, ``shield`` as its ``to_dict()`` (what ``results.json`` holds)."""
+        settings = {f.name: getattr(self, f.name) for f in fields(self)}
+        return {**settings, "shield": self.shield.to_dict()}
 
     def validated(self) -> "EvalConfig":
-        """Checks every field; returns the config, with ``margin="auto"`` replaced by the calibrated margin."""
-        if isinstance(self.margin, str):
-            from safedec_env.nav.calibration import calibrate_margin
-
-            cal = calibrate_margin(self.margin, env_kwargs=self.env_kwargs, motion_noise=self.motion_noise)
-            print(cal.describe())
-            return replace(self, margin=cal.margin, margin_calibration=cal.as_dict(),
-                           fault=self.fault or cal.fault).validated()
+        """Checks every field (the shield's settings by the core, in every cell's mode, for SafeNav's actions and
+        pose); returns the config, with ``auto_margin`` resolved into ``shield``."""
+        if self.auto_margin is not None:
+            return self._calibrated().validated()
         bad_specs = [s for s in self.specs if s not in SPECS]
         if bad_specs or not self.specs:
             raise ValueError(f"unknown spec {bad_specs or '(none)'}; choose from {', '.join(SPECS)}")
-        bad_modes = [m for m in self.modes if m not in MODES]
-        if bad_modes or not self.modes:
-            raise ValueError(f"unknown mode {bad_modes or '(none)'}; choose from {', '.join(MODES)}")
+        if not self.modes:
+            raise ValueError(f"no mode to run; choose from {', '.join(MODES)}")
         if self.policy not in POLICIES:
             path = Path(self.policy)
             if path.suffix != ".zip":
@@ -107,19 +122,44 @@ class EvalConfig:
                 raise FileNotFoundError(f"policy model file {self.policy} does not exist")
         if self.episodes < 1:
             raise ValueError(f"episodes must be at least 1, got {self.episodes}")
-        if self.horizon < 1:
-            raise ValueError(f"horizon must be at least 1 (1 = the paper's rule), got {self.horizon}")
-        for name in ("alpha", "beta"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
-        if not math.isfinite(self.margin):
-            raise ValueError(f"margin must be finite, got {self.margin}")
-        if not (math.isfinite(self.kappa) and self.kappa >= 0):
-            raise ValueError(f"kappa must be a finite number >= 0, got {self.kappa}")
-        if len(self.novelty_cell) != 2 or not all(math.isfinite(v) and v > 0 for v in self.novelty_cell):
-            raise ValueError(f"novelty_cell must be (metres, degrees), both > 0, got {self.novelty_cell}")
+        if not isinstance(self.shield, ShieldConfig):
+            raise TypeError(f"EvalConfig(shield=) takes an sd.ShieldConfig, got {type(self.shield).__name__}")
+        n_actions, pose = _safenav_actions()
+        for mode in self.modes:
+            self.cell_shield(mode).validate(n_actions, pose)
         return self
+
+    def _calibrated(self) -> "EvalConfig":
+        """``auto_margin`` resolved: SafeNav's calibration (registered in ``safedec_env.calibration``) on an env
+        made as the cells' are."""
+        from safedec_env.calibration import resolve_margin
+
+        env = gym.make("safedec_env/SafeNav-v0", **_env_kwargs(self))
+        try:
+            cal = resolve_margin(self.auto_margin, env, model=None, spec=None, state_fn=None)
+        finally:
+            env.close()
+        print(cal.describe())
+        fault = self.shield.to_dict()["fault"] is None and cal.fault
+        shield = self.shield.replace(margin=cal.margin, **({"fault": fault} if fault else {}))
+        return replace(self, shield=shield, auto_margin=None, margin_calibration=cal.as_dict())
+
+
+def _env_kwargs(config: EvalConfig) -> Dict[str, Any]:
+    """SafeNav's keyword arguments in every cell (but the spec)."""
+    kwargs = dict(config.env_kwargs)
+    if config.motion_noise is not None:
+        kwargs["motion_noise"] = tuple(config.motion_noise)
+    return kwargs
+
+
+def _safenav_actions() -> Tuple[int, Any]:
+    """SafeNav's action count and the pose its unicycle declares (what the core checks a config against)."""
+    from safedec_env._core import Unicycle
+    from safedec_env.nav.envs.safenav import ACTION_TABLE
+
+    model = Unicycle(actions=ACTION_TABLE)
+    return model.n_actions, model.pose
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> Tuple[float, float]:
@@ -200,11 +240,8 @@ def make_env(config: EvalConfig, spec: str, mode: str) -> Tuple[Any, _StepTimer]
     import safedec_env  # noqa: F401  (registers SafeNav-v0)
     from safedec_env.wrapper import SafeDecWrapper
 
-    kwargs = dict(config.env_kwargs)
-    if config.motion_noise is not None:
-        kwargs["motion_noise"] = tuple(config.motion_noise)
-    timer = _StepTimer(gym.make("safedec_env/SafeNav-v0", spec=spec, **kwargs))
-    return SafeDecWrapper(timer, spec="env", config=config.shield_options(), mode=mode), timer
+    timer = _StepTimer(gym.make("safedec_env/SafeNav-v0", spec=spec, **_env_kwargs(config)))
+    return SafeDecWrapper(timer, spec="env", config=config.cell_shield(mode)), timer
 
 
 #: Decisions whose uniforms are drawn at once (another block when an episode uses them up).
@@ -277,12 +314,17 @@ def config_hash(config: EvalConfig) -> str:
     cells run, nor on how many episodes), plus the bytes of a policy file.
     So a resumed run may change ``--episodes`` (it is extended or cut), and
     an ablation's cell that repeats a main cell shares its episodes. The
-    package's version is in the hash; code changes within a version are not."""
+    package's version is in the hash; code changes within a version are not.
+
+    The shield's settings are written as they were before ``EvalConfig`` held an ``sd.ShieldConfig``
+    (``alpha``, ``beta``, ``horizon``, ``margin``, ``kappa``, ``novelty_cell``, ``margins``, ``fault``), any other
+    setting only when it is not the default: a run made before keeps its hash, so ``--resume`` still finds it."""
     from safedec_env import __version__
 
-    settings = asdict(config)
-    for name in ("specs", "modes", "episodes"):
-        settings.pop(name)
+    settings = {f.name: getattr(config, f.name) for f in fields(config) if f.name not in ("specs", "modes", "episodes")}
+    settings.update(_hashed_shield(settings.pop("shield")))
+    if settings["auto_margin"] is None:
+        settings.pop("auto_margin")
     # Another release may decide an episode differently: never mix them.
     settings["safedec_env"] = __version__
     if config.policy not in POLICIES and Path(config.policy).is_file():
@@ -291,9 +333,24 @@ def config_hash(config: EvalConfig) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def _hashed_shield(shield: ShieldConfig) -> Dict[str, Any]:
+    """The shared settings of :func:`config_hash`: the former fields by their names, the rest if not the default."""
+    given, defaults = shield.to_dict(), ShieldConfig().to_dict()
+    fault = given["fault"]
+    out = {name: given[name] for name in ("alpha", "beta", "horizon", "margin", "margins")}
+    out.update(
+        kappa=_LEGACY_NOVELTY[0] if given["novelty"] is None else given["novelty"],
+        novelty_cell=_LEGACY_NOVELTY[1] if given["novelty_cell"] is None else given["novelty_cell"],
+        fault=None if fault is None else (fault["window"], fault["thresholds"], fault["margins"]),
+    )
+    out.update((f"shield.{name}", value) for name, value in given.items()
+               if name not in _HASHED_APART and value != defaults[name])
+    return out
+
+
 def episode_task(config: EvalConfig, spec: str, mode: str, index: int) -> Episode:
     """Runs one episode with this worker's env for (config, spec, mode) (a task of :mod:`~safedec_env.nav.runner`)."""
-    key = (json.dumps(asdict(config), sort_keys=True, default=repr), spec, mode)
+    key = (json.dumps(config.as_dict(), sort_keys=True, default=repr), spec, mode)
     env = runner.cached_env(key, lambda: make_env(config, spec, mode), lambda pair: pair[0].close())
     return run_episode(config, spec, mode, index, env=env)
 
@@ -475,7 +532,7 @@ def write_outputs(out_dir: Path, config: EvalConfig, cells: Sequence[Cell], epis
         for row in rows:
             writer.writerow({k: (f"{v[0]:.4f}-{v[1]:.4f}" if isinstance(v, tuple) else v) for k, v in row.items()})
     payload = {
-        "config": asdict(config),
+        "config": config.as_dict(),
         "machine": {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count()},
         "cells": rows,
         "episodes": [{k: v for k, v in asdict(e).items() if k != "trajectory"} for e in episodes],
@@ -526,7 +583,7 @@ def beta_sweep(config: EvalConfig, betas: Sequence[float], workers: int = 1, pro
     cells: List[Cell] = []
     series: Dict[str, Dict[str, List[float]]] = {s: {"satisfaction": [], "success": []} for s in config.specs}
     for beta in betas:
-        swept = replace(config, modes=(mode,), beta=float(beta))
+        swept = replace(config, modes=(mode,), shield=config.shield.replace(beta=float(beta)))
         got, _ = run(swept, workers=workers, progress=progress, **run_options)
         for c in got:
             c.mode = f"{mode} beta={beta:g}"

@@ -392,3 +392,63 @@ def run_tasks(
             continue
         seen.add(key)
         on_episode(key, episode)
+
+
+# --- comparing two runs ----------------------------------------------------------------
+
+#: Fields of an episode record that measure the machine, not the episode (left out of a comparison).
+TIMING_FIELDS = ("overhead_seconds",)
+
+
+def _records_by_episode(path: Path) -> Dict[Tuple[str, str, str, int], dict]:
+    """A log's records by (policy, spec, mode, index), the first of a key winning (as :meth:`EpisodeLog.episodes`)."""
+    found: Dict[Tuple[str, str, str, int], dict] = {}
+    for record in EpisodeLog(path).records():
+        found.setdefault((record["policy"], record["spec"], record["mode"], record["index"]), record)
+    return found
+
+
+def compare_logs(before: Path, after: Path, ignore: Sequence[str] = TIMING_FIELDS, show: int = 5) -> Dict[str, Any]:
+    """Episode by episode, the records two runs share (``episodes.jsonl`` files, or the run directories
+    holding them), on every field but ``ignore`` and the configuration hash (which code version made a
+    record is not its outcome). Returns ``identical``, ``differing`` (the count of each), ``only_before``
+    and ``only_after`` (episodes one run lacks), ``hashes`` (the configuration hashes of each side) and
+    ``first`` (up to ``show`` differences: the episode's key and ``{field: (before, after)}``)."""
+    logs = [Path(p) / LOG_NAME if Path(p).is_dir() else Path(p) for p in (before, after)]
+    for path in logs:
+        if not path.is_file():
+            raise FileNotFoundError(f"no episode log at {path} (give a run's --out directory or its {LOG_NAME})")
+    old, new = (_records_by_episode(path) for path in logs)
+    left_out = set(ignore) | {"config"}
+    identical, first = 0, []
+    shared = [key for key in old if key in new]
+    for key in shared:
+        a, b = old[key], new[key]
+        changed = {name: (a.get(name), b.get(name)) for name in sorted((set(a) | set(b)) - left_out)
+                   if a.get(name) != b.get(name)}
+        if changed:
+            if len(first) < show:
+                first.append((key, changed))
+        else:
+            identical += 1
+    return {
+        "identical": identical,
+        "differing": len(shared) - identical,
+        "only_before": sum(key not in new for key in old),
+        "only_after": sum(key not in old for key in new),
+        "hashes": [sorted({r["config"] for r in side.values()}) for side in (old, new)],
+        "first": first,
+    }
+
+
+def describe_comparison(result: Dict[str, Any]) -> str:
+    """:func:`compare_logs`'s result as the lines ``scripts/compare_runs.py`` prints."""
+    lines = [f"{result['identical']} identical, {result['differing']} differing "
+             f"(of {result['identical'] + result['differing']} episodes in both runs; "
+             f"{result['only_before']} only in the first, {result['only_after']} only in the second)"]
+    if result["hashes"][0] != result["hashes"][1]:
+        lines.append(f"configuration hashes differ: {result['hashes'][0]} vs {result['hashes'][1]}")
+    for (policy, spec, mode, index), changed in result["first"]:
+        fields_text = ", ".join(f"{name}: {a!r} -> {b!r}" for name, (a, b) in changed.items())
+        lines.append(f"  {policy} {spec} {mode} episode {index}: {fields_text}")
+    return "\n".join(lines)

@@ -412,7 +412,7 @@ impl ShieldConfig {
         }
         if self.novelty.is_some() {
             let pose = pose.ok_or_else(|| Pose::missing("the novelty term (novelty=, preset \"hcd_novel\" / \"rcd_keep\")"))?;
-            self.cell_sides(pose)?;
+            crate::decode::novelty::Novelty::new(pose.clone(), self.cell_sides(pose)?, n)?; // its cell checks, here too
         }
         Ok(())
     }
