@@ -35,7 +35,7 @@ def _snapshot(env, obs, info):
         "state": _state(env).tobytes(),
         "derived": [a.tobytes() for a in (d.qacc, d.xpos, d.xquat, d.geom_xpos)] + [d.ncon],
         "fields": (env.distance_field.tobytes(), env.planning_field.tobytes()),
-        "xml": env._xml,
+        "placement": (env._scene, env._placement),
     }
 
 
@@ -63,7 +63,7 @@ def test_a_cached_reset_equals_an_uncached_one(spec):
     warm = SafeNavEnv(spec=spec)
     second = _snapshot(warm, *warm.reset(seed=seed))
     stats = scene_cache.cache_stats()
-    assert stats["episodes"][1] == 1 and stats["scenes"][1] == 1, stats
+    assert stats["episodes"][1] == 1 and stats["scenes"][1] == 1 and stats["placements"][1] == 1, stats
     assert second == first
     assert _rollout(warm, actions) == first_steps
     # the same env again (it reuses its MjData for the cached scene)
@@ -100,7 +100,7 @@ def test_cached_arrays_are_read_only():
     with pytest.raises(ValueError):
         env.planning_field[0, 0] = 1.0
     with pytest.raises(ValueError):
-        env._scene.settled[0] = 1.0
+        env._placement.settled[0] = 1.0
 
 
 def _episode(env, seed, n_steps=60):
@@ -124,6 +124,8 @@ def test_skipping_contact_checks_far_from_obstacles_changes_no_episode(monkeypat
         calls["fast"] += nstep == 2
         real(m, d, nstep)
 
+    # every primitive runs (a replay from the transition cache would compare nothing)
+    monkeypatch.setitem(scene_cache.CACHES, "transitions", scene_cache._LRU(0))
     fast, checked = SafeNavEnv(spec="avoid"), SafeNavEnv(spec="avoid")
     original = SafeNavEnv._build_model
 

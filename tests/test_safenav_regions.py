@@ -147,11 +147,13 @@ def test_spec_none_means_no_regions():
 def test_region_markers_are_visible_but_do_not_collide():
     env = SafeNavEnv(spec="ordered", layout_size=(6.0, 5.0), rooms=2)
     env.reset(seed=1)
-    m = env.model
+    m, _ = env._view()  # what renders draw: the physics model has no markers
     for name in env.regions:
         g = m.geom(f"region_{name}")
         assert int(g.contype[0]) == 0 and int(g.conaffinity[0]) == 0
         assert int(g.group[0]) == 4 and float(g.rgba[3]) > 0
+        with pytest.raises(KeyError):
+            env.model.geom(f"region_{name}")
 
 
 def test_generate_regions_rejects_unknown_family():

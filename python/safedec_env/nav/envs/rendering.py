@@ -1,7 +1,7 @@
 """Offscreen rendering of SafeNav scenes that keeps one GL context across models.
 
-SafeNav compiles a new MuJoCo model at every reset (each layout is a new
-scene). ``mujoco.Renderer`` is bound to one model and creates a new GL
+SafeNav renders a view model per episode (the home with its regions and target
+marker, compiled on the episode's first frame). ``mujoco.Renderer`` is bound to one model and creates a new GL
 context each time, which costs a few hundred milliseconds with software GL.
 :class:`OffscreenRenderer` keeps its GL context for its whole life and only
 rebuilds the model-dependent parts (``MjrContext`` with the model's textures
@@ -19,7 +19,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from .robot import GROUP_MARKER
+from .robot import GROUP_MARKER, scene_xml
+from .scene_cache import CACHES, compile_xml
 
 
 class OffscreenRenderer:
@@ -115,8 +116,9 @@ class OffscreenRenderer:
 
 class SafeNavRendering:
     """SafeNav's views (``render``, ``render_top_down``, ``render_robot_camera``) for the env class that
-    mixes it in; it reads the env's ``model``, ``data``, ``render_mode``, ``render_size``, ``_trajectory``
-    and ``_require_reset`` and keeps its one renderer in ``_offscreen``."""
+    mixes it in; it reads the env's ``data``, its episode (``home``, ``regions``, ``start_pose``,
+    ``spec_roles``, ``target_name``), ``render_mode``, ``render_size``, ``_trajectory`` and
+    ``_require_reset``, and keeps its one renderer in ``_offscreen`` and its view in ``_view_data``."""
 
     def render(self):
         """``rgb_array``: top-down view; ``robot_camera``: the base's forward camera."""
@@ -146,18 +148,28 @@ class SafeNavRendering:
             return self.render_size
         return int(height), int(height)
 
-    def _prepare_render(self) -> None:
-        # positions for the renderer from the current state; only kinematics and
-        # cameras, so that rendering never touches what step() integrates from
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_camlight(self.model, self.data)
+    def _view(self) -> Tuple[mujoco.MjModel, mujoco.MjData]:
+        """The scene as pictures show it: the physics model's state in a view model that also
+        holds the spec regions and the target marker (compiled on an episode's first render;
+        the physics model has neither, so that one compilation serves every episode on a home)."""
+        xml = scene_xml(self.home, self.regions, self.start_pose, self.spec_roles, self.target_name)
+        model = CACHES["views"].get_or_make(xml, lambda: compile_xml(xml))
+        if self._view_data is None or self._view_data[0] is not model:
+            self._view_data = (model, mujoco.MjData(model))
+        data = self._view_data[1]
+        # the same robot, so the same joints: markers are world geoms and a site
+        data.qpos[:] = self.data.qpos
+        # positions and cameras only; the physics' own MjData is never touched
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_camlight(model, data)
+        return model, data
 
     def render_top_down(self, height: Optional[int] = None) -> np.ndarray:
         """Top-down RGB image (H, W, 3) uint8: home, regions, target marker, trajectory, robot.
 
         The size is ``render_size`` (H, W), or (height, height) when given."""
         self._require_reset()
-        self._prepare_render()
+        model, data = self._view()
         h, w = self._image_size(height)
         pts = [(p[0], p[1]) for p in self._trajectory]
         rgba = np.array([0.1, 0.1, 0.9, 1.0], dtype=np.float32)
@@ -173,18 +185,18 @@ class SafeNavRendering:
                                      np.array([x1, y1, 1.2]))
                 scn.ngeom += 1
 
-        return self._renderer().render(self.model, self.data, "top", h, w, self._scene_option(), draw_trajectory)
+        return self._renderer().render(model, data, "top", h, w, self._scene_option(), draw_trajectory)
 
     def render_robot_camera(self, height: Optional[int] = None) -> np.ndarray:
         """RGB image (H, W, 3) uint8 from the camera on the base, looking ahead.
 
         The size is ``render_size`` (H, W), or (height, height) when given."""
         self._require_reset()
-        self._prepare_render()
+        model, data = self._view()
         h, w = self._image_size(height)
         opt = self._scene_option()
         opt.sitegroup[GROUP_MARKER] = 0
-        return self._renderer().render(self.model, self.data, "robot_cam", h, w, opt)
+        return self._renderer().render(model, data, "robot_cam", h, w, opt)
 
     def _close_renderers(self) -> None:
         if self._offscreen is not None:

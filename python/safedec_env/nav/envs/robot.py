@@ -71,14 +71,40 @@ def _f(*vals: float) -> str:
     return " ".join(f"{v:.6g}" for v in vals)
 
 
+BASE_HEIGHT = 0.002  # the base's frame starts 2 mm above the floor and settles onto its wheels
+
+
+def _pose_text(x: float, y: float, theta: float) -> Tuple[str, str]:
+    half = theta / 2
+    return _f(x, y, BASE_HEIGHT), _f(math.cos(half), 0, 0, math.sin(half))
+
+
+def base_placement(x: float, y: float, theta: float) -> Tuple[Tuple[float, ...], Tuple[float, ...]]:
+    """(body_pos, body_quat) that MuJoCo's compiler gives the base of ``robot_xml(x, y, theta)``.
+
+    The numbers of the MJCF text, parsed, and the quaternion normalised as the compiler
+    does it (``mjuu_normvec``: divided by its norm unless that is within 1e-14 of 1), so a
+    model compiled with the base elsewhere and moved here holds the same floats
+    (``tests/test_safenav_cache.py`` compares them with the compiler's over many poses).
+    """
+    pos_text, quat_text = _pose_text(x, y, theta)
+    q = [float(v) for v in quat_text.split()]
+    norm = 0.0
+    for v in q:
+        norm += v * v
+    norm = math.sqrt(norm)
+    if abs(norm - 1.0) > 1e-14:
+        q = [v / norm for v in q]
+    return tuple(float(v) for v in pos_text.split()), tuple(q)
+
+
 def robot_xml(x: float, y: float, theta: float) -> str:
     """The wheeled base as an MJCF ``<body>`` placed at (x, y) with heading theta."""
-    half = theta / 2
-    quat = _f(math.cos(half), 0, 0, math.sin(half))
+    pos, quat = _pose_text(x, y, theta)
     wy = WHEEL_TRACK / 2
     rgba_body = "0.15 0.35 0.75 1"
     return f"""
-    <body name="base" pos="{_f(x, y, 0.002)}" quat="{quat}">
+    <body name="base" pos="{pos}" quat="{quat}">
       <freejoint name="base_free"/>
       <geom name="chassis" type="cylinder" size="{_f(CHASSIS_RADIUS, CHASSIS_HALF_HEIGHT)}"
             pos="{CHASSIS_COM_OFFSET} 0 {WHEEL_RADIUS + 0.035:.4f}" mass="4.0" rgba="{rgba_body}" group="{GROUP_ROBOT}"/>
@@ -153,12 +179,15 @@ def scene_xml(
     start: Sequence[float],
     roles: Optional[Dict[str, object]] = None,
     target_name: Optional[str] = None,
+    textured: bool = True,
 ) -> str:
     """Complete MJCF text of a scene.
 
     ``home`` is a :class:`~safedec_env.nav.envs.homegen.Home` (or None for an
     empty 6 x 6 m room, used by doctests), ``regions`` the spec regions in the
-    STL core's format, ``start`` the base pose (x, y, theta).
+    STL core's format, ``start`` the base pose (x, y, theta). ``textured=False``
+    leaves out the floor's checker texture (60 % of a model's bytes; the
+    physics model, which is never drawn, has no use for it).
     """
     width = home.width if home is not None else 6.0
     depth = home.depth if home is not None else 6.0
@@ -215,6 +244,13 @@ def scene_xml(
             f'rgba="1 0.85 0 0.9" group="{GROUP_MARKER}"/>'
         )
     region_assets, region_geoms = _region_geoms(regions or {}, roles or {})
+    texture, floor_material = "", ""
+    if textured:
+        texture = (
+            '<texture name="grid" type="2d" builtin="checker" rgb1="0.62 0.62 0.6" rgb2="0.56 0.56 0.54" '
+            'width="256" height="256"/>\n    <material name="floor" texture="grid" texrepeat="8 8"/>'
+        )
+        floor_material = 'material="floor" '
     nl = "\n      "
     return f"""<mujoco model="safenav">
   <compiler angle="radian" autolimits="true"/>
@@ -225,8 +261,7 @@ def scene_xml(
     <headlight ambient="0.55 0.55 0.55" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
   </visual>
   <asset>
-    <texture name="grid" type="2d" builtin="checker" rgb1="0.62 0.62 0.6" rgb2="0.56 0.56 0.54" width="256" height="256"/>
-    <material name="floor" texture="grid" texrepeat="8 8"/>
+    {texture}
     {region_assets}
   </asset>
   <default>
@@ -234,7 +269,7 @@ def scene_xml(
   </default>
   <worldbody>
     <geom name="floor" type="plane" pos="{_f(cx, cy, 0)}" size="{_f(width / 2 + 1, depth / 2 + 1, 0.1)}"
-          material="floor" group="{GROUP_FLOOR}"/>
+          {floor_material}group="{GROUP_FLOOR}"/>
     <camera name="top" pos="{_f(cx, cy, 12.0)}" xyaxes="1 0 0 0 1 0" projection="orthographic" fovy="{extent:.4f}"/>
       {nl.join(tiles)}
       {nl.join(walls)}

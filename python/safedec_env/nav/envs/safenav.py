@@ -36,6 +36,7 @@ from .robot import (
     PHYSICS_TIMESTEP,
     WHEEL_RADIUS,
     WHEEL_TRACK,
+    base_placement,
     scene_xml,
 )
 
@@ -80,18 +81,19 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
     **World.** Every reset builds a home (rooms, walls with doorways,
     furniture, named target objects; see :mod:`safedec_env.nav.envs.homegen`)
     from a layout seed, picks a target object and a start pose, optionally
-    generates spec regions, and compiles the MuJoCo scene. The layout seed is
+    generates spec regions, and places the robot in the home's MuJoCo scene
+    (compiled once per home; the regions and the target marker are drawn only
+    in renders). The layout seed is
     drawn from the env's seeded RNG, so ``reset(seed=s)`` always gives the same
     home, target and start. Pin a layout with
     ``reset(options={"layout_seed": k})`` (the target and start still come
     from the RNG; pin the target too with ``options={"target": "sofa"}``).
     Restrict training layouts with the ``layout_seeds`` kwarg (a sequence
-    the layout seed is drawn from). Homes, planning fields, sampled episodes
-    and compiled scenes are cached per process
+    the layout seed is drawn from). Homes, planning fields, sampled episodes,
+    compiled scenes and placed robots are cached per process
     (:mod:`safedec_env.nav.envs.scene_cache`): a reset that meets them again
-    takes about a millisecond and gives exactly what computing them would.
-    ``env.model`` is therefore shared by the envs on the same scene: treat
-    it as read-only.
+    gives exactly what computing them would. ``env.model`` is therefore
+    shared by the envs on the same home and start: treat it as read-only.
 
     **Robot and actions.** A differential-drive base (two velocity-actuated
     wheels, two ball casters, real contact and friction). ``Discrete(5)``
@@ -270,6 +272,9 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self.model: mujoco.MjModel = None  # type: ignore[assignment]
         self.data: mujoco.MjData = None  # type: ignore[assignment]
         self._scene = None
+        self._placement = None
+        self._placement_key: Optional[tuple] = None
+        self._state_buffer: np.ndarray = None  # type: ignore[assignment]
         self._waypoints: Tuple[Any, dict] = (None, {})
         self._episode = 0
         self._steps = 0
@@ -280,6 +285,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self._ctrl_v = 0.0  # last commanded speeds (written by step, kept in snapshots)
         self._ctrl_w = 0.0
         self._offscreen: Optional[OffscreenRenderer] = None
+        self._view_data: Optional[Tuple[mujoco.MjModel, mujoco.MjData]] = None
         self._geomgroup = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)
         self._ray_vec = np.zeros(3 * self.n_rays)
         self._ray_geomid = np.zeros(self.n_rays, dtype=np.int32)
@@ -288,10 +294,14 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
     # ------------------------------------------------------------------ setup
     _path_cap = 100.0
 
+    def _home_key(self, layout_seed: int) -> tuple:
+        return (layout_seed, *self.layout_size, self.n_rooms)
+
     def _get_home(self, layout_seed: int) -> Home:
         width, depth = self.layout_size
-        key = (layout_seed, width, depth, self.n_rooms)
-        return CACHES["homes"].get_or_make(key, lambda: generate_home(layout_seed, width, depth, self.n_rooms))
+        return CACHES["homes"].get_or_make(
+            self._home_key(layout_seed), lambda: generate_home(layout_seed, width, depth, self.n_rooms)
+        )
 
     def goal_cells(self, home: Home, target: str) -> List[Tuple[int, int]]:
         """Free grid cells from which the target counts as reached (distance part)."""
@@ -410,36 +420,31 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         return None
 
     def _build_model(self) -> None:
-        xml = scene_xml(self.home, self.regions, self.start_pose, self.spec_roles, self.target_name)
-        scenes = CACHES["scenes"]
-        scene = scenes.items.get(xml)
-        if scene is None:
-            scenes.misses += 1
-            scene, data = compile_scene(
-                xml, SETTLE_STEPS, self.home.grid if self.home is not None else None,
-                GROUP_ROBOT, (GROUP_WALL, GROUP_FURNITURE),
-            )
-            scenes.items[xml] = scene
-            while len(scenes.items) > scenes.size:
-                scenes.items.popitem(last=False)
+        """The episode's physics: the home's compiled scene with the base placed at the start, settled."""
+        home_key = self._home_key(self.layout_seed)
+        scene = CACHES["scenes"].get_or_make(
+            home_key,
+            lambda: compile_scene(scene_xml(self.home, None, (0.0, 0.0, 0.0), textured=False), self.home.grid,
+                                  GROUP_ROBOT, (GROUP_WALL, GROUP_FURNITURE)),
+        )
+        if self.data is not None and self._scene is scene:
+            data = self.data
         else:
-            scenes.hits += 1
-            scenes.items.move_to_end(xml)
-            # the settled state instead of settling again: the same state, so the same episode
-            # (every input of the next step is in the state; the rest is recomputed)
-            if self.data is not None and self._scene is scene:
-                data = self.data
-            else:
-                data = scene.take_data()
-            sig = mujoco.mjtState.mjSTATE_INTEGRATION
-            mujoco.mj_setState(scene.model, data, scene.settled, sig)
-            mujoco.mj_forward(scene.model, data)
-            mujoco.mj_setState(scene.model, data, scene.settled, sig)
-        if self.data is not None and self._scene is not None and self._scene is not scene:
-            self._scene.give_back(self.data)
-        self._scene = scene
-        self._xml = scene.xml
-        self.model, self.data = scene.model, data
+            if self.data is not None and self._scene is not None:
+                self._scene.give_back(self.data)
+            data = scene.take_data()
+        pos, quat = base_placement(*self.start_pose)
+        placement = CACHES["placements"].get_or_make(
+            (home_key, pos, quat), lambda: scene.place(pos, quat, SETTLE_STEPS, data)
+        )
+        # the settled state (every input of the next step is in it; the rest is recomputed)
+        sig = mujoco.mjtState.mjSTATE_INTEGRATION
+        mujoco.mj_setState(placement.model, data, placement.settled, sig)
+        mujoco.mj_forward(placement.model, data)
+        mujoco.mj_setState(placement.model, data, placement.settled, sig)
+        self._scene, self._placement, self._placement_key = scene, placement, (home_key, pos, quat)
+        self.model, self.data = placement.model, data
+        self._state_buffer = np.empty_like(placement.settled)
         self._robot_geoms, self._obstacle_geoms = scene.robot_geoms, scene.obstacle_geoms
         self._qadr, self._dadr = scene.qadr, scene.dadr
 
@@ -489,7 +494,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             raise RuntimeError("step() called after the episode ended; call reset()")
         collision = False
         if a != END_ACTION:
-            collision = self._run_primitive(a)
+            collision = self._primitive(a)
         self._steps += 1
         self._prev_action = a
         pose = self._pose()
@@ -505,8 +510,42 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         info = self._info(success, collision)
         return obs, float(reward), bool(terminated), bool(truncated), info
 
-    def _run_primitive(self, a: int) -> bool:
-        """Drive the wheels for primitive ``a``; True if the robot touched an obstacle."""
+    def _primitive(self, a: int) -> bool:
+        """Primitive ``a`` from the current state, run or, when this placement met the same state
+        and action before, replayed from the transition cache; True if the robot touched an obstacle.
+
+        Why a replay is the run: MuJoCo steps deterministically from its integration state
+        (time, positions, velocities, warm start, controls, applied forces: every input of
+        a step) and the controller reads nothing else but the primitive, the noise drawn for
+        it and the model, so the same key gives the same floats. ``safedec eval`` meets the
+        same transitions again and again: its cells run the same seeds, and the modes and specs
+        of a seed share their episode until the shield first acts differently
+        (``tests/test_safenav_transitions.py`` compares replayed episodes with run ones)."""
+        noise = None if self.motion_noise is None else self.np_random.normal(size=3)
+        d, sig = self.data, mujoco.mjtState.mjSTATE_INTEGRATION
+        before = self._state_buffer
+        mujoco.mj_getState(self.model, d, before, sig)
+        key = (self._placement_key, before.tobytes(), a, self.motion_noise, None if noise is None else noise.tobytes())
+        transitions = CACHES["transitions"]
+        known = transitions.items.get(key)
+        if known is not None:
+            transitions.hits += 1
+            transitions.items.move_to_end(key)
+            after, hit, self._ctrl_v, self._ctrl_w = known
+            mujoco.mj_setState(self.model, d, after, sig)
+            return hit
+        hit = self._run_primitive(a, noise)
+        after = np.empty_like(before)
+        mujoco.mj_getState(self.model, d, after, sig)
+        read_only(after)
+        transitions.put(key, (after, hit, self._ctrl_v, self._ctrl_w))
+        return hit
+
+    def _run_primitive(self, a: int, noise: Optional[np.ndarray] = None) -> bool:
+        """Drive the wheels for primitive ``a``; True if the robot touched an obstacle.
+
+        ``noise``: the three standard normals that perturb the goal pose under
+        ``motion_noise`` (drawn from the env's generator when not given)."""
         m, d = self.model, self.data
         x, y, th = self._pose()
         prim = ACTION_TABLE[a]
@@ -517,7 +556,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             # The true motion departs from the primitive: the controller tracks a
             # goal pose perturbed per step (the paper's noisy-dynamics ablation).
             sigma_t, sigma_r = self.motion_noise
-            nx, ny, nth = self.np_random.normal(size=3)
+            nx, ny, nth = self.np_random.normal(size=3) if noise is None else noise
             xt, yt = xt + sigma_t * nx, yt + sigma_t * ny
             tht = wrap_angle(tht + sigma_r * nth)
             translating = translating or sigma_t > 0

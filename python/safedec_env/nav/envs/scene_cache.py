@@ -8,13 +8,20 @@ is computed once per process and reused by every env instance:
 - the sampled episode (layout, target, start, regions, and the generator state
   after sampling), per (generator state at reset, options, generation settings):
   a seeded reset replays what the first one drew, generator included;
-- the compiled scene, per MJCF text: the model, its state after the settling
-  steps, and what the primitive controller needs to skip contact checks where
-  no contact is possible.
+- the compiled scene, per home: the physics model (no region or target markers:
+  only renders show them, from a view model compiled when one is asked for) and
+  what the primitive controller needs to skip contact checks where no contact
+  is possible;
+- the placement, per (home, start pose): the scene's model with the base moved
+  to the start (a copy, patched: no compilation) and its state after the
+  settling steps; and the view models, per MJCF text;
+- the primitives' transitions, per (placement, MuJoCo integration state,
+  action, motion noise): the state after the primitive and its collision flag
+  (see ``SafeNavEnv._primitive`` for why replaying one is running it).
 
 Why per process and not per env: ``safedec eval`` runs every episode seed in
 16 cells (4 specs x 4 modes, each its own env), so a worker meets the same
-home, fields and (per spec) scene again and again. The caches are LRU-bounded
+home, fields, scene and placement again and again. The caches are LRU-bounded
 (``CACHE_SIZES``); cached arrays are read-only so that one env cannot change
 what another reads. ``clear_caches()`` empties them (tests compare a cached
 reset with an uncached one).
@@ -22,10 +29,11 @@ reset with an uncached one).
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, Hashable, Optional, Tuple
+from typing import Any, Callable, Dict, Hashable, Optional, Sequence, Tuple
 
 import mujoco
 import numpy as np
@@ -33,8 +41,12 @@ import numpy as np
 from safedec_env._core import Region
 
 #: Entries kept per cache (a home with its grids is ~0.1 MB, a field pair
-#: ~0.1 MB, a compiled scene ~0.3 MB).
-CACHE_SIZES: Dict[str, int] = {"homes": 256, "fields": 512, "episodes": 8192, "scenes": 256, "clearance": 256}
+#: ~0.1 MB, a compiled scene or a placement ~0.13 MB, a transition ~1.5 kB; sized so that
+#: ``safedec eval --episodes 200`` meets its homes and transitions in its spec-major order).
+CACHE_SIZES: Dict[str, int] = {
+    "homes": 256, "fields": 512, "episodes": 8192, "scenes": 256, "placements": 256, "views": 8, "clearance": 256,
+    "transitions": 32768,
+}
 
 #: Bound on how far any part of the base may move in one controller tick
 #: (2 physics steps = 20 ms) when it touches nothing but the floor and starts
@@ -57,15 +69,18 @@ class _LRU:
     def get_or_make(self, key: Hashable, make: Callable[[], Any]) -> Any:
         value = self.items.get(key)
         if value is None:
-            self.misses += 1
             value = make()
-            self.items[key] = value
-            while len(self.items) > self.size:
-                self.items.popitem(last=False)
+            self.put(key, value)
         else:
             self.hits += 1
             self.items.move_to_end(key)
         return value
+
+    def put(self, key: Hashable, value: Any) -> None:
+        self.misses += 1
+        self.items[key] = value
+        while len(self.items) > self.size:
+            self.items.popitem(last=False)
 
     def clear(self) -> None:
         self.items.clear()
@@ -102,13 +117,19 @@ def read_only(*arrays: np.ndarray) -> None:
 
 @dataclass
 class Scene:
-    """A compiled scene: the model, its settled state, and the contact-check data."""
+    """A home's compiled physics model and the contact-check data of its geoms.
 
-    xml: str
+    The model holds what the physics steps: the home's walls, furniture and floor,
+    and the robot (compiled at a placeholder pose). What only a picture shows, the
+    spec regions and the target marker, is not in it (renders compile a view model
+    with them, :func:`view_model`), so one compilation serves every episode on the
+    home: :meth:`place` moves the base to an episode's start.
+    """
+
     model: mujoco.MjModel
-    settled: np.ndarray  # mjSTATE_INTEGRATION after the settling steps and mj_forward
     qadr: int
     dadr: int
+    base_body: int
     robot_geoms: frozenset
     obstacle_geoms: frozenset
     # pair_mask[g1, g2]: a contact between g1 and g2 is a collision of the base
@@ -122,7 +143,8 @@ class Scene:
         # nested lists: the controller reads one cell per tick, faster than numpy indexing
         self.clear_rows = None if self.clear_grid is None else self.clear_grid[3].tolist()
         # an MjData an env gave back when it left this scene (allocating one costs as
-        # much as a cached reset otherwise); the next env on the scene takes it
+        # much as a cached reset otherwise); the next env on the scene takes it. Every
+        # placement of the scene has the same sizes, so one MjData serves them all.
         self.spare: Optional[mujoco.MjData] = None
 
     def take_data(self) -> mujoco.MjData:
@@ -133,42 +155,71 @@ class Scene:
         if self.spare is None:
             self.spare = data
 
+    def place(self, pos: Sequence[float], quat: Sequence[float], settle_steps: int, data: mujoco.MjData) -> "Placement":
+        """The scene with the base's body at ``pos``/``quat`` (what the compiler gives the MJCF of
+        that pose, :func:`~safedec_env.nav.envs.robot.base_placement`), settled for ``settle_steps``.
 
-def compile_scene(xml: str, settle_steps: int, grid, robot_group: int, obstacle_groups: Tuple[int, ...]):
-    """(Scene, data) for ``xml``: compiled, settled for ``settle_steps``; ``data`` is
-    the settled MjData itself (the uncached path hands it to the env as is)."""
+        Why this equals compiling the scene with the base there: a free body's pose enters
+        the model only as ``body_pos``/``body_quat`` and the joint's ``qpos0``/``qpos_spring``;
+        ``mj_setConst`` then recomputes everything derived at ``qpos0`` (inverse weights,
+        ``dof_M0``, actuator ``acc0``, camera offsets) as the compiler does. The one field
+        that can differ, in its last bits, is ``stat.meansize``, which MuJoCo reads only to
+        scale visual decorations (``engine_vis_visualize.c``), never in the physics
+        (``tests/test_safenav_cache.py`` compares every field and the trajectories)."""
+        model = copy.copy(self.model)  # mj_copyModel: placements never share a model
+        b, a = self.base_body, self.qadr
+        model.body_pos[b], model.body_quat[b] = pos, quat
+        for q in (model.qpos0, model.qpos_spring):
+            q[a : a + 3], q[a + 3 : a + 7] = pos, quat
+        mujoco.mj_setConst(model, data)
+        # a fresh MjData's state; then the base settles onto its wheels (it starts 2 mm up)
+        mujoco.mj_resetData(model, data)
+        mujoco.mj_step(model, data, settle_steps)
+        mujoco.mj_forward(model, data)
+        sig = mujoco.mjtState.mjSTATE_INTEGRATION
+        settled = np.empty(mujoco.mj_stateSize(model, sig))
+        mujoco.mj_getState(model, data, settled, sig)
+        read_only(settled)
+        return Placement(model, settled)
+
+
+@dataclass
+class Placement:
+    """A scene with the base at one start pose: its own model, and its state after settling."""
+
+    model: mujoco.MjModel
+    settled: np.ndarray  # mjSTATE_INTEGRATION after the settling steps and mj_forward
+
+
+def compile_xml(xml: str) -> mujoco.MjModel:
     try:
-        model = mujoco.MjModel.from_xml_string(xml)
+        return mujoco.MjModel.from_xml_string(xml)
     except ValueError as exc:
         if "projection" not in str(exc):
             raise
         # MuJoCo releases before the camera `projection` attribute spell it `orthographic`
-        xml = xml.replace('projection="orthographic"', 'orthographic="true"')
-        model = mujoco.MjModel.from_xml_string(xml)
-    data = mujoco.MjData(model)
-    m = model
+        return mujoco.MjModel.from_xml_string(xml.replace('projection="orthographic"', 'orthographic="true"'))
+
+
+def compile_scene(xml: str, grid, robot_group: int, obstacle_groups: Tuple[int, ...]) -> Scene:
+    """The :class:`Scene` of ``xml`` (a home's physics MJCF, the base anywhere)."""
+    m = model = compile_xml(xml)
     robot = frozenset(g for g in range(m.ngeom) if m.geom_group[g] == robot_group)
     obstacles = frozenset(
         g for g in range(m.ngeom) if m.geom_group[g] in obstacle_groups and m.geom_contype[g]
     )
     base_joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "base_free")
+    base_body = int(m.jnt_bodyid[base_joint])
     pair = np.zeros((m.ngeom, m.ngeom), dtype=bool)
     for g in robot:
         for o in obstacles:
             pair[g, o] = pair[o, g] = True
-    # let the base settle onto its wheels (it is placed 2 mm above the floor)
-    mujoco.mj_step(m, data, settle_steps)
-    mujoco.mj_forward(m, data)
-    sig = mujoco.mjtState.mjSTATE_INTEGRATION
-    settled = np.empty(mujoco.mj_stateSize(m, sig))
-    mujoco.mj_getState(m, data, settled, sig)
-    read_only(settled, pair)
-    scene = Scene(
-        xml=xml, model=model, settled=settled, qadr=int(m.jnt_qposadr[base_joint]),
-        dadr=int(m.jnt_dofadr[base_joint]), robot_geoms=robot, obstacle_geoms=obstacles,
-        pair_mask=pair, clear_grid=_clear_grid(m, robot, obstacles, grid, int(m.jnt_bodyid[base_joint])),
+    read_only(pair)
+    return Scene(
+        model=model, qadr=int(m.jnt_qposadr[base_joint]), dadr=int(m.jnt_dofadr[base_joint]), base_body=base_body,
+        robot_geoms=robot, obstacle_geoms=obstacles, pair_mask=pair,
+        clear_grid=_clear_grid(m, robot, obstacles, grid, base_body),
     )
-    return scene, data
 
 
 def _clear_grid(m: mujoco.MjModel, robot, obstacles, grid, base_body: int):
