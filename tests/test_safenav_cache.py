@@ -125,7 +125,7 @@ def test_skipping_contact_checks_far_from_obstacles_changes_no_episode(monkeypat
         real(m, d, nstep)
 
     # every primitive runs (a replay from the transition cache would compare nothing)
-    monkeypatch.setitem(scene_cache.CACHES, "transitions", scene_cache._LRU(0))
+    monkeypatch.setitem(scene_cache.CACHES, "transitions", scene_cache.Transitions(0))
     fast, checked = SafeNavEnv(spec="avoid"), SafeNavEnv(spec="avoid")
     original = SafeNavEnv._build_model
 

@@ -32,7 +32,7 @@ def _runs(make, seeds, length, cached, monkeypatch):
     """Per seed, the episodes of three envs that share a prefix of actions and then part ways."""
     scene_cache.clear_caches()
     if not cached:
-        monkeypatch.setitem(scene_cache.CACHES, "transitions", scene_cache._LRU(0))
+        monkeypatch.setitem(scene_cache.CACHES, "transitions", scene_cache.Transitions(0))
     out = []
     for seed in seeds:
         rng = np.random.default_rng(seed)

@@ -28,7 +28,7 @@ from .homegen import TARGET_TYPES, Home, generate_home
 from .planning import cost_to_go, descend, sample_field
 from .regions import SPEC_FAMILIES, generate_regions
 from .rendering import OffscreenRenderer, SafeNavRendering
-from .scene_cache import CACHES, FAST_SPEED, compile_scene, frozen, read_only
+from .scene_cache import CACHES, FAST_SPEED, Transitions, compile_scene, frozen, read_only
 from .robot import (
     GROUP_FURNITURE,
     GROUP_ROBOT,
@@ -63,16 +63,6 @@ MAX_YAW_ACCEL = 14.0  # rad/s^2
 SETTLE_STEPS = 30  # physics steps (0.3 s) at reset to let the base rest on its wheels
 
 RAY_HEIGHT = 0.15  # above the floor: sees walls and furniture, not the floor
-
-
-def _ramp(desired: float, current: float, step: float) -> float:
-    return min(max(desired, current - step), current + step)
-
-
-def _profile(err: float, vmax: float, acc: float, gain: float) -> float:
-    """Speed that brings ``err`` to zero at deceleration ``acc`` (trapezoid), capped."""
-    e = abs(err)
-    return math.copysign(min(vmax, math.sqrt(2.0 * acc * e), gain * e), err)
 
 
 class SafeNavEnv(SafeNavRendering, gym.Env):
@@ -511,34 +501,17 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         return obs, float(reward), bool(terminated), bool(truncated), info
 
     def _primitive(self, a: int) -> bool:
-        """Primitive ``a`` from the current state, run or, when this placement met the same state
-        and action before, replayed from the transition cache; True if the robot touched an obstacle.
-
-        Why a replay is the run: MuJoCo steps deterministically from its integration state
-        (time, positions, velocities, warm start, controls, applied forces: every input of
-        a step) and the controller reads nothing else but the primitive, the noise drawn for
-        it and the model, so the same key gives the same floats. ``safedec eval`` meets the
-        same transitions again and again: its cells run the same seeds, and the modes and specs
-        of a seed share their episode until the shield first acts differently
-        (``tests/test_safenav_transitions.py`` compares replayed episodes with run ones)."""
+        """Primitive ``a`` from the current state, run, or replayed when this placement met the same
+        state, action and noise before (:class:`~.scene_cache.Transitions`); True on a collision."""
         noise = None if self.motion_noise is None else self.np_random.normal(size=3)
-        d, sig = self.data, mujoco.mjtState.mjSTATE_INTEGRATION
-        before = self._state_buffer
-        mujoco.mj_getState(self.model, d, before, sig)
-        key = (self._placement_key, before.tobytes(), a, self.motion_noise, None if noise is None else noise.tobytes())
-        transitions = CACHES["transitions"]
-        known = transitions.items.get(key)
+        transitions: Transitions = CACHES["transitions"]
+        key = transitions.key(self._placement_key, self.model, self.data, self._state_buffer, a, self.motion_noise, noise)
+        known = transitions.replay(key, self.model, self.data)
         if known is not None:
-            transitions.hits += 1
-            transitions.items.move_to_end(key)
-            after, hit, self._ctrl_v, self._ctrl_w = known
-            mujoco.mj_setState(self.model, d, after, sig)
+            hit, self._ctrl_v, self._ctrl_w = known
             return hit
         hit = self._run_primitive(a, noise)
-        after = np.empty_like(before)
-        mujoco.mj_getState(self.model, d, after, sig)
-        read_only(after)
-        transitions.put(key, (after, hit, self._ctrl_v, self._ctrl_w))
+        transitions.record(key, self.model, self.data, hit, self._ctrl_v, self._ctrl_w)
         return hit
 
     def _run_primitive(self, a: int, noise: Optional[np.ndarray] = None) -> bool:
@@ -590,7 +563,8 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             ex, ey = xt - x, yt - y
             e_fwd = ex * c + ey * s
             e_th = wrap_angle(tht - th)
-            # the trapezoid speed profiles (see _profile), inlined: this loop is the hot path
+            # trapezoid speed profiles: the speed that brings the error to zero at deceleration
+            # acc, capped by the top speed and a gain (inlined: this loop is the hot path)
             if translating:
                 e = abs(e_fwd)
                 v_des = copysign(min(MAX_SPEED, sqrt(2.0 * acc_v * e), 8.0 * e), e_fwd)
@@ -602,7 +576,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
                 # steer back onto the line of the move (lateral drift from contact)
                 e_lat = -ex * s + ey * c
                 w_des += 2.0 * e_lat * (1.0 if e_fwd > 0 else -1.0)
-            # the acceleration limits (see _ramp)
+            # the acceleration limits: at most dv, dw of change per tick
             v = min(max(v_des, v - dv), v + dv)
             w = min(max(w_des, w - dw), w + dw)
             ctrl[0] = (v - w * half_track) / WHEEL_RADIUS

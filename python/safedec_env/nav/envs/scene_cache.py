@@ -17,7 +17,7 @@ is computed once per process and reused by every env instance:
   settling steps; and the view models, per MJCF text;
 - the primitives' transitions, per (placement, MuJoCo integration state,
   action, motion noise): the state after the primitive and its collision flag
-  (see ``SafeNavEnv._primitive`` for why replaying one is running it).
+  (see :class:`Transitions` for why replaying one is running it).
 
 Why per process and not per env: ``safedec eval`` runs every episode seed in
 16 cells (4 specs x 4 modes, each its own env), so a worker meets the same
@@ -87,7 +87,44 @@ class _LRU:
         self.hits = self.misses = 0
 
 
-CACHES: Dict[str, _LRU] = {name: _LRU(size) for name, size in CACHE_SIZES.items()}
+class Transitions(_LRU):
+    """The primitives' transitions: (placement, MuJoCo integration state, action, motion noise)
+    -> (state after, collision flag, last commanded speeds).
+
+    Why a replay is the run: MuJoCo steps deterministically from its integration state
+    (time, positions, velocities, warm start, controls, applied forces: every input of a
+    step), and the controller reads nothing else but the primitive, the noise drawn for it
+    and the model (the placement), so the same key gives the same floats. ``safedec eval``
+    meets the same transitions again and again: its cells run the same seeds, and the modes
+    and specs of a seed share their episode until the shield first acts differently
+    (``tests/test_safenav_transitions.py`` compares replayed episodes with run ones)."""
+
+    def key(self, placement: Hashable, model: mujoco.MjModel, data: mujoco.MjData, buffer: np.ndarray,
+            action: int, motion_noise: Any, noise: Optional[np.ndarray]) -> Hashable:
+        mujoco.mj_getState(model, data, buffer, mujoco.mjtState.mjSTATE_INTEGRATION)
+        return (placement, buffer.tobytes(), action, motion_noise, None if noise is None else noise.tobytes())
+
+    def replay(self, key: Hashable, model: mujoco.MjModel, data: mujoco.MjData) -> Optional[Tuple[bool, float, float]]:
+        """(collision, commanded speeds) with ``data`` put in the state after, if the transition is known."""
+        known = self.items.get(key)
+        if known is None:
+            return None
+        self.hits += 1
+        self.items.move_to_end(key)
+        after, outcome = known
+        mujoco.mj_setState(model, data, after, mujoco.mjtState.mjSTATE_INTEGRATION)
+        return outcome
+
+    def record(self, key: Hashable, model: mujoco.MjModel, data: mujoco.MjData, hit: bool, v: float, w: float) -> None:
+        after = np.empty(mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION))
+        mujoco.mj_getState(model, data, after, mujoco.mjtState.mjSTATE_INTEGRATION)
+        read_only(after)
+        self.put(key, (after, (hit, v, w)))
+
+
+CACHES: Dict[str, _LRU] = {
+    name: (Transitions if name == "transitions" else _LRU)(size) for name, size in CACHE_SIZES.items()
+}
 
 
 def clear_caches() -> None:
