@@ -28,7 +28,7 @@ from .homegen import TARGET_TYPES, Home, generate_home
 from .planning import cost_to_go, descend, sample_field
 from .regions import SPEC_FAMILIES, generate_regions
 from .rendering import OffscreenRenderer, SafeNavRendering
-from .scene_cache import CACHES, FAST_SPEED, compile_scene, frozen, read_only
+from .scene_cache import CACHES, FAST_SPEED, Transitions, compile_scene, frozen, read_only
 from .robot import (
     GROUP_FURNITURE,
     GROUP_ROBOT,
@@ -36,6 +36,7 @@ from .robot import (
     PHYSICS_TIMESTEP,
     WHEEL_RADIUS,
     WHEEL_TRACK,
+    base_placement,
     scene_xml,
 )
 
@@ -64,34 +65,25 @@ SETTLE_STEPS = 30  # physics steps (0.3 s) at reset to let the base rest on its 
 RAY_HEIGHT = 0.15  # above the floor: sees walls and furniture, not the floor
 
 
-def _ramp(desired: float, current: float, step: float) -> float:
-    return min(max(desired, current - step), current + step)
-
-
-def _profile(err: float, vmax: float, acc: float, gain: float) -> float:
-    """Speed that brings ``err`` to zero at deceleration ``acc`` (trapezoid), capped."""
-    e = abs(err)
-    return math.copysign(min(vmax, math.sqrt(2.0 * acc * e), gain * e), err)
-
-
 class SafeNavEnv(SafeNavRendering, gym.Env):
     """Object-goal navigation ("find the sofa") for a wheeled base in a generated home.
 
     **World.** Every reset builds a home (rooms, walls with doorways,
     furniture, named target objects; see :mod:`safedec_env.nav.envs.homegen`)
     from a layout seed, picks a target object and a start pose, optionally
-    generates spec regions, and compiles the MuJoCo scene. The layout seed is
+    generates spec regions, and places the robot in the home's MuJoCo scene
+    (compiled once per home; the regions and the target marker are drawn only
+    in renders). The layout seed is
     drawn from the env's seeded RNG, so ``reset(seed=s)`` always gives the same
     home, target and start. Pin a layout with
     ``reset(options={"layout_seed": k})`` (the target and start still come
     from the RNG; pin the target too with ``options={"target": "sofa"}``).
     Restrict training layouts with the ``layout_seeds`` kwarg (a sequence
-    the layout seed is drawn from). Homes, planning fields, sampled episodes
-    and compiled scenes are cached per process
+    the layout seed is drawn from). Homes, planning fields, sampled episodes,
+    compiled scenes and placed robots are cached per process
     (:mod:`safedec_env.nav.envs.scene_cache`): a reset that meets them again
-    takes about a millisecond and gives exactly what computing them would.
-    ``env.model`` is therefore shared by the envs on the same scene: treat
-    it as read-only.
+    gives exactly what computing them would. ``env.model`` is therefore
+    shared by the envs on the same home and start: treat it as read-only.
 
     **Robot and actions.** A differential-drive base (two velocity-actuated
     wheels, two ball casters, real contact and friction). ``Discrete(5)``
@@ -270,6 +262,9 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self.model: mujoco.MjModel = None  # type: ignore[assignment]
         self.data: mujoco.MjData = None  # type: ignore[assignment]
         self._scene = None
+        self._placement = None
+        self._placement_key: Optional[tuple] = None
+        self._state_buffer: np.ndarray = None  # type: ignore[assignment]
         self._waypoints: Tuple[Any, dict] = (None, {})
         self._episode = 0
         self._steps = 0
@@ -280,6 +275,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self._ctrl_v = 0.0  # last commanded speeds (written by step, kept in snapshots)
         self._ctrl_w = 0.0
         self._offscreen: Optional[OffscreenRenderer] = None
+        self._view_data: Optional[Tuple[mujoco.MjModel, mujoco.MjData]] = None
         self._geomgroup = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)
         self._ray_vec = np.zeros(3 * self.n_rays)
         self._ray_geomid = np.zeros(self.n_rays, dtype=np.int32)
@@ -288,10 +284,14 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
     # ------------------------------------------------------------------ setup
     _path_cap = 100.0
 
+    def _home_key(self, layout_seed: int) -> tuple:
+        return (layout_seed, *self.layout_size, self.n_rooms)
+
     def _get_home(self, layout_seed: int) -> Home:
         width, depth = self.layout_size
-        key = (layout_seed, width, depth, self.n_rooms)
-        return CACHES["homes"].get_or_make(key, lambda: generate_home(layout_seed, width, depth, self.n_rooms))
+        return CACHES["homes"].get_or_make(
+            self._home_key(layout_seed), lambda: generate_home(layout_seed, width, depth, self.n_rooms)
+        )
 
     def goal_cells(self, home: Home, target: str) -> List[Tuple[int, int]]:
         """Free grid cells from which the target counts as reached (distance part)."""
@@ -410,36 +410,31 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         return None
 
     def _build_model(self) -> None:
-        xml = scene_xml(self.home, self.regions, self.start_pose, self.spec_roles, self.target_name)
-        scenes = CACHES["scenes"]
-        scene = scenes.items.get(xml)
-        if scene is None:
-            scenes.misses += 1
-            scene, data = compile_scene(
-                xml, SETTLE_STEPS, self.home.grid if self.home is not None else None,
-                GROUP_ROBOT, (GROUP_WALL, GROUP_FURNITURE),
-            )
-            scenes.items[xml] = scene
-            while len(scenes.items) > scenes.size:
-                scenes.items.popitem(last=False)
+        """The episode's physics: the home's compiled scene with the base placed at the start, settled."""
+        home_key = self._home_key(self.layout_seed)
+        scene = CACHES["scenes"].get_or_make(
+            home_key,
+            lambda: compile_scene(scene_xml(self.home, None, (0.0, 0.0, 0.0), textured=False), self.home.grid,
+                                  GROUP_ROBOT, (GROUP_WALL, GROUP_FURNITURE)),
+        )
+        if self.data is not None and self._scene is scene:
+            data = self.data
         else:
-            scenes.hits += 1
-            scenes.items.move_to_end(xml)
-            # the settled state instead of settling again: the same state, so the same episode
-            # (every input of the next step is in the state; the rest is recomputed)
-            if self.data is not None and self._scene is scene:
-                data = self.data
-            else:
-                data = scene.take_data()
-            sig = mujoco.mjtState.mjSTATE_INTEGRATION
-            mujoco.mj_setState(scene.model, data, scene.settled, sig)
-            mujoco.mj_forward(scene.model, data)
-            mujoco.mj_setState(scene.model, data, scene.settled, sig)
-        if self.data is not None and self._scene is not None and self._scene is not scene:
-            self._scene.give_back(self.data)
-        self._scene = scene
-        self._xml = scene.xml
-        self.model, self.data = scene.model, data
+            if self.data is not None and self._scene is not None:
+                self._scene.give_back(self.data)
+            data = scene.take_data()
+        pos, quat = base_placement(*self.start_pose)
+        placement = CACHES["placements"].get_or_make(
+            (home_key, pos, quat), lambda: scene.place(pos, quat, SETTLE_STEPS, data)
+        )
+        # the settled state (every input of the next step is in it; the rest is recomputed)
+        sig = mujoco.mjtState.mjSTATE_INTEGRATION
+        mujoco.mj_setState(placement.model, data, placement.settled, sig)
+        mujoco.mj_forward(placement.model, data)
+        mujoco.mj_setState(placement.model, data, placement.settled, sig)
+        self._scene, self._placement, self._placement_key = scene, placement, (home_key, pos, quat)
+        self.model, self.data = placement.model, data
+        self._state_buffer = np.empty_like(placement.settled)
         self._robot_geoms, self._obstacle_geoms = scene.robot_geoms, scene.obstacle_geoms
         self._qadr, self._dadr = scene.qadr, scene.dadr
 
@@ -489,7 +484,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             raise RuntimeError("step() called after the episode ended; call reset()")
         collision = False
         if a != END_ACTION:
-            collision = self._run_primitive(a)
+            collision = self._primitive(a)
         self._steps += 1
         self._prev_action = a
         pose = self._pose()
@@ -505,8 +500,25 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         info = self._info(success, collision)
         return obs, float(reward), bool(terminated), bool(truncated), info
 
-    def _run_primitive(self, a: int) -> bool:
-        """Drive the wheels for primitive ``a``; True if the robot touched an obstacle."""
+    def _primitive(self, a: int) -> bool:
+        """Primitive ``a`` from the current state, run, or replayed when this placement met the same
+        state, action and noise before (:class:`~.scene_cache.Transitions`); True on a collision."""
+        noise = None if self.motion_noise is None else self.np_random.normal(size=3)
+        transitions: Transitions = CACHES["transitions"]
+        key = transitions.key(self._placement_key, self.model, self.data, self._state_buffer, a, self.motion_noise, noise)
+        known = transitions.replay(key, self.model, self.data)
+        if known is not None:
+            hit, self._ctrl_v, self._ctrl_w = known
+            return hit
+        hit = self._run_primitive(a, noise)
+        transitions.record(key, self.model, self.data, hit, self._ctrl_v, self._ctrl_w)
+        return hit
+
+    def _run_primitive(self, a: int, noise: Optional[np.ndarray] = None) -> bool:
+        """Drive the wheels for primitive ``a``; True if the robot touched an obstacle.
+
+        ``noise``: the three standard normals that perturb the goal pose under
+        ``motion_noise`` (drawn from the env's generator when not given)."""
         m, d = self.model, self.data
         x, y, th = self._pose()
         prim = ACTION_TABLE[a]
@@ -517,7 +529,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             # The true motion departs from the primitive: the controller tracks a
             # goal pose perturbed per step (the paper's noisy-dynamics ablation).
             sigma_t, sigma_r = self.motion_noise
-            nx, ny, nth = self.np_random.normal(size=3)
+            nx, ny, nth = self.np_random.normal(size=3) if noise is None else noise
             xt, yt = xt + sigma_t * nx, yt + sigma_t * ny
             tht = wrap_angle(tht + sigma_r * nth)
             translating = translating or sigma_t > 0
@@ -551,7 +563,8 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             ex, ey = xt - x, yt - y
             e_fwd = ex * c + ey * s
             e_th = wrap_angle(tht - th)
-            # the trapezoid speed profiles (see _profile), inlined: this loop is the hot path
+            # trapezoid speed profiles: the speed that brings the error to zero at deceleration
+            # acc, capped by the top speed and a gain (inlined: this loop is the hot path)
             if translating:
                 e = abs(e_fwd)
                 v_des = copysign(min(MAX_SPEED, sqrt(2.0 * acc_v * e), 8.0 * e), e_fwd)
@@ -563,7 +576,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
                 # steer back onto the line of the move (lateral drift from contact)
                 e_lat = -ex * s + ey * c
                 w_des += 2.0 * e_lat * (1.0 if e_fwd > 0 else -1.0)
-            # the acceleration limits (see _ramp)
+            # the acceleration limits: at most dv, dw of change per tick
             v = min(max(v_des, v - dv), v + dv)
             w = min(max(w_des, w - dw), w + dw)
             ctrl[0] = (v - w * half_track) / WHEEL_RADIUS
