@@ -63,6 +63,7 @@ from safedec_env.dynamics import (
 )
 from safedec_env.infinity import InfinityBound
 from safedec_env.observation import ShieldObservation
+from safedec_env.spec_observation import SpecObservation
 from safedec_env.render import ShieldPanel
 from safedec_env.totals import LifetimeTotals
 from safedec_env.wrapper import MODES, SafeDecWrapper
@@ -94,6 +95,7 @@ __all__ = [
     "CallableDynamics",
     "SafeDecWrapper",
     "ShieldObservation",
+    "SpecObservation",
     "ShieldPanel",
     "InfinityBound",
     "LifetimeTotals",

@@ -13,5 +13,6 @@ pub(crate) mod floats;
 pub mod suggest;
 pub mod grid;
 pub mod work;
+pub mod features;
 
 pub use error::{Error, Result};
