@@ -17,6 +17,7 @@ mod vector_shield;
 mod env_step;
 mod geometry;
 mod grid;
+mod chunk;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -29,6 +30,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     env_step::register(m)?;
     geometry::register(m)?;
     grid::register(m)?;
+    chunk::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -186,6 +186,11 @@ pub struct PyShield {
 }
 
 impl PyShield {
+    /// The core shield (for `ChunkDecoder`).
+    pub(crate) fn core_mut(&mut self) -> &mut Shield {
+        &mut self.inner
+    }
+
     /// The number of actions (for `EnvStep`).
     pub(crate) fn n_actions_(&self) -> usize {
         self.inner.n_actions()

@@ -14,6 +14,7 @@ and stable-baselines3 glue. The MuJoCo ``SafeNav-v0`` study lives beside it in
 """
 
 from safedec_env._core import (
+    ChunkDecoder,
     NAMED_SPECS,
     Decision,
     Region,
@@ -64,6 +65,7 @@ from safedec_env.dynamics import (
 from safedec_env.infinity import InfinityBound
 from safedec_env.observation import ShieldObservation
 from safedec_env.render import ShieldPanel
+from safedec_env.sequence import SequenceDecoder, SequencePolicy, run_sequence_episode
 from safedec_env.totals import LifetimeTotals
 from safedec_env.wrapper import MODES, SafeDecWrapper
 
@@ -101,6 +103,10 @@ __all__ = [
     "as_dynamics",
     "classic_control",
     "Decision",
+    "ChunkDecoder",
+    "SequenceDecoder",
+    "SequencePolicy",
+    "run_sequence_episode",
     "Region",
     "Scores",
     "Pose",

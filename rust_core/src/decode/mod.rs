@@ -45,6 +45,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
 
+pub mod chunk;
 pub mod filter;
 pub mod hcd;
 pub mod novelty;
