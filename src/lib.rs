@@ -16,6 +16,8 @@ mod shield;
 mod vector_shield;
 mod geometry;
 mod grid;
+mod features;
+mod chunk;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -27,6 +29,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     shield::register(m)?;
     geometry::register(m)?;
     grid::register(m)?;
+    features::register(m)?;
+    chunk::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -133,6 +133,11 @@ fn scoring<T>(captured: &Captured, f: impl FnOnce() -> safedec_core::Result<T>) 
 }
 
 impl PyShield {
+    /// The core shield (for `ChunkDecoder`).
+    pub(crate) fn core_mut(&mut self) -> &mut Shield {
+        &mut self.inner
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn observe_inner(
         &mut self,

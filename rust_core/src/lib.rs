@@ -14,5 +14,6 @@ pub mod suggest;
 pub mod grid;
 pub mod work;
 pub mod tree;
+pub mod features;
 
 pub use error::{Error, Result};
