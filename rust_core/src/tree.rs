@@ -158,46 +158,22 @@ impl ListBuilder {
     }
 }
 
-impl ser::SerializeSeq for ListBuilder {
-    type Ok = Tree;
-    type Error = TreeError;
-    fn serialize_element<T: Serialize + ?Sized>(&mut self, value: &T) -> Result<(), TreeError> {
-        self.push(value)
-    }
-    fn end(self) -> R {
-        Ok(Tree::List(self.0))
-    }
+/// The four list forms of serde (sequence, tuple, tuple struct, tuple variant) build a list alike.
+macro_rules! list_forms {
+    ($($trait:ident :: $method:ident),*) => {$(
+        impl ser::$trait for ListBuilder {
+            type Ok = Tree;
+            type Error = TreeError;
+            fn $method<T: Serialize + ?Sized>(&mut self, value: &T) -> Result<(), TreeError> {
+                self.push(value)
+            }
+            fn end(self) -> R {
+                Ok(Tree::List(self.0))
+            }
+        }
+    )*};
 }
-impl ser::SerializeTuple for ListBuilder {
-    type Ok = Tree;
-    type Error = TreeError;
-    fn serialize_element<T: Serialize + ?Sized>(&mut self, value: &T) -> Result<(), TreeError> {
-        self.push(value)
-    }
-    fn end(self) -> R {
-        Ok(Tree::List(self.0))
-    }
-}
-impl ser::SerializeTupleStruct for ListBuilder {
-    type Ok = Tree;
-    type Error = TreeError;
-    fn serialize_field<T: Serialize + ?Sized>(&mut self, value: &T) -> Result<(), TreeError> {
-        self.push(value)
-    }
-    fn end(self) -> R {
-        Ok(Tree::List(self.0))
-    }
-}
-impl ser::SerializeTupleVariant for ListBuilder {
-    type Ok = Tree;
-    type Error = TreeError;
-    fn serialize_field<T: Serialize + ?Sized>(&mut self, value: &T) -> Result<(), TreeError> {
-        self.push(value)
-    }
-    fn end(self) -> R {
-        Ok(Tree::List(self.0))
-    }
-}
+list_forms!(SerializeSeq::serialize_element, SerializeTuple::serialize_element, SerializeTupleStruct::serialize_field, SerializeTupleVariant::serialize_field);
 
 impl ser::SerializeMap for MapBuilder {
     type Ok = Tree;
