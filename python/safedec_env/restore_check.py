@@ -10,18 +10,26 @@ a sequence whatever its kind (a snapshot may give back the agent's position as a
 env had an array), so only what the env *is* can differ, not how a snapshot spelled it. Rendering, spaces and
 code are not the env's dynamic state and are skipped. Two probes differ exactly where restoring a snapshot
 did not put the env back.
+
+The lookahead takes its probes quickly (:func:`quick_probe`): what the walk would read, pickled by the C
+pickler in one pass, every object as its class name and attributes (so an object's own ``__reduce__`` can
+hide nothing). Equal bytes are equal probes; only when the bytes differ are they decoded into the walk's
+probes (:func:`probe_of_quick`) to say where, or to find that only how the bytes spell it changed (a key
+order, a tuple for an array). An env with something that cannot be pickled even so is walked instead.
 """
 
 from __future__ import annotations
 
 import collections
+import io
+import pickle
 import re
 import types
 from typing import Any, Callable, Dict, List, Optional
 
 import numpy as np
 
-__all__ = ["probe", "differences"]
+__all__ = ["probe", "differences", "quick_probe", "probe_of_quick"]
 
 #: Attribute names that are never the env's dynamic state: its generator (swapped by the lookahead and
 #: compared on its own, below), rendering and configuration objects.
@@ -68,6 +76,9 @@ def fingerprint(root: Any, name: str, out: Dict[str, Any]) -> None:
         if isinstance(obj, np.ndarray) and obj.dtype != object and obj.size > SMALL_ARRAY:
             out[path] = ("array", obj.shape, np.asarray(obj, dtype=np.float64).tobytes())
             continue
+        if type(obj) is _Opaque:
+            out[path] = ("opaque", obj.qualname)
+            continue
         if _is_opaque(obj):
             out[path] = ("opaque", type(obj).__qualname__)
             continue
@@ -95,13 +106,21 @@ def fingerprint(root: Any, name: str, out: Dict[str, Any]) -> None:
             stack.extend((f"{path}[{k!r}]", v, depth + 1) for k, v in reversed(list(obj.items())) if k not in SKIPPED)
         elif isinstance(obj, (set, frozenset)):
             out[path] = ("set", tuple(sorted(map(repr, obj))))
+        elif type(obj) is _Standin:
+            out[path] = ("object", obj.qualname)
+            stack.extend((f"{path}.{k}", v, depth + 1) for k, v in reversed(list(obj.attributes.items())))
         else:
-            attributes = dict(getattr(obj, "__dict__", {}))
-            for slot in getattr(type(obj), "__slots__", ()):
-                if hasattr(obj, slot):
-                    attributes[slot] = getattr(obj, slot)
+            attributes = _attributes(obj)
             out[path] = ("object", type(obj).__qualname__)
             stack.extend((f"{path}.{k}", v, depth + 1) for k, v in reversed(list(attributes.items())) if k not in SKIPPED)
+
+
+def _attributes(obj: Any) -> Dict[str, Any]:
+    attributes = dict(getattr(obj, "__dict__", {}))
+    for slot in getattr(type(obj), "__slots__", ()):
+        if hasattr(obj, slot):
+            attributes[slot] = getattr(obj, slot)
+    return attributes
 
 
 def _number(v: Any) -> tuple:
@@ -122,6 +141,132 @@ def probe(u: Any, state: Callable[[Any], Any], observe: Optional[Callable[[Any],
         fingerprint(generator.bit_generator.state, "env.np_random", out)
     fingerprint(u, "env", out)
     return out
+
+
+# --- the quick probe: the same content, pickled ------------------------------------------------
+class _Standin:
+    """An object as the quick probe pickles it: the name of its class and the attributes the probe reads."""
+
+    def __init__(self, qualname: str) -> None:
+        self.qualname, self.attributes = qualname, {}
+
+    def __setstate__(self, attributes: Dict[str, Any]) -> None:
+        self.attributes = attributes
+
+    def __repr__(self) -> str:  # a set's members are compared by their repr (fingerprint)
+        return f"{self.qualname}({self.attributes!r})"
+
+
+class _Opaque:
+    def __init__(self, qualname: str) -> None:
+        self.qualname = qualname
+
+    def __repr__(self) -> str:
+        return f"<{self.qualname}>"
+
+
+class _ProbePickler(pickle.Pickler):
+    """Pickles what ``fingerprint`` reads, and nothing it skips that could fail to pickle: every object
+    but numbers, strings, containers and arrays becomes a ``_Standin`` of its attributes (not what its own
+    ``__reduce__`` would keep), code and rendering objects an ``_Opaque``. The pickler's memo keeps shared
+    objects shared, so the unpickled graph has the identities the probe compares."""
+
+    def reducer_override(self, obj: Any) -> Any:
+        kind = type(obj)
+        how = _HOW.get(kind)
+        if how is None:
+            how = _HOW[kind] = _how(kind)
+        if how is _PLAIN:
+            return NotImplemented
+        if how is _STANDIN:
+            attributes = {k: v for k, v in _attributes(obj).items() if k not in SKIPPED}
+            # the attributes as pickle state: the object is memoised first, so cycles through it are fine
+            return _Standin, (kind.__qualname__,), attributes
+        if how is _ARRAY:
+            if obj.dtype.fields is None and obj.dtype != object:
+                # the bytes, dtype and shape (numpy's own reduction pickles its dtype object, which costs more)
+                return _array, (obj.tobytes(), obj.dtype.str, obj.shape)
+            return NotImplemented
+        if how is _CODE:
+            # classes and functions by reference (the reconstructors of arrays and of the standins are
+            # among them), except those that have none (a lambda, a local class): as the probe sees them
+            return (_Opaque, (kind.__qualname__,)) if "<" in obj.__qualname__ else NotImplemented
+        if how is _OPAQUE_KIND:
+            return _Opaque, (kind.__qualname__,)
+        return how(obj)  # a subclass of a builtin (an IntEnum, a namedtuple, a defaultdict): its plain value
+
+
+_PLAIN, _STANDIN, _ARRAY, _CODE, _OPAQUE_KIND = (object() for _ in range(5))
+
+
+def _how(kind: type) -> Any:
+    """How ``_ProbePickler`` reduces an object of ``kind`` (decided once per type)."""
+    if kind in _EXACT or kind is type(None) or issubclass(kind, (np.generic, np.dtype)):
+        return _PLAIN
+    if kind is np.ndarray:
+        return _ARRAY
+    if issubclass(kind, np.ndarray):
+        return _PLAIN
+    if issubclass(kind, (type, types.FunctionType, types.BuiltinFunctionType)):
+        return _CODE
+    if issubclass(kind, _OPAQUE) or (kind.__module__ or "").startswith(("pygame", "gymnasium.spaces", "OpenGL")):
+        return _OPAQUE_KIND
+    for base, rebuild in _BUILTIN_BASES:
+        if issubclass(kind, base):
+            return rebuild
+    return _STANDIN
+
+
+def _array(raw: bytes, dtype: str, shape: tuple) -> np.ndarray:
+    return np.frombuffer(raw, dtype=dtype).reshape(shape)
+
+
+_EXACT = frozenset({bool, int, float, complex, str, bytes, tuple, list, dict, set, frozenset, collections.deque})
+#: type -> how its objects are reduced (filled as types are met)
+_HOW: Dict[type, Any] = {}
+_BUILTIN_BASES = (
+    (bool, lambda v: (bool, (bool(v),))),
+    (int, lambda v: (int, (int(v),))),
+    (float, lambda v: (float, (float(v),))),
+    (str, lambda v: (str, (str(v),))),
+    (bytes, lambda v: (bytes, (bytes(v),))),
+    (dict, lambda v: (dict, (), None, None, iter(v.items()))),
+    (collections.deque, lambda v: (collections.deque, (list(v),))),
+    ((list, tuple), lambda v: (list, (list(v),))),
+    ((set, frozenset), lambda v: (set, (list(v),))),
+)
+
+
+def quick_probe(u: Any, state: Callable[[Any], Any], observe: Optional[Callable[[Any], Any]]) -> bytes:
+    """What :func:`probe` reads of ``u``, pickled in one pass of the C pickler: equal bytes mean equal
+    probes (the bytes hold at least everything the probe compares), and :func:`probe_of_quick` turns
+    them back into the probe when they differ. Raises if something in ``u`` cannot be pickled even so."""
+    generator = getattr(u, "_np_random", None)
+    parts = (
+        np.asarray(state(u), dtype=np.float64),
+        observe(u) if observe is not None else _ABSENT_PART,
+        generator.bit_generator.state if generator is not None else _ABSENT_PART,
+        u,
+    )
+    buffer = io.BytesIO()
+    _ProbePickler(buffer, protocol=pickle.HIGHEST_PROTOCOL).dump(parts)
+    return buffer.getvalue()
+
+
+def probe_of_quick(data: bytes) -> Dict[str, Any]:
+    """The probe that the env pickled in ``data`` (by :func:`quick_probe`) gives."""
+    state, observation, generator, env = pickle.loads(data)
+    out: Dict[str, Any] = {}
+    fingerprint(state, "state", out)
+    if not isinstance(observation, str) or observation != _ABSENT_PART:
+        fingerprint(observation, "observation", out)
+    if not isinstance(generator, str) or generator != _ABSENT_PART:
+        fingerprint(generator, "env.np_random", out)
+    fingerprint(env, "env", out)
+    return out
+
+
+_ABSENT_PART = "\0absent"
 
 
 def _show(value: Any) -> str:

@@ -19,7 +19,7 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from safedec_env._core import InvalidArgumentError, ShapeError, Unicycle
-from safedec_env.restore_check import differences, probe
+from safedec_env.restore_check import differences, probe, probe_of_quick, quick_probe
 
 __all__ = ["SimulationLookahead", "IncompleteSnapshotError", "SIMULATION_PROTOCOL"]
 
@@ -174,6 +174,7 @@ class SimulationLookahead:
         #: steps of each episode on which restoring is checked (None: every step)
         self.verify: Optional[int] = None if verify is True else int(verify)
         self._observe = observe
+        self._quick = True
         self._episode_steps = 0
         self._force_check = False
 
@@ -193,13 +194,28 @@ class SimulationLookahead:
         finally:
             self._force_check = False
 
-    def _probe(self) -> dict:
-        return probe(self.env, self._state, self._observe)
+    def _probe(self) -> tuple:
+        # the quick probe (one pickling pass) where the env pickles so, else the walk itself
+        if self._quick:
+            try:
+                return ("quick", quick_probe(self.env, self._state, self._observe))
+            except Exception:  # noqa: BLE001 - anything unpicklable: the walk reads it instead, from now on
+                self._quick = False
+        return ("walk", probe(self.env, self._state, self._observe))
 
-    def _check(self, before: Optional[dict]) -> None:
+    def _check(self, before: Optional[tuple]) -> None:
         if before is None:
             return
-        changed = differences(before, self._probe())
+        kind, seen = before
+        now = self._probe()
+        if kind == now[0] == "quick":
+            if now[1] == seen:
+                return
+            # the bytes differ: the probes say where (or that only how the bytes spell it changed)
+            changed = differences(probe_of_quick(seen), probe_of_quick(now[1]))
+        else:
+            then = probe_of_quick(seen) if kind == "quick" else seen
+            changed = differences(then, now[1] if now[0] == "walk" else probe_of_quick(now[1]))
         if changed:
             raise IncompleteSnapshotError(
                 f"restoring the lookahead's snapshot did not leave {type(self.env).__name__} as it was, so looking "
