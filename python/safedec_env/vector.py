@@ -17,7 +17,10 @@ The state and the dynamics are batch functions:
 - ``state_fn``: ``"obs"`` (the observation rows are the states) or
   ``f(obs) -> (k, n)`` for a batch of k observations;
 - ``dynamics``: a :class:`safedec_env.Unicycle` (predicted in the core) or
-  ``f(states (k, n)) -> (k, A, n)``, every env's candidate next states.
+  ``f(states (k, n)) -> (k, A, n)``, every env's candidate next states; if
+  it has a ``begin_episode(indices)`` method, it is called with the envs
+  whose episode starts (a batch of simulating lookaheads checks its restores
+  anew there, as ``SafeDecWrapper.reset`` calls ``dynamics.begin_episode()``).
 
 Published like the single-env wrapper's, batched: ``info["safedec"]``
 (``robustness`` (N, A), ``mask`` (N, A), ``prefix_robustness``, ``dead_end``,
@@ -169,6 +172,9 @@ class _Batch:
 
     def restart(self, indices: Sequence[int]) -> None:
         """A new episode in envs ``indices`` (their spec rebuilt over the regions of this episode)."""
+        begin = getattr(self.predict, "begin_episode", None)
+        if begin is not None:
+            begin([int(i) for i in indices])
         if self.shields is None:
             first = Spec(self.text, self.regions_fn(self.envs_for_regions, int(indices[0])), self.variables)
             self.shields = VectorShield(first, *self._shield_args, **self._shield_kwargs)
