@@ -187,6 +187,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--steps", type=_positive, default=400, help="timed SafeNav steps per mode (default 400)")
     bench.add_argument("--quick", action="store_true", help="shorter timings (noisier)")
     bench.add_argument("--no-safenav", action="store_true", help="only the monitor (no MuJoCo)")
+    bench.add_argument("--safenav", type=_positive, metavar="EPISODES", nargs="?", const=3, default=None,
+                       help="instead: where a SafeNav episode's CPU goes (reset, physics, controller, policy, shield) "
+                            "over EPISODES (default 3) per cell of safedec eval's cell mix, against its physics, "
+                            "without and with the transition cache")
+    bench.add_argument("--policy", nargs="+", default=["oracle"], help="with --safenav: the policies (default oracle)")
     bench.add_argument("--json", help="also write the rows to this JSON file")
     bench.add_argument("--env", help="time this Gymnasium env id bare and wrapped instead (with --spec)")
     bench.add_argument("--spec", help="with --env: the spec text over --variables")
@@ -221,6 +226,11 @@ def _eval(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from safedec_env import bench
 
+    if args.safenav is not None:
+        from safedec_env.nav import speed
+
+        speed.main(args.safenav, args.policy)
+        return 0
     if args.env or args.spec:
         if not (args.env and args.spec):
             raise SystemExit("bench --env ID needs --spec TEXT (and --variables naming the state's components)")
