@@ -214,3 +214,10 @@ def test_ablation_figures_are_written(tmp_path):
 
     path = plots.noise_figure(cells(0.99), cells(0.95), tmp_path / "noise.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_reports_the_cores_refusal_of_a_setting(capsys):
+    with pytest.raises(Exception) as core:
+        sd.Shield(sd.Spec("G true"), sd.Unicycle(actions=ACTION_TABLE), mode="rcd", beta=-1.0)
+    assert main(["eval", "--modes", "rcd", "--beta", "-1", "--episodes", "1", "--workers", "1"]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {core.value}"
