@@ -33,12 +33,12 @@ def test_timings_and_hashes_do_not_count_outcomes_do(tmp_path):
                                             _episode(2, length=31, success=False), _episode(4)])
     result = runner.compare_logs(before, after)
     assert (result["identical"], result["differing"], result["only_before"], result["only_after"]) == (1, 2, 1, 1)
-    assert result["hashes"] == [["hash-a"], ["hash-b"]]
+    assert result["other_hash"] == 3
     assert [key for key, _ in result["first"]] == [("oracle", "avoid", "hcd", 1), ("oracle", "avoid", "hcd", 2)]
     assert result["first"][1][1] == {"length": (30, 31), "success": (True, False)}
     text = runner.describe_comparison(result)
     assert text.startswith("1 identical, 2 differing (of 3 episodes in both runs; 1 only in the first, 1 only in the second)")
-    assert "robustness: 0.5 -> 0.25" in text
+    assert "robustness: 0.5 -> 0.25" in text and "3 of the shared episodes were logged under another configuration hash" in text
     # a field named in ignore is left out too
     assert runner.compare_logs(before, after, ignore=("overhead_seconds", "robustness", "length", "success"))["differing"] == 0
 
@@ -55,3 +55,19 @@ def test_the_script_exits_nonzero_on_a_difference(tmp_path, capsys, monkeypatch)
     assert "satisfied: True -> False" in capsys.readouterr().out
     with pytest.raises(FileNotFoundError, match="no episode log"):
         runner.compare_logs(tmp_path / "nowhere", same)
+
+
+def test_a_committed_table_is_checked_row_by_row_without_its_timings(tmp_path, capsys):
+    episodes = [_episode(0), _episode(1, success=False), _episode(2, mode="rcd")]
+    run = _log(tmp_path / "run", "h", episodes)
+    cells = [experiment.Cell.of(episodes[:2]), experiment.Cell.of(episodes[2:])]
+    table = tmp_path / "results.txt"
+    text = experiment.table(cells) + "\n\n" + experiment.details(cells) + "\n"
+    script = runpy.run_path(str(SCRIPT))
+    other_machine = text.replace("  333.3\n", "    1.0\n")  # another machine's timings: not compared
+    assert other_machine != text
+    table.write_text(other_machine)
+    assert script["check_table"](str(run), str(table)) == 0
+    table.write_text(text.replace(" 50.0 [", " 55.0 ["))  # hcd's success as another run had it
+    assert script["check_table"](str(run), str(table)) == 1
+    assert "1 of 2 rows equal the run's" in capsys.readouterr().out

@@ -412,8 +412,9 @@ def compare_logs(before: Path, after: Path, ignore: Sequence[str] = TIMING_FIELD
     """Episode by episode, the records two runs share (``episodes.jsonl`` files, or the run directories
     holding them), on every field but ``ignore`` and the configuration hash (which code version made a
     record is not its outcome). Returns ``identical``, ``differing`` (the count of each), ``only_before``
-    and ``only_after`` (episodes one run lacks), ``hashes`` (the configuration hashes of each side) and
-    ``first`` (up to ``show`` differences: the episode's key and ``{field: (before, after)}``)."""
+    and ``only_after`` (episodes one run lacks), ``other_hash`` (shared episodes logged under another
+    configuration hash: the settings or the package version differ) and ``first`` (up to ``show``
+    differences: the episode's key and ``{field: (before, after)}``)."""
     logs = [Path(p) / LOG_NAME if Path(p).is_dir() else Path(p) for p in (before, after)]
     for path in logs:
         if not path.is_file():
@@ -436,7 +437,7 @@ def compare_logs(before: Path, after: Path, ignore: Sequence[str] = TIMING_FIELD
         "differing": len(shared) - identical,
         "only_before": sum(key not in new for key in old),
         "only_after": sum(key not in old for key in new),
-        "hashes": [sorted({r["config"] for r in side.values()}) for side in (old, new)],
+        "other_hash": sum(old[key].get("config") != new[key].get("config") for key in shared),
         "first": first,
     }
 
@@ -446,8 +447,8 @@ def describe_comparison(result: Dict[str, Any]) -> str:
     lines = [f"{result['identical']} identical, {result['differing']} differing "
              f"(of {result['identical'] + result['differing']} episodes in both runs; "
              f"{result['only_before']} only in the first, {result['only_after']} only in the second)"]
-    if result["hashes"][0] != result["hashes"][1]:
-        lines.append(f"configuration hashes differ: {result['hashes'][0]} vs {result['hashes'][1]}")
+    if result["other_hash"]:
+        lines.append(f"{result['other_hash']} of the shared episodes were logged under another configuration hash")
     for (policy, spec, mode, index), changed in result["first"]:
         fields_text = ", ".join(f"{name}: {a!r} -> {b!r}" for name, (a, b) in changed.items())
         lines.append(f"  {policy} {spec} {mode} episode {index}: {fields_text}")
