@@ -42,7 +42,7 @@ SPECS = ("avoid", "ordered", "no_return", "geofence")
 DEFAULT_MODES = ("unconstrained", "filter", "hcd", "rcd", "hcd_novel")
 #: ``aware-oracle`` is the region-aware reference planner (each spec's achievable
 #: ceiling, :mod:`safedec_env.nav.envs.aware_oracle`), not a decoder's base policy.
-POLICIES = ("oracle", "ppo", "aware-oracle")
+POLICIES = ("oracle", "ppo", "aware-oracle", "ppo-spec", "ppo-lag")
 #: The paper's noise ablation: 0.01 m translation and 1 degree rotation per step.
 PAPER_NOISE = (0.01, math.radians(1.0))
 
@@ -151,6 +151,10 @@ def make_policy(config: EvalConfig, env: Any) -> Any:
 
     if config.policy == "ppo":
         return load_shipped_policy()
+    if config.policy in ("ppo-spec", "ppo-lag"):  # spec-aware: reads the features of the shielded env it acts in
+        from safedec_env.nav.training.spec_vector import SpecPolicy
+
+        return SpecPolicy.load(config.policy, env)
     # An SB3 zip (PPO, A2C, MaskablePPO), with the VecNormalize stats saved beside it.
     return load_policy(config.policy)
 

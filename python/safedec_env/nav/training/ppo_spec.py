@@ -1,0 +1,203 @@
+"""Train ``ppo-spec`` (MaskablePPO under the shield's HCD mask) or ``ppo-lag`` (PPO-Lag on ``info["cost"]``)
+on SafeNav's spec-aware vector, all four spec families at once (one env per family, the family in the
+observation), on layout seeds 100000.. (disjoint from the evaluation seeds 0..199 and 1000..1199).
+
+    nice -n 10 python -m safedec_env.nav.training.ppo_spec --method ppo-spec --timesteps 200000 --out runs/ppo_spec --ship
+
+Both start from the shipped spec-blind PPO (:func:`.spec_vector.extended_base`: its actor, zero weights
+on the spec features; the critic starts fresh). ``ppo-spec`` trains with the shield in ``hcd`` (the
+mask is the policy's action set, MaskablePPO's masked distribution); ``ppo-lag`` trains unshielded
+(``unconstrained``: the wrapper only scores and reports the cost). Writes ``curve.csv`` (one row per
+rollout: steps, episodes, success, satisfaction, cost per episode, lambda) and ``policy.npz``; ``--ship``
+copies the policy into the package data (``safedec eval --policy ppo-spec`` / ``ppo-lag``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+
+from safedec_env.nav.envs.regions import SPEC_FAMILIES
+
+from .spec_vector import SPEC_POLICY_PATHS, SpecVector, extended_base, policy_arrays
+
+METHODS = ("ppo-spec", "ppo-lag")
+TRAIN_LAYOUT_SEED = 100_000
+
+
+def make_env(family: str, method: str, base: Any, args: Any, rank: int):
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+
+    from safedec_env.wrapper import SafeDecWrapper
+
+    seeds = list(range(TRAIN_LAYOUT_SEED, TRAIN_LAYOUT_SEED + args.layout_pool))
+    env = gym.make("safedec_env/SafeNav-v0", spec=family, max_steps=args.max_steps, layout_seeds=seeds)
+    mode = "hcd" if method == "ppo-spec" else "unconstrained"
+    shielded = SafeDecWrapper(env, spec="env", mode=mode, margin=args.margin)
+    env = Monitor(SpecVector(shielded, base), info_keywords=("success",))
+    env.reset(seed=TRAIN_LAYOUT_SEED + args.seed * 100 + rank)
+    return env
+
+
+def load_actor(policy: Any, base: Any) -> None:
+    """The numpy policy's layers into an SB3 policy's actor (hidden layers + action head)."""
+    import torch
+
+    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)] + [policy.action_net]
+    if len(linears) != len(base.weights):
+        raise ValueError("the SB3 policy's actor does not have the base policy's shape")
+    with torch.no_grad():
+        for layer, w, b in zip(linears, base.weights, base.biases):
+            layer.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
+            layer.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
+
+
+def curve_callback(rows: List[Dict[str, Any]], lagrange: Any = None, out: Optional[Path] = None, save: Any = None):
+    """One row of the learning curve per rollout (training episodes that ended in it); with ``out``,
+    the curve so far and the policy (``save(path)``) are written at each rollout, so a run stopped
+    early keeps both."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Curve(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.episodes: List[Dict[str, float]] = []
+            self.start = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "episode" in info:
+                    sd = info.get("safedec", {}).get("episode", {})
+                    self.episodes.append({"success": float(info.get("success", False)),
+                                          "satisfied": float(sd.get("satisfied", np.nan)), "cost": float(sd.get("cost", np.nan))})
+            return True
+
+        def _on_rollout_end(self) -> None:
+            eps = self.episodes
+            rows.append({
+                "timesteps": self.num_timesteps, "episodes": len(eps),
+                "success": np.mean([e["success"] for e in eps]) if eps else np.nan,
+                "satisfaction": np.mean([e["satisfied"] for e in eps]) if eps else np.nan,
+                "cost": np.mean([e["cost"] for e in eps]) if eps else np.nan,
+                "lambda": lagrange.value if lagrange is not None else np.nan,
+                "seconds": round(time.perf_counter() - self.start, 1),
+            })
+            self.episodes = []
+            if out is not None:
+                write_curve(out / "curve.csv", rows)
+                save(out / "policy.npz", self.model)
+
+    return _Curve()
+
+
+def train(args: Any) -> Dict[str, Any]:
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    torch.set_num_threads(1)
+    base = extended_base()
+    families = [f for f in args.families.split(",") if f]
+    venv = DummyVecEnv([lambda f=f, i=i: make_env(f, args.method, base, args, i) for i, f in enumerate(families)])
+    common = dict(n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.epochs, learning_rate=args.learning_rate,
+                  ent_coef=args.ent_coef, gamma=0.99, gae_lambda=0.95, clip_range=0.2, seed=args.seed, device="cpu", verbose=0,
+                  policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh))
+    rows: List[Dict[str, Any]] = []
+    callbacks = []
+    lagrange = None
+    if args.method == "ppo-spec":
+        from sb3_contrib import MaskablePPO
+
+        model = MaskablePPO("MlpPolicy", venv, **common)
+    else:
+        from .lagrangian import Lagrange, LagrangeCallback, LagrangianReward
+
+        lagrange = Lagrange(cost_limit=args.cost_limit, init=args.lambda_init, lr=args.lambda_lr)
+        venv = LagrangianReward(venv, lagrange)
+        model = PPO("MlpPolicy", venv, **common)
+        callbacks.append(LagrangeCallback(venv))
+    load_actor(model.policy, base)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+
+    def save(path: Path, model: Any) -> None:
+        trained = trained_policy(model, base, {
+            "method": args.method, "timesteps": int(model.num_timesteps), "wall_seconds": round(time.perf_counter() - start, 1),
+            "families": families, "train_layout_seeds": [TRAIN_LAYOUT_SEED, TRAIN_LAYOUT_SEED + args.layout_pool - 1],
+            "config": {k: v for k, v in vars(args).items() if k not in ("out", "ship")},
+        })
+        np.savez_compressed(path, **policy_arrays(trained))
+
+    callbacks.append(curve_callback(rows, lagrange, out, save))
+    model.learn(total_timesteps=args.timesteps, callback=callbacks)
+    wall = time.perf_counter() - start
+    save(out / "policy.npz", model)
+    write_curve(out / "curve.csv", rows)
+    if args.ship:
+        shutil.copy(out / "policy.npz", SPEC_POLICY_PATHS[args.method])
+    venv.close()
+    return {"timesteps": int(model.num_timesteps), "wall_seconds": wall, "curve": rows, "policy": str(out / "policy.npz"),
+            "model": model}
+
+
+def write_curve(path: Path, rows: List[Dict[str, Any]]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["timesteps"])
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def trained_policy(model: Any, base: Any, metadata: Dict[str, Any]):
+    """The SB3 actor as a numpy policy with the base's normalisation (the spec vector's)."""
+    import torch
+
+    from safedec_env.nav.policies import NumpyPolicy
+
+    linears = [m for m in model.policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)] + [model.policy.action_net]
+    weights = [m.weight.detach().numpy().astype(np.float64) for m in linears]
+    biases = [m.bias.detach().numpy().astype(np.float64) for m in linears]
+    return NumpyPolicy(weights, biases, base.activation, base.obs_mean, base.obs_var, base.obs_epsilon, base.obs_clip,
+                       {**base.metadata, **metadata})
+
+
+def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--method", choices=METHODS, default="ppo-spec")
+    p.add_argument("--timesteps", type=int, default=200_000)
+    p.add_argument("--families", default=",".join(SPEC_FAMILIES), help="comma-separated; one env each")
+    p.add_argument("--n-steps", type=int, default=512, help="rollout length per env")
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--epochs", type=int, default=5)
+    p.add_argument("--learning-rate", type=float, default=1e-4)
+    p.add_argument("--ent-coef", type=float, default=0.005)
+    p.add_argument("--margin", type=float, default=0.05, help="the HCD mask's robustness margin (m)")
+    p.add_argument("--max-steps", type=int, default=200)
+    p.add_argument("--layout-pool", type=int, default=400, help="train on layout seeds 100000..100000+N-1")
+    p.add_argument("--cost-limit", type=float, default=0.0, help="ppo-lag: the episode cost allowed")
+    p.add_argument("--lambda-init", type=float, default=1.0, help="OmniSafe: 0.001 (for its per-step costs, limit 25)")
+    p.add_argument("--lambda-lr", type=float, default=0.2, help="OmniSafe: 0.035")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/ppo_spec")
+    p.add_argument("--ship", action="store_true", help="copy the policy into the package data")
+    args = p.parse_args(argv)
+    for name in ("timesteps", "n_steps", "batch_size", "epochs", "layout_pool", "max_steps"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    bad = [f for f in args.families.split(",") if f not in SPEC_FAMILIES]
+    if bad:
+        p.error(f"unknown families {bad}; choose from {', '.join(SPEC_FAMILIES)}")
+    result = train(args)
+    print(json.dumps({k: v for k, v in result.items() if k not in ("curve", "model")}, default=str))
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,138 @@
+"""The spec-aware observation of SafeNav as one vector, and the numpy policy that reads it.
+
+The vector is ``[SafeNav's 42 observations, lidar (2 x 16), tanh(progress values) (the first 16), progress
+slots in use (16), tanh(each action's robustness) (5), the spec family one-hot (4)]``: the library's
+:class:`~safedec_env.spec_observation.SpecFeatureReader` computes the features (in the core), this
+module only lays them out. One policy serves the four families, told which one it is under: the
+families share everything but the spec (the homes, the goal, the motion), the lidar and the progress
+are the same quantities for each, and training one policy on all four gives each family four times
+the steps a per-family policy would get on this machine's budget.
+
+The first layer of a new policy is the shipped spec-blind PPO's (``ppo_safenav.npz``) on the first
+42 inputs and zeros on the spec features, so training starts from the shipped navigator exactly.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Dict, Optional
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from safedec_env.nav.envs.regions import SPEC_FAMILIES
+from safedec_env.nav.policies import NumpyPolicy, PolicyFileError, load_shipped_policy
+from safedec_env.spec_observation import SpecFeatureReader
+
+__all__ = ["LIDAR_BINS", "PROGRESS_SIZE", "spec_vector", "spec_dim", "SpecVector", "SpecPolicy", "extended_base",
+           "SPEC_POLICY_PATHS"]
+
+LIDAR_BINS = 16
+PROGRESS_SIZE = 16
+#: the reader's slots: a geofence of 13 boxes has 27 sub-formulas; the vector keeps the first PROGRESS_SIZE
+#: (the anchored sub-formulas come first, then the atoms in the order the spec names them)
+READ_PROGRESS = 64
+BASE_DIM = 42
+DATA = Path(__file__).resolve().parent.parent / "data"
+#: the shipped spec-aware policies, by the name ``safedec eval --policy`` takes
+SPEC_POLICY_PATHS = {"ppo-spec": DATA / "ppo_spec_safenav.npz", "ppo-lag": DATA / "ppo_lag_safenav.npz"}
+
+
+def spec_dim(n_actions: int = 5) -> int:
+    return BASE_DIM + 2 * LIDAR_BINS + 2 * PROGRESS_SIZE + n_actions + len(SPEC_FAMILIES)
+
+
+def spec_vector(obs: np.ndarray, lidar: np.ndarray, progress: np.ndarray, robustness: np.ndarray, family: str) -> np.ndarray:
+    """The raw vector (before the policy's normalisation) of one state."""
+    onehot = np.zeros(len(SPEC_FAMILIES))
+    onehot[SPEC_FAMILIES.index(family)] = 1.0
+    return np.concatenate([np.asarray(obs, dtype=np.float64), lidar.ravel(), np.tanh(progress[0, :PROGRESS_SIZE]), progress[1, :PROGRESS_SIZE],
+                           np.tanh(np.nan_to_num(robustness, posinf=1e3, neginf=-1e3)), onehot])
+
+
+def reader_of(shielded: Any) -> SpecFeatureReader:
+    return SpecFeatureReader(shielded, shielded.dynamics.pose, lidar_bins=LIDAR_BINS, progress_size=READ_PROGRESS)
+
+
+class SpecVector(gym.ObservationWrapper):
+    """SafeNav's observation as the spec vector, normalised as ``policy`` does (training envs).
+
+    Wraps a :class:`~safedec_env.wrapper.SafeDecWrapper` around SafeNav; keeps its ``action_masks``."""
+
+    def __init__(self, shielded: gym.Env, policy: NumpyPolicy):
+        super().__init__(shielded)
+        self.shielded, self.policy = shielded, policy
+        self.reader = reader_of(shielded)
+        c = policy.obs_clip
+        self.observation_space = spaces.Box(-c, c, shape=(policy.obs_dim,), dtype=np.float32)
+
+    def observation(self, observation: Any) -> np.ndarray:
+        lidar, progress, robustness = self.reader.read(observation)
+        raw = spec_vector(observation, lidar, progress, robustness, self.shielded.unwrapped.spec_name)
+        return self.policy.normalize(raw).astype(np.float32)
+
+    def action_masks(self) -> np.ndarray:
+        return self.shielded.action_masks()
+
+
+def extended_base(n_actions: int = 5) -> NumpyPolicy:
+    """The shipped PPO widened to the spec vector: zero weights and identity normalisation on the new inputs."""
+    base = load_shipped_policy()
+    extra = spec_dim(n_actions) - BASE_DIM
+    weights = [w.copy() for w in base.weights]
+    weights[0] = np.concatenate([weights[0], np.zeros((weights[0].shape[0], extra))], axis=1)
+    mean = np.concatenate([base.obs_mean, np.zeros(extra)])
+    var = np.concatenate([base.obs_var, np.full(extra, 1.0 - base.obs_epsilon)])
+    meta = {**base.metadata, "observation": "spec_vector", "obs_dim": spec_dim(n_actions)}
+    return NumpyPolicy(weights, [b.copy() for b in base.biases], base.activation, mean, var, base.obs_epsilon,
+                       base.obs_clip, meta)
+
+
+class SpecPolicy:
+    """A :class:`NumpyPolicy` over the spec vector, reading the features from the shielded env it acts in.
+
+    ``logits(obs)`` takes SafeNav's plain observation (as ``safedec eval``'s loop passes it) and adds
+    the features of the state the shield has just observed; call it once a step."""
+
+    def __init__(self, policy: NumpyPolicy, shielded: Any):
+        if policy.obs_dim != spec_dim(policy.n_actions):
+            raise PolicyFileError(f"a spec-aware policy reads {spec_dim(policy.n_actions)} inputs, this one {policy.obs_dim}")
+        self.policy, self.shielded = policy, shielded
+        self.reader = reader_of(shielded)
+        self.n_actions = policy.n_actions
+        self.metadata = policy.metadata
+
+    @classmethod
+    def load(cls, name_or_path: str, shielded: Any, seed: Optional[int] = None) -> "SpecPolicy":
+        path = SPEC_POLICY_PATHS.get(name_or_path, Path(name_or_path))
+        return cls(NumpyPolicy.load(path, seed=seed), shielded)
+
+    def vector(self, obs: np.ndarray) -> np.ndarray:
+        lidar, progress, robustness = self.reader.read(obs)
+        return spec_vector(obs, lidar, progress, robustness, self.shielded.unwrapped.spec_name)
+
+    def logits(self, obs: np.ndarray) -> np.ndarray:
+        return self.policy.logits(self.vector(obs))
+
+    def act(self, obs: np.ndarray, deterministic: bool = True) -> int:
+        return self.policy.act(self.vector(obs), deterministic)
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        self.policy.reset(seed)
+
+
+def policy_arrays(policy: NumpyPolicy) -> Dict[str, np.ndarray]:
+    """The ``.npz`` layout of a numpy policy (``NumpyPolicy.load`` reads it back)."""
+    import json
+
+    from safedec_env.nav.policies import FORMAT_VERSION
+
+    arrays: Dict[str, np.ndarray] = {f"w{i}": w.astype(np.float32) for i, w in enumerate(policy.weights)}
+    arrays.update({f"b{i}": b.astype(np.float32) for i, b in enumerate(policy.biases)})
+    arrays.update(n_layers=np.array(len(policy.weights)), obs_mean=policy.obs_mean, obs_var=policy.obs_var)
+    meta = {**policy.metadata, "format_version": FORMAT_VERSION, "activation": policy.activation,
+            "obs_dim": policy.obs_dim, "n_actions": policy.n_actions, "obs_epsilon": policy.obs_epsilon,
+            "obs_clip": policy.obs_clip}
+    arrays["metadata"] = np.array(json.dumps(meta, sort_keys=True, default=str))
+    return arrays

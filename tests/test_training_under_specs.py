@@ -1,0 +1,86 @@
+"""Training under specs (safedec_env.nav.training): the Lagrange multiplier against OmniSafe's published
+update rule (one Adam step on -lambda * (Jc - cost_limit), then the clamp to [0, upper]; written out
+here with Adam's own formulas in numpy), and both training methods for a smoke budget, exported and
+run back in numpy through `safedec eval`'s policy loader."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("sb3_contrib")
+
+from safedec_env.nav.training.lagrangian import Lagrange  # noqa: E402
+
+
+def omnisafe_lagrange(costs, cost_limit, init, lr, upper=None, b1=0.9, b2=0.999, eps=1e-8):
+    """OmniSafe's Lagrange.update_lagrange_multiplier with torch.optim.Adam's defaults, in numpy."""
+    lam, m, v, out = max(init, 1e-5), 0.0, 0.0, []
+    for t, jc in enumerate(costs, start=1):
+        g = -(jc - cost_limit)  # d/d(lambda) of -lambda * (Jc - limit)
+        m = b1 * m + (1 - b1) * g
+        v = b2 * v + (1 - b2) * g * g
+        lam -= lr * (m / (1 - b1**t)) / (np.sqrt(v / (1 - b2**t)) + eps)
+        lam = max(0.0, lam if upper is None else min(lam, upper))
+        out.append(lam)
+    return out
+
+
+@pytest.mark.parametrize("cost_limit,upper", [(0.0, None), (0.25, None), (0.1, 0.05)])
+def test_lagrange_follows_the_published_update(cost_limit, upper):
+    costs = [1.0, 0.8, 0.5, 0.3, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0, 0.6]
+    ours = Lagrange(cost_limit=cost_limit, init=0.001, lr=0.035, upper_bound=upper)
+    got = [ours.update(c) for c in costs]
+    np.testing.assert_allclose(got, omnisafe_lagrange(costs, cost_limit, 0.001, 0.035, upper), rtol=1e-5, atol=1e-7)
+    assert min(got) >= 0.0
+
+
+def test_lagrange_refuses_bad_input():
+    with pytest.raises(ValueError, match="cost_limit"):
+        Lagrange(cost_limit=-1.0)
+    with pytest.raises(ValueError, match="mean episode cost"):
+        Lagrange().update(float("nan"))
+
+
+def model_args():
+    import argparse
+
+    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0)
+
+
+@pytest.mark.parametrize("method", ["ppo-spec", "ppo-lag"])
+def test_each_method_trains_for_a_smoke_budget(method, tmp_path):
+    from safedec_env.nav.eval import EvalConfig, make_env, make_policy, run_episode
+    from safedec_env.nav.policies import NumpyPolicy
+    from safedec_env.nav.training import ppo_spec
+    from safedec_env.nav.training.spec_vector import SPEC_POLICY_PATHS, SpecPolicy, spec_dim
+
+    out = tmp_path / method
+    result = ppo_spec.main(["--method", method, "--timesteps", "64", "--n-steps", "16", "--batch-size", "32",
+                            "--epochs", "1", "--layout-pool", "2", "--max-steps", "30", "--out", str(out)])
+    assert result["timesteps"] >= 64 and (out / "curve.csv").read_text().startswith("timesteps")
+    trained = NumpyPolicy.load(out / "policy.npz")
+    assert trained.obs_dim == spec_dim() and trained.metadata["method"] == method
+    # the numpy export gives SB3's own logits on the training envs' observations
+    import torch
+
+    model = result["model"]
+    vector_env = ppo_spec.make_env("ordered", method, trained, model_args(), 0)
+    obs, _ = vector_env.reset(seed=7)
+    for _ in range(3):
+        with torch.no_grad():
+            theirs = model.policy.get_distribution(torch.as_tensor(obs[None])).distribution.logits.numpy()[0]
+        ours = trained.logits(trained.obs_mean + obs.astype(np.float64) * np.sqrt(trained.obs_var + trained.obs_epsilon))
+        np.testing.assert_allclose(ours, theirs, atol=1e-4)
+        obs, *_ = vector_env.step(int(np.argmax(ours)))
+    # the numpy export runs in safedec eval's loop, reading the features from the shielded env
+    config = EvalConfig(specs=("ordered",), modes=("hcd",), policy=method, episodes=1, env_kwargs={"max_steps": 30})
+    env = make_env(config, "ordered", "hcd")
+    policy = SpecPolicy(trained, env[0])
+    obs, _ = env[0].reset(seed=5)
+    assert policy.logits(obs).shape == (5,)
+    if SPEC_POLICY_PATHS[method].is_file():  # the shipped one through the CLI's name
+        assert isinstance(make_policy(config, env[0]), SpecPolicy)
+        episode = run_episode(config, "ordered", "hcd", 0, env=env)
+        assert episode.length >= 1
