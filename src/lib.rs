@@ -18,6 +18,7 @@ mod env_step;
 mod geometry;
 mod grid;
 mod features;
+mod chunk;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -31,6 +32,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     geometry::register(m)?;
     grid::register(m)?;
     features::register(m)?;
+    chunk::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
