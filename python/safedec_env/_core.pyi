@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "ChunkDecoder",
     "SafeDecError",
     "SpecError",
     "SpecSyntaxError",
@@ -375,6 +376,7 @@ class ChunkDecoder:
     def next_action(self, shield: Shield, policy: Any, state: _ArrayLike, model: Any = None) -> int: ...
     def executed(self, action: int) -> None: ...
 
+@final
 class Shield:
     """The decision pipeline of one environment (spec, monitor, dynamics, decoding rule)."""
 

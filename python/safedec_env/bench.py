@@ -508,3 +508,57 @@ def env_table(rows: List[Dict[str, Any]], spec: str) -> str:
     for r in rows:
         lines.append(f"{r['mode']:<14} {r['us_per_step']:10.2f} {r['ratio']:8.2f} {r['overhead_us']:12.2f}")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ token-by-token decoding of a chunk
+#: A chunk's token-by-token decoding against the policy's own forward passes for it (issue 23).
+CHUNK_BUDGET = 3.0
+
+
+class _TimedTokens:
+    """A sequence policy whose ``next_token_logits`` calls are timed (CPU time of this thread)."""
+
+    def __init__(self, policy: Any) -> None:
+        self.policy, self.seconds = policy, 0.0
+
+    def next_token_logits(self, tokens: Any) -> Any:
+        start = time.thread_time()
+        z = self.policy.next_token_logits(tokens)
+        self.seconds += time.thread_time() - start
+        return z
+
+
+def chunk_rows(policy: Any, prepare: Callable[[Any], None], make_shield: Callable[[str], Any], state: Any,
+               chunk: int = 8, reps: int = 200, modes: Sequence[str] = ("hcd", "rcd"), name: str = "") -> List[Dict[str, Any]]:
+    """Per mode: the CPU time of decoding a chunk of ``chunk`` tokens token by token (``ChunkDecoder.next_action``
+    on a freshly observed shield) and, inside the very same calls, the time the policy's ``next_token_logits``
+    took: their ratio is what the shield adds on top of the policy's own forward passes. ``prepare(policy)`` runs
+    untimed before each decode (e.g. a new observation, so the policy's chunk cache starts empty)."""
+    from safedec_env._core import ChunkDecoder
+
+    rows = []
+    for mode in modes:
+        shield, timed, total = make_shield(mode), _TimedTokens(policy), 0.0
+        for rep in range(reps):
+            prepare(policy)
+            shield.reset()
+            shield.observe(state)
+            decoder = ChunkDecoder(chunk, seed=rep)
+            start = time.thread_time()
+            decoder.next_action(shield, timed, state)
+            total += time.thread_time() - start
+        rows.append({"case": name, "mode": mode, "chunk": chunk, "n_actions": shield.n_actions,
+                     "decode_us": 1e6 * total / reps, "policy_us": 1e6 * timed.seconds / reps,
+                     "ratio": total / max(timed.seconds, 1e-12)})
+    return rows
+
+
+def chunk_table(rows: List[Dict[str, Any]]) -> str:
+    lines = ["Token-by-token decoding of one chunk vs the policy's own forward passes for it (same calls, CPU time)",
+             f"{'case':<24} {'mode':<6} {'k':>3} {'A':>3} {'decode us':>10} {'policy us':>10} {'ratio':>7} {'budget':>7}"]
+    for r in rows:
+        ok = "ok" if r["ratio"] <= CHUNK_BUDGET else "MISSED"
+        lines.append(f"{r['case']:<24} {r['mode']:<6} {r['chunk']:>3} {r['n_actions']:>3} {r['decode_us']:10.1f} "
+                     f"{r['policy_us']:10.1f} {r['ratio']:7.2f} {ok:>7}")
+    lines.append(f"  budget: decode within {CHUNK_BUDGET:g}x the policy's forward passes")
+    return "\n".join(lines)

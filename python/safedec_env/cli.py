@@ -188,6 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="shorter timings (noisier)")
     bench.add_argument("--no-safenav", action="store_true", help="only the monitor (no MuJoCo)")
     bench.add_argument("--json", help="also write the rows to this JSON file")
+    bench.add_argument("--chunk", type=_positive, help="time decoding the SafeNav transformer's chunk of this many tokens, "
+                       "token by token, against its own forward passes (the budget: 3x)")
     bench.add_argument("--env", help="time this Gymnasium env id bare and wrapped instead (with --spec)")
     bench.add_argument("--spec", help="with --env: the spec text over --variables")
     bench.add_argument("--variables", nargs="+", help="with --env: the state's variables (default: s0 s1 ... for each number of the state)")
@@ -239,6 +241,14 @@ def _bench(args: argparse.Namespace) -> int:
         if args.json:
             Path(args.json).write_text(json.dumps({"env": rows}, indent=2))
             print(f"\nwrote {args.json}")
+        return 0
+    if args.chunk:
+        from safedec_env.nav.transformer import bench_chunk
+
+        rows = bench_chunk(chunk=args.chunk, reps=50 if args.quick else 200)
+        print(bench.chunk_table(rows))
+        if args.json:
+            Path(args.json).write_text(json.dumps({"chunk": rows}, indent=2))
         return 0
     result = {"monitor": bench.monitor_rows(args.lengths, target_s=0.05 if args.quick else 0.3)}
     print(bench.monitor_table(result["monitor"]))

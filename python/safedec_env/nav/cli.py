@@ -46,7 +46,7 @@ def _eval(args: argparse.Namespace) -> int:
 def _eval_settings(args: argparse.Namespace) -> dict:
     """What decides the results of a `safedec eval` run (checked by --resume)."""
     names = ("specs", "modes", "policy", "episodes", "seed", "alpha", "beta", "horizon", "margin", "greedy",
-             "temperature", "max_steps", "dynamics_noise", "beta_sweep", "sweep_modes", "kappa", "novelty_cell")
+             "temperature", "max_steps", "dynamics_noise", "beta_sweep", "sweep_modes", "kappa", "novelty_cell", "chunk", "execute")
     return {name: getattr(args, name) for name in names}
 
 
@@ -71,6 +71,8 @@ def _eval_on(args: argparse.Namespace, backend) -> int:
         greedy=args.greedy,
         oracle_temperature=args.temperature,
         env_kwargs={"max_steps": args.max_steps},
+        chunk=args.chunk,
+        execute=args.execute,
     )
     configs = [replace(base, policy=p).validated() for p in args.policy]
     progress = not args.quiet
@@ -156,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--specs", nargs="+", default=list(SPECS), choices=SPECS, metavar="SPEC", help=f"spec families (default: all of {', '.join(SPECS)})")
     ev.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=MODES, metavar="MODE",
                     help=f"decoding modes (default: {', '.join(DEFAULT_MODES)}; any of {', '.join(MODES)})")
-    ev.add_argument("--policy", nargs="+", default=["oracle"], help="base policies: oracle, ppo (shipped, numpy), or paths to SB3 .zip models")
+    ev.add_argument("--policy", nargs="+", default=["oracle"], help="base policies: oracle, ppo (shipped, numpy), transformer (shipped, numpy; --chunk), or paths to SB3 .zip models")
     ev.add_argument("--episodes", type=_positive, default=10, help="seeded episodes per cell (default 10; the paper: 200)")
     ev.add_argument("--seed", type=int, default=0, help="episode i of every cell uses seed + i (default 0)")
     ev.add_argument("--workers", type=_positive, default=min(2, os.cpu_count() or 1),
@@ -178,6 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="hcd_novel's and rcd_keep's pose grid (default 0.15 30)")
     ev.add_argument("--sweep-modes", nargs="+", default=["rcd"], choices=["rcd", "rcd_bounded", "rcd_keep"],
                     help="the modes --beta-sweep sweeps (default rcd)")
+    ev.add_argument("--chunk", type=_positive, default=1, help="a sequence policy's (transformer) chunk size: tokens decoded token by token per plan (default 1)")
+    ev.add_argument("--execute", type=_positive, default=None, help="with --chunk: tokens of each chunk executed before re-decoding (default all)")
     ev.add_argument("--greedy", action="store_true", help="argmax decoding instead of sampling")
     ev.add_argument("--temperature", type=float, default=0.7, help="the oracle's logit temperature")
     ev.add_argument("--max-steps", type=_positive, default=200, help="episode step limit")

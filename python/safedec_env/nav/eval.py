@@ -42,7 +42,7 @@ SPECS = ("avoid", "ordered", "no_return", "geofence")
 DEFAULT_MODES = ("unconstrained", "filter", "hcd", "rcd", "hcd_novel")
 #: ``aware-oracle`` is the region-aware reference planner (each spec's achievable
 #: ceiling, :mod:`safedec_env.nav.envs.aware_oracle`), not a decoder's base policy.
-POLICIES = ("oracle", "ppo", "aware-oracle")
+POLICIES = ("oracle", "ppo", "aware-oracle", "transformer")
 #: The paper's noise ablation: 0.01 m translation and 1 degree rotation per step.
 PAPER_NOISE = (0.01, math.radians(1.0))
 
@@ -78,6 +78,9 @@ class EvalConfig:
     #: ``margin="auto"`` sets the fault rule from its measurement.
     margins: Optional[Tuple[float, ...]] = None
     fault: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None
+    #: a sequence policy's chunk (tokens decoded token by token per plan) and how many of them run before the next
+    chunk: int = 1
+    execute: Optional[int] = None
 
     def shield_options(self) -> Dict[str, Any]:
         """The Shield's settings of every cell (the cell adds its mode): what ``SafeDecWrapper(config=)`` gets."""
@@ -105,6 +108,10 @@ class EvalConfig:
                 raise ValueError(f"unknown policy {self.policy!r}; use oracle, ppo, or a path to an SB3 model .zip")
             if not path.is_file():
                 raise FileNotFoundError(f"policy model file {self.policy} does not exist")
+        if self.chunk < 1 or (self.execute is not None and not 1 <= self.execute <= self.chunk):
+            raise ValueError(f"chunk must be >= 1 and execute in 1..chunk, got chunk={self.chunk}, execute={self.execute}")
+        if self.chunk > 1 and self.policy != "transformer":
+            raise ValueError(f"--chunk {self.chunk} needs a sequence policy (transformer); {self.policy!r} emits one action a step")
         if self.episodes < 1:
             raise ValueError(f"episodes must be at least 1, got {self.episodes}")
         if self.horizon < 1:
@@ -151,6 +158,10 @@ def make_policy(config: EvalConfig, env: Any) -> Any:
 
     if config.policy == "ppo":
         return load_shipped_policy()
+    if config.policy == "transformer":
+        from safedec_env.nav.transformer import load_shipped_transformer
+
+        return load_shipped_transformer()
     # An SB3 zip (PPO, A2C, MaskablePPO), with the VecNormalize stats saved beside it.
     return load_policy(config.policy)
 
@@ -227,6 +238,8 @@ def run_episode(
     policy = make_policy(config, env)
     policy.reset(seed)
     obs, info = env.reset(seed=seed)
+    if getattr(policy, "next_token_logits", None) is not None:
+        return _sequence_episode(config, spec, mode, index, env, timer, policy, obs, keep_trajectory)
     # The decoding stream depends on the episode, not the mode: paired comparisons.
     rng = np.random.default_rng([config.seed, index])
     # drawn ahead in blocks: the same uniforms, in the same order, as drawing three per step
@@ -270,6 +283,41 @@ def run_episode(
     )
 
 
+def _sequence_episode(config: EvalConfig, spec: str, mode: str, index: int, env: Any, timer: _StepTimer, policy: Any,
+                      obs: Any, keep_trajectory: bool) -> Episode:
+    """An episode of a sequence policy: its chunks decoded token by token (:class:`safedec_env.SequenceDecoder`).
+    An executed token counts as an intervention when decoding changed it in its plan or the shield replaced it at
+    execution. The overhead includes the policy's own forward passes (they run inside the decoder)."""
+    from safedec_env.sequence import SequenceDecoder, wrapper_state
+
+    draws = None if config.greedy else int(np.random.SeedSequence([config.seed, index]).generate_state(1)[0])
+    decoder = SequenceDecoder(policy, config.chunk, config.execute, draws)
+    decoder.reset(obs)
+    overhead, interventions, dead_ends, length, token, done = 0.0, 0, 0, 0, 0, False
+    trajectory = [env.unwrapped.safedec_state().tolist()] if keep_trajectory else None
+    while not done:
+        start = _clock()
+        action = decoder.next_action(env.shield, wrapper_state(env, obs))
+        token = 0 if decoder.decoder.replanned else token + 1
+        plan = decoder.last_chunk
+        timer.seconds = 0.0
+        obs, _, terminated, truncated, info = env.step(action)
+        overhead += _clock() - start - timer.seconds
+        record = info["safedec"]
+        decoder.observe(obs, record["action"])
+        done = terminated or truncated
+        length += 1
+        interventions += int(bool(plan["intervened"][token]) or record["action"] != action)
+        dead_ends += int(bool(plan["dead_end"][token]) or bool(record["dead_end"]))
+        if trajectory is not None:
+            trajectory.append(env.unwrapped.safedec_state().tolist())
+    safedec = info["safedec"]
+    return Episode(spec=spec, mode=mode, policy=config.policy, index=index, seed=config.seed + index,
+                   success=bool(info.get("success", False)), satisfied=bool(safedec["satisfied"]),
+                   robustness=float(safedec["trajectory_robustness"]), length=length, interventions=interventions,
+                   dead_ends=dead_ends, overhead_seconds=overhead, trajectory=trajectory)
+
+
 def config_hash(config: EvalConfig) -> str:
     """The hash of everything that decides an episode's outcome besides its
     (spec, mode, index): every field of the config except ``specs``, ``modes``
@@ -283,6 +331,8 @@ def config_hash(config: EvalConfig) -> str:
     settings = asdict(config)
     for name in ("specs", "modes", "episodes"):
         settings.pop(name)
+    if settings["chunk"] == 1 and settings["execute"] is None:  # a one-action policy's episodes keep their hash
+        settings.pop("chunk"), settings.pop("execute")
     # Another release may decide an episode differently: never mix them.
     settings["safedec_env"] = __version__
     if config.policy not in POLICIES and Path(config.policy).is_file():

@@ -1,0 +1,76 @@
+"""SafeNav's chunking transformer: the numpy inference with its key/value cache equals the torch model it was
+trained as (skipped without torch), and it runs as a sequence policy under the shield."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from safedec_env.nav.transformer import TransformerPolicy, load_shipped_transformer
+
+torch = pytest.importorskip("torch")
+bc = pytest.importorskip("safedec_env.nav.training.transformer_bc")
+
+
+def torch_logits(model, rows, t):
+    with torch.no_grad():
+        out = model(*(torch.from_numpy(rows[k][t:t + 1]) for k in ("obs", "hist_act", "valid", "chunk_act")))
+    return out[0].double().numpy()
+
+
+def cached_logits(policy, demo, rows, t):
+    """The numpy policy's log-probs at o_t and at each chunk token, the chunk fed one token at a time."""
+    chunk = rows["chunk_act"][t].tolist()
+    return np.array([policy.next_token_logits(chunk[:j]) for j in range(len(chunk) + 1)])
+
+
+def episode(obs_dim, T, seed):
+    rng = np.random.default_rng(seed)
+    return {"obs": rng.normal(size=(T, obs_dim)) * 2, "actions": rng.integers(0, 5, size=T), "teacher": np.zeros((T, 5))}
+
+
+def compare(model, policy, demo, window, layers, max_chunk):
+    rows = bc.samples([demo], bc.context_steps(window, layers), max_chunk)
+    policy.reset()
+    worst = 0.0
+    for t in range(len(demo["actions"])):
+        policy.observe(demo["obs"][t], None if t == 0 else int(demo["actions"][t - 1]))
+        worst = max(worst, float(np.abs(cached_logits(policy, demo, rows, t) - torch_logits(model, rows, t)).max()))
+    return worst
+
+
+@pytest.mark.parametrize("window,layers", [(2, 1), (3, 2), (4, 3)])
+def test_the_cache_equals_torch_on_a_random_model_past_the_window(window, layers):
+    obs_dim, max_chunk = 6, 5
+    model = bc.build_model(obs_dim, 16, layers, 4, window, max_chunk, seed=window).double()
+    with torch.no_grad():  # weights far from the initialisation, so every term matters
+        for p in model.parameters():
+            p.add_(torch.randn_like(p) * 0.3)
+        model.obs_mean.copy_(torch.randn(obs_dim))
+        model.obs_std.copy_(torch.rand(obs_dim) + 0.5)
+    meta = {"d_model": 16, "n_layers": layers, "n_heads": 4, "window": window, "max_chunk": max_chunk,
+            "obs_dim": obs_dim, "n_actions": 5}
+    policy = TransformerPolicy(bc.export(model, meta))
+    # an episode several windows long: the cache slides
+    assert compare(model, policy, episode(obs_dim, 4 * window + 3, seed=1), window, layers, max_chunk) < 1e-9
+
+
+def test_the_shipped_weights_give_torchs_logits_to_1e5():
+    policy = load_shipped_transformer()
+    m = policy.metadata
+    model = bc.build_model(m["obs_dim"], m["d_model"], m["n_layers"], m["n_heads"], m["window"], m["max_chunk"], 0)
+    bc.load_weights(model, {k: policy.p[k] for k in policy.p})
+    model.eval()
+    demo = episode(m["obs_dim"], 3 * m["window"], seed=2)
+    assert compare(model, policy, demo, m["window"], m["n_layers"], m["max_chunk"]) < 1e-5
+
+
+def test_the_policy_refuses_what_it_was_not_trained_on():
+    policy = load_shipped_transformer()
+    with pytest.raises(RuntimeError, match="observe"):
+        policy.next_token_logits([])
+    policy.observe(np.zeros(policy.obs_dim), None)
+    with pytest.raises(ValueError, match="at most"):
+        policy.next_token_logits([0] * policy.max_chunk)
+    with pytest.raises(ValueError, match="not an action"):
+        policy.observe(np.zeros(policy.obs_dim), 7)
