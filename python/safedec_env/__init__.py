@@ -64,6 +64,7 @@ from safedec_env.dynamics import (
 )
 from safedec_env.infinity import InfinityBound
 from safedec_env.observation import ShieldObservation
+from safedec_env.spec_observation import SpecObservation
 from safedec_env.render import ShieldPanel
 from safedec_env.sequence import SequenceDecoder, SequencePolicy, run_sequence_episode
 from safedec_env.totals import LifetimeTotals
@@ -96,6 +97,7 @@ __all__ = [
     "CallableDynamics",
     "SafeDecWrapper",
     "ShieldObservation",
+    "SpecObservation",
     "ShieldPanel",
     "InfinityBound",
     "LifetimeTotals",
