@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "ChunkDecoder",
     "SafeDecError",
     "SpecError",
     "SpecSyntaxError",
@@ -384,6 +385,7 @@ class ChunkDecoder:
     def next_action(self, shield: Shield, policy: Any, state: _ArrayLike, model: Any = None) -> int: ...
     def executed(self, action: int) -> None: ...
 
+@final
 class Shield:
     """The decision pipeline of one environment: the compiled spec and its online monitor, the dynamics, the
     decoding mode and its parameters (``ShieldConfig``).
