@@ -207,15 +207,32 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating))
 
 
-def _calibrated(config: ShieldConfig, margin: Any, env: gym.Env, model: Any, spec_builder: Any,
-                state_fn: Any) -> Tuple[ShieldConfig, Any]:
-    """A margin that is not a number (``"auto"``, ``"auto:Q"`` or a calibration object): ``config`` with the
-    measured margin (and fault rule, unless it has one), and the measurement (:mod:`safedec_env.calibration`)."""
+def _shield_config(schema: Optional[ShieldConfig], options: dict, env: gym.Env, dynamics: Any, native: bool, pose: Any,
+                   spec_source: Any, state_fn: Any) -> Tuple[ShieldConfig, Any]:
+    """The shield's settings (``schema`` updated by ``options``), checked by the core for the env's actions and
+    the model's ``pose`` before any episode's spec exists; with a margin that is not a number (``"auto"``,
+    ``"auto:Q"`` or a calibration object), the measured margin (and fault rule, unless one is given) and the
+    measurement (:mod:`safedec_env.calibration`), else None."""
+    space = env.action_space
+    # values go to the config as given (no int()/float(): the core refuses horizon=2.9); actions move to its 0..A-1
+    margin = options.pop("margin", None)
+    if margin is not None and _is_number(margin):
+        options["margin"] = margin
+    options.update((k, v) for k, v in shield_actions(options, int(space.start), space).items() if v is not None)
+    in_place = getattr(dynamics, "in_place_actions", None)
+    if not native and in_place is not None:
+        options["in_place"] = list(in_place)
+    settings = schema.replace(**options) if schema is not None else ShieldConfig(**options)
+    settings.validate(int(space.n), pose)
+    if margin is None or _is_number(margin):
+        return settings, None
     from safedec_env.calibration import resolve_margin
 
-    calibration = resolve_margin(margin, env, model, spec_builder, state_fn)
-    fault = getattr(calibration, "fault", None) if config.to_dict()["fault"] is None else None
-    return config.replace(margin=calibration.margin, **({} if fault is None else {"fault": fault})), calibration
+    calibration = resolve_margin(margin, env, dynamics, spec_source.build, state_fn)
+    fault = getattr(calibration, "fault", None) if settings.to_dict()["fault"] is None else None
+    settings = settings.replace(margin=calibration.margin, **({} if fault is None else {"fault": fault}))
+    settings.validate(int(space.n), pose)
+    return settings, calibration
 
 
 class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -269,25 +286,12 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._reading, self._state_of, self._step_sink = reading, reading.state_of, reading.step_sink
         self._model, self._obs_is_state, self._env_state = reading.model, reading.obs_is_state, reading.env_state
         self._spec_source = spec_source(env, spec, regions, variables)
-        # Values go to the config as given (no int()/float(): the core refuses horizon=2.9); actions move to its 0..A-1.
-        margin = options.pop("margin", None)
-        if margin is not None and _is_number(margin):
-            options["margin"] = margin
-        options.update((k, v) for k, v in shield_actions(options, self._start, space).items() if v is not None)
-        in_place = getattr(self.dynamics, "in_place_actions", None)
-        if not native and in_place is not None:
-            options["in_place"] = list(in_place)
-        settings = schema.replace(**options) if schema is not None else ShieldConfig(**options)
         pose = getattr(self.dynamics, "pose", None)  # what a model declares of its state (novelty, fault rule)
-        settings.validate(self.n_actions, pose)  # the core's checks, before any episode's spec exists
-        #: the measurement behind ``margin="auto"`` (:mod:`safedec_env.calibration`), else None
-        self.margin_calibration = None
-        if margin is not None and not _is_number(margin):
-            settings, self.margin_calibration = _calibrated(settings, margin, env, self.dynamics,
-                                                            self._spec_source.build, state_fn)
-            settings.validate(self.n_actions, pose)
+        settings, calibration = _shield_config(schema, options, env, self.dynamics, native, pose, self._spec_source, state_fn)
         #: the shield's settings (``sd.ShieldConfig``): every episode's Shield is built from them
         self.shield_config = settings
+        #: the measurement behind ``margin="auto"`` (:mod:`safedec_env.calibration`), else None
+        self.margin_calibration = calibration
         self._settings = settings.to_dict()
         self._shield_kwargs = dict(config=settings, dynamics=self.dynamics if native else None,
                                    **({} if native else {"n_actions": self.n_actions, "pose": pose}))
