@@ -8,7 +8,7 @@ import pytest
 import safedec_env as sd
 from safedec_env.nav import eval as experiment
 from safedec_env.cli import main
-from safedec_env.nav.envs.safenav import ACTION_TABLE
+from safedec_env.nav.envs.actions import ACTIONS
 
 
 def test_wilson_interval_matches_the_closed_form():
@@ -62,7 +62,7 @@ def test_bad_shield_settings_are_refused_with_the_cores_message(modes, refused_i
         if refused_in == "magic":
             sd.ShieldConfig(mode="magic")
         else:
-            sd.Shield(sd.Spec("G true"), sd.Unicycle(actions=ACTION_TABLE), mode=refused_in, **options)
+            sd.Shield(sd.Spec("G true"), sd.Unicycle(actions=ACTIONS), mode=refused_in, **options)
     try:
         config = experiment.EvalConfig(modes=modes, shield=sd.ShieldConfig(**options))
     except Exception as err:  # the schema itself refuses it
@@ -218,6 +218,6 @@ def test_ablation_figures_are_written(tmp_path):
 
 def test_cli_reports_the_cores_refusal_of_a_setting(capsys):
     with pytest.raises(Exception) as core:
-        sd.Shield(sd.Spec("G true"), sd.Unicycle(actions=ACTION_TABLE), mode="rcd", beta=-1.0)
+        sd.Shield(sd.Spec("G true"), sd.Unicycle(actions=ACTIONS), mode="rcd", beta=-1.0)
     assert main(["eval", "--modes", "rcd", "--beta", "-1", "--episodes", "1", "--workers", "1"]) == 2
     assert capsys.readouterr().err.strip() == f"error: {core.value}"

@@ -163,9 +163,9 @@ def _env_kwargs(config: EvalConfig) -> Dict[str, Any]:
 def _safenav_actions() -> Tuple[int, Any]:
     """SafeNav's action count and the pose its unicycle declares (what the core checks a config against)."""
     from safedec_env._core import Unicycle
-    from safedec_env.nav.envs.safenav import ACTION_TABLE
+    from safedec_env.nav.envs.actions import ACTIONS
 
-    model = Unicycle(actions=ACTION_TABLE)
+    model = Unicycle(actions=ACTIONS)
     return model.n_actions, model.pose
 
 
