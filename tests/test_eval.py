@@ -84,26 +84,28 @@ def test_a_cell_takes_the_shared_settings_and_its_modes_options():
     assert config.validated() is config
 
 
-def test_the_config_hash_is_the_one_runs_were_logged_under():
+@pytest.mark.parametrize("kappa", [1.0, 2.0])
+def test_the_config_hash_is_the_one_runs_were_logged_under(kappa):
     # the hash as EvalConfig wrote it when its shield settings were loose fields (runs on disk were
     # logged under it, so --resume finds them): those fields, written out here by name
     import hashlib
 
     from safedec_env import __version__
-
-    config = experiment.EvalConfig(episodes=200, modes=("unconstrained", "filter", "hcd", "rcd"), env_kwargs={"max_steps": 200})
-    before = {"policy": "oracle", "seed": 0, "alpha": 1.0, "beta": 1.0, "horizon": 1, "margin": 0.0, "greedy": False,
-              "motion_noise": None, "oracle_temperature": 0.7, "env_kwargs": {"max_steps": 200}, "kappa": 1.0,
-              "novelty_cell": [0.15, 30.0], "margin_calibration": None, "margins": None, "fault": None,
-              "safedec_env": __version__}
-    text = json.dumps(before, sort_keys=True)
-    assert experiment.config_hash(config) == hashlib.sha256(text.encode()).hexdigest()[:16]
-    # the CLI's settings of that run hash the same
     from safedec_env.nav.cli import build_parser, shield_config
 
-    args = build_parser().parse_args(["--episodes", "200", "--modes", "unconstrained", "filter", "hcd", "rcd"])
-    assert experiment.config_hash(experiment.EvalConfig(shield=shield_config(args), env_kwargs={"max_steps": 200})) \
-        == experiment.config_hash(config)
+    before = {"policy": "oracle", "seed": 0, "alpha": 1.0, "beta": 1.0, "horizon": 1, "margin": 0.0, "greedy": False,
+              "motion_noise": None, "oracle_temperature": 0.7, "env_kwargs": {"max_steps": 200}, "kappa": kappa,
+              "novelty_cell": [0.15, 30.0], "margin_calibration": None, "margins": None, "fault": None,
+              "safedec_env": __version__}
+    expected = hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:16]
+    # the CLI's settings of such a run (the 200-episode reproduction's, at this kappa)
+    args = build_parser().parse_args(["--episodes", "200", "--modes", "unconstrained", "hcd_novel", "--kappa", str(kappa)])
+    config = experiment.EvalConfig(shield=shield_config(args), env_kwargs={"max_steps": 200})
+    assert experiment.config_hash(config) == expected
+    assert config.validated().cell_shield("hcd_novel").to_dict()["novelty"] == kappa
+    if kappa == 1.0:
+        plain = experiment.EvalConfig(episodes=200, env_kwargs={"max_steps": 200})
+        assert experiment.config_hash(plain) == expected
 
 
 def test_eval_runs_the_papers_four_modes_and_our_best_by_default():
