@@ -36,3 +36,11 @@ def test_bad_settings_are_refused_at_construction_with_the_cores_message(options
     with pytest.raises(core.type) as per_episode:
         _cartpole(regions=lambda env: {}, **options)
     assert str(fixed.value) == str(per_episode.value) == str(core.value)
+
+
+def test_a_pose_given_to_the_wrapper_reaches_the_check_and_the_shield():
+    # the simulator declares no pose: hcd_novel is refused without one, runs with pose=
+    env = _cartpole(mode="hcd_novel", pose=sd.Pose(position=(0,)))
+    env.reset(seed=0)
+    assert env.mode == "hcd_novel" and "pose" not in env.shield_config.to_dict()
+    env.step(0)

@@ -286,7 +286,9 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._reading, self._state_of, self._step_sink = reading, reading.state_of, reading.step_sink
         self._model, self._obs_is_state, self._env_state = reading.model, reading.obs_is_state, reading.env_state
         self._spec_source = spec_source(env, spec, regions, variables)
-        pose = getattr(self.dynamics, "pose", None)  # what a model declares of its state (novelty, fault rule)
+        # what the model declares of its state (novelty, fault rule), else the pose= option
+        pose, given_pose = getattr(self.dynamics, "pose", None), options.pop("pose", None)
+        pose = given_pose if pose is None else pose
         settings, calibration = _shield_config(schema, options, env, self.dynamics, native, pose, self._spec_source, state_fn)
         #: the shield's settings (``sd.ShieldConfig``): every episode's Shield is built from them
         self.shield_config = settings
