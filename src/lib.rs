@@ -10,13 +10,14 @@ mod spec;
 mod dynamics;
 mod decode;
 mod config;
-mod record;
+mod convert;
 mod scores;
 mod shield;
 mod vector_shield;
-mod env_step;
 mod geometry;
 mod grid;
+mod features;
+mod chunk;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -26,9 +27,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     decode::register(m)?;
     config::register(m)?;
     shield::register(m)?;
-    env_step::register(m)?;
     geometry::register(m)?;
     grid::register(m)?;
+    features::register(m)?;
+    chunk::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
