@@ -112,3 +112,23 @@ def test_the_home_grids_are_the_whole_grid_formulas():
             home.collision_grid.blocked, _whole_grid_rasterize(boxes, circles, bounds, PLAN_RESOLUTION, ROBOT_RADIUS + 0.03)
         )
         assert np.array_equal(home.cell_cost, _ring_costs(home.grid.blocked))
+
+
+def test_region_masks_over_a_window_are_the_whole_grid_masks():
+    """regions._mask takes the core's distances near the region only; the whole grid's are the reference."""
+    from safedec_env._core import Region
+    from safedec_env.nav.envs import regions
+
+    rng = np.random.default_rng(3)
+    env = SafeNavEnv(layout_size=(8.0, 6.0))
+    env.reset(seed=2)
+    grid = env.home.grid
+    checked = 0
+    for k in range(300):
+        cx, cy = rng.uniform(-1.0, 9.0), rng.uniform(-1.0, 7.0)  # some beyond the grid's edges
+        shape = regions._random_shape(rng, cx, cy, float(rng.uniform(0.1, 1.5)))
+        inflate = float(rng.choice([0.0, 0.2, 0.45]))
+        whole = (Region(shape).signed_distances(grid.center_points()) >= -inflate).reshape(grid.shape)
+        assert np.array_equal(regions._mask(grid, shape, inflate), whole), shape
+        checked += whole.any()
+    assert checked > 200

@@ -69,8 +69,32 @@ def contains(shape: dict, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     return signed_distance(shape, X, Y) >= 0.0
 
 
+def _bounds(shape: dict) -> tuple:
+    if shape["type"] == "box":
+        (x0, y0), (x1, y1) = shape["min"], shape["max"]
+        return x0, y0, x1, y1
+    if shape["type"] == "circle":
+        (cx, cy), r = shape["center"], shape["radius"]
+        return cx - r, cy - r, cx + r, cy + r
+    v = np.asarray(shape["vertices"], dtype=float)
+    return float(v[:, 0].min()), float(v[:, 1].min()), float(v[:, 0].max()), float(v[:, 1].max())
+
+
 def _mask(grid: OccupancyGrid, shape: dict, inflate: float) -> np.ndarray:
-    return (Region(shape).signed_distances(grid.center_points()) >= -inflate).reshape(grid.shape)
+    """Cells whose centre is within ``inflate`` of the region. Only cells near the region's bounding
+    box can be (a centre farther than ``inflate`` from the box is farther from the region), so the
+    core's distances are taken there alone: the same floats as over the whole grid."""
+    x0, y0, x1, y1 = _bounds(shape)
+    (ox, oy), res = grid.origin, grid.resolution
+    h, w = grid.shape
+    pad = inflate + res  # a cell of slack: the window only has to hold the near cells
+    j0, j1 = max(0, math.floor((x0 - pad - ox) / res)), min(w, math.ceil((x1 + pad - ox) / res) + 1)
+    i0, i1 = max(0, math.floor((y0 - pad - oy) / res)), min(h, math.ceil((y1 + pad - oy) / res) + 1)
+    mask = np.zeros((h, w), dtype=bool)
+    if i0 < i1 and j0 < j1:
+        window = grid.center_points().reshape(h, w, 2)[i0:i1, j0:j1].reshape(-1, 2)
+        mask[i0:i1, j0:j1] = (Region(shape).signed_distances(window) >= -inflate).reshape(i1 - i0, j1 - j0)
+    return mask
 
 
 def _circle(cx: float, cy: float, r: float) -> dict:
