@@ -41,7 +41,7 @@ import numpy as np
 from safedec_env._core import Region
 
 #: Entries kept per cache (a home with its grids is ~0.1 MB, a field pair
-#: ~0.1 MB, a compiled scene or a placement ~0.13 MB, a transition ~1.5 kB; sized so that
+#: ~0.1 MB, a compiled scene or a placement ~0.13 MB, a transition ~2.5 kB; sized so that
 #: ``safedec eval --episodes 200`` meets its homes and transitions in its spec-major order).
 CACHE_SIZES: Dict[str, int] = {
     "homes": 256, "fields": 512, "episodes": 8192, "scenes": 256, "placements": 256, "views": 8, "clearance": 256,
