@@ -137,7 +137,8 @@ def shortest_route(home, D: np.ndarray, start: Sequence[float]) -> np.ndarray:
 
 
 def _route_dist(shape: dict, route: np.ndarray) -> np.ndarray:
-    return signed_distance(shape, route[:, 0], route[:, 1])
+    # the route's (N, 2) points as they are: signed_distance's points, without its broadcasting
+    return Region(shape).signed_distances(route)
 
 
 def _detour_exists(grid: OccupancyGrid, start_cell, goal_cell, forbidden: np.ndarray) -> bool:
@@ -146,7 +147,7 @@ def _detour_exists(grid: OccupancyGrid, start_cell, goal_cell, forbidden: np.nda
 
 
 def _start_clear(shape: dict, start: Sequence[float], margin: float) -> bool:
-    return float(signed_distance(shape, np.array([start[0]]), np.array([start[1]]))[0]) < -margin
+    return float(Region(shape).signed_distances([[float(start[0]), float(start[1])]])[0]) < -margin
 
 
 def _goal_ok(grid: OccupancyGrid, goal_mask: np.ndarray, forbidden: np.ndarray) -> bool:
