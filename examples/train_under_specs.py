@@ -45,6 +45,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_ppo import cached_safenav  # noqa: E402  (SafeNav with unbounded per-home caches)
 
+from safedec_env.nav.training.ppo_spec import load_actor  # noqa: E402  (the base policy's layers into an SB3 actor)
+
 METHODS = ("ppo", "maskable_hcd", "ppo_rcd")
 FAMILIES = ("avoid", "ordered", "no_return", "geofence")
 
@@ -118,19 +120,6 @@ def build_model(method: str, venv, args, base_policy):
     if base_policy is not None:
         load_actor(model.policy, base_policy)
     return model
-
-
-def load_actor(policy, base) -> None:
-    """Copy the shipped policy's actor (hidden layers + action head) into an SB3 policy."""
-    import torch
-
-    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)] + [policy.action_net]
-    if len(linears) != len(base.weights):
-        raise ValueError("the SB3 policy's actor does not have the shipped policy's shape")
-    with torch.no_grad():
-        for layer, w, b in zip(linears, base.weights, base.biases):
-            layer.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
-            layer.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
 
 
 def evaluate(method: str, model, args, base_policy) -> Dict[str, Any]:

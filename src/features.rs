@@ -1,11 +1,11 @@
 //! `SpecFeatures`: the core's spec-aware observation features (lidar of the
 //! spec's regions, the spec's progress) for the Python wrapper to copy.
 
-use numpy::{PyArray1, PyArray2};
+use numpy::PyArrayDyn;
 use pyo3::prelude::*;
 use safedec_core::features::{LidarConfig, SpecFeatures};
 
-use crate::arrays::{real_array, zeros};
+use crate::arrays::{real_array, write, zeros};
 use crate::config::PyPose;
 use crate::errors::IntoPyResult;
 use crate::spec::PySpec;
@@ -35,14 +35,14 @@ impl PySpecFeatures {
         self.inner.reset();
     }
     /// Appends the executed `state`; returns `(lidar (2, bins), progress (P,))`.
-    fn push<'py>(&mut self, py: Python<'py>, state: &Bound<'py, PyAny>) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+    fn push<'py>(&mut self, py: Python<'py>, state: &Bound<'py, PyAny>) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>)> {
         let state: Vec<f64> = real_array::<numpy::Ix1>(state, "state")?.as_array().iter().copied().collect();
         let (channels, bins) = self.inner.lidar_shape();
         let mut lidar = zeros(channels * bins, "lidar")?;
         let mut progress = zeros(self.inner.progress_names().len(), "progress")?;
         self.inner.push(&state, &mut lidar, &mut progress).py()?;
-        let lidar = numpy::ndarray::Array2::from_shape_vec((channels, bins), lidar).expect("the core filled (2, bins)");
-        Ok((PyArray2::from_owned_array(py, lidar), PyArray1::from_vec(py, progress)))
+        let n = progress.len();
+        Ok((write(py, lidar, &[channels, bins]), write(py, progress, &[n])))
     }
 }
 

@@ -53,7 +53,22 @@ def shield_of(env: gym.Env, owner: str) -> Any:
         inner = inner.env
 
 
-class ShieldObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+class AsksTheShield:
+    """What an agent asks the shield, on the outermost of the observation wrappers (vector envs call these
+    by name): the wrapped :class:`~safedec_env.wrapper.SafeDecWrapper` (``self.shielded``) answers."""
+
+    shielded: Any
+
+    def action_masks(self) -> np.ndarray:
+        return self.shielded.action_masks()
+
+    def decide(self, logits: Any, greedy: bool = True, seed: Any = None, uniforms: Any = None) -> Any:
+        return self.shielded.decide(logits, greedy, seed, uniforms)
+
+    safedec_decide = decide
+
+
+class ShieldObservation(AsksTheShield, gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """A ``Dict`` observation with the shield's mask and/or robustness (see the module docstring).
 
     Args:
@@ -99,11 +114,3 @@ class ShieldObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs)
             out[self.mask_obs_key] = shielded.action_masks().astype(np.float32)
         return out
 
-    # what an agent asks the shield, on the outermost wrapper (vector envs call these by name)
-    def action_masks(self) -> np.ndarray:
-        return self.shielded.action_masks()
-
-    def decide(self, logits: Any, greedy: bool = True, seed: Any = None, uniforms: Any = None) -> Any:
-        return self.shielded.decide(logits, greedy, seed, uniforms)
-
-    safedec_decide = decide

@@ -42,7 +42,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safedec_env._core import InvalidArgumentError, Pose, Spec, SpecFeatures
-from safedec_env.observation import shield_of
+from safedec_env.observation import AsksTheShield, shield_of
 
 __all__ = ["SpecObservation", "SpecFeatureReader"]
 
@@ -64,8 +64,9 @@ class SpecFeatureReader:
             raise TypeError(f"pose must be an sd.Pose, got {type(pose).__name__}")
         self.shielded, self.pose, self.progress_size = shielded, pose, progress_size
         self.lidar_settings = {"bins": lidar_bins, "max_dist": lidar_max_dist, "exp_gain": lidar_exp_gain}
-        if pose is not None:  # the core checks the settings now, on a placeholder spec over the shield's variables
-            SpecFeatures(Spec("true", variables=shielded._settings.spec.variables), pose, **self.lidar_settings)
+        if pose is not None:  # the core checks the settings now (on a placeholder spec wide enough for the pose)
+            width = max([*pose.position, pose.heading or 0]) + 1
+            SpecFeatures(Spec("true", variables=[f"v{i}" for i in range(width)]), pose, **self.lidar_settings)
         self.features: Optional[SpecFeatures] = None
 
     @property
@@ -103,7 +104,7 @@ class SpecFeatureReader:
         return lidar, progress, robustness
 
 
-class SpecObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+class SpecObservation(AsksTheShield, gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """A ``Dict`` observation with the spec's lidar, progress and per-action robustness (module docstring).
 
     Args:
@@ -177,12 +178,3 @@ class SpecObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         if self.robustness_key is not None:
             out[self.robustness_key] = robustness
         return out
-
-    # what an agent asks the shield, on the outermost wrapper (vector envs call these by name)
-    def action_masks(self) -> np.ndarray:
-        return self.shielded.action_masks()
-
-    def decide(self, logits: Any, greedy: bool = True, seed: Any = None, uniforms: Any = None) -> Any:
-        return self.shielded.decide(logits, greedy, seed, uniforms)
-
-    safedec_decide = decide
