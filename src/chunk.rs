@@ -173,7 +173,7 @@ impl PyChunkDecoder {
                     let outcome = self.inner.next_action(shield.core_mut(), Some(&dynamics), &mut tokens, &state);
                     return match tokens.error.into_inner() {
                         Some(err) => Err(err),
-                        None => dynamics.result(outcome),
+                        None => dynamics.captured.take().map_or(outcome.map_err(to_py), Err),
                     };
                 }
             },
