@@ -74,3 +74,17 @@ def test_the_policy_refuses_what_it_was_not_trained_on():
         policy.next_token_logits([0] * policy.max_chunk)
     with pytest.raises(ValueError, match="not an action"):
         policy.observe(np.zeros(policy.obs_dim), 7)
+
+
+def test_safedec_eval_runs_the_transformer_in_chunks_deterministically():
+    from safedec_env.nav import eval as experiment
+
+    config = experiment.EvalConfig(specs=("avoid",), modes=("hcd",), policy="transformer", episodes=1, chunk=4,
+                                   execute=2, env_kwargs={"max_steps": 15}).validated()
+    first, again = (experiment.run_episode(config, "avoid", "hcd", 3) for _ in range(2))
+    assert first.length > 0
+    assert (first.length, first.success, first.robustness) == (again.length, again.success, again.robustness)
+    with pytest.raises(ValueError, match="sequence policy"):
+        experiment.EvalConfig(policy="oracle", chunk=4).validated()
+    with pytest.raises(ValueError, match="execute"):
+        experiment.EvalConfig(policy="transformer", chunk=4, execute=5).validated()
