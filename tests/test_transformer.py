@@ -88,3 +88,14 @@ def test_safedec_eval_runs_the_transformer_in_chunks_deterministically():
         experiment.EvalConfig(policy="oracle", chunk=4).validated()
     with pytest.raises(ValueError, match="execute"):
         experiment.EvalConfig(policy="transformer", chunk=4, execute=5).validated()
+
+
+def test_bench_chunk_times_the_decoding_and_the_policys_own_passes_in_the_same_calls():
+    from safedec_env import bench
+    from safedec_env.nav.transformer import bench_chunk
+
+    rows = bench_chunk(chunk=4, reps=3)
+    assert [r["mode"] for r in rows] == ["hcd", "rcd"]
+    for r in rows:  # the policy's passes run inside the decoding: the decoding costs at least them
+        assert 0 < r["policy_us"] <= r["decode_us"] and r["ratio"] >= 1.0 and r["chunk"] == 4
+    assert "budget" in bench.chunk_table(rows)
