@@ -13,6 +13,7 @@ pub(crate) mod floats;
 pub mod suggest;
 pub mod grid;
 pub mod work;
+pub mod tree;
 pub mod features;
 
 pub use error::{Error, Result};

@@ -43,7 +43,7 @@ SPECS = ("avoid", "ordered", "no_return", "geofence")
 DEFAULT_MODES = ("unconstrained", "filter", "hcd", "rcd", "hcd_novel")
 #: ``aware-oracle`` is the region-aware reference planner (each spec's achievable
 #: ceiling, :mod:`safedec_env.nav.envs.aware_oracle`), not a decoder's base policy.
-POLICIES = ("oracle", "ppo", "aware-oracle", "transformer")
+POLICIES = ("oracle", "ppo", "aware-oracle", "ppo-spec", "ppo-lag", "transformer")
 #: The paper's noise ablation: 0.01 m translation and 1 degree rotation per step.
 PAPER_NOISE = (0.01, math.radians(1.0))
 
@@ -69,7 +69,7 @@ class EvalConfig:
     >>> import safedec_env as sd
     >>> config = EvalConfig(modes=("rcd", "hcd_novel"), shield=sd.ShieldConfig(beta=2.0, margin=0.01))
     >>> config.cell_shield("hcd_novel")
-    ShieldConfig(mode='hcd', keep_mass=True, novelty=1.0, margin=0.01, beta=2.0)
+    ShieldConfig(mode='hcd', beta=2.0, keep_mass=True, margin=0.01, novelty=1.0)
     """
 
     specs: Tuple[str, ...] = SPECS
@@ -198,6 +198,10 @@ def make_policy(config: EvalConfig, env: Any) -> Any:
 
     if config.policy == "ppo":
         return load_shipped_policy()
+    if config.policy in ("ppo-spec", "ppo-lag"):  # spec-aware: reads the features of the shielded env it acts in
+        from safedec_env.nav.training.spec_vector import SpecPolicy
+
+        return SpecPolicy.load(config.policy, env)
     if config.policy == "transformer":
         from safedec_env.nav.transformer import load_shipped_transformer
 
