@@ -13,7 +13,7 @@ use safedec_core::decode::chunk::{ChunkDecoder, ChunkToken, TokenPolicy};
 use safedec_core::model::Dynamics;
 use safedec_core::Error;
 
-use crate::arrays::{read_obj, shape_str, write};
+use crate::arrays::{read_obj, shape_str};
 use crate::dynamics::{PyDynamics, PyUnicycle};
 use crate::errors::to_py;
 use crate::shield::PyShield;
@@ -78,25 +78,6 @@ pub struct PyChunkDecoder {
     inner: ChunkDecoder,
 }
 
-fn chunk_dict<'py>(py: Python<'py>, tokens: &[ChunkToken]) -> PyResult<Bound<'py, PyDict>> {
-    let k = tokens.len();
-    let rows = |f: &dyn Fn(&ChunkToken) -> &[f64]| {
-        let width = tokens.first().map_or(0, |t| f(t).len());
-        write(py, tokens.iter().flat_map(|t| f(t).iter().copied()).collect(), &[k, width])
-    };
-    let d = PyDict::new(py);
-    let ints = |f: &dyn Fn(&ChunkToken) -> f64| write(py, tokens.iter().map(f).collect(), &[k]);
-    d.set_item("tokens", ints(&|t| t.step.action as f64).call_method1("astype", ("int64",))?)?;
-    d.set_item("agent_tokens", ints(&|t| t.step.agent_action as f64).call_method1("astype", ("int64",))?)?;
-    d.set_item("intervened", ints(&|t| t.step.intervened as u8 as f64).call_method1("astype", ("bool",))?)?;
-    d.set_item("dead_end", ints(&|t| t.step.dead_end as u8 as f64).call_method1("astype", ("bool",))?)?;
-    d.set_item("states", rows(&|t| &t.state))?;
-    d.set_item("robustness", rows(&|t| &t.robustness))?;
-    d.set_item("probs", rows(&|t| &t.step.probs))?;
-    d.set_item("logits", rows(&|t| &t.logits))?;
-    Ok(d)
-}
-
 #[pymethods]
 impl PyChunkDecoder {
     #[new]
@@ -136,8 +117,12 @@ impl PyChunkDecoder {
     /// (k,), and `states` (k, n) each token was scored from, `robustness`,
     /// `probs`, `logits` (k, A).
     #[getter]
-    fn last_chunk<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        chunk_dict(py, self.inner.last_chunk())
+    fn last_chunk<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let records: Vec<_> = self.inner.last_chunk().iter().map(ChunkToken::record).collect();
+        if records.is_empty() {
+            return Ok(PyDict::new(py).into_any());
+        }
+        crate::convert::columns(py, &records)
     }
 
     /// Drop the plan (a new episode); `seed` reseeds the draws.

@@ -54,6 +54,38 @@ pub struct ChunkToken {
     pub logits: Vec<f64>,
 }
 
+/// One token of a chunk as the Python layer publishes it (a batch of these
+/// stacks into the chunk's columns).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct TokenRecord<'a> {
+    #[serde(rename = "tokens")]
+    pub token: usize,
+    #[serde(rename = "agent_tokens")]
+    pub agent_token: usize,
+    pub intervened: bool,
+    pub dead_end: bool,
+    #[serde(rename = "states")]
+    pub state: &'a [f64],
+    pub robustness: &'a [f64],
+    pub probs: &'a [f64],
+    pub logits: &'a [f64],
+}
+
+impl ChunkToken {
+    pub fn record(&self) -> TokenRecord<'_> {
+        TokenRecord {
+            token: self.step.action,
+            agent_token: self.step.agent_action,
+            intervened: self.step.intervened,
+            dead_end: self.step.dead_end,
+            state: &self.state,
+            robustness: &self.robustness,
+            probs: &self.step.probs,
+            logits: &self.logits,
+        }
+    }
+}
+
 /// Decode a chunk of `k` tokens at the state `state` the shield was just
 /// scored at (see the module docs). `model`: the dynamics that predict the
 /// states between tokens (default: the shield's unicycle). `rng`: `None`
