@@ -12,7 +12,7 @@ Usage::
     python scripts/compare_runs.py runs/before runs/after
 
 ``--table FILE`` also checks a committed table (``docs/results_*_200.txt``): every row of its per-cell
-metrics (all but the timing column) must equal the row computed from the first run's episodes.
+metrics (all but the timing column) must equal the row computed from each run's episodes.
 """
 
 import argparse
@@ -42,7 +42,7 @@ def check_table(run: str, table: str) -> int:
         cells.setdefault((e.spec, e.mode, e.policy), {}).setdefault(e.index, e)
     ours = table_rows("\n\n" + experiment.details([experiment.Cell.of(list(v.values())) for v in cells.values()]))
     wrong = [key for key, row in expected.items() if ours.get(key) != row]
-    print(f"{table}: {len(expected) - len(wrong)} of {len(expected)} rows equal the run's")
+    print(f"{table}: {len(expected) - len(wrong)} of {len(expected)} rows equal those of {run}")
     for key in wrong[:5]:
         print(f"  {' '.join(key)}: table {' '.join(expected[key][3:])}; run {' '.join(ours.get(key, ['(no such cell)'])[3:])}")
     return len(wrong)
@@ -55,11 +55,11 @@ def main(argv=None) -> int:
     parser.add_argument("--ignore", nargs="*", default=list(TIMING_FIELDS),
                         help=f"fields left out (default: the timings, {' '.join(TIMING_FIELDS)})")
     parser.add_argument("--show", type=int, default=5, help="differences to print (default 5)")
-    parser.add_argument("--table", nargs="*", default=[], help="committed tables to check against the first run")
+    parser.add_argument("--table", nargs="*", default=[], help="committed tables to check against each run")
     args = parser.parse_args(argv)
     result = compare_logs(args.before, args.after, ignore=args.ignore, show=args.show)
     print(describe_comparison(result))
-    wrong = sum(check_table(args.before, table) for table in args.table)
+    wrong = sum(check_table(run, table) for table in args.table for run in (args.before, args.after))
     return 1 if result["differing"] or wrong else 0
 
 

@@ -70,4 +70,4 @@ def test_a_committed_table_is_checked_row_by_row_without_its_timings(tmp_path, c
     assert script["check_table"](str(run), str(table)) == 0
     table.write_text(text.replace(" 50.0 [", " 55.0 ["))  # hcd's success as another run had it
     assert script["check_table"](str(run), str(table)) == 1
-    assert "1 of 2 rows equal the run's" in capsys.readouterr().out
+    assert f"1 of 2 rows equal those of {run}" in capsys.readouterr().out
