@@ -154,7 +154,11 @@ EVAL_CONFIG = experiment.EvalConfig(specs=("avoid",), modes=("unconstrained", "h
 # workers finish their tasks meanwhile; the driver logs nothing more).
 HOLD_AFTER = 3
 HELD_DRIVER = f"""
-import sys, time
+import signal, sys, time
+# A job started in the background by a non-interactive shell (a CI script's `cmd &`)
+# inherits SIGINT ignored, and Python then keeps ignoring it: the test's Ctrl-C would
+# never arrive and the held run would wait forever. A terminal's driver hears it.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from safedec_env.nav import runner
 from safedec_env.cli import main
 run_tasks = runner.run_tasks
