@@ -3,9 +3,13 @@
 //! lists; [`columns`] stacks the records of a batch field by field
 //! (`(B,)` and `(B, A)` arrays), as the vector wrappers publish them.
 
+use std::collections::HashMap;
+use std::sync::Mutex;
+
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
+use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyBool, PyDict, PyList, PyString};
 use serde::Serialize;
 
@@ -17,16 +21,55 @@ fn tree_of<T: Serialize + ?Sized>(value: &T) -> PyResult<Tree> {
 
 /// `value` as a Python object (see the module docs).
 pub(crate) fn to_python<'py, T: Serialize + ?Sized>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
-    convert(py, &tree_of(value)?)
+    let tree = tree_of(value)?;
+    with_keys(py, |keys| convert(py, keys, &tree))
 }
 
 /// The records `rows` of a batch as one object of the same keys whose leaves are stacked along a first axis.
 pub(crate) fn columns<'py, T: Serialize>(py: Python<'py>, rows: &[T]) -> PyResult<Bound<'py, PyAny>> {
     let trees = rows.iter().map(tree_of).collect::<PyResult<Vec<_>>>()?;
-    stack(py, &trees.iter().collect::<Vec<_>>())
+    with_keys(py, |keys| stack(py, keys, &trees.iter().collect::<Vec<_>>()))
 }
 
-fn convert<'py>(py: Python<'py>, t: &Tree) -> PyResult<Bound<'py, PyAny>> {
+type KeyCache = HashMap<String, Py<PyString>>;
+
+/// The keys of records as Python strings, each made once: records are written every step, and
+/// making (and interning) their keys anew was most of their cost. Locked once per conversion.
+fn with_keys<R>(py: Python<'_>, f: impl FnOnce(&mut KeyCache) -> R) -> R {
+    static KEYS: PyOnceLock<Mutex<KeyCache>> = PyOnceLock::new();
+    let cache = KEYS.get_or_init(py, || Mutex::new(HashMap::new()));
+    // try_lock: a conversion re-entered from Python (a finalizer run by an allocation) makes its keys afresh
+    match cache.try_lock() {
+        Ok(mut keys) => f(&mut keys),
+        Err(_) => f(&mut HashMap::new()),
+    }
+}
+
+fn key<'py>(py: Python<'py>, keys: &mut KeyCache, k: &str) -> Bound<'py, PyString> {
+    if let Some(s) = keys.get(k) {
+        return s.bind(py).clone();
+    }
+    let s = PyString::intern(py, k);
+    if keys.len() < 1024 {
+        keys.insert(k.to_owned(), s.clone().unbind());
+    }
+    s
+}
+
+/// The fields of `value` (a struct) set into `dict`, as a wrapper writes its record into the env's info.
+pub(crate) fn write_into<T: Serialize + ?Sized>(py: Python<'_>, value: &T, dict: &Bound<'_, PyDict>) -> PyResult<()> {
+    let Tree::Map(entries) = tree_of(value)? else {
+        return Err(PyTypeError::new_err("internal error: a record that is not a struct"));
+    };
+    with_keys(py, |keys| {
+        for (k, v) in &entries {
+            dict.set_item(key(py, keys, k), convert(py, keys, v)?)?;
+        }
+        Ok(())
+    })
+}
+
+fn convert<'py>(py: Python<'py>, keys: &mut KeyCache, t: &Tree) -> PyResult<Bound<'py, PyAny>> {
     Ok(match t {
         Tree::None => py.None().into_bound(py),
         Tree::Bool(b) => PyBool::new(py, *b).to_owned().into_any(),
@@ -35,12 +78,12 @@ fn convert<'py>(py: Python<'py>, t: &Tree) -> PyResult<Bound<'py, PyAny>> {
         Tree::Str(s) => PyString::new(py, s).into_any(),
         Tree::List(items) => match array(py, &items.iter().collect::<Vec<_>>(), &[items.len()])? {
             Some(a) => a,
-            None => PyList::new(py, items.iter().map(|i| convert(py, i)).collect::<PyResult<Vec<_>>>()?)?.into_any(),
+            None => PyList::new(py, items.iter().map(|i| convert(py, keys, i)).collect::<PyResult<Vec<_>>>()?)?.into_any(),
         },
         Tree::Map(entries) => {
             let d = PyDict::new(py);
             for (k, v) in entries {
-                d.set_item(PyString::intern(py, k), convert(py, v)?)?;
+                d.set_item(key(py, keys, k), convert(py, keys, v)?)?;
             }
             d.into_any()
         }
@@ -53,6 +96,7 @@ fn array<'py>(py: Python<'py>, leaves: &[&Tree], shape: &[usize]) -> PyResult<Op
         ($variant:ident) => {{
             let values: Option<Vec<_>> = leaves.iter().map(|t| if let Tree::$variant(v) = t { Some(*v) } else { None }).collect();
             match values {
+                Some(v) if shape.len() == 1 => Some(PyArray1::from_vec(py, v).into_any()),
                 Some(v) => Some(PyArray1::from_vec(py, v).reshape(shape)?.into_any()),
                 None => None,
             }
@@ -66,7 +110,7 @@ fn array<'py>(py: Python<'py>, leaves: &[&Tree], shape: &[usize]) -> PyResult<Op
     })
 }
 
-fn stack<'py>(py: Python<'py>, rows: &[&Tree]) -> PyResult<Bound<'py, PyAny>> {
+fn stack<'py>(py: Python<'py>, keys: &mut KeyCache, rows: &[&Tree]) -> PyResult<Bound<'py, PyAny>> {
     match rows.first() {
         Some(Tree::Map(first)) => {
             let d = PyDict::new(py);
@@ -78,7 +122,7 @@ fn stack<'py>(py: Python<'py>, rows: &[&Tree]) -> PyResult<Bound<'py, PyAny>> {
                         _ => Err(PyTypeError::new_err(format!("internal error: the batch's records differ at `{k}`"))),
                     })
                     .collect::<PyResult<Vec<_>>>()?;
-                d.set_item(PyString::intern(py, k), stack(py, &column)?)?;
+                d.set_item(key(py, keys, k), stack(py, keys, &column)?)?;
             }
             Ok(d.into_any())
         }
@@ -92,11 +136,11 @@ fn stack<'py>(py: Python<'py>, rows: &[&Tree]) -> PyResult<Bound<'py, PyAny>> {
             if let Some(a) = leaves.map(|l| array(py, &l, &[rows.len(), width])).transpose()?.flatten() {
                 return Ok(a);
             }
-            Ok(PyList::new(py, rows.iter().map(|r| convert(py, r)).collect::<PyResult<Vec<_>>>()?)?.into_any())
+            Ok(PyList::new(py, rows.iter().map(|r| convert(py, keys, r)).collect::<PyResult<Vec<_>>>()?)?.into_any())
         }
         _ => match array(py, rows, &[rows.len()])? {
             Some(a) => Ok(a),
-            None => Ok(PyList::new(py, rows.iter().map(|r| convert(py, r)).collect::<PyResult<Vec<_>>>()?)?.into_any()),
+            None => Ok(PyList::new(py, rows.iter().map(|r| convert(py, keys, r)).collect::<PyResult<Vec<_>>>()?)?.into_any()),
         },
     }
 }

@@ -311,26 +311,10 @@ fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, dr
 }
 
 /// Decode one step's logits (A,) with the robustness (A,) of each action's
-/// predicted next state; returns a `Decision`.
-///
-/// `mode`: "hcd" (mask `r < margin`), "rcd" (`softmax(z + beta*exp(alpha*r))`),
-/// "filter" (the agent's action unless `r < margin`, then the fallback:
-/// `fallback` if it reaches the margin, else the most robust of `in_place`
-/// (e.g. `Unicycle.in_place_actions`) if it does, else the most robust action
-/// overall), "hcd_keep" (HCD, but the `keep` actions, e.g. `end`, keep the
-/// agent's probability and the masked mass goes to the other safe actions),
-/// "hcd_novel" (hcd_keep with those actions weighted by
-/// `exp(-kappa * visits)`, `visits` (A,) the visit counts of their predicted
-/// next poses), "rcd_bounded" (`softmax(z + beta*(1 - exp(-alpha*r)))`),
-/// "rcd_keep" (the `keep` actions keep the agent's probability, the other
-/// actions share the rest in proportion to `p * exp(beta*(1 - exp(-alpha*r))
-/// - kappa * visits)`),
-/// or "unconstrained". `greedy=True` takes the argmax; `greedy=False`
-/// samples with `seed`: an int (a fresh seeded generator for this call), a
-/// `numpy.random.Generator` (three uniforms drawn from it, e.g. an env's
-/// `np_random`), or None (fresh entropy). When sampling, the agent's own draw
-/// is kept whenever the mode allows it (maximal coupling), so `intervened`
-/// means the mode really changed the action.
+/// predicted next state under `mode`; returns a `Decision` (the modes and
+/// their options: `safedec_env/_core.pyi` and docs/design/decoders.md).
+/// `greedy=False` samples with `seed` (an int, a numpy Generator or None),
+/// keeping the agent's own draw whenever the mode allows it.
 ///
 /// >>> import safedec_env as sd
 /// >>> d = sd.decode([2.0, 1.0, 0.0], [-0.5, 0.3, 1.0], mode="hcd")

@@ -407,7 +407,7 @@ impl<'py> PyStepFn<'py> {
 
     fn call(&self, state: &[f64], action: usize, out: &mut [f64]) -> PyResult<()> {
         let value = &self.actions[action];
-        let next = self.step_fn.call1((write(self.step_fn.py(), state.to_vec(), &[state.len()]), value))?;
+        let next = self.step_fn.call1((numpy::PyArray1::from_slice(self.step_fn.py(), state), value))?;
         let (data, shape) = read_obj("step_fn(state, action)", &next, &[1])?;
         if shape[0] != out.len() {
             return Err(to_py(Error::Shape(format!(

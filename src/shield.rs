@@ -15,7 +15,7 @@ use safedec_core::shield::{Prediction, Shield, ShieldState, Step};
 use safedec_core::stl::Spec as CoreSpec;
 
 use crate::config::{PyPose, PyShieldConfig};
-use crate::convert::to_python;
+use crate::convert::{to_python, write_into};
 use crate::scores::PyScores;
 
 use crate::arrays::read_obj;
@@ -307,7 +307,7 @@ impl PyShield {
         let scores = Py::new(py, scores)?;
         self.last_scores = Some(scores.clone_ref(py));
         if let Some(info) = info {
-            info.update(to_python(py, &self.inner.info_record(start, finished, stepped))?.cast::<PyDict>()?.as_mapping())?;
+            write_into(py, &self.inner.info_record(start, finished, stepped), info)?;
             info.set_item(intern!(py, "action_mask"), scores.get().action_mask.clone_ref(py))?;
         }
         Ok(scores)
@@ -381,6 +381,12 @@ impl PyShield {
     #[getter]
     fn episode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         to_python(py, &self.inner.episode_record())
+    }
+
+    /// `episode` of an episode not begun (what a wrapper reports before its first reset).
+    #[staticmethod]
+    fn empty_episode(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+        to_python(py, &safedec_core::shield::EpisodeRecord::empty())
     }
 
     /// The safety cost of the last observed state's step, by the shield's

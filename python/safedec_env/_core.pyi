@@ -55,6 +55,7 @@ __all__ = [
     "grid_components",
     "__version__",
     "suggest",
+    "SpecFeatures",
 ]
 
 __version__: str
@@ -270,7 +271,28 @@ def decode(
     kappa: float = 1.0,
     visits: Sequence[float] | None = None,
 ) -> Decision:
-    """One step's action under `mode` (see the docstring of the compiled function)."""
+    """Decode one step's logits (A,) with the robustness (A,) of each action's
+    predicted next state; returns a `Decision`.
+
+    `mode`: "hcd" (mask `r < margin`), "rcd" (`softmax(z + beta*exp(alpha*r))`),
+    "filter" (the agent's action unless `r < margin`, then the fallback:
+    `fallback` if it reaches the margin, else the most robust of `in_place`
+    (e.g. `Unicycle.in_place_actions`) if it does, else the most robust action
+    overall), "hcd_keep" (HCD, but the `keep` actions, e.g. `end`, keep the
+    agent's probability and the masked mass goes to the other safe actions),
+    "hcd_novel" (hcd_keep with those actions weighted by
+    `exp(-kappa * visits)`, `visits` (A,) the visit counts of their predicted
+    next poses), "rcd_bounded" (`softmax(z + beta*(1 - exp(-alpha*r)))`),
+    "rcd_keep" (the `keep` actions keep the agent's probability, the other
+    actions share the rest in proportion to `p * exp(beta*(1 - exp(-alpha*r))
+    - kappa * visits)`),
+    or "unconstrained". `greedy=True` takes the argmax; `greedy=False`
+    samples with `seed`: an int (a fresh seeded generator for this call), a
+    `numpy.random.Generator` (three uniforms drawn from it, e.g. an env's
+    `np_random`), or None (fresh entropy). When sampling, the agent's own draw
+    is kept whenever the mode allows it (maximal coupling), so `intervened`
+    means the mode really changed the action.
+    """
 
 def decode_batch(
     logits: _ArrayLike,
@@ -478,6 +500,9 @@ class Shield:
     @property
     def model_error(self) -> float: ...
     def step_info(self, start: int = 0) -> dict[str, Any]: ...
+    @staticmethod
+    def empty_episode() -> dict[str, Any]:
+        """``episode`` of an episode not begun (steps 0, satisfied, trajectory_robustness inf, costs 0, faults 0)."""
     @property
     def scores(self) -> Scores: ...
     @property
@@ -546,8 +571,11 @@ class VectorShield:
     ) -> dict[str, Any]: ...
     @property
     def episode(self) -> dict[str, npt.NDArray[Any]]: ...
-    def decide(self, logits: _ArrayLike, greedy: bool = True, seed: Any = None) -> dict[str, Any]: ...
-    def act(self, actions: Sequence[int]) -> dict[str, Any]: ...
+    def decide(self, logits: _ArrayLike, greedy: bool = True, seed: Any = None) -> dict[str, Any]:
+        """Every env's ``Decision`` fields as arrays: action, agent_action (B,), intervened, masked, dead_end,
+        enforced (B,), probs (B, A)."""
+    def act(self, actions: Sequence[int]) -> dict[str, Any]:
+        """``Shield.act`` for one bare action per env; the same dict as ``decide``."""
     def __len__(self) -> int: ...
 
 def suggest(name: str, known: Sequence[str]) -> str | None: ...

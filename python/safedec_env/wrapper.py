@@ -303,8 +303,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         #: Counts over every finished or abandoned episode of this wrapper (``masked_action_count`` reads them).
         self.totals = LifetimeTotals()
         self._banked = True
-        #: why the wrapper refuses to step until reset() (a step or reset raised), else None
-        self._failed: Optional[str] = None
+        #: why the wrapper refuses to step until reset() (not reset yet, or a step or reset raised), else None
+        self._failed: Optional[str] = "call reset() before step() or decide()"
 
     env_mask_key = property(lambda self: self._env_mask.key, doc="The key of the env's own mask in a Dict observation.")
 
@@ -411,8 +411,6 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any):
         if self._failed is not None:
             raise gym.error.ResetNeeded(self._failed)
-        if self.shield is None or self._scores is None:
-            raise gym.error.ResetNeeded("call reset() before step()")
         index = int(action) - self._start
         if not 0 <= index < self.n_actions:
             raise InvalidArgumentError(f"action {action!r} is not in {self.env.action_space}")

@@ -132,8 +132,8 @@ pub struct InfoRecord {
 /// reached, the decision that reached it (action indices shifted by the
 /// action space's `start`; -1 and false before an episode's first step),
 /// the step's cost robustness and what its scoring cost; at the episode's
-/// end also its verdict ([`EpisodeEnd`], flattened in).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// end also its verdict ([`EpisodeEnd`], its fields after the others).
+#[derive(Debug, Clone, PartialEq)]
 pub struct StepRecord {
     pub robustness: Vec<f64>,
     pub mask: Vec<bool>,
@@ -146,8 +146,34 @@ pub struct StepRecord {
     pub enforced: bool,
     pub cost_robustness: f64,
     pub lookahead: LookaheadRecord,
-    #[serde(flatten)]
     pub end: Option<EpisodeEnd>,
+}
+
+/// Written out rather than derived with `#[serde(flatten)]`, which would
+/// make every step's record a map of owned keys: the record is written
+/// every step.
+impl Serialize for StepRecord {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut r = s.serialize_struct("StepRecord", 11 + 3 * self.end.is_some() as usize)?;
+        r.serialize_field("robustness", &self.robustness)?;
+        r.serialize_field("mask", &self.mask)?;
+        r.serialize_field("prefix_robustness", &self.prefix_robustness)?;
+        r.serialize_field("dead_end", &self.dead_end)?;
+        r.serialize_field("action", &self.action)?;
+        r.serialize_field("agent_action", &self.agent_action)?;
+        r.serialize_field("intervened", &self.intervened)?;
+        r.serialize_field("masked", &self.masked)?;
+        r.serialize_field("enforced", &self.enforced)?;
+        r.serialize_field("cost_robustness", &self.cost_robustness)?;
+        r.serialize_field("lookahead", &self.lookahead)?;
+        if let Some(end) = &self.end {
+            r.serialize_field("satisfied", &end.satisfied)?;
+            r.serialize_field("trajectory_robustness", &end.trajectory_robustness)?;
+            r.serialize_field("episode", &end.episode)?;
+        }
+        r.end()
+    }
 }
 
 /// The episode's verdict in its last step's record.
@@ -177,6 +203,24 @@ pub struct TimedCost {
     #[serde(flatten)]
     pub cost: LookaheadRecord,
     pub seconds: f64,
+}
+
+impl EpisodeRecord {
+    /// The record of an episode not begun: nothing counted, nothing
+    /// violated (the empty prefix's robustness is `+inf`).
+    pub fn empty() -> EpisodeRecord {
+        EpisodeRecord {
+            steps: 0,
+            interventions: 0,
+            masked: 0,
+            dead_ends: 0,
+            satisfied: true,
+            trajectory_robustness: f64::INFINITY,
+            cost: 0.0,
+            cost_robustness: 0.0,
+            faults: 0,
+        }
+    }
 }
 
 impl From<LookaheadCost> for LookaheadRecord {
