@@ -10,7 +10,8 @@ import pytest
 
 import safedec_env as sd
 from safedec_env import _core
-from safedec_env.nav.calibration import MarginCalibration, one_step_errors, parse_auto
+from safedec_env.calibration import parse_auto
+from safedec_env.nav.calibration import MarginCalibration, one_step_errors
 from safedec_env.wrapper import SafeDecWrapper
 from safedec_env.nav.envs.actions import ACTIONS
 

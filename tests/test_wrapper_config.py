@@ -44,3 +44,15 @@ def test_a_pose_given_to_the_wrapper_reaches_the_check_and_the_shield():
     env.reset(seed=0)
     assert env.mode == "hcd_novel" and "pose" not in env.shield_config.to_dict()
     env.step(0)
+
+
+def test_the_episode_record_before_the_first_reset_is_the_cores():
+    # a spec built at each reset: no shield yet, and the statistics are the core's record of an episode not begun
+    env = _cartpole(regions=lambda env: {})
+    assert env.shield is None
+    before = env.episode_statistics()
+    assert before == sd.Shield.empty_episode()
+    env.reset(seed=0)
+    started = env.episode_statistics()
+    assert set(before) == set(started) and started["steps"] == before["steps"] == 0
+    assert before["satisfied"] and before["trajectory_robustness"] == float("inf")

@@ -446,10 +446,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ``steps``, ``interventions``, ``masked``, ``dead_ends`` (the shield's counts), ``satisfied`` and
         ``trajectory_robustness`` (of the executed prefix so far), ``cost`` and ``cost_robustness`` (sums of
         the per-step costs)."""
-        if self.shield is not None:
-            return self.shield.episode
-        return dict(steps=0, interventions=0, masked=0, dead_ends=0, satisfied=True, trajectory_robustness=float("inf"),
-                    cost=0.0, cost_robustness=0.0)
+        return Shield.empty_episode() if self.shield is None else self.shield.episode  # the core's record, as is
 
     def _episode_count(self, name: str) -> int:
         return 0 if self.shield is None else self.shield.episode[name]
