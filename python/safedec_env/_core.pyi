@@ -41,6 +41,7 @@ __all__ = [
     "Shield",
     "ShieldConfig",
     "Pose",
+    "SpecFeatures",
     "PRESETS",
     "Scores",
     "VectorShield",
@@ -352,7 +353,7 @@ class Pose:
 class SpecFeatures:
     """The spec's lidar and progress features of the executed states (rust_core/src/features)."""
 
-    def __new__(cls, spec: Spec, pose: Pose, bins: int = 16, max_dist: float | None = 3.0, exp_gain: float = 1.0) -> SpecFeatures: ...
+    def __new__(cls, spec: Spec, pose: Pose, bins: int = 16, max_dist: float | None = ..., exp_gain: float = 1.0) -> SpecFeatures: ...
     @property
     def lidar_shape(self) -> tuple[int, int]: ...
     @property
