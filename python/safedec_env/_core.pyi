@@ -164,7 +164,8 @@ class Unicycle:
 
     def __new__(
         cls,
-        actions: Sequence[Mapping[str, Any]],
+        # Required: None raises InvalidArgumentError saying which table to pass.
+        actions: Sequence[Mapping[str, Any]] | None = None,
         pose_indices: tuple[int, int, int] = (0, 1, 2),
         state_dim: int = 3,
         noise: tuple[float, float] | None = None,
