@@ -7,18 +7,18 @@ use pyo3::exceptions::{PyMemoryError, PyValueError};
 use pyo3::prelude::*;
 use safedec_core::Error;
 
-create_exception!(_core, SafeDecError, PyValueError, "Base class of every error raised by safedec_env's core.");
-create_exception!(_core, SpecError, SafeDecError, "The spec text is wrong: syntax, unknown names, bad intervals.");
-create_exception!(_core, SpecSyntaxError, SpecError, "Spec text that is not in the spec language (line, column and a caret in the message).");
-create_exception!(_core, UnknownVariableError, SpecError, "The spec names a state variable it was not given (the message lists the known ones).");
-create_exception!(_core, UnknownRegionError, SpecError, "The spec names a region it was not given (the message lists the known ones).");
-create_exception!(_core, IntervalError, SpecError, "An empty or inverted temporal interval.");
-create_exception!(_core, RegionError, SafeDecError, "A region whose geometry is unusable (non-convex polygon, negative radius, ...).");
-create_exception!(_core, ShapeError, SafeDecError, "An array of the wrong shape (the message gives expected and received).");
-create_exception!(_core, NonFiniteError, SafeDecError, "A NaN or infinite number where a finite one is required.");
-create_exception!(_core, EmptyTraceError, SafeDecError, "Robustness asked of an empty trace or monitor.");
-create_exception!(_core, InvalidArgumentError, SafeDecError, "An argument out of its domain (the message says the allowed values).");
-create_exception!(_core, InternalError, SafeDecError, "A bug in safedec_env's core (a Rust panic caught at the boundary); please report it with the input.");
+create_exception!(safedec_env._core, SafeDecError, PyValueError, "Base class of every error raised by safedec_env's core.");
+create_exception!(safedec_env._core, SpecError, SafeDecError, "The spec text is wrong: syntax, unknown names, bad intervals.");
+create_exception!(safedec_env._core, SpecSyntaxError, SpecError, "Spec text that is not in the spec language (line, column and a caret in the message).");
+create_exception!(safedec_env._core, UnknownVariableError, SpecError, "The spec names a state variable it was not given (the message lists the known ones).");
+create_exception!(safedec_env._core, UnknownRegionError, SpecError, "The spec names a region it was not given (the message lists the known ones).");
+create_exception!(safedec_env._core, IntervalError, SpecError, "An empty or inverted temporal interval.");
+create_exception!(safedec_env._core, RegionError, SafeDecError, "A region whose geometry is unusable (non-convex polygon, negative radius, ...).");
+create_exception!(safedec_env._core, ShapeError, SafeDecError, "An array of the wrong shape (the message gives expected and received).");
+create_exception!(safedec_env._core, NonFiniteError, SafeDecError, "A NaN or infinite number where a finite one is required.");
+create_exception!(safedec_env._core, EmptyTraceError, SafeDecError, "Robustness asked of an empty trace or monitor.");
+create_exception!(safedec_env._core, InvalidArgumentError, SafeDecError, "An argument out of its domain (the message says the allowed values).");
+create_exception!(safedec_env._core, InternalError, SafeDecError, "A bug in safedec_env's core (a Rust panic caught at the boundary); please report it with the input.");
 
 /// The core's error as the matching Python exception.
 pub fn to_py(err: Error) -> PyErr {

@@ -25,7 +25,7 @@ use crate::errors::{guarded, IntoPyResult};
 use crate::spec::{PyMonitor, PySpec};
 
 create_exception!(
-    _core,
+    safedec_env._core,
     LookaheadBudgetWarning,
     PyUserWarning,
     "A step's scoring (the lookahead over actions, outcomes and horizon) took longer than the shield's budget_ms; \

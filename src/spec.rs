@@ -18,7 +18,7 @@ use crate::arrays::{copy, real_array, zeros};
 use crate::errors::{guarded, IntoPyResult};
 
 pyo3::create_exception!(
-    _core,
+    safedec_env._core,
     RangeWarning,
     pyo3::exceptions::PyUserWarning,
     "A pushed state has a variable outside the spec's declared range (once an episode). The state is used as \
@@ -26,7 +26,7 @@ pyo3::create_exception!(
 );
 
 pyo3::create_exception!(
-    _core,
+    safedec_env._core,
     LinearCostWarning,
     pyo3::exceptions::PyUserWarning,
     "The spec's online monitor costs time linear in the trace length at every step (a future operator without a \
