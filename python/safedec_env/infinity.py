@@ -14,7 +14,7 @@ True
 >>> InfinityBound(float("inf"))
 Traceback (most recent call last):
 ...
-_core.InvalidArgumentError: inf_value must be a finite bound > 0 (+-inf become +-inf_value), got inf
+safedec_env._core.InvalidArgumentError: inf_value must be a finite bound > 0 (+-inf become +-inf_value), got inf
 """
 
 from __future__ import annotations

@@ -129,7 +129,7 @@ class ShieldPanel(gym.Wrapper, gym.utils.RecordConstructorArgs):
     >>> ShieldPanel(shielded, render_mode="window")
     Traceback (most recent call last):
     ...
-    _core.InvalidArgumentError: render_mode must be 'human', 'rgb_array' or None, got 'window'
+    safedec_env._core.InvalidArgumentError: render_mode must be 'human', 'rgb_array' or None, got 'window'
     """
 
     def __init__(self, env: gym.Env, render_mode: Optional[str] = None):

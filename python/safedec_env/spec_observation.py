@@ -30,7 +30,7 @@ spec may change at each reset (SafeNav draws new regions): the features follow i
 >>> SpecObservation(shielded, progress_size=0)
 Traceback (most recent call last):
 ...
-_core.InvalidArgumentError: progress_size must be a whole number >= 1, got 0
+safedec_env._core.InvalidArgumentError: progress_size must be a whole number >= 1, got 0
 """
 
 from __future__ import annotations
