@@ -216,7 +216,7 @@ def test_a_token_the_shield_replaces_at_execution_is_what_the_policy_remembers()
     decoder.reset(obs)
     planned, executed, done = [], [], False
     while not done:
-        action = decoder.next_action(env.shield, sd.sequence.wrapper_state(env, obs))
+        action = decoder.next_action(env.shield, sd.sequence.wrapper_state(env))
         obs, _, terminated, truncated, info = env.step(action)
         planned.append(action)
         executed.append(info["safedec"]["action"])

@@ -50,10 +50,10 @@ from safedec_env._core import ChunkDecoder, Shield, Unicycle
 __all__ = ["SequencePolicy", "SequenceDecoder", "run_sequence_episode", "wrapper_state"]
 
 
-def wrapper_state(env: Any, obs: Any) -> np.ndarray:
-    """The state ``env`` (a :class:`~safedec_env.SafeDecWrapper`) gives its shield for ``obs``, the observation it
-    just returned: what :meth:`SequenceDecoder.next_action` decodes from."""
-    return np.asarray(env._state_of(obs), dtype=np.float64)
+def wrapper_state(env: Any) -> np.ndarray:
+    """The state ``env`` (a :class:`~safedec_env.SafeDecWrapper`) gave its shield after its last reset or step:
+    what :meth:`SequenceDecoder.next_action` decodes from."""
+    return np.asarray(env.shield_state, dtype=np.float64)
 
 
 class SequencePolicy(Protocol):
@@ -112,7 +112,7 @@ def run_sequence_episode(env: Any, policy: Any, chunk: int = 8, execute: Optiona
     decoder.reset(obs)
     proposed, executed, total, done, steps = [], [], 0.0, False, 0
     while not done and (max_steps is None or steps < max_steps):
-        action = decoder.next_action(env.shield, wrapper_state(env, obs))
+        action = decoder.next_action(env.shield, wrapper_state(env))
         obs, reward, terminated, truncated, info = env.step(action + int(env.action_space.start))
         ran = info["safedec"]["action"]
         proposed.append(action)

@@ -73,13 +73,6 @@ class SpecFeatureReader:
     def progress_names(self) -> List[str]:
         return [] if self.features is None else list(self.features.progress_names)
 
-    def _state(self, obs: Any) -> Any:
-        """The state the shield observed with ``obs`` (the wrapper's own reading of it)."""
-        w = self.shielded
-        if w._obs_is_state:
-            return obs
-        return w._env_state() if w._env_state is not None else w._state_of(obs)
-
     def _new_episode(self) -> None:
         features = SpecFeatures(self.shielded.shield.spec, self.pose, **self.lidar_settings)
         used = len(features.progress_names)
@@ -97,7 +90,7 @@ class SpecFeatureReader:
         if self.pose is not None:
             if len(self.shielded.shield) == 1 or self.features is None:  # the reset's state
                 self._new_episode()
-            lidar_values, values = self.features.push(np.asarray(self._state(observation), dtype=np.float64))
+            lidar_values, values = self.features.push(np.asarray(self.shielded.shield_state, dtype=np.float64))
             lidar[:] = lidar_values
             progress[0, : len(values)] = values
             progress[1, : len(values)] = 1.0

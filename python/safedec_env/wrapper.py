@@ -285,6 +285,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         reading = StateReading(env, state_fn, self.dynamics, self._model, bound)
         self._reading, self._state_of, self._step_sink = reading, reading.state_of, reading.step_sink
         self._model, self._obs_is_state, self._env_state = reading.model, reading.obs_is_state, reading.env_state
+        #: The state the shield last observed (after a reset or a step; None before the first reset).
+        self.shield_state: Any = None
         self._spec_source = spec_source(env, spec, regions, variables)
         # what the model declares of its state (novelty, fault rule), else the pose= option
         pose, given_pose = getattr(self.dynamics, "pose", None), options.pop("pose", None)
@@ -340,7 +342,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Score the state after a reset or a step, and write the step's record into ``info``."""
         # the handlers only explain a failure (they re-raise); the happy path pays nothing for them
         try:
-            state = obs if self._obs_is_state else self._env_state() if self._env_state is not None else self._state_of(obs)
+            state = self.shield_state = obs if self._obs_is_state else self._env_state() if self._env_state is not None else self._state_of(obs)
         except Exception as exc:
             explained = self._reading.explain(self.env, exc)
             if explained is exc:

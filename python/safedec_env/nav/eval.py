@@ -338,7 +338,7 @@ def _sequence_episode(config: EvalConfig, spec: str, mode: str, index: int, env:
     trajectory = [env.unwrapped.safedec_state().tolist()] if keep_trajectory else None
     while not done:
         start = _clock()
-        action = decoder.next_action(env.shield, wrapper_state(env, obs))
+        action = decoder.next_action(env.shield, wrapper_state(env))
         token = 0 if decoder.decoder.replanned else token + 1
         plan = decoder.last_chunk
         timer.seconds = 0.0

@@ -189,7 +189,7 @@ def bench_chunk(chunk: int = 8, reps: int = 200, seed: int = 0, path: Optional[A
 
     env = SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec="avoid"), spec="env", mode="hcd")
     obs, _ = env.reset(seed=seed)
-    state, spec, model = wrapper_state(env, obs), env.shield.spec, env.dynamics
+    state, spec, model = wrapper_state(env), env.shield.spec, env.dynamics
     policy = load_shipped_transformer(path)
     policy.reset()
     policy.observe(obs, None)
