@@ -192,7 +192,7 @@ impl Lidar {
         for (i, ray) in self.rays.iter().enumerate() {
             let dir = [cos * ray[0] - sin * ray[1], sin * ray[0] + cos * ray[1]];
             for (shape, channels) in &self.regions {
-                let Some(d) = first_crossing(shape, position, dir) else { continue };
+                let Some(d) = shape.first_crossing(position, dir) else { continue };
                 let reading = self.config.closeness(d);
                 for (c, _) in channels.iter().enumerate().filter(|(_, on)| **on) {
                     let slot = &mut out[c * bins + i];
@@ -201,53 +201,4 @@ impl Lidar {
             }
         }
     }
-}
-
-fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
-    a[0] * b[1] - a[1] * b[0]
-}
-
-/// The distance along the unit ray `p + t * dir` (t >= 0) to the first point
-/// of the shape's boundary, if the ray meets it.
-pub fn first_crossing(shape: &Shape, p: [f64; 2], dir: [f64; 2]) -> Option<f64> {
-    match shape {
-        Shape::Circle { center, radius } => {
-            let rel = [p[0] - center[0], p[1] - center[1]];
-            let b = rel[0] * dir[0] + rel[1] * dir[1];
-            let c = rel[0] * rel[0] + rel[1] * rel[1] - radius * radius;
-            let disc = b * b - c;
-            if disc < 0.0 {
-                return None;
-            }
-            let root = disc.sqrt();
-            [-b - root, -b + root].into_iter().find(|t| *t >= 0.0)
-        }
-        Shape::Box { min, max } => {
-            let corners = [[min[0], min[1]], [max[0], min[1]], [max[0], max[1]], [min[0], max[1]]];
-            polygon_crossing(&corners, p, dir)
-        }
-        Shape::Polygon { vertices } => polygon_crossing(vertices, p, dir),
-    }
-}
-
-fn polygon_crossing(vertices: &[[f64; 2]], p: [f64; 2], dir: [f64; 2]) -> Option<f64> {
-    let n = vertices.len();
-    let mut best: Option<f64> = None;
-    for i in 0..n {
-        let a = vertices[i];
-        let b = vertices[(i + 1) % n];
-        let edge = [b[0] - a[0], b[1] - a[1]];
-        let denom = cross(dir, edge);
-        if denom == 0.0 {
-            continue; // parallel: a ray along an edge meets its ends through the neighbouring edges
-        }
-        let to_a = [a[0] - p[0], a[1] - p[1]];
-        let t = cross(to_a, edge) / denom;
-        let s = cross(to_a, dir) / denom;
-        // a ray through a vertex meets both of its edges at s = 1 and 0, each up to rounding
-        if t >= 0.0 && (-1e-12..=1.0 + 1e-12).contains(&s) && best.map_or(true, |d| t < d) {
-            best = Some(t);
-        }
-    }
-    best
 }
