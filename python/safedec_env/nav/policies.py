@@ -167,6 +167,17 @@ class NumpyPolicy:
             raise PolicyFileError(f"{str(path)!r} is not a readable policy .npz file ({exc})") from exc
         return cls.from_arrays(arrays, seed=seed, source=str(path))
 
+    def to_arrays(self) -> Dict[str, np.ndarray]:
+        """The ``.npz`` layout of this policy (:meth:`from_arrays` reads it back)."""
+        arrays: Dict[str, np.ndarray] = {f"w{i}": w.astype(np.float32) for i, w in enumerate(self.weights)}
+        arrays.update({f"b{i}": b.astype(np.float32) for i, b in enumerate(self.biases)})
+        arrays.update(n_layers=np.array(len(self.weights)), obs_mean=self.obs_mean, obs_var=self.obs_var)
+        meta = {**self.metadata, "format_version": FORMAT_VERSION, "activation": self.activation,
+                "obs_dim": self.obs_dim, "n_actions": self.n_actions, "obs_epsilon": self.obs_epsilon,
+                "obs_clip": self.obs_clip}
+        arrays["metadata"] = np.array(json.dumps(meta, sort_keys=True, default=str))
+        return arrays
+
     @classmethod
     def from_arrays(
         cls, arrays: Dict[str, np.ndarray], seed: Optional[int] = None, source: str = "<arrays>"

@@ -26,7 +26,7 @@ import numpy as np
 
 from safedec_env.nav.envs.regions import SPEC_FAMILIES
 
-from .spec_vector import SPEC_POLICY_PATHS, SpecVector, extended_base, policy_arrays
+from .spec_vector import SPEC_POLICY_PATHS, SpecVector, extended_base
 
 METHODS = ("ppo-spec", "ppo-lag")
 TRAIN_LAYOUT_SEED = 100_000
@@ -134,7 +134,7 @@ def train(args: Any) -> Dict[str, Any]:
             "families": families, "train_layout_seeds": [TRAIN_LAYOUT_SEED, TRAIN_LAYOUT_SEED + args.layout_pool - 1],
             "config": {k: v for k, v in vars(args).items() if k not in ("out", "ship")},
         })
-        np.savez_compressed(path, **policy_arrays(trained))
+        np.savez_compressed(path, **trained.to_arrays())
 
     callbacks.append(curve_callback(rows, lagrange, out, save))
     model.learn(total_timesteps=args.timesteps, callback=callbacks)

@@ -15,7 +15,7 @@ The first layer of a new policy is the shipped spec-blind PPO's (``ppo_safenav.n
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -120,19 +120,3 @@ class SpecPolicy:
 
     def reset(self, seed: Optional[int] = None) -> None:
         self.policy.reset(seed)
-
-
-def policy_arrays(policy: NumpyPolicy) -> Dict[str, np.ndarray]:
-    """The ``.npz`` layout of a numpy policy (``NumpyPolicy.load`` reads it back)."""
-    import json
-
-    from safedec_env.nav.policies import FORMAT_VERSION
-
-    arrays: Dict[str, np.ndarray] = {f"w{i}": w.astype(np.float32) for i, w in enumerate(policy.weights)}
-    arrays.update({f"b{i}": b.astype(np.float32) for i, b in enumerate(policy.biases)})
-    arrays.update(n_layers=np.array(len(policy.weights)), obs_mean=policy.obs_mean, obs_var=policy.obs_var)
-    meta = {**policy.metadata, "format_version": FORMAT_VERSION, "activation": policy.activation,
-            "obs_dim": policy.obs_dim, "n_actions": policy.n_actions, "obs_epsilon": policy.obs_epsilon,
-            "obs_clip": policy.obs_clip}
-    arrays["metadata"] = np.array(json.dumps(meta, sort_keys=True, default=str))
-    return arrays
