@@ -4,17 +4,19 @@
 //! `hcd`, `rcd` and `softmax` take one step's (A,) arrays or a batch (B, A)
 //! (vector envs); batches release the GIL.
 
-use numpy::{PyArray1, PyArrayDyn};
+use numpy::PyArrayDyn;
 
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyInt, PyTuple};
 
-use safedec_core::decode::{self as core, Decoding, Draws, Params, Verdict};
-use safedec_core::shield::Step;
+use safedec_core::decode::{self as core, Decoding, Draws};
+use safedec_core::shield::{ShieldConfig, Step};
 use safedec_core::Error;
 
 use crate::arrays::{read_obj, shape_str, write};
+use crate::config::PyShieldConfig;
+use crate::convert::{columns, to_python};
 use crate::dynamics::{PyDynamics, PyUnicycle};
 use crate::errors::{to_py, IntoPyResult};
 
@@ -134,41 +136,14 @@ fn softmax<'py>(py: Python<'py>, z: &Bound<'py, PyAny>) -> PyResult<Bound<'py, P
 /// with every violating action's mass moved onto the fallback) and `mode`.
 #[pyclass(module = "safedec_env._core", name = "Decision", frozen)]
 pub struct PyDecision {
-    #[pyo3(get)]
-    action: usize,
-    #[pyo3(get)]
-    agent_action: usize,
-    #[pyo3(get)]
-    intervened: bool,
-    #[pyo3(get)]
-    masked: bool,
-    #[pyo3(get)]
-    dead_end: bool,
-    #[pyo3(get)]
-    enforced: bool,
+    step: Step,
     #[pyo3(get)]
     mode: String,
-    probs: Vec<f64>,
 }
 
 impl PyDecision {
     pub(crate) fn from_step(step: Step, mode: &str) -> Self {
-        Self {
-            action: step.action,
-            agent_action: step.agent_action,
-            intervened: step.intervened,
-            masked: step.masked,
-            dead_end: step.dead_end,
-            enforced: step.enforced,
-            mode: mode.to_string(),
-            probs: step.probs,
-        }
-    }
-
-    fn from_verdict(v: Verdict, probs: Vec<f64>, mode: &str) -> Self {
-        let masked = probs[v.agent_action] == 0.0;
-        let step = Step { action: v.action, agent_action: v.agent_action, intervened: v.intervened, masked, dead_end: v.dead_end, enforced: true, probs };
-        Self::from_step(step, mode)
+        Self { step, mode: mode.to_string() }
     }
 }
 
@@ -179,52 +154,69 @@ impl PyDecision {
     #[allow(clippy::too_many_arguments)]
     fn new(action: usize, agent_action: usize, intervened: bool, dead_end: bool, probs: Vec<f64>, mode: String, masked: bool, enforced: bool) -> PyResult<Self> {
         let mode: Decoding = mode.parse().py()?;
-        Ok(Self { action, agent_action, intervened, masked, dead_end, enforced, mode: mode.label(), probs })
+        Ok(Self::from_step(Step { action, agent_action, intervened, masked, dead_end, enforced, probs }, &mode.label()))
+    }
+
+    #[getter]
+    fn action(&self) -> usize {
+        self.step.action
+    }
+    #[getter]
+    fn agent_action(&self) -> usize {
+        self.step.agent_action
+    }
+    #[getter]
+    fn intervened(&self) -> bool {
+        self.step.intervened
+    }
+    #[getter]
+    fn masked(&self) -> bool {
+        self.step.masked
+    }
+    #[getter]
+    fn dead_end(&self) -> bool {
+        self.step.dead_end
+    }
+    #[getter]
+    fn enforced(&self) -> bool {
+        self.step.enforced
     }
 
     /// The adjusted distribution (A,) (a new array each access).
     #[getter]
     fn probs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArrayDyn<f64>> {
-        write(py, self.probs.clone(), &[self.probs.len()])
+        write(py, self.step.probs.clone(), &[self.step.probs.len()])
     }
 
     /// The fields as a plain dict (for `info`).
-    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
-        d.set_item("action", self.action)?;
-        d.set_item("agent_action", self.agent_action)?;
-        d.set_item("intervened", self.intervened)?;
-        d.set_item("masked", self.masked)?;
-        d.set_item("dead_end", self.dead_end)?;
-        d.set_item("enforced", self.enforced)?;
-        d.set_item("probs", self.probs(py))?;
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let d = to_python(py, &self.step)?;
         d.set_item("mode", &self.mode)?;
         Ok(d)
     }
 
     fn __repr__(&self) -> String {
-        let probs: Vec<String> = self.probs.iter().map(|p| format!("{p:.4}")).collect();
+        let s = &self.step;
+        let probs: Vec<String> = s.probs.iter().map(|p| format!("{p:.4}")).collect();
         format!(
             "Decision(action={}, agent_action={}, intervened={}, masked={}, dead_end={}, mode='{}', probs=[{}])",
-            self.action,
-            self.agent_action,
-            py_bool(self.intervened),
-            py_bool(self.masked),
-            py_bool(self.dead_end),
+            s.action,
+            s.agent_action,
+            py_bool(s.intervened),
+            py_bool(s.masked),
+            py_bool(s.dead_end),
             self.mode,
             probs.join(", ")
         )
     }
 
     fn __eq__(&self, other: &Self) -> bool {
-        let key = |d: &Self| (d.action, d.agent_action, d.intervened, d.masked, d.dead_end, d.enforced, d.mode.clone(), d.probs.clone());
-        key(self) == key(other)
+        (&self.step, &self.mode) == (&other.step, &other.mode)
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
-        let py = slf.py();
-        let d = slf.get();
-        let args = (d.action, d.agent_action, d.intervened, d.dead_end, d.probs.clone(), d.mode.clone(), d.masked, d.enforced);
+        let (py, s) = (slf.py(), &slf.get().step);
+        let args = (s.action, s.agent_action, s.intervened, s.dead_end, s.probs.clone(), slf.get().mode.clone(), s.masked, s.enforced);
         (slf.get_type(), args).into_pyobject(py)
     }
 }
@@ -255,64 +247,47 @@ pub(crate) fn uniforms(py: Python<'_>, seed: Option<&Bound<'_, PyAny>>, rows: us
     Ok((None, u))
 }
 
-/// Everything `decode` takes besides the arrays.
-struct Config {
-    decoding: Decoding,
-    alpha: f64,
-    beta: f64,
-    margin: f64,
-    fallback: Option<usize>,
-    in_place: Vec<usize>,
-    keep: Vec<usize>,
-    kappa: f64,
-    visits: Vec<f64>,
-}
+/// The options `decode` and `decode_batch` take besides the mode: the decoders' own settings of the
+/// one schema (`ShieldConfig`); a shield's other settings are refused.
+const DECODER_OPTIONS: &[&str] = &["alpha", "beta", "margin", "fallback", "in_place", "keep", "keep_mass", "novelty", "kappa", "bias"];
 
-impl Config {
-    fn params(&self) -> Params<'_> {
-        Params {
-            alpha: self.alpha,
-            beta: self.beta,
-            margin: self.margin,
-            fallback: self.fallback,
-            in_place: &self.in_place,
-            keep: &self.keep,
-            kappa: self.kappa,
-            visits: &self.visits,
+/// The decoder `mode` with its `options`, read and checked by the one schema.
+fn decoder(py: Python<'_>, mode: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<ShieldConfig> {
+    let all = PyDict::new(py);
+    for (key, value) in options.map(|o| o.iter().collect::<Vec<_>>()).unwrap_or_default() {
+        let name = key.str()?.to_string();
+        if !DECODER_OPTIONS.contains(&name.as_str()) {
+            return Err(to_py(Error::InvalidArgument(format!(
+                "decode takes the decoders' options ({}); `{name}` is not one of them (a shield's other settings go to Shield or ShieldConfig){}",
+                DECODER_OPTIONS.join(", "),
+                safedec_core::suggest::did_you_mean(&name, DECODER_OPTIONS.iter().copied())
+            ))));
         }
+        all.set_item(key, value)?;
     }
+    all.set_item("mode", mode)?;
+    let config = PyShieldConfig::merged(None, Some(&all))?;
+    config.decoding().validate().py()?;
+    Ok(config)
 }
 
-/// The keep / novelty variants' extra arguments: kept actions, weight, visit counts per action.
-type KeepArgs = (Option<Vec<usize>>, f64, Option<Vec<f64>>);
-
-fn config(mode: &str, alpha: f64, beta: f64, margin: f64, fallback: Option<usize>, in_place: Option<Vec<usize>>, (keep, kappa, visits): KeepArgs) -> PyResult<Config> {
-    Ok(Config {
-        decoding: mode.parse().py()?,
-        alpha,
-        beta,
-        margin,
-        fallback,
-        in_place: in_place.unwrap_or_default(),
-        keep: keep.unwrap_or_default(),
-        kappa,
-        visits: visits.unwrap_or_default(),
-    })
-}
-
-/// Decode rows of (B, A) into probs (B, A) with the core's batch decoder.
-fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, drawn: &(Option<u64>, Vec<f64>), probs: &mut [f64]) -> safedec_core::Result<Vec<Verdict>> {
-    let draws = match (greedy, drawn) {
-        (true, _) => Draws::Greedy,
-        (false, (Some(seed), _)) => Draws::Seed(*seed),
-        (false, (None, u)) => Draws::Uniforms(u),
+/// Decode rows of (B, A) into probs (B, A) with the core's batch decoder, as `Step`s.
+fn decode_rows(config: &ShieldConfig, visits: &[f64], z: &[f64], r: &[f64], a: usize, drawn: Option<&(Option<u64>, Vec<f64>)>) -> safedec_core::Result<Vec<Step>> {
+    let draws = match drawn {
+        None => Draws::Greedy,
+        Some((Some(seed), _)) => Draws::Seed(*seed),
+        Some((None, u)) => Draws::Uniforms(u),
     };
-    core::decode_rows(z, r, a, config.decoding, &config.params(), draws, probs)
+    let mut probs = vec![0.0; z.len()];
+    let verdicts = core::decode_rows(z, r, a, config.decoding(), &config.decoder_params(visits), draws, &mut probs)?;
+    Ok(verdicts.into_iter().zip(probs.chunks_exact(a)).map(|(v, p)| Step::of_verdict(v, p.to_vec())).collect())
 }
 
 /// Decode one step's logits (A,) with the robustness (A,) of each action's
-/// predicted next state under `mode`; returns a `Decision` (the modes and
-/// their options: `safedec_env/_core.pyi` and docs/design/decoders.md).
+/// predicted next state under `mode` and the decoders' options (`alpha`,
+/// `beta`, `margin`, `fallback`, `in_place`, `keep`, `keep_mass`,
+/// `novelty`, `bias`: `ShieldConfig`'s, docs/design/decoders.md); `visits`
+/// (A,): the novelty term's visit counts. Returns a `Decision`.
 /// `greedy=False` samples with `seed` (an int, a numpy Generator or None),
 /// keeping the agent's own draw whenever the mode allows it.
 ///
@@ -321,80 +296,54 @@ fn decode_rows(config: &Config, z: &[f64], r: &[f64], a: usize, greedy: bool, dr
 /// >>> (d.action, d.agent_action, d.intervened, d.dead_end)
 /// (1, 0, True, False)
 #[pyfunction]
-#[pyo3(signature = (logits, r, mode="hcd", alpha=1.0, beta=1.0, margin=0.0, greedy=true, seed=None, fallback=None, in_place=None, keep=None, kappa=1.0, visits=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (logits, r, mode="hcd", greedy=true, seed=None, visits=None, **options))]
 fn decode<'py>(
     py: Python<'py>,
     logits: &Bound<'py, PyAny>,
     r: &Bound<'py, PyAny>,
     mode: &str,
-    alpha: f64,
-    beta: f64,
-    margin: f64,
     greedy: bool,
     seed: Option<&Bound<'py, PyAny>>,
-    fallback: Option<usize>,
-    in_place: Option<Vec<usize>>,
-    keep: Option<Vec<usize>>,
-    kappa: f64,
     visits: Option<Vec<f64>>,
+    options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<PyDecision> {
-    let config = config(mode, alpha, beta, margin, fallback, in_place, (keep, kappa, visits))?;
+    let config = decoder(py, mode, options)?;
     let (z, r, _) = read_pair(logits, r, &[1])?;
-    let drawn = if greedy { (Some(0), Vec::new()) } else { uniforms(py, seed, 1)? };
-    let mut probs = vec![0.0; z.len()];
-    let v = decode_rows(&config, &z, &r, z.len(), greedy, &drawn, &mut probs).py()?[0];
-    Ok(PyDecision::from_verdict(v, probs, &config.decoding.label()))
+    let drawn = if greedy { None } else { Some(uniforms(py, seed, 1)?) };
+    let step = decode_rows(&config, &visits.unwrap_or_default(), &z, &r, z.len(), drawn.as_ref()).py()?.remove(0);
+    Ok(PyDecision::from_step(step, &config.label()))
 }
 
 /// `decode` over a batch (B, A) of logits and robustness (vector envs),
-/// with the GIL released. Returns a dict of arrays: "action",
-/// "agent_action" (int64, (B,)), "intervened", "dead_end" (bool, (B,)),
-/// "probs" (B, A). With an int `seed` the rows share one generator in row
-/// order; with a numpy Generator, B x 3 uniforms are drawn from it first.
+/// with the GIL released: a dict of `Decision`'s fields as arrays
+/// ("action", "agent_action" int64 (B,), "intervened", "masked",
+/// "dead_end", "enforced" bool (B,), "probs" (B, A)) and "mode". With an
+/// int `seed` the rows share one generator in row order; with a numpy
+/// Generator, B x 3 uniforms are drawn from it first.
 ///
 /// >>> import safedec_env as sd
 /// >>> out = sd.decode_batch([[2.0, 1.0], [0.0, 1.0]], [[-1.0, 1.0], [1.0, 1.0]])
 /// >>> out["action"].tolist(), out["intervened"].tolist()
 /// ([1, 1], [True, False])
 #[pyfunction]
-#[pyo3(signature = (logits, r, mode="hcd", alpha=1.0, beta=1.0, margin=0.0, greedy=true, seed=None, fallback=None, in_place=None, keep=None, kappa=1.0, visits=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (logits, r, mode="hcd", greedy=true, seed=None, visits=None, **options))]
 fn decode_batch<'py>(
     py: Python<'py>,
     logits: &Bound<'py, PyAny>,
     r: &Bound<'py, PyAny>,
     mode: &str,
-    alpha: f64,
-    beta: f64,
-    margin: f64,
     greedy: bool,
     seed: Option<&Bound<'py, PyAny>>,
-    fallback: Option<usize>,
-    in_place: Option<Vec<usize>>,
-    keep: Option<Vec<usize>>,
-    kappa: f64,
     visits: Option<Vec<f64>>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let config = config(mode, alpha, beta, margin, fallback, in_place, (keep, kappa, visits))?;
+    options: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let config = decoder(py, mode, options)?;
     let (z, r, shape) = read_pair(logits, r, &[2])?;
-    let (b, a) = (shape[0], shape[1]);
-    let drawn = if greedy { (Some(0), Vec::new()) } else { uniforms(py, seed, b)? };
-    let (verdicts, probs) = py
-        .detach(|| {
-            let mut probs = vec![0.0; z.len()];
-            decode_rows(&config, &z, &r, a, greedy, &drawn, &mut probs).map(|v| (v, probs))
-        })
-        .py()?;
-    let column = |f: fn(&Verdict) -> i64| PyArray1::from_vec(py, verdicts.iter().map(f).collect());
-    let flag = |f: fn(&Verdict) -> bool| PyArray1::from_vec(py, verdicts.iter().map(f).collect());
-    let out = PyDict::new(py);
-    out.set_item("action", column(|v| v.action as i64))?;
-    out.set_item("agent_action", column(|v| v.agent_action as i64))?;
-    out.set_item("intervened", flag(|v| v.intervened))?;
-    out.set_item("dead_end", flag(|v| v.dead_end))?;
-    out.set_item("probs", write(py, probs, &[b, a]))?;
-    out.set_item("mode", config.decoding.label())?;
+    let drawn = if greedy { None } else { Some(uniforms(py, seed, shape[0])?) };
+    let visits = visits.unwrap_or_default();
+    let steps = py.detach(|| decode_rows(&config, &visits, &z, &r, shape[1], drawn.as_ref())).py()?;
+    let out = columns(py, &steps)?;
+    out.set_item("mode", config.label())?;
     Ok(out)
 }
 

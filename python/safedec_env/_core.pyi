@@ -262,19 +262,25 @@ def decode(
     logits: _ArrayLike,
     r: _ArrayLike,
     mode: _Mode = "hcd",
+    greedy: bool = True,
+    seed: _Seed = None,
+    visits: Sequence[float] | None = None,
+    *,
     alpha: float = 1.0,
     beta: float = 1.0,
     margin: float = 0.0,
-    greedy: bool = True,
-    seed: _Seed = None,
     fallback: int | None = None,
     in_place: Sequence[int] | None = None,
     keep: Sequence[int] | None = None,
-    kappa: float = 1.0,
-    visits: Sequence[float] | None = None,
+    keep_mass: bool = False,
+    novelty: float | None = None,
+    kappa: float | None = None,
+    bias: Literal["exp", "bounded"] | None = None,
 ) -> Decision:
     """Decode one step's logits (A,) with the robustness (A,) of each action's
-    predicted next state; returns a `Decision`.
+    predicted next state; returns a `Decision`. The options are the
+    decoders' settings of `ShieldConfig` (any other setting is refused);
+    `kappa` is the former name of `novelty`'s weight.
 
     `mode`: "hcd" (mask `r < margin`), "rcd" (`softmax(z + beta*exp(alpha*r))`),
     "filter" (the agent's action unless `r < margin`, then the fallback:
@@ -283,11 +289,11 @@ def decode(
     overall), "hcd_keep" (HCD, but the `keep` actions, e.g. `end`, keep the
     agent's probability and the masked mass goes to the other safe actions),
     "hcd_novel" (hcd_keep with those actions weighted by
-    `exp(-kappa * visits)`, `visits` (A,) the visit counts of their predicted
+    `exp(-novelty * visits)`, `visits` (A,) the visit counts of their predicted
     next poses), "rcd_bounded" (`softmax(z + beta*(1 - exp(-alpha*r)))`),
     "rcd_keep" (the `keep` actions keep the agent's probability, the other
     actions share the rest in proportion to `p * exp(beta*(1 - exp(-alpha*r))
-    - kappa * visits)`),
+    - novelty * visits)`),
     or "unconstrained". `greedy=True` takes the argmax; `greedy=False`
     samples with `seed`: an int (a fresh seeded generator for this call), a
     `numpy.random.Generator` (three uniforms drawn from it, e.g. an env's
@@ -300,19 +306,24 @@ def decode_batch(
     logits: _ArrayLike,
     r: _ArrayLike,
     mode: _Mode = "hcd",
+    greedy: bool = True,
+    seed: _Seed = None,
+    visits: Sequence[float] | None = None,
+    *,
     alpha: float = 1.0,
     beta: float = 1.0,
     margin: float = 0.0,
-    greedy: bool = True,
-    seed: _Seed = None,
     fallback: int | None = None,
     in_place: Sequence[int] | None = None,
     keep: Sequence[int] | None = None,
-    kappa: float = 1.0,
-    visits: Sequence[float] | None = None,
+    keep_mass: bool = False,
+    novelty: float | None = None,
+    kappa: float | None = None,
+    bias: Literal["exp", "bounded"] | None = None,
 ) -> dict[str, Any]:
-    """`decode` over (B, A): {"action", "agent_action": int64 (B,), "intervened",
-    "dead_end": bool (B,), "probs": (B, A), "mode": str}. Releases the GIL."""
+    """`decode` over (B, A): `Decision`'s fields as arrays ("action", "agent_action":
+    int64 (B,); "intervened", "masked", "dead_end", "enforced": bool (B,);
+    "probs": (B, A)) and "mode" (str). Releases the GIL."""
 
 def lookahead(
     model: Unicycle | Any,

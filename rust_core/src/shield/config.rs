@@ -446,6 +446,11 @@ impl ShieldConfig {
         }
     }
 
+    /// The parameters of a free decoder (`decode`) under these settings, with the novelty term's `visits`.
+    pub fn decoder_params<'a>(&'a self, visits: &'a [f64]) -> Params<'a> {
+        Params { keep: self.keep.as_deref().unwrap_or(&[]), visits, ..self.params(self.in_place.as_deref().unwrap_or(&[])) }
+    }
+
     pub(crate) fn params<'a>(&self, in_place: &'a [usize]) -> Params<'a> {
         Params {
             alpha: self.alpha,

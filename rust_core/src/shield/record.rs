@@ -66,6 +66,15 @@ pub struct Step {
     pub probs: Vec<f64>,
 }
 
+impl Step {
+    /// A free decoder's [`Verdict`](crate::decode::Verdict) with the distribution it drew from (the
+    /// agent's action is masked where that distribution gives it probability 0).
+    pub fn of_verdict(v: crate::decode::Verdict, probs: Vec<f64>) -> Step {
+        let masked = probs[v.agent_action] == 0.0;
+        Step { action: v.action, agent_action: v.agent_action, intervened: v.intervened, masked, dead_end: v.dead_end, enforced: true, probs }
+    }
+}
+
 /// What the shield did over the current episode, counted by [`Shield::act`]
 /// (every executed step goes through it), and the episode's safety cost
 /// (summed by [`Shield::commit`]).
