@@ -3,7 +3,7 @@
 //! lists; [`columns`] stacks the records of a batch field by field
 //! (`(B,)` and `(B, A)` arrays), as the vector wrappers publish them.
 
-use std::collections::HashMap;
+use std::borrow::Cow;
 use std::sync::Mutex;
 
 use numpy::{PyArray1, PyArrayMethods};
@@ -31,29 +31,59 @@ pub(crate) fn columns<'py, T: Serialize>(py: Python<'py>, rows: &[T]) -> PyResul
     with_keys(py, |keys| stack(py, keys, &trees.iter().collect::<Vec<_>>()))
 }
 
-type KeyCache = HashMap<String, Py<PyString>>;
-
 /// The keys of records as Python strings, each made once: records are written every step, and
-/// making (and interning) their keys anew was most of their cost. Locked once per conversion.
+/// making (and interning) their keys anew was most of their cost. A struct's field names are
+/// `&'static str`, found by address and length; a struct's dict starts as a copy of a template
+/// holding its keys, which skips the resizes of filling an empty dict.
+#[derive(Default)]
+struct KeyCache {
+    fields: Vec<((usize, usize), Py<PyString>)>,
+    /// Per struct (the addresses of its field names, in order), a dict of its keys.
+    templates: Vec<(Vec<(usize, usize)>, Py<PyDict>)>,
+}
+
+/// Locked once per conversion.
 fn with_keys<R>(py: Python<'_>, f: impl FnOnce(&mut KeyCache) -> R) -> R {
     static KEYS: PyOnceLock<Mutex<KeyCache>> = PyOnceLock::new();
-    let cache = KEYS.get_or_init(py, || Mutex::new(HashMap::new()));
+    let cache = KEYS.get_or_init(py, || Mutex::new(KeyCache::default()));
     // try_lock: a conversion re-entered from Python (a finalizer run by an allocation) makes its keys afresh
     match cache.try_lock() {
         Ok(mut keys) => f(&mut keys),
-        Err(_) => f(&mut HashMap::new()),
+        Err(_) => f(&mut KeyCache::default()),
     }
 }
 
-fn key<'py>(py: Python<'py>, keys: &mut KeyCache, k: &str) -> Bound<'py, PyString> {
-    if let Some(s) = keys.get(k) {
+const CACHED: usize = 1024;
+
+fn key<'py>(py: Python<'py>, keys: &mut KeyCache, k: &Cow<'static, str>) -> Bound<'py, PyString> {
+    let Cow::Borrowed(name) = k else { return PyString::intern(py, k) };
+    let address = (name.as_ptr() as usize, name.len());
+    if let Some((_, s)) = keys.fields.iter().find(|(a, _)| *a == address) {
         return s.bind(py).clone();
     }
-    let s = PyString::intern(py, k);
-    if keys.len() < 1024 {
-        keys.insert(k.to_owned(), s.clone().unbind());
+    let s = PyString::intern(py, name);
+    if keys.fields.len() < CACHED {
+        keys.fields.push((address, s.clone().unbind()));
     }
     s
+}
+
+/// An empty-valued dict of a struct's keys to fill (a plain new dict for a map of owned keys).
+fn dict_for<'py>(py: Python<'py>, keys: &mut KeyCache, entries: &[(Cow<'static, str>, Tree)]) -> PyResult<Bound<'py, PyDict>> {
+    let id: Option<Vec<(usize, usize)>> =
+        entries.iter().map(|(k, _)| if let Cow::Borrowed(name) = k { Some((name.as_ptr() as usize, name.len())) } else { None }).collect();
+    let Some(id) = id.filter(|id| !id.is_empty()) else { return Ok(PyDict::new(py)) };
+    if let Some((_, t)) = keys.templates.iter().find(|(i, _)| *i == id) {
+        return t.bind(py).copy();
+    }
+    let template = PyDict::new(py);
+    for (k, _) in entries {
+        template.set_item(key(py, keys, k), py.None())?;
+    }
+    if keys.templates.len() < CACHED {
+        keys.templates.push((id, template.clone().unbind()));
+    }
+    template.copy()
 }
 
 /// The fields of `value` (a struct) set into `dict`, as a wrapper writes its record into the env's info.
@@ -76,12 +106,12 @@ fn convert<'py>(py: Python<'py>, keys: &mut KeyCache, t: &Tree) -> PyResult<Boun
         Tree::Int(i) => i.into_pyobject(py)?.into_any(),
         Tree::Float(v) => v.into_pyobject(py)?.into_any(),
         Tree::Str(s) => PyString::new(py, s).into_any(),
-        Tree::List(items) => match array(py, &items.iter().collect::<Vec<_>>(), &[items.len()])? {
+        Tree::List(items) => match array(py, items.iter(), &[items.len()])? {
             Some(a) => a,
             None => PyList::new(py, items.iter().map(|i| convert(py, keys, i)).collect::<PyResult<Vec<_>>>()?)?.into_any(),
         },
         Tree::Map(entries) => {
-            let d = PyDict::new(py);
+            let d = dict_for(py, keys, entries)?;
             for (k, v) in entries {
                 d.set_item(key(py, keys, k), convert(py, keys, v)?)?;
             }
@@ -91,10 +121,10 @@ fn convert<'py>(py: Python<'py>, keys: &mut KeyCache, t: &Tree) -> PyResult<Boun
 }
 
 /// Leaves of one kind (all floats, all bools or all ints) as an array of `shape`; None otherwise.
-fn array<'py>(py: Python<'py>, leaves: &[&Tree], shape: &[usize]) -> PyResult<Option<Bound<'py, PyAny>>> {
+fn array<'a, 'py>(py: Python<'py>, leaves: impl Iterator<Item = &'a Tree> + Clone, shape: &[usize]) -> PyResult<Option<Bound<'py, PyAny>>> {
     macro_rules! of {
         ($variant:ident) => {{
-            let values: Option<Vec<_>> = leaves.iter().map(|t| if let Tree::$variant(v) = t { Some(*v) } else { None }).collect();
+            let values: Option<Vec<_>> = leaves.clone().map(|t| if let Tree::$variant(v) = t { Some(*v) } else { None }).collect();
             match values {
                 Some(v) if shape.len() == 1 => Some(PyArray1::from_vec(py, v).into_any()),
                 Some(v) => Some(PyArray1::from_vec(py, v).reshape(shape)?.into_any()),
@@ -102,7 +132,7 @@ fn array<'py>(py: Python<'py>, leaves: &[&Tree], shape: &[usize]) -> PyResult<Op
             }
         }};
     }
-    Ok(match leaves.first() {
+    Ok(match leaves.clone().next() {
         Some(Tree::Float(_)) => of!(Float),
         Some(Tree::Bool(_)) => of!(Bool),
         Some(Tree::Int(_)) => of!(Int),
@@ -133,12 +163,12 @@ fn stack<'py>(py: Python<'py>, keys: &mut KeyCache, rows: &[&Tree]) -> PyResult<
                     acc.extend(l?);
                     Some(acc)
                 });
-            if let Some(a) = leaves.map(|l| array(py, &l, &[rows.len(), width])).transpose()?.flatten() {
+            if let Some(a) = leaves.map(|l| array(py, l.iter().copied(), &[rows.len(), width])).transpose()?.flatten() {
                 return Ok(a);
             }
             Ok(PyList::new(py, rows.iter().map(|r| convert(py, keys, r)).collect::<PyResult<Vec<_>>>()?)?.into_any())
         }
-        _ => match array(py, rows, &[rows.len()])? {
+        _ => match array(py, rows.iter().copied(), &[rows.len()])? {
             Some(a) => Ok(a),
             None => Ok(PyList::new(py, rows.iter().map(|r| convert(py, keys, r)).collect::<PyResult<Vec<_>>>()?)?.into_any()),
         },

@@ -194,7 +194,7 @@ impl PyShield {
         if let Some(message) = self.inner.take_budget_warning() {
             PyErr::warn(py, &py.get_type::<LookaheadBudgetWarning>(), &std::ffi::CString::new(message).unwrap_or_default(), 1)?;
         }
-        Ok(PyScores::new(py, self.inner.scores()))
+        Ok(PyScores::new(self.inner.scores()))
     }
 }
 
@@ -300,7 +300,7 @@ impl PyShield {
         let scores = if finished {
             self.commit(py, state)?;
             self.inner.finish();
-            PyScores::new(py, self.inner.scores())
+            PyScores::new(self.inner.scores())
         } else {
             self.observe_inner(py, state, candidates, model, step_fn, actions, allowed, outcomes, weights, true)?
         };
@@ -308,7 +308,7 @@ impl PyShield {
         self.last_scores = Some(scores.clone_ref(py));
         if let Some(info) = info {
             write_into(py, &self.inner.info_record(start, finished, stepped), info)?;
-            info.set_item(intern!(py, "action_mask"), scores.get().action_mask.clone_ref(py))?;
+            info.set_item(intern!(py, "action_mask"), scores.get().action_mask(py))?;
         }
         Ok(scores)
     }
@@ -400,7 +400,6 @@ impl PyShield {
     #[getter]
     fn cost_rule(&self) -> &'static str {
         self.inner.config().cost.as_str()
-
     }
 
     /// Whether this decision is under a detected model fault (the fault
@@ -450,8 +449,8 @@ impl PyShield {
 
     /// The scores of the last observed state.
     #[getter]
-    fn scores(&self, py: Python<'_>) -> PyScores {
-        PyScores::new(py, self.inner.scores())
+    fn scores(&self) -> PyScores {
+        PyScores::new(self.inner.scores())
     }
 
     /// The object the last `observe` returned (None before the first
@@ -553,7 +552,7 @@ impl PyShield {
     fn __setstate__(&mut self, py: Python<'_>, state: &str) -> PyResult<()> {
         let state: ShieldState = from_json(state)?;
         guarded(|| self.inner.restore(&state))?;
-        self.last_scores = if self.inner.is_scored() { Some(Py::new(py, PyScores::new(py, self.inner.scores()))?) } else { None };
+        self.last_scores = if self.inner.is_scored() { Some(Py::new(py, PyScores::new(self.inner.scores()))?) } else { None };
         Ok(())
     }
 }
