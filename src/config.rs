@@ -28,7 +28,7 @@ pub(crate) fn to_json(obj: &Bound<'_, PyAny>) -> PyResult<Value> {
     if let Ok(d) = obj.cast::<PyDict>() {
         let mut m = Map::new();
         for (k, v) in d.iter() {
-            let key: String = k.extract().map_err(|_| PyTypeError::new_err(format!("setting keys must be strings, got {k}")))?;
+            let key: String = k.extract().map_err(|_| PyTypeError::new_err(format!("dict keys must be strings, got {k}")))?;
             m.insert(key, to_json(&v)?);
         }
         return Ok(Value::Object(m));
@@ -44,10 +44,7 @@ pub(crate) fn to_json(obj: &Bound<'_, PyAny>) -> PyResult<Value> {
     if let Ok(items) = obj.try_iter() {
         return Ok(Value::Array(items.map(|i| to_json(&i?)).collect::<PyResult<_>>()?));
     }
-    Err(PyTypeError::new_err(format!(
-        "a shield setting must be a number, a string, a bool, None, a list or a dict; got {}",
-        obj.get_type().name()?
-    )))
+    Err(PyTypeError::new_err(format!("expected a number, a string, a bool, None, a list or a dict; got {}", obj.get_type().name()?)))
 }
 
 /// A number as JSON (inf and NaN as the strings the schema reads).

@@ -4,11 +4,14 @@
 use numpy::PyArrayDyn;
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList, PyString, PyTuple};
+use pyo3::types::{PyString, PyTuple};
 
 use std::cell::RefCell;
 
-use safedec_core::model::{ActionStep, Dynamics, Noise, Primitive, Unicycle};
+use safedec_core::model::{ActionStep, Dynamics, Noise, Unicycle};
+use safedec_core::value::{self, NEEDS_TABLE};
+
+use crate::config::{to_json, to_py as json_to_py};
 use safedec_core::Error;
 
 use crate::errors::{to_py, IntoPyResult};
@@ -50,58 +53,6 @@ pub struct PyUnicycle {
     inner: Unicycle,
 }
 
-fn primitive_from(i: usize, item: &Bound<'_, PyAny>) -> PyResult<Primitive> {
-    let hint = "each action is a dict {\"name\": str, \"forward\": float, \"lateral\": float, \"turn\": float}";
-    let dict = item
-        .cast::<PyDict>()
-        .map_err(|_| PyTypeError::new_err(format!("action {i} is not a dict; {hint}")))?;
-    for key in dict.keys() {
-        let key: String = key.extract().map_err(|_| PyTypeError::new_err(format!("action {i}: keys must be strings; {hint}")))?;
-        if !["name", "forward", "lateral", "turn"].contains(&key.as_str()) {
-            return Err(to_py(Error::InvalidArgument(format!(
-                "action {i}: unknown key `{key}`; {hint} (turn in radians)"
-            ))));
-        }
-    }
-    let name: String = dict
-        .get_item("name")?
-        .ok_or_else(|| to_py(Error::InvalidArgument(format!("action {i} has no \"name\"; {hint}"))))?
-        .extract()
-        .map_err(|_| PyTypeError::new_err(format!("action {i}: \"name\" must be a string")))?;
-    let number = |key: &str| -> PyResult<f64> {
-        match dict.get_item(key)? {
-            None => Ok(0.0),
-            Some(v) => v.extract().map_err(|_| PyTypeError::new_err(format!("action {i} (`{name}`): \"{key}\" must be a number"))),
-        }
-    };
-    Ok(Primitive::new(name.clone(), number("forward")?, number("lateral")?, number("turn")?))
-}
-
-const NEEDS_TABLE: &str = "Unicycle needs its action table: actions=[{\"name\": \"move_ahead\", \"forward\": 0.25}, \
-     {\"name\": \"rotate_left\", \"turn\": 0.52}, ...] (one dict per action: name, forward and lateral in metres, turn in \
-     radians; missing numbers are 0). SafeNav's is safedec_env.nav.envs.actions.ACTIONS";
-
-fn actions_from(actions: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Primitive>> {
-    let Some(actions) = actions.filter(|a| !a.is_none() && a.cast::<PyString>().is_err()) else {
-        let given = actions.filter(|a| !a.is_none()).map(|a| format!(" (got {})", a.repr().map(|r| r.to_string()).unwrap_or_default()));
-        return Err(to_py(Error::InvalidArgument(format!("{NEEDS_TABLE}{}", given.unwrap_or_default()))));
-    };
-    if actions.cast::<PyDict>().is_ok() {
-        return Err(PyTypeError::new_err("actions must be a list of dicts, not a single dict"));
-    }
-    let items: Vec<Bound<'_, PyAny>> = actions.try_iter().map_err(|_| PyTypeError::new_err(NEEDS_TABLE))?.collect::<PyResult<_>>()?;
-    items.iter().enumerate().map(|(i, item)| primitive_from(i, item)).collect()
-}
-
-fn primitive_dict<'py>(py: Python<'py>, p: &Primitive) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("name", &p.name)?;
-    d.set_item("forward", p.forward)?;
-    d.set_item("lateral", p.lateral)?;
-    d.set_item("turn", p.turn)?;
-    Ok(d)
-}
-
 /// A fresh 64-bit seed from the OS, through Python's `secrets`.
 fn random_seed(py: Python<'_>) -> PyResult<u64> {
     py.import("secrets")?.call_method1("randbits", (64,))?.extract()
@@ -141,7 +92,14 @@ impl PyUnicycle {
         seed: Option<u64>,
     ) -> PyResult<Self> {
         let (ix, iy, it) = pose_indices;
-        let mut inner = Unicycle::new(actions_from(actions)?).py()?.with_pose([ix, iy, it], state_dim).py()?;
+        let table = match actions {
+            Some(a) if !a.is_instance_of::<PyString>() => value::action_table(&to_json(a)?).py()?,
+            given => {
+                let got = given.filter(|a| !a.is_none()).map(|a| a.repr().map(|r| format!(" (got {r})"))).transpose()?;
+                return Err(to_py(Error::InvalidArgument(format!("{NEEDS_TABLE}{}", got.unwrap_or_default()))));
+            }
+        };
+        let mut inner = Unicycle::new(table).py()?.with_pose([ix, iy, it], state_dim).py()?;
         let seed = match seed {
             Some(s) => s,
             None => random_seed(py)?,
@@ -193,9 +151,8 @@ impl PyUnicycle {
 
     /// The action table as a list of dicts (a copy).
     #[getter]
-    fn actions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
-        let dicts = self.inner.actions().iter().map(|p| primitive_dict(py, p)).collect::<PyResult<Vec<_>>>()?;
-        PyList::new(py, dicts)
+    fn actions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        json_to_py(py, &value::action_table_value(self.inner.actions()))
     }
 
     /// The action names, in index order.

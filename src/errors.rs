@@ -33,6 +33,7 @@ pub fn to_py(err: Error) -> PyErr {
         Error::NonFinite(_) => NonFiniteError::new_err(msg),
         Error::EmptyTrace(_) => EmptyTraceError::new_err(msg),
         Error::InvalidArgument(_) => InvalidArgumentError::new_err(msg),
+        Error::WrongType(_) => pyo3::exceptions::PyTypeError::new_err(msg),
         Error::OutOfMemory(_) => PyMemoryError::new_err(msg),
     }
 }

@@ -13,7 +13,9 @@ use safedec_core::Error;
 
 use crate::arrays::read_obj;
 use crate::errors::{to_py, IntoPyResult};
-use crate::spec::{region_dict, regions_from, shape_region};
+use crate::config::{to_json, to_py as json_to_py};
+use crate::spec::regions_from;
+use safedec_core::value;
 
 /// `(xs, ys)` of an (M, 2) array of finite real points (the shared reader
 /// refuses complex, datetime and text arrays).
@@ -124,7 +126,7 @@ impl PyRegion {
 impl PyRegion {
     #[new]
     fn new(shape: &Bound<'_, PyAny>) -> PyResult<Self> {
-        let parsed = shape_region("region", shape)?;
+        let parsed = value::region("region", &to_json(shape)?).py()?;
         Ok(PyRegion { inner: Region::new("region", parsed).py()? })
     }
 
@@ -153,8 +155,8 @@ impl PyRegion {
 
     /// The shape as a dict in the spec's format (polygons counter-clockwise).
     #[getter]
-    fn shape<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        region_dict(py, self.inner.shape())
+    fn shape<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        json_to_py(py, &value::region_value(self.inner.shape()))
     }
 
     fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {

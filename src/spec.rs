@@ -10,11 +10,13 @@ use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
 
-use safedec_core::geometry::{Regions, Shape};
+use safedec_core::geometry::Regions;
+use safedec_core::value;
 use safedec_core::stl::{printer, Monitor as CoreMonitor, NamedSpec, Spec as CoreSpec, DEFAULT_VARIABLES};
 use safedec_core::Error;
 
 use crate::arrays::{copy, real_array, zeros};
+use crate::config::{to_json, to_py};
 use crate::errors::{guarded, IntoPyResult};
 
 pyo3::create_exception!(
@@ -56,31 +58,9 @@ pub(crate) fn warn_linear_cost(py: Python<'_>, spec: &Arc<CoreSpec>) -> PyResult
     }
 }
 
-/// Declared variable ranges from Python: a dict `name -> (lo, hi)`, a side
-/// `None` for unbounded (`None`: no ranges).
+/// Declared variable ranges from Python (`safedec_core::value::ranges`).
 pub(crate) fn ranges_from(ranges: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<(String, f64, f64)>>> {
-    let Some(ranges) = ranges.filter(|r| !r.is_none()) else { return Ok(None) };
-    let dict = ranges.cast::<PyDict>().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "ranges must be a dict of variable name -> (lo, hi), e.g. {{\"x\": (-2.4, 2.4)}}, got {}",
-            ranges.get_type().name().map(|n| n.to_string()).unwrap_or_default()
-        ))
-    })?;
-    let side = |v: &Bound<'_, PyAny>, name: &str, default: f64| -> PyResult<f64> {
-        if v.is_none() {
-            return Ok(default);
-        }
-        v.extract::<f64>().map_err(|_| PyTypeError::new_err(format!("ranges[{name:?}]: a bound is a number or None (unbounded), got {v}")))
-    };
-    let mut out = Vec::new();
-    for (k, v) in dict.iter() {
-        let name: String = k.extract().map_err(|_| PyTypeError::new_err(format!("ranges: variable names are strings, got {k}")))?;
-        let pair: (Bound<'_, PyAny>, Bound<'_, PyAny>) = v
-            .extract()
-            .map_err(|_| PyTypeError::new_err(format!("ranges[{name:?}] must be a pair (lo, hi), got {v}")))?;
-        out.push((name.clone(), side(&pair.0, &name, f64::NEG_INFINITY)?, side(&pair.1, &name, f64::INFINITY)?));
-    }
-    Ok(Some(out))
+    ranges.map_or(Ok(None), |r| value::ranges(&to_json(r)?).py())
 }
 
 /// `spec` with `ranges` declared (unchanged when `None`).
@@ -99,95 +79,9 @@ pub(crate) fn warn_range(py: Python<'_>, message: Option<String>) -> PyResult<()
     }
 }
 
-pub(crate) fn shape_region(name: &str, shape: &Bound<'_, PyAny>) -> PyResult<Shape> {
-    let bad = |message: String| crate::errors::to_py(Error::Region { name: name.to_string(), message });
-    let dict = shape.cast::<PyDict>().map_err(|_| {
-        bad("a region is a dict such as {\"type\": \"box\", \"min\": [x0, y0], \"max\": [x1, y1]}".into())
-    })?;
-    let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
-        dict.get_item(key)?.ok_or_else(|| bad(format!("missing key `{key}`")))
-    };
-    let point = |key: &str| -> PyResult<[f64; 2]> {
-        let v: Vec<f64> = get(key)?.extract().map_err(|_| bad(format!("`{key}` must be two numbers [x, y]")))?;
-        <[f64; 2]>::try_from(v.as_slice()).map_err(|_| bad(format!("`{key}` must be two numbers [x, y]")))
-    };
-    let kind: String = get("type")?.extract().map_err(|_| bad("`type` must be a string".into()))?;
-    let keys: &[&str] = match kind.as_str() {
-        "box" => &["type", "min", "max"],
-        "circle" => &["type", "center", "radius"],
-        "polygon" => &["type", "vertices"],
-        _ => &[],
-    };
-    if !keys.is_empty() {
-        for key in dict.keys() {
-            let key = key.str()?.to_string();
-            if !keys.contains(&key.as_str()) {
-                return Err(bad(format!(
-                    "unknown key `{key}` for a {kind} (its keys are {}){}",
-                    keys.join(", "),
-                    safedec_core::suggest::did_you_mean(&key, keys.iter().copied())
-                )));
-            }
-        }
-    }
-    match kind.as_str() {
-        "box" => Ok(Shape::Box { min: point("min")?, max: point("max")? }),
-        "circle" => Ok(Shape::Circle {
-            center: point("center")?,
-            radius: get("radius")?.extract().map_err(|_| bad("`radius` must be a number".into()))?,
-        }),
-        "polygon" => {
-            let vertices: Vec<Vec<f64>> = get("vertices")?
-                .extract()
-                .map_err(|_| bad("`vertices` must be a list of [x, y] pairs".into()))?;
-            let vertices = vertices
-                .into_iter()
-                .map(|v| <[f64; 2]>::try_from(v.as_slice()))
-                .collect::<Result<Vec<_>, _>>()
-                .map_err(|_| bad("`vertices` must be a list of [x, y] pairs".into()))?;
-            Ok(Shape::Polygon { vertices })
-        }
-        other => Err(bad(format!("unknown region type `{other}`; use \"box\", \"circle\" or \"polygon\""))),
-    }
-}
-
+/// Regions from Python: a dict name -> region dict, or None (`safedec_core::value::regions`).
 pub(crate) fn regions_from(regions: Option<&Bound<'_, PyAny>>) -> PyResult<Regions> {
-    let mut out = Regions::new();
-    let Some(regions) = regions else { return Ok(out) };
-    if regions.is_none() {
-        return Ok(out);
-    }
-    let dict = regions
-        .cast::<PyDict>()
-        .map_err(|_| PyTypeError::new_err("regions must be a dict mapping names to region dicts, or None"))?;
-    for (name, shape) in dict.iter() {
-        let name: String = name.extract().map_err(|_| PyTypeError::new_err("region names must be strings"))?;
-        let shape = shape_region(&name, &shape)?;
-        out.insert(&name, shape).py()?;
-    }
-    Ok(out)
-}
-
-pub(crate) fn region_dict<'py>(py: Python<'py>, shape: &Shape) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    match shape {
-        Shape::Box { min, max } => {
-            d.set_item("type", "box")?;
-            d.set_item("min", min.to_vec())?;
-            d.set_item("max", max.to_vec())?;
-        }
-        Shape::Circle { center, radius } => {
-            d.set_item("type", "circle")?;
-            d.set_item("center", center.to_vec())?;
-            d.set_item("radius", *radius)?;
-        }
-        Shape::Polygon { vertices } => {
-            d.set_item("type", "polygon")?;
-            let vs: Vec<Vec<f64>> = vertices.iter().map(|v| v.to_vec()).collect();
-            d.set_item("vertices", vs)?;
-        }
-    }
-    Ok(d)
+    regions.map_or(Ok(Regions::new()), |r| value::regions(&to_json(r)?).py())
 }
 
 /// An STL specification over named state variables and planar regions.
@@ -253,8 +147,7 @@ impl PySpec {
         let d = PyDict::new(py);
         let regions = self.inner.regions();
         for (name, region) in regions.names().iter().zip(regions.regions()) {
-            let shape = region.shape();
-            d.set_item(name, region_dict(py, shape)?)?;
+            d.set_item(name, to_py(py, &value::region_value(region.shape()))?)?;
         }
         Ok(d)
     }

@@ -85,6 +85,11 @@ pub enum Error {
     /// action table with no actions, ...); the message says the allowed values.
     #[error("{0}")]
     InvalidArgument(String),
+
+    /// A structured argument (a dict of ranges, an action table) whose value
+    /// is of the wrong kind; Python users catch it as `TypeError`.
+    #[error("{0}")]
+    WrongType(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;

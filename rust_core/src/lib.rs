@@ -14,6 +14,7 @@ pub mod suggest;
 pub mod grid;
 pub mod work;
 pub mod tree;
+pub mod value;
 pub mod features;
 
 pub use error::{Error, Result};
