@@ -1,14 +1,12 @@
 //! Python class `VectorShield` (B envs' shields, one call per step) over
 //! `safedec_core::shield::ShieldBatch`: conversions only; the pipeline is the core's.
 
-use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::PyTypeError;
-use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use safedec_core::decode::Draws;
-use safedec_core::shield::{Scores, Shield, ShieldBatch, ShieldState};
+use safedec_core::shield::{Shield, ShieldBatch, ShieldState};
 
 use crate::convert::{columns, to_python};
 use crate::errors::{guarded, IntoPyResult};
@@ -148,7 +146,7 @@ impl PyVectorShield {
         candidates: Option<&Bound<'py, PyAny>>,
         allowed: Option<&Bound<'py, PyAny>>,
         indices: Option<Vec<usize>>,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<Bound<'py, PyAny>> {
         let (data, _) = read_obj("states", states, &[2])?;
         let rows = indices.as_ref().map_or(self.inner.len(), Vec::len);
         let finished = finished.unwrap_or_else(|| vec![false; rows]);
@@ -162,27 +160,7 @@ impl PyVectorShield {
         let allowed = allowed.filter(|m| !m.is_none()).map(|m| read_mask(m, a)).transpose()?;
         let inner = &mut self.inner;
         py.detach(|| inner.observe_with(&data, candidates.as_deref(), &finished, allowed.as_deref(), indices.as_deref())).py()?;
-        let (b, a) = (self.inner.len(), self.inner.shields()[0].n_actions());
-        let gather = |f: fn(&Scores) -> &Vec<f64>| -> Vec<f64> {
-            self.inner.shields().iter().flat_map(|s| f(s.scores()).iter().copied()).collect()
-        };
-        let out = PyDict::new(py);
-        out.set_item(intern!(py, "robustness"), PyArray1::from_vec(py, gather(|s| &s.robustness)).reshape([b, a])?)?;
-        out.set_item(intern!(py, "bias"), PyArray1::from_vec(py, gather(|s| &s.bias)).reshape([b, a])?)?;
-        let mask: Vec<bool> = self.inner.shields().iter().flat_map(|s| s.scores().mask.iter().copied()).collect();
-        let mask: Bound<'py, PyArray2<bool>> = PyArray1::from_vec(py, mask).reshape([b, a])?;
-        out.set_item(intern!(py, "mask"), mask)?;
-        out.set_item(intern!(py, "dead_end"), PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.scores().dead_end).collect()))?;
-        out.set_item(
-            "prefix_robustness",
-            PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.scores().prefix_robustness).collect()),
-        )?;
-        out.set_item(intern!(py, "cost"), PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.step_cost().cost).collect()))?;
-        out.set_item(
-            "cost_robustness",
-            PyArray1::from_vec(py, self.inner.shields().iter().map(|s| s.step_cost().robustness).collect()),
-        )?;
-        Ok(out)
+        columns(py, &self.inner.shields().iter().map(Shield::observed_record).collect::<Vec<_>>())
     }
 
     /// Decode every env's logits (B, A); see `Shield.decide`.

@@ -85,7 +85,7 @@ pub use batch::ShieldBatch;
 pub use config::{FaultRule, Rule, ShieldConfig, DEFAULT_KAPPA, LEGACY_NOVELTY_CELL};
 pub use margins::FaultState;
 pub use scoring::Prediction;
-pub use record::{EpisodeEnd, EpisodeRecord, EpisodeStats, InfoRecord, LookaheadRecord, Scores, ShieldState, Step, StepRecord, TimedCost};
+pub use record::{EpisodeEnd, EpisodeRecord, EpisodeStats, InfoRecord, LookaheadRecord, ObservedRecord, Scores, ShieldState, Step, StepRecord, TimedCost};
 use record::Executed;
 
 /// Scores of candidate sequences `(count, k, n)` under `rule`.

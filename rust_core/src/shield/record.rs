@@ -185,6 +185,35 @@ impl Serialize for StepRecord {
     }
 }
 
+/// What a vector shield's `observe` returns per env: the scores of the state
+/// just observed and the step's safety cost (stacked into `(B, ..)` arrays).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObservedRecord {
+    pub robustness: Vec<f64>,
+    pub bias: Vec<f64>,
+    pub mask: Vec<bool>,
+    pub dead_end: bool,
+    pub prefix_robustness: f64,
+    pub cost: f64,
+    pub cost_robustness: f64,
+}
+
+impl Shield {
+    /// This shield's [`ObservedRecord`].
+    pub fn observed_record(&self) -> ObservedRecord {
+        let (s, c) = (self.scores(), self.step_cost());
+        ObservedRecord {
+            robustness: s.robustness.clone(),
+            bias: s.bias.clone(),
+            mask: s.mask.clone(),
+            dead_end: s.dead_end,
+            prefix_robustness: s.prefix_robustness,
+            cost: c.cost,
+            cost_robustness: c.robustness,
+        }
+    }
+}
+
 /// The episode's verdict in its last step's record.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EpisodeEnd {
