@@ -10,12 +10,15 @@ defines the task and its record; this module knows neither.
 
 Backends run tasks and yield them as they finish:
 
-- :class:`LocalBackend`: in this process (``workers=1``) or a pool of spawned
-  processes (the default; needs nothing installed or running);
+- :class:`LocalBackend`: in this process (``workers=1``) or in spawned worker
+  processes, episode ``i`` of every cell on worker ``i % workers`` (the
+  default; needs nothing installed or running);
 - :class:`RayBackend`: Ray tasks on a running cluster (``address`` or
-  ``RAY_ADDRESS``) or on a local Ray started for the run. A task whose worker
-  dies is retried by Ray (``max_retries``); an exception inside an episode is
-  not retried (it is a bug, and would fail again).
+  ``RAY_ADDRESS``) or on a local Ray started for the run, wherever Ray puts
+  them (not pinned: a seed's cells may meet on different workers, and each
+  then computes what the local workers' caches would replay). A task whose
+  worker dies is retried by Ray (``max_retries``); an exception inside an
+  episode is not retried (it is a bug, and would fail again).
 
 :class:`EpisodeLog` appends each finished episode to ``episodes.jsonl`` as one
 JSON line carrying its configuration's hash (:func:`safedec_env.nav.eval.config_hash`), so a run
@@ -81,21 +84,42 @@ def _ignore_sigint() -> None:
 # --- backends ------------------------------------------------------------------------
 
 
+def episode_index(task: Tuple[Any, ...]) -> int:
+    """A task's episode index (:data:`Task`'s last field): the key that pins it to a worker."""
+    return int(task[3])
+
+
 class LocalBackend:
-    """Tasks in this process (``workers=1``) or in a pool of ``workers``
-    spawned processes (spawn: MuJoCo and its GL contexts are not fork-safe).
-    The pool lives until :meth:`close`, so its workers' envs serve every run
-    given this backend. If a worker process dies, the pool is restarted and
-    the unfinished tasks run again, up to ``max_restarts`` times per call."""
+    """Tasks in this process (``workers=1``) or in ``workers`` spawned processes
+    (spawn: MuJoCo and its GL contexts are not fork-safe), each task pinned to
+    one of them by ``pin(task) % workers`` (default: its episode index).
+
+    Why pinned: episode ``i`` of every cell resets with the same seed, so its
+    cells meet the same home, placement and, until their shields first act
+    differently, the same primitive transitions; a worker that runs all of them
+    computes these once and replays them from its caches
+    (:mod:`safedec_env.nav.envs.scene_cache`), where a shared pool would split a
+    seed's cells between workers that each compute them. The results do not
+    depend on it (a task's outcome depends on nothing else), only the time.
+
+    Each worker is a one-process executor that lives until :meth:`close`, so
+    its envs serve every run given this backend. If a worker process dies,
+    it is restarted and its unfinished tasks run again, up to
+    ``max_restarts`` times per call."""
 
     name = "local"
 
-    def __init__(self, workers: int = 1, max_restarts: int = 3) -> None:
+    def __init__(self, workers: int = 1, max_restarts: int = 3, pin: Callable[[Tuple[Any, ...]], int] = episode_index) -> None:
         if workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
         self.workers = workers
         self.max_restarts = max_restarts
-        self._pool: Any = None
+        self.pin = pin
+        self._pools: List[Any] = [None] * workers
+
+    def worker_of(self, task: Tuple[Any, ...]) -> int:
+        """The worker (0 .. workers - 1) that runs ``task``."""
+        return self.pin(task) % self.workers
 
     def imap_unordered(self, fn: Callable[..., Any], tasks: Sequence[Tuple[Any, ...]]) -> Iterator[Tuple[Tuple[Any, ...], Any]]:
         """Yields ``(task, fn(*task))`` for every task, as each finishes."""
@@ -109,8 +133,7 @@ class LocalBackend:
         todo = list(tasks)
         restarts = 0
         while todo:
-            pool = self._executor()
-            pending = {pool.submit(fn, *task): task for task in todo}
+            pending = {self._executor(self.worker_of(task)).submit(fn, *task): task for task in todo}
             todo = []
             try:
                 while pending:
@@ -118,15 +141,16 @@ class LocalBackend:
                     for future in done:
                         task = pending.pop(future)
                         if isinstance(future.exception(), BrokenProcessPool):
-                            todo.append(task)  # its worker, or another, died
+                            todo.append(task)  # its worker died
                         else:
                             yield task, future.result()
             finally:
                 for future in pending:
                     future.cancel()
             if todo:
-                self._pool.shutdown(wait=True, cancel_futures=True)
-                self._pool = None
+                for w in sorted({self.worker_of(task) for task in todo}):
+                    self._pools[w].shutdown(wait=True, cancel_futures=True)
+                    self._pools[w] = None
                 restarts += 1
                 if restarts > self.max_restarts:
                     raise RuntimeError(
@@ -134,21 +158,22 @@ class LocalBackend:
                         "(every finished episode is in the run's log: rerun with --resume)"
                     )
 
-    def _executor(self) -> Any:
-        if self._pool is None:
+    def _executor(self, w: int) -> Any:
+        if self._pools[w] is None:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
-            self._pool = ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_sigint
+            self._pools[w] = ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_sigint
             )
-        return self._pool
+        return self._pools[w]
 
     def close(self) -> None:
         close_envs()
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+        for w, pool in enumerate(self._pools):
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+                self._pools[w] = None
 
     def __enter__(self) -> "LocalBackend":
         return self
