@@ -70,13 +70,14 @@ def test_a_cached_reset_equals_an_uncached_one(spec):
     third = _snapshot(cold, *cold.reset(seed=seed))
     assert third == first
     assert _rollout(cold, actions) == first_steps
-    # a closed env gives its MjData back; the next env on the scene takes it, mid-episode state and all
+    # a closed env gives its model and MjData back; the next env on the scene takes them,
+    # mid-episode state and all
     cold.close()
     spare = warm._scene.spare
     assert spare is not None
     fourth_env = SafeNavEnv(spec=spec)
     fourth = _snapshot(fourth_env, *fourth_env.reset(seed=seed))
-    assert fourth_env.data is spare and fourth == first
+    assert fourth_env.model is spare[0] and fourth_env.data is spare[1] and fourth == first
     assert _rollout(fourth_env, actions) == first_steps
     warm.close()
     fourth_env.close()

@@ -81,8 +81,10 @@ def test_a_placed_model_has_the_fields_the_compiler_gives_that_start():
     checked = 0
     for home, start, *_ in _episodes(4):
         scene = _scene(home)
+        # one working model posed from pose to pose in place, as an env's is
+        placed, scratch = scene.take()
         for pose in [start] + _poses(3, seed=checked):
-            placed = scene.place(*base_placement(*pose), SETTLE_STEPS, mujoco.MjData(scene.model)).model
+            scene.place(*base_placement(*pose), SETTLE_STEPS, placed, scratch)
             compiled = mujoco.MjModel.from_xml_string(scene_xml(home, None, pose, textured=False))
             got, want = _fields(placed), _fields(compiled)
             assert set(got) == set(want)
@@ -121,17 +123,19 @@ def test_a_placed_scene_steps_as_the_whole_scene_compiled_at_the_start(index):
     mujoco.mj_getState(whole, d_whole, settled, SIG)
 
     scene = _scene(home)
-    # the scratch MjData has stepped elsewhere before: placing must not depend on what it held
-    scratch = mujoco.MjData(scene.model)
-    mujoco.mj_step(scene.model, scratch, 7)
-    placement = scene.place(*base_placement(*start), SETTLE_STEPS, scratch)
+    # the working model was posed elsewhere and its scratch MjData has stepped there before:
+    # placing must depend on neither
+    model, scratch = scene.take()
+    scene.place(*base_placement(*_poses(1, seed=index)[0]), SETTLE_STEPS, model, scratch)
+    mujoco.mj_step(model, scratch, 7)
+    placement = scene.place(*base_placement(*start), SETTLE_STEPS, model, scratch)
     assert np.array_equal(placement.settled, settled)
     d = mujoco.MjData(scene.model)
-    mujoco.mj_setState(placement.model, d, placement.settled, SIG)
-    mujoco.mj_forward(placement.model, d)
-    mujoco.mj_setState(placement.model, d, placement.settled, SIG)
+    mujoco.mj_setState(model, d, placement.settled, SIG)
+    mujoco.mj_forward(model, d)
+    mujoco.mj_setState(model, d, placement.settled, SIG)
     controls = _controls(400, index)
-    a, b = _rollout(whole, d_whole, controls), _rollout(placement.model, d, controls)
+    a, b = _rollout(whole, d_whole, controls), _rollout(model, d, controls)
     assert a == b
     assert sum(n > 4 for _, _, n in a) > 20  # more contacts than the wheels and casters: it hit things
 
@@ -140,15 +144,20 @@ def test_envs_on_one_home_share_its_scene_and_each_start_has_its_placement():
     scene_cache.clear_caches()
     env = SafeNavEnv(spec="avoid")
     env.reset(seed=3)
-    layout, scene, first = env.layout_seed, env._scene, env._placement
+    layout, scene, first, model = env.layout_seed, env._scene, env._placement, env.model
+    actions = [0, 2, 0, 0, 3, 0, 1, 0]
+    steps = [env.step(a)[0].tobytes() for a in actions]
     for k in range(4):
         env.reset(seed=100 + k, options={"layout_seed": layout})
-        assert env._scene is scene
+        assert env._scene is scene and env.model is model  # one working model, posed in place
     stats = scene_cache.cache_stats()
     assert stats["scenes"][2] == 1  # compiled once
     assert stats["placements"][2] == 5 and env._placement is not first
     other = SafeNavEnv(spec="ordered")
     other.reset(seed=3)  # the same home and start as seed 3 above, other regions
-    assert other._placement is first and other.data is not env.data
+    assert other._placement is first and other.data is not env.data and other.model is not env.model
+    # back at the first start, the model posed there again: the same steps
+    env.reset(seed=3)
+    assert env._placement is first and [env.step(a)[0].tobytes() for a in actions] == steps
     env.close()
     other.close()

@@ -81,8 +81,9 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
     the layout seed is drawn from). Homes, planning fields, sampled episodes,
     compiled scenes and placed robots are cached per process
     (:mod:`safedec_env.nav.envs.scene_cache`): a reset that meets them again
-    gives exactly what computing them would. ``env.model`` is therefore
-    shared by the envs on the same home and start: treat it as read-only.
+    gives exactly what computing them would. ``env.model`` is the env's
+    working copy of its home's compiled model, posed at the start (handed on
+    to the next env on that home when this one leaves it): treat it as read-only.
 
     **Robot and actions.** A differential-drive base (two velocity-actuated
     wheels, two ball casters, real contact and friction). ``Discrete(5)``
@@ -263,6 +264,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self._scene = None
         self._placement = None
         self._placement_key: Optional[tuple] = None
+        self._posed: Optional[tuple] = None  # the placement the working model is posed at
         self._state_buffer: np.ndarray = None  # type: ignore[assignment]
         self._waypoints: Tuple[Any, dict] = (None, {})
         self._episode = 0
@@ -417,22 +419,27 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
                                   GROUP_ROBOT, (GROUP_WALL, GROUP_FURNITURE)),
         )
         if self.data is not None and self._scene is scene:
-            data = self.data
+            model, data = self.model, self.data
         else:
             if self.data is not None and self._scene is not None:
-                self._scene.give_back(self.data)
-            data = scene.take_data()
+                self._scene.give_back(self.model, self.data)
+            model, data = scene.take()
+            self._posed = None
         pos, quat = base_placement(*self.start_pose)
-        placement = CACHES["placements"].get_or_make(
-            (home_key, pos, quat), lambda: scene.place(pos, quat, SETTLE_STEPS, data)
-        )
+        key = (home_key, pos, quat)
+        placement = CACHES["placements"].get(key)
+        if placement is None:
+            placement = scene.place(pos, quat, SETTLE_STEPS, model, data)
+            CACHES["placements"].put(key, placement)
+        elif self._posed != key:
+            scene.pose(model, data, pos, quat)
         # the settled state (every input of the next step is in it; the rest is recomputed)
         sig = mujoco.mjtState.mjSTATE_INTEGRATION
-        mujoco.mj_setState(placement.model, data, placement.settled, sig)
-        mujoco.mj_forward(placement.model, data)
-        mujoco.mj_setState(placement.model, data, placement.settled, sig)
-        self._scene, self._placement, self._placement_key = scene, placement, (home_key, pos, quat)
-        self.model, self.data = placement.model, data
+        mujoco.mj_setState(model, data, placement.settled, sig)
+        mujoco.mj_forward(model, data)
+        mujoco.mj_setState(model, data, placement.settled, sig)
+        self._scene, self._placement, self._placement_key, self._posed = scene, placement, key, key
+        self.model, self.data = model, data
         self._state_buffer = np.empty_like(placement.settled)
         self._robot_geoms, self._obstacle_geoms = scene.robot_geoms, scene.obstacle_geoms
         self._qadr, self._dadr = scene.qadr, scene.dadr
@@ -786,6 +793,6 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self._close_renderers()
         if self.data is not None and self._scene is not None:
             # the next env on this scene reuses the MjData; this env needs a reset() again
-            self._scene.give_back(self.data)
-            self.data = None  # type: ignore[assignment]
+            self._scene.give_back(self.model, self.data)
+            self.model = self.data = None  # type: ignore[assignment]
         super().close()

@@ -12,9 +12,10 @@ is computed once per process and reused by every env instance:
   only renders show them, from a view model compiled when one is asked for) and
   what the primitive controller needs to skip contact checks where no contact
   is possible;
-- the placement, per (home, start pose): the scene's model with the base moved
-  to the start (a copy, patched: no compilation) and its state after the
-  settling steps; and the view models, per MJCF text;
+- the placement, per (home, start pose): the scene's state after the settling
+  steps with the base moved to the start (an env's working copy of the scene's
+  model is posed there in place: no compilation, no copy); and the view models,
+  per MJCF text;
 - the primitives' transitions, per (placement, MuJoCo integration state,
   action, motion noise): the state after the primitive and its collision flag
   (see :class:`Transitions` for why replaying one is running it).
@@ -41,7 +42,7 @@ import numpy as np
 from safedec_env._core import Region
 
 #: Entries kept per cache (a home with its grids is ~0.1 MB, a field pair
-#: ~0.1 MB, a compiled scene or a placement ~0.13 MB, a transition ~2.5 kB; sized so that
+#: ~0.1 MB, a compiled scene ~0.13 MB, a placement ~1 kB, a transition ~2.5 kB; sized so that
 #: ``safedec eval --episodes 200`` meets its homes and transitions in its spec-major order).
 CACHE_SIZES: Dict[str, int] = {
     "homes": 256, "fields": 512, "episodes": 8192, "scenes": 256, "placements": 256, "views": 8, "clearance": 256,
@@ -72,6 +73,14 @@ class _LRU:
             value = make()
             self.put(key, value)
         else:
+            self.hits += 1
+            self.items.move_to_end(key)
+        return value
+
+    def get(self, key: Hashable) -> Any:
+        """The value of ``key`` (a hit), or None (``put`` it then: the miss is counted there)."""
+        value = self.items.get(key)
+        if value is not None:
             self.hits += 1
             self.items.move_to_end(key)
         return value
@@ -179,36 +188,47 @@ class Scene:
     def __post_init__(self) -> None:
         # nested lists: the controller reads one cell per tick, faster than numpy indexing
         self.clear_rows = None if self.clear_grid is None else self.clear_grid[3].tolist()
-        # an MjData an env gave back when it left this scene (allocating one costs as
-        # much as a cached reset otherwise); the next env on the scene takes it. Every
-        # placement of the scene has the same sizes, so one MjData serves them all.
-        self.spare: Optional[mujoco.MjData] = None
+        # a working model and MjData an env gave back when it left this scene (copying the
+        # model and allocating an MjData cost as much as a cached reset otherwise); the next
+        # env on the scene takes them. Every placement of the scene has the same sizes, and
+        # :meth:`pose` puts the model at any placement, so one pair serves them all.
+        self.spare: Optional[Tuple[mujoco.MjModel, mujoco.MjData]] = None
 
-    def take_data(self) -> mujoco.MjData:
-        data, self.spare = self.spare, None
-        return data if data is not None else mujoco.MjData(self.model)
+    def take(self) -> Tuple[mujoco.MjModel, mujoco.MjData]:
+        """A working model (a copy of :attr:`model`, at whichever placement it was last posed)
+        and an MjData for it: the spare pair, or new ones."""
+        pair, self.spare = self.spare, None
+        return pair if pair is not None else (copy.copy(self.model), mujoco.MjData(self.model))
 
-    def give_back(self, data: mujoco.MjData) -> None:
+    def give_back(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if self.spare is None:
-            self.spare = data
+            self.spare = (model, data)
 
-    def place(self, pos: Sequence[float], quat: Sequence[float], settle_steps: int, data: mujoco.MjData) -> "Placement":
-        """The scene with the base's body at ``pos``/``quat`` (what the compiler gives the MJCF of
-        that pose, :func:`~safedec_env.nav.envs.robot.base_placement`), settled for ``settle_steps``.
+    def pose(self, model: mujoco.MjModel, data: mujoco.MjData, pos: Sequence[float], quat: Sequence[float]) -> None:
+        """Puts the working ``model`` (a copy of :attr:`model`) at the base pose ``pos``/``quat``:
+        the model the compiler gives the MJCF of that pose
+        (:func:`~safedec_env.nav.envs.robot.base_placement`), whatever pose it had before.
 
         Why this equals compiling the scene with the base there: a free body's pose enters
         the model only as ``body_pos``/``body_quat`` and the joint's ``qpos0``/``qpos_spring``;
         ``mj_setConst`` then recomputes everything derived at ``qpos0`` (inverse weights,
-        ``dof_M0``, actuator ``acc0``, camera offsets) as the compiler does. The one field
+        ``dof_M0``, actuator ``acc0``, camera offsets) as the compiler does, from those fields
+        alone, so a model posed before is posed again in place (no copy). The one field
         that can differ, in its last bits, is ``stat.meansize``, which MuJoCo reads only to
         scale visual decorations (``engine_vis_visualize.c``), never in the physics
-        (``tests/test_safenav_cache.py`` compares every field and the trajectories)."""
-        model = copy.copy(self.model)  # mj_copyModel: placements never share a model
+        (``tests/test_safenav_placement.py`` compares every field, re-posing one model from
+        pose to pose, and the trajectories). ``data`` is scratch (its state is overwritten)."""
         b, a = self.base_body, self.qadr
         model.body_pos[b], model.body_quat[b] = pos, quat
         for q in (model.qpos0, model.qpos_spring):
             q[a : a + 3], q[a + 3 : a + 7] = pos, quat
         mujoco.mj_setConst(model, data)
+
+    def place(self, pos: Sequence[float], quat: Sequence[float], settle_steps: int, model: mujoco.MjModel,
+              data: mujoco.MjData) -> "Placement":
+        """The base at ``pos``/``quat``, settled for ``settle_steps``: :meth:`pose` puts the working
+        ``model`` there (it stays there), and the state after settling is recorded."""
+        self.pose(model, data, pos, quat)
         # a fresh MjData's state; then the base settles onto its wheels (it starts 2 mm up)
         mujoco.mj_resetData(model, data)
         mujoco.mj_step(model, data, settle_steps)
@@ -217,14 +237,15 @@ class Scene:
         settled = np.empty(mujoco.mj_stateSize(model, sig))
         mujoco.mj_getState(model, data, settled, sig)
         read_only(settled)
-        return Placement(model, settled)
+        return Placement(tuple(pos), tuple(quat), settled)
 
 
 @dataclass
 class Placement:
-    """A scene with the base at one start pose: its own model, and its state after settling."""
+    """The base at one start pose of a scene, and the scene's state after settling there."""
 
-    model: mujoco.MjModel
+    pos: Tuple[float, ...]
+    quat: Tuple[float, ...]
     settled: np.ndarray  # mjSTATE_INTEGRATION after the settling steps and mj_forward
 
 
