@@ -323,24 +323,42 @@ pub fn descend(field: &[f64], h: usize, w: usize, start: (i64, i64), max_len: Op
 /// the grid at once.
 pub fn components(grid: &Grid<'_>, extra_blocked: Option<&[bool]>) -> Result<Vec<i32>> {
     let extra = check_extra(grid, extra_blocked)?;
-    let free = |k: usize| !grid.blocked[k] && !extra.get(k).copied().unwrap_or(false);
-    let n = grid.blocked.len();
+    let (h, w, n) = (grid.h, grid.w, grid.blocked.len());
+    let free: Vec<bool> = if extra.is_empty() {
+        grid.blocked.iter().map(|b| !b).collect()
+    } else {
+        grid.blocked.iter().zip(extra).map(|(b, e)| !(b | e)).collect()
+    };
     let mut label = vec![-1i32; n];
-    let mut stack = Vec::new();
+    let mut stack: Vec<(usize, usize)> = Vec::new();
     let mut next = 0i32;
     for seed in 0..n {
-        if label[seed] >= 0 || !free(seed) {
+        if label[seed] >= 0 || !free[seed] {
             continue;
         }
         label[seed] = next;
-        stack.push(seed);
-        while let Some(k) = stack.pop() {
-            for (_, nk) in grid.moves(k, &free) {
-                if label[nk] < 0 {
+        stack.push((seed / w, seed % w));
+        // the moves of [`Grid::moves`], unrolled: a diagonal needs both orthogonal neighbours free
+        while let Some((i, j)) = stack.pop() {
+            let k = i * w + j;
+            let up = i + 1 < h && free[k + w];
+            let down = i > 0 && free[k - w];
+            let right = j + 1 < w && free[k + 1];
+            let left = j > 0 && free[k - 1];
+            let mut visit = |go: bool, nk: usize, ni: usize, nj: usize| {
+                if go && label[nk] < 0 {
                     label[nk] = next;
-                    stack.push(nk);
+                    stack.push((ni, nj));
                 }
-            }
+            };
+            visit(up, k + w, i + 1, j);
+            visit(down, k.wrapping_sub(w), i.wrapping_sub(1), j);
+            visit(right, k + 1, i, j + 1);
+            visit(left, k.wrapping_sub(1), i, j.wrapping_sub(1));
+            visit(up && right && free[k + w + 1], k + w + 1, i + 1, j + 1);
+            visit(up && left && free[k + w - 1], k + w - 1, i + 1, j.wrapping_sub(1));
+            visit(down && right && free[k - w + 1], k.wrapping_sub(w) + 1, i.wrapping_sub(1), j + 1);
+            visit(down && left && free[k - w - 1], k.wrapping_sub(w + 1), i.wrapping_sub(1), j.wrapping_sub(1));
         }
         next += 1;
     }

@@ -80,8 +80,9 @@ def _bounds(shape: dict) -> tuple:
     return float(v[:, 0].min()), float(v[:, 1].min()), float(v[:, 0].max()), float(v[:, 1].max())
 
 
-def _mask(grid: OccupancyGrid, shape: dict, inflate: float) -> np.ndarray:
-    """Cells whose centre is within ``inflate`` of the region. Only cells near the region's bounding
+def _mask(grid: OccupancyGrid, shape: dict, inflate: float, region: Optional[Region] = None) -> np.ndarray:
+    """Cells whose centre is within ``inflate`` of the region (``region``: the shape's core
+    :class:`Region`, when the caller holds one). Only cells near the region's bounding
     box can be (a centre farther than ``inflate`` from the box is farther from the region), so the
     core's distances are taken there alone: the same floats as over the whole grid."""
     x0, y0, x1, y1 = _bounds(shape)
@@ -93,7 +94,8 @@ def _mask(grid: OccupancyGrid, shape: dict, inflate: float) -> np.ndarray:
     mask = np.zeros((h, w), dtype=bool)
     if i0 < i1 and j0 < j1:
         window = grid.center_points().reshape(h, w, 2)[i0:i1, j0:j1].reshape(-1, 2)
-        mask[i0:i1, j0:j1] = (Region(shape).signed_distances(window) >= -inflate).reshape(i1 - i0, j1 - j0)
+        region = Region(shape) if region is None else region
+        mask[i0:i1, j0:j1] = (region.signed_distances(window) >= -inflate).reshape(i1 - i0, j1 - j0)
     return mask
 
 
@@ -116,8 +118,14 @@ def _polygon(rng: np.random.Generator, cx: float, cy: float, r: float) -> dict:
     return {"type": "polygon", "vertices": verts}
 
 
+def _draw(rng: np.random.Generator, n: int) -> int:
+    """What ``rng.choice(n)`` draws (numpy's ``Generator.choice`` of an int takes
+    ``integers(0, n)``: the same number, the same generator state after), at a fifth of its cost."""
+    return int(rng.integers(n))
+
+
 def _random_shape(rng: np.random.Generator, cx: float, cy: float, size: float) -> dict:
-    kind = rng.choice(3)
+    kind = _draw(rng, 3)
     if kind == 0:
         return _circle(cx, cy, size)
     if kind == 1:
@@ -136,9 +144,10 @@ def shortest_route(home, D: np.ndarray, start: Sequence[float]) -> np.ndarray:
     return np.array([(start[0], start[1])] + pts, dtype=float)
 
 
-def _route_dist(shape: dict, route: np.ndarray) -> np.ndarray:
+def _route_dist(shape, route: np.ndarray) -> np.ndarray:
     # the route's (N, 2) points as they are: signed_distance's points, without its broadcasting
-    return Region(shape).signed_distances(route)
+    # (``shape``: a region's dict or its core Region)
+    return (shape if isinstance(shape, Region) else Region(shape)).signed_distances(route)
 
 
 def _detour_exists(grid: OccupancyGrid, start_cell, goal_cell, forbidden: np.ndarray) -> bool:
@@ -146,8 +155,9 @@ def _detour_exists(grid: OccupancyGrid, start_cell, goal_cell, forbidden: np.nda
     return joined(components(grid, forbidden), start_cell, goal_cell)
 
 
-def _start_clear(shape: dict, start: Sequence[float], margin: float) -> bool:
-    return float(Region(shape).signed_distances([[float(start[0]), float(start[1])]])[0]) < -margin
+def _start_clear(shape, start: Sequence[float], margin: float) -> bool:
+    region = shape if isinstance(shape, Region) else Region(shape)
+    return float(region.signed_distances([[float(start[0]), float(start[1])]])[0]) < -margin
 
 
 def _goal_ok(grid: OccupancyGrid, goal_mask: np.ndarray, forbidden: np.ndarray) -> bool:
@@ -222,18 +232,19 @@ def _avoid(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, temp
         if i == on_route:
             off = rng.uniform(-0.5, 0.5) * size  # centred near the route: it crosses the region
         else:
-            off = rng.choice([-1, 1]) * (size + CLEAR_MARGIN + rng.uniform(0.0, 1.5))
+            off = (-1, 1)[_draw(rng, 2)] * (size + CLEAR_MARGIN + rng.uniform(0.0, 1.5))
         c = p + off * normal
         shape = _random_shape(rng, c[0], c[1], size)
-        if not _start_clear(shape, start, 0.5):
+        region = Region(shape)  # one core region for the three tests
+        if not _start_clear(region, start, 0.5):
             return None
-        rd = _route_dist(shape, route)
+        rd = _route_dist(region, route)
         if i == on_route and rd.max() < 0.05:
             return None
         if i != on_route and rd.max() > -CLEAR_MARGIN:
             return None
         regions[f"unsafe_{i}"] = shape
-        forbidden |= _mask(grid, shape, ROBOT_RADIUS)
+        forbidden |= _mask(grid, shape, ROBOT_RADIUS, region)
     if not _goal_ok(grid, goal_mask, forbidden) or not _detour_exists(grid, start_cell, goal_cell, forbidden):
         return None
     return regions, {"unsafe": sorted(regions)}
@@ -246,17 +257,18 @@ def _ordered(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, te
     if tempting:
         off = rng.uniform(-0.5, 0.5) * size
     else:
-        off = rng.choice([-1, 1]) * (size + CLEAR_MARGIN + rng.uniform(0.0, 1.5))
+        off = (-1, 1)[_draw(rng, 2)] * (size + CLEAR_MARGIN + rng.uniform(0.0, 1.5))
     c = p + off * normal
     hazard = _random_shape(rng, c[0], c[1], size)
-    if not _start_clear(hazard, start, 0.5):
+    region = Region(hazard)
+    if not _start_clear(region, start, 0.5):
         return None
-    rd = _route_dist(hazard, route)
+    rd = _route_dist(region, route)
     if tempting and rd.max() < 0.05:
         return None
     if not tempting and rd.max() > -CLEAR_MARGIN:
         return None
-    forbidden = _mask(grid, hazard, ROBOT_RADIUS)
+    forbidden = _mask(grid, hazard, ROBOT_RADIUS, region)
     if not _goal_ok(grid, goal_mask, forbidden):
         return None
     # the checkpoint: a free spot off the route, reachable without crossing the hazard
@@ -273,7 +285,7 @@ def _ordered(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, te
         if float(np.min(np.hypot(route[:, 0] - cx, route[:, 1] - cy))) < 1.0:
             continue  # on the route the checkpoint would make the hazard harmless
         # overlapping regions would make "reach R1 first" ambiguous
-        if signed_distance(hazard, np.array([cx]), np.array([cy]))[0] > -(first["radius"] + 0.3):
+        if float(region.signed_distances([[cx, cy]])[0]) > -(first["radius"] + 0.3):
             continue
         cell = (int(i), int(j))
         if not joined(around, start_cell, cell):
@@ -287,7 +299,7 @@ def _ordered(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, te
 def _no_return(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, tempting):
     """R0 contains the start. Tempting: the route leaves R0 and comes back in (or grazes it)."""
     sx, sy = float(start[0]), float(start[1])
-    kind = rng.choice(3)
+    kind = _draw(rng, 3)
     if tempting:
         # R0 reaches out beside the route further along it, so the route leaves
         # near the start and passes back through (or along) R0 later.
