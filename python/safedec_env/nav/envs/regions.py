@@ -114,7 +114,7 @@ def _polygon(rng: np.random.Generator, cx: float, cy: float, r: float) -> dict:
     # jitter below half the gap keeps the angles strictly increasing (CCW order)
     ang = rng.uniform(0, 2 * np.pi) + gap * (np.arange(k) + rng.uniform(-0.3, 0.3, size=k))
     sx, sy = rng.uniform(0.75, 1.25), rng.uniform(0.75, 1.25)
-    verts = [[float(cx + r * sx * math.cos(a)), float(cy + r * sy * math.sin(a))] for a in ang]
+    verts = [[float(cx + r * sx * math.cos(a)), float(cy + r * sy * math.sin(a))] for a in ang.tolist()]
     return {"type": "polygon", "vertices": verts}
 
 
@@ -150,8 +150,26 @@ def _route_dist(shape, route: np.ndarray) -> np.ndarray:
     return (shape if isinstance(shape, Region) else Region(shape)).signed_distances(route)
 
 
-def _detour_exists(grid: OccupancyGrid, start_cell, goal_cell, forbidden: np.ndarray) -> bool:
-    # one labelling instead of a search: a path exists iff both ends share a component
+def _route_cells(grid: OccupancyGrid, route: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of the cells a :func:`shortest_route` needs free: its cells (its start,
+    then the centres of its cells: each maps back to its own cell) and, for each diagonal move,
+    the two orthogonal neighbours the move's corner rule asks to be free."""
+    (ox, oy), res = grid.origin, grid.resolution
+    h, w = grid.shape
+    rows = np.clip(np.floor((route[:, 1] - oy) / res).astype(int), 0, h - 1)
+    cols = np.clip(np.floor((route[:, 0] - ox) / res).astype(int), 0, w - 1)
+    # (row of one end, column of the other): for an orthogonal move, one of its own cells
+    return np.concatenate([rows, rows[1:], rows[:-1]]), np.concatenate([cols, cols[:-1], cols[1:]])
+
+
+def _detour_exists(grid: OccupancyGrid, start_cell, goal_cell, forbidden: np.ndarray,
+                   route: Optional[np.ndarray] = None) -> bool:
+    """Whether a path joins the start and goal cells avoiding ``forbidden``. When nothing the
+    route needs (``route``: the shortest route from the start cell to the goal cell, as
+    generate_regions passes it; :func:`_route_cells`) is forbidden, the route is that path;
+    otherwise one labelling answers (a path exists iff both ends share a component)."""
+    if route is not None and not forbidden[_route_cells(grid, route)].any():
+        return True
     return joined(components(grid, forbidden), start_cell, goal_cell)
 
 
@@ -245,7 +263,7 @@ def _avoid(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, temp
             return None
         regions[f"unsafe_{i}"] = shape
         forbidden |= _mask(grid, shape, ROBOT_RADIUS, region)
-    if not _goal_ok(grid, goal_mask, forbidden) or not _detour_exists(grid, start_cell, goal_cell, forbidden):
+    if not _goal_ok(grid, goal_mask, forbidden) or not _detour_exists(grid, start_cell, goal_cell, forbidden, route):
         return None
     return regions, {"unsafe": sorted(regions)}
 
