@@ -172,7 +172,7 @@ class Scene:
     home: :meth:`place` moves the base to an episode's start.
     """
 
-    model: mujoco.MjModel
+    model: mujoco.MjModel  # at the placeholder pose until an env takes it as its working model
     qadr: int
     dadr: int
     base_body: int
@@ -193,12 +193,19 @@ class Scene:
         # env on the scene takes them. Every placement of the scene has the same sizes, and
         # :meth:`pose` puts the model at any placement, so one pair serves them all.
         self.spare: Optional[Tuple[mujoco.MjModel, mujoco.MjData]] = None
+        self.handed_out = False  # whether :attr:`model` itself serves an env (then it is posed)
 
     def take(self) -> Tuple[mujoco.MjModel, mujoco.MjData]:
-        """A working model (a copy of :attr:`model`, at whichever placement it was last posed)
-        and an MjData for it: the spare pair, or new ones."""
+        """A working model (at whichever placement it was last posed: :meth:`pose` puts it at any)
+        and an MjData for it: the spare pair, or new ones (the first is :attr:`model` itself,
+        the next copies of it)."""
         pair, self.spare = self.spare, None
-        return pair if pair is not None else (copy.copy(self.model), mujoco.MjData(self.model))
+        if pair is not None:
+            return pair
+        if not self.handed_out:
+            self.handed_out = True
+            return self.model, mujoco.MjData(self.model)
+        return copy.copy(self.model), mujoco.MjData(self.model)
 
     def give_back(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if self.spare is None:
