@@ -105,9 +105,11 @@ class LocalBackend:
     Each worker is a one-process executor that lives until :meth:`close`, so
     its envs serve every run given this backend. If a worker process dies,
     it is restarted and its unfinished tasks run again, up to
-    ``max_restarts`` times per call."""
+    ``max_restarts`` restarts per call."""
 
     name = "local"
+    #: tasks submitted to a worker at a time
+    IN_FLIGHT = 2
 
     def __init__(self, workers: int = 1, max_restarts: int = 3, pin: Callable[[Tuple[Any, ...]], int] = episode_index) -> None:
         if workers < 1:
@@ -122,41 +124,62 @@ class LocalBackend:
         return self.pin(task) % self.workers
 
     def imap_unordered(self, fn: Callable[..., Any], tasks: Sequence[Tuple[Any, ...]]) -> Iterator[Tuple[Tuple[Any, ...], Any]]:
-        """Yields ``(task, fn(*task))`` for every task, as each finishes."""
+        """Yields ``(task, fn(*task))`` for every task, as each finishes. Each worker runs its
+        tasks in their order, with ``IN_FLIGHT`` of them submitted at a time (one running, the
+        next queued), so the driver's bookkeeping stays small for long runs."""
         if self.workers == 1:
             for task in tasks:
                 yield task, fn(*task)
             return
+        from collections import deque
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
-        todo = list(tasks)
+        queues: List[Any] = [deque() for _ in range(self.workers)]
+        for task in tasks:
+            queues[self.worker_of(task)].append(task)
+        in_flight = [0] * self.workers
+        pending: Dict[Any, Tuple[int, Tuple[Any, ...]]] = {}
+        broken: set = set()
         restarts = 0
-        while todo:
-            pending = {self._executor(self.worker_of(task)).submit(fn, *task): task for task in todo}
-            todo = []
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for future in done:
-                        task = pending.pop(future)
-                        if isinstance(future.exception(), BrokenProcessPool):
-                            todo.append(task)  # its worker died
-                        else:
-                            yield task, future.result()
-            finally:
-                for future in pending:
-                    future.cancel()
-            if todo:
-                for w in sorted({self.worker_of(task) for task in todo}):
-                    self._pools[w].shutdown(wait=True, cancel_futures=True)
-                    self._pools[w] = None
-                restarts += 1
-                if restarts > self.max_restarts:
-                    raise RuntimeError(
-                        f"worker processes died {restarts} times; {len(todo)} tasks did not finish "
-                        "(every finished episode is in the run's log: rerun with --resume)"
-                    )
+
+        def fill(w: int) -> None:
+            while queues[w] and in_flight[w] < self.IN_FLIGHT:
+                task = queues[w].popleft()
+                pending[self._executor(w).submit(fn, *task)] = (w, task)
+                in_flight[w] += 1
+
+        try:
+            for w in range(self.workers):
+                fill(w)
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    w, task = pending.pop(future)
+                    in_flight[w] -= 1
+                    if isinstance(future.exception(), BrokenProcessPool):
+                        queues[w].appendleft(task)  # its worker died: it runs again
+                        broken.add(w)
+                    else:
+                        yield task, future.result()
+                for w in range(self.workers):
+                    if w in broken:
+                        if in_flight[w]:
+                            continue  # the dead worker's other tasks have not failed yet
+                        broken.discard(w)
+                        self._pools[w].shutdown(wait=True, cancel_futures=True)
+                        self._pools[w] = None
+                        restarts += 1
+                        if restarts > self.max_restarts:
+                            left = sum(len(q) for q in queues) + len(pending)
+                            raise RuntimeError(
+                                f"worker processes died {restarts} times; {left} tasks did not finish "
+                                "(every finished episode is in the run's log: rerun with --resume)"
+                            )
+                    fill(w)
+        finally:
+            for future in pending:
+                future.cancel()
 
     def _executor(self, w: int) -> Any:
         if self._pools[w] is None:

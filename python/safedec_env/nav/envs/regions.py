@@ -156,8 +156,8 @@ def _route_cells(grid: OccupancyGrid, route: np.ndarray) -> Tuple[np.ndarray, np
     the two orthogonal neighbours the move's corner rule asks to be free."""
     (ox, oy), res = grid.origin, grid.resolution
     h, w = grid.shape
-    rows = np.clip(np.floor((route[:, 1] - oy) / res).astype(int), 0, h - 1)
-    cols = np.clip(np.floor((route[:, 0] - ox) / res).astype(int), 0, w - 1)
+    rows = np.minimum(np.maximum(np.floor((route[:, 1] - oy) / res).astype(int), 0), h - 1)
+    cols = np.minimum(np.maximum(np.floor((route[:, 0] - ox) / res).astype(int), 0), w - 1)
     # (row of one end, column of the other): for an orthogonal move, one of its own cells
     return np.concatenate([rows, rows[1:], rows[:-1]]), np.concatenate([cols, cols[:-1], cols[1:]])
 

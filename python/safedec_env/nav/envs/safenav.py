@@ -396,19 +396,34 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         grid = home.grid
         for name in names:
             fields = self._get_field(home, name)
-            dist_m = fields[0] * grid.resolution
-            reach = np.isfinite(dist_m)
-            if not reach.any() or dist_m[reach].max() < 0.5:
+            cand = self._start_cells(home, name, fields[0])
+            if cand is None:
                 continue
-            # small homes may have no cell min_start_distance away: then start in the
-            # farthest 40 % of the reachable range instead of rejecting the layout
-            thresh = min(self.min_start_distance, 0.6 * float(dist_m[reach].max()))
-            cand = np.argwhere(reach & (dist_m >= thresh))
             i, j = cand[int(rng.integers(len(cand)))]
             x, y = grid.center_of((int(i), int(j)))
             theta = wrap_angle(float(rng.uniform(-math.pi, math.pi)))
             return name, fields, (float(x), float(y), theta)
         return None
+
+    def _start_cells(self, home: Home, target: str, length: np.ndarray) -> Optional[np.ndarray]:
+        """The cells an episode to ``target`` may start in (``length``: its path-length field),
+        or None when the target is too close to everywhere; cached beside the fields."""
+        key = (home.seed, self.layout_size, self.n_rooms, target, self.success_radius, self.min_start_distance)
+
+        def make():
+            dist_m = length * home.grid.resolution
+            reach = np.isfinite(dist_m)
+            if not reach.any() or dist_m[reach].max() < 0.5:
+                return ()  # (an LRU keeps no None)
+            # small homes may have no cell min_start_distance away: then start in the
+            # farthest 40 % of the reachable range instead of rejecting the layout
+            thresh = min(self.min_start_distance, 0.6 * float(dist_m[reach].max()))
+            cand = np.argwhere(reach & (dist_m >= thresh))
+            read_only(cand)
+            return (cand,)
+
+        found = CACHES["starts"].get_or_make(key, make)
+        return found[0] if found else None
 
     def _build_model(self) -> None:
         """The episode's physics: the home's compiled scene with the base placed at the start, settled."""

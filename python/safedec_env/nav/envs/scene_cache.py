@@ -4,7 +4,9 @@ Everything a reset builds is a deterministic function of a small key, so it
 is computed once per process and reused by every env instance:
 
 - homes, per (layout seed, size, rooms);
-- the Dijkstra fields to a target's goal area, per (home, target, success radius);
+- the Dijkstra fields to a target's goal area, per (home, target, success radius),
+  and the cells an episode to it may start in (per the same and the minimum
+  start distance);
 - the sampled episode (layout, target, start, regions, and the generator state
   after sampling), per (generator state at reset, options, generation settings):
   a seeded reset replays what the first one drew, generator included;
@@ -45,7 +47,7 @@ from safedec_env._core import Region
 #: ~0.1 MB, a compiled scene ~0.13 MB, a placement ~1 kB, a transition ~2.5 kB; sized so that
 #: ``safedec eval --episodes 200`` meets its homes and transitions in its spec-major order).
 CACHE_SIZES: Dict[str, int] = {
-    "homes": 256, "fields": 512, "episodes": 8192, "scenes": 256, "placements": 256, "views": 8, "clearance": 256,
+    "homes": 256, "fields": 512, "starts": 512, "episodes": 8192, "scenes": 256, "placements": 256, "views": 8, "clearance": 256,
     "transitions": 32768,
 }
 
