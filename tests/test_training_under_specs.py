@@ -46,11 +46,12 @@ def test_lagrange_refuses_bad_input():
 def model_args():
     import argparse
 
-    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0)
+    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0, shaping="blind", cost_coef=0.0)
 
 
-@pytest.mark.parametrize("method", ["ppo-spec", "ppo-lag"])
-def test_each_method_trains_for_a_smoke_budget(method, tmp_path):
+@pytest.mark.parametrize("method,extra", [("ppo-spec", []), ("ppo-spec", ["--shaping", "aware", "--cost-coef", "1"]),
+                                          ("ppo-lag", [])])
+def test_each_method_trains_for_a_smoke_budget(method, extra, tmp_path):
     from safedec_env.nav.eval import EvalConfig, make_env, make_policy, run_episode
     from safedec_env.nav.policies import NumpyPolicy
     from safedec_env.nav.training import ppo_spec
@@ -58,7 +59,7 @@ def test_each_method_trains_for_a_smoke_budget(method, tmp_path):
 
     out = tmp_path / method
     result = ppo_spec.main(["--method", method, "--timesteps", "64", "--n-steps", "16", "--batch-size", "32",
-                            "--epochs", "1", "--layout-pool", "2", "--max-steps", "30", "--out", str(out)])
+                            "--epochs", "1", "--layout-pool", "2", "--max-steps", "30", "--out", str(out), *extra])
     assert result["timesteps"] >= 64 and (out / "curve.csv").read_text().startswith("timesteps")
     trained = NumpyPolicy.load(out / "policy.npz")
     assert trained.obs_dim == spec_dim() and trained.metadata["method"] == method
@@ -84,3 +85,50 @@ def test_each_method_trains_for_a_smoke_budget(method, tmp_path):
         assert isinstance(make_policy(config, env[0]), SpecPolicy)
         episode = run_episode(config, "ordered", "hcd", 0, env=env)
         assert episode.length >= 1
+
+
+def test_aware_progress_pays_the_way_round():
+    """The shaped reward (shaping.py) against a second planner on a twin env: SafeNav's reward with its
+    progress term on the region-blind route swapped for the region-aware route's, less the cost; on a
+    layout whose forbidden area forces a detour (the aware route is 3.3 m -> 7.9 m); never shorter (up to a
+    blocked cell's sampling)."""
+    import gymnasium as gym
+
+    from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
+    from safedec_env.nav.envs.planning import sample_field
+    from safedec_env.nav.training.shaping import AwareProgress
+    from safedec_env.wrapper import SafeDecWrapper
+
+    def make():
+        env = gym.make("safedec_env/SafeNav-v0", spec="avoid", layout_seeds=[100_029], max_steps=40)
+        return SafeDecWrapper(env, spec="env", mode="unconstrained", margin=0.02)
+
+    shaped, twin = AwareProgress(make(), aware=True, cost_coef=2.0), make()
+    shaped.reset(seed=3)
+    twin.reset(seed=3)
+    planner = AwareOraclePolicy(twin)
+
+    def lengths():
+        u = twin.unwrapped
+        x, y, _ = u.safedec_state()
+        assert planner.phase == "fixed"
+        return u._path_distance(x, y), min(sample_field(u.home.grid, planner._fields[0], x, y), u._path_cap)
+
+    blind, aware = lengths()
+    assert aware > blind + 4.0  # the detour
+    rng = np.random.default_rng(0)
+    checked = 0
+    for _ in range(40):
+        a = int(rng.integers(0, 4))
+        _, r, term, trunc, _ = shaped.step(a)
+        _, r_env, term2, trunc2, info = twin.step(a)
+        assert (term, trunc) == (term2, trunc2)
+        now_blind, now_aware = lengths()
+        assert now_aware >= now_blind - 0.15  # up to the sampling of a blocked cell (two cells of 5 cm)
+        if np.isfinite(now_aware) and np.isfinite(aware):
+            assert r == pytest.approx(r_env - (blind - now_blind) + (aware - now_aware) - 2.0 * info["cost"], abs=1e-9)
+            checked += 1
+        blind, aware = now_blind, now_aware
+        if term or trunc:
+            break
+    assert checked >= 10

@@ -42,7 +42,12 @@ def make_env(family: str, method: str, base: Any, args: Any, rank: int):
     env = gym.make("safedec_env/SafeNav-v0", spec=family, max_steps=args.max_steps, layout_seeds=seeds)
     mode = "hcd" if method == "ppo-spec" else "unconstrained"
     shielded = SafeDecWrapper(env, spec="env", mode=mode, margin=args.margin)
-    env = Monitor(SpecVector(shielded, base), info_keywords=("success",))
+    rewarded = shielded
+    if method == "ppo-spec" and (args.shaping == "aware" or args.cost_coef > 0):
+        from .shaping import AwareProgress
+
+        rewarded = AwareProgress(shielded, aware=args.shaping == "aware", cost_coef=args.cost_coef)
+    env = Monitor(SpecVector(rewarded, base, shielded), info_keywords=("success",))
     env.reset(seed=TRAIN_LAYOUT_SEED + args.seed * 100 + rank)
     return env
 
@@ -102,7 +107,11 @@ def train(args: Any) -> Dict[str, Any]:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
+    from safedec_env.nav.envs.scene_cache import CACHES
+
     torch.set_num_threads(1)
+    # training meets each transition once: the cache would only fill memory and cost its lookups
+    CACHES["transitions"].size = 0
     base = extended_base()
     families = [f for f in args.families.split(",") if f]
     venv = DummyVecEnv([lambda f=f, i=i: make_env(f, args.method, base, args, i) for i, f in enumerate(families)])
@@ -168,6 +177,10 @@ def trained_policy(model: Any, base: Any, metadata: Dict[str, Any]):
                        {**base.metadata, **metadata})
 
 
+def _margin(value: str):
+    return value if value.startswith("auto") else float(value)
+
+
 def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--method", choices=METHODS, default="ppo-spec")
@@ -178,7 +191,10 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     p.add_argument("--epochs", type=int, default=5)
     p.add_argument("--learning-rate", type=float, default=1e-4)
     p.add_argument("--ent-coef", type=float, default=0.005)
-    p.add_argument("--margin", type=float, default=0.05, help="the HCD mask's robustness margin (m)")
+    p.add_argument("--margin", type=_margin, default=0.05, help="the HCD mask's robustness margin (m), or auto (as safedec eval)")
+    p.add_argument("--shaping", choices=("aware", "blind"), default="blind",
+                   help="ppo-spec: SafeNav's progress term on the region-aware route (shaping.py) or as SafeNav pays it")
+    p.add_argument("--cost-coef", type=float, default=0.0, help="ppo-spec: reward less this times info['cost'] (beside the mask)")
     p.add_argument("--max-steps", type=int, default=200)
     p.add_argument("--layout-pool", type=int, default=400, help="train on layout seeds 100000..100000+N-1")
     p.add_argument("--cost-limit", type=float, default=0.0, help="ppo-lag: the episode cost allowed")
@@ -191,6 +207,8 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     for name in ("timesteps", "n_steps", "batch_size", "epochs", "layout_pool", "max_steps"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
+    if not (np.isfinite(args.cost_coef) and args.cost_coef >= 0):
+        p.error("--cost-coef must be a finite number >= 0")
     bad = [f for f in args.families.split(",") if f not in SPEC_FAMILIES]
     if bad:
         p.error(f"unknown families {bad}; choose from {', '.join(SPEC_FAMILIES)}")

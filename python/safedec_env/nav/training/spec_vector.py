@@ -58,12 +58,13 @@ def reader_of(shielded: Any) -> SpecFeatureReader:
 class SpecVector(gym.ObservationWrapper):
     """SafeNav's observation as the spec vector, normalised as ``policy`` does (training envs).
 
-    Wraps a :class:`~safedec_env.wrapper.SafeDecWrapper` around SafeNav; keeps its ``action_masks``."""
+    Wraps ``env``: a :class:`~safedec_env.wrapper.SafeDecWrapper` around SafeNav, or a reward wrapper
+    around one (then pass the SafeDecWrapper as ``shielded``); keeps its ``action_masks``."""
 
-    def __init__(self, shielded: gym.Env, policy: NumpyPolicy):
-        super().__init__(shielded)
-        self.shielded, self.policy = shielded, policy
-        self.reader = reader_of(shielded)
+    def __init__(self, env: gym.Env, policy: NumpyPolicy, shielded: Optional[gym.Env] = None):
+        super().__init__(env)
+        self.shielded, self.policy = (shielded if shielded is not None else env), policy
+        self.reader = reader_of(self.shielded)
         c = policy.obs_clip
         self.observation_space = spaces.Box(-c, c, shape=(policy.obs_dim,), dtype=np.float32)
 
