@@ -111,7 +111,7 @@ def main(argv: Sequence[str] = None) -> None:
     if not paths:
         from safedec_env.nav.cli import main as safedec
 
-        cmd = ["eval", "--policy", *args.policy, "--modes", *args.modes, "--episodes", str(args.episodes), "--seed",
+        cmd = ["--policy", *args.policy, "--modes", *args.modes, "--episodes", str(args.episodes), "--seed",
                str(args.seed), "--margin", args.margin, "--workers", str(args.workers), "--no-figures", "--quiet",
                "--resume", "--out", str(out)] + (["--specs", *args.specs] if args.specs else [])
         rc = safedec(cmd)
