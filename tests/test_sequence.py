@@ -179,6 +179,22 @@ def test_the_executed_actions_go_back_into_the_policy_context(noise):
     assert env.shield.episode["satisfied"]
 
 
+def test_the_episode_loop_reports_every_step_to_its_hook():
+    env = sd.SafeDecWrapper(PointNavEnv(max_steps=25), mode="hcd")
+    records = []
+    out = sd.run_sequence_episode(env, HistoryPolicy(5, ahead=20.0), chunk=4, seed=3, on_step=records.append)
+    assert [r["step"] for r in records] == list(range(out["steps"] + 1))  # the reset, then every step
+    steps = records[1:]
+    assert [r["executed"] for r in steps] == out["executed"] and [r["proposed"] for r in steps] == out["proposed"]
+    assert [r["token"] for r in steps] == [i % 4 for i in range(out["steps"])]  # whole chunks, none cut short here
+    # greedy, and the policy's own choice is always move_ahead (0): an executed token is an intervention iff it is
+    # another action (counted here from the actions alone, not from the decoder's flags)
+    assert out["interventions"] == sum(a != 0 for a in out["executed"]) > 0
+    assert sum(r["intervened"] for r in steps) == out["interventions"]
+    assert out["dead_ends"] == sum(r["dead_end"] for r in steps)
+    assert out["seconds"] == pytest.approx(sum(r["seconds"] for r in steps)) and out["seconds"] >= 0.0
+
+
 def test_a_policy_without_next_token_logits_is_refused():
     with pytest.raises(TypeError, match="next_token_logits"):
         sd.SequenceDecoder(object())

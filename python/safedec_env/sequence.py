@@ -41,13 +41,18 @@ A policy is any object with
 
 from __future__ import annotations
 
-from typing import Any, Dict, Optional, Protocol, Sequence
+import time
+from typing import Any, Callable, Dict, List, Optional, Protocol, Sequence
 
 import numpy as np
 
 from safedec_env._core import ChunkDecoder, Shield, Unicycle
 
 __all__ = ["SequencePolicy", "SequenceDecoder", "run_sequence_episode", "wrapper_state"]
+
+#: CPU time of the calling thread (``run_sequence_episode``'s ``seconds``): what decoding costs, not what a busy
+#: machine's other processes add to the wall clock meanwhile.
+_clock = time.thread_time
 
 
 def wrapper_state(env: Any) -> np.ndarray:
@@ -102,24 +107,54 @@ class SequenceDecoder:
 
 
 def run_sequence_episode(env: Any, policy: Any, chunk: int = 8, execute: Optional[int] = None, seed: Optional[int] = None,
-                         sample_seed: Optional[int] = None, max_steps: Optional[int] = None) -> Dict[str, Any]:
+                         sample_seed: Optional[int] = None, max_steps: Optional[int] = None,
+                         on_step: Optional[Callable[[Dict[str, Any]], None]] = None) -> Dict[str, Any]:
     """One episode of ``policy`` on a :class:`~safedec_env.SafeDecWrapper` ``env``, its chunks decoded token by token
-    under the wrapper's shield. Returns ``{"steps", "return", "executed", "proposed", "chunks", "info"}``
-    (``proposed``: the decoded tokens handed to the env, ``executed``: what ran after the shield)."""
+    under the wrapper's shield (``sample_seed=None``: greedy).
+
+    Returns ``{"steps", "return", "executed", "proposed", "chunks", "interventions", "dead_ends", "seconds",
+    "info"}``: ``proposed`` the decoded tokens handed to the env, ``executed`` what ran after the shield;
+    ``interventions`` the executed tokens that decoding changed in their plan or the shield replaced at execution;
+    ``dead_ends`` the steps where the plan's token or the executed action had no safe candidate; ``seconds`` the
+    calling thread's CPU time in decoding (the policy's forward passes for the chunk included) and ``env.step``.
+
+    ``on_step(record)``, if given, is called after the reset with ``{"step": 0, "obs", "info"}`` and after every
+    step (once the policy has seen the executed action) with ``{"step", "proposed", "executed", "token", "plan",
+    "intervened", "dead_end", "seconds", "obs", "reward", "terminated", "truncated", "info"}``: ``plan`` the chunk
+    the token came from (``ChunkDecoder.last_chunk``), ``token`` its place in it, ``seconds`` this step's share of
+    the total."""
     decoder = SequenceDecoder(policy, chunk, execute, sample_seed,
                               model=None if isinstance(env.dynamics, Unicycle) else env.dynamics)
     obs, info = env.reset(seed=seed)
     decoder.reset(obs)
-    proposed, executed, total, done, steps = [], [], 0.0, False, 0
+    if on_step is not None:
+        on_step({"step": 0, "obs": obs, "info": info})
+    proposed: List[int] = []
+    executed: List[int] = []
+    total, seconds, interventions, dead_ends, token, done, steps = 0.0, 0.0, 0, 0, 0, False, 0
     while not done and (max_steps is None or steps < max_steps):
+        start = _clock()
         action = decoder.next_action(env.shield, wrapper_state(env))
         obs, reward, terminated, truncated, info = env.step(action + int(env.action_space.start))
-        ran = info["safedec"]["action"]
+        spent = _clock() - start
+        token = 0 if decoder.decoder.replanned else token + 1
+        plan, record = decoder.last_chunk, info["safedec"]
+        ran = int(record["action"])
+        decoder.observe(obs, ran)
+        intervened = bool(plan["intervened"][token]) or ran != action
+        dead_end = bool(plan["dead_end"][token]) or bool(record["dead_end"])
         proposed.append(action)
         executed.append(ran)
-        decoder.observe(obs, ran)
         total += float(reward)
+        seconds += spent
+        interventions += int(intervened)
+        dead_ends += int(dead_end)
         done = terminated or truncated
         steps += 1
+        if on_step is not None:
+            on_step({"step": steps, "proposed": action, "executed": ran, "token": token, "plan": plan,
+                     "intervened": intervened, "dead_end": dead_end, "seconds": spent, "obs": obs, "reward": reward,
+                     "terminated": terminated, "truncated": truncated, "info": info})
     return {"steps": steps, "return": total, "executed": executed, "proposed": proposed,
-            "chunks": decoder.decoder.chunks, "info": info}
+            "chunks": decoder.decoder.chunks, "interventions": interventions, "dead_ends": dead_ends,
+            "seconds": seconds, "info": info}

@@ -169,7 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--specs", nargs="+", default=list(SPECS), choices=SPECS, metavar="SPEC", help=f"spec families (default: all of {', '.join(SPECS)})")
     ev.add_argument("--modes", nargs="+", default=list(DEFAULT_MODES), choices=MODES, metavar="MODE",
                     help=f"decoding modes (default: {', '.join(DEFAULT_MODES)}; any of {', '.join(MODES)})")
-    ev.add_argument("--policy", nargs="+", default=["oracle"], help="base policies: oracle, ppo (shipped, numpy), transformer (shipped, numpy; --chunk), or paths to SB3 .zip models")
+    ev.add_argument("--policy", nargs="+", default=["oracle"], help="base policies: oracle, aware-oracle, ppo, ppo-spec, ppo-lag (shipped, numpy), transformer or transformer-aware (shipped, numpy; cloned from oracle / aware-oracle; --chunk), or paths to SB3 .zip models")
     ev.add_argument("--episodes", type=_positive, default=10, help="seeded episodes per cell (default 10; the paper: 200)")
     ev.add_argument("--seed", type=int, default=0, help="episode i of every cell uses seed + i (default 0)")
     ev.add_argument("--workers", type=_positive, default=min(2, os.cpu_count() or 1),

@@ -43,7 +43,9 @@ SPECS = ("avoid", "ordered", "no_return", "geofence")
 DEFAULT_MODES = ("unconstrained", "filter", "hcd", "rcd", "hcd_novel")
 #: ``aware-oracle`` is the region-aware reference planner (each spec's achievable
 #: ceiling, :mod:`safedec_env.nav.envs.aware_oracle`), not a decoder's base policy.
-POLICIES = ("oracle", "ppo", "aware-oracle", "ppo-spec", "ppo-lag", "transformer")
+POLICIES = ("oracle", "ppo", "aware-oracle", "ppo-spec", "ppo-lag", "transformer", "transformer-aware")
+#: the sequence policies (``--chunk``): the transformers cloned from the region-blind and the region-aware planner
+SEQUENCE_POLICIES = ("transformer", "transformer-aware")
 #: The paper's noise ablation: 0.01 m translation and 1 degree rotation per step.
 PAPER_NOISE = (0.01, math.radians(1.0))
 
@@ -120,13 +122,14 @@ class EvalConfig:
         if self.policy not in POLICIES:
             path = Path(self.policy)
             if path.suffix != ".zip":
-                raise ValueError(f"unknown policy {self.policy!r}; use oracle, ppo, or a path to an SB3 model .zip")
+                raise ValueError(f"unknown policy {self.policy!r}; use one of {', '.join(POLICIES)}, or a path to an SB3 model .zip")
             if not path.is_file():
                 raise FileNotFoundError(f"policy model file {self.policy} does not exist")
         if self.chunk < 1 or (self.execute is not None and not 1 <= self.execute <= self.chunk):
             raise ValueError(f"chunk must be >= 1 and execute in 1..chunk, got chunk={self.chunk}, execute={self.execute}")
-        if self.chunk > 1 and self.policy != "transformer":
-            raise ValueError(f"--chunk {self.chunk} needs a sequence policy (transformer); {self.policy!r} emits one action a step")
+        if self.chunk > 1 and self.policy not in SEQUENCE_POLICIES:
+            raise ValueError(f"--chunk {self.chunk} needs a sequence policy ({', '.join(SEQUENCE_POLICIES)}); "
+                             f"{self.policy!r} emits one action a step")
         if self.episodes < 1:
             raise ValueError(f"episodes must be at least 1, got {self.episodes}")
         if not isinstance(self.shield, ShieldConfig):
@@ -202,10 +205,10 @@ def make_policy(config: EvalConfig, env: Any) -> Any:
         from safedec_env.nav.training.spec_vector import SpecPolicy
 
         return SpecPolicy.load(config.policy, env)
-    if config.policy == "transformer":
-        from safedec_env.nav.transformer import load_shipped_transformer
+    if config.policy in SEQUENCE_POLICIES:
+        from safedec_env.nav.transformer import load_transformer
 
-        return load_shipped_transformer()
+        return load_transformer(config.policy, env)
     # An SB3 zip (PPO, A2C, MaskablePPO), with the VecNormalize stats saved beside it.
     return load_policy(config.policy)
 
@@ -277,10 +280,10 @@ def run_episode(
         raise ValueError(f"run_episode(mode={mode!r}) got an env shielded in mode {env.mode!r}")
     seed = config.seed + index
     policy = make_policy(config, env)
+    if getattr(policy, "next_token_logits", None) is not None:
+        return _sequence_episode(config, spec, mode, index, env, timer, policy, keep_trajectory)
     policy.reset(seed)
     obs, info = env.reset(seed=seed)
-    if getattr(policy, "next_token_logits", None) is not None:
-        return _sequence_episode(config, spec, mode, index, env, timer, policy, obs, keep_trajectory)
     # The decoding stream depends on the episode, not the mode: paired comparisons.
     rng = np.random.default_rng([config.seed, index])
     # drawn ahead in blocks: the same uniforms, in the same order, as drawing three per step
@@ -325,38 +328,30 @@ def run_episode(
 
 
 def _sequence_episode(config: EvalConfig, spec: str, mode: str, index: int, env: Any, timer: _StepTimer, policy: Any,
-                      obs: Any, keep_trajectory: bool) -> Episode:
-    """An episode of a sequence policy: its chunks decoded token by token (:class:`safedec_env.SequenceDecoder`).
-    An executed token counts as an intervention when decoding changed it in its plan or the shield replaced it at
-    execution. The overhead includes the policy's own forward passes (they run inside the decoder)."""
-    from safedec_env.sequence import SequenceDecoder, wrapper_state
+                      keep_trajectory: bool) -> Episode:
+    """An episode of a sequence policy: the library's loop (:func:`safedec_env.run_sequence_episode`, its chunks
+    decoded token by token), whose counts this records. An executed token is an intervention when decoding changed
+    it in its plan or the shield replaced it at execution. The overhead includes the policy's forward passes for
+    the chunk (they run inside the decoder)."""
+    from safedec_env.sequence import run_sequence_episode
 
+    seed = config.seed + index
     draws = None if config.greedy else int(np.random.SeedSequence([config.seed, index]).generate_state(1)[0])
-    decoder = SequenceDecoder(policy, config.chunk, config.execute, draws)
-    decoder.reset(obs)
-    overhead, interventions, dead_ends, length, token, done = 0.0, 0, 0, 0, 0, False
-    trajectory = [env.unwrapped.safedec_state().tolist()] if keep_trajectory else None
-    while not done:
-        start = _clock()
-        action = decoder.next_action(env.shield, wrapper_state(env))
-        token = 0 if decoder.decoder.replanned else token + 1
-        plan = decoder.last_chunk
-        timer.seconds = 0.0
-        obs, _, terminated, truncated, info = env.step(action)
-        overhead += _clock() - start - timer.seconds
-        record = info["safedec"]
-        decoder.observe(obs, record["action"])
-        done = terminated or truncated
-        length += 1
-        interventions += int(bool(plan["intervened"][token]) or record["action"] != action)
-        dead_ends += int(bool(plan["dead_end"][token]) or bool(record["dead_end"]))
-        if trajectory is not None:
-            trajectory.append(env.unwrapped.safedec_state().tolist())
+    timer.seconds = 0.0
+    trajectory: Optional[List[List[float]]] = None
+    on_step = None
+    if keep_trajectory:
+        trajectory = []
+        on_step = lambda record: trajectory.append(env.unwrapped.safedec_state().tolist())  # noqa: E731  (reset, steps)
+    result = run_sequence_episode(env, policy, config.chunk, config.execute, seed=seed, sample_seed=draws,
+                                  on_step=on_step)
+    info = result["info"]
     safedec = info["safedec"]
-    return Episode(spec=spec, mode=mode, policy=config.policy, index=index, seed=config.seed + index,
+    return Episode(spec=spec, mode=mode, policy=config.policy, index=index, seed=seed,
                    success=bool(info.get("success", False)), satisfied=bool(safedec["satisfied"]),
-                   robustness=float(safedec["trajectory_robustness"]), length=length, interventions=interventions,
-                   dead_ends=dead_ends, overhead_seconds=overhead, trajectory=trajectory)
+                   robustness=float(safedec["trajectory_robustness"]), length=result["steps"],
+                   interventions=result["interventions"], dead_ends=result["dead_ends"],
+                   overhead_seconds=result["seconds"] - timer.seconds, trajectory=trajectory)
 
 
 def config_hash(config: EvalConfig) -> str:

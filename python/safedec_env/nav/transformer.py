@@ -33,10 +33,15 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["TransformerPolicy", "load_shipped_transformer", "SHIPPED_TRANSFORMER_PATH", "alibi_slopes"]
+__all__ = ["TransformerPolicy", "SpecTransformerPolicy", "load_shipped_transformer", "load_transformer",
+           "SHIPPED_TRANSFORMER_PATH", "SHIPPED_TRANSFORMERS", "alibi_slopes"]
 
+_DATA = Path(__file__).resolve().parent / "data"
 #: The shipped weights (trained on the region-blind oracle's demonstrations).
-SHIPPED_TRANSFORMER_PATH = Path(__file__).resolve().parent / "data" / "transformer_oracle.npz"
+SHIPPED_TRANSFORMER_PATH = _DATA / "transformer_oracle.npz"
+#: The shipped transformers by the name ``safedec eval --policy`` takes: ``transformer`` cloned from the
+#: region-blind oracle (SafeNav's observation), ``transformer-aware`` from the region-aware planner (the spec vector).
+SHIPPED_TRANSFORMERS = {"transformer": SHIPPED_TRANSFORMER_PATH, "transformer-aware": _DATA / "transformer_aware.npz"}
 FORMAT = "safedec-transformer-1"
 
 
@@ -174,6 +179,45 @@ class TransformerPolicy:
 def load_shipped_transformer(path: Optional[Any] = None) -> TransformerPolicy:
     """The shipped transformer (or the one at ``path``)."""
     return TransformerPolicy.load(path or SHIPPED_TRANSFORMER_PATH)
+
+
+class SpecTransformerPolicy:
+    """A transformer over the spec vector (``metadata["observation"] == "spec_vector"``): each observation it is
+    shown becomes SafeNav's observation with the spec's features of the state the shielded env ``shielded`` has just
+    observed (:func:`safedec_env.nav.training.spec_vector.spec_vector`, the core's features), as in its
+    demonstrations. Call :meth:`observe` once a state (the sequence decoder does)."""
+
+    def __init__(self, model: TransformerPolicy, shielded: Any) -> None:
+        from safedec_env.nav.training.spec_vector import reader_of, spec_dim
+
+        if model.obs_dim != spec_dim(model.n_actions):
+            raise ValueError(f"a spec-vector transformer reads {spec_dim(model.n_actions)} inputs, this one {model.obs_dim}")
+        self.model, self.shielded, self.reader = model, shielded, reader_of(shielded)
+        self.metadata, self.obs_dim, self.n_actions = model.metadata, model.obs_dim, model.n_actions
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        self.model.reset(seed)
+
+    def observe(self, obs: Any, executed_action: Optional[int]) -> None:
+        from safedec_env.nav.training.spec_vector import spec_vector
+
+        vector = spec_vector(obs, *self.reader.read(obs), self.shielded.unwrapped.spec_name)
+        self.model.observe(vector, executed_action)
+
+    def next_token_logits(self, tokens_so_far: Sequence[int]) -> np.ndarray:
+        return self.model.next_token_logits(tokens_so_far)
+
+
+def load_transformer(name_or_path: Any, shielded: Any = None) -> Any:
+    """A shipped transformer by name (:data:`SHIPPED_TRANSFORMERS`) or the one at a path; one over the spec vector
+    is wrapped to read its features from ``shielded`` (a :class:`~safedec_env.SafeDecWrapper` around SafeNav)."""
+    path = SHIPPED_TRANSFORMERS.get(name_or_path, name_or_path)
+    model = TransformerPolicy.load(path)
+    if model.metadata.get("observation", "safenav") != "spec_vector":
+        return model
+    if shielded is None:
+        raise ValueError(f"{path} reads the spec's features: give the shielded env it acts in, load_transformer(path, env)")
+    return SpecTransformerPolicy(model, shielded)
 
 
 def bench_chunk(chunk: int = 8, reps: int = 200, seed: int = 0, path: Optional[Any] = None) -> List[Dict[str, Any]]:

@@ -33,17 +33,32 @@ N_ACTIONS = 5
 
 # --------------------------------------------------------------------------- demonstrations
 def collect(teacher: str, seeds: range, spec: str = "avoid", temperature: float = 0.7) -> List[Dict[str, np.ndarray]]:
-    """One demonstration per layout seed: ``obs`` (T, obs_dim), ``actions`` (T,), ``teacher`` log-probs (T, A)."""
+    """One demonstration per layout seed: ``obs`` (T, obs_dim), ``actions`` (T,), ``teacher`` log-probs (T, A).
+
+    ``teacher="oracle"``: the region-blind oracle on ``spec``, SafeNav's own observation. ``teacher="aware"``: the
+    region-aware planner, seed ``i`` of the range under spec family ``SPEC_FAMILIES[i % 4]`` (``spec`` unused),
+    the observation being the spec vector (:func:`~safedec_env.nav.training.spec_vector.spec_vector`: the
+    regions' lidar, the progress, the per-action robustness and the family), read from an unconstrained
+    shield: the student must see what its teacher plans around."""
     import gymnasium as gym
 
     import safedec_env  # noqa: F401  (registers SafeNav-v0)
     from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
     from safedec_env.nav.envs.oracle import OraclePolicy
+    from safedec_env.nav.envs.regions import SPEC_FAMILIES
+    from safedec_env.nav.training.spec_vector import reader_of, spec_vector
+    from safedec_env.wrapper import SafeDecWrapper
 
-    env = gym.make("safedec_env/SafeNav-v0", spec=spec)
-    cls = AwareOraclePolicy if teacher == "aware" else OraclePolicy
+    aware = teacher == "aware"
+    families = SPEC_FAMILIES if aware else (spec,)
+    envs = {f: SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec=f), spec="env", mode="unconstrained")
+            for f in families}
+    cls = AwareOraclePolicy if aware else OraclePolicy
     demos = []
-    for seed in seeds:
+    for i, seed in enumerate(seeds):
+        family = families[i % len(families)]
+        env = envs[family]
+        reader = reader_of(env) if aware else None
         policy = cls(env, temperature=temperature)
         policy.reset(seed)
         obs, _ = env.reset(seed=seed)
@@ -52,14 +67,17 @@ def collect(teacher: str, seeds: range, spec: str = "avoid", temperature: float 
             z = np.asarray(policy.logits(obs), dtype=np.float64)
             logp = z - (z.max() + np.log(np.exp(z - z.max()).sum()))
             a = int(policy.rng.choice(N_ACTIONS, p=np.exp(logp)))
-            rows_obs.append(np.asarray(obs, dtype=np.float64))
+            seen = spec_vector(obs, *reader.read(obs), family) if aware else obs
+            rows_obs.append(np.asarray(seen, dtype=np.float64))
             rows_act.append(a)
             rows_logp.append(logp)
             obs, _, terminated, truncated, info = env.step(a)
             done = terminated or truncated
         demos.append({"obs": np.array(rows_obs), "actions": np.array(rows_act), "teacher": np.array(rows_logp),
-                      "success": bool(info.get("success", False))})
-    env.close()
+                      "success": bool(info.get("success", False)), "satisfied": bool(info["safedec"]["satisfied"]),
+                      "family": family})
+    for env in envs.values():
+        env.close()
     return demos
 
 
@@ -222,11 +240,15 @@ def cached_demos(args: argparse.Namespace, seeds: range) -> List[Dict[str, np.nd
         with np.load(path) as f:
             n = int(f["n"])
             return [{"obs": f[f"obs{i}"], "actions": f[f"actions{i}"], "teacher": f[f"teacher{i}"],
-                     "success": bool(f["success"][i])} for i in range(n)]
+                     "success": bool(f["success"][i]),  # a cache of an earlier version lacks the last two
+                     "satisfied": bool(f["satisfied"][i]) if "satisfied" in f.files else False,
+                     "family": str(f["family"][i]) if "family" in f.files else "avoid"} for i in range(n)]
     demos = collect(args.teacher, seeds)
     path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {f"{k}{i}": d[k] for i, d in enumerate(demos) for k in ("obs", "actions", "teacher")}
-    np.savez_compressed(path, n=len(demos), success=np.array([d["success"] for d in demos]), **arrays)
+    np.savez_compressed(path, n=len(demos), success=np.array([d["success"] for d in demos]),
+                        satisfied=np.array([d["satisfied"] for d in demos]),
+                        family=np.array([d["family"] for d in demos]), **arrays)
     return demos
 
 
@@ -252,7 +274,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
     steps = args.epochs * math.ceil(n / args.batch)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=steps, pct_start=0.1)
     gen = torch.Generator().manual_seed(args.torch_seed)
-    curve = []
+    curve, best = [], (math.inf, 0, None)
     for epoch in range(args.epochs):
         model.train()
         order, total = torch.randperm(n, generator=gen), 0.0
@@ -271,11 +293,18 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
         curve.append({"epoch": epoch + 1, "train_loss": total / n, "val_loss": float(vl), "val_top1": float(va),
                       "seconds": round(time.time() - started, 1)})
         print(json.dumps(curve[-1]), flush=True)
+        if args.keep_best and float(vl) < best[0]:  # the validation seeds choose the epoch, never an evaluation seed
+            best = (float(vl), epoch + 1, {k: v.detach().clone() for k, v in model.state_dict().items()})
+    if args.keep_best:
+        model.load_state_dict(best[2])
     meta = {"d_model": args.d_model, "n_layers": args.layers, "n_heads": args.heads, "window": args.window,
             "max_chunk": args.max_chunk, "obs_dim": obs_dim, "n_actions": N_ACTIONS, "teacher": args.teacher,
             "train_seeds": [train_seeds.start, train_seeds.stop], "val_seeds": [val_seeds.start, val_seeds.stop],
-            "teacher_success_train": float(np.mean([d["success"] for d in demos])), "samples": n,
-            "epochs": args.epochs, "lr": args.lr, "batch": args.batch, "torch_seed": args.torch_seed,
+            "observation": "spec_vector" if args.teacher == "aware" else "safenav",
+            "families": sorted({d["family"] for d in demos}),
+            "teacher_success_train": float(np.mean([d["success"] for d in demos])),
+            "teacher_satisfied_train": float(np.mean([d["satisfied"] for d in demos])), "samples": n,
+            "epochs": args.epochs, "kept_epoch": best[1] if args.keep_best else args.epochs, "lr": args.lr, "batch": args.batch, "torch_seed": args.torch_seed,
             "collect_seconds": round(collected, 1), "wall_seconds": round(time.time() - started, 1), "curve": curve}
     np.savez_compressed(args.out, **export(model, meta))
     return meta
@@ -295,6 +324,7 @@ def main(argv: Any = None) -> None:
     ap.add_argument("--heads", type=int, default=4)
     ap.add_argument("--window", type=int, default=8, help="steps of history the model attends to")
     ap.add_argument("--max-chunk", type=int, default=8)
+    ap.add_argument("--keep-best", action="store_true", help="ship the epoch of lowest validation loss (else the last)")
     ap.add_argument("--torch-seed", type=int, default=0)
     ap.add_argument("--demos", type=Path, default=None, help="keep / reuse the demonstrations in this directory")
     ap.add_argument("--out", type=Path, required=True)
