@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from safedec_env.nav.transformer import TransformerPolicy, load_shipped_transformer
+from safedec_env.nav.transformer import SHIPPED_TRANSFORMERS, TransformerPolicy, load_shipped_transformer, load_transformer
 
 torch = pytest.importorskip("torch")
 bc = pytest.importorskip("safedec_env.nav.training.transformer_bc")
@@ -55,8 +55,9 @@ def test_the_cache_equals_torch_on_a_random_model_past_the_window(window, layers
     assert compare(model, policy, episode(obs_dim, 4 * window + 3, seed=1), window, layers, max_chunk) < 1e-9
 
 
-def test_the_shipped_weights_give_torchs_logits_to_1e5():
-    policy = load_shipped_transformer()
+@pytest.mark.parametrize("name", sorted(SHIPPED_TRANSFORMERS))
+def test_the_shipped_weights_give_torchs_logits_to_1e5(name):
+    policy = TransformerPolicy.load(SHIPPED_TRANSFORMERS[name])
     m = policy.metadata
     model = bc.build_model(m["obs_dim"], m["d_model"], m["n_layers"], m["n_heads"], m["window"], m["max_chunk"], 0)
     bc.load_weights(model, {k: policy.p[k] for k in policy.p})
@@ -84,6 +85,8 @@ def test_safedec_eval_runs_the_transformer_in_chunks_deterministically():
     first, again = (experiment.run_episode(config, "avoid", "hcd", 3) for _ in range(2))
     assert first.length > 0
     assert (first.length, first.success, first.robustness) == (again.length, again.success, again.robustness)
+    traced = experiment.run_episode(config, "avoid", "hcd", 3, keep_trajectory=True)
+    assert len(traced.trajectory) == traced.length + 1 and traced.length == first.length  # the reset's state, then each step
     with pytest.raises(ValueError, match="sequence policy"):
         experiment.EvalConfig(policy="oracle", chunk=4).validated()
     with pytest.raises(ValueError, match="execute"):
@@ -99,3 +102,31 @@ def test_bench_chunk_times_the_decoding_and_the_policys_own_passes_in_the_same_c
     for r in rows:  # the policy's passes run inside the decoding: the decoding costs at least them
         assert 0 < r["policy_us"] <= r["decode_us"] and r["ratio"] >= 1.0 and r["chunk"] == 4
     assert "budget" in bench.chunk_table(rows)
+
+
+def test_the_aware_transformer_reads_the_spec_vector_of_the_state_its_shield_observed():
+    """Its observations are the spec vector laid out from the library's SpecObservation of the same env (an
+    independent route to the features): the wrapped policy's logits equal the bare model's fed those vectors."""
+    import gymnasium as gym
+
+    import safedec_env as sd
+    from safedec_env.nav.training.spec_vector import LIDAR_BINS, READ_PROGRESS, spec_vector
+    from safedec_env.spec_observation import SpecObservation
+
+    shielded = sd.SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec="ordered"), spec="env", mode="hcd")
+    env = SpecObservation(shielded, lidar_bins=LIDAR_BINS, progress_size=READ_PROGRESS)
+    aware, bare = load_transformer("transformer-aware", shielded), TransformerPolicy.load(SHIPPED_TRANSFORMERS["transformer-aware"])
+    obs, _ = env.reset(seed=7)
+    for policy in (aware, bare):
+        policy.reset()
+    action = None
+    for _ in range(6):
+        vector = spec_vector(obs["observation"], obs["spec_lidar"], obs["spec_progress"], obs["spec_robustness"], "ordered")
+        aware.observe(obs["observation"], action)
+        bare.observe(vector, action)
+        np.testing.assert_allclose(aware.next_token_logits([1, 2]), bare.next_token_logits([1, 2]), atol=1e-6)
+        action = int(np.argmax(aware.next_token_logits([])))
+        obs, *_ = env.step(action)
+    with pytest.raises(ValueError, match="shielded env"):
+        load_transformer("transformer-aware")
+    env.close()

@@ -10,8 +10,9 @@ embedding plus the embedding of its place in the chunk. It is a :class:`safedec_
 Architecture (pre-LayerNorm, GELU with the tanh approximation, ALiBi attention biases instead of positions, so a
 key/value cache stays valid as the window slides; a history token attends to the ``2 * window - 2`` tokens before it,
 a chunk token to the window ending at ``o_t`` and the chunk's tokens before it): ``d_model``, ``n_layers``,
-``n_heads`` in the weights' metadata. Trained by behaviour cloning on the planner oracle's demonstrations
-(:mod:`safedec_env.nav.training.transformer_bc`, docs/transformer.md). Inference is numpy with a key/value cache:
+``n_heads`` in the weights' metadata. Trained by behaviour cloning (:mod:`safedec_env.nav.training.transformer_bc`,
+docs/transformer.md): ``transformer`` on the region-blind oracle's demonstrations (SafeNav's observation),
+``transformer-aware`` on the region-aware planner's, over the spec vector (:class:`SpecTransformerPolicy`). Inference is numpy with a key/value cache:
 each observation, executed action and chunk token costs one token's forward pass, whatever the history length.
 
 >>> from safedec_env.nav.transformer import load_shipped_transformer

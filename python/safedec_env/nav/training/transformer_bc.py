@@ -8,8 +8,10 @@ teacher's log-probabilities. A training sample is a step ``t`` of an episode: th
 ``t .. t+max_chunk-1`` of the same demonstration (teacher forcing: chunk token ``j`` enters as the action the
 demonstration took). Loss: cross-entropy to the teacher's distribution, over the chunk positions inside the episode.
 
-    nice -n 10 python -m safedec_env.nav.training.transformer_bc --episodes 300 --epochs 40 \\
-        --out python/safedec_env/nav/data/transformer_oracle.npz
+    python -m safedec_env.nav.training.transformer_bc --episodes 100 --val-episodes 16 --epochs 25 \\
+        --d-model 32 --window 6 --out python/safedec_env/nav/data/transformer_oracle.npz
+    python -m safedec_env.nav.training.transformer_bc --teacher aware --episodes 400 --val-episodes 40 \\
+        --epochs 30 --d-model 32 --window 6 --keep-best --out python/safedec_env/nav/data/transformer_aware.npz
 
 needs torch (the ``[sb3]`` extra); ``torch.set_num_threads(1)``. Writes the weights ``.npz`` (numpy inference, no
 torch) with the curves and settings in its metadata; docs/transformer.md has the numbers.
