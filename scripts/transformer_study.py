@@ -1,0 +1,170 @@
+"""The transformer study of docs/transformer.md: run it in stages, then print its tables.
+
+    python scripts/transformer_study.py run runs/transformer_study --seed 0 --stages 10,25,50,100,150,200
+    python scripts/transformer_study.py tables runs/transformer_study
+
+``run``: one process, one worker, ``--margin auto`` resolved once. Each stage grows every cell to ``n`` episodes
+(the logs are ``safedec eval``'s episode logs; episodes already on disk are not run again), so a run stopped at any
+time has every cell at the last finished stage: ``transformer-aware`` at chunk sizes 1, 4, 8 in the five modes on
+the four specs (``aware_k{k}.jsonl``), its teacher ``aware-oracle`` unconstrained (``teacher.jsonl``), and the
+region-blind oracle and transformer unconstrained on avoid (``blind_*.jsonl``, 4n episodes, at most 200). The
+configs are built from ``safedec eval``'s own parser, so a cell's episodes are those of
+
+    safedec eval --policy transformer-aware --chunk K --margin auto --modes unconstrained filter hcd rcd hcd_novel \\
+        --episodes N --seed S --workers 1
+
+``tables``: the largest episode count every cell holds, and the tables (markdown) with Wilson intervals.
+"""
+
+import argparse
+import time
+from collections import defaultdict
+from dataclasses import replace
+from pathlib import Path
+
+from safedec_env.nav import eval as ex
+from safedec_env.nav.cli import build_parser, shield_config
+from safedec_env.nav.runner import EpisodeLog
+
+CHUNKS = (1, 4, 8)
+MODES = ("unconstrained", "filter", "hcd", "rcd", "hcd_novel")
+SPECS = ex.SPECS
+
+
+def config(policy, modes, specs, seed, margin_auto=True):
+    """The config ``safedec eval`` builds for these options (``--margin auto`` resolved)."""
+    argv = ["--policy", policy, "--modes", *modes, "--specs", *specs, "--seed", str(seed)]
+    args = build_parser().parse_args(argv + (["--margin", "auto"] if margin_auto else []))
+    return ex.EvalConfig(specs=tuple(args.specs), modes=tuple(args.modes), episodes=args.episodes, seed=args.seed,
+                         shield=shield_config(args), auto_margin=args.margin if isinstance(args.margin, str) else None,
+                         greedy=args.greedy, oracle_temperature=args.temperature,
+                         env_kwargs={"max_steps": args.max_steps}, chunk=1, execute=None, policy=policy).validated()
+
+
+def run(out: Path, seed: int, stages) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    say = lambda msg: print(time.strftime("%H:%M:%S", time.gmtime()), msg, flush=True)  # noqa: E731
+    main = config("transformer-aware", MODES, SPECS, seed)
+    teacher = config("aware-oracle", ["unconstrained"], SPECS, seed, margin_auto=False)
+    blind = config("oracle", ["unconstrained"], ["avoid"], seed, margin_auto=False)
+    blind_student = config("transformer", ["unconstrained"], ["avoid"], seed, margin_auto=False)
+    for n in stages:
+        t0 = time.process_time()
+        ex.run(replace(teacher, episodes=min(n, 200)), progress=False, log=out / "teacher.jsonl")
+        say(f"teacher {n} done, cpu {time.process_time() - t0:.1f}s")
+        for k in CHUNKS:
+            t0 = time.process_time()
+            ex.run(replace(main, chunk=k, episodes=n), progress=False, log=out / f"aware_k{k}.jsonl")
+            say(f"aware k={k} n={n} done, cpu {time.process_time() - t0:.1f}s")
+        if n >= 25:
+            t0 = time.process_time()
+            ex.run(replace(blind, episodes=min(4 * n, 200)), progress=False, log=out / "blind_oracle.jsonl")
+            ex.run(replace(blind_student, episodes=min(4 * n, 200)), progress=False, log=out / "blind_transformer.jsonl")
+            say(f"blind {min(4 * n, 200)} done, cpu {time.process_time() - t0:.1f}s")
+
+
+# --------------------------------------------------------------------------- tables
+def load(path: Path):
+    eps = {}
+    if path.is_file():
+        for r in EpisodeLog(path).records():
+            e = ex.Episode(**{k: v for k, v in r.items() if k != "config"})
+            eps[(e.spec, e.mode, e.index)] = e
+    return eps
+
+
+def complete(eps, specs, modes) -> int:
+    n = 0
+    while all((s, m, n) in eps for s in specs for m in modes):
+        n += 1
+    return n
+
+
+def ci(c, which) -> str:
+    lo, hi = getattr(c, which + "_ci")
+    return f"{100 * getattr(c, which):.1f} [{100 * lo:.0f},{100 * hi:.0f}]"
+
+
+def cell(eps, spec, mode, n):
+    return ex.Cell.of([eps[(spec, mode, i)] for i in range(n)])
+
+
+def tables(out: Path) -> None:
+    aware = {k: load(out / f"aware_k{k}.jsonl") for k in CHUNKS}
+    n = min(complete(aware[k], SPECS, MODES) for k in CHUNKS)
+    if n == 0:
+        raise SystemExit(f"no cell of {out} has a finished episode yet")
+    seed0 = min(e.seed for e in aware[1].values())
+    t = {k: {(s, m): cell(aware[k], s, m, n) for s in SPECS for m in MODES} for k in CHUNKS}
+    print(f"## transformer-aware, seeds {seed0}..{seed0 + n - 1}: {n} episodes per cell\n")
+    print("| spec | decoding | " + " | ".join(f"k = {k}: St / SR" for k in CHUNKS) + " |")
+    print("|---|---|" + "---:|" * len(CHUNKS))
+    for s in SPECS:
+        for m in MODES:
+            row = [f"{100 * t[k][(s, m)].satisfaction:.1f} / {100 * t[k][(s, m)].success:.1f}" for k in CHUNKS]
+            print(f"| {s} | {m} | " + " | ".join(row) + " |")
+    print("\n### every cell with its 95 % Wilson intervals\n")
+    print("| spec | decoding | k | St % [95% CI] | SR % [95% CI] | interv./step | dead ends/step | len | us/step |")
+    print("|---|---|---:|---|---|---:|---:|---:|---:|")
+    for s in SPECS:
+        for m in MODES:
+            for k in CHUNKS:
+                c = t[k][(s, m)]
+                print(f"| {s} | {m} | {k} | {ci(c, 'satisfaction')} | {ci(c, 'success')} | {c.intervention_rate:.3f} | "
+                      f"{c.dead_end_rate:.3f} | {c.mean_length:.1f} | {c.overhead_us_per_step:.0f} |")
+    print("\n### success against unconstrained (points, the same episodes), satisfaction in brackets\n")
+    print("| decoding | k | " + " | ".join(SPECS) + " | worst | mean | min St |")
+    print("|---|---:|" + "---:|" * (len(SPECS) + 3))
+    for m in MODES[1:]:
+        for k in CHUNKS:
+            d = [100 * (t[k][(s, m)].success - t[k][(s, "unconstrained")].success) for s in SPECS]
+            st = [100 * t[k][(s, m)].satisfaction for s in SPECS]
+            print(f"| {m} | {k} | " + " | ".join(f"{x:+.1f} ({y:.1f})" for x, y in zip(d, st))
+                  + f" | {min(d):+.1f} | {sum(d) / len(d):+.1f} | {min(st):.1f} |")
+    teacher = load(out / "teacher.jsonl")
+    m = min(complete(teacher, SPECS, ("unconstrained",)), n)
+    print(f"\n### against the teacher, unconstrained (seeds {seed0}..{seed0 + m - 1}, {m} episodes per spec)\n")
+    print("| spec | aware-oracle St / SR | transformer-aware k = 1 | k = 4 | k = 8 |")
+    print("|---|---|---|---|---|")
+    wins = defaultdict(int)
+    for s in SPECS:
+        c = cell(teacher, s, "unconstrained", m)
+        row, wins["teacher"] = [f"{ci(c, 'satisfaction')} / {ci(c, 'success')}"], wins["teacher"] + round(c.success * m)
+        for k in CHUNKS:
+            c = cell(aware[k], s, "unconstrained", m)
+            wins[k] += round(c.success * m)
+            row.append(f"{ci(c, 'satisfaction')} / {ci(c, 'success')}")
+        print(f"| {s} | " + " | ".join(row) + " |")
+    total = m * len(SPECS)
+    lo, hi = ex.wilson_interval(wins["teacher"], total)
+    print(f"| all four | SR {100 * wins['teacher'] / total:.1f} [{100 * lo:.0f},{100 * hi:.0f}] | "
+          + " | ".join(f"SR {100 * wins[k] / total:.1f} = {100 * wins[k] / max(wins['teacher'], 1):.0f} % of the teacher's"
+                       for k in CHUNKS) + " |")
+    bo, bt = load(out / "blind_oracle.jsonl"), load(out / "blind_transformer.jsonl")
+    nb = min(complete(bo, ("avoid",), ("unconstrained",)), complete(bt, ("avoid",), ("unconstrained",)))
+    if nb:
+        co, cs = cell(bo, "avoid", "unconstrained", nb), cell(bt, "avoid", "unconstrained", nb)
+        print(f"\n### region-blind: the oracle and its transformer (k = 1), avoid, unconstrained, seeds {seed0}..{seed0 + nb - 1}\n")
+        print("| policy | St % [95% CI] | SR % [95% CI] | mean length |\n|---|---|---|---:|")
+        print(f"| oracle (teacher) | {ci(co, 'satisfaction')} | {ci(co, 'success')} | {co.mean_length:.1f} |")
+        print(f"| transformer | {ci(cs, 'satisfaction')} | {ci(cs, 'success')} | {cs.mean_length:.1f} |")
+        print(f"\nthe student's success is {100 * cs.success / max(co.success, 1e-9):.0f} % of its teacher's ({nb} episodes)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("out", type=Path)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--stages", default="10,25,50,100,150,200")
+    sub.add_parser("tables").add_argument("out", type=Path)
+    args = ap.parse_args()
+    if args.command == "run":
+        run(args.out, args.seed, [int(x) for x in args.stages.split(",")])
+    else:
+        tables(args.out)
+
+
+if __name__ == "__main__":
+    main()
