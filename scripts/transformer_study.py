@@ -41,10 +41,10 @@ def config(policy, modes, specs, seed, margin_auto=True):
                          env_kwargs={"max_steps": args.max_steps}, chunk=1, execute=None, policy=policy).validated()
 
 
-def run(out: Path, seed: int, stages) -> None:
+def run(out: Path, seed: int, stages, chunks=CHUNKS, modes=MODES, blind: bool = True) -> None:
     out.mkdir(parents=True, exist_ok=True)
     say = lambda msg: print(time.strftime("%H:%M:%S", time.gmtime()), msg, flush=True)  # noqa: E731
-    main = config("transformer-aware", MODES, SPECS, seed)
+    main = config("transformer-aware", modes, SPECS, seed)
     teacher = config("aware-oracle", ["unconstrained"], SPECS, seed, margin_auto=False)
     blind = config("oracle", ["unconstrained"], ["avoid"], seed, margin_auto=False)
     blind_student = config("transformer", ["unconstrained"], ["avoid"], seed, margin_auto=False)
@@ -52,11 +52,11 @@ def run(out: Path, seed: int, stages) -> None:
         t0 = time.process_time()
         ex.run(replace(teacher, episodes=min(n, 200)), progress=False, log=out / "teacher.jsonl")
         say(f"teacher {n} done, cpu {time.process_time() - t0:.1f}s")
-        for k in CHUNKS:
+        for k in chunks:
             t0 = time.process_time()
             ex.run(replace(main, chunk=k, episodes=n), progress=False, log=out / f"aware_k{k}.jsonl")
             say(f"aware k={k} n={n} done, cpu {time.process_time() - t0:.1f}s")
-        if n >= 25:
+        if blind and n >= 25:
             t0 = time.process_time()
             ex.run(replace(blind, episodes=min(4 * n, 200)), progress=False, log=out / "blind_oracle.jsonl")
             ex.run(replace(blind_student, episodes=min(4 * n, 200)), progress=False, log=out / "blind_transformer.jsonl")
@@ -90,33 +90,35 @@ def cell(eps, spec, mode, n):
 
 
 def tables(out: Path) -> None:
-    aware = {k: load(out / f"aware_k{k}.jsonl") for k in CHUNKS}
-    n = min(complete(aware[k], SPECS, MODES) for k in CHUNKS)
+    chunks = [k for k in CHUNKS if (out / f"aware_k{k}.jsonl").is_file()]
+    aware = {k: load(out / f"aware_k{k}.jsonl") for k in chunks}
+    modes = [m for m in MODES if (SPECS[0], m, 0) in aware[chunks[0]]]
+    n = min(complete(aware[k], SPECS, modes) for k in chunks)
     if n == 0:
         raise SystemExit(f"no cell of {out} has a finished episode yet")
-    seed0 = min(e.seed for e in aware[1].values())
-    t = {k: {(s, m): cell(aware[k], s, m, n) for s in SPECS for m in MODES} for k in CHUNKS}
+    seed0 = min(e.seed for e in aware[chunks[0]].values())
+    t = {k: {(s, m): cell(aware[k], s, m, n) for s in SPECS for m in modes} for k in chunks}
     print(f"## transformer-aware, seeds {seed0}..{seed0 + n - 1}: {n} episodes per cell\n")
-    print("| spec | decoding | " + " | ".join(f"k = {k}: St / SR" for k in CHUNKS) + " |")
-    print("|---|---|" + "---:|" * len(CHUNKS))
+    print("| spec | decoding | " + " | ".join(f"k = {k}: St / SR" for k in chunks) + " |")
+    print("|---|---|" + "---:|" * len(chunks))
     for s in SPECS:
-        for m in MODES:
-            row = [f"{100 * t[k][(s, m)].satisfaction:.1f} / {100 * t[k][(s, m)].success:.1f}" for k in CHUNKS]
+        for m in modes:
+            row = [f"{100 * t[k][(s, m)].satisfaction:.1f} / {100 * t[k][(s, m)].success:.1f}" for k in chunks]
             print(f"| {s} | {m} | " + " | ".join(row) + " |")
     print("\n### every cell with its 95 % Wilson intervals\n")
     print("| spec | decoding | k | St % [95% CI] | SR % [95% CI] | interv./step | dead ends/step | len | us/step |")
     print("|---|---|---:|---|---|---:|---:|---:|---:|")
     for s in SPECS:
-        for m in MODES:
-            for k in CHUNKS:
+        for m in modes:
+            for k in chunks:
                 c = t[k][(s, m)]
                 print(f"| {s} | {m} | {k} | {ci(c, 'satisfaction')} | {ci(c, 'success')} | {c.intervention_rate:.3f} | "
                       f"{c.dead_end_rate:.3f} | {c.mean_length:.1f} | {c.overhead_us_per_step:.0f} |")
     print("\n### success against unconstrained (points, the same episodes), satisfaction in brackets\n")
     print("| decoding | k | " + " | ".join(SPECS) + " | worst | mean | min St |")
     print("|---|---:|" + "---:|" * (len(SPECS) + 3))
-    for m in MODES[1:]:
-        for k in CHUNKS:
+    for m in modes[1:]:
+        for k in chunks:
             d = [100 * (t[k][(s, m)].success - t[k][(s, "unconstrained")].success) for s in SPECS]
             st = [100 * t[k][(s, m)].satisfaction for s in SPECS]
             print(f"| {m} | {k} | " + " | ".join(f"{x:+.1f} ({y:.1f})" for x, y in zip(d, st))
@@ -130,7 +132,7 @@ def tables(out: Path) -> None:
     for s in SPECS:
         c = cell(teacher, s, "unconstrained", m)
         row, wins["teacher"] = [f"{ci(c, 'satisfaction')} / {ci(c, 'success')}"], wins["teacher"] + round(c.success * m)
-        for k in CHUNKS:
+        for k in chunks:
             c = cell(aware[k], s, "unconstrained", m)
             wins[k] += round(c.success * m)
             row.append(f"{ci(c, 'satisfaction')} / {ci(c, 'success')}")
@@ -139,7 +141,7 @@ def tables(out: Path) -> None:
     lo, hi = ex.wilson_interval(wins["teacher"], total)
     print(f"| all four | SR {100 * wins['teacher'] / total:.1f} [{100 * lo:.0f},{100 * hi:.0f}] | "
           + " | ".join(f"SR {100 * wins[k] / total:.1f} = {100 * wins[k] / max(wins['teacher'], 1):.0f} % of the teacher's"
-                       for k in CHUNKS) + " |")
+                       for k in chunks) + " |")
     bo, bt = load(out / "blind_oracle.jsonl"), load(out / "blind_transformer.jsonl")
     nb = min(complete(bo, ("avoid",), ("unconstrained",)), complete(bt, ("avoid",), ("unconstrained",)))
     if nb:
@@ -158,10 +160,14 @@ def main() -> None:
     r.add_argument("out", type=Path)
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--stages", default="10,25,50,100,150,200")
+    r.add_argument("--chunks", default="1,4,8")
+    r.add_argument("--modes", nargs="+", default=list(MODES), help="unconstrained first (the tables' reference)")
+    r.add_argument("--no-blind", action="store_true", help="leave out the region-blind pair")
     sub.add_parser("tables").add_argument("out", type=Path)
     args = ap.parse_args()
     if args.command == "run":
-        run(args.out, args.seed, [int(x) for x in args.stages.split(",")])
+        run(args.out, args.seed, [int(x) for x in args.stages.split(",")], [int(k) for k in args.chunks.split(",")],
+            tuple(args.modes), blind=not args.no_blind)
     else:
         tables(args.out)
 
