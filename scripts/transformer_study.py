@@ -46,7 +46,7 @@ def run(out: Path, seed: int, stages, chunks=CHUNKS, modes=MODES, blind: bool = 
     say = lambda msg: print(time.strftime("%H:%M:%S", time.gmtime()), msg, flush=True)  # noqa: E731
     main = config("transformer-aware", modes, SPECS, seed)
     teacher = config("aware-oracle", ["unconstrained"], SPECS, seed, margin_auto=False)
-    blind = config("oracle", ["unconstrained"], ["avoid"], seed, margin_auto=False)
+    blind_teacher = config("oracle", ["unconstrained"], ["avoid"], seed, margin_auto=False)
     blind_student = config("transformer", ["unconstrained"], ["avoid"], seed, margin_auto=False)
     for n in stages:
         t0 = time.process_time()
@@ -58,7 +58,7 @@ def run(out: Path, seed: int, stages, chunks=CHUNKS, modes=MODES, blind: bool = 
             say(f"aware k={k} n={n} done, cpu {time.process_time() - t0:.1f}s")
         if blind and n >= 25:
             t0 = time.process_time()
-            ex.run(replace(blind, episodes=min(4 * n, 200)), progress=False, log=out / "blind_oracle.jsonl")
+            ex.run(replace(blind_teacher, episodes=min(4 * n, 200)), progress=False, log=out / "blind_oracle.jsonl")
             ex.run(replace(blind_student, episodes=min(4 * n, 200)), progress=False, log=out / "blind_transformer.jsonl")
             say(f"blind {min(4 * n, 200)} done, cpu {time.process_time() - t0:.1f}s")
 
@@ -89,10 +89,10 @@ def cell(eps, spec, mode, n):
     return ex.Cell.of([eps[(spec, mode, i)] for i in range(n)])
 
 
-def tables(out: Path) -> None:
+def tables(out: Path, only=None) -> None:
     chunks = [k for k in CHUNKS if (out / f"aware_k{k}.jsonl").is_file()]
     aware = {k: load(out / f"aware_k{k}.jsonl") for k in chunks}
-    modes = [m for m in MODES if (SPECS[0], m, 0) in aware[chunks[0]]]
+    modes = [m for m in (only or MODES) if (SPECS[0], m, 0) in aware[chunks[0]]]
     n = min(complete(aware[k], SPECS, modes) for k in chunks)
     if n == 0:
         raise SystemExit(f"no cell of {out} has a finished episode yet")
@@ -126,8 +126,8 @@ def tables(out: Path) -> None:
     teacher = load(out / "teacher.jsonl")
     m = min(complete(teacher, SPECS, ("unconstrained",)), n)
     print(f"\n### against the teacher, unconstrained (seeds {seed0}..{seed0 + m - 1}, {m} episodes per spec)\n")
-    print("| spec | aware-oracle St / SR | transformer-aware k = 1 | k = 4 | k = 8 |")
-    print("|---|---|---|---|---|")
+    print("| spec | aware-oracle St / SR | " + " | ".join(f"transformer-aware k = {k}" for k in chunks) + " |")
+    print("|---|---|" + "---|" * len(chunks))
     wins = defaultdict(int)
     for s in SPECS:
         c = cell(teacher, s, "unconstrained", m)
@@ -163,13 +163,15 @@ def main() -> None:
     r.add_argument("--chunks", default="1,4,8")
     r.add_argument("--modes", nargs="+", default=list(MODES), help="unconstrained first (the tables' reference)")
     r.add_argument("--no-blind", action="store_true", help="leave out the region-blind pair")
-    sub.add_parser("tables").add_argument("out", type=Path)
+    tab = sub.add_parser("tables")
+    tab.add_argument("out", type=Path)
+    tab.add_argument("--modes", nargs="+", default=None, help="only these modes (unconstrained first)")
     args = ap.parse_args()
     if args.command == "run":
         run(args.out, args.seed, [int(x) for x in args.stages.split(",")], [int(k) for k in args.chunks.split(",")],
             tuple(args.modes), blind=not args.no_blind)
     else:
-        tables(args.out)
+        tables(args.out, args.modes)
 
 
 if __name__ == "__main__":
