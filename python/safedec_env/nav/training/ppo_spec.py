@@ -2,7 +2,11 @@
 on SafeNav's spec-aware vector, all four spec families at once (one env per family, the family in the
 observation), on layout seeds 100000.. (disjoint from the evaluation seeds 0..199 and 1000..1199).
 
-    nice -n 10 python -m safedec_env.nav.training.ppo_spec --method ppo-spec --timesteps 200000 --out runs/ppo_spec --ship
+    python -m safedec_env.nav.training.ppo_spec --method ppo-spec --timesteps 300000 --shaping aware --cost-coef 1 \\
+        --margin 0.02 --epochs 10 --out runs/ppo_spec_aware --ship
+
+(the shipped policy is that command's, stopped at 145k steps: docs/training.md). ``--shaping aware`` pays SafeNav's
+progress along the region-aware route (:mod:`.shaping`); ``--cost-coef`` charges ``info["cost"]`` beside the mask.
 
 Both start from the shipped spec-blind PPO (:func:`.spec_vector.extended_base`: its actor, zero weights
 on the spec features; the critic starts fresh). ``ppo-spec`` trains with the shield in ``hcd`` (the
