@@ -38,8 +38,8 @@ pub(crate) fn columns<'py, T: Serialize>(py: Python<'py>, rows: &[T]) -> PyResul
 #[derive(Default)]
 struct KeyCache {
     fields: Vec<((usize, usize), Py<PyString>)>,
-    /// Per struct (the addresses of its field names, in order), a dict of its keys.
-    templates: Vec<(Vec<(usize, usize)>, Py<PyDict>)>,
+    /// Per struct (the addresses of its field names, in order), a dict of its keys and the keys.
+    templates: Vec<(Vec<(usize, usize)>, Py<PyDict>, Vec<Py<PyString>>)>,
 }
 
 /// Locked once per conversion.
@@ -68,22 +68,23 @@ fn key<'py>(py: Python<'py>, keys: &mut KeyCache, k: &Cow<'static, str>) -> Boun
     s
 }
 
-/// An empty-valued dict of a struct's keys to fill (a plain new dict for a map of owned keys).
-fn dict_for<'py>(py: Python<'py>, keys: &mut KeyCache, entries: &[(Cow<'static, str>, Tree)]) -> PyResult<Bound<'py, PyDict>> {
-    let id: Option<Vec<(usize, usize)>> =
-        entries.iter().map(|(k, _)| if let Cow::Borrowed(name) = k { Some((name.as_ptr() as usize, name.len())) } else { None }).collect();
-    let Some(id) = id.filter(|id| !id.is_empty()) else { return Ok(PyDict::new(py)) };
-    if let Some((_, t)) = keys.templates.iter().find(|(i, _)| *i == id) {
-        return t.bind(py).copy();
+/// The template of the struct whose fields are `entries` (made on first sight; None for a map of owned keys).
+fn template(py: Python<'_>, keys: &mut KeyCache, entries: &[(Cow<'static, str>, Tree)]) -> PyResult<Option<usize>> {
+    let address = |k: &Cow<'static, str>| if let Cow::Borrowed(name) = k { Some((name.as_ptr() as usize, name.len())) } else { None };
+    let same = |id: &[(usize, usize)]| id.len() == entries.len() && id.iter().zip(entries).all(|(a, (k, _))| address(k) == Some(*a));
+    if let Some(i) = keys.templates.iter().position(|(id, ..)| same(id)) {
+        return Ok(Some(i));
     }
-    let template = PyDict::new(py);
-    for (k, _) in entries {
-        template.set_item(key(py, keys, k), py.None())?;
+    let Some(id) = entries.iter().map(|(k, _)| address(k)).collect::<Option<Vec<_>>>().filter(|id| !id.is_empty()) else { return Ok(None) };
+    if keys.templates.len() >= CACHED {
+        return Ok(None);
     }
-    if keys.templates.len() < CACHED {
-        keys.templates.push((id, template.clone().unbind()));
+    let (template, names) = (PyDict::new(py), entries.iter().map(|(k, _)| key(py, keys, k).unbind()).collect::<Vec<_>>());
+    for name in &names {
+        template.set_item(name.bind(py), py.None())?;
     }
-    template.copy()
+    keys.templates.push((id, template.unbind(), names));
+    Ok(Some(keys.templates.len() - 1))
 }
 
 /// The fields of `value` (a struct) set into `dict`, as a wrapper writes its record into the env's info.
@@ -111,11 +112,24 @@ fn convert<'py>(py: Python<'py>, keys: &mut KeyCache, t: &Tree) -> PyResult<Boun
             None => PyList::new(py, items.iter().map(|i| convert(py, keys, i)).collect::<PyResult<Vec<_>>>()?)?.into_any(),
         },
         Tree::Map(entries) => {
-            let d = dict_for(py, keys, entries)?;
-            for (k, v) in entries {
-                d.set_item(key(py, keys, k), convert(py, keys, v)?)?;
+            let values = entries.iter().map(|(_, v)| convert(py, keys, v)).collect::<PyResult<Vec<_>>>()?;
+            match template(py, keys, entries)? {
+                Some(i) => {
+                    let (_, dict, names) = &keys.templates[i];
+                    let d = dict.bind(py).copy()?;
+                    for (name, v) in names.iter().zip(values) {
+                        d.set_item(name.bind(py), v)?;
+                    }
+                    d.into_any()
+                }
+                None => {
+                    let d = PyDict::new(py);
+                    for ((k, _), v) in entries.iter().zip(values) {
+                        d.set_item(key(py, keys, k), v)?;
+                    }
+                    d.into_any()
+                }
             }
-            d.into_any()
         }
     })
 }
