@@ -66,6 +66,15 @@ pub struct Step {
     pub probs: Vec<f64>,
 }
 
+impl Step {
+    /// A free decoder's [`Verdict`](crate::decode::Verdict) with the distribution it drew from (the
+    /// agent's action is masked where that distribution gives it probability 0).
+    pub fn of_verdict(v: crate::decode::Verdict, probs: Vec<f64>) -> Step {
+        let masked = probs[v.agent_action] == 0.0;
+        Step { action: v.action, agent_action: v.agent_action, intervened: v.intervened, masked, dead_end: v.dead_end, enforced: true, probs }
+    }
+}
+
 /// What the shield did over the current episode, counted by [`Shield::act`]
 /// (every executed step goes through it), and the episode's safety cost
 /// (summed by [`Shield::commit`]).
@@ -173,6 +182,35 @@ impl Serialize for StepRecord {
             r.serialize_field("episode", &end.episode)?;
         }
         r.end()
+    }
+}
+
+/// What a vector shield's `observe` returns per env: the scores of the state
+/// just observed and the step's safety cost (stacked into `(B, ..)` arrays).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObservedRecord {
+    pub robustness: Vec<f64>,
+    pub bias: Vec<f64>,
+    pub mask: Vec<bool>,
+    pub dead_end: bool,
+    pub prefix_robustness: f64,
+    pub cost: f64,
+    pub cost_robustness: f64,
+}
+
+impl Shield {
+    /// This shield's [`ObservedRecord`].
+    pub fn observed_record(&self) -> ObservedRecord {
+        let (s, c) = (self.scores(), self.step_cost());
+        ObservedRecord {
+            robustness: s.robustness.clone(),
+            bias: s.bias.clone(),
+            mask: s.mask.clone(),
+            dead_end: s.dead_end,
+            prefix_robustness: s.prefix_robustness,
+            cost: c.cost,
+            cost_robustness: c.robustness,
+        }
     }
 }
 
