@@ -29,7 +29,7 @@ from .homegen import TARGET_TYPES, Home, generate_home
 from .planning import cost_to_go, descend, sample_field
 from .regions import SPEC_FAMILIES, generate_regions
 from .rendering import OffscreenRenderer, SafeNavRendering
-from .scene_cache import CACHES, FAST_SPEED, Transitions, compile_scene, frozen, read_only
+from .scene_cache import CACHES, FAST_SPEED, Transitions, compile_scene, frozen, read_only, start_cells
 from .robot import (
     GROUP_FURNITURE,
     GROUP_ROBOT,
@@ -396,7 +396,8 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         grid = home.grid
         for name in names:
             fields = self._get_field(home, name)
-            cand = self._start_cells(home, name, fields[0])
+            key = (home.seed, self.layout_size, self.n_rooms, name, self.success_radius, self.min_start_distance)
+            cand = start_cells(key, fields[0], home.grid.resolution, self.min_start_distance)
             if cand is None:
                 continue
             i, j = cand[int(rng.integers(len(cand)))]
@@ -404,26 +405,6 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             theta = wrap_angle(float(rng.uniform(-math.pi, math.pi)))
             return name, fields, (float(x), float(y), theta)
         return None
-
-    def _start_cells(self, home: Home, target: str, length: np.ndarray) -> Optional[np.ndarray]:
-        """The cells an episode to ``target`` may start in (``length``: its path-length field),
-        or None when the target is too close to everywhere; cached beside the fields."""
-        key = (home.seed, self.layout_size, self.n_rooms, target, self.success_radius, self.min_start_distance)
-
-        def make():
-            dist_m = length * home.grid.resolution
-            reach = np.isfinite(dist_m)
-            if not reach.any() or dist_m[reach].max() < 0.5:
-                return ()  # (an LRU keeps no None)
-            # small homes may have no cell min_start_distance away: then start in the
-            # farthest 40 % of the reachable range instead of rejecting the layout
-            thresh = min(self.min_start_distance, 0.6 * float(dist_m[reach].max()))
-            cand = np.argwhere(reach & (dist_m >= thresh))
-            read_only(cand)
-            return (cand,)
-
-        found = CACHES["starts"].get_or_make(key, make)
-        return found[0] if found else None
 
     def _build_model(self) -> None:
         """The episode's physics: the home's compiled scene with the base placed at the start, settled."""
@@ -442,12 +423,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             self._posed = None
         pos, quat = base_placement(*self.start_pose)
         key = (home_key, pos, quat)
-        placement = CACHES["placements"].get(key)
-        if placement is None:
-            placement = scene.place(pos, quat, SETTLE_STEPS, model, data)
-            CACHES["placements"].put(key, placement)
-        elif self._posed != key:
-            scene.pose(model, data, pos, quat)
+        placement = scene.placement(key, pos, quat, SETTLE_STEPS, model, data, posed=self._posed == key)
         # the settled state (every input of the next step is in it; the rest is recomputed)
         sig = mujoco.mjtState.mjSTATE_INTEGRATION
         mujoco.mj_setState(model, data, placement.settled, sig)

@@ -249,6 +249,19 @@ class Scene:
         return Placement(tuple(pos), tuple(quat), settled)
 
 
+    def placement(self, key: Hashable, pos: Sequence[float], quat: Sequence[float], settle_steps: int,
+                  model: mujoco.MjModel, data: mujoco.MjData, posed: bool) -> "Placement":
+        """The placement cached for ``key`` (the home and the base pose), the working ``model``
+        posed there (``posed``: it already is); placed and settled when not cached."""
+        placement = CACHES["placements"].get(key)
+        if placement is None:
+            placement = self.place(pos, quat, settle_steps, model, data)
+            CACHES["placements"].put(key, placement)
+        elif not posed:
+            self.pose(model, data, pos, quat)
+        return placement
+
+
 @dataclass
 class Placement:
     """The base at one start pose of a scene, and the scene's state after settling there."""
@@ -256,6 +269,27 @@ class Placement:
     pos: Tuple[float, ...]
     quat: Tuple[float, ...]
     settled: np.ndarray  # mjSTATE_INTEGRATION after the settling steps and mj_forward
+
+
+def start_cells(key: Hashable, length: np.ndarray, resolution: float, min_start_distance: float) -> Optional[np.ndarray]:
+    """The cells an episode may start in, given the path-length field (cells) to its target, cached
+    per ``key`` (the field's key and the minimum start distance); None when the target is too close
+    to everywhere."""
+
+    def make():
+        dist_m = length * resolution
+        reach = np.isfinite(dist_m)
+        if not reach.any() or dist_m[reach].max() < 0.5:
+            return ()  # (an LRU keeps no None)
+        # small homes may have no cell min_start_distance away: then start in the
+        # farthest 40 % of the reachable range instead of rejecting the layout
+        thresh = min(min_start_distance, 0.6 * float(dist_m[reach].max()))
+        cand = np.argwhere(reach & (dist_m >= thresh))
+        read_only(cand)
+        return (cand,)
+
+    found = CACHES["starts"].get_or_make(key, make)
+    return found[0] if found else None
 
 
 def compile_xml(xml: str) -> mujoco.MjModel:
