@@ -71,7 +71,7 @@ class EvalConfig:
     >>> import safedec_env as sd
     >>> config = EvalConfig(modes=("rcd", "hcd_novel"), shield=sd.ShieldConfig(beta=2.0, margin=0.01))
     >>> config.cell_shield("hcd_novel")
-    ShieldConfig(mode='hcd', beta=2.0, keep_mass=True, margin=0.01, novelty=1.0)
+    ShieldConfig(mode='hcd', keep_mass=True, novelty=1.0, margin=0.01, beta=2.0)
     """
 
     specs: Tuple[str, ...] = SPECS
