@@ -5,36 +5,24 @@
 //! offline robustness of its sub-formula on the prefix and the running
 //! extremes of the region's signed distance.
 
+mod common;
+
 use std::f64::consts::TAU;
 use std::sync::Arc;
 
 use proptest::prelude::*;
 use safedec_core::features::{LidarConfig, SpecFeatures};
-use safedec_core::geometry::{Regions, Shape};
 use safedec_core::model::Pose;
-use safedec_core::stl::{NamedSpec, Spec, DEFAULT_VARIABLES};
-
-fn vars() -> Vec<String> {
-    DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect()
-}
-
-fn regions() -> Regions {
-    let mut r = Regions::new();
-    r.insert("R0", Shape::Box { min: [-1.0, -1.0], max: [1.0, 1.0] }).unwrap();
-    r.insert("R1", Shape::Circle { center: [2.0, 2.0], radius: 0.75 }).unwrap();
-    r.insert("R2", Shape::Polygon { vertices: vec![[-2.5, 1.0], [-1.5, 1.0], [-2.0, 2.5]] }).unwrap();
-    r.insert("R3", Shape::Box { min: [-3.0, -3.0], max: [3.0, 3.0] }).unwrap();
-    r
-}
+use safedec_core::stl::{NamedSpec, Spec};
 
 fn spec(text: &str) -> Arc<Spec> {
-    Arc::new(Spec::parse(text, &vars(), regions()).unwrap())
+    Arc::new(Spec::parse(text, &common::pose_variables(), common::four_regions()).unwrap())
 }
 
 fn named(name: &str, roles: &[(&str, &[&str])]) -> Arc<Spec> {
     let roles: Vec<(String, Vec<String>)> =
         roles.iter().map(|(k, v)| (k.to_string(), v.iter().map(|s| s.to_string()).collect())).collect();
-    spec(&NamedSpec::from_roles(name, &regions(), &roles).unwrap().text())
+    spec(&NamedSpec::from_roles(name, &common::four_regions(), &roles).unwrap().text())
 }
 
 fn features(spec: Arc<Spec>, config: LidarConfig) -> SpecFeatures {
@@ -43,7 +31,7 @@ fn features(spec: Arc<Spec>, config: LidarConfig) -> SpecFeatures {
 
 /// The signed distance of region `name` (> 0 inside), the geometry's own.
 fn sd(name: &str, x: f64, y: f64) -> f64 {
-    let r = regions();
+    let r = common::four_regions();
     r.region(r.index_of(name).unwrap()).signed_distance(x, y)
 }
 

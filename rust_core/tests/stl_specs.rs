@@ -1,30 +1,19 @@
 //! The paper's named specs over regions: the monitor against offline
 //! evaluation on random walks, and which specs the monitor runs in O(1).
 
+mod common;
+
 use std::sync::Arc;
 
 use proptest::prelude::*;
-use safedec_core::geometry::{Regions, Shape};
-use safedec_core::stl::{Monitor, NamedSpec, Spec, DEFAULT_VARIABLES};
-
-fn pose_vars() -> Vec<String> {
-    DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect()
-}
-
-fn regions() -> Regions {
-    let mut r = Regions::new();
-    r.insert("R0", Shape::Box { min: [-1.0, -1.0], max: [1.0, 1.0] }).unwrap();
-    r.insert("R1", Shape::Circle { center: [2.0, 2.0], radius: 0.75 }).unwrap();
-    r.insert("R2", Shape::Polygon { vertices: vec![[-2.5, 1.0], [-1.5, 1.0], [-2.0, 2.5]] }).unwrap();
-    r.insert("R3", Shape::Box { min: [-3.0, -3.0], max: [3.0, 3.0] }).unwrap();
-    r
-}
+use safedec_core::geometry::Regions;
+use safedec_core::stl::{Monitor, NamedSpec, Spec};
 
 fn named(name: &str, roles: &[(&str, &[&str])]) -> Spec {
     let roles: Vec<(String, Vec<String>)> =
         roles.iter().map(|(k, v)| (k.to_string(), v.iter().map(|s| s.to_string()).collect())).collect();
-    let text = NamedSpec::from_roles(name, &regions(), &roles).unwrap().text();
-    Spec::parse(&text, &pose_vars(), regions()).unwrap()
+    let text = NamedSpec::from_roles(name, &common::four_regions(), &roles).unwrap().text();
+    Spec::parse(&text, &common::pose_variables(), common::four_regions()).unwrap()
 }
 
 fn paper_specs() -> Vec<Spec> {
@@ -33,9 +22,9 @@ fn paper_specs() -> Vec<Spec> {
         named("ordered", &[("first", &["R1"]), ("avoid", &["R2"])]),
         named("no_return", &[("region", &["R0"])]),
         named("geofence", &[("allowed", &["R0", "R3"])]),
-        Spec::parse("G (in(R0) -> F[0,5] not in(R0))", &pose_vars(), regions()).unwrap(),
-        Spec::parse("G (in(R1) -> O[0,3] in(R0)) and H (x < 10)", &pose_vars(), regions()).unwrap(),
-        Spec::parse("(dist(R1) < 4) U[0,30] in(R1)", &pose_vars(), regions()).unwrap(),
+        Spec::parse("G (in(R0) -> F[0,5] not in(R0))", &common::pose_variables(), common::four_regions()).unwrap(),
+        Spec::parse("G (in(R1) -> O[0,3] in(R0)) and H (x < 10)", &common::pose_variables(), common::four_regions()).unwrap(),
+        Spec::parse("(dist(R1) < 4) U[0,30] in(R1)", &common::pose_variables(), common::four_regions()).unwrap(),
     ]
 }
 
@@ -97,11 +86,11 @@ proptest! {
     fn batched_state_formulas_equal_the_pointwise_geometry(w in points(30)) {
         let spec = Spec::parse(
             "(not in(R1) and in(R3)) or (dist(R2) < 0.5 and not in(R0)) or x * y > 1",
-            &pose_vars(),
-            regions(),
+            &common::pose_variables(),
+            common::four_regions(),
         )
         .unwrap();
-        let r = regions();
+        let r = common::four_regions();
         let sd = |i: usize, x: f64, y: f64| r.region(i).signed_distance(x, y);
         let got = spec.robustness_trace(&w).unwrap();
         for (k, p) in w.chunks(3).enumerate() {
@@ -144,8 +133,8 @@ fn long_traces_stay_exact_after_history_is_trimmed() {
         .collect();
     let cands: Vec<f64> = vec![0.0, 0.0, 0.0, 2.0, 2.0, 0.0, -2.0, 1.8, 0.0, 9.0, 9.0, 0.0];
     let mut specs = paper_specs();
-    specs.push(Spec::parse("G[3,inf) (x < 5) and F[2,inf) H[0,9] (y > -1.5) and G ((x > 0) S[2,inf) (y > 0) -> H[1,40] (x > -3))", &pose_vars(), regions()).unwrap());
-    specs.push(Spec::parse("G (X (x > 0) -> Y (y < 1.9))", &pose_vars(), regions()).unwrap());
+    specs.push(Spec::parse("G[3,inf) (x < 5) and F[2,inf) H[0,9] (y > -1.5) and G ((x > 0) S[2,inf) (y > 0) -> H[1,40] (x > -3))", &common::pose_variables(), common::four_regions()).unwrap());
+    specs.push(Spec::parse("G (X (x > 0) -> Y (y < 1.9))", &common::pose_variables(), common::four_regions()).unwrap());
     for spec in specs {
         let spec = Arc::new(spec);
         let mut monitor = Monitor::new(spec.clone());
@@ -171,7 +160,7 @@ fn paper_specs_and_bounded_specs_are_incremental() {
         assert!(Monitor::new(Arc::new(spec.clone())).is_incremental(), "{}", spec.to_text());
     }
     // Nested unbounded futures that no rewrite flattens stay exact but not O(1).
-    let spec = Spec::parse("F G (x > 0)", &pose_vars(), Regions::new()).unwrap();
+    let spec = Spec::parse("F G (x > 0)", &common::pose_variables(), Regions::new()).unwrap();
     assert!(!Monitor::new(Arc::new(spec)).is_incremental());
 }
 
@@ -185,10 +174,10 @@ fn named_spec_texts_are_the_papers_formulas() {
 
 #[test]
 fn named_spec_errors_say_what_is_allowed() {
-    let err = NamedSpec::from_roles("avoidd", &regions(), &[]).unwrap_err().to_string();
+    let err = NamedSpec::from_roles("avoidd", &common::four_regions(), &[]).unwrap_err().to_string();
     assert!(err.contains("avoid, ordered, no_return, geofence"), "{err}");
-    let err = NamedSpec::from_roles("ordered", &regions(), &[]).unwrap_err().to_string();
+    let err = NamedSpec::from_roles("ordered", &common::four_regions(), &[]).unwrap_err().to_string();
     assert!(err.contains("first"), "{err}");
-    let err = NamedSpec::from_roles("avoid", &regions(), &[("hazards".into(), vec![])]).unwrap_err().to_string();
+    let err = NamedSpec::from_roles("avoid", &common::four_regions(), &[("hazards".into(), vec![])]).unwrap_err().to_string();
     assert!(err.contains("unsafe"), "{err}");
 }

@@ -326,3 +326,19 @@ pub fn strafe_table() -> Vec<safedec_core::model::Primitive> {
 pub fn reference() -> safedec_core::model::Unicycle {
     safedec_core::model::Unicycle::new(safenav_table()).unwrap()
 }
+
+/// The pose's variables (x, y, theta).
+pub fn pose_variables() -> Vec<String> {
+    safedec_core::stl::DEFAULT_VARIABLES.iter().map(|s| s.to_string()).collect()
+}
+
+/// Four regions of every shape, two of them nested (R0 inside R3).
+pub fn four_regions() -> safedec_core::geometry::Regions {
+    use safedec_core::geometry::{Regions, Shape};
+    let mut r = Regions::new();
+    r.insert("R0", Shape::Box { min: [-1.0, -1.0], max: [1.0, 1.0] }).unwrap();
+    r.insert("R1", Shape::Circle { center: [2.0, 2.0], radius: 0.75 }).unwrap();
+    r.insert("R2", Shape::Polygon { vertices: vec![[-2.5, 1.0], [-1.5, 1.0], [-2.0, 2.5]] }).unwrap();
+    r.insert("R3", Shape::Box { min: [-3.0, -3.0], max: [3.0, 3.0] }).unwrap();
+    r
+}
