@@ -357,7 +357,7 @@ pub fn components(grid: &Grid<'_>, extra_blocked: Option<&[bool]>) -> Result<Vec
             visit(left, k.wrapping_sub(1), i, j.wrapping_sub(1));
             visit(up && right && free[k + w + 1], k + w + 1, i + 1, j + 1);
             visit(up && left && free[k + w - 1], k + w - 1, i + 1, j.wrapping_sub(1));
-            visit(down && right && free[k - w + 1], k.wrapping_sub(w) + 1, i.wrapping_sub(1), j + 1);
+            visit(down && right && free[k - w + 1], (k + 1).wrapping_sub(w), i.wrapping_sub(1), j + 1);
             visit(down && left && free[k - w - 1], k.wrapping_sub(w + 1), i.wrapping_sub(1), j.wrapping_sub(1));
         }
         next += 1;
