@@ -8,6 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use serde_json::{Map, Number, Value};
 
+use safedec_core::floats;
 use safedec_core::model::Pose;
 use safedec_core::shield::ShieldConfig;
 
@@ -49,11 +50,9 @@ pub(crate) fn to_json(obj: &Bound<'_, PyAny>) -> PyResult<Value> {
 
 /// A number as JSON (inf and NaN as the strings the schema reads).
 fn float(v: f64) -> Value {
-    match Number::from_f64(v) {
-        Some(n) => Value::Number(n),
-        None if v.is_nan() => Value::String("nan".into()),
-        None if v > 0.0 => Value::String("inf".into()),
-        None => Value::String("-inf".into()),
+    match floats::encode(v) {
+        Ok(x) => Number::from_f64(x).map_or(Value::Null, Value::Number),
+        Err(text) => Value::String(text.into()),
     }
 }
 
@@ -66,11 +65,9 @@ pub(crate) fn to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAn
             Some(i) => i.into_pyobject(py)?.into_any(),
             None => n.as_f64().unwrap_or(f64::NAN).into_pyobject(py)?.into_any(),
         },
-        Value::String(s) => match s.as_str() {
-            "inf" => f64::INFINITY.into_pyobject(py)?.into_any(),
-            "-inf" => f64::NEG_INFINITY.into_pyobject(py)?.into_any(),
-            "nan" => f64::NAN.into_pyobject(py)?.into_any(),
-            _ => PyString::new(py, s).into_any(),
+        Value::String(s) => match floats::from_text(s) {
+            Some(v) => v.into_pyobject(py)?.into_any(),
+            None => PyString::new(py, s).into_any(),
         },
         Value::Array(items) => PyList::new(py, items.iter().map(|i| to_py(py, i)).collect::<PyResult<Vec<_>>>()?)?.into_any(),
         Value::Object(m) => {

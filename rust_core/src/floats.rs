@@ -12,7 +12,8 @@ enum Repr {
     Text(String),
 }
 
-fn encode(v: f64) -> Result<f64, &'static str> {
+/// `v` as JSON holds it: the number, or the text of a float JSON has no number for.
+pub fn encode(v: f64) -> Result<f64, &'static str> {
     if v.is_finite() {
         Ok(v)
     } else if v.is_nan() {
@@ -24,15 +25,20 @@ fn encode(v: f64) -> Result<f64, &'static str> {
     }
 }
 
+/// The float a text of [`encode`] stands for.
+pub fn from_text(t: &str) -> Option<f64> {
+    match t {
+        "inf" => Some(f64::INFINITY),
+        "-inf" => Some(f64::NEG_INFINITY),
+        "nan" => Some(f64::NAN),
+        _ => None,
+    }
+}
+
 fn decode<E: serde::de::Error>(r: Repr) -> Result<f64, E> {
     match r {
         Repr::Number(v) => Ok(v),
-        Repr::Text(t) => match t.as_str() {
-            "inf" => Ok(f64::INFINITY),
-            "-inf" => Ok(f64::NEG_INFINITY),
-            "nan" => Ok(f64::NAN),
-            other => Err(E::custom(format!("expected a number, \"inf\", \"-inf\" or \"nan\", got \"{other}\""))),
-        },
+        Repr::Text(t) => from_text(&t).ok_or_else(|| E::custom(format!("expected a number, \"inf\", \"-inf\" or \"nan\", got \"{t}\""))),
     }
 }
 

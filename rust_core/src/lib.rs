@@ -9,7 +9,7 @@ pub mod model;
 pub mod decode;
 pub mod shield;
 pub mod safety_cost;
-pub(crate) mod floats;
+pub mod floats;
 pub mod suggest;
 pub mod grid;
 pub mod work;

@@ -15,12 +15,7 @@ use crate::suggest::did_you_mean;
 pub fn number(v: &Value) -> Option<f64> {
     match v {
         Value::Number(n) => n.as_f64(),
-        Value::String(s) => match s.as_str() {
-            "inf" => Some(f64::INFINITY),
-            "-inf" => Some(f64::NEG_INFINITY),
-            "nan" => Some(f64::NAN),
-            _ => None,
-        },
+        Value::String(s) => crate::floats::from_text(s),
         _ => None,
     }
 }
