@@ -4,12 +4,12 @@
 use numpy::PyArrayDyn;
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
-use pyo3::types::{PyString, PyTuple};
+use pyo3::types::PyTuple;
 
 use std::cell::RefCell;
 
 use safedec_core::model::{ActionStep, Dynamics, Noise, Unicycle};
-use safedec_core::value::{self, NEEDS_TABLE};
+use safedec_core::value;
 
 use crate::config::{to_json, to_py as json_to_py};
 use safedec_core::Error;
@@ -92,13 +92,7 @@ impl PyUnicycle {
         seed: Option<u64>,
     ) -> PyResult<Self> {
         let (ix, iy, it) = pose_indices;
-        let table = match actions {
-            Some(a) if !a.is_instance_of::<PyString>() => value::action_table(&to_json(a)?).py()?,
-            given => {
-                let got = given.filter(|a| !a.is_none()).map(|a| a.repr().map(|r| format!(" (got {r})"))).transpose()?;
-                return Err(to_py(Error::InvalidArgument(format!("{NEEDS_TABLE}{}", got.unwrap_or_default()))));
-            }
-        };
+        let table = value::action_table(&actions.map_or(Ok(serde_json::Value::Null), to_json)?).py()?;
         let mut inner = Unicycle::new(table).py()?.with_pose([ix, iy, it], state_dim).py()?;
         let seed = match seed {
             Some(s) => s,
