@@ -46,7 +46,7 @@ def test_lagrange_refuses_bad_input():
 def model_args():
     import argparse
 
-    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0, shaping="blind", cost_coef=0.0)
+    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0, shaping="blind", cost_coef=0.0, detour_keep=1.0)
 
 
 @pytest.mark.parametrize("method,extra", [("ppo-spec", []), ("ppo-spec", ["--shaping", "aware", "--cost-coef", "1"]),
@@ -132,3 +132,59 @@ def test_aware_progress_pays_the_way_round():
         if term or trunc:
             break
     assert checked >= 10
+
+
+def test_warm_start_and_critic_warmup(tmp_path):
+    """``--init`` continues from a policy's actor exactly; ``--critic-warmup N`` keeps the actor out of the first
+    N rollouts' updates (here the only one: the actor comes out as it went in), without it the actor moves."""
+    from safedec_env.nav.policies import NumpyPolicy
+    from safedec_env.nav.training import ppo_spec
+
+    smoke = ["--method", "ppo-spec", "--timesteps", "64", "--n-steps", "16", "--batch-size", "32", "--epochs", "2",
+             "--layout-pool", "2", "--max-steps", "30", "--learning-rate", "1e-3"]
+    ppo_spec.main([*smoke, "--out", str(tmp_path / "first")])
+    init = NumpyPolicy.load(tmp_path / "first" / "policy.npz")
+    kept = ppo_spec.main([*smoke, "--init", str(tmp_path / "first" / "policy.npz"), "--critic-warmup", "1",
+                          "--out", str(tmp_path / "frozen")])
+    frozen = NumpyPolicy.load(tmp_path / "frozen" / "policy.npz")
+    for a, b in zip(init.weights + init.biases, frozen.weights + frozen.biases):
+        np.testing.assert_array_equal(a, b)
+    assert kept["model"].policy.action_net.weight.requires_grad  # unfrozen after the warm-up
+    ppo_spec.main([*smoke, "--init", str(tmp_path / "first" / "policy.npz"), "--out", str(tmp_path / "moved")])
+    moved = NumpyPolicy.load(tmp_path / "moved" / "policy.npz")
+    assert max(float(np.abs(a - b).max()) for a, b in zip(init.weights, moved.weights)) > 1e-6
+    with pytest.raises(ValueError, match="spec-vector policy reads"):
+        ppo_spec.warm_start(str(ppo_spec.SPEC_POLICY_PATHS["ppo-spec"].parent / "ppo_safenav.npz"))
+
+
+def test_detour_curriculum_redraws_episodes_without_a_detour():
+    """``AwareProgress(detour_keep=p)``: an episode whose start forces no detour is kept with probability p. The
+    detour of each episode is judged again by ``scripts/detour_analysis.py``'s rule with a fresh planner (its
+    "no detour" bin: aware route / blind route < 1.02); at p = 1 nothing is redrawn."""
+    import gymnasium as gym
+
+    from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
+    from safedec_env.nav.training.shaping import AwareProgress
+    from safedec_env.wrapper import SafeDecWrapper
+
+    def detour(env) -> bool:
+        planner = AwareOraclePolicy(env)
+        if planner.phase == "first":
+            return True
+        route, blind = planner.route_cost(), planner.blind_route_cost()
+        return route is None or route / blind >= 1.02
+
+    def shares(keep: float):
+        env = AwareProgress(SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec="avoid", max_steps=30),
+                                           spec="env", mode="hcd", margin=0.02), detour_keep=keep)
+        flags = [detour(env) for _ in range(1) if env.reset(seed=11) is not None]
+        flags += [detour(env) for _ in range(19) if env.reset() is not None]
+        return sum(flags), env.drawn, env.kept
+
+    plain, drawn, kept = shares(1.0)
+    assert drawn == kept == 20 and plain <= 8  # about one start in five forces a detour
+    focused, drawn, kept = shares(0.05)
+    assert kept == 20 and drawn > 40 and focused >= max(12, plain + 5)  # expected share 0.2 / (0.2 + 0.8 * 0.05) = 83 %; 13 of 20 here
+    with pytest.raises(ValueError, match="detour_keep"):
+        AwareProgress(SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec="avoid"), spec="env", mode="hcd"),
+                      detour_keep=0.0)

@@ -36,7 +36,7 @@ METHODS = ("ppo-spec", "ppo-lag")
 TRAIN_LAYOUT_SEED = 100_000
 
 
-def make_env(family: str, method: str, base: Any, args: Any, rank: int):
+def make_env(family: str, method: str, base: Any, args: Any, rank: int, margin: Any = None):
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
 
@@ -45,12 +45,12 @@ def make_env(family: str, method: str, base: Any, args: Any, rank: int):
     seeds = list(range(TRAIN_LAYOUT_SEED, TRAIN_LAYOUT_SEED + args.layout_pool))
     env = gym.make("safedec_env/SafeNav-v0", spec=family, max_steps=args.max_steps, layout_seeds=seeds)
     mode = "hcd" if method == "ppo-spec" else "unconstrained"
-    shielded = SafeDecWrapper(env, spec="env", mode=mode, margin=args.margin)
+    shielded = SafeDecWrapper(env, spec="env", mode=mode, margin=args.margin if margin is None else margin)
     rewarded = shielded
-    if method == "ppo-spec" and (args.shaping == "aware" or args.cost_coef > 0):
+    if method == "ppo-spec" and (args.shaping == "aware" or args.cost_coef > 0 or args.detour_keep < 1):
         from .shaping import AwareProgress
 
-        rewarded = AwareProgress(shielded, aware=args.shaping == "aware", cost_coef=args.cost_coef)
+        rewarded = AwareProgress(shielded, aware=args.shaping == "aware", cost_coef=args.cost_coef, detour_keep=args.detour_keep)
     env = Monitor(SpecVector(rewarded, base, shielded), info_keywords=("success",))
     env.reset(seed=TRAIN_LAYOUT_SEED + args.seed * 100 + rank)
     return env
@@ -69,16 +69,26 @@ def load_actor(policy: Any, base: Any) -> None:
             layer.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
 
 
-def curve_callback(rows: List[Dict[str, Any]], lagrange: Any = None, out: Optional[Path] = None, save: Any = None):
+def curve_callback(rows: List[Dict[str, Any]], lagrange: Any = None, out: Optional[Path] = None, save: Any = None,
+                   critic_warmup: int = 0):
     """One row of the learning curve per rollout (training episodes that ended in it); with ``out``,
     the curve so far and the policy (``save(path)``) are written at each rollout, so a run stopped
-    early keeps both."""
+    early keeps both. ``critic_warmup``: the actor is frozen during the first that many rollouts' updates
+    (a warm-started actor beside a fresh critic)."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class _Curve(BaseCallback):
         def _on_training_start(self) -> None:
             self.episodes: List[Dict[str, float]] = []
             self.start = time.perf_counter()
+            self.rollouts = 0
+            self._freeze(critic_warmup > 0)
+
+        def _freeze(self, frozen: bool) -> None:
+            """The actor's parameters out of (or back into) the updates: the first rollouts train the fresh critic only."""
+            for module in (self.model.policy.mlp_extractor.policy_net, self.model.policy.action_net):
+                for param in module.parameters():
+                    param.requires_grad_(not frozen)
 
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
@@ -99,6 +109,12 @@ def curve_callback(rows: List[Dict[str, Any]], lagrange: Any = None, out: Option
                 "seconds": round(time.perf_counter() - self.start, 1),
             })
             self.episodes = []
+            self.rollouts += 1
+            if self.rollouts == critic_warmup + 1:  # SB3 updates after this call: the actor sat out updates 1..critic_warmup
+                self._freeze(False)
+
+        def _on_training_end(self) -> None:
+            self._freeze(False)
             if out is not None:
                 write_curve(out / "curve.csv", rows)
                 save(out / "policy.npz", self.model)
@@ -116,9 +132,10 @@ def train(args: Any) -> Dict[str, Any]:
     torch.set_num_threads(1)
     # training meets each transition once: the cache would only fill memory and cost its lookups
     CACHES["transitions"].size = 0
-    base = extended_base()
+    base = extended_base() if args.init is None else warm_start(args.init)
     families = [f for f in args.families.split(",") if f]
-    venv = DummyVecEnv([lambda f=f, i=i: make_env(f, args.method, base, args, i) for i, f in enumerate(families)])
+    margin = calibrated_margin(args.margin, args.max_steps)
+    venv = DummyVecEnv([lambda f=f, i=i: make_env(f, args.method, base, args, i, margin) for i, f in enumerate(families)])
     common = dict(n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.epochs, learning_rate=args.learning_rate,
                   ent_coef=args.ent_coef, gamma=0.99, gae_lambda=0.95, clip_range=0.2, seed=args.seed, device="cpu", verbose=0,
                   policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh))
@@ -146,10 +163,12 @@ def train(args: Any) -> Dict[str, Any]:
             "method": args.method, "timesteps": int(model.num_timesteps), "wall_seconds": round(time.perf_counter() - start, 1),
             "families": families, "train_layout_seeds": [TRAIN_LAYOUT_SEED, TRAIN_LAYOUT_SEED + args.layout_pool - 1],
             "config": {k: v for k, v in vars(args).items() if k not in ("out", "ship")},
+            "init": "extended_base (ppo_safenav.npz)" if args.init is None else str(args.init),
+            **({} if not hasattr(margin, "as_dict") else {"margin_calibration": margin.as_dict()}),
         })
         np.savez_compressed(path, **trained.to_arrays())
 
-    callbacks.append(curve_callback(rows, lagrange, out, save))
+    callbacks.append(curve_callback(rows, lagrange, out, save, args.critic_warmup))
     model.learn(total_timesteps=args.timesteps, callback=callbacks)
     wall = time.perf_counter() - start
     save(out / "policy.npz", model)
@@ -159,6 +178,35 @@ def train(args: Any) -> Dict[str, Any]:
     venv.close()
     return {"timesteps": int(model.num_timesteps), "wall_seconds": wall, "curve": rows, "policy": str(out / "policy.npz"),
             "model": model}
+
+
+def warm_start(path: str) -> Any:
+    """A spec-vector policy to continue training from (its actor; its normalisation is the spec vector's)."""
+    from safedec_env.nav.policies import NumpyPolicy
+
+    from .spec_vector import spec_dim
+
+    policy = NumpyPolicy.load(SPEC_POLICY_PATHS.get(path, Path(path)))
+    if policy.obs_dim != spec_dim(policy.n_actions):
+        raise ValueError(f"--init {path}: a spec-vector policy reads {spec_dim(policy.n_actions)} inputs, this one {policy.obs_dim}")
+    return policy
+
+
+def calibrated_margin(margin: Any, max_steps: int) -> Any:
+    """``--margin auto`` measured once (as ``safedec eval`` does: its margin and fault rule) for every training env."""
+    if not isinstance(margin, str):
+        return margin
+    import gymnasium as gym
+
+    from safedec_env.calibration import resolve_margin
+
+    env = gym.make("safedec_env/SafeNav-v0", max_steps=max_steps)
+    try:
+        cal = resolve_margin(margin, env, model=None, spec=None, state_fn=None)
+    finally:
+        env.close()
+    print(cal.describe(), flush=True)
+    return cal
 
 
 def write_curve(path: Path, rows: List[Dict[str, Any]]) -> None:
@@ -199,6 +247,10 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     p.add_argument("--shaping", choices=("aware", "blind"), default="blind",
                    help="ppo-spec: SafeNav's progress term on the region-aware route (shaping.py) or as SafeNav pays it")
     p.add_argument("--cost-coef", type=float, default=0.0, help="ppo-spec: reward less this times info['cost'] (beside the mask)")
+    p.add_argument("--detour-keep", type=float, default=1.0,
+                   help="ppo-spec: keep an episode that forces no detour with this probability, else redraw (shaping.py)")
+    p.add_argument("--init", default=None, help="continue from this spec-vector policy's actor (ppo-spec, ppo-lag or a .npz)")
+    p.add_argument("--critic-warmup", type=int, default=0, help="rollouts whose updates train the critic only")
     p.add_argument("--max-steps", type=int, default=200)
     p.add_argument("--layout-pool", type=int, default=400, help="train on layout seeds 100000..100000+N-1")
     p.add_argument("--cost-limit", type=float, default=0.0, help="ppo-lag: the episode cost allowed")
@@ -211,6 +263,10 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     for name in ("timesteps", "n_steps", "batch_size", "epochs", "layout_pool", "max_steps"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
+    if not (np.isfinite(args.detour_keep) and 0 < args.detour_keep <= 1):
+        p.error("--detour-keep must be a probability in (0, 1]")
+    if args.critic_warmup < 0:
+        p.error("--critic-warmup must be >= 0")
     if not (np.isfinite(args.cost_coef) and args.cost_coef >= 0):
         p.error("--cost-coef must be a finite number >= 0")
     bad = [f for f in args.families.split(",") if f not in SPEC_FAMILIES]

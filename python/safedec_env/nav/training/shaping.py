@@ -15,6 +15,12 @@ observation (SafeNav's and the spec's features), and the evaluation runs the unc
 
 ``cost_coef`` subtracts ``cost_coef * info["cost"]`` beside the mask (the shield's mask keeps most
 violations out; what remains is the model's error at the mask's edge).
+
+``detour_keep`` < 1 is a curriculum: an episode whose start forces no detour (avoid, ordered, geofence:
+the region-aware route from the start is within 2 % of the region-blind one, ``scripts/detour_analysis.py``'s
+"no detour" bin) is kept with that probability and otherwise redrawn at reset, so training meets the
+detour episodes (one in five on the evaluation seeds) more often. ``no_return`` is never redrawn (its
+forbidden area exists only once the base has left R0).
 """
 
 from __future__ import annotations
@@ -35,11 +41,16 @@ class AwareProgress(gym.Wrapper):
 
     Wraps the shielded env (a :class:`~safedec_env.wrapper.SafeDecWrapper` around SafeNav)."""
 
-    def __init__(self, env: gym.Env, aware: bool = True, cost_coef: float = 0.0):
+    def __init__(self, env: gym.Env, aware: bool = True, cost_coef: float = 0.0, detour_keep: float = 1.0):
         super().__init__(env)
         if not (np.isfinite(cost_coef) and cost_coef >= 0):
             raise ValueError(f"cost_coef must be a finite number >= 0, got {cost_coef}")
-        self.aware, self.cost_coef = bool(aware), float(cost_coef)
+        if not (np.isfinite(detour_keep) and 0 < detour_keep <= 1):
+            raise ValueError(f"detour_keep must be a probability in (0, 1], got {detour_keep}")
+        self.aware, self.cost_coef, self.detour_keep = bool(aware), float(cost_coef), float(detour_keep)
+        self._rng = np.random.default_rng(0)
+        #: resets drawn / kept (the curriculum's counts)
+        self.drawn = self.kept = 0
         self.planner = AwareOraclePolicy(env)
         self._prev_blind = self._prev_aware = 0.0
         self._phase = ""
@@ -57,8 +68,26 @@ class AwareProgress(gym.Wrapper):
         aware = sample_field(u.home.grid, fields[0], x, y)
         return blind, (min(aware, u._path_cap) if np.isfinite(aware) else aware), phase
 
+    def forces_detour(self) -> bool:
+        """Whether the episode just reset forces a detour from its start (the curriculum's test)."""
+        if self.env.unwrapped.spec_name == "no_return":
+            return True
+        if self.planner.phase == "first":  # ordered: no route avoids R2, the way is through R1
+            return True
+        route, blind = self.planner.route_cost(), self.planner.blind_route_cost()
+        return route is None or not np.isfinite(route) or (blind > 0 and route / blind >= 1.02)
+
     def reset(self, **kwargs):
+        if kwargs.get("seed") is not None:
+            self._rng = np.random.default_rng(kwargs["seed"])
         obs, info = self.env.reset(**kwargs)
+        self.drawn += 1
+        if self.detour_keep < 1:
+            kwargs.pop("seed", None)  # redraws continue the env's generator
+            while not self.forces_detour() and self._rng.random() >= self.detour_keep:
+                obs, info = self.env.reset(**kwargs)
+                self.drawn += 1
+        self.kept += 1
         self._prev_blind, aware, self._phase = self._distances()
         self._prev_aware = aware if np.isfinite(aware) else self._prev_blind
         return obs, info
