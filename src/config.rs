@@ -3,7 +3,7 @@
 //! from and to Python (through the schema's JSON form; numbers that JSON
 //! cannot hold, inf and NaN, travel as the strings the schema reads).
 
-use pyo3::exceptions::PyTypeError;
+use pyo3::exceptions::{PyAttributeError, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use serde_json::{Map, Number, Value};
@@ -162,6 +162,18 @@ impl PyShieldConfig {
     #[pyo3(signature = (n_actions, pose=None))]
     fn validate(&self, n_actions: usize, pose: Option<PyRef<'_, PyPose>>) -> PyResult<()> {
         self.inner.validate(n_actions, pose.as_deref().map(|p| &p.inner)).py()
+    }
+
+    /// A setting by name (`config.margin`), as `to_dict()` gives it.
+    fn __getattr__<'py>(&self, py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+        let values = self.to_dict(py)?.cast_into::<PyDict>()?;
+        values.get_item(name)?.ok_or_else(|| {
+            let names = self.inner.to_options().keys().cloned().collect::<Vec<_>>();
+            PyAttributeError::new_err(format!(
+                "ShieldConfig has no setting `{name}`{}",
+                safedec_core::suggest::did_you_mean(name, names.iter().map(String::as_str))
+            ))
+        })
     }
 
     /// The mode with its options, as tables name it ("hcd_novel", "rcd", ...).

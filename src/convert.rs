@@ -139,9 +139,10 @@ fn array<'a, 'py>(py: Python<'py>, leaves: impl Iterator<Item = &'a Tree> + Clon
     macro_rules! of {
         ($variant:ident) => {{
             let values: Option<Vec<_>> = leaves.clone().map(|t| if let Tree::$variant(v) = t { Some(*v) } else { None }).collect();
+            // copied into numpy's own memory: handing numpy the Vec (`from_vec`) costs a capsule object per array
             match values {
-                Some(v) if shape.len() == 1 => Some(PyArray1::from_vec(py, v).into_any()),
-                Some(v) => Some(PyArray1::from_vec(py, v).reshape(shape)?.into_any()),
+                Some(v) if shape.len() == 1 => Some(PyArray1::from_slice(py, &v).into_any()),
+                Some(v) => Some(PyArray1::from_slice(py, &v).reshape(shape)?.into_any()),
                 None => None,
             }
         }};

@@ -41,7 +41,7 @@ impl PyScores {
     /// The mask as int8 (1 = allowed), as Gymnasium's Taxi publishes `info["action_mask"]`.
     #[getter]
     pub(crate) fn action_mask(&self, py: Python<'_>) -> Py<PyArray1<i8>> {
-        let mask = || PyArray1::from_vec(py, self.scores.mask.iter().map(|&m| m as i8).collect()).unbind();
+        let mask = || PyArray1::from_slice(py, &self.scores.mask.iter().map(|&m| m as i8).collect::<Vec<_>>()).unbind();
         self.action_mask.get_or_init(mask).clone_ref(py)
     }
     #[getter]

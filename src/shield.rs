@@ -150,13 +150,10 @@ impl PyShield {
         allowed: Option<&Bound<'_, PyAny>>,
         outcomes: Option<&Bound<'_, PyAny>>,
         weights: Option<&Bound<'_, PyAny>>,
-        commit: bool,
     ) -> PyResult<PyScores> {
         let (state, _) = read_obj("state", state, &[1])?;
-        if commit {
-            guarded(|| self.inner.commit(&state))?;
-            crate::spec::warn_range(py, self.inner.take_range_warning())?;
-        }
+        guarded(|| self.inner.commit(&state))?;
+        crate::spec::warn_range(py, self.inner.take_range_warning())?;
         if let Some(m) = allowed.filter(|m| !m.is_none()) {
             let mask = read_mask(m, self.inner.n_actions())?;
             self.inner.restrict(&mask).py()?;
@@ -245,33 +242,15 @@ impl PyShield {
         Ok(prefix)
     }
 
-    /// Score the actions of `state` (the state just committed): with the
+    /// Push the executed `state` (n,) and score its actions: with the
     /// shield's unicycle, the `candidates` (A, n) handed in, `model`
-    /// (`predict(state) -> (A, n)`, searched to the horizon), or `step_fn`
+    /// (`predict(state) -> (A, n)`, searched to the horizon), `step_fn`
     /// (`f(state, action) -> next state`, called once per action with the
-    /// values `actions`, default 0..A-1; horizon 1). `allowed` (A,): the
-    /// env's own action mask in this state (nonzero = allowed), ANDed with
-    /// the mode's (a forbidden action is never executed, the fallback or the
-    /// agent's draw).
-    #[pyo3(signature = (state, candidates=None, model=None, step_fn=None, actions=None, allowed=None, outcomes=None, weights=None))]
-    #[allow(clippy::too_many_arguments)]
-    fn score(
-        &mut self,
-        py: Python<'_>,
-        state: &Bound<'_, PyAny>,
-        candidates: Option<&Bound<'_, PyAny>>,
-        model: Option<&Bound<'_, PyAny>>,
-        step_fn: Option<&Bound<'_, PyAny>>,
-        actions: Option<&Bound<'_, PyAny>>,
-        allowed: Option<&Bound<'_, PyAny>>,
-        outcomes: Option<&Bound<'_, PyAny>>,
-        weights: Option<&Bound<'_, PyAny>>,
-    ) -> PyResult<PyScores> {
-        self.observe_inner(py, state, candidates, model, step_fn, actions, allowed, outcomes, weights, false)
-    }
-
-    /// `commit(state)` then `score(state, ...)`, in one call; `finished=True`
-    /// ends the episode at this state instead of scoring it (`finish`).
+    /// values `actions`, default 0..A-1; horizon 1) or `outcomes` (A, K, n)
+    /// with `weights` (A, K). `allowed` (A,): the env's own action mask in
+    /// this state (nonzero = allowed), ANDed with the mode's (a forbidden
+    /// action is never executed, the fallback or the agent's draw).
+    /// `finished=True` ends the episode at this state instead (`finish`).
     ///
     /// With `info` (the env's info dict of this step, or of the reset), also
     /// writes what a wrapper publishes into it, as Gymnasium's own wrappers
@@ -302,7 +281,7 @@ impl PyShield {
             self.inner.finish();
             PyScores::new(self.inner.scores())
         } else {
-            self.observe_inner(py, state, candidates, model, step_fn, actions, allowed, outcomes, weights, true)?
+            self.observe_inner(py, state, candidates, model, step_fn, actions, allowed, outcomes, weights)?
         };
         let scores = Py::new(py, scores)?;
         self.last_scores = Some(scores.clone_ref(py));
@@ -396,12 +375,6 @@ impl PyShield {
         self.inner.step_cost().cost
     }
 
-    /// The shield's `cost` rule: "onset" or "violated".
-    #[getter]
-    fn cost_rule(&self) -> &'static str {
-        self.inner.config().cost.as_str()
-    }
-
     /// Whether this decision is under a detected model fault (the fault
     /// rule's error sets apply), and the last executed step's model error in
     /// metres (NaN when unknown).
@@ -433,20 +406,6 @@ impl PyShield {
         to_python(py, &self.inner.timed_cost())
     }
 
-    /// Which robustness of a candidate prefix meets the margin: "possible"
-    /// (the upper bound over continuations), "certain" (the lower bound) or
-    /// "prefix" (the clipped prefix value).
-    #[getter]
-    fn rule(&self) -> &'static str {
-        self.inner.config().rule.as_str()
-    }
-
-    /// How outcomes of a set-valued model are combined: "worst", "mean" or "quantile:Q".
-    #[getter]
-    fn aggregate(&self) -> String {
-        self.inner.config().aggregate.as_string()
-    }
-
     /// The scores of the last observed state.
     #[getter]
     fn scores(&self) -> PyScores {
@@ -475,34 +434,10 @@ impl PyShield {
     fn mode(&self) -> String {
         self.inner.decoding().label()
     }
-    #[getter]
-    fn margin(&self) -> f64 {
-        self.inner.config().margin
-    }
-    #[getter]
-    fn alpha(&self) -> f64 {
-        self.inner.config().alpha
-    }
-    #[getter]
-    fn beta(&self) -> f64 {
-        self.inner.config().beta
-    }
-    #[getter]
-    fn horizon(&self) -> usize {
-        self.inner.config().horizon
-    }
-    #[getter]
-    fn fallback(&self) -> Option<usize> {
-        self.inner.config().fallback
-    }
     /// The fallback rule's candidate actions in use.
     #[getter]
     fn in_place(&self) -> Vec<usize> {
         self.inner.in_place().to_vec()
-    }
-    #[getter]
-    fn enforce(&self) -> bool {
-        self.inner.config().enforce
     }
     #[getter]
     fn n_actions(&self) -> usize {

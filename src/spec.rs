@@ -390,23 +390,13 @@ impl PyMonitor {
     }
 
     /// Robustness of the prefix extended by each candidate state: (A, n) -> (A,).
-    fn peek<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let candidates = real_array::<Ix2>(candidates, "candidates")?;
-        let count = candidates.shape()[0];
-        let data = self.candidate_rows(candidates.as_array(), candidates.shape()[1], "candidates (A, n)")?;
-        let mut out = zeros(count, "peek's results")?;
-        self.with(py, |m| m.core.peek(&data, &mut out))?;
-        Ok(PyArray1::from_vec(py, out))
+    fn peek<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        self.peeked(py, candidates, false, false)
     }
 
     /// Robustness of the prefix extended by each candidate sequence: (A, H, n) -> (A,).
-    fn peek_sequences<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let candidates = real_array::<Ix3>(candidates, "candidates")?;
-        let shape = candidates.shape().to_vec();
-        let data = self.candidate_rows(candidates.as_array(), shape[2], "candidates (A, H, n)")?;
-        let mut out = zeros(shape[0], "peek's results")?;
-        self.with(py, |m| m.core.peek_sequences(&data, shape[1], &mut out))?;
-        Ok(PyArray1::from_vec(py, out))
+    fn peek_sequences<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        self.peeked(py, candidates, true, false)
     }
 
     /// The robust satisfaction interval of the prefix extended by each
@@ -424,29 +414,13 @@ impl PyMonitor {
     /// [-0.5]
     /// >>> [b.tolist() for b in m.peek_bounds([[1.0, 0.0]])]   # but every delivery in time satisfies it
     /// [[-inf], [inf]]
-    fn peek_bounds<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
-        let candidates = real_array::<Ix2>(candidates, "candidates")?;
-        let count = candidates.shape()[0];
-        let data = self.candidate_rows(candidates.as_array(), candidates.shape()[1], "candidates (A, n)")?;
-        let mut lower = zeros(count, "peek_bounds' results")?;
-        let mut upper = zeros(count, "peek_bounds' results")?;
-        self.with(py, |m| m.core.peek_bounds(&data, &mut lower, &mut upper))?;
-        Ok((PyArray1::from_vec(py, lower), PyArray1::from_vec(py, upper)))
+    fn peek_bounds<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        self.peeked(py, candidates, false, true)
     }
 
     /// `peek_bounds` for candidate sequences (A, H, n): `(lower, upper)`, (A,) each.
-    fn peek_sequences_bounds<'py>(
-        &self,
-        py: Python<'py>,
-        candidates: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
-        let candidates = real_array::<Ix3>(candidates, "candidates")?;
-        let shape = candidates.shape().to_vec();
-        let data = self.candidate_rows(candidates.as_array(), shape[2], "candidates (A, H, n)")?;
-        let mut lower = zeros(shape[0], "peek_bounds' results")?;
-        let mut upper = zeros(shape[0], "peek_bounds' results")?;
-        self.with(py, |m| m.core.peek_sequences_bounds(&data, shape[1], &mut lower, &mut upper))?;
-        Ok((PyArray1::from_vec(py, lower), PyArray1::from_vec(py, upper)))
+    fn peek_sequences_bounds<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        self.peeked(py, candidates, true, true)
     }
 
     /// The robust satisfaction interval `(lower, upper)` of the prefix pushed so far.
@@ -527,22 +501,34 @@ impl PyMonitor {
 }
 
 impl PyMonitor {
-    /// The candidates' values, row-major, after checking their last axis.
-    fn candidate_rows<D: numpy::ndarray::Dimension>(
-        &self,
-        view: numpy::ndarray::ArrayView<'_, f64, D>,
-        width: usize,
-        what: &str,
-    ) -> PyResult<Vec<f64>> {
+    /// The four peeks: candidates (A, n), or sequences (A, H, n); their robustness (A,), or `(lower, upper)`.
+    fn peeked<'py>(&self, py: Python<'py>, candidates: &Bound<'py, PyAny>, sequences: bool, bounds: bool) -> PyResult<Bound<'py, PyAny>> {
+        let what = if sequences { "candidates (A, H, n)" } else { "candidates (A, n)" };
+        let read = |array: numpy::ndarray::ArrayViewD<'_, f64>| Ok::<_, PyErr>((copy(array.view(), what)?, array.shape().to_vec()));
+        let (data, shape) = match sequences {
+            true => read(real_array::<Ix3>(candidates, "candidates")?.as_array().into_dyn())?,
+            false => read(real_array::<Ix2>(candidates, "candidates")?.as_array().into_dyn())?,
+        };
         let spec = self.spec_arc()?;
-        let dim = spec.dim();
-        if width != dim {
+        if shape.last() != Some(&spec.dim()) {
             return Err(crate::errors::to_py(Error::Shape(format!(
-                "{what}: the last axis has {width} values, expected {dim} ({})",
+                "{what}: the last axis has {} values, expected {} ({})",
+                shape.last().unwrap_or(&0),
+                spec.dim(),
                 spec.variable_listing()
             ))));
         }
-        copy(view, what)
+        let (count, horizon) = (shape[0], if sequences { shape[1] } else { 1 });
+        let (mut lower, mut upper) = (zeros(count, "peek's results")?, zeros(if bounds { count } else { 0 }, "peek's results")?);
+        self.with(py, |m| match bounds {
+            true => m.core.peek_sequences_bounds(&data, horizon, &mut lower, &mut upper),
+            false if sequences => m.core.peek_sequences(&data, horizon, &mut lower),
+            false => m.core.peek(&data, &mut lower),
+        })?;
+        match bounds {
+            true => (PyArray1::from_vec(py, lower), PyArray1::from_vec(py, upper)).into_pyobject(py).map(|t| t.into_any()),
+            false => Ok(PyArray1::from_vec(py, lower).into_any()),
+        }
     }
 }
 

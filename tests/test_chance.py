@@ -80,7 +80,7 @@ def test_bad_outcomes_are_refused_with_what_is_wrong():
 def test_a_shield_with_an_aggregate_pickles():
     shield = sd.Shield(HOLE_SPEC, n_actions=4, aggregate="quantile:0.25", max_sequences=50, budget_ms=3.0)
     back = pickle.loads(pickle.dumps(shield))
-    assert (back.aggregate, back.cost["sequences"]) == ("quantile:0.25", 0)
+    assert (back.config.aggregate, back.cost["sequences"]) == ("quantile:0.25", 0)
 
 
 def run(env, model, mode, horizon, episodes=60, **kw):

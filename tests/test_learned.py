@@ -109,7 +109,7 @@ def test_margin_auto_calibrates_the_wrappers_own_model(cartpole_data):
     env = sd.SafeDecWrapper(gym.make("CartPole-v1"), spec="G (abs(theta) < 0.2)", variables=CARTPOLE, state_fn=_state,
                             dynamics=model, margin="auto:0.99")
     cal = env.margin_calibration
-    assert isinstance(cal, Calibration) and cal.quantile == 0.99 and env.shield.margin == cal.margin > 0
+    assert isinstance(cal, Calibration) and cal.quantile == 0.99 and env.shield.config.margin == cal.margin > 0
     errors = robustness_errors("CartPole-v1", model, sd.Spec("G (abs(theta) < 0.2)", variables=CARTPOLE), _state,
                                samples=cal.samples, seed=cal.seeds[0])
     assert cal.margin == float(np.quantile(errors, 0.99, method="inverted_cdf"))
@@ -121,7 +121,7 @@ def test_a_calibration_object_or_the_envs_own_is_used_as_given():
     cal = Calibration(0.25, 0.9, 10, 0.1, 0.3, 0.9, 10)
     env = sd.SafeDecWrapper(gym.make("CartPole-v1"), spec="G (abs(theta) < 0.2)", variables=CARTPOLE,
                             dynamics="simulate", margin=cal)
-    assert env.margin_calibration is cal and env.shield.margin == 0.25
+    assert env.margin_calibration is cal and env.shield.config.margin == 0.25
 
     inner = gym.make("CartPole-v1")
     inner.unwrapped.safedec_calibration = lambda quantile: Calibration(quantile / 10, quantile, 1, 0, 0, 1, 1)

@@ -168,7 +168,7 @@ def test_pickle_and_copy_continue_the_episode():
     for s in ([0.0, 0.0, 0.0], [0.05, 0.0, 0.1]):
         sh.observe(s)
     for clone in (pickle.loads(pickle.dumps(sh)), copy.deepcopy(sh)):
-        assert (clone.mode, clone.margin, clone.fallback, len(clone)) == ("filter", 0.01, 3, 2)
+        assert (clone.mode, clone.config.margin, clone.config.fallback, len(clone)) == ("filter", 0.01, 3, 2)
         np.testing.assert_array_equal(clone.scores.robustness, sh.scores.robustness)
         assert clone.act(0) == sh.act(0)
         nxt = [0.1, 0.0, 0.1]
@@ -277,7 +277,7 @@ def test_pickle_keeps_the_episodes_counts_and_cost():
         sh.observe([x, 0.0, 0.0])
         sh.act(0)
     back = pickle.loads(pickle.dumps(sh))
-    assert back.episode == sh.episode and back.cost_rule == "violated" and back.episode["cost"] == 2.0
+    assert back.episode == sh.episode and back.config.cost == "violated" and back.episode["cost"] == 2.0
     for s in (sh, back):
         s.observe([0.5, 0.0, 0.0])
     assert back.episode == sh.episode and back.step_cost == sh.step_cost == 1.0

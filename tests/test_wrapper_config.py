@@ -56,3 +56,14 @@ def test_the_episode_record_before_the_first_reset_is_the_cores():
     started = env.episode_statistics()
     assert set(before) == set(started) and started["steps"] == before["steps"] == 0
     assert before["satisfied"] and before["trajectory_robustness"] == float("inf")
+
+
+def test_a_configs_settings_read_as_attributes_and_a_misspelling_is_named():
+    config = sd.ShieldConfig(mode="hcd_novel", margin=0.05, horizon=2)
+    every = config.to_dict()
+    assert (config.margin, config.horizon, config.novelty, config.keep_mass) == (0.05, 2, every["novelty"], True)
+    assert all(getattr(config, name) == value for name, value in every.items())
+    with pytest.raises(AttributeError, match="no setting `margni`; did you mean `margin`"):
+        config.margni
+    shield = sd.Shield(sd.Spec("G (x < 1)"), n_actions=2, config=config, pose=sd.Pose(position=(0, 1), heading=2))
+    assert shield.config == config and shield.config.margin == 0.05
