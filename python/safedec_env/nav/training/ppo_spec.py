@@ -3,12 +3,19 @@ on SafeNav's spec-aware vector, all four spec families at once (one env per fami
 observation), on layout seeds 100000.. (disjoint from the evaluation seeds 0..199 and 1000..1199).
 
     python -m safedec_env.nav.training.ppo_spec --method ppo-spec --timesteps 300000 --shaping aware --cost-coef 1 \\
-        --margin 0.02 --epochs 10 --out runs/ppo_spec_aware --ship
+        --margin 0.02 --epochs 10 --out runs/ppo_spec_aware --ship                       # session 8: 145,408 steps
+    python -m safedec_env.nav.training.ppo_spec --method ppo-spec --timesteps 300000 --shaping aware --cost-coef 1 \\
+        --margin auto --epochs 10 --ent-coef 0.01 --detour-keep 0.3 --init runs/ppo_spec_s8_shipped.npz \\
+        --critic-warmup 3 --out runs/ppo_spec_s9                                           # session 9: + 219,136 steps
 
-(the shipped policy is that command's, stopped at 145k steps: docs/training.md). ``--shaping aware`` pays SafeNav's
+(the shipped policy is the second command's, continuing the first's policy and stopped at 219,136 steps:
+docs/training.md). ``--margin auto`` is measured once and given to every training env (the margin and
+model-fault rule ``safedec eval --margin auto`` runs); ``--detour-keep`` redraws starts that force no detour
+(:class:`.shaping.AwareProgress`); ``--init`` continues from a spec-vector policy's actor, ``--critic-warmup``
+trains the fresh critic alone for that many rollouts. ``--shaping aware`` pays SafeNav's
 progress along the region-aware route (:mod:`.shaping`); ``--cost-coef`` charges ``info["cost"]`` beside the mask.
 
-Both start from the shipped spec-blind PPO (:func:`.spec_vector.extended_base`: its actor, zero weights
+Both start (without ``--init``) from the shipped spec-blind PPO (:func:`.spec_vector.extended_base`: its actor, zero weights
 on the spec features; the critic starts fresh). ``ppo-spec`` trains with the shield in ``hcd`` (the
 mask is the policy's action set, MaskablePPO's masked distribution); ``ppo-lag`` trains unshielded
 (``unconstrained``: the wrapper only scores and reports the cost). Writes ``curve.csv`` (one row per
