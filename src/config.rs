@@ -34,6 +34,13 @@ pub(crate) fn to_json(obj: &Bound<'_, PyAny>) -> PyResult<Value> {
         }
         return Ok(Value::Object(m));
     }
+    // the common exact types first: a failed hasattr below raises (and clears) an AttributeError
+    if obj.is_exact_instance_of::<PyFloat>() {
+        return Ok(float(obj.extract()?));
+    }
+    if let Ok(items) = obj.cast::<PyList>() {
+        return Ok(Value::Array(items.iter().map(|i| to_json(&i)).collect::<PyResult<_>>()?));
+    }
     if obj.is_instance_of::<PyInt>() || obj.hasattr("__index__")? && !obj.hasattr("__len__")? {
         if let Ok(i) = obj.extract::<i64>() {
             return Ok(Value::Number(i.into()));

@@ -1,7 +1,7 @@
 //! Python class `Unicycle` over `safedec_core::dynamics`, and the adapter that
 //! lets the core call a Python dynamics model (`predict(state) -> (A, n)`).
 
-use numpy::PyArrayDyn;
+use numpy::{PyArrayDyn, PyArrayMethods};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
@@ -176,8 +176,7 @@ impl PyUnicycle {
 
     /// Noise-free successors of `state` (n,) under every action: (A, n).
     fn predict<'py>(&self, py: Python<'py>, state: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let state = self.state(&state)?;
-        let out = self.inner.predict_vec(&state).py()?;
+        let out = self.inner.predict_vec(&self.state(state)?).py()?;
         Ok(write(py, out, &[self.inner.n_actions(), self.inner.state_dim()]))
     }
 
@@ -199,33 +198,20 @@ impl PyUnicycle {
 
     /// Noise-free states visited by the action sequence `actions` (H,):
     /// (H, n), row k = the state after actions[0..=k].
-    fn rollout<'py>(
-        &self,
-        py: Python<'py>,
-        state: &Bound<'py, PyAny>,
-        actions: Vec<usize>,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let state = self.state(&state)?;
-        let n = self.inner.state_dim();
-        let mut out = vec![0.0; actions.len() * n];
+    fn rollout<'py>(&self, py: Python<'py>, state: &Bound<'py, PyAny>, actions: Vec<usize>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let state = self.state(state)?;
+        let mut out = vec![0.0; actions.len() * state.len()];
         self.inner.rollout(&state, &actions, &mut out).py()?;
-        Ok(write(py, out, &[actions.len(), n]))
+        Ok(write(py, out, &[actions.len(), state.len()]))
     }
 
     /// Every action sequence of length `horizon`, rolled out without noise:
     /// (A**H, H, n); sequence s = (a_0, .., a_{H-1}) with
     /// s = sum_k a_k * A**(H-1-k), so `out[a * A**(H-1):(a+1) * A**(H-1)]`
     /// are the sequences that start with action a. Releases the GIL.
-    fn rollout_all<'py>(
-        &self,
-        py: Python<'py>,
-        state: &Bound<'py, PyAny>,
-        horizon: usize,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let state = self.state(&state)?;
-        let n = self.inner.state_dim();
-        let count = self.inner.n_sequences(horizon).py()?;
-        let model = &self.inner;
+    fn rollout_all<'py>(&self, py: Python<'py>, state: &Bound<'py, PyAny>, horizon: usize) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let state = self.state(state)?;
+        let (n, count, model) = (state.len(), self.inner.n_sequences(horizon).py()?, &self.inner);
         let out = py.detach(|| {
             let mut out = vec![0.0; count * horizon * n];
             model.rollout_all(&state, horizon, &mut out).map(|_| out)
@@ -235,13 +221,8 @@ impl PyUnicycle {
 
     /// One step of the true system: `f(state, action)` plus the configured
     /// noise (none if `noise=None`), advancing the seeded generator.
-    fn step<'py>(
-        &mut self,
-        py: Python<'py>,
-        state: &Bound<'py, PyAny>,
-        action: usize,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let state = self.state(&state)?;
+    fn step<'py>(&mut self, py: Python<'py>, state: &Bound<'py, PyAny>, action: usize) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let state = self.state(state)?;
         let mut out = vec![0.0; state.len()];
         self.inner.step(&state, action, &mut out).py()?;
         Ok(write(py, out, &[state.len()]))
@@ -254,16 +235,8 @@ impl PyUnicycle {
 
     /// The noise-free `f(state, action) -> next_state` (n,): the callable
     /// dynamics protocol, so a Unicycle goes wherever a function does.
-    fn __call__<'py>(
-        &self,
-        py: Python<'py>,
-        state: &Bound<'py, PyAny>,
-        action: usize,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let state = self.state(&state)?;
-        let mut out = vec![0.0; state.len()];
-        self.inner.rollout(&state, &[action], &mut out).py()?;
-        Ok(write(py, out, &[state.len()]))
+    fn __call__<'py>(&self, py: Python<'py>, state: &Bound<'py, PyAny>, action: usize) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        self.rollout(py, state, vec![action])?.reshape(vec![self.inner.state_dim()])
     }
 
     fn __repr__(&self) -> String {
@@ -411,31 +384,26 @@ impl<'py> PyDynamics<'py> {
         if !model.hasattr("predict")? {
             return Err(PyTypeError::new_err("model must be a Unicycle or an object with predict(state) -> (A, n)"));
         }
+        Ok(Self::predicted(model, state, None)?.1)
+    }
+
+    /// `model.predict(state)` and its number of rows, after checking its shape ((n_actions, n) when given).
+    fn predicted(model: &Bound<'py, PyAny>, state: &[f64], n_actions: Option<usize>) -> PyResult<(Vec<f64>, usize)> {
         let returned = model.call_method1("predict", (write(model.py(), state.to_vec(), &[state.len()]),))?;
-        let (_, shape) = crate::arrays::read_obj("model.predict(state)", &returned, &[2])?;
-        if shape[1] != state.len() {
+        let (data, shape) = read_obj("model.predict(state)", &returned, &[2])?;
+        if shape[1] != state.len() || n_actions.is_some_and(|a| a != shape[0]) {
+            let rows = n_actions.map_or("n_actions".to_string(), |a| a.to_string());
             return Err(to_py(Error::Shape(format!(
-                "model.predict(state) returned shape {}, expected (n_actions, {}) with the same n_actions every call",
+                "model.predict(state) returned shape {}, expected ({rows}, {}): one next state per action, with the same n_actions every call",
                 shape_str(&shape),
                 state.len()
             ))));
         }
-        Ok(shape[0])
+        Ok((data, shape[0]))
     }
 
     fn call(&self, state: &[f64], out: &mut [f64]) -> PyResult<()> {
-        let py = self.model.py();
-        let returned = self.model.call_method1("predict", (write(py, state.to_vec(), &[state.len()]),))?;
-        let (data, shape) = crate::arrays::read_obj("model.predict(state)", &returned, &[2])?;
-        if shape != [self.n_actions, state.len()] {
-            return Err(to_py(Error::Shape(format!(
-                "model.predict(state) returned shape {}, expected ({}, {}): one next state per action, with the same n_actions every call",
-                shape_str(&shape),
-                self.n_actions,
-                state.len()
-            ))));
-        }
-        out.copy_from_slice(&data);
+        out.copy_from_slice(&Self::predicted(&self.model, state, Some(self.n_actions))?.0);
         Ok(())
     }
 
@@ -448,7 +416,7 @@ impl<'py> PyDynamics<'py> {
             Ok(pair) if pair.len() == 2 => (pair.get_item(0)?, Some(pair.get_item(1)?)),
             _ => (returned, None),
         };
-        let (data, shape) = crate::arrays::read_obj("model.predict_outcomes(state)", &states, &[3])?;
+        let (data, shape) = read_obj("model.predict_outcomes(state)", &states, &[3])?;
         let (a, k, n) = (self.n_actions, self.n_outcomes, state.len());
         if shape != [a, k, n] {
             return Err(to_py(Error::Shape(format!(
@@ -461,7 +429,7 @@ impl<'py> PyDynamics<'py> {
         match w {
             None => weights.iter_mut().for_each(|v| *v = 1.0),
             Some(w) => {
-                let (wd, wshape) = crate::arrays::read_obj("the weights of model.predict_outcomes(state)", &w, &[2])?;
+                let (wd, wshape) = read_obj("the weights of model.predict_outcomes(state)", &w, &[2])?;
                 if wshape != [a, k] {
                     return Err(to_py(Error::Shape(format!(
                         "model.predict_outcomes(state) returned weights of shape {}, expected ({a}, {k})",

@@ -423,25 +423,21 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not 0 <= index < self.n_actions:
             raise InvalidArgumentError(f"action {action!r} is not in {self.env.action_space}")
         try:
-            return self._shielded_step(action, index)
+            d = self.shield.act(index)
+            executed = action if d.action == index else d.action + self._start
+            obs, reward, terminated, truncated, info = self.env.step(executed)
+            if self._step_sink is not None:
+                self._step_sink.step = (reward, terminated, truncated, info, executed)
+            if type(info) is not dict:  # the shield writes its record into a dict
+                info = dict(info)
+            # info["safedec"], info["action_mask"] and the safety cost info["cost"] (docs/design/cost.md),
+            # written by the shield into the env's info dict, as Gymnasium's own wrappers do
+            self._observe(obs, info, terminated or truncated)
+            return obs, reward, terminated, truncated, info
         except BaseException as exc:
             # the env and the shield's trace may disagree by a step: only reset() is accepted
             self._failed = refused_after(exc)
             raise
-
-    def _shielded_step(self, action: Any, index: int):
-        d = self.shield.act(index)
-        executed = action if d.action == index else d.action + self._start
-        obs, reward, terminated, truncated, info = self.env.step(executed)
-        done = terminated or truncated
-        if self._step_sink is not None:
-            self._step_sink.step = (reward, terminated, truncated, info, executed)
-        if type(info) is not dict:  # the shield writes its record into a dict
-            info = dict(info)
-        # info["safedec"], info["action_mask"] and the safety cost info["cost"] (docs/design/cost.md),
-        # written by the shield into the env's info dict, as Gymnasium's own wrappers do
-        self._observe(obs, info, done)
-        return obs, reward, terminated, truncated, info
 
     def episode_statistics(self) -> dict:
         """The current episode's safety statistics (delivered in the final step's ``info["safedec"]["episode"]``):
