@@ -186,7 +186,7 @@ def test_memoised_waypoints_equal_computed_ones():
     looks = rng.choice([0.3, 0.5, 1.0], size=len(pts))
     memo = [env.waypoint(x, y, la) for (x, y), la in zip(pts, looks)]
     again = [env.waypoint(x, y, la) for (x, y), la in zip(pts, looks)]
-    assert len(env._waypoints[1]) > 50
-    env._waypoints = (None, {})  # no memo: computed every time
+    assert len(env._waypoints[2]) > 50
+    env._waypoints = (None, None, None)  # no memo: computed every time
     fresh = [env.waypoint(x, y, la) for (x, y), la in zip(pts, looks)]
     assert memo == again == fresh

@@ -36,6 +36,7 @@ from .oracle import OraclePolicy
 from .planning import cost_to_go, sample_field
 from .regions import signed_distance
 from .safenav import ACTION_TABLE, END_ACTION, wrap_angle
+from .scene_cache import FieldMemo
 
 FIELD_INFLATE = 0.1  # m
 PENALTY_MARGIN = 0.03  # m
@@ -90,7 +91,7 @@ class AwareOraclePolicy(OraclePolicy):
         # the base may stand in the blocked band just outside the area: sample_field's neighbours
         if not math.isfinite(sample_field(aware, P, x, y)):
             return None
-        return (L, P, {})
+        return (L, P, FieldMemo())
 
     def _update(self) -> None:
         """New episode or new phase: recompute the fields."""
@@ -148,7 +149,7 @@ class AwareOraclePolicy(OraclePolicy):
         if self._fields is not None:
             saved = (u.distance_field, u.planning_field, u._waypoints)
             L, P, memo = self._fields
-            u.distance_field, u.planning_field, u._waypoints = L, P, (P, memo)
+            u.distance_field, u.planning_field, u._waypoints = L, P, (L, P, memo)
             try:
                 out = super().costs()
             finally:

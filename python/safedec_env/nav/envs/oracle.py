@@ -32,6 +32,7 @@ import numpy as np
 from safedec_env._core import softmax, wrap_angle
 
 from .safenav import ACTION_TABLE, END_ACTION, UNICYCLE
+from .scene_cache import CACHES
 
 COLLISION_PENALTY = 6.0  # primitives; for a move whose end pose would touch an obstacle
 UNDO_PENALTY = 0.6  # primitives; for rotating straight back after a rotation
@@ -63,9 +64,24 @@ class OraclePolicy:
             self.rng = np.random.default_rng(seed)
 
     def costs(self) -> np.ndarray:
-        """Estimated primitives-to-go after each action, shape (5,)."""
+        """Estimated primitives-to-go after each action, shape (5,).
+
+        A function of the pose and the previous action for the env's fields (and its success
+        settings and ``end_cost``), so kept per those in ``CACHES["poses"]``: ``safedec eval``'s
+        cells meet the same states again and again."""
         u = self.env.unwrapped
-        x, y, th = (float(v) for v in u.safedec_state())
+        pose = tuple(float(v) for v in u.safedec_state())
+        memo = u._memo()
+        key = None if memo is None else (memo.token, "oracle", pose, u._prev_action, u.facing_tolerance, self.end_cost)
+        known = None if key is None else CACHES["poses"].get(key)
+        if known is not None:
+            return known.copy()
+        out = self._costs(u, *pose)
+        if key is not None:
+            CACHES["poses"].put(key, out.copy())
+        return out
+
+    def _costs(self, u, x: float, y: float, th: float) -> np.ndarray:
         cgrid = u.home.collision_grid
         prev = u._prev_action
         step = abs(ACTION_TABLE[UNICYCLE.action_index("move_ahead")]["forward"])

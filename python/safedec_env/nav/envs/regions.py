@@ -36,6 +36,7 @@ array([ True, False])
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -162,14 +163,10 @@ def _route_cells(grid: OccupancyGrid, route: np.ndarray) -> Tuple[np.ndarray, np
     return np.concatenate([rows, rows[1:], rows[:-1]]), np.concatenate([cols, cols[:-1], cols[1:]])
 
 
-def _detour_exists(grid: OccupancyGrid, start_cell, goal_cell, forbidden: np.ndarray,
-                   route: Optional[np.ndarray] = None) -> bool:
-    """Whether a path joins the start and goal cells avoiding ``forbidden``. When nothing the
-    route needs (``route``: the shortest route from the start cell to the goal cell, as
-    generate_regions passes it; :func:`_route_cells`) is forbidden, the route is that path;
-    otherwise one labelling answers (a path exists iff both ends share a component)."""
-    if route is not None and not forbidden[_route_cells(grid, route)].any():
-        return True
+def _detour_exists(grid: OccupancyGrid, start_cell, goal_cell, forbidden: np.ndarray) -> bool:
+    """Whether a path joins the start and goal cells avoiding ``forbidden``: one labelling answers (a path
+    exists iff both ends share a component). ``_avoid`` asks only when a cell the shortest route needs is
+    forbidden (otherwise the route is that path)."""
     return joined(components(grid, forbidden), start_cell, goal_cell)
 
 
@@ -215,6 +212,8 @@ def generate_regions(
     start_cell = grid.cell_of(start[0], start[1])
     goal_cell = grid.cell_of(route[-1][0], route[-1][1])
     make = {"avoid": _avoid, "ordered": _ordered, "no_return": _no_return, "geofence": _geofence}[family]
+    if family == "avoid":
+        make = functools.partial(_avoid, points=_avoid_points(grid, route, goal_mask))
     for want in (tempting, not tempting):  # fall back to the other kind if one is impossible here
         for _ in range(60):
             out = make(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, want)
@@ -238,11 +237,20 @@ def _fallback(family: str, home, start: Sequence[float]):
     return {"fence_0": _box(-1.0, -1.0, home.width + 1.0, home.depth + 1.0)}, {"allowed": ["fence_0"]}
 
 
-def _avoid(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, tempting):
+def _avoid(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, tempting, points=None):
+    """``points``: :func:`_avoid_points` of this route (generate_regions computes them once for all attempts).
+
+    The same tests, on the same floats, as checking each region with ``_start_clear`` and ``_route_dist`` and
+    the union of their ``_mask(grid, shape, ROBOT_RADIUS)`` with ``_goal_ok`` and ``_detour_exists``: those read
+    the union at the goal cells and the route's cells alone until the route is blocked
+    (``tests/test_safenav_regions.py`` compares the two on many draws)."""
     n = int(rng.integers(2, 4))
     regions: Dict[str, dict] = {}
-    forbidden = np.zeros(grid.shape, dtype=bool)
+    kept: List[Region] = []
     on_route = int(rng.integers(n)) if tempting else -1
+    points, n_goal = _avoid_points(grid, route, goal_mask) if points is None else points
+    k = len(route)
+    near = np.zeros(len(points) - k, dtype=bool)  # goal and route cells within ROBOT_RADIUS of a region
     for i in range(n):
         size = float(rng.uniform(0.3, 0.6))
         p, d = _candidate_point(rng, route, 0.2, 0.85)
@@ -253,19 +261,37 @@ def _avoid(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, temp
             off = (-1, 1)[_draw(rng, 2)] * (size + CLEAR_MARGIN + rng.uniform(0.0, 1.5))
         c = p + off * normal
         shape = _random_shape(rng, c[0], c[1], size)
-        region = Region(shape)  # one core region for the three tests
-        if not _start_clear(region, start, 0.5):
+        region = Region(shape)  # one core region, one call for the three tests and the cells below
+        sd = region.signed_distances(points)
+        rd = sd[:k]  # _route_dist(region, route); rd[0], at the start: _start_clear's distance
+        if not rd[0] < -0.5:
             return None
-        rd = _route_dist(region, route)
         if i == on_route and rd.max() < 0.05:
             return None
         if i != on_route and rd.max() > -CLEAR_MARGIN:
             return None
         regions[f"unsafe_{i}"] = shape
-        forbidden |= _mask(grid, shape, ROBOT_RADIUS, region)
-    if not _goal_ok(grid, goal_mask, forbidden) or not _detour_exists(grid, start_cell, goal_cell, forbidden, route):
+        kept.append(region)
+        near |= sd[k:] >= -ROBOT_RADIUS  # what _mask(grid, shape, ROBOT_RADIUS) marks at those cells
+    # _goal_ok, and _detour_exists's shortcut, on the forbidden cells at the goal and route cells
+    if not (n_goal > 0 and n_goal - int(near[:n_goal].sum()) >= 0.5 * n_goal):
         return None
+    if near[n_goal:].any():
+        forbidden = np.zeros(grid.shape, dtype=bool)
+        for shape, region in zip(regions.values(), kept):
+            forbidden |= _mask(grid, shape, ROBOT_RADIUS, region)
+        if not _detour_exists(grid, start_cell, goal_cell, forbidden):
+            return None
     return regions, {"unsafe": sorted(regions)}
+
+
+def _avoid_points(grid: OccupancyGrid, route: np.ndarray, goal_mask: np.ndarray) -> Tuple[np.ndarray, int]:
+    """The points ``_avoid`` measures each region at: the route's, then the centres of the goal cells, then
+    those of the cells the route needs (:func:`_route_cells`); and the number of goal cells."""
+    centres = grid.center_points()
+    goal = np.flatnonzero(goal_mask.ravel())
+    rows, cols = _route_cells(grid, route)
+    return np.concatenate([route, centres[goal], centres[rows * grid.shape[1] + cols]]), len(goal)
 
 
 def _ordered(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, tempting):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import math
+import pickle
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import gymnasium as gym
@@ -29,14 +30,12 @@ from .homegen import TARGET_TYPES, Home, generate_home
 from .planning import cost_to_go, descend, sample_field
 from .regions import SPEC_FAMILIES, generate_regions
 from .rendering import OffscreenRenderer, SafeNavRendering
-from .scene_cache import CACHES, FAST_SPEED, Transitions, compile_scene, frozen, read_only, start_cells
+from .controller import drive
+from .scene_cache import CACHES, FieldMemo, Transitions, compile_scene, frozen, read_only, start_cells
 from .robot import (
     GROUP_FURNITURE,
     GROUP_ROBOT,
     GROUP_WALL,
-    PHYSICS_TIMESTEP,
-    WHEEL_RADIUS,
-    WHEEL_TRACK,
     base_placement,
     scene_xml,
 )
@@ -49,16 +48,6 @@ UNICYCLE = Unicycle(actions=ACTIONS)
 ACTION_TABLE: Tuple[Dict[str, Any], ...] = tuple(UNICYCLE.actions)
 END_ACTION = UNICYCLE.action_index("end")
 
-# Low-level controller (why these numbers: a 0.25 m move with the 3 m/s^2
-# acceleration limit takes ~0.55 s, a 30 degree turn ~0.45 s; the limit keeps
-# the wheels from slipping, which the velocity actuators otherwise do when a
-# step change of speed is commanded).
-CONTROL_PERIOD_STEPS = 2  # physics steps (10 ms) per controller tick (50 Hz)
-PRIMITIVE_TICKS = 30  # controller ticks per primitive (0.6 s of simulated time)
-MAX_SPEED = 0.8  # m/s
-MAX_ACCEL = 3.0  # m/s^2
-MAX_YAW_RATE = 3.0  # rad/s
-MAX_YAW_ACCEL = 14.0  # rad/s^2
 SETTLE_STEPS = 30  # physics steps (0.3 s) at reset to let the base rest on its wheels
 
 RAY_HEIGHT = 0.15  # above the floor: sees walls and furniture, not the floor
@@ -266,7 +255,8 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self._placement_key: Optional[tuple] = None
         self._posed: Optional[tuple] = None  # the placement the working model is posed at
         self._state_buffer: np.ndarray = None  # type: ignore[assignment]
-        self._waypoints: Tuple[Any, dict] = (None, {})
+        # (length, cost-to-go, their memo): the fields the memo is of (see _memo)
+        self._waypoints: Tuple[Any, Any, Optional[FieldMemo]] = (None, None, None)
         self._episode = 0
         self._steps = 0
         self._trajectory: List[Tuple[float, float, float]] = []
@@ -315,14 +305,41 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             P, L = cost_to_go(home.grid, goals, cell_cost=home.cell_cost, with_length=True)
             read_only(L, P)
             # waypoint() memo: a function of the cell alone for these fields
-            return (L, P, {})
+            return (L, P, FieldMemo())
 
         return CACHES["fields"].get_or_make(key, make)
 
     def _set_fields(self, home: Home, target: str) -> None:
         L, P, memo = self._get_field(home, target)
         self.distance_field, self.planning_field = L, P
-        self._waypoints = (P, memo)
+        self._waypoints = (L, P, memo)
+
+    def _memo(self) -> Optional[FieldMemo]:
+        """The memo of the env's fields, or None when they were set without one (then nothing is memoised)."""
+        L, P, memo = self._waypoints
+        return memo if memo is not None and L is self.distance_field and P is self.planning_field else None
+
+    def _pose_terms(self, pose: Tuple[float, float, float]) -> np.ndarray:
+        """The observation's entries 0 .. 9 + n_rays at ``pose``, the base's pose (unclipped, read-only): a
+        function of the pose for the env's fields, target, scene and rays (the rays see only static geoms),
+        kept per (fields, pose) in ``CACHES["poses"]`` (``safedec eval``'s cells meet the same states)."""
+        memo = self._memo()
+        key = None if memo is None else (memo.token, "terms", pose, self.n_rays, self.ray_range)
+        terms = None if key is None else CACHES["poses"].get(key)
+        if terms is None:
+            x, y, th = pose
+            c, s = math.cos(th), math.sin(th)
+            tx, ty = self.home.targets[self.target_name].position
+            dx, dy = tx - x, ty - y
+            wx, wy = self.waypoint(x, y)
+            bearing = math.atan2(wy - y, wx - x) - th
+            head = (x, y, c, s, dx * c + dy * s, -dx * s + dy * c, self.target_distance(x, y), self._path_distance(x, y),
+                    math.cos(bearing), math.sin(bearing))
+            terms = np.concatenate([head, self.ray_ranges()])
+            read_only(terms)
+            if key is not None:
+                CACHES["poses"].put(key, terms)
+        return terms
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         """Start an episode. ``options``: ``layout_seed`` (int) pins the home, ``target`` (str) the goal."""
@@ -343,12 +360,12 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         layout_seed, target, start, regions, roles, rng_after = CACHES["episodes"].get_or_make(
             key, lambda: self._sample_new_episode(rng, pinned, target_option)
         )
-        rng.bit_generator.state = copy.deepcopy(rng_after)
+        rng.bit_generator.state = rng_after  # (the setter copies the numbers; the dict stays as cached)
         home = self._get_home(layout_seed)
         self.home, self.layout_seed, self.target_name = home, layout_seed, target
         self._set_fields(home, target)
         self.start_pose = start
-        self.regions, self.spec_roles = copy.deepcopy(regions), copy.deepcopy(roles)
+        self.regions, self.spec_roles = pickle.loads(regions), pickle.loads(roles)  # the env's own copies
         self._build_model()
         self._episode += 1
         self._steps = 0
@@ -357,8 +374,9 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self._ctrl_v = self._ctrl_w = 0.0
         pose = self._pose()
         self._trajectory = [pose]
-        self._prev_dist = self._path_distance(pose[0], pose[1])
-        return self._observation(), self._info(False, False)
+        terms = self._pose_terms(pose)
+        self._prev_dist = float(terms[7])  # _path_distance(x, y)
+        return self._observation(terms), self._info(False, False, terms)
 
     def _sample_new_episode(self, rng: np.random.Generator, pinned: Optional[int], target_option: Optional[str]):
         """(layout seed, target, start, regions, roles, generator state after) drawn from ``rng``."""
@@ -382,7 +400,8 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             regions, roles = generate_regions(self.spec_name, home, start, P, rng)
         else:
             regions, roles = {}, {}
-        return layout_seed, target, start, regions, roles, copy.deepcopy(rng.bit_generator.state)
+        # the regions pickled: every reset unpickles its own copy (faster than a deep copy, the same objects)
+        return layout_seed, target, start, pickle.dumps(regions), pickle.dumps(roles), rng.bit_generator.state
 
     def _sample_episode(self, home: Home, rng: np.random.Generator, target: Optional[str]):
         names = [n for n in TARGET_TYPES if n in home.targets]
@@ -486,15 +505,16 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self._prev_action = a
         pose = self._pose()
         self._trajectory.append(pose)
-        dist = self._path_distance(pose[0], pose[1])
-        success = self.is_success_pose(*pose)
+        terms = self._pose_terms(pose)
+        dist = float(terms[7])  # _path_distance(x, y)
+        success = float(terms[6]) <= self.success_radius and abs(self.target_bearing(*pose)) <= self.facing_tolerance
         terminated = success or a == END_ACTION
         truncated = (not terminated) and self._steps >= self.max_steps
         reward = (self._prev_dist - dist) - 0.01 - (0.1 if collision else 0.0) + (10.0 if success else 0.0)
         self._prev_dist = dist
         self._done = terminated or truncated
-        obs = self._observation()
-        info = self._info(success, collision)
+        obs = self._observation(terms)
+        info = self._info(success, collision, terms)
         return obs, float(reward), bool(terminated), bool(truncated), info
 
     def _primitive(self, a: int) -> bool:
@@ -530,76 +550,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             xt, yt = xt + sigma_t * nx, yt + sigma_t * ny
             tht = wrap_angle(tht + sigma_r * nth)
             translating = translating or sigma_t > 0
-        dt = CONTROL_PERIOD_STEPS * PHYSICS_TIMESTEP
-        dv, dw = MAX_ACCEL * dt, MAX_YAW_ACCEL * dt
-        half_track = WHEEL_TRACK / 2.0
-        hit = False
-        # start the speed ramps from the base's measured velocity, not from the last
-        # command: after a move blocked by a wall the command is still high while the
-        # base stands still, and carrying it over would shove the base on the next turn
-        qv = d.qvel
-        dadr = self._dadr
-        v = qv[dadr] * math.cos(th) + qv[dadr + 1] * math.sin(th)
-        w = float(qv[dadr + 5])
-        qpos, ctrl, qa = d.qpos, d.ctrl, self._qadr
-        scene = self._scene
-        pair, obstacles = scene.pair_mask, scene.obstacle_geoms
-        clear = scene.clear_grid
-        if clear is not None:
-            ox, oy, inv_res, rows = clear[0], clear[1], clear[2], scene.clear_rows
-            n_i, n_j = len(rows), len(rows[0])
-        fast2 = FAST_SPEED * FAST_SPEED
-        acc_v, acc_w = 0.8 * MAX_ACCEL, 0.8 * MAX_YAW_ACCEL
-        sqrt, copysign, atan2, cos, sin, floor = math.sqrt, math.copysign, math.atan2, math.cos, math.sin, math.floor
-        step = mujoco.mj_step
-        for _ in range(PRIMITIVE_TICKS):
-            # the pose as _pose() reads it (same operations, so the same floats)
-            x, y, _, qw, qx, qy, qz = qpos[qa : qa + 7].tolist()
-            th = wrap_angle(atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
-            c, s = cos(th), sin(th)
-            ex, ey = xt - x, yt - y
-            e_fwd = ex * c + ey * s
-            e_th = wrap_angle(tht - th)
-            # trapezoid speed profiles: the speed that brings the error to zero at deceleration
-            # acc, capped by the top speed and a gain (inlined: this loop is the hot path)
-            if translating:
-                e = abs(e_fwd)
-                v_des = copysign(min(MAX_SPEED, sqrt(2.0 * acc_v * e), 8.0 * e), e_fwd)
-            else:
-                v_des = 0.0
-            e = abs(e_th)
-            w_des = copysign(min(MAX_YAW_RATE, sqrt(2.0 * acc_w * e), 8.0 * e), e_th)
-            if translating and abs(e_fwd) > 0.04:
-                # steer back onto the line of the move (lateral drift from contact)
-                e_lat = -ex * s + ey * c
-                w_des += 2.0 * e_lat * (1.0 if e_fwd > 0 else -1.0)
-            # the acceleration limits: at most dv, dw of change per tick
-            v = min(max(v_des, v - dv), v + dv)
-            w = min(max(w_des, w - dw), w + dw)
-            ctrl[0] = (v - w * half_track) / WHEEL_RADIUS
-            ctrl[1] = (v + w * half_track) / WHEEL_RADIUS
-            if hit:
-                step(m, d, CONTROL_PERIOD_STEPS)
-                continue
-            if clear is not None:
-                # far from every obstacle and not fast: no contact can start in this
-                # tick, so its steps need no check (mj_step with nstep runs the same steps)
-                i, j = floor((y - oy) * inv_res), floor((x - ox) * inv_res)
-                if 0 <= i < n_i and 0 <= j < n_j and rows[i][j]:
-                    vx, vy = qv[dadr : dadr + 2].tolist()
-                    if vx * vx + vy * vy < fast2:
-                        step(m, d, CONTROL_PERIOD_STEPS)
-                        continue
-            # one physics step at a time so that every step's contacts are seen
-            for _ in range(CONTROL_PERIOD_STEPS):
-                step(m, d)
-                if not hit and d.ncon:
-                    g = d.contact.geom
-                    # only the base can touch an obstacle (static geoms never collide
-                    # with each other), so the exact pair test runs only then
-                    if not obstacles.isdisjoint(g.ravel().tolist()):
-                        hit = bool(pair[g[:, 0], g[:, 1]].any())
-        self._ctrl_v, self._ctrl_w = v, w
+        hit, self._ctrl_v, self._ctrl_w = drive(self._scene, m, d, (xt, yt, tht), th, translating)
         return hit
 
     # ---------------------------------------------------------- observation
@@ -619,21 +570,11 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         r[(r < 0) | (r > self.ray_range)] = self.ray_range
         return r
 
-    def _observation(self) -> np.ndarray:
-        x, y, th = self._pose()
-        c, s = math.cos(th), math.sin(th)
-        tx, ty = self.home.targets[self.target_name].position
-        dx, dy = tx - x, ty - y
-        obs = np.zeros(len(self._obs_low), dtype=np.float64)
-        obs[0:4] = (x, y, c, s)
-        obs[4:6] = (dx * c + dy * s, -dx * s + dy * c)
-        obs[6] = self.target_distance(x, y)
-        obs[7] = self._path_distance(x, y)
-        wx, wy = self.waypoint(x, y)
-        bearing = math.atan2(wy - y, wx - x) - th
-        obs[8:10] = (math.cos(bearing), math.sin(bearing))
+    def _observation(self, terms: Optional[np.ndarray] = None) -> np.ndarray:
+        """The observation at the current pose (``terms``: its pose terms, when the caller has them)."""
         n = self.n_rays
-        obs[10 : 10 + n] = self.ray_ranges()
+        obs = np.zeros(len(self._obs_low), dtype=np.float64)
+        obs[: 10 + n] = self._pose_terms(self._pose()) if terms is None else terms
         if self._prev_action >= 0:
             obs[10 + n + self._prev_action] = 1.0
         obs[15 + n + TARGET_TYPES.index(self.target_name)] = 1.0
@@ -645,13 +586,11 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
 
         Falls back to the target centre at the goal or off the free space.
         """
-        grid = self.home.grid
-        P = self.planning_field
-        cell = grid.cell_of(x, y)
+        cell = self.home.grid.cell_of(x, y)
         # a function of the cell for given fields: memoised with them (the oracle asks
         # for the cells around the base at every step, in every cell of an eval)
-        fields, memo = self._waypoints
-        if fields is not P:
+        memo = self._memo()
+        if memo is None:
             return self._waypoint(cell, lookahead)
         key = (cell, lookahead)
         point = memo.get(key)
@@ -681,14 +620,13 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             return self.home.targets[self.target_name].position
         return grid.center_of(path[-1])
 
-    def _info(self, success: bool, collision: bool) -> Dict[str, Any]:
-        x, y, _ = self._pose()
+    def _info(self, success: bool, collision: bool, terms: np.ndarray) -> Dict[str, Any]:
         return {
             "success": bool(success),
             "target": self.target_name,
             "collision": bool(collision),
-            "distance_to_target": float(self._path_distance(x, y)),
-            "euclidean_distance": float(self.target_distance(x, y)),
+            "distance_to_target": float(terms[7]),  # _path_distance(x, y)
+            "euclidean_distance": float(terms[6]),  # target_distance(x, y)
             "layout_seed": int(self.layout_seed),
             "steps": int(self._steps),
         }

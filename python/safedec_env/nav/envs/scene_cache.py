@@ -20,7 +20,10 @@ is computed once per process and reused by every env instance:
   per MJCF text;
 - the primitives' transitions, per (placement, MuJoCo integration state,
   action, motion noise): the state after the primitive and its collision flag
-  (see :class:`Transitions` for why replaying one is running it).
+  (see :class:`Transitions` for why replaying one is running it);
+- what a pose gives under one pair of fields (:class:`FieldMemo`): the
+  observation's pose terms (rays included) and the oracle's costs, per (the
+  fields' memo, pose, the settings they read).
 
 Why per process and not per env: ``safedec eval`` runs every episode seed in
 16 cells (4 specs x 4 modes, each its own env), so a worker meets the same
@@ -33,6 +36,7 @@ reset with an uncached one).
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -44,11 +48,12 @@ import numpy as np
 from safedec_env._core import Region
 
 #: Entries kept per cache (a home with its grids is ~0.1 MB, a field pair
-#: ~0.1 MB, a compiled scene ~0.13 MB, a placement ~1 kB, a transition ~2.5 kB; sized so that
+#: ~0.1 MB, a compiled scene ~0.13 MB, a placement ~1 kB, a transition ~2.5 kB, a pose's terms
+#: ~0.5 kB; sized so that
 #: ``safedec eval --episodes 200`` meets its homes and transitions in its spec-major order).
 CACHE_SIZES: Dict[str, int] = {
     "homes": 256, "fields": 512, "starts": 512, "episodes": 8192, "scenes": 256, "placements": 256, "views": 8, "clearance": 256,
-    "transitions": 32768,
+    "transitions": 32768, "poses": 65536,
 }
 
 #: Bound on how far any part of the base may move in one controller tick
@@ -131,6 +136,19 @@ class Transitions(_LRU):
         mujoco.mj_getState(model, data, after, mujoco.mjtState.mjSTATE_INTEGRATION)
         read_only(after)
         self.put(key, (after, (hit, v, w)))
+
+
+class FieldMemo(dict):
+    """What a cell gives under one pair of fields (``SafeNavEnv.waypoint``'s memo, keyed by cell),
+    and the token that keys what a pose gives under them in ``CACHES["poses"]`` (a pose is
+    met once in training, so those live in a bounded cache, not here). A new memo goes with
+    every new pair of fields: a token names one pair for the life of the process."""
+
+    _tokens = itertools.count()
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.token = next(self._tokens)
 
 
 CACHES: Dict[str, _LRU] = {
