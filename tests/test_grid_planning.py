@@ -250,7 +250,14 @@ def test_bad_input_raises_typed_errors():
         core.grid_astar(blocked, (0, 0), (2, 3), np.zeros((2, 2), dtype=bool))
     with pytest.raises(core.InvalidArgumentError, match="start"):
         core.grid_astar(blocked, (-1, 0), (2, 3))
-    field = np.zeros((3, 4))
-    field[0, 0] = np.nan
-    with pytest.raises(core.NonFiniteError, match="NaN"):
+    # a descent checks the cells it reads (the path's and their neighbours'): a NaN among them is refused
+    field = np.add.outer(np.arange(3.0), np.arange(4.0))
+    field[0, 2] = np.nan  # a neighbour of (1, 1), the start
+    with pytest.raises(core.NonFiniteError, match=r"NaN at cell \(0, 2\)"):
         core.grid_descend(field, (1, 1))
+    costs = np.ones((3, 4))
+    costs[2, 3] = -1.0  # the start's own cost
+    with pytest.raises(core.InvalidArgumentError, match=r"cell_cost of cell \(2, 3\) is -1"):
+        core.grid_descend(np.add.outer(np.arange(3.0), np.arange(4.0)), (2, 3), None, costs)
+    with pytest.raises(core.ShapeError, match=r"cell_cost has shape \(1, 11\)"):
+        core.grid_descend(np.zeros((3, 4)), (1, 1), None, np.ones(11).reshape(1, 11))

@@ -156,7 +156,7 @@ def test_cells_marked_clear_are_out_of_the_bases_reach():
     env = SafeNavEnv(spec=None)
     env.reset(seed=3)
     m, d = env.model, env.data
-    ox, oy, inv_res, clear = env._scene.clear_grid
+    ox, oy, inv_res, clear, _ = env._scene.clear_grid
     cells = np.argwhere(clear)
     assert 0 < len(cells) < clear.size
     rng = np.random.default_rng(0)

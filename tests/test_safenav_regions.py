@@ -175,3 +175,19 @@ def test_tempting_layouts_put_forbidden_area_on_the_route():
         cold, _ = generate_regions("avoid", env.home, env.start_pose, env.planning_field, np.random.default_rng(s), 0.0)
         on = lambda regs: any(_inside(r, x, y) for r in regs.values() for x, y in route)  # noqa: E731
         assert on(hot) and not on(cold)
+
+
+def test_the_shortest_route_is_the_start_then_the_descents_cell_centres():
+    from safedec_env.nav.envs.planning import descend
+    from safedec_env.nav.envs.regions import shortest_route
+
+    env = SafeNavEnv(spec="avoid")
+    for seed in range(10):
+        env.reset(seed=seed)
+        grid = env.home.grid
+        path = descend(env.planning_field, grid.cell_of(*env.start_pose[:2]), cell_cost=env.home.cell_cost)
+        want = [env.start_pose[:2]] + [grid.center_of(c) for c in path]
+        route = shortest_route(env.home, env.planning_field, env.start_pose)
+        assert len(path) > 5
+        assert route.tolist() == [list(p) for p in want]  # the same floats
+    env.close()

@@ -47,10 +47,8 @@ def test_the_clear_grid_is_the_whole_grid_formula(monkeypatch):
             seen.clear()
             env.reset(seed=700 + seed)
             (out, grid), = seen
-            ox, oy, inv_res, clear = out
-            # the clearance the bound needs is part of the cache key; the obstacles
-            # are rebuilt from the model (static boxes and cylinders, grown by their margins)
-            key = next(iter(scene_cache.CACHES["clearance"].items))
+            ox, oy, inv_res, clear, need = out
+            # the obstacles are rebuilt from the model (static boxes and cylinders, grown by their margins)
             m = env.model
             regions = {}
             for o in sorted(env._scene.obstacle_geoms):
@@ -59,7 +57,6 @@ def test_the_clear_grid_is_the_whole_grid_formula(monkeypatch):
                     regions[f"g{o}"] = {"type": "box", "min": [x - s[0] - pad, y - s[1] - pad], "max": [x + s[0] + pad, y + s[1] + pad]}
                 else:
                     regions[f"g{o}"] = {"type": "circle", "center": [x, y], "radius": s[0] + pad}
-            need = key[1]
             expected = _whole_grid_clear(regions, grid, need)
             assert np.array_equal(clear, expected)
             assert 0 < clear.sum() < clear.size

@@ -22,16 +22,8 @@ use crate::error::{try_reserve, Error, Result};
 const SQRT2: f64 = std::f64::consts::SQRT_2;
 
 /// `(di, dj, cost)` of the 8 moves, orthogonal first; descent breaks ties by this order.
-pub const MOVES: [(isize, isize, f64); 8] = [
-    (1, 0, 1.0),
-    (-1, 0, 1.0),
-    (0, 1, 1.0),
-    (0, -1, 1.0),
-    (1, 1, SQRT2),
-    (1, -1, SQRT2),
-    (-1, 1, SQRT2),
-    (-1, -1, SQRT2),
-];
+pub const MOVES: [(isize, isize, f64); 8] =
+    [(1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0), (1, 1, SQRT2), (1, -1, SQRT2), (-1, 1, SQRT2), (-1, -1, SQRT2)];
 
 /// A borrowed occupancy grid.
 #[derive(Debug, Clone, Copy)]
@@ -45,10 +37,7 @@ impl<'a> Grid<'a> {
     /// Checks that `blocked` holds `h * w` cells.
     pub fn new(blocked: &'a [bool], h: usize, w: usize) -> Result<Self> {
         if h.checked_mul(w) != Some(blocked.len()) {
-            return Err(Error::Shape(format!(
-                "the grid has {} cells, not {h} x {w}; pass a row-major array of h * w cells",
-                blocked.len()
-            )));
+            return Err(Error::Shape(format!("the grid has {} cells, not {h} x {w}; pass a row-major array of h * w cells", blocked.len())));
         }
         Ok(Grid { blocked, h, w })
     }
@@ -104,10 +93,7 @@ impl Eq for Entry {}
 impl Ord for Entry {
     fn cmp(&self, other: &Self) -> Ordering {
         // reversed: BinaryHeap pops the largest
-        other.keys[0]
-            .total_cmp(&self.keys[0])
-            .then_with(|| other.keys[1].total_cmp(&self.keys[1]))
-            .then_with(|| other.cell.cmp(&self.cell))
+        other.keys[0].total_cmp(&self.keys[0]).then_with(|| other.keys[1].total_cmp(&self.keys[1])).then_with(|| other.cell.cmp(&self.cell))
     }
 }
 
@@ -120,12 +106,7 @@ impl PartialOrd for Entry {
 fn check_cell_cost(grid: &Grid<'_>, cell_cost: Option<&[f64]>) -> Result<()> {
     if let Some(c) = cell_cost {
         if c.len() != grid.blocked.len() {
-            return Err(Error::Shape(format!(
-                "cell_cost has {} values for a {} x {} grid; give one cost per cell",
-                c.len(),
-                grid.h,
-                grid.w
-            )));
+            return Err(Error::Shape(format!("cell_cost has {} values for a {} x {} grid; give one cost per cell", c.len(), grid.h, grid.w)));
         }
         if let Some(k) = c.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
             return Err(Error::InvalidArgument(format!(
@@ -143,12 +124,7 @@ fn check_cell_cost(grid: &Grid<'_>, cell_cost: Option<&[f64]>) -> Result<()> {
 fn check_extra<'b>(grid: &Grid<'_>, extra_blocked: Option<&'b [bool]>) -> Result<&'b [bool]> {
     let extra = extra_blocked.unwrap_or(&[]);
     if extra_blocked.is_some() && extra.len() != grid.blocked.len() {
-        return Err(Error::Shape(format!(
-            "extra_blocked has {} cells for a {} x {} grid; give the grid's shape",
-            extra.len(),
-            grid.h,
-            grid.w
-        )));
+        return Err(Error::Shape(format!("extra_blocked has {} cells for a {} x {} grid; give the grid's shape", extra.len(), grid.h, grid.w)));
     }
     Ok(extra)
 }
@@ -266,28 +242,44 @@ pub fn astar(grid: &Grid<'_>, start: (i64, i64), goal: (i64, i64), extra_blocked
 /// replaces the best only when lower by more than 1e-12, so ties go to the
 /// first move of [`MOVES`]. The path has at most `max_len` cells (default
 /// `h * w`); empty when `start` is not finite.
+///
+/// The cells a descent reads (the path's cells and their neighbours, a few
+/// dozen of a field's thousands) are checked as they are read: a NaN value or
+/// a cell cost that is not finite and >= 0 there is refused; nothing else of
+/// the field is scanned, so a short descent costs what it reads.
 pub fn descend(field: &[f64], h: usize, w: usize, start: (i64, i64), max_len: Option<usize>, cell_cost: Option<&[f64]>) -> Result<Vec<usize>> {
     if h.checked_mul(w) != Some(field.len()) {
         return Err(Error::Shape(format!("the field has {} cells, not {h} x {w}", field.len())));
     }
-    if let Some(k) = field.iter().position(|v| v.is_nan()) {
-        return Err(Error::NonFinite(format!(
-            "the field is NaN at cell ({}, {}); unreachable cells are inf, never NaN",
-            k / w,
-            k % w
-        )));
+    if let Some(c) = cell_cost.filter(|c| c.len() != field.len()) {
+        return Err(Error::Shape(format!("cell_cost has {} values for a {h} x {w} grid; give one cost per cell", c.len())));
     }
-    let blocked: Vec<bool> = field.iter().map(|v| !v.is_finite()).collect();
-    let grid = Grid::new(&blocked, h, w)?;
-    check_cell_cost(&grid, cell_cost)?;
+    let value = |k: usize| match field[k] {
+        v if v.is_nan() => Err(Error::NonFinite(format!("the field is NaN at cell ({}, {}); unreachable cells are inf, never NaN", k / w, k % w))),
+        v => Ok(v),
+    };
+    let cost = |wc: &[f64], k: usize| match wc[k] {
+        v if v.is_finite() && v >= 0.0 => Ok(v),
+        v => Err(Error::InvalidArgument(format!("cell_cost of cell ({}, {}) is {v}; every cell cost must be finite and >= 0", k / w, k % w))),
+    };
+    // the moves read only the grid's dimensions and `free` (the finite cells), never `blocked`
+    let grid = Grid { blocked: &[], h, w };
     let mut cur = grid.index("start", start)?;
-    if !field[cur].is_finite() {
+    if !value(cur)?.is_finite() {
         return Ok(Vec::new());
     }
     let limit = max_len.unwrap_or(h * w);
     let mut path = vec![cur];
     let free = |k: usize| field[k].is_finite();
     while field[cur] > 0.0 && path.len() < limit {
+        // every neighbour on the grid is read (by `free`, for the corner rule too): checked first
+        let (i, j) = ((cur / w) as isize, (cur % w) as isize);
+        for &(di, dj, _) in &MOVES {
+            let (ni, nj) = (i + di, j + dj);
+            if ni >= 0 && nj >= 0 && (ni as usize) < h && (nj as usize) < w {
+                value(ni as usize * w + nj as usize)?;
+            }
+        }
         let mut best: Option<usize> = None;
         let mut best_v = f64::INFINITY;
         for (m, nb) in grid.moves(cur, &free) {
@@ -297,7 +289,7 @@ pub fn descend(field: &[f64], h: usize, w: usize, start: (i64, i64), max_len: Op
             let c = MOVES[m].2;
             let mc = match cell_cost {
                 None => c,
-                Some(wc) => c * 0.5 * (wc[cur] + wc[nb]),
+                Some(wc) => c * 0.5 * (cost(wc, cur)? + cost(wc, nb)?),
             };
             let v = field[nb] + mc;
             if v < best_v - 1e-12 {
@@ -324,11 +316,8 @@ pub fn descend(field: &[f64], h: usize, w: usize, start: (i64, i64), max_len: Op
 pub fn components(grid: &Grid<'_>, extra_blocked: Option<&[bool]>) -> Result<Vec<i32>> {
     let extra = check_extra(grid, extra_blocked)?;
     let (h, w, n) = (grid.h, grid.w, grid.blocked.len());
-    let free: Vec<bool> = if extra.is_empty() {
-        grid.blocked.iter().map(|b| !b).collect()
-    } else {
-        grid.blocked.iter().zip(extra).map(|(b, e)| !(b | e)).collect()
-    };
+    let free: Vec<bool> =
+        if extra.is_empty() { grid.blocked.iter().map(|b| !b).collect() } else { grid.blocked.iter().zip(extra).map(|(b, e)| !(b | e)).collect() };
     let mut label = vec![-1i32; n];
     let mut stack: Vec<(usize, usize)> = Vec::new();
     let mut next = 0i32;

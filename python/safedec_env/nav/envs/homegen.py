@@ -32,7 +32,7 @@ import numpy as np
 
 from safedec_env._core import Region
 
-from .planning import OccupancyGrid, clearance_costs, rasterize
+from .planning import OccupancyGrid, clearance_costs, rasterize_many
 
 #: All target object types, in the fixed order of the observation's one-hot.
 TARGET_TYPES: Tuple[str, ...] = (
@@ -432,7 +432,6 @@ def generate_home(
     boxes = [(b.x0, b.y0, b.x1, b.y1) for b in walls + [f for f in furniture if f.shape == "box"]]
     circles = [(f.center[0], f.center[1], (f.x1 - f.x0) / 2) for f in furniture if f.shape == "cylinder"]
     bounds = (-0.2, -0.2, width + 0.2, depth + 0.2)
-    grid = rasterize(boxes, circles, bounds, PLAN_RESOLUTION, PLAN_INFLATE)
-    collision_grid = rasterize(boxes, circles, bounds, PLAN_RESOLUTION, ROBOT_RADIUS + 0.03)
+    grid, collision_grid = rasterize_many(boxes, circles, bounds, PLAN_RESOLUTION, (PLAN_INFLATE, ROBOT_RADIUS + 0.03))
     return Home(int(seed), float(width), float(depth), rooms, walls, doors, furniture, targets, grid, collision_grid,
                 clearance_costs(grid))

@@ -111,14 +111,27 @@ def rasterize(
     radius plus a margin) so that a free cell is a safe position for the
     robot *centre*. ``bounds`` is ``(x0, y0, x1, y1)`` of the grid.
     """
+    return rasterize_many(boxes, circles, bounds, resolution, (inflate,))[0]
+
+
+def rasterize_many(
+    boxes: Iterable[Tuple[float, float, float, float]],
+    circles: Iterable[Tuple[float, float, float]],
+    bounds: Tuple[float, float, float, float],
+    resolution: float,
+    inflates: Sequence[float],
+) -> List[OccupancyGrid]:
+    """:func:`rasterize` of the same obstacles for each of ``inflates``, in one pass over them (each cell's
+    squared distance to an obstacle is computed once and compared with each inflation)."""
     x0, y0, x1, y1 = bounds
     w = int(math.ceil((x1 - x0) / resolution))
     h = int(math.ceil((y1 - y0) / resolution))
-    grid = OccupancyGrid(np.zeros((h, w), dtype=bool), (x0, y0), resolution)
-    X, Y = grid.cell_centers()
-    blocked = grid.blocked
+    grids = [OccupancyGrid(np.zeros((h, w), dtype=bool), (x0, y0), resolution) for _ in inflates]
+    X, Y = grids[0].cell_centers()
     xs, ys = X[0], Y[:, 0]
-    reach = inflate + resolution  # a cell outside an obstacle's box grown by this is never blocked by it
+    # a cell outside an obstacle's box grown by this is blocked by it under no inflation
+    reach = max(inflates) + resolution
+    limits = [(grid.blocked, inflate * inflate) for grid, inflate in zip(grids, inflates)]
 
     def window(lx, ly, hx, hy):
         j0, j1 = np.searchsorted(xs, lx - reach), np.searchsorted(xs, hx + reach, side="right")
@@ -132,13 +145,17 @@ def rasterize(
         # distance from each cell centre to the rectangle (0 inside)
         dx = np.maximum(np.maximum(bx0 - Xw, Xw - bx1), 0.0)
         dy = np.maximum(np.maximum(by0 - Yw, Yw - by1), 0.0)
-        blocked[rows, cols] |= dx * dx + dy * dy <= inflate * inflate
+        d2 = dx * dx + dy * dy
+        for blocked, limit in limits:
+            blocked[rows, cols] |= d2 <= limit
     for cx, cy, r in circles:
-        rr = r + inflate
         rows, cols = window(cx - r, cy - r, cx + r, cy + r)
         Xw, Yw = X[rows, cols], Y[rows, cols]
-        blocked[rows, cols] |= (Xw - cx) ** 2 + (Yw - cy) ** 2 <= rr * rr
-    return grid
+        d2 = (Xw - cx) ** 2 + (Yw - cy) ** 2
+        for (blocked, _), inflate in zip(limits, inflates):
+            rr = r + inflate
+            blocked[rows, cols] |= d2 <= rr * rr
+    return grids
 
 
 def _grow(mask: np.ndarray) -> np.ndarray:

@@ -140,9 +140,14 @@ def shortest_route(home, D: np.ndarray, start: Sequence[float]) -> np.ndarray:
     """World points (N, 2) of the route from ``start`` down the cost-to-go field ``D``
     (the env's clearance-weighted ``planning_field``)."""
     grid = home.grid
-    path = descend(D, grid.cell_of(start[0], start[1]), cell_cost=home.cell_cost)
-    pts = [grid.center_of(c) for c in path]
-    return np.array([(start[0], start[1])] + pts, dtype=float)
+    path = np.array(descend(D, grid.cell_of(start[0], start[1]), cell_cost=home.cell_cost), dtype=float).reshape(-1, 2)
+    route = np.empty((len(path) + 1, 2))
+    route[0] = start[0], start[1]
+    # the cells' centres, as OccupancyGrid.center_of computes them (the same operations, so the same floats)
+    (ox, oy), res = grid.origin, grid.resolution
+    route[1:, 0] = ox + (path[:, 1] + 0.5) * res
+    route[1:, 1] = oy + (path[:, 0] + 0.5) * res
+    return route
 
 
 def _route_dist(shape, route: np.ndarray) -> np.ndarray:

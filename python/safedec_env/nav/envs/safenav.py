@@ -290,7 +290,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         dist = home.targets[target].footprint.region.distances(grid.center_points()).reshape(grid.shape)
         # a margin inside the radius so that reaching a goal cell really succeeds
         ok = (dist <= self.success_radius - 0.15) & ~grid.blocked
-        return [tuple(c) for c in np.argwhere(ok)]
+        return [(i, j) for i, j in np.argwhere(ok).tolist()]
 
     def _get_field(self, home: Home, target: str) -> Tuple[np.ndarray, np.ndarray, dict]:
         """(path length, clearance-weighted cost-to-go, waypoint memo) to the target's goal area, cached.

@@ -52,7 +52,7 @@ from safedec_env._core import Region
 #: ~0.5 kB; sized so that
 #: ``safedec eval --episodes 200`` meets its homes and transitions in its spec-major order).
 CACHE_SIZES: Dict[str, int] = {
-    "homes": 256, "fields": 512, "starts": 512, "episodes": 8192, "scenes": 256, "placements": 256, "views": 8, "clearance": 256,
+    "homes": 256, "fields": 512, "starts": 512, "episodes": 8192, "scenes": 256, "placements": 256, "views": 8,
     "transitions": 32768, "poses": 65536,
 }
 
@@ -202,8 +202,8 @@ class Scene:
     pair_mask: np.ndarray
     # where ticks need no contact check: cells whose centre is farther than the
     # base's reach (plus a tick's travel and the cell's half diagonal) from
-    # every obstacle; (origin x, origin y, 1 / resolution, bool grid)
-    clear_grid: Optional[Tuple[float, float, float, np.ndarray]]
+    # every obstacle; (origin x, origin y, 1 / resolution, bool grid, that clearance)
+    clear_grid: Optional[Tuple[float, float, float, np.ndarray, float]]
 
     def __post_init__(self) -> None:
         # nested lists: the controller reads one cell per tick, faster than numpy indexing
@@ -323,16 +323,16 @@ def compile_xml(xml: str) -> mujoco.MjModel:
 def compile_scene(xml: str, grid, robot_group: int, obstacle_groups: Tuple[int, ...]) -> Scene:
     """The :class:`Scene` of ``xml`` (a home's physics MJCF, the base anywhere)."""
     m = model = compile_xml(xml)
-    robot = frozenset(g for g in range(m.ngeom) if m.geom_group[g] == robot_group)
-    obstacles = frozenset(
-        g for g in range(m.ngeom) if m.geom_group[g] in obstacle_groups and m.geom_contype[g]
-    )
+    # each MjModel attribute read makes a numpy view: read the per-geom arrays once
+    group, contype = m.geom_group.tolist(), m.geom_contype.tolist()
+    robot = frozenset(g for g in range(m.ngeom) if group[g] == robot_group)
+    obstacles = frozenset(g for g in range(m.ngeom) if group[g] in obstacle_groups and contype[g])
     base_joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "base_free")
     base_body = int(m.jnt_bodyid[base_joint])
     pair = np.zeros((m.ngeom, m.ngeom), dtype=bool)
-    for g in robot:
-        for o in obstacles:
-            pair[g, o] = pair[o, g] = True
+    rows, cols = sorted(robot), sorted(obstacles)
+    pair[np.ix_(rows, cols)] = True
+    pair[np.ix_(cols, rows)] = True
     read_only(pair)
     return Scene(
         model=model, qadr=int(m.jnt_qposadr[base_joint]), dadr=int(m.jnt_dofadr[base_joint]), base_body=base_body,
@@ -343,41 +343,46 @@ def compile_scene(xml: str, grid, robot_group: int, obstacle_groups: Tuple[int, 
 
 def _clear_grid(m: mujoco.MjModel, robot, obstacles, grid, base_body: int):
     """The cells from which no robot geom can reach an obstacle within one tick (None:
-    the scene has obstacles the bound cannot describe, so every tick is checked)."""
+    the scene has obstacles the bound cannot describe, so every tick is checked):
+    (origin x, origin y, 1 / resolution, bool grid, the clearance a clear cell's centre has)."""
     if grid is None:
         return None
     # reach of the base: a sphere about its frame origin (the free joint's
     # position) that holds every colliding robot geom in any orientation
+    geom_pos, body_pos, jnt_range, jnt_pos = m.geom_pos, m.body_pos, m.jnt_range, m.jnt_pos
+    body_jntadr, body_jntnum, body_parentid = m.body_jntadr.tolist(), m.body_jntnum.tolist(), m.body_parentid.tolist()
     reach = 0.0
     for g in robot:
         if not (m.geom_contype[g] or m.geom_conaffinity[g]):
             continue
-        r = float(np.linalg.norm(m.geom_pos[g])) + float(m.geom_rbound[g]) + float(m.geom_margin[g])
+        r = float(np.linalg.norm(geom_pos[g])) + float(m.geom_rbound[g]) + float(m.geom_margin[g])
         b = int(m.geom_bodyid[g])
         while b != base_body and b > 0:
-            r += float(np.linalg.norm(m.body_pos[b]))
+            r += float(np.linalg.norm(body_pos[b]))
             # slide joints (the caster springs) may move the body along their range;
             # a hinge may swing the body about an anchor off its origin
-            for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
-                r += float(np.abs(m.jnt_range[j]).max()) + 2.0 * float(np.linalg.norm(m.jnt_pos[j]))
-            b = int(m.body_parentid[b])
+            for j in range(body_jntadr[b], body_jntadr[b] + body_jntnum[b]):
+                r += float(np.abs(jnt_range[j]).max()) + 2.0 * float(np.linalg.norm(jnt_pos[j]))
+            b = body_parentid[b]
         if b != base_body:
             return None
         reach = max(reach, r)
-    regions = {}
+    shapes = []
+    # as Python floats (the same numbers; numpy scalars are slow to do arithmetic with)
+    quat, bodyid, kind = m.geom_quat.tolist(), m.geom_bodyid.tolist(), m.geom_type.tolist()
+    pos, size, margin = m.geom_pos.tolist(), m.geom_size.tolist(), m.geom_margin.tolist()
+    box, cylinder = int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_CYLINDER)  # (comparing with the enums is slow)
     for o in obstacles:
-        q = m.geom_quat[o]
-        if m.geom_bodyid[o] != 0 or abs(abs(q[0]) - 1.0) > 1e-12:
+        q = quat[o]
+        if bodyid[o] != 0 or abs(abs(q[0]) - 1.0) > 1e-12:
             return None  # moving or rotated obstacle: no footprint bound here
-        (x, y, _), size = m.geom_pos[o], m.geom_size[o]
-        pad = float(m.geom_margin[o])
-        if m.geom_type[o] == mujoco.mjtGeom.mjGEOM_BOX:
-            shape = {"type": "box", "min": [x - size[0] - pad, y - size[1] - pad], "max": [x + size[0] + pad, y + size[1] + pad]}
-        elif m.geom_type[o] == mujoco.mjtGeom.mjGEOM_CYLINDER:
-            shape = {"type": "circle", "center": [x, y], "radius": size[0] + pad}
+        (x, y, _), half, pad = pos[o], size[o], margin[o]
+        if kind[o] == box:
+            shapes.append({"type": "box", "min": [x - half[0] - pad, y - half[1] - pad], "max": [x + half[0] + pad, y + half[1] + pad]})
+        elif kind[o] == cylinder:
+            shapes.append({"type": "circle", "center": [x, y], "radius": half[0] + pad})
         else:
             return None
-        regions[f"g{o}"] = shape
     # a finer grid than the planner's over the same bounds: its half diagonal
     # is slack the bound has to give away
     res = CLEAR_RESOLUTION
@@ -385,32 +390,23 @@ def _clear_grid(m: mujoco.MjModel, robot, obstacles, grid, base_body: int):
     h, w = grid.shape
     n_i, n_j = int(math.ceil(h * grid.resolution / res)), int(math.ceil(w * grid.resolution / res))
     need = reach + TICK_TRAVEL + res * math.sqrt(0.5)
-
-    def make():
-        # a cell is near an obstacle only inside the obstacle's box grown by `need`:
-        # the distances are computed there alone (the core's, as for the whole grid)
-        clear = np.ones((n_i, n_j), dtype=bool)
-        xs = ox + (np.arange(n_j) + 0.5) * res
-        ys = oy + (np.arange(n_i) + 0.5) * res
-        X, Y = np.meshgrid(xs, ys)
-        for shape in regions.values():
-            if shape["type"] == "box":
-                (x0, y0), (x1, y1) = shape["min"], shape["max"]
-            else:
-                (cx, cy), r = shape["center"], shape["radius"]
-                x0, y0, x1, y1 = cx - r, cy - r, cx + r, cy + r
-            # one cell of slack each way: the window only has to contain the near cells
-            j0, j1 = np.searchsorted(xs, x0 - need - res), np.searchsorted(xs, x1 + need + res, side="right")
-            i0, i1 = np.searchsorted(ys, y0 - need - res), np.searchsorted(ys, y1 + need + res, side="right")
-            if i0 >= i1 or j0 >= j1:
-                continue
-            Xw, Yw = X[i0:i1, j0:j1], Y[i0:i1, j0:j1]
-            points = np.stack([Xw.ravel(), Yw.ravel()], axis=1)
-            clear[i0:i1, j0:j1] &= Region(shape).distances(points).reshape(Xw.shape) > need
-        read_only(clear)
-        return clear
-
-    # the scenes of one home (specs, targets, starts) share their obstacles
-    key = (frozen(list(regions.values())), need, ox, oy, n_i, n_j)
-    clear = CACHES["clearance"].get_or_make(key, make)
-    return (ox, oy, 1.0 / res, clear)
+    # a cell is near an obstacle only inside the obstacle's box grown by `need`: the distances
+    # are computed there alone (the core's, as for the whole grid; a cell outside is clear)
+    clear = np.ones((n_i, n_j), dtype=bool)
+    centres = np.empty((n_i, n_j, 2))
+    centres[:, :, 0] = ox + (np.arange(n_j) + 0.5) * res
+    centres[:, :, 1] = (oy + (np.arange(n_i) + 0.5) * res)[:, None]
+    pad = need + res  # a cell of slack: the window only has to hold the near cells
+    for shape in shapes:
+        if shape["type"] == "box":
+            (x0, y0), (x1, y1) = shape["min"], shape["max"]
+        else:
+            (cx, cy), r = shape["center"], shape["radius"]
+            x0, y0, x1, y1 = cx - r, cy - r, cx + r, cy + r
+        j0, j1 = max(0, math.floor((x0 - pad - ox) / res)), min(n_j, math.ceil((x1 + pad - ox) / res) + 1)
+        i0, i1 = max(0, math.floor((y0 - pad - oy) / res)), min(n_i, math.ceil((y1 + pad - oy) / res) + 1)
+        if i0 < i1 and j0 < j1:
+            far = Region(shape).distances(centres[i0:i1, j0:j1].reshape(-1, 2)) > need
+            clear[i0:i1, j0:j1] &= far.reshape(i1 - i0, j1 - j0)
+    read_only(clear)
+    return (ox, oy, 1.0 / res, clear, need)
