@@ -70,7 +70,8 @@ class OraclePolicy:
         settings and ``end_cost``), so kept per those in ``CACHES["poses"]``: ``safedec eval``'s
         cells meet the same states again and again."""
         u = self.env.unwrapped
-        pose = tuple(float(v) for v in u.safedec_state())
+        u._require_reset()
+        pose = u._pose()  # safedec_state()'s floats
         memo = u._memo()
         key = None if memo is None else (memo.token, "oracle", pose, u._prev_action, u.facing_tolerance, self.end_cost)
         known = None if key is None else CACHES["poses"].get(key)

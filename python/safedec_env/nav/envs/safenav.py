@@ -493,7 +493,8 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
     # ------------------------------------------------------------------ step
     def step(self, action):
         self._require_reset()
-        if not self.action_space.contains(action):
+        # a plain int in range needs none of Discrete.contains' numpy checks (it accepts exactly these)
+        if not (type(action) is int and 0 <= action < len(ACTION_TABLE)) and not self.action_space.contains(action):
             raise ValueError(f"action must be an int in [0, {self.action_space.n - 1}], got {action!r}")
         a = int(action)
         if self._done:
@@ -579,7 +580,8 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             obs[10 + n + self._prev_action] = 1.0
         obs[15 + n + TARGET_TYPES.index(self.target_name)] = 1.0
         obs[25 + n] = min(self._steps / self.max_steps, 1.0)
-        return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
+        # np.clip's operation (NaN stays NaN) without its Python layers
+        return np.minimum(np.maximum(obs, self._obs_low, out=obs), self._obs_high, out=obs).astype(np.float32)
 
     def waypoint(self, x: float, y: float, lookahead: float = 0.5) -> Tuple[float, float]:
         """The point ``lookahead`` metres ahead along the shortest path from (x, y) to the goal area.
