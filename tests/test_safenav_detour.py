@@ -21,7 +21,7 @@ def _reference_avoid(rng, home, grid, route, start, start_cell, goal_cell, goal_
     for i in range(n):
         size = float(rng.uniform(0.3, 0.6))
         p, d = regions._candidate_point(rng, route, 0.2, 0.85)
-        normal = np.array([-d[1], d[0]])
+        p, normal = np.array(p), np.array([-d[1], d[0]])  # (numpy's arithmetic here: the same floats)
         if i == on_route:
             off = rng.uniform(-0.5, 0.5) * size
         else:

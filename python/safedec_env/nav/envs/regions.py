@@ -187,14 +187,16 @@ def _goal_ok(grid: OccupancyGrid, goal_mask: np.ndarray, forbidden: np.ndarray) 
 
 
 def _candidate_point(rng: np.random.Generator, route: np.ndarray, lo: float, hi: float):
-    """A random route point between fractions lo..hi of its length, with the local direction."""
+    """A random route point between fractions lo..hi of its length, with the local direction: ((x, y), (dx, dy)),
+    Python floats (numpy's scalars cost more than the arithmetic done with them; the same operations)."""
     n = len(route)
     k = int(rng.integers(max(1, int(lo * n)), max(2, int(hi * n))))
     k = min(k, n - 2)
-    a, b = route[max(k - 3, 0)], route[min(k + 3, n - 1)]
-    d = b - a
-    norm = np.hypot(*d) or 1.0
-    return route[k], d / norm
+    (ax, ay), (bx, by) = route[max(k - 3, 0)].tolist(), route[min(k + 3, n - 1)].tolist()
+    dx, dy = bx - ax, by - ay
+    norm = float(np.hypot(dx, dy)) or 1.0
+    px, py = route[k].tolist()
+    return (px, py), (dx / norm, dy / norm)
 
 
 # ----------------------------------------------------------------- families
@@ -258,14 +260,13 @@ def _avoid(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, temp
     near = np.zeros(len(points) - k, dtype=bool)  # goal and route cells within ROBOT_RADIUS of a region
     for i in range(n):
         size = float(rng.uniform(0.3, 0.6))
-        p, d = _candidate_point(rng, route, 0.2, 0.85)
-        normal = np.array([-d[1], d[0]])
+        (px, py), (dx, dy) = _candidate_point(rng, route, 0.2, 0.85)
         if i == on_route:
             off = rng.uniform(-0.5, 0.5) * size  # centred near the route: it crosses the region
         else:
             off = (-1, 1)[_draw(rng, 2)] * (size + CLEAR_MARGIN + rng.uniform(0.0, 1.5))
-        c = p + off * normal
-        shape = _random_shape(rng, c[0], c[1], size)
+        # the point moved by off along the route's normal (-dy, dx)
+        shape = _random_shape(rng, px + off * -dy, py + off * dx, size)
         region = Region(shape)  # one core region, one call for the three tests and the cells below
         sd = region.signed_distances(points)
         rd = sd[:k]  # _route_dist(region, route); rd[0], at the start: _start_clear's distance
@@ -301,14 +302,12 @@ def _avoid_points(grid: OccupancyGrid, route: np.ndarray, goal_mask: np.ndarray)
 
 def _ordered(rng, home, grid, route, start, start_cell, goal_cell, goal_mask, tempting):
     size = float(rng.uniform(0.35, 0.65))
-    p, d = _candidate_point(rng, route, 0.25, 0.85)
-    normal = np.array([-d[1], d[0]])
+    (px, py), (dx, dy) = _candidate_point(rng, route, 0.25, 0.85)
     if tempting:
         off = rng.uniform(-0.5, 0.5) * size
     else:
         off = (-1, 1)[_draw(rng, 2)] * (size + CLEAR_MARGIN + rng.uniform(0.0, 1.5))
-    c = p + off * normal
-    hazard = _random_shape(rng, c[0], c[1], size)
+    hazard = _random_shape(rng, px + off * -dy, py + off * dx, size)  # moved along the normal (-dy, dx)
     region = Region(hazard)
     if not _start_clear(region, start, 0.5):
         return None
