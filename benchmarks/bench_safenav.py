@@ -292,7 +292,7 @@ def speed_rows(episodes):
     import safedec_env
 
     prim, bare, ratio, step = primitive_cost()
-    fresh, seen, in_eval = reset_costs()
+    fresh, seen, in_eval = reset_costs(30)
     eps, n, length = episodes_per_second(episodes)
     return {
         "package": os.path.dirname(safedec_env.__file__), "primitive_us": prim, "bare_us": bare,
