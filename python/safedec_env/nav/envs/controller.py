@@ -48,7 +48,7 @@ def drive(scene: Scene, m: mujoco.MjModel, d: mujoco.MjData, goal: Tuple[float, 
     v = qv[dadr] * math.cos(th) + qv[dadr + 1] * math.sin(th)
     w = float(qv[dadr + 5])
     qpos, ctrl, qa = d.qpos, d.ctrl, scene.qadr
-    pair, obstacles = scene.pair_mask, scene.obstacle_geoms
+    pair = scene.pair_rows
     clear = scene.clear_grid
     if clear is not None:
         ox, oy, inv_res, rows = clear[0], clear[1], clear[2], scene.clear_rows
@@ -99,9 +99,10 @@ def drive(scene: Scene, m: mujoco.MjModel, d: mujoco.MjData, goal: Tuple[float, 
         for _ in range(CONTROL_PERIOD_STEPS):
             step(m, d)
             if not hit and d.ncon:
-                g = d.contact.geom
-                # only the base can touch an obstacle (static geoms never collide
-                # with each other), so the exact pair test runs only then
-                if not obstacles.isdisjoint(g.ravel().tolist()):
-                    hit = bool(pair[g[:, 0], g[:, 1]].any())
+                # a contact is a collision when its geoms are a robot geom and an obstacle (the
+                # scene's pair mask, as nested lists: cheaper to read per contact than numpy)
+                for a, b in d.contact.geom.tolist():
+                    if pair[a][b]:
+                        hit = True
+                        break
     return hit, v, w

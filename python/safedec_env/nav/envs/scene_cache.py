@@ -208,6 +208,7 @@ class Scene:
     def __post_init__(self) -> None:
         # nested lists: the controller reads one cell per tick, faster than numpy indexing
         self.clear_rows = None if self.clear_grid is None else self.clear_grid[3].tolist()
+        self.pair_rows = self.pair_mask.tolist()
         # a working model and MjData an env gave back when it left this scene (copying the
         # model and allocating an MjData cost as much as a cached reset otherwise); the next
         # env on the scene takes them. Every placement of the scene has the same sizes, and
