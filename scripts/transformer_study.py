@@ -63,6 +63,25 @@ def run(out: Path, seed: int, stages, chunks=CHUNKS, modes=MODES, blind: bool = 
             say(f"blind {min(4 * n, 200)} done, cpu {time.process_time() - t0:.1f}s")
 
 
+def blind(out: Path, seed: int, episodes: int, policies, spec: str = "avoid", chunk: int = 1) -> None:
+    """Region-blind policies (names or a transformer's ``.npz``) unconstrained on ``spec``: their success, each
+    logged to ``out/blind_<name>[_k<chunk>].jsonl`` (a candidate's weights are judged here on validation seeds)."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for policy in policies:
+        c = replace(config(policy, ["unconstrained"], [spec], seed, margin_auto=False), episodes=episodes, chunk=chunk)
+        stem = Path(policy).stem + ("" if chunk == 1 else f"_k{chunk}")
+        t0 = time.process_time()
+        ex.run(c.validated(), progress=False, log=out / f"blind_{stem}.jsonl")
+        eps = load(out / f"blind_{stem}.jsonl")
+        got = cell(eps, spec, "unconstrained", episodes)
+        rows.append(f"| {policy} | {chunk} | {ci(got, 'satisfaction')} | {ci(got, 'success')} | {got.mean_length:.1f} |")
+        print(time.strftime("%H:%M:%S", time.gmtime()), f"{policy} done, cpu {time.process_time() - t0:.1f}s", flush=True)
+    print(f"\n{spec}, unconstrained, seeds {seed}..{seed + episodes - 1}\n")
+    print("| policy | k | St % [95% CI] | SR % [95% CI] | mean length |\n|---|---:|---|---|---:|")
+    print("\n".join(rows))
+
+
 # --------------------------------------------------------------------------- tables
 def load(path: Path):
     eps = {}
@@ -163,6 +182,12 @@ def main() -> None:
     r.add_argument("--chunks", default="1,4,8")
     r.add_argument("--modes", nargs="+", default=list(MODES), help="unconstrained first (the tables' reference)")
     r.add_argument("--no-blind", action="store_true", help="leave out the region-blind pair")
+    b = sub.add_parser("blind", help="region-blind policies (names or .npz weights) unconstrained on avoid")
+    b.add_argument("out", type=Path)
+    b.add_argument("--seed", type=int, required=True)
+    b.add_argument("--episodes", type=int, default=200)
+    b.add_argument("--chunk", type=int, default=1)
+    b.add_argument("--policies", nargs="+", default=["oracle", "transformer"])
     tab = sub.add_parser("tables")
     tab.add_argument("out", type=Path)
     tab.add_argument("--modes", nargs="+", default=None, help="only these modes (unconstrained first)")
@@ -170,6 +195,8 @@ def main() -> None:
     if args.command == "run":
         run(args.out, args.seed, [int(x) for x in args.stages.split(",")], [int(k) for k in args.chunks.split(",")],
             tuple(args.modes), blind=not args.no_blind)
+    elif args.command == "blind":
+        blind(args.out, args.seed, args.episodes, args.policies, chunk=args.chunk)
     else:
         tables(args.out, args.modes)
 

@@ -130,3 +130,45 @@ def test_the_aware_transformer_reads_the_spec_vector_of_the_state_its_shield_obs
     with pytest.raises(ValueError, match="shielded env"):
         load_transformer("transformer-aware")
     env.close()
+
+
+def test_dagger_labels_are_the_teachers_distribution_at_each_state_the_student_reached():
+    """DAgger's rows (`relabel`): replaying the student's executed actions in a fresh env from the same reset, the
+    oracle's own log-probabilities at each state reached, and that state's observation, are the rows' (an
+    independent route: no sequence decoder, the env stepped by hand)."""
+    import gymnasium as gym
+
+    import safedec_env  # noqa: F401
+    from safedec_env.nav.envs.oracle import OraclePolicy
+
+    path = SHIPPED_TRANSFORMERS["transformer"]
+    (demo,) = bc.relabel("oracle", path, range(230007, 230008), chunk=4)
+    T = len(demo["actions"])
+    assert T > 3 and demo["obs"].shape == (T, 42) and demo["teacher"].shape == (T, 5)
+    env = gym.make("safedec_env/SafeNav-v0", spec="avoid")
+    oracle = OraclePolicy(env)
+    obs, _ = env.reset(seed=230007)
+    for t in range(T):
+        z = oracle.logits(obs)
+        np.testing.assert_allclose(demo["teacher"][t], z - np.log(np.exp(z - z.max()).sum()) - z.max(), atol=1e-12)
+        np.testing.assert_array_equal(demo["obs"][t], np.asarray(obs, dtype=np.float64))
+        obs, *_ = env.step(int(demo["actions"][t]))
+    env.close()
+    # the student drove: its actions are not the teacher's samples of the same layout
+    (taught,) = bc.collect("oracle", range(230007, 230008))
+    n = min(T, len(taught["actions"]))
+    assert not np.array_equal(taught["actions"][:n], demo["actions"][:n])
+
+
+def test_safedec_eval_takes_a_transformers_weights_file_and_hashes_its_bytes():
+    from safedec_env.nav import eval as experiment
+
+    named = experiment.EvalConfig(specs=("avoid",), modes=("hcd",), policy="transformer", episodes=1, chunk=4,
+                                  env_kwargs={"max_steps": 12}).validated()
+    path = experiment.EvalConfig(specs=("avoid",), modes=("hcd",), policy=str(SHIPPED_TRANSFORMERS["transformer"]),
+                                 episodes=1, chunk=4, env_kwargs={"max_steps": 12}).validated()
+    a, b = experiment.run_episode(named, "avoid", "hcd", 2), experiment.run_episode(path, "avoid", "hcd", 2)
+    assert (a.length, a.success, a.robustness, a.interventions) == (b.length, b.success, b.robustness, b.interventions)
+    assert experiment.config_hash(named) != experiment.config_hash(path)
+    with pytest.raises(ValueError, match="weights .npz"):
+        experiment.EvalConfig(policy="model.pt").validated()

@@ -121,13 +121,14 @@ class EvalConfig:
             raise ValueError(f"no mode to run; choose from {', '.join(MODES)}")
         if self.policy not in POLICIES:
             path = Path(self.policy)
-            if path.suffix != ".zip":
-                raise ValueError(f"unknown policy {self.policy!r}; use one of {', '.join(POLICIES)}, or a path to an SB3 model .zip")
+            if path.suffix not in (".zip", ".npz"):
+                raise ValueError(f"unknown policy {self.policy!r}; use one of {', '.join(POLICIES)}, a path to an SB3 model .zip "
+                                 "or to a transformer's weights .npz")
             if not path.is_file():
                 raise FileNotFoundError(f"policy model file {self.policy} does not exist")
         if self.chunk < 1 or (self.execute is not None and not 1 <= self.execute <= self.chunk):
             raise ValueError(f"chunk must be >= 1 and execute in 1..chunk, got chunk={self.chunk}, execute={self.execute}")
-        if self.chunk > 1 and self.policy not in SEQUENCE_POLICIES:
+        if self.chunk > 1 and self.policy not in SEQUENCE_POLICIES and not str(self.policy).endswith(".npz"):
             raise ValueError(f"--chunk {self.chunk} needs a sequence policy ({', '.join(SEQUENCE_POLICIES)}); "
                              f"{self.policy!r} emits one action a step")
         if self.episodes < 1:
@@ -205,7 +206,7 @@ def make_policy(config: EvalConfig, env: Any) -> Any:
         from safedec_env.nav.training.spec_vector import SpecPolicy
 
         return SpecPolicy.load(config.policy, env)
-    if config.policy in SEQUENCE_POLICIES:
+    if config.policy in SEQUENCE_POLICIES or str(config.policy).endswith(".npz"):  # a transformer's weights
         from safedec_env.nav.transformer import load_transformer
 
         return load_transformer(config.policy, env)

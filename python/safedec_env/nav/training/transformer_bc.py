@@ -83,6 +83,58 @@ def collect(teacher: str, seeds: range, spec: str = "avoid", temperature: float 
     return demos
 
 
+def relabel(teacher: str, student: Any, seeds: range, chunk: int = 1, spec: str = "avoid",
+            temperature: float = 0.7) -> List[Dict[str, np.ndarray]]:
+    """DAgger's data: the *student* (a transformer ``.npz``) drives SafeNav through the library's own loop
+    (:func:`safedec_env.run_sequence_episode`, unconstrained, chunks of ``chunk`` tokens executed whole, tokens
+    drawn from a generator seeded by the layout seed), and the teacher labels every state the student visits with
+    its distribution there. Same layout as :func:`collect`: ``actions`` are the student's executed tokens, so a
+    training row's chunk tokens are what the student did and its targets what the teacher would do at the states
+    that led to (the exposure bias of cloning only the teacher's own states)."""
+    import gymnasium as gym
+
+    import safedec_env  # noqa: F401  (registers SafeNav-v0)
+    from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
+    from safedec_env.nav.envs.oracle import OraclePolicy
+    from safedec_env.nav.envs.regions import SPEC_FAMILIES
+    from safedec_env.nav.training.spec_vector import reader_of, spec_vector
+    from safedec_env.nav.transformer import load_transformer
+    from safedec_env.sequence import run_sequence_episode
+    from safedec_env.wrapper import SafeDecWrapper
+
+    aware = teacher == "aware"
+    families = SPEC_FAMILIES if aware else (spec,)
+    envs = {f: SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec=f), spec="env", mode="unconstrained")
+            for f in families}
+    cls = AwareOraclePolicy if aware else OraclePolicy
+    demos = []
+    for i, seed in enumerate(seeds):
+        family = families[i % len(families)]
+        env = envs[family]
+        reader = reader_of(env) if aware else None
+        oracle, policy = cls(env, temperature=temperature), load_transformer(student, env)
+        oracle.reset(seed)
+        rows_obs: List[np.ndarray] = []
+        rows_logp: List[np.ndarray] = []
+
+        def label(record: Dict[str, Any]) -> None:  # the env is at the state the record's obs was observed in
+            if record.get("terminated") or record.get("truncated"):
+                return
+            obs = record["obs"]
+            z = np.asarray(oracle.logits(obs), dtype=np.float64)
+            rows_logp.append(z - (z.max() + np.log(np.exp(z - z.max()).sum())))
+            rows_obs.append(np.asarray(spec_vector(obs, *reader.read(obs), family) if aware else obs, dtype=np.float64))
+
+        result = run_sequence_episode(env, policy, chunk, seed=seed, sample_seed=seed, on_step=label)
+        info = result["info"]
+        demos.append({"obs": np.array(rows_obs), "actions": np.array(result["executed"]), "teacher": np.array(rows_logp),
+                      "success": bool(info.get("success", False)), "satisfied": bool(info["safedec"]["satisfied"]),
+                      "family": family})
+    for env in envs.values():
+        env.close()
+    return demos
+
+
 def context_steps(window: int, n_layers: int) -> int:
     """Steps of history that reach ``o_t`` through ``n_layers`` sliding windows of ``2 * window - 2`` tokens: a
     training row holds them all, so its logits are exactly the cached inference's."""
@@ -233,11 +285,20 @@ def loss_of(model, batch) -> Tuple[Any, Any]:
     return (ce * w).sum() / w.sum(), ((logp.argmax(-1) == batch["target"].argmax(-1)).to(logp.dtype) * w).sum() / w.sum()
 
 
-def cached_demos(args: argparse.Namespace, seeds: range) -> List[Dict[str, np.ndarray]]:
-    """:func:`collect`, kept in ``--demos DIR`` (one file per teacher and seed range) so a second run reuses them."""
+def cached_demos(args: argparse.Namespace, seeds: range, student: Any = None) -> List[Dict[str, np.ndarray]]:
+    """:func:`collect` (or, with ``student``, :func:`relabel` at ``--dagger-chunk``), kept in ``--demos DIR`` (one
+    file per teacher, student and seed range) so a second run reuses them."""
+    make = (lambda: collect(args.teacher, seeds)) if student is None else \
+        (lambda: relabel(args.teacher, student, seeds, args.dagger_chunk))
     if args.demos is None:
-        return collect(args.teacher, seeds)
-    path = Path(args.demos) / f"{args.teacher}_{seeds.start}_{seeds.stop}.npz"
+        return make()
+    name = f"{args.teacher}_{seeds.start}_{seeds.stop}.npz"
+    if student is not None:
+        import hashlib
+
+        digest = hashlib.sha256(Path(student).read_bytes()).hexdigest()[:10]
+        name = f"dagger_{digest}_k{args.dagger_chunk}_" + name
+    path = Path(args.demos) / name
     if path.is_file():
         with np.load(path) as f:
             n = int(f["n"])
@@ -245,7 +306,7 @@ def cached_demos(args: argparse.Namespace, seeds: range) -> List[Dict[str, np.nd
                      "success": bool(f["success"][i]),  # a cache of an earlier version lacks the last two
                      "satisfied": bool(f["satisfied"][i]) if "satisfied" in f.files else False,
                      "family": str(f["family"][i]) if "family" in f.files else "avoid"} for i in range(n)]
-    demos = collect(args.teacher, seeds)
+    demos = make()
     path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {f"{k}{i}": d[k] for i, d in enumerate(demos) for k in ("obs", "actions", "teacher")}
     np.savez_compressed(path, n=len(demos), success=np.array([d["success"] for d in demos]),
@@ -262,6 +323,10 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
     train_seeds = range(args.seed, args.seed + args.episodes)
     val_seeds = range(args.seed + 10000, args.seed + 10000 + args.val_episodes)
     demos, val_demos = cached_demos(args, train_seeds), cached_demos(args, val_seeds)
+    teacher_demos = len(demos)
+    dagger_seeds = [range(s, s + args.dagger_episodes) for s in args.dagger_seed]
+    for student, seeds in zip(args.dagger, dagger_seeds):  # DAgger: the students' own states, labelled by the teacher
+        demos = demos + cached_demos(args, seeds, student)
     collected = time.time() - started
     S = context_steps(args.window, args.layers)
     rows, val_rows = samples(demos, S, args.max_chunk), samples(val_demos, S, args.max_chunk)
@@ -304,8 +369,11 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             "train_seeds": [train_seeds.start, train_seeds.stop], "val_seeds": [val_seeds.start, val_seeds.stop],
             "observation": "spec_vector" if args.teacher == "aware" else "safenav",
             "families": sorted({d["family"] for d in demos}),
-            "teacher_success_train": float(np.mean([d["success"] for d in demos])),
-            "teacher_satisfied_train": float(np.mean([d["satisfied"] for d in demos])), "samples": n,
+            "teacher_demos": teacher_demos, "dagger": [{"student": str(p), "seeds": [r.start, r.stop],
+                                                        "chunk": args.dagger_chunk}
+                                                       for p, r in zip(args.dagger, dagger_seeds)],
+            "teacher_success_train": float(np.mean([d["success"] for d in demos[:teacher_demos]])),
+            "teacher_satisfied_train": float(np.mean([d["satisfied"] for d in demos[:teacher_demos]])), "samples": n,
             "epochs": args.epochs, "kept_epoch": best[1] if args.keep_best else args.epochs, "lr": args.lr, "batch": args.batch, "torch_seed": args.torch_seed,
             "collect_seconds": round(collected, 1), "wall_seconds": round(time.time() - started, 1), "curve": curve}
     np.savez_compressed(args.out, **export(model, meta))
@@ -329,8 +397,17 @@ def main(argv: Any = None) -> None:
     ap.add_argument("--keep-best", action="store_true", help="ship the epoch of lowest validation loss (else the last)")
     ap.add_argument("--torch-seed", type=int, default=0)
     ap.add_argument("--demos", type=Path, default=None, help="keep / reuse the demonstrations in this directory")
+    ap.add_argument("--dagger", type=Path, nargs="*", default=[],
+                    help="DAgger: students (.npz) whose own episodes, labelled by the teacher, join the demonstrations")
+    ap.add_argument("--dagger-seed", type=int, nargs="*", default=[],
+                    help="first layout seed of each student's episodes (one per --dagger)")
+    ap.add_argument("--dagger-episodes", type=int, default=200)
+    ap.add_argument("--dagger-chunk", type=int, default=1, help="the students' chunk (executed whole)")
     ap.add_argument("--out", type=Path, required=True)
-    meta = train(ap.parse_args(argv))
+    args = ap.parse_args(argv)
+    if len(args.dagger) != len(args.dagger_seed):
+        ap.error(f"give one --dagger-seed per --dagger student ({len(args.dagger)} students, {len(args.dagger_seed)} seeds)")
+    meta = train(args)
     print(json.dumps({k: v for k, v in meta.items() if k != "curve"}))
 
 
