@@ -82,6 +82,40 @@ def blind(out: Path, seed: int, episodes: int, policies, spec: str = "avoid", ch
     print("\n".join(rows))
 
 
+def positions(weights: Path, teacher: str, seed: int, episodes: int, demos) -> None:
+    """Per chunk position ``j``: the student's cross-entropy to its teacher on the teacher's own demonstrations of
+    seeds ``seed..`` (teacher forcing), the teacher's entropy there (the floor) and top-1 agreement. Token ``j`` is
+    predicted ``j - 1`` steps past the last observation (open loop); needs torch."""
+    import argparse as _argparse
+    import json
+
+    import numpy as np
+    import torch
+
+    from safedec_env.nav.training import transformer_bc as bc
+
+    torch.set_num_threads(1)
+    with np.load(weights) as f:
+        arrays = {k: f[k] for k in f.files}
+    m = json.loads(str(arrays["metadata"]))
+    val = bc.cached_demos(_argparse.Namespace(teacher=teacher, demos=demos), range(seed, seed + episodes))
+    rows = bc.tensors(bc.samples(val, bc.context_steps(m["window"], m["n_layers"]), m["max_chunk"]))
+    model = bc.build_model(m["obs_dim"], m["d_model"], m["n_layers"], m["n_heads"], m["window"], m["max_chunk"], 0)
+    bc.load_weights(model.double(), arrays).eval()
+    with torch.no_grad():
+        logp = model(rows["obs"], rows["hist_act"], rows["valid"], rows["chunk_act"])
+    target, valid = rows["target"].double(), rows["target_valid"]
+    ce = -(target * logp).sum(-1)
+    entropy = -(target * torch.log(target.clamp_min(1e-300))).sum(-1)
+    top1 = (logp.argmax(-1) == target.argmax(-1)).double()
+    print(f"{weights.name} on the {teacher} teacher's demonstrations of seeds {seed}..{seed + episodes - 1}\n")
+    print("| position j | rows | cross-entropy | teacher's entropy | excess (KL) | top-1 % |\n|---:|---:|---:|---:|---:|---:|")
+    for j in range(m["max_chunk"]):
+        v = valid[:, j]
+        print(f"| {j + 1} | {int(v.sum())} | {ce[v, j].mean():.3f} | {entropy[v, j].mean():.3f} | "
+              f"{(ce[v, j] - entropy[v, j]).mean():.3f} | {100 * top1[v, j].mean():.1f} |")
+
+
 # --------------------------------------------------------------------------- tables
 def load(path: Path):
     eps = {}
@@ -188,6 +222,12 @@ def main() -> None:
     b.add_argument("--episodes", type=int, default=200)
     b.add_argument("--chunk", type=int, default=1)
     b.add_argument("--policies", nargs="+", default=["oracle", "transformer"])
+    pos = sub.add_parser("positions", help="per chunk position: the student's loss against its teacher (torch)")
+    pos.add_argument("weights", type=Path)
+    pos.add_argument("--teacher", choices=("oracle", "aware"), default="aware")
+    pos.add_argument("--seed", type=int, default=210000)
+    pos.add_argument("--episodes", type=int, default=40)
+    pos.add_argument("--demos", type=Path, default=None, help="transformer_bc's --demos cache")
     tab = sub.add_parser("tables")
     tab.add_argument("out", type=Path)
     tab.add_argument("--modes", nargs="+", default=None, help="only these modes (unconstrained first)")
@@ -195,6 +235,8 @@ def main() -> None:
     if args.command == "run":
         run(args.out, args.seed, [int(x) for x in args.stages.split(",")], [int(k) for k in args.chunks.split(",")],
             tuple(args.modes), blind=not args.no_blind)
+    elif args.command == "positions":
+        positions(args.weights, args.teacher, args.seed, args.episodes, args.demos)
     elif args.command == "blind":
         blind(args.out, args.seed, args.episodes, args.policies, chunk=args.chunk)
     else:
