@@ -176,6 +176,15 @@ def tables(out: Path, only=None) -> None:
             st = [100 * t[k][(s, m)].satisfaction for s in SPECS]
             print(f"| {m} | {k} | " + " | ".join(f"{x:+.1f} ({y:.1f})" for x, y in zip(d, st))
                   + f" | {min(d):+.1f} | {sum(d) / len(d):+.1f} | {min(st):.1f} |")
+    print("\n### where the loss comes from (the same episodes): unconstrained succeeded, the decoder failed\n")
+    print("| decoding | k | lost | of them unconstrained violated the spec | gained (failed unconstrained) |")
+    print("|---|---:|---:|---:|---:|")
+    for m in modes[1:]:
+        for k in chunks:
+            pairs = [(aware[k][(s, "unconstrained", i)], aware[k][(s, m, i)]) for s in SPECS for i in range(n)]
+            lost = [u for u, d in pairs if u.success and not d.success]
+            gained = sum(1 for u, d in pairs if d.success and not u.success)
+            print(f"| {m} | {k} | {len(lost)} | {sum(1 for u in lost if not u.satisfied)} | {gained} |")
     teacher = load(out / "teacher.jsonl")
     m = min(complete(teacher, SPECS, ("unconstrained",)), n)
     print(f"\n### against the teacher, unconstrained (seeds {seed0}..{seed0 + m - 1}, {m} episodes per spec)\n")
