@@ -8,8 +8,14 @@ teacher's log-probabilities. A training sample is a step ``t`` of an episode: th
 ``t .. t+max_chunk-1`` of the same demonstration (teacher forcing: chunk token ``j`` enters as the action the
 demonstration took). Loss: cross-entropy to the teacher's distribution, over the chunk positions inside the episode.
 
-    python -m safedec_env.nav.training.transformer_bc --episodes 100 --val-episodes 16 --epochs 25 \\
-        --d-model 32 --window 6 --out python/safedec_env/nav/data/transformer_oracle.npz
+DAgger (``--dagger STUDENT.npz --dagger-seed S``): the student's own episodes on seeds ``S..``, each state it reaches
+labelled by the teacher (:func:`relabel`), join the demonstrations. The shipped region-blind weights:
+
+    python -m safedec_env.nav.training.transformer_bc --episodes 600 --val-episodes 40 --epochs 20 \\
+        --d-model 32 --window 6 --keep-best --demos DEMOS --out blind_a.npz
+    python -m safedec_env.nav.training.transformer_bc --episodes 600 --val-episodes 40 --epochs 12 \\
+        --d-model 32 --window 6 --keep-best --demos DEMOS --dagger blind_a.npz --dagger-seed 230000 \\
+        --dagger-episodes 300 --out python/safedec_env/nav/data/transformer_oracle.npz
     python -m safedec_env.nav.training.transformer_bc --teacher aware --episodes 400 --val-episodes 40 \\
         --epochs 30 --d-model 32 --window 6 --keep-best --out python/safedec_env/nav/data/transformer_aware.npz
 
@@ -353,7 +359,7 @@ def train(args: argparse.Namespace) -> Dict[str, Any]:
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
             opt.step()
             sched.step()
-            total += float(loss) * len(idx)
+            total += float(loss.detach()) * len(idx)
         model.eval()
         with torch.no_grad():
             vl, va = loss_of(model, val)
