@@ -308,3 +308,22 @@ def test_joins_a_running_cluster_at_ray_address(tmp_path, eval_reference):
         head.terminate()
         head.wait()
         shutil.rmtree(temp, ignore_errors=True)
+
+
+def test_new_shipped_weights_under_an_old_name_are_new_episodes(tmp_path, monkeypatch):
+    from safedec_env.nav import policies
+    from safedec_env.nav.training import spec_vector
+
+    for name, module, attr in (("ppo", policies, "SHIPPED_POLICY_PATH"), ("ppo-spec", spec_vector, "SPEC_POLICY_PATHS")):
+        config = experiment.EvalConfig(policy=name)
+        before = experiment.config_hash(config)
+        shipped = experiment.shipped_weights(name)
+        assert shipped is not None and shipped.is_file(), name
+        changed = tmp_path / shipped.name
+        changed.write_bytes(shipped.read_bytes() + b"\0")
+        value = changed if attr == "SHIPPED_POLICY_PATH" else {**getattr(module, attr), name: changed}
+        monkeypatch.setattr(module, attr, value)
+        assert experiment.shipped_weights(name) == changed
+        assert experiment.config_hash(config) != before, name
+    assert experiment.shipped_weights("oracle") is None
+    assert experiment.shipped_weights("transformer").is_file() and experiment.shipped_weights("transformer-aware").is_file()

@@ -355,11 +355,21 @@ def _sequence_episode(config: EvalConfig, spec: str, mode: str, index: int, env:
                    overhead_seconds=result["seconds"] - timer.seconds, trajectory=trajectory)
 
 
+def shipped_weights(policy: str) -> Optional[Path]:
+    """The weights file a learned policy of :data:`POLICIES` loads (None for the planners)."""
+    from safedec_env.nav.policies import SHIPPED_POLICY_PATH
+    from safedec_env.nav.training.spec_vector import SPEC_POLICY_PATHS
+    from safedec_env.nav.transformer import SHIPPED_TRANSFORMERS
+
+    return {"ppo": SHIPPED_POLICY_PATH, **SPEC_POLICY_PATHS, **SHIPPED_TRANSFORMERS}.get(policy)
+
+
 def config_hash(config: EvalConfig) -> str:
     """The hash of everything that decides an episode's outcome besides its
     (spec, mode, index): every field of the config except ``specs``, ``modes``
     and ``episodes`` (episode ``i`` of a cell does not depend on which other
-    cells run, nor on how many episodes), plus the bytes of a policy file.
+    cells run, nor on how many episodes), plus the bytes of the policy's weights (a file, or a
+    learned policy's shipped ones).
     So a resumed run may change ``--episodes`` (it is extended or cut), and
     an ablation's cell that repeats a main cell shares its episodes. The
     package's version is in the hash; code changes within a version are not.
@@ -377,8 +387,9 @@ def config_hash(config: EvalConfig) -> str:
         settings.pop("chunk"), settings.pop("execute")
     # Another release may decide an episode differently: never mix them.
     settings["safedec_env"] = __version__
-    if config.policy not in POLICIES and Path(config.policy).is_file():
-        settings["policy_sha256"] = hashlib.sha256(Path(config.policy).read_bytes()).hexdigest()
+    weights = shipped_weights(config.policy) if config.policy in POLICIES else Path(config.policy)
+    if weights is not None and weights.is_file():  # new weights under an old name are new episodes
+        settings["policy_sha256"] = hashlib.sha256(weights.read_bytes()).hexdigest()
     text = json.dumps(settings, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
