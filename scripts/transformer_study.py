@@ -63,6 +63,59 @@ def run(out: Path, seed: int, stages, chunks=CHUNKS, modes=MODES, blind: bool = 
             say(f"blind {min(4 * n, 200)} done, cpu {time.process_time() - t0:.1f}s")
 
 
+def blind(out: Path, seed: int, episodes: int, policies, spec: str = "avoid", chunk: int = 1) -> None:
+    """Region-blind policies (names or a transformer's ``.npz``) unconstrained on ``spec``: their success, each
+    logged to ``out/blind_<name>[_k<chunk>].jsonl`` (a candidate's weights are judged here on validation seeds)."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for policy in policies:
+        c = replace(config(policy, ["unconstrained"], [spec], seed, margin_auto=False), episodes=episodes, chunk=chunk)
+        stem = Path(policy).stem + ("" if chunk == 1 else f"_k{chunk}")
+        t0 = time.process_time()
+        ex.run(c.validated(), progress=False, log=out / f"blind_{stem}.jsonl")
+        eps = load(out / f"blind_{stem}.jsonl")
+        got = cell(eps, spec, "unconstrained", episodes)
+        rows.append(f"| {policy} | {chunk} | {ci(got, 'satisfaction')} | {ci(got, 'success')} | {got.mean_length:.1f} |")
+        print(time.strftime("%H:%M:%S", time.gmtime()), f"{policy} done, cpu {time.process_time() - t0:.1f}s", flush=True)
+    print(f"\n{spec}, unconstrained, seeds {seed}..{seed + episodes - 1}\n")
+    print("| policy | k | St % [95% CI] | SR % [95% CI] | mean length |\n|---|---:|---|---|---:|")
+    print("\n".join(rows))
+
+
+def positions(weights: Path, teacher: str, seed: int, episodes: int, demos) -> None:
+    """Per chunk position ``j``: the student's cross-entropy to its teacher on the teacher's own demonstrations of
+    seeds ``seed..`` (teacher forcing), the teacher's entropy there (the floor) and top-1 agreement. Token ``j`` is
+    predicted ``j - 1`` steps past the last observation (open loop); needs torch."""
+    import argparse as _argparse
+    import json
+
+    import numpy as np
+    import torch
+
+    from safedec_env.nav.training import transformer_bc as bc
+
+    torch.set_num_threads(1)
+    with np.load(weights) as f:
+        arrays = {k: f[k] for k in f.files}
+    m = json.loads(str(arrays["metadata"]))
+    val = bc.cached_demos(_argparse.Namespace(teacher=teacher, demos=demos), range(seed, seed + episodes))
+    rows = bc.tensors(bc.samples(val, bc.context_steps(m["window"], m["n_layers"]), m["max_chunk"]))
+    model = bc.build_model(m["obs_dim"], m["d_model"], m["n_layers"], m["n_heads"], m["window"], m["max_chunk"], 0)
+    bc.load_weights(model.double(), arrays).eval()
+    with torch.no_grad():
+        logp = model(rows["obs"], rows["hist_act"], rows["valid"], rows["chunk_act"])
+    target, valid = rows["target"].double(), rows["target_valid"]
+    ce = -(target * logp).sum(-1)
+    entropy = -(target * torch.log(target.clamp_min(1e-300))).sum(-1)
+    top1 = (logp.argmax(-1) == target.argmax(-1)).double()
+    print(f"{weights.name} on the {teacher} teacher's demonstrations of seeds {seed}..{seed + episodes - 1}\n")
+    print("| position j | rows | cross-entropy | teacher's entropy | excess (KL) | top-1 % |\n|---:|---:|---:|---:|---:|---:|")
+    for j in range(m["max_chunk"]):
+        v = valid[:, j]
+        print(f"| {j + 1} | {int(v.sum())} | {ce[v, j].mean():.3f} | {entropy[v, j].mean():.3f} | "
+              f"{(ce[v, j] - entropy[v, j]).mean():.3f} | {100 * top1[v, j].mean():.1f} |")
+
+
 # --------------------------------------------------------------------------- tables
 def load(path: Path):
     eps = {}
@@ -123,6 +176,15 @@ def tables(out: Path, only=None) -> None:
             st = [100 * t[k][(s, m)].satisfaction for s in SPECS]
             print(f"| {m} | {k} | " + " | ".join(f"{x:+.1f} ({y:.1f})" for x, y in zip(d, st))
                   + f" | {min(d):+.1f} | {sum(d) / len(d):+.1f} | {min(st):.1f} |")
+    print("\n### where the loss comes from (the same episodes): unconstrained succeeded, the decoder failed\n")
+    print("| decoding | k | lost | of them unconstrained violated the spec | gained (failed unconstrained) |")
+    print("|---|---:|---:|---:|---:|")
+    for m in modes[1:]:
+        for k in chunks:
+            pairs = [(aware[k][(s, "unconstrained", i)], aware[k][(s, m, i)]) for s in SPECS for i in range(n)]
+            lost = [u for u, d in pairs if u.success and not d.success]
+            gained = sum(1 for u, d in pairs if d.success and not u.success)
+            print(f"| {m} | {k} | {len(lost)} | {sum(1 for u in lost if not u.satisfied)} | {gained} |")
     teacher = load(out / "teacher.jsonl")
     m = min(complete(teacher, SPECS, ("unconstrained",)), n)
     print(f"\n### against the teacher, unconstrained (seeds {seed0}..{seed0 + m - 1}, {m} episodes per spec)\n")
@@ -163,6 +225,18 @@ def main() -> None:
     r.add_argument("--chunks", default="1,4,8")
     r.add_argument("--modes", nargs="+", default=list(MODES), help="unconstrained first (the tables' reference)")
     r.add_argument("--no-blind", action="store_true", help="leave out the region-blind pair")
+    b = sub.add_parser("blind", help="region-blind policies (names or .npz weights) unconstrained on avoid")
+    b.add_argument("out", type=Path)
+    b.add_argument("--seed", type=int, required=True)
+    b.add_argument("--episodes", type=int, default=200)
+    b.add_argument("--chunk", type=int, default=1)
+    b.add_argument("--policies", nargs="+", default=["oracle", "transformer"])
+    pos = sub.add_parser("positions", help="per chunk position: the student's loss against its teacher (torch)")
+    pos.add_argument("weights", type=Path)
+    pos.add_argument("--teacher", choices=("oracle", "aware"), default="aware")
+    pos.add_argument("--seed", type=int, default=210000)
+    pos.add_argument("--episodes", type=int, default=40)
+    pos.add_argument("--demos", type=Path, default=None, help="transformer_bc's --demos cache")
     tab = sub.add_parser("tables")
     tab.add_argument("out", type=Path)
     tab.add_argument("--modes", nargs="+", default=None, help="only these modes (unconstrained first)")
@@ -170,6 +244,10 @@ def main() -> None:
     if args.command == "run":
         run(args.out, args.seed, [int(x) for x in args.stages.split(",")], [int(k) for k in args.chunks.split(",")],
             tuple(args.modes), blind=not args.no_blind)
+    elif args.command == "positions":
+        positions(args.weights, args.teacher, args.seed, args.episodes, args.demos)
+    elif args.command == "blind":
+        blind(args.out, args.seed, args.episodes, args.policies, chunk=args.chunk)
     else:
         tables(args.out, args.modes)
 
