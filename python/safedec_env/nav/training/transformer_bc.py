@@ -40,6 +40,30 @@ N_ACTIONS = 5
 
 
 # --------------------------------------------------------------------------- demonstrations
+def _teachers(teacher: str, spec: str) -> Tuple[bool, Tuple[str, ...], Dict[str, Any], Any]:
+    """Whether the teacher is the region-aware planner, its spec families, one unconstrained SafeNav wrapper per
+    family, and the planner's class."""
+    import gymnasium as gym
+
+    import safedec_env  # noqa: F401  (registers SafeNav-v0)
+    from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
+    from safedec_env.nav.envs.oracle import OraclePolicy
+    from safedec_env.nav.envs.regions import SPEC_FAMILIES
+    from safedec_env.wrapper import SafeDecWrapper
+
+    aware = teacher == "aware"
+    families = tuple(SPEC_FAMILIES) if aware else (spec,)
+    envs = {f: SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec=f), spec="env", mode="unconstrained")
+            for f in families}
+    return aware, families, envs, AwareOraclePolicy if aware else OraclePolicy
+
+
+def _log_probs(logits: Any) -> np.ndarray:
+    """The teacher's log-probabilities (A,) of its logits."""
+    z = np.asarray(logits, dtype=np.float64)
+    return z - (z.max() + np.log(np.exp(z - z.max()).sum()))
+
+
 def collect(teacher: str, seeds: range, spec: str = "avoid", temperature: float = 0.7) -> List[Dict[str, np.ndarray]]:
     """One demonstration per layout seed: ``obs`` (T, obs_dim), ``actions`` (T,), ``teacher`` log-probs (T, A).
 
@@ -48,20 +72,9 @@ def collect(teacher: str, seeds: range, spec: str = "avoid", temperature: float 
     the observation being the spec vector (:func:`~safedec_env.nav.training.spec_vector.spec_vector`: the
     regions' lidar, the progress, the per-action robustness and the family), read from an unconstrained
     shield: the student must see what its teacher plans around."""
-    import gymnasium as gym
-
-    import safedec_env  # noqa: F401  (registers SafeNav-v0)
-    from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
-    from safedec_env.nav.envs.oracle import OraclePolicy
-    from safedec_env.nav.envs.regions import SPEC_FAMILIES
     from safedec_env.nav.training.spec_vector import reader_of, spec_vector
-    from safedec_env.wrapper import SafeDecWrapper
 
-    aware = teacher == "aware"
-    families = SPEC_FAMILIES if aware else (spec,)
-    envs = {f: SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec=f), spec="env", mode="unconstrained")
-            for f in families}
-    cls = AwareOraclePolicy if aware else OraclePolicy
+    aware, families, envs, cls = _teachers(teacher, spec)
     demos = []
     for i, seed in enumerate(seeds):
         family = families[i % len(families)]
@@ -72,8 +85,7 @@ def collect(teacher: str, seeds: range, spec: str = "avoid", temperature: float 
         obs, _ = env.reset(seed=seed)
         rows_obs, rows_act, rows_logp, done = [], [], [], False
         while not done:
-            z = np.asarray(policy.logits(obs), dtype=np.float64)
-            logp = z - (z.max() + np.log(np.exp(z - z.max()).sum()))
+            logp = _log_probs(policy.logits(obs))
             a = int(policy.rng.choice(N_ACTIONS, p=np.exp(logp)))
             seen = spec_vector(obs, *reader.read(obs), family) if aware else obs
             rows_obs.append(np.asarray(seen, dtype=np.float64))
@@ -97,22 +109,11 @@ def relabel(teacher: str, student: Any, seeds: range, chunk: int = 1, spec: str 
     its distribution there. Same layout as :func:`collect`: ``actions`` are the student's executed tokens, so a
     training row's chunk tokens are what the student did and its targets what the teacher would do at the states
     that led to (the exposure bias of cloning only the teacher's own states)."""
-    import gymnasium as gym
-
-    import safedec_env  # noqa: F401  (registers SafeNav-v0)
-    from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
-    from safedec_env.nav.envs.oracle import OraclePolicy
-    from safedec_env.nav.envs.regions import SPEC_FAMILIES
     from safedec_env.nav.training.spec_vector import reader_of, spec_vector
     from safedec_env.nav.transformer import load_transformer
     from safedec_env.sequence import run_sequence_episode
-    from safedec_env.wrapper import SafeDecWrapper
 
-    aware = teacher == "aware"
-    families = SPEC_FAMILIES if aware else (spec,)
-    envs = {f: SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec=f), spec="env", mode="unconstrained")
-            for f in families}
-    cls = AwareOraclePolicy if aware else OraclePolicy
+    aware, families, envs, cls = _teachers(teacher, spec)
     demos = []
     for i, seed in enumerate(seeds):
         family = families[i % len(families)]
@@ -127,8 +128,7 @@ def relabel(teacher: str, student: Any, seeds: range, chunk: int = 1, spec: str 
             if record.get("terminated") or record.get("truncated"):
                 return
             obs = record["obs"]
-            z = np.asarray(oracle.logits(obs), dtype=np.float64)
-            rows_logp.append(z - (z.max() + np.log(np.exp(z - z.max()).sum())))
+            rows_logp.append(_log_probs(oracle.logits(obs)))
             rows_obs.append(np.asarray(spec_vector(obs, *reader.read(obs), family) if aware else obs, dtype=np.float64))
 
         result = run_sequence_episode(env, policy, chunk, seed=seed, sample_seed=seed, on_step=label)
