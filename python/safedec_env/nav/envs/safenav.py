@@ -49,6 +49,8 @@ ACTION_TABLE: Tuple[Dict[str, Any], ...] = tuple(UNICYCLE.actions)
 END_ACTION = UNICYCLE.action_index("end")
 
 SETTLE_STEPS = 30  # physics steps (0.3 s) at reset to let the base rest on its wheels
+# where the observation's pose terms (SafeNavEnv._pose_terms) hold target_distance and _path_distance
+TARGET_DISTANCE, PATH_DISTANCE = 6, 7
 
 RAY_HEIGHT = 0.15  # above the floor: sees walls and furniture, not the floor
 
@@ -375,7 +377,7 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         pose = self._pose()
         self._trajectory = [pose]
         terms = self._pose_terms(pose)
-        self._prev_dist = float(terms[7])  # _path_distance(x, y)
+        self._prev_dist = float(terms[PATH_DISTANCE])
         return self._observation(terms), self._info(False, False, terms)
 
     def _sample_new_episode(self, rng: np.random.Generator, pinned: Optional[int], target_option: Optional[str]):
@@ -479,12 +481,11 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         tx, ty = self.home.targets[self.target_name].position
         return wrap_angle(math.atan2(ty - y, tx - x) - theta)
 
-    def is_success_pose(self, x: float, y: float, theta: float) -> bool:
-        """Whether a pose satisfies the success condition (close enough and facing)."""
-        return (
-            self.target_distance(x, y) <= self.success_radius
-            and abs(self.target_bearing(x, y, theta)) <= self.facing_tolerance
-        )
+    def is_success_pose(self, x: float, y: float, theta: float, distance: Optional[float] = None) -> bool:
+        """Whether a pose satisfies the success condition (close enough and facing); ``distance``: its
+        ``target_distance(x, y)``, when the caller has it."""
+        distance = self.target_distance(x, y) if distance is None else distance
+        return distance <= self.success_radius and abs(self.target_bearing(x, y, theta)) <= self.facing_tolerance
 
     def _require_reset(self) -> None:
         if self.data is None:
@@ -507,8 +508,8 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         pose = self._pose()
         self._trajectory.append(pose)
         terms = self._pose_terms(pose)
-        dist = float(terms[7])  # _path_distance(x, y)
-        success = float(terms[6]) <= self.success_radius and abs(self.target_bearing(*pose)) <= self.facing_tolerance
+        dist = float(terms[PATH_DISTANCE])
+        success = self.is_success_pose(*pose, distance=float(terms[TARGET_DISTANCE]))
         terminated = success or a == END_ACTION
         truncated = (not terminated) and self._steps >= self.max_steps
         reward = (self._prev_dist - dist) - 0.01 - (0.1 if collision else 0.0) + (10.0 if success else 0.0)
@@ -627,8 +628,8 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             "success": bool(success),
             "target": self.target_name,
             "collision": bool(collision),
-            "distance_to_target": float(terms[7]),  # _path_distance(x, y)
-            "euclidean_distance": float(terms[6]),  # target_distance(x, y)
+            "distance_to_target": float(terms[PATH_DISTANCE]),
+            "euclidean_distance": float(terms[TARGET_DISTANCE]),
             "layout_seed": int(self.layout_seed),
             "steps": int(self._steps),
         }

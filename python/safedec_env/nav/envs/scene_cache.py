@@ -265,8 +265,7 @@ class Scene:
         settled = np.empty(mujoco.mj_stateSize(model, sig))
         mujoco.mj_getState(model, data, settled, sig)
         read_only(settled)
-        return Placement(tuple(pos), tuple(quat), settled)
-
+        return Placement(settled)
 
     def placement(self, key: Hashable, pos: Sequence[float], quat: Sequence[float], settle_steps: int,
                   model: mujoco.MjModel, data: mujoco.MjData, posed: bool) -> "Placement":
@@ -283,10 +282,8 @@ class Scene:
 
 @dataclass
 class Placement:
-    """The base at one start pose of a scene, and the scene's state after settling there."""
+    """The scene's state after the base settled at one start pose (the pose is the cache's key)."""
 
-    pos: Tuple[float, ...]
-    quat: Tuple[float, ...]
     settled: np.ndarray  # mjSTATE_INTEGRATION after the settling steps and mj_forward
 
 
