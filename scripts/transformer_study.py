@@ -82,6 +82,32 @@ def blind(out: Path, seed: int, episodes: int, policies, spec: str = "avoid", ch
     print("\n".join(rows))
 
 
+def students(out: Path, seed: int, episodes: int, policies, chunks=CHUNKS, specs=SPECS) -> None:
+    """Policies (names or a transformer's ``.npz``; a non-sequence policy, such as the teacher, runs at k = 1 only)
+    unconstrained on every spec at every chunk size, ``episodes`` per spec, logged to ``out/<name>_k<k>.jsonl``:
+    candidate weights of ``transformer-aware`` are judged here on validation seeds, against the teacher."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for policy in policies:
+        sequence = policy in ex.SEQUENCE_POLICIES or str(policy).endswith(".npz")
+        for k in (chunks if sequence else (1,)):
+            c = replace(config(policy, ["unconstrained"], list(specs), seed, margin_auto=False), episodes=episodes, chunk=k)
+            log = out / f"{Path(policy).stem}_k{k}.jsonl"
+            t0 = time.process_time()
+            ex.run(c.validated(), progress=False, log=log)
+            eps = load(log)
+            cells = [cell(eps, s, "unconstrained", episodes) for s in specs]
+            wins = sum(round(c.success * episodes) for c in cells)
+            lo, hi = ex.wilson_interval(wins, episodes * len(specs))
+            rows.append(f"| {policy} | {k} | " + " | ".join(f"{100 * c.success:.1f}" for c in cells)
+                        + f" | {100 * wins / (episodes * len(specs)):.1f} [{100 * lo:.0f},{100 * hi:.0f}] |")
+            print(time.strftime("%H:%M:%S", time.gmtime()), f"{policy} k={k} done, cpu {time.process_time() - t0:.1f}s",
+                  flush=True)
+    print(f"\nunconstrained, seeds {seed}..{seed + episodes - 1} on each spec: success %\n")
+    print("| policy | k | " + " | ".join(specs) + " | all [95% CI] |\n|---|---:|" + "---:|" * len(specs) + "---|")
+    print("\n".join(rows))
+
+
 def positions(weights: Path, teacher: str, seed: int, episodes: int, demos) -> None:
     """Per chunk position ``j``: the student's cross-entropy to its teacher on the teacher's own demonstrations of
     seeds ``seed..`` (teacher forcing), the teacher's entropy there (the floor) and top-1 agreement. Token ``j`` is
@@ -231,6 +257,12 @@ def main() -> None:
     b.add_argument("--episodes", type=int, default=200)
     b.add_argument("--chunk", type=int, default=1)
     b.add_argument("--policies", nargs="+", default=["oracle", "transformer"])
+    st = sub.add_parser("students", help="policies (names or .npz weights) unconstrained on the four specs, every k")
+    st.add_argument("out", type=Path)
+    st.add_argument("--seed", type=int, required=True)
+    st.add_argument("--episodes", type=int, default=50, help="per spec")
+    st.add_argument("--chunks", default="1,4,8")
+    st.add_argument("--policies", nargs="+", default=["aware-oracle", "transformer-aware"])
     pos = sub.add_parser("positions", help="per chunk position: the student's loss against its teacher (torch)")
     pos.add_argument("weights", type=Path)
     pos.add_argument("--teacher", choices=("oracle", "aware"), default="aware")
@@ -246,6 +278,8 @@ def main() -> None:
             tuple(args.modes), blind=not args.no_blind)
     elif args.command == "positions":
         positions(args.weights, args.teacher, args.seed, args.episodes, args.demos)
+    elif args.command == "students":
+        students(args.out, args.seed, args.episodes, args.policies, [int(k) for k in args.chunks.split(",")])
     elif args.command == "blind":
         blind(args.out, args.seed, args.episodes, args.policies, chunk=args.chunk)
     else:
