@@ -16,8 +16,14 @@ labelled by the teacher (:func:`relabel`), join the demonstrations. The shipped 
     python -m safedec_env.nav.training.transformer_bc --episodes 600 --val-episodes 40 --epochs 12 \\
         --d-model 32 --window 6 --keep-best --demos DEMOS --dagger blind_a.npz --dagger-seed 230000 \\
         --dagger-episodes 300 --out python/safedec_env/nav/data/transformer_oracle.npz
-    python -m safedec_env.nav.training.transformer_bc --teacher aware --episodes 400 --val-episodes 40 \\
-        --epochs 30 --d-model 32 --window 6 --keep-best --out python/safedec_env/nav/data/transformer_aware.npz
+
+The shipped region-aware weights (DAgger on the student's own chunks of 8):
+
+    python -m safedec_env.nav.training.transformer_bc --teacher aware --episodes 1000 --val-episodes 40 --epochs 20 \\
+        --d-model 32 --window 6 --keep-best --demos DEMOS --out aware_a.npz
+    python -m safedec_env.nav.training.transformer_bc --teacher aware --episodes 1000 --val-episodes 40 --epochs 12 \\
+        --d-model 32 --window 6 --keep-best --demos DEMOS --dagger aware_a.npz --dagger-seed 230000 \\
+        --dagger-episodes 300 --dagger-chunk 8 --out python/safedec_env/nav/data/transformer_aware.npz
 
 needs torch (the ``[sb3]`` extra); ``torch.set_num_threads(1)``. Writes the weights ``.npz`` (numpy inference, no
 torch) with the curves and settings in its metadata; docs/transformer.md has the numbers.
