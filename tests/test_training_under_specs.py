@@ -188,3 +188,41 @@ def test_detour_curriculum_redraws_episodes_without_a_detour():
     with pytest.raises(ValueError, match="detour_keep"):
         AwareProgress(SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec="avoid"), spec="env", mode="hcd"),
                       detour_keep=0.0)
+
+
+def test_ppo_lag_takes_the_curriculum_but_not_the_shaping(tmp_path):
+    """``--detour-keep`` redraws ppo-lag's starts too (its env is unshielded, its reward the env's: the Lagrangian
+    term is added on the vector env); ``--shaping`` and ``--cost-coef`` are ppo-spec's and refused for ppo-lag. A run
+    writes its curve and policy at every rollout and a checkpoint every 10 rollouts."""
+    from safedec_env.nav.training import ppo_spec
+    from safedec_env.nav.training.shaping import AwareProgress
+    from safedec_env.wrapper import SafeDecWrapper
+
+    args = model_args()
+    args.detour_keep = 0.3
+    env = ppo_spec.make_env("avoid", "ppo-lag", ppo_spec.extended_base(), args, 0)
+    curriculum = env.env.env  # Monitor(SpecVector(AwareProgress(shielded)))
+    assert isinstance(curriculum, AwareProgress) and not curriculum.aware and curriculum.cost_coef == 0.0
+    assert isinstance(curriculum.env, SafeDecWrapper) and curriculum.env.mode == "unconstrained"
+    assert curriculum.drawn >= curriculum.kept == 1
+    # the reward is the env's: what the curriculum's wrapper returns is what the shielded env gave it
+    inner_rewards = []
+    inner_step = curriculum.env.step
+
+    def recorded(action):
+        out = inner_step(action)
+        inner_rewards.append(out[1])
+        return out
+
+    curriculum.env.step = recorded
+    outer = [curriculum.step(a)[1] for a in (0, 2, 0)]
+    assert outer == inner_rewards and len(outer) == 3
+    smoke = ["--method", "ppo-lag", "--families", "avoid", "--timesteps", "160", "--n-steps", "16", "--batch-size", "16",
+             "--epochs", "1", "--layout-pool", "2", "--max-steps", "30", "--detour-keep", "0.3"]
+    out = tmp_path / "lag"
+    result = ppo_spec.main([*smoke, "--out", str(out)])
+    assert result["timesteps"] == 160 and (out / "policy_160.npz").is_file()
+    assert len((out / "curve.csv").read_text().strip().splitlines()) == 1 + 10
+    for extra in (["--shaping", "aware"], ["--cost-coef", "1"]):
+        with pytest.raises(SystemExit):
+            ppo_spec.main([*smoke, "--out", str(tmp_path / "refused"), *extra])

@@ -11,8 +11,8 @@ observation), on layout seeds 100000.. (disjoint from the evaluation seeds 0..19
 (the shipped policy is the second command's, continuing the first's policy and stopped at 219,136 steps:
 docs/training.md). ``--margin auto`` is measured once and given to every training env (the margin and
 model-fault rule ``safedec eval --margin auto`` runs); ``--detour-keep`` redraws starts that force no detour
-(:class:`.shaping.AwareProgress`); ``--init`` continues from a spec-vector policy's actor, ``--critic-warmup``
-trains the fresh critic alone for that many rollouts. ``--shaping aware`` pays SafeNav's
+(:class:`.shaping.AwareProgress`; for ``ppo-lag`` too, whose reward it leaves alone); ``--init`` continues from a
+spec-vector policy's actor, ``--critic-warmup`` trains the fresh critic alone for that many rollouts. ``--shaping aware`` pays SafeNav's
 progress along the region-aware route (:mod:`.shaping`); ``--cost-coef`` charges ``info["cost"]`` beside the mask.
 
 Both start (without ``--init``) from the shipped spec-blind PPO (:func:`.spec_vector.extended_base`: its actor, zero weights
@@ -54,10 +54,13 @@ def make_env(family: str, method: str, base: Any, args: Any, rank: int, margin: 
     mode = "hcd" if method == "ppo-spec" else "unconstrained"
     shielded = SafeDecWrapper(env, spec="env", mode=mode, margin=args.margin if margin is None else margin)
     rewarded = shielded
-    if method == "ppo-spec" and (args.shaping == "aware" or args.cost_coef > 0 or args.detour_keep < 1):
+    # ppo-lag's reward is the env's (the Lagrangian term is added on the vector env); the curriculum only redraws starts
+    shaped = method == "ppo-spec" and (args.shaping == "aware" or args.cost_coef > 0)
+    if shaped or args.detour_keep < 1:
         from .shaping import AwareProgress
 
-        rewarded = AwareProgress(shielded, aware=args.shaping == "aware", cost_coef=args.cost_coef, detour_keep=args.detour_keep)
+        rewarded = AwareProgress(shielded, aware=shaped and args.shaping == "aware", cost_coef=args.cost_coef if shaped else 0.0,
+                                 detour_keep=args.detour_keep)
     env = Monitor(SpecVector(rewarded, base, shielded), info_keywords=("success",))
     env.reset(seed=TRAIN_LAYOUT_SEED + args.seed * 100 + rank)
     return env
@@ -79,9 +82,9 @@ def load_actor(policy: Any, base: Any) -> None:
 def curve_callback(rows: List[Dict[str, Any]], lagrange: Any = None, out: Optional[Path] = None, save: Any = None,
                    critic_warmup: int = 0):
     """One row of the learning curve per rollout (training episodes that ended in it); with ``out``,
-    the curve so far and the policy (``save(path)``) are written at each rollout, so a run stopped
-    early keeps both. ``critic_warmup``: the actor is frozen during the first that many rollouts' updates
-    (a warm-started actor beside a fresh critic)."""
+    the curve so far and the policy (``save(path)``) are written at each rollout (and ``policy_<steps>.npz``
+    every 10 rollouts), so a run stopped early keeps both; each rollout's row is printed. ``critic_warmup``:
+    the actor is frozen during the first that many rollouts' updates (a warm-started actor beside a fresh critic)."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class _Curve(BaseCallback):
@@ -117,6 +120,12 @@ def curve_callback(rows: List[Dict[str, Any]], lagrange: Any = None, out: Option
             })
             self.episodes = []
             self.rollouts += 1
+            if out is not None:  # a run stopped early keeps its curve, its last policy and a checkpoint every 10 rollouts
+                write_curve(out / "curve.csv", rows)
+                save(out / "policy.npz", self.model)
+                if self.rollouts % 10 == 0:
+                    shutil.copy(out / "policy.npz", out / f"policy_{self.num_timesteps}.npz")
+            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in rows[-1].items()}), flush=True)
             if self.rollouts == critic_warmup + 1:  # SB3 updates after this call: the actor sat out updates 1..critic_warmup
                 self._freeze(False)
 
@@ -272,6 +281,8 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     if not (np.isfinite(args.detour_keep) and 0 < args.detour_keep <= 1):
         p.error("--detour-keep must be a probability in (0, 1]")
+    if args.method == "ppo-lag" and (args.shaping != "blind" or args.cost_coef > 0):
+        p.error("--shaping and --cost-coef are ppo-spec's; ppo-lag learns from the env's reward less lambda * info['cost']")
     if args.critic_warmup < 0:
         p.error("--critic-warmup must be >= 0")
     if not (np.isfinite(args.cost_coef) and args.cost_coef >= 0):
