@@ -7,12 +7,16 @@ observation), on layout seeds 100000.. (disjoint from the evaluation seeds 0..19
     python -m safedec_env.nav.training.ppo_spec --method ppo-spec --timesteps 300000 --shaping aware --cost-coef 1 \\
         --margin auto --epochs 10 --ent-coef 0.01 --detour-keep 0.3 --init runs/ppo_spec_s8_shipped.npz \\
         --critic-warmup 3 --out runs/ppo_spec_s9                                           # session 9: + 219,136 steps
+    python -m safedec_env.nav.training.ppo_spec --method ppo-lag --timesteps 400000 --epochs 10 --ent-coef 0.01 \\
+        --detour-keep 0.3 --init runs/ppo_spec_s9_shipped.npz --critic-warmup 3 --lambda-init 10 --seed 1 \\
+        --out runs/ppo_lag_s10                                                              # session 10's ppo-lag
 
-(the shipped policy is the second command's, continuing the first's policy and stopped at 219,136 steps:
-docs/training.md). ``--margin auto`` is measured once and given to every training env (the margin and
-model-fault rule ``safedec eval --margin auto`` runs); ``--detour-keep`` redraws starts that force no detour
-(:class:`.shaping.AwareProgress`; for ``ppo-lag`` too, whose reward it leaves alone); ``--init`` continues from a
-spec-vector policy's actor, ``--critic-warmup`` trains the fresh critic alone for that many rollouts. ``--shaping aware`` pays SafeNav's
+(the shipped ppo-spec is the second command's, continuing the first's policy and stopped at 219,136 steps; the
+shipped ppo-lag the third's, continuing the second's actor, stopped early: docs/training.md). ``--margin auto`` is
+measured once and given to every training env (the margin and model-fault rule ``safedec eval --margin auto``
+runs); ``--detour-keep`` redraws starts that force no detour (:class:`.shaping.AwareProgress`; for ``ppo-lag`` too,
+whose reward it leaves alone); ``--init`` continues from a spec-vector policy's actor, ``--critic-warmup`` trains
+the fresh critic alone for that many rollouts. ``--shaping aware`` pays SafeNav's
 progress along the region-aware route (:mod:`.shaping`); ``--cost-coef`` charges ``info["cost"]`` beside the mask.
 
 Both start (without ``--init``) from the shipped spec-blind PPO (:func:`.spec_vector.extended_base`: its actor, zero weights
