@@ -190,9 +190,7 @@ def train(args: Any) -> Dict[str, Any]:
 
     callbacks.append(curve_callback(rows, lagrange, out, save, args.critic_warmup))
     model.learn(total_timesteps=args.timesteps, callback=callbacks)
-    wall = time.perf_counter() - start
-    save(out / "policy.npz", model)
-    write_curve(out / "curve.csv", rows)
+    wall = time.perf_counter() - start  # the curve callback wrote the final curve and policy (its training end)
     if args.ship:
         shutil.copy(out / "policy.npz", SPEC_POLICY_PATHS[args.method])
     venv.close()
