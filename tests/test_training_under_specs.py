@@ -50,7 +50,7 @@ def model_args():
 
 
 @pytest.mark.parametrize("method,extra", [("ppo-spec", []), ("ppo-spec", ["--shaping", "aware", "--cost-coef", "1"]),
-                                          ("ppo-lag", [])])
+                                          ("ppo-spec", ["--route", "aware"]), ("ppo-lag", [])])
 def test_each_method_trains_for_a_smoke_budget(method, extra, tmp_path):
     from safedec_env.nav.eval import EvalConfig, make_env, make_policy, run_episode
     from safedec_env.nav.policies import NumpyPolicy
@@ -63,6 +63,7 @@ def test_each_method_trains_for_a_smoke_budget(method, extra, tmp_path):
     assert result["timesteps"] >= 64 and (out / "curve.csv").read_text().startswith("timesteps")
     trained = NumpyPolicy.load(out / "policy.npz")
     assert trained.obs_dim == spec_dim() and trained.metadata["method"] == method
+    assert trained.metadata["route"] == ("aware" if "--route" in extra else "blind")
     # the numpy export gives SB3's own logits on the training envs' observations
     import torch
 

@@ -189,21 +189,18 @@ class SpecTransformerPolicy:
     demonstrations. Call :meth:`observe` once a state (the sequence decoder does)."""
 
     def __init__(self, model: TransformerPolicy, shielded: Any) -> None:
-        from safedec_env.nav.training.spec_vector import reader_of, spec_dim
+        from safedec_env.nav.training.spec_vector import SpecVectorReader, spec_dim
 
         if model.obs_dim != spec_dim(model.n_actions):
             raise ValueError(f"a spec-vector transformer reads {spec_dim(model.n_actions)} inputs, this one {model.obs_dim}")
-        self.model, self.shielded, self.reader = model, shielded, reader_of(shielded)
+        self.model, self.shielded, self.reader = model, shielded, SpecVectorReader(shielded)
         self.metadata, self.obs_dim, self.n_actions = model.metadata, model.obs_dim, model.n_actions
 
     def reset(self, seed: Optional[int] = None) -> None:
         self.model.reset(seed)
 
     def observe(self, obs: Any, executed_action: Optional[int]) -> None:
-        from safedec_env.nav.training.spec_vector import spec_vector
-
-        vector = spec_vector(obs, *self.reader.read(obs), self.shielded.unwrapped.spec_name)
-        self.model.observe(vector, executed_action)
+        self.model.observe(self.reader.read(obs), executed_action)
 
     def next_token_logits(self, tokens_so_far: Sequence[int]) -> np.ndarray:
         return self.model.next_token_logits(tokens_so_far)

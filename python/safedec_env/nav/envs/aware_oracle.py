@@ -27,15 +27,16 @@ the goal the region-blind fields are used.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from typing import Any, List, Optional, Tuple
+from typing import Any, Iterator, List, Optional, Tuple
 
 import numpy as np
 
 from .oracle import OraclePolicy
 from .planning import cost_to_go, sample_field
 from .regions import signed_distance
-from .safenav import ACTION_TABLE, END_ACTION, wrap_angle
+from .safenav import ACTION_TABLE, END_ACTION, ROUTE_TERMS, wrap_angle
 from .scene_cache import FieldMemo
 
 FIELD_INFLATE = 0.1  # m
@@ -142,19 +143,35 @@ class AwareOraclePolicy(OraclePolicy):
         return sample_field(u.home.grid, u.planning_field, x, y)
 
     # ------------------------------------------------------------- policy
-    def costs(self) -> np.ndarray:
-        """The oracle's costs on the phase's fields, plus ``FORBIDDEN_PENALTY`` for entering the forbidden area."""
+    @contextlib.contextmanager
+    def _on_phase_fields(self) -> Iterator[None]:
+        """The env's route fields are the phase's region-aware ones inside the block (unchanged where the
+        phase forbids nothing): SafeNav's own route quantities, measured around the forbidden area."""
         self._update()
         u = self.env.unwrapped
-        if self._fields is not None:
-            saved = (u.distance_field, u.planning_field, u._waypoints)
-            L, P, memo = self._fields
-            u.distance_field, u.planning_field, u._waypoints = L, P, (L, P, memo)
-            try:
-                out = super().costs()
-            finally:
-                u.distance_field, u.planning_field, u._waypoints = saved
-        else:
+        if self._fields is None:
+            yield
+            return
+        saved = (u.distance_field, u.planning_field, u._waypoints)
+        L, P, memo = self._fields
+        u.distance_field, u.planning_field, u._waypoints = L, P, (L, P, memo)
+        try:
+            yield
+        finally:
+            u.distance_field, u.planning_field, u._waypoints = saved
+
+    def route_terms(self) -> np.ndarray:
+        """SafeNav's route terms at the current pose (observation entries ``ROUTE_TERMS``: the path distance and
+        the cos / sin of the bearing to the route's waypoint) measured on the region-aware route of the phase;
+        SafeNav's own terms where the phase forbids nothing."""
+        u = self.env.unwrapped
+        with self._on_phase_fields():
+            return np.array(u._pose_terms(u._pose())[ROUTE_TERMS])
+
+    def costs(self) -> np.ndarray:
+        """The oracle's costs on the phase's fields, plus ``FORBIDDEN_PENALTY`` for entering the forbidden area."""
+        u = self.env.unwrapped
+        with self._on_phase_fields():
             out = super().costs()
         x, y, th = (float(v) for v in u.safedec_state())
         nxt = []

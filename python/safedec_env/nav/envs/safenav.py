@@ -51,6 +51,8 @@ END_ACTION = UNICYCLE.action_index("end")
 SETTLE_STEPS = 30  # physics steps (0.3 s) at reset to let the base rest on its wheels
 # where the observation's pose terms (SafeNavEnv._pose_terms) hold target_distance and _path_distance
 TARGET_DISTANCE, PATH_DISTANCE = 6, 7
+#: the observation's route terms: the path distance and the cos / sin of the bearing to the route's waypoint
+ROUTE_TERMS = slice(PATH_DISTANCE, PATH_DISTANCE + 3)
 
 RAY_HEIGHT = 0.15  # above the floor: sees walls and furniture, not the floor
 

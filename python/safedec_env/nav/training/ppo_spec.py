@@ -10,6 +10,9 @@ observation), on layout seeds 100000.. (disjoint from the evaluation seeds 0..19
     python -m safedec_env.nav.training.ppo_spec --method ppo-lag --timesteps 400000 --epochs 10 --ent-coef 0.01 \\
         --detour-keep 0.3 --init runs/ppo_spec_s9_shipped.npz --critic-warmup 3 --lambda-init 10 --seed 1 \\
         --out runs/ppo_lag_s10                                                              # session 10's ppo-lag
+    python -m safedec_env.nav.training.ppo_spec --method ppo-spec --timesteps 150000 --route aware --shaping aware \
+        --cost-coef 1 --margin auto --epochs 10 --ent-coef 0.01 --detour-keep 0.3 --critic-warmup 3 \
+        --out runs/ppo_spec_s11                                                             # session 11: the aware route
 
 (the shipped ppo-spec is the second command's, continuing the first's policy and stopped at 219,136 steps; the
 shipped ppo-lag the third's, continuing the second's actor, stopped early: docs/training.md). ``--margin auto`` is
@@ -41,7 +44,7 @@ import numpy as np
 
 from safedec_env.nav.envs.regions import SPEC_FAMILIES
 
-from .spec_vector import SPEC_POLICY_PATHS, SpecVector, extended_base
+from .spec_vector import ROUTES, SPEC_POLICY_PATHS, SpecVector, extended_base
 
 METHODS = ("ppo-spec", "ppo-lag")
 TRAIN_LAYOUT_SEED = 100_000
@@ -152,7 +155,7 @@ def train(args: Any) -> Dict[str, Any]:
     torch.set_num_threads(1)
     # training meets each transition once: the cache would only fill memory and cost its lookups
     CACHES["transitions"].size = 0
-    base = extended_base() if args.init is None else warm_start(args.init)
+    base = extended_base(route=args.route or "blind") if args.init is None else warm_start(args.init, args.route)
     families = [f for f in args.families.split(",") if f]
     margin = calibrated_margin(args.margin, args.max_steps)
     venv = DummyVecEnv([lambda f=f, i=i: make_env(f, args.method, base, args, i, margin) for i, f in enumerate(families)])
@@ -198,8 +201,9 @@ def train(args: Any) -> Dict[str, Any]:
             "model": model}
 
 
-def warm_start(path: str) -> Any:
-    """A spec-vector policy to continue training from (its actor; its normalisation is the spec vector's)."""
+def warm_start(path: str, route: Optional[str] = None) -> Any:
+    """A spec-vector policy to continue training from (its actor; its normalisation is the spec vector's); ``route``
+    re-points its route terms (:data:`.spec_vector.ROUTES`; None keeps the policy's own)."""
     from safedec_env.nav.policies import NumpyPolicy
 
     from .spec_vector import spec_dim
@@ -207,6 +211,8 @@ def warm_start(path: str) -> Any:
     policy = NumpyPolicy.load(SPEC_POLICY_PATHS.get(path, Path(path)))
     if policy.obs_dim != spec_dim(policy.n_actions):
         raise ValueError(f"--init {path}: a spec-vector policy reads {spec_dim(policy.n_actions)} inputs, this one {policy.obs_dim}")
+    if route is not None:
+        policy.metadata["route"] = route
     return policy
 
 
@@ -267,6 +273,8 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     p.add_argument("--cost-coef", type=float, default=0.0, help="ppo-spec: reward less this times info['cost'] (beside the mask)")
     p.add_argument("--detour-keep", type=float, default=1.0,
                    help="ppo-spec: keep an episode that forces no detour with this probability, else redraw (shaping.py)")
+    p.add_argument("--route", choices=ROUTES, default=None,
+                   help="where the vector's route terms are measured (spec_vector.py; default: --init's, else blind)")
     p.add_argument("--init", default=None, help="continue from this spec-vector policy's actor (ppo-spec, ppo-lag or a .npz)")
     p.add_argument("--critic-warmup", type=int, default=0, help="rollouts whose updates train the critic only")
     p.add_argument("--max-steps", type=int, default=200)

@@ -10,6 +10,14 @@ the steps a per-family policy would get on this machine's budget.
 
 The first layer of a new policy is the shipped spec-blind PPO's (``ppo_safenav.npz``) on the first
 42 inputs and zeros on the spec features, so training starts from the shipped navigator exactly.
+
+A policy whose metadata says ``"route": "aware"`` reads SafeNav's route terms (the path distance and the
+bearing to the route's waypoint, entries ``ROUTE_TERMS`` of the 42) measured on the region-aware route
+(:meth:`~safedec_env.nav.envs.aware_oracle.AwareOraclePolicy.route_terms`: the route round the spec's
+forbidden area of the current phase) in place of the region-blind one: the same map knowledge SafeNav's
+observation already gives, with the spec's regions in it. The spec-blind navigator follows its route
+inputs, so started from it on the aware route it goes round a forbidden region from the first step
+(docs/training.md, "Session 11"). Without the key (``"blind"``) the 42 are SafeNav's own.
 """
 
 from __future__ import annotations
@@ -21,12 +29,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
 from safedec_env.nav.envs.regions import SPEC_FAMILIES
+from safedec_env.nav.envs.safenav import ROUTE_TERMS
 from safedec_env.nav.policies import NumpyPolicy, PolicyFileError, load_shipped_policy
 from safedec_env.spec_observation import SpecFeatureReader
 
-__all__ = ["LIDAR_BINS", "PROGRESS_SIZE", "spec_vector", "spec_dim", "SpecVector", "SpecPolicy", "extended_base",
-           "SPEC_POLICY_PATHS"]
+__all__ = ["LIDAR_BINS", "PROGRESS_SIZE", "ROUTES", "spec_vector", "spec_dim", "route_of", "SpecVectorReader", "SpecVector",
+           "SpecPolicy", "extended_base", "SPEC_POLICY_PATHS"]
 
 LIDAR_BINS = 16
 PROGRESS_SIZE = 16
@@ -37,6 +47,8 @@ BASE_DIM = 42
 DATA = Path(__file__).resolve().parent.parent / "data"
 #: the shipped spec-aware policies, by the name ``safedec eval --policy`` takes
 SPEC_POLICY_PATHS = {"ppo-spec": DATA / "ppo_spec_safenav.npz", "ppo-lag": DATA / "ppo_lag_safenav.npz"}
+#: where the vector's route terms are measured: SafeNav's region-blind route, or round the spec's forbidden area
+ROUTES = ("blind", "aware")
 
 
 def spec_dim(n_actions: int = 5) -> int:
@@ -55,37 +67,66 @@ def reader_of(shielded: Any) -> SpecFeatureReader:
     return SpecFeatureReader(shielded, shielded.dynamics.pose, lidar_bins=LIDAR_BINS, progress_size=READ_PROGRESS)
 
 
+def route_of(policy: NumpyPolicy) -> str:
+    """Where ``policy``'s vector measures the route terms (its metadata's ``"route"``; ``"blind"`` without one)."""
+    route = policy.metadata.get("route", "blind")
+    if route not in ROUTES:
+        raise PolicyFileError(f"a spec-vector policy's metadata 'route' must be one of {ROUTES}, got {route!r}")
+    return route
+
+
+class SpecVectorReader:
+    """One state's raw spec vector in the shielded env: the shield's features of the state it has just
+    observed, and the route terms where ``route`` (one of ``ROUTES``) says."""
+
+    def __init__(self, shielded: Any, route: str = "blind"):
+        if route not in ROUTES:
+            raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
+        self.shielded, self.route = shielded, route
+        self.features = reader_of(shielded)
+        self.planner = AwareOraclePolicy(shielded) if route == "aware" else None
+
+    def read(self, obs: np.ndarray) -> np.ndarray:
+        lidar, progress, robustness = self.features.read(obs)
+        if self.planner is not None:
+            obs = np.array(obs, dtype=np.float64)
+            obs[ROUTE_TERMS] = self.planner.route_terms()
+        return spec_vector(obs, lidar, progress, robustness, self.shielded.unwrapped.spec_name)
+
+
 class SpecVector(gym.ObservationWrapper):
     """SafeNav's observation as the spec vector, normalised as ``policy`` does (training envs).
 
     Wraps ``env``: a :class:`~safedec_env.wrapper.SafeDecWrapper` around SafeNav, or a reward wrapper
-    around one (then pass the SafeDecWrapper as ``shielded``); keeps its ``action_masks``."""
+    around one (then pass the SafeDecWrapper as ``shielded``); keeps its ``action_masks``. The route
+    terms are measured where ``policy``'s metadata says (:func:`route_of`)."""
 
     def __init__(self, env: gym.Env, policy: NumpyPolicy, shielded: Optional[gym.Env] = None):
         super().__init__(env)
         self.shielded, self.policy = (shielded if shielded is not None else env), policy
-        self.reader = reader_of(self.shielded)
+        self.reader = SpecVectorReader(self.shielded, route_of(policy))
         c = policy.obs_clip
         self.observation_space = spaces.Box(-c, c, shape=(policy.obs_dim,), dtype=np.float32)
 
     def observation(self, observation: Any) -> np.ndarray:
-        lidar, progress, robustness = self.reader.read(observation)
-        raw = spec_vector(observation, lidar, progress, robustness, self.shielded.unwrapped.spec_name)
-        return self.policy.normalize(raw).astype(np.float32)
+        return self.policy.normalize(self.reader.read(observation)).astype(np.float32)
 
     def action_masks(self) -> np.ndarray:
         return self.shielded.action_masks()
 
 
-def extended_base(n_actions: int = 5) -> NumpyPolicy:
-    """The shipped PPO widened to the spec vector: zero weights and identity normalisation on the new inputs."""
+def extended_base(n_actions: int = 5, route: str = "blind") -> NumpyPolicy:
+    """The shipped PPO widened to the spec vector: zero weights and identity normalisation on the new inputs;
+    its vector's route terms measured on ``route`` (one of ``ROUTES``)."""
+    if route not in ROUTES:
+        raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
     base = load_shipped_policy()
     extra = spec_dim(n_actions) - BASE_DIM
     weights = [w.copy() for w in base.weights]
     weights[0] = np.concatenate([weights[0], np.zeros((weights[0].shape[0], extra))], axis=1)
     mean = np.concatenate([base.obs_mean, np.zeros(extra)])
     var = np.concatenate([base.obs_var, np.full(extra, 1.0 - base.obs_epsilon)])
-    meta = {**base.metadata, "observation": "spec_vector", "obs_dim": spec_dim(n_actions)}
+    meta = {**base.metadata, "observation": "spec_vector", "obs_dim": spec_dim(n_actions), "route": route}
     return NumpyPolicy(weights, [b.copy() for b in base.biases], base.activation, mean, var, base.obs_epsilon,
                        base.obs_clip, meta)
 
@@ -94,13 +135,14 @@ class SpecPolicy:
     """A :class:`NumpyPolicy` over the spec vector, reading the features from the shielded env it acts in.
 
     ``logits(obs)`` takes SafeNav's plain observation (as ``safedec eval``'s loop passes it) and adds
-    the features of the state the shield has just observed; call it once a step."""
+    the features of the state the shield has just observed (and the route its metadata asks for,
+    :func:`route_of`); call it once a step."""
 
     def __init__(self, policy: NumpyPolicy, shielded: Any):
         if policy.obs_dim != spec_dim(policy.n_actions):
             raise PolicyFileError(f"a spec-aware policy reads {spec_dim(policy.n_actions)} inputs, this one {policy.obs_dim}")
         self.policy, self.shielded = policy, shielded
-        self.reader = reader_of(shielded)
+        self.reader = SpecVectorReader(shielded, route_of(policy))
         self.n_actions = policy.n_actions
         self.metadata = policy.metadata
 
@@ -110,8 +152,7 @@ class SpecPolicy:
         return cls(NumpyPolicy.load(path, seed=seed), shielded)
 
     def vector(self, obs: np.ndarray) -> np.ndarray:
-        lidar, progress, robustness = self.reader.read(obs)
-        return spec_vector(obs, lidar, progress, robustness, self.shielded.unwrapped.spec_name)
+        return self.reader.read(obs)
 
     def logits(self, obs: np.ndarray) -> np.ndarray:
         return self.policy.logits(self.vector(obs))

@@ -78,14 +78,14 @@ def collect(teacher: str, seeds: range, spec: str = "avoid", temperature: float 
     the observation being the spec vector (:func:`~safedec_env.nav.training.spec_vector.spec_vector`: the
     regions' lidar, the progress, the per-action robustness and the family), read from an unconstrained
     shield: the student must see what its teacher plans around."""
-    from safedec_env.nav.training.spec_vector import reader_of, spec_vector
+    from safedec_env.nav.training.spec_vector import SpecVectorReader
 
     aware, families, envs, cls = _teachers(teacher, spec)
     demos = []
     for i, seed in enumerate(seeds):
         family = families[i % len(families)]
         env = envs[family]
-        reader = reader_of(env) if aware else None
+        reader = SpecVectorReader(env) if aware else None
         policy = cls(env, temperature=temperature)
         policy.reset(seed)
         obs, _ = env.reset(seed=seed)
@@ -93,7 +93,7 @@ def collect(teacher: str, seeds: range, spec: str = "avoid", temperature: float 
         while not done:
             logp = _log_probs(policy.logits(obs))
             a = int(policy.rng.choice(N_ACTIONS, p=np.exp(logp)))
-            seen = spec_vector(obs, *reader.read(obs), family) if aware else obs
+            seen = reader.read(obs) if aware else obs
             rows_obs.append(np.asarray(seen, dtype=np.float64))
             rows_act.append(a)
             rows_logp.append(logp)
@@ -115,7 +115,7 @@ def relabel(teacher: str, student: Any, seeds: range, chunk: int = 1, spec: str 
     its distribution there. Same layout as :func:`collect`: ``actions`` are the student's executed tokens, so a
     training row's chunk tokens are what the student did and its targets what the teacher would do at the states
     that led to (the exposure bias of cloning only the teacher's own states)."""
-    from safedec_env.nav.training.spec_vector import reader_of, spec_vector
+    from safedec_env.nav.training.spec_vector import SpecVectorReader
     from safedec_env.nav.transformer import load_transformer
     from safedec_env.sequence import run_sequence_episode
 
@@ -124,7 +124,7 @@ def relabel(teacher: str, student: Any, seeds: range, chunk: int = 1, spec: str 
     for i, seed in enumerate(seeds):
         family = families[i % len(families)]
         env = envs[family]
-        reader = reader_of(env) if aware else None
+        reader = SpecVectorReader(env) if aware else None
         oracle, policy = cls(env, temperature=temperature), load_transformer(student, env)
         oracle.reset(seed)
         rows_obs: List[np.ndarray] = []
@@ -135,7 +135,7 @@ def relabel(teacher: str, student: Any, seeds: range, chunk: int = 1, spec: str 
                 return
             obs = record["obs"]
             rows_logp.append(_log_probs(oracle.logits(obs)))
-            rows_obs.append(np.asarray(spec_vector(obs, *reader.read(obs), family) if aware else obs, dtype=np.float64))
+            rows_obs.append(np.asarray(reader.read(obs) if aware else obs, dtype=np.float64))
 
         result = run_sequence_episode(env, policy, chunk, seed=seed, sample_seed=seed, on_step=label)
         info = result["info"]

@@ -1,0 +1,105 @@
+"""The spec vector's region-aware route (nav/training/spec_vector.py, ``"route": "aware"``): SafeNav's route terms
+measured round the spec's forbidden area, checked against a route planned here from the planning primitives
+(the forbidden cells blocked, cost-to-go, the waypoint half a metre down it), and the layout of the vector."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safedec_env  # noqa: F401  (registers SafeNav-v0)
+from safedec_env.nav.envs.aware_oracle import FIELD_INFLATE, AwareOraclePolicy
+from safedec_env.nav.envs.planning import cost_to_go, descend, sample_field
+from safedec_env.nav.envs.regions import signed_distance
+from safedec_env.nav.envs.safenav import ROUTE_TERMS
+from safedec_env.nav.policies import PolicyFileError
+from safedec_env.nav.training.spec_vector import SpecPolicy, SpecVectorReader, extended_base, route_of
+from safedec_env.wrapper import SafeDecWrapper
+
+DETOUR_LAYOUT = 100_029  # avoid: the region-aware route is 3.3 m -> 7.9 m (test_training_under_specs.py)
+
+
+def shielded(spec: str, layout: int, mode: str = "unconstrained"):
+    env = gym.make("safedec_env/SafeNav-v0", spec=spec, layout_seeds=[layout], max_steps=60)
+    return SafeDecWrapper(env, spec="env", mode=mode, margin=0.02)
+
+
+def planned_route_terms(env):
+    """(path distance, cos, sin of the bearing to the waypoint) on a route planned here round the unsafe regions;
+    None where the base stands in the blocked band (SafeNav then reads the best neighbour instead)."""
+    u = env.unwrapped
+    grid = u.home.grid
+    X, Y = grid.cell_centers()
+    depth = np.max([signed_distance(u.regions[n], X, Y) for n in u.spec_roles["unsafe"]], axis=0)
+    aware = grid.copy()
+    aware.blocked |= depth >= -FIELD_INFLATE
+    P, L = cost_to_go(aware, u.goal_cells(u.home, u.target_name), cell_cost=u.home.cell_cost, with_length=True)
+    x, y, th = (float(v) for v in u.safedec_state())
+    cell = grid.cell_of(x, y)
+    if not np.isfinite(P[cell]):
+        return None
+    path = descend(P, cell, max_len=int(round(0.5 / grid.resolution)) + 1, cell_cost=u.home.cell_cost)
+    wx, wy = grid.center_of(path[-1]) if len(path) > 1 else u.home.targets[u.target_name].position
+    bearing = math.atan2(wy - y, wx - x) - th
+    return np.array([min(sample_field(grid, L, x, y), u._path_cap), math.cos(bearing), math.sin(bearing)])
+
+
+def test_route_terms_go_round_the_forbidden_area():
+    env = shielded("avoid", DETOUR_LAYOUT)
+    obs, _ = env.reset(seed=3)
+    planner = AwareOraclePolicy(env)
+    rng = np.random.default_rng(0)
+    compared = 0
+    for _ in range(25):
+        u = env.unwrapped
+        expected = planned_route_terms(env)
+        if expected is not None:
+            np.testing.assert_allclose(planner.route_terms(), expected, atol=1e-9)
+            compared += 1
+        # the env's own route terms are untouched: the blind route, as the observation has it
+        np.testing.assert_allclose(obs[ROUTE_TERMS], u._pose_terms(u._pose())[ROUTE_TERMS], atol=1e-5)
+        obs, _, term, trunc, _ = env.step(int(rng.integers(0, 4)))
+        if term or trunc:
+            break
+    assert compared >= 10
+    first = shielded("avoid", DETOUR_LAYOUT)
+    first_obs, _ = first.reset(seed=3)
+    assert AwareOraclePolicy(first).route_terms()[0] > first_obs[ROUTE_TERMS][0] + 4.0  # the detour is longer
+
+
+def test_route_terms_are_safenavs_own_where_the_phase_forbids_nothing():
+    env = shielded("no_return", 100_003)
+    obs, _ = env.reset(seed=1)
+    planner = AwareOraclePolicy(env)
+    assert planner.phase == "inside"  # the base starts in R0: nothing is forbidden yet
+    np.testing.assert_allclose(planner.route_terms(), obs[ROUTE_TERMS], atol=1e-6)
+
+
+def test_the_vector_reads_the_route_its_policy_asks_for():
+    env = shielded("avoid", DETOUR_LAYOUT, mode="hcd")
+    obs, _ = env.reset(seed=3)
+    blind, aware = SpecVectorReader(env, "blind").read(obs), SpecVectorReader(env, "aware").read(obs)
+    np.testing.assert_allclose(aware[ROUTE_TERMS], AwareOraclePolicy(env).route_terms(), atol=1e-12)
+    rest = np.ones(len(blind), dtype=bool)
+    rest[ROUTE_TERMS] = False
+    np.testing.assert_array_equal(aware[rest], blind[rest])
+    np.testing.assert_allclose(blind[: len(obs)], obs, atol=0)
+    policy = extended_base(route="aware")
+    assert route_of(policy) == "aware" and route_of(extended_base()) == "blind"
+    np.testing.assert_array_equal(SpecPolicy(policy, env).vector(obs), aware)
+
+
+def test_bad_routes_are_refused():
+    env = shielded("avoid", DETOUR_LAYOUT)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="route must be one of"):
+        SpecVectorReader(env, "shortest")
+    with pytest.raises(ValueError, match="route must be one of"):
+        extended_base(route="shortest")
+    policy = extended_base()
+    policy.metadata["route"] = "shortest"
+    with pytest.raises(PolicyFileError, match="'route' must be one of"):
+        SpecPolicy(policy, env)
