@@ -10,12 +10,14 @@ observation), on layout seeds 100000.. (disjoint from the evaluation seeds 0..19
     python -m safedec_env.nav.training.ppo_spec --method ppo-lag --timesteps 400000 --epochs 10 --ent-coef 0.01 \\
         --detour-keep 0.3 --init runs/ppo_spec_s9_shipped.npz --critic-warmup 3 --lambda-init 10 --seed 1 \\
         --out runs/ppo_lag_s10                                                              # session 10's ppo-lag
-    python -m safedec_env.nav.training.ppo_spec --method ppo-spec --timesteps 150000 --route aware --shaping aware \
-        --cost-coef 1 --margin auto --epochs 10 --ent-coef 0.01 --detour-keep 0.3 --critic-warmup 3 \
-        --out runs/ppo_spec_s11                                                             # session 11: the aware route
+    python -m safedec_env.nav.training.ppo_spec --method ppo-spec --timesteps 150000 --route aware --shaping aware \\
+        --cost-coef 1 --margin auto --epochs 10 --ent-coef 0.01 --detour-keep 0.3 --critic-warmup 3 \\
+        --out runs/ppo_spec_s11                                                             # session 11's ppo-spec
+    python -m safedec_env.nav.training.ppo_spec --method ppo-lag --timesteps 150000 --route aware --epochs 10 \\
+        --ent-coef 0.01 --detour-keep 0.3 --critic-warmup 3 --lambda-init 10 --out runs/ppo_lag_s11   # session 11's ppo-lag
 
-(the shipped ppo-spec is the second command's, continuing the first's policy and stopped at 219,136 steps; the
-shipped ppo-lag the third's, continuing the second's actor, stopped early: docs/training.md). ``--margin auto`` is
+(the shipped ``ppo-spec`` and ``ppo-lag`` are the last two commands': both start from the spec-blind PPO with the
+route terms measured round the forbidden area, ``--route aware``; docs/training.md, "Session 11"). ``--margin auto`` is
 measured once and given to every training env (the margin and model-fault rule ``safedec eval --margin auto``
 runs); ``--detour-keep`` redraws starts that force no detour (:class:`.shaping.AwareProgress`; for ``ppo-lag`` too,
 whose reward it leaves alone); ``--init`` continues from a spec-vector policy's actor, ``--critic-warmup`` trains

@@ -10,8 +10,9 @@ blind one where the phase forbids nothing or where no route avoids the area), so
 direction is the way round. Where the phase changes (``ordered`` reaching R1, ``no_return`` leaving
 R0) the potential is re-anchored on the new field (no jump is paid or charged).
 
-Privileged information is only in the reward, during training: the policy still sees only its
-observation (SafeNav's and the spec's features), and the evaluation runs the unchanged env.
+The reward uses the region map during training only; what the policy sees is its observation (SafeNav's
+and the spec's features, and with ``"route": "aware"`` SafeNav's route terms measured on this same route:
+:mod:`.spec_vector`), and the evaluation runs the unchanged env and reward.
 
 ``cost_coef`` subtracts ``cost_coef * info["cost"]`` beside the mask (the shield's mask keeps most
 violations out; what remains is the model's error at the mask's edge).
