@@ -71,6 +71,21 @@ def test_route_terms_go_round_the_forbidden_area():
 
 
 def test_route_terms_are_safenavs_own_where_the_phase_forbids_nothing():
+    env = gym.make("safedec_env/SafeNav-v0", spec="ordered", layout_seeds=[100_021], max_steps=200)
+    env = SafeDecWrapper(env, spec="env", mode="unconstrained", margin=0.02)
+    obs, _ = env.reset(seed=2)
+    planner = AwareOraclePolicy(env)
+    assert planner.phase == "avoid"
+    for _ in range(150):
+        if planner.phase == "done":
+            break
+        obs, _, term, trunc, _ = env.step(int(np.argmax(planner.logits(obs))))
+        assert not (term or trunc)
+    assert planner.phase == "done"  # R1 reached: nothing is forbidden any more
+    np.testing.assert_allclose(planner.route_terms(), obs[ROUTE_TERMS], atol=1e-5)
+
+
+def test_route_terms_are_safenavs_own_before_no_return_forbids_anything():
     env = shielded("no_return", 100_003)
     obs, _ = env.reset(seed=1)
     planner = AwareOraclePolicy(env)
