@@ -41,9 +41,12 @@ def config(policy, modes, specs, seed, margin_auto=True):
                          env_kwargs={"max_steps": args.max_steps}, chunk=1, execute=None, policy=policy).validated()
 
 
+def say(msg: str) -> None:
+    print(time.strftime("%H:%M:%S", time.gmtime()), msg, flush=True)
+
+
 def run(out: Path, seed: int, stages, chunks=CHUNKS, modes=MODES, blind: bool = True) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    say = lambda msg: print(time.strftime("%H:%M:%S", time.gmtime()), msg, flush=True)  # noqa: E731
     main = config("transformer-aware", modes, SPECS, seed)
     teacher = config("aware-oracle", ["unconstrained"], SPECS, seed, margin_auto=False)
     blind_teacher = config("oracle", ["unconstrained"], ["avoid"], seed, margin_auto=False)
@@ -76,7 +79,7 @@ def blind(out: Path, seed: int, episodes: int, policies, spec: str = "avoid", ch
         eps = load(out / f"blind_{stem}.jsonl")
         got = cell(eps, spec, "unconstrained", episodes)
         rows.append(f"| {policy} | {chunk} | {ci(got, 'satisfaction')} | {ci(got, 'success')} | {got.mean_length:.1f} |")
-        print(time.strftime("%H:%M:%S", time.gmtime()), f"{policy} done, cpu {time.process_time() - t0:.1f}s", flush=True)
+        say(f"{policy} done, cpu {time.process_time() - t0:.1f}s")
     print(f"\n{spec}, unconstrained, seeds {seed}..{seed + episodes - 1}\n")
     print("| policy | k | St % [95% CI] | SR % [95% CI] | mean length |\n|---|---:|---|---|---:|")
     print("\n".join(rows))
@@ -101,8 +104,7 @@ def students(out: Path, seed: int, episodes: int, policies, chunks=CHUNKS, specs
             lo, hi = ex.wilson_interval(wins, episodes * len(specs))
             rows.append(f"| {policy} | {k} | " + " | ".join(f"{100 * c.success:.1f}" for c in cells)
                         + f" | {100 * wins / (episodes * len(specs)):.1f} [{100 * lo:.0f},{100 * hi:.0f}] |")
-            print(time.strftime("%H:%M:%S", time.gmtime()), f"{policy} k={k} done, cpu {time.process_time() - t0:.1f}s",
-                  flush=True)
+            say(f"{policy} k={k} done, cpu {time.process_time() - t0:.1f}s")
     print(f"\nunconstrained, seeds {seed}..{seed + episodes - 1} on each spec: success %\n")
     print("| policy | k | " + " | ".join(specs) + " | all [95% CI] |\n|---|---:|" + "---:|" * len(specs) + "---|")
     print("\n".join(rows))

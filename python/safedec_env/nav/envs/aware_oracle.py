@@ -36,7 +36,7 @@ import numpy as np
 from .oracle import OraclePolicy
 from .planning import cost_to_go, sample_field
 from .regions import signed_distance
-from .safenav import ACTION_TABLE, END_ACTION, ROUTE_TERMS, wrap_angle
+from .safenav import ACTION_TABLE, END_ACTION, wrap_angle
 from .scene_cache import FieldMemo
 
 FIELD_INFLATE = 0.1  # m
@@ -166,7 +166,7 @@ class AwareOraclePolicy(OraclePolicy):
         SafeNav's own terms where the phase forbids nothing."""
         u = self.env.unwrapped
         with self._on_phase_fields():
-            return np.array(u._pose_terms(u._pose())[ROUTE_TERMS])
+            return np.array(u.route_terms(u._pose()))
 
     def costs(self) -> np.ndarray:
         """The oracle's costs on the phase's fields, plus ``FORBIDDEN_PENALTY`` for entering the forbidden area."""

@@ -335,15 +335,20 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
             c, s = math.cos(th), math.sin(th)
             tx, ty = self.home.targets[self.target_name].position
             dx, dy = tx - x, ty - y
-            wx, wy = self.waypoint(x, y)
-            bearing = math.atan2(wy - y, wx - x) - th
-            head = (x, y, c, s, dx * c + dy * s, -dx * s + dy * c, self.target_distance(x, y), self._path_distance(x, y),
-                    math.cos(bearing), math.sin(bearing))
+            head = (x, y, c, s, dx * c + dy * s, -dx * s + dy * c, self.target_distance(x, y), *self.route_terms(pose))
             terms = np.concatenate([head, self.ray_ranges()])
             read_only(terms)
             if key is not None:
                 CACHES["poses"].put(key, terms)
         return terms
+
+    def route_terms(self, pose: Tuple[float, float, float]) -> Tuple[float, float, float]:
+        """The observation's ``ROUTE_TERMS`` at ``pose`` on the env's current fields: the path distance to the goal
+        and the cos / sin of the bearing to the route's waypoint."""
+        x, y, th = pose
+        wx, wy = self.waypoint(x, y)
+        bearing = math.atan2(wy - y, wx - x) - th
+        return self._path_distance(x, y), math.cos(bearing), math.sin(bearing)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         """Start an episode. ``options``: ``layout_seed`` (int) pins the home, ``target`` (str) the goal."""

@@ -67,6 +67,12 @@ def reader_of(shielded: Any) -> SpecFeatureReader:
     return SpecFeatureReader(shielded, shielded.dynamics.pose, lidar_bins=LIDAR_BINS, progress_size=READ_PROGRESS)
 
 
+def check_route(route: str) -> str:
+    if route not in ROUTES:
+        raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
+    return route
+
+
 def route_of(policy: NumpyPolicy) -> str:
     """Where ``policy``'s vector measures the route terms (its metadata's ``"route"``; ``"blind"`` without one)."""
     route = policy.metadata.get("route", "blind")
@@ -80,9 +86,7 @@ class SpecVectorReader:
     observed, and the route terms where ``route`` (one of ``ROUTES``) says."""
 
     def __init__(self, shielded: Any, route: str = "blind"):
-        if route not in ROUTES:
-            raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
-        self.shielded, self.route = shielded, route
+        self.shielded, self.route = shielded, check_route(route)
         self.features = reader_of(shielded)
         self.planner = AwareOraclePolicy(shielded) if route == "aware" else None
 
@@ -118,8 +122,7 @@ class SpecVector(gym.ObservationWrapper):
 def extended_base(n_actions: int = 5, route: str = "blind") -> NumpyPolicy:
     """The shipped PPO widened to the spec vector: zero weights and identity normalisation on the new inputs;
     its vector's route terms measured on ``route`` (one of ``ROUTES``)."""
-    if route not in ROUTES:
-        raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
+    check_route(route)
     base = load_shipped_policy()
     extra = spec_dim(n_actions) - BASE_DIM
     weights = [w.copy() for w in base.weights]
