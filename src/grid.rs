@@ -34,6 +34,19 @@ fn same_mask(what: &str, obj: Option<&Bound<'_, PyAny>>, h: usize, w: usize) -> 
     Ok(Some(cells))
 }
 
+/// An optional 2-D int32 array of the grid's shape, flattened.
+fn levels_of(obj: Option<&Bound<'_, PyAny>>, h: usize, w: usize) -> PyResult<Option<Vec<i32>>> {
+    let Some(obj) = obj else { return Ok(None) };
+    let array: PyReadonlyArray2<'_, i32> = obj.extract().map_err(|_| {
+        pyo3::exceptions::PyTypeError::new_err("levels must be a 2-D numpy array of dtype int32 (one level per cell), e.g. np.zeros(shape, np.int32)")
+    })?;
+    let (lh, lw) = (array.shape()[0], array.shape()[1]);
+    if (lh, lw) != (h, w) {
+        return Err(to_py(Error::Shape(format!("levels has shape ({lh}, {lw}), the grid ({h}, {w}); give one level per cell"))));
+    }
+    Ok(Some(array.as_array().iter().copied().collect()))
+}
+
 /// A real 2-D array of shape `(h, w)` (`None` when `h` is unknown: any shape).
 fn field(what: &str, obj: &Bound<'_, PyAny>, shape: Option<(usize, usize)>) -> PyResult<(Vec<f64>, usize, usize)> {
     let (data, s) = read_obj(what, obj, &[2])?;
@@ -58,27 +71,34 @@ fn array(py: Python<'_>, data: Vec<f64>, h: usize, w: usize) -> Bound<'_, PyArra
 /// `(cost, length)`, float64 arrays of the grid's shape. Without `cell_cost`
 /// a move costs its length in cells (1 or sqrt 2); with it (finite, >= 0, the
 /// grid's shape), its length times the mean of the two cells' costs.
-/// `length` is the length in cells of the path each cost refers to. Blocked
-/// and unreachable cells are `inf`; blocked goals are skipped. Releases the GIL.
+/// `length` is the length in cells of the path each cost refers to. With
+/// `levels` (int32, the grid's shape) a path never moves to a cell of a higher
+/// level: a region of higher level may be left, never entered. Blocked and
+/// unreachable cells are `inf`; blocked goals are skipped. Releases the GIL.
 ///
 /// >>> import numpy as np, safedec_env._core as core
 /// >>> blocked = np.zeros((3, 3), dtype=bool); blocked[1, 1] = True
 /// >>> cost, length = core.grid_cost_to_go(blocked, [(0, 0)])
 /// >>> float(cost[2, 2]), float(cost[0, 2]), float(cost[1, 1])  # around the block, never diagonally past it
 /// (4.0, 2.0, inf)
+/// >>> row = np.zeros((1, 3), dtype=bool)  # the middle cell is one-way: left, never entered
+/// >>> core.grid_cost_to_go(row, [(0, 0)], levels=np.array([[0, 1, 0]], np.int32))[0].tolist()
+/// [[0.0, 1.0, inf]]
 #[pyfunction]
-#[pyo3(signature = (blocked, goals, cell_cost=None))]
+#[pyo3(signature = (blocked, goals, cell_cost=None, levels=None))]
 fn grid_cost_to_go<'py>(
     py: Python<'py>,
     blocked: &Bound<'py, PyAny>,
     goals: Vec<(i64, i64)>,
     cell_cost: Option<&Bound<'py, PyAny>>,
+    levels: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
     let (cells, h, w) = mask("blocked", blocked)?;
     let costs = cell_cost.map(|c| field("cell_cost", c, Some((h, w)))).transpose()?;
+    let levels = levels_of(levels, h, w)?;
     let out = py.detach(|| {
         let grid = Grid::new(&cells, h, w)?;
-        grid::cost_to_go(&grid, &goals, costs.as_ref().map(|c| c.0.as_slice()))
+        grid::cost_to_go(&grid, &goals, costs.as_ref().map(|c| c.0.as_slice()), levels.as_deref())
     }).py()?;
     Ok((array(py, out.cost, h, w), array(py, out.length, h, w)))
 }
@@ -117,24 +137,37 @@ fn grid_astar<'py>(
 /// minimises `field[nb] + move cost` (move cost as in `grid_cost_to_go`, with
 /// the same `cell_cost`; a diagonal only when both orthogonal neighbours are
 /// finite; ties to the first move in the order down, up, right, left, then the
-/// diagonals). At most `max_len` cells; empty when `start` is not finite.
+/// diagonals; never to a higher level of the `levels` the field was searched
+/// under, whose corner rule reads `blocked`, given with them). At most
+/// `max_len` cells; empty when `start` is not finite.
 ///
 /// >>> import numpy as np, safedec_env._core as core
 /// >>> cost, _ = core.grid_cost_to_go(np.zeros((1, 4), dtype=bool), [(0, 3)])
 /// >>> core.grid_descend(cost, (0, 0))
 /// [(0, 0), (0, 1), (0, 2), (0, 3)]
 #[pyfunction]
-#[pyo3(signature = (field, start, max_len=None, cell_cost=None))]
+#[pyo3(signature = (field, start, max_len=None, cell_cost=None, levels=None, blocked=None))]
 fn grid_descend<'py>(
     py: Python<'py>,
     field: &Bound<'py, PyAny>,
     start: (i64, i64),
     max_len: Option<usize>,
     cell_cost: Option<&Bound<'py, PyAny>>,
+    levels: Option<&Bound<'py, PyAny>>,
+    blocked: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Vec<(usize, usize)>> {
     let (values, h, w) = self::field("field", field, None)?;
     let costs = cell_cost.map(|c| self::field("cell_cost", c, Some((h, w)))).transpose()?;
-    let path = py.detach(|| grid::descend(&values, h, w, start, max_len, costs.as_ref().map(|c| c.0.as_slice()))).py()?;
+    let one_way = match (levels_of(levels, h, w)?, same_mask("blocked", blocked, h, w)?) {
+        (Some(levels), Some(blocked)) => Some((blocked, levels)),
+        (None, None) => None,
+        _ => {
+            let message = "levels and blocked go together: pass the levels and the blocked grid the field was searched with";
+            return Err(to_py(Error::InvalidArgument(message.into())));
+        }
+    };
+    let one_way_ref = one_way.as_ref().map(|(b, l)| (b.as_slice(), l.as_slice()));
+    let path = py.detach(|| grid::descend(&values, h, w, start, max_len, costs.as_ref().map(|c| c.0.as_slice()), one_way_ref)).py()?;
     Ok(to_cells(path, w))
 }
 

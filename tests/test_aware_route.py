@@ -85,12 +85,57 @@ def test_route_terms_are_safenavs_own_where_the_phase_forbids_nothing():
     np.testing.assert_allclose(planner.route_terms(), obs[ROUTE_TERMS], atol=1e-5)
 
 
-def test_route_terms_are_safenavs_own_before_no_return_forbids_anything():
-    env = shielded("no_return", 100_003)
+def in_r0(u, cells) -> np.ndarray:
+    points = np.array([u.home.grid.center_of(c) for c in cells])
+    return signed_distance(u.regions[u.spec_roles["region"]], points[:, 0], points[:, 1]) >= 0.0
+
+
+def comes_back(inside: np.ndarray) -> bool:
+    return bool(np.any(np.diff(inside.astype(int)) > 0))
+
+
+def terms_along(u, L, route):
+    """The route terms at the base's pose read off a route (cells) and its length field, as SafeNav reads them."""
+    grid = u.home.grid
+    x, y, th = (float(v) for v in u.safedec_state())
+    steps = int(round(0.5 / grid.resolution))
+    wx, wy = grid.center_of(route[min(steps, len(route) - 1)]) if len(route) > 1 else u.home.targets[u.target_name].position
+    bearing = math.atan2(wy - y, wx - x) - th
+    return np.array([min(sample_field(grid, L, x, y), u._path_cap), math.cos(bearing), math.sin(bearing)])
+
+
+def test_the_no_return_route_leaves_r0_once():
+    # layout 100003: SafeNav's (region-blind) route from the start leaves R0 and comes back in
+    env = shielded("no_return", 100_003, mode="hcd")
     obs, _ = env.reset(seed=1)
+    u = env.unwrapped
     planner = AwareOraclePolicy(env)
-    assert planner.phase == "inside"  # the base starts in R0: nothing is forbidden yet
-    np.testing.assert_allclose(planner.route_terms(), obs[ROUTE_TERMS], atol=1e-6)
+    assert planner.phase == "inside"
+    grid, goals = u.home.grid, {tuple(g) for g in u.goal_cells(u.home, u.target_name)}
+    start = grid.cell_of(*(float(v) for v in u.safedec_state()[:2]))
+    blind = descend(u.planning_field, start, cell_cost=u.home.cell_cost)
+    assert comes_back(in_r0(u, blind))
+    L, P, _, (levels, blocked) = planner._fields
+    X, Y = grid.cell_centers()
+    depth = signed_distance(u.regions[u.spec_roles["region"]], X, Y)
+    np.testing.assert_array_equal(levels, (depth >= 0.0).astype(int) + (depth >= -FIELD_INFLATE))
+    route = descend(P, start, cell_cost=u.home.cell_cost, levels=levels, blocked=blocked)
+    assert in_r0(u, route)[0] and not comes_back(in_r0(u, route)) and route[-1] in goals
+    np.testing.assert_allclose(planner.route_terms(), terms_along(u, L, route), atol=1e-9)
+    assert not np.allclose(planner.route_terms(), obs[ROUTE_TERMS], atol=1e-3)
+    # out of R0, the base stands in the band round it: R0 is an obstacle and the route leads on from the band
+    for _ in range(60):
+        if planner.phase == "left":
+            break
+        obs, _, term, trunc, _ = env.step(int(np.argmax(planner.logits(obs))))
+        assert not (term or trunc)
+    assert planner.phase == "left"
+    L, P, _, (levels, blocked) = planner._fields
+    assert np.all(blocked[depth >= 0.0])
+    here = grid.cell_of(*(float(v) for v in u.safedec_state()[:2]))
+    route = descend(P, here, cell_cost=u.home.cell_cost, levels=levels, blocked=blocked)
+    assert route and not in_r0(u, route).any() and route[-1] in goals
+    np.testing.assert_allclose(planner.route_terms(), terms_along(u, L, route), atol=1e-9)
 
 
 def test_the_vector_reads_the_route_its_policy_asks_for():

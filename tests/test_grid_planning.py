@@ -24,10 +24,11 @@ MOVES = [(1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0), (1, 1, SQRT2), (1
 
 
 # ------------------------------------------------------------ the reference
-def ref_cost_to_go(blocked, goals, cell_cost=None):
+def ref_cost_to_go(blocked, goals, cell_cost=None, levels=None):
     h, w = blocked.shape
     free = (~blocked).ravel().tolist()
     wc = None if cell_cost is None else np.asarray(cell_cost, dtype=float).ravel().tolist()
+    level = None if levels is None else np.asarray(levels).ravel().tolist()
     dist = [math.inf] * (h * w)
     length = [math.inf] * (h * w)
     heap = []
@@ -50,6 +51,8 @@ def ref_cost_to_go(blocked, goals, cell_cost=None):
             if not free[nk]:
                 continue
             if di and dj and not (free[k + di * w] and free[k + dj]):
+                continue
+            if level is not None and level[k] > level[nk]:  # the path's move is nk -> k: never up a level
                 continue
             nd = d + (c if wc is None else c * 0.5 * (wc[k] + wc[nk]))
             if nd < dist[nk]:
@@ -184,6 +187,28 @@ def test_cost_to_go_gives_the_references_floats_on_random_grids():
             assert _same(cost, ref[0]) and _same(length, ref[1])
 
 
+def test_one_way_cost_to_go_gives_the_references_floats_and_descends_without_climbing():
+    rng = np.random.default_rng(5)
+    checked = 0
+    for blocked in _random_grids(300, rng):
+        goals = _free_cells(blocked, rng, int(rng.integers(1, 4)))
+        levels = rng.integers(0, 3, size=blocked.shape).astype(np.int32)
+        cell_cost = rng.choice([1.0, 1.6, 0.1 + rng.random()], size=blocked.shape)
+        for cc in (None, cell_cost):
+            ref = ref_cost_to_go(blocked, goals, cc, levels)
+            cost, length = core.grid_cost_to_go(blocked, goals, cc, levels)
+            assert _same(cost, ref[0]) and _same(length, ref[1])
+        # without the levels some cells are nearer: the constraint binds on these grids
+        checked += int(np.sum(np.isfinite(ref_cost_to_go(blocked, goals)[0]) & ~np.isfinite(cost)))
+        for start in _free_cells(blocked, rng, 3):
+            path = core.grid_descend(cost, start, None, None, levels, blocked)
+            assert (not path) == (not np.isfinite(cost[start]))
+            if path:
+                assert all(levels[b] <= levels[a] for a, b in zip(path, path[1:]))
+                assert path[-1] in goals
+    assert checked > 100
+
+
 def test_astar_gives_the_references_paths():
     rng = np.random.default_rng(2)
     grids = [h.grid.blocked for h in _homes(12)] + list(_random_grids(200, rng))
@@ -246,6 +271,12 @@ def test_bad_input_raises_typed_errors():
     bad[1, 2] = np.nan
     with pytest.raises(core.InvalidArgumentError, match=r"cell \(1, 2\) is NaN"):
         core.grid_cost_to_go(blocked, [(0, 0)], bad)
+    with pytest.raises(TypeError, match="levels must be a 2-D numpy array of dtype int32"):
+        core.grid_cost_to_go(blocked, [(0, 0)], levels=np.zeros((3, 4)))
+    with pytest.raises(core.ShapeError, match="levels has shape"):
+        core.grid_cost_to_go(blocked, [(0, 0)], levels=np.zeros((4, 3), np.int32))
+    with pytest.raises(core.InvalidArgumentError, match="levels and blocked go together"):
+        core.grid_descend(np.zeros((3, 4)), (0, 0), levels=np.zeros((3, 4), np.int32))
     with pytest.raises(core.ShapeError, match="extra_blocked has shape"):
         core.grid_astar(blocked, (0, 0), (2, 3), np.zeros((2, 2), dtype=bool))
     with pytest.raises(core.InvalidArgumentError, match="start"):

@@ -594,16 +594,26 @@ def wrap_angle(theta: float) -> float:
 
 # grid planning (safedec_core::grid)
 def grid_cost_to_go(
-    blocked: npt.NDArray[np.bool_], goals: Sequence[tuple[int, int]], cell_cost: _ArrayLike | None = None
+    blocked: npt.NDArray[np.bool_],
+    goals: Sequence[tuple[int, int]],
+    cell_cost: _ArrayLike | None = None,
+    levels: npt.NDArray[np.int32] | None = None,
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Multi-source Dijkstra from goals over the free cells: (cost, length), inf where unreachable."""
+    """Multi-source Dijkstra from goals over the free cells: (cost, length), inf where unreachable; with levels a
+    path never moves to a higher level."""
 def grid_astar(
     blocked: npt.NDArray[np.bool_], start: tuple[int, int], goal: tuple[int, int], extra_blocked: npt.NDArray[np.bool_] | None = None
 ) -> list[tuple[int, int]] | None:
     """A* shortest path (cells, both ends included) or None."""
 def grid_descend(
-    field: _ArrayLike, start: tuple[int, int], max_len: int | None = None, cell_cost: _ArrayLike | None = None
+    field: _ArrayLike,
+    start: tuple[int, int],
+    max_len: int | None = None,
+    cell_cost: _ArrayLike | None = None,
+    levels: npt.NDArray[np.int32] | None = None,
+    blocked: npt.NDArray[np.bool_] | None = None,
 ) -> list[tuple[int, int]]:
-    """Follows a cost-to-go field downhill from start to a cell of value 0."""
+    """Follows a cost-to-go field downhill from start to a cell of value 0; with levels (and the blocked grid
+    they were searched on) never up a level."""
 def grid_components(blocked: npt.NDArray[np.bool_], extra_blocked: npt.NDArray[np.bool_] | None = None) -> npt.NDArray[np.int32]:
     """Connected-component labels of the free cells (-1 where blocked)."""

@@ -6,7 +6,9 @@
 //! cells); a diagonal move is allowed only when both orthogonal neighbours are
 //! free, so no path squeezes between two blocked cells touching at a corner.
 //! Every move is reversible (the corner rule names the same two cells both
-//! ways), so "reachable" is symmetric and components are well defined.
+//! ways), so "reachable" is symmetric and components are well defined; a
+//! cost-to-go search may be given levels, under which it is not (one-way
+//! regions, which a path may leave but never enter).
 //!
 //! The searches are exact and deterministic: the frontier is ordered by
 //! `(cost, cell index)` (A*: `(estimate, cost, cell index)`), which fixes the
@@ -138,13 +140,27 @@ pub struct Field {
     pub length: Vec<f64>,
 }
 
+/// `levels`, refused unless it has one value per cell.
+fn check_levels<'b>(grid: &Grid<'_>, levels: Option<&'b [i32]>) -> Result<Option<&'b [i32]>> {
+    match levels {
+        Some(l) if l.len() != grid.blocked.len() => {
+            Err(Error::Shape(format!("levels has {} values for a {} x {} grid; give one level per cell", l.len(), grid.h, grid.w)))
+        }
+        _ => Ok(levels),
+    }
+}
+
 /// Multi-source Dijkstra from `goals` over the free cells. Without
 /// `cell_cost` a move costs its length; with it, its length times the mean of
 /// the two cells' costs, computed as `(length * 0.5) * (cost_a + cost_b)`.
-/// Blocked goal cells are skipped (nothing stands there); goals outside the
-/// grid are an error.
-pub fn cost_to_go(grid: &Grid<'_>, goals: &[(i64, i64)], cell_cost: Option<&[f64]>) -> Result<Field> {
+/// With `levels` (one integer per cell) a path never moves to a cell of a
+/// higher level than the one it stands on: a region of higher level is one a
+/// path may leave but never enter (a cell's cost is then the least over the
+/// paths from it that only descend in level). Blocked goal cells are skipped
+/// (nothing stands there); goals outside the grid are an error.
+pub fn cost_to_go(grid: &Grid<'_>, goals: &[(i64, i64)], cell_cost: Option<&[f64]>, levels: Option<&[i32]>) -> Result<Field> {
     check_cell_cost(grid, cell_cost)?;
+    let levels = check_levels(grid, levels)?;
     let n = grid.blocked.len();
     let mut cost = Vec::new();
     try_reserve(&mut cost, n, "cost_to_go")?;
@@ -165,6 +181,10 @@ pub fn cost_to_go(grid: &Grid<'_>, goals: &[(i64, i64)], cell_cost: Option<&[f64
             continue;
         }
         for (m, nk) in grid.moves(k, &free) {
+            // the search runs from the goals: this relaxes the move nk -> k
+            if levels.is_some_and(|l| l[k] > l[nk]) {
+                continue;
+            }
             let c = MOVES[m].2;
             let nd = d + match cell_cost {
                 None => c,
@@ -240,17 +260,36 @@ pub fn astar(grid: &Grid<'_>, start: (i64, i64), goal: (i64, i64), extra_blocked
 /// `cell_cost`) among the finite neighbours lower than the current cell, a
 /// diagonal only when both orthogonal neighbours are finite; a later move
 /// replaces the best only when lower by more than 1e-12, so ties go to the
-/// first move of [`MOVES`]. The path has at most `max_len` cells (default
-/// `h * w`); empty when `start` is not finite.
+/// first move of [`MOVES`]. With the `levels` the field was searched under
+/// ([`cost_to_go`]) a step never goes to a higher level, and the corner rule
+/// reads the grid's `blocked` cells, which must be given with them (under
+/// levels a free cell may have no finite value). The path has at most
+/// `max_len` cells (default `h * w`); empty when `start` is not finite.
 ///
 /// The cells a descent reads (the path's cells and their neighbours, a few
 /// dozen of a field's thousands) are checked as they are read: a NaN value or
 /// a cell cost that is not finite and >= 0 there is refused; nothing else of
 /// the field is scanned, so a short descent costs what it reads.
-pub fn descend(field: &[f64], h: usize, w: usize, start: (i64, i64), max_len: Option<usize>, cell_cost: Option<&[f64]>) -> Result<Vec<usize>> {
+pub fn descend(
+    field: &[f64],
+    h: usize,
+    w: usize,
+    start: (i64, i64),
+    max_len: Option<usize>,
+    cell_cost: Option<&[f64]>,
+    one_way: Option<(&[bool], &[i32])>,
+) -> Result<Vec<usize>> {
     if h.checked_mul(w) != Some(field.len()) {
         return Err(Error::Shape(format!("the field has {} cells, not {h} x {w}", field.len())));
     }
+    if let Some((blocked, l)) = one_way.filter(|(b, l)| b.len() != field.len() || l.len() != field.len()) {
+        return Err(Error::Shape(format!(
+            "blocked has {} cells and levels {} values for a {h} x {w} field; give one of each per cell",
+            blocked.len(),
+            l.len()
+        )));
+    }
+    let levels = one_way.map(|(_, l)| l);
     if let Some(c) = cell_cost.filter(|c| c.len() != field.len()) {
         return Err(Error::Shape(format!("cell_cost has {} values for a {h} x {w} grid; give one cost per cell", c.len())));
     }
@@ -262,7 +301,7 @@ pub fn descend(field: &[f64], h: usize, w: usize, start: (i64, i64), max_len: Op
         v if v.is_finite() && v >= 0.0 => Ok(v),
         v => Err(Error::InvalidArgument(format!("cell_cost of cell ({}, {}) is {v}; every cell cost must be finite and >= 0", k / w, k % w))),
     };
-    // the moves read only the grid's dimensions and `free` (the finite cells), never `blocked`
+    // the moves read only the grid's dimensions and `free` (the finite cells, or the free ones under levels)
     let grid = Grid { blocked: &[], h, w };
     let mut cur = grid.index("start", start)?;
     if !value(cur)?.is_finite() {
@@ -270,7 +309,10 @@ pub fn descend(field: &[f64], h: usize, w: usize, start: (i64, i64), max_len: Op
     }
     let limit = max_len.unwrap_or(h * w);
     let mut path = vec![cur];
-    let free = |k: usize| field[k].is_finite();
+    let free = |k: usize| match one_way {
+        Some((blocked, _)) => !blocked[k],
+        None => field[k].is_finite(),
+    };
     while field[cur] > 0.0 && path.len() < limit {
         // every neighbour on the grid is read (by `free`, for the corner rule too): checked first
         let (i, j) = ((cur / w) as isize, (cur % w) as isize);
@@ -283,7 +325,7 @@ pub fn descend(field: &[f64], h: usize, w: usize, start: (i64, i64), max_len: Op
         let mut best: Option<usize> = None;
         let mut best_v = f64::INFINITY;
         for (m, nb) in grid.moves(cur, &free) {
-            if field[nb] >= field[cur] {
+            if field[nb] >= field[cur] || levels.is_some_and(|l| l[nb] > l[cur]) {
                 continue;
             }
             let c = MOVES[m].2;

@@ -25,6 +25,11 @@ fn legal(blocked: &[bool], h: usize, w: usize, k: usize) -> Vec<(usize, f64)> {
 }
 
 fn bellman_ford(blocked: &[bool], h: usize, w: usize, goals: &[usize], cost: Option<&[f64]>) -> Vec<f64> {
+    bellman_ford_levels(blocked, h, w, goals, cost, None)
+}
+
+/// With `levels`: the move nk -> k (which relaxes d[nk] from d[k]) only where k's level is not above nk's.
+fn bellman_ford_levels(blocked: &[bool], h: usize, w: usize, goals: &[usize], cost: Option<&[f64]>, levels: Option<&[i32]>) -> Vec<f64> {
     let mut d = vec![f64::INFINITY; h * w];
     for &g in goals {
         if !blocked[g] {
@@ -38,6 +43,9 @@ fn bellman_ford(blocked: &[bool], h: usize, w: usize, goals: &[usize], cost: Opt
                 continue;
             }
             for (nk, c) in legal(blocked, h, w, k) {
+                if levels.is_some_and(|l| l[k] > l[nk]) {
+                    continue;
+                }
                 let step = cost.map_or(c, |wc| c * 0.5 * (wc[k] + wc[nk]));
                 if d[k] + step < d[nk] - 1e-9 {
                     d[nk] = d[k] + step;
@@ -61,7 +69,7 @@ fn cost_to_go_is_the_bellman_ford_fixed_point() {
         let grid = Grid::new(&blocked, h, w).unwrap();
         let cells: Vec<(i64, i64)> = goals.iter().map(|&g| ((g / w) as i64, (g % w) as i64)).collect();
         for cost in [None, Some(costs.as_slice())] {
-            let field = cost_to_go(&grid, &cells, cost).unwrap();
+            let field = cost_to_go(&grid, &cells, cost, None).unwrap();
             let want = bellman_ford(&blocked, h, w, &goals, cost);
             for k in 0..h * w {
                 assert_eq!(field.cost[k].is_finite(), want[k].is_finite(), "cell {k}");
@@ -73,6 +81,56 @@ fn cost_to_go_is_the_bellman_ford_fixed_point() {
                 assert_eq!(field.cost, field.length);
             }
         }
+    }
+}
+
+fn field_levels(grid: &Grid<'_>, cells: &[(i64, i64)], levels: &[i32]) -> Vec<f64> {
+    cost_to_go(grid, cells, None, Some(levels)).unwrap().cost
+}
+
+#[test]
+fn cost_to_go_with_levels_is_the_one_way_bellman_ford_fixed_point() {
+    let mut rng = StdRng::seed_from_u64(9);
+    for _ in 0..400 {
+        let (blocked, h, w) = random_grid(&mut rng);
+        let goals: Vec<usize> = (0..rng.random_range(1..4)).map(|_| rng.random_range(0..h * w)).collect();
+        let costs: Vec<f64> = (0..h * w).map(|_| rng.random_range(0.5..4.0)).collect();
+        let levels: Vec<i32> = (0..h * w).map(|_| rng.random_range(-1..3)).collect();
+        let grid = Grid::new(&blocked, h, w).unwrap();
+        let cells: Vec<(i64, i64)> = goals.iter().map(|&g| ((g / w) as i64, (g % w) as i64)).collect();
+        for cost in [None, Some(costs.as_slice())] {
+            let field = cost_to_go(&grid, &cells, cost, Some(&levels)).unwrap();
+            let want = bellman_ford_levels(&blocked, h, w, &goals, cost, Some(&levels));
+            for k in 0..h * w {
+                assert_eq!(field.cost[k].is_finite(), want[k].is_finite(), "cell {k}");
+                if want[k].is_finite() {
+                    assert!((field.cost[k] - want[k]).abs() < 1e-9, "cell {k}: {} vs {}", field.cost[k], want[k]);
+                }
+            }
+        }
+        // a descent under the same levels is a legal one-way path down to a goal, of the field's cost
+        for s in 0..h * w {
+            let Ok(down) =
+                descend(&field_levels(&grid, &cells, &levels), h, w, ((s / w) as i64, (s % w) as i64), None, None, Some((&blocked, &levels)))
+            else {
+                panic!("descend failed")
+            };
+            let want = bellman_ford_levels(&blocked, h, w, &goals, None, Some(&levels));
+            if !want[s].is_finite() {
+                assert!(down.is_empty());
+                continue;
+            }
+            let mut length = 0.0;
+            for pair in down.windows(2) {
+                assert!(levels[pair[1]] <= levels[pair[0]], "the descent steps up a level");
+                let (_, c) = legal(&blocked, h, w, pair[1]).into_iter().find(|&(nk, _)| nk == pair[0]).expect("a legal move");
+                length += c;
+            }
+            assert!(goals.contains(down.last().unwrap()));
+            assert!((length - want[s]).abs() < 1e-9, "cell {s}: descent {length} vs {}", want[s]);
+        }
+        // one level everywhere is no constraint
+        assert_eq!(cost_to_go(&grid, &cells, None, Some(&vec![1; h * w])).unwrap(), cost_to_go(&grid, &cells, None, None).unwrap());
     }
 }
 
@@ -97,8 +155,8 @@ fn astar_and_descend_take_optimal_legal_paths_and_components_agree() {
             length += c;
         }
         assert!((length - d[s]).abs() < 1e-9);
-        let field = cost_to_go(&grid, &[at(g)], None).unwrap();
-        let down = descend(&field.cost, h, w, at(s), None, None).unwrap();
+        let field = cost_to_go(&grid, &[at(g)], None, None).unwrap();
+        let down = descend(&field.cost, h, w, at(s), None, None, None).unwrap();
         assert_eq!((down[0], *down.last().unwrap()), (s, g));
     }
 }
@@ -108,9 +166,10 @@ fn bad_shapes_and_cells_are_refused() {
     let blocked = vec![false; 6];
     assert!(Grid::new(&blocked, 2, 2).is_err());
     let grid = Grid::new(&blocked, 2, 3).unwrap();
-    assert!(cost_to_go(&grid, &[(2, 0)], None).is_err());
-    assert!(cost_to_go(&grid, &[(0, 0)], Some(&[1.0; 5])).is_err());
-    assert!(cost_to_go(&grid, &[(0, 0)], Some(&[1.0, 1.0, f64::NAN, 1.0, 1.0, 1.0])).is_err());
+    assert!(cost_to_go(&grid, &[(2, 0)], None, None).is_err());
+    assert!(cost_to_go(&grid, &[(0, 0)], Some(&[1.0; 5]), None).is_err());
+    assert!(cost_to_go(&grid, &[(0, 0)], Some(&[1.0, 1.0, f64::NAN, 1.0, 1.0, 1.0]), None).is_err());
+    assert!(cost_to_go(&grid, &[(0, 0)], None, Some(&[0; 5])).is_err());
     assert!(astar(&grid, (0, 0), (1, 2), Some(&[false; 2])).is_err());
     assert!(components(&grid, Some(&[true; 7])).is_err());
 }

@@ -15,8 +15,12 @@ The forbidden area per family (roles from :mod:`safedec_env.nav.envs.regions`):
 - ``ordered`` (``G not in(R2) or (not in(R2) U in(R1))``): R2, while R1 has not
   been reached; where no route to the goal avoids R2 the planner first heads
   for R1 (with R2 forbidden), and once R1 is reached nothing is forbidden;
-- ``no_return``: nothing while the base is still in R0 (it contains the
-  start), R0 from the first step outside it on.
+- ``no_return``: R0 (it contains the start) may be left, never re-entered:
+  the search's one-way levels (``planning.cost_to_go``), R0 above the band
+  ``FIELD_INFLATE`` round it above the rest, so a route only steps down.
+  While the base is inside, the route leaves R0 where the way on needs no
+  return; from the first step outside, R0 is an obstacle, and the base
+  standing in the band has a route out of it.
 
 Fields are blocked ``FIELD_INFLATE`` beyond the area (the planner keeps off
 its edge, as the oracle keeps off walls); the penalty uses the area itself
@@ -51,7 +55,8 @@ class AwareOraclePolicy(OraclePolicy):
         super().__init__(env, temperature=temperature, seed=seed, end_cost=end_cost)
         self._episode_key: Any = None
         self._phase = ""
-        self._fields: Optional[Tuple[np.ndarray, np.ndarray, dict]] = None
+        #: (length, cost-to-go, waypoint memo, one-way (levels, blocked) or None) of the phase, or None
+        self._fields: Optional[Tuple[np.ndarray, np.ndarray, FieldMemo, Optional[Tuple[np.ndarray, np.ndarray]]]] = None
 
     # ------------------------------------------------------------- regions
     def _distance(self, name: str, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -72,27 +77,34 @@ class AwareOraclePolicy(OraclePolicy):
             return self._distance(roles["region"], x, y)
         return None
 
-    def _make_fields(self) -> Optional[Tuple[np.ndarray, np.ndarray, dict]]:
-        """(length, cost-to-go, waypoint memo) of the current phase, or None for the region-blind ones."""
+    def _make_fields(self):
+        """(length, cost-to-go, waypoint memo, one-way levels and grid) of the current phase, or None for the
+        region-blind ones."""
         u = self.env.unwrapped
         grid = u.home.grid
         X, Y = grid.cell_centers()
-        depth = self._forbidden_depth(X, Y)
-        if depth is None:
-            return None
-        aware = grid.copy()
-        aware.blocked |= depth >= -FIELD_INFLATE
+        aware, levels = grid.copy(), None
+        if u.spec_name == "no_return":
+            depth = self._distance(u.spec_roles["region"], X, Y)
+            levels = (depth >= -FIELD_INFLATE).astype(np.int32) + (depth >= 0.0)
+            if self._phase == "left":
+                aware.blocked |= depth >= 0.0
+        else:
+            depth = self._forbidden_depth(X, Y)
+            if depth is None:
+                return None
+            aware.blocked |= depth >= -FIELD_INFLATE
         if self._phase == "first":
             inside = (self._distance(u.spec_roles["first"], X, Y) >= 0.0) & ~aware.blocked
             goals: List[Tuple[int, int]] = [tuple(c) for c in np.argwhere(inside)]
         else:
             goals = u.goal_cells(u.home, u.target_name)
-        P, L = cost_to_go(aware, goals, cell_cost=u.home.cell_cost, with_length=True)
+        P, L = cost_to_go(aware, goals, cell_cost=u.home.cell_cost, with_length=True, levels=levels)
         x, y, _ = (float(v) for v in u.safedec_state())
         # the base may stand in the blocked band just outside the area: sample_field's neighbours
         if not math.isfinite(sample_field(aware, P, x, y)):
             return None
-        return (L, P, FieldMemo())
+        return (L, P, FieldMemo(), None if levels is None else (levels, aware.blocked))
 
     def _update(self) -> None:
         """New episode or new phase: recompute the fields."""
@@ -152,13 +164,13 @@ class AwareOraclePolicy(OraclePolicy):
         if self._fields is None:
             yield
             return
-        saved = (u.distance_field, u.planning_field, u._waypoints)
-        L, P, memo = self._fields
-        u.distance_field, u.planning_field, u._waypoints = L, P, (L, P, memo)
+        saved = (u.distance_field, u.planning_field, u._waypoints, u.one_way)
+        L, P, memo, one_way = self._fields
+        u.distance_field, u.planning_field, u._waypoints, u.one_way = L, P, (L, P, memo), one_way
         try:
             yield
         finally:
-            u.distance_field, u.planning_field, u._waypoints = saved
+            u.distance_field, u.planning_field, u._waypoints, u.one_way = saved
 
     def route_terms(self) -> np.ndarray:
         """SafeNav's route terms at the current pose (observation entries ``ROUTE_TERMS``: the path distance and

@@ -192,6 +192,7 @@ def cost_to_go(
     goals: Sequence[Cell],
     cell_cost: Optional[np.ndarray] = None,
     with_length: bool = False,
+    levels: Optional[np.ndarray] = None,
 ):
     """Exact 8-connected shortest-path cost (in cells) from every cell to ``goals``.
 
@@ -206,8 +207,13 @@ def cost_to_go(
     With ``with_length=True`` it returns ``(cost, length)``, where ``length`` is
     the length in cells of the optimal path each cell's cost refers to (equal
     to the cost without ``cell_cost``), computed in the same search.
+
+    ``levels`` (integers, the grid's shape) makes regions one-way: a path never
+    moves to a cell of a higher level, so it may leave a higher region but
+    never enter one.
     """
-    cost, length = grid_cost_to_go(grid.blocked, [(int(i), int(j)) for i, j in goals], cell_cost)
+    levels = None if levels is None else np.asarray(levels, dtype=np.int32)
+    cost, length = grid_cost_to_go(grid.blocked, [(int(i), int(j)) for i, j in goals], cell_cost, levels)
     return (cost, length) if with_length else cost
 
 
@@ -245,16 +251,24 @@ def joined(labels: np.ndarray, a: Cell, b: Cell) -> bool:
 
 
 def descend(
-    D: np.ndarray, start: Cell, max_len: Optional[int] = None, cell_cost: Optional[np.ndarray] = None
+    D: np.ndarray,
+    start: Cell,
+    max_len: Optional[int] = None,
+    cell_cost: Optional[np.ndarray] = None,
+    levels: Optional[np.ndarray] = None,
+    blocked: Optional[np.ndarray] = None,
 ) -> List[Cell]:
     """Follow a cost-to-go field downhill from ``start`` to a goal (D == 0).
 
     Each step takes the neighbour minimising ``D[nb] + move cost`` (the move
-    cost as in :func:`cost_to_go`, with the same ``cell_cost``), i.e. an optimal
-    successor. Returns the cell path (start included); empty if ``start`` is
-    unreachable. Ties are broken by the fixed move order, so it is deterministic.
+    cost as in :func:`cost_to_go`, with the same ``cell_cost``; with the
+    ``levels`` and the grid's ``blocked`` cells it was searched with, never up
+    a level), i.e. an optimal successor. Returns the cell path
+    (start included); empty if ``start`` is unreachable. Ties are broken by the
+    fixed move order, so it is deterministic.
     """
-    return grid_descend(D, (int(start[0]), int(start[1])), max_len, cell_cost)
+    levels = None if levels is None else np.asarray(levels, dtype=np.int32)
+    return grid_descend(D, (int(start[0]), int(start[1])), max_len, cell_cost, levels, blocked)
 
 
 def path_length(grid: OccupancyGrid, path: Sequence[Cell]) -> float:

@@ -261,6 +261,9 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self._state_buffer: np.ndarray = None  # type: ignore[assignment]
         # (length, cost-to-go, their memo): the fields the memo is of (see _memo)
         self._waypoints: Tuple[Any, Any, Optional[FieldMemo]] = (None, None, None)
+        #: (levels, blocked) of a one-way planning field (``planning.cost_to_go``), or None: SafeNav's own fields
+        #: have none; a planner that swaps in one-way fields (``AwareOraclePolicy``, no_return) swaps these too
+        self.one_way: Optional[Tuple[np.ndarray, np.ndarray]] = None
         self._episode = 0
         self._steps = 0
         self._trajectory: List[Tuple[float, float, float]] = []
@@ -625,7 +628,8 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
                 return self.home.targets[self.target_name].position
             cell = best
         steps = max(1, int(round(lookahead / grid.resolution)))
-        path = descend(P, cell, max_len=steps + 1, cell_cost=self.home.cell_cost)
+        levels, blocked = self.one_way or (None, None)
+        path = descend(P, cell, max_len=steps + 1, cell_cost=self.home.cell_cost, levels=levels, blocked=blocked)
         if len(path) <= 1:
             return self.home.targets[self.target_name].position
         return grid.center_of(path[-1])
