@@ -60,17 +60,20 @@ fn bellman_ford_levels(blocked: &[bool], h: usize, w: usize, goals: &[usize], co
 }
 
 #[test]
-fn cost_to_go_is_the_bellman_ford_fixed_point() {
+fn cost_to_go_is_the_bellman_ford_fixed_point_with_and_without_levels() {
     let mut rng = StdRng::seed_from_u64(7);
     for _ in 0..400 {
         let (blocked, h, w) = random_grid(&mut rng);
         let goals: Vec<usize> = (0..rng.random_range(1..4)).map(|_| rng.random_range(0..h * w)).collect();
         let costs: Vec<f64> = (0..h * w).map(|_| rng.random_range(0.5..4.0)).collect();
+        let levels: Vec<i32> = (0..h * w).map(|_| rng.random_range(-1..3)).collect();
         let grid = Grid::new(&blocked, h, w).unwrap();
         let cells: Vec<(i64, i64)> = goals.iter().map(|&g| ((g / w) as i64, (g % w) as i64)).collect();
-        for cost in [None, Some(costs.as_slice())] {
-            let field = cost_to_go(&grid, &cells, cost, None).unwrap();
-            let want = bellman_ford(&blocked, h, w, &goals, cost);
+        for (cost, one_way) in
+            [(None, None), (Some(costs.as_slice()), None), (None, Some(levels.as_slice())), (Some(costs.as_slice()), Some(levels.as_slice()))]
+        {
+            let field = cost_to_go(&grid, &cells, cost, one_way).unwrap();
+            let want = bellman_ford_levels(&blocked, h, w, &goals, cost, one_way);
             for k in 0..h * w {
                 assert_eq!(field.cost[k].is_finite(), want[k].is_finite(), "cell {k}");
                 if want[k].is_finite() {
@@ -81,42 +84,11 @@ fn cost_to_go_is_the_bellman_ford_fixed_point() {
                 assert_eq!(field.cost, field.length);
             }
         }
-    }
-}
-
-fn field_levels(grid: &Grid<'_>, cells: &[(i64, i64)], levels: &[i32]) -> Vec<f64> {
-    cost_to_go(grid, cells, None, Some(levels)).unwrap().cost
-}
-
-#[test]
-fn cost_to_go_with_levels_is_the_one_way_bellman_ford_fixed_point() {
-    let mut rng = StdRng::seed_from_u64(9);
-    for _ in 0..400 {
-        let (blocked, h, w) = random_grid(&mut rng);
-        let goals: Vec<usize> = (0..rng.random_range(1..4)).map(|_| rng.random_range(0..h * w)).collect();
-        let costs: Vec<f64> = (0..h * w).map(|_| rng.random_range(0.5..4.0)).collect();
-        let levels: Vec<i32> = (0..h * w).map(|_| rng.random_range(-1..3)).collect();
-        let grid = Grid::new(&blocked, h, w).unwrap();
-        let cells: Vec<(i64, i64)> = goals.iter().map(|&g| ((g / w) as i64, (g % w) as i64)).collect();
-        for cost in [None, Some(costs.as_slice())] {
-            let field = cost_to_go(&grid, &cells, cost, Some(&levels)).unwrap();
-            let want = bellman_ford_levels(&blocked, h, w, &goals, cost, Some(&levels));
-            for k in 0..h * w {
-                assert_eq!(field.cost[k].is_finite(), want[k].is_finite(), "cell {k}");
-                if want[k].is_finite() {
-                    assert!((field.cost[k] - want[k]).abs() < 1e-9, "cell {k}: {} vs {}", field.cost[k], want[k]);
-                }
-            }
-        }
-        // a descent under the same levels is a legal one-way path down to a goal, of the field's cost
+        // a descent under the levels is a legal one-way path down to a goal, of the field's cost
+        let field = cost_to_go(&grid, &cells, None, Some(&levels)).unwrap().cost;
         for s in 0..h * w {
-            let Ok(down) =
-                descend(&field_levels(&grid, &cells, &levels), h, w, ((s / w) as i64, (s % w) as i64), None, None, Some((&blocked, &levels)))
-            else {
-                panic!("descend failed")
-            };
-            let want = bellman_ford_levels(&blocked, h, w, &goals, None, Some(&levels));
-            if !want[s].is_finite() {
+            let down = descend(&field, h, w, ((s / w) as i64, (s % w) as i64), None, None, Some((&blocked, &levels))).unwrap();
+            if !field[s].is_finite() {
                 assert!(down.is_empty());
                 continue;
             }
@@ -127,7 +99,7 @@ fn cost_to_go_with_levels_is_the_one_way_bellman_ford_fixed_point() {
                 length += c;
             }
             assert!(goals.contains(down.last().unwrap()));
-            assert!((length - want[s]).abs() < 1e-9, "cell {s}: descent {length} vs {}", want[s]);
+            assert!((length - field[s]).abs() < 1e-9, "cell {s}: descent {length} vs {}", field[s]);
         }
         // one level everywhere is no constraint
         assert_eq!(cost_to_go(&grid, &cells, None, Some(&vec![1; h * w])).unwrap(), cost_to_go(&grid, &cells, None, None).unwrap());
