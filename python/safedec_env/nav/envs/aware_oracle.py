@@ -141,7 +141,8 @@ class AwareOraclePolicy(OraclePolicy):
     def route_cost(self) -> Optional[float]:
         """The planner's cost-to-go from the current position around the forbidden area (to the goal, or to
         R1 in the ``"first"`` phase): metres weighted by the home's cell cost, as the oracle plans. None where
-        the phase forbids nothing or no route avoids the area."""
+        the phase forbids nothing (ordered once R1 is reached) or no route avoids the area (no_return: none
+        leaves R0 once)."""
         self._update()
         if self._fields is None:
             return None
