@@ -19,8 +19,8 @@ import numpy as np
 
 import safedec_env  # noqa: F401  (registers SafeNav-v0)
 from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
-from safedec_env.nav.envs.homegen import ROBOT_RADIUS
-from safedec_env.nav.envs.planning import cost_to_go, rasterize_many
+from safedec_env.nav.envs.homegen import ROBOT_RADIUS, rasterize_obstacles
+from safedec_env.nav.envs.planning import cost_to_go
 from safedec_env.nav.envs.regions import signed_distance
 from safedec_env.wrapper import SafeDecWrapper
 
@@ -34,10 +34,7 @@ def planner_route(env) -> bool:
 
 def fine_route(u) -> bool:
     home = u.home
-    boxes = [(b.x0, b.y0, b.x1, b.y1) for b in home.walls + [f for f in home.furniture if f.shape == "box"]]
-    circles = [(f.center[0], f.center[1], (f.x1 - f.x0) / 2) for f in home.furniture if f.shape == "cylinder"]
-    bounds = (-0.2, -0.2, home.width + 0.2, home.depth + 0.2)
-    (grid,) = rasterize_many(boxes, circles, bounds, FINE_RESOLUTION, (ROBOT_RADIUS,))
+    (grid,) = rasterize_obstacles(home.walls, home.furniture, home.width, home.depth, FINE_RESOLUTION, (ROBOT_RADIUS,))
     X, Y = grid.cell_centers()
     depth = signed_distance(u.regions[u.spec_roles["region"]], X, Y)
     reach = home.targets[u.target_name].footprint.region.distances(grid.center_points()).reshape(grid.shape)

@@ -306,6 +306,17 @@ def _overlaps(a: Box, b: Box, gap: float) -> bool:
     return not (a.x1 + gap <= b.x0 or b.x1 + gap <= a.x0 or a.y1 + gap <= b.y0 or b.y1 + gap <= a.y0)
 
 
+def rasterize_obstacles(
+    walls: List[Box], furniture: List[Box], width: float, depth: float, resolution: float, inflates: Tuple[float, ...]
+) -> List[OccupancyGrid]:
+    """Occupancy grids of a home's walls and furniture (cylinders as circles) over its floor and a 0.2 m rim,
+    one per inflation (``planning.rasterize_many``): the home's own grids, or others at another resolution."""
+    boxes = [(b.x0, b.y0, b.x1, b.y1) for b in walls + [f for f in furniture if f.shape == "box"]]
+    circles = [(f.center[0], f.center[1], (f.x1 - f.x0) / 2) for f in furniture if f.shape == "cylinder"]
+    bounds = (-0.2, -0.2, width + 0.2, depth + 0.2)
+    return rasterize_many(boxes, circles, bounds, resolution, inflates)
+
+
 def generate_home(
     seed: int,
     width: float = 8.0,
@@ -429,9 +440,6 @@ def generate_home(
             else:
                 targets[item] = Target(item, placed, ri)
 
-    boxes = [(b.x0, b.y0, b.x1, b.y1) for b in walls + [f for f in furniture if f.shape == "box"]]
-    circles = [(f.center[0], f.center[1], (f.x1 - f.x0) / 2) for f in furniture if f.shape == "cylinder"]
-    bounds = (-0.2, -0.2, width + 0.2, depth + 0.2)
-    grid, collision_grid = rasterize_many(boxes, circles, bounds, PLAN_RESOLUTION, (PLAN_INFLATE, ROBOT_RADIUS + 0.03))
+    grid, collision_grid = rasterize_obstacles(walls, furniture, width, depth, PLAN_RESOLUTION, (PLAN_INFLATE, ROBOT_RADIUS + 0.03))
     return Home(int(seed), float(width), float(depth), rooms, walls, doors, furniture, targets, grid, collision_grid,
                 clearance_costs(grid))
