@@ -103,6 +103,7 @@ def main(argv: Sequence[str] = None) -> None:
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--margin", default="auto")
+    p.add_argument("--keep-moving", action="store_true", help="safedec eval --keep-moving (the fault rule's keep_moving)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--out", default="runs/table")
     args = p.parse_args(argv)
@@ -113,7 +114,8 @@ def main(argv: Sequence[str] = None) -> None:
 
         cmd = ["--policy", *args.policy, "--modes", *args.modes, "--episodes", str(args.episodes), "--seed",
                str(args.seed), "--margin", args.margin, "--workers", str(args.workers), "--no-figures", "--quiet",
-               "--resume", "--out", str(out)] + (["--specs", *args.specs] if args.specs else [])
+               "--resume", "--out", str(out)] + (["--specs", *args.specs] if args.specs else []) + \
+              (["--keep-moving"] if args.keep_moving else [])
         rc = safedec(cmd)
         if rc:
             raise SystemExit(rc)

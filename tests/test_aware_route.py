@@ -138,6 +138,34 @@ def test_the_no_return_route_leaves_r0_once():
     np.testing.assert_allclose(planner.route_terms(), terms_along(u, L, route), atol=1e-9)
 
 
+def test_where_the_planner_grid_has_no_one_way_route_the_collision_grid_gives_one():
+    # episode 250009: on the planner's grid (walls grown by 0.26 m, R0's 0.1 m band one-way) every route comes back
+    # into R0 or its band; on the collision grid (0.23 m, no band) one leaves R0 once
+    env = SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec="no_return", max_steps=60), spec="env", mode="unconstrained")
+    env.reset(seed=250_009)
+    u = env.unwrapped
+    grid, tight = u.home.grid, u.home.collision_grid
+    X, Y = grid.cell_centers()
+    depth = signed_distance(u.regions[u.spec_roles["region"]], X, Y)
+    goals = {tuple(g) for g in u.goal_cells(u.home, u.target_name)}
+    x, y = (float(v) for v in u.safedec_state()[:2])
+    banded = (depth >= 0.0).astype(int) + (depth >= -FIELD_INFLATE)
+    P0 = cost_to_go(grid, sorted(goals), cell_cost=u.home.cell_cost, levels=banded)
+    assert not np.isfinite(sample_field(grid, P0, x, y))
+    planner = AwareOraclePolicy(env)
+    assert planner.phase == "inside" and planner.route_cost() is not None
+    L, P, _, (levels, blocked) = planner._fields
+    np.testing.assert_array_equal(levels, 2 * (depth >= 0.0))
+    np.testing.assert_array_equal(blocked, tight.blocked)
+    start = grid.cell_of(x, y)
+    route = descend(P, start, cell_cost=u.home.cell_cost, levels=levels, blocked=blocked)
+    assert in_r0(u, route)[0] and not comes_back(in_r0(u, route)) and route[-1] in goals
+    # it keeps off the collision grid's obstacles, and on the planner's levels it would step back into the band
+    assert not any(tight.blocked[c] for c in route)
+    assert any(banded[b] > banded[a] for a, b in zip(route, route[1:]))
+    np.testing.assert_allclose(planner.route_terms(), terms_along(u, L, route), atol=1e-9)
+
+
 def test_the_vector_reads_the_route_its_policy_asks_for():
     env = shielded("avoid", DETOUR_LAYOUT, mode="hcd")
     obs, _ = env.reset(seed=3)

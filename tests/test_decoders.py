@@ -201,6 +201,32 @@ def test_the_fault_rule_through_python_and_pickling():
         sd.Shield(spec, dynamics=model, fault=(0, [0.0] * 5, [0.0] * 5))
 
 
+def test_keep_moving_through_python():
+    """fault={..., "keep_moving": True}: under a fault, a step out of R0 (no_return) after which every motion's
+    error set reaches back in is masked while the turns inside R0 keep a motion; predictions handed in are refused
+    (the second step needs the model). The rule against a hand computation: rust_core/tests/margins.rs."""
+    import pickle
+
+    spec = sd.Spec("G (in(R0) -> G (not in(R0) -> G not in(R0)))",
+                   regions={"R0": {"type": "box", "min": [-1.0, -1.0], "max": [0.3, 1.0]}})
+    model = sd.Unicycle(ACTIONS)
+    rule = {"window": 3, "thresholds": [0.01, 0.01, 0.0, 0.0, 0.0], "margins": [0.45, 0.45, 0.2, 0.2, 0.0]}
+    masks = []
+    for keep_moving in (False, True):
+        shield = sd.Shield(spec, dynamics=model, mode="hcd", margin=0.01, fault={**rule, "keep_moving": keep_moving})
+        shield.observe(np.array([-0.05, -0.05, 0.0]))
+        shield.act(0)
+        scores = shield.observe(np.array([0.2, 0.0, 0.0]))  # 5 cm off the prediction: a fault
+        assert shield.faulted
+        masks.append(scores.mask.tolist())
+        copy = pickle.loads(pickle.dumps(shield))
+        assert copy.scores.mask.tolist() == masks[-1]
+    assert masks[0][0] and not masks[1][0] and masks[1][2:4] == [True, True], masks
+    shield = sd.Shield(spec, n_actions=5, pose=model.pose, fault={**rule, "keep_moving": True})
+    with pytest.raises(sd.InvalidArgumentError, match="keep_moving"):
+        shield.observe(np.zeros(3), candidates=np.asarray(model.predict(np.zeros(3))))
+
+
 def test_fault_calibration_helpers():
     from safedec_env.nav.calibration import fault_errors, per_action_quantile
 

@@ -223,3 +223,23 @@ def test_cli_reports_the_cores_refusal_of_a_setting(capsys):
         sd.Shield(sd.Spec("G true"), sd.Unicycle(actions=ACTIONS), mode="rcd", beta=-1.0)
     assert main(["eval", "--modes", "rcd", "--beta", "-1", "--episodes", "1", "--workers", "1"]) == 2
     assert capsys.readouterr().err.strip() == f"error: {core.value}"
+
+
+def test_keep_moving_sets_the_calibrated_fault_rules_option(monkeypatch):
+    from dataclasses import replace
+
+    import safedec_env.calibration as calibration
+    from safedec_env.nav.calibration import MarginCalibration
+
+    measured = replace(MarginCalibration(0.0127, 0.999, 3000, 0.006, 0.0128, 0.998, 3000),
+                       fault_window=10, fault_thresholds=(0.03,) * 5, fault_margins=(0.3, 0.3, 0.2, 0.2, 0.0))
+    monkeypatch.setattr(calibration, "resolve_margin", lambda *a, **k: measured)
+    plain = experiment.EvalConfig(modes=("hcd_novel",), auto_margin="auto").validated()
+    moving = experiment.EvalConfig(modes=("hcd_novel",), auto_margin="auto", keep_moving=True).validated()
+    rule = moving.cell_shield("hcd_novel").to_dict()["fault"]
+    assert rule == {"window": 10, "thresholds": [0.03] * 5, "margins": [0.3, 0.3, 0.2, 0.2, 0.0], "keep_moving": True}
+    assert plain.cell_shield("hcd_novel").to_dict()["fault"] == {k: v for k, v in rule.items() if k != "keep_moving"}
+    # the option decides episodes: its runs are logged apart
+    assert experiment.config_hash(plain) != experiment.config_hash(moving)
+    with pytest.raises(ValueError, match="keep_moving"):
+        experiment.EvalConfig(keep_moving=True).validated()

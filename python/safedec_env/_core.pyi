@@ -445,7 +445,10 @@ class Shield:
     actions). ``enforce=False`` executes masked actions anyway (to measure an unshielded agent) and says so in every
     decision. ``margins``: one margin per action. ``fault=(window, thresholds, radii)``: after a step whose executed
     action landed farther from its prediction than its threshold, the next ``window`` decisions score each action
-    by its worst case within its radius of the prediction (``faulted``, ``model_error``, ``episode["faults"]``).
+    by its worst case within its radius of the prediction (``faulted``, ``model_error``, ``episode["faults"]``); as
+    ``fault={"window": .., "thresholds": .., "margins": .., "keep_moving": True}`` an action also needs, while the
+    window goes on, some motion (not a no-op of ``keep``) still safe after it, where a motion is left (needs a model:
+    ``candidates=`` and ``outcomes=`` are refused).
     ``rule``: which robustness of a candidate prefix meets the margin: "possible" (default, the upper bound over
     continuations), "certain" (the lower bound) or "prefix" (the paper's rule). ``max_sequences`` prunes the
     lookahead, ``cost`` says what the last scoring cost, and ``budget_ms`` warns once

@@ -110,7 +110,7 @@ fn a_model_fault_scores_the_worst_case_over_its_error_set_for_a_window() {
     let config = ShieldConfig {
         mode: Mode::Hcd,
         margin: 0.01,
-        fault: Some(FaultRule { window, thresholds, margins: radii.clone() }),
+        fault: Some(FaultRule { window, thresholds, margins: radii.clone(), keep_moving: false }),
         ..ShieldConfig::default()
     };
     let mut sh = shield(config);
@@ -195,7 +195,7 @@ fn a_fault_far_from_the_hazard_does_not_charge_a_closest_approach_long_ago() {
     // is far from the hazard, the 5 cm belong to the executed prefix
     let config = ShieldConfig {
         mode: Mode::Hcd,
-        fault: Some(FaultRule { window: 5, thresholds: vec![0.0; 5], margins: vec![0.2, 0.2, 0.1, 0.1, 0.0] }),
+        fault: Some(FaultRule { window: 5, thresholds: vec![0.0; 5], margins: vec![0.2, 0.2, 0.1, 0.1, 0.0], keep_moving: false }),
         ..ShieldConfig::default()
     };
     let mut sh = shield(config);
@@ -221,13 +221,122 @@ fn without_a_fault_rule_nothing_is_measured() {
 fn margins_and_the_fault_rule_are_checked() {
     for config in [
         ShieldConfig { margins: Some(vec![0.0; 4]), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 2], margins: vec![0.0; 5] }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 2], margins: vec![0.0; 5], keep_moving: false }), ..ShieldConfig::default() },
         ShieldConfig { margins: Some(vec![0.0, 0.0, f64::NAN, 0.0, 0.0]), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 0, thresholds: vec![0.0; 5], margins: vec![0.0; 5] }), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![0.0; 6] }), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![f64::INFINITY; 5] }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 0, thresholds: vec![0.0; 5], margins: vec![0.0; 5], keep_moving: false }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![0.0; 6], keep_moving: false }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![f64::INFINITY; 5], keep_moving: false }), ..ShieldConfig::default() },
     ] {
         let err = Shield::new(spec(), Some(common::reference()), None, config).unwrap_err().to_string();
         assert!(["margins", "window", "thresholds"].iter().any(|w| err.contains(w)), "{err}");
     }
+}
+
+/// `no_return` over a box R0 (x in [-1, 0.3]): once the base has left R0 it
+/// may not come back, so a step out of R0 under a fault can leave every
+/// motion's error set reaching back in, and only `end` safe.
+fn no_return_spec() -> Arc<Spec> {
+    let variables: Vec<String> = ["x", "y", "theta"].map(String::from).to_vec();
+    let mut regions = Regions::new();
+    regions.insert("R0", Shape::Box { min: [-1.0, -1.0], max: [0.3, 1.0] }).unwrap();
+    Arc::new(Spec::parse("G (in(R0) -> G (not in(R0) -> G not in(R0)))", &variables, regions).unwrap())
+}
+
+/// The upper bound over continuations of `trace`, by a fresh monitor that
+/// pushes every state (the shield peeks sequences instead).
+fn upper_by_push(trace: &[Vec<f64>]) -> f64 {
+    let mut m = safedec_core::stl::Monitor::new(no_return_spec());
+    for s in trace {
+        m.push(s).unwrap();
+    }
+    m.upper_bound().unwrap()
+}
+
+/// The corners of the fault's error set around `s`: `s` and eight positions at `radius / cos(pi/8)`.
+fn corners(s: &[f64], radius: f64) -> Vec<Vec<f64>> {
+    let rho = radius / (std::f64::consts::PI / 8.0).cos();
+    let ring = (0..8).map(|k| {
+        let a = k as f64 * std::f64::consts::FRAC_PI_4;
+        vec![s[0] + rho * a.cos(), s[1] + rho * a.sin(), s[2]]
+    });
+    std::iter::once(s.to_vec()).chain(ring).collect()
+}
+
+#[test]
+fn keep_moving_masks_a_faulted_step_after_which_only_a_no_op_is_safe() {
+    // moves may land anywhere within 0.45 m while faulted, turns within 0.2 m
+    let radii = vec![0.45, 0.45, 0.2, 0.2, 0.0];
+    let run = |keep_moving: bool| {
+        let fault = FaultRule { window: 3, thresholds: vec![0.01, 0.01, 0.0, 0.0, 0.0], margins: radii.clone(), keep_moving };
+        let config = ShieldConfig { mode: Mode::Hcd, margin: 0.01, fault: Some(fault), ..ShieldConfig::default() };
+        let mut sh = Shield::new(no_return_spec(), Some(common::reference()), None, config).unwrap();
+        let s0 = vec![-0.05, -0.05, 0.0];
+        sh.observe(&s0).unwrap();
+        sh.act(0).unwrap();
+        // the move lands 5 cm off its prediction (0.2, -0.05): a fault, 0.1 m inside R0's edge
+        let s1 = vec![0.2, 0.0, 0.0];
+        let scores = sh.observe(&s1).unwrap().clone();
+        assert!(sh.faulted());
+        (scores, vec![s0, s1])
+    };
+    let (plain, history) = run(false);
+    let (moving, _) = run(true);
+    // the robustness is the one-step error-set score either way; only the mask differs
+    assert_eq!(plain.robustness, moving.robustness);
+    let next = predicted(&history[1]);
+    let motions = [0usize, 1, 2, 3];
+    // by hand: after each action, the best motion's worst corner (a fresh monitor per trace)
+    let after: Vec<f64> = (0..5)
+        .map(|a| {
+            let second = predicted(&next[a]);
+            let best = motions.iter().map(|&b| {
+                let worst = corners(&second[b], radii[b]).into_iter().map(|c| {
+                    upper_by_push(&[history[0].clone(), history[1].clone(), next[a].clone(), c])
+                });
+                worst.fold(f64::INFINITY, f64::min)
+            });
+            best.fold(f64::NEG_INFINITY, f64::max)
+        })
+        .collect();
+    // move_ahead leaves R0 to x = 0.45, from where every motion's error set reaches back into R0
+    assert!(plain.robustness[0] >= 0.0 && after[0] < 0.0, "{plain:?} {after:?}");
+    // the turns stay inside R0, where a motion is still safe after them
+    assert!(after[2] >= 0.0 && after[3] >= 0.0, "{after:?}");
+    assert!(plain.mask[0], "without keep_moving the step out is allowed: {plain:?}");
+    let demoted: Vec<f64> = plain.robustness.iter().zip(&after).map(|(r, m)| r.min(*m)).collect();
+    assert_eq!(moving.mask, mask_by_hand(&demoted, &[0.0; 5]));
+    assert!(!moving.mask[0] && moving.mask[2] && moving.mask[3], "{moving:?}");
+}
+
+#[test]
+fn keep_moving_keeps_the_mask_where_no_motion_would_be_left() {
+    // the same fault one step later, outside R0: no motion is safe now, so
+    // demoting cannot leave one; the mask is the plain fault rule's
+    let radii = vec![0.45, 0.45, 0.2, 0.2, 0.0];
+    let masks: Vec<Vec<bool>> = [false, true]
+        .map(|keep_moving| {
+            let fault = FaultRule { window: 3, thresholds: vec![0.01, 0.01, 0.0, 0.0, 0.0], margins: radii.clone(), keep_moving };
+            let config = ShieldConfig { mode: Mode::Hcd, margin: 0.01, fault: Some(fault), ..ShieldConfig::default() };
+            let mut sh = Shield::new(no_return_spec(), Some(common::reference()), None, config).unwrap();
+            sh.observe(&[0.0, -0.05, 0.0]).unwrap();
+            sh.act(0).unwrap();
+            let scores = sh.observe(&[0.45, 0.0, 0.0]).unwrap().clone();
+            assert!(sh.faulted());
+            scores.mask
+        })
+        .to_vec();
+    assert_eq!(masks[0], masks[1]);
+    assert_eq!(masks[0], vec![false, false, false, false, true]);
+}
+
+#[test]
+fn keep_moving_refuses_predictions_handed_in() {
+    let fault = FaultRule { window: 3, thresholds: vec![0.01; 5], margins: vec![0.1; 5], keep_moving: true };
+    let config = ShieldConfig { mode: Mode::Hcd, fault: Some(fault), ..ShieldConfig::default() };
+    let mut sh = Shield::new(no_return_spec(), Some(common::reference()), None, config).unwrap();
+    let s = [0.0, 0.0, 0.0];
+    sh.commit(&s).unwrap();
+    let candidates: Vec<f64> = predicted(&s).concat();
+    let err = sh.score_candidates(&candidates).unwrap_err().to_string();
+    assert!(err.contains("keep_moving") && err.contains("model"), "{err}");
 }

@@ -50,7 +50,7 @@ def _eval(args: argparse.Namespace) -> int:
 def _eval_settings(args: argparse.Namespace) -> dict:
     """What decides the results of a `safedec eval` run (checked by --resume)."""
     names = ("specs", "modes", "policy", "episodes", "seed", "alpha", "beta", "horizon", "margin", "greedy",
-             "temperature", "max_steps", "dynamics_noise", "beta_sweep", "sweep_modes", "kappa", "novelty_cell", "chunk", "execute")
+             "temperature", "max_steps", "dynamics_noise", "beta_sweep", "sweep_modes", "kappa", "novelty_cell", "chunk", "execute", "keep_moving")
     return {name: getattr(args, name) for name in names}
 
 
@@ -79,6 +79,7 @@ def _eval_on(args: argparse.Namespace, backend) -> int:
         seed=args.seed,
         shield=shield_config(args),
         auto_margin=args.margin if isinstance(args.margin, str) else None,
+        keep_moving=args.keep_moving,
         greedy=args.greedy,
         oracle_temperature=args.temperature,
         env_kwargs={"max_steps": args.max_steps},
@@ -186,6 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--horizon", type=_positive, default=1, help="lookahead horizon (1 = the paper's one-step rule)")
     ev.add_argument("--margin", type=_margin, default=0.0,
                     help="robustness margin demanded of kept actions (metres), or auto[:QUANTILE] (the model's measured one-step error)")
+    ev.add_argument("--keep-moving", action="store_true",
+                    help="with --margin auto: while a model fault lasts, no step after which only end would be safe (where a motion is left)")
     ev.add_argument("--kappa", type=float, default=DEFAULTS["novelty"], help=f"hcd_novel's and rcd_keep's weight per visit (default {DEFAULTS['novelty']:g})")
     ev.add_argument("--novelty-cell", type=float, nargs=2, default=[0.15, 30.0], metavar=("METRES", "DEGREES"),
                     help="hcd_novel's and rcd_keep's pose grid (default 0.15 30)")

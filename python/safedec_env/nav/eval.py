@@ -85,6 +85,9 @@ class EvalConfig:
     #: ``"auto"`` or ``"auto:Q"``: :meth:`validated` sets ``shield``'s margin (and its fault rule, unless it has
     #: one) from :func:`safedec_env.calibration.resolve_margin` on SafeNav (SafeNav's registered calibration).
     auto_margin: Optional[str] = None
+    #: with ``auto_margin``: the calibrated fault rule's ``keep_moving`` (while faulted, no step after which only
+    #: ``end`` would be safe, where a motion is left; docs/design/decoding.md, "Keep moving")
+    keep_moving: bool = False
     greedy: bool = False
     motion_noise: Optional[Tuple[float, float]] = None
     oracle_temperature: float = 0.7
@@ -114,6 +117,9 @@ class EvalConfig:
         pose); returns the config, with ``auto_margin`` resolved into ``shield``."""
         if self.auto_margin is not None:
             return self._calibrated().validated()
+        if self.keep_moving and not (self.shield.to_dict()["fault"] or {}).get("keep_moving"):
+            raise ValueError("keep_moving=True sets the calibrated fault rule's keep_moving: it needs auto_margin "
+                             "(safedec eval --margin auto --keep-moving), or give shield= a fault rule with keep_moving")
         bad_specs = [s for s in self.specs if s not in SPECS]
         if bad_specs or not self.specs:
             raise ValueError(f"unknown spec {bad_specs or '(none)'}; choose from {', '.join(SPECS)}")
@@ -152,6 +158,9 @@ class EvalConfig:
             env.close()
         print(cal.describe())
         fault = self.shield.to_dict()["fault"] is None and cal.fault
+        if fault and self.keep_moving:
+            window, thresholds, margins = fault
+            fault = {"window": window, "thresholds": list(thresholds), "margins": list(margins), "keep_moving": True}
         shield = self.shield.replace(margin=cal.margin, **({"fault": fault} if fault else {}))
         return replace(self, shield=shield, auto_margin=None, margin_calibration=cal.as_dict())
 
@@ -383,6 +392,8 @@ def config_hash(config: EvalConfig) -> str:
     settings.update(_hashed_shield(settings.pop("shield")))
     if settings["auto_margin"] is None:
         settings.pop("auto_margin")
+    if not settings["keep_moving"]:  # resolved into the fault rule (hashed with the shield) or off
+        settings.pop("keep_moving")
     if settings["chunk"] == 1 and settings["execute"] is None:  # a one-action policy's episodes keep their hash
         settings.pop("chunk"), settings.pop("execute")
     # Another release may decide an episode differently: never mix them.

@@ -79,6 +79,14 @@ pub struct FaultRule {
     /// Per action, the radius of the position error set while faulted (finite, `>= 0`).
     #[serde(with = "crate::floats::vec")]
     pub margins: Vec<f64>,
+    /// While the window goes on past the next decision, an action counts as
+    /// safe only if after it some motion (an action other than the no-op
+    /// actions, [`ShieldConfig::keep`]) is still safe by its error set:
+    /// otherwise a faulted agent near a boundary can step where only a no-op
+    /// is left (on SafeNav, `end`). Applied only where a motion stays safe;
+    /// needs a model to predict the second step.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub keep_moving: bool,
 }
 
 /// The novelty term's default weight per visit.

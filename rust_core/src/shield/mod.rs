@@ -159,6 +159,9 @@ pub struct Shield {
     /// `robustness - margins` per action when the margins in force differ
     /// by action ([`slacked`](Self::slacked)); decoding then compares it with 0.
     slack: Vec<f64>,
+    /// Under a fault with `keep_moving`: per action, the best score a motion
+    /// has after it (empty when not computed, [`score_moving`](Self::score_moving)).
+    moving: Vec<f64>,
 }
 
 impl Shield {
@@ -248,6 +251,7 @@ impl Shield {
             logits: vec![0.0; n],
             agent_probs: vec![0.0; n],
             slack: vec![0.0; n],
+            moving: Vec::new(),
         })
     }
 
@@ -583,6 +587,14 @@ impl Shield {
         if self.faulted() {
             self.slack.clear();
             self.slack.extend_from_slice(&self.scores.robustness);
+            if !self.moving.is_empty() {
+                // an action after which no motion is safe counts as unsafe, unless that leaves no safe motion now
+                let demoted: Vec<f64> = self.slack.iter().zip(&self.moving).map(|(&r, &m)| r.min(m)).collect();
+                let motion_left = (0..demoted.len()).any(|a| demoted[a] >= 0.0 && self.zeros[a] == 0.0 && !self.keep.contains(&a));
+                if motion_left {
+                    self.slack = demoted;
+                }
+            }
         } else if let Some(m) = self.config.margins.as_deref() {
             self.slack.resize(m.len(), 0.0);
             for ((d, &r), &mi) in self.slack.iter_mut().zip(&self.scores.robustness).zip(m) {

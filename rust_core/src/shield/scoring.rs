@@ -67,6 +67,7 @@ impl Shield {
             model.predict(state, &mut self.candidates)?;
             if self.faulted() {
                 self.score_fault_set(out)?;
+                self.score_moving(model)?;
             } else {
                 peek_rule(&mut self.monitor, self.config.rule, &self.candidates, 1, out)?;
             }
@@ -106,6 +107,63 @@ impl Shield {
         Ok(())
     }
 
+    /// Under a fault with `keep_moving` whose window goes on past the next
+    /// decision: per action, the best error-set score a motion has after it
+    /// (the monitor's two-state sequences: the action's prediction, then
+    /// each corner of the motion's error set); `moving` stays empty
+    /// otherwise. [`compute_slack`](Self::compute_slack) reads it.
+    pub(super) fn score_moving(&mut self, model: &dyn Dynamics) -> Result<()> {
+        self.moving.clear();
+        let Some(rule) = self.config.fault.as_ref().filter(|r| r.keep_moving) else { return Ok(()) };
+        // at the last decision of the window the next one is scored by the nominal margins
+        if self.fault.remaining < 2 {
+            return Ok(());
+        }
+        let n = self.n_actions();
+        let dim = self.candidates.len() / n;
+        let motions: Vec<usize> = (0..n).filter(|a| !self.keep.contains(a)).collect();
+        if motions.is_empty() {
+            return Ok(());
+        }
+        let pose = self.pose.as_ref().expect("a fault rule implies a pose (validated)");
+        let mut next = vec![0.0; n * dim];
+        let (mut set, mut sequences, mut k) = (Vec::new(), Vec::new(), 1);
+        for first in self.candidates.chunks_exact(dim) {
+            model.predict(first, &mut next)?;
+            for &b in &motions {
+                set.clear();
+                k = margins::error_set(pose, &next[b * dim..(b + 1) * dim], rule.margins[b], &mut set);
+                for corner in set.chunks_exact(dim) {
+                    sequences.extend_from_slice(first);
+                    sequences.extend_from_slice(corner);
+                }
+            }
+        }
+        let mut r = vec![0.0; n * motions.len() * k];
+        peek_rule(&mut self.monitor, self.config.rule, &sequences, 2, &mut r)?;
+        if let Some(i) = r.iter().position(|v| v.is_nan()) {
+            return Err(Error::NonFinite(format!(
+                "the robustness of two-step sequence {i} (keep_moving) is NaN; no decision is taken on it"
+            )));
+        }
+        let per_action = motions.len() * k;
+        self.moving.extend(r.chunks_exact(per_action).map(|after| {
+            after.chunks_exact(k).map(|corners| corners.iter().copied().fold(f64::INFINITY, f64::min)).fold(f64::NEG_INFINITY, f64::max)
+        }));
+        Ok(())
+    }
+
+    /// `keep_moving` predicts a second step: refused where the predictions are handed in.
+    fn check_no_keep_moving(&self, source: &str) -> Result<()> {
+        if self.config.fault.as_ref().is_some_and(|r| r.keep_moving) {
+            return Err(Error::InvalidArgument(format!(
+                "the fault rule's keep_moving predicts two steps, so it needs a model; {source} hand in one step: \
+                 score with the model (observe / observe_with) or set keep_moving=False"
+            )));
+        }
+        Ok(())
+    }
+
     /// Score `K` possible next states per action handed in, `(A, K, n)`
     /// row-major, with their weights `(A, K)` (default 1; 0 marks padding of
     /// a smaller support): each action's robustness is the configured
@@ -124,6 +182,7 @@ impl Shield {
                 outcomes.len()
             )));
         }
+        self.check_no_keep_moving("outcomes")?;
         let started = std::time::Instant::now();
         let mut r = vec![0.0; n * k];
         peek_rule(&mut self.monitor, self.config.rule, outcomes, 1, &mut r)?;
@@ -164,6 +223,8 @@ impl Shield {
                 candidates.len()
             )));
         }
+        self.check_no_keep_moving("candidates")?;
+        self.moving.clear();
         let mut robustness = std::mem::take(&mut self.scores.robustness);
         robustness.resize(n, 0.0);
         let predicted = self.config.fault.is_some();

@@ -20,7 +20,10 @@ The forbidden area per family (roles from :mod:`safedec_env.nav.envs.regions`):
   ``FIELD_INFLATE`` round it above the rest, so a route only steps down.
   While the base is inside, the route leaves R0 where the way on needs no
   return; from the first step outside, R0 is an obstacle, and the base
-  standing in the band has a route out of it.
+  standing in the band has a route out of it. Where the planner's grid has
+  no such route (R0 along a wall across the doorway the way on needs), the
+  home's collision grid (walls grown by the robot's radius and 3 cm) with no
+  band may have one.
 
 Fields are blocked ``FIELD_INFLATE`` beyond the area (the planner keeps off
 its edge, as the oracle keeps off walls); the penalty uses the area itself
@@ -81,20 +84,37 @@ class AwareOraclePolicy(OraclePolicy):
         """(length, cost-to-go, waypoint memo, one-way levels and grid) of the current phase, or None for the
         region-blind ones."""
         u = self.env.unwrapped
+        if u.spec_name == "no_return":
+            # where the planner's grid has none, a route that keeps just clear of the walls and R0 may be left
+            fields = self._no_return_fields(u.home.grid, FIELD_INFLATE)
+            return fields if fields is not None else self._no_return_fields(u.home.collision_grid, 0.0)
         grid = u.home.grid
         X, Y = grid.cell_centers()
-        aware, levels = grid.copy(), None
-        if u.spec_name == "no_return":
-            depth = self._distance(u.spec_roles["region"], X, Y)
-            levels = (depth >= -FIELD_INFLATE).astype(np.int32) + (depth >= 0.0)
-            if self._phase == "left":
-                aware.blocked |= depth >= 0.0
-        else:
-            depth = self._forbidden_depth(X, Y)
-            if depth is None:
-                return None
-            aware.blocked |= depth >= -FIELD_INFLATE
+        depth = self._forbidden_depth(X, Y)
+        if depth is None:
+            return None
+        aware = grid.copy()
+        aware.blocked |= depth >= -FIELD_INFLATE
+        return self._fields_on(aware, None)
+
+    def _no_return_fields(self, grid, band: float):
+        """no_return's one-way fields on ``grid``: R0 above its ``band`` (none at 0) above the rest; R0 blocked
+        once left."""
+        u = self.env.unwrapped
+        X, Y = grid.cell_centers()
+        depth = self._distance(u.spec_roles["region"], X, Y)
+        levels = (depth >= -band).astype(np.int32) + (depth >= 0.0)
+        aware = grid.copy()
+        if self._phase == "left":
+            aware.blocked |= depth >= 0.0
+        return self._fields_on(aware, levels)
+
+    def _fields_on(self, aware, levels):
+        """The phase's fields on the grid ``aware`` (its forbidden cells blocked), with one-way ``levels`` or
+        None; None where the base has no route on it."""
+        u = self.env.unwrapped
         if self._phase == "first":
+            X, Y = aware.cell_centers()
             inside = (self._distance(u.spec_roles["first"], X, Y) >= 0.0) & ~aware.blocked
             goals: List[Tuple[int, int]] = [tuple(c) for c in np.argwhere(inside)]
         else:
