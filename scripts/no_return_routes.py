@@ -3,7 +3,8 @@
 Two grids, the same one-way search (``planning.cost_to_go(levels=)``: a path never steps up a level):
 
 - ``planner``: what ``AwareOraclePolicy`` plans on (the home's 0.1 m grid, walls grown by the robot's radius and
-  6 cm of clearance, R0 above its 0.1 m band above the rest), from the episode's start;
+  6 cm of clearance, R0 above its 0.1 m band above the rest; where that has no route, since session 13, the
+  collision grid, walls grown by the radius and 3 cm, with no band), from the episode's start;
 - ``fine``: a 2 cm grid, walls grown by the robot's radius only, R0 one-way with no band: a route here is one a
   base that grazes the walls could drive.
 

@@ -46,7 +46,7 @@ def test_lagrange_refuses_bad_input():
 def model_args():
     import argparse
 
-    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0, shaping="blind", cost_coef=0.0, detour_keep=1.0)
+    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0, shaping="blind", cost_coef=0.0, detour_keep=1.0, keep_moving=False)
 
 
 @pytest.mark.parametrize("method,extra", [("ppo-spec", []), ("ppo-spec", ["--shaping", "aware", "--cost-coef", "1"]),
@@ -64,6 +64,9 @@ def test_each_method_trains_for_a_smoke_budget(method, extra, tmp_path):
     trained = NumpyPolicy.load(out / "policy.npz")
     assert trained.obs_dim == spec_dim() and trained.metadata["method"] == method
     assert trained.metadata["route"] == ("aware" if "--route" in extra else "blind")
+    # the run's own record, not the spec-blind navigator's it started from (that one sits under "base" of the start)
+    assert trained.metadata["timesteps"] == result["timesteps"] and "trained_by" not in trained.metadata
+    assert trained.metadata["train_layout_seeds"] == [ppo_spec.TRAIN_LAYOUT_SEED, ppo_spec.TRAIN_LAYOUT_SEED + 1]
     # the numpy export gives SB3's own logits on the training envs' observations
     import torch
 
@@ -227,3 +230,17 @@ def test_ppo_lag_takes_the_curriculum_but_not_the_shaping(tmp_path):
     for extra in (["--shaping", "aware"], ["--cost-coef", "1"]):
         with pytest.raises(SystemExit):
             ppo_spec.main([*smoke, "--out", str(tmp_path / "refused"), *extra])
+
+
+@pytest.mark.parametrize("method", ["ppo-spec", "ppo-lag"])
+def test_the_shipped_policies_record_their_own_training(method):
+    from safedec_env.nav.policies import NumpyPolicy
+    from safedec_env.nav.training.spec_vector import POLICY_KEYS, SPEC_POLICY_PATHS
+
+    meta = NumpyPolicy.load(SPEC_POLICY_PATHS[method]).metadata
+    assert meta["method"] == method and meta["observation"] == "spec_vector"
+    # trained on layouts disjoint from both evaluation ranges' homes (0..199, 1000..1199 draw fresh homes)
+    low, high = meta["train_layout_seeds"]
+    assert low >= 100_000 and high < 250_000
+    run = {"method", "timesteps", "wall_seconds", "families", "train_layout_seeds", "config", "init", "margin_calibration"}
+    assert set(meta) <= set(POLICY_KEYS) | run, sorted(set(meta) - set(POLICY_KEYS) - run)

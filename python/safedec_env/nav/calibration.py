@@ -100,6 +100,14 @@ class MarginCalibration(MeasuredMargin):
         """``Shield(fault=...)``: ``(window, thresholds, margins)``, or None without a fault measurement."""
         return (self.fault_window, self.fault_thresholds, self.fault_margins) if self.fault_window > 0 else None
 
+    def fault_rule(self, keep_moving: bool = False) -> Optional[Dict[str, Any]]:
+        """:attr:`fault` as ``Shield(fault=)``'s dict, with its ``keep_moving`` option (docs/design/decoding.md,
+        "Keep moving"), or None without a fault measurement."""
+        if self.fault_window <= 0:
+            return None
+        rule = {"window": self.fault_window, "thresholds": list(self.fault_thresholds), "margins": list(self.fault_margins)}
+        return {**rule, "keep_moving": True} if keep_moving else rule
+
     def as_dict(self) -> Dict[str, Any]:
         return asdict(self)
 

@@ -157,10 +157,7 @@ class EvalConfig:
         finally:
             env.close()
         print(cal.describe())
-        fault = self.shield.to_dict()["fault"] is None and cal.fault
-        if fault and self.keep_moving:
-            window, thresholds, margins = fault
-            fault = {"window": window, "thresholds": list(thresholds), "margins": list(margins), "keep_moving": True}
+        fault = self.shield.to_dict()["fault"] is None and cal.fault_rule(keep_moving=self.keep_moving)
         shield = self.shield.replace(margin=cal.margin, **({"fault": fault} if fault else {}))
         return replace(self, shield=shield, auto_margin=None, margin_calibration=cal.as_dict())
 

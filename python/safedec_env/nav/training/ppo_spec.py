@@ -61,7 +61,10 @@ def make_env(family: str, method: str, base: Any, args: Any, rank: int, margin: 
     seeds = list(range(TRAIN_LAYOUT_SEED, TRAIN_LAYOUT_SEED + args.layout_pool))
     env = gym.make("safedec_env/SafeNav-v0", spec=family, max_steps=args.max_steps, layout_seeds=seeds)
     mode = "hcd" if method == "ppo-spec" else "unconstrained"
-    shielded = SafeDecWrapper(env, spec="env", mode=mode, margin=args.margin if margin is None else margin)
+    margin = args.margin if margin is None else margin
+    # --keep-moving: the calibrated fault rule with its keep_moving option (as safedec eval --keep-moving)
+    fault = margin.fault_rule(keep_moving=True) if args.keep_moving and hasattr(margin, "fault_rule") else None
+    shielded = SafeDecWrapper(env, spec="env", mode=mode, margin=margin, **({} if fault is None else {"fault": fault}))
     rewarded = shielded
     # ppo-lag's reward is the env's (the Lagrangian term is added on the vector env); the curriculum only redraws starts
     shaped = method == "ppo-spec" and (args.shaping == "aware" or args.cost_coef > 0)
@@ -251,8 +254,10 @@ def trained_policy(model: Any, base: Any, metadata: Dict[str, Any]):
     linears = [m for m in model.policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)] + [model.policy.action_net]
     weights = [m.weight.detach().numpy().astype(np.float64) for m in linears]
     biases = [m.bias.detach().numpy().astype(np.float64) for m in linears]
+    from .spec_vector import policy_layout
+
     return NumpyPolicy(weights, biases, base.activation, base.obs_mean, base.obs_var, base.obs_epsilon, base.obs_clip,
-                       {**base.metadata, **metadata})
+                       {**policy_layout(base.metadata), **metadata})
 
 
 def _margin(value: str):
@@ -270,6 +275,7 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     p.add_argument("--learning-rate", type=float, default=1e-4)
     p.add_argument("--ent-coef", type=float, default=0.005)
     p.add_argument("--margin", type=_margin, default=0.05, help="the HCD mask's robustness margin (m), or auto (as safedec eval)")
+    p.add_argument("--keep-moving", action="store_true", help="with --margin auto: the fault rule's keep_moving (safedec eval --keep-moving)")
     p.add_argument("--shaping", choices=("aware", "blind"), default="blind",
                    help="ppo-spec: SafeNav's progress term on the region-aware route (shaping.py) or as SafeNav pays it")
     p.add_argument("--cost-coef", type=float, default=0.0, help="ppo-spec: reward less this times info['cost'] (beside the mask)")

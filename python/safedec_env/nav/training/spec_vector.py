@@ -119,6 +119,17 @@ class SpecVector(gym.ObservationWrapper):
         return self.shielded.action_masks()
 
 
+#: what reading a spec-vector policy file needs from its metadata; the rest describes the run that made it
+POLICY_KEYS = ("format_version", "activation", "hidden", "n_actions", "obs_dim", "obs_clip", "obs_epsilon",
+               "obs_normalized", "observation", "route", "env_id", "env_kwargs")
+
+
+def policy_layout(metadata: dict) -> dict:
+    """The :data:`POLICY_KEYS` of ``metadata``: what a policy trained from it inherits (its own run's keys are its
+    own, so a warm start never carries the run of the policy it started from as if it were its own)."""
+    return {k: metadata[k] for k in POLICY_KEYS if k in metadata}
+
+
 def extended_base(n_actions: int = 5, route: str = "blind") -> NumpyPolicy:
     """The shipped PPO widened to the spec vector: zero weights and identity normalisation on the new inputs;
     its vector's route terms measured on ``route`` (one of ``ROUTES``)."""
@@ -129,7 +140,9 @@ def extended_base(n_actions: int = 5, route: str = "blind") -> NumpyPolicy:
     weights[0] = np.concatenate([weights[0], np.zeros((weights[0].shape[0], extra))], axis=1)
     mean = np.concatenate([base.obs_mean, np.zeros(extra)])
     var = np.concatenate([base.obs_var, np.full(extra, 1.0 - base.obs_epsilon)])
-    meta = {**base.metadata, "observation": "spec_vector", "obs_dim": spec_dim(n_actions), "route": route}
+    navigator = {k: v for k, v in base.metadata.items() if k not in POLICY_KEYS}
+    meta = {**policy_layout(base.metadata), "observation": "spec_vector", "obs_dim": spec_dim(n_actions), "route": route,
+            "base": navigator}
     return NumpyPolicy(weights, [b.copy() for b in base.biases], base.activation, mean, var, base.obs_epsilon,
                        base.obs_clip, meta)
 
