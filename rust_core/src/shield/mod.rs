@@ -524,6 +524,7 @@ impl Shield {
         robustness.resize(n, 0.0);
         let horizon = self.config.horizon;
         let mut predicted = false;
+        self.moving.clear(); // only the one-step search under a fault fills it
         let outcome = self.search(model, state, horizon, &mut robustness, &mut predicted).map(|cost| self.cost = cost);
         let mut postponed = false;
         if outcome.is_ok() && horizon > 1 && self.best_allowed(&robustness) < self.config.margin {
