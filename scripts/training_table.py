@@ -104,6 +104,8 @@ def main(argv: Sequence[str] = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--margin", default="auto")
     p.add_argument("--keep-moving", action="store_true", help="safedec eval --keep-moving (the fault rule's keep_moving)")
+    p.add_argument("--settled", action="store_true", help="safedec eval --settled (the fault rule's settled_margins)")
+    p.add_argument("--swept", action="store_true", help="safedec eval --swept (the fault rule's swept sets)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--out", default="runs/table")
     args = p.parse_args(argv)
@@ -115,7 +117,7 @@ def main(argv: Sequence[str] = None) -> None:
         cmd = ["--policy", *args.policy, "--modes", *args.modes, "--episodes", str(args.episodes), "--seed",
                str(args.seed), "--margin", args.margin, "--workers", str(args.workers), "--no-figures", "--quiet",
                "--resume", "--out", str(out)] + (["--specs", *args.specs] if args.specs else []) + \
-              (["--keep-moving"] if args.keep_moving else [])
+              (["--keep-moving"] if args.keep_moving else []) + (["--settled"] if args.settled else []) + (["--swept"] if args.swept else [])
         rc = safedec(cmd)
         if rc:
             raise SystemExit(rc)

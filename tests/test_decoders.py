@@ -227,6 +227,39 @@ def test_keep_moving_through_python():
         shield.observe(np.zeros(3), candidates=np.asarray(model.predict(np.zeros(3))))
 
 
+def test_settled_and_swept_fault_sets_through_python():
+    """fault={..., "settled_margins": .., "swept": True}: after a clean step the settled radii hold; a swept set
+    charges a move away from a hazard the closeness of its start; both survive pickling. The rule against a hand
+    computation: rust_core/tests/margins.rs."""
+    import pickle
+
+    spec = sd.Spec("G not in(hazard)", regions={"hazard": {"type": "circle", "center": [1.0, 0.0], "radius": 0.3}})
+    model = sd.Unicycle(ACTIONS)
+    rule = {"window": 3, "thresholds": [0.01, 0.01, 0.0, 0.0, 0.0], "margins": [0.1, 0.1, 0.05, 0.05, 0.0]}
+    start, faulted = np.array([0.9, 0.5, np.pi]), np.array([0.5, 0.0, np.pi])  # 0.2 m from the edge, heading away
+
+    def scores(**options):
+        shield = sd.Shield(spec, dynamics=model, mode="hcd", margin=0.01, fault={**rule, **options})
+        shield.observe(start)
+        shield.act(2)
+        first = shield.observe(faulted).robustness.copy()
+        assert shield.faulted
+        shield.act(2)
+        turned = np.asarray(model.predict(faulted))[2]
+        copy = pickle.loads(pickle.dumps(shield))
+        settled = shield.observe(turned).robustness.copy()
+        assert np.array_equal(copy.observe(turned).robustness, settled)
+        return first, settled
+
+    plain, swept = scores(), scores(swept=True)
+    assert swept[0][0] < plain[0][0] - 0.1  # move_ahead leaves from 0.2 m: its path's set reaches 0.11 m closer
+    tight_first, tight_settled = scores(settled_margins=[0.02, 0.02, 0.01, 0.01, 0.0])
+    assert np.array_equal(tight_first, plain[0])  # the first decision keeps "margins"
+    assert np.all(tight_settled[1:4] > plain[1][1:4]) and tight_settled[0] >= plain[1][0]
+    with pytest.raises(sd.InvalidArgumentError, match="settled_margins"):
+        sd.Shield(spec, dynamics=model, fault={**rule, "settled_margins": [-1.0] * 5})
+
+
 def test_fault_calibration_helpers():
     from safedec_env.nav.calibration import fault_errors, per_action_quantile
 

@@ -225,6 +225,32 @@ def test_cli_reports_the_cores_refusal_of_a_setting(capsys):
     assert capsys.readouterr().err.strip() == f"error: {core.value}"
 
 
+def test_settled_and_swept_set_the_calibrated_fault_rules_radii(monkeypatch):
+    from dataclasses import replace
+
+    import safedec_env.calibration as calibration
+    from safedec_env.nav.calibration import MarginCalibration
+
+    measured = replace(MarginCalibration(0.0127, 0.999, 3000, 0.006, 0.0128, 0.998, 3000),
+                       fault_window=10, fault_thresholds=(0.03,) * 5, fault_margins=(0.3, 0.3, 0.2, 0.2, 0.0),
+                       fault_settled_margins=(0.25, 0.25, 0.07, 0.07, 0.0), fault_swept_margins=(0.1, 0.1, 0.2, 0.2, 0.0),
+                       fault_swept_settled_margins=(0.04, 0.04, 0.07, 0.07, 0.0))
+    monkeypatch.setattr(calibration, "resolve_margin", lambda *a, **k: measured)
+    rule = lambda **options: experiment.EvalConfig(modes=("hcd_novel",), auto_margin="auto", **options).validated()  # noqa: E731
+    base = {"window": 10, "thresholds": [0.03] * 5}
+    configs = {name: rule(**options) for name, options in
+               {"plain": {}, "settled": {"settled": True}, "swept": {"swept": True}, "both": {"settled": True, "swept": True}}.items()}
+    faults = {name: c.cell_shield("hcd_novel").to_dict()["fault"] for name, c in configs.items()}
+    assert faults["settled"] == {**base, "margins": [0.3, 0.3, 0.2, 0.2, 0.0], "settled_margins": [0.25, 0.25, 0.07, 0.07, 0.0]}
+    assert faults["swept"] == {**base, "margins": [0.1, 0.1, 0.2, 0.2, 0.0], "swept": True}
+    assert faults["both"] == {**base, "margins": [0.1, 0.1, 0.2, 0.2, 0.0], "settled_margins": [0.04, 0.04, 0.07, 0.07, 0.0],
+                              "swept": True}
+    assert len({experiment.config_hash(c) for c in configs.values()}) == 4
+    for option in ("settled", "swept"):
+        with pytest.raises(ValueError, match=option):
+            experiment.EvalConfig(**{option: True}).validated()
+
+
 def test_keep_moving_sets_the_calibrated_fault_rules_option(monkeypatch):
     from dataclasses import replace
 

@@ -448,7 +448,9 @@ class Shield:
     by its worst case within its radius of the prediction (``faulted``, ``model_error``, ``episode["faults"]``); as
     ``fault={"window": .., "thresholds": .., "margins": .., "keep_moving": True}`` an action also needs, while the
     window goes on, some motion (not a no-op of ``keep``) still safe after it, where a motion is left (needs a model:
-    ``candidates=`` and ``outcomes=`` are refused).
+    ``candidates=`` and ``outcomes=`` are refused); ``"settled_margins": [..]`` (one radius per action) holds from
+    the window's first clean step on, and ``"swept": True`` widens the path from the committed position to the
+    prediction instead of the prediction alone (a blocked move stops short).
     ``rule``: which robustness of a candidate prefix meets the margin: "possible" (default, the upper bound over
     continuations), "certain" (the lower bound) or "prefix" (the paper's rule). ``max_sequences`` prunes the
     lookahead, ``cost`` says what the last scoring cost, and ``budget_ms`` warns once

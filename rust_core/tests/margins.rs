@@ -110,7 +110,7 @@ fn a_model_fault_scores_the_worst_case_over_its_error_set_for_a_window() {
     let config = ShieldConfig {
         mode: Mode::Hcd,
         margin: 0.01,
-        fault: Some(FaultRule { window, thresholds, margins: radii.clone(), keep_moving: false }),
+        fault: Some(FaultRule { window, thresholds, margins: radii.clone(), keep_moving: false, settled_margins: None, swept: false }),
         ..ShieldConfig::default()
     };
     let mut sh = shield(config);
@@ -189,13 +189,118 @@ fn a_model_fault_scores_the_worst_case_over_its_error_set_for_a_window() {
 }
 
 #[test]
+fn settled_margins_hold_from_the_first_clean_step_of_the_window_until_the_next_fault() {
+    let (window, radii, settled) = (4, vec![0.2, 0.2, 0.1, 0.1, 0.0], vec![0.12, 0.12, 0.04, 0.04, 0.0]);
+    let config = ShieldConfig {
+        mode: Mode::Hcd,
+        margin: 0.01,
+        fault: Some(FaultRule {
+            window,
+            thresholds: vec![0.01, 0.01, 0.0, 0.0, 0.0],
+            margins: radii.clone(),
+            keep_moving: false,
+            settled_margins: Some(settled.clone()),
+            swept: false,
+        }),
+        ..ShieldConfig::default()
+    };
+    let mut sh = shield(config);
+    let mut history = vec![vec![0.5, 0.0, 0.0]];
+    sh.observe(&history[0]).unwrap();
+    // a move 5 cm off its prediction: a fault; the first decision is scored by `margins`
+    sh.act(1).unwrap();
+    let mut state = predicted(&history[0])[1].clone();
+    state[1] += 0.05;
+    history.push(state.clone());
+    sh.observe(&state).unwrap();
+    // three clean turns: `settled_margins` for the rest of the window
+    for _ in 0..3 {
+        sh.act(2).unwrap();
+        state = predicted(&state)[2].clone();
+        history.push(state.clone());
+        let scores = sh.observe(&state).unwrap().clone();
+        assert!(sh.faulted());
+        let ahead = predicted(&state);
+        for a in 0..5 {
+            let want = worst_by_hand(&history, &ahead[a], settled[a]);
+            assert!((scores.robustness[a] - want).abs() < 1e-12, "action {a}: {} vs {want}", scores.robustness[a]);
+        }
+    }
+    // the fault's own decision was scored by the full radii: replayed in a fresh shield, it differs from settled
+    let mut again = shield(sh.config().clone());
+    again.observe(&history[0]).unwrap();
+    again.act(1).unwrap();
+    let first = again.observe(&history[1]).unwrap().clone();
+    let ahead = predicted(&history[1]);
+    for a in 0..5 {
+        let want = worst_by_hand(&history[..2], &ahead[a], radii[a]);
+        assert!((first.robustness[a] - want).abs() < 1e-12, "first decision, action {a}: {} vs {want}", first.robustness[a]);
+    }
+    assert!(first.robustness[0] < worst_by_hand(&history[..2], &ahead[0], settled[0]) - 1e-3);
+    // a new fault inside the window restarts it with the full radii
+    sh.act(0).unwrap();
+    let mut faulted = predicted(&state)[0].clone();
+    faulted[1] -= 0.05;
+    history.push(faulted.clone());
+    let restarted = sh.observe(&faulted).unwrap().clone();
+    let ahead = predicted(&faulted);
+    for a in 0..5 {
+        let want = worst_by_hand(&history, &ahead[a], radii[a]);
+        assert!((restarted.robustness[a] - want).abs() < 1e-12, "restarted, action {a}: {} vs {want}", restarted.robustness[a]);
+    }
+    // settled radii are checked like the others
+    for wrong in [vec![0.1; 4], vec![-0.1; 5], vec![f64::NAN; 5]] {
+        let mut bad = sh.config().clone();
+        bad.fault.as_mut().unwrap().settled_margins = Some(wrong);
+        let err = Shield::new(spec(), Some(common::reference()), None, bad).unwrap_err().to_string();
+        assert!(err.contains("settled_margins"), "{err}");
+    }
+}
+
+#[test]
+fn a_swept_error_set_covers_the_path_from_the_committed_position_to_the_prediction() {
+    let radii = vec![0.1, 0.1, 0.05, 0.05, 0.0];
+    let rule = |swept| FaultRule {
+        window: 3,
+        thresholds: vec![0.01, 0.01, 0.0, 0.0, 0.0],
+        margins: radii.clone(),
+        keep_moving: false,
+        settled_margins: None,
+        swept,
+    };
+    // heading away from the hazard (x = 0.7 is its edge), 0.2 m from it: move_ahead's end is far, its start is not
+    let start = vec![0.5, 0.0, std::f64::consts::PI];
+    let run = |swept: bool| {
+        let mut sh = shield(ShieldConfig { mode: Mode::Hcd, margin: 0.01, fault: Some(rule(swept)), ..ShieldConfig::default() });
+        sh.observe(&[0.9, 0.5, std::f64::consts::PI]).unwrap();
+        sh.act(2).unwrap();
+        sh.observe(&start).unwrap().clone()
+    };
+    let faulted = start.clone();
+    let (point, swept) = (run(false), run(true));
+    let history = [vec![0.9, 0.5, std::f64::consts::PI], faulted.clone()];
+    let ahead = predicted(&faulted);
+    for a in 0..5 {
+        let end = &ahead[a];
+        let mid: Vec<f64> = vec![(faulted[0] + end[0]) / 2.0, (faulted[1] + end[1]) / 2.0, end[2]];
+        let from: Vec<f64> = vec![faulted[0], faulted[1], end[2]];
+        let want = [end.clone(), mid, from].iter().map(|p| worst_by_hand(&history, p, radii[a])).fold(f64::INFINITY, f64::min);
+        assert!((swept.robustness[a] - want).abs() < 1e-12, "action {a}: {} vs {want}", swept.robustness[a]);
+        let want_point = worst_by_hand(&history, end, radii[a]);
+        assert!((point.robustness[a] - want_point).abs() < 1e-12, "action {a}: {} vs {want_point}", point.robustness[a]);
+    }
+    // the move away is charged the start's closeness only when swept
+    assert!(swept.robustness[0] < point.robustness[0] - 0.1, "{} vs {}", swept.robustness[0], point.robustness[0]);
+}
+
+#[test]
 fn a_fault_far_from_the_hazard_does_not_charge_a_closest_approach_long_ago() {
     // the base came within 5 cm of the hazard, then went 2 m away; a fault
     // there (radius 0.2 m > 5 cm) leaves every action allowed: the error set
     // is far from the hazard, the 5 cm belong to the executed prefix
     let config = ShieldConfig {
         mode: Mode::Hcd,
-        fault: Some(FaultRule { window: 5, thresholds: vec![0.0; 5], margins: vec![0.2, 0.2, 0.1, 0.1, 0.0], keep_moving: false }),
+        fault: Some(FaultRule { window: 5, thresholds: vec![0.0; 5], margins: vec![0.2, 0.2, 0.1, 0.1, 0.0], keep_moving: false, settled_margins: None, swept: false }),
         ..ShieldConfig::default()
     };
     let mut sh = shield(config);
@@ -221,11 +326,11 @@ fn without_a_fault_rule_nothing_is_measured() {
 fn margins_and_the_fault_rule_are_checked() {
     for config in [
         ShieldConfig { margins: Some(vec![0.0; 4]), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 2], margins: vec![0.0; 5], keep_moving: false }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 2], margins: vec![0.0; 5], keep_moving: false, settled_margins: None, swept: false }), ..ShieldConfig::default() },
         ShieldConfig { margins: Some(vec![0.0, 0.0, f64::NAN, 0.0, 0.0]), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 0, thresholds: vec![0.0; 5], margins: vec![0.0; 5], keep_moving: false }), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![0.0; 6], keep_moving: false }), ..ShieldConfig::default() },
-        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![f64::INFINITY; 5], keep_moving: false }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 0, thresholds: vec![0.0; 5], margins: vec![0.0; 5], keep_moving: false, settled_margins: None, swept: false }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![0.0; 6], keep_moving: false, settled_margins: None, swept: false }), ..ShieldConfig::default() },
+        ShieldConfig { fault: Some(FaultRule { window: 2, thresholds: vec![0.0; 5], margins: vec![f64::INFINITY; 5], keep_moving: false, settled_margins: None, swept: false }), ..ShieldConfig::default() },
     ] {
         let err = Shield::new(spec(), Some(common::reference()), None, config).unwrap_err().to_string();
         assert!(["margins", "window", "thresholds"].iter().any(|w| err.contains(w)), "{err}");
@@ -267,7 +372,7 @@ fn keep_moving_masks_a_faulted_step_after_which_only_a_no_op_is_safe() {
     // moves may land anywhere within 0.45 m while faulted, turns within 0.2 m
     let radii = vec![0.45, 0.45, 0.2, 0.2, 0.0];
     let run = |keep_moving: bool| {
-        let fault = FaultRule { window: 3, thresholds: vec![0.01, 0.01, 0.0, 0.0, 0.0], margins: radii.clone(), keep_moving };
+        let fault = FaultRule { window: 3, thresholds: vec![0.01, 0.01, 0.0, 0.0, 0.0], margins: radii.clone(), keep_moving, settled_margins: None, swept: false };
         let config = ShieldConfig { mode: Mode::Hcd, margin: 0.01, fault: Some(fault), ..ShieldConfig::default() };
         let mut sh = Shield::new(no_return_spec(), Some(common::reference()), None, config).unwrap();
         let s0 = vec![-0.05, -0.05, 0.0];
@@ -315,7 +420,7 @@ fn keep_moving_keeps_the_mask_where_no_motion_would_be_left() {
     let radii = vec![0.45, 0.45, 0.2, 0.2, 0.0];
     let masks: Vec<Vec<bool>> = [false, true]
         .map(|keep_moving| {
-            let fault = FaultRule { window: 3, thresholds: vec![0.01, 0.01, 0.0, 0.0, 0.0], margins: radii.clone(), keep_moving };
+            let fault = FaultRule { window: 3, thresholds: vec![0.01, 0.01, 0.0, 0.0, 0.0], margins: radii.clone(), keep_moving, settled_margins: None, swept: false };
             let config = ShieldConfig { mode: Mode::Hcd, margin: 0.01, fault: Some(fault), ..ShieldConfig::default() };
             let mut sh = Shield::new(no_return_spec(), Some(common::reference()), None, config).unwrap();
             sh.observe(&[0.0, -0.05, 0.0]).unwrap();
@@ -331,7 +436,7 @@ fn keep_moving_keeps_the_mask_where_no_motion_would_be_left() {
 
 #[test]
 fn keep_moving_refuses_predictions_handed_in() {
-    let fault = FaultRule { window: 3, thresholds: vec![0.01; 5], margins: vec![0.1; 5], keep_moving: true };
+    let fault = FaultRule { window: 3, thresholds: vec![0.01; 5], margins: vec![0.1; 5], keep_moving: true, settled_margins: None, swept: false };
     let config = ShieldConfig { mode: Mode::Hcd, fault: Some(fault), ..ShieldConfig::default() };
     let mut sh = Shield::new(no_return_spec(), Some(common::reference()), None, config).unwrap();
     let s = [0.0, 0.0, 0.0];

@@ -46,7 +46,7 @@ oracle), seeds ``FAULT_SEED + i``, and checked on a disjoint random walk
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from typing import Any, Dict, Mapping, Optional, Tuple
 
@@ -60,7 +60,7 @@ from safedec_env.calibration import (
     MeasuredMargin,
 )
 
-__all__ = ["MarginCalibration", "safenav_calibration", "one_step_errors", "fault_errors", "per_action_quantile",
+__all__ = ["MarginCalibration", "safenav_calibration", "one_step_errors", "fault_errors", "fault_steps", "per_action_quantile",
            "DEFAULT_QUANTILE"]
 
 #: seeds of the random walks that measure the errors after a model fault, and of their held-out check
@@ -94,19 +94,36 @@ class MarginCalibration(MeasuredMargin):
     fault_samples: int = 0
     fault_coverage: float = math.nan
     fault_coverage_samples: int = 0
+    #: the fault rule's options (docs/design/decoding.md, "Settled margins and swept sets"): per action, the same
+    #: quantile of the errors after a clean step of the window (``settled``; the first decision keeps
+    #: ``fault_margins``), and of the distances from each step's path (``swept``, and both), with the held-out
+    #: coverages (``first``: ``fault_margins`` at the window's first decision)
+    fault_settled_margins: Tuple[float, ...] = ()
+    fault_swept_margins: Tuple[float, ...] = ()
+    fault_swept_settled_margins: Tuple[float, ...] = ()
+    fault_option_coverage: Dict[str, float] = field(default_factory=dict)
 
     @property
     def fault(self) -> Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]]:
         """``Shield(fault=...)``: ``(window, thresholds, margins)``, or None without a fault measurement."""
         return (self.fault_window, self.fault_thresholds, self.fault_margins) if self.fault_window > 0 else None
 
-    def fault_rule(self, keep_moving: bool = False) -> Optional[Dict[str, Any]]:
-        """:attr:`fault` as ``Shield(fault=)``'s dict, with its ``keep_moving`` option (docs/design/decoding.md,
-        "Keep moving"), or None without a fault measurement."""
+    def fault_rule(self, keep_moving: bool = False, settled: bool = False, swept: bool = False) -> Optional[Dict[str, Any]]:
+        """:attr:`fault` as ``Shield(fault=)``'s dict with its options (docs/design/decoding.md, "Keep moving",
+        "Settled margins and swept sets"): ``settled`` radii after a clean step of the window, ``swept`` sets
+        measured from each step's path; or None without a fault measurement."""
         if self.fault_window <= 0:
             return None
-        rule = {"window": self.fault_window, "thresholds": list(self.fault_thresholds), "margins": list(self.fault_margins)}
-        return {**rule, "keep_moving": True} if keep_moving else rule
+        first = self.fault_swept_margins if swept else self.fault_margins
+        rest = (self.fault_swept_settled_margins if swept else self.fault_settled_margins) if settled else None
+        rule: Dict[str, Any] = {"window": self.fault_window, "thresholds": list(self.fault_thresholds), "margins": list(first)}
+        if rest is not None:
+            rule["settled_margins"] = list(rest)
+        if swept:
+            rule["swept"] = True
+        if keep_moving:
+            rule["keep_moving"] = True
+        return rule
 
     def as_dict(self) -> Dict[str, Any]:
         return asdict(self)
@@ -127,6 +144,10 @@ class MarginCalibration(MeasuredMargin):
                      f"{self.fault_window} decisions the worst case within {mm(self.fault_margins)} mm "
                      f"({self.fault_samples} random-walk steps; held-out coverage {100 * self.fault_coverage:.2f} % "
                      f"of {self.fault_coverage_samples})")
+            if self.fault_settled_margins:
+                text += (f"\n  options: settled {mm(self.fault_settled_margins)} mm after a clean step, swept "
+                         f"{mm(self.fault_swept_margins)} mm, both {mm(self.fault_swept_settled_margins)} mm after a clean "
+                         "step (held-out coverage " + ", ".join(f"{k} {100 * v:.2f} %" for k, v in self.fault_option_coverage.items()) + ")")
         return text
 
 
@@ -176,6 +197,16 @@ def fault_errors(steps: int, seed: int, thresholds: np.ndarray, window: int,
     """(errors, actions) of the random-walk steps taken within ``window`` decisions of a model
     fault (an executed step whose error exceeded its action's entry of ``thresholds``), the way
     the shield's fault rule sees them; ``steps`` random-walk steps in all."""
+    sample = fault_steps(steps, seed, thresholds, window, env_kwargs, motion_noise)
+    return sample["errors"], sample["actions"]
+
+
+def fault_steps(steps: int, seed: int, thresholds: np.ndarray, window: int,
+                env_kwargs: Optional[Mapping[str, Any]] = None,
+                motion_noise: Optional[Tuple[float, float]] = None) -> Dict[str, np.ndarray]:
+    """:func:`fault_errors`' steps with what the rule's options read: ``errors`` (from the prediction),
+    ``swept`` (from the path between the committed position and the prediction), ``actions`` and
+    ``settled`` (a clean step came since the last fault: the window's second decision or later)."""
     from safedec_env._core import Unicycle
 
     env = _safenav(env_kwargs, motion_noise)
@@ -184,7 +215,7 @@ def fault_errors(steps: int, seed: int, thresholds: np.ndarray, window: int,
         model = Unicycle(actions=u.action_table)
         moves = [a for a in range(model.n_actions) if a not in model.no_op_actions]
         rng = np.random.default_rng(seed)
-        errors, actions = [], []
+        rows = []
         taken = episode = 0
         while taken < steps:
             env.reset(seed=seed + episode)
@@ -201,12 +232,20 @@ def fault_errors(steps: int, seed: int, thresholds: np.ndarray, window: int,
                 true = np.asarray(u.safedec_state(), dtype=np.float64)
                 error = math.hypot(true[0] - predicted[0], true[1] - predicted[1])
                 if remaining > 0:
-                    errors.append(error)
-                    actions.append(action)
+                    rows.append((error, _distance_to_segment(true[:2], state[:2], predicted[:2]), action, remaining < window))
                 remaining = window if error > thresholds[action] else max(remaining - 1, 0)
-        return np.asarray(errors), np.asarray(actions, dtype=np.int64)
+        columns = list(zip(*rows)) if rows else [(), (), (), ()]
+        return {"errors": np.asarray(columns[0], dtype=np.float64), "swept": np.asarray(columns[1], dtype=np.float64),
+                "actions": np.asarray(columns[2], dtype=np.int64), "settled": np.asarray(columns[3], dtype=bool)}
     finally:
         env.close()
+
+
+def _distance_to_segment(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    d = b - a
+    length = float(d @ d)
+    t = 0.0 if length == 0.0 else min(1.0, max(0.0, float((point - a) @ d) / length))
+    return float(np.linalg.norm(point - (a + t * d)))
 
 
 def _classes(table: Any) -> list:
@@ -258,9 +297,19 @@ def _calibrate(quantile: float, samples: int, frozen_kwargs: Tuple[Tuple[str, An
     action_margins = per_action_quantile(errors, actions, table, quantile, margin)
     thresholds = tuple(FAULT_FACTOR * m for m in action_margins)
     detect = np.asarray(thresholds)
-    f_err, f_act = fault_errors(FAULT_STEPS, FAULT_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
-    fault_margins = per_action_quantile(f_err, f_act, table, quantile, float(f_err.max()) if len(f_err) else margin)
-    f_held, f_held_act = fault_errors(FAULT_STEPS, FAULT_COVERAGE_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
+    fit = fault_steps(FAULT_STEPS, FAULT_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
+    held = fault_steps(FAULT_STEPS, FAULT_COVERAGE_SEED, detect, FAULT_WINDOW, kwargs, motion_noise)
+    f_err, f_act, f_held, f_held_act = fit["errors"], fit["actions"], held["errors"], held["actions"]
+    fallback = float(f_err.max()) if len(f_err) else margin
+    fault_margins = per_action_quantile(f_err, f_act, table, quantile, fallback)
+    options: Dict[str, Tuple[float, ...]] = {}
+    option_coverage: Dict[str, float] = {
+        "first": _coverage(f_held[~held["settled"]], f_held_act[~held["settled"]], fault_margins)}
+    for column, name in (("errors", "settled"), ("swept", "swept"), ("swept", "swept_settled")):
+        keep = fit["settled"] if name.endswith("settled") else np.ones(len(f_act), bool)
+        held_keep = held["settled"] if name.endswith("settled") else np.ones(len(f_held_act), bool)
+        options[name] = per_action_quantile(fit[column][keep], f_act[keep], table, quantile, fallback)
+        option_coverage[name] = _coverage(held[column][held_keep], f_held_act[held_keep], options[name])
     return MarginCalibration(
         margin=margin,
         quantile=quantile,
@@ -277,6 +326,10 @@ def _calibrate(quantile: float, samples: int, frozen_kwargs: Tuple[Tuple[str, An
         fault_samples=len(f_err),
         fault_coverage=_coverage(f_held, f_held_act, fault_margins),
         fault_coverage_samples=len(f_held),
+        fault_settled_margins=options["settled"],
+        fault_swept_margins=options["swept"],
+        fault_swept_settled_margins=options["swept_settled"],
+        fault_option_coverage=option_coverage,
     )
 
 

@@ -50,7 +50,7 @@ def _eval(args: argparse.Namespace) -> int:
 def _eval_settings(args: argparse.Namespace) -> dict:
     """What decides the results of a `safedec eval` run (checked by --resume)."""
     names = ("specs", "modes", "policy", "episodes", "seed", "alpha", "beta", "horizon", "margin", "greedy",
-             "temperature", "max_steps", "dynamics_noise", "beta_sweep", "sweep_modes", "kappa", "novelty_cell", "chunk", "execute", "keep_moving")
+             "temperature", "max_steps", "dynamics_noise", "beta_sweep", "sweep_modes", "kappa", "novelty_cell", "chunk", "execute", "keep_moving", "settled", "swept")
     return {name: getattr(args, name) for name in names}
 
 
@@ -80,6 +80,8 @@ def _eval_on(args: argparse.Namespace, backend) -> int:
         shield=shield_config(args),
         auto_margin=args.margin if isinstance(args.margin, str) else None,
         keep_moving=args.keep_moving,
+        settled=args.settled,
+        swept=args.swept,
         greedy=args.greedy,
         oracle_temperature=args.temperature,
         env_kwargs={"max_steps": args.max_steps},
@@ -189,6 +191,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="robustness margin demanded of kept actions (metres), or auto[:QUANTILE] (the model's measured one-step error)")
     ev.add_argument("--keep-moving", action="store_true",
                     help="with --margin auto: while a model fault lasts, no step after which only end would be safe (where a motion is left)")
+    ev.add_argument("--settled", action="store_true",
+                    help="with --margin auto: the fault rule's smaller radii once a step since the fault was clean (settled_margins)")
+    ev.add_argument("--swept", action="store_true",
+                    help="with --margin auto: the fault rule's error sets cover each step's path, their radii measured from it (swept)")
     ev.add_argument("--kappa", type=float, default=DEFAULTS["novelty"], help=f"hcd_novel's and rcd_keep's weight per visit (default {DEFAULTS['novelty']:g})")
     ev.add_argument("--novelty-cell", type=float, nargs=2, default=[0.15, 30.0], metavar=("METRES", "DEGREES"),
                     help="hcd_novel's and rcd_keep's pose grid (default 0.15 30)")

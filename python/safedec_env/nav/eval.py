@@ -88,6 +88,10 @@ class EvalConfig:
     #: with ``auto_margin``: the calibrated fault rule's ``keep_moving`` (while faulted, no step after which only
     #: ``end`` would be safe, where a motion is left; docs/design/decoding.md, "Keep moving")
     keep_moving: bool = False
+    #: with ``auto_margin``: the calibrated fault rule's ``settled_margins`` (smaller radii once a step of the window
+    #: was clean) and ``swept`` sets (radii from each step's path); docs/design/decoding.md, "Settled margins and swept sets"
+    settled: bool = False
+    swept: bool = False
     greedy: bool = False
     motion_noise: Optional[Tuple[float, float]] = None
     oracle_temperature: float = 0.7
@@ -117,9 +121,12 @@ class EvalConfig:
         pose); returns the config, with ``auto_margin`` resolved into ``shield``."""
         if self.auto_margin is not None:
             return self._calibrated().validated()
-        if self.keep_moving and not (self.shield.to_dict()["fault"] or {}).get("keep_moving"):
-            raise ValueError("keep_moving=True sets the calibrated fault rule's keep_moving: it needs auto_margin "
-                             "(safedec eval --margin auto --keep-moving), or give shield= a fault rule with keep_moving")
+        rule = self.shield.to_dict()["fault"] or {}
+        for option, key, flag in (("keep_moving", "keep_moving", "--keep-moving"), ("settled", "settled_margins", "--settled"),
+                                  ("swept", "swept", "--swept")):
+            if getattr(self, option) and not rule.get(key):
+                raise ValueError(f"{option}=True sets the calibrated fault rule's {key}: it needs auto_margin "
+                                 f"(safedec eval --margin auto {flag}), or give shield= a fault rule with {key}")
         bad_specs = [s for s in self.specs if s not in SPECS]
         if bad_specs or not self.specs:
             raise ValueError(f"unknown spec {bad_specs or '(none)'}; choose from {', '.join(SPECS)}")
@@ -157,7 +164,7 @@ class EvalConfig:
         finally:
             env.close()
         print(cal.describe())
-        fault = self.shield.to_dict()["fault"] is None and cal.fault_rule(keep_moving=self.keep_moving)
+        fault = self.shield.to_dict()["fault"] is None and cal.fault_rule(keep_moving=self.keep_moving, settled=self.settled, swept=self.swept)
         shield = self.shield.replace(margin=cal.margin, **({"fault": fault} if fault else {}))
         return replace(self, shield=shield, auto_margin=None, margin_calibration=cal.as_dict())
 
@@ -389,8 +396,9 @@ def config_hash(config: EvalConfig) -> str:
     settings.update(_hashed_shield(settings.pop("shield")))
     if settings["auto_margin"] is None:
         settings.pop("auto_margin")
-    if not settings["keep_moving"]:  # resolved into the fault rule (hashed with the shield) or off
-        settings.pop("keep_moving")
+    for option in ("keep_moving", "settled", "swept"):
+        if not settings[option]:  # resolved into the fault rule (hashed with the shield) or off
+            settings.pop(option)
     if settings["chunk"] == 1 and settings["execute"] is None:  # a one-action policy's episodes keep their hash
         settings.pop("chunk"), settings.pop("execute")
     # Another release may decide an episode differently: never mix them.

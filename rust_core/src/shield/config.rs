@@ -79,6 +79,20 @@ pub struct FaultRule {
     /// Per action, the radius of the position error set while faulted (finite, `>= 0`).
     #[serde(with = "crate::floats::vec")]
     pub margins: Vec<f64>,
+    /// Per action, the radius once a step of the window was executed within
+    /// its threshold (from the window's second decision on: each fault
+    /// restarts the window); `None`: `margins` for the whole window. Contact
+    /// errors fall off after the first clean step (a turn on SafeNav: 166 mm
+    /// right after a fault, 75 mm after; docs/design/decoding.md, "Settled margins and swept sets").
+    #[serde(default, skip_serializing_if = "Option::is_none", with = "crate::floats::option_vec")]
+    pub settled_margins: Option<Vec<f64>>,
+    /// The error set covers the path from the committed position to the
+    /// prediction, not only its end ([`swept_error_set`](super::margins::swept_error_set)):
+    /// the radii are then distances from that path. A blocked move errs by up
+    /// to its length from its prediction but stays near its path (on SafeNav
+    /// 315 mm against 109 mm; docs/design/decoding.md, "Settled margins and swept sets").
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub swept: bool,
     /// While the window goes on past the next decision, an action counts as
     /// safe only if after it some motion (an action other than the no-op
     /// actions, [`ShieldConfig::keep`]) is still safe by its error set:
@@ -87,6 +101,17 @@ pub struct FaultRule {
     /// needs a model to predict the second step.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub keep_moving: bool,
+}
+
+impl FaultRule {
+    /// The error sets' radii at a decision of the window: `settled` once a
+    /// step since the fault was clean ([`settled_margins`](Self::settled_margins), if given).
+    pub fn radii(&self, settled: bool) -> &[f64] {
+        match (&self.settled_margins, settled) {
+            (Some(m), true) => m,
+            _ => &self.margins,
+        }
+    }
 }
 
 /// The novelty term's default weight per visit.
@@ -407,6 +432,12 @@ impl ShieldConfig {
             check_margins("fault margins", &f.margins)?;
             if let Some(i) = f.margins.iter().position(|&m| m < 0.0) {
                 return Err(Error::InvalidArgument(format!("fault margins[{i}] = {}; a radius must be >= 0", f.margins[i])));
+            }
+            if let Some(settled) = &f.settled_margins {
+                check_margins("fault settled_margins", settled)?;
+                if let Some(i) = settled.iter().position(|&m| m < 0.0) {
+                    return Err(Error::InvalidArgument(format!("fault settled_margins[{i}] = {}; a radius must be >= 0", settled[i])));
+                }
             }
             check_margins("fault thresholds", &f.thresholds)?;
             let pose = pose.ok_or_else(|| Pose::missing("the fault rule (fault=)"))?;

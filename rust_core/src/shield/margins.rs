@@ -19,11 +19,14 @@ pub struct FaultState {
     pub last_error: f64,
     /// Faults detected in this episode.
     pub faults: u64,
+    /// The committed state's position: where a swept error set starts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position: Option<Vec<f64>>,
 }
 
 impl Default for FaultState {
     fn default() -> Self {
-        FaultState { remaining: 0, expected: None, last_error: f64::NAN, faults: 0 }
+        FaultState { remaining: 0, expected: None, last_error: f64::NAN, faults: 0, position: None }
     }
 }
 
@@ -31,8 +34,10 @@ impl FaultState {
     /// Compare the executed action's prediction with the state just
     /// committed; a fault (error above the action's threshold) restarts the window.
     pub fn observe(&mut self, pose: &Pose, state: &[f64], window: usize, thresholds: &[f64]) {
+        self.position = pose.position.iter().map(|&i| state.get(i).copied()).collect::<Option<_>>();
+        let actual = self.position.clone();
         let error = self.expected.take().and_then(|(a, predicted)| {
-            let actual: Vec<f64> = pose.position.iter().map(|&i| state.get(i).copied()).collect::<Option<_>>()?;
+            let actual = actual?;
             let e = match (&actual[..], &predicted[..]) {
                 ([x, y], [px, py]) => (x - px).hypot(y - py),
                 _ => actual.iter().zip(&predicted).map(|(x, p)| (x - p).powi(2)).sum::<f64>().sqrt(),
@@ -89,4 +94,21 @@ pub fn error_set(pose: &Pose, row: &[f64], radius: f64, out: &mut Vec<f64>) -> u
         }
         _ => 1,
     }
+}
+
+/// Corners of a swept error set: the error sets ([`error_set`]) of the
+/// prediction, of the point halfway from `start` (a position) to it, and of
+/// `start`, so that a step that stops short of its prediction (a blocked
+/// move) is covered by a radius measured from the path rather than from its
+/// end. The other components of the corners are the prediction's.
+pub fn swept_error_set(pose: &Pose, start: &[f64], row: &[f64], radius: f64, out: &mut Vec<f64>) -> usize {
+    let mut k = error_set(pose, row, radius, out);
+    for t in [0.5, 0.0] {
+        let mut along = row.to_vec();
+        for (&i, &s) in pose.position.iter().zip(start) {
+            along[i] = s + t * (row[i] - s);
+        }
+        k += error_set(pose, &along, radius, out);
+    }
+    k
 }

@@ -93,11 +93,16 @@ impl Shield {
         let n = self.n_actions();
         let dim = self.candidates.len() / n;
         let pose = self.pose.as_ref().expect("a fault rule implies a pose (validated)");
-        let radii = &self.config.fault.as_ref().expect("faulted implies a fault rule").margins;
-        let mut set = Vec::with_capacity(n * 9 * dim);
+        let rule = self.config.fault.as_ref().expect("faulted implies a fault rule");
+        let radii = rule.radii(self.fault.remaining < rule.window);
+        let start = self.fault.position.as_deref().filter(|_| rule.swept);
+        let mut set = Vec::with_capacity(n * 27 * dim);
         let mut k = 1;
         for (row, &radius) in self.candidates.chunks_exact(dim).zip(radii) {
-            k = margins::error_set(pose, row, radius, &mut set);
+            k = match start {
+                Some(start) => margins::swept_error_set(pose, start, row, radius, &mut set),
+                None => margins::error_set(pose, row, radius, &mut set),
+            };
         }
         let mut r = vec![0.0; n * k];
         peek_rule(&mut self.monitor, self.config.rule, &set, 1, &mut r)?;
@@ -130,9 +135,16 @@ impl Shield {
         let (mut set, mut sequences, mut k) = (Vec::new(), Vec::new(), 1);
         for first in self.candidates.chunks_exact(dim) {
             model.predict(first, &mut next)?;
+            let start: Vec<f64> = pose.position.iter().map(|&i| first[i]).collect();
             for &b in &motions {
                 set.clear();
-                k = margins::error_set(pose, &next[b * dim..(b + 1) * dim], rule.margins[b], &mut set);
+                // the next decision is a settled one, unless the step faults again (and restarts the window)
+                let (row, radius) = (&next[b * dim..(b + 1) * dim], rule.radii(true)[b]);
+                k = if rule.swept {
+                    margins::swept_error_set(pose, &start, row, radius, &mut set)
+                } else {
+                    margins::error_set(pose, row, radius, &mut set)
+                };
                 for corner in set.chunks_exact(dim) {
                     sequences.extend_from_slice(first);
                     sequences.extend_from_slice(corner);
