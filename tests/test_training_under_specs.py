@@ -46,7 +46,7 @@ def test_lagrange_refuses_bad_input():
 def model_args():
     import argparse
 
-    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0, shaping="blind", cost_coef=0.0, detour_keep=1.0, keep_moving=False)
+    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0, shaping="blind", cost_coef=0.0, detour_keep=1.0, keep_moving=False, settled=False, swept=False)
 
 
 @pytest.mark.parametrize("method,extra", [("ppo-spec", []), ("ppo-spec", ["--shaping", "aware", "--cost-coef", "1"]),

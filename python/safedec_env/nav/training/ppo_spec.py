@@ -62,8 +62,9 @@ def make_env(family: str, method: str, base: Any, args: Any, rank: int, margin: 
     env = gym.make("safedec_env/SafeNav-v0", spec=family, max_steps=args.max_steps, layout_seeds=seeds)
     mode = "hcd" if method == "ppo-spec" else "unconstrained"
     margin = args.margin if margin is None else margin
-    # --keep-moving: the calibrated fault rule with its keep_moving option (as safedec eval --keep-moving)
-    fault = margin.fault_rule(keep_moving=True) if args.keep_moving and hasattr(margin, "fault_rule") else None
+    # --keep-moving / --settled / --swept: the calibrated fault rule with these options (as safedec eval's flags)
+    options = {"keep_moving": args.keep_moving, "settled": args.settled, "swept": args.swept}
+    fault = margin.fault_rule(**options) if any(options.values()) and hasattr(margin, "fault_rule") else None
     shielded = SafeDecWrapper(env, spec="env", mode=mode, margin=margin, **({} if fault is None else {"fault": fault}))
     rewarded = shielded
     # ppo-lag's reward is the env's (the Lagrangian term is added on the vector env); the curriculum only redraws starts
@@ -276,6 +277,8 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     p.add_argument("--ent-coef", type=float, default=0.005)
     p.add_argument("--margin", type=_margin, default=0.05, help="the HCD mask's robustness margin (m), or auto (as safedec eval)")
     p.add_argument("--keep-moving", action="store_true", help="with --margin auto: the fault rule's keep_moving (safedec eval --keep-moving)")
+    p.add_argument("--settled", action="store_true", help="with --margin auto: the fault rule's settled_margins (safedec eval --settled)")
+    p.add_argument("--swept", action="store_true", help="with --margin auto: the fault rule's swept sets (safedec eval --swept)")
     p.add_argument("--shaping", choices=("aware", "blind"), default="blind",
                    help="ppo-spec: SafeNav's progress term on the region-aware route (shaping.py) or as SafeNav pays it")
     p.add_argument("--cost-coef", type=float, default=0.0, help="ppo-spec: reward less this times info['cost'] (beside the mask)")
