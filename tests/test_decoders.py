@@ -261,7 +261,7 @@ def test_settled_and_swept_fault_sets_through_python():
 
 
 def test_fault_calibration_helpers():
-    from safedec_env.nav.calibration import fault_errors, per_action_quantile
+    from safedec_env.nav.calibration import fault_errors, fault_steps, per_action_quantile
 
     table = gym.make("safedec_env/SafeNav-v0").unwrapped.action_table
     errors = np.array([0.01, 0.02, 0.001, 0.003, 0.0])
@@ -271,6 +271,13 @@ def test_fault_calibration_helpers():
     # a random walk with thresholds 0 faults at every step: every step after the first is in a window
     err, act = fault_errors(20, seed=70_000, thresholds=np.zeros(5), window=3)
     assert len(err) >= 19 and set(act.tolist()) <= {0, 1, 2, 3}
+    # the same walk as fault_steps sees it: every step faults, so none is after a clean step; the prediction is on
+    # the step's path, so the distance from the path is never more than from the prediction
+    steps = fault_steps(20, seed=70_000, thresholds=np.zeros(5), window=3)
+    assert np.array_equal(steps["errors"], err) and not steps["settled"].any()
+    assert np.all(steps["swept"] <= steps["errors"] + 1e-12)
+    # with thresholds no step reaches, no window opens
+    assert len(fault_steps(20, seed=70_000, thresholds=np.full(5, np.inf), window=3)["errors"]) == 0
     cal = MarginCalibration(0.0127, 0.999, 3000, 0.006, 0.0128, 0.998, 3000, fault_window=10,
                             fault_thresholds=(0.02,) * 5, fault_margins=(0.3,) * 5)
     assert cal.fault == (10, (0.02,) * 5, (0.3,) * 5) and "for 10 decisions" in cal.describe()
