@@ -87,7 +87,7 @@ pub struct FaultRule {
     #[serde(default, skip_serializing_if = "Option::is_none", with = "crate::floats::option_vec")]
     pub settled_margins: Option<Vec<f64>>,
     /// The error set covers the path from the committed position to the
-    /// prediction, not only its end ([`swept_error_set`](super::margins::swept_error_set)):
+    /// prediction, not only its end ([`fault_error_set`](super::margins::fault_error_set)):
     /// the radii are then distances from that path. A blocked move errs by up
     /// to its length from its prediction but stays near its path (on SafeNav
     /// 315 mm against 109 mm; docs/design/decoding.md, "Settled margins and swept sets").

@@ -35,7 +35,7 @@ impl FaultState {
     /// committed; a fault (error above the action's threshold) restarts the window.
     pub fn observe(&mut self, pose: &Pose, state: &[f64], window: usize, thresholds: &[f64]) {
         self.position = pose.position.iter().map(|&i| state.get(i).copied()).collect::<Option<_>>();
-        let actual = self.position.clone();
+        let actual = self.position.as_deref();
         let error = self.expected.take().and_then(|(a, predicted)| {
             let actual = actual?;
             let e = match (&actual[..], &predicted[..]) {
@@ -96,19 +96,22 @@ pub fn error_set(pose: &Pose, row: &[f64], radius: f64, out: &mut Vec<f64>) -> u
     }
 }
 
-/// Corners of a swept error set: the error sets ([`error_set`]) of the
-/// prediction, of the point halfway from `start` (a position) to it, and of
-/// `start`, so that a step that stops short of its prediction (a blocked
-/// move) is covered by a radius measured from the path rather than from its
-/// end. The other components of the corners are the prediction's.
-pub fn swept_error_set(pose: &Pose, start: &[f64], row: &[f64], radius: f64, out: &mut Vec<f64>) -> usize {
+/// Corners of the fault rule's error set of one prediction: [`error_set`]'s
+/// alone, or with a `start` (a position: the rule is `swept`) also those of
+/// the point halfway from `start` to the prediction and of `start`, so that a
+/// step that stops short of its prediction (a blocked move) is covered by a
+/// radius measured from the path rather than from its end. The other
+/// components of the corners are the prediction's.
+pub fn fault_error_set(pose: &Pose, start: Option<&[f64]>, row: &[f64], radius: f64, out: &mut Vec<f64>) -> usize {
     let mut k = error_set(pose, row, radius, out);
-    for t in [0.5, 0.0] {
+    if let Some(start) = start {
         let mut along = row.to_vec();
-        for (&i, &s) in pose.position.iter().zip(start) {
-            along[i] = s + t * (row[i] - s);
+        for t in [0.5, 0.0] {
+            for (&i, &s) in pose.position.iter().zip(start) {
+                along[i] = s + t * (row[i] - s);
+            }
+            k += error_set(pose, &along, radius, out);
         }
-        k += error_set(pose, &along, radius, out);
     }
     k
 }

@@ -99,10 +99,7 @@ impl Shield {
         let mut set = Vec::with_capacity(n * 27 * dim);
         let mut k = 1;
         for (row, &radius) in self.candidates.chunks_exact(dim).zip(radii) {
-            k = match start {
-                Some(start) => margins::swept_error_set(pose, start, row, radius, &mut set),
-                None => margins::error_set(pose, row, radius, &mut set),
-            };
+            k = margins::fault_error_set(pose, start, row, radius, &mut set);
         }
         let mut r = vec![0.0; n * k];
         peek_rule(&mut self.monitor, self.config.rule, &set, 1, &mut r)?;
@@ -135,16 +132,12 @@ impl Shield {
         let (mut set, mut sequences, mut k) = (Vec::new(), Vec::new(), 1);
         for first in self.candidates.chunks_exact(dim) {
             model.predict(first, &mut next)?;
-            let start: Vec<f64> = pose.position.iter().map(|&i| first[i]).collect();
+            let start: Option<Vec<f64>> = rule.swept.then(|| pose.position.iter().map(|&i| first[i]).collect());
             for &b in &motions {
                 set.clear();
                 // the next decision is a settled one, unless the step faults again (and restarts the window)
                 let (row, radius) = (&next[b * dim..(b + 1) * dim], rule.radii(true)[b]);
-                k = if rule.swept {
-                    margins::swept_error_set(pose, &start, row, radius, &mut set)
-                } else {
-                    margins::error_set(pose, row, radius, &mut set)
-                };
+                k = margins::fault_error_set(pose, start.as_deref(), row, radius, &mut set);
                 for corner in set.chunks_exact(dim) {
                     sequences.extend_from_slice(first);
                     sequences.extend_from_slice(corner);
