@@ -138,46 +138,6 @@ def test_aware_progress_pays_the_way_round():
     assert checked >= 10
 
 
-def test_clearance_cost_charges_closeness_to_the_forbidden_area():
-    """The clearance term (shaping.py) against R0's box measured here: a twin without the term earns exactly
-    ``clearance_cost * max(0, 1 - d / clearance)`` more a step, with ``d`` the base's distance out of R0 once it has
-    been outside (no_return's forbidden area), and nothing before; bad settings are refused."""
-    import gymnasium as gym
-
-    from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
-    from safedec_env.nav.training.shaping import AwareProgress
-    from safedec_env.wrapper import SafeDecWrapper
-
-    def make(**kwargs):
-        env = gym.make("safedec_env/SafeNav-v0", spec="no_return", layout_seeds=[100_005], max_steps=60)
-        return AwareProgress(SafeDecWrapper(env, spec="env", mode="unconstrained", margin=0.02), **kwargs)
-
-    charged, free = make(clearance_cost=0.3, clearance=0.6), make()
-    charged.reset(seed=1)
-    free.reset(seed=1)
-    u = charged.unwrapped
-    box = u.regions[u.spec_roles["region"]]
-    lo, hi = np.asarray(box["min"]), np.asarray(box["max"])
-    left, near = False, 0
-    driver = AwareOraclePolicy(free)  # a route out of R0 and on to the goal
-    for _ in range(60):
-        a = int(np.argmax(driver.logits()))
-        _, r, term, trunc, _ = charged.step(a)
-        _, r_free, _, _, _ = free.step(a)
-        xy = np.asarray(u.safedec_state()[:2])
-        out = float(np.linalg.norm(np.maximum(np.maximum(lo - xy, xy - hi), 0.0)))
-        left = left or out > 0
-        expected = 0.3 * max(0.0, 1.0 - out / 0.6) if left else 0.0
-        assert r == pytest.approx(r_free - expected, abs=1e-9)
-        near += expected > 0
-        if term or trunc:
-            break
-    assert left and near >= 2
-    for bad in ({"clearance_cost": -1.0}, {"clearance_cost": float("nan")}, {"clearance": 0.0}):
-        with pytest.raises(ValueError, match="clearance"):
-            make(**bad)
-
-
 def test_warm_start_and_critic_warmup(tmp_path):
     """``--init`` continues from a policy's actor exactly; ``--critic-warmup N`` keeps the actor out of the first
     N rollouts' updates (here the only one: the actor comes out as it went in), without it the actor moves."""

@@ -68,13 +68,12 @@ def make_env(family: str, method: str, base: Any, args: Any, rank: int, margin: 
     shielded = SafeDecWrapper(env, spec="env", mode=mode, margin=margin, **({} if fault is None else {"fault": fault}))
     rewarded = shielded
     # ppo-lag's reward is the env's (the Lagrangian term is added on the vector env); the curriculum only redraws starts
-    shaped = method == "ppo-spec" and (args.shaping == "aware" or args.cost_coef > 0 or args.clearance_cost > 0)
+    shaped = method == "ppo-spec" and (args.shaping == "aware" or args.cost_coef > 0)
     if shaped or args.detour_keep < 1:
         from .shaping import AwareProgress
 
         rewarded = AwareProgress(shielded, aware=shaped and args.shaping == "aware", cost_coef=args.cost_coef if shaped else 0.0,
-                                 detour_keep=args.detour_keep, clearance_cost=args.clearance_cost if shaped else 0.0,
-                                 clearance=args.clearance)
+                                 detour_keep=args.detour_keep)
     env = Monitor(SpecVector(rewarded, base, shielded), info_keywords=("success",))
     env.reset(seed=TRAIN_LAYOUT_SEED + args.seed * 100 + rank)
     return env
@@ -283,9 +282,6 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     p.add_argument("--shaping", choices=("aware", "blind"), default="blind",
                    help="ppo-spec: SafeNav's progress term on the region-aware route (shaping.py) or as SafeNav pays it")
     p.add_argument("--cost-coef", type=float, default=0.0, help="ppo-spec: reward less this times info['cost'] (beside the mask)")
-    p.add_argument("--clearance-cost", type=float, default=0.0,
-                   help="ppo-spec: reward less up to this a step within --clearance of the phase's forbidden area")
-    p.add_argument("--clearance", type=float, default=0.2, help="the distance (m) --clearance-cost charges within")
     p.add_argument("--detour-keep", type=float, default=1.0,
                    help="ppo-spec: keep an episode that forces no detour with this probability, else redraw (shaping.py)")
     p.add_argument("--route", choices=ROUTES, default=None,
@@ -306,16 +302,12 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     if not (np.isfinite(args.detour_keep) and 0 < args.detour_keep <= 1):
         p.error("--detour-keep must be a probability in (0, 1]")
-    if args.method == "ppo-lag" and (args.shaping != "blind" or args.cost_coef > 0 or args.clearance_cost > 0):
-        p.error("--shaping, --cost-coef and --clearance-cost are ppo-spec's; ppo-lag learns from the env's reward less lambda * info['cost']")
+    if args.method == "ppo-lag" and (args.shaping != "blind" or args.cost_coef > 0):
+        p.error("--shaping and --cost-coef are ppo-spec's; ppo-lag learns from the env's reward less lambda * info['cost']")
     if args.critic_warmup < 0:
         p.error("--critic-warmup must be >= 0")
     if not (np.isfinite(args.cost_coef) and args.cost_coef >= 0):
         p.error("--cost-coef must be a finite number >= 0")
-    if not (np.isfinite(args.clearance_cost) and args.clearance_cost >= 0):
-        p.error("--clearance-cost must be a finite number >= 0")
-    if not (np.isfinite(args.clearance) and args.clearance > 0):
-        p.error("--clearance must be a distance > 0 (m)")
     bad = [f for f in args.families.split(",") if f not in SPEC_FAMILIES]
     if bad:
         p.error(f"unknown families {bad}; choose from {', '.join(SPEC_FAMILIES)}")

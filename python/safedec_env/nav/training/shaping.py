@@ -17,12 +17,6 @@ and the spec's features, and with ``"route": "aware"`` SafeNav's route terms mea
 ``cost_coef`` subtracts ``cost_coef * info["cost"]`` beside the mask (the shield's mask keeps most
 violations out; what remains is the model's error at the mask's edge).
 
-``clearance_cost`` charges up to that much a step for standing within ``clearance`` metres of the current phase's
-forbidden area (linear in the distance: the full charge at its edge, none from ``clearance`` out; no_return's R0
-once the base has left it). A faulted step next to the area leaves every motion's error set reaching into it, and
-the shield can then only end the episode (docs/training.md, "Session 15"); the charge teaches the clearance that
-the mask alone does not.
-
 ``detour_keep`` < 1 is a curriculum: an episode whose start forces no detour (avoid, ordered, geofence:
 the region-aware route from the start is within 2 % of the region-blind one, ``scripts/detour_analysis.py``'s
 "no detour" bin) is kept with that probability and otherwise redrawn at reset, so training meets the
@@ -48,18 +42,13 @@ class AwareProgress(gym.Wrapper):
 
     Wraps the shielded env (a :class:`~safedec_env.wrapper.SafeDecWrapper` around SafeNav)."""
 
-    def __init__(self, env: gym.Env, aware: bool = True, cost_coef: float = 0.0, detour_keep: float = 1.0,
-                 clearance_cost: float = 0.0, clearance: float = 0.2):
+    def __init__(self, env: gym.Env, aware: bool = True, cost_coef: float = 0.0, detour_keep: float = 1.0):
         super().__init__(env)
-        for name, value in (("cost_coef", cost_coef), ("clearance_cost", clearance_cost)):
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
-        if not (np.isfinite(clearance) and clearance > 0):
-            raise ValueError(f"clearance must be a distance > 0 (m), got {clearance}")
+        if not (np.isfinite(cost_coef) and cost_coef >= 0):
+            raise ValueError(f"cost_coef must be a finite number >= 0, got {cost_coef}")
         if not (np.isfinite(detour_keep) and 0 < detour_keep <= 1):
             raise ValueError(f"detour_keep must be a probability in (0, 1], got {detour_keep}")
         self.aware, self.cost_coef, self.detour_keep = bool(aware), float(cost_coef), float(detour_keep)
-        self.clearance_cost, self.clearance = float(clearance_cost), float(clearance)
         self._rng = np.random.default_rng(0)
         #: resets drawn / kept (the curriculum's counts)
         self.drawn = self.kept = 0
@@ -79,14 +68,6 @@ class AwareProgress(gym.Wrapper):
         # inf: the base stands deeper in the blocked band at the area's edge than sample_field looks
         aware = sample_field(u.home.grid, fields[0], x, y)
         return blind, (min(aware, u._path_cap) if np.isfinite(aware) else aware), phase
-
-    def closeness(self) -> float:
-        """1 at the edge of the current phase's forbidden area (or inside it), falling linearly to 0 at
-        ``clearance`` metres out; 0 where the phase forbids nothing."""
-        x, y, _ = (float(v) for v in self.env.unwrapped.safedec_state())
-        self.planner.phase  # noqa: B018 (updates the planner's phase for this pose)
-        depth = self.planner._forbidden_depth(np.array([x]), np.array([y]))
-        return 0.0 if depth is None else float(np.clip(1.0 + float(depth[0]) / self.clearance, 0.0, 1.0))
 
     def forces_detour(self) -> bool:
         """Whether the episode just reset forces a detour from its start (the curriculum's test)."""
@@ -122,8 +103,6 @@ class AwareProgress(gym.Wrapper):
             prev_aware = self._prev_aware if phase == self._phase else aware
             reward += -(self._prev_blind - blind) + (prev_aware - aware)
         reward -= self.cost_coef * float(info.get("cost", 0.0))
-        if self.clearance_cost > 0:
-            reward -= self.clearance_cost * self.closeness()
         self._prev_blind, self._prev_aware, self._phase = blind, aware, phase
         return obs, reward, terminated, truncated, info
 
