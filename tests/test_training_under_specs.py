@@ -46,7 +46,7 @@ def test_lagrange_refuses_bad_input():
 def model_args():
     import argparse
 
-    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0, shaping="blind", cost_coef=0.0, detour_keep=1.0, tight_keep=1.0, keep_moving=False, settled=False, swept=False)
+    return argparse.Namespace(layout_pool=2, max_steps=30, margin=0.05, seed=0, shaping="blind", cost_coef=0.0, detour_keep=1.0, keep_moving=False, settled=False, swept=False)
 
 
 @pytest.mark.parametrize("method,extra", [("ppo-spec", []), ("ppo-spec", ["--shaping", "aware", "--cost-coef", "1"]),
@@ -192,47 +192,6 @@ def test_detour_curriculum_redraws_episodes_without_a_detour():
     with pytest.raises(ValueError, match="detour_keep"):
         AwareProgress(SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec="avoid"), spec="env", mode="hcd"),
                       detour_keep=0.0)
-
-
-def test_tight_exit_curriculum_keeps_the_starts_without_a_planner_route():
-    """``AwareProgress(tight_keep=p)`` on no_return: every start is judged again with a fresh planner as it is drawn;
-    a start with no one-way route out of R0 on the planner's grid is always kept, one with a route is the only
-    kind redrawn, and at p = 1 (or through ``detour_keep``) nothing is. Layouts 250082 (its way out grazes a wall,
-    ``scripts/no_return_routes.py``) and 250083 (it does not)."""
-    import gymnasium as gym
-
-    from safedec_env.nav.envs.aware_oracle import AwareOraclePolicy
-    from safedec_env.nav.training.shaping import AwareProgress
-    from safedec_env.wrapper import SafeDecWrapper
-
-    def draws(**keep):
-        env = SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec="no_return", max_steps=30,
-                                      layout_seeds=[250082, 250083]), spec="env", mode="hcd", margin=0.02)
-        tight, inner_reset = [], env.reset
-
-        def judged(**kwargs):
-            out = inner_reset(**kwargs)
-            planner = AwareOraclePolicy(env)
-            tight.append(planner.phase == "inside" and planner.route_cost() is None)
-            return out
-
-        env.reset = judged
-        curriculum = AwareProgress(env, **keep)
-        kept = [len(tight) for _ in range(1) if curriculum.reset(seed=5) is not None]
-        kept += [len(tight) for _ in range(11) if curriculum.reset() is not None]
-        assert curriculum.kept == 12 and curriculum.drawn == len(tight)
-        return tight, {k - 1 for k in kept}  # the index of each kept draw
-
-    tight, kept = draws(tight_keep=0.2)
-    redrawn = set(range(len(tight))) - kept
-    assert redrawn and any(tight) and not any(tight[i] for i in redrawn)
-    assert sum(tight[i] for i in kept) > sum(tight) / len(tight) * len(kept)  # kept starts are tight more often
-    for keep in ({}, {"detour_keep": 0.1}):
-        tight, kept = draws(**keep)
-        assert len(tight) == len(kept) == 12
-    with pytest.raises(ValueError, match="tight_keep"):
-        AwareProgress(SafeDecWrapper(gym.make("safedec_env/SafeNav-v0", spec="no_return"), spec="env", mode="hcd"),
-                      tight_keep=1.5)
 
 
 def test_ppo_lag_takes_the_curriculum_but_not_the_shaping(tmp_path):

@@ -69,11 +69,11 @@ def make_env(family: str, method: str, base: Any, args: Any, rank: int, margin: 
     rewarded = shielded
     # ppo-lag's reward is the env's (the Lagrangian term is added on the vector env); the curriculum only redraws starts
     shaped = method == "ppo-spec" and (args.shaping == "aware" or args.cost_coef > 0)
-    if shaped or args.detour_keep < 1 or args.tight_keep < 1:
+    if shaped or args.detour_keep < 1:
         from .shaping import AwareProgress
 
         rewarded = AwareProgress(shielded, aware=shaped and args.shaping == "aware", cost_coef=args.cost_coef if shaped else 0.0,
-                                 detour_keep=args.detour_keep, tight_keep=args.tight_keep)
+                                 detour_keep=args.detour_keep)
     env = Monitor(SpecVector(rewarded, base, shielded), info_keywords=("success",))
     env.reset(seed=TRAIN_LAYOUT_SEED + args.seed * 100 + rank)
     return env
@@ -284,8 +284,6 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     p.add_argument("--cost-coef", type=float, default=0.0, help="ppo-spec: reward less this times info['cost'] (beside the mask)")
     p.add_argument("--detour-keep", type=float, default=1.0,
                    help="ppo-spec: keep an episode that forces no detour with this probability, else redraw (shaping.py)")
-    p.add_argument("--tight-keep", type=float, default=1.0,
-                   help="keep no_return starts with a route on the planner's grid with this probability (the rest graze walls)")
     p.add_argument("--route", choices=ROUTES, default=None,
                    help="where the vector's route terms are measured (spec_vector.py; default: --init's, else blind)")
     p.add_argument("--init", default=None, help="continue from this spec-vector policy's actor (ppo-spec, ppo-lag or a .npz)")
@@ -302,9 +300,8 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     for name in ("timesteps", "n_steps", "batch_size", "epochs", "layout_pool", "max_steps"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
-    for name in ("detour_keep", "tight_keep"):
-        if not (np.isfinite(getattr(args, name)) and 0 < getattr(args, name) <= 1):
-            p.error(f"--{name.replace('_', '-')} must be a probability in (0, 1]")
+    if not (np.isfinite(args.detour_keep) and 0 < args.detour_keep <= 1):
+        p.error("--detour-keep must be a probability in (0, 1]")
     if args.method == "ppo-lag" and (args.shaping != "blind" or args.cost_coef > 0):
         p.error("--shaping and --cost-coef are ppo-spec's; ppo-lag learns from the env's reward less lambda * info['cost']")
     if args.critic_warmup < 0:

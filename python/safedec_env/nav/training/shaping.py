@@ -20,13 +20,8 @@ violations out; what remains is the model's error at the mask's edge).
 ``detour_keep`` < 1 is a curriculum: an episode whose start forces no detour (avoid, ordered, geofence:
 the region-aware route from the start is within 2 % of the region-blind one, ``scripts/detour_analysis.py``'s
 "no detour" bin) is kept with that probability and otherwise redrawn at reset, so training meets the
-detour episodes (one in five on the evaluation seeds) more often. ``no_return`` is not redrawn by it (its
+detour episodes (one in five on the evaluation seeds) more often. ``no_return`` is never redrawn (its
 forbidden area exists only once the base has left R0).
-
-``tight_keep`` < 1 is no_return's curriculum: a start with a one-way route on the planner's grid (walls grown by
-the robot's radius and 6 cm, or the collision grid's 3 cm; :class:`AwareOraclePolicy`) is kept with that
-probability, so training meets more of the starts whose way out of R0 grazes a wall (17 of the 600 tuning
-layouts; docs/training.md, "Session 15"), where a contact next to R0 leaves the shield only ``end``.
 """
 
 from __future__ import annotations
@@ -47,16 +42,13 @@ class AwareProgress(gym.Wrapper):
 
     Wraps the shielded env (a :class:`~safedec_env.wrapper.SafeDecWrapper` around SafeNav)."""
 
-    def __init__(self, env: gym.Env, aware: bool = True, cost_coef: float = 0.0, detour_keep: float = 1.0,
-                 tight_keep: float = 1.0):
+    def __init__(self, env: gym.Env, aware: bool = True, cost_coef: float = 0.0, detour_keep: float = 1.0):
         super().__init__(env)
         if not (np.isfinite(cost_coef) and cost_coef >= 0):
             raise ValueError(f"cost_coef must be a finite number >= 0, got {cost_coef}")
-        for name, keep in (("detour_keep", detour_keep), ("tight_keep", tight_keep)):
-            if not (np.isfinite(keep) and 0 < keep <= 1):
-                raise ValueError(f"{name} must be a probability in (0, 1], got {keep}")
+        if not (np.isfinite(detour_keep) and 0 < detour_keep <= 1):
+            raise ValueError(f"detour_keep must be a probability in (0, 1], got {detour_keep}")
         self.aware, self.cost_coef, self.detour_keep = bool(aware), float(cost_coef), float(detour_keep)
-        self.tight_keep = float(tight_keep)
         self._rng = np.random.default_rng(0)
         #: resets drawn / kept (the curriculum's counts)
         self.drawn = self.kept = 0
@@ -86,24 +78,16 @@ class AwareProgress(gym.Wrapper):
         route, blind = self.planner.route_cost(), self.planner.blind_route_cost()
         return route is None or not np.isfinite(route) or (blind > 0 and route / blind >= 1.02)
 
-    def tight_exit(self) -> bool:
-        """Whether the no_return episode just reset has no one-way route out of R0 on the planner's grid."""
-        return self.planner.phase == "inside" and self.planner.route_cost() is None
-
-    def _redraw(self) -> bool:
-        if self.env.unwrapped.spec_name == "no_return":
-            return self.tight_keep < 1 and not self.tight_exit() and self._rng.random() >= self.tight_keep
-        return self.detour_keep < 1 and not self.forces_detour() and self._rng.random() >= self.detour_keep
-
     def reset(self, **kwargs):
         if kwargs.get("seed") is not None:
             self._rng = np.random.default_rng(kwargs["seed"])
         obs, info = self.env.reset(**kwargs)
         self.drawn += 1
-        kwargs.pop("seed", None)  # redraws continue the env's generator
-        while self._redraw():
-            obs, info = self.env.reset(**kwargs)
-            self.drawn += 1
+        if self.detour_keep < 1:
+            kwargs.pop("seed", None)  # redraws continue the env's generator
+            while not self.forces_detour() and self._rng.random() >= self.detour_keep:
+                obs, info = self.env.reset(**kwargs)
+                self.drawn += 1
         self.kept += 1
         self._prev_blind, aware, self._phase = self._distances()
         self._prev_aware = aware if np.isfinite(aware) else self._prev_blind
