@@ -1,14 +1,12 @@
 """The ceiling of a model that predicts contact: ``ppo-spec`` on no_return under ``hcd_novel`` with each action's next
-state simulated on the env itself (``SimulationLookahead``: exact lookahead, so a contact is neither a fault nor a
+state simulated on the env itself (``dynamics="simulate"``: exact lookahead, so a contact is neither a fault nor a
 surprise), margin 0, episode ``i`` of ``--seed S`` on the stream ``[S, i]`` as ``safedec eval`` runs it
 (docs/training.md, "Session 15").
 
     python scripts/exact_lookahead.py --seed 250000 --first 0 --last 599
 
-Two things are worked round here and left for the library (the session-15 note on issue 22): SafeNav's snapshot
-does not cover its per-step scratch buffers (``_state_buffer``, the ray buffers, the waypoint memo), which the
-restore check takes for state, so the check is off (``verify=0``); and the spec-vector policy reads the pose from
-the dynamics, which a ``SimulationLookahead`` does not declare, so it is set on it.
+The restore check runs as ``dynamics="simulate"`` has it (each episode's first steps; SafeNav declares its
+per-step buffers in ``safedec_scratch``), and the spec-vector policy reads the pose given to the wrapper.
 """
 
 from __future__ import annotations
@@ -20,7 +18,6 @@ import gymnasium as gym
 
 import safedec_env as sd
 from safedec_env.nav.eval import EvalConfig, _env_kwargs, _StepTimer, run_episode
-from safedec_env.simulation import SimulationLookahead
 from safedec_env.wrapper import SafeDecWrapper
 
 POSE = sd.Pose(position=(0, 1), heading=2)
@@ -36,9 +33,7 @@ def main() -> None:
     cfg = EvalConfig(specs=("no_return",), modes=("hcd_novel",), policy=args.policy, seed=args.seed,
                      episodes=args.last + 1).validated()
     timer = _StepTimer(gym.make("safedec_env/SafeNav-v0", spec="no_return", **_env_kwargs(cfg)))
-    env = SafeDecWrapper(timer, spec="env", dynamics=SimulationLookahead(timer, verify=0), config=cfg.cell_shield("hcd_novel"),
-                         pose=POSE)
-    env.dynamics.pose = POSE
+    env = SafeDecWrapper(timer, spec="env", dynamics="simulate", config=cfg.cell_shield("hcd_novel"), pose=POSE)
     for i in range(args.first, args.last + 1):
         ep = run_episode(cfg, "no_return", "hcd_novel", i, env=(env, timer))
         print(json.dumps({"seed": ep.seed, "success": ep.success, "satisfied": ep.satisfied, "length": ep.length,

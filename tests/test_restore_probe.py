@@ -139,3 +139,34 @@ def test_a_forgotten_attribute_is_named_by_the_quick_probe_and_by_the_walk(deep)
     with pytest.raises(IncompleteSnapshotError, match=r"`env\.ticks` was 0, is 2"):
         model.check_restore()
     assert model._quick is (deep == 0)  # a chain too deep to pickle: the walk, from then on
+
+
+class Buffered(Counter):
+    """A toy env with a scratch buffer that each step writes before it reads it (its snapshot leaves it out)."""
+
+    def __init__(self, deep=0):
+        super().__init__(deep)
+        self.buffer = np.zeros(3)
+
+    def step(self, a):
+        self.buffer[:] = self.position + (1.0 if a else -1.0)  # written, then read
+        self.position = float(self.buffer[0])
+
+    def safedec_snapshot(self):
+        return self.position
+
+
+class DeclaredBuffer(Buffered):
+    safedec_scratch = ("buffer",)
+
+
+@pytest.mark.parametrize("deep", [0, 5000])
+def test_declared_scratch_is_not_compared_and_the_rest_still_is(deep):
+    with pytest.raises(IncompleteSnapshotError, match=r"`env\.buffer"):
+        SimulationLookahead(Buffered(deep)).check_restore()
+    SimulationLookahead(DeclaredBuffer(deep)).check_restore()  # the same env, its buffer declared: nothing missed
+    wrong = DeclaredBuffer(deep)
+    wrong.position = 2.0
+    wrong.safedec_restore = lambda snap: setattr(wrong, "position", snap + 0.5)  # a wrong restore: still caught
+    with pytest.raises(IncompleteSnapshotError, match=r"`(env\.position|state\[0\])"):
+        SimulationLookahead(wrong).check_restore()

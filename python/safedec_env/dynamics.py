@@ -32,7 +32,10 @@ unwrapped env:
 - ``safedec_snapshot() -> object``: everything needed to continue exactly
   from here (simulator state, counters, RNG state);
 - ``safedec_restore(snapshot)``: go back to a snapshot, after which
-  ``step`` gives bit-identical results.
+  ``step`` gives bit-identical results;
+- optionally, a class attribute ``safedec_scratch``: names of attributes
+  that are not state (buffers and memo caches rewritten before they are
+  read), which the restore check then does not compare.
 
 Lookahead steps the *unwrapped* env (so outer wrappers such as ``TimeLimit``
 never see the simulated steps) and restores it before returning.

@@ -8,7 +8,8 @@ their bytes; other objects by their type and attributes; an object reached a sec
 was first seen at, so shared objects must stay shared). Numbers compare by value whatever their type and
 a sequence whatever its kind (a snapshot may give back the agent's position as a tuple of ints where the
 env had an array), so only what the env *is* can differ, not how a snapshot spelled it. Rendering, spaces and
-code are not the env's dynamic state and are skipped. Two probes differ exactly where restoring a snapshot
+code are not the env's dynamic state and are skipped, and so are the attributes a class names in
+``safedec_scratch`` (buffers and memo caches it rewrites before it reads them, which a restore need not put back). Two probes differ exactly where restoring a snapshot
 did not put the env back.
 
 The lookahead takes its probes quickly (:func:`quick_probe`): what the walk would read, pickled by the C
@@ -120,6 +121,8 @@ def _attributes(obj: Any) -> Dict[str, Any]:
     for slot in getattr(type(obj), "__slots__", ()):
         if hasattr(obj, slot):
             attributes[slot] = getattr(obj, slot)
+    for name in getattr(type(obj), "safedec_scratch", ()):
+        attributes.pop(name, None)
     return attributes
 
 

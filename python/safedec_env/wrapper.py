@@ -291,6 +291,8 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # what the model declares of its state (novelty, fault rule), else the pose= option
         pose, given_pose = getattr(self.dynamics, "pose", None), options.pop("pose", None)
         pose = given_pose if pose is None else pose
+        #: what the shield reads positions and headings with (``sd.Pose``): the model's own, else ``pose=``; or None
+        self.pose = pose
         settings, calibration = _shield_config(schema, options, env, self.dynamics, native, pose, self._spec_source, state_fn)
         #: the shield's settings (``sd.ShieldConfig``): every episode's Shield is built from them
         self.shield_config = settings

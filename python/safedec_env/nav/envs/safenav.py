@@ -279,6 +279,10 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         self._ray_geomid = np.zeros(self.n_rays, dtype=np.int32)
         self._ray_dist = np.zeros(self.n_rays)
 
+    #: not state (the restore check of ``dynamics="simulate"`` skips them): the integration-state buffer and the
+    #: ray buffers are written before every read, and the waypoint memo is a cache of the fields it holds
+    safedec_scratch = ("_state_buffer", "_ray_vec", "_ray_geomid", "_ray_dist", "_waypoints")
+
     # ------------------------------------------------------------------ setup
     _path_cap = 100.0
 

@@ -64,7 +64,7 @@ def spec_vector(obs: np.ndarray, lidar: np.ndarray, progress: np.ndarray, robust
 
 
 def reader_of(shielded: Any) -> SpecFeatureReader:
-    return SpecFeatureReader(shielded, shielded.dynamics.pose, lidar_bins=LIDAR_BINS, progress_size=READ_PROGRESS)
+    return SpecFeatureReader(shielded, shielded.pose, lidar_bins=LIDAR_BINS, progress_size=READ_PROGRESS)
 
 
 def check_route(route: str) -> str:
