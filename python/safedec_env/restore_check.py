@@ -9,8 +9,8 @@ was first seen at, so shared objects must stay shared). Numbers compare by value
 a sequence whatever its kind (a snapshot may give back the agent's position as a tuple of ints where the
 env had an array), so only what the env *is* can differ, not how a snapshot spelled it. Rendering, spaces and
 code are not the env's dynamic state and are skipped, and so are the attributes a class names in
-``safedec_scratch`` (buffers and memo caches it rewrites before it reads them, which a restore need not put back). Two probes differ exactly where restoring a snapshot
-did not put the env back.
+``safedec_scratch`` (buffers and memo caches it rewrites before it reads them, which a restore need not put
+back). Two probes differ exactly where restoring a snapshot did not put the env back.
 
 The lookahead takes its probes quickly (:func:`quick_probe`): what the walk would read, pickled by the C
 pickler in one pass, every object as its class name and attributes (so an object's own ``__reduce__`` can
