@@ -14,13 +14,8 @@ from __future__ import annotations
 import argparse
 import json
 
-import gymnasium as gym
-
-import safedec_env as sd
-from safedec_env.nav.eval import EvalConfig, _env_kwargs, _StepTimer, run_episode
-from safedec_env.wrapper import SafeDecWrapper
-
-POSE = sd.Pose(position=(0, 1), heading=2)
+from safedec_env.nav.envs.safenav import UNICYCLE
+from safedec_env.nav.eval import EvalConfig, make_env, run_episode
 
 
 def main() -> None:
@@ -32,10 +27,10 @@ def main() -> None:
     args = p.parse_args()
     cfg = EvalConfig(specs=("no_return",), modes=("hcd_novel",), policy=args.policy, seed=args.seed,
                      episodes=args.last + 1).validated()
-    timer = _StepTimer(gym.make("safedec_env/SafeNav-v0", spec="no_return", **_env_kwargs(cfg)))
-    env = SafeDecWrapper(timer, spec="env", dynamics="simulate", config=cfg.cell_shield("hcd_novel"), pose=POSE)
+    # the pose SafeNav's own model declares (x, y, heading), which a simulation cannot know
+    pair = make_env(cfg, "no_return", "hcd_novel", dynamics="simulate", pose=UNICYCLE.pose)
     for i in range(args.first, args.last + 1):
-        ep = run_episode(cfg, "no_return", "hcd_novel", i, env=(env, timer))
+        ep = run_episode(cfg, "no_return", "hcd_novel", i, env=pair)
         print(json.dumps({"seed": ep.seed, "success": ep.success, "satisfied": ep.satisfied, "length": ep.length,
                           "dead_ends": ep.dead_ends, "robustness": round(ep.robustness, 4)}), flush=True)
 

@@ -267,13 +267,14 @@ class _StepTimer(gym.Wrapper):
         return out
 
 
-def make_env(config: EvalConfig, spec: str, mode: str) -> Tuple[Any, _StepTimer]:
-    """SafeNav with ``spec``'s random regions, shielded in ``mode`` by the wrapper."""
+def make_env(config: EvalConfig, spec: str, mode: str, **wrapper: Any) -> Tuple[Any, _StepTimer]:
+    """SafeNav with ``spec``'s random regions, shielded in ``mode`` by the wrapper (``wrapper``: more of its
+    arguments, e.g. ``dynamics="simulate"`` for ``scripts/exact_lookahead.py``)."""
     import safedec_env  # noqa: F401  (registers SafeNav-v0)
     from safedec_env.wrapper import SafeDecWrapper
 
     timer = _StepTimer(gym.make("safedec_env/SafeNav-v0", spec=spec, **_env_kwargs(config)))
-    return SafeDecWrapper(timer, spec="env", config=config.cell_shield(mode)), timer
+    return SafeDecWrapper(timer, spec="env", config=config.cell_shield(mode), **wrapper), timer
 
 
 #: Decisions whose uniforms are drawn at once (another block when an episode uses them up).
