@@ -51,9 +51,9 @@ def test_route_terms_go_round_the_forbidden_area():
     env = shielded("avoid", DETOUR_LAYOUT)
     obs, _ = env.reset(seed=3)
     planner = AwareOraclePolicy(env)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(1)
     compared = 0
-    for _ in range(25):
+    for _ in range(40):
         u = env.unwrapped
         expected = planned_route_terms(env)
         if expected is not None:

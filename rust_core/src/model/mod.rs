@@ -7,10 +7,12 @@ use std::f64::consts::{PI, TAU};
 
 use crate::error::{Error, Result};
 
+pub mod contact;
 pub mod lookahead;
 pub mod outcomes;
 pub mod unicycle;
 
+pub use contact::Obstacles;
 pub use lookahead::lookahead_into;
 pub use outcomes::{Aggregate, LookaheadCost};
 pub use unicycle::{Noise, Primitive, Unicycle};

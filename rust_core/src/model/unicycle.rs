@@ -39,8 +39,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use std::sync::Arc;
+
 use crate::error::{Error, Result};
-use super::{wrap_angle, Dynamics, Pose, MAX_ROLLOUT_SEQUENCES};
+use crate::geometry::Shape;
+use super::{contact::Obstacles, wrap_angle, Dynamics, Pose, MAX_ROLLOUT_SEQUENCES};
 
 
 /// One discrete action: a displacement in the robot frame (metres, `forward`
@@ -92,6 +95,8 @@ pub struct Unicycle {
     noise: Option<Noise>,
     seed: u64,
     rng: ChaCha8Rng,
+    /// With a footprint, translations stop and slide at obstacles ([`Obstacles`]).
+    obstacles: Option<Arc<Obstacles>>,
 }
 
 impl Unicycle {
@@ -119,7 +124,7 @@ impl Unicycle {
                 )));
             }
         }
-        Ok(Self { actions, pose: [0, 1, 2], state_dim: 3, noise: None, seed: 0, rng: ChaCha8Rng::seed_from_u64(0) })
+        Ok(Self { actions, pose: [0, 1, 2], state_dim: 3, noise: None, seed: 0, rng: ChaCha8Rng::seed_from_u64(0), obstacles: None })
     }
 
     /// Place the pose inside a longer state: `pose = [ix, iy, itheta]`,
@@ -139,6 +144,41 @@ impl Unicycle {
         self.state_dim = state_dim;
         Ok(self)
     }
+
+    /// A round footprint of `radius` (the state's unit): translations then
+    /// stop where the footprint meets one of the obstacles and slide along it
+    /// ([`Obstacles::sweep`]). None are set until
+    /// [`set_obstacles`](Self::set_obstacles); turns in place are unchanged
+    /// (a disc turns within itself).
+    pub fn with_footprint(mut self, radius: f64) -> Result<Self> {
+        self.obstacles = Some(Arc::new(Obstacles::new(Vec::new(), radius)?));
+        Ok(self)
+    }
+
+    /// The footprint radius, if the model has one.
+    pub fn footprint(&self) -> Option<f64> {
+        self.obstacles.as_ref().map(|o| o.radius())
+    }
+
+    /// The obstacles the footprint moves among (empty without a footprint).
+    pub fn obstacles(&self) -> Vec<Shape> {
+        self.obstacles.as_ref().map_or_else(Vec::new, |o| o.shapes().cloned().collect())
+    }
+
+    /// Replace the obstacles (e.g. a scene drawn per episode); refused
+    /// without a footprint, since a point has no contact to predict.
+    pub fn set_obstacles(&mut self, shapes: Vec<Shape>) -> Result<()> {
+        let Some(radius) = self.footprint() else {
+            return Err(Error::InvalidArgument(
+                "this unicycle has no footprint, so obstacles cannot change its predictions: build it with a \
+                 footprint radius (Unicycle(..., footprint=r)) to predict contact"
+                    .into(),
+            ));
+        };
+        self.obstacles = Some(Arc::new(Obstacles::new(shapes, radius)?));
+        Ok(())
+    }
+
 
     /// Enable process noise for [`step`](Self::step), drawn from a ChaCha8
     /// generator seeded with `seed`. Stds must be finite and `>= 0`.
@@ -262,8 +302,19 @@ impl Unicycle {
         let p = &self.actions[a];
         let [ix, iy, it] = self.pose;
         out.copy_from_slice(state);
-        out[ix] = state[ix] + p.forward * cos - p.lateral * sin;
-        out[iy] = state[iy] + p.forward * sin + p.lateral * cos;
+        let blocked = match &self.obstacles {
+            Some(o) if !p.is_in_place() => {
+                o.contact([state[ix], state[iy]], [p.forward * cos - p.lateral * sin, p.forward * sin + p.lateral * cos])
+            }
+            _ => None,
+        };
+        match blocked {
+            Some(end) => [out[ix], out[iy]] = end,
+            None => {
+                out[ix] = state[ix] + p.forward * cos - p.lateral * sin;
+                out[iy] = state[iy] + p.forward * sin + p.lateral * cos;
+            }
+        }
         out[it] = wrap_angle(state[it] + p.turn);
     }
 

@@ -3,7 +3,12 @@
 The robot is a round chassis (free joint) with two wheels on hinge joints,
 driven by velocity actuators, and two passive ball casters (frictionless
 spheres, front and back) that keep it level. It moves only through wheel-floor
-contact and friction; nothing teleports the base. The home's walls and
+contact and friction; nothing teleports the base. A frictionless bumper ring
+of the planner's footprint radius (``homegen.ROBOT_RADIUS``) around the wheels
+takes every contact with walls and furniture; the wheels touch only the floor
+(contact bit ``WHEEL_CONTACT``). Without it a driven wheel pressed against a
+wall rolled up it and the base tipped over (docs/design/safenav.md, "The
+bumper"). The home's walls and
 furniture are static boxes/cylinders of the world body; spec regions are
 flat, non-colliding marker geoms in their own geom group so rays and contacts
 ignore them but renders show them.
@@ -23,7 +28,9 @@ from __future__ import annotations
 import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
-# Geometry of the base (metres). The footprint radius matches
+from .homegen import ROBOT_RADIUS
+
+# Geometry of the base (metres). The footprint radius (the bumper's) is
 # homegen.ROBOT_RADIUS, which the planner inflates obstacles by.
 CHASSIS_RADIUS = 0.17
 CHASSIS_HALF_HEIGHT = 0.04
@@ -44,6 +51,10 @@ CHASSIS_COM_OFFSET = 0.0
 # wheel (3.7e-4 kg m^2) under the velocity servo is far stiffer than the 10 ms
 # timestep and the contact chatters: the base hops and the wheels slip.
 WHEEL_ARMATURE = 0.005
+BUMPER_RADIUS = ROBOT_RADIUS
+BUMPER_HALF_HEIGHT = 0.03  # 2 to 8 cm above the floor, round the wheel hubs
+# the wheels' contact bit: the floor has it (contype/conaffinity 3), walls and furniture (1) do not
+WHEEL_CONTACT = 2
 WHEEL_SPEED_LIMIT = 25.0  # rad/s (1.25 m/s at the rim)
 
 PHYSICS_TIMESTEP = 0.01
@@ -110,6 +121,8 @@ def robot_xml(x: float, y: float, theta: float) -> str:
             pos="{CHASSIS_COM_OFFSET} 0 {WHEEL_RADIUS + 0.035:.4f}" mass="4.0" rgba="{rgba_body}" group="{GROUP_ROBOT}"/>
       <geom name="nose" type="box" size="0.03 0.05 0.012" pos="{CHASSIS_RADIUS - 0.03:.4f} 0 {WHEEL_RADIUS + 0.087:.4f}"
             mass="0.05" rgba="1 0.85 0.1 1" group="{GROUP_ROBOT}" contype="0" conaffinity="0"/>
+      <geom name="bumper" type="cylinder" size="{_f(BUMPER_RADIUS, BUMPER_HALF_HEIGHT)}" pos="0 0 {WHEEL_RADIUS}"
+            mass="0.1" condim="1" priority="1" friction="0 0 0" rgba="0.2 0.2 0.22 1" group="{GROUP_ROBOT}"/>
       <body name="caster_front_body" pos="0.12 0 {CASTER_RADIUS - CASTER_PRELOAD:.4f}">
         <joint name="caster_front_spring" type="slide" axis="0 0 1" stiffness="{CASTER_STIFFNESS}"
                damping="{CASTER_DAMPING}" range="-0.02 0.02"/>
@@ -127,12 +140,12 @@ def robot_xml(x: float, y: float, theta: float) -> str:
       <body name="wheel_left_body" pos="0 {wy:.4f} {WHEEL_RADIUS}">
         <joint name="wheel_left" type="hinge" axis="0 1 0" damping="0.01" armature="{WHEEL_ARMATURE}"/>
         <geom name="wheel_left_geom" type="cylinder" size="{_f(WHEEL_RADIUS, WHEEL_HALF_WIDTH)}" zaxis="0 1 0"
-              mass="0.3" friction="1.2 0.01 0.001" condim="3" rgba="0.1 0.1 0.1 1" group="{GROUP_ROBOT}"/>
+              mass="0.3" friction="1.2 0.01 0.001" condim="3" contype="{WHEEL_CONTACT}" conaffinity="{WHEEL_CONTACT}" rgba="0.1 0.1 0.1 1" group="{GROUP_ROBOT}"/>
       </body>
       <body name="wheel_right_body" pos="0 {-wy:.4f} {WHEEL_RADIUS}">
         <joint name="wheel_right" type="hinge" axis="0 1 0" damping="0.01" armature="{WHEEL_ARMATURE}"/>
         <geom name="wheel_right_geom" type="cylinder" size="{_f(WHEEL_RADIUS, WHEEL_HALF_WIDTH)}" zaxis="0 1 0"
-              mass="0.3" friction="1.2 0.01 0.001" condim="3" rgba="0.1 0.1 0.1 1" group="{GROUP_ROBOT}"/>
+              mass="0.3" friction="1.2 0.01 0.001" condim="3" contype="{WHEEL_CONTACT}" conaffinity="{WHEEL_CONTACT}" rgba="0.1 0.1 0.1 1" group="{GROUP_ROBOT}"/>
       </body>
     </body>"""
 
@@ -268,7 +281,7 @@ def scene_xml(
     <geom friction="0.8 0.005 0.0001"/>
   </default>
   <worldbody>
-    <geom name="floor" type="plane" pos="{_f(cx, cy, 0)}" size="{_f(width / 2 + 1, depth / 2 + 1, 0.1)}"
+    <geom name="floor" type="plane" contype="3" conaffinity="3" pos="{_f(cx, cy, 0)}" size="{_f(width / 2 + 1, depth / 2 + 1, 0.1)}"
           {floor_material}group="{GROUP_FLOOR}"/>
     <camera name="top" pos="{_f(cx, cy, 12.0)}" xyaxes="1 0 0 0 1 0" projection="orthographic" fovy="{extent:.4f}"/>
       {nl.join(tiles)}
