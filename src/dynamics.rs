@@ -39,6 +39,12 @@ use crate::arrays::{read_obj, shape_str, write};
 /// from a generator seeded with `seed` (None: a random seed, kept for
 /// pickling): it is the "true" system of the noisy-dynamics ablation.
 ///
+/// `footprint=r`: the base is a disc of radius `r` (the state's unit) that
+/// stops where it meets an obstacle and slides along it (a frictionless
+/// bumper; turns in place are unchanged). The obstacles are set with
+/// `with_obstacles` (a copy), or per episode by `SafeDecWrapper` from the
+/// env's `safedec_obstacles()`; docs/wrap_your_env.md, "Contact".
+///
 /// >>> import math, safedec_env as sd
 /// >>> model = sd.Unicycle(actions=[{"name": "ahead", "forward": 0.25}, {"name": "left", "turn": math.pi / 6},
 /// ...                              {"name": "stop"}])
@@ -48,6 +54,10 @@ use crate::arrays::{read_obj, shape_str, write};
 /// [1, 2]
 /// >>> model([0.0, 0.0, 0.0], 1)[2].round(4)          # left: 30 deg
 /// np.float64(0.5236)
+/// >>> walled = sd.Unicycle(actions=[{"name": "ahead", "forward": 0.25}], footprint=0.2).with_obstacles(
+/// ...     [{"type": "box", "min": [0.3, -1.0], "max": [1.0, 1.0]}])
+/// >>> walled.predict([0.0, 0.0, 0.0])[0].round(6).tolist()   # stops with its rim at the wall
+/// [0.1, 0.0, 0.0]
 #[pyclass(module = "safedec_env._core", name = "Unicycle")]
 pub struct PyUnicycle {
     inner: Unicycle,
@@ -80,8 +90,8 @@ impl PyUnicycle {
 impl PyUnicycle {
     #[new]
     #[pyo3(
-        signature = (actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None),
-        text_signature = "(actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None)"
+        signature = (actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None, footprint=None),
+        text_signature = "(actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None, footprint=None)"
     )]
     fn new(
         py: Python<'_>,
@@ -90,6 +100,7 @@ impl PyUnicycle {
         state_dim: usize,
         noise: Option<(f64, f64)>,
         seed: Option<u64>,
+        footprint: Option<f64>,
     ) -> PyResult<Self> {
         let (ix, iy, it) = pose_indices;
         let table = value::action_table(&actions.map_or(Ok(serde_json::Value::Null), to_json)?).py()?;
@@ -102,6 +113,29 @@ impl PyUnicycle {
         if let Some((translation_std, rotation_std)) = noise {
             inner = inner.with_noise(Noise { translation_std, rotation_std }, seed).py()?;
         }
+        if let Some(radius) = footprint {
+            inner = inner.with_footprint(radius).py()?;
+        }
+        Ok(Self { inner })
+    }
+
+    /// The footprint radius (None: a point, which meets nothing).
+    #[getter]
+    fn footprint(&self) -> Option<f64> {
+        self.inner.footprint()
+    }
+
+    /// The obstacles the footprint moves among, as region dicts (a copy).
+    #[getter]
+    fn obstacles<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyAny>>> {
+        self.inner.obstacles().iter().map(|s| json_to_py(py, &value::region_value(s))).collect()
+    }
+
+    /// A copy of this model among `obstacles` (a list of region dicts, as
+    /// the spec's regions: boxes, circles, convex polygons). Needs a footprint.
+    fn with_obstacles(&self, obstacles: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let mut inner = self.inner.clone();
+        inner.set_obstacles(read_obstacles(obstacles)?).py()?;
         Ok(Self { inner })
     }
 
@@ -258,13 +292,29 @@ impl PyUnicycle {
         let py = slf.py();
         let this = slf.borrow();
         let (seed, word_pos) = this.inner.rng_state();
-        let args = (this.actions(py)?, this.pose_indices(), this.inner.state_dim(), this.noise(), seed);
-        let state = (seed, word_pos);
+        let args = (this.actions(py)?, this.pose_indices(), this.inner.state_dim(), this.noise(), seed, this.footprint());
+        let state = (seed, word_pos, this.obstacles(py)?);
         (slf.get_type(), args, state).into_pyobject(py)
     }
 
-    fn __setstate__(&mut self, state: (u64, u128)) {
+    fn __setstate__(&mut self, state: (u64, u128, Bound<'_, PyAny>)) -> PyResult<()> {
         self.inner.set_rng_state(state.0, state.1);
+        if self.inner.footprint().is_some() {
+            self.inner.set_obstacles(read_obstacles(&state.2)?).py()?;
+        }
+        Ok(())
+    }
+}
+
+/// Obstacles from Python: a list of region dicts.
+pub(crate) fn read_obstacles(obstacles: &Bound<'_, PyAny>) -> PyResult<Vec<safedec_core::geometry::Shape>> {
+    match to_json(obstacles)? {
+        serde_json::Value::Array(items) => {
+            items.iter().enumerate().map(|(i, v)| value::region(&format!("obstacle {i}"), v).py()).collect()
+        }
+        _ => Err(to_py(Error::WrongType(
+            "obstacles must be a list of region dicts, e.g. [{\"type\": \"box\", \"min\": [x0, y0], \"max\": [x1, y1]}]".into(),
+        ))),
     }
 }
 

@@ -219,6 +219,18 @@ impl PyShield {
         self.settings.config.clone()
     }
 
+    /// Replace the obstacles of the shield's unicycle (one with a footprint):
+    /// a list of region dicts, e.g. the scene of a new episode.
+    fn set_obstacles(&mut self, obstacles: &Bound<'_, PyAny>) -> PyResult<()> {
+        let shapes = crate::dynamics::read_obstacles(obstacles)?;
+        self.inner.set_obstacles(shapes.clone()).py()?;
+        // the settings rebuild the shield when it is pickled: they carry the scene it is in now
+        if let Some(u) = self.settings.unicycle.as_mut() {
+            u.set_obstacles(shapes).py()?;
+        }
+        Ok(())
+    }
+
     /// Start a new episode; with `spec`, under that spec (e.g. this episode's regions).
     #[pyo3(signature = (spec=None))]
     fn reset(&mut self, py: Python<'_>, spec: Option<&PySpec>) -> PyResult<()> {

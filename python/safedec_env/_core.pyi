@@ -159,7 +159,8 @@ class Unicycle:
     (-pi, pi]. `predict`, `rollout`, `rollout_all`, `predict_batch` and
     calling the object are noise-free; only `step` draws the optional
     Gaussian noise (translation_std m on x and y, rotation_std rad on theta)
-    from a generator seeded with `seed`.
+    from a generator seeded with `seed`. With `footprint=r` the base is a
+    disc that stops at the obstacles (`with_obstacles`) and slides along them.
     """
 
     def __new__(
@@ -170,7 +171,14 @@ class Unicycle:
         state_dim: int = 3,
         noise: tuple[float, float] | None = None,
         seed: int | None = None,
+        footprint: float | None = None,
     ) -> Unicycle: ...
+    @property
+    def footprint(self) -> float | None: ...
+    @property
+    def obstacles(self) -> list[dict[str, Any]]: ...
+    def with_obstacles(self, obstacles: Sequence[Mapping[str, Any]]) -> Unicycle:
+        """A copy among these obstacles (region dicts); needs a footprint."""
     @property
     def n_actions(self) -> int: ...
     @property
@@ -471,6 +479,8 @@ class Shield:
     ) -> Shield: ...
     @property
     def config(self) -> ShieldConfig: ...
+    def set_obstacles(self, obstacles: Sequence[Mapping[str, Any]]) -> None:
+        """Replace the obstacles of the shield's unicycle (one with a footprint)."""
     def reset(self, spec: Spec | None = None) -> None: ...
     def commit(self, state: _ArrayLike) -> float: ...
     def observe(

@@ -135,12 +135,21 @@ def dynamics_model(env: gym.Env, dynamics: Any, n_actions: int, start: int) -> A
                 "pass dynamics= (a safedec_env.Unicycle, a function f(state, action) -> next_state, "
                 "or 'simulate' for exact lookahead if the env can save and restore its state)"
             )
-        return Unicycle(actions=list(table))
+        return Unicycle(actions=list(table), footprint=getattr(u, "safedec_footprint", None))
     if isinstance(dynamics, str):
         if dynamics != "simulate":
             raise InvalidArgumentError(f"dynamics must be a model or 'simulate', got {dynamics!r}")
         dynamics = u
     return as_dynamics(dynamics, n_actions, actions=[start + i for i in range(n_actions)])
+
+
+def episode_obstacles(unwrapped: Any, model: Any) -> Optional[list]:
+    """The env's obstacles of the current episode (``safedec_obstacles()``, region dicts) for a model with a
+    footprint; None where there is nothing to set (no footprint, or an env that declares no obstacles)."""
+    read = getattr(unwrapped, "safedec_obstacles", None)
+    if read is None or getattr(model, "footprint", None) is None:
+        return None
+    return list(read())
 
 
 class EnvState:

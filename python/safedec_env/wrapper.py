@@ -66,7 +66,10 @@ Shield's (``sd.Shield``), and ``config`` holds the same settings (options overri
         at every reset (regions may change per episode); a text spec
         (parsed with ``regions`` and ``variables``); or an ``sd.Spec``.
     dynamics: ``None``: ``sd.Unicycle(actions=env.unwrapped.action_table)``
-        if the env has an action table; ``"simulate"``: exact lookahead by
+        if the env has an action table (with ``footprint=`` the env's
+        ``safedec_footprint`` if it declares one); with a footprint, the
+        obstacles are the env's ``safedec_obstacles()``, read after each
+        reset (docs/wrap_your_env.md, "Contact"); ``"simulate"``: exact lookahead by
         simulation of the env itself (``safedec_env.dynamics``); anything
         :func:`~safedec_env.dynamics.as_dynamics` accepts (a Unicycle, a
         callable ``f(state, action)``, an object with ``predict``).
@@ -169,7 +172,7 @@ from safedec_env._core import (
 from safedec_env.infinity import InfinityBound
 from safedec_env.totals import LifetimeTotals
 from safedec_env.wiring import (
-    INFO, STEP_ARGUMENTS, EnvMask, FixedSpec, StateReading, dynamics_model, explain_state,
+    INFO, STEP_ARGUMENTS, EnvMask, FixedSpec, StateReading, dynamics_model, episode_obstacles, explain_state,
     not_discrete, refused_after, scoring_rule, shield_actions, spec_source,
 )
 
@@ -278,6 +281,7 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.inf_value = None if bound is None else bound.bound
         self.n_actions, self._start = int(space.n), int(space.start)
         self.dynamics = dynamics_model(env, dynamics, self.n_actions, self._start)
+        self._obstacles: Optional[list] = None  # the scene the shield's footprint was last given
         native = isinstance(self.dynamics, Unicycle)
         # A Python model is handed to the shield each step; the core's unicycle lives inside it.
         self._model = None if native else self.dynamics
@@ -401,6 +405,10 @@ class SafeDecWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             info = dict(info)
         if getattr(self.dynamics, "begin_episode", None) is not None:  # a simulator checks its restores anew
             self.dynamics.begin_episode()
+        obstacles = episode_obstacles(u, self.dynamics)
+        if obstacles is not None and obstacles != self._obstacles:  # a scene drawn per episode
+            self.shield.set_obstacles(obstacles)
+            self._obstacles = obstacles
         self._observe(obs, info, False, stepped=False)
         # a CallableDynamics learns at its first prediction whether f is vectorised: decide again
         self._set_scoring()

@@ -160,20 +160,19 @@ def one_step_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, A
 def _oracle_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, Any]] = None,
                    motion_noise: Optional[Tuple[float, float]] = None) -> Tuple[np.ndarray, np.ndarray]:
     """(errors, actions) of the oracle's executed steps other than ``end``."""
-    from safedec_env._core import Unicycle
     from safedec_env.nav.envs.oracle import OraclePolicy
 
     env = _safenav(env_kwargs, motion_noise)
     try:
         u = env.unwrapped
-        model = Unicycle(actions=u.action_table)
-        end = model.action_index("end")
+        end = _model(u).action_index("end")
         policy = OraclePolicy(env)
         errors, actions = [], []
         episode = 0
         while len(errors) < samples:
             policy.reset(seed + episode)
             env.reset(seed=seed + episode)
+            model = _model(u)
             episode += 1
             done = False
             while not done and len(errors) < samples:
@@ -207,18 +206,17 @@ def fault_steps(steps: int, seed: int, thresholds: np.ndarray, window: int,
     """:func:`fault_errors`' steps with what the rule's options read: ``errors`` (from the prediction),
     ``swept`` (from the path between the committed position and the prediction), ``actions`` and
     ``settled`` (a clean step came since the last fault: the window's second decision or later)."""
-    from safedec_env._core import Unicycle
-
     env = _safenav(env_kwargs, motion_noise)
     try:
         u = env.unwrapped
-        model = Unicycle(actions=u.action_table)
+        model = _model(u)
         moves = [a for a in range(model.n_actions) if a not in model.no_op_actions]
         rng = np.random.default_rng(seed)
         rows = []
         taken = episode = 0
         while taken < steps:
             env.reset(seed=seed + episode)
+            model = _model(u)
             episode += 1
             remaining = 0
             done = False
@@ -239,6 +237,16 @@ def fault_steps(steps: int, seed: int, thresholds: np.ndarray, window: int,
                 "actions": np.asarray(columns[2], dtype=np.int64), "settled": np.asarray(columns[3], dtype=bool)}
     finally:
         env.close()
+
+
+def _model(u: Any) -> Any:
+    """The model the shield predicts SafeNav with (SafeDecWrapper's default: its footprint among this
+    episode's obstacles), whose errors the calibration measures."""
+    from safedec_env.wiring import dynamics_model, episode_obstacles
+
+    model = dynamics_model(u, None, u.action_space.n, 0)
+    obstacles = episode_obstacles(u, model) if u.home is not None else None
+    return model if obstacles is None else model.with_obstacles(obstacles)
 
 
 def _distance_to_segment(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:

@@ -425,6 +425,16 @@ impl Shield {
         self.safety.last()
     }
 
+    /// Replace the obstacles of the shield's unicycle ([`Unicycle::set_obstacles`]).
+    pub fn set_obstacles(&mut self, shapes: Vec<crate::geometry::Shape>) -> Result<()> {
+        match &mut self.model {
+            Model::Unicycle(u) => u.set_obstacles(shapes),
+            Model::External { .. } => Err(Error::InvalidArgument(
+                "this shield has no unicycle, so it has no obstacles: the model it is handed predicts contact itself".into(),
+            )),
+        }
+    }
+
     /// Start a new episode under another spec (e.g. regions drawn per
     /// episode); the config's ranges are declared on it.
     pub fn set_spec(&mut self, spec: Arc<Spec>) -> Result<()> {

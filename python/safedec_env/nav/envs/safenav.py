@@ -26,7 +26,7 @@ from safedec_env._core import Unicycle, wrap_angle
 from safedec_env.nav.envs.actions import ACTIONS
 
 from . import homegen
-from .homegen import TARGET_TYPES, Home, generate_home
+from .homegen import ROBOT_RADIUS, TARGET_TYPES, Home, generate_home
 from .planning import cost_to_go, descend, sample_field
 from .regions import SPEC_FAMILIES, generate_regions
 from .rendering import OffscreenRenderer, SafeNavRendering
@@ -42,7 +42,7 @@ from .robot import (
 
 #: The core's unicycle over SafeNav's table (nav/envs/actions.py): the dynamics SafeDec scores
 #: actions with, and the goal pose every primitive's controller tracks.
-UNICYCLE = Unicycle(actions=ACTIONS)
+UNICYCLE = Unicycle(actions=ACTIONS, footprint=ROBOT_RADIUS)
 
 #: The discrete action primitives, in action-index order, as the core holds them.
 ACTION_TABLE: Tuple[Dict[str, Any], ...] = tuple(UNICYCLE.actions)
@@ -281,6 +281,9 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
 
     #: not state (the restore check of ``dynamics="simulate"`` skips them): the integration-state buffer and the
     #: ray buffers are written before every read, and the waypoint memo is a cache of the fields it holds
+    #: the base's round footprint (its bumper, robot.py): the default model stops and slides it at the
+    #: home's walls and furniture (``safedec_obstacles``) as the bumper does
+    safedec_footprint = UNICYCLE.footprint
     safedec_scratch = ("_state_buffer", "_ray_vec", "_ray_geomid", "_ray_dist", "_waypoints")
 
     # ------------------------------------------------------------------ setup
@@ -476,6 +479,13 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
         # one slice to Python floats (cheaper than seven numpy scalars; the same floats)
         x, y, _, qw, qx, qy, qz = self.data.qpos[a : a + 7].tolist()
         return (x, y, wrap_angle(math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))))
+
+    def safedec_obstacles(self) -> List[Dict[str, Any]]:
+        """This episode's walls and furniture as region dicts (cylinders as circles): what a model with
+        ``safedec_footprint`` stops at."""
+        if self.home is None:
+            self._require_reset()
+        return [o.region.shape for o in self.home.obstacles()]
 
     def safedec_state(self) -> np.ndarray:
         """(x, y, theta) of the base in the world frame, theta in (-pi, pi]; float64, shape (3,)."""
