@@ -279,8 +279,12 @@ impl PyUnicycle {
             Some(n) => format!("({}, {})", n.translation_std, n.rotation_std),
             None => "None".into(),
         };
+        let footprint = match self.inner.footprint() {
+            Some(r) => format!(", footprint={r}, obstacles={}", self.inner.obstacles().len()),
+            None => String::new(),
+        };
         format!(
-            "Unicycle(actions={actions}, pose_indices={:?}, state_dim={}, noise={noise})",
+            "Unicycle(actions={actions}, pose_indices={:?}, state_dim={}, noise={noise}{footprint})",
             self.pose_indices(),
             self.inner.state_dim()
         )
