@@ -2,7 +2,7 @@
 //! predicting 6 successors with the unicycle. Run:
 //! `cargo bench -p safedec-core --bench decode`.
 
-#[path = "common/mod.rs"]
+#[path = "../tests/common/mod.rs"]
 mod common;
 use std::hint::black_box;
 
@@ -41,6 +41,20 @@ fn dynamics(c: &mut Criterion) {
     let model = Unicycle::new(actions).unwrap();
     let mut out = [0.0; 18];
     c.bench_function("unicycle_predict/6", |b| b.iter(|| model.predict(black_box(&[0.4, -1.2, 0.7]), &mut out).unwrap()));
+
+    // the footprint among a home's worth of obstacles (30 boxes on a 6 x 5 grid of rooms, one 0.1 m
+    // from the base, which a move meets and slides along), against the plain model above
+    let mut walled = model.clone().with_footprint(0.2).unwrap();
+    let boxes = (0..30)
+        .map(|k| {
+            let (x, y) = (f64::from(k % 6) - 2.0, f64::from(k / 6) - 2.0);
+            safedec_core::geometry::Shape::Box { min: [x + 0.1, y + 0.1], max: [x + 0.4, y + 0.3] }
+        })
+        .collect();
+    walled.set_obstacles(boxes).unwrap();
+    c.bench_function("unicycle_predict/6/footprint_30_obstacles", |b| {
+        b.iter(|| walled.predict(black_box(&[-0.4, -1.2, 0.0]), &mut out).unwrap())
+    });
 
     // search overhead of a 3-step lookahead over 6 actions (a trivial score,
     // so this excludes the monitor's cost); a wall at x = 1 prunes some paths
