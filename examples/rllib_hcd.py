@@ -128,7 +128,10 @@ def ppo_config(env_config: Dict[str, Any], env_runners: int = 2, batch: int = 20
     config = (
         PPOConfig()
         .environment("safedec_hcd", env_config=env_config)
-        .env_runners(num_env_runners=env_runners, num_envs_per_env_runner=1, rollout_fragment_length="auto")
+        # sample_timeout_s=None: wait for every runner's batch. RLlib's default (60 s) drops a slow runner's
+        # samples, so on a loaded machine an iteration could train on nothing (seen in CI beside other jobs)
+        .env_runners(num_env_runners=env_runners, num_envs_per_env_runner=1, rollout_fragment_length="auto",
+                     sample_timeout_s=None)
         .training(train_batch_size_per_learner=batch, minibatch_size=min(128, batch), num_epochs=4, lr=3e-4)
         .rl_module(
             rl_module_spec=RLModuleSpec(
