@@ -222,12 +222,9 @@ impl PyShield {
     /// Replace the obstacles of the shield's unicycle (one with a footprint):
     /// a list of region dicts, e.g. the scene of a new episode.
     fn set_obstacles(&mut self, obstacles: &Bound<'_, PyAny>) -> PyResult<()> {
-        let shapes = crate::dynamics::read_obstacles(obstacles)?;
-        self.inner.set_obstacles(shapes.clone()).py()?;
-        // the settings rebuild the shield when it is pickled: they carry the scene it is in now
-        if let Some(u) = self.settings.unicycle.as_mut() {
-            u.set_obstacles(shapes).py()?;
-        }
+        self.inner.set_obstacles(crate::dynamics::read_obstacles(obstacles)?).py()?;
+        // the settings rebuild the shield when it is pickled: they carry the scene it is in now (the same obstacles, shared)
+        self.settings.unicycle = self.inner.unicycle().cloned();
         Ok(())
     }
 

@@ -64,6 +64,7 @@ class Corridor(gym.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         self.wall_x = 1.0 + float(self.np_random.integers(3))
+        self.model = sd.Unicycle(actions=TABLE, footprint=0.2).with_obstacles(self.safedec_obstacles())
         self.state = np.zeros(3)
         return self.state.copy(), {}
 
@@ -74,7 +75,7 @@ class Corridor(gym.Env):
         return self.state.copy()
 
     def step(self, action):
-        self.state = sd.Unicycle(actions=TABLE, footprint=0.2).with_obstacles(self.safedec_obstacles())(self.state, action)
+        self.state = self.model(self.state, action)
         return self.state.copy(), 0.0, False, False, {}
 
 

@@ -56,6 +56,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 
+from safedec_env.wiring import dynamics_model, episode_obstacles
 from safedec_env.calibration import (
     CALIBRATION_SEED,
     COVERAGE_SEED,
@@ -169,14 +170,15 @@ def _oracle_errors(samples: int, seed: int, env_kwargs: Optional[Mapping[str, An
     env = _safenav(env_kwargs, motion_noise)
     try:
         u = env.unwrapped
-        end = _model(u).action_index("end")
+        base = dynamics_model(u, None, u.action_space.n, 0)
+        end = base.action_index("end")
         policy = OraclePolicy(env)
         errors, actions = [], []
         episode = 0
         while len(errors) < samples:
             policy.reset(seed + episode)
             env.reset(seed=seed + episode)
-            model = _model(u)
+            model = _in_scene(u, base)
             episode += 1
             done = False
             while not done and len(errors) < samples:
@@ -213,14 +215,14 @@ def fault_steps(steps: int, seed: int, thresholds: np.ndarray, window: int,
     env = _safenav(env_kwargs, motion_noise)
     try:
         u = env.unwrapped
-        model = _model(u)
-        moves = [a for a in range(model.n_actions) if a not in model.no_op_actions]
+        base = dynamics_model(u, None, u.action_space.n, 0)
+        moves = [a for a in range(base.n_actions) if a not in base.no_op_actions]
         rng = np.random.default_rng(seed)
         rows = []
         taken = episode = 0
         while taken < steps:
             env.reset(seed=seed + episode)
-            model = _model(u)
+            model = _in_scene(u, base)
             episode += 1
             remaining = 0
             done = False
@@ -243,13 +245,10 @@ def fault_steps(steps: int, seed: int, thresholds: np.ndarray, window: int,
         env.close()
 
 
-def _model(u: Any) -> Any:
-    """The model the shield predicts SafeNav with (SafeDecWrapper's default: its footprint among this
-    episode's obstacles), whose errors the calibration measures."""
-    from safedec_env.wiring import dynamics_model, episode_obstacles
-
-    model = dynamics_model(u, None, u.action_space.n, 0)
-    obstacles = episode_obstacles(u, model) if u.home is not None else None
+def _in_scene(u: Any, model: Any) -> Any:
+    """``model`` (SafeDecWrapper's default for SafeNav, from ``dynamics_model``) among this episode's obstacles,
+    as the shield predicts with it: what the calibration measures the errors of."""
+    obstacles = episode_obstacles(u, model)
     return model if obstacles is None else model.with_obstacles(obstacles)
 
 

@@ -179,7 +179,6 @@ impl Unicycle {
         Ok(())
     }
 
-
     /// Enable process noise for [`step`](Self::step), drawn from a ChaCha8
     /// generator seeded with `seed`. Stds must be finite and `>= 0`.
     pub fn with_noise(mut self, noise: Noise, seed: u64) -> Result<Self> {

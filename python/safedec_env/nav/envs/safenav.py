@@ -281,10 +281,10 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
 
     #: not state (the restore check of ``dynamics="simulate"`` skips them): the integration-state buffer and the
     #: ray buffers are written before every read, and the waypoint memo is a cache of the fields it holds
+    safedec_scratch = ("_state_buffer", "_ray_vec", "_ray_geomid", "_ray_dist", "_waypoints")
     #: the base's round footprint (its bumper, robot.py): the default model stops and slides it at the
     #: home's walls and furniture (``safedec_obstacles``) as the bumper does
     safedec_footprint = UNICYCLE.footprint
-    safedec_scratch = ("_state_buffer", "_ray_vec", "_ray_geomid", "_ray_dist", "_waypoints")
 
     # ------------------------------------------------------------------ setup
     _path_cap = 100.0
