@@ -40,8 +40,10 @@ use crate::arrays::{read_obj, shape_str, write};
 /// pickling): it is the "true" system of the noisy-dynamics ablation.
 ///
 /// `footprint=r`: the base is a disc of radius `r` (the state's unit) that
-/// stops where it meets an obstacle and slides along it (a frictionless
-/// bumper; turns in place are unchanged). The obstacles are set with
+/// stops where it meets an obstacle and slides along it, coming round
+/// rounded corners (turns in place are unchanged); `friction=mu` (default
+/// 0) is the contact's Coulomb friction: a slide loses `mu` times the motion
+/// pressed into the obstacle. The obstacles are set with
 /// `with_obstacles` (a copy), or per episode by `SafeDecWrapper` from the
 /// env's `safedec_obstacles()`; docs/wrap_your_env.md, "Contact".
 ///
@@ -90,8 +92,8 @@ impl PyUnicycle {
 impl PyUnicycle {
     #[new]
     #[pyo3(
-        signature = (actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None, footprint=None),
-        text_signature = "(actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None, footprint=None)"
+        signature = (actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None, footprint=None, friction=None),
+        text_signature = "(actions=None, pose_indices=(0, 1, 2), state_dim=3, noise=None, seed=None, footprint=None, friction=None)"
     )]
     fn new(
         py: Python<'_>,
@@ -101,6 +103,7 @@ impl PyUnicycle {
         noise: Option<(f64, f64)>,
         seed: Option<u64>,
         footprint: Option<f64>,
+        friction: Option<f64>,
     ) -> PyResult<Self> {
         let (ix, iy, it) = pose_indices;
         let table = value::action_table(&actions.map_or(Ok(serde_json::Value::Null), to_json)?).py()?;
@@ -116,6 +119,9 @@ impl PyUnicycle {
         if let Some(radius) = footprint {
             inner = inner.with_footprint(radius).py()?;
         }
+        if let Some(mu) = friction {
+            inner = inner.with_friction(mu).py()?;
+        }
         Ok(Self { inner })
     }
 
@@ -123,6 +129,12 @@ impl PyUnicycle {
     #[getter]
     fn footprint(&self) -> Option<f64> {
         self.inner.footprint()
+    }
+
+    /// The contact's Coulomb friction (0: a frictionless slide, and for a point).
+    #[getter]
+    fn friction(&self) -> f64 {
+        self.inner.friction()
     }
 
     /// The obstacles the footprint moves among, as region dicts (a copy).
@@ -280,7 +292,7 @@ impl PyUnicycle {
             None => "None".into(),
         };
         let footprint = match self.inner.footprint() {
-            Some(r) => format!(", footprint={r}, obstacles={}", self.inner.obstacles().len()),
+            Some(r) => format!(", footprint={r}, friction={}, obstacles={}", self.inner.friction(), self.inner.obstacles().len()),
             None => String::new(),
         };
         format!(
@@ -296,7 +308,8 @@ impl PyUnicycle {
         let py = slf.py();
         let this = slf.borrow();
         let (seed, word_pos) = this.inner.rng_state();
-        let args = (this.actions(py)?, this.pose_indices(), this.inner.state_dim(), this.noise(), seed, this.footprint());
+        let friction = this.inner.footprint().map(|_| this.inner.friction());
+        let args = (this.actions(py)?, this.pose_indices(), this.inner.state_dim(), this.noise(), seed, this.footprint(), friction);
         let state = (seed, word_pos, this.obstacles(py)?);
         (slf.get_type(), args, state).into_pyobject(py)
     }

@@ -160,7 +160,8 @@ class Unicycle:
     calling the object are noise-free; only `step` draws the optional
     Gaussian noise (translation_std m on x and y, rotation_std rad on theta)
     from a generator seeded with `seed`. With `footprint=r` the base is a
-    disc that stops at the obstacles (`with_obstacles`) and slides along them.
+    disc that stops at the obstacles (`with_obstacles`) and slides along them
+    under the contact's Coulomb `friction` (default 0).
     """
 
     def __new__(
@@ -172,9 +173,12 @@ class Unicycle:
         noise: tuple[float, float] | None = None,
         seed: int | None = None,
         footprint: float | None = None,
+        friction: float | None = None,
     ) -> Unicycle: ...
     @property
     def footprint(self) -> float | None: ...
+    @property
+    def friction(self) -> float: ...
     @property
     def obstacles(self) -> list[dict[str, Any]]: ...
     def with_obstacles(self, obstacles: Sequence[Mapping[str, Any]]) -> Unicycle:

@@ -135,7 +135,9 @@ def dynamics_model(env: gym.Env, dynamics: Any, n_actions: int, start: int) -> A
                 "pass dynamics= (a safedec_env.Unicycle, a function f(state, action) -> next_state, "
                 "or 'simulate' for exact lookahead if the env can save and restore its state)"
             )
-        return Unicycle(actions=list(table), footprint=getattr(u, "safedec_footprint", None))
+        footprint = getattr(u, "safedec_footprint", None)
+        friction = getattr(u, "safedec_contact_friction", None) if footprint is not None else None
+        return Unicycle(actions=list(table), footprint=footprint, friction=friction)
     if isinstance(dynamics, str):
         if dynamics != "simulate":
             raise InvalidArgumentError(f"dynamics must be a model or 'simulate', got {dynamics!r}")

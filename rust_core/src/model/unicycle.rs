@@ -147,7 +147,7 @@ impl Unicycle {
 
     /// A round footprint of `radius` (the state's unit): translations then
     /// stop where the footprint meets one of the obstacles and slide along it
-    /// ([`Obstacles::sweep`]). None are set until
+    /// ([`Obstacles::sweep`]), frictionless until [`with_friction`](Self::with_friction). None are set until
     /// [`set_obstacles`](Self::set_obstacles); turns in place are unchanged
     /// (a disc turns within itself).
     pub fn with_footprint(mut self, radius: f64) -> Result<Self> {
@@ -155,9 +155,29 @@ impl Unicycle {
         Ok(self)
     }
 
+    /// Coulomb friction `mu` (finite, >= 0) between the footprint and the
+    /// obstacles: a slide loses `mu` times the motion pressed into the
+    /// obstacle ([`Obstacles::with_friction`]). Needs a footprint.
+    pub fn with_friction(mut self, mu: f64) -> Result<Self> {
+        let Some(obstacles) = self.obstacles.take() else {
+            return Err(Error::InvalidArgument(
+                "this unicycle has no footprint, so contact friction cannot change its predictions: build it with a \
+                 footprint radius (Unicycle(..., footprint=r, friction=mu))"
+                    .into(),
+            ));
+        };
+        self.obstacles = Some(Arc::new(Arc::unwrap_or_clone(obstacles).with_friction(mu)?));
+        Ok(self)
+    }
+
     /// The footprint radius, if the model has one.
     pub fn footprint(&self) -> Option<f64> {
         self.obstacles.as_ref().map(|o| o.radius())
+    }
+
+    /// The contact friction (0 without a footprint).
+    pub fn friction(&self) -> f64 {
+        self.obstacles.as_ref().map_or(0.0, |o| o.friction())
     }
 
     /// The obstacles the footprint moves among (empty without a footprint).
@@ -175,7 +195,7 @@ impl Unicycle {
                     .into(),
             ));
         };
-        self.obstacles = Some(Arc::new(Obstacles::new(shapes, radius)?));
+        self.obstacles = Some(Arc::new(Obstacles::new(shapes, radius)?.with_friction(self.friction())?));
         Ok(())
     }
 

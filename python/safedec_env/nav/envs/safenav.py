@@ -40,9 +40,14 @@ from .robot import (
     scene_xml,
 )
 
+#: The effective Coulomb friction of the bumper's contact: the bumper is frictionless, but the wheels'
+#: grip resists the sideways slip that sliding along a wall needs. Fitted on the fault calibration's
+#: random walk (seeds 70000..), checked on the held-out walk (80000..): docs/design/safenav.md, "The bumper".
+CONTACT_FRICTION = 0.2
+
 #: The core's unicycle over SafeNav's table (nav/envs/actions.py): the dynamics SafeDec scores
 #: actions with, and the goal pose every primitive's controller tracks.
-UNICYCLE = Unicycle(actions=ACTIONS, footprint=ROBOT_RADIUS)
+UNICYCLE = Unicycle(actions=ACTIONS, footprint=ROBOT_RADIUS, friction=CONTACT_FRICTION)
 
 #: The discrete action primitives, in action-index order, as the core holds them.
 ACTION_TABLE: Tuple[Dict[str, Any], ...] = tuple(UNICYCLE.actions)
@@ -282,9 +287,10 @@ class SafeNavEnv(SafeNavRendering, gym.Env):
     #: not state (the restore check of ``dynamics="simulate"`` skips them): the integration-state buffer and the
     #: ray buffers are written before every read, and the waypoint memo is a cache of the fields it holds
     safedec_scratch = ("_state_buffer", "_ray_vec", "_ray_geomid", "_ray_dist", "_waypoints")
-    #: the base's round footprint (its bumper, robot.py): the default model stops and slides it at the
-    #: home's walls and furniture (``safedec_obstacles``) as the bumper does
+    #: the base's round footprint (its bumper, robot.py) and the contact's friction: the default model stops
+    #: and slides it at the home's walls and furniture (``safedec_obstacles``) as the bumper does
     safedec_footprint = UNICYCLE.footprint
+    safedec_contact_friction = UNICYCLE.friction
 
     # ------------------------------------------------------------------ setup
     _path_cap = 100.0
