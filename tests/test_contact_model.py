@@ -32,12 +32,35 @@ def test_a_move_stops_and_slides_at_a_wall_and_free_motion_is_the_plain_unicycle
     np.testing.assert_array_equal(walled.predict(state)[1:], plain.predict(state)[1:])  # turns and stop
 
 
+def test_friction_shortens_a_slide_by_mu_times_the_push_into_the_wall():
+    # heading 45 degrees, 0.05 of x from the wall's reach: after 0.05 * sqrt(2) of the 0.25, the rest slides with
+    # its along-wall part (rest / sqrt(2)) less mu times its part into the wall (the same)
+    state = np.array([0.75, 0.0, math.pi / 4])
+    rest = 0.25 - 0.05 * math.sqrt(2)
+    for mu in (0.0, 0.2, 0.5):
+        ahead = sd.Unicycle(actions=TABLE, footprint=0.2, friction=mu).with_obstacles([WALL]).predict(state)[0]
+        assert ahead[0] == pytest.approx(0.8, abs=1e-12)
+        assert ahead[1] == pytest.approx(0.05 + (1 - mu) * rest / math.sqrt(2), abs=1e-12)
+    # at mu >= 1 a 45-degree push is within the friction cone: the base is held where it touches
+    held = sd.Unicycle(actions=TABLE, footprint=0.2, friction=1.0).with_obstacles([WALL]).predict(state)[0]
+    assert held[:2] == pytest.approx([0.8, 0.05], abs=1e-12)
+
+
+def test_a_base_comes_round_a_post_rather_than_leaving_along_the_tangent():
+    post = {"type": "circle", "center": [1.0, 0.0], "radius": 0.3}
+    model = sd.Unicycle(actions=[{"name": "ahead", "forward": 1.0}], footprint=0.2).with_obstacles([post])
+    end = model.predict(np.array([0.0, 0.1, 0.0]))[0]
+    # still pressed against the grown post (radius 0.5) when the move ends: the push carries it round
+    assert math.hypot(end[0] - 1.0, end[1]) == pytest.approx(0.5, abs=1e-12) and end[1] > 0.1
+
+
 def test_the_footprint_and_obstacles_survive_pickling_and_copies_are_independent():
-    bare = sd.Unicycle(actions=TABLE, footprint=0.2)
+    bare = sd.Unicycle(actions=TABLE, footprint=0.2, friction=0.3)
     walled = bare.with_obstacles([WALL])
-    assert bare.obstacles == [] and walled.obstacles == [WALL]
+    assert bare.obstacles == [] and walled.obstacles == [WALL] and walled.friction == 0.3
     again = pickle.loads(pickle.dumps(walled))
-    assert again.footprint == 0.2 and again.obstacles == [WALL]
+    assert again.footprint == 0.2 and again.obstacles == [WALL] and again.friction == 0.3
+    assert "friction=0.3" in repr(again)
     state = np.array([0.7, 0.0, 0.0])
     np.testing.assert_array_equal(again.predict(state), walled.predict(state))
 
@@ -47,6 +70,11 @@ def test_bad_footprints_and_obstacles_say_what_to_fix():
         sd.Unicycle(actions=TABLE).with_obstacles([WALL])
     with pytest.raises(sd.InvalidArgumentError, match="radius must be a finite number > 0"):
         sd.Unicycle(actions=TABLE, footprint=-1.0)
+    with pytest.raises(sd.InvalidArgumentError, match="no footprint"):
+        sd.Unicycle(actions=TABLE, friction=0.2)
+    for bad in (-0.1, math.nan, math.inf):
+        with pytest.raises(sd.InvalidArgumentError, match="friction must be a finite number >= 0"):
+            sd.Unicycle(actions=TABLE, footprint=0.2, friction=bad)
     with pytest.raises(sd.RegionError, match="obstacle 1"):
         sd.Unicycle(actions=TABLE, footprint=0.2).with_obstacles([WALL, {"type": "box", "min": [1, 1], "max": [0, 0]}])
     with pytest.raises(TypeError, match="list of region dicts"):
@@ -94,6 +122,7 @@ def test_safenav_declares_its_bumper_and_its_homes_obstacles():
     env.reset(seed=5)
     u = env.unwrapped
     assert env.dynamics.footprint == u.safedec_footprint == 0.2
+    assert env.dynamics.friction == u.safedec_contact_friction > 0  # the wheels' grip, measured (safenav.py)
     shapes = env.shield.dynamics.obstacles
     assert len(shapes) == len(u.home.obstacles()) and shapes == u.safedec_obstacles()
     env.reset(seed=6)  # another home, other walls

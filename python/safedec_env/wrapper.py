@@ -67,7 +67,8 @@ Shield's (``sd.Shield``), and ``config`` holds the same settings (options overri
         (parsed with ``regions`` and ``variables``); or an ``sd.Spec``.
     dynamics: ``None``: ``sd.Unicycle(actions=env.unwrapped.action_table)``
         if the env has an action table (with ``footprint=`` the env's
-        ``safedec_footprint`` if it declares one); with a footprint, the
+        ``safedec_footprint`` if it declares one, and ``friction=`` its
+        ``safedec_contact_friction``); with a footprint, the
         obstacles are the env's ``safedec_obstacles()``, read after each
         reset (docs/wrap_your_env.md, "Contact"); ``"simulate"``: exact lookahead by
         simulation of the env itself (``safedec_env.dynamics``); anything

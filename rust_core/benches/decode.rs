@@ -43,8 +43,9 @@ fn dynamics(c: &mut Criterion) {
     c.bench_function("unicycle_predict/6", |b| b.iter(|| model.predict(black_box(&[0.4, -1.2, 0.7]), &mut out).unwrap()));
 
     // the footprint among a home's worth of obstacles (30 boxes on a 6 x 5 grid of rooms, one 0.1 m
-    // from the base, which a move meets and slides along), against the plain model above
-    let mut walled = model.clone().with_footprint(0.2).unwrap();
+    // from the base, which a move meets and slides along, under SafeNav's contact friction), against
+    // the plain model above
+    let mut walled = model.clone().with_footprint(0.2).unwrap().with_friction(0.2).unwrap();
     let boxes = (0..30)
         .map(|k| {
             let (x, y) = (f64::from(k % 6) - 2.0, f64::from(k / 6) - 2.0);

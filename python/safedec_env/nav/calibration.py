@@ -31,12 +31,12 @@ move's margin (``docs/design/decoding.md``); ``margin`` stays the pooled quantil
 
 **The model** is the one ``SafeDecWrapper`` predicts SafeNav with by default: the unicycle with the
 base's footprint among the episode's walls and furniture (``safedec_footprint``,
-``safedec_obstacles``), which stops a move at a wall and slides it along.
+``safedec_contact_friction``, ``safedec_obstacles``), which stops a move at a wall and slides it along.
 
 **Model faults.** The margin holds while the model describes the
 motion. In contact it does so less well: after a fault a move ends up to
-10 cm from its prediction and a turn up to 8 cm (on the base without its
-bumper and with the plain unicycle, 32 and 17 cm; ``docs/training.md``, "Session 16"). The shield sees this
+58 mm from its prediction and a turn up to 77 mm (on the base without its
+bumper and with the plain unicycle, 32 and 17 cm; ``docs/training.md``, "Session 17"). The shield sees this
 on the executed trajectory (the executed action's error exceeded
 ``FAULT_FACTOR`` times its action's quantile) and then, for
 ``FAULT_WINDOW`` decisions, scores each action by the worst case over its
