@@ -36,12 +36,12 @@
 //! let wall = Shape::Box { min: [1.0, -5.0], max: [2.0, 5.0] };
 //! let obstacles = Obstacles::new(vec![wall], 0.2).unwrap();
 //! let end = obstacles.sweep([0.5, 0.0], [0.5, 0.5]);
-//! // 0.6 of the time left at the wall, sliding at the frictionless 0.5 per unit time
+//! // at the wall after 0.6 of the move (y = 0.3), then sliding for the other 0.4 at the frictionless 0.5
 //! assert!((end[0] - 0.8).abs() < 1e-12 && (end[1] - 0.5).abs() < 1e-12);
 //! // with friction 0.5 the slide loses half the push into the wall (0.5): 0.25 per unit time
 //! let rough = obstacles.clone().with_friction(0.5).unwrap();
 //! let end = rough.sweep([0.5, 0.0], [0.5, 0.5]);
-//! assert!((end[0] - 0.8).abs() < 1e-12 && (end[1] - (0.3 + 0.7 * 0.25)).abs() < 1e-12);
+//! assert!((end[0] - 0.8).abs() < 1e-12 && (end[1] - (0.3 + 0.4 * 0.25)).abs() < 1e-12);
 //! ```
 
 use std::f64::consts::{PI, TAU};
