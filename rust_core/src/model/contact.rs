@@ -117,6 +117,12 @@ fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
     [a[0] - b[0], a[1] - b[1]]
 }
 
+/// `v` scaled to length 1 (`v` not zero).
+fn unit(v: [f64; 2]) -> [f64; 2] {
+    let n = v[0].hypot(v[1]);
+    [v[0] / n, v[1] / n]
+}
+
 fn add_scaled(p: [f64; 2], s: f64, d: [f64; 2]) -> [f64; 2] {
     [p[0] + s * d[0], p[1] + s * d[1]]
 }
@@ -155,34 +161,34 @@ fn circle_hit(p: [f64; 2], d: [f64; 2], c: [f64; 2], rho: f64) -> Option<(f64, [
 
 /// The angles (in `(-pi, pi]`, about `c`) of the points where the circle
 /// `(c, big)` crosses the circle `(q, small)`.
-fn circle_crossings(c: [f64; 2], big: f64, q: [f64; 2], small: f64, out: &mut Vec<f64>) {
+fn circle_crossings(c: [f64; 2], big: f64, q: [f64; 2], small: f64) -> [Option<f64>; 2] {
     let w = sub(q, c);
     let dist = w[0].hypot(w[1]);
     if dist == 0.0 || dist > big + small || dist < (big - small).abs() {
-        return;
+        return [None; 2];
     }
     // law of cosines for the angle at c between w and a crossing
     let cos = ((big * big + dist * dist - small * small) / (2.0 * big * dist)).clamp(-1.0, 1.0);
     let (base, half) = (w[1].atan2(w[0]), cos.acos());
-    out.extend([base - half, base + half]);
+    [Some(base - half), Some(base + half)]
 }
 
 /// The angles about `c` of the points where the circle `(c, rho)` crosses
 /// the segment from `a` along the unit `e` for `len`.
-fn segment_crossings(c: [f64; 2], rho: f64, a: [f64; 2], e: [f64; 2], len: f64, out: &mut Vec<f64>) {
+fn segment_crossings(c: [f64; 2], rho: f64, a: [f64; 2], e: [f64; 2], len: f64) -> [Option<f64>; 2] {
     let w = sub(a, c);
     let (b, k) = (dot(w, e), dot(w, w) - rho * rho);
     let disc = b * b - k;
     if disc < 0.0 {
-        return;
+        return [None; 2];
     }
     let root = disc.sqrt();
-    for s in [-b - root, -b + root] {
-        if (0.0..=len).contains(&s) {
+    [-b - root, -b + root].map(|s| {
+        (0.0..=len).contains(&s).then(|| {
             let q = add_scaled(w, s, e);
-            out.push(q[1].atan2(q[0]));
-        }
-    }
+            q[1].atan2(q[0])
+        })
+    })
 }
 
 impl Obstacle {
@@ -281,37 +287,28 @@ impl Obstacle {
     /// Where the circle `(c, big)`, walked from angle `from` in the sense
     /// `sense` (+1 counter-clockwise) for at most `span` radians, first
     /// crosses this obstacle grown by `rho`: `(offset, normal, feature)`.
-    fn first_arc_hit(&self, c: [f64; 2], big: f64, from: f64, sense: f64, span: f64, rho: f64,
-                     angles: &mut Vec<f64>) -> Option<(f64, [f64; 2], Feature)> {
+    fn first_arc_hit(&self, c: [f64; 2], big: f64, from: f64, sense: f64, span: f64,
+                     rho: f64) -> Option<(f64, [f64; 2], Feature)> {
         let mut best: Option<(f64, [f64; 2], Feature)> = None;
-        let mut consider = |angles: &mut Vec<f64>, feature: Feature, normal: &dyn Fn([f64; 2]) -> [f64; 2]| {
-            for &angle in angles.iter() {
+        // `round`: the centre of the feature crossed (its normal is radial), or None for an edge of normal `n`
+        let mut consider = |angles: [Option<f64>; 2], feature: Feature, round: Option<[f64; 2]>, n: [f64; 2]| {
+            for angle in angles.into_iter().flatten() {
                 let offset = (sense * (angle - from)).rem_euclid(TAU);
                 if offset > ARC_SLACK && offset <= span && best.is_none_or(|b| offset < b.0) {
                     let q = add_scaled(c, big, [angle.cos(), angle.sin()]);
-                    best = Some((offset, normal(q), feature));
+                    best = Some((offset, round.map_or(n, |centre| unit(sub(q, centre))), feature));
                 }
-            }
-            angles.clear();
-        };
-        let radial = |center: [f64; 2]| {
-            move |q: [f64; 2]| {
-                let w = sub(q, center);
-                let n = w[0].hypot(w[1]);
-                [w[0] / n, w[1] / n]
             }
         };
         match &self.body {
             Body::Circle { center, radius } => {
-                circle_crossings(c, big, *center, radius + rho, angles);
-                consider(angles, Feature::Round, &radial(*center));
+                consider(circle_crossings(c, big, *center, radius + rho), Feature::Round, Some(*center), [0.0; 2]);
             }
             Body::Polygon { vertices, normals, lengths } => {
                 for (i, (&n, &len)) in normals.iter().zip(lengths).enumerate() {
-                    segment_crossings(c, big, add_scaled(vertices[i], rho, n), [-n[1], n[0]], len, angles);
-                    consider(angles, Feature::Edge(i), &|_| n);
-                    circle_crossings(c, big, vertices[i], rho, angles);
-                    consider(angles, Feature::Corner(i), &radial(vertices[i]));
+                    let edge = segment_crossings(c, big, add_scaled(vertices[i], rho, n), [-n[1], n[0]], len);
+                    consider(edge, Feature::Edge(i), None, n);
+                    consider(circle_crossings(c, big, vertices[i], rho), Feature::Corner(i), Some(vertices[i]), n);
                 }
             }
         }
@@ -436,14 +433,13 @@ impl Obstacles {
     fn first_arc_hit(&self, start: [f64; 2], c: [f64; 2], big: f64, from: f64, sense: f64, span: f64,
                      skip: usize) -> Option<Touch> {
         let reach = [c[0] - big, c[1] - big, c[0] + big, c[1] + big];
-        let mut angles = Vec::new();
         let mut hit: Option<Touch> = None;
         for (k, o) in self.obstacles.iter().enumerate() {
             if k == skip || !o.near_box(reach, self.radius) {
                 continue;
             }
             let Some(rho) = self.growth(k, start) else { continue };
-            if let Some((t, normal, feature)) = o.first_arc_hit(c, big, from, sense, span, rho, &mut angles) {
+            if let Some((t, normal, feature)) = o.first_arc_hit(c, big, from, sense, span, rho) {
                 if hit.is_none_or(|h| t < h.t) {
                     hit = Some(Touch { t, normal, obstacle: k, feature });
                 }
@@ -529,8 +525,7 @@ impl Obstacles {
                     let Some(rho) = self.growth(k, from) else { break };
                     let o = &self.obstacles[k];
                     let Some((c, big)) = o.round(feature, rho) else { break };
-                    let w = sub(p, c);
-                    let n = [w[0] / w[0].hypot(w[1]), w[1] / w[0].hypot(w[1])];
+                    let n = unit(sub(p, c));
                     let dn = dot(d, n);
                     if dn >= 0.0 {
                         leg = Leg::Free { skip: Some(k) };
@@ -552,9 +547,11 @@ impl Obstacles {
                     }
                     let rate = norm * mu.hypot(1.0) / big;
                     let g0 = gd_inv(beta + gamma);
-                    // offset (radians turned) after time `t`, and the time to turn `offset`
+                    // offset (radians turned) after time `t`, the time to turn `offset`, and the time to
+                    // turn beta (where d no longer presses in and the base leaves)
                     let turned = |t: f64| beta + gamma - (g0 - rate * t).sinh().atan();
                     let time_to = |offset: f64| (g0 - gd_inv(beta - offset + gamma)) / rate;
+                    let leaving = (g0 - gd_inv(gamma)) / rate;
                     let alpha = n[1].atan2(n[0]);
                     // the corner's arc ends at the next edge's normal
                     let arc_end = match (&o.body, feature) {
@@ -568,14 +565,14 @@ impl Obstacles {
                         }
                         _ => None,
                     };
-                    let until_left = if rate * left >= g0 - gd_inv(gamma) { beta } else { turned(left) };
+                    let until_left = if left >= leaving { beta } else { turned(left) };
                     let mut span = beta.min(until_left);
                     if let Some((offset, _)) = arc_end {
                         span = span.min(offset);
                     }
                     let touch = self.first_arc_hit(from, c, big, alpha, sense, span, k);
                     let offset = touch.map_or(span, |t| t.t);
-                    let spent = if offset >= beta { (g0 - gd_inv(gamma)) / rate } else { time_to(offset) };
+                    let spent = if offset >= beta { leaving } else { time_to(offset) };
                     let angle = alpha + sense * offset;
                     p = add_scaled(c, big, [angle.cos(), angle.sin()]);
                     left = (left - spent).max(0.0);
@@ -585,8 +582,8 @@ impl Obstacles {
                             Some(next) => leg = next,
                             None => break,
                         }
-                    } else if arc_end.is_some_and(|(end, _)| offset >= end && end < beta) {
-                        leg = Leg::On { obstacle: k, feature: Feature::Edge(arc_end.unwrap().1) };
+                    } else if let Some((_, edge)) = arc_end.filter(|&(end, _)| offset >= end && end < beta) {
+                        leg = Leg::On { obstacle: k, feature: Feature::Edge(edge) };
                     } else if offset >= beta {
                         leg = Leg::Free { skip: Some(k) };
                     } else {
